@@ -1,0 +1,1 @@
+"""pcvr's processes: loader, lod, render, interaction, launcher, and the desktop ui."""

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Sets up pcvr on a fresh machine: system libraries for headless OpenGL (EGL on Mesa), then a
+# virtual environment in .venv/ with pcvr and its dependencies. Safe to run again: it only installs
+# what is missing. `--test` adds the test tools.
+set -euo pipefail
+cd "$(dirname "$0")"
+extras="."
+[ "${1:-}" = "--test" ] && extras=".[test]"
+
+need_apt=()
+for lib in libEGL.so.1 libEGL_mesa.so.0 libGL.so.1; do
+  ldconfig -p 2>/dev/null | grep -q "$lib" || need_apt+=("$lib")
+done
+ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1 || ls /usr/lib/*/dri/kms_swrast_dri.so >/dev/null 2>&1 || need_apt+=(dri)
+if [ ${#need_apt[@]} -gt 0 ]; then
+  echo "setup: installing system OpenGL/EGL libraries (missing: ${need_apt[*]})"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgbm1 >/dev/null
+fi
+
+PY=${PYTHON:-python3}
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+stamp=".venv/.pcvr-installed-$(cat pyproject.toml | sha1sum | cut -c1-12)-${extras//[^a-z]/}"
+if [ ! -f "$stamp" ]; then
+  echo "setup: installing pcvr and its Python dependencies into .venv/"
+  .venv/bin/python -m pip install -q --upgrade pip
+  .venv/bin/python -m pip install -q -e "$extras"
+  rm -f .venv/.pcvr-installed-*; touch "$stamp"
+fi
