@@ -6,8 +6,8 @@ A dataset is a directory (conventionally ``NAME.pcvr``) holding three files:
   totals, source files and build parameters (:class:`DatasetMeta`).
 * ``hierarchy.arrow`` -- one row per kd-tree node (:data:`HIERARCHY_SCHEMA`), row index == node id,
   root == 0.
-* ``points.arrow`` -- an Arrow IPC *file* with one record batch per node, batch index == node id.
-  Columns ``X, Y, Z`` are the exact quantized integers of the input (world = int * scale + offset,
+* ``points/*.arrow`` -- Arrow IPC *files*, one record batch per node; the hierarchy's ``file`` and
+  ``batch`` columns say where a node is (several files so subtrees are written in parallel). Columns ``X, Y, Z`` are the exact quantized integers of the input (world = int * scale + offset,
   in float64); the other columns are attributes under laspy's dimension names.
 
 Why Arrow IPC files: they are memory-mappable and random-access per record batch, so a loader
@@ -31,7 +31,7 @@ FORMAT_NAME = "pcvr-dataset"
 FORMAT_VERSION = "1.0"
 META_FILE = "meta.json"
 HIERARCHY_FILE = "hierarchy.arrow"
-POINTS_FILE = "points.arrow"
+POINTS_DIR = "points"
 
 COORDINATE_COLUMNS = ("X", "Y", "Z")
 
@@ -50,6 +50,8 @@ HIERARCHY_SCHEMA = pa.schema(
         ("own_count", pa.int64()),       # points stored in this node's record batch
         ("subtree_count", pa.int64()),   # own points plus all descendants' points
         ("spacing", pa.float64()),       # typical distance between this node's own points (world units)
+        ("file", pa.int32()),            # index into DatasetMeta.point_files
+        ("batch", pa.int32()),           # record batch index inside that file
     ]
 )
 
@@ -77,6 +79,7 @@ class DatasetMeta:
     attributes: tuple[AttributeSpec, ...]   # every column except X, Y, Z
     crs_wkt: str | None = None              # WKT of the input's CRS, when it had one
     crs_geotiff_keys: tuple[int, ...] | None = None  # raw GeoKeyDirectory when only that was present
+    point_files: tuple[str, ...] = ()      # relative to the dataset directory, e.g. "points/0000.arrow"
     source_files: tuple[str, ...] = ()
     source_format: str = ""                 # e.g. "LAS 1.2 point format 3"
     las_point_format: int | None = None     # for exporting back with the same layout
@@ -101,7 +104,7 @@ class DatasetMeta:
         known = {f for f in cls.__dataclass_fields__}
         raw = {k: v for k, v in raw.items() if k in known}   # tolerate fields added by newer minors
         raw["attributes"] = tuple(AttributeSpec(**a) for a in raw.get("attributes", ()))
-        for key in ("offset", "scale", "bbox_min", "bbox_max", "source_files"):
+        for key in ("offset", "scale", "bbox_min", "bbox_max", "source_files", "point_files"):
             if key in raw and raw[key] is not None:
                 raw[key] = tuple(raw[key])
         if raw.get("crs_geotiff_keys") is not None:
@@ -128,6 +131,8 @@ class NodeTable:
     own_count: np.ndarray
     subtree_count: np.ndarray
     spacing: np.ndarray
+    file: np.ndarray
+    batch: np.ndarray
 
     def __len__(self) -> int:
         return len(self.parent)
@@ -148,6 +153,7 @@ class NodeTable:
             "min_x": self.bbox_min[:, 0], "min_y": self.bbox_min[:, 1], "min_z": self.bbox_min[:, 2],
             "max_x": self.bbox_max[:, 0], "max_y": self.bbox_max[:, 1], "max_z": self.bbox_max[:, 2],
             "own_count": self.own_count, "subtree_count": self.subtree_count, "spacing": self.spacing,
+            "file": self.file, "batch": self.batch,
         }
         arrays = [pa.array(np.ascontiguousarray(cols[f.name]).astype(f.type.to_pandas_dtype()), type=f.type)
                   for f in HIERARCHY_SCHEMA]
@@ -164,6 +170,7 @@ class NodeTable:
             bbox_min=np.stack([c["min_x"], c["min_y"], c["min_z"]], axis=1),
             bbox_max=np.stack([c["max_x"], c["max_y"], c["max_z"]], axis=1),
             own_count=c["own_count"], subtree_count=c["subtree_count"], spacing=c["spacing"],
+            file=c["file"], batch=c["batch"],
         )
 
 
@@ -181,18 +188,17 @@ class Dataset:
         try:
             with pa.memory_map(str(self.path / HIERARCHY_FILE)) as src:
                 self.nodes = NodeTable.from_arrow(pa.ipc.open_file(src).read_all())
-            self._points_map = pa.memory_map(str(self.path / POINTS_FILE))
-            self._points = pa.ipc.open_file(self._points_map)
+            self._maps = [pa.memory_map(str(self.path / f)) for f in self.meta.point_files]
+            self._files = [pa.ipc.open_file(m) for m in self._maps]
         except (OSError, pa.ArrowInvalid) as exc:
             raise DatasetError(f"{self.path}: cannot read its Arrow files ({exc}).") from exc
-        if self._points.num_record_batches != len(self.nodes):
+        if len(self.nodes) != self.meta.node_count or not self._files:
             raise DatasetError(
-                f"{self.path}: {POINTS_FILE} has {self._points.num_record_batches} record batches "
-                f"but the hierarchy has {len(self.nodes)} nodes.")
+                f"{self.path}: the hierarchy has {len(self.nodes)} nodes but meta.json says {self.meta.node_count}.")
 
     @property
     def schema(self) -> pa.Schema:
-        return self._points.schema
+        return self._files[0].schema
 
     @property
     def scale(self) -> np.ndarray:
@@ -204,7 +210,8 @@ class Dataset:
 
     def read_node(self, node: int, columns: Sequence[str] | None = None) -> pa.RecordBatch:
         """One node's points; with ``columns`` only those buffers are touched (zero-copy mmap)."""
-        batch = self._points.get_batch(int(node))
+        node = int(node)
+        batch = self._files[self.nodes.file[node]].get_batch(int(self.nodes.batch[node]))
         if columns is not None:
             missing = [c for c in columns if c not in batch.schema.names]
             if missing:
@@ -226,7 +233,8 @@ class Dataset:
             yield int(n), self.read_node(n, columns)
 
     def close(self) -> None:
-        self._points_map.close()
+        for m in self._maps:
+            m.close()
 
     def __enter__(self) -> "Dataset":
         return self
