@@ -1,0 +1,112 @@
+"""LAS/LAZ 1.0-1.4 and COPC inputs, every point format, through laspy (+ lazrs for LAZ).
+
+The raw record is the file's own packed point record, so the spill keeps every bit exactly
+(bit fields, extra bytes); bit fields are unpacked only in :meth:`LasSource.decode`.
+"""
+from __future__ import annotations
+
+import base64
+import os
+from typing import Iterator
+
+import laspy
+import numpy as np
+
+from .base import Attribute, PointSource, SourceError, SourceInfo, require_file
+
+COORDS = ("X", "Y", "Z")
+CRS_RECORDS = {("LASF_Projection", 2112), ("LASF_Projection", 34735), ("LASF_Projection", 34736),
+               ("LASF_Projection", 34737)}
+
+
+def _vlr_bytes(vlr) -> bytes:
+    if hasattr(vlr, "record_data_bytes"):
+        return bytes(vlr.record_data_bytes())
+    return bytes(getattr(vlr, "record_data", b""))
+
+
+class LasSource(PointSource):
+    def __init__(self, path: str):
+        p = require_file(path)
+        self.path = str(p)
+        try:
+            self._reader = laspy.open(self.path)
+        except Exception as exc:  # laspy raises many types for a bad header
+            raise SourceError(f"{self.path}: not a readable LAS/LAZ file ({_why(exc)}).") from None
+        h = self._reader.header
+        self.header = h
+        if h.point_count == 0:
+            raise SourceError(f"{self.path}: the LAS header declares zero points.")
+        compressed = self.path.lower().endswith(".laz") or h.are_points_compressed
+        if not compressed:
+            need = h.offset_to_point_data + h.point_count * h.point_format.size
+            have = os.path.getsize(self.path)
+            if have < need:
+                raise SourceError(
+                    f"{self.path}: truncated: the header declares {h.point_count:,} points "
+                    f"({need:,} bytes) but the file has {have:,} bytes.")
+        self.raw_dtype = h.point_format.dtype()
+        sample = laspy.PackedPointRecord.zeros(1, h.point_format)
+        self._dims = [d for d in h.point_format.dimension_names if d not in COORDS]
+        self.attributes = tuple(Attribute(d, np.asarray(sample[d]).dtype) for d in self._dims)
+        wkt = None
+        geokeys = None
+        crs_vlrs = []
+        for vlr in list(h.vlrs) + list(h.evlrs or []):
+            key = (vlr.user_id.rstrip("\0"), vlr.record_id)
+            if key not in CRS_RECORDS:
+                continue
+            data = _vlr_bytes(vlr)
+            crs_vlrs.append({"user_id": key[0], "record_id": key[1], "description": vlr.description,
+                             "data": base64.b64encode(data).decode()})
+            if key[1] == 2112 and wkt is None:
+                wkt = data.rstrip(b"\0").decode("utf-8", "replace") or None
+            if key[1] == 34735:
+                geokeys = tuple(int(v) for v in np.frombuffer(data[: len(data) // 2 * 2], dtype="<u2"))
+        is_copc = any(getattr(v, "record_id", None) == 1 and v.user_id.rstrip("\0") == "copc" for v in h.vlrs)
+        kind = "COPC" if is_copc else ("LAZ" if compressed else "LAS")
+        self.info = SourceInfo(
+            path=self.path, format=f"{kind} {h.version} point format {h.point_format.id}",
+            point_count=int(h.point_count), scale=tuple(float(s) for s in h.scales),
+            offset=tuple(float(o) for o in h.offsets),
+            bounds_min=tuple(float(v) for v in h.mins), bounds_max=tuple(float(v) for v in h.maxs),
+            crs_wkt=wkt, crs_geotiff_keys=geokeys, las_point_format=int(h.point_format.id),
+            las_version=str(h.version), extra={"crs_vlrs": crs_vlrs},
+        )
+
+    def chunks(self, chunk_points: int) -> Iterator[np.ndarray]:
+        # Reopen so a source can be streamed more than once (pass 1 samples, pass 2 spills).
+        try:
+            with laspy.open(self.path) as reader:
+                got = 0
+                for rec in reader.chunk_iterator(chunk_points):
+                    arr = rec.array
+                    got += len(arr)
+                    yield arr
+        except SourceError:
+            raise
+        except Exception as exc:
+            raise SourceError(f"{self.path}: corrupt or truncated point data ({_why(exc)}).") from None
+        if got < self.info.point_count:
+            raise SourceError(
+                f"{self.path}: truncated: the header declares {self.info.point_count:,} points "
+                f"but only {got:,} could be read.")
+
+    def decode(self, raw: np.ndarray) -> dict[str, np.ndarray]:
+        rec = laspy.PackedPointRecord(raw, self.header.point_format)
+        return {a.name: np.ascontiguousarray(np.asarray(rec[a.name]), dtype=a.dtype) for a in self.attributes}
+
+    def rgb_bits(self, raw: np.ndarray) -> int:
+        names = raw.dtype.names or ()
+        if "red" not in names:
+            return 16
+        peak = max(int(raw[c].max(initial=0)) for c in ("red", "green", "blue"))
+        return 16 if peak > 255 else 8
+
+    def close(self) -> None:
+        self._reader.close()
+
+
+def _why(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
