@@ -40,8 +40,8 @@ HIERARCHY_SCHEMA = pa.schema(
     [
         ("id", pa.int32()),
         ("parent", pa.int32()),          # -1 for the root
-        ("child_lo", pa.int32()),        # child holding coordinates < split_value; -1 for a leaf
-        ("child_hi", pa.int32()),        # child holding coordinates >= split_value; -1 for a leaf
+        ("child_lo", pa.int32()),        # child with coordinates <= split_value on split_axis; -1 for a leaf
+        ("child_hi", pa.int32()),        # child with coordinates >= split_value (ties may go either way)
         ("depth", pa.int16()),
         ("split_axis", pa.int8()),       # 0, 1, 2; -1 for a leaf
         ("split_value", pa.float64()),   # world units; NaN for a leaf

@@ -1,0 +1,251 @@
+"""`pcvr build`: input files -> one balanced kd-tree LoD dataset (protocol/dataset.py).
+
+Out of core by construction: pass 1 samples the input to place the top of the tree, pass 2 spills
+raw records into per-subtree buckets on disk, then each bucket (sized to fit the memory limit) is
+built in memory as an independent task, two at a time. A cloud that fits the limit skips the
+spill. The dataset is written under a hidden temporary name beside the target and renamed into
+place only when complete.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from protocol.dataset import HIERARCHY_FILE, META_FILE, POINTS_DIR, AttributeSpec, DatasetMeta
+from services.errors import UserError
+
+from . import kernels
+from .assemble import TopTree, assemble, to_node_table
+from .inputs import Inputs, open_inputs
+from .progress import Progress
+from .subtree import build_subtree
+
+DEFAULT_LEAF_SIZE = 20_000
+DEFAULT_MEMORY_LIMIT = "1G"
+CHUNK_POINTS = 1 << 20
+
+
+@dataclass
+class BuildReport:
+    output: str
+    points: int
+    nodes: int
+    depth: int
+    buckets: int
+    dropped_nonfinite: int
+    seconds: float
+    phases: dict = field(default_factory=dict)
+
+    @property
+    def points_per_second(self) -> float:
+        return self.points / self.seconds if self.seconds > 0 else 0.0
+
+
+def parse_size(text: str | int) -> int:
+    if isinstance(text, int):
+        return text
+    t = str(text).strip().upper().rstrip("B")
+    mult = {"K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
+    try:
+        if t and t[-1] in mult:
+            return int(float(t[:-1]) * mult[t[-1]])
+        return int(float(t))
+    except ValueError:
+        raise UserError(f"--memory-limit {text!r} is not a size (expected e.g. 680M or 2G).") from None
+
+
+def _rss() -> int:
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except OSError:
+        return 200 << 20
+
+
+def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LEAF_SIZE,
+                  sample_size: int | None = None, memory_limit: str | int = DEFAULT_MEMORY_LIMIT,
+                  force: bool = False, attributes: tuple[str, ...] | None = None, strict: bool = False,
+                  quiet: bool = True, scale: float | None = None, workers: int = 2,
+                  progress: Progress | None = None) -> BuildReport:
+    t0 = time.perf_counter()
+    if leaf_size < 2:
+        raise UserError(f"--leaf-size must be at least 2 (got {leaf_size}).")
+    sample_target = sample_size or max(leaf_size // 4, 1)
+    out = Path(output)
+    if out.exists() and not force:
+        raise UserError(f"{out} already exists (use --force to replace it).")
+    if not out.parent.exists():
+        raise UserError(f"{out.parent} does not exist (the dataset's parent directory must exist).")
+    limit = parse_size(memory_limit)
+    progress = progress or Progress(enabled=False if quiet else None)
+    src = open_inputs(inputs, strict=strict, attributes=attributes, scale=scale)
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / POINTS_DIR).mkdir(parents=True)
+    phases: dict[str, float] = {}
+    try:
+        report = _build(src, tmp, leaf_size, sample_target, limit, workers, progress, phases)
+        nodes, g, n_buckets, rgb_peak = report
+        meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases)
+        (tmp / META_FILE).write_text(meta.to_json())      # written last: a dataset is complete
+        _replace(tmp, out, force)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        progress.finish()
+        src.close()
+    return BuildReport(output=str(out), points=meta.point_count, nodes=meta.node_count, depth=meta.depth,
+                       buckets=n_buckets, dropped_nonfinite=src.dropped_nonfinite,
+                       seconds=time.perf_counter() - t0, phases=phases)
+
+
+def _replace(tmp: Path, out: Path, force: bool) -> None:
+    if out.exists():
+        if not force:
+            raise UserError(f"{out} already exists (use --force to replace it).")
+        old = out.parent / f".{out.name}.old-{os.getpid()}"
+        os.rename(out, old)
+        os.rename(tmp, out)
+        shutil.rmtree(old, ignore_errors=True) if old.is_dir() else old.unlink()
+    else:
+        os.rename(tmp, out)
+
+
+def _bytes_per_point(src: Inputs) -> int:
+    attr = sum(np.dtype(a.dtype).itemsize for a in src.attributes)
+    # raw + gathered columns + coordinate copies + perm/order/src (int64) + owner
+    return src.raw_dtype.itemsize + (12 + attr) + 12 + 3 * 8 + 4 + 16
+
+
+def _build(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, limit: int, workers: int,
+           progress: Progress, phases: dict):
+    bpp = _bytes_per_point(src)
+    spare = max(limit - _rss() - (64 << 20), 32 << 20)
+    n_est = src.point_count_estimate
+    points_dir = tmp / POINTS_DIR
+    if n_est >= 0 and n_est * bpp <= spare:
+        t = time.perf_counter()
+        progress.phase("reading", n_est)
+        raw = src.read_all(progress)
+        phases["read"] = time.perf_counter() - t
+        if len(raw) == 0:
+            raise UserError(f"{src.describe()}: no points to build (all were empty or dropped).")
+        t = time.perf_counter()
+        progress.phase("building", len(raw))
+        r = build_subtree(raw, src.decode, src.attributes, leaf_size, sample_target, str(points_dir / "b0000.arrow"))
+        progress.advance(len(raw))
+        del raw
+        phases["build"] = time.perf_counter() - t
+        results, top = [r], TopTree.single()
+    else:
+        cap = max(spare // (max(workers, 1) * bpp), 4 * leaf_size)
+        results, top = _out_of_core(src, tmp, leaf_size, sample_target, cap, workers, progress, phases)
+    t = time.perf_counter()
+    point_files = [f"{POINTS_DIR}/top.arrow"]
+    file_index: dict[int, int] = {}
+    for b, r in enumerate(results):
+        if r is not None and r.file is not None:
+            file_index[b] = len(point_files)
+            point_files.append(f"{POINTS_DIR}/{Path(r.file).name}")
+    g = assemble(top, results, src.attributes, sample_target, str(points_dir / "top.arrow"), file_index)
+    g["point_files"] = point_files
+    nodes = to_node_table(g, src.scale, src.offset)
+    with pa.OSFile(str(tmp / HIERARCHY_FILE), "wb") as sink:
+        table = nodes.to_arrow()
+        with pa.ipc.new_file(sink, table.schema) as w:
+            w.write_table(table)
+    phases["assemble"] = time.perf_counter() - t
+    rgb_peak = max((r.rgb_peak for r in results if r is not None), default=0)
+    return nodes, g, sum(r is not None for r in results), rgb_peak
+
+
+def _out_of_core(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap: int, workers: int,
+                 progress: Progress, phases: dict):
+    t = time.perf_counter()
+    spill_dir = tmp / "_spill"
+    spill_dir.mkdir()
+    sample = src.sample(progress, spill_dir)              # pass 1 (spills input order if not re-readable)
+    phases["sample"] = time.perf_counter() - t
+    n = src.point_count
+    if n == 0:
+        raise UserError(f"{src.describe()}: no points to build (all were empty or dropped).")
+    # Top tree on the sample: its leaves are the buckets.
+    s = len(sample)
+    leaf_s = max(int(s * cap / max(n, 1)), 1)
+    sx, sy, sz = (np.ascontiguousarray(sample[:, a]) for a in range(3))
+    (_, _, parent, clo, chi, _, axis, split, _) = kernels.kd_build(sx, sy, sz, np.arange(s, dtype=np.int64), leaf_s)
+    leaves = np.flatnonzero(clo < 0)
+    bucket = np.full(len(parent), -1, np.int32)
+    bucket[leaves] = np.arange(len(leaves), dtype=np.int32)
+    top = TopTree(parent, clo, chi, axis, split, bucket)
+    nb = len(leaves)
+    # Pass 2: route raw records to bucket files.
+    t = time.perf_counter()
+    progress.phase("distributing", n)
+    handles = [open(spill_dir / f"bucket{b:04d}.raw", "wb", buffering=1 << 20) for b in range(nb)]
+    counts = np.zeros(nb, np.int64)
+    try:
+        base = 0
+        for chunk in src.shifted_chunks(CHUNK_POINTS, spill_dir):
+            ids = np.empty(len(chunk), np.int32)
+            kernels.assign_buckets(chunk["X"], chunk["Y"], chunk["Z"], base, axis, split, clo, chi, bucket, ids)
+            order, first = kernels.bucket_order(ids, nb)
+            chunk = chunk[order]
+            for b in np.flatnonzero(first[1:] > first[:-1]):
+                handles[b].write(chunk[first[b]:first[b + 1]].tobytes())
+            counts += first[1:] - first[:-1]
+            base += len(chunk)
+            progress.advance(len(chunk))
+    finally:
+        for h in handles:
+            h.close()
+    phases["distribute"] = time.perf_counter() - t
+    # Build buckets, `workers` at a time (numba kernels release the GIL).
+    t = time.perf_counter()
+    progress.phase("building", n)
+    points_dir = tmp / POINTS_DIR
+
+    def task(b: int):
+        if counts[b] == 0:
+            return None
+        path = spill_dir / f"bucket{b:04d}.raw"
+        raw = np.fromfile(path, dtype=src.raw_dtype)
+        path.unlink()
+        r = build_subtree(raw, src.decode, src.attributes, leaf_size, sample_target,
+                          str(points_dir / f"b{b:04d}.arrow"))
+        progress.advance(len(raw))
+        return r
+
+    with ThreadPoolExecutor(max_workers=max(workers, 1)) as pool:
+        results = list(pool.map(task, range(nb)))
+    phases["build"] = time.perf_counter() - t
+    shutil.rmtree(spill_dir, ignore_errors=True)
+    return results, top
+
+
+def _meta(src: Inputs, out: Path, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases) -> DatasetMeta:
+    root_min = nodes.bbox_min[0]
+    root_max = nodes.bbox_max[0]
+    has_rgb = "red" in src.attribute_names
+    return DatasetMeta(
+        name=out.stem if out.suffix == ".pcvr" else out.name,
+        point_count=int(nodes.subtree_count[0]), node_count=len(nodes), depth=int(nodes.depth.max()),
+        offset=tuple(float(v) for v in src.offset), scale=tuple(float(v) for v in src.scale),
+        bbox_min=tuple(float(v) for v in root_min), bbox_max=tuple(float(v) for v in root_max),
+        attributes=tuple(AttributeSpec(a.name, np.dtype(a.dtype).name) for a in src.attributes),
+        crs_wkt=src.crs_wkt, crs_geotiff_keys=src.crs_geotiff_keys,
+        point_files=tuple(g["point_files"]), source_files=tuple(src.paths), source_format=src.format,
+        las_point_format=src.las_point_format, las_version=src.las_version,
+        rgb_bits=(8 if has_rgb and rgb_peak <= 255 else 16),
+        build={"leaf_size": leaf_size, "sample_target": sample_target, "memory_limit": limit,
+               "buckets": n_buckets, "dropped_nonfinite": src.dropped_nonfinite,
+               "crs_vlrs": src.crs_vlrs, "seconds": {k: round(v, 3) for k, v in phases.items()}},
+    )

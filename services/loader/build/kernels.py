@@ -1,0 +1,314 @@
+"""Compiled kernels of the kd-tree build: in-place median partitioning and grid sampling.
+
+Why numba: a median split with numpy fancy indexing copies every column at every level (about
+0.5M points/s); partitioning the three coordinate arrays and a permutation in place, with
+quickselect, is O(n) per level without copies, and ``nogil`` lets two subtrees build at once on
+two cores in one process (one process = one copy of the interpreter in RSS).
+
+All coordinates here are the quantized int32 grid of the input (exact, no float rounding).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_OPTS = dict(nogil=True, cache=True, boundscheck=False)
+
+
+@njit(**_OPTS)
+def _swap(x, y, z, p, i, j):
+    x[i], x[j] = x[j], x[i]
+    y[i], y[j] = y[j], y[i]
+    z[i], z[j] = z[j], z[i]
+    p[i], p[j] = p[j], p[i]
+
+
+@njit(**_OPTS)
+def _select(key, x, y, z, p, lo, hi, k):
+    """Quickselect: afterwards key[lo:k] <= key[k] <= key[k+1:hi] (arrays permuted together)."""
+    hi = hi - 1
+    while hi > lo:
+        mid = (lo + hi) >> 1
+        # median of three as pivot, moved to lo
+        a, b, c = key[lo], key[mid], key[hi]
+        if (a <= b <= c) or (c <= b <= a):
+            _swap(x, y, z, p, lo, mid)
+        elif (b <= c <= a) or (a <= c <= b):
+            _swap(x, y, z, p, lo, hi)
+        pivot = key[lo]
+        i = lo + 1
+        j = hi
+        while True:  # Hoare partition: equal keys go to both sides, so all-equal input stays O(n)
+            while i <= j and key[i] < pivot:
+                i += 1
+            while i <= j and key[j] > pivot:
+                j -= 1
+            if i >= j:
+                break
+            _swap(x, y, z, p, i, j)
+            i += 1
+            j -= 1
+        _swap(x, y, z, p, lo, j)
+        if j == k:
+            return
+        if j < k:
+            lo = j + 1
+        else:
+            hi = j - 1
+
+
+@njit(**_OPTS)
+def kd_build(x, y, z, perm, leaf_size):
+    """Median-split kd-tree over all points, in place; leaves hold at most ``leaf_size`` points.
+
+    Returns per node: start, stop (range in the permuted arrays), parent, child_lo, child_hi,
+    depth, split axis, split value, and the tight int bbox (6 columns).
+    """
+    n = x.shape[0]
+    cap = 4 * (n // max(leaf_size, 1) + 2)
+    start = np.empty(cap, np.int64)
+    stop = np.empty(cap, np.int64)
+    parent = np.full(cap, -1, np.int32)
+    clo = np.full(cap, -1, np.int32)
+    chi = np.full(cap, -1, np.int32)
+    depth = np.zeros(cap, np.int16)
+    axis = np.full(cap, -1, np.int8)
+    split = np.zeros(cap, np.int64)
+    box = np.zeros((cap, 6), np.int64)
+    stack = np.empty(cap, np.int32)
+    start[0] = 0
+    stop[0] = n
+    count = 1
+    top = 0
+    stack[0] = 0
+    top = 1
+    while top > 0:
+        top -= 1
+        v = stack[top]
+        lo = start[v]
+        hi = stop[v]
+        mnx = mny = mnz = np.int64(2**62)
+        mxx = mxy = mxz = -np.int64(2**62)
+        for i in range(lo, hi):
+            xi, yi, zi = x[i], y[i], z[i]
+            if xi < mnx: mnx = xi
+            if xi > mxx: mxx = xi
+            if yi < mny: mny = yi
+            if yi > mxy: mxy = yi
+            if zi < mnz: mnz = zi
+            if zi > mxz: mxz = zi
+        box[v, 0] = mnx; box[v, 1] = mny; box[v, 2] = mnz
+        box[v, 3] = mxx; box[v, 4] = mxy; box[v, 5] = mxz
+        if hi - lo <= leaf_size:
+            continue
+        ex, ey, ez = mxx - mnx, mxy - mny, mxz - mnz
+        ax = 0
+        if ey > ex and ey >= ez:
+            ax = 1
+        elif ez > ex and ez > ey:
+            ax = 2
+        mid = (lo + hi) >> 1
+        if ax == 0:
+            _select(x, x, y, z, perm, lo, hi, mid)
+            split[v] = x[mid]
+        elif ax == 1:
+            _select(y, x, y, z, perm, lo, hi, mid)
+            split[v] = y[mid]
+        else:
+            _select(z, x, y, z, perm, lo, hi, mid)
+            split[v] = z[mid]
+        axis[v] = ax
+        for side in range(2):
+            c = count
+            count += 1
+            start[c] = lo if side == 0 else mid
+            stop[c] = mid if side == 0 else hi
+            parent[c] = v
+            depth[c] = depth[v] + 1
+            if side == 0:
+                clo[v] = c
+            else:
+                chi[v] = c
+            stack[top] = c
+            top += 1
+    return (start[:count], stop[:count], parent[:count], clo[:count], chi[:count], depth[:count],
+            axis[:count], split[:count], box[:count])
+
+
+@njit(**_OPTS)
+def _grid_pick(x, y, z, cand, origin, cell, table_keys, table_best, table_dist, out):
+    """One point per occupied cubic cell of size ``cell``: the one nearest the cell centre.
+
+    Returns how many cells were occupied; ``out[:k]`` holds the picked candidate indices.
+    """
+    mask = table_keys.shape[0] - 1
+    table_keys[:, 0] = -1
+    k = 0
+    half = cell * 0.5
+    for t in range(cand.shape[0]):
+        i = cand[t]
+        fx = (x[i] - origin[0]) / cell
+        fy = (y[i] - origin[1]) / cell
+        fz = (z[i] - origin[2]) / cell
+        ix = np.int64(np.floor(fx))
+        iy = np.int64(np.floor(fy))
+        iz = np.int64(np.floor(fz))
+        dx = (x[i] - origin[0]) - (ix * cell + half)
+        dy = (y[i] - origin[1]) - (iy * cell + half)
+        dz = (z[i] - origin[2]) - (iz * cell + half)
+        d = dx * dx + dy * dy + dz * dz
+        h = ((ix * 73856093) ^ (iy * 19349663) ^ (iz * 83492791)) & mask
+        while True:
+            if table_keys[h, 0] == -1:
+                table_keys[h, 0] = ix
+                table_keys[h, 1] = iy
+                table_keys[h, 2] = iz
+                table_best[h] = t
+                table_dist[h] = d
+                out[k] = h
+                k += 1
+                break
+            if table_keys[h, 0] == ix and table_keys[h, 1] == iy and table_keys[h, 2] == iz:
+                if d < table_dist[h]:
+                    table_best[h] = t
+                    table_dist[h] = d
+                break
+            h = (h + 1) & mask
+    for j in range(k):
+        out[j] = table_best[out[j]]
+    return k
+
+
+@njit(**_OPTS)
+def grid_sample(x, y, z, cand, bmin, bmax, target):
+    """Pick about ``target`` spatially uniform points among ``cand`` (indices into x, y, z).
+
+    Cell size starts from the box's two largest extents (LiDAR is mostly surfaces) and is refined
+    from the occupied-cell count until it lands within [0.7, 1.4] x target. Returns (picked
+    candidate positions, cell size in grid units).
+    """
+    m = cand.shape[0]
+    size = 1
+    while size < 2 * m:
+        size <<= 1
+    keys = np.empty((size, 3), np.int64)
+    best = np.empty(size, np.int64)
+    dist = np.empty(size, np.float64)
+    out = np.empty(m, np.int64)
+    ext = np.empty(3, np.float64)
+    for a in range(3):
+        ext[a] = max(float(bmax[a] - bmin[a]), 1.0)
+    ext.sort()
+    origin = np.empty(3, np.float64)
+    for a in range(3):
+        origin[a] = float(bmin[a])
+    cell = max(np.sqrt(ext[1] * ext[2] / max(target, 1)), 1.0)
+    k = 0
+    for _ in range(8):
+        k = _grid_pick(x, y, z, cand, origin, cell, keys, best, dist, out)
+        if 0.7 * target <= k <= 1.4 * target:
+            break
+        if k < 0.7 * target and cell <= 1.0:
+            break  # the quantization grid itself: cannot go finer
+        ratio = k / max(target, 1)
+        cell = max(cell * np.sqrt(ratio) if k > 0 else cell * 0.5, 1.0)
+    if k > 1.4 * target:   # still too many (thin line or cell floor): keep an even subset
+        step = k / target
+        sel = np.empty(int(target), np.int64)
+        for j in range(sel.shape[0]):
+            sel[j] = out[int(j * step)]
+        return sel, cell
+    return out[:k].copy(), cell
+
+
+@njit(**_OPTS)
+def sample_bottom_up(x, y, z, start, stop, clo, chi, box, target):
+    """Additive LoD: every inner node takes a uniform subset of its children's own points.
+
+    ``owner[i]`` starts as the leaf holding position i; nodes are visited children-first (reverse
+    creation order), each taking at most min(target, candidates // 2) so no child is emptied.
+    Returns owner and each node's sampling cell size (0 for leaves).
+    """
+    n = x.shape[0]
+    nodes = start.shape[0]
+    owner = np.empty(n, np.int32)
+    cells = np.zeros(nodes, np.float64)
+    for v in range(nodes):
+        if clo[v] < 0:
+            for i in range(start[v], stop[v]):
+                owner[i] = v
+    for v in range(nodes - 1, -1, -1):
+        if clo[v] < 0:
+            continue
+        a, b = clo[v], chi[v]
+        m = 0
+        for i in range(start[v], stop[v]):
+            if owner[i] == a or owner[i] == b:
+                m += 1
+        if m < 2:
+            continue
+        cand = np.empty(m, np.int64)
+        m = 0
+        for i in range(start[v], stop[v]):
+            if owner[i] == a or owner[i] == b:
+                cand[m] = i
+                m += 1
+        want = min(target, m // 2)
+        if want < 1:
+            continue
+        picked, cell = grid_sample(x, y, z, cand, box[v, :3], box[v, 3:], want)
+        for t in range(picked.shape[0]):
+            owner[cand[picked[t]]] = v
+        cells[v] = cell
+    return owner, cells
+
+
+@njit(**_OPTS)
+def order_by_owner(owner, nodes):
+    """Counting sort of positions by owning node: (order, first position of each node, counts)."""
+    counts = np.zeros(nodes, np.int64)
+    for i in range(owner.shape[0]):
+        counts[owner[i]] += 1
+    first = np.zeros(nodes + 1, np.int64)
+    for v in range(nodes):
+        first[v + 1] = first[v] + counts[v]
+    fill = first[:-1].copy()
+    order = np.empty(owner.shape[0], np.int64)
+    for i in range(owner.shape[0]):
+        v = owner[i]
+        order[fill[v]] = i
+        fill[v] += 1
+    return order, first, counts
+
+
+@njit(**_OPTS)
+def assign_buckets(x, y, z, index_base, t_axis, t_split, t_lo, t_hi, t_bucket, out):
+    """Route each point down the top tree's split planes to its bucket (ties alternate sides)."""
+    for i in range(x.shape[0]):
+        v = 0
+        while t_axis[v] >= 0:
+            a = t_axis[v]
+            c = x[i] if a == 0 else (y[i] if a == 1 else z[i])
+            s = t_split[v]
+            if c < s or (c == s and ((index_base + i) & 1) == 0):
+                v = t_lo[v]
+            else:
+                v = t_hi[v]
+        out[i] = t_bucket[v]
+
+
+@njit(**_OPTS)
+def bucket_order(bucket, nbuckets):
+    """Counting sort of a chunk by bucket id: (order, first index of each bucket)."""
+    counts = np.zeros(nbuckets + 1, np.int64)
+    for i in range(bucket.shape[0]):
+        counts[bucket[i] + 1] += 1
+    for b in range(nbuckets):
+        counts[b + 1] += counts[b]
+    fill = counts[:-1].copy()
+    order = np.empty(bucket.shape[0], np.int64)
+    for i in range(bucket.shape[0]):
+        b = bucket[i]
+        order[fill[b]] = i
+        fill[b] += 1
+    return order, counts

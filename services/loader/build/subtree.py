@@ -1,0 +1,91 @@
+"""Build one bucket's subtree in memory and write its nodes as Arrow record batches.
+
+A bucket is an independent task (thread pool here; a Dask worker later): it takes raw records,
+returns the subtree's node table and its root's own points (which the top of the tree may still
+sample from), and writes every other node of the subtree to its own IPC file.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+
+from . import kernels
+
+
+@dataclass
+class SubtreeResult:
+    """A subtree in local node ids (0 = its root), ready to be stitched under the top tree."""
+
+    parent: np.ndarray
+    child_lo: np.ndarray
+    child_hi: np.ndarray
+    depth: np.ndarray          # local depth (root = 0)
+    split_axis: np.ndarray
+    split_value: np.ndarray    # quantized
+    box: np.ndarray            # (n, 6) int64, tight over the subtree's points
+    own_count: np.ndarray
+    subtree_count: np.ndarray
+    cell: np.ndarray           # sampling cell of inner nodes (grid units), 0 for leaves
+    batch: np.ndarray          # batch index in the subtree's file, -1 for the root
+    root_columns: dict         # root's own points: X, Y, Z and every attribute column
+    rgb_peak: int              # largest red/green/blue value (tells 8-bit colours in 16-bit fields)
+    file: str | None           # IPC file written (None when the subtree is only a root)
+
+
+def arrow_schema(attributes) -> pa.Schema:
+    fields = [pa.field(c, pa.int32()) for c in ("X", "Y", "Z")]
+    fields += [pa.field(a.name, pa.from_numpy_dtype(np.dtype(a.dtype))) for a in attributes]
+    return pa.schema(fields)
+
+
+def subtree_counts(parent: np.ndarray, own: np.ndarray) -> np.ndarray:
+    """Own counts summed up the tree (children always have larger ids than their parent here)."""
+    sub = own.astype(np.int64).copy()
+    for v in range(len(parent) - 1, 0, -1):
+        sub[parent[v]] += sub[v]
+    return sub
+
+
+def build_subtree(raw: np.ndarray, decode, attributes, leaf_size: int, sample_target: int,
+                  out_path: str | None) -> SubtreeResult:
+    """Median-split ``raw`` into a kd-tree, sample inner nodes bottom-up, write non-root nodes."""
+    n = len(raw)
+    x = np.ascontiguousarray(raw["X"])
+    y = np.ascontiguousarray(raw["Y"])
+    z = np.ascontiguousarray(raw["Z"])
+    perm = np.arange(n, dtype=np.int64)
+    (start, stop, parent, clo, chi, depth, axis, split, box) = kernels.kd_build(x, y, z, perm, leaf_size)
+    owner, cells = kernels.sample_bottom_up(x, y, z, start, stop, clo, chi, box, sample_target)
+    order, first, own = kernels.order_by_owner(owner, len(start))
+    del owner
+    src = perm[order]           # final position -> row of raw
+    del perm, order
+    del x, y, z
+    columns = {c: np.ascontiguousarray(raw[c][src]) for c in ("X", "Y", "Z")}
+    decoded = decode(raw)
+    for a in attributes:
+        columns[a.name] = np.ascontiguousarray(decoded[a.name][src])
+    del decoded, src
+    rgb_peak = max((int(columns[c].max(initial=0)) for c in ("red", "green", "blue") if c in columns), default=0)
+    nodes = len(start)
+    batch = np.full(nodes, -1, np.int32)
+    schema = arrow_schema(attributes)
+    names = schema.names
+    root_columns = {c: columns[c][first[0]:first[1]].copy() for c in names}
+    written = None
+    if nodes > 1 and out_path is not None:
+        with pa.OSFile(out_path, "wb") as sink, pa.ipc.new_file(sink, schema) as writer:
+            b = 0
+            for v in range(1, nodes):
+                lo, hi = first[v], first[v + 1]
+                arrays = [pa.array(columns[c][lo:hi]) for c in names]
+                writer.write_batch(pa.RecordBatch.from_arrays(arrays, schema=schema))
+                batch[v] = b
+                b += 1
+        written = out_path
+    return SubtreeResult(parent=parent, child_lo=clo, child_hi=chi, depth=depth, split_axis=axis,
+                         split_value=split, box=box, own_count=own.astype(np.int64),
+                         subtree_count=subtree_counts(parent, own), cell=cells, batch=batch,
+                         root_columns=root_columns, rgb_peak=rgb_peak, file=written)
