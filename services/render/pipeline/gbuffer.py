@@ -1,0 +1,93 @@
+"""The g-buffer and the post-processing targets, allocated only for what the enabled passes read.
+
+Both eyes share one double-width image (left half eye 0): single-pass stereo needs it, and the
+two-pass path then differs only in its viewport/scissor, so every later pass runs once for both
+eyes. Always: colour (RGBA8, alpha 0 = background) and float depth (reverse-Z, 32F). MSAA adds
+multisampled colour+depth for the point pass, resolved into the g-buffer. Any post pass adds two
+ping-pong colour targets; hole filling (the one pass that rewrites depth) adds two R32F depth
+targets. Each eye's final image gets its own texture for submission to the HMD.
+"""
+from __future__ import annotations
+
+import moderngl
+
+from .gl import depth32f
+from .programs import Options
+
+
+def _nearest(tex: moderngl.Texture) -> moderngl.Texture:
+    tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    tex.repeat_x = tex.repeat_y = False
+    return tex
+
+
+class GBuffer:
+    def __init__(self, ctx: moderngl.Context, eye_size: tuple[int, int], opts: Options):
+        self.ctx = ctx
+        self.eye_size = (int(eye_size[0]), int(eye_size[1]))
+        w, h = self.eye_size
+        self.size = (2 * w, h)
+        self.msaa = opts.msaa
+        self.has_post = bool(opts.post_chain)
+        self.has_fill_depth = opts.fill
+        self._owned: list = []
+        self.color = self._tex(ctx.texture(self.size, 4))
+        self.depth = self._depth(depth32f(ctx, self.size))
+        self.fbo = self._own(ctx.framebuffer([self.color], self.depth))
+        self.ms_fbo = None
+        if self.msaa:
+            self.ms_color = self._own(ctx.texture(self.size, 4, samples=self.msaa))
+            self.ms_depth = self._depth(depth32f(ctx, self.size, samples=self.msaa), filt=False)
+            self.ms_fbo = self._own(ctx.framebuffer([self.ms_color], self.ms_depth))
+        self.ping: list[moderngl.Texture] = []
+        self.ping_depth: list[moderngl.Texture] = []
+        if self.has_post:
+            self.ping = [self._tex(ctx.texture(self.size, 4)) for _ in range(2)]
+        if self.has_fill_depth:
+            self.ping_depth = [self._tex(ctx.texture(self.size, 1, dtype="f4")) for _ in range(2)]
+        self.eye_color = [self._tex(ctx.texture(self.eye_size, 4)) for _ in range(2)]
+        self.eye_fbo = [self._own(ctx.framebuffer([t])) for t in self.eye_color]
+        self._fbos: dict[tuple, moderngl.Framebuffer] = {}
+
+    def matches(self, eye_size, opts: Options) -> bool:
+        return (tuple(eye_size) == self.eye_size and opts.msaa == self.msaa
+                and bool(opts.post_chain) == self.has_post and opts.fill == self.has_fill_depth)
+
+    @property
+    def point_target(self) -> moderngl.Framebuffer:
+        return self.ms_fbo if self.ms_fbo is not None else self.fbo
+
+    def target(self, color: moderngl.Texture, depth: moderngl.Texture | None = None) -> moderngl.Framebuffer:
+        """A framebuffer writing ``color`` (and an R32F ``depth`` colour target), cached."""
+        key = (color.glo, depth.glo if depth is not None else 0)
+        fbo = self._fbos.get(key)
+        if fbo is None:
+            fbo = self._fbos[key] = self._own(self.ctx.framebuffer([color] + ([depth] if depth is not None else [])))
+        return fbo
+
+    def nbytes(self) -> int:
+        w, h = self.size
+        px = w * h
+        total = px * 4 + px * 4 + px * 4          # colour, depth, the two eye images
+        total += self.msaa * px * 8                  # multisampled colour + depth
+        total += len(self.ping) * px * 4 + len(self.ping_depth) * px * 4
+        return total
+
+    def _own(self, obj):
+        self._owned.append(obj)
+        return obj
+
+    def _tex(self, tex):
+        return self._own(_nearest(tex))
+
+    def _depth(self, tex, filt: bool = True):
+        if filt:
+            _nearest(tex)
+        tex.compare_func = ""          # sample raw depth, not a shadow comparison
+        return self._own(tex)
+
+    def release(self) -> None:
+        for obj in reversed(self._owned):
+            obj.release()
+        self._owned.clear()
+        self._fbos.clear()

@@ -1,0 +1,218 @@
+"""PointPipeline: residency, the hidden-area mask, the point pass and the image passes per frame.
+
+Frame order (paper Fig. 2 / DESIGN "Rendering"): clear (reverse-Z: depth 0) -> hidden-area mask
+at depth 1.0 -> all nodes in one glMultiDrawArraysIndirect per pass (two passes, or one instanced
+single-pass-stereo pass) -> MSAA resolve -> post chain -> per-eye present. The Python cost per
+frame is a constant number of GL calls plus the vectorised :func:`frame.build_frame`.
+"""
+from __future__ import annotations
+
+import time
+from typing import Mapping, Sequence
+
+import numpy as np
+import moderngl
+
+from . import gl
+from .frame import CLOUD_FLOATS, DRAW_FLOATS, INDIRECT_WORDS, build_frame
+from .gbuffer import GBuffer
+from .passes import Passes, set_uniform
+from .programs import Options, ProgramCache, options_from, point_defines_for
+from .residency import MAX_CLOUDS, Residency
+from .views import DrawItem, DrawList, EyeView, near_of
+
+
+def notes_for(o: Options) -> list[str]:
+    """What the pipeline turns off or cannot honour for this combination, in one sentence each."""
+    notes = []
+    if o.paraboloids:
+        notes.append("paraboloids on: fragments write depth, so early depth testing is off and the "
+                     "hidden-area mesh and reverse painter's order no longer save fragment work")
+    if o.single_pass_stereo and o.paraboloids:
+        notes.append("single-pass stereo with paraboloids: border shrinking only, spilled fragments are not discarded")
+    if o.msaa and o.post_chain:
+        notes.append(f"msaa {o.msaa}x: post passes run on the resolved image (depth = closest sample)")
+    if o.round_points:
+        notes.append("round points: fragments outside the disk are discarded (depth written late)")
+    return notes
+
+
+class PointPipeline:
+    def __init__(self, ctx: moderngl.Context, eye_size: tuple[int, int], config: Mapping, capacity_points: int,
+                 max_nodes: int = 1 << 16):
+        gl.require(ctx)
+        self.ctx = ctx
+        self.eye_size = (int(eye_size[0]), int(eye_size[1]))
+        self.programs = ProgramCache(ctx)
+        self.passes = Passes(ctx, self.programs)
+        self.res = Residency(ctx, capacity_points, max_nodes)
+        self._draw_buf = ctx.buffer(reserve=max_nodes * DRAW_FLOATS * 4)
+        self._indirect = ctx.buffer(reserve=max_nodes * INDIRECT_WORDS * 4)
+        self._cloud_buf = ctx.buffer(reserve=MAX_CLOUDS * CLOUD_FLOATS * 4)
+        self._mask_bufs: dict[int, tuple[bytes, moderngl.Buffer, moderngl.VertexArray]] = {}
+        self._queries = [ctx.query(time=True), ctx.query(time=True)]
+        self._frame = 0
+        self._last_eyes = 0
+        self.gbuf: GBuffer | None = None
+        self.opts = Options()
+        self.notes: list[str] = []
+        self.configure(config)
+
+    # -- configuration -----------------------------------------------------------------------
+    def configure(self, config: Mapping) -> list[str]:
+        """Apply a config (variants compile, targets (de)allocate); returns notes for the user."""
+        o = options_from(config)
+        self.opts = o
+        self.point_prog = self.programs.get("points", point_defines_for(o))
+        self.mask_prog = self.programs.post("hidden_mesh")
+        self.point_vao = self.ctx.vertex_array(
+            self.point_prog, [(self.res.positions, "3f", "in_pos"), (self.res.attributes, "u", "in_attr")])
+        if self.gbuf is None or not self.gbuf.matches(self.eye_size, o):
+            if self.gbuf is not None:
+                self.gbuf.release()
+            self.gbuf = GBuffer(self.ctx, self.eye_size, o)
+        self.notes = notes_for(o)
+        return list(self.notes)
+
+    # -- residency ---------------------------------------------------------------------------
+    def upload(self, key: int, layout: str, count: int, data, origin, model, depth: int,
+               color_scheme: str | None = None) -> bool:
+        """Copy a node's slot bytes into the pool; False when the pool has no room (evict first)."""
+        return self.res.upload(int(key), layout, count, data, origin, model, depth)
+
+    def evict(self, key: int) -> None:
+        self.res.evict(int(key))
+
+    def resident(self) -> set[int]:
+        return self.res.resident()
+
+    def upload_budget(self) -> int:
+        """Points the render loop may upload per frame (config upload_budget)."""
+        return self.opts.upload_budget
+
+    # -- frame ---------------------------------------------------------------------------------
+    def render(self, eyes: Sequence[EyeView], draws: "Sequence[DrawItem] | DrawList") -> dict:
+        t_start = time.perf_counter()
+        ctx, o, gb = self.ctx, self.opts, self.gbuf
+        n_eyes = len(eyes)
+        dl = DrawList.of(draws)
+        sps = o.single_pass_stereo and n_eyes == 2
+        fr = build_frame(self.res, dl.keys, dl.point_size_px, [e.view for e in eyes],
+                         2 if sps else 1, o.reverse_painter)
+        if fr.nodes * INDIRECT_WORDS * 4 > self._indirect.size:
+            self._indirect.orphan(fr.nodes * INDIRECT_WORDS * 8)
+            self._draw_buf.orphan(fr.nodes * DRAW_FLOATS * 8)
+        if fr.nodes:
+            self._indirect.write(fr.indirect.tobytes())
+            self._draw_buf.write(fr.draws.tobytes())
+        self._cloud_buf.write(fr.clouds.tobytes())
+        t_prep = time.perf_counter()
+
+        q = self._queries[self._frame & 1]
+        q.mglo.begin()
+        gl.reverse_z(ctx)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
+        target = gb.point_target
+        target.use()
+        ctx.scissor = None
+        target.clear(0.0, 0.0, 0.0, 0.0, depth=0.0)
+        w, h = self.eye_size
+        halves = [(0, 0, w, h), (w, 0, w, h)]
+        if o.hidden_mesh:
+            self._mask(eyes, target, halves)
+        self._points(eyes, fr.nodes, target, halves, sps)
+        if gb.ms_fbo is not None:
+            self.passes.resolve(gb)
+        near = near_of(eyes[0].proj)
+        final = self.passes.post(gb, o, [np.asarray(e.proj) for e in eyes], near)
+        self.passes.present(gb, final, n_eyes)
+        q.mglo.end()
+        self._last_eyes = n_eyes
+        gpu_ms = None
+        if self._frame > 0:
+            # the previous frame's query: done by now on a real GPU, so this does not stall
+            ns = self._queries[(self._frame - 1) & 1].elapsed
+            gpu_ms = ns / 1e6 if 0 < ns < 0xFFFFFFFF else None   # llvmpipe's first result is bogus
+        self._frame += 1
+        t_end = time.perf_counter()
+        return {"cpu_ms": (t_end - t_start) * 1e3, "prep_ms": (t_prep - t_start) * 1e3,
+                "gpu_ms": gpu_ms, "points": fr.points, "nodes": fr.nodes}
+
+    def _mask(self, eyes, target, halves) -> None:
+        """Hidden-area triangles at depth 1.0 (nearest), colour writes off: later points fail there."""
+        ctx = self.ctx
+        target.color_mask = (False, False, False, False)
+        for e, eye in enumerate(eyes):
+            if eye.hidden_mesh is None or len(eye.hidden_mesh) == 0:
+                continue
+            mesh = np.ascontiguousarray(eye.hidden_mesh, np.float32)
+            raw = mesh.tobytes()
+            cached = self._mask_bufs.get(e)
+            if cached is None or cached[0] != raw:
+                if cached is not None:
+                    cached[2].release()
+                    cached[1].release()
+                buf = ctx.buffer(raw)
+                cached = self._mask_bufs[e] = (raw, buf, ctx.vertex_array(self.mask_prog, [(buf, "2f", "in_pos")]))
+            target.viewport = halves[e]
+            cached[2].render(moderngl.TRIANGLES)
+        target.color_mask = (True, True, True, True)
+
+    def _points(self, eyes, n: int, target, halves, sps: bool) -> None:
+        ctx, o, prog = self.ctx, self.opts, self.point_prog
+        if n == 0:
+            return
+        projs = [np.asarray(e.proj, np.float64) for e in eyes]
+        projs = (projs + projs)[:2]
+        set_uniform(prog, "u_proj", np.stack([p.T for p in projs]).astype(np.float32).tobytes())
+        set_uniform(prog, "u_eye_size", self.eye_size)
+        set_uniform(prog, "u_size", float(o.point_size_px))
+        set_uniform(prog, "u_size_range", (float(o.point_size_min_px), float(o.point_size_max_px)))
+        set_uniform(prog, "u_border_shrink", float(o.stereo_border_shrink))
+        zmin, zmax = self.res.z_range
+        lo = o.elevation_min if np.isfinite(o.elevation_min) else (zmin if np.isfinite(zmin) else 0.0)
+        hi = o.elevation_max if np.isfinite(o.elevation_max) else (zmax if np.isfinite(zmax) else 1.0)
+        set_uniform(prog, "u_elevation", (float(lo), float(hi)))
+        self._draw_buf.bind_to_storage_buffer(0)
+        self._cloud_buf.bind_to_storage_buffer(1)
+        ctx.enable(moderngl.PROGRAM_POINT_SIZE)
+        if sps:
+            target.viewport = (0, 0) + target.size
+            ctx.enable_direct(gl.GL_CLIP_DISTANCE0)
+            self.point_vao.render_indirect(self._indirect, moderngl.POINTS, n)
+            ctx.disable_direct(gl.GL_CLIP_DISTANCE0)
+            return
+        for e in range(len(eyes)):
+            set_uniform(prog, "u_eye", e)
+            target.viewport = halves[e]
+            target.scissor = halves[e]
+            self.point_vao.render_indirect(self._indirect, moderngl.POINTS, n)
+        target.scissor = None
+
+    # -- output --------------------------------------------------------------------------------
+    def eye_texture(self, eye: int) -> moderngl.Texture:
+        return self.gbuf.eye_color[eye]
+
+    def read_eye(self, eye: int) -> np.ndarray:
+        """HxWx4 uint8 of the final image of ``eye``, row 0 = top."""
+        w, h = self.eye_size
+        raw = self.gbuf.eye_color[eye].read()
+        return np.frombuffer(raw, np.uint8).reshape(h, w, 4)[::-1].copy()
+
+    def read_depth(self, eye: int) -> np.ndarray:
+        """HxW float32 reverse-Z depth of the g-buffer for ``eye`` (0 = background), row 0 = top."""
+        w, h = self.eye_size
+        raw = np.frombuffer(self.gbuf.depth.read(), np.float32).reshape(h, 2 * w)
+        return raw[::-1, eye * w:(eye + 1) * w].copy()
+
+    def release(self) -> None:
+        self.passes.release()
+        for _, buf, vao in self._mask_bufs.values():
+            vao.release()
+            buf.release()
+        if self.gbuf is not None:
+            self.gbuf.release()
+        self.res.release()
+        for b in (self._draw_buf, self._indirect, self._cloud_buf):
+            b.release()

@@ -1,0 +1,162 @@
+"""Config -> resolved options -> shader variants (``#define`` sets), and a compiled-program cache.
+
+Each technique that changes per-point or per-pixel code is a ``#define``, so a disabled
+technique costs nothing on the GPU and switching one at runtime is one compile (cached after the
+first time). :func:`all_variants` enumerates every program the pipeline can ask for, which is what
+the shader tests compile.
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import moderngl
+
+import shaders
+from protocol import config as cfgmod
+from protocol.point_layout import SCHEME_LAYOUT
+
+from .colors import LAYOUT_CODE, SCHEME_CODE, glsl_tables
+
+POST_PASSES = ("fill", "ssao", "edl", "blur")
+DEFAULT_POST_ORDER = ("fill", "ssao", "edl", "blur")
+
+
+@dataclass(frozen=True)
+class Options:
+    """The pipeline's view of the config, parsed and defaulted."""
+    hidden_mesh: bool = True
+    reverse_painter: bool = True
+    single_pass_stereo: bool = False
+    stereo_border_shrink: float = 0.5
+    adaptive: bool = True
+    point_size_px: float = 2.0
+    point_size_min_px: float = 1.0
+    point_size_max_px: float = 12.0
+    round_points: bool = True
+    paraboloids: bool = False
+    edl: bool = True
+    edl_strength: float = 1.0
+    edl_radius: float = 1.4
+    ssao: bool = False
+    ssao_radius: float = 0.5
+    ssao_samples: int = 12
+    fill: bool = False
+    fill_kernel: int = 5
+    fill_threshold: float = 0.5
+    fill_min_neighbors: int = 2
+    blur: bool = False
+    blur_radius: int = 1
+    msaa: int = 0
+    color_scheme: str = "rgb"
+    elevation_min: float = float("nan")
+    elevation_max: float = float("nan")
+    upload_budget: int = 500_000
+    post_order: tuple[str, ...] = field(default=DEFAULT_POST_ORDER)
+
+    @property
+    def post_chain(self) -> tuple[str, ...]:
+        return tuple(p for p in self.post_order if getattr(self, p))
+
+
+def parse_post_order(value: Any) -> tuple[str, ...]:
+    """``post_order`` (not a protocol key yet): comma list of fill/ssao/edl/blur; missing ones appended."""
+    if value is None:
+        return DEFAULT_POST_ORDER
+    items = [s.strip() for s in (value.split(",") if isinstance(value, str) else value) if s.strip()]
+    bad = [s for s in items if s not in POST_PASSES]
+    if bad or len(set(items)) != len(items):
+        raise cfgmod.ConfigError(f"post_order expects a permutation of {', '.join(POST_PASSES)}, got {value!r}.")
+    return tuple(items) + tuple(p for p in DEFAULT_POST_ORDER if p not in items)
+
+
+def options_from(config: Mapping[str, Any]) -> Options:
+    """Parse a (possibly partial) config dict against protocol.config; unknown keys are ignored."""
+    c = cfgmod.defaults()
+    c.update(cfgmod.validate({k: v for k, v in config.items() if k in cfgmod.BY_NAME}))
+    return Options(
+        hidden_mesh=c["hidden_mesh"], reverse_painter=c["reverse_painter"],
+        single_pass_stereo=c["single_pass_stereo"], stereo_border_shrink=c["stereo_border_shrink"],
+        adaptive=c["point_size"] == "adaptive", point_size_px=c["point_size_px"],
+        point_size_min_px=c["point_size_min_px"], point_size_max_px=c["point_size_max_px"],
+        round_points=c["round_points"], paraboloids=c["paraboloids"],
+        edl=c["edl"], edl_strength=c["edl.strength"], edl_radius=c["edl.radius"],
+        ssao=c["ssao"], ssao_radius=c["ssao.radius"], ssao_samples=c["ssao.samples"],
+        fill=c["fill"], fill_kernel=c["fill.kernel"], fill_threshold=c["fill.depth_threshold"],
+        fill_min_neighbors=c["fill.min_neighbors"], blur=c["blur"], blur_radius=c["blur.radius"],
+        msaa=c["msaa"], color_scheme=c["color_scheme"], elevation_min=c["elevation.min"],
+        elevation_max=c["elevation.max"], upload_budget=c["upload_budget"],
+        post_order=parse_post_order(config.get("post_order")),
+    )
+
+
+def point_defines(color_scheme: str, adaptive: bool, round_points: bool, paraboloids: bool,
+                  single_pass_stereo: bool) -> dict[str, Any]:
+    layout = SCHEME_LAYOUT[color_scheme]
+    return {
+        "COLOR_SCHEME": SCHEME_CODE[color_scheme],
+        "EXPECT_LAYOUT": LAYOUT_CODE[layout],
+        "COLOR_TABLES": glsl_tables(),
+        "ADAPTIVE_SIZE": adaptive,
+        "ROUND_POINTS": round_points,
+        "PARABOLOIDS": paraboloids,
+        "SINGLE_PASS_STEREO": single_pass_stereo,
+    }
+
+
+def point_defines_for(o: Options) -> dict[str, Any]:
+    return point_defines(o.color_scheme, o.adaptive, o.round_points, o.paraboloids, o.single_pass_stereo)
+
+
+#: post programs: variant name -> (file, defines)
+POST_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "fill_x": ("fill", {"AXIS": "ivec2(1, 0)"}),
+    "fill_y": ("fill", {"AXIS": "ivec2(0, 1)"}),
+    "blur_x": ("blur", {"AXIS": "ivec2(1, 0)"}),
+    "blur_y": ("blur", {"AXIS": "ivec2(0, 1)"}),
+    "edl": ("edl", {}),
+    "ssao": ("ssao", {}),
+    "resolve": ("resolve", {}),
+    "present": ("present", {}),
+    "hidden_mesh": ("hidden_mesh", {}),
+    "bare": ("bare", {}),
+}
+
+
+def all_variants() -> list[tuple[str, dict[str, Any]]]:
+    """Every (file, defines) the pipeline can compile: all point variants and every post pass."""
+    out = []
+    for scheme in SCHEME_CODE:
+        for flags in itertools.product((False, True), repeat=4):
+            out.append(("points", point_defines(scheme, *flags)))
+    out += list(POST_VARIANTS.values())
+    return out
+
+
+class ProgramCache:
+    """Compiled programs by (file, defines); a recompiled variant is a dictionary hit next time."""
+
+    def __init__(self, ctx: moderngl.Context):
+        self.ctx = ctx
+        self._progs: dict[tuple, moderngl.Program] = {}
+
+    def get(self, name: str, defines: Mapping[str, Any] | None = None) -> moderngl.Program:
+        key = (name, tuple(sorted((defines or {}).items())))
+        prog = self._progs.get(key)
+        if prog is None:
+            stages = shaders.stages_of(name)
+            src = {s: shaders.load(name, s, defines) for s in stages}
+            if "compute" in src:
+                prog = self.ctx.compute_shader(src["compute"])
+            else:
+                prog = self.ctx.program(vertex_shader=src["vertex"], fragment_shader=src.get("fragment"))
+            self._progs[key] = prog
+        return prog
+
+    def post(self, variant: str) -> moderngl.Program:
+        name, defines = POST_VARIANTS[variant]
+        return self.get(name, defines)
+
+    def __len__(self) -> int:
+        return len(self._progs)

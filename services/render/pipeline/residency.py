@@ -1,0 +1,154 @@
+"""GPU residency: the point pool buffers and the per-node table the frame assembly gathers from.
+
+Positions (float32 xyz relative to the node origin) and one 32-bit attribute word per point live
+in two big buffers; a node is a range in both (:mod:`pool`). The attribute word holds whatever
+the active colour scheme's layout packs (rgba8, a class byte, a 16-bit intensity, return and
+count bytes), so switching schemes re-uploads only that word: :meth:`Residency.upload` for a
+resident key with the same count rewrites the attribute range and keeps the positions.
+
+The node table is a set of numpy columns indexed by row, plus sorted key arrays for a vectorised
+key -> row lookup (``searchsorted``), so a frame never loops over nodes in Python.
+"""
+from __future__ import annotations
+
+import numpy as np
+import moderngl
+
+from protocol.point_layout import SlotLayout
+
+from .colors import LAYOUT_CODE
+from .pool import RangeAllocator
+
+MAX_CLOUDS = 64
+
+
+def attribute_words(layout: str, attr: np.ndarray | None, count: int) -> np.ndarray:
+    """The packed attribute as one uint32 per point (what the vertex shader reads as ``uint``)."""
+    if attr is None:
+        return np.zeros(count, dtype=np.uint32)
+    if layout == "rgba8":
+        return np.ascontiguousarray(attr, dtype=np.uint8).reshape(count, 4).view("<u4").reshape(count)
+    if layout == "u8x2":
+        return np.ascontiguousarray(attr, dtype=np.uint8).reshape(count, 2).view("<u2").reshape(count).astype(np.uint32)
+    return np.asarray(attr).astype(np.uint32)
+
+
+class Residency:
+    def __init__(self, ctx: moderngl.Context, capacity_points: int, max_nodes: int = 1 << 16):
+        self.ctx = ctx
+        self.alloc = RangeAllocator(capacity_points)
+        self.positions = ctx.buffer(reserve=capacity_points * 12)
+        self.attributes = ctx.buffer(reserve=capacity_points * 4)
+        self._rows: dict[int, int] = {}
+        self._free_rows: list[int] = []
+        n = max_nodes
+        self.key = np.zeros(n, np.int64)
+        self.start = np.zeros(n, np.uint32)
+        self.count = np.zeros(n, np.uint32)
+        self.origin = np.zeros((n, 3), np.float64)      # in the cloud's model frame
+        self.cloud = np.zeros(n, np.int32)
+        self.level = np.zeros(n, np.float32)
+        self.layout = np.zeros(n, np.float32)
+        self.elevation = np.zeros(n, np.float64)         # world z of the node origin
+        self.models: list[np.ndarray] = []               # per cloud model matrix (float64)
+        self._model_ids: dict[bytes, int] = {}
+        self.z_range = np.array([np.inf, -np.inf])       # world elevation of resident points
+        self._sorted_keys = np.zeros(0, np.int64)
+        self._sorted_rows = np.zeros(0, np.int64)
+        self._dirty = True
+
+    # -- bookkeeping -------------------------------------------------------------------------
+    def resident(self) -> set[int]:
+        return set(self._rows)
+
+    @property
+    def nodes(self) -> int:
+        return len(self._rows)
+
+    def _cloud_id(self, model: np.ndarray) -> int:
+        m = np.asarray(model, np.float64).reshape(4, 4)
+        k = m.tobytes()
+        cid = self._model_ids.get(k)
+        if cid is None:
+            if len(self.models) >= MAX_CLOUDS:
+                raise ValueError(f"at most {MAX_CLOUDS} distinct cloud model matrices are supported.")
+            cid = self._model_ids[k] = len(self.models)
+            self.models.append(m)
+        return cid
+
+    def rows_of(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of ``keys`` and a mask of which keys are resident (vectorised)."""
+        if self._dirty:
+            ks = np.fromiter(self._rows.keys(), np.int64, len(self._rows))
+            rs = np.fromiter(self._rows.values(), np.int64, len(self._rows))
+            order = np.argsort(ks, kind="stable")
+            self._sorted_keys, self._sorted_rows = ks[order], rs[order]
+            self._dirty = False
+        if len(self._sorted_keys) == 0:
+            return np.zeros(len(keys), np.int64), np.zeros(len(keys), bool)
+        pos = np.searchsorted(self._sorted_keys, keys)
+        pos = np.minimum(pos, len(self._sorted_keys) - 1)
+        hit = self._sorted_keys[pos] == keys
+        return self._sorted_rows[pos], hit
+
+    # -- upload / evict ----------------------------------------------------------------------
+    def upload(self, key: int, layout: str, count: int, data, origin, model, depth: int) -> bool:
+        """Copy one node's slot bytes into the pool; False when no free range is large enough."""
+        count = int(count)
+        slot = SlotLayout(layout, count)
+        pos, attr = slot.views(data)
+        words = attribute_words(layout, attr, count)
+        row = self._rows.get(key)
+        if row is not None and int(self.count[row]) == count:
+            # same node, other colour scheme: only the attribute word changes
+            self.attributes.write(words.tobytes(), offset=int(self.start[row]) * 4)
+            self.layout[row] = LAYOUT_CODE[layout]
+            return True
+        if row is not None:
+            self.evict(key)
+        if count == 0:
+            return True
+        start = self.alloc.alloc(count)
+        if start is None:
+            return False
+        if self._free_rows:
+            row = self._free_rows.pop()
+        else:
+            row = len(self._rows)
+            if row >= len(self.key):
+                self._grow()
+        self.positions.write(np.ascontiguousarray(pos, np.float32).tobytes(), offset=start * 12)
+        self.attributes.write(words.tobytes(), offset=start * 4)
+        cid = self._cloud_id(model)
+        m = self.models[cid]
+        o = np.asarray(origin, np.float64).reshape(3)
+        self._rows[key] = row
+        self.key[row], self.start[row], self.count[row] = key, start, count
+        self.origin[row], self.cloud[row], self.level[row] = o, cid, depth
+        self.layout[row] = LAYOUT_CODE[layout]
+        self.elevation[row] = m[2, :3] @ o + m[2, 3]
+        if count:
+            z = pos.astype(np.float64) @ m[2, :3] + self.elevation[row]
+            self.z_range = np.array([min(self.z_range[0], z.min()), max(self.z_range[1], z.max())])
+        self._dirty = True
+        return True
+
+    def evict(self, key: int) -> None:
+        row = self._rows.pop(key, None)
+        if row is None:
+            return
+        self.alloc.free(int(self.start[row]))
+        self.count[row] = 0
+        self._free_rows.append(row)
+        self._dirty = True
+
+    def _grow(self) -> None:
+        for name in ("key", "start", "count", "origin", "cloud", "level", "layout", "elevation"):
+            a = getattr(self, name)
+            b = np.zeros((len(a) * 2,) + a.shape[1:], a.dtype)
+            b[: len(a)] = a
+            setattr(self, name, b)
+
+    def release(self) -> None:
+        self.positions.release()
+        self.attributes.release()
