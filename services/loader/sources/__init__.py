@@ -14,6 +14,12 @@ __all__ = ["Attribute", "PointSource", "SourceError", "SourceInfo", "open_source
 FORMATS: dict[str, tuple[str, str]] = {
     ".las": ("las", "LasSource"),
     ".laz": ("las", "LasSource"),
+    ".ply": ("ply", "PlySource"),
+    ".xyz": ("text", "TextSource"),
+    ".txt": ("text", "TextSource"),
+    ".csv": ("text", "TextSource"),
+    ".pts": ("text", "TextSource"),
+    ".e57": ("e57", "E57Source"),
 }
 
 

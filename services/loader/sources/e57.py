@@ -1,0 +1,159 @@
+"""E57 inputs (ASTM E2807, terrestrial scanners) through pye57's libE57Format binding.
+
+An E57 file holds several scans, each in its own scanner frame with a pose (rotation quaternion
++ translation) into the file's frame; the cloud is every scan's points after its pose, in one
+grid. Points are read a chunk at a time through libE57's compressed-vector reader, so a scan of
+any size streams (pye57's ``read_scan`` would load a whole scan at once). Cartesian and spherical
+scans are both read; points flagged invalid (``*InvalidState`` != 0) carry no coordinates and are
+dropped and counted with the non-finite ones. Intensity is rescaled from the file's declared
+limits to 0..65535; 8-bit colour stays 0..255 (``rgb_bits`` 8).
+"""
+from __future__ import annotations
+
+from typing import Iterator
+
+import numpy as np
+
+from .base import SourceError, require_file
+from .ply import FloatSource
+
+CARTESIAN = ("cartesianX", "cartesianY", "cartesianZ")
+SPHERICAL = ("sphericalRange", "sphericalAzimuth", "sphericalElevation")
+COLOURS = {"colorRed": "red", "colorGreen": "green", "colorBlue": "blue"}
+
+
+class E57Source(FloatSource):
+    def __init__(self, path: str, scale=None, strict: bool = False, **_ignored):
+        import pye57
+
+        p = require_file(path)
+        self.path = str(p)
+        with open(p, "rb") as fh:
+            if fh.read(8) != b"ASTM-E57":
+                raise SourceError(f"{self.path}: not an E57 file (it does not start with 'ASTM-E57').")
+        try:
+            self._e57 = pye57.E57(self.path)
+            self._scans = [self._describe(i) for i in range(self._e57.scan_count)]
+        except SourceError:
+            raise
+        except Exception as exc:   # libE57 raises its own exception types for damaged files
+            raise SourceError(f"{self.path}: not a readable E57 file, it may be truncated ({_why(exc)}).") from None
+        total = sum(s["count"] for s in self._scans)
+        if total == 0:
+            raise SourceError(f"{self.path}: contains no points (it has {len(self._scans)} scans, all empty).")
+        self._has_colour = any(s["colour"] for s in self._scans)
+        self._has_intensity = any(s["intensity"] is not None for s in self._scans)
+        self._xyz = ("x", "y", "z")
+        self._fields = [(k, np.dtype("f8")) for k in self._xyz]
+        ranges = {}
+        if self._has_colour:
+            self._fields += [(n, np.dtype("f8")) for n in ("red", "green", "blue")]
+            top = max(s["colour_max"] for s in self._scans if s["colour"])
+            ranges.update({n: top for n in ("red", "green", "blue")})
+        if self._has_intensity:
+            self._fields.append(("intensity", np.dtype("f8")))
+            ranges["intensity"] = 1.0                       # normalised to 0..1 in _blocks
+        self._setup(f"E57 ({len(self._scans)} scan{'s' if len(self._scans) != 1 else ''})", total, scale,
+                    strict, native_ranges=ranges)
+
+    def _describe(self, i: int) -> dict:
+        from pye57 import libe57
+
+        h = self._e57.get_header(i)
+        fields = set(h.point_fields)
+        if set(CARTESIAN) <= fields:
+            coords = CARTESIAN
+        elif set(SPHERICAL) <= fields:
+            coords = SPHERICAL
+        else:
+            raise SourceError(f"{self.path}: scan {i} has neither cartesian nor spherical coordinates.")
+        proto = libe57.StructureNode(h.points.prototype())
+        intensity = None
+        if "intensity" in fields:
+            lo, hi = _limits(h, proto, "intensity", ("intensityLimits", "intensityMinimum", "intensityMaximum"))
+            intensity = (lo, hi if hi > lo else lo + 1.0)
+        colour = all(c in fields for c in COLOURS)
+        colour_max = 255.0
+        if colour:
+            colour_max = max(_limits(h, proto, c, ("colorLimits", f"{c}Minimum", f"{c}Maximum"))[1] for c in COLOURS)
+        invalid = "cartesianInvalidState" if coords == CARTESIAN else "sphericalInvalidState"
+        return {"header": h, "count": int(h.point_count), "coords": coords, "intensity": intensity,
+                "colour": colour, "colour_max": colour_max or 255.0,
+                "invalid": invalid if invalid in fields else None,
+                "rotation": h.rotation_matrix if h.has_pose() else None,
+                "translation": h.translation if h.has_pose() else None}
+
+    def _blocks(self, n: int) -> Iterator[dict[str, np.ndarray]]:
+        from pye57 import libe57
+
+        for s in self._scans:
+            if s["count"] == 0:
+                continue
+            names = list(s["coords"]) + (["intensity"] if s["intensity"] else []) + \
+                (list(COLOURS) if s["colour"] else []) + ([s["invalid"]] if s["invalid"] else [])
+            cap = max(1, min(n, s["count"]))
+            arrays = {k: np.empty(cap, np.int8 if k == s["invalid"] else np.float64) for k in names}
+            bufs = libe57.VectorSourceDestBuffer()
+            for k in names:
+                bufs.append(libe57.SourceDestBuffer(self._e57.image_file, k, arrays[k], cap, True, True))
+            try:
+                reader = s["header"].points.reader(bufs)
+            except Exception as exc:
+                raise SourceError(f"{self.path}: cannot read its points ({_why(exc)}).") from None
+            try:
+                while True:
+                    try:
+                        got = reader.read()
+                    except Exception as exc:
+                        raise SourceError(f"{self.path}: corrupt or truncated point data ({_why(exc)}).") from None
+                    if got == 0:
+                        break
+                    yield self._frame(s, {k: v[:got].copy() for k, v in arrays.items()})
+            finally:
+                reader.close()
+
+    def _frame(self, s: dict, a: dict) -> dict[str, np.ndarray]:
+        """One read of a scan -> file-frame x/y/z (pose applied) and 0..1 / native attributes."""
+        c = [a[k] for k in s["coords"]]
+        if s["coords"] == SPHERICAL:
+            r, az, el = c
+            c = [r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)]
+        xyz = np.stack(c, axis=1)
+        if s["rotation"] is not None:
+            xyz = xyz @ np.asarray(s["rotation"]).T + np.asarray(s["translation"], np.float64)
+        if s["invalid"]:
+            xyz[a[s["invalid"]] != 0] = np.nan          # counted with the non-finite rows
+        out = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]}
+        n = len(xyz)
+        if self._has_intensity:
+            lo, hi = s["intensity"] or (0.0, 1.0)
+            out["intensity"] = (a["intensity"] - lo) / (hi - lo) if s["intensity"] else np.zeros(n)
+        if self._has_colour:
+            for k, name in COLOURS.items():
+                out[name] = a[k] if s["colour"] else np.zeros(n)
+        return out
+
+    def close(self) -> None:
+        e = getattr(self, "_e57", None)
+        if e is not None:
+            e.close()
+            self._e57 = None
+
+
+def _limits(h, proto, field: str, limits: tuple[str, str, str]) -> tuple[float, float]:
+    """A field's range: the scan's ``*Limits`` structure, else the prototype node's bounds."""
+    try:
+        node = h.node[limits[0]]
+        return float(node[limits[1]].value()), float(node[limits[2]].value())
+    except Exception:
+        pass
+    try:
+        node = proto[field]
+        return float(node.minimum()), float(node.maximum())
+    except Exception:
+        return 0.0, 1.0 if field == "intensity" else 255.0
+
+
+def _why(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
