@@ -32,7 +32,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import signal
+
     from services.loader.build import build_dataset
+
+    def interrupted(signum, frame):   # SIGTERM cleans up like Ctrl-C: no half-written dataset
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, interrupted)
 
     attrs = tuple(a.strip() for a in args.attributes.split(",") if a.strip()) if args.attributes else None
     if args.workers < 1:

@@ -29,7 +29,7 @@ from .subtree import build_subtree
 
 DEFAULT_LEAF_SIZE = 20_000
 DEFAULT_MEMORY_LIMIT = "1G"
-CHUNK_POINTS = 1 << 20
+CHUNK_POINTS = 1 << 18
 
 
 @dataclass
@@ -61,6 +61,22 @@ def parse_size(text: str | int) -> int:
         raise UserError(f"--memory-limit {text!r} is not a size (expected e.g. 680M or 2G).") from None
 
 
+def _return_freed_memory_to_the_os() -> None:
+    """A fixed mmap threshold: freed chunk buffers go back to the OS instead of staying in RSS.
+
+    glibc raises its mmap threshold after every large free, so chunk-sized buffers end up on the
+    heap and the process keeps their pages; for a build under --memory-limit that is the
+    difference between holding the limit and not.
+    """
+    try:
+        import ctypes
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 1 << 20)    # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 4 << 20)    # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):
+        pass
+
+
 def _rss() -> int:
     try:
         with open("/proc/self/statm") as fh:
@@ -84,8 +100,11 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
     if not out.parent.exists():
         raise UserError(f"{out.parent} does not exist (the dataset's parent directory must exist).")
     limit = parse_size(memory_limit)
+    _return_freed_memory_to_the_os()
+    kernels.warm_up()      # load compiled kernels now, so the memory they take is measured
     progress = progress or Progress(enabled=False if quiet else None)
     src = open_inputs(inputs, strict=strict, attributes=attributes, scale=scale)
+    _remove_stale_partials(out)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / POINTS_DIR).mkdir(parents=True)
@@ -105,6 +124,18 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
     return BuildReport(output=str(out), points=meta.point_count, nodes=meta.node_count, depth=meta.depth,
                        buckets=n_buckets, dropped_nonfinite=src.dropped_nonfinite,
                        seconds=time.perf_counter() - t0, phases=phases)
+
+
+def _remove_stale_partials(out: Path) -> None:
+    """Temporary trees of builds that were killed (their pid is gone) are removed."""
+    for p in out.parent.glob(f".{out.name}.partial-*"):
+        try:
+            pid = int(p.name.rsplit("-", 1)[1])
+            os.kill(pid, 0)
+        except (ValueError, ProcessLookupError):
+            shutil.rmtree(p, ignore_errors=True)
+        except PermissionError:
+            pass
 
 
 def _replace(tmp: Path, out: Path, force: bool) -> None:
@@ -198,9 +229,9 @@ def _out_of_core(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap
             ids = np.empty(len(chunk), np.int32)
             kernels.assign_buckets(chunk["X"], chunk["Y"], chunk["Z"], base, axis, split, clo, chi, bucket, ids)
             order, first = kernels.bucket_order(ids, nb)
-            chunk = chunk[order]
+            rows = np.take(chunk.view(np.uint8).reshape(len(chunk), -1), order, axis=0)
             for b in np.flatnonzero(first[1:] > first[:-1]):
-                handles[b].write(chunk[first[b]:first[b + 1]].tobytes())
+                handles[b].write(rows[first[b]:first[b + 1]].data)
             counts += first[1:] - first[:-1]
             base += len(chunk)
             progress.advance(len(chunk))

@@ -95,8 +95,11 @@ def assemble(top: TopTree, results: list[SubtreeResult | None], attributes, samp
         cand = _concat([ca, cc])
         picked, cell[i] = kernels.grid_sample(cand["X"], cand["Y"], cand["Z"], np.arange(m, dtype=np.int64),
                                               box[i, :3], box[i, 3:], want)
+        side = np.zeros(m, np.int32)
+        side[na:] = 1
+        kernels.keep_one(picked, np.arange(m, dtype=np.int64), side, 0, 1)
         take = np.zeros(m, bool)
-        take[picked] = True
+        take[picked[picked >= 0]] = True
         own_cols[i] = {k: v[take] for k, v in cand.items()}
         own_cols[a] = {k: v[:na][~take[:na]] for k, v in cand.items()}
         own_cols[c] = {k: v[na:][~take[na:]] for k, v in cand.items()}

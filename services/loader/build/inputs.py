@@ -15,7 +15,7 @@ import numpy as np
 from services.errors import UserError
 from services.loader.sources import PointSource, open_source
 
-SAMPLE_TARGET = 1_000_000
+SAMPLE_TARGET = 500_000
 
 
 class Inputs:
@@ -84,7 +84,7 @@ class Inputs:
 
     def read_all(self, progress) -> np.ndarray:
         parts = []
-        for chunk in self._source_chunks(1 << 20):
+        for chunk in self._source_chunks(1 << 18):
             parts.append(np.array(chunk, copy=True))
             progress.advance(len(chunk))
         raw = np.concatenate(parts) if parts else np.empty(0, self.raw_dtype)
@@ -101,7 +101,7 @@ class Inputs:
         stride, phase, kept, n = 1, 0, [], 0
         size = 0
         try:
-            for chunk in self._source_chunks(1 << 20):
+            for chunk in self._source_chunks(1 << 18):
                 if spill is not None:
                     spill.write(chunk.tobytes())
                 take = chunk[(phase % stride)::stride] if stride > 1 else chunk

@@ -218,7 +218,44 @@ def grid_sample(x, y, z, cand, bmin, bmax, target):
         for j in range(sel.shape[0]):
             sel[j] = out[int(j * step)]
         return sel, cell
+    if k < target and m > k:
+        # duplicates below the grid's resolution: any of them represents the cell, so top up
+        # with an even stride over the unpicked candidates
+        taken = np.zeros(m, np.bool_)
+        for j in range(k):
+            taken[out[j]] = True
+        free = m - k
+        extra = min(int(target) - k, free)
+        step = free / extra
+        nxt = 0.0
+        seen = 0
+        for t in range(m):
+            if taken[t]:
+                continue
+            if seen >= int(nxt) and k < target:
+                out[k] = t
+                k += 1
+                nxt += step
+            seen += 1
     return out[:k].copy(), cell
+
+
+@njit(**_OPTS)
+def keep_one(picked, cand, owner, a, b):
+    """Un-pick one point of a child the pick would empty (marks it -1): no inner node is empty."""
+    for child in (a, b):
+        had = 0
+        taken = 0
+        last = -1
+        for t in range(cand.shape[0]):
+            if owner[cand[t]] == child:
+                had += 1
+        for t in range(picked.shape[0]):
+            if picked[t] >= 0 and owner[cand[picked[t]]] == child:
+                taken += 1
+                last = t
+        if had > 0 and taken == had:
+            picked[last] = -1
 
 
 @njit(**_OPTS)
@@ -257,8 +294,10 @@ def sample_bottom_up(x, y, z, start, stop, clo, chi, box, target):
         if want < 1:
             continue
         picked, cell = grid_sample(x, y, z, cand, box[v, :3], box[v, 3:], want)
+        keep_one(picked, cand, owner, a, b)
         for t in range(picked.shape[0]):
-            owner[cand[picked[t]]] = v
+            if picked[t] >= 0:
+                owner[cand[picked[t]]] = v
         cells[v] = cell
     return owner, cells
 
@@ -312,3 +351,15 @@ def bucket_order(bucket, nbuckets):
         order[fill[b]] = i
         fill[b] += 1
     return order, counts
+
+
+def warm_up() -> None:
+    """Compile (or load from cache) every kernel on a tiny input."""
+    x = np.array([0, 3, 1, 2], np.int32)
+    r = kd_build(x.copy(), x.copy(), x.copy(), np.arange(4, dtype=np.int64), 2)
+    sample_bottom_up(x, x, x, r[0], r[1], r[3], r[4], r[8], 1)
+    order_by_owner(np.zeros(4, np.int32), 1)
+    out = np.empty(4, np.int32)
+    assign_buckets(x, x, x, 0, np.array([-1], np.int8), np.zeros(1, np.int64), np.array([-1], np.int32),
+                   np.array([-1], np.int32), np.zeros(1, np.int32), out)
+    bucket_order(out, 1)

@@ -61,13 +61,15 @@ def build_subtree(raw: np.ndarray, decode, attributes, leaf_size: int, sample_ta
     order, first, own = kernels.order_by_owner(owner, len(start))
     del owner
     src = perm[order]           # final position -> row of raw
-    del perm, order
-    del x, y, z
-    columns = {c: np.ascontiguousarray(raw[c][src]) for c in ("X", "Y", "Z")}
-    decoded = decode(raw)
-    for a in attributes:
-        columns[a.name] = np.ascontiguousarray(decoded[a.name][src])
-    del decoded, src
+    del perm, order, x, y, z
+    # Gather whole records as byte rows (one pass, much faster than per-field fancy indexing),
+    # then decode the already ordered records.
+    rows = raw.view(np.uint8).reshape(n, raw.dtype.itemsize)
+    ordered = np.take(rows, src, axis=0).view(raw.dtype).reshape(n)
+    del src, rows
+    columns = {c: np.ascontiguousarray(ordered[c]) for c in ("X", "Y", "Z")}
+    columns.update(decode(ordered))
+    del ordered
     rgb_peak = max((int(columns[c].max(initial=0)) for c in ("red", "green", "blue") if c in columns), default=0)
     nodes = len(start)
     batch = np.full(nodes, -1, np.int32)
