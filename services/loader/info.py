@@ -1,0 +1,205 @@
+"""What a built dataset holds (:func:`summarize`) and whether it is sound (:func:`check`).
+
+Why a checker: a dataset is written once and read by every other service; a half-written,
+hand-edited or mis-built one shows up as holes or popping in VR, far from its cause. ``check``
+verifies every invariant the readers rely on, node by node (one node's coordinates in memory at a
+time, so it runs on datasets of any size), and says what is wrong in one sentence per problem.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from protocol.dataset import COORDINATE_COLUMNS, Dataset, open_dataset
+
+MAX_PER_KIND = 10          # problems of one kind reported before "and N more"
+
+
+def epsg_of(wkt: str | None, geokeys: tuple[int, ...] | None) -> int | None:
+    """EPSG code of the CRS itself: an AUTHORITY/ID directly inside the outermost WKT node (inner
+    ones name the datum or a unit), else GeoTIFF key 3072 (projected) or 2048 (geographic)."""
+    if wkt:
+        for m in re.finditer(r'(?:AUTHORITY|ID)\[\s*"EPSG"\s*,\s*"?(\d+)"?\s*\]', wkt):
+            head = wkt[:m.start()]
+            if head.count("[") - head.count("]") == 1:
+                return int(m.group(1))
+    if geokeys and len(geokeys) >= 4:
+        entries = {geokeys[i]: (geokeys[i + 1], geokeys[i + 3]) for i in range(4, len(geokeys) - 3, 4)}
+        for key in (3072, 2048):
+            loc, value = entries.get(key, (1, 0))
+            if loc == 0 and 0 < value < 32767:
+                return int(value)
+    return None
+
+
+def crs_name(wkt: str | None) -> str | None:
+    if not wkt:
+        return None
+    m = re.match(r'\s*[A-Z_]+\[\s*"([^"]*)"', wkt)
+    return m.group(1) if m else wkt.strip().splitlines()[0][:80]
+
+
+def size_on_disk(path: Path) -> tuple[int, int]:
+    files = [p for p in path.rglob("*") if p.is_file()]
+    return sum(p.stat().st_size for p in files), len(files)
+
+
+def summarize(path: str) -> dict:
+    with open_dataset(path) as ds:
+        m, n = ds.meta, ds.nodes
+        leaves = n.own_count[n.is_leaf]
+        size, files = size_on_disk(ds.path)
+        ext = np.asarray(m.bbox_max) - np.asarray(m.bbox_min)
+        return {
+            "path": str(ds.path), "name": m.name, "points": int(m.point_count), "nodes": int(m.node_count),
+            "depth": int(m.depth), "leaves": int(len(leaves)),
+            "leaf_points": {"min": int(leaves.min()) if len(leaves) else 0,
+                            "mean": float(leaves.mean()) if len(leaves) else 0.0,
+                            "max": int(leaves.max()) if len(leaves) else 0},
+            "bbox_min": list(m.bbox_min), "bbox_max": list(m.bbox_max), "extent": [float(v) for v in ext],
+            "scale": list(m.scale), "offset": list(m.offset),
+            "crs": {"epsg": epsg_of(m.crs_wkt, m.crs_geotiff_keys), "name": crs_name(m.crs_wkt),
+                    "wkt": m.crs_wkt, "has_geotiff_keys": m.crs_geotiff_keys is not None},
+            "attributes": [{"name": a.name, "dtype": a.dtype} for a in m.attributes],
+            "rgb_bits": m.rgb_bits, "source_format": m.source_format, "source_files": list(m.source_files),
+            "las_point_format": m.las_point_format, "las_version": m.las_version,
+            "size_bytes": size, "files": files,
+            "build": {k: v for k, v in m.build.items() if k != "crs_vlrs"},
+            "crs_vlrs": len(m.build.get("crs_vlrs", []) or []),
+            "format_version": m.format_version,
+        }
+
+
+class _Problems:
+    def __init__(self):
+        self.items: list[str] = []
+        self.counts: dict[str, int] = {}
+
+    def add(self, kind: str, sentence: str) -> None:
+        """Record a problem; ``kind`` groups them so one systematic fault does not flood the output."""
+        c = self.counts.get(kind, 0) + 1
+        self.counts[kind] = c
+        if c <= MAX_PER_KIND:
+            self.items.append(sentence)
+
+    def sentences(self) -> list[str]:
+        more = [f"... and {c - MAX_PER_KIND:,} more problems of the kind '{k}'."
+                for k, c in self.counts.items() if c > MAX_PER_KIND]
+        return self.items + more
+
+
+def check(path: str) -> tuple[list[str], list[str]]:
+    """Every invariant of the dataset format: (problems, notes). No problems: the dataset is sound.
+
+    Notes are findings readers survive: a box that holds its subtree's points but is larger than
+    their tight box still culls correctly, it only culls less.
+    """
+    p, notes = _Problems(), _Problems()
+    with open_dataset(path) as ds:
+        _check_meta(ds, p)
+        _check_tree(ds, p)
+        _check_points(ds, p, notes)
+    return p.sentences(), notes.sentences()
+
+
+def _check_meta(ds: Dataset, p: _Problems) -> None:
+    m, n = ds.meta, ds.nodes
+    if len(n) != m.node_count:
+        p.add("meta", f"meta.json says {m.node_count:,} nodes but the hierarchy has {len(n):,}.")
+    total = int(n.own_count.sum())
+    if total != m.point_count:
+        p.add("meta", f"meta.json says {m.point_count:,} points but the nodes hold {total:,}.")
+    if len(n) and int(n.subtree_count[0]) != m.point_count:
+        p.add("meta", f"the root's subtree_count is {int(n.subtree_count[0]):,} but meta.json says {m.point_count:,} points.")
+    if len(n) and int(n.depth.max()) != m.depth:
+        p.add("meta", f"meta.json says depth {m.depth} but the deepest node has depth {int(n.depth.max())}.")
+    names = set(ds.schema.names)
+    for col in COORDINATE_COLUMNS + m.attribute_names:
+        if col not in names:
+            p.add("meta", f"column {col!r} is in meta.json but not in the point files.")
+
+
+def _check_tree(ds: Dataset, p: _Problems) -> None:
+    n = ds.nodes
+    count = len(n)
+    if count == 0:
+        p.add("tree", "the hierarchy has no nodes.")
+        return
+    if n.parent[0] != -1:
+        p.add("tree", f"the root (node 0) has parent {int(n.parent[0])} instead of -1.")
+    seen = np.zeros(count, np.int64)
+    tol = 1e-6 * float(np.max(ds.scale))
+    for i in range(count):
+        kids = [int(c) for c in (n.child_lo[i], n.child_hi[i])]
+        if kids == [-1, -1]:
+            if n.split_axis[i] != -1:
+                p.add("tree", f"leaf node {i} has split axis {int(n.split_axis[i])} instead of -1.")
+            if int(n.subtree_count[i]) != int(n.own_count[i]):
+                p.add("count", f"leaf node {i} has subtree_count {int(n.subtree_count[i]):,} but own_count {int(n.own_count[i]):,}.")
+            continue
+        if min(kids) < 0 or max(kids) >= count or min(kids) <= i:
+            p.add("tree", f"node {i} has invalid children {kids} (must be both set, > {i} and < {count}).")
+            continue
+        for c in kids:
+            seen[c] += 1
+            if n.parent[c] != i:
+                p.add("tree", f"node {c} is a child of node {i} but names {int(n.parent[c])} as its parent.")
+            if n.depth[c] != n.depth[i] + 1:
+                p.add("tree", f"node {c} has depth {int(n.depth[c])} but its parent {i} has depth {int(n.depth[i])}.")
+            if np.any(n.bbox_min[c] < n.bbox_min[i] - tol) or np.any(n.bbox_max[c] > n.bbox_max[i] + tol):
+                p.add("bbox", f"node {c}'s box is not inside its parent {i}'s box.")
+        want = int(n.own_count[i]) + int(n.subtree_count[kids[0]]) + int(n.subtree_count[kids[1]])
+        if int(n.subtree_count[i]) != want:
+            p.add("count", f"node {i} has subtree_count {int(n.subtree_count[i]):,} but own + children = {want:,}.")
+        a, s = int(n.split_axis[i]), float(n.split_value[i])
+        if a not in (0, 1, 2) or not np.isfinite(s):
+            p.add("split", f"inner node {i} has split axis {a} and value {s} (need 0-2 and a finite value).")
+            continue
+        lo, hi = kids
+        if n.subtree_count[lo] and n.bbox_max[lo, a] >= s + tol:
+            p.add("split", f"node {i} splits axis {'xyz'[a]} at {s!r} but its lower child {lo} reaches {n.bbox_max[lo, a]!r}.")
+        if n.subtree_count[hi] and n.bbox_min[hi, a] < s - tol:
+            p.add("split", f"node {i} splits axis {'xyz'[a]} at {s!r} but its upper child {hi} starts at {n.bbox_min[hi, a]!r}.")
+    orphans = np.flatnonzero(seen[1:] != 1) + 1
+    for c in orphans[:MAX_PER_KIND]:
+        p.add("tree", f"node {int(c)} is reachable from {int(seen[c])} parents instead of exactly one.")
+
+
+def _check_points(ds: Dataset, p: _Problems, notes: _Problems) -> None:
+    """Each node's batch: readable, own_count rows, points inside its box, boxes tight."""
+    n = ds.nodes
+    scale, offset = ds.scale, ds.offset
+    tol = 1e-6 * float(np.max(scale))
+    lo_box = np.full((len(n), 3), np.inf)          # tight box of each subtree, from the points
+    hi_box = np.full((len(n), 3), -np.inf)
+    for i in range(len(n)):
+        try:
+            batch = ds.read_node(i)
+        except Exception as exc:          # damaged files raise Arrow's or the OS's errors
+            p.add("read", f"node {i} cannot be read ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}).")
+            continue
+        if batch.num_rows != int(n.own_count[i]):
+            p.add("rows", f"node {i} has {batch.num_rows:,} points but own_count {int(n.own_count[i]):,}.")
+        if batch.num_rows == 0:
+            continue
+        xyz = np.stack([batch.column(c).to_numpy() for c in COORDINATE_COLUMNS], axis=1) * scale + offset
+        mn, mx = xyz.min(axis=0), xyz.max(axis=0)
+        lo_box[i], hi_box[i] = mn, mx
+        if np.any(mn < n.bbox_min[i] - tol) or np.any(mx > n.bbox_max[i] + tol):
+            p.add("inside", f"node {i} has points outside its box (points span {_box(mn, mx)}, box {_box(n.bbox_min[i], n.bbox_max[i])}).")
+    for i in range(len(n) - 1, -1, -1):            # children have larger ids: fold boxes upwards
+        par = int(n.parent[i])
+        if 0 <= par < i:
+            lo_box[par] = np.minimum(lo_box[par], lo_box[i])
+            hi_box[par] = np.maximum(hi_box[par], hi_box[i])
+    for i in range(len(n)):
+        if n.subtree_count[i] and np.isfinite(lo_box[i]).all() and (
+                np.any(np.abs(lo_box[i] - n.bbox_min[i]) > tol) or np.any(np.abs(hi_box[i] - n.bbox_max[i]) > tol)):
+            notes.add("tight", f"node {i}'s box {_box(n.bbox_min[i], n.bbox_max[i])} is not the tight box "
+                           f"{_box(lo_box[i], hi_box[i])} of its subtree's points.")
+
+
+def _box(mn, mx) -> str:
+    return "[" + ", ".join(f"{a:.3f}..{b:.3f}" for a, b in zip(mn, mx)) + "]"

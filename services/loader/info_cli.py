@@ -1,0 +1,83 @@
+"""`pcvr info DATASET`: summarise a dataset; `--check` verifies it (exit 1 on any problem)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from services.errors import UserError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dataset", metavar="DATASET", help="dataset directory written by `pcvr build`")
+    parser.add_argument("--check", action="store_true",
+                        help="verify every node and invariant (counts, boxes, splits, readability); "
+                             "prints OK or one line per problem and exits 1 on any problem")
+    parser.add_argument("--json", action="store_true", help="print the summary (and check result) as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .info import check, summarize
+
+    if not Path(args.dataset).exists():
+        raise UserError(f"{args.dataset}: no such dataset.")
+    summary = summarize(args.dataset)
+    problems, notes = check(args.dataset) if args.check else (None, None)
+    if args.json:
+        if problems is not None:
+            summary["check"] = {"ok": not problems, "problems": problems, "notes": notes}
+        print(json.dumps(summary, indent=2))
+    elif problems is not None:
+        for line in notes:
+            print(f"note: {line}")
+        for line in problems:
+            print(line)
+        if not problems:
+            print(f"OK: {summary['path']}: {summary['points']:,} points in {summary['nodes']:,} nodes, "
+                  f"every check passed.")
+    else:
+        print(render(summary))
+    if problems:
+        print(f"pcvr info: {summary['path']} has {len(problems)} problem{'s' if len(problems) != 1 else ''}.",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _mb(n: int) -> str:
+    return f"{n / 1e6:,.1f} MB" if n >= 1e5 else f"{n / 1e3:,.1f} kB"
+
+
+def render(s: dict) -> str:
+    lp = s["leaf_points"]
+    crs = s["crs"]
+    crs_text = "none"
+    if crs["epsg"] or crs["name"]:
+        crs_text = " -- ".join(t for t in (f"EPSG:{crs['epsg']}" if crs["epsg"] else None, crs["name"]) if t)
+    elif crs["has_geotiff_keys"]:
+        crs_text = "GeoTIFF keys (user-defined, no EPSG code)"
+    bmin, bmax, ext = s["bbox_min"], s["bbox_max"], s["extent"]
+    build = ", ".join(f"{k}={v}" for k, v in s["build"].items() if k != "seconds")
+    secs = s["build"].get("seconds")
+    if isinstance(secs, dict):
+        build += "; seconds: " + ", ".join(f"{k} {v}" for k, v in secs.items())
+    attrs = ", ".join(f"{a['name']}:{a['dtype']}" for a in s["attributes"]) or "none"
+    src = s["source_files"]
+    rows = [
+        ("dataset", f"{s['path']} (format {s['format_version']})"),
+        ("points", f"{s['points']:,}"),
+        ("nodes", f"{s['nodes']:,} ({s['leaves']:,} leaves), depth {s['depth']}"),
+        ("leaf size", f"min {lp['min']:,} / mean {lp['mean']:,.0f} / max {lp['max']:,} points"),
+        ("bbox", "  ".join(f"{a} {lo:.3f} .. {hi:.3f}" for a, lo, hi in zip("xyz", bmin, bmax))),
+        ("extent", " x ".join(f"{v:,.2f}" for v in ext)),
+        ("scale", " ".join(f"{v:g}" for v in s["scale"]) + "   offset " + " ".join(f"{v:.3f}" for v in s["offset"])),
+        ("crs", crs_text),
+        ("attributes", attrs + (f"   (colour {s['rgb_bits']}-bit)" if any(a["name"] == "red" for a in s["attributes"]) else "")),
+        ("source", f"{s['source_format']}: " + (", ".join(src[:3]) + (f" and {len(src) - 3} more" if len(src) > 3 else ""))),
+        ("on disk", f"{_mb(s['size_bytes'])} in {s['files']} files"),
+        ("build", build or "-"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
