@@ -1,0 +1,121 @@
+"""The dynamic point budget (paper, 3.1): hold the target frame rate by resizing the budget.
+
+Why this shape. A late frame in VR is a dropped frame (reprojection, judder), so lateness is cut
+fast and multiplicatively, by the ratio that would have put that frame on the setpoint; headroom
+is claimed slowly and proportionally to the smoothed error, so noise does not pump the budget.
+The setpoint sits ``headroom`` below the frame period, because frame times scatter and a frame
+exactly at the period is late half of the time. After a cut the controller waits
+``cooldown_frames``: the frames already in flight were rendered with the old budget, and cutting
+again for them would overshoot (frame times lag the budget by the pipeline's depth).
+
+Anti-windup: when ``points_drawn`` is passed and the selection did not use the budget (the scene
+had less to offer), the budget is not raised, so turning towards a dense region does not start
+from a budget far above what the GPU can draw.
+
+``enabled = False`` freezes the budget (the paper disables it for its measurements); the frame
+time statistics keep updating so the stats stay truthful.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+
+class BudgetController:
+    """``update(frame_ms) -> budget`` once per frame; ``state()`` goes into the frame stats."""
+
+    def __init__(self, target_fps: float = 90.0, min_budget: int = 100_000, max_budget: int = 100_000_000,
+                 initial_budget: int = 3_000_000, enabled: bool = True, *, headroom: float = 0.03,
+                 gain: float = 0.5, max_step_up: float = 0.05, max_step_down: float = 0.05,
+                 min_cut: float = 0.5, smoothing: float = 0.3, cooldown_frames: int = 2,
+                 used_fraction: float = 0.9):
+        if target_fps <= 0:
+            raise ValueError("target_fps must be positive")
+        if not 0 < min_budget <= max_budget:
+            raise ValueError("need 0 < min_budget <= max_budget")
+        self.target_fps = float(target_fps)
+        self.min_budget = int(min_budget)
+        self.max_budget = int(max_budget)
+        self.enabled = bool(enabled)
+        self.headroom = float(headroom)
+        self.gain = float(gain)
+        self.max_step_up = float(max_step_up)
+        self.max_step_down = float(max_step_down)
+        self.min_cut = float(min_cut)
+        self.smoothing = float(smoothing)
+        self.cooldown_frames = int(cooldown_frames)
+        self.used_fraction = float(used_fraction)
+        self._budget = float(self._clamp(initial_budget))
+        self._ema: float | None = None
+        self._cooldown = 0
+        self.last_frame_ms: float | None = None
+        self.frames = 0
+        self.late_frames = 0
+        self.cuts = 0
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any], **kw) -> "BudgetController":
+        """From the ``budget``, ``dynamic_budget`` and ``target_fps`` keys of :mod:`protocol.config`."""
+        kw.setdefault("initial_budget", int(config["budget"]))
+        return cls(target_fps=float(config["target_fps"]), enabled=bool(config["dynamic_budget"]), **kw)
+
+    @property
+    def target_ms(self) -> float:
+        return 1000.0 / self.target_fps
+
+    @property
+    def setpoint_ms(self) -> float:
+        return self.target_ms * (1.0 - self.headroom)
+
+    @property
+    def budget(self) -> int:
+        return int(self._budget)
+
+    def set_budget(self, points: int) -> None:
+        """Force the budget (e.g. the user set ``budget`` while the controller is off)."""
+        self._budget = float(self._clamp(points))
+
+    def set_target_fps(self, fps: float) -> None:
+        if fps <= 0:
+            raise ValueError("target_fps must be positive")
+        self.target_fps = float(fps)
+        self._ema = None
+
+    def _clamp(self, b: float) -> float:
+        return min(max(float(b), self.min_budget), self.max_budget)
+
+    def update(self, frame_ms: float, points_drawn: int | None = None) -> int:
+        """Feed the last frame's time (ms); returns the budget for the next selection."""
+        frame_ms = float(frame_ms)
+        self.frames += 1
+        self.last_frame_ms = frame_ms
+        late = frame_ms > self.target_ms
+        self.late_frames += late
+        self._ema = frame_ms if self._ema is None else self._ema + self.smoothing * (frame_ms - self._ema)
+        if not self.enabled:
+            return self.budget
+        if self._cooldown > 0:
+            self._cooldown -= 1
+            if self._cooldown == 0:
+                self._ema = None          # restart the average from frames drawn with the new budget
+            return self.budget
+        if late:
+            self._budget = self._clamp(self._budget * max(self.min_cut, self.setpoint_ms / frame_ms))
+            self._cooldown = self.cooldown_frames
+            self.cuts += 1
+            if self._cooldown == 0:
+                self._ema = None
+            return self.budget
+        err = (self.setpoint_ms - self._ema) / self.setpoint_ms
+        step = min(max(self.gain * err, -self.max_step_down), self.max_step_up)
+        if step > 0 and points_drawn is not None and points_drawn < self.used_fraction * self._budget:
+            step = 0.0
+        self._budget = self._clamp(self._budget * (1.0 + step))
+        return self.budget
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "budget": self.budget, "enabled": self.enabled, "target_fps": self.target_fps,
+            "target_ms": self.target_ms, "setpoint_ms": self.setpoint_ms,
+            "frame_ms": self.last_frame_ms, "frame_ms_avg": self._ema,
+            "frames": self.frames, "late_frames": self.late_frames, "cuts": self.cuts,
+        }

@@ -1,0 +1,103 @@
+"""A simulated renderer for the budget controller: frame time a known function of points drawn.
+
+``frame_ms = base_ms + ns_per_point * drawn * 1e-6``, times Gaussian jitter, where ``drawn`` is
+the budget of ``latency`` frames ago capped by what the scene offers. It exists so the
+controller's hold (fraction of frames near the target, settle time, recovery after a step change
+of the per-point cost, e.g. a post-processing pass switched on) is measured and tested without a
+GPU; the frame-time hold in the running system is measured by the runtime's benchmark.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.lod.budget import BudgetController
+
+
+class SimulatedRenderer:
+    def __init__(self, base_ms: float = 2.0, ns_per_point: float = 3.0, jitter: float = 0.015,
+                 latency: int = 1, scene_points: int = 10**12, seed: int = 0):
+        self.base_ms = float(base_ms)
+        self.ns_per_point = float(ns_per_point)
+        self.jitter = float(jitter)
+        self.scene_points = int(scene_points)
+        self._rng = np.random.default_rng(seed)
+        self._pipe: deque[int] = deque([0] * max(0, int(latency)))
+
+    def frame(self, budget: int) -> tuple[float, int]:
+        """Submit this frame's budget; returns (frame_ms, points drawn) of the frame that completes."""
+        self._pipe.append(int(budget))
+        drawn = min(self._pipe.popleft(), self.scene_points)
+        ms = (self.base_ms + self.ns_per_point * drawn * 1e-6) * (1.0 + self.jitter * self._rng.standard_normal())
+        return max(ms, 0.0), drawn
+
+    def budget_for(self, frame_ms: float) -> float:
+        """The point count whose noiseless frame time is ``frame_ms`` (the controller's ideal)."""
+        return max(frame_ms - self.base_ms, 0.0) / (self.ns_per_point * 1e-6)
+
+
+@dataclass(frozen=True, eq=False)
+class HoldResult:
+    frame_ms: np.ndarray
+    budget: np.ndarray
+    target_ms: float
+    step_at: int | None
+    within_5pct: float            # fraction of all frames within +-5 % of the target frame time
+    within_5pct_settled: float    # the same over frames after each phase settled
+    late_fraction: float          # frames over the target frame time
+    settle_frames: int            # frames until the hold settled, from the start
+    resettle_frames: int | None   # frames until it settled again after the step change
+
+    def summary(self) -> dict:
+        return {"within_5pct": self.within_5pct, "within_5pct_settled": self.within_5pct_settled,
+                "late_fraction": self.late_fraction, "settle_frames": self.settle_frames,
+                "resettle_frames": self.resettle_frames, "frames": len(self.frame_ms)}
+
+
+def settle_index(frame_ms: np.ndarray, target_ms: float, window: int = 15, tol: float = 0.05) -> int:
+    """First frame from which the rolling median (``window`` frames) stays within ``tol`` of target.
+
+    A median, not every frame, so one jittered frame does not count as unsettled; len(frame_ms)
+    when it never settles.
+    """
+    n = len(frame_ms)
+    if n < window:
+        return n
+    med = np.array([np.median(frame_ms[i:i + window]) for i in range(n - window + 1)])
+    ok = np.abs(med - target_ms) <= tol * target_ms
+    bad = np.flatnonzero(~ok)
+    if len(bad) == 0:
+        return 0
+    if bad[-1] == len(ok) - 1:
+        return n
+    return int(bad[-1] + 1)
+
+
+def run_hold(controller: BudgetController, renderer: SimulatedRenderer, frames: int = 1800,
+             step_at: int | None = 900, step_scale: float = 2.0) -> HoldResult:
+    """Close the loop for ``frames`` frames; at ``step_at`` the per-point cost is multiplied by
+    ``step_scale``. Settling is judged on the rolling median frame time (see :func:`settle_index`)."""
+    fms = np.empty(frames)
+    bud = np.empty(frames)
+    budget = controller.budget
+    for i in range(frames):
+        if step_at is not None and i == step_at:
+            renderer.ns_per_point *= step_scale
+        ms, drawn = renderer.frame(budget)
+        budget = controller.update(ms, drawn)
+        fms[i] = ms
+        bud[i] = budget
+    t = controller.target_ms
+    near = np.abs(fms - t) <= 0.05 * t
+    phases = [(0, step_at if step_at is not None else frames)]
+    if step_at is not None:
+        phases.append((step_at, frames))
+    settles = [settle_index(fms[a:b], t) for a, b in phases]
+    settled = np.concatenate([near[a + s:b] for (a, b), s in zip(phases, settles)])
+    return HoldResult(
+        frame_ms=fms, budget=bud, target_ms=t, step_at=step_at,
+        within_5pct=float(near.mean()), within_5pct_settled=float(settled.mean()) if len(settled) else 0.0,
+        late_fraction=float((fms > t).mean()), settle_frames=settles[0],
+        resettle_frames=settles[1] if step_at is not None else None)
