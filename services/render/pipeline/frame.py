@@ -1,10 +1,11 @@
 """Per-frame CPU work, vectorised: draw list -> indirect commands + per-draw records.
 
 This is the whole CPU cost of a frame that depends on the node count, so it is numpy only: one
-vectorised key lookup, one float64 transform of all node origins per (eye, cloud), one argsort
-for front-to-back order, and two byte buffers for the GPU. Float64 matters here: node origins are
-world (UTM) coordinates, and only ``view @ model @ origin`` - a small eye-space vector - is cast
-to float32, so the GPU never sees a large number.
+key -> row gather, one float64 matmul of all node origins per cloud (both eyes at once), an
+order check (and a sort only when the list is not front to back already), and a few column
+writes into the two byte buffers for the GPU. Float64 matters here: node origins are world (UTM)
+coordinates, and only ``view @ model @ origin`` - a small eye-space vector - is cast to float32,
+so the GPU never sees a large number.
 """
 from __future__ import annotations
 
@@ -30,46 +31,55 @@ class Frame:
     nodes: int
 
 
+def eye_matrices(res: Residency, views: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per cloud: (c, 6, 4) float64 rows of view @ model for both eyes, and the GPU cloud records."""
+    vs = [np.asarray(v, np.float64) for v in views]
+    vs = (vs + vs)[:2]
+    models = res.models or [np.eye(4)]
+    vm = np.empty((len(models), 6, 4), np.float64)
+    clouds = np.zeros((len(models), CLOUD_FLOATS), np.float32)
+    for c, model in enumerate(models):
+        for e, v in enumerate(vs):
+            m = v @ model
+            vm[c, 3 * e:3 * e + 3] = m[:3]
+            rot = np.eye(4)
+            rot[:3, :3] = m[:3, :3]
+            clouds[c, 16 * e:16 * e + 16] = rot.T.reshape(16)        # column-major for GLSL
+        clouds[c, 32:35] = model[2, :3]
+    return vm, clouds
+
+
 def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views: list[np.ndarray],
                 instances: int, front_to_back: bool) -> Frame:
     """Assemble one frame's GPU inputs for the resident subset of ``keys`` (in the given order)."""
     keys = np.asarray(keys, np.int64)
+    sizes = np.asarray(sizes, np.float32)
     rows, hit = res.rows_of(keys)
     if not hit.all():
-        rows, sizes = rows[hit], np.asarray(sizes)[hit]
+        rows, sizes = rows[hit], sizes[hit]
     n = len(rows)
+    vm, clouds = eye_matrices(res, views)
     origin = res.origin[rows]
-    cloud = res.cloud[rows]
-    n_clouds = max(len(res.models), 1)
-    vs = [np.asarray(v, np.float64) for v in views] + [np.asarray(views[-1], np.float64)] * (2 - len(views))
-    t = np.empty((2, n, 3), np.float64)
-    clouds = np.zeros((n_clouds, CLOUD_FLOATS), np.float32)
-    single = len(res.models) <= 1
-    for c, model in enumerate(res.models or [np.eye(4)]):
-        sel = slice(None) if single else cloud == c
-        for e, v in enumerate(vs):
-            vm = v @ model
-            t[e][sel] = origin[sel] @ vm[:3, :3].T + vm[:3, 3]
-            rot = np.eye(4)
-            rot[:3, :3] = vm[:3, :3]
-            clouds[c, e * 16:(e + 1) * 16] = rot.T.reshape(16)     # column-major for GLSL
-        clouds[c, 32:35] = model[2, :3]
-    if front_to_back and n > 1:
-        mid = 0.5 * (t[0] + t[1])
-        order = np.argsort(np.einsum("ij,ij->i", mid, mid), kind="stable")
-        rows, sizes, t, cloud = rows[order], np.asarray(sizes)[order], t[:, order], cloud[order]
     draws = np.empty((n, DRAW_FLOATS), np.float32)
-    draws[:, 0:3] = t[0]
+    if len(vm) == 1:
+        t = origin @ vm[0, :, :3].T + vm[0, :, 3]                    # (n, 6): both eyes, float64
+    else:
+        cloud = res.cloud[rows]
+        t = np.einsum("nij,nj->ni", vm[cloud, :, :3], origin) + vm[cloud, :, 3]
+    if front_to_back and n > 1:
+        mid = (t[:, 0:3] + t[:, 3:6]).astype(np.float32)
+        dist = np.einsum("ij,ij->i", mid, mid)
+        if (np.diff(dist) < 0).any():                                # sort only when needed
+            order = np.argsort(dist)
+            rows, sizes, t = rows[order], sizes[order], t[order]
+    draws[:, 0:3] = t[:, 0:3]
     draws[:, 3] = sizes
-    draws[:, 4:7] = t[1]
-    draws[:, 7] = res.elevation[rows]
-    draws[:, 8] = res.level[rows]
-    draws[:, 9] = cloud
-    draws[:, 10] = res.layout[rows]
+    draws[:, 4:7] = t[:, 3:6]
+    draws[:, 7:11] = res.info[rows]
     draws[:, 11] = 0.0
     indirect = np.zeros((n, INDIRECT_WORDS), np.uint32)
-    counts = res.count[rows]
-    indirect[:, 0] = counts
+    span = res.span[rows]
+    indirect[:, 0] = span[:, 0]
     indirect[:, 1] = instances
-    indirect[:, 2] = res.start[rows]
-    return Frame(indirect, draws, clouds, int(counts.sum(dtype=np.int64)), n)
+    indirect[:, 2] = span[:, 1]
+    return Frame(indirect, draws, clouds, int(span[:, 0].sum(dtype=np.int64)), n)

@@ -66,7 +66,8 @@ class PointPipeline:
         self.point_prog = self.programs.get("points", point_defines_for(o))
         self.mask_prog = self.programs.post("hidden_mesh")
         self.point_vao = self.ctx.vertex_array(
-            self.point_prog, [(self.res.positions, "3f", "in_pos"), (self.res.attributes, "u", "in_attr")])
+            self.point_prog, [(self.res.positions, "3f", "in_pos"), (self.res.attributes, "u", "in_attr")],
+            skip_errors=True)                  # elevation/level variants read no attribute
         if self.gbuf is None or not self.gbuf.matches(self.eye_size, o):
             if self.gbuf is not None:
                 self.gbuf.release()
@@ -143,6 +144,7 @@ class PointPipeline:
         """Hidden-area triangles at depth 1.0 (nearest), colour writes off: later points fail there."""
         ctx = self.ctx
         target.color_mask = (False, False, False, False)
+        target.use()                       # moderngl applies a framebuffer's colour mask on use()
         for e, eye in enumerate(eyes):
             if eye.hidden_mesh is None or len(eye.hidden_mesh) == 0:
                 continue
@@ -158,6 +160,7 @@ class PointPipeline:
             target.viewport = halves[e]
             cached[2].render(moderngl.TRIANGLES)
         target.color_mask = (True, True, True, True)
+        target.use()
 
     def _points(self, eyes, n: int, target, halves, sps: bool) -> None:
         ctx, o, prog = self.ctx, self.opts, self.point_prog

@@ -20,6 +20,7 @@ from .colors import LAYOUT_CODE
 from .pool import RangeAllocator
 
 MAX_CLOUDS = 64
+DENSE_KEYS = 1 << 22
 
 
 def attribute_words(layout: str, attr: np.ndarray | None, count: int) -> np.ndarray:
@@ -50,11 +51,15 @@ class Residency:
         self.level = np.zeros(n, np.float32)
         self.layout = np.zeros(n, np.float32)
         self.elevation = np.zeros(n, np.float64)         # world z of the node origin
+        # the same per-row data packed as the frame gathers it (one fancy index each)
+        self.info = np.zeros((n, 4), np.float32)         # elevation, level, cloud, layout
+        self.span = np.zeros((n, 2), np.uint32)          # count, first
         self.models: list[np.ndarray] = []               # per cloud model matrix (float64)
         self._model_ids: dict[bytes, int] = {}
         self.z_range = np.array([np.inf, -np.inf])       # world elevation of resident points
         self._sorted_keys = np.zeros(0, np.int64)
         self._sorted_rows = np.zeros(0, np.int64)
+        self._dense = np.full(1024, -1, np.int32)        # key -> row for small non-negative keys
         self._dirty = True
 
     # -- bookkeeping -------------------------------------------------------------------------
@@ -77,7 +82,14 @@ class Residency:
         return cid
 
     def rows_of(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rows of ``keys`` and a mask of which keys are resident (vectorised)."""
+        """Rows of ``keys`` and a mask of which keys are resident (vectorised).
+
+        Node ids below DENSE_KEYS go through a dense key -> row array (one gather); others through
+        a sorted key array and searchsorted.
+        """
+        if len(keys) and keys.min() >= 0 and keys.max() < len(self._dense):
+            rows = self._dense[keys]
+            return rows, rows >= 0
         if self._dirty:
             ks = np.fromiter(self._rows.keys(), np.int64, len(self._rows))
             rs = np.fromiter(self._rows.values(), np.int64, len(self._rows))
@@ -102,7 +114,7 @@ class Residency:
         if row is not None and int(self.count[row]) == count:
             # same node, other colour scheme: only the attribute word changes
             self.attributes.write(words.tobytes(), offset=int(self.start[row]) * 4)
-            self.layout[row] = LAYOUT_CODE[layout]
+            self.layout[row] = self.info[row, 3] = LAYOUT_CODE[layout]
             return True
         if row is not None:
             self.evict(key)
@@ -123,10 +135,18 @@ class Residency:
         m = self.models[cid]
         o = np.asarray(origin, np.float64).reshape(3)
         self._rows[key] = row
+        if 0 <= key < DENSE_KEYS:
+            if key >= len(self._dense):
+                dense = np.full(max(key + 1, 2 * len(self._dense)), -1, np.int32)
+                dense[: len(self._dense)] = self._dense
+                self._dense = dense
+            self._dense[key] = row
         self.key[row], self.start[row], self.count[row] = key, start, count
         self.origin[row], self.cloud[row], self.level[row] = o, cid, depth
         self.layout[row] = LAYOUT_CODE[layout]
         self.elevation[row] = m[2, :3] @ o + m[2, 3]
+        self.info[row] = (self.elevation[row], depth, cid, LAYOUT_CODE[layout])
+        self.span[row] = (count, start)
         if count:
             z = pos.astype(np.float64) @ m[2, :3] + self.elevation[row]
             self.z_range = np.array([min(self.z_range[0], z.min()), max(self.z_range[1], z.max())])
@@ -139,11 +159,14 @@ class Residency:
             return
         self.alloc.free(int(self.start[row]))
         self.count[row] = 0
+        self.span[row] = 0
+        if 0 <= key < len(self._dense):
+            self._dense[key] = -1
         self._free_rows.append(row)
         self._dirty = True
 
     def _grow(self) -> None:
-        for name in ("key", "start", "count", "origin", "cloud", "level", "layout", "elevation"):
+        for name in ("key", "start", "count", "origin", "cloud", "level", "layout", "elevation", "info", "span"):
             a = getattr(self, name)
             b = np.zeros((len(a) * 2,) + a.shape[1:], a.dtype)
             b[: len(a)] = a

@@ -1,0 +1,82 @@
+"""Per-frame assembly: float64 node-to-eye transforms, order, and a CPU cost flat in node count."""
+import time
+
+import numpy as np
+
+from services.render.pipeline import look_at
+from services.render.pipeline.frame import build_frame
+from services.render.pipeline.residency import Residency, attribute_words
+
+from .conftest import grid, rgba, slot_bytes
+
+
+def _res(ctx, origins, model=np.eye(4), n=4):
+    res = Residency(ctx, capacity_points=max(len(origins) * n, 16), max_nodes=16)
+    pos = grid(2, 2, 1.0, 1.0)[:n]
+    for k, o in enumerate(origins):
+        assert res.upload(100 + k, "rgba8", n, slot_bytes("rgba8", pos, rgba(n, (9, 9, 9))), o, model, k % 5)
+    return res
+
+
+def test_utm_scale_translation_is_exact(gl_ctx):
+    """A node 5,000 km from the world origin, 10.25 m from the eye: float32 sees only 10.25."""
+    o = np.array([5_123_456.75, 4_987_654.5, 312.0])
+    eye = o + np.array([0.0, -10.25, 0.0])
+    view = look_at(eye, o, up=(0, 0, 1))
+    res = _res(gl_ctx, [o])
+    fr = build_frame(res, np.array([100]), np.array([2.0], np.float32), [view, view], 1, True)
+    np.testing.assert_allclose(fr.draws[0, 0:3], [0.0, 0.0, -10.25], atol=1e-6)
+    # the naive path (float32 world coordinates) is off by decimetres
+    naive = (view.astype(np.float32) @ np.r_[o, 1].astype(np.float32))[:3]
+    assert np.abs(naive - [0, 0, -10.25]).max() > 0.05
+
+
+def test_front_to_back_and_missing_keys(gl_ctx):
+    origins = [np.array([0, 0, -z], float) for z in (30, 10, 50, 20)]
+    res = _res(gl_ctx, origins)
+    keys = np.array([100, 101, 999, 102, 103])           # 999 is not resident
+    sizes = np.arange(5, dtype=np.float32)
+    fr = build_frame(res, keys, sizes, [np.eye(4)], 1, True)
+    assert fr.nodes == 4 and fr.points == 16
+    assert list(-fr.draws[:, 2]) == [10, 20, 30, 50]
+    assert list(fr.draws[:, 3]) == [1, 4, 0, 3]          # sizes follow their nodes
+    unordered = build_frame(res, keys, sizes, [np.eye(4)], 1, False)
+    assert list(-unordered.draws[:, 2]) == [30, 10, 50, 20]
+    assert (fr.indirect[:, 1] == 1).all() and (fr.indirect[:, 0] == 4).all()
+    stereo = build_frame(res, keys, sizes, [np.eye(4), np.eye(4)], 2, True)
+    assert (stereo.indirect[:, 1] == 2).all()
+
+
+def test_cpu_time_flat_in_node_count(gl_ctx):
+    """build_frame at 5,000 nodes costs well under a millisecond more than at 50 (numpy only)."""
+    def timing(n):
+        res = Residency(gl_ctx, capacity_points=n, max_nodes=n)
+        rng = np.random.default_rng(0)
+        pos = np.zeros((1, 3), np.float32)
+        for k in range(n):
+            res.upload(k, "rgba8", 1, slot_bytes("rgba8", pos, rgba(1, (1, 2, 3))), rng.normal(size=3) * 100,
+                       np.eye(4), 3, )
+        keys = rng.permutation(n).astype(np.int64)
+        sizes = np.ones(n, np.float32)
+        v = look_at((1, 2, 3), (0, 0, 0))
+        build_frame(res, keys, sizes, [v, v], 1, True)
+        best = 1e9
+        for _ in range(20):
+            t = time.perf_counter()
+            build_frame(res, keys, sizes, [v, v], 1, True)
+            best = min(best, time.perf_counter() - t)
+        res.release()
+        return best * 1e3
+
+    small, large = timing(50), timing(5000)
+    assert large < 2.0, f"build_frame at 5000 nodes took {large:.2f} ms"
+    assert large - small < 1.0
+
+
+def test_attribute_words_pack_each_layout():
+    rgba8 = np.array([[1, 2, 3, 4]], np.uint8)
+    assert attribute_words("rgba8", rgba8, 1)[0] == 0x04030201
+    assert attribute_words("u8", np.array([7], np.uint8), 1)[0] == 7
+    assert attribute_words("u16", np.array([65000], np.uint16), 1)[0] == 65000
+    assert attribute_words("u8x2", np.array([[2, 3]], np.uint8), 1)[0] == 2 | (3 << 8)
+    assert (attribute_words("none", None, 3) == 0).all()

@@ -1,0 +1,207 @@
+"""Real renders on llvmpipe (128x128 per eye), read back: each technique does what the paper says."""
+import numpy as np
+import pytest
+
+from services.render.pipeline import DrawItem, DrawList, PointPipeline, hidden_area_ring
+from services.render.pipeline.gl import GL_DEPTH_COMPONENT32F, GL_ZERO_TO_ONE, clip_depth_mode, internal_format
+
+from .conftest import EYE, add_plane, base_config, eyes, grid, rgba, slot_bytes
+
+
+@pytest.fixture
+def make(gl_ctx):
+    made = []
+
+    def make(**cfg):
+        p = PointPipeline(gl_ctx, EYE, base_config(**cfg), capacity_points=400_000)
+        made.append(p)
+        return p
+
+    yield make
+    for p in made:
+        p.release()
+
+
+def covered(img):
+    return img[..., 3] > 0
+
+
+def test_reverse_z_float_depth(make):
+    p = make()
+    add_plane(p, 1, z=-10.0)
+    p.render(eyes(near=0.1), [DrawItem(1)])
+    assert clip_depth_mode() == GL_ZERO_TO_ONE
+    assert internal_format(p.gbuf.depth) == GL_DEPTH_COMPONENT32F
+    d = p.read_depth(0)
+    assert d[64, 64] == pytest.approx(0.1 / 10.0, rel=1e-5)    # depth = near / distance
+    assert d[0, 0] == 0.0                                      # cleared to 0 = infinitely far
+    assert (p.read_eye(0)[64, 64, :3] == (255, 0, 0)).all()
+
+
+def test_hidden_mesh_leaves_masked_pixels_untouched(make):
+    ring = hidden_area_ring(0.8, 48)
+    p = make(hidden_mesh=True)
+    add_plane(p, 1, size=30.0, n=200)                          # fills the whole view
+    p.render(eyes(hidden=ring), [DrawItem(1)])
+    img = p.read_eye(0)
+    yy, xx = np.mgrid[0:128, 0:128]
+    r = np.hypot((xx + 0.5) / 64 - 1, (yy + 0.5) / 64 - 1)
+    assert not covered(img)[r > 0.84].any()                    # masked: still the clear colour
+    assert covered(img)[r < 0.75].mean() > 0.99
+    assert (p.read_depth(1)[r > 0.84] == 1.0).all()           # the mask sits at the closest depth
+    p.configure(base_config(hidden_mesh=False))
+    p.render(eyes(hidden=ring), [DrawItem(1)])
+    assert covered(p.read_eye(0))[r > 0.84].mean() > 0.99      # off: the same pixels are drawn
+
+
+def _stack(p, colors=((255, 0, 0), (0, 255, 0), (0, 0, 255))):
+    """Overlapping planes at 10, 20, 30 m, offset so each is partly visible."""
+    keys = []
+    for i, c in enumerate(colors):
+        add_plane(p, 10 + i, color=c, z=-10.0 * (i + 1), size=12.0 * (i + 1), n=110,
+                  origin_xy=(3.0 * i, 2.0 * i))
+        keys.append(10 + i)
+    return keys
+
+
+def test_front_to_back_and_unordered_give_the_same_image(make):
+    p = make(reverse_painter=True)
+    keys = _stack(p)
+    p.render(eyes(), [DrawItem(k) for k in keys])
+    ftb = p.read_eye(0)
+    p.configure(base_config(reverse_painter=False))
+    p.render(eyes(), [DrawItem(k) for k in reversed(keys)])    # back to front, as given
+    unordered = p.read_eye(0)
+    assert covered(ftb).mean() > 0.3
+    assert len(np.unique(ftb[covered(ftb)][:, :3], axis=0)) == 3
+    np.testing.assert_array_equal(ftb, unordered)
+
+
+def test_single_pass_stereo_matches_two_pass_away_from_the_border(make):
+    from services.render.pipeline import look_at
+
+    left = look_at((-0.03, 0, 0), (-0.03, 0, -1), up=(0, 1, 0))
+    right = look_at((0.03, 0, 0), (0.03, 0, -1), up=(0, 1, 0))
+    base = eyes()
+    views = [type(base[0])(left, base[0].proj), type(base[0])(right, base[0].proj)]
+    p = make(single_pass_stereo=False, point_size_px=4.0)
+    keys = _stack(p)
+    p.render(views, [DrawItem(k) for k in keys])
+    two = [p.read_eye(e) for e in (0, 1)]
+    p.configure(base_config(single_pass_stereo=True, point_size_px=4.0, stereo_border_shrink=0.5))
+    p.render(views, [DrawItem(k) for k in keys])
+    one = [p.read_eye(e) for e in (0, 1)]
+    band = 6                                           # columns next to the middle border
+    assert covered(two[0]).mean() > 0.3
+    for e, sl in ((0, np.s_[:, : 128 - band]), (1, np.s_[:, band:])):
+        diff = (two[e][sl] != one[e][sl]).any(axis=2).mean()
+        assert diff < 0.005, f"eye {e}: {diff:.4f} of pixels differ"
+    # at the border the points shrank: less coverage in the last columns of the left eye
+    assert covered(one[0])[:, -2:].sum() <= covered(two[0])[:, -2:].sum()
+
+
+def test_fill_lowers_background_inside_a_dense_surface(make):
+    rng = np.random.default_rng(3)
+    pos = np.c_[rng.uniform(-4, 4, 3000), rng.uniform(-4, 4, 3000), np.zeros(3000)].astype(np.float32)
+    ring_of = lambda img: img[34:94, 34:94]                    # inside the surface's silhouette
+
+    def render(**cfg):
+        p = make(point_size_px=1.0, **cfg)
+        p.upload(1, "rgba8", len(pos), slot_bytes("rgba8", pos, rgba(len(pos), (200, 200, 200))),
+                 np.array([0, 0, -8.0]), np.eye(4), 0, "rgb")
+        p.render(eyes(), [DrawItem(1)])
+        return p.read_eye(0)
+
+    holey = 1 - covered(ring_of(render())).mean()
+    filled = 1 - covered(ring_of(render(fill=True, **{"fill.kernel": 5, "fill.min_neighbors": 1}))).mean()
+    assert holey > 0.3
+    assert filled < 0.5 * holey
+    # the silhouette grows by at most the kernel half width
+    outside = render(fill=True, **{"fill.kernel": 5, "fill.min_neighbors": 1})
+    assert not covered(outside)[:20].any() and not covered(outside)[:, :20].any()
+
+
+def test_edl_darkens_silhouettes_and_leaves_flat_interiors(make):
+    def render(edl):
+        p = make(edl=edl, point_size_px=3.0)
+        add_plane(p, 1, color=(200, 200, 200), z=-20.0, size=40.0, n=220)        # far wall
+        add_plane(p, 2, color=(200, 200, 200), z=-10.0, size=4.0, n=60)          # near square
+        p.render(eyes(), [DrawItem(2), DrawItem(1)])
+        return p.read_eye(0).astype(int), p.read_depth(0)
+
+    (off, depth), (on, _) = render(False), render(True)
+    near = depth > 0.0075                                  # the square at 10 m (far wall: 0.005)
+    assert 300 < near.sum() < 1500
+    dark = on[..., 0] < 0.5 * off[..., 0]
+    # darkened: far-wall pixels right outside the square's silhouette, a ring around it
+    from numpy.lib.stride_tricks import sliding_window_view as win
+    ring = win(np.pad(near, 2), (5, 5)).any(axis=(2, 3)) & ~near
+    assert dark.sum() > 60
+    assert (dark <= ring).all()
+    flat = ~win(np.pad(near, 3), (7, 7)).any(axis=(2, 3))
+    np.testing.assert_array_equal(on[flat], off[flat])     # far interior untouched
+    inner = ~win(np.pad(~near, 3), (7, 7)).any(axis=(2, 3))
+    assert inner.sum() > 100
+    np.testing.assert_array_equal(on[inner], off[inner])   # near interior untouched
+
+
+def test_paraboloids_change_depth_not_coverage(make):
+    def render(par):
+        p = make(paraboloids=par, point_size_px=7.0, round_points=True)
+        add_plane(p, 1, size=8.0, n=14)                       # sparse: individual splats
+        notes = p.configure(base_config(paraboloids=par, point_size_px=7.0, round_points=True))
+        p.render(eyes(), [DrawItem(1)])
+        return p.read_eye(0), p.read_depth(0), notes
+
+    img0, d0, n0 = render(False)
+    img1, d1, n1 = render(True)
+    np.testing.assert_array_equal(covered(img0), covered(img1))
+    cov = covered(img0)
+    assert cov.mean() > 0.1
+    assert (d1[cov] <= d0[cov] + 1e-9).all()                  # pushed away (smaller in reverse-Z)
+    assert (d1[cov] < d0[cov] * 0.9999).mean() > 0.3
+    assert any("early depth" in n for n in n1) and not any("paraboloid" in n for n in n0)
+
+
+def test_msaa_resolves_into_the_gbuffer(make):
+    p = make(msaa=4, point_size_px=3.0)
+    add_plane(p, 1, z=-10.0)
+    p.render(eyes(), [DrawItem(1)])
+    img = p.read_eye(0)
+    assert (img[64, 64, :3] == (255, 0, 0)).all()
+    edge = img[:, :, 0][covered(img)]
+    assert ((edge > 0) & (edge < 255)).any()                  # partial coverage blended
+    assert p.read_depth(0)[64, 64] == pytest.approx(0.01, rel=1e-4)
+
+
+def test_blur_smooths_colour_noise(make):
+    def render(blur):
+        p = make(blur=blur, point_size_px=2.0)
+        pos = grid(64, 64, 6.4, 6.4)
+        rng = np.random.default_rng(5)
+        col = rgba(len(pos), (0, 0, 0))
+        col[:, :3] = rng.integers(0, 256, size=(len(pos), 1))
+        p.upload(1, "rgba8", len(pos), slot_bytes("rgba8", pos, col), np.array([0, 0, -5.0]), np.eye(4), 0, "rgb")
+        p.render(eyes(), [DrawItem(1)])
+        return p.read_eye(0)[40:88, 40:88, 0].astype(float)
+
+    assert render(True).std() < 0.7 * render(False).std()
+
+
+def test_ssao_darkens_a_crease_not_a_flat_wall(make):
+    def render(ssao):
+        p = make(ssao=ssao, point_size_px=3.0, **{"ssao.radius": 1.0, "ssao.samples": 32})
+        wall = grid(120, 120, 12, 12)
+        add = lambda k, pts, o: p.upload(k, "rgba8", len(pts), slot_bytes("rgba8", pts, rgba(len(pts), (200, 200, 200))),
+                                         np.asarray(o, float), np.eye(4), 0, "rgb")
+        add(1, wall, (0, 0, -12.0))
+        floor = wall[:, [0, 2, 1]] * np.array([1, 1, 1], np.float32)   # a horizontal plane (y = const)
+        add(2, floor, (0, -1.0, -6.0))
+        p.render(eyes(), [DrawItem(2), DrawItem(1)])
+        return p.read_eye(0).astype(float)[..., 0]
+
+    off, on = render(False), render(True)
+    assert on[20:40, 50:78].mean() > 0.85 * off[20:40, 50:78].mean()    # flat wall well above the floor
+    crease = (off > 0) & (np.abs(on - off) > 0)
+    assert crease.any()
+    assert on.sum() < off.sum()
