@@ -50,5 +50,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"pcvr build: dropped {report.dropped_nonfinite:,} points with NaN or infinite coordinates "
               f"(use --strict to refuse such input).", file=sys.stderr)
     print(f"built {report.output}: {report.points:,} points in {report.nodes:,} nodes, depth {report.depth}, "
-          f"{report.buckets} subtree(s), {report.seconds:.2f} s ({report.points_per_second / 1e6:.2f} M points/s)")
+          f"{report.buckets} subtree(s), {report.seconds:.2f} s ({report.points_per_second / 1e6:.2f} M points/s), "
+          f"peak memory {report.peak_rss / 2**20:.0f} MB")
     return 0

@@ -42,6 +42,7 @@ class BuildReport:
     dropped_nonfinite: int
     seconds: float
     phases: dict = field(default_factory=dict)
+    peak_rss: int = 0          # bytes: this process's high-water mark (VmHWM) at the end of the build
 
     @property
     def points_per_second(self) -> float:
@@ -75,6 +76,18 @@ def _return_freed_memory_to_the_os() -> None:
         libc.mallopt(-1, 4 << 20)    # M_TRIM_THRESHOLD
     except (OSError, AttributeError):
         pass
+
+
+def peak_rss() -> int:
+    """VmHWM of this process (unlike ru_maxrss it is not inherited from a forking parent)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0
 
 
 def _rss() -> int:
@@ -123,7 +136,7 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
         src.close()
     return BuildReport(output=str(out), points=meta.point_count, nodes=meta.node_count, depth=meta.depth,
                        buckets=n_buckets, dropped_nonfinite=src.dropped_nonfinite,
-                       seconds=time.perf_counter() - t0, phases=phases)
+                       seconds=time.perf_counter() - t0, phases=phases, peak_rss=peak_rss())
 
 
 def _remove_stale_partials(out: Path) -> None:

@@ -16,7 +16,7 @@ import pytest
 
 from protocol.dataset import open_dataset
 from services.errors import UserError
-from services.loader.build import build_dataset
+from services.loader.build import build_dataset, kernels
 
 from .las_fixtures import terrain_xyz, write_las
 
@@ -261,9 +261,11 @@ def test_memory_limit_holds_on_an_input_larger_than_it(tmp_path):
     src = write_las(tmp_path / "m.las", terrain_xyz(n, seed=7))
     out = tmp_path / "m.pcvr"
     limit_mb = 300
-    code = ("import resource, sys; from services.loader.build import build_dataset; "
+    kernels.warm_up()   # compile into numba's on-disk cache first: the limit is about the build, not the JIT
+    # VmHWM, not ru_maxrss: a child's ru_maxrss starts at the forking parent's size (pytest's)
+    code = ("from services.loader.build import build_dataset; "
             f"r = build_dataset([{str(src)!r}], {str(out)!r}, memory_limit='{limit_mb}M'); "
-            "print(r.buckets, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+            "print(r.buckets, r.peak_rss // 1024)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                           cwd=Path(__file__).resolve().parents[3])
     buckets, peak_kb = (int(v) for v in proc.stdout.split())
