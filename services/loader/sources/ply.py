@@ -109,7 +109,7 @@ class FloatSource(PointSource):
                 if name == "intensity":
                     # integer intensities keep their units; 0..1 floats (and declared ranges) -> 16 bit
                     factor = 1.0 if (key not in (native_ranges or {}) and top > 1.0) else 65535.0 / top
-                elif top <= 255.0:
+                elif 1.0 < top <= 255.0:
                     rgb_bits, factor = 8, 255.0 / top     # 8-bit colours stay 0..255 (LAS 8-in-16)
                 else:
                     factor = 65535.0 / top

@@ -1,0 +1,89 @@
+"""E57 reader on real files written with pye57: several scans, poses, colour, intensity, invalid points."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.loader.sources import SourceError, open_source
+from services.loader.sources.e57 import E57Source
+
+from .float_fixtures import quat_z, read_all, rot_z, world, write_e57
+
+
+def _scans():
+    rng = np.random.default_rng(5)
+    a = rng.random((600, 3)) * [20, 10, 3]
+    b = rng.random((400, 3)) * [5, 5, 8]
+    inv = np.zeros(400, bool)
+    inv[[0, 17, 399]] = True
+    return [
+        {"points": a, "rotation": quat_z(90), "translation": (500000.0, 5400000.0, 250.0),
+         "intensity": rng.random(600) * 0.5 + 0.25, "rgb": rng.integers(0, 256, (600, 3))},
+        {"points": b, "rotation": quat_z(-30), "translation": (500050.0, 5400020.0, 252.0),
+         "intensity": rng.random(400), "rgb": rng.integers(0, 256, (400, 3)), "invalid": inv},
+    ]
+
+
+def test_every_scan_with_its_pose(tmp_path):
+    scans = _scans()
+    write_e57(tmp_path / "s.e57", scans)
+    src = open_source(str(tmp_path / "s.e57"))
+    assert isinstance(src, E57Source)
+    assert src.info.format == "E57 (2 scans)" and src.info.point_count == 1000
+    assert [a.name for a in src.attributes] == ["red", "green", "blue", "intensity"]
+    assert src.info.rgb_bits == 8
+    raw = read_all(src, 128)
+    assert len(raw) == 997 and src.dropped_nonfinite == 3
+    # pye57 stores coordinates as float32: compare with the float32 values it wrote
+    want = [np.asarray(s["points"], np.float32).astype(np.float64) @ rot_z(d).T + np.asarray(s["translation"])
+            for s, d in zip(scans, (90, -30))]
+    want[1] = want[1][~scans[1]["invalid"]]
+    want = np.concatenate(want)
+    assert np.abs(world(src, raw) - want).max() <= 0.0005 + 1e-6
+    assert src.info.offset == tuple(float(np.floor(want[:600, a].min())) for a in range(3))
+    cols = src.decode(raw)
+    rgb = np.concatenate([scans[0]["rgb"], scans[1]["rgb"][~scans[1]["invalid"]]])
+    assert np.array_equal(cols["red"], rgb[:, 0]) and np.array_equal(cols["blue"], rgb[:, 2])
+    # intensity: rescaled from each scan's declared limits (its own min..max) to 0..65535
+    assert cols["intensity"][:600].min() == 0 and cols["intensity"][:600].max() == 65535
+    i0 = np.asarray(scans[0]["intensity"], np.float32).astype(np.float64)
+    np.testing.assert_allclose(cols["intensity"][:600], np.rint((i0 - i0.min()) / np.ptp(i0) * 65535), atol=1.5)
+    assert np.array_equal(read_all(src, 1000), raw)          # re-iterable, chunk size independent
+    src.close()
+
+
+def test_strict_refuses_invalid_points(tmp_path):
+    write_e57(tmp_path / "s.e57", _scans())
+    src = open_source(str(tmp_path / "s.e57"), strict=True)
+    with pytest.raises(SourceError, match=r"s\.e57: point 601 has a NaN or infinite coordinate"):
+        read_all(src)
+
+
+def test_scan_without_colour_or_intensity(tmp_path):
+    p = np.array([[0.0, 0, 0], [1, 2, 3], [4, 5, 6]])
+    write_e57(tmp_path / "plain.e57", [{"points": p, "translation": (10.5, 20.5, 30.5)}])
+    src = open_source(str(tmp_path / "plain.e57"))
+    assert src.attributes == () and src.info.offset == (10.0, 20.0, 30.0)
+    assert np.abs(world(src, read_all(src)) - (p + [10.5, 20.5, 30.5])).max() < 1e-6
+
+
+def test_truncated_and_fake_e57_are_one_sentence(tmp_path):
+    write_e57(tmp_path / "s.e57", _scans())
+    data = (tmp_path / "s.e57").read_bytes()
+    (tmp_path / "cut.e57").write_bytes(data[: len(data) // 2])
+    with pytest.raises(SourceError, match=r"cut\.e57: not a readable E57 file, it may be truncated \(.+\)\.$"):
+        open_source(str(tmp_path / "cut.e57"))
+    (tmp_path / "fake.e57").write_bytes(b"not an e57 file at all" * 10)
+    with pytest.raises(SourceError, match=r"fake\.e57: not an E57 file \(it does not start with 'ASTM-E57'\)\.$"):
+        open_source(str(tmp_path / "fake.e57"))
+
+
+def test_build_a_dataset_from_e57(tmp_path):
+    from protocol.dataset import open_dataset
+    from services.loader.build import build_dataset
+
+    write_e57(tmp_path / "s.e57", _scans())
+    report = build_dataset([str(tmp_path / "s.e57")], str(tmp_path / "s.pcvr"), leaf_size=200)
+    assert report.dropped_nonfinite == 3
+    with open_dataset(tmp_path / "s.pcvr") as ds:
+        assert ds.meta.point_count == 997 and ds.meta.source_format == "E57 (2 scans)"
