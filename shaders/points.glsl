@@ -22,8 +22,7 @@ layout(std430, binding = 1) readonly buffer Clouds { Cloud clouds[]; };
 
 uniform mat4 u_proj[2];
 uniform vec2 u_eye_size;       // one eye's pixels
-uniform float u_size;          // fixed: diameter px; adaptive: scale on the selection's size
-uniform vec2 u_size_range;     // adaptive clamp (px)
+uniform float u_size;          // fixed point diameter (px)
 uniform float u_border_shrink; // single-pass stereo: fraction of the size kept at the middle border
 uniform vec2 u_elevation;      // elevation ramp min, max
 
@@ -79,7 +78,9 @@ void main() {
     vec3 view = mat3(c.rot[eye]) * in_pos + (eye == 0 ? d.t0.xyz : d.t1.xyz);
     vec4 clip = u_proj[eye] * vec4(view, 1.0);
 #ifdef ADAPTIVE_SIZE
-    float size = clamp(d.t0.w * u_size, u_size_range.x, u_size_range.y);
+    // the selection's final size (services.lod.point_size already applied deepest-descendant,
+    // clamp and the point_size_px scale)
+    float size = clamp(d.t0.w, 0.5, 255.0);
 #else
     float size = u_size;
 #endif

@@ -171,7 +171,6 @@ class PointPipeline:
         set_uniform(prog, "u_proj", np.stack([p.T for p in projs]).astype(np.float32).tobytes())
         set_uniform(prog, "u_eye_size", self.eye_size)
         set_uniform(prog, "u_size", float(o.point_size_px))
-        set_uniform(prog, "u_size_range", (float(o.point_size_min_px), float(o.point_size_max_px)))
         set_uniform(prog, "u_border_shrink", float(o.stereo_border_shrink))
         zmin, zmax = self.res.z_range
         lo = o.elevation_min if np.isfinite(o.elevation_min) else (zmin if np.isfinite(zmin) else 0.0)

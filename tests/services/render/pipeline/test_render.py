@@ -205,3 +205,17 @@ def test_ssao_darkens_a_crease_not_a_flat_wall(make):
     crease = (off > 0) & (np.abs(on - off) > 0)
     assert crease.any()
     assert on.sum() < off.sum()
+
+
+def test_adaptive_sizes_come_per_node_from_the_draw_list(make):
+    p = make(point_size="adaptive")
+    add_plane(p, 1, z=-10.0, size=8.0, n=12, origin_xy=(-5.0, 0.0))
+    add_plane(p, 2, z=-10.0, size=8.0, n=12, origin_xy=(5.0, 0.0))
+    p.render(eyes(), [DrawItem(1, 2.0), DrawItem(2, 6.0)])
+    img = p.read_eye(0)
+    small, large = covered(img)[:, :64].sum(), covered(img)[:, 64:].sum()
+    assert large > 5 * small > 0                         # 144 splats of 2x2 vs 6x6 pixels
+    p.configure(base_config(point_size="fixed", point_size_px=3.0))
+    p.render(eyes(), [DrawItem(1, 2.0), DrawItem(2, 6.0)])
+    img = p.read_eye(0)
+    assert covered(img)[:, :64].sum() == covered(img)[:, 64:].sum()
