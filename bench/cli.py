@@ -1,0 +1,31 @@
+"""`pcvr bench NAME [OPTIONS]`: runs bench/NAME.py, which prints a table and its headline figures.
+
+Benchmarks measure, they never assert: figures go into bench/RESULTS.md by hand, with the
+command that produced them. Each module exposes ``add_arguments(parser)`` and ``main(args)``.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+
+BENCHMARKS = {
+    "build": "kd-tree build throughput (points/s) and peak memory for 1M-50M synthetic points",
+    "lod": "LoD selection time per frame for 1k-1M node hierarchies, and the budget controller's hold",
+    "runtime": "render-process CPU time per frame, pose-to-draw-list and node load latency, loader MB/s",
+    "render": "the paper's Tables 1 and 2: ms/frame per technique against a bare GL_POINTS floor",
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", choices=sorted(BENCHMARKS), metavar="NAME",
+                   help="; ".join(f"{k}: {v}" for k, v in BENCHMARKS.items()))
+    p.add_argument("options", nargs=argparse.REMAINDER,
+                   help="options of the benchmark itself (see pcvr bench NAME --help)")
+
+
+def run(args: argparse.Namespace) -> int:
+    module = importlib.import_module(f"bench.{args.name}")
+    parser = argparse.ArgumentParser(prog=f"pcvr bench {args.name}", description=BENCHMARKS[args.name],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    module.add_arguments(parser)
+    return int(module.main(parser.parse_args(args.options)) or 0)
