@@ -3,6 +3,9 @@
 Why this shape. A late frame in VR is a dropped frame (reprojection, judder), so lateness is cut
 fast and multiplicatively, by the ratio that would have put that frame on the setpoint; headroom
 is claimed slowly and proportionally to the smoothed error, so noise does not pump the budget.
+A frame more than ``step_late`` late is not jitter but a change of cost (a technique switched
+on, a dense view): the cut is the square of that ratio, because the frame's fixed costs (post-
+processing, submit) do not shrink with the budget and a proportional cut would leave it late.
 The setpoint sits ``headroom`` below the frame period, because frame times scatter and a frame
 exactly at the period is late half of the time. After a cut the controller waits
 ``cooldown_frames``: the frames already in flight were rendered with the old budget, and cutting
@@ -27,7 +30,7 @@ class BudgetController:
                  initial_budget: int = 3_000_000, enabled: bool = True, *, headroom: float = 0.03,
                  gain: float = 0.5, max_step_up: float = 0.05, max_step_down: float = 0.05,
                  min_cut: float = 0.5, smoothing: float = 0.3, cooldown_frames: int = 2,
-                 used_fraction: float = 0.9):
+                 used_fraction: float = 0.9, step_late: float = 0.1):
         if target_fps <= 0:
             raise ValueError("target_fps must be positive")
         if not 0 < min_budget <= max_budget:
@@ -44,6 +47,7 @@ class BudgetController:
         self.smoothing = float(smoothing)
         self.cooldown_frames = int(cooldown_frames)
         self.used_fraction = float(used_fraction)
+        self.step_late = float(step_late)
         self._budget = float(self._clamp(initial_budget))
         self._ema: float | None = None
         self._cooldown = 0
@@ -99,7 +103,10 @@ class BudgetController:
                 self._ema = None          # restart the average from frames drawn with the new budget
             return self.budget
         if late:
-            self._budget = self._clamp(self._budget * max(self.min_cut, self.setpoint_ms / frame_ms))
+            ratio = self.setpoint_ms / frame_ms
+            if frame_ms > self.target_ms * (1.0 + self.step_late):
+                ratio *= ratio        # not jitter: the cost changed, and fixed costs do not shrink
+            self._budget = self._clamp(self._budget * max(self.min_cut, ratio))
             self._cooldown = self.cooldown_frames
             self.cuts += 1
             if self._cooldown == 0:

@@ -25,11 +25,18 @@ from protocol.dataset import open_dataset
 from protocol.transport import drain
 from services.launcher.service_base import Service, service_main
 
-try:  # the LoD engineer's pure selection, when it has landed
-    from services.lod import select as _lod_select                                # type: ignore
+try:  # the LoD engineer's pure selection and budget controller, when they have landed
+    import services.lod as _lodpkg
+    _lod_select = getattr(_lodpkg, "select", None)
+    if not callable(_lod_select):
+        from services.lod.select import select as _lod_select                      # type: ignore
     from services.lod.types import CloudView, Eye, SelectionRequest                 # type: ignore
 except ImportError:  # pragma: no cover - depends on the tree's state
     _lod_select = None
+try:
+    from services.lod.budget import BudgetController                                # type: ignore
+except ImportError:  # pragma: no cover
+    BudgetController = None
 
 REREQUEST_S = 0.5
 
@@ -48,7 +55,7 @@ def simple_select(clouds, pose: M.Pose, config: dict, resident: set):
     planes = [frustum_planes(p @ v) for p, v in zip(projs, views)]
     eye_pos = np.mean([np.linalg.inv(v)[:3, 3] for v in views], axis=0)
     focal = max(abs(projs[0][1, 1]) * pose.height, abs(projs[0][0, 0]) * pose.width) / 2.0
-    budget, min_px = int(config["budget"]), float(config["min_node_px"])
+    budget, min_px = int(config.get("_budget_points", config["budget"])), float(config["min_node_px"])
     heap, per_cloud = [], []
     for ci, (nodes, model) in enumerate(clouds):
         centre = (nodes.bbox_min + nodes.bbox_max) * 0.5
@@ -100,7 +107,9 @@ class Lod(Service):
         self.datasets = [open_dataset(p) for p in self.info.datasets]
         self.models = [np.asarray(m, np.float64).reshape(4, 4) for m in self.info.scene.get("models", [])]
         self.models += [np.eye(4)] * (len(self.datasets) - len(self.models))
-        self.sub = self.socket(zmq.SUB, connect="render_pub", subscribe=(M.Pose.TYPE, M.Resident.TYPE), hwm=10)
+        self.sub = self.socket(zmq.SUB, connect="render_pub",
+                               subscribe=(M.Pose.TYPE, M.Resident.TYPE, M.FrameStats.TYPE), hwm=50)
+        self.budget = BudgetController.from_config(self.config) if BudgetController else None
         self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.Action.TYPE,))
         self.pub = self.socket(zmq.PUB, bind="lod_pub", hwm=10)
         self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=50)
@@ -112,15 +121,28 @@ class Lod(Service):
         self.stats = {"selections": 0, "select_ms": 0.0, "drawn": 0, "wanted": 0}
         self.log.info("selection: %s", "services.lod.select" if _lod_select else "built-in simple_select")
 
+    def on_config(self, changed) -> None:
+        if self.budget is not None:
+            if "budget" in changed:
+                self.budget.set_budget(int(self.config["budget"]))
+            if "target_fps" in changed:
+                self.budget.set_target_fps(float(self.config["target_fps"]))
+            self.budget.enabled = bool(self.config["dynamic_budget"])
+
+    def budget_points(self) -> int:
+        return int(self.config["budget"]) if self.budget is None or not self.budget.enabled else self.budget.budget
+
     def select(self, pose: M.Pose):
         scheme = self.config["color_scheme"]
         res = self.resident.get(scheme, frozenset())
         if _lod_select is None:
-            return simple_select(list(zip([d.nodes for d in self.datasets], self.models)), pose, self.config, res)
+            return simple_select(list(zip([d.nodes for d in self.datasets], self.models)), pose,
+                                 {**self.config, "_budget_points": self.budget_points()}, res)
         eyes = [Eye(view=np.asarray(v, np.float64).reshape(4, 4), proj=np.asarray(p, np.float64).reshape(4, 4),
                     viewport=(pose.width, pose.height)) for v, p in zip(pose.views, pose.projs)]
         clouds = [CloudView(i, d.nodes, self.models[i]) for i, d in enumerate(self.datasets)]
-        req = SelectionRequest.from_config(self.config, clouds, eyes, resident=res, previous=self.previous)
+        req = SelectionRequest.from_config(self.config, clouds, eyes, resident=res, previous=self.previous,
+                                           budget_points=self.budget_points())
         sel = _lod_select(req)
         self.previous = sel
         return sel
@@ -134,7 +156,7 @@ class Lod(Service):
         sizes = np.asarray(sel.draw_point_size_px, np.float32)
         pts = int(sum(int(self.datasets[c].nodes.own_count[n]) for c, n in zip(dc.tolist(), dn.tolist())))
         self.send(self.pub, M.DrawList(pose.frame, env.ts, dc.tobytes(), dn.tobytes(), sizes.tobytes(),
-                                       self.config["color_scheme"], int(self.config["budget"]), pts))
+                                       self.config["color_scheme"], self.budget_points(), pts))
         lc, ln = np.asarray(sel.load_cloud, np.int32), np.asarray(sel.load_node, np.int32)
         key = (self.config["color_scheme"], lc.tobytes(), ln.tobytes())
         now = time.monotonic()
@@ -142,7 +164,8 @@ class Lod(Service):
             self.seq += 1
             self.send(self.to_loader, M.LoadRequest(self.seq, lc.tobytes(), ln.tobytes(), self.config["color_scheme"]))
             self.last_request, self.last_request_t = key, now
-        self.stats.update(selections=self.stats["selections"] + 1, select_ms=ms, drawn=len(dn), wanted=len(ln))
+        self.stats.update(selections=self.stats["selections"] + 1, select_ms=ms, drawn=len(dn), wanted=len(ln),
+                          budget=self.budget_points(), points_drawn=pts)
 
     def run(self) -> None:
         poller = zmq.Poller()
@@ -162,6 +185,9 @@ class Lod(Service):
                 msg = M.decode(env)
                 if isinstance(msg, M.Pose):
                     newest = (env, msg)
+                elif isinstance(msg, M.FrameStats):
+                    if self.budget is not None and self.budget.enabled:
+                        self.budget.update(float(msg.wall_ms), int(msg.points))
                 elif isinstance(msg, M.Resident):
                     c, n = M.split_keys(M.arr(msg.keys, np.uint64))
                     self.resident = {msg.scheme: frozenset(zip(c.tolist(), n.tolist()))}

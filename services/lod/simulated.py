@@ -56,23 +56,26 @@ class HoldResult:
                 "resettle_frames": self.resettle_frames, "frames": len(self.frame_ms)}
 
 
-def settle_index(frame_ms: np.ndarray, target_ms: float, window: int = 15, tol: float = 0.05) -> int:
-    """First frame from which the rolling median (``window`` frames) stays within ``tol`` of target.
+def settle_index(frame_ms: np.ndarray, target_ms: float, window: int = 15, tol: float = 0.05,
+                 hold: int = 45) -> int:
+    """First frame from which the rolling median (``window`` frames) stays within ``tol`` of the
+    target for ``hold`` frames (half a second at 90 Hz), or to the end if that comes sooner.
 
-    A median, not every frame, so one jittered frame does not count as unsettled; len(frame_ms)
-    when it never settles.
+    A median, so one jittered frame does not count as unsettled; a hold, not "for ever", so a
+    noise-triggered cut near the end of a run does not push the settle time to the end.
+    len(frame_ms) when it never settles.
     """
     n = len(frame_ms)
     if n < window:
         return n
     med = np.array([np.median(frame_ms[i:i + window]) for i in range(n - window + 1)])
     ok = np.abs(med - target_ms) <= tol * target_ms
-    bad = np.flatnonzero(~ok)
-    if len(bad) == 0:
-        return 0
-    if bad[-1] == len(ok) - 1:
-        return n
-    return int(bad[-1] + 1)
+    m = len(ok)
+    run = np.zeros(m + 1, np.int64)               # run[i]: consecutive good windows from i on
+    for i in range(m - 1, -1, -1):
+        run[i] = run[i + 1] + 1 if ok[i] else 0
+    good = np.flatnonzero(ok & (run[:m] >= np.minimum(hold, m - np.arange(m))))
+    return int(good[0]) if len(good) else n
 
 
 def run_hold(controller: BudgetController, renderer: SimulatedRenderer, frames: int = 1800,

@@ -1,0 +1,92 @@
+"""The dynamic budget controller, closed around a renderer whose frame time is known."""
+import numpy as np
+import pytest
+
+from services.lod.budget import BudgetController
+from services.lod.simulated import SimulatedRenderer, run_hold
+
+
+def _mean_budget(h, a, b):
+    return float(np.mean(h.budget[a:b]))
+
+
+@pytest.mark.parametrize("latency", [0, 1, 2])
+def test_converges_on_the_budget_that_holds_the_target(latency):
+    c = BudgetController(initial_budget=500_000)
+    r = SimulatedRenderer(base_ms=2.0, ns_per_point=3.0, jitter=0.015, latency=latency, seed=latency)
+    h = run_hold(c, r, frames=900, step_at=None)
+    ideal = r.budget_for(c.setpoint_ms)
+    assert h.settle_frames < 60
+    assert abs(_mean_budget(h, 300, 900) / ideal - 1.0) < 0.06
+    assert h.within_5pct_settled > 0.8
+    assert h.late_fraction < 0.1
+
+
+def test_recovers_after_a_step_change_in_cost_both_ways():
+    c = BudgetController(initial_budget=3_000_000)
+    r = SimulatedRenderer(jitter=0.015, latency=1, seed=1)
+    ideal = r.budget_for(c.setpoint_ms)
+    h = run_hold(c, r, frames=1200, step_at=600, step_scale=2.0)      # a costly pass switched on
+    assert h.resettle_frames is not None and h.resettle_frames < 60
+    assert abs(_mean_budget(h, 800, 1200) / (ideal / 2) - 1.0) < 0.08
+    late_after = np.flatnonzero(h.frame_ms[600:] > c.target_ms)
+    assert np.sum(late_after < 15) <= 6 and np.all(h.frame_ms[615:650] < 1.1 * c.target_ms)   # cut fast
+    h2 = run_hold(c, r, frames=600, step_at=0, step_scale=0.5)        # and switched off again
+    assert h2.resettle_frames is not None and h2.resettle_frames < 120
+    assert abs(_mean_budget(h2, 300, 600) / ideal - 1.0) < 0.08
+
+
+def test_a_late_frame_cuts_at_once_headroom_raises_slowly():
+    c = BudgetController(initial_budget=2_000_000, cooldown_frames=0)
+    assert c.update(2 * c.target_ms) <= 1_000_000 + 1                # 2x late: halved immediately
+    b = c.budget
+    assert b < c.update(5.0) <= int(b * 1.05) + 1                      # lots of headroom: +5 % at most
+
+
+def test_cooldown_ignores_frames_already_in_flight():
+    c = BudgetController(initial_budget=2_000_000, cooldown_frames=2)
+    b1 = c.update(15.0)
+    assert c.update(15.0) == b1 and c.update(15.0) == b1              # the old budget's frames
+    assert c.update(15.0) < b1
+
+
+def test_disabled_controller_holds_the_budget_but_reports_frames():
+    c = BudgetController(initial_budget=1_234_567, enabled=False)
+    for ms in (30.0, 2.0, 11.0):
+        assert c.update(ms) == 1_234_567
+    st = c.state()
+    assert st["budget"] == 1_234_567 and st["frame_ms"] == 11.0 and st["late_frames"] == 1
+    assert st["enabled"] is False and st["target_fps"] == 90.0
+
+
+def test_no_windup_when_the_scene_offers_fewer_points():
+    c = BudgetController(initial_budget=1_000_000)
+    for _ in range(50):
+        c.update(4.0, points_drawn=200_000)
+    assert c.budget == 1_000_000
+    for _ in range(5):
+        c.update(4.0, points_drawn=1_000_000)
+    assert c.budget > 1_000_000
+
+
+def test_limits_and_configuration():
+    c = BudgetController(target_fps=120.0, min_budget=50_000, max_budget=60_000, initial_budget=10**9)
+    assert c.budget == 60_000 and np.isclose(c.target_ms, 1000 / 120)
+    for _ in range(20):
+        c.update(100.0)
+    assert c.budget == 50_000
+    from protocol.config import defaults
+    c = BudgetController.from_config(defaults() | {"target_fps": 72.0, "dynamic_budget": False, "budget": 777_000})
+    assert (c.target_fps, c.enabled, c.budget) == (72.0, False, 777_000)
+    state = c.state()
+    assert {"budget", "frame_ms", "target_fps", "target_ms", "enabled"} <= set(state)
+    with pytest.raises(ValueError):
+        BudgetController(target_fps=0)
+
+
+def test_a_different_target_frame_rate_is_held():
+    c = BudgetController(target_fps=72.0, initial_budget=1_000_000)
+    r = SimulatedRenderer(jitter=0.01, latency=1, seed=3)
+    h = run_hold(c, r, frames=600, step_at=None)
+    assert np.isclose(h.target_ms, 1000 / 72)
+    assert abs(np.median(h.frame_ms[200:]) / c.target_ms - 1.0) < 0.05
