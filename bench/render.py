@@ -1,0 +1,452 @@
+"""`pcvr bench render`: the paper's Tables 1 and 2 on this machine, against a bare GL_POINTS floor.
+
+Three scenes like the paper's (Fig. 9): a close-up and a zoomed-out view of a large outdoor cloud
+(synthetic terrain + buildings, two LoD levels of tiles), and a close-up of a compact real scan
+(data/vol_total.laz, 498,868 points, split into kd-tree leaves). The draw set is selected once per
+scene (frustum of both eyes, coarse tiles far away, nearest first up to a fixed budget: dynamic
+budget off, as in the paper), then every technique of Tables 1 and 2 is rendered alone on top of
+the default (all techniques off, fixed 2 px square points, nodes in storage order), reporting
+ms/frame (glFinish'd wall time and the GL timer query), the ratio to the default and the points
+drawn. The floor is one plain glDrawArrays(GL_POINTS) per eye of the same points, pre-transformed
+to one float32 frame. Separately: the render process's CPU time per frame at 50..5,000 nodes.
+Measures only; figures go into bench/RESULTS.md by hand.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+EYE_SIZE = (640, 720)
+IPD = 0.064
+#: per eye (l, r, b, t) tangents, roughly an HTC Vive's (the inner side is narrower)
+TANGENTS = ((-1.39, 1.25, -1.47, 1.47), (-1.25, 1.39, -1.47, 1.47))
+
+DEFAULT = dict(hidden_mesh=False, reverse_painter=False, single_pass_stereo=False, point_size="fixed",
+               point_size_px=2.0, round_points=False, paraboloids=False, edl=False, ssao=False, fill=False,
+               blur=False, msaa=0, color_scheme="rgb", dynamic_budget=False)
+#: (label, table, changes over DEFAULT)
+TECHNIQUES = (
+    ("default", 1, {}),
+    ("hidden mesh", 1, {"hidden_mesh": True}),
+    ("reverse painter's", 1, {"reverse_painter": True}),
+    ("single-pass stereo", 1, {"single_pass_stereo": True}),
+    ("adaptive pt. size", 2, {"point_size": "adaptive", "point_size_px": 1.0}),
+    ("SSAO", 2, {"ssao": True}),
+    ("EDL", 2, {"edl": True}),
+    ("filling", 2, {"fill": True}),
+    ("blurring", 2, {"blur": True}),
+    ("multisampling 4x", 2, {"msaa": 4}),
+    ("paraboloids def. (5 px)", 2, {"point_size_px": 5.0, "round_points": True}),
+    ("paraboloids (5 px)", 2, {"point_size_px": 5.0, "round_points": True, "paraboloids": True}),
+)
+
+
+# -- scenes -----------------------------------------------------------------------------------
+class Scene:
+    """Nodes (float32 positions relative to float64 origins, rgba8), LoD level, spacing, a camera."""
+
+    def __init__(self, name):
+        self.name = name
+        self.pos: list[np.ndarray] = []
+        self.rgba: list[np.ndarray] = []
+        self.origin: list[np.ndarray] = []
+        self.level: list[int] = []
+        self.spacing: list[float] = []
+        self.radius: list[float] = []
+        self.parent: list[int] = []     # coarse tile index of a fine node, -1 for coarse nodes
+        self.eye = np.zeros(3)
+        self.target = np.zeros(3)
+        self.budget = 1_000_000
+
+    def add(self, pts: np.ndarray, cols: np.ndarray, level: int, spacing: float, parent: int = -1) -> int:
+        o = (pts.min(0) + pts.max(0)) / 2
+        self.pos.append((pts - o).astype(np.float32))
+        self.rgba.append(cols)
+        self.origin.append(o)
+        self.level.append(level)
+        self.spacing.append(spacing)
+        self.radius.append(float(np.linalg.norm(pts.max(0) - pts.min(0)) / 2))
+        self.parent.append(parent)
+        return len(self.pos) - 1
+
+
+def _colors(n, base, rng, jitter=25):
+    c = np.empty((n, 4), np.uint8)
+    c[:, :3] = np.clip(np.asarray(base) + rng.integers(-jitter, jitter, (n, 3)), 0, 255)
+    c[:, 3] = 255
+    return c
+
+
+def outdoor(points: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Terrain with streets and box buildings on a 600 m square, about ``points`` points, UTM origin."""
+    rng = np.random.default_rng(seed)
+    size = 600.0
+    n_ground = int(points * 0.6)
+    g = rng.uniform(0, size, (n_ground, 2))
+    gz = 2.0 * np.sin(g[:, 0] / 60) + 1.5 * np.cos(g[:, 1] / 45)
+    street = (np.mod(g[:, 0], 60) < 12) | (np.mod(g[:, 1], 60) < 12)
+    gc = np.where(street[:, None], _colors(n_ground, (90, 90, 95), rng), _colors(n_ground, (95, 140, 60), rng))
+    pts, cols = [np.c_[g, gz]], [gc]
+    blocks = [(x, y) for x in range(12, 600, 60) for y in range(12, 600, 60)]
+    per = int(points * 0.4 / len(blocks))
+    for bx, by in blocks:
+        w, d, h = rng.uniform(15, 40), rng.uniform(15, 40), rng.uniform(8, 45)
+        x0, y0 = bx + rng.uniform(2, 46 - w if w < 44 else 2), by + rng.uniform(2, 46 - d if d < 44 else 2)
+        face = rng.integers(0, 5, per)
+        u, v = rng.uniform(0, 1, per), rng.uniform(0, 1, per)
+        x = np.select([face == 0, face == 1, face == 2, face == 3], [x0 + u * w, x0 + u * w, x0, x0 + w], x0 + u * w)
+        y = np.select([face == 0, face == 1, face == 2, face == 3], [y0, y0 + d, y0 + u * d, y0 + u * d], y0 + v * d)
+        z = np.where(face == 4, h, v * h) + 2.0 * np.sin(x / 60) + 1.5 * np.cos(y / 45)
+        pts.append(np.c_[x, y, z])
+        cols.append(np.where((face == 4)[:, None], _colors(per, (150, 70, 60), rng), _colors(per, (200, 190, 170), rng)))
+    p = np.concatenate(pts) + np.array([500_000.0, 5_700_000.0, 40.0])
+    return p, np.concatenate(cols)
+
+
+def tiles(scene: Scene, p: np.ndarray, c: np.ndarray, coarse: float, fine: float, keep: int = 16) -> None:
+    """Two LoD levels: coarse tiles hold every ``keep``-th point, their fine tiles all points."""
+    lo = p[:, :2].min(0)
+    ci = np.floor((p[:, :2] - lo) / coarse).astype(int)
+    fi = np.floor((p[:, :2] - lo) / fine).astype(int)
+    per_side = int(round(coarse / fine))
+    ckey = ci[:, 0] * 10_000 + ci[:, 1]
+    order = np.argsort(ckey, kind="stable")
+    bounds = np.flatnonzero(np.diff(ckey[order])) + 1
+    for grp in np.split(order, bounds):
+        area = coarse * coarse
+        cid = scene.add(p[grp[::keep]], c[grp[::keep]], 0, np.sqrt(area * keep / len(grp)))
+        fkey = (fi[grp, 0] % per_side) * per_side + fi[grp, 1] % per_side
+        fo = np.argsort(fkey, kind="stable")
+        fb = np.flatnonzero(np.diff(fkey[fo])) + 1
+        for sub in np.split(grp[fo], fb):
+            scene.add(p[sub], c[sub], 1, np.sqrt(fine * fine / len(sub)), parent=cid)
+
+
+def real_scan(path: Path, leaf: int = 8192) -> Scene:
+    import laspy
+
+    las = laspy.read(str(path))
+    p = np.c_[las.x, las.y, las.z].astype(np.float64)
+    rgb = np.c_[las.red, las.green, las.blue]
+    shift = 8 if rgb.max() > 255 else 0
+    c = np.empty((len(p), 4), np.uint8)
+    c[:, :3] = rgb >> shift
+    c[:, 3] = 255
+    s = Scene("3: close-up, compact real scan (vol_total.laz)")
+
+    def split(idx):
+        if len(idx) <= leaf:
+            box = p[idx].max(0) - p[idx].min(0)
+            s.add(p[idx], c[idx], 1, float(np.sqrt(box[0] * box[1] / len(idx))) + 1e-3)
+            return
+        axis = int(np.argmax(p[idx].max(0) - p[idx].min(0)))
+        order = idx[np.argsort(p[idx, axis], kind="stable")]
+        split(order[: len(order) // 2])
+        split(order[len(order) // 2:])
+
+    split(np.arange(len(p)))
+    mid = (p.min(0) + p.max(0)) / 2
+    s.target = np.array([mid[0], mid[1], p[:, 2].min() + 5])
+    s.eye = s.target + np.array([-60.0, -45.0, 35.0])
+    s.budget = len(p)
+    return s
+
+
+# -- views and selection ----------------------------------------------------------------------
+def eye_views(scene: Scene, hidden: bool = True):
+    from services.render.pipeline import EyeView, hidden_area_ring, look_at, perspective
+
+    head = look_at(scene.eye, scene.target)
+    out = []
+    for e, (l, r, b, t) in enumerate(TANGENTS):
+        shift = np.eye(4)
+        shift[0, 3] = IPD / 2 if e == 0 else -IPD / 2       # eye-from-head: left eye sees the world shifted right
+        mesh = hidden_area_ring(1.0, 48, center=(0.05 if e == 0 else -0.05, 0.0)) if hidden else None
+        out.append(EyeView(shift @ head, perspective(l, r, b, t, 0.05), mesh))
+    return out
+
+
+def select(scene: Scene, eyes, coarse_switch: float) -> tuple[np.ndarray, np.ndarray]:
+    """Frustum of both eyes + two-level detail choice + nearest-first budget: keys and sizes."""
+    origin = np.asarray(scene.origin)
+    radius = np.asarray(scene.radius)
+    level = np.asarray(scene.level)
+    parent = np.asarray(scene.parent)
+    visible = np.zeros(len(origin), bool)
+    dist = None
+    for ev in eyes:
+        ve = origin @ ev.view[:3, :3].T + ev.view[:3, 3]
+        z = -ve[:, 2]
+        ok = z + radius > 0.05
+        for axis, (lo, hi) in ((0, (ev.proj[0, 0], ev.proj[0, 2])), (1, (ev.proj[1, 1], ev.proj[1, 2]))):
+            # |x_ndc| <= 1 widened by the node radius (conservative)
+            ndc = (lo * ve[:, axis] + hi * ve[:, 2]) / np.maximum(z, 1e-3)
+            slack = lo * radius / np.maximum(z, 1e-3) * 1.5
+            ok &= np.abs(ndc) <= 1 + slack
+        visible |= ok
+        d = np.linalg.norm(ve, axis=1)
+        dist = d if dist is None else np.minimum(dist, d)
+    coarse_ids = np.flatnonzero(level == 0)
+    if len(coarse_ids):
+        refine = np.zeros(len(origin), bool)
+        refine[coarse_ids] = dist[coarse_ids] < coarse_switch
+        use = np.where(parent >= 0, refine[np.maximum(parent, 0)], ~refine) & visible
+    else:
+        use = visible
+    ids = np.flatnonzero(use)
+    ids = ids[np.argsort(dist[ids], kind="stable")]
+    counts = np.array([len(scene.pos[i]) for i in ids])
+    ids = ids[np.cumsum(counts) <= scene.budget]
+    focal = eyes[0].proj[1, 1] * EYE_SIZE[1] / 2
+    sizes = np.clip(np.asarray(scene.spacing)[ids] * focal / np.maximum(dist[ids], 0.1), 1.0, 12.0)
+    return ids.astype(np.int64), sizes.astype(np.float32)
+
+
+# -- measurement ------------------------------------------------------------------------------
+def upload_scene(pipe, scene: Scene, ids) -> None:
+    from protocol.point_layout import SlotLayout
+
+    for i in ids:
+        pos, col = scene.pos[i], scene.rgba[i]
+        sl = SlotLayout("rgba8", len(pos))
+        buf = bytearray(sl.nbytes)
+        buf[: pos.nbytes] = pos.tobytes()
+        buf[sl.position_bytes: sl.position_bytes + col.nbytes] = col.tobytes()
+        if not pipe.upload(int(i), "rgba8", len(pos), buf, scene.origin[i], np.eye(4), scene.level[i], "rgb"):
+            raise RuntimeError("the benchmark's point pool is too small")
+
+
+def timed(render, ctx, frames: int, warmup: int = 1) -> tuple[float, float | None]:
+    for _ in range(warmup):
+        render()
+        ctx.finish()
+    wall, gpu = [], []
+    for _ in range(frames):
+        t = time.perf_counter()
+        r = render()
+        ctx.finish()
+        wall.append(time.perf_counter() - t)
+        if isinstance(r, dict) and r.get("gpu_ms"):
+            gpu.append(r["gpu_ms"])
+    return float(np.median(wall) * 1e3), (float(np.median(gpu)) if gpu else None)
+
+
+class Floor:
+    """The same points as one plain GL_POINTS draw per eye: the cost of rasterising them at all."""
+
+    def __init__(self, ctx, scene: Scene, ids, size_px: float):
+        from services.render.pipeline import gl
+        from services.render.pipeline.programs import ProgramCache
+        from services.render.pipeline.residency import attribute_words
+
+        self.ctx = ctx
+        self.size_px = size_px
+        rel = np.concatenate([scene.pos[i] + (scene.origin[i] - scene.eye) for i in ids]).astype(np.float32)
+        words = np.concatenate([attribute_words("rgba8", scene.rgba[i], len(scene.rgba[i])) for i in ids])
+        self.prog = ProgramCache(ctx).post("bare")
+        self.vbo, self.cbo = ctx.buffer(rel.tobytes()), ctx.buffer(words.tobytes())
+        self.vao = ctx.vertex_array(self.prog, [(self.vbo, "3f", "in_pos"), (self.cbo, "u", "in_attr")])
+        self.color = ctx.texture((2 * EYE_SIZE[0], EYE_SIZE[1]), 4)
+        self.depth = gl.depth32f(ctx, self.color.size)
+        self.fbo = ctx.framebuffer([self.color], self.depth)
+        self.n = len(rel)
+        self.scene = scene
+        self.gl = gl
+
+    def render(self, eyes):
+        import moderngl
+
+        ctx = self.ctx
+        self.gl.reverse_z(ctx)
+        ctx.enable(moderngl.DEPTH_TEST | moderngl.PROGRAM_POINT_SIZE)
+        self.fbo.use()
+        self.fbo.clear(0, 0, 0, 0, depth=0.0)
+        self.prog["u_size"].value = self.size_px
+        w, h = EYE_SIZE
+        for e, ev in enumerate(eyes):
+            t = np.eye(4)
+            t[:3, 3] = self.scene.eye                                  # float64: camera-relative points
+            mvp = (ev.proj @ ev.view @ t).astype(np.float32)
+            self.prog["u_mvp"].write(mvp.T.tobytes())
+            self.fbo.viewport = (e * w, 0, w, h)
+            self.vao.render(moderngl.POINTS)
+
+    def release(self):
+        for o in (self.vao, self.vbo, self.cbo, self.fbo, self.color, self.depth):
+            o.release()
+
+
+def run_scene(ctx, scene: Scene, frames: int, coarse_switch: float, log) -> dict:
+    from services.render.pipeline import DrawList, PointPipeline
+
+    eyes = eye_views(scene)
+    ids, sizes = select(scene, eyes, coarse_switch)
+    points = int(sum(len(scene.pos[i]) for i in ids))
+    order = np.random.default_rng(0).permutation(len(ids))          # "storage order"
+    draws = DrawList(ids[order], sizes[order])
+    pipe = PointPipeline(ctx, EYE_SIZE, DEFAULT, capacity_points=points + 1024, max_nodes=len(scene.pos) + 16)
+    upload_scene(pipe, scene, ids)
+    floor = Floor(ctx, scene, ids, DEFAULT["point_size_px"])
+    rows = {}
+    t0 = time.perf_counter()
+    floor_ms, floor_gpu = timed(lambda: floor.render(eyes), ctx, frames)
+    rows["bare GL_POINTS floor"] = dict(table=0, ms=floor_ms, gpu_ms=floor_gpu, points=floor.n, nodes=1, notes=[])
+    for label, table, changes in TECHNIQUES:
+        notes = pipe.configure(dict(DEFAULT, **changes))
+        stats = {}
+
+        def render():
+            stats.update(pipe.render(eyes, draws))
+            return stats
+
+        ms, gpu = timed(render, ctx, frames)
+        rows[label] = dict(table=table, ms=ms, gpu_ms=gpu, points=stats["points"], nodes=stats["nodes"],
+                           prep_ms=stats["prep_ms"], notes=notes)
+        log(f"  {label:26s} {ms:8.1f} ms")
+    floor.release()
+    pipe.release()
+    return dict(name=scene.name, points=points, nodes=len(ids), rows=rows, seconds=time.perf_counter() - t0)
+
+
+def cpu_scaling(ctx, counts=(50, 500, 5000), frames: int = 30) -> list[dict]:
+    """Render-process CPU time per frame against node count (16-point nodes: GL work stays small)."""
+    from services.render.pipeline import DrawItem, DrawList, PointPipeline, look_at
+
+    out = []
+    sc = Scene("cpu")
+    sc.eye = np.array([0.0, -50.0, 20.0])
+    eyes = eye_views(sc, hidden=False)
+    for n in counts:
+        pipe = PointPipeline(ctx, (64, 64), DEFAULT | {"reverse_painter": True}, capacity_points=n * 16, max_nodes=n)
+        rng = np.random.default_rng(n)
+        pos = rng.normal(size=(16, 3)).astype(np.float32)
+        from protocol.point_layout import SlotLayout
+        sl = SlotLayout("rgba8", 16)
+        buf = bytearray(sl.nbytes)
+        buf[: pos.nbytes] = pos.tobytes()
+        for k in range(n):
+            pipe.upload(k, "rgba8", 16, buf, rng.uniform(-100, 100, 3) + [500_000, 5_700_000, 0], np.eye(4), 1, "rgb")
+        keys = rng.permutation(n).astype(np.int64)
+        dl = DrawList(keys, np.full(n, 2.0, np.float32))
+        items = [DrawItem(int(k), 2.0) for k in keys]
+        for _ in range(3):
+            pipe.render(eyes, dl)
+        prep, cpu, conv = [], [], []
+        for _ in range(frames):
+            r = pipe.render(eyes, dl)
+            ctx.finish()
+            prep.append(r["prep_ms"])
+            cpu.append(r["cpu_ms"])
+            t = time.perf_counter()
+            DrawList.of(items)
+            conv.append((time.perf_counter() - t) * 1e3)
+        out.append(dict(nodes=n, prep_ms=float(np.median(prep)), cpu_ms=float(np.median(cpu)),
+                        items_ms=float(np.median(conv))))
+        pipe.release()
+    return out
+
+
+# -- report -----------------------------------------------------------------------------------
+def table(results: list[dict]) -> str:
+    labels = ["bare GL_POINTS floor"] + [t[0] for t in TECHNIQUES]
+    head = "| technique | " + " | ".join(r["name"].split(",")[0] for r in results) + " |"
+    lines = [head, "|---|" + "---|" * len(results)]
+    lines.append("| points drawn (nodes) | " + " | ".join(f"{r['points'] / 1e6:.2f}M ({r['nodes']})" for r in results) + " |")
+    for lab in labels:
+        cells = []
+        for r in results:
+            row, base = r["rows"][lab], r["rows"]["default"]["ms"]
+            gpu = f", gpu {row['gpu_ms']:.0f}" if row.get("gpu_ms") else ""
+            cells.append(f"{row['ms']:.0f} ms ({row['ms'] / base:.2f}x{gpu})")
+        lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def plot(results: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [t[0] for t in TECHNIQUES]
+    fig, axes = plt.subplots(1, len(results), figsize=(5 * len(results), 5), sharey=False, squeeze=False)
+    for ax, r in zip(axes[0], results):
+        ms = [r["rows"][lab]["ms"] for lab in labels]
+        colors = ["#4477aa" if r["rows"][lab]["table"] == 1 else "#cc6677" for lab in labels]
+        ax.barh(labels, ms, color=colors)
+        ax.axvline(r["rows"]["bare GL_POINTS floor"]["ms"], color="k", ls="--", label="bare GL_POINTS")
+        ax.axvline(r["rows"]["default"]["ms"] * 1.15, color="grey", ls=":", label="1.15x default")
+        ax.set_title(f"{r['name']}\n{r['points'] / 1e6:.2f}M points", fontsize=9)
+        ax.set_xlabel("ms / frame (llvmpipe)")
+        ax.invert_yaxis()
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--frames", type=int, default=3, help="measured frames per technique (median)")
+    p.add_argument("--points", type=int, default=2_000_000, help="points in the synthetic outdoor cloud")
+    p.add_argument("--budget", type=int, default=800_000, help="fixed point budget of the outdoor scenes")
+    p.add_argument("--scan", type=Path, default=Path(__file__).resolve().parent.parent / "data" / "vol_total.laz")
+    p.add_argument("--plot", type=Path, default=Path(__file__).resolve().parent / "out" / "render.png")
+    p.add_argument("--quick", action="store_true", help="small scenes, one frame each (smoke run)")
+
+
+def main(args: argparse.Namespace) -> int:
+    import moderngl
+
+    log = lambda s: print(s, flush=True)
+    ctx = moderngl.create_standalone_context(backend="egl", require=450)
+    log(f"pcvr bench render on {ctx.info['GL_RENDERER']}, {EYE_SIZE[0]}x{EYE_SIZE[1]} per eye")
+    points, budget, frames = (args.points, args.budget, args.frames)
+    if args.quick:
+        points, budget, frames = 200_000, 100_000, 1
+    p, c = outdoor(points)
+    s1 = Scene("1: close-up, large outdoor cloud")
+    tiles(s1, p, c, coarse=60.0, fine=15.0)
+    s1.eye = np.array([500_000.0 + 306.0, 5_700_000.0 + 250.0, 40.0 + 1.7 + 2.0])   # in a street, eye height
+    s1.target = s1.eye + np.array([0.0, 100.0, -1.0])
+    s1.budget = budget
+    s2 = Scene("2: zoomed out, large outdoor cloud")
+    s2.__dict__.update({k: v for k, v in s1.__dict__.items() if k != "name"})
+    s2.eye = np.array([500_000.0 + 300.0, 5_700_000.0 - 150.0, 40.0 + 350.0])
+    s2.target = np.array([500_000.0 + 300.0, 5_700_000.0 + 300.0, 40.0])
+    s2.budget = budget // 2
+    scenes = [(s1, 120.0), (s2, 150.0)]
+    if args.scan.exists():
+        s3 = real_scan(args.scan)
+        if args.quick:
+            s3.budget = 100_000
+        scenes.append((s3, 0.0))
+    results = []
+    for scene, switch in scenes:
+        log(f"{scene.name}")
+        results.append(run_scene(ctx, scene, frames, switch, log))
+        log(f"  ({results[-1]['seconds']:.0f} s)")
+    scaling = cpu_scaling(ctx, frames=10 if args.quick else 30)
+    log("")
+    log(table(results))
+    log("")
+    for r in results:
+        ratio = r["rows"]["default"]["ms"] / r["rows"]["bare GL_POINTS floor"]["ms"]
+        log(f"{r['name']}: default pipeline = {ratio:.2f}x the bare GL_POINTS floor (target <= 1.15x)")
+    log("render CPU time per frame (median): " + "; ".join(
+        f"{s['nodes']} nodes: prep {s['prep_ms']:.2f} ms, render() {s['cpu_ms']:.2f} ms, "
+        f"DrawItem list -> arrays {s['items_ms']:.2f} ms" for s in scaling))
+    plot(results, args.plot)
+    log(f"plot: {args.plot}")
+    return 0
+
+
+run = main
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="python -m bench.render", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    sys.exit(main(parser.parse_args()))
