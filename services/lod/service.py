@@ -172,6 +172,7 @@ class Lod(Service):
         poller.register(self.sub, zmq.POLLIN)
         poller.register(self.control, zmq.POLLIN)
         last_state = ""
+        last_pose = -1e9
         while not self.stopping:
             self.poll_control()
             for env in drain(self.actions):
@@ -191,11 +192,13 @@ class Lod(Service):
                 elif isinstance(msg, M.Resident):
                     c, n = M.split_keys(M.arr(msg.keys, np.uint64))
                     self.resident = {msg.scheme: frozenset(zip(c.tolist(), n.tolist()))}
+            now = time.monotonic()
             if newest is not None:
                 self.answer(*newest)
+                last_pose = now
             s = self.stats
-            line = (f"selecting: {s['drawn']} nodes drawn, {s['wanted']} wanted, {s['select_ms']:.1f} ms"
-                    if newest else "waiting for poses")
+            line = (f"selecting: {s['drawn']} nodes drawn, {s['wanted']} wanted, budget {s.get('budget', 0)}, "
+                    f"{s['select_ms']:.1f} ms" if now - last_pose < 1.0 else "waiting for poses")
             if line.split(":")[0] != last_state:
                 last_state = line.split(":")[0]
                 self.log.info("%s", line)

@@ -1,0 +1,264 @@
+"""The launcher: sets a run up, supervises the services, serves the socket API, cleans up.
+
+Set-up: a per-run directory (sockets, run file, config, log), the scene arrangement, and the
+shared-memory pool, created *here* (not in the loader) so the launcher can always unlink it: on
+Ctrl-C, SIGTERM, ``shutdown`` over the API, and after a ``kill -9`` of any child. It also unlinks
+every other /dev/shm segment carrying the run's prefix, and on start the segments of earlier runs
+whose launcher is gone.
+
+Then one loop, never blocking for long: API requests (JSON over ROUTER, see :mod:`api`),
+heartbeats and command replies from the services, frame stats from render, config actions from
+interaction; every 250 ms a supervision check (restart dead or hung services), every second the
+full config on ``control`` (so a restarted service catches up), every 10 s one log line per service
+saying what it is doing.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import signal
+import time
+from collections import deque
+from pathlib import Path
+
+import zmq
+
+from protocol import config as cfg
+from protocol import messages as M
+from protocol import shm
+from protocol.addresses import CONFIG_FILE, LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, find_runs, make_addresses, new_run_id, run_base
+from protocol.envelope import make
+from protocol.transport import drain, send, send_msg
+from services.launcher import api
+from services.launcher.scene import arrange, ensure_dataset, parse_size, pool_spec
+from services.launcher.supervisor import Supervisor
+
+log = logging.getLogger("launcher")
+
+
+def clean_stale_runs(base: Path) -> None:
+    for info in find_runs(base, live_only=False):
+        try:
+            os.kill(info.launcher_pid, 0)
+            continue
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue
+        gone = shm.unlink_prefix(info.shm_prefix) if info.shm_prefix else []
+        if gone:
+            log.info("removed %d segment(s) left by dead run %s", len(gone), info.run_id)
+        Path(info.run_dir, RUN_FILE).unlink(missing_ok=True)
+
+
+class Launcher:
+    def __init__(self, datasets: list[str], *, hmd: str = "simulated", scale: float = 0.15,
+                 path: str | None = None, speed: float = 1.0, memory: str | int = "256M",
+                 transport: str = "ipc", api_endpoint: str | None = None, base: str | None = None,
+                 config: dict | None = None, hang_timeout: float = 5.0, console: bool = True):
+        self.base = Path(base) if base else run_base()
+        self.base.mkdir(parents=True, exist_ok=True)
+        clean_stale_runs(self.base)
+        self.run_id = new_run_id()
+        self.run_dir = self.base / self.run_id
+        self.run_dir.mkdir(parents=True)
+        self._setup_logging(console)
+        self.datasets = [os.path.abspath(ensure_dataset(d)) for d in datasets]
+        self.config = cfg.merged(cfg.defaults(), config or {})
+        self.config_seq = 1
+        self.prefix = f"{SHM_PREFIX}{self.run_id.replace('-', '')}_"
+        self.pool_spec = pool_spec(self.datasets, self.prefix, parse_size(memory))
+        self.pool = shm.Pool.create(self.pool_spec)
+        log.info("run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)", self.run_id, len(self.datasets),
+                 self.pool_spec.name, self.pool_spec.slots, self.pool_spec.slot_bytes // 1024, self.pool_spec.nbytes / 2**20)
+        self.info = RunInfo(run_id=self.run_id, run_dir=str(self.run_dir),
+                            addresses=make_addresses(self.run_dir, transport, api=api_endpoint),
+                            datasets=self.datasets, shm_prefix=self.prefix, pool=self.pool_spec.to_dict(),
+                            launcher_pid=os.getpid(), hmd=hmd,
+                            options={"scale": scale, "path": path, "speed": speed, "memory": parse_size(memory),
+                                     "hang_timeout": hang_timeout},
+                            scene=arrange(self.datasets), started=time.time())
+        self.write_config()
+        self.ctx = zmq.Context.instance()
+        self._sockets()
+        self.sup = Supervisor(SERVICES, str(self.run_dir), str(self.run_dir / LOG_FILE),
+                              hang_timeout=hang_timeout, on_change=self.write_run_file)
+        self.frames: deque = deque(maxlen=20000)      # (arrival monotonic, FrameStats body)
+        self.frames_seen = 0
+        self.last_pose: dict | None = None
+        self.pending: dict[str, dict] = {}            # command id -> API request waiting for a service
+        self.waiting_stats: list[dict] = []
+        self.stopping = False
+        self.exit_code = 0
+        self.started = time.monotonic()
+
+    # ---- set-up -------------------------------------------------------------------------------
+    def _setup_logging(self, console: bool) -> None:
+        fmt = logging.Formatter("%(asctime)s.%(msecs)03d %(name)-11s %(message)s", "%H:%M:%S")
+        fh = logging.FileHandler(self.run_dir / LOG_FILE)
+        fh.setFormatter(fmt)
+        root = logging.getLogger()
+        root.handlers[:] = [fh]
+        if console:
+            ch = logging.StreamHandler()
+            ch.setFormatter(fmt)
+            root.addHandler(ch)
+        root.setLevel(logging.INFO)
+
+    def _sockets(self) -> None:
+        a = self.info.addresses
+
+        def sock(kind, addr, bind, subs=()):
+            s = self.ctx.socket(kind)
+            s.setsockopt(zmq.LINGER, 0)
+            for t in subs:
+                s.setsockopt(zmq.SUBSCRIBE, t.encode())
+            (s.bind if bind else s.connect)(addr)
+            return s
+        self.api = sock(zmq.ROUTER, a["api"], True)
+        self.control = sock(zmq.PUB, a["control"], True)
+        self.inbox = sock(zmq.PULL, a["launcher_in"], True)
+        self.render_sub = sock(zmq.SUB, a["render_pub"], False, (M.FrameStats.TYPE, M.Pose.TYPE))
+        self.actions = sock(zmq.SUB, a["interaction_pub"], False, (M.Action.TYPE,))
+
+    def write_run_file(self) -> None:
+        self.info.pids = {"launcher": os.getpid(), **self.sup.pids()} if hasattr(self, "sup") else {"launcher": os.getpid()}
+        self.info.write()
+
+    def write_config(self) -> None:
+        p = self.run_dir / CONFIG_FILE
+        tmp = p.with_suffix(".tmp")
+        tmp.write_text(json.dumps({k: (None if isinstance(v, float) and v != v else v) for k, v in self.config.items()}))
+        os.replace(tmp, p)
+
+    # ---- config -------------------------------------------------------------------------------
+    def set_config(self, changes: dict) -> dict:
+        """Validate and apply; raises ConfigError (nothing applied) on the first bad entry."""
+        parsed = cfg.validate(changes)
+        changed = {k: v for k, v in parsed.items() if not (self.config.get(k) == v or (v != v and self.config.get(k) != self.config.get(k)))}
+        if changed:
+            self.config.update(changed)
+            self.config_seq += 1
+            self.write_config()
+            self.publish_config(list(changed))
+            log.info("config: %s", ", ".join(f"{k}={v}" for k, v in changed.items()))
+        return changed
+
+    def publish_config(self, changed=()) -> None:
+        send_msg(self.control, M.Config(dict(self.config), self.config_seq, list(changed)), sender="launcher")
+
+    # ---- commands to services -----------------------------------------------------------------
+    def forward(self, target: str, name: str, args: dict, request: dict, timeout: float = 5.0) -> None:
+        cmd_env = M.envelope(M.Command(target, name, args), sender="launcher", id=f"cmd-{request['env'].id}-{time.monotonic_ns()}")
+        self.pending[cmd_env.id] = {**request, "deadline": time.monotonic() + timeout, "target": target}
+        send(self.control, cmd_env)
+
+    def reply(self, request: dict, body: dict | None = None, error: str | None = None) -> None:
+        api.reply(self.api, request, body, error)
+
+    # ---- the loop -----------------------------------------------------------------------------
+    def serve(self) -> int:
+        self.write_run_file()
+        self.sup.start_all()
+        self.write_run_file()
+        log.info("run file %s (attach with `pcvr api status`)", self.run_dir / RUN_FILE)
+        poller = zmq.Poller()
+        for s in (self.api, self.inbox, self.render_sub, self.actions):
+            poller.register(s, zmq.POLLIN)
+        last_check = last_config = last_summary = 0.0
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            while not self.stopping:
+                poller.poll(20)
+                self._pump()
+                now = time.monotonic()
+                if now - last_check >= 0.25:
+                    last_check = now
+                    fatal = self.sup.check()
+                    if fatal:
+                        log.error("stopping: %s", "; ".join(self.sup.children[n].fatal for n in fatal))
+                        self.exit_code = 3
+                        self.stopping = True
+                    self._expire(now)
+                if now - last_config >= 1.0:
+                    last_config = now
+                    self.publish_config()
+                if now - last_summary >= 10.0:
+                    last_summary = now
+                    for n, c in self.sup.children.items():
+                        log.info("%s: %s", n, c.state)
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            self.shutdown()
+        return self.exit_code
+
+    def _on_signal(self, signum, _frame) -> None:
+        if not self.stopping:
+            log.info("%s: stopping every service", signal.Signals(signum).name)
+        self.stopping = True
+
+    def _pump(self) -> None:
+        for env in drain(self.inbox, on_error=lambda e: log.warning("bad message from a service: %s", e)):
+            if env.type == M.Heartbeat.TYPE:
+                hb = M.decode(env)
+                self.sup.heartbeat(hb.service, hb.state, hb.counters, hb.pid)
+            elif env.type == M.CommandReply.TYPE:
+                req = self.pending.pop(env.id, None)
+                if req is not None:
+                    api.finish_command(self, req, env)
+        for env in drain(self.render_sub):
+            if env.type == M.FrameStats.TYPE:
+                self.frames.append((time.monotonic(), env.body))
+                self.frames_seen += 1
+            elif env.type == M.Pose.TYPE:
+                self.last_pose = env.body
+        for env in drain(self.actions):
+            act = M.decode(env)
+            if isinstance(act, M.Action) and act.name == "set_config":
+                try:
+                    self.set_config(dict(act.args.get("values", {})))
+                except cfg.ConfigError as exc:
+                    log.warning("interaction asked for a bad config: %s", exc)
+        while True:
+            try:
+                frames = self.api.recv_multipart(zmq.NOBLOCK)
+            except zmq.Again:
+                break
+            api.handle(self, frames)
+        api.check_stats(self)
+
+    def _expire(self, now: float) -> None:
+        for cid, req in list(self.pending.items()):
+            if now > req["deadline"]:
+                del self.pending[cid]
+                self.reply(req, error=f"{req['target']} did not answer in time (is it restarting?).")
+
+    def shutdown(self) -> None:
+        log.info("stopping")
+        for _ in range(3):
+            send_msg(self.control, M.Stop("*"), sender="launcher")
+        self.sup.stop_all()
+        self.pool.close()
+        shm.unlink(self.pool_spec.name)
+        gone = shm.unlink_prefix(self.prefix)
+        left = shm.segments(self.prefix)
+        log.info("removed shared memory %s%s", self.pool_spec.name,
+                 f" and {len(gone)} other segment(s)" if gone else "")
+        if left:
+            log.error("segments left in /dev/shm: %s", ", ".join(left))
+        self.ctx.destroy(linger=0)
+        for p in self.run_dir.glob("*.sock"):
+            p.unlink(missing_ok=True)
+        rf = self.run_dir / RUN_FILE
+        if rf.exists():
+            os.replace(rf, self.run_dir / "run.stopped.json")
+        log.info("stopped (log: %s)", self.run_dir / LOG_FILE)
+        for h in logging.getLogger().handlers:
+            h.flush()
+
+
+def remove_run_dir(run_dir: str) -> None:
+    shutil.rmtree(run_dir, ignore_errors=True)

@@ -1,0 +1,58 @@
+"""`pcvr run DATASET...`: start every service on one or more datasets and supervise them.
+
+A DATASET is a built dataset directory, or a raw point file that is built once and cached.
+Runs in the foreground until Ctrl-C, SIGTERM or ``pcvr api shutdown``; exits 3 when the chosen
+HMD cannot run here (one sentence says why).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from protocol import config as cfg
+from services.errors import UserError
+from services.render.hmd import KINDS, probe
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("datasets", nargs="+", metavar="DATASET", help="dataset directories or point files")
+    p.add_argument("--hmd", choices=KINDS, default="simulated", help="where poses come from and images go")
+    p.add_argument("--scale", type=float, default=0.15,
+                   help="render size as a fraction of the headset's per-eye resolution (Vive 1080x1200)")
+    p.add_argument("--path", default=None, help="simulated head path: overview, orbit, flyover or a JSON/CSV file")
+    p.add_argument("--speed", type=float, default=1.0, help="head path playback speed")
+    p.add_argument("--memory", default="256M", help="shared-memory budget of the point pool, all clouds together")
+    p.add_argument("--transport", choices=("ipc", "tcp"), default="ipc", help="ipc:// sockets in the run dir, or tcp://127.0.0.1")
+    p.add_argument("--api", default=None, metavar="ENDPOINT", help="API endpoint, e.g. tcp://127.0.0.1:5555 (default: in the run dir)")
+    p.add_argument("--run-base", default=None, help="directory holding run directories (default $PCVR_RUN_BASE or /tmp/pcvr-UID)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="initial config value (repeatable)")
+    p.add_argument("--hang-timeout", type=float, default=5.0, help="seconds without a heartbeat before a service is restarted")
+    p.add_argument("--quiet", action="store_true", help="log only to the run's log file")
+
+
+def parse_sets(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise UserError(f"--set needs KEY=VALUE, got {item!r}.")
+        k, v = item.split("=", 1)
+        out[k.strip()] = v.strip()
+    try:
+        return cfg.validate(out)
+    except cfg.ConfigError as exc:
+        raise UserError(str(exc)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    why = probe(args.hmd)
+    if why:
+        print(f"pcvr run: {why}", file=sys.stderr)
+        return 3
+    if args.scale <= 0 or args.scale > 4:
+        raise UserError(f"--scale must be in (0, 4], got {args.scale}.")
+    from services.launcher.launcher import Launcher
+    launcher = Launcher(args.datasets, hmd=args.hmd, scale=args.scale, path=args.path, speed=args.speed,
+                        memory=args.memory, transport=args.transport, api_endpoint=args.api,
+                        base=args.run_base, config=parse_sets(args.set), hang_timeout=args.hang_timeout,
+                        console=not args.quiet)
+    return launcher.serve()

@@ -1,0 +1,166 @@
+"""Child processes: start each service, notice when one dies or hangs, restart it, stop them all.
+
+Each service is ``python -m services.<name>.service --run-dir DIR`` in its own session (so a
+Ctrl-C in the terminal reaches only the launcher, which then stops the children in order), with
+stdout and stderr appended to the run's log. A service is *dead* when its process has exited and
+*hung* when it has sent no heartbeat for ``hang_timeout`` seconds (it is then killed with SIGKILL
+and restarted like a dead one). Restarts back off when a service keeps dying, and stop after
+``max_restarts`` within a minute; a service that exits with the no-HMD code is not restarted.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+
+log = logging.getLogger("launcher")
+
+EXIT_FATAL = (3,)   # services.render.hmd.EXIT_NO_HMD: restarting cannot help
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen | None = None
+    started: float = 0.0
+    last_beat: float = 0.0
+    state: str = "starting"
+    counters: dict = field(default_factory=dict)
+    restarts: int = 0
+    restart_times: list = field(default_factory=list)
+    next_start: float = 0.0
+    fatal: str | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid if self.proc else 0
+
+    @property
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+
+class Supervisor:
+    def __init__(self, names, run_dir: str, log_path: str, *, hang_timeout: float = 5.0,
+                 startup_grace: float = 20.0, max_restarts: int = 10, on_change=None):
+        self.children = {n: Child(n) for n in names}
+        self.run_dir = run_dir
+        self.log_path = log_path
+        self.hang_timeout = hang_timeout
+        self.startup_grace = startup_grace
+        self.max_restarts = max_restarts
+        self.on_change = on_change or (lambda: None)
+        self._logf = open(log_path, "ab", buffering=0)
+
+    def start(self, name: str) -> None:
+        c = self.children[name]
+        env = dict(os.environ)
+        env["PYTHONUNBUFFERED"] = "1"
+        c.proc = subprocess.Popen([sys.executable, "-m", f"services.{name}.service", "--run-dir", self.run_dir],
+                                  stdout=self._logf, stderr=self._logf, stdin=subprocess.DEVNULL,
+                                  start_new_session=True, env=env)
+        c.started = c.last_beat = time.monotonic()
+        c.state = "starting"
+        log.info("started %s (pid %d)", name, c.pid)
+        self.on_change()
+
+    def start_all(self) -> None:
+        for n in self.children:
+            self.start(n)
+
+    def heartbeat(self, name: str, state: str, counters: dict, pid: int) -> None:
+        c = self.children.get(name)
+        if c is None or pid != c.pid:
+            return
+        c.last_beat = time.monotonic()
+        c.state, c.counters = state, counters
+
+    def check(self) -> list[str]:
+        """Restart dead or hung services; returns the names of fatally failed ones."""
+        now = time.monotonic()
+        fatal = []
+        for c in self.children.values():
+            if c.fatal:
+                fatal.append(c.name)
+                continue
+            if c.proc is None:
+                if now >= c.next_start:
+                    self.start(c.name)
+                continue
+            code = c.proc.poll()
+            if code is None:
+                grace = self.startup_grace if c.state == "starting" else self.hang_timeout
+                if now - c.last_beat > grace:
+                    log.warning("%s (pid %d) sent no heartbeat for %.1f s: hung, killing it", c.name, c.pid,
+                                now - c.last_beat)
+                    self._kill(c)
+                    code = c.proc.wait()
+                else:
+                    continue
+            if code in EXIT_FATAL:
+                c.fatal = f"{c.name} exited with code {code}"
+                log.error("%s cannot run here (exit %d); see the log above", c.name, code)
+                fatal.append(c.name)
+                continue
+            c.restart_times = [t for t in c.restart_times if now - t < 60] + [now]
+            if len(c.restart_times) > self.max_restarts:
+                c.fatal = f"{c.name} died {len(c.restart_times)} times within a minute"
+                log.error("%s keeps dying; giving up", c.name)
+                fatal.append(c.name)
+                continue
+            delay = min(5.0, 0.25 * 2 ** max(0, len(c.restart_times) - 2))
+            c.restarts += 1
+            log.warning("%s (pid %d) died (exit %s); restart #%d in %.2f s", c.name, c.proc.pid,
+                        _describe(code), c.restarts, delay)
+            c.proc, c.next_start, c.state = None, now + delay, "restarting"
+        return fatal
+
+    def _kill(self, c: Child, sig=signal.SIGKILL) -> None:
+        try:
+            os.kill(c.proc.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def stop_all(self, timeout: float = 4.0) -> None:
+        """The children were asked to stop over ``control``; TERM, then KILL whoever is left."""
+        deadline = time.monotonic() + timeout / 2
+        for phase in (None, signal.SIGTERM, signal.SIGKILL):
+            if phase is not None:
+                for c in self.children.values():
+                    if c.alive:
+                        log.info("stopping %s with %s", c.name, signal.Signals(phase).name)
+                        self._kill(c, phase)
+                deadline = time.monotonic() + timeout / 2
+            while time.monotonic() < deadline and any(c.alive for c in self.children.values()):
+                time.sleep(0.02)
+            if not any(c.alive for c in self.children.values()):
+                break
+        for c in self.children.values():
+            if c.proc is not None:
+                try:
+                    c.proc.wait(timeout=1)
+                except subprocess.TimeoutExpired:
+                    pass
+        self._logf.close()
+
+    def pids(self) -> dict[str, int]:
+        return {n: c.pid for n, c in self.children.items() if c.proc is not None}
+
+    def status(self) -> dict:
+        now = time.monotonic()
+        return {n: {"pid": c.pid, "alive": c.alive, "state": c.state, "restarts": c.restarts,
+                    "heartbeat_age_s": round(now - c.last_beat, 3) if c.proc else None,
+                    "counters": c.counters, "fatal": c.fatal} for n, c in self.children.items()}
+
+
+def _describe(code: int) -> str:
+    if code is not None and code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return str(code)
+    return str(code)

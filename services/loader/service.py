@@ -1,0 +1,190 @@
+"""The loader service: node requests in, shared-memory slots out; point data never on a socket.
+
+Loop: drain ``loader_in`` (the newest ``load_request`` *replaces* the queue, so nodes lod no longer
+wants are dropped unread; ``slot_release`` from render turns pinned slots into cached ones), then
+load the next queued node: read only the columns the colour scheme needs (Arrow, memory-mapped,
+zero-copy), convert the quantized integers to float32 relative to the node's bounding-box centre
+(float64 arithmetic, so UTM-scale coordinates keep millimetres), pack the attribute, write both
+into a slot and push ``node_ready(slot, node, count, layout, origin)`` to render. The loader checks
+its sockets between nodes, so a new request pre-empts a stale queue within one node's read.
+
+A node already in a cached slot is announced again without a read (render evicted it and lod asks
+again). When every slot is pinned (render is behind), loading waits; it never overwrites a slot
+render has not copied.
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections import deque
+
+import numpy as np
+import zmq
+
+from protocol import messages as M
+from protocol.dataset import COORDINATE_COLUMNS, open_dataset
+from protocol.point_layout import SCHEME_LAYOUT, SlotLayout, columns_for_scheme, pack_attribute
+from protocol.shm import Pool, PoolSpec
+from protocol.transport import drain
+from services.launcher.service_base import Service, service_main
+from services.loader.shm_pool import CACHED, PINNED, SlotTable
+
+RE_ANNOUNCE_AFTER_S = 0.5   # a node released this long ago and requested again was evicted by render
+
+
+def write_node(ds, node: int, scheme: str, buf: memoryview) -> tuple[int, str, list[float], float]:
+    """Read one node into ``buf`` in the GPU layout; returns (count, layout, origin, read_ms)."""
+    t0 = time.perf_counter()
+    cols = columns_for_scheme(scheme, tuple(ds.meta.attribute_names))
+    layout = SCHEME_LAYOUT[scheme] if cols or scheme in ("elevation", "level") else "none"
+    batch = ds.read_node(node, COORDINATE_COLUMNS + tuple(cols))
+    count = batch.num_rows
+    lo, hi = ds.nodes.bbox_min[node], ds.nodes.bbox_max[node]
+    origin = (lo + hi) * 0.5
+    sl = SlotLayout(layout, count)
+    if sl.nbytes > len(buf):
+        raise ValueError(f"node {node} needs {sl.nbytes} bytes, slots hold {len(buf)}")
+    pos, attr = sl.views(buf)
+    scale, offset = ds.scale, ds.offset
+    for axis, name in enumerate(COORDINATE_COLUMNS):
+        ints = batch.column(name).to_numpy(zero_copy_only=False)
+        # (int * scale + offset) - origin in float64, then float32: exact to well under a mm
+        pos[:, axis] = (ints * scale[axis] + (offset[axis] - origin[axis]))
+    if attr is not None:
+        packed = pack_attribute(layout, {c: batch.column(c).to_numpy(zero_copy_only=False) for c in cols},
+                                rgb_bits=ds.meta.rgb_bits)
+        attr[...] = packed
+    return count, layout, [float(v) for v in origin], (time.perf_counter() - t0) * 1e3
+
+
+class Loader(Service):
+    name = "loader"
+
+    def __init__(self, run_dir: str):
+        super().__init__(run_dir)
+        self.datasets = [open_dataset(p) for p in self.info.datasets]
+        self.spec = PoolSpec.from_dict(self.info.pool)
+        self.pool = Pool.attach(self.spec)
+        self.table = SlotTable(self.spec.slots)
+        self.epoch = os.getpid()
+        self.inbox = self.socket(zmq.PULL, bind="loader_in", hwm=1000)
+        self.out = self.socket(zmq.PUSH, connect="render_in", hwm=10000)
+        self.slot_meta: dict[int, tuple] = {}
+        self.queue: deque = deque()
+        self.queue_scheme = "rgb"
+        self.request_ts = 0.0
+        self.stats = {"nodes": 0, "bytes": 0, "busy_s": 0.0, "reannounced": 0, "dropped": 0,
+                      "requests": 0, "last_request_to_ready_ms": 0.0}
+        self.log.info("attached pool %s: %d slots of %d KiB (%.0f MiB), %d cloud(s)", self.spec.name,
+                      self.spec.slots, self.spec.slot_bytes // 1024, self.spec.nbytes / 2**20, len(self.datasets))
+        self.send(self.out, M.LoaderHello(self.epoch, self.spec.slots, self.spec.slot_bytes))
+
+    def handle_inbox(self) -> None:
+        for env in drain(self.inbox, on_error=lambda e: self.log.warning("bad message: %s", e)):
+            msg = M.decode(env)
+            if isinstance(msg, M.LoadRequest):
+                clouds, nodes = M.arr(msg.clouds, np.int32), M.arr(msg.nodes, np.int32)
+                self.stats["dropped"] += len(self.queue)
+                self.queue = deque(zip(clouds.tolist(), nodes.tolist()))
+                self.queue_scheme, self.request_ts = msg.scheme, env.ts
+                self.stats["requests"] += 1
+            elif isinstance(msg, M.SlotRelease):
+                if msg.epoch == self.epoch:
+                    now = time.monotonic()
+                    for s in msg.slots:
+                        self.table.release(int(s), now)
+            elif isinstance(msg, M.RenderHello):
+                n = self.table.release_all()
+                self.log.info("render %s (re)started: %d pinned slots released", msg.instance, n)
+                self.send(self.out, M.LoaderHello(self.epoch, self.spec.slots, self.spec.slot_bytes))
+
+    def load_next(self) -> bool:
+        """Load (or re-announce) the next queued node; False when nothing could be done."""
+        while self.queue:
+            cloud, node = self.queue[0]
+            if not (0 <= cloud < len(self.datasets)) or not (0 <= node < len(self.datasets[cloud].nodes)):
+                self.queue.popleft()
+                continue
+            scheme = self.queue_scheme
+            cols = columns_for_scheme(scheme, tuple(self.datasets[cloud].meta.attribute_names))
+            layout = SCHEME_LAYOUT[scheme] if cols or scheme in ("elevation", "level") else "none"
+            key = (cloud, node, layout)
+            slot = self.table.lookup(key)
+            if slot is not None:
+                self.queue.popleft()
+                st = self.table.state[slot]
+                if st == CACHED and time.monotonic() - self.table.released_at[slot] > RE_ANNOUNCE_AFTER_S:
+                    self.table.pin(slot, key)
+                    self._announce(slot, cloud, node, layout, scheme)
+                    self.stats["reannounced"] += 1
+                    return True
+                continue        # pinned (render has not copied it yet) or just released
+            slot = self.table.acquire()
+            if slot is None:
+                return False    # every slot pinned: wait for render
+            self.queue.popleft()
+            t0 = time.perf_counter()
+            ds = self.datasets[cloud]
+            try:
+                count, layout, origin, read_ms = write_node(ds, node, scheme, self.pool.slot(slot))
+            except Exception as exc:  # a broken node must not stop the loader
+                self.log.warning("cloud %d node %d: read failed (%s)", cloud, node, exc)
+                self.table.give_back(slot)
+                continue
+            self.table.pin(slot, (cloud, node, layout))
+            self.slot_meta[slot] = (count, origin, read_ms)
+            nbytes = SlotLayout(layout, count).nbytes
+            self.stats["nodes"] += 1
+            self.stats["bytes"] += nbytes
+            self.stats["busy_s"] += time.perf_counter() - t0
+            self._announce(slot, cloud, node, layout, scheme)
+            return True
+        return False
+
+    def _announce(self, slot, cloud, node, layout, scheme) -> None:
+        count, origin, read_ms = self.slot_meta[slot]
+        ds = self.datasets[cloud]
+        msg = M.NodeReady(self.epoch, slot, cloud, node, count, layout, scheme, origin,
+                          int(ds.nodes.depth[node]), SlotLayout(layout, count).nbytes,
+                          self.request_ts, read_ms)
+        if not self.send(self.out, msg):
+            self.table.release(slot)        # render not there: keep the bytes cached
+        self.stats["last_request_to_ready_ms"] = (time.monotonic() - self.request_ts) * 1e3
+
+    def state_line(self) -> str:
+        c = self.table.counts()
+        mbs = self.stats["bytes"] / 2**20 / self.stats["busy_s"] if self.stats["busy_s"] else 0.0
+        what = f"loading, {len(self.queue)} queued" if self.queue else "idle"
+        return (f"{what}; slots {c['pinned']} pinned / {c['cached']} cached / {c['free']} free; "
+                f"{self.stats['nodes']} nodes read at {mbs:.0f} MB/s")
+
+    def counters(self) -> dict:
+        c = dict(self.stats)
+        c.update(self.table.counts())
+        c["queue"] = len(self.queue)
+        c["mb_per_s"] = self.stats["bytes"] / 2**20 / self.stats["busy_s"] if self.stats["busy_s"] else 0.0
+        return c
+
+    def run(self) -> None:
+        poller = zmq.Poller()
+        poller.register(self.inbox, zmq.POLLIN)
+        poller.register(self.control, zmq.POLLIN)
+        last_state = ""
+        while not self.stopping:
+            self.poll_control()
+            self.handle_inbox()
+            busy_until = time.monotonic() + 0.02
+            worked = False
+            while time.monotonic() < busy_until and self.load_next():
+                worked = True
+            line = self.state_line()
+            if line.split(";")[0] != last_state:
+                last_state = line.split(";")[0]
+                self.log.info("%s", line)
+            self.beat(line, self.counters())
+            if not worked:
+                poller.poll(50)
+
+
+if __name__ == "__main__":
+    raise SystemExit(service_main(Loader))

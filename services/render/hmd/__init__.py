@@ -1,0 +1,68 @@
+"""HMD backends: where poses come from and where finished eye images go.
+
+Every backend has the same small surface, used only by the render loop:
+``wait_poses() -> FramePose`` (blocks until the next vsync: this is the loop's only wait),
+``eye_to_head(eye)``, ``projection(eye)``, ``tangents(eye)``, ``hidden_mesh(eye)``,
+``submit(pipeline)``, ``poll_input()``; the simulated one also takes ``set_pose`` and
+``play_path``. Backends:
+
+* ``simulated`` -- headless (EGL), the HTC Vive's optics and 90 Hz clock, scripted or replayed heads;
+* ``openvr``    -- a real headset through pyopenvr (SteamVR must be running);
+* ``desktop``   -- a window with mouse and keyboard, where a display and glfw exist.
+
+:func:`probe` says in one sentence why a backend cannot run here (the launcher checks it before
+starting anything, so ``pcvr run --hmd openvr`` without a headset fails at once and clearly).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+KINDS = ("simulated", "openvr", "desktop")
+EXIT_NO_HMD = 3
+
+
+class HMDUnavailable(RuntimeError):
+    """This backend cannot run on this machine (one sentence, for the user)."""
+
+    exit_code = EXIT_NO_HMD
+
+
+@dataclass(frozen=True)
+class FramePose:
+    head: np.ndarray        # 4x4 head-to-tracking (the render loop applies the rig on top)
+    t_display: float        # predicted photon time, monotonic seconds
+    missed: int = 0         # vsyncs missed since the previous frame
+
+
+def probe(kind: str) -> str | None:
+    if kind == "simulated":
+        return None
+    if kind == "openvr":
+        from services.render.hmd.openvr_hmd import probe as p
+        return p()
+    if kind == "desktop":
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            return "the desktop HMD needs a display (no DISPLAY or WAYLAND_DISPLAY here); use --hmd simulated."
+        try:
+            import glfw  # noqa: F401
+        except ImportError:
+            return "the desktop HMD needs the glfw package (pip install glfw); use --hmd simulated."
+        return None
+    return f"unknown HMD {kind!r}; choose one of {', '.join(KINDS)}."
+
+
+def open_hmd(kind: str, *, scale: float, scene: dict, path: str | None = None, speed: float = 1.0):
+    why = probe(kind)
+    if why:
+        raise HMDUnavailable(why)
+    if kind == "simulated":
+        from services.render.hmd.simulated import SimulatedHMD
+        return SimulatedHMD(scale=scale, scene=scene, path=path, speed=speed)
+    if kind == "openvr":
+        from services.render.hmd.openvr_hmd import OpenVRHMD
+        return OpenVRHMD(scale=scale)
+    from services.render.hmd.desktop import DesktopHMD
+    return DesktopHMD(scale=scale, scene=scene)

@@ -1,0 +1,235 @@
+"""The render service: the 90 Hz frame loop and nothing else.
+
+One frame: wait for the HMD's poses (the only wait), publish the pose, drain every socket without
+blocking (draw lists, node-ready announcements, config, commands, actions), copy ready slots from
+shared memory to the GPU within the per-frame upload budget (and release the slots to the
+loader), draw the resident part of the newest draw list (a node whose data is missing is simply
+not drawn; its ancestors are, because lod selects whole subtrees top-down), submit, publish frame
+stats. Nothing in the loop waits on a disk, a socket or another process: if lod or the loader
+dies, render keeps drawing what is resident until they are back.
+
+The points themselves are drawn by :mod:`services.render.pipeline` when it exports
+``PointPipeline``, else by the fallback :mod:`services.render.simple_points`.
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections import deque
+
+import numpy as np
+import zmq
+
+from protocol import messages as M
+from protocol.shm import Pool, PoolSpec
+from protocol.transport import drain
+from services.launcher.service_base import Service, service_main
+from services.render.service_state import Residency, eye_views, rig_navigate
+from services.render.hmd import open_hmd
+
+
+def make_pipeline(ctx, size, config, capacity):
+    """The real pipeline if it has landed, else the fallback; returns (pipeline, EyeView, DrawItem, name)."""
+    try:
+        from services.render.pipeline import DrawItem, EyeView, PointPipeline  # type: ignore
+        from services.render.pipeline.views import perspective                 # type: ignore
+        return PointPipeline(ctx, size, config, capacity), EyeView, DrawItem, perspective, "pipeline"
+    except ImportError:
+        from services.render import simple_points as sp
+        return sp.PointPipeline(ctx, size, config, capacity), sp.EyeView, sp.DrawItem, None, "simple_points"
+
+
+class Render(Service):
+    name = "render"
+
+    def __init__(self, run_dir: str):
+        super().__init__(run_dir)
+        opts = self.info.options
+        self.hmd = open_hmd(self.info.hmd, scale=float(opts.get("scale", 0.15)), scene=self.info.scene,
+                            path=opts.get("path"), speed=float(opts.get("speed", 1.0)))
+        import moderngl
+        self.ctx = moderngl.create_standalone_context(backend="egl", require=450)
+        self.pipe, self.EyeView, self.DrawItem, self.perspective, self.pipe_name = make_pipeline(
+            self.ctx, self.hmd.size, self.config, int(self.config["gpu_memory_points"]))
+        self.pipe.configure(self.config)
+        try:
+            from services.render.pipeline import DrawList  # type: ignore
+            self.DrawList = DrawList if self.pipe_name == "pipeline" else None
+        except ImportError:
+            self.DrawList = None
+        if hasattr(self.pipe, "set_zrange") and self.info.scene.get("bbox_min"):
+            self.pipe.set_zrange(self.info.scene["bbox_min"][2], self.info.scene["bbox_max"][2])
+        self.pool = Pool.attach(PoolSpec.from_dict(self.info.pool))
+        self.models = [np.asarray(m, np.float64).reshape(4, 4) for m in self.info.scene.get("models", [])]
+        self.pub = self.socket(zmq.PUB, bind="render_pub", hwm=20)
+        self.inbox = self.socket(zmq.PULL, bind="render_in", hwm=10000)
+        self.lists = self.socket(zmq.SUB, connect="lod_pub", subscribe=(M.DrawList.TYPE,), hwm=10)
+        self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.Action.TYPE,))
+        self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=1000)
+        self.instance = f"{os.getpid()}"
+        self.send(self.to_loader, M.RenderHello(self.instance))
+        self.res = Residency()
+        self.pending: deque = deque()
+        self.loader_epoch = None
+        self.draw_keys = np.zeros(0, np.int64)
+        self.draw_sizes = np.zeros(0, np.float32)
+        self.draw_frame = -1
+        self.rig = np.eye(4)
+        self.frame = 0
+        self.fps = 0.0
+        self.log.info("%s HMD, %dx%d per eye (scale %.2f), %s, pool %s", self.info.hmd, *self.hmd.size,
+                      float(opts.get("scale", 0.15)), self.pipe_name, self.pool.spec.name)
+
+    def on_config(self, changed):
+        notes = self.pipe.configure(self.config)
+        self.log.info("config changed: %s%s", ", ".join(changed), f" ({'; '.join(notes)})" if notes else "")
+
+    # ---- one frame's phases -------------------------------------------------------------------
+    def drain_sockets(self) -> float:
+        """Returns the pose -> draw-list latency in ms when a new draw list arrived, else -1."""
+        latency = -1.0
+        for env, cmd in self.poll_control():
+            self.command(env, cmd)
+        for env in drain(self.actions):
+            msg = M.decode(env)
+            if isinstance(msg, M.Action):
+                if msg.name == "navigate":
+                    self.rig = rig_navigate(self.rig, msg.args)
+                elif msg.name == "cloud_transform" and hasattr(self.pipe, "set_model"):
+                    c = int(msg.args.get("cloud", 0))
+                    m = np.asarray(msg.args["matrix"], np.float64).reshape(4, 4)
+                    if c < len(self.models):
+                        self.models[c] = m
+                        self.pipe.set_model(self.res.keys_of_cloud(c), m)
+        newest = None
+        for env in drain(self.lists):
+            msg = M.decode(env)
+            if isinstance(msg, M.DrawList):
+                newest = msg
+        if newest is not None:
+            c, n = M.arr(newest.clouds, np.int32), M.arr(newest.nodes, np.int32)
+            self.draw_keys = M.node_keys(c, n).astype(np.int64)
+            self.draw_sizes = M.arr(newest.sizes, np.float32)
+            self.draw_frame = newest.frame
+            latency = (time.monotonic() - newest.pose_ts) * 1e3
+        for env in drain(self.inbox):
+            msg = M.decode(env)
+            if isinstance(msg, M.NodeReady):
+                if self.loader_epoch is None:
+                    self.loader_epoch = msg.epoch
+                if msg.epoch == self.loader_epoch:
+                    self.pending.append(msg)
+            elif isinstance(msg, M.LoaderHello) and msg.epoch != self.loader_epoch:
+                self.log.info("loader epoch %s: dropping %d stale announcements", msg.epoch, len(self.pending))
+                self.loader_epoch = msg.epoch
+                self.pending.clear()
+        return latency
+
+    def upload(self) -> tuple[int, int]:
+        budget = int(self.config["upload_budget"])
+        done = pts = 0
+        released = []
+        drawn_now = set(self.draw_keys.tolist())
+        while self.pending and (done == 0 or pts + self.pending[0].count <= budget):
+            m = self.pending.popleft()
+            key = int(M.node_keys([m.cloud], [m.node])[0])
+            self.res.make_room(self.pipe, m.count, int(self.config["gpu_memory_points"]), drawn_now)
+            model = self.models[m.cloud] if m.cloud < len(self.models) else np.eye(4)
+            ok = self.pipe.upload(key, m.layout, m.count, self.pool.slot(m.slot)[: m.nbytes], m.origin,
+                                  model, m.depth, m.scheme)
+            released.append(m.slot)
+            if ok:
+                self.res.add(key, m.count, m.scheme, self.frame)
+                done += 1
+                pts += m.count
+        if released:
+            self.send(self.to_loader, M.SlotRelease(self.loader_epoch or 0, released))
+        return done, pts
+
+    def command(self, env, cmd: M.Command) -> None:
+        try:
+            if cmd.name == "screenshot":
+                eye = {"left": 0, "right": 1}.get(str(cmd.args.get("eye", "left")), None)
+                if eye is None:
+                    raise ValueError("eye must be left or right")
+                img = self.pipe.read_eye(eye)
+                self.reply(env, cmd.name, {"width": img.shape[1], "height": img.shape[0], "rgba": img.tobytes(),
+                                           "frame": self.frame})
+            elif cmd.name in ("pose_set", "path_play", "path_stop", "path_state") and not hasattr(self.hmd, "set_pose"):
+                raise ValueError(f"the {self.info.hmd} HMD takes its poses from the headset")
+            elif cmd.name == "pose_set":
+                self.rig = np.eye(4)
+                self.reply(env, cmd.name, self.hmd.set_pose(cmd.args["position"], cmd.args.get("yaw", 0.0),
+                                                            cmd.args.get("pitch", 0.0)))
+            elif cmd.name == "path_play":
+                self.rig = np.eye(4)
+                self.reply(env, cmd.name, self.hmd.play_path(cmd.args.get("path", "orbit"), cmd.args.get("speed", 1.0),
+                                                             cmd.args.get("loop", True)))
+            elif cmd.name == "path_state":
+                self.reply(env, cmd.name, self.hmd.path_state())
+            else:
+                raise ValueError(f"render has no command {cmd.name!r}")
+        except Exception as exc:
+            self.reply(env, cmd.name, error=str(exc) or exc.__class__.__name__)
+
+    # ---- the loop -----------------------------------------------------------------------------
+    def run(self) -> None:
+        last_fps_t, last_fps_frame = time.monotonic(), 0
+        last_resident_frame = -100
+        while not self.stopping:
+            fp = self.hmd.wait_poses()
+            c0, t0 = time.thread_time(), time.perf_counter()
+            self.frame += 1
+            head = self.rig @ fp.head
+            views, projs, tans = eye_views(self.hmd, head)
+            w, h = self.hmd.size
+            self.send(self.pub, M.Pose(self.frame, fp.t_display, head.ravel().tolist(),
+                                       [v.ravel().tolist() for v in views], [p.ravel().tolist() for p in projs],
+                                       [list(t) for t in tans], w, h))
+            for src, kind, code, value in self.hmd.poll_input():
+                self.send(self.pub, M.InputEvent(src, kind, code, value))
+            latency = self.drain_sockets()
+            t1 = time.perf_counter()
+            uploads, upload_pts = self.upload()
+            t2 = time.perf_counter()
+            c2 = time.thread_time()
+            keys, sizes = self.res.drawable(self.draw_keys, self.draw_sizes, self.frame)
+            eyes = [self.EyeView(views[e], projs[e] if self.perspective is None else
+                                 self.perspective(*tans[e], 0.05), self.hmd.hidden_mesh(e)) for e in (0, 1)]
+            if self.DrawList is not None:
+                draws = self.DrawList(np.asarray(keys, np.int64), np.asarray(sizes, np.float32))
+            else:
+                draws = [self.DrawItem(int(k), float(s)) for k, s in zip(keys, sizes)]
+            timings = self.pipe.render(eyes, draws)
+            t3 = time.perf_counter()
+            self.hmd.submit(self.pipe, self.ctx)
+            t4 = time.perf_counter()
+            c4 = time.thread_time()
+            scheme = self.config["color_scheme"]
+            if self.res.changed and self.frame - last_resident_frame >= 3 or self.frame - last_resident_frame >= 30:
+                self.send(self.pub, M.Resident(self.frame, self.res.keys_in(scheme).astype(np.uint64).tobytes(), scheme))
+                self.res.changed = False
+                last_resident_frame = self.frame
+            cpu_ms = (time.thread_time() - c0) * 1e3
+            gpu = timings.get("gpu_ms")
+            self.send(self.pub, M.FrameStats(
+                self.frame, cpu_ms, float(gpu) if gpu is not None else (t4 - t3) * 1e3, (t4 - t0) * 1e3, (t1 - t0) * 1e3, (t2 - t1) * 1e3,
+                (t3 - t2) * 1e3, (t4 - t3) * 1e3, int(timings.get("points", 0)), int(timings.get("nodes", len(keys))),
+                uploads, upload_pts, len(self.res), self.res.points, fp.missed, self.draw_frame, latency,
+                (c2 - c0 + time.thread_time() - c4) * 1e3, self.pipe_name))
+            now = time.monotonic()
+            if now - last_fps_t >= 1.0:
+                self.fps = (self.frame - last_fps_frame) / (now - last_fps_t)
+                last_fps_t, last_fps_frame = now, self.frame
+            self.beat(f"rendering at {self.fps:.0f} fps: {len(keys)} nodes, {timings.get('points', 0)} points, "
+                      f"{len(self.res)} resident, {len(self.pending)} pending", {"frame": self.frame, "fps": self.fps})
+
+    def close(self) -> None:
+        try:
+            self.hmd.close()
+        finally:
+            super().close()
+
+
+if __name__ == "__main__":
+    raise SystemExit(service_main(Render))

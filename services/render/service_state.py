@@ -1,0 +1,94 @@
+"""The render service's CPU-side state: which nodes are on the GPU, eye matrices, the rig.
+
+Kept apart from the loop so it can be tested without a GL context. Residency keys are
+``node_keys(cloud, node)`` (cloud in the high 32 bits), the same int the pipeline is keyed by.
+GPU memory is bounded by ``gpu_memory_points``: before an upload that would exceed it, the least
+recently drawn nodes that are not in the current draw list are evicted.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class Residency:
+    def __init__(self):
+        self.count: dict[int, int] = {}
+        self.scheme: dict[int, str] = {}
+        self.last_drawn: dict[int, int] = {}
+        self.points = 0
+        self.changed = True
+
+    def __len__(self) -> int:
+        return len(self.count)
+
+    def add(self, key: int, count: int, scheme: str, frame: int) -> None:
+        self.points += count - self.count.get(key, 0)
+        self.count[key] = count
+        self.scheme[key] = scheme
+        self.last_drawn[key] = frame
+        self.changed = True
+
+    def remove(self, key: int) -> None:
+        if key in self.count:
+            self.points -= self.count.pop(key)
+            self.scheme.pop(key, None)
+            self.last_drawn.pop(key, None)
+            self.changed = True
+
+    def make_room(self, pipe, incoming: int, capacity: int, keep: set) -> int:
+        """Evict least recently drawn nodes not in ``keep`` until ``incoming`` points fit."""
+        if self.points + incoming <= capacity:
+            return 0
+        evicted = 0
+        for key in sorted(self.count, key=self.last_drawn.__getitem__):
+            if self.points + incoming <= capacity:
+                break
+            if key in keep:
+                continue
+            pipe.evict(key)
+            self.remove(key)
+            evicted += 1
+        return evicted
+
+    def drawable(self, keys: np.ndarray, sizes: np.ndarray, frame: int) -> tuple[list, list]:
+        """The resident part of a draw list, in its order."""
+        out_k, out_s = [], []
+        for k, s in zip(keys.tolist(), sizes.tolist()):
+            if k in self.count:
+                out_k.append(k)
+                out_s.append(s)
+                self.last_drawn[k] = frame
+        return out_k, out_s
+
+    def keys_in(self, scheme: str) -> np.ndarray:
+        return np.array([k for k, s in self.scheme.items() if s == scheme], np.uint64)
+
+    def keys_of_cloud(self, cloud: int) -> list[int]:
+        return [k for k in self.count if (k >> 32) == cloud]
+
+
+def eye_views(hmd, head: np.ndarray):
+    """Per eye: scene-to-eye view (float64), OpenGL projection, tangents."""
+    views = [np.linalg.inv(head @ hmd.eye_to_head(e)) for e in (0, 1)]
+    return views, [hmd.projection(e) for e in (0, 1)], [tuple(hmd.tangents(e)) for e in (0, 1)]
+
+
+def rig_navigate(rig: np.ndarray, args: dict) -> np.ndarray:
+    """Apply a ``navigate`` action: translate (scene units) then turn about z (degrees)."""
+    out = rig.copy()
+    t = np.asarray(args.get("translate", (0, 0, 0)), np.float64)
+    yaw = math.radians(float(args.get("yaw", 0.0)))
+    if yaw:
+        r = np.eye(4)
+        c, s = math.cos(yaw), math.sin(yaw)
+        r[:2, :2] = [[c, -s], [s, c]]
+        pivot = out[:3, 3].copy()
+        out[:3, 3] -= pivot
+        out = r @ out
+        out[:3, 3] += pivot
+    out[:3, 3] += t
+    if args.get("reset"):
+        out = np.eye(4)
+    return out
