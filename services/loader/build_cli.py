@@ -24,6 +24,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated attributes to keep (default: every attribute present), e.g. red,green,blue,classification")
     p.add_argument("--scale", type=float, default=None,
                    help="quantization step in metres for float inputs (PLY, XYZ/CSV, E57); default 0.001")
+    p.add_argument("--columns", default=None,
+                   help="XYZ/TXT/CSV column mapping, by position (x,y,z,_,intensity) or by index or "
+                        "header name (x=0,y=1,z=2,red=3); default: header names or the usual layouts")
     p.add_argument("--strict", action="store_true",
                    help="refuse inputs with NaN or infinite coordinates instead of dropping them")
     p.add_argument("--force", action="store_true", help="replace DATASET if it exists")
@@ -45,7 +48,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--workers must be at least 1 (got {args.workers}).")
     report = build_dataset(args.inputs, args.output, leaf_size=args.leaf_size, sample_size=args.sample_size,
                            memory_limit=args.memory_limit, force=args.force, attributes=attrs,
-                           strict=args.strict, quiet=args.quiet, scale=args.scale, workers=args.workers)
+                           strict=args.strict, quiet=args.quiet, scale=args.scale, workers=args.workers,
+                           columns=args.columns)
     if report.dropped_nonfinite:
         print(f"pcvr build: dropped {report.dropped_nonfinite:,} points with NaN or infinite coordinates "
               f"(use --strict to refuse such input).", file=sys.stderr)

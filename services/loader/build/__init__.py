@@ -102,7 +102,7 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
                   sample_size: int | None = None, memory_limit: str | int = DEFAULT_MEMORY_LIMIT,
                   force: bool = False, attributes: tuple[str, ...] | None = None, strict: bool = False,
                   quiet: bool = True, scale: float | None = None, workers: int = 2,
-                  progress: Progress | None = None) -> BuildReport:
+                  columns: str | None = None, progress: Progress | None = None) -> BuildReport:
     t0 = time.perf_counter()
     if leaf_size < 2:
         raise UserError(f"--leaf-size must be at least 2 (got {leaf_size}).")
@@ -116,7 +116,7 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
     _return_freed_memory_to_the_os()
     kernels.warm_up()      # load compiled kernels now, so the memory they take is measured
     progress = progress or Progress(enabled=False if quiet else None)
-    src = open_inputs(inputs, strict=strict, attributes=attributes, scale=scale)
+    src = open_inputs(inputs, strict=strict, attributes=attributes, scale=scale, columns=columns)
     _remove_stale_partials(out)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)

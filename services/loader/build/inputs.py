@@ -151,7 +151,7 @@ def _check_agrees(first: PointSource, other: PointSource) -> None:
             f"build them as separate clouds or convert them to one point format.")
 
 
-def open_inputs(paths: list[str], *, strict: bool = False, attributes=None, scale=None) -> Inputs:
+def open_inputs(paths: list[str], *, strict: bool = False, attributes=None, scale=None, columns=None) -> Inputs:
     if not paths:
         raise UserError("no input files given.")
     options = {}
@@ -159,6 +159,8 @@ def open_inputs(paths: list[str], *, strict: bool = False, attributes=None, scal
         options["strict"] = True
     if scale is not None:
         options["scale"] = scale
+    if columns is not None:
+        options["columns"] = columns
     sources = []
     try:
         for p in paths:

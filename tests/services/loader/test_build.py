@@ -273,3 +273,50 @@ def test_memory_limit_holds_on_an_input_larger_than_it(tmp_path):
     assert peak_kb / 1024 <= limit_mb, f"peak RSS {peak_kb / 1024:.0f} MB over the {limit_mb} MB limit"
     with open_dataset(out) as ds:
         assert ds.meta.point_count == n
+
+
+def test_nonfinite_points_are_dropped_with_a_count_or_refused_when_strict(tmp_path):
+    rows = ["x,y,z,intensity"] + [f"{i * 0.5:.3f},{(i % 7) * 1.25:.3f},{i * 0.01:.3f},{i}" for i in range(3000)]
+    rows[10] = "nan,1,2,3"
+    rows[20] = "1,inf,2,3"
+    path = tmp_path / "p.csv"
+    path.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "p.pcvr"
+    proc = subprocess.run([PCVR, "build", str(path), "-o", str(out), "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "dropped 2 points" in proc.stderr
+    with open_dataset(out) as ds:
+        assert ds.meta.point_count == 2998 and ds.meta.build["dropped_nonfinite"] == 2
+        assert ds.meta.scale == (0.001, 0.001, 0.001)
+    proc = subprocess.run([PCVR, "build", str(path), "-o", str(tmp_path / "s.pcvr"), "--strict", "--quiet"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and str(path) in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "s.pcvr").exists()
+
+
+def test_attributes_option_keeps_only_what_is_asked(tmp_path):
+    out = tmp_path / "a.pcvr"
+    proc = subprocess.run([PCVR, "build", str(DATA / "autzen_trim.laz"), "-o", str(out), "--quiet",
+                           "--attributes", "classification,red,green,blue"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    with open_dataset(out) as ds:
+        assert ds.schema.names == ["X", "Y", "Z", "classification", "red", "green", "blue"]
+        assert ds.meta.attribute_names == ("classification", "red", "green", "blue")
+    proc = subprocess.run([PCVR, "build", str(DATA / "autzen_trim.laz"), "-o", str(tmp_path / "b.pcvr"),
+                           "--attributes", "colour"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "'colour'" in proc.stderr
+
+
+def test_progress_bar_reports_rate_and_eta(tmp_path):
+    import io
+
+    from services.loader.build.progress import Progress
+
+    stream = io.StringIO()
+    src = write_las(tmp_path / "g.las", terrain_xyz(50_000))
+    build_dataset([str(src)], str(tmp_path / "g.pcvr"), progress=Progress(enabled=True, stream=stream))
+    text = stream.getvalue()
+    assert "M pts/s" in text and "ETA" in text and "100.0%" in text
+    quiet = io.StringIO()
+    build_dataset([str(src)], str(tmp_path / "h.pcvr"), progress=Progress(enabled=None, stream=quiet))
+    assert quiet.getvalue() == "", "no bar when the stream is not a terminal"
