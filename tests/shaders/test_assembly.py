@@ -22,7 +22,7 @@ def test_includes_are_expanded():
 
 def test_programs_listed_without_snippets():
     names = shaders.available()
-    for n in ("points", "fill", "edl", "ssao", "blur", "resolve", "present", "hidden_mesh", "bare"):
+    for n in ("points", "fill", "edl", "ssao", "blur", "resolve", "hidden_mesh", "bare"):
         assert n in names
     assert not any(n.startswith("_") for n in names)
     assert shaders.stages_of("points") == ("vertex", "fragment")
@@ -41,7 +41,7 @@ def test_every_variant_compiles(gl_ctx):
 
     cache = ProgramCache(gl_ctx)
     variants = all_variants()
-    assert len(variants) == 6 * 16 + 10
+    assert len(variants) == 6 * 16 + 9
     for name, defines in variants:
         prog = cache.get(name, defines)
         assert prog.glo > 0

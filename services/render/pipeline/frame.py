@@ -59,27 +59,28 @@ def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views: list
         rows, sizes = rows[hit], sizes[hit]
     n = len(rows)
     vm, clouds = eye_matrices(res, views)
-    origin = res.origin[rows]
-    draws = np.empty((n, DRAW_FLOATS), np.float32)
+    rec = res.record[rows]                                           # one gather per frame
+    origin = rec[:, 0:3]
     if len(vm) == 1:
         t = origin @ vm[0, :, :3].T + vm[0, :, 3]                    # (n, 6): both eyes, float64
     else:
-        cloud = res.cloud[rows]
+        cloud = rec[:, 5].astype(np.intp)
         t = np.einsum("nij,nj->ni", vm[cloud, :, :3], origin) + vm[cloud, :, 3]
     if front_to_back and n > 1:
         mid = (t[:, 0:3] + t[:, 3:6]).astype(np.float32)
         dist = np.einsum("ij,ij->i", mid, mid)
         if (np.diff(dist) < 0).any():                                # sort only when needed
             order = np.argsort(dist)
-            rows, sizes, t = rows[order], sizes[order], t[order]
+            rec, sizes, t = rec[order], sizes[order], t[order]
+    draws = np.empty((n, DRAW_FLOATS), np.float32)
     draws[:, 0:3] = t[:, 0:3]
     draws[:, 3] = sizes
     draws[:, 4:7] = t[:, 3:6]
-    draws[:, 7:11] = res.info[rows]
+    draws[:, 7:11] = rec[:, 3:7]
     draws[:, 11] = 0.0
     indirect = np.zeros((n, INDIRECT_WORDS), np.uint32)
-    span = res.span[rows]
-    indirect[:, 0] = span[:, 0]
+    indirect[:, 0] = rec[:, 7]
     indirect[:, 1] = instances
-    indirect[:, 2] = span[:, 1]
-    return Frame(indirect, draws, clouds, int(span[:, 0].sum(dtype=np.int64)), n)
+    indirect[:, 2] = rec[:, 8]
+    points = int(rec[:, 7].sum())
+    return Frame(indirect, draws, clouds, points, n)

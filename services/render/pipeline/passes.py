@@ -1,4 +1,4 @@
-"""Image-space passes on the g-buffer: MSAA resolve, the post-processing chain, per-eye present.
+"""Image-space passes on the g-buffer: MSAA resolve, the post-processing chain, per-eye present (a copy).
 
 Every pass is a fullscreen triangle over the double-width image (both eyes at once; kernels clamp
 their fetches to the fragment's own eye half). The chain follows ``Options.post_chain`` - the
@@ -12,6 +12,7 @@ import numpy as np
 import moderngl
 
 from .gbuffer import GBuffer
+from .gl import copy_image
 from .programs import Options, ProgramCache
 
 
@@ -114,12 +115,14 @@ class Passes:
         return color
 
     def present(self, gb: GBuffer, color: moderngl.Texture, eyes: int) -> None:
-        """Copy each eye's half into its own texture (what the HMD backend submits)."""
-        self.ctx.disable(moderngl.DEPTH_TEST)
-        w = gb.eye_size[0]
+        """Copy each eye's half into its own texture (what the HMD backend submits).
+
+        glCopyImageSubData rather than a fullscreen pass: a copy, no shading (on llvmpipe a
+        fullscreen pass per eye cost ~4 ms at 640x720, the copy a fraction of that).
+        """
+        w, h = gb.eye_size
         for e in range(eyes):
-            self._draw("present", gb.eye_fbo[e], {"u_color": color}, {"u_offset": e * w})
-        self.ctx.enable(moderngl.DEPTH_TEST)
+            copy_image(color, (e * w, 0), gb.eye_color[e], (w, h))
 
     def release(self) -> None:
         for vao in self._vaos.values():

@@ -104,9 +104,9 @@ class PointPipeline:
             self._indirect.orphan(fr.nodes * INDIRECT_WORDS * 8)
             self._draw_buf.orphan(fr.nodes * DRAW_FLOATS * 8)
         if fr.nodes:
-            self._indirect.write(fr.indirect.tobytes())
-            self._draw_buf.write(fr.draws.tobytes())
-        self._cloud_buf.write(fr.clouds.tobytes())
+            self._indirect.write(fr.indirect)         # buffer protocol: no intermediate bytes copy
+            self._draw_buf.write(fr.draws)
+        self._cloud_buf.write(fr.clouds)
         t_prep = time.perf_counter()
 
         q = self._queries[self._frame & 1]

@@ -118,7 +118,6 @@ POST_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "edl": ("edl", {}),
     "ssao": ("ssao", {}),
     "resolve": ("resolve", {}),
-    "present": ("present", {}),
     "hidden_mesh": ("hidden_mesh", {}),
     "bare": ("bare", {}),
 }

@@ -54,6 +54,9 @@ class Residency:
         # the same per-row data packed as the frame gathers it (one fancy index each)
         self.info = np.zeros((n, 4), np.float32)         # elevation, level, cloud, layout
         self.span = np.zeros((n, 2), np.uint32)          # count, first
+        # everything a frame reads per row in one float64 record: one gather instead of four
+        # (ox, oy, oz, elevation, level, cloud, layout, count, first); counts < 2**53 are exact
+        self.record = np.zeros((n, 9), np.float64)
         self.models: list[np.ndarray] = []               # per cloud model matrix (float64)
         self._model_ids: dict[bytes, int] = {}
         self.z_range = np.array([np.inf, -np.inf])       # world elevation of resident points
@@ -114,7 +117,7 @@ class Residency:
         if row is not None and int(self.count[row]) == count:
             # same node, other colour scheme: only the attribute word changes
             self.attributes.write(words.tobytes(), offset=int(self.start[row]) * 4)
-            self.layout[row] = self.info[row, 3] = LAYOUT_CODE[layout]
+            self.layout[row] = self.info[row, 3] = self.record[row, 6] = LAYOUT_CODE[layout]
             return True
         if row is not None:
             self.evict(key)
@@ -147,6 +150,7 @@ class Residency:
         self.elevation[row] = m[2, :3] @ o + m[2, 3]
         self.info[row] = (self.elevation[row], depth, cid, LAYOUT_CODE[layout])
         self.span[row] = (count, start)
+        self.record[row] = (*o, self.elevation[row], depth, cid, LAYOUT_CODE[layout], count, start)
         if count:
             z = pos.astype(np.float64) @ m[2, :3] + self.elevation[row]
             self.z_range = np.array([min(self.z_range[0], z.min()), max(self.z_range[1], z.max())])
@@ -160,13 +164,14 @@ class Residency:
         self.alloc.free(int(self.start[row]))
         self.count[row] = 0
         self.span[row] = 0
+        self.record[row] = 0
         if 0 <= key < len(self._dense):
             self._dense[key] = -1
         self._free_rows.append(row)
         self._dirty = True
 
     def _grow(self) -> None:
-        for name in ("key", "start", "count", "origin", "cloud", "level", "layout", "elevation", "info", "span"):
+        for name in ("key", "start", "count", "origin", "cloud", "level", "layout", "elevation", "info", "span", "record"):
             a = getattr(self, name)
             b = np.zeros((len(a) * 2,) + a.shape[1:], a.dtype)
             b[: len(a)] = a

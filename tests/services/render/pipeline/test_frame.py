@@ -61,7 +61,7 @@ def test_cpu_time_flat_in_node_count(gl_ctx):
         v = look_at((1, 2, 3), (0, 0, 0))
         build_frame(res, keys, sizes, [v, v], 1, True)
         best = 1e9
-        for _ in range(20):
+        for _ in range(40):             # min of many: the machine is shared, noise only adds time
             t = time.perf_counter()
             build_frame(res, keys, sizes, [v, v], 1, True)
             best = min(best, time.perf_counter() - t)
