@@ -26,5 +26,7 @@ if [ ! -f "$stamp" ]; then
   echo "setup: installing pcvr and its Python dependencies into .venv/"
   .venv/bin/python -m pip install -q --upgrade pip
   .venv/bin/python -m pip install -q -e "$extras"
+  echo "setup: compiling the kd-tree build kernels (numba cache)"
+  .venv/bin/python -c "from services.loader.build import kernels; kernels.warm_up()"
   rm -f .venv/.pcvr-installed-*; touch "$stamp"
 fi

@@ -240,7 +240,8 @@ def _out_of_core(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap
         base = 0
         for chunk in src.shifted_chunks(CHUNK_POINTS, spill_dir):
             ids = np.empty(len(chunk), np.int32)
-            kernels.assign_buckets(chunk["X"], chunk["Y"], chunk["Z"], base, axis, split, clo, chi, bucket, ids)
+            cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))   # one compiled signature
+            kernels.assign_buckets(cx, cy, cz, base, axis, split, clo, chi, bucket, ids)
             order, first = kernels.bucket_order(ids, nb)
             rows = np.take(chunk.view(np.uint8).reshape(len(chunk), -1), order, axis=0)
             for b in np.flatnonzero(first[1:] > first[:-1]):

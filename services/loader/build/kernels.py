@@ -363,3 +363,7 @@ def warm_up() -> None:
     assign_buckets(x, x, x, 0, np.array([-1], np.int8), np.zeros(1, np.int64), np.array([-1], np.int32),
                    np.array([-1], np.int32), np.zeros(1, np.int32), out)
     bucket_order(out, 1)
+    # the signatures the top of the tree calls from Python (services.loader.build.assemble)
+    box = np.array([[0, 0, 0, 3, 3, 3]], np.int64)
+    picked, _ = grid_sample(x, x, x, np.arange(4, dtype=np.int64), box[0, :3], box[0, 3:], 2)
+    keep_one(picked, np.arange(4, dtype=np.int64), np.array([0, 0, 1, 1], np.int32), 0, 1)
