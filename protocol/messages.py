@@ -178,6 +178,7 @@ class FrameStats:
     pose_to_draw_ms: float = -1.0       # pose publish -> its draw list received (when new)
     overhead_ms: float = 0.0            # main-thread CPU outside pipeline.render and submit (the runtime's own)
     pipeline: str = ""                  # pipeline | simple_points
+    load_ms: list = field(default_factory=list)  # per node uploaded this frame: first requested -> on the GPU
 
 
 # ---- loading (lod -> loader -> render -> loader) ----------------------------------------------

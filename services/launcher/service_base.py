@@ -123,7 +123,7 @@ class Service:
                     if changed:
                         self.on_config(changed)
             elif isinstance(msg, M.Stop):
-                if msg.target in ("*", self.name):
+                if msg.target in ("*", self.name) and not self.stopping:
                     self.log.info("stop requested")
                     self.stopping = True
             elif isinstance(msg, M.Command) and msg.target == self.name:

@@ -70,6 +70,7 @@ class Loader(Service):
         self.inbox = self.socket(zmq.PULL, bind="loader_in", hwm=1000)
         self.out = self.socket(zmq.PUSH, connect="render_in", hwm=10000)
         self.slot_meta: dict[int, tuple] = {}
+        self.first_seen: dict[tuple, float] = {}
         self.queue: deque = deque()
         self.queue_scheme = "rgb"
         self.request_ts = 0.0
@@ -86,6 +87,8 @@ class Loader(Service):
                 clouds, nodes = M.arr(msg.clouds, np.int32), M.arr(msg.nodes, np.int32)
                 self.stats["dropped"] += len(self.queue)
                 self.queue = deque(zip(clouds.tolist(), nodes.tolist()))
+                # when each wanted node was first asked for (request -> ready latency)
+                self.first_seen = {k: self.first_seen.get(k, env.ts) for k in self.queue}
                 self.queue_scheme, self.request_ts = msg.scheme, env.ts
                 self.stats["requests"] += 1
             elif isinstance(msg, M.SlotRelease):
@@ -146,10 +149,10 @@ class Loader(Service):
         ds = self.datasets[cloud]
         msg = M.NodeReady(self.epoch, slot, cloud, node, count, layout, scheme, origin,
                           int(ds.nodes.depth[node]), SlotLayout(layout, count).nbytes,
-                          self.request_ts, read_ms)
+                          self.first_seen.pop((cloud, node), self.request_ts), read_ms)
         if not self.send(self.out, msg):
             self.table.release(slot)        # render not there: keep the bytes cached
-        self.stats["last_request_to_ready_ms"] = (time.monotonic() - self.request_ts) * 1e3
+        self.stats["last_request_to_ready_ms"] = (time.monotonic() - msg.requested_ts) * 1e3
 
     def state_line(self) -> str:
         c = self.table.counts()

@@ -29,7 +29,7 @@ try:  # the LoD engineer's pure selection and budget controller, when they have 
     import services.lod as _lodpkg
     _lod_select = getattr(_lodpkg, "select", None)
     if not callable(_lod_select):
-        from services.lod.select import select as _lod_select                      # type: ignore
+        from services.lod.selection import select as _lod_select                      # type: ignore
     from services.lod.types import CloudView, Eye, SelectionRequest                 # type: ignore
 except ImportError:  # pragma: no cover - depends on the tree's state
     _lod_select = None

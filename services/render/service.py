@@ -129,6 +129,7 @@ class Render(Service):
         budget = int(self.config["upload_budget"])
         done = pts = 0
         released = []
+        self.load_ms = []
         drawn_now = set(self.draw_keys.tolist())
         while self.pending and (done == 0 or pts + self.pending[0].count <= budget):
             m = self.pending.popleft()
@@ -140,6 +141,8 @@ class Render(Service):
             released.append(m.slot)
             if ok:
                 self.res.add(key, m.count, m.scheme, self.frame)
+                if m.requested_ts:
+                    self.load_ms.append(round((time.monotonic() - m.requested_ts) * 1e3, 3))
                 done += 1
                 pts += m.count
         if released:
@@ -216,7 +219,7 @@ class Render(Service):
                 self.frame, cpu_ms, float(gpu) if gpu is not None else (t4 - t3) * 1e3, (t4 - t0) * 1e3, (t1 - t0) * 1e3, (t2 - t1) * 1e3,
                 (t3 - t2) * 1e3, (t4 - t3) * 1e3, int(timings.get("points", 0)), int(timings.get("nodes", len(keys))),
                 uploads, upload_pts, len(self.res), self.res.points, fp.missed, self.draw_frame, latency,
-                (c2 - c0 + time.thread_time() - c4) * 1e3, self.pipe_name))
+                (c2 - c0 + time.thread_time() - c4) * 1e3, self.pipe_name, self.load_ms))
             now = time.monotonic()
             if now - last_fps_t >= 1.0:
                 self.fps = (self.frame - last_fps_frame) / (now - last_fps_t)

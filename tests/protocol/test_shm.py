@@ -1,0 +1,35 @@
+"""The shared-memory pool: create, attach from elsewhere, slot views, unlink by prefix."""
+import numpy as np
+import pytest
+
+from protocol import shm
+
+
+@pytest.fixture
+def prefix():
+    p = f"pcvr_test{np.random.randint(1 << 30)}_"
+    yield p
+    shm.unlink_prefix(p)
+
+
+def test_create_attach_write_read(prefix):
+    spec = shm.PoolSpec.for_budget(prefix + "pool", 4 << 20, 20000)
+    assert spec.slot_bytes % 4096 == 0 and spec.slot_bytes >= 20000 * 16
+    owner = shm.Pool.create(spec)
+    other = shm.Pool.attach(spec)
+    np.frombuffer(owner.slot(2), np.uint8)[:4] = [1, 2, 3, 4]
+    assert bytes(other.slot(2)[:4]) == b"\x01\x02\x03\x04"
+    assert shm.segments(prefix) == [prefix + "pool"]
+    other.close()
+    owner.close()
+    with pytest.raises(shm.ShmError, match="already exists"):
+        shm.Pool.create(spec)
+    assert shm.unlink_prefix(prefix) == [prefix + "pool"]
+    assert shm.segments(prefix) == []
+    with pytest.raises(shm.ShmError, match="does not exist"):
+        shm.Pool.attach(spec)
+
+
+def test_short_prefix_refused():
+    with pytest.raises(ValueError):
+        shm.unlink_prefix("pcvr")

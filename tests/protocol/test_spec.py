@@ -1,0 +1,59 @@
+"""SPEC.md and the code must agree: message types, their fields, sockets, protocol version."""
+import dataclasses
+import re
+from pathlib import Path
+
+from protocol import messages as M
+from protocol.addresses import SOCKETS
+from protocol.envelope import PROTOCOL_VERSION, Envelope
+
+SPEC = (Path(__file__).resolve().parents[2] / "protocol" / "SPEC.md").read_text()
+
+
+def spec_messages() -> dict[str, list[str]]:
+    out, current = {}, None
+    for line in SPEC.splitlines():
+        m = re.match(r"^### `([a-z_]+)`", line)
+        if m:
+            current = m.group(1)
+            out[current] = []
+            continue
+        if line.startswith("## "):
+            current = None
+        if current:
+            f = re.match(r"^\| `([a-z_]+)` \|", line)
+            if f:
+                out[current].append(f.group(1))
+    return out
+
+
+def test_version_matches():
+    m = re.search(r"Protocol version: \*\*([0-9.]+)\*\*", SPEC)
+    assert m and m.group(1) == PROTOCOL_VERSION
+
+
+def test_every_message_type_is_specified_and_nothing_else():
+    assert set(spec_messages()) == set(M.REGISTRY)
+
+
+def test_fields_match_in_order():
+    spec = spec_messages()
+    for mtype, cls in M.REGISTRY.items():
+        assert spec[mtype] == [f.name for f in dataclasses.fields(cls)], mtype
+
+
+def test_envelope_keys_are_specified():
+    section = SPEC.split("## Envelope", 1)[1].split("## ", 1)[0]
+    keys = re.findall(r"^\| `([a-z_]+)` \|", section, re.M)
+    assert set(keys) == {f.name for f in dataclasses.fields(Envelope)}
+
+
+def test_sockets_match():
+    section = SPEC.split("## Addresses and sockets", 1)[1].split("## ", 1)[0]
+    rows = re.findall(r"^\| `([a-z_]+)` \| ([A-Z]+) \| ([a-z]+) \|", section, re.M)
+    assert {r[0]: (r[1], r[2]) for r in rows} == SOCKETS
+
+
+def test_api_requests_are_messages():
+    for t in M.API_REQUESTS:
+        assert t in M.REGISTRY

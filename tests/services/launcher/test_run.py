@@ -1,0 +1,194 @@
+"""A whole run: real processes, real sockets, real shared memory, a real sample, driven by the API.
+
+One run (autzen_trim, 110k points, simulated Vive at scale 0.15 = 162x180 per eye on llvmpipe)
+serves every test in this module; the last ones kill -9 each service in turn and the teardown
+stops the launcher with SIGTERM and checks that no segment of the run is left in /dev/shm.
+"""
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from protocol import shm
+from protocol.addresses import find_runs
+from services.launcher.client import ApiError, Client
+from services.render.hmd.optics import VIVE, eye_offset, projection
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def _until(pred, timeout: float, what: str, step: float = 0.2):
+    deadline = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < deadline:
+        try:
+            last = pred()
+            if last:
+                return last
+        except ApiError:
+            pass
+        time.sleep(step)
+    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    from services.loader.build import build_dataset
+    out = tmp_path_factory.mktemp("data") / "autzen.pcvr"
+    build_dataset([str(ROOT / "data" / "autzen_trim.laz")], str(out), leaf_size=10000)
+    return str(out)
+
+
+@pytest.fixture(scope="module")
+def run(dataset, tmp_path_factory):
+    base = tmp_path_factory.mktemp("runs")
+    env = dict(os.environ, PCVR_RUN_BASE=str(base))
+    proc = subprocess.Popen([sys.executable, "-m", "services.launcher.cli", "run", dataset, "--scale", "0.15",
+                             "--quiet", "--hang-timeout", "4", "--memory", "64M", "--set", "dynamic_budget=off"],
+                            cwd=ROOT, env=env, start_new_session=True)
+    info = _until(lambda: next((r for r in find_runs(base) if r.launcher_pid == proc.pid), None), 60, "the run file")
+    client = Client(info, timeout=30)
+    _until(lambda: client.status()["frames"] > 3, 60, "first frames")
+    yield {"proc": proc, "client": client, "info": info, "base": base}
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        code = proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
+    log = (Path(info.run_dir) / "pcvr.log").read_text()
+    assert code == 0, log[-3000:]
+    assert shm.segments(info.shm_prefix) == [], "shared memory left behind"
+    assert not (Path(info.run_dir) / "run.json").exists()
+    for name, pid in info.pids.items():
+        if name != "launcher":
+            with pytest.raises(ProcessLookupError):
+                os.kill(pid, 0)
+
+
+def test_status_every_service_alive(run):
+    st = run["client"].status()
+    assert set(st["services"]) == {"loader", "lod", "render", "interaction"}
+    assert all(s["alive"] and s["pid"] > 0 for s in st["services"].values())
+    assert shm.segments(run["info"].shm_prefix) == [run["info"].pool["name"]]
+
+
+def _png(data: bytes) -> np.ndarray:
+    from PIL import Image
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGBA"))
+
+
+def _bbox_pixels(info, position, yaw, pitch, eye: int, size) -> tuple[float, float, float, float]:
+    """Screen rectangle (x0, y0, x1, y1; row 0 = top) covering the projected scene box."""
+    from services.render.hmd.optics import head_matrix
+    view = np.linalg.inv(head_matrix(position, yaw, pitch) @ eye_offset(eye, VIVE.ipd))
+    clip = projection(VIVE.tangents[eye]) @ view
+    lo, hi = np.asarray(info.scene["bbox_min"]), np.asarray(info.scene["bbox_max"])
+    corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    c = corners @ clip.T
+    ndc = c[:, :2] / c[:, 3:4]
+    w, h = size
+    xs, ys = (ndc[:, 0] + 1) / 2 * w, (1 - ndc[:, 1]) / 2 * h
+    return xs.min(), ys.min(), xs.max(), ys.max()
+
+
+def test_screenshots_show_points_where_the_data_is(run):
+    c, info = run["client"], run["info"]
+    lo, hi = np.asarray(info.scene["bbox_min"]), np.asarray(info.scene["bbox_max"])
+    centre, ext = (lo + hi) / 2, float((hi - lo).max())
+    # from the south, above, looking north and down at the centre; the box fills part of the view
+    pos = [centre[0], lo[1] - 0.6 * ext, hi[2] + 0.5 * ext]
+    yaw, pitch = 0.0, -float(np.degrees(np.arctan2(pos[2] - centre[2], centre[1] - pos[1])))
+    c.pose(pos, yaw, pitch)
+    _until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
+    time.sleep(1.0)
+    for eye, name in ((0, "left"), (1, "right")):
+        img = _png(c.screenshot(name))
+        h, w = img.shape[:2]
+        drawn = (img[..., 3] > 0) & (img[..., :3].max(axis=2) > 0)
+        assert drawn.mean() > 0.01, f"{name}: only {drawn.mean():.3%} of pixels drawn"
+        x0, y0, x1, y1 = _bbox_pixels(info, pos, yaw, pitch, eye, (w, h))
+        ys, xs = np.nonzero(drawn)
+        inside = (xs >= x0 - 2) & (xs <= x1 + 2) & (ys >= y0 - 2) & (ys <= y1 + 2)
+        assert inside.mean() > 0.98, f"{name}: drawn pixels outside the data's projected box"
+    # looking up into the sky: nothing to draw
+    c.pose(pos, 0.0, 80.0)
+    _until(lambda: c.stats(frames=3)["points"]["max"] == 0, 30, "an empty view")
+    img = _png(c.screenshot("left"))
+    assert ((img[..., 3] > 0) & (img[..., :3].max(axis=2) > 0)).mean() < 0.001
+    c.path_play("overview")
+
+
+def test_config_get_set(run):
+    c = run["client"]
+    assert c.config_get("edl.strength")["value"] == 1.0
+    assert c.config_set("edl.strength", "2.5")["changed"] == {"edl.strength": 2.5}
+    assert c.config_get()["values"]["edl.strength"] == 2.5
+    assert c.config_get()["values"]["elevation.min"] is None       # NaN on the wire is null
+    with pytest.raises(ApiError, match="expects"):
+        c.config_set("msaa", 3)
+    with pytest.raises(ApiError, match="unknown config key"):
+        c.config_set("no.such.key", 1)
+    cfg = json.loads((Path(run["info"].run_dir) / "config.json").read_text())
+    assert cfg["edl.strength"] == 2.5                              # restarted services start from here
+
+
+def test_stats_over_frames(run):
+    s = run["client"].stats(frames=20)
+    assert s["frames"] == 20 and s["cpu_ms"]["n"] == 20
+    for k in ("drain_ms", "upload_ms", "draw_ms", "submit_ms", "wall_ms", "gpu_ms"):
+        assert s[k]["n"] > 0 and s[k]["p99"] >= s[k]["p50"] >= 0
+
+
+@pytest.mark.parametrize("payload,match", [
+    (b"this is not json", "not a JSON message"),
+    (b'{"type": "make_coffee", "id": "7"}', "unknown request type 'make_coffee'"),
+    (b'{"type": "status", "v": "2.0", "id": "8"}', "speaks pcvr protocol 2.0"),
+    (b'{"type": "stats", "id": "9", "body": {"frames": -3}}', "frames"),
+    (b'{"type": "screenshot", "id": "10", "body": {"eye": "third"}}', "left or right"),
+    (b'{"type": "pose_set", "id": "11", "body": {}}', "position"),
+    (b'[]', "map/object"),
+])
+def test_malformed_and_unknown_requests_get_errors(run, payload, match):
+    reply = run["client"].raw(payload)
+    assert reply["status"] == "error" and match in reply["error"]
+    assert run["client"].status()["services"]["render"]["alive"]
+
+
+def test_extra_fields_are_ignored(run):
+    reply = run["client"].raw(b'{"type": "config_get", "id": "x", "v": "1.7", "body": {"key": "fill", "shiny": 1}, "more": 2}')
+    assert reply["status"] == "ok" and reply["body"]["value"] is False
+
+
+@pytest.mark.parametrize("name", ["loader", "lod", "interaction", "render"])
+def test_kill_9_each_service_is_restarted(run, name):
+    c, info = run["client"], run["info"]
+    st = c.status()
+    old_pid, restarts = st["services"][name]["pid"], st["services"][name]["restarts"]
+    frames0 = st["frames"]
+    os.kill(old_pid, signal.SIGKILL)
+    if name != "render":
+        # render keeps producing frames while the other service is down and restarting
+        _until(lambda: c.status()["frames"] > frames0 + 3, 20, "frames during the outage")
+    new = _until(lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid and s["restarts"] > restarts
+                          and s["state"] != "starting" else None)(c.status()["services"][name]), 60,
+                 f"{name} restarted")
+    assert new["pid"] != old_pid
+    frames1 = c.status()["frames"]
+    _until(lambda: c.status()["frames"] > frames1 + 3, 60, "frames after the restart")
+    assert shm.segments(info.shm_prefix) == [info.pool["name"]]   # only the launcher's pool
+    if name == "loader":   # the restarted loader serves loads again: a colour switch reloads every node
+        c.config_set("color_scheme", "classification")
+        _until(lambda: c.stats(frames=3)["points"]["mean"] > 0 and
+               c.status()["services"]["loader"]["counters"].get("nodes", 0) > 0, 60, "loads after restart")
+        c.config_set("color_scheme", "rgb")

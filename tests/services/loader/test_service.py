@@ -1,0 +1,60 @@
+"""The loader service's pieces: node -> slot bytes (exact positions), the slot table's LRU."""
+import numpy as np
+import pytest
+
+from protocol.dataset import open_dataset
+from protocol.point_layout import SlotLayout
+from services.loader.service import write_node
+from services.loader.shm_pool import CACHED, FREE, PINNED, SlotTable
+
+DATA = __import__("pathlib").Path(__file__).resolve().parents[3] / "data"
+
+
+@pytest.fixture(scope="module")
+def autzen(tmp_path_factory):
+    from services.loader.build import build_dataset
+    out = tmp_path_factory.mktemp("ds") / "autzen.pcvr"
+    build_dataset([str(DATA / "autzen_trim.laz")], str(out), leaf_size=5000)
+    with open_dataset(out) as ds:
+        yield ds
+
+
+@pytest.mark.parametrize("scheme,layout", [("rgb", "rgba8"), ("classification", "u8"), ("intensity", "u16"),
+                                           ("return_number", "u8x2"), ("elevation", "none")])
+def test_write_node_positions_relative_to_node_centre(autzen, scheme, layout):
+    node = int(np.argmax(autzen.nodes.own_count))
+    buf = bytearray(20000 * 16 + 64)
+    count, got_layout, origin, _ = write_node(autzen, node, scheme, memoryview(buf))
+    assert got_layout == layout and count == autzen.nodes.own_count[node]
+    pos, attr = SlotLayout(layout, count).views(buf)
+    world = autzen.node_xyz_world(node)
+    assert np.allclose(origin, (autzen.nodes.bbox_min[node] + autzen.nodes.bbox_max[node]) / 2)
+    err = np.abs(pos.astype(np.float64) + np.asarray(origin) - world).max()
+    assert err < 1e-3                            # feet at ~1e6: float32 relative keeps sub-mm
+    if layout == "rgba8":
+        assert attr[:, 3].min() == 255 and attr[:, :3].max() > 0
+    if layout == "u8":
+        assert set(np.unique(attr)) <= {1, 2}
+
+
+def test_write_node_refuses_a_too_small_slot(autzen):
+    with pytest.raises(ValueError, match="needs"):
+        write_node(autzen, 0, "rgb", memoryview(bytearray(64)))
+
+
+def test_slot_table_lru_never_evicts_pinned():
+    t = SlotTable(3)
+    slots = [t.acquire() for _ in range(3)]
+    for i, s in enumerate(slots):
+        t.pin(s, (0, i, "rgba8"))
+    assert t.acquire() is None                     # all pinned: loading waits
+    t.release(slots[1], now=1.0)
+    t.release(slots[0], now=2.0)
+    assert t.state[slots[1]] == CACHED and t.lookup((0, 1, "rgba8")) == slots[1]
+    s = t.acquire()                                # least recently released goes first
+    assert s == slots[1] and t.lookup((0, 1, "rgba8")) is None and t.evictions == 1
+    t.pin(s, (1, 9, "u8"))
+    assert t.counts() == {"free": 0, "pinned": 2, "cached": 1, "evictions": 1}
+    assert t.release_all() == 2 and t.state[slots[2]] == CACHED
+    t.give_back(t.acquire())
+    assert FREE in t.state and PINNED not in t.state
