@@ -93,9 +93,8 @@ def select(request: SelectionRequest) -> Selection:
     d_glob = sel[d_rows]
     dist = scene.sel_dist[d_rows]                     # (n, 1 + eyes)
     depth = scene.depth[d_glob]
-    order = front_to_back(dist[:, 0], depth, d_glob)
+    order = front_to_back(dist[:, 0], depth)
     d_rows, d_glob, dist, depth = d_rows[order], d_glob[order], dist[order], depth[order]
-    eye_order = tuple(front_to_back(dist[:, 1 + e], depth, d_glob) for e in range(n_eyes))
 
     d_cloud = scene.cloud[d_glob]
     l_glob = sel[l_rows]
@@ -111,8 +110,7 @@ def select(request: SelectionRequest) -> Selection:
         cloud_ids=cloud_ids,
         draw_cloud=d_cloud, draw_node=d_glob - scene.offsets[d_cloud],
         draw_point_size_px=sizes[d_rows], draw_distance=dist[:, 0].copy(),
-        draw_eye_distance=dist[:, 1:].copy(), draw_priority=scene.sel_prio[d_rows],
-        eye_order=eye_order,
+        draw_eye_distance=dist[:, 1:].copy(), draw_priority=scene.sel_prio[d_rows], draw_depth=depth,
         load_cloud=l_cloud, load_node=l_glob - scene.offsets[l_cloud], load_priority=scene.sel_prio[l_rows],
         evict_cloud=e_cloud, evict_node=evict - scene.offsets[e_cloud],
         points_selected=stats.points_selected, points_drawn=stats.points_drawn, stats=stats,
@@ -123,4 +121,4 @@ def select(request: SelectionRequest) -> Selection:
 def _empty(cloud_ids, n_eyes: int, budget: int, seconds: float) -> Selection:
     stats = SelectionStats(0, 0, 0, 0, 0, 0, 0, 0, 0, budget, seconds * 1e3, False)
     return Selection(cloud_ids, _I32, _I64, np.empty(0, np.float32), _F64, np.empty((0, n_eyes)), _F64,
-                     tuple(_I64 for _ in range(n_eyes)), _I32, _I64, _F64, _I32, _I64, 0, 0, stats)
+                     _I32, _I32, _I64, _F64, _I32, _I64, 0, 0, stats)

@@ -25,10 +25,12 @@ from protocol.dataset import NodeTable
 DEPTH_RANGES = ("neg_one_to_one", "zero_to_one")
 
 
-def _mat4(m: Any, what: str) -> np.ndarray:
+def _mat4(m: Any, what: str, affine: bool = False) -> np.ndarray:
     a = np.array(m, dtype=np.float64)
     if a.shape != (4, 4) or not np.all(np.isfinite(a)):
         raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {a.shape}.")
+    if affine and (not np.array_equal(a[3], [0.0, 0.0, 0.0, 1.0]) or abs(np.linalg.det(a[:3, :3])) < 1e-300):
+        raise ValueError(f"{what} must be an invertible affine matrix (last row 0 0 0 1).")
     a.setflags(write=False)
     return a
 
@@ -43,7 +45,7 @@ class Eye:
     depth_range: str = "neg_one_to_one"       # or "zero_to_one" (glClipControl, reverse-Z)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "view", _mat4(self.view, "Eye.view"))
+        object.__setattr__(self, "view", _mat4(self.view, "Eye.view", affine=True))
         object.__setattr__(self, "proj", _mat4(self.proj, "Eye.proj"))
         w, h = (int(v) for v in self.viewport)
         if w <= 0 or h <= 0:
@@ -67,7 +69,7 @@ class CloudView:
     model: np.ndarray = field(default_factory=lambda: np.eye(4))
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "model", _mat4(self.model, "CloudView.model"))
+        object.__setattr__(self, "model", _mat4(self.model, "CloudView.model", affine=True))
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,7 +157,8 @@ class Selection:
     """The result, as columns. Cloud columns hold indices into ``cloud_ids`` (request order).
 
     Draw rows are front to back for the eye pair (distance from the eyes' midpoint);
-    ``eye_order[e]`` permutes the draw rows into eye ``e``'s own front-to-back order.
+    ``eye_order[e]`` permutes the draw rows into eye ``e``'s own front-to-back order (computed on
+    first access: single-pass stereo needs only the pair's).
     Load rows are in priority order (first = most wanted). Evict rows come least wanted first:
     not reached this frame, then lowest priority, deeper nodes before their ancestors.
     """
@@ -167,7 +170,7 @@ class Selection:
     draw_distance: np.ndarray         # float64, eye-pair distance to the box
     draw_eye_distance: np.ndarray     # (n, eyes) float64
     draw_priority: np.ndarray         # float64 projected size in px (inf: an eye is inside)
-    eye_order: tuple[np.ndarray, ...]
+    draw_depth: np.ndarray            # int32 tree depth (the "level" colour scheme wants it)
     load_cloud: np.ndarray
     load_node: np.ndarray
     load_priority: np.ndarray
@@ -183,6 +186,12 @@ class Selection:
     def _keys(self, clouds: np.ndarray, nodes: np.ndarray) -> tuple:
         ids = self.cloud_ids
         return tuple((ids[c], int(n)) for c, n in zip(clouds.tolist(), nodes.tolist()))
+
+    @cached_property
+    def eye_order(self) -> tuple[np.ndarray, ...]:
+        from services.lod.order import front_to_back
+        return tuple(front_to_back(self.draw_eye_distance[:, e], self.draw_depth)
+                     for e in range(self.draw_eye_distance.shape[1]))
 
     @cached_property
     def draw(self) -> tuple[DrawItem, ...]:

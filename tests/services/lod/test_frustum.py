@@ -68,3 +68,27 @@ def test_frame_params_are_relative_to_the_eyes_at_utm_scale():
 def test_corner_helper_enumerates_eight_distinct_corners():
     c = corners(np.array([[0.0, 0, 0]]), np.array([[1.0, 2, 3]]))[0]
     assert len({tuple(x) for x in c}) == 8
+
+
+def test_compiled_frame_params_match_the_numpy_reference(rng):
+    from services.lod.frustum import frame_params_numpy
+    for k in range(6):
+        m = np.eye(4)
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        m[:3, :3] = q * rng.uniform(0.1, 10, 3) if k % 2 else q * rng.uniform(0.1, 10)
+        m[:3, 3] = rng.uniform(-5e6, 5e6, 3) if k > 2 else rng.uniform(-100, 100, 3)
+        clouds = tuple(CloudView(i, terrain_nodes(3), m if i else np.eye(4)) for i in range(2))
+        eyes = stereo_eyes(m[:3, 3] + rng.uniform(-50, 50, 3), rng.uniform(0, 360), rng.uniform(-60, 60),
+                           depth_range=("neg_one_to_one", "zero_to_one")[k % 2], reverse_z=bool(k % 2),
+                           far=None if k == 5 else 1000.0)
+        a, b = frame_params(clouds, eyes), frame_params_numpy(clouds, eyes)
+        for f in ("ref", "eye_rel", "lin", "scale", "focal_px"):
+            np.testing.assert_allclose(getattr(a, f), getattr(b, f), rtol=1e-9, atol=1e-9 * (1 + np.abs(getattr(b, f)).max()))
+        np.testing.assert_allclose(a.planes, b.planes, rtol=1e-7, atol=1e-7)
+
+
+def test_non_affine_view_or_model_is_refused():
+    with pytest.raises(ValueError):
+        CloudView("a", terrain_nodes(3), perspective((-1, 1, -1, 1), 0.1, 10.0))
+    with pytest.raises(ValueError):
+        Eye(np.zeros((4, 4)), np.eye(4), (10, 10))

@@ -2,7 +2,7 @@
 import numpy as np
 
 from services.lod.kernel import _pop, _push
-from services.lod.select import select
+from services.lod.selection import select
 from services.lod.synthetic import stereo_eyes, terrain_nodes
 from services.lod.types import CloudView, SelectionRequest
 

@@ -3,7 +3,7 @@ import numpy as np
 
 from services.lod.point_size import deepest_descendant_sizes, point_sizes
 from services.lod.scene import effective_spacing
-from services.lod.select import select
+from services.lod.selection import select
 from services.lod.synthetic import stereo_eyes
 from services.lod.types import CloudView, SelectionRequest
 from tests.services.lod.reference import eye_position, hand_tree

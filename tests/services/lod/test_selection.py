@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from services.lod.scene import clear_cache
-from services.lod.select import select
+from services.lod.selection import select
 from services.lod.synthetic import stereo_eyes, terrain_nodes
 from services.lod.types import CloudView, SelectionRequest
 from tests.services.lod.reference import (all_nodes, ancestors, eye_position, hand_tree, outside_all,
