@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "run": ("services.launcher.run_cli", "start every service on one or more datasets"),
     "demo": ("services.launcher.demo_cli", "build the bundled real samples and fly a scripted path over them"),
     "api": ("services.launcher.api_cli", "talk to a running pcvr over its socket API (prints JSON)"),
+    "ui": ("services.launcher.ui_cli", "attach the desktop control panel to a running pcvr"),
     "bench": ("bench.cli", "run a benchmark: pcvr bench build|runtime|lod|render"),
 }
 
