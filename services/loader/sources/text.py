@@ -5,7 +5,7 @@ streams it in blocks (``open_csv``), so a 100 GB export never sits in memory. Sc
 in many dialects, so the reader looks at the first lines to find
 
 * the delimiter (comma, semicolon, tab or space), and whether the spacing is irregular (aligned
-  columns, leading blanks) -- then lines are split on any whitespace by :func:`parse_tokens`,
+  columns, leading blanks) -- then lines are split on any whitespace by :func:`parse_block`,
   because a one-character delimiter would see empty fields between repeated blanks;
 * a header line (any non-numeric field), leading ``#``/``//`` comments and a PTS point-count line;
 * which column is what: header names (x, y, z, red/r, intensity/i, classification/class, ...),
@@ -16,7 +16,6 @@ in many dialects, so the reader looks at the first lines to find
 from __future__ import annotations
 
 import re
-from itertools import islice
 from typing import Iterator
 
 import numpy as np
@@ -24,7 +23,7 @@ import pyarrow as pa
 import pyarrow.csv as pcsv
 
 from .base import SourceError, require_file
-from .ply import FloatSource, las_name, parse_tokens
+from .ply import FloatSource, las_name, line_blocks, parse_block, skip_lines
 
 DELIMITERS = (",", ";", "\t", " ")
 DEFAULT_LAYOUTS = {3: "x,y,z", 4: "x,y,z,intensity", 6: "x,y,z,red,green,blue",
@@ -143,17 +142,16 @@ class TextSource(FloatSource):
             raise SourceError(f"{self.path}: {_csv_problem(str(exc), self._names)}.") from None
 
     def _token_blocks(self, n: int) -> Iterator[dict[str, np.ndarray]]:
+        """Irregular whitespace: numpy's text parser on blocks of lines (pyarrow would see empty
+        fields between repeated blanks)."""
         with open(self.path, "rb") as fh:
-            for _ in islice(fh, self._skip):
-                pass
+            skip_lines(fh, self._skip)
             line = self._skip + 1
-            while True:
-                lines = [ln for ln in islice(fh, n) if ln.strip()]
-                if not lines:
-                    return
-                values = parse_tokens(lines, self._ncols, self.path, line)
-                line += len(lines)
-                yield {name: values[:, i] for i, name in self._picked}
+            for block, lines in line_blocks(fh, n, line_len=self._sample_line_len):
+                values = parse_block(block, lines, self._ncols, self.path, line, arrow=False)
+                line += lines
+                if len(values):
+                    yield {name: values[:, i] for i, name in self._picked}
 
 
 def _detect(lines: list[str], path: str) -> str:

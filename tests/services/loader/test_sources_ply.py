@@ -125,3 +125,14 @@ def test_build_a_dataset_from_ply(tmp_path):
         assert ds.meta.source_format == "PLY binary_little_endian" and ds.meta.rgb_bits == 8
         xs = np.concatenate([ds.node_xyz_world(i)[:, 0] for i in range(len(ds.nodes))])
         assert np.abs(np.sort(xs) - np.sort(v["x"])).max() <= 0.0005 + 1e-9
+
+
+def test_ascii_errors_name_the_line_across_blocks(tmp_path):
+    v = cloud(20_000)
+    write_ply(tmp_path / "a.ply", v, text=True)
+    lines = (tmp_path / "a.ply").read_bytes().split(b"\n")
+    header = lines.index(b"end_header") + 1
+    lines[header + 12_345] = b"1 2 3 4 5 6 7 x"              # vertex 12,346
+    (tmp_path / "a.ply").write_bytes(b"\n".join(lines))
+    with pytest.raises(SourceError, match=rf"a\.ply: line {header + 12_346:,} has a non-numeric value 'x'\."):
+        read_all(open_source(str(tmp_path / "a.ply")), 3_000)

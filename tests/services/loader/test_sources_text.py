@@ -103,3 +103,19 @@ def test_non_numeric_value_is_one_sentence(tmp_path):
     (tmp_path / "w.xyz").write_text(" 1 2 3\n 4  5 6\n 7 x 9\n")
     with pytest.raises(SourceError, match=r"w\.xyz: line 3 has a non-numeric value 'x'"):
         read_all(open_source(str(tmp_path / "w.xyz")))
+
+
+def test_line_numbers_stay_right_across_blocks(tmp_path):
+    n = 50_000
+    rows = [f"  {i}.5   {i % 97}.25  {i % 13}.0" for i in range(n)]
+    rows[31_234] = "  1.0  oops  2.0"
+    rows.insert(20_000, "")                                  # a blank line is skipped, still counted
+    (tmp_path / "a.xyz").write_text("# header comment\n" + "\n".join(rows) + "\n")
+    with pytest.raises(SourceError, match=r"a\.xyz: line 31,237 has a non-numeric value 'oops'\."):
+        read_all(open_source(str(tmp_path / "a.xyz")), 7_000)   # the offset probe may find it first
+    rows[31_235] = "  1.0  2.0  3.0"
+    (tmp_path / "b.xyz").write_text("\n".join(r for r in rows if "oops" not in r) + "\n")
+    src = open_source(str(tmp_path / "b.xyz"))
+    raw = read_all(src, 7_000)
+    assert len(raw) == n - 1
+    assert world(src, raw)[-1].tolist() == [float(n - 1) + 0.5, (n - 1) % 97 + 0.25, float((n - 1) % 13)]
