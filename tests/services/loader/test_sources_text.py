@@ -113,9 +113,9 @@ def test_line_numbers_stay_right_across_blocks(tmp_path):
     (tmp_path / "a.xyz").write_text("# header comment\n" + "\n".join(rows) + "\n")
     with pytest.raises(SourceError, match=r"a\.xyz: line 31,237 has a non-numeric value 'oops'\."):
         read_all(open_source(str(tmp_path / "a.xyz")), 7_000)   # the offset probe may find it first
-    rows[31_235] = "  1.0  2.0  3.0"
-    (tmp_path / "b.xyz").write_text("\n".join(r for r in rows if "oops" not in r) + "\n")
+    rows[31_235] = "  1.0  2.0  3.0"                        # the bad line, after the blank one moved it
+    (tmp_path / "b.xyz").write_text("\n".join(rows) + "\n")
     src = open_source(str(tmp_path / "b.xyz"))
     raw = read_all(src, 7_000)
-    assert len(raw) == n - 1
+    assert len(raw) == n and world(src, raw)[31_234].tolist() == [1.0, 2.0, 3.0]
     assert world(src, raw)[-1].tolist() == [float(n - 1) + 0.5, (n - 1) % 97 + 0.25, float((n - 1) % 13)]
