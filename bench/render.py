@@ -6,7 +6,7 @@ Three scenes like the paper's (Fig. 9): a close-up and a zoomed-out view of a la
 scene (frustum of both eyes, coarse tiles far away, nearest first up to a fixed budget: dynamic
 budget off, as in the paper), then every technique of Tables 1 and 2 is rendered alone on top of
 the default (all techniques off, fixed 2 px square points, nodes in storage order), reporting
-ms/frame (glFinish'd wall time and the GL timer query), the ratio to the default and the points
+ms/frame (best of N glFinish'd wall times, and the GL timer query), the ratio to the default and the points
 drawn. The floor is one plain glDrawArrays(GL_POINTS) per eye of the same points, pre-transformed
 to one float32 frame. Separately: the render process's CPU time per frame at 50..5,000 nodes.
 Measures only; figures go into bench/RESULTS.md by hand.
@@ -232,7 +232,8 @@ def timed(render, ctx, frames: int, warmup: int = 1) -> tuple[float, float | Non
         wall.append(time.perf_counter() - t)
         if isinstance(r, dict) and r.get("gpu_ms"):
             gpu.append(r["gpu_ms"])
-    return float(np.median(wall) * 1e3), (float(np.median(gpu)) if gpu else None)
+    # best of N: the machine is shared, interference only ever adds time
+    return float(np.min(wall) * 1e3), (float(np.min(gpu)) if gpu else None)
 
 
 class Floor:
@@ -307,6 +308,12 @@ def run_scene(ctx, scene: Scene, frames: int, coarse_switch: float, log) -> dict
         rows[label] = dict(table=table, ms=ms, gpu_ms=gpu, points=stats["points"], nodes=stats["nodes"],
                            prep_ms=stats["prep_ms"], notes=notes)
         log(f"  {label:26s} {ms:8.1f} ms")
+    # floor and default again at the end (interference drifts over a run): keep the best of both
+    again, _ = timed(lambda: floor.render(eyes), ctx, frames)
+    rows["bare GL_POINTS floor"]["ms"] = min(floor_ms, again)
+    pipe.configure(DEFAULT)
+    again, _ = timed(lambda: pipe.render(eyes, draws), ctx, frames)
+    rows["default"]["ms"] = min(rows["default"]["ms"], again)
     floor.release()
     pipe.release()
     return dict(name=scene.name, points=points, nodes=len(ids), rows=rows, seconds=time.perf_counter() - t0)

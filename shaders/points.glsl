@@ -1,30 +1,22 @@
-// The point pass: every resident node in one glMultiDrawArraysIndirect, per-node data indexed by
-// gl_DrawIDARB. Positions are float32 relative to the node; the node-to-eye translation was formed
-// in float64 on the CPU, so only small numbers reach the GPU (no jitter at UTM scale).
+// The point pass: every resident node of a cloud in one glMultiDrawArraysIndirect. Per-node data
+// arrives as instanced vertex attributes (each command's base instance = its draw record; with
+// single-pass stereo the divisor is 2, so both eye instances read the same record).
+// Positions are float32 relative to the node; the node origin in clip space was formed in float64
+// on the CPU (frame.py), so the GPU never adds large numbers (no jitter at UTM scale).
 //
 // Defines: COLOR_SCHEME (0 rgb, 1 classification, 2 intensity, 3 elevation, 4 return_number,
 // 5 level), COLOR_TABLES (constant arrays from colors.py), EXPECT_LAYOUT (layout code the scheme
 // reads), ADAPTIVE_SIZE, ROUND_POINTS, PARABOLOIDS, SINGLE_PASS_STEREO.
-#extension GL_ARB_shader_draw_parameters : require
 
-struct Draw {
-    vec4 t0;    // xyz: node origin in eye 0 space, w: adaptive point size (px) from the selection
-    vec4 t1;    // xyz: node origin in eye 1 space, w: world elevation of the node origin
-    vec4 info;  // x: level, y: cloud index, z: layout code, w: unused
-};
-layout(std430, binding = 0) readonly buffer Draws { Draw draws[]; };
-
-struct Cloud {
-    mat4 rot[2];  // eye-from-cloud rotation (upper 3x3) per eye
-    vec4 zrow;    // world elevation = dot(zrow.xyz, position) + node elevation
-};
-layout(std430, binding = 1) readonly buffer Clouds { Cloud clouds[]; };
-
-uniform mat4 u_proj[2];
+uniform mat4 u_pr0;            // clip-from-node rotation, eye 0 (proj * view * model, no translation)
+uniform mat4 u_pr1;            // eye 1
+uniform vec3 u_zrow;           // world elevation = dot(u_zrow, position) + node elevation
 uniform vec2 u_eye_size;       // one eye's pixels
 uniform float u_size;          // fixed point diameter (px)
 uniform float u_border_shrink; // single-pass stereo: fraction of the size kept at the middle border
 uniform vec2 u_elevation;      // elevation ramp min, max
+uniform vec2 u_focal_px;       // per eye: P[1][1] * height / 2 (pixels per unit at distance 1)
+uniform float u_near;
 
 #if defined VERTEX_SHADER
 #ifndef SINGLE_PASS_STEREO
@@ -34,11 +26,13 @@ COLOR_TABLES
 
 layout(location = 0) in vec3 in_pos;
 layout(location = 1) in uint in_attr;
+layout(location = 2) in vec4 in_c0;     // node origin in clip space, eye 0 (instanced)
+layout(location = 3) in vec4 in_c1;     // eye 1
+layout(location = 4) in vec4 in_info;   // adaptive size (px), elevation, level, layout code
 flat out vec3 v_color;
 #ifdef PARABOLOIDS
-flat out vec3 v_view;
+flat out float v_w;
 flat out float v_radius;
-flat out int v_eye;
 #endif
 
 vec3 ramp(float t) {
@@ -47,9 +41,9 @@ vec3 ramp(float t) {
     return mix(ELEVATION_RAMP[i], ELEVATION_RAMP[i + 1], x - float(i));
 }
 
-vec3 scheme_color(Draw d, Cloud c) {
+vec3 scheme_color() {
 #if EXPECT_LAYOUT != 0
-    if (int(d.info.z) != EXPECT_LAYOUT) return MISMATCH_COLOR;
+    if (int(in_info.w) != EXPECT_LAYOUT) return MISMATCH_COLOR;
 #endif
 #if COLOR_SCHEME == 0
     return unpackUnorm4x8(in_attr).rgb;
@@ -58,29 +52,26 @@ vec3 scheme_color(Draw d, Cloud c) {
 #elif COLOR_SCHEME == 2
     return vec3(float(in_attr & 0xFFFFu) / 65535.0);
 #elif COLOR_SCHEME == 3
-    float z = dot(c.zrow.xyz, in_pos) + d.t1.w;
+    float z = dot(u_zrow, in_pos) + in_info.y;
     return ramp((z - u_elevation.x) / max(u_elevation.y - u_elevation.x, 1e-6));
 #elif COLOR_SCHEME == 4
     return RETURN_COLORS[min(in_attr & 0xFFu, uint(RETURN_COLORS.length() - 1))];
 #else
-    return LEVEL_COLORS[int(d.info.x) % LEVEL_COLORS.length()];
+    return LEVEL_COLORS[int(in_info.z) % LEVEL_COLORS.length()];
 #endif
 }
 
 void main() {
-    Draw d = draws[gl_DrawIDARB];
 #ifdef SINGLE_PASS_STEREO
     int eye = gl_InstanceID;
 #else
     int eye = u_eye;
 #endif
-    Cloud c = clouds[int(d.info.y)];
-    vec3 view = mat3(c.rot[eye]) * in_pos + (eye == 0 ? d.t0.xyz : d.t1.xyz);
-    vec4 clip = u_proj[eye] * vec4(view, 1.0);
+    vec4 clip = eye == 0 ? u_pr0 * vec4(in_pos, 0.0) + in_c0 : u_pr1 * vec4(in_pos, 0.0) + in_c1;
 #ifdef ADAPTIVE_SIZE
     // the selection's final size (services.lod.point_size already applied deepest-descendant,
     // clamp and the point_size_px scale)
-    float size = clamp(d.t0.w, 0.5, 255.0);
+    float size = clamp(in_info.x, 0.5, 255.0);
 #else
     float size = u_size;
 #endif
@@ -95,12 +86,11 @@ void main() {
 #endif
     gl_Position = clip;
     gl_PointSize = size;
-    v_color = scheme_color(d, c);
+    v_color = scheme_color();
 #ifdef PARABOLOIDS
-    v_view = view;
-    v_eye = eye;
+    v_w = clip.w;
     // world radius of the splat at this distance: half the size over the focal length in pixels
-    v_radius = 0.5 * size * clip.w / (u_proj[eye][1][1] * 0.5 * u_eye_size.y);
+    v_radius = 0.5 * size * clip.w / (eye == 0 ? u_focal_px.x : u_focal_px.y);
 #endif
 }
 #endif
@@ -108,9 +98,8 @@ void main() {
 #if defined FRAGMENT_SHADER
 flat in vec3 v_color;
 #ifdef PARABOLOIDS
-flat in vec3 v_view;
+flat in float v_w;
 flat in float v_radius;
-flat in int v_eye;
 // the written depth only moves away from the viewer (smaller in reverse-Z): lets a GPU keep a
 // conservative early test; llvmpipe and older drivers test late anyway
 layout(depth_less) out float gl_FragDepth;
@@ -126,11 +115,9 @@ void main() {
     if (r2 > 1.0) discard;
 #endif
 #ifdef PARABOLOIDS
-    // paper 5.2 / Schuetz: a paraboloid facing the viewer, centre at the point, rim one radius back
-    vec3 v = v_view;
-    v.z -= min(r2, 1.0) * v_radius;
-    vec4 clip = u_proj[v_eye] * vec4(v, 1.0);
-    gl_FragDepth = clip.z / clip.w;
+    // paper 5.2 / Schuetz: a paraboloid facing the viewer, centre at the point, rim one radius
+    // back. Infinite reverse-Z: depth = near / w, and moving back along the view axis adds to w.
+    gl_FragDepth = u_near / (v_w + min(r2, 1.0) * v_radius);
 #endif
     out_color = vec4(v_color, 1.0);
 }

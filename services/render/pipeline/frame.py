@@ -3,9 +3,17 @@
 This is the whole CPU cost of a frame that depends on the node count, so it is numpy only: one
 key -> row gather, one float64 matmul of all node origins per cloud (both eyes at once), an
 order check (and a sort only when the list is not front to back already), and a few column
-writes into the two byte buffers for the GPU. Float64 matters here: node origins are world (UTM)
-coordinates, and only ``view @ model @ origin`` - a small eye-space vector - is cast to float32,
-so the GPU never sees a large number.
+writes into the two arrays for the GPU.
+
+Float64 matters here: node origins are world (UTM) coordinates. What reaches the GPU per node is
+``proj @ view @ model @ (origin, 1)`` - the node origin in clip space, a number of the size of its
+distance to the eye - and per cloud and eye the rotation part ``proj @ view @ model`` without
+translation. The vertex shader computes ``clip = PR * (pos, 0) + c``: no large number is ever
+added in float32.
+
+The per-draw records are read as *instanced vertex attributes* (base instance = draw index)
+rather than from an SSBO indexed by gl_DrawIDARB: on llvmpipe the fixed-function instanced fetch
+is about 2x cheaper per vertex than an SSBO load, and it needs nothing beyond GL 4.2.
 """
 from __future__ import annotations
 
@@ -15,8 +23,7 @@ import numpy as np
 
 from .residency import Residency
 
-DRAW_FLOATS = 12        # std430 struct Draw { vec4 t0; vec4 t1; vec4 info; }
-CLOUD_FLOATS = 36       # std430 struct Cloud { mat4 rot[2]; vec4 zrow; }
+DRAW_FLOATS = 12        # per draw: vec4 clip translation eye 0, eye 1, vec4 (size, elevation, level, layout)
 # moderngl's render_indirect steps 20 bytes per command for arrays too (DrawArraysIndirectCommand
 # is 16): pad each command with a fifth word
 INDIRECT_WORDS = 5
@@ -26,30 +33,28 @@ INDIRECT_WORDS = 5
 class Frame:
     indirect: np.ndarray    # (n, 5) uint32: count, instance count, first, base instance, pad
     draws: np.ndarray       # (n, DRAW_FLOATS) float32
-    clouds: np.ndarray      # (c, CLOUD_FLOATS) float32
+    groups: list            # (cloud, first command, command count): one multi-draw per group
+    pr: np.ndarray          # (clouds, 2, 4, 4) float32: proj @ view @ model rotation, per eye
+    zrow: np.ndarray        # (clouds, 3) float32: world elevation row of each cloud's model
     points: int
     nodes: int
 
 
-def eye_matrices(res: Residency, views: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Per cloud: (c, 6, 4) float64 rows of view @ model for both eyes, and the GPU cloud records."""
+def cloud_matrices(res: Residency, views, projs) -> tuple[np.ndarray, np.ndarray]:
+    """(clouds, 2, 4, 4) float64 clip-from-cloud matrices for both eyes (one eye: repeated)."""
     vs = [np.asarray(v, np.float64) for v in views]
-    vs = (vs + vs)[:2]
+    ps = [np.asarray(p, np.float64) for p in projs]
+    vs, ps = (vs + vs)[:2], (ps + ps)[:2]
     models = res.models or [np.eye(4)]
-    vm = np.empty((len(models), 6, 4), np.float64)
-    clouds = np.zeros((len(models), CLOUD_FLOATS), np.float32)
+    full = np.empty((len(models), 2, 4, 4), np.float64)
     for c, model in enumerate(models):
-        for e, v in enumerate(vs):
-            m = v @ model
-            vm[c, 3 * e:3 * e + 3] = m[:3]
-            rot = np.eye(4)
-            rot[:3, :3] = m[:3, :3]
-            clouds[c, 16 * e:16 * e + 16] = rot.T.reshape(16)        # column-major for GLSL
-        clouds[c, 32:35] = model[2, :3]
-    return vm, clouds
+        for e in range(2):
+            full[c, e] = ps[e] @ vs[e] @ model
+    zrow = np.array([m[2, :3] for m in models], np.float32)
+    return full, zrow
 
 
-def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views: list[np.ndarray],
+def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views, projs,
                 instances: int, front_to_back: bool) -> Frame:
     """Assemble one frame's GPU inputs for the resident subset of ``keys`` (in the given order)."""
     keys = np.asarray(keys, np.int64)
@@ -58,29 +63,38 @@ def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views: list
     if not hit.all():
         rows, sizes = rows[hit], sizes[hit]
     n = len(rows)
-    vm, clouds = eye_matrices(res, views)
+    full, zrow = cloud_matrices(res, views, projs)
     rec = res.record[rows]                                           # one gather per frame
     origin = rec[:, 0:3]
-    if len(vm) == 1:
-        t = origin @ vm[0, :, :3].T + vm[0, :, 3]                    # (n, 6): both eyes, float64
+    if len(full) == 1:
+        m = full[0].reshape(8, 4)                                    # rows: eye 0 x,y,z,w, eye 1 x,y,z,w
+        c = origin @ m[:, :3].T + m[:, 3]                            # (n, 8) float64
+        cloud = None
     else:
         cloud = rec[:, 5].astype(np.intp)
-        t = np.einsum("nij,nj->ni", vm[cloud, :, :3], origin) + vm[cloud, :, 3]
+        m = full.reshape(len(full), 8, 4)[cloud]
+        c = np.einsum("nij,nj->ni", m[:, :, :3], origin) + m[:, :, 3]
     if front_to_back and n > 1:
-        mid = (t[:, 0:3] + t[:, 3:6]).astype(np.float32)
-        dist = np.einsum("ij,ij->i", mid, mid)
+        dist = (c[:, 3] + c[:, 7]).astype(np.float32)                # view depth (clip w), both eyes
         if (np.diff(dist) < 0).any():                                # sort only when needed
             order = np.argsort(dist)
-            rec, sizes, t = rec[order], sizes[order], t[order]
+            rec, sizes, c = rec[order], sizes[order], c[order]
+            cloud = None if cloud is None else cloud[order]
+    groups = [(0, 0, n)]
+    if cloud is not None:
+        order = np.argsort(cloud, kind="stable")                     # clouds drawn one after another
+        rec, sizes, c, cloud = rec[order], sizes[order], c[order], cloud[order]
+        ids, first, count = np.unique(cloud, return_index=True, return_counts=True)
+        groups = [(int(i), int(f), int(k)) for i, f, k in zip(ids, first, count)]
     draws = np.empty((n, DRAW_FLOATS), np.float32)
-    draws[:, 0:3] = t[:, 0:3]
-    draws[:, 3] = sizes
-    draws[:, 4:7] = t[:, 3:6]
-    draws[:, 7:11] = rec[:, 3:7]
-    draws[:, 11] = 0.0
+    draws[:, 0:8] = c
+    draws[:, 8] = sizes
+    draws[:, 9:12] = rec[:, [3, 4, 6]]                               # elevation, level, layout
     indirect = np.zeros((n, INDIRECT_WORDS), np.uint32)
     indirect[:, 0] = rec[:, 7]
     indirect[:, 1] = instances
     indirect[:, 2] = rec[:, 8]
-    points = int(rec[:, 7].sum())
-    return Frame(indirect, draws, clouds, points, n)
+    indirect[:, 3] = np.arange(n, dtype=np.uint32)                   # base instance = draw record
+    pr = full.copy()
+    pr[:, :, :, 3] = 0.0                                             # rotation part only
+    return Frame(indirect, draws, groups, pr.astype(np.float32), zrow, int(rec[:, 7].sum()), n)

@@ -104,8 +104,6 @@ def require(ctx: moderngl.Context) -> None:
     """Fail with one sentence when the context lacks what the point pass is written against."""
     if ctx.version_code < 450:
         raise GLUnavailable(f"the point pipeline needs OpenGL 4.5, this context is {ctx.version_code}.")
-    if "GL_ARB_shader_draw_parameters" not in ctx.extensions and ctx.version_code < 460:
-        raise GLUnavailable("the point pipeline needs GL_ARB_shader_draw_parameters (gl_DrawIDARB).")
 
 
 def copy_image(src: moderngl.Texture, src_xy: tuple[int, int], dst: moderngl.Texture, size: tuple[int, int]) -> None:
@@ -113,3 +111,8 @@ def copy_image(src: moderngl.Texture, src_xy: tuple[int, int], dst: moderngl.Tex
     f = proc("glCopyImageSubData", _c_uint, _c_uint, _c_int, _c_int, _c_int, _c_int,
              _c_uint, _c_uint, _c_int, _c_int, _c_int, _c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int)
     f(src.glo, GL_TEXTURE_2D, 0, src_xy[0], src_xy[1], 0, dst.glo, GL_TEXTURE_2D, 0, 0, 0, 0, size[0], size[1], 1)
+
+
+def attrib_divisor(vao: moderngl.VertexArray, location: int, divisor: int) -> None:
+    """Instance divisor of one attribute (moderngl only offers 0 and 1; single-pass stereo needs 2)."""
+    proc("glVertexArrayBindingDivisor", _c_uint, _c_uint, _c_uint)(vao.glo, location, divisor)

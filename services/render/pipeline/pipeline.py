@@ -14,11 +14,11 @@ import numpy as np
 import moderngl
 
 from . import gl
-from .frame import CLOUD_FLOATS, DRAW_FLOATS, INDIRECT_WORDS, build_frame
+from .frame import DRAW_FLOATS, INDIRECT_WORDS, build_frame
 from .gbuffer import GBuffer
 from .passes import Passes, set_uniform
 from .programs import Options, ProgramCache, options_from, point_defines_for
-from .residency import MAX_CLOUDS, Residency
+from .residency import Residency
 from .views import DrawItem, DrawList, EyeView, near_of
 
 
@@ -48,12 +48,12 @@ class PointPipeline:
         self.res = Residency(ctx, capacity_points, max_nodes)
         self._draw_buf = ctx.buffer(reserve=max_nodes * DRAW_FLOATS * 4)
         self._indirect = ctx.buffer(reserve=max_nodes * INDIRECT_WORDS * 4)
-        self._cloud_buf = ctx.buffer(reserve=MAX_CLOUDS * CLOUD_FLOATS * 4)
         self._mask_bufs: dict[int, tuple[bytes, moderngl.Buffer, moderngl.VertexArray]] = {}
         self._queries = [ctx.query(time=True), ctx.query(time=True)]
         self._frame = 0
         self._last_eyes = 0
         self.gbuf: GBuffer | None = None
+        self.point_vao = None
         self.opts = Options()
         self.notes: list[str] = []
         self.configure(config)
@@ -65,15 +65,28 @@ class PointPipeline:
         self.opts = o
         self.point_prog = self.programs.get("points", point_defines_for(o))
         self.mask_prog = self.programs.post("hidden_mesh")
-        self.point_vao = self.ctx.vertex_array(
-            self.point_prog, [(self.res.positions, "3f", "in_pos"), (self.res.attributes, "u", "in_attr")],
-            skip_errors=True)                  # elevation/level variants read no attribute
+        self._make_vao()
         if self.gbuf is None or not self.gbuf.matches(self.eye_size, o):
             if self.gbuf is not None:
                 self.gbuf.release()
             self.gbuf = GBuffer(self.ctx, self.eye_size, o)
         self.notes = notes_for(o)
         return list(self.notes)
+
+    def _make_vao(self) -> None:
+        """Point VAO: per-vertex position + attribute word, per-draw records as instanced attributes."""
+        if getattr(self, "point_vao", None) is not None:
+            self.point_vao.release()
+        self.point_vao = self.ctx.vertex_array(
+            self.point_prog, [(self.res.positions, "3f", "in_pos"), (self.res.attributes, "u", "in_attr"),
+                              (self._draw_buf, "4f 4f 4f/i", "in_c0", "in_c1", "in_info")],
+            skip_errors=True)                  # elevation/level variants read no attribute word
+        self._draw_buf_size = self._draw_buf.size
+        if self.opts.single_pass_stereo:       # both eye instances of a draw read the same record
+            for name in ("in_c0", "in_c1", "in_info"):
+                member = self.point_prog.get(name, None)
+                if member is not None:
+                    gl.attrib_divisor(self.point_vao, member.location, 2)
 
     # -- residency ---------------------------------------------------------------------------
     def upload(self, key: int, layout: str, count: int, data, origin, model, depth: int,
@@ -98,15 +111,15 @@ class PointPipeline:
         n_eyes = len(eyes)
         dl = DrawList.of(draws)
         sps = o.single_pass_stereo and n_eyes == 2
-        fr = build_frame(self.res, dl.keys, dl.point_size_px, [e.view for e in eyes],
+        fr = build_frame(self.res, dl.keys, dl.point_size_px, [e.view for e in eyes], [e.proj for e in eyes],
                          2 if sps else 1, o.reverse_painter)
         if fr.nodes * INDIRECT_WORDS * 4 > self._indirect.size:
             self._indirect.orphan(fr.nodes * INDIRECT_WORDS * 8)
             self._draw_buf.orphan(fr.nodes * DRAW_FLOATS * 8)
+            self._make_vao()
         if fr.nodes:
             self._indirect.write(fr.indirect)         # buffer protocol: no intermediate bytes copy
             self._draw_buf.write(fr.draws)
-        self._cloud_buf.write(fr.clouds)
         t_prep = time.perf_counter()
 
         q = self._queries[self._frame & 1]
@@ -122,7 +135,7 @@ class PointPipeline:
         halves = [(0, 0, w, h), (w, 0, w, h)]
         if o.hidden_mesh:
             self._mask(eyes, target, halves)
-        self._points(eyes, fr.nodes, target, halves, sps)
+        self._points(eyes, fr, target, halves, sps)
         if gb.ms_fbo is not None:
             self.passes.resolve(gb)
         near = near_of(eyes[0].proj)
@@ -162,34 +175,39 @@ class PointPipeline:
         target.color_mask = (True, True, True, True)
         target.use()
 
-    def _points(self, eyes, n: int, target, halves, sps: bool) -> None:
+    def _points(self, eyes, fr, target, halves, sps: bool) -> None:
+        """One multi-draw-indirect per cloud and pass (two passes, or one single-pass-stereo pass)."""
         ctx, o, prog = self.ctx, self.opts, self.point_prog
-        if n == 0:
+        if fr.nodes == 0:
             return
         projs = [np.asarray(e.proj, np.float64) for e in eyes]
         projs = (projs + projs)[:2]
-        set_uniform(prog, "u_proj", np.stack([p.T for p in projs]).astype(np.float32).tobytes())
         set_uniform(prog, "u_eye_size", self.eye_size)
         set_uniform(prog, "u_size", float(o.point_size_px))
         set_uniform(prog, "u_border_shrink", float(o.stereo_border_shrink))
+        set_uniform(prog, "u_focal_px", tuple(float(p[1, 1] * self.eye_size[1] / 2) for p in projs))
+        set_uniform(prog, "u_near", near_of(projs[0]))
         zmin, zmax = self.res.z_range
         lo = o.elevation_min if np.isfinite(o.elevation_min) else (zmin if np.isfinite(zmin) else 0.0)
         hi = o.elevation_max if np.isfinite(o.elevation_max) else (zmax if np.isfinite(zmax) else 1.0)
         set_uniform(prog, "u_elevation", (float(lo), float(hi)))
-        self._draw_buf.bind_to_storage_buffer(0)
-        self._cloud_buf.bind_to_storage_buffer(1)
         ctx.enable(moderngl.PROGRAM_POINT_SIZE)
+        passes = [None] if sps else list(range(len(eyes)))
         if sps:
             target.viewport = (0, 0) + target.size
             ctx.enable_direct(gl.GL_CLIP_DISTANCE0)
-            self.point_vao.render_indirect(self._indirect, moderngl.POINTS, n)
+        for e in passes:
+            if e is not None:
+                set_uniform(prog, "u_eye", e)
+                target.viewport = halves[e]
+                target.scissor = halves[e]
+            for cloud, first, count in fr.groups:
+                set_uniform(prog, "u_pr0", fr.pr[cloud, 0].T.tobytes())     # column-major
+                set_uniform(prog, "u_pr1", fr.pr[cloud, 1].T.tobytes())
+                set_uniform(prog, "u_zrow", tuple(float(v) for v in fr.zrow[cloud]))
+                self.point_vao.render_indirect(self._indirect, moderngl.POINTS, count, first)
+        if sps:
             ctx.disable_direct(gl.GL_CLIP_DISTANCE0)
-            return
-        for e in range(len(eyes)):
-            set_uniform(prog, "u_eye", e)
-            target.viewport = halves[e]
-            target.scissor = halves[e]
-            self.point_vao.render_indirect(self._indirect, moderngl.POINTS, n)
         target.scissor = None
 
     # -- output --------------------------------------------------------------------------------
@@ -216,5 +234,6 @@ class PointPipeline:
         if self.gbuf is not None:
             self.gbuf.release()
         self.res.release()
-        for b in (self._draw_buf, self._indirect, self._cloud_buf):
+        self.point_vao.release()
+        for b in (self._draw_buf, self._indirect):
             b.release()

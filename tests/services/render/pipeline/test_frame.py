@@ -2,8 +2,9 @@
 import time
 
 import numpy as np
+import pytest
 
-from services.render.pipeline import look_at
+from services.render.pipeline import look_at, perspective
 from services.render.pipeline.frame import build_frame
 from services.render.pipeline.residency import Residency, attribute_words
 
@@ -24,8 +25,12 @@ def test_utm_scale_translation_is_exact(gl_ctx):
     eye = o + np.array([0.0, -10.25, 0.0])
     view = look_at(eye, o, up=(0, 0, 1))
     res = _res(gl_ctx, [o])
-    fr = build_frame(res, np.array([100]), np.array([2.0], np.float32), [view, view], 1, True)
-    np.testing.assert_allclose(fr.draws[0, 0:3], [0.0, 0.0, -10.25], atol=1e-6)
+    proj = perspective(-1, 1, -1, 1, 0.1)
+    fr = build_frame(res, np.array([100]), np.array([2.0], np.float32), [view, view], [proj, proj], 1, True)
+    # the node origin in clip space: x = y = 0, z = near, w = distance
+    np.testing.assert_allclose(fr.draws[0, 0:4], [0.0, 0.0, 0.1, 10.25], atol=1e-6)
+    np.testing.assert_allclose(fr.draws[0, 4:8], fr.draws[0, 0:4])
+    assert (fr.pr[0, 0, :, 3] == 0).all()                  # rotation only: no big number on the GPU
     # the naive path (float32 world coordinates) is off by decimetres
     naive = (view.astype(np.float32) @ np.r_[o, 1].astype(np.float32))[:3]
     assert np.abs(naive - [0, 0, -10.25]).max() > 0.05
@@ -36,15 +41,31 @@ def test_front_to_back_and_missing_keys(gl_ctx):
     res = _res(gl_ctx, origins)
     keys = np.array([100, 101, 999, 102, 103])           # 999 is not resident
     sizes = np.arange(5, dtype=np.float32)
-    fr = build_frame(res, keys, sizes, [np.eye(4)], 1, True)
+    P = [perspective(-1, 1, -1, 1, 0.1)]
+    fr = build_frame(res, keys, sizes, [np.eye(4)], P, 1, True)
     assert fr.nodes == 4 and fr.points == 16
-    assert list(-fr.draws[:, 2]) == [10, 20, 30, 50]
-    assert list(fr.draws[:, 3]) == [1, 4, 0, 3]          # sizes follow their nodes
-    unordered = build_frame(res, keys, sizes, [np.eye(4)], 1, False)
-    assert list(-unordered.draws[:, 2]) == [30, 10, 50, 20]
+    assert list(fr.draws[:, 3]) == [10, 20, 30, 50]      # clip w = distance along the view
+    assert list(fr.draws[:, 8]) == [1, 4, 0, 3]          # sizes follow their nodes
+    unordered = build_frame(res, keys, sizes, [np.eye(4)], P, 1, False)
+    assert list(unordered.draws[:, 3]) == [30, 10, 50, 20]
     assert (fr.indirect[:, 1] == 1).all() and (fr.indirect[:, 0] == 4).all()
-    stereo = build_frame(res, keys, sizes, [np.eye(4), np.eye(4)], 2, True)
+    assert list(fr.indirect[:, 3]) == [0, 1, 2, 3]       # base instance = draw record
+    assert fr.groups == [(0, 0, 4)]
+    stereo = build_frame(res, keys, sizes, [np.eye(4), np.eye(4)], P + P, 2, True)
     assert (stereo.indirect[:, 1] == 2).all()
+
+
+def test_clouds_grouped_keeping_order(gl_ctx):
+    res = Residency(gl_ctx, capacity_points=64, max_nodes=16)
+    pos = grid(2, 2, 1.0, 1.0)
+    m2 = np.eye(4)
+    m2[0, 3] = 1000.0
+    for k, (z, m) in enumerate([(30, np.eye(4)), (10, m2), (20, np.eye(4)), (5, m2)]):
+        res.upload(k, "rgba8", 4, slot_bytes("rgba8", pos, rgba(4, (1, 1, 1))), np.array([0, 0, -z], float), m, 0)
+    fr = build_frame(res, np.arange(4), np.ones(4, np.float32), [np.eye(4)], [perspective(-1, 1, -1, 1, 0.1)], 1, True)
+    assert fr.groups == [(0, 0, 2), (1, 2, 2)]
+    assert list(fr.draws[:, 3]) == [20, 30, 5, 10]       # front to back within each cloud
+    assert fr.draws[2, 0] == pytest.approx(1000.0 * 1.0, rel=1e-6)
 
 
 def test_cpu_time_flat_in_node_count(gl_ctx):
@@ -59,11 +80,12 @@ def test_cpu_time_flat_in_node_count(gl_ctx):
         keys = rng.permutation(n).astype(np.int64)
         sizes = np.ones(n, np.float32)
         v = look_at((1, 2, 3), (0, 0, 0))
-        build_frame(res, keys, sizes, [v, v], 1, True)
+        P = [perspective(-1, 1, -1, 1, 0.1)] * 2
+        build_frame(res, keys, sizes, [v, v], P, 1, True)
         best = 1e9
         for _ in range(40):             # min of many: the machine is shared, noise only adds time
             t = time.perf_counter()
-            build_frame(res, keys, sizes, [v, v], 1, True)
+            build_frame(res, keys, sizes, [v, v], P, 1, True)
             best = min(best, time.perf_counter() - t)
         res.release()
         return best * 1e3

@@ -219,3 +219,20 @@ def test_adaptive_sizes_come_per_node_from_the_draw_list(make):
     p.render(eyes(), [DrawItem(1, 2.0), DrawItem(2, 6.0)])
     img = p.read_eye(0)
     assert covered(img)[:, :64].sum() == covered(img)[:, 64:].sum()
+
+
+def test_several_clouds_each_with_its_model_matrix(make):
+    """One multi-draw per cloud (paper Fig. 2: clouds rendered separately, one budget)."""
+    p = make()
+    pos = grid(60, 60, 6.0, 6.0)
+    for key, (dx, color) in enumerate([(-5.0, (255, 0, 0)), (5.0, (0, 0, 255))]):
+        model = np.eye(4)
+        model[0, 3] = dx
+        for sub in range(2):                      # two nodes per cloud
+            half = pos[sub::2]
+            p.upload(10 * key + sub, "rgba8", len(half), slot_bytes("rgba8", half, rgba(len(half), color)),
+                     np.array([0.0, 0.0, -12.0]), model, 0, "rgb")
+    p.render(eyes(), [DrawItem(k) for k in (0, 10, 1, 11)])
+    img = p.read_eye(0)
+    assert tuple(img[64, 24, :3]) == (255, 0, 0) and tuple(img[64, 104, :3]) == (0, 0, 255)
+    assert not covered(img)[:, 60:68].any()       # the gap between the two clouds
