@@ -110,7 +110,8 @@ def export(dataset: str, output: str, bbox: Sequence[float] | None = None, level
         written, visited = 0, 0
         total = int(ds.nodes.subtree_count[0]) if len(ds.nodes) else 0
         try:
-            with laspy.open(str(tmp), mode="w", header=header, do_compress=(ext == ".laz")) as writer:
+            backend = laspy.LazBackend.LazrsParallel if ext == ".laz" else None
+            with laspy.open(str(tmp), mode="w", header=header, do_compress=(ext == ".laz"), laz_backend=backend) as writer:
                 fmt = writer.header.point_format
                 for node, inside in select_nodes(ds, box, level):
                     visited += 1

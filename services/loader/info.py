@@ -194,11 +194,13 @@ def _check_points(ds: Dataset, p: _Problems, notes: _Problems) -> None:
         if 0 <= par < i:
             lo_box[par] = np.minimum(lo_box[par], lo_box[i])
             hi_box[par] = np.maximum(hi_box[par], hi_box[i])
-    for i in range(len(n)):
-        if n.subtree_count[i] and np.isfinite(lo_box[i]).all() and (
-                np.any(np.abs(lo_box[i] - n.bbox_min[i]) > tol) or np.any(np.abs(hi_box[i] - n.bbox_max[i]) > tol)):
-            notes.add("tight", f"node {i}'s box {_box(n.bbox_min[i], n.bbox_max[i])} is not the tight box "
-                           f"{_box(lo_box[i], hi_box[i])} of its subtree's points.")
+    loose = [i for i in range(len(n)) if n.subtree_count[i] and np.isfinite(lo_box[i]).all() and (
+        np.any(np.abs(lo_box[i] - n.bbox_min[i]) > tol) or np.any(np.abs(hi_box[i] - n.bbox_max[i]) > tol))]
+    if loose:
+        i = loose[0]
+        notes.add("tight", f"{len(loose):,} of {len(n):,} node boxes are larger than the tight box of their subtree's "
+                           f"points (e.g. node {i}: {_box(n.bbox_min[i], n.bbox_max[i])} holds "
+                           f"{_box(lo_box[i], hi_box[i])}); they still contain every point, culling is only looser.")
 
 
 def _box(mn, mx) -> str:
