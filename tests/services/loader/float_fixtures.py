@@ -68,3 +68,42 @@ def read_all(source, chunk: int = 1 << 16) -> np.ndarray:
 def world(source, raw: np.ndarray) -> np.ndarray:
     xyz = np.stack([raw["X"], raw["Y"], raw["Z"]], axis=1).astype(np.float64)
     return xyz * np.asarray(source.info.scale) + np.asarray(source.info.offset)
+
+
+def write_e57_spherical(path, rae: np.ndarray, translation=(0.0, 0.0, 0.0)) -> None:
+    """One scan in spherical coordinates (range, azimuth, elevation), written through libE57
+    directly: pye57's writer only writes cartesian scans."""
+    import uuid
+
+    import pye57
+    from pye57 import libe57
+
+    e = pye57.E57(str(path), mode="w")
+    try:
+        imf = e.image_file
+        scan = libe57.StructureNode(imf)
+        scan.set("guid", libe57.StringNode(imf, "{%s}" % uuid.uuid4()))
+        pose, rot, tr = (libe57.StructureNode(imf) for _ in range(3))
+        for k, v in zip("wxyz", (1.0, 0.0, 0.0, 0.0)):
+            rot.set(k, libe57.FloatNode(imf, v))
+        for k, v in zip("xyz", translation):
+            tr.set(k, libe57.FloatNode(imf, float(v)))
+        pose.set("rotation", rot)
+        pose.set("translation", tr)
+        scan.set("pose", pose)
+        proto = libe57.StructureNode(imf)
+        names = ("sphericalRange", "sphericalAzimuth", "sphericalElevation")
+        for k in names:
+            proto.set(k, libe57.FloatNode(imf, 0.0, libe57.E57_DOUBLE))
+        points = libe57.CompressedVectorNode(imf, proto, libe57.VectorNode(imf, True))
+        scan.set("points", points)
+        e.data3d.append(scan)
+        arrays = [np.ascontiguousarray(rae[:, i], np.float64) for i in range(3)]
+        bufs = libe57.VectorSourceDestBuffer()
+        for k, a in zip(names, arrays):
+            bufs.append(libe57.SourceDestBuffer(imf, k, a, len(a), True, True))
+        w = points.writer(bufs)
+        w.write(len(rae))
+        w.close()
+    finally:
+        e.close()

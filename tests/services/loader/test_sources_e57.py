@@ -7,7 +7,7 @@ import pytest
 from services.loader.sources import SourceError, open_source
 from services.loader.sources.e57 import E57Source
 
-from .float_fixtures import quat_z, read_all, rot_z, world, write_e57
+from .float_fixtures import quat_z, read_all, rot_z, world, write_e57, write_e57_spherical
 
 
 def _scans():
@@ -65,6 +65,16 @@ def test_scan_without_colour_or_intensity(tmp_path):
     src = open_source(str(tmp_path / "plain.e57"))
     assert src.attributes == () and src.info.offset == (10.0, 20.0, 30.0)
     assert np.abs(world(src, read_all(src)) - (p + [10.5, 20.5, 30.5])).max() < 1e-6
+
+
+def test_spherical_scan(tmp_path):
+    rng = np.random.default_rng(2)
+    rae = np.stack([rng.random(300) * 30 + 1, rng.uniform(-np.pi, np.pi, 300), rng.uniform(-1.2, 1.2, 300)], 1)
+    write_e57_spherical(tmp_path / "sph.e57", rae, translation=(500000.0, 5400000.0, 250.0))
+    src = open_source(str(tmp_path / "sph.e57"))
+    r, az, el = rae.T
+    want = np.stack([r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)], 1)
+    assert np.abs(world(src, read_all(src, 64)) - (want + [500000.0, 5400000.0, 250.0])).max() <= 0.0005 + 1e-9
 
 
 def test_truncated_and_fake_e57_are_one_sentence(tmp_path):
