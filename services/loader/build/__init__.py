@@ -123,8 +123,7 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
     (tmp / POINTS_DIR).mkdir(parents=True)
     phases: dict[str, float] = {}
     try:
-        report = _build(src, tmp, leaf_size, sample_target, limit, workers, progress, phases)
-        nodes, g, n_buckets, rgb_peak = report
+        nodes, g, n_buckets, rgb_peak = _build(src, tmp, leaf_size, sample_target, limit, workers, progress, phases)
         meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases)
         (tmp / META_FILE).write_text(meta.to_json())      # written last: a dataset is complete
         _replace(tmp, out, force)
@@ -242,7 +241,7 @@ def _out_of_core(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap
             ids = np.empty(len(chunk), np.int32)
             cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))   # one compiled signature
             kernels.assign_buckets(cx, cy, cz, base, axis, split, clo, chi, bucket, ids)
-            order, first = kernels.bucket_order(ids, nb)
+            order, first = kernels.counting_sort(ids, nb)
             rows = np.take(chunk.view(np.uint8).reshape(len(chunk), -1), order, axis=0)
             for b in np.flatnonzero(first[1:] > first[:-1]):
                 handles[b].write(rows[first[b]:first[b + 1]].data)

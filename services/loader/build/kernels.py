@@ -303,24 +303,6 @@ def sample_bottom_up(x, y, z, start, stop, clo, chi, box, target):
 
 
 @njit(**_OPTS)
-def order_by_owner(owner, nodes):
-    """Counting sort of positions by owning node: (order, first position of each node, counts)."""
-    counts = np.zeros(nodes, np.int64)
-    for i in range(owner.shape[0]):
-        counts[owner[i]] += 1
-    first = np.zeros(nodes + 1, np.int64)
-    for v in range(nodes):
-        first[v + 1] = first[v] + counts[v]
-    fill = first[:-1].copy()
-    order = np.empty(owner.shape[0], np.int64)
-    for i in range(owner.shape[0]):
-        v = owner[i]
-        order[fill[v]] = i
-        fill[v] += 1
-    return order, first, counts
-
-
-@njit(**_OPTS)
 def assign_buckets(x, y, z, index_base, t_axis, t_split, t_lo, t_hi, t_bucket, out):
     """Route each point down the top tree's split planes to its bucket (ties alternate sides)."""
     for i in range(x.shape[0]):
@@ -337,20 +319,23 @@ def assign_buckets(x, y, z, index_base, t_axis, t_split, t_lo, t_hi, t_bucket, o
 
 
 @njit(**_OPTS)
-def bucket_order(bucket, nbuckets):
-    """Counting sort of a chunk by bucket id: (order, first index of each bucket)."""
-    counts = np.zeros(nbuckets + 1, np.int64)
-    for i in range(bucket.shape[0]):
-        counts[bucket[i] + 1] += 1
-    for b in range(nbuckets):
-        counts[b + 1] += counts[b]
-    fill = counts[:-1].copy()
-    order = np.empty(bucket.shape[0], np.int64)
-    for i in range(bucket.shape[0]):
-        b = bucket[i]
-        order[fill[b]] = i
-        fill[b] += 1
-    return order, counts
+def counting_sort(keys, nkeys):
+    """Stable counting sort by small integer keys (bucket of a point, node owning a position).
+
+    Returns (order, first) with ``order[first[k]:first[k + 1]]`` the indices whose key is k.
+    """
+    first = np.zeros(nkeys + 1, np.int64)
+    for i in range(keys.shape[0]):
+        first[keys[i] + 1] += 1
+    for k in range(nkeys):
+        first[k + 1] += first[k]
+    fill = first[:-1].copy()
+    order = np.empty(keys.shape[0], np.int64)
+    for i in range(keys.shape[0]):
+        k = keys[i]
+        order[fill[k]] = i
+        fill[k] += 1
+    return order, first
 
 
 def warm_up() -> None:
@@ -358,11 +343,10 @@ def warm_up() -> None:
     x = np.array([0, 3, 1, 2], np.int32)
     r = kd_build(x.copy(), x.copy(), x.copy(), np.arange(4, dtype=np.int64), 2)
     sample_bottom_up(x, x, x, r[0], r[1], r[3], r[4], r[8], 1)
-    order_by_owner(np.zeros(4, np.int32), 1)
     out = np.empty(4, np.int32)
     assign_buckets(x, x, x, 0, np.array([-1], np.int8), np.zeros(1, np.int64), np.array([-1], np.int32),
                    np.array([-1], np.int32), np.zeros(1, np.int32), out)
-    bucket_order(out, 1)
+    counting_sort(out, 1)
     # the signatures the top of the tree calls from Python (services.loader.build.assemble)
     box = np.array([[0, 0, 0, 3, 3, 3]], np.int64)
     picked, _ = grid_sample(x, x, x, np.arange(4, dtype=np.int64), box[0, :3], box[0, 3:], 2)

@@ -58,7 +58,8 @@ def build_subtree(raw: np.ndarray, decode, attributes, leaf_size: int, sample_ta
     perm = np.arange(n, dtype=np.int64)
     (start, stop, parent, clo, chi, depth, axis, split, box) = kernels.kd_build(x, y, z, perm, leaf_size)
     owner, cells = kernels.sample_bottom_up(x, y, z, start, stop, clo, chi, box, sample_target)
-    order, first, own = kernels.order_by_owner(owner, len(start))
+    order, first = kernels.counting_sort(owner, len(start))
+    own = np.diff(first)
     del owner
     src = perm[order]           # final position -> row of raw
     del perm, order, x, y, z
