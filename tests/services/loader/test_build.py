@@ -320,3 +320,34 @@ def test_progress_bar_reports_rate_and_eta(tmp_path):
     quiet = io.StringIO()
     build_dataset([str(src)], str(tmp_path / "h.pcvr"), progress=Progress(enabled=None, stream=quiet))
     assert quiet.getvalue() == "", "no bar when the stream is not a terminal"
+
+
+@pytest.mark.parametrize("fmt,version", [(0, "1.0"), (1, "1.1"), (2, "1.2"), (3, "1.2"), (4, "1.3"), (5, "1.3"),
+                                         (6, "1.4"), (7, "1.4"), (8, "1.4"), (9, "1.4"), (10, "1.4")])
+def test_every_las_point_format_round_trips(tmp_path, fmt, version):
+    path = write_las(tmp_path / f"pf{fmt}.las", terrain_xyz(6000, seed=fmt), point_format=fmt,
+                     version=version if fmt >= 6 or version != "1.0" else "1.2")
+    out = tmp_path / f"pf{fmt}.pcvr"
+    build_dataset([str(path)], str(out), leaf_size=1000)
+    assert_exact(path, out)
+    with open_dataset(out) as ds:
+        assert ds.meta.las_point_format == fmt
+
+
+def test_extra_bytes_are_kept(tmp_path):
+    h = laspy.LasHeader(point_format=3, version="1.4")
+    h.add_extra_dim(laspy.ExtraBytesParams(name="reflectance", type=np.float32))
+    h.add_extra_dim(laspy.ExtraBytesParams(name="segment", type=np.uint16))
+    xyz = terrain_xyz(5000, seed=2)
+    rec = laspy.ScaleAwarePointRecord.zeros(len(xyz), header=h)
+    rec.X, rec.Y, rec.Z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    rec.reflectance = np.linspace(-3, 3, len(xyz)).astype(np.float32)
+    rec.segment = (np.arange(len(xyz)) % 77).astype(np.uint16)
+    path = tmp_path / "eb.las"
+    with laspy.open(str(path), mode="w", header=h) as w:
+        w.write_points(rec)
+    out = tmp_path / "eb.pcvr"
+    build_dataset([str(path)], str(out), leaf_size=800)
+    assert_exact(path, out)
+    with open_dataset(out) as ds:
+        assert "reflectance" in ds.schema.names and "segment" in ds.schema.names
