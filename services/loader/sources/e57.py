@@ -4,8 +4,9 @@ An E57 file holds several scans, each in its own scanner frame with a pose (rota
 + translation) into the file's frame; the cloud is every scan's points after its pose, in one
 grid. Points are read a chunk at a time through libE57's compressed-vector reader, so a scan of
 any size streams (pye57's ``read_scan`` would load a whole scan at once). Cartesian and spherical
-scans are both read; points flagged invalid (``*InvalidState`` != 0) carry no coordinates and are
-dropped and counted with the non-finite ones. Intensity is rescaled from the file's declared
+scans are both read. Points flagged invalid (``*InvalidState`` != 0: no return in that direction
+of a gridded scan) are not measurements: they are always dropped, even in strict mode, and
+counted in ``dropped_invalid``; NaN/inf coordinates of valid points follow the usual rules. Intensity is rescaled from the file's declared
 limits to 0..65535; 8-bit colour stays 0..255 (``rgb_bits`` 8).
 """
 from __future__ import annotations
@@ -23,6 +24,8 @@ COLOURS = {"colorRed": "red", "colorGreen": "green", "colorBlue": "blue"}
 
 
 class E57Source(FloatSource):
+    dropped_invalid = 0                      # points flagged invalid by the scanner, last pass
+
     def __init__(self, path: str, scale=None, strict: bool = False, **_ignored):
         import pye57
 
@@ -86,6 +89,7 @@ class E57Source(FloatSource):
     def _blocks(self, n: int) -> Iterator[dict[str, np.ndarray]]:
         from pye57 import libe57
 
+        self.dropped_invalid = 0
         for s in self._scans:
             if s["count"] == 0:
                 continue
@@ -108,7 +112,12 @@ class E57Source(FloatSource):
                         raise SourceError(f"{self.path}: corrupt or truncated point data ({_why(exc)}).") from None
                     if got == 0:
                         break
-                    yield self._frame(s, {k: v[:got].copy() for k, v in arrays.items()})
+                    part = {k: v[:got].copy() for k, v in arrays.items()}
+                    if s["invalid"]:
+                        valid = part.pop(s["invalid"]) == 0
+                        self.dropped_invalid += got - int(np.count_nonzero(valid))
+                        part = {k: v[valid] for k, v in part.items()}
+                    yield self._frame(s, part)
             finally:
                 reader.close()
 
@@ -121,8 +130,6 @@ class E57Source(FloatSource):
         xyz = np.stack(c, axis=1)
         if s["rotation"] is not None:
             xyz = xyz @ np.asarray(s["rotation"]).T + np.asarray(s["translation"], np.float64)
-        if s["invalid"]:
-            xyz[a[s["invalid"]] != 0] = np.nan          # counted with the non-finite rows
         out = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]}
         n = len(xyz)
         if self._has_intensity:

@@ -33,7 +33,7 @@ def test_every_scan_with_its_pose(tmp_path):
     assert [a.name for a in src.attributes] == ["red", "green", "blue", "intensity"]
     assert src.info.rgb_bits == 8
     raw = read_all(src, 128)
-    assert len(raw) == 997 and src.dropped_nonfinite == 3
+    assert len(raw) == 997 and src.dropped_invalid == 3 and src.dropped_nonfinite == 0
     # pye57 stores coordinates as float32: compare with the float32 values it wrote
     want = [np.asarray(s["points"], np.float32).astype(np.float64) @ rot_z(d).T + np.asarray(s["translation"])
             for s, d in zip(scans, (90, -30))]
@@ -52,11 +52,17 @@ def test_every_scan_with_its_pose(tmp_path):
     src.close()
 
 
-def test_strict_refuses_invalid_points(tmp_path):
-    write_e57(tmp_path / "s.e57", _scans())
-    src = open_source(str(tmp_path / "s.e57"), strict=True)
-    with pytest.raises(SourceError, match=r"s\.e57: point 601 has a NaN or infinite coordinate"):
-        read_all(src)
+def test_invalid_points_are_no_data_but_nan_is_refused_when_strict(tmp_path):
+    scans = _scans()
+    write_e57(tmp_path / "s.e57", scans)
+    assert len(read_all(open_source(str(tmp_path / "s.e57"), strict=True))) == 997
+    rae = np.ones((50, 3))
+    rae[7, 0] = np.nan                                  # pye57's writer refuses NaN; libE57 does not
+    write_e57_spherical(tmp_path / "n.e57", rae)
+    src = open_source(str(tmp_path / "n.e57"))
+    assert len(read_all(src)) == 49 and src.dropped_nonfinite == 1 and src.dropped_invalid == 0
+    with pytest.raises(SourceError, match=r"n\.e57: point 8 has a NaN or infinite coordinate \(strict mode\)"):
+        read_all(open_source(str(tmp_path / "n.e57"), strict=True))
 
 
 def test_scan_without_colour_or_intensity(tmp_path):
@@ -94,6 +100,6 @@ def test_build_a_dataset_from_e57(tmp_path):
 
     write_e57(tmp_path / "s.e57", _scans())
     report = build_dataset([str(tmp_path / "s.e57")], str(tmp_path / "s.pcvr"), leaf_size=200)
-    assert report.dropped_nonfinite == 3
+    assert report.dropped_nonfinite == 0
     with open_dataset(tmp_path / "s.pcvr") as ds:
         assert ds.meta.point_count == 997 and ds.meta.source_format == "E57 (2 scans)"
