@@ -3,11 +3,11 @@
 Selection: for each hierarchy size, a balanced kd-tree over a 4 km terrain (~10k points a node,
 services.lod.synthetic), a stereo head (Vive-like frusta, 1512x1680 per eye) flying 30 m/s
 30 m above the ground while turning, an instant loader (what is requested is resident next
-frame) under a 20M-point GPU limit (evicting the selection's evict candidates, least wanted
-first). Each frame times one ``select()`` call for both eyes, everything included (camera
-arrays, resident-set conversion, traversal, sizes, orders, result arrays). Two budgets: the
-default 3M points, and 500M (the config's maximum), where only detail culling stops the
-traversal and its cost in visited nodes shows. The first frames (loading from nothing) are
+frame) under a GPU limit of 20M points or twice the budget (evicting the selection's evict candidates, least wanted
+first); the resident set is passed as ``{cloud: node-id array}``, as the runtime has it. Each frame times one ``select()`` call for both eyes, everything included (camera
+arrays, resident-set conversion, traversal, sizes, orders, result arrays). Three budgets: the
+default 3M points, 30M, and 500M (the config's maximum), where only detail culling stops the
+traversal and its cost per visited node shows (a run stops after 30 s of frames). The first frames (loading from nothing) are
 excluded; the scene build (per hierarchy, once) is reported separately.
 
 Controller: services.lod.simulated (frame time = 2 ms + 3 ns per point, 1.5 % jitter, 1-2 frames
@@ -51,7 +51,8 @@ def _path(frames: int):
         yield pos, 45.0 + 30.0 * t, -12.0 + 6.0 * math.sin(0.7 * t)
 
 
-def bench_selection(n_nodes: int, budget: int, frames: int, warmup: int, min_node_px: float, seed: int):
+def bench_selection(n_nodes: int, budget: int, frames: int, warmup: int, min_node_px: float, seed: int,
+                    max_seconds: float = 30.0):
     from services.lod import CloudView, SelectionRequest, select, stereo_eyes, terrain_nodes
     from services.lod.scene import clear_cache
 
@@ -59,11 +60,13 @@ def bench_selection(n_nodes: int, budget: int, frames: int, warmup: int, min_nod
     cv = CloudView("terrain", nodes)
     clear_cache()
     own = nodes.own_count
-    resident: frozenset = frozenset()
-    resident_points = 0
+    gpu_points = max(GPU_POINTS, 2 * budget)   # a GPU that holds twice what one frame draws
+    mask = np.zeros(len(nodes), bool)          # the loader's state: what is resident
+    resident = {"terrain": np.flatnonzero(mask)}
     prev = None
     times, visited, drawn, pts = [], [], [], []
     cold_ms = None
+    start = time.perf_counter()
     for i, (pos, yaw, pitch) in enumerate(_path(warmup + frames)):
         eyes = stereo_eyes(pos, yaw, pitch)
         req = SelectionRequest((cv,), eyes, budget, min_node_px=min_node_px, resident=resident, previous=prev)
@@ -77,29 +80,30 @@ def bench_selection(n_nodes: int, budget: int, frames: int, warmup: int, min_nod
             visited.append(sel.stats.visited)
             drawn.append(sel.stats.drawn_nodes)
             pts.append(sel.points_drawn)
+            if time.perf_counter() - start > max_seconds and len(times) >= 20:
+                break
         prev = sel
-        if sel.load or resident_points > GPU_POINTS:          # the loader's answer, next frame
-            add = set(sel.load)
-            resident_points += int(own[sel.load_node].sum())
-            drop = []
-            for key, n in zip(sel.evict_candidates, sel.evict_node.tolist()):
-                if resident_points <= GPU_POINTS:
-                    break
-                drop.append(key)
-                resident_points -= int(own[n])
-            resident = (resident - frozenset(drop)) | frozenset(add)
+        # the loader's answer, visible next frame: requests become resident, and the least
+        # wanted nodes go while the GPU limit is exceeded
+        if len(sel.load_node):
+            mask[sel.load_node] = True
+            excess = int(own[mask].sum()) - gpu_points
+            if excess > 0 and len(sel.evict_node):
+                k = int(np.searchsorted(np.cumsum(own[sel.evict_node]), excess)) + 1
+                mask[sel.evict_node[:k]] = False
+            resident = {"terrain": np.flatnonzero(mask)}
     t = np.array(times)
     return {"nodes": n_nodes, "budget": budget, "p50": float(np.percentile(t, 50)), "p95": float(np.percentile(t, 95)),
-            "max": float(t.max()), "mean": float(t.mean()), "cold_ms": float(cold_ms),
+            "max": float(t.max()), "mean": float(t.mean()), "cold_ms": float(cold_ms), "frames": len(t),
             "visited": float(np.mean(visited)), "drawn": float(np.mean(drawn)), "points": float(np.mean(pts)),
-            "resident": len(resident)}
+            "resident": int(mask.sum())}
 
 
 def bench_controller(latency: int, seed: int = 0):
     from services.lod.budget import BudgetController
     from services.lod.simulated import SimulatedRenderer, run_hold
 
-    c = BudgetController(initial_budget=3_000_000)
+    c = BudgetController(initial_budget=500_000)      # far from the ~2.9M that holds 90 Hz
     r = SimulatedRenderer(base_ms=2.0, ns_per_point=3.0, jitter=0.015, latency=latency, seed=seed)
     h = run_hold(c, r, frames=1800, step_at=900, step_scale=2.0)
     return h, c
@@ -156,14 +160,15 @@ def main(args: argparse.Namespace) -> int:
     bench_selection(31, args.budget, 2, 1, args.min_node_px, args.seed)
     print(f"kernel compile/load: {(time.perf_counter() - t0) * 1e3:.0f} ms (once per process)")
     rows = []
-    header = f"{'nodes':>9} {'budget':>7} {'p50 ms':>8} {'p95 ms':>8} {'max ms':>8} {'cold ms':>8} {'visited':>8} {'drawn':>7} {'pts drawn':>10}"
+    header = (f"{'nodes':>9} {'budget':>7} {'p50 ms':>8} {'p95 ms':>8} {'max ms':>8} {'cold ms':>8} "
+              f"{'visited':>8} {'drawn':>7} {'pts drawn':>10} {'frames':>6}")
     print(header)
-    for budget in (args.budget, 500_000_000):
+    for budget in (args.budget, 10 * args.budget, 500_000_000):
         for n in sizes:
             r = bench_selection(n, budget, frames, args.warmup, args.min_node_px, args.seed)
             rows.append(r)
             print(f"{n:>9} {budget / 1e6:>6g}M {r['p50']:>8.3f} {r['p95']:>8.3f} {r['max']:>8.3f} {r['cold_ms']:>8.1f} "
-                  f"{r['visited']:>8.0f} {r['drawn']:>7.0f} {r['points'] / 1e6:>9.2f}M", flush=True)
+                  f"{r['visited']:>8.0f} {r['drawn']:>7.0f} {r['points'] / 1e6:>9.2f}M {r['frames']:>6}", flush=True)
     main_rows = [r for r in rows if r["budget"] == args.budget]
     print("headline (budget %gM): " % (args.budget / 1e6) + ", ".join(
         f"{r['nodes']:,} nodes p50 {r['p50']:.3f} ms / p95 {r['p95']:.3f} ms" for r in main_rows))
@@ -174,9 +179,11 @@ def main(args: argparse.Namespace) -> int:
         if latency == 1:
             hold1, ctl1 = h, c
         s = h.summary()
+        late_step = int(np.sum(h.frame_ms[h.step_at:h.step_at + 30] > c.target_ms))
         print(f"  latency {latency}: within 5 % of target {s['within_5pct'] * 100:.1f} % of frames "
               f"({s['within_5pct_settled'] * 100:.1f} % once settled), late {s['late_fraction'] * 100:.1f} %, "
-              f"settle {s['settle_frames']} frames, after the step {s['resettle_frames']} frames")
+              f"settle {s['settle_frames']} frames from 0.5M, after the step {s['resettle_frames']} frames "
+              f"({late_step} late frames in the 30 after it)")
     if args.plot:
         out = _plot(args.plot, rows, hold1, ctl1)
         if out:

@@ -287,26 +287,57 @@ def traverse(center, half, radius, spacing, child_lo, child_hi, parent, own, dep
 def _evict_order(resident_idx, state, prio, depth, out):
     """Resident nodes not drawn, least wanted first: (priority, deeper first, index) ascending.
 
-    Unreached and culled nodes have priority -inf, so they come first.
+    Unreached and frustum-culled nodes (priority -inf) are the bulk: they are ordered by a
+    counting sort on depth, O(resident); only the few evaluated-but-dropped nodes, which have a
+    priority, are sorted. ``resident_idx`` is ascending, so equal keys stay in index order.
     """
-    m = 0
+    max_depth = 0
+    n_cold = 0
+    n_warm = 0
     for k in range(resident_idx.shape[0]):
         g = resident_idx[k]
-        if state[g] != DRAW:
-            out[m] = g
-            m += 1
-    if m == 0:
+        s = state[g]
+        if s == DRAW:
+            continue
+        if depth[g] > max_depth:
+            max_depth = depth[g]
+        if s == UNSEEN or s == CULLED:
+            n_cold += 1
+        else:
+            n_warm += 1
+    if n_cold + n_warm == 0:
         return 0
-    cand = out[:m].copy()                       # ascending index already (resident_idx is sorted)
-    negdepth = np.empty(m)
-    for k in range(m):
-        negdepth[k] = -depth[cand[k]]
-    o1 = np.argsort(negdepth, kind="mergesort")
-    cand = cand[o1]
-    keys = np.empty(m)
-    for k in range(m):
-        keys[k] = prio[cand[k]] if state[cand[k]] != CULLED else -np.inf
-    o2 = np.argsort(keys, kind="mergesort")
-    for k in range(m):
-        out[k] = cand[o2[k]]
-    return m
+    counts = np.zeros(max_depth + 2, np.int64)
+    warm = np.empty(n_warm, np.int64)
+    w = 0
+    for k in range(resident_idx.shape[0]):
+        g = resident_idx[k]
+        s = state[g]
+        if s == DRAW:
+            continue
+        if s == UNSEEN or s == CULLED:
+            counts[max_depth - depth[g] + 1] += 1      # bucket 0 = deepest
+        else:
+            warm[w] = g
+            w += 1
+    for b in range(1, counts.shape[0]):
+        counts[b] += counts[b - 1]
+    for k in range(resident_idx.shape[0]):
+        g = resident_idx[k]
+        s = state[g]
+        if s == UNSEEN or s == CULLED:
+            b = max_depth - depth[g]
+            out[counts[b]] = g
+            counts[b] += 1
+    if n_warm:
+        negdepth = np.empty(n_warm)
+        for k in range(n_warm):
+            negdepth[k] = -depth[warm[k]]
+        warm = warm[np.argsort(negdepth, kind="mergesort")]
+        keys = np.empty(n_warm)
+        for k in range(n_warm):
+            keys[k] = prio[warm[k]]
+        warm = warm[np.argsort(keys, kind="mergesort")]
+        for k in range(n_warm):
+            out[n_cold + k] = warm[k]
+    return n_cold + n_warm
