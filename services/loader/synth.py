@@ -91,7 +91,8 @@ def synthesize(path: str, n_points: int, seed: int = 0, chunk: int = 1_000_000, 
     tmp = f"{path}.tmp-{os.getpid()}"
     done = 0
     try:
-        with laspy.open(tmp, mode="w", header=header, do_compress=(ext == ".laz")) as writer:
+        backend = laspy.LazBackend.LazrsParallel if ext == ".laz" else None   # all cores compress
+        with laspy.open(tmp, mode="w", header=header, do_compress=(ext == ".laz"), laz_backend=backend) as writer:
             for block in range((n_points + BLOCK - 1) // BLOCK):
                 n = min(BLOCK, n_points - block * BLOCK)
                 rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, block])))
@@ -141,7 +142,7 @@ def _records(pts: dict, fmt, dims: set, shift: np.ndarray, scale: float, first_i
 # --------------------------------------------------------------------------- the scene
 STREET, BLOCK_M = 14.0, 80.0     # street width and street-grid pitch (m); a block holds 2 x 2 lots
 LOT = (BLOCK_M - STREET) / 2
-ASPHALT, GRASS = np.array([[95, 95, 100]]), np.array([[85, 125, 60]])
+ASPHALT, GRASS = np.array([[95, 95, 100]], np.uint8), np.array([[85, 125, 60]], np.uint8)
 GROUND, LOW_VEG, MED_VEG, HIGH_VEG, BUILDING, WIRE, POLE = 2, 3, 4, 5, 6, 14, 15
 #: share of the points per feature (airborne surveys see mostly ground and roofs)
 CLASS_FRACTIONS = {"ground": 0.48, "building": 0.30, "crown": 0.14, "trunk": 0.01, "bush": 0.04,
@@ -223,6 +224,9 @@ class Scene:
         area = np.linalg.norm(np.cross(self.s_u, self.s_v), axis=1) * np.where(self.s_tri, 0.5, 1.0)
         area *= np.where(self.s_roof, 1.0, 0.35)      # a scanner overhead sees walls obliquely
         self.s_pick = _pick_table(area)
+        self.s_table = np.concatenate([self.s_o, self.s_u, self.s_v, self.s_tri[:, None]], axis=1)
+        self.s_rgb = np.where(self.s_roof[:, None], self.roof_rgb[self.s_bid], self.wall_rgb[self.s_bid]).astype(np.uint8)
+        self.s_inten = np.where(self.s_roof, 14000.0, 26000.0).astype(np.float32)
 
     def _trees(self, rng, park, nb) -> None:
         pts = []
@@ -242,7 +246,7 @@ class Scene:
         trunk = rng.uniform(1.5, 4.0, n)
         self.trees = np.stack([xy[:, 0], xy[:, 1], zg, trunk, r], 1)
         self.tree_pick = _pick_table(r * r)
-        self.tree_rgb = rng.uniform([40, 80, 30], [90, 140, 70], (n, 3))
+        self.tree_rgb = rng.uniform([40, 80, 30], [90, 140, 70], (n, 3)).astype(np.uint8)
         bushes = [np.stack([bx * BLOCK_M + STREET + rng.uniform(1, BLOCK_M - STREET - 1, 60),
                             by * BLOCK_M + STREET + rng.uniform(1, BLOCK_M - STREET - 1, 60)], 1)
                   for bx, by in zip(*np.nonzero(park))]
@@ -302,32 +306,30 @@ def _ground(s: Scene, rng, n: int) -> dict:
         got += len(xs[-1])
     x, y, street = (np.concatenate(a)[:n] for a in (xs, ys, st))
     return {"x": x, "y": y, "z": s.height(x, y) + rng.standard_normal(n, np.float32) * 0.03, "cls": GROUND,
-            "rgb": np.where(street[:, None], ASPHALT, GRASS), "inten": np.where(street, 9000.0, 21000.0)}
+            "rgb": np.where(street[:, None], ASPHALT, GRASS), "inten": np.where(street, np.float32(9000), np.float32(21000))}
 
 
 def _buildings(s: Scene, rng, n: int) -> dict:
     k = s.s_pick[rng.integers(0, len(s.s_pick), n)]
-    a, b = rng.random(n), rng.random(n)
-    fold = s.s_tri[k] & (a + b > 1)
+    t = s.s_table[k]                                # one gather: origin, edge u, edge v, triangle flag
+    a, b = rng.random((2, n))
+    fold = (t[:, 9] > 0) & (a + b > 1)              # triangles: fold the far half of the square back
     a, b = np.where(fold, 1 - a, a), np.where(fold, 1 - b, b)
-    p = s.s_o[k] + a[:, None] * s.s_u[k] + b[:, None] * s.s_v[k]
-    roof = s.s_roof[k]
-    bid = s.s_bid[k]
-    rgb = np.where(roof[:, None], s.roof_rgb[bid], s.wall_rgb[bid])
-    return {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2] + rng.normal(0, 0.02, n), "cls": BUILDING, "rgb": rgb,
-            "inten": np.where(roof, 14000.0, 26000.0)}
+    x, y, z = (t[:, i] + a * t[:, 3 + i] + b * t[:, 6 + i] for i in range(3))
+    return {"x": x, "y": y, "z": z + rng.standard_normal(n, np.float32) * 0.02, "cls": BUILDING,
+            "rgb": s.s_rgb[k], "inten": s.s_inten[k]}
 
 
 def _crowns(s: Scene, rng, n: int) -> dict:
-    t = s.trees[s.tree_pick[rng.integers(0, len(s.tree_pick), n)]]
-    d = rng.normal(size=(n, 3))
+    k = s.tree_pick[rng.integers(0, len(s.tree_pick), n)]
+    t = s.trees[k]
+    d = rng.standard_normal((n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True) + 1e-12
     r = t[:, 4] * (0.55 + 0.45 * np.sqrt(rng.random(n)))          # leaves throughout, denser outside
     cz = t[:, 2] + t[:, 3] + t[:, 4] * 1.1
-    ret = rng.integers(1, 5, n)
-    rgb = np.array([[60, 110, 50]]) + rng.normal(0, 15, (n, 1))
     return {"x": t[:, 0] + d[:, 0] * r, "y": t[:, 1] + d[:, 1] * r, "z": cz + d[:, 2] * r * 1.2,
-            "cls": HIGH_VEG, "rgb": rgb, "inten": 30000.0 + rng.normal(0, 4000, n), "nret": ret}
+            "cls": HIGH_VEG, "rgb": s.tree_rgb[k], "inten": np.float32(30000) * (np.float32(0.9) + np.float32(0.2) * rng.random(n, np.float32)),
+            "nret": rng.integers(1, 5, n, dtype=np.uint8)}
 
 
 def _trunks(s: Scene, rng, n: int) -> dict:
@@ -335,7 +337,7 @@ def _trunks(s: Scene, rng, n: int) -> dict:
     a = rng.uniform(0, 2 * np.pi, n)
     return {"x": t[:, 0] + 0.2 * np.cos(a), "y": t[:, 1] + 0.2 * np.sin(a),
             "z": t[:, 2] + rng.random(n) * (t[:, 3] + t[:, 4] * 0.5), "cls": MED_VEG,
-            "rgb": np.array([[95, 70, 45]]), "inten": 18000.0}
+            "rgb": np.array([[95, 70, 45]], np.uint8), "inten": np.float32(18000.0)}
 
 
 def _bushes(s: Scene, rng, n: int) -> dict:
@@ -344,14 +346,14 @@ def _bushes(s: Scene, rng, n: int) -> dict:
     d /= np.linalg.norm(d, axis=1, keepdims=True) + 1e-12
     d[:, 2] = np.abs(d[:, 2])
     return {"x": b[:, 0] + d[:, 0] * b[:, 3], "y": b[:, 1] + d[:, 1] * b[:, 3], "z": b[:, 2] + d[:, 2] * b[:, 3],
-            "cls": LOW_VEG, "rgb": np.array([[70, 120, 45]]), "inten": 25000.0, "nret": rng.integers(1, 3, n)}
+            "cls": LOW_VEG, "rgb": np.array([[70, 120, 45]], np.uint8), "inten": np.float32(25000.0), "nret": rng.integers(1, 3, n)}
 
 
 def _poles_pts(s: Scene, rng, n: int) -> dict:
     p = s.poles[rng.integers(0, len(s.poles), n)]
     a = rng.uniform(0, 2 * np.pi, n)
     return {"x": p[:, 0] + 0.13 * np.cos(a), "y": p[:, 1] + 0.13 * np.sin(a), "z": p[:, 2] + rng.random(n) * p[:, 3],
-            "cls": POLE, "rgb": np.array([[120, 120, 125]]), "inten": 16000.0}
+            "cls": POLE, "rgb": np.array([[120, 120, 125]], np.uint8), "inten": np.float32(16000.0)}
 
 
 def _wires(s: Scene, rng, n: int) -> dict:
@@ -359,7 +361,7 @@ def _wires(s: Scene, rng, n: int) -> dict:
     t = rng.random(n)
     p = w[:, :3] + t[:, None] * (w[:, 3:] - w[:, :3])
     return {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2] - 0.7 * 4 * t * (1 - t), "cls": WIRE,
-            "rgb": np.array([[40, 40, 45]]), "inten": 6000.0, "nret": np.full(n, 2)}
+            "rgb": np.array([[40, 40, 45]], np.uint8), "inten": np.float32(6000.0), "nret": np.full(n, 2)}
 
 
 FEATURES = {"ground": (_ground, None), "building": (_buildings, "s_pick"), "crown": (_crowns, "trees"),
@@ -379,10 +381,10 @@ def sample_block(s: Scene, rng, n: int) -> dict:
     out = {"x": cat("x"), "y": cat("y"), "z": cat("z")}
     out["classification"] = np.repeat(np.array([q["cls"] for q in parts], np.uint8), sizes)
     jitter = rng.random(n, np.float32)           # one draw shared by colour, intensity and nir noise
-    col = (cat("rgb", dim=(3,)).astype(np.float32) + (jitter[:, None] * 24 - 12)) * 257.0
+    col = (cat("rgb", dim=(3,)).astype(np.float32) + (jitter[:, None] * np.float32(24) - np.float32(12))) * np.float32(257)
     col = np.clip(col, 0, 65535).astype(np.uint16)
     out["red"], out["green"], out["blue"] = col[:, 0], col[:, 1], col[:, 2]
-    out["intensity"] = np.clip(cat("inten") * (0.85 + 0.3 * jitter), 0, 65535).astype(np.uint16)
+    out["intensity"] = np.clip(cat("inten") * (np.float32(0.85) + np.float32(0.3) * jitter), 0, 65535).astype(np.uint16)
     nret = cat("nret", 1).astype(np.uint8)
     out["number_of_returns"] = nret
     out["return_number"] = np.minimum(rng.integers(1, 5, n, dtype=np.uint8), nret)
