@@ -1,0 +1,68 @@
+"""Start the control panel on a model: the window (``pcvr ui``) or one offscreen PNG of it."""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from PySide6.QtCore import QCoreApplication, QEventLoop
+from PySide6.QtWidgets import QApplication
+
+from services.ui.model import PanelModel
+from services.ui.panel import ControlPanel
+
+
+def application() -> QApplication:
+    app = QApplication.instance()
+    if app is None:
+        app = QApplication([sys.argv[0] if sys.argv else "pcvr-ui"])
+        app.setApplicationName("pcvr control panel")
+    return app
+
+
+def wait_for(pred, timeout: float) -> bool:
+    """Process Qt events until ``pred()`` is true or ``timeout`` seconds pass."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        QCoreApplication.processEvents(QEventLoop.AllEvents, 50)
+        if pred():
+            return True
+        time.sleep(0.01)
+    return bool(pred())
+
+
+def render_png(panel: ControlPanel, out: str | Path, polls: int = 6, timeout: float = 20.0) -> Path:
+    """Fill the panel from a few real polls and both eyes' images, then grab it as a PNG."""
+    out = Path(out)
+    for eye in ("left", "right"):
+        panel.take_screenshot(eye, save=False)
+    for _ in range(polls):
+        n = len(panel.snapshot.samples) if panel.snapshot else 0
+        panel.poll()
+        wait_for(lambda: panel.snapshot is not None and len(panel.snapshot.samples) > n or not panel.runner.busy("poll"),
+                 timeout)
+        wait_for(lambda: False, 0.25)
+    wait_for(lambda: panel.runner.pending == 0, timeout)
+    panel.show_info(f"connected to {panel.model.client.endpoint}")
+    QCoreApplication.processEvents()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not panel.grab().save(str(out), "PNG"):
+        raise OSError(f"could not write {out}")
+    return out
+
+
+def main(model: PanelModel, screenshot: str | None = None, shots_dir: str | None = None) -> int:
+    app = application()
+    panel = ControlPanel(model, shots_dir=shots_dir)
+    try:
+        if screenshot:
+            render_png(panel, screenshot)
+            print(f"wrote {screenshot}")
+            return 0
+        panel.show()
+        panel.start()
+        return int(app.exec())
+    finally:
+        panel.timer.stop()
+        panel.runner.close(wait=True)
+        panel.deleteLater()

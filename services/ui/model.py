@@ -1,0 +1,217 @@
+"""The control panel's model: plain Python, no Qt, so it is testable against a real run.
+
+:class:`PanelModel` owns one :class:`~services.launcher.client.Client` and the state the panel
+shows: the run's status (services, pids, restarts), the config values, a rolling history of frame
+samples (cpu/gpu/wall ms, fps, points, nodes, the dynamic budget) and the last error sentence.
+Every method talks to the socket API synchronously and raises :class:`ApiError` with the server's
+one-sentence reason; the Qt view calls them from one worker thread, never from the GUI thread.
+
+The config form is described by :func:`form_groups`, generated from ``protocol.config.KEYS``:
+a key joins the group of its root name (``edl.strength`` -> ``edl`` -> post-processing); a key
+whose root is not known joins the group of the key before it in ``KEYS``, which is ordered by
+section, so a new key shows up in the right place without a change here.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from protocol import config as cfg
+from services.launcher.client import ApiError, Client
+
+__all__ = ["ApiError", "FrameSample", "PanelModel", "Snapshot", "Widget", "form_groups", "widget_kind", "GROUP_TITLES"]
+
+GROUP_TITLES = ("Performance techniques", "Point appearance", "Post-processing", "Colour", "Budget", "Other")
+ROOTS = {
+    "hidden_mesh": 0, "reverse_painter": 0, "single_pass_stereo": 0, "stereo_border_shrink": 0,
+    "point_size": 1, "point_size_px": 1, "point_size_min_px": 1, "point_size_max_px": 1,
+    "round_points": 1, "paraboloids": 1,
+    "edl": 2, "ssao": 2, "fill": 2, "blur": 2, "msaa": 2,
+    "color_scheme": 3, "elevation": 3,
+    "budget": 4, "dynamic_budget": 4, "target_fps": 4, "min_node_px": 4, "upload_budget": 4,
+    "gpu_memory_points": 4,
+}
+HEAD_PATHS = ("orbit", "flyover", "overview")
+
+
+class Widget:
+    """What kind of editor a key gets."""
+    CHECK, COMBO, SPIN_INT, SPIN_FLOAT, TEXT = "check", "combo", "spin_int", "spin_float", "text"
+
+
+def widget_kind(key: cfg.Key) -> str:
+    if key.kind is bool:
+        return Widget.CHECK
+    if key.choices:
+        return Widget.COMBO
+    if key.kind in (int, float) and key.lo is not None and key.hi is not None:
+        return Widget.SPIN_INT if key.kind is int else Widget.SPIN_FLOAT
+    return Widget.TEXT            # open-ended numbers (elevation.*: NaN = automatic) and text
+
+
+def parent_of(key: cfg.Key) -> str | None:
+    """``edl.strength`` -> ``edl`` when ``edl`` is a bool key (the panel greys children of an off switch)."""
+    root = key.name.split(".", 1)[0]
+    if root != key.name and root in cfg.BY_NAME and cfg.BY_NAME[root].kind is bool:
+        return root
+    return None
+
+
+def form_groups(keys: tuple[cfg.Key, ...] = cfg.KEYS) -> list[tuple[str, list[cfg.Key]]]:
+    """``[(title, [Key...]), ...]`` in GROUP_TITLES order, empty groups left out."""
+    groups: dict[int, list[cfg.Key]] = {}
+    prev = len(GROUP_TITLES) - 1                 # "Other", for an unknown first key
+    for key in keys:
+        g = ROOTS.get(key.name, ROOTS.get(key.name.split(".", 1)[0]))
+        g = prev if g is None else g
+        groups.setdefault(g, []).append(key)
+        prev = g
+    return [(GROUP_TITLES[g], groups[g]) for g in sorted(groups)]
+
+
+def format_value(key: cfg.Key, value: Any) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    if key.kind is bool:
+        return "on" if value else "off"
+    return str(value)
+
+
+@dataclass
+class FrameSample:
+    t: float                       # launcher uptime, s
+    frames: int                    # frames seen by the launcher so far
+    fps: float | None              # frames per second since the previous sample
+    cpu_ms: float | None           # means over the launcher's last 90 frames
+    gpu_ms: float | None
+    wall_ms: float | None
+    cpu_p99_ms: float | None
+    points: float | None
+    nodes: float | None
+    budget: int | None             # lod's current budget (the dynamic controller's, when on)
+    missed: int = 0
+
+
+@dataclass
+class Snapshot:
+    status: dict
+    services: list[dict]
+    samples: list[FrameSample]
+    values: dict[str, Any]
+    config_seq: int
+
+
+def _mean(summary: dict, key: str) -> float | None:
+    d = summary.get(key) or {}
+    return d.get("mean") if d.get("n", 1) else None
+
+
+@dataclass
+class PanelModel:
+    client: Client
+    values: dict[str, Any] = field(default_factory=dict)
+    status: dict | None = None
+    config_seq: int = -1
+    history: deque = field(default_factory=lambda: deque(maxlen=240))
+    last_error: str | None = None
+
+    @classmethod
+    def attach(cls, run: str | None = None, endpoint: str | None = None, timeout: float = 5.0) -> "PanelModel":
+        """The newest live run by default; raises ApiError with one sentence when there is none."""
+        return cls(Client(run, endpoint=endpoint, timeout=timeout))
+
+    # ---- reading ----------------------------------------------------------------------------
+    @property
+    def run_id(self) -> str:
+        if self.status:
+            return str(self.status.get("run_id", "?"))
+        return self.client.info.run_id if self.client.info else "?"
+
+    def refresh_status(self) -> dict:
+        """One status request: services, a new frame sample, and the config when it changed elsewhere."""
+        try:
+            st = self.client.status()
+        except ApiError as exc:
+            self.last_error = str(exc)
+            raise
+        prev = self.history[-1] if self.history else None
+        self.status = st
+        recent = st.get("recent") or {}
+        t, frames = float(st.get("uptime_s", time.monotonic())), int(st.get("frames", 0))
+        fps = recent.get("fps")
+        if prev is not None and t > prev.t:
+            fps = (frames - prev.frames) / (t - prev.t)
+        lod = (st.get("services") or {}).get("lod") or {}
+        budget = (lod.get("counters") or {}).get("budget")
+        p99 = (recent.get("cpu_ms") or {}).get("p99")
+        self.history.append(FrameSample(t, frames, fps, _mean(recent, "cpu_ms"), _mean(recent, "gpu_ms"),
+                                        _mean(recent, "wall_ms"), p99, _mean(recent, "points"),
+                                        _mean(recent, "nodes"), int(budget) if budget is not None else None,
+                                        int(recent.get("missed_vsyncs", 0))))
+        if int(st.get("config_seq", -1)) != self.config_seq:
+            self.refresh_config()
+        return st
+
+    def refresh_config(self) -> dict[str, Any]:
+        body = self.client.config_get()
+        self.values = dict(body["values"])
+        self.config_seq = int(body.get("seq", self.config_seq))
+        return self.values
+
+    def services(self) -> list[dict]:
+        """Rows for the services table: name, state, alive, pid, restarts, heartbeat age."""
+        rows = []
+        for name, s in sorted(((self.status or {}).get("services") or {}).items()):
+            rows.append({"name": name, "alive": bool(s.get("alive")), "pid": s.get("pid"),
+                         "state": s.get("fatal") or s.get("state") or "", "restarts": int(s.get("restarts", 0)),
+                         "heartbeat_age_s": s.get("heartbeat_age_s")})
+        return rows
+
+    @property
+    def latest(self) -> FrameSample | None:
+        return self.history[-1] if self.history else None
+
+    def poll(self) -> "Snapshot":
+        """refresh_status, returned as a copy the GUI thread can read while the next poll runs."""
+        st = self.refresh_status()
+        return Snapshot(st, self.services(), list(self.history), dict(self.values), self.config_seq)
+
+    # ---- changing ---------------------------------------------------------------------------
+    def set_value(self, name: str, value: Any) -> Any:
+        """Send one ``config set``; returns the value the run now holds (raises with the server's sentence)."""
+        try:
+            body = self.client.config_set(name, value)
+        except ApiError as exc:
+            self.last_error = str(exc)
+            raise
+        self.last_error = None
+        self.values.update(body.get("changed", {}))
+        self.config_seq = int(body.get("seq", self.config_seq))
+        return self.values.get(name)
+
+    def play_path(self, path: str = "orbit", speed: float = 1.0, loop: bool = True) -> dict:
+        return self.client.path_play(path, speed, loop)
+
+    def screenshot(self, eye: str, directory: str | Path | None = None) -> tuple[bytes, Path | None]:
+        """One eye as PNG bytes, saved as ``<run id>-<eye>-<n>.png`` under ``directory`` when given."""
+        png = self.client.screenshot(eye)
+        path = None
+        if directory is not None:
+            d = Path(directory)
+            d.mkdir(parents=True, exist_ok=True)
+            n = 1
+            while (d / f"{self.run_id}-{eye}-{n:03d}.png").exists():
+                n += 1
+            path = d / f"{self.run_id}-{eye}-{n:03d}.png"
+            path.write_bytes(png)
+        return png, path
+
+    def shutdown(self) -> dict:
+        return self.client.shutdown()
+
+    def close(self) -> None:
+        self.client.close()

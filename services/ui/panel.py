@@ -1,0 +1,247 @@
+"""The desktop control panel: a Qt view over :class:`services.ui.model.PanelModel`.
+
+Left: the connection (run id, HMD, uptime, every service's state, pid and restarts), live frame
+stats with a frame-time sparkline, head-path playback, per-eye screenshots with thumbnails, and
+shutdown. Right: the config form generated from ``protocol.config.KEYS``. A QTimer polls
+``status`` every ``interval_ms`` through the worker thread (never blocking the GUI, and never
+queueing a second poll behind a slow one); config changes are sent as soon as they are made and
+a refused value puts the server's sentence in the status bar and shows the run's value again.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from PySide6.QtCore import Qt, QTimer
+from PySide6.QtGui import QPixmap
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGridLayout, QGroupBox, QHBoxLayout,
+                               QHeaderView, QLabel, QMainWindow, QPushButton, QScrollArea, QTableWidget,
+                               QTableWidgetItem, QVBoxLayout, QWidget)
+
+from services.ui.form import ConfigForm
+from services.ui.model import HEAD_PATHS, PanelModel, Snapshot
+from services.ui.sparkline import Sparkline
+from services.ui.worker import Runner
+
+STAT_ROWS = (("fps", "fps"), ("cpu ms", "cpu_ms"), ("cpu p99 ms", "cpu_p99_ms"), ("gpu ms", "gpu_ms"),
+             ("wall ms", "wall_ms"), ("points drawn", "points"), ("nodes", "nodes"), ("budget", "budget"),
+             ("missed vsyncs", "missed"))
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return f"{v:,.0f}" if abs(v) >= 1000 else f"{v:.2f}"
+    return f"{v:,}"
+
+
+class ControlPanel(QMainWindow):
+    def __init__(self, model: PanelModel, shots_dir: str | Path | None = None, interval_ms: int = 500):
+        super().__init__()
+        self.model = model
+        self.shots_dir = Path(shots_dir) if shots_dir else Path.cwd() / "pcvr-screenshots"
+        self.runner = Runner(self)
+        self.snapshot: Snapshot | None = None
+        self.connected = False
+        self.errors: list[str] = []               # every sentence shown in the status bar, for tests
+        self._shutdown_armed = 0.0
+        self.setWindowTitle(f"pcvr control panel — {model.run_id}")
+        central = QWidget()
+        row = QHBoxLayout(central)
+        left = QVBoxLayout()
+        left.addWidget(self._connection_box())
+        left.addWidget(self._stats_box())
+        left.addWidget(self._actions_box())
+        left.addStretch(1)
+        holder = QWidget()
+        holder.setLayout(left)
+        holder.setFixedWidth(430)
+        row.addWidget(holder)
+        self.form = ConfigForm()
+        self.form.changed.connect(self.send_config)
+        scroll = QScrollArea()
+        scroll.setWidget(self.form)
+        scroll.setWidgetResizable(True)
+        row.addWidget(scroll, 1)
+        self.setCentralWidget(central)
+        self.statusBar().showMessage("connecting…")
+        self.timer = QTimer(self)
+        self.timer.setInterval(interval_ms)
+        self.timer.timeout.connect(self.poll)
+        self.resize(1320, 860)
+
+    # ---- building -----------------------------------------------------------------------------
+    def _connection_box(self) -> QGroupBox:
+        box = QGroupBox("Connection")
+        v = QVBoxLayout(box)
+        self.conn_label = QLabel("connecting…")
+        self.conn_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        self.conn_label.setWordWrap(True)
+        v.addWidget(self.conn_label)
+        self.services_table = QTableWidget(0, 5)
+        self.services_table.setHorizontalHeaderLabels(["service", "state", "pid", "restarts", "beat s"])
+        self.services_table.verticalHeader().setVisible(False)
+        self.services_table.setEditTriggers(QTableWidget.NoEditTriggers)
+        hdr = self.services_table.horizontalHeader()
+        hdr.setSectionResizeMode(QHeaderView.ResizeToContents)
+        hdr.setSectionResizeMode(1, QHeaderView.Stretch)
+        self.services_table.setFixedHeight(150)
+        v.addWidget(self.services_table)
+        return box
+
+    def _stats_box(self) -> QGroupBox:
+        box = QGroupBox("Frame stats (last 90 frames)")
+        v = QVBoxLayout(box)
+        grid = QGridLayout()
+        self.stat_labels: dict[str, QLabel] = {}
+        for i, (title, attr) in enumerate(STAT_ROWS):
+            value = QLabel("–")
+            value.setAlignment(Qt.AlignRight | Qt.AlignVCenter)
+            grid.addWidget(QLabel(title), i // 2, (i % 2) * 2)
+            grid.addWidget(value, i // 2, (i % 2) * 2 + 1)
+            self.stat_labels[attr] = value
+        v.addLayout(grid)
+        self.plot = Sparkline()
+        v.addWidget(self.plot)
+        return box
+
+    def _actions_box(self) -> QGroupBox:
+        box = QGroupBox("Actions")
+        v = QVBoxLayout(box)
+        h = QHBoxLayout()
+        self.path_combo = QComboBox()
+        self.path_combo.setEditable(True)
+        self.path_combo.addItems(HEAD_PATHS)
+        self.path_combo.setToolTip("a built-in head path, or a JSON/CSV head path file")
+        self.speed_spin = QDoubleSpinBox()
+        self.speed_spin.setRange(0.05, 20.0)
+        self.speed_spin.setValue(1.0)
+        self.speed_spin.setSuffix("×")
+        self.loop_check = QCheckBox("loop")
+        self.loop_check.setChecked(True)
+        self.play_button = QPushButton("Play head path")
+        self.play_button.clicked.connect(self.play_path)
+        for w in (self.path_combo, self.speed_spin, self.loop_check, self.play_button):
+            h.addWidget(w)
+        v.addLayout(h)
+        shots = QGridLayout()
+        self.shot_buttons, self.thumbs = {}, {}
+        for col, eye in enumerate(("left", "right")):
+            b = QPushButton(f"Screenshot {eye} eye")
+            b.clicked.connect(lambda _=False, e=eye: self.take_screenshot(e))
+            thumb = QLabel("no screenshot yet")
+            thumb.setAlignment(Qt.AlignCenter)
+            thumb.setFixedSize(190, 150)
+            thumb.setStyleSheet("border: 1px solid palette(mid);")
+            shots.addWidget(b, 0, col)
+            shots.addWidget(thumb, 1, col)
+            self.shot_buttons[eye], self.thumbs[eye] = b, thumb
+        v.addLayout(shots)
+        self.shot_label = QLabel(f"saved under {self.shots_dir}")
+        self.shot_label.setWordWrap(True)
+        v.addWidget(self.shot_label)
+        self.shutdown_button = QPushButton("Shut down pcvr…")
+        self.shutdown_button.setToolTip("stop every service of this run (click twice)")
+        self.shutdown_button.clicked.connect(self.request_shutdown)
+        v.addWidget(self.shutdown_button)
+        return box
+
+    # ---- polling --------------------------------------------------------------------------------
+    def start(self) -> None:
+        self.poll()
+        self.timer.start()
+
+    def poll(self) -> None:
+        if not self.runner.busy("poll"):
+            self.runner.submit(self.model.poll, on_ok=self.show_snapshot, on_err=self._lost, tag="poll")
+
+    def show_snapshot(self, snap: Snapshot) -> None:
+        first = self.snapshot is None or snap.config_seq != self.snapshot.config_seq
+        self.snapshot, self.connected = snap, True
+        st = snap.status
+        self.conn_label.setText(
+            f"<b>run {st.get('run_id', '?')}</b> · {st.get('hmd', '?')} HMD · up {st.get('uptime_s', 0):.0f} s · "
+            f"{st.get('frames', 0):,} frames<br>datasets: {', '.join(Path(d).name for d in st.get('datasets', []))}")
+        t = self.services_table
+        t.setRowCount(len(snap.services))
+        for r, s in enumerate(snap.services):
+            beat = s["heartbeat_age_s"]
+            cells = (s["name"], ("" if s["alive"] else "DOWN: ") + s["state"], str(s["pid"] or "–"),
+                     str(s["restarts"]), "–" if beat is None else f"{beat:.1f}")
+            for c, text in enumerate(cells):
+                item = QTableWidgetItem(text)
+                item.setToolTip(text)
+                if not s["alive"]:
+                    item.setForeground(Qt.red)
+                t.setItem(r, c, item)
+        latest = snap.samples[-1] if snap.samples else None
+        for attr, label in self.stat_labels.items():
+            label.setText(_fmt(getattr(latest, attr, None)))
+        tail = snap.samples[-120:]
+        fps = float(snap.values.get("target_fps") or 90.0)
+        self.plot.set_data({"cpu ms": [s.cpu_ms for s in tail], "gpu ms": [s.gpu_ms for s in tail],
+                            "wall ms": [s.wall_ms for s in tail]}, target=1000.0 / fps)
+        if first:
+            self.form.set_values(snap.values)
+        if self.statusBar().currentMessage() in ("connecting…", "") or self.statusBar().currentMessage().startswith("disconnected"):
+            self.statusBar().showMessage(f"connected to {self.model.client.endpoint}", 5000)
+
+    def _lost(self, why: str) -> None:
+        self.connected = False
+        self.conn_label.setText(f"<b>disconnected</b>: {why}")
+        self.show_error(f"disconnected: {why}")
+
+    def show_error(self, sentence: str) -> None:
+        self.errors.append(sentence)
+        self.statusBar().setStyleSheet("color: #b00020;")
+        self.statusBar().showMessage(sentence)
+
+    def show_info(self, text: str) -> None:
+        self.statusBar().setStyleSheet("")
+        self.statusBar().showMessage(text, 8000)
+
+    # ---- actions ----------------------------------------------------------------------------------
+    def send_config(self, name: str, value) -> None:
+        def ok(v, n=name):
+            self.show_info(f"{n} = {v}")
+        def refused(why):
+            self.show_error(why)
+            self.runner.submit(self.model.refresh_config, on_ok=self.form.set_values, on_err=self.show_error)
+        self.runner.submit(self.model.set_value, name, value, on_ok=ok, on_err=refused, tag="config")
+
+    def play_path(self) -> None:
+        path = self.path_combo.currentText().strip() or "orbit"
+        self.runner.submit(self.model.play_path, path, self.speed_spin.value(), self.loop_check.isChecked(),
+                           on_ok=lambda _b: self.show_info(f"playing head path {path!r}"), on_err=self.show_error,
+                           tag="play")
+
+    def take_screenshot(self, eye: str, save: bool = True) -> None:
+        self.runner.submit(self.model.screenshot, eye, self.shots_dir if save else None,
+                           on_ok=lambda r, e=eye: self.show_screenshot(e, *r), on_err=self.show_error, tag="shot")
+
+    def show_screenshot(self, eye: str, png: bytes, path: Path | None) -> None:
+        pix = QPixmap()
+        pix.loadFromData(png, "PNG")
+        thumb = self.thumbs[eye]
+        thumb.setPixmap(pix.scaled(thumb.size(), Qt.KeepAspectRatio, Qt.SmoothTransformation))
+        thumb.setToolTip(str(path) if path else f"{eye} eye, {pix.width()}x{pix.height()}")
+        if path:
+            self.shot_label.setText(f"{eye} eye ({pix.width()}x{pix.height()}) saved to {path}")
+            self.show_info(f"saved {path}")
+
+    def request_shutdown(self) -> None:
+        now = time.monotonic()
+        if now - self._shutdown_armed > 3.0:
+            self._shutdown_armed = now
+            self.shutdown_button.setText("Click again to stop every service")
+            QTimer.singleShot(3000, lambda: self.shutdown_button.setText("Shut down pcvr…"))
+            return
+        self._shutdown_armed = 0.0
+        self.runner.submit(self.model.shutdown, on_ok=lambda _b: self.show_info("pcvr is shutting down"),
+                           on_err=self.show_error, tag="shutdown")
+
+    def closeEvent(self, event) -> None:
+        self.timer.stop()
+        self.runner.close(wait=True)
+        super().closeEvent(event)
