@@ -29,6 +29,7 @@ DELIMITERS = (",", ";", "\t", " ")
 DEFAULT_LAYOUTS = {3: "x,y,z", 4: "x,y,z,intensity", 6: "x,y,z,red,green,blue",
                    7: "x,y,z,intensity,red,green,blue"}
 SKIP = {"", "_", "-", "skip"}
+DECIMAL_COMMA = re.compile(r"^[-+]?\d+,\d+([eE][-+]?\d+)?$")
 
 
 def _is_number(token: str) -> bool:
@@ -67,13 +68,22 @@ class TextSource(FloatSource):
         self._whitespace = self._delim in (" ", "\t") and any(
             ln != ln.strip() or re.search(r"\s\s", ln) or (self._delim == " " and "\t" in ln) for ln in body[:50])
         split = (lambda ln: ln.split()) if self._whitespace else (lambda ln: [t.strip() for t in ln.split(self._delim)])
+        # European exports: "1,5;2,5;3,5" -- a semicolon delimiter with decimal commas
+        self._decimal = "," if self._delim == ";" and any(
+            DECIMAL_COMMA.match(t) for ln in body[:6] for t in split(ln)) else "."
+        number = (lambda t: _is_number(t.replace(",", "."))) if self._decimal == "," else _is_number
         fields = split(body[0])
-        header = None if all(_is_number(t) for t in fields) else [t.strip().strip('"').strip("'") for t in fields]
+        header = None if all(number(t) for t in fields) else [t.strip().strip('"').strip("'") for t in fields]
         if header is not None:
             skip += 1
             if len(body) == 1:
                 raise SourceError(f"{self.path}: contains no points (only a header line).")
             fields = split(body[1])
+        elif skip and lines[skip - 1].lstrip().startswith(("//", "#")):
+            # CloudCompare writes its header as a comment: "//X,Y,Z,R,G,B,Intensity"
+            names = split(lines[skip - 1].lstrip().lstrip("/#").strip())
+            if len(names) == len(fields) and not all(number(t) for t in names):
+                header = [t.strip().strip('"').strip("'") for t in names]
         self._ncols = len(fields)
         self._skip = skip
         self._sample_line_len = max(8, len(head) // max(len(lines), 1))
@@ -132,7 +142,7 @@ class TextSource(FloatSource):
                 self.path,
                 read_options=pcsv.ReadOptions(skip_rows=self._skip, column_names=self._names, block_size=block),
                 parse_options=pcsv.ParseOptions(delimiter=self._delim, ignore_empty_lines=True),
-                convert_options=pcsv.ConvertOptions(include_columns=list(used),
+                convert_options=pcsv.ConvertOptions(include_columns=list(used), decimal_point=self._decimal,
                                                      column_types={c: pa.float64() for c in used}))
             for batch in reader:
                 cols = {used[c]: batch.column(c).to_numpy(zero_copy_only=False) for c in used}

@@ -119,3 +119,16 @@ def test_line_numbers_stay_right_across_blocks(tmp_path):
     raw = read_all(src, 7_000)
     assert len(raw) == n and world(src, raw)[31_234].tolist() == [1.0, 2.0, 3.0]
     assert world(src, raw)[-1].tolist() == [float(n - 1) + 0.5, (n - 1) % 97 + 0.25, float((n - 1) % 13)]
+
+
+def test_cloudcompare_comment_header_and_decimal_commas(tmp_path):
+    (tmp_path / "cc.txt").write_text("//X,Y,Z,R,G,B,Intensity\n1.0,2.0,3.0,10,20,30,0.5\n4.0,5.0,6.0,40,50,60,0.25\n")
+    src = open_source(str(tmp_path / "cc.txt"))
+    assert [a.name for a in src.attributes] == ["red", "green", "blue", "intensity"]   # not the PTS order
+    cols = src.decode(read_all(src))
+    assert cols["blue"].tolist() == [30, 60] and cols["intensity"].tolist() == [32768, 16384]
+    (tmp_path / "eu.csv").write_text("x;y;z;intensity\n1,5;2,25;3,0;7\n4,5;5,75;6,0;8\n")
+    src = open_source(str(tmp_path / "eu.csv"))
+    raw = read_all(src)
+    assert world(src, raw).tolist() == [[1.5, 2.25, 3.0], [4.5, 5.75, 6.0]]
+    assert src.decode(raw)["intensity"].tolist() == [7, 8]
