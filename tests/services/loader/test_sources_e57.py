@@ -103,3 +103,15 @@ def test_build_a_dataset_from_e57(tmp_path):
     assert report.dropped_nonfinite == 0
     with open_dataset(tmp_path / "s.pcvr") as ds:
         assert ds.meta.point_count == 997 and ds.meta.source_format == "E57 (2 scans)"
+
+
+def test_scans_with_different_fields_share_one_layout(tmp_path):
+    rng = np.random.default_rng(9)
+    rgb = rng.integers(0, 256, (40, 3))
+    write_e57(tmp_path / "m.e57", [{"points": rng.random((40, 3)), "rgb": rgb},
+                                   {"points": rng.random((25, 3)), "intensity": rng.random(25)}])
+    src = open_source(str(tmp_path / "m.e57"))
+    assert [a.name for a in src.attributes] == ["red", "green", "blue", "intensity"]
+    cols = src.decode(read_all(src))
+    assert np.array_equal(cols["green"][:40], rgb[:, 1]) and not cols["green"][40:].any()
+    assert not cols["intensity"][:40].any() and cols["intensity"][40:].max() == 65535
