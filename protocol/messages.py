@@ -179,6 +179,7 @@ class FrameStats:
     overhead_ms: float = 0.0            # main-thread CPU outside pipeline.render and submit (the runtime's own)
     pipeline: str = ""                  # pipeline | simple_points
     load_ms: list = field(default_factory=list)  # per node uploaded this frame: first requested -> on the GPU
+    lod_answer_ms: float = -1.0         # pose publish -> lod sent the answering draw list; -1 when none new
 
 
 # ---- loading (lod -> loader -> render -> loader) ----------------------------------------------

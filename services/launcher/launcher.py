@@ -150,7 +150,7 @@ class Launcher:
         send_msg(self.control, M.Config(dict(self.config), self.config_seq, list(changed)), sender="launcher")
 
     # ---- commands to services -----------------------------------------------------------------
-    def forward(self, target: str, name: str, args: dict, request: dict, timeout: float = 5.0) -> None:
+    def forward(self, target: str, name: str, args: dict, request: dict, timeout: float = 15.0) -> None:
         cmd_env = M.envelope(M.Command(target, name, args), sender="launcher", id=f"cmd-{request['env'].id}-{time.monotonic_ns()}")
         self.pending[cmd_env.id] = {**request, "deadline": time.monotonic() + timeout, "target": target}
         send(self.control, cmd_env)

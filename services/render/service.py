@@ -102,10 +102,12 @@ class Render(Service):
                         self.models[c] = m
                         self.pipe.set_model(self.res.keys_of_cloud(c), m)
         newest = None
+        self.lod_answer_ms = -1.0
         for env in drain(self.lists):
             msg = M.decode(env)
             if isinstance(msg, M.DrawList):
                 newest = msg
+                self.lod_answer_ms = (env.ts - msg.pose_ts) * 1e3
         if newest is not None:
             c, n = M.arr(newest.clouds, np.int32), M.arr(newest.nodes, np.int32)
             self.draw_keys = M.node_keys(c, n).astype(np.int64)
@@ -219,7 +221,7 @@ class Render(Service):
                 self.frame, cpu_ms, float(gpu) if gpu is not None else (t4 - t3) * 1e3, (t4 - t0) * 1e3, (t1 - t0) * 1e3, (t2 - t1) * 1e3,
                 (t3 - t2) * 1e3, (t4 - t3) * 1e3, int(timings.get("points", 0)), int(timings.get("nodes", len(keys))),
                 uploads, upload_pts, len(self.res), self.res.points, fp.missed, self.draw_frame, latency,
-                (c2 - c0 + time.thread_time() - c4) * 1e3, self.pipe_name, self.load_ms))
+                (c2 - c0 + time.thread_time() - c4) * 1e3, self.pipe_name, self.load_ms, self.lod_answer_ms))
             now = time.monotonic()
             if now - last_fps_t >= 1.0:
                 self.fps = (self.frame - last_fps_frame) / (now - last_fps_t)

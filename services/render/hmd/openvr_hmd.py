@@ -19,15 +19,34 @@ def _m34(m) -> np.ndarray:
     return out
 
 
+class _quiet_stderr:
+    """libopenvr_api writes its own diagnostics to fd 2; the user gets our one sentence instead."""
+
+    def __enter__(self):
+        import os
+        self.saved = os.dup(2)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+
+    def __exit__(self, *exc):
+        import os
+        os.dup2(self.saved, 2)
+        os.close(self.saved)
+
+
 def probe() -> str | None:
     try:
         import openvr
     except ImportError:
         return "the openvr HMD needs the openvr package (pip install openvr); use --hmd simulated."
     try:
-        if not openvr.isRuntimeInstalled():
+        with _quiet_stderr():
+            installed = openvr.isRuntimeInstalled()
+            present = installed and openvr.isHmdPresent()
+        if not installed:
             return "no OpenVR runtime is installed (install SteamVR); use --hmd simulated."
-        if not openvr.isHmdPresent():
+        if not present:
             return "no headset is connected to the OpenVR runtime; use --hmd simulated."
     except Exception as exc:  # pyopenvr raises when the shared library cannot load
         return f"OpenVR cannot start here ({exc.__class__.__name__}); use --hmd simulated."

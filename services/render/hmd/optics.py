@@ -41,7 +41,7 @@ VIVE = Optics(
 )
 
 
-def projection(tangents, near: float = 0.1, far: float = 5000.0) -> np.ndarray:
+def projection(tangents, near: float = 0.1, far: float = 1.0e6) -> np.ndarray:
     """OpenGL (depth -1..1) projection of an asymmetric frustum given by its edge tangents."""
     l, r, b, t = tangents
     p = np.zeros((4, 4))
