@@ -97,6 +97,8 @@ class Inputs:
     def sample(self, progress, spill_dir: Path) -> np.ndarray:
         """Pass 1: count points and keep an evenly decimated (s, 3) int32 sample of X, Y, Z."""
         progress.phase("sampling", max(self.point_count_estimate, 1))
+        if all(getattr(s, "uncompressed", False) for s in self.sources):
+            return self._sample_by_seeking(progress)
         spill = None if self._rereadable() else open(spill_dir / "input.raw", "wb", buffering=1 << 20)
         stride, phase, kept, n = 1, 0, [], 0
         size = 0
@@ -120,6 +122,19 @@ class Inputs:
                 self._spilled = spill_dir / "input.raw"
         self.point_count = n
         return np.concatenate(kept) if kept else np.empty((0, 3), np.int32)
+
+    def _sample_by_seeking(self, progress, block: int = 512) -> np.ndarray:
+        """Uncompressed LAS: the header's count is checked against the file size at open and again
+        when pass 2 reads every record, so the sample can come from seeks instead of a full read."""
+        total = self.point_count_estimate
+        parts = []
+        for s, shift in zip(self.sources, self.shifts):
+            blocks = max(int(SAMPLE_TARGET * s.info.point_count / max(total, 1)) // block, 1)
+            raw = s.sample_blocks(blocks, block)
+            parts.append(np.stack([raw["X"], raw["Y"], raw["Z"]], axis=1).astype(np.int64) + shift)
+        progress.advance(total)
+        self.point_count = total
+        return np.concatenate(parts).astype(np.int32)
 
     def shifted_chunks(self, chunk_points: int, spill_dir: Path) -> Iterator[np.ndarray]:
         """Pass 2: the same records again, from the input-order spill when pass 1 wrote one."""

@@ -92,6 +92,27 @@ class LasSource(PointSource):
                 f"{self.path}: truncated: the header declares {self.info.point_count:,} points "
                 f"but only {got:,} could be read.")
 
+    @property
+    def uncompressed(self) -> bool:
+        return self.info.format.startswith("LAS ")
+
+    def sample_blocks(self, n_blocks: int, block: int) -> np.ndarray:
+        """Raw records of ``n_blocks`` runs of ``block`` points spread evenly over the file.
+
+        Reading a few hundred thousand records by seeking costs a fraction of a full pass; runs
+        (not single records) keep each read a contiguous one. Uncompressed LAS only.
+        """
+        h = self.header
+        size, first, n = h.point_format.size, h.offset_to_point_data, int(h.point_count)
+        starts = np.unique(np.linspace(0, max(n - block, 0), max(n_blocks, 1)).astype(np.int64))
+        parts = []
+        with open(self.path, "rb") as fh:
+            for s in starts:
+                fh.seek(first + int(s) * size)
+                count = min(block, n - int(s))
+                parts.append(np.frombuffer(fh.read(count * size), dtype=self.raw_dtype, count=count))
+        return np.concatenate(parts) if parts else np.empty(0, self.raw_dtype)
+
     def decode(self, raw: np.ndarray) -> dict[str, np.ndarray]:
         rec = laspy.PackedPointRecord(raw, self.header.point_format)
         return {a.name: np.ascontiguousarray(np.asarray(rec[a.name]), dtype=a.dtype) for a in self.attributes}
