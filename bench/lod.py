@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import sys
 import time
@@ -64,19 +65,22 @@ def bench_selection(n_nodes: int, budget: int, frames: int, warmup: int, min_nod
     mask = np.zeros(len(nodes), bool)          # the loader's state: what is resident
     resident = {"terrain": np.flatnonzero(mask)}
     prev = None
-    times, visited, drawn, pts = [], [], [], []
+    times, cpu, visited, drawn, pts = [], [], [], [], []
     cold_ms = None
     start = time.perf_counter()
     for i, (pos, yaw, pitch) in enumerate(_path(warmup + frames)):
         eyes = stereo_eyes(pos, yaw, pitch)
         req = SelectionRequest((cv,), eyes, budget, min_node_px=min_node_px, resident=resident, previous=prev)
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         sel = select(req)
         dt = (time.perf_counter() - t0) * 1e3
+        dc = (time.thread_time() - c0) * 1e3
         if cold_ms is None:
             cold_ms = dt
         if i >= warmup:
             times.append(dt)
+            cpu.append(dc)
             visited.append(sel.stats.visited)
             drawn.append(sel.stats.drawn_nodes)
             pts.append(sel.points_drawn)
@@ -93,7 +97,9 @@ def bench_selection(n_nodes: int, budget: int, frames: int, warmup: int, min_nod
                 mask[sel.evict_node[:k]] = False
             resident = {"terrain": np.flatnonzero(mask)}
     t = np.array(times)
+    ct = np.array(cpu)
     return {"nodes": n_nodes, "budget": budget, "p50": float(np.percentile(t, 50)), "p95": float(np.percentile(t, 95)),
+            "cpu_p50": float(np.percentile(ct, 50)), "cpu_p95": float(np.percentile(ct, 95)),
             "max": float(t.max()), "mean": float(t.mean()), "cold_ms": float(cold_ms), "frames": len(t),
             "visited": float(np.mean(visited)), "drawn": float(np.mean(drawn)), "points": float(np.mean(pts)),
             "resident": int(mask.sum())}
@@ -153,25 +159,30 @@ def _plot(path: str, rows: list[dict], hold, controller) -> str | None:
 def main(args: argparse.Namespace) -> int:
     sizes = tuple(s for s in args.sizes if s <= 100_000) if args.quick else tuple(args.sizes)
     frames = min(args.frames, 100) if args.quick else args.frames
-    print(f"pcvr bench lod: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-          f"{frames} timed frames after {args.warmup} warm-up frames per run")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"pcvr bench lod: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, load {load:.2f}, "
+          f"python {platform.python_version()}, {frames} timed frames after {args.warmup} warm-up frames per run; "
+          "ms = wall time of one select() for both eyes, cpu = its thread CPU time (immune to other processes)")
     # compile the kernels before timing anything (numba caches them on disk afterwards)
     t0 = time.perf_counter()
     bench_selection(31, args.budget, 2, 1, args.min_node_px, args.seed)
     print(f"kernel compile/load: {(time.perf_counter() - t0) * 1e3:.0f} ms (once per process)")
     rows = []
-    header = (f"{'nodes':>9} {'budget':>7} {'p50 ms':>8} {'p95 ms':>8} {'max ms':>8} {'cold ms':>8} "
+    header = (f"{'nodes':>9} {'budget':>7} {'p50 ms':>8} {'p95 ms':>8} {'max ms':>8} {'cpu p50':>8} {'cpu p95':>8} {'cold ms':>8} "
               f"{'visited':>8} {'drawn':>7} {'pts drawn':>10} {'frames':>6}")
     print(header)
     for budget in (args.budget, 10 * args.budget, 500_000_000):
         for n in sizes:
             r = bench_selection(n, budget, frames, args.warmup, args.min_node_px, args.seed)
             rows.append(r)
-            print(f"{n:>9} {budget / 1e6:>6g}M {r['p50']:>8.3f} {r['p95']:>8.3f} {r['max']:>8.3f} {r['cold_ms']:>8.1f} "
+            print(f"{n:>9} {budget / 1e6:>6g}M {r['p50']:>8.3f} {r['p95']:>8.3f} {r['max']:>8.3f} "
+                  f"{r['cpu_p50']:>8.3f} {r['cpu_p95']:>8.3f} {r['cold_ms']:>8.1f} "
                   f"{r['visited']:>8.0f} {r['drawn']:>7.0f} {r['points'] / 1e6:>9.2f}M {r['frames']:>6}", flush=True)
     main_rows = [r for r in rows if r["budget"] == args.budget]
     print("headline (budget %gM): " % (args.budget / 1e6) + ", ".join(
-        f"{r['nodes']:,} nodes p50 {r['p50']:.3f} ms / p95 {r['p95']:.3f} ms" for r in main_rows))
+        f"{r['nodes']:,} nodes p50 {r['p50']:.3f} ms / p95 {r['p95']:.3f} ms (cpu {r['cpu_p50']:.3f} / {r['cpu_p95']:.3f})"
+        for r in main_rows))
+    print(f"load average after the runs: {os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else "")
     print("controller (simulated renderer: 2 ms + 3 ns/point, 1.5 % jitter, cost x2 at frame 900 of 1800):")
     hold1 = ctl1 = None
     for latency in (1, 2):

@@ -136,10 +136,16 @@ class Scene:
             size = (self.offsets[1:] - self.offsets[:-1])[np.maximum(c, 0)]
             ok = (c >= 0) & (n >= 0) & (n < size)
             parts.append(n[ok] + self.offsets[c[ok]])
-        for p in parts:
-            self.resident[p] = True
-        # sorted and unique, by a scan of the mask: O(nodes) but ~10x cheaper than a sort
-        self.resident_idx = np.flatnonzero(self.resident) if parts else np.empty(0, np.int64)
+        total = sum(len(p) for p in parts)
+        if total == 0:
+            self.resident_idx = np.empty(0, np.int64)
+        elif total * 32 < self.n:     # few: sort them (a scan of a 1M-node mask costs ~0.5 ms)
+            self.resident_idx = np.unique(np.concatenate(parts))
+            self.resident[self.resident_idx] = True
+        else:                         # many: a scan of the mask beats a sort
+            for p in parts:
+                self.resident[p] = True
+            self.resident_idx = np.flatnonzero(self.resident)
         self._resident_obj = resident
         self._resident_key = key
 
