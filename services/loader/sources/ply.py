@@ -103,7 +103,7 @@ class FloatSource(PointSource):
             if name in ("red", "green", "blue", "intensity"):
                 top = (native_ranges or {}).get(key)
                 if top is None:
-                    if dt.kind in "ui":
+                    if dt.kind == "u" and dt.itemsize <= 2:     # uchar / ushort: the type is the range
                         top = float(np.iinfo(dt).max)
                     else:
                         col = np.asarray(block[key], np.float64)
