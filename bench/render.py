@@ -170,8 +170,12 @@ def eye_views(scene: Scene, hidden: bool = True):
     return out
 
 
-def select(scene: Scene, eyes, coarse_switch: float) -> tuple[np.ndarray, np.ndarray]:
-    """Frustum of both eyes + two-level detail choice + nearest-first budget: keys and sizes."""
+def select(scene: Scene, eyes, refine_px: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Frustum of both eyes + two-level detail choice + nearest-first budget: keys and sizes.
+
+    A coarse tile is replaced by its fine tiles when its point spacing projects to more than
+    ``refine_px`` pixels (detail culling); the nearest nodes fill the fixed budget.
+    """
     origin = np.asarray(scene.origin)
     radius = np.asarray(scene.radius)
     level = np.asarray(scene.level)
@@ -191,9 +195,11 @@ def select(scene: Scene, eyes, coarse_switch: float) -> tuple[np.ndarray, np.nda
         d = np.linalg.norm(ve, axis=1)
         dist = d if dist is None else np.minimum(dist, d)
     coarse_ids = np.flatnonzero(level == 0)
-    if len(coarse_ids):
+    focal = eyes[0].proj[1, 1] * EYE_SIZE[1] / 2
+    spacing = np.asarray(scene.spacing)
+    if len(coarse_ids) and (parent >= 0).any():
         refine = np.zeros(len(origin), bool)
-        refine[coarse_ids] = dist[coarse_ids] < coarse_switch
+        refine[coarse_ids] = spacing[coarse_ids] * focal / np.maximum(dist[coarse_ids], 0.1) > refine_px
         use = np.where(parent >= 0, refine[np.maximum(parent, 0)], ~refine) & visible
     else:
         use = visible
@@ -201,8 +207,7 @@ def select(scene: Scene, eyes, coarse_switch: float) -> tuple[np.ndarray, np.nda
     ids = ids[np.argsort(dist[ids], kind="stable")]
     counts = np.array([len(scene.pos[i]) for i in ids])
     ids = ids[np.cumsum(counts) <= scene.budget]
-    focal = eyes[0].proj[1, 1] * EYE_SIZE[1] / 2
-    sizes = np.clip(np.asarray(scene.spacing)[ids] * focal / np.maximum(dist[ids], 0.1), 1.0, 12.0)
+    sizes = np.clip(spacing[ids] * focal / np.maximum(dist[ids], 0.1), 1.0, 12.0)
     return ids.astype(np.int64), sizes.astype(np.float32)
 
 
@@ -281,78 +286,124 @@ class Floor:
             o.release()
 
 
-def run_scene(ctx, scene: Scene, frames: int, coarse_switch: float, log) -> dict:
+def run_scene(ctx, scene: Scene, frames: int, log) -> dict:
+    """Every technique gets its own pipeline (same nodes uploaded), and the frames are interleaved
+    round-robin across techniques and the floor: interference from other work on this shared
+    machine then hits every row alike, and the best of the rounds is reported."""
     from services.render.pipeline import DrawList, PointPipeline
 
     eyes = eye_views(scene)
-    ids, sizes = select(scene, eyes, coarse_switch)
+    ids, sizes = select(scene, eyes)
     points = int(sum(len(scene.pos[i]) for i in ids))
     order = np.random.default_rng(0).permutation(len(ids))          # "storage order"
     draws = DrawList(ids[order], sizes[order])
-    pipe = PointPipeline(ctx, EYE_SIZE, DEFAULT, capacity_points=points + 1024, max_nodes=len(scene.pos) + 16)
-    upload_scene(pipe, scene, ids)
-    floor = Floor(ctx, scene, ids, DEFAULT["point_size_px"])
-    rows = {}
     t0 = time.perf_counter()
-    floor_ms, floor_gpu = timed(lambda: floor.render(eyes), ctx, frames)
-    rows["bare GL_POINTS floor"] = dict(table=0, ms=floor_ms, gpu_ms=floor_gpu, points=floor.n, nodes=1, notes=[])
+    floor = Floor(ctx, scene, ids, DEFAULT["point_size_px"])
+    runs = {"bare GL_POINTS floor": (0, None, lambda: floor.render(eyes), [])}
+    pipes = []
     for label, table, changes in TECHNIQUES:
-        notes = pipe.configure(dict(DEFAULT, **changes))
-        stats = {}
-
-        def render():
-            stats.update(pipe.render(eyes, draws))
-            return stats
-
-        ms, gpu = timed(render, ctx, frames)
-        rows[label] = dict(table=table, ms=ms, gpu_ms=gpu, points=stats["points"], nodes=stats["nodes"],
-                           prep_ms=stats["prep_ms"], notes=notes)
-        log(f"  {label:26s} {ms:8.1f} ms")
-    # floor and default again at the end (interference drifts over a run): keep the best of both
-    again, _ = timed(lambda: floor.render(eyes), ctx, frames)
-    rows["bare GL_POINTS floor"]["ms"] = min(floor_ms, again)
-    pipe.configure(DEFAULT)
-    again, _ = timed(lambda: pipe.render(eyes, draws), ctx, frames)
-    rows["default"]["ms"] = min(rows["default"]["ms"], again)
+        pipe = PointPipeline(ctx, EYE_SIZE, dict(DEFAULT, **changes), capacity_points=points + 1024,
+                             max_nodes=len(scene.pos) + 16)
+        upload_scene(pipe, scene, ids)
+        pipes.append(pipe)
+        runs[label] = (table, pipe, (lambda p=pipe: p.render(eyes, draws)), list(pipe.notes))
+    wall = {k: [] for k in runs}
+    gpu = {k: [] for k in runs}
+    stats = {}
+    for k, (_, _, fn, _) in runs.items():                            # warm-up: compile, first touch
+        fn()
+        ctx.finish()
+    for _ in range(frames):
+        for k, (_, _, fn, _) in runs.items():
+            t = time.perf_counter()
+            r = fn()
+            ctx.finish()
+            wall[k].append((time.perf_counter() - t) * 1e3)
+            if isinstance(r, dict):
+                stats[k] = r
+                if r.get("gpu_ms"):
+                    gpu[k].append(r["gpu_ms"])
+    rows = {}
+    for k, (table, pipe, _, notes) in runs.items():
+        st = stats.get(k, {"points": floor.n, "nodes": 1})
+        rows[k] = dict(table=table, ms=min(wall[k]), median_ms=float(np.median(wall[k])),
+                       gpu_ms=min(gpu[k]) if gpu[k] else None, points=st["points"], nodes=st["nodes"], notes=notes)
+        log(f"  {k:26s} {rows[k]['ms']:8.1f} ms (median {rows[k]['median_ms']:.1f})")
+    images = {k: pipe.read_eye(0) for k, (_, pipe, _, _) in runs.items() if pipe is not None}
     floor.release()
-    pipe.release()
-    return dict(name=scene.name, points=points, nodes=len(ids), rows=rows, seconds=time.perf_counter() - t0)
+    for pipe in pipes:
+        pipe.release()
+    return dict(name=scene.name, points=points, nodes=len(ids), rows=rows, images=images,
+                seconds=time.perf_counter() - t0)
+
+
+def contact_sheet(results: list[dict], path: Path) -> None:
+    """Left-eye image of every technique per scene, to check by eye what the numbers are for."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [t[0] for t in TECHNIQUES]
+    fig, axes = plt.subplots(len(results), len(labels), figsize=(1.6 * len(labels), 1.9 * len(results)), squeeze=False)
+    for i, r in enumerate(results):
+        for j, lab in enumerate(labels):
+            ax = axes[i][j]
+            img = r["images"][lab].astype(float) / 255
+            ax.imshow(img[..., :3] * img[..., 3:] + 0.85 * (1 - img[..., 3:]))
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if i == 0:
+                ax.set_title(lab, fontsize=6)
+            if j == 0:
+                ax.set_ylabel(r["name"].split(",")[0], fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
 
 
 def cpu_scaling(ctx, counts=(50, 500, 5000), frames: int = 30) -> list[dict]:
-    """Render-process CPU time per frame against node count (16-point nodes: GL work stays small)."""
+    """Render-process CPU time per frame against node count (1-point nodes: GL work stays small).
+
+    The draw list comes front to back, as services.lod sends it; ``unsorted_ms`` is the same
+    frame when the pipeline has to sort.
+    """
     from services.render.pipeline import DrawItem, DrawList, PointPipeline, look_at
 
     out = []
     sc = Scene("cpu")
-    sc.eye = np.array([0.0, -50.0, 20.0])
+    sc.eye = np.array([500_000.0, 5_699_950.0, 20.0])
+    sc.target = np.array([500_000.0, 5_700_000.0, 0.0])
     eyes = eye_views(sc, hidden=False)
     for n in counts:
         pipe = PointPipeline(ctx, (64, 64), DEFAULT | {"reverse_painter": True}, capacity_points=n * 16, max_nodes=n)
         rng = np.random.default_rng(n)
-        pos = rng.normal(size=(16, 3)).astype(np.float32)
+        pos = rng.normal(size=(1, 3)).astype(np.float32)
         from protocol.point_layout import SlotLayout
-        sl = SlotLayout("rgba8", 16)
+        sl = SlotLayout("rgba8", 1)
         buf = bytearray(sl.nbytes)
         buf[: pos.nbytes] = pos.tobytes()
+        origins = rng.uniform(-100, 100, (n, 3)) + [500_000, 5_700_000, 0]
         for k in range(n):
-            pipe.upload(k, "rgba8", 16, buf, rng.uniform(-100, 100, 3) + [500_000, 5_700_000, 0], np.eye(4), 1, "rgb")
-        keys = rng.permutation(n).astype(np.int64)
+            pipe.upload(k, "rgba8", 1, buf, origins[k], np.eye(4), 1, "rgb")
+        keys = np.argsort(np.linalg.norm(origins - sc.eye, axis=1)).astype(np.int64)
         dl = DrawList(keys, np.full(n, 2.0, np.float32))
+        shuffled = DrawList(rng.permutation(keys), dl.point_size_px)
         items = [DrawItem(int(k), 2.0) for k in keys]
         for _ in range(3):
             pipe.render(eyes, dl)
-        prep, cpu, conv = [], [], []
+        prep, cpu, conv, unsorted = [], [], [], []
         for _ in range(frames):
             r = pipe.render(eyes, dl)
             ctx.finish()
             prep.append(r["prep_ms"])
             cpu.append(r["cpu_ms"])
+            unsorted.append(pipe.render(eyes, shuffled)["prep_ms"])
+            ctx.finish()
             t = time.perf_counter()
             DrawList.of(items)
             conv.append((time.perf_counter() - t) * 1e3)
-        out.append(dict(nodes=n, prep_ms=float(np.median(prep)), cpu_ms=float(np.median(cpu)),
-                        items_ms=float(np.median(conv))))
+        out.append(dict(nodes=n, prep_ms=float(np.min(prep)), prep_median_ms=float(np.median(prep)),
+                        unsorted_ms=float(np.min(unsorted)), cpu_ms=float(np.min(cpu)), items_ms=float(np.min(conv))))
         pipe.release()
     return out
 
@@ -397,9 +448,9 @@ def plot(results: list[dict], path: Path) -> None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--frames", type=int, default=3, help="measured frames per technique (median)")
-    p.add_argument("--points", type=int, default=2_000_000, help="points in the synthetic outdoor cloud")
-    p.add_argument("--budget", type=int, default=800_000, help="fixed point budget of the outdoor scenes")
+    p.add_argument("--frames", type=int, default=3, help="measured rounds (frames per technique, best of)")
+    p.add_argument("--points", type=int, default=4_000_000, help="points in the synthetic outdoor cloud")
+    p.add_argument("--budget", type=int, default=1_000_000, help="fixed point budget of scene 1 (scene 2: half)")
     p.add_argument("--scan", type=Path, default=Path(__file__).resolve().parent.parent / "data" / "vol_total.laz")
     p.add_argument("--plot", type=Path, default=Path(__file__).resolve().parent / "out" / "render.png")
     p.add_argument("--quick", action="store_true", help="small scenes, one frame each (smoke run)")
@@ -425,16 +476,16 @@ def main(args: argparse.Namespace) -> int:
     s2.eye = np.array([500_000.0 + 300.0, 5_700_000.0 - 150.0, 40.0 + 350.0])
     s2.target = np.array([500_000.0 + 300.0, 5_700_000.0 + 300.0, 40.0])
     s2.budget = budget // 2
-    scenes = [(s1, 120.0), (s2, 150.0)]
+    scenes = [s1, s2]
     if args.scan.exists():
         s3 = real_scan(args.scan)
         if args.quick:
             s3.budget = 100_000
-        scenes.append((s3, 0.0))
+        scenes.append(s3)
     results = []
-    for scene, switch in scenes:
+    for scene in scenes:
         log(f"{scene.name}")
-        results.append(run_scene(ctx, scene, frames, switch, log))
+        results.append(run_scene(ctx, scene, frames, log))
         log(f"  ({results[-1]['seconds']:.0f} s)")
     scaling = cpu_scaling(ctx, frames=10 if args.quick else 30)
     log("")
@@ -443,11 +494,14 @@ def main(args: argparse.Namespace) -> int:
     for r in results:
         ratio = r["rows"]["default"]["ms"] / r["rows"]["bare GL_POINTS floor"]["ms"]
         log(f"{r['name']}: default pipeline = {ratio:.2f}x the bare GL_POINTS floor (target <= 1.15x)")
-    log("render CPU time per frame (median): " + "; ".join(
-        f"{s['nodes']} nodes: prep {s['prep_ms']:.2f} ms, render() {s['cpu_ms']:.2f} ms, "
+    log("render CPU time per frame (best of 30): " + "; ".join(
+        f"{s['nodes']} nodes: prep {s['prep_ms']:.2f} ms (median {s['prep_median_ms']:.2f}, unsorted list "
+        f"{s['unsorted_ms']:.2f}), render() incl. llvmpipe {s['cpu_ms']:.2f} ms, "
         f"DrawItem list -> arrays {s['items_ms']:.2f} ms" for s in scaling))
     plot(results, args.plot)
-    log(f"plot: {args.plot}")
+    sheet = args.plot.with_name(args.plot.stem + "_images.png")
+    contact_sheet(results, sheet)
+    log(f"plot: {args.plot}; images: {sheet}")
     return 0
 
 

@@ -27,6 +27,7 @@ DRAW_FLOATS = 12        # per draw: vec4 clip translation eye 0, eye 1, vec4 (si
 # moderngl's render_indirect steps 20 bytes per command for arrays too (DrawArraysIndirectCommand
 # is 16): pad each command with a fifth word
 INDIRECT_WORDS = 5
+SORT_TOLERANCE = 0.05
 
 
 @dataclass
@@ -65,6 +66,19 @@ def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views, proj
     n = len(rows)
     full, zrow = cloud_matrices(res, views, projs)
     rec = res.record[rows]                                           # one gather per frame
+    if front_to_back and n > 1:
+        # view depth (clip w) of each node origin, summed over both eyes. The selection sends the
+        # list front to back already (by its own distance measure): re-sort only when more than
+        # SORT_TOLERANCE of neighbouring pairs are out of order - early-z needs a rough order only
+        wrow = full[:, 0, 3] + full[:, 1, 3]                           # (clouds, 4)
+        if len(full) == 1:
+            dist = rec[:, 0:3] @ wrow[0, :3] + wrow[0, 3]
+        else:
+            w = wrow[rec[:, 5].astype(np.intp)]
+            dist = np.einsum("ij,ij->i", rec[:, 0:3], w[:, :3]) + w[:, 3]
+        if np.count_nonzero(np.diff(dist) < 0) > SORT_TOLERANCE * n:
+            order = np.argsort(dist)
+            rec, sizes = rec[order], sizes[order]
     origin = rec[:, 0:3]
     if len(full) == 1:
         m = full[0].reshape(8, 4)                                    # rows: eye 0 x,y,z,w, eye 1 x,y,z,w
@@ -74,12 +88,6 @@ def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views, proj
         cloud = rec[:, 5].astype(np.intp)
         m = full.reshape(len(full), 8, 4)[cloud]
         c = np.einsum("nij,nj->ni", m[:, :, :3], origin) + m[:, :, 3]
-    if front_to_back and n > 1:
-        dist = (c[:, 3] + c[:, 7]).astype(np.float32)                # view depth (clip w), both eyes
-        if (np.diff(dist) < 0).any():                                # sort only when needed
-            order = np.argsort(dist)
-            rec, sizes, c = rec[order], sizes[order], c[order]
-            cloud = None if cloud is None else cloud[order]
     groups = [(0, 0, n)]
     if cloud is not None:
         order = np.argsort(cloud, kind="stable")                     # clouds drawn one after another
