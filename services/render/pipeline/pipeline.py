@@ -26,8 +26,9 @@ def notes_for(o: Options) -> list[str]:
     """What the pipeline turns off or cannot honour for this combination, in one sentence each."""
     notes = []
     if o.paraboloids:
-        notes.append("paraboloids on: fragments write depth, so early depth testing is off and the "
-                     "hidden-area mesh and reverse painter's order no longer save fragment work")
+        notes.append("paraboloids on: fragments write depth, so early depth testing is off; "
+                     "reverse painter's sorting is skipped (it saves nothing without early-z) and the "
+                     "hidden-area mask still masks but is tested late")
     if o.single_pass_stereo and o.paraboloids:
         notes.append("single-pass stereo with paraboloids: border shrinking only, spilled fragments are not discarded")
     if o.msaa and o.post_chain:
@@ -54,6 +55,7 @@ class PointPipeline:
         self._last_eyes = 0
         self.gbuf: GBuffer | None = None
         self.point_vao = None
+        self._uploaded = 0
         self.opts = Options()
         self.notes: list[str] = []
         self.configure(config)
@@ -91,8 +93,15 @@ class PointPipeline:
     # -- residency ---------------------------------------------------------------------------
     def upload(self, key: int, layout: str, count: int, data, origin, model, depth: int,
                color_scheme: str | None = None) -> bool:
-        """Copy a node's slot bytes into the pool; False when the pool has no room (evict first)."""
-        return self.res.upload(int(key), layout, count, data, origin, model, depth)
+        """Copy a node's slot bytes into the pool; False when the pool has no room (evict first).
+
+        ``color_scheme`` is informational (the layout says how the attribute is packed). The
+        per-frame upload budget is the render loop's to keep: :meth:`upload_budget_left`.
+        """
+        ok = self.res.upload(int(key), layout, count, data, origin, model, depth)
+        if ok:
+            self._uploaded += int(count)
+        return ok
 
     def evict(self, key: int) -> None:
         self.res.evict(int(key))
@@ -100,9 +109,15 @@ class PointPipeline:
     def resident(self) -> set[int]:
         return self.res.resident()
 
-    def upload_budget(self) -> int:
-        """Points the render loop may upload per frame (config upload_budget)."""
-        return self.opts.upload_budget
+    def upload_budget_left(self) -> int:
+        """Points the render loop may still upload before the next frame (config upload_budget)."""
+        return max(0, self.opts.upload_budget - self._uploaded)
+
+    def pool_stats(self) -> dict:
+        """Pool occupancy: resident nodes and points, free points, the largest free range."""
+        a = self.res.alloc
+        return {"nodes": self.res.nodes, "points": a.used_points, "free_points": a.free_points,
+                "largest_free": a.largest_free, "capacity": a.capacity}
 
     # -- frame ---------------------------------------------------------------------------------
     def render(self, eyes: Sequence[EyeView], draws: "Sequence[DrawItem] | DrawList") -> dict:
@@ -112,7 +127,8 @@ class PointPipeline:
         dl = DrawList.of(draws)
         sps = o.single_pass_stereo and n_eyes == 2
         fr = build_frame(self.res, dl.keys, dl.point_size_px, [e.view for e in eyes], [e.proj for e in eyes],
-                         2 if sps else 1, o.reverse_painter)
+                         2 if sps else 1, o.reverse_painter and not o.paraboloids)
+        self._uploaded = 0
         if fr.nodes * INDIRECT_WORDS * 4 > self._indirect.size:
             self._indirect.orphan(fr.nodes * INDIRECT_WORDS * 8)
             self._draw_buf.orphan(fr.nodes * DRAW_FLOATS * 8)

@@ -236,3 +236,22 @@ def test_several_clouds_each_with_its_model_matrix(make):
     img = p.read_eye(0)
     assert tuple(img[64, 24, :3]) == (255, 0, 0) and tuple(img[64, 104, :3]) == (0, 0, 255)
     assert not covered(img)[:, 60:68].any()       # the gap between the two clouds
+
+
+def test_pool_full_evict_and_upload_budget(gl_ctx):
+    p = PointPipeline(gl_ctx, EYE, base_config(upload_budget=5000), capacity_points=10_000)
+    try:
+        assert add_plane(p, 1, n=70) == 4900
+        assert p.upload_budget_left() == 100
+        pos = grid(70, 70, 1, 1)
+        data = slot_bytes("rgba8", pos, rgba(len(pos), (1, 2, 3)))
+        assert p.upload(2, "rgba8", len(pos), data, np.zeros(3), np.eye(4), 0, "rgb")
+        assert not p.upload(3, "rgba8", len(pos), data, np.zeros(3), np.eye(4), 0, "rgb")   # full
+        p.evict(1)
+        assert p.resident() == {2}
+        assert p.upload(3, "rgba8", len(pos), data, np.zeros(3), np.eye(4), 0, "rgb")
+        assert p.pool_stats()["points"] == 9800
+        p.render(eyes(), [DrawItem(2), DrawItem(3), DrawItem(1)])                    # 1 is gone: skipped
+        assert p.upload_budget_left() == 5000                                          # new frame
+    finally:
+        p.release()
