@@ -208,6 +208,7 @@ class NodeReady:
     nbytes: int
     requested_ts: float = 0.0           # s, ts of the load request that asked for it
     read_ms: float = 0.0
+    gen: int = 0                        # the slot's generation when written (pool header)
 
 
 @message

@@ -1,7 +1,10 @@
 """The shared-memory point pool: fixed-size slots in one POSIX shared-memory segment per run.
 
-Layout: segment ``<prefix>pool`` (``/dev/shm/<prefix>pool`` on Linux) of ``slots * slot_bytes``
-bytes; slot ``i`` starts at byte ``i * slot_bytes``. A slot holds one node in the GPU layout of
+Layout: segment ``<prefix>pool`` (``/dev/shm/<prefix>pool`` on Linux): a header of one uint64
+*generation* per slot (padded to 4096 bytes), then ``slots * slot_bytes`` bytes; slot ``i`` starts
+at byte ``header_bytes + i * slot_bytes``. The loader increments a slot's generation before it
+writes the slot and announces the new value; render checks it before and after copying, so a slot
+reused under it (a restarted loader, a lost release) is detected and the copy dropped. A slot holds one node in the GPU layout of
 :mod:`protocol.point_layout` (float32 positions relative to the node origin, then the packed
 attribute, each section padded to 16 bytes). ``slot_bytes`` is the largest node of every opened
 cloud in the widest layout, rounded up to 4096, so any node fits any slot: no fragmentation, and
@@ -49,8 +52,12 @@ class PoolSpec:
     slot_bytes: int
 
     @property
+    def header_bytes(self) -> int:
+        return (self.slots * 8 + PAGE - 1) // PAGE * PAGE
+
+    @property
     def nbytes(self) -> int:
-        return self.slots * self.slot_bytes
+        return self.header_bytes + self.slots * self.slot_bytes
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -79,6 +86,8 @@ class Pool:
         self._mm = mm
         self._view = memoryview(mm)
         self.owner = owner
+        import numpy as np
+        self.gen = np.frombuffer(self._view[: spec.slots * 8], dtype=np.uint64)   # per-slot generation
 
     @classmethod
     def create(cls, spec: PoolSpec) -> "Pool":
@@ -114,11 +123,12 @@ class Pool:
     def slot(self, i: int) -> memoryview:
         if not 0 <= i < self.spec.slots:
             raise IndexError(f"slot {i} outside pool of {self.spec.slots}")
-        start = i * self.spec.slot_bytes
+        start = self.spec.header_bytes + i * self.spec.slot_bytes
         return self._view[start: start + self.spec.slot_bytes]
 
     def close(self) -> None:
         try:
+            del self.gen
             self._view.release()
             self._mm.close()
         except (BufferError, ValueError):

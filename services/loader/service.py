@@ -128,6 +128,7 @@ class Loader(Service):
             self.queue.popleft()
             t0 = time.perf_counter()
             ds = self.datasets[cloud]
+            self.pool.gen[slot] += np.uint64(1)     # before writing: render detects a reuse under it
             try:
                 count, layout, origin, read_ms = write_node(ds, node, scheme, self.pool.slot(slot))
             except Exception as exc:  # a broken node must not stop the loader
@@ -149,7 +150,7 @@ class Loader(Service):
         ds = self.datasets[cloud]
         msg = M.NodeReady(self.epoch, slot, cloud, node, count, layout, scheme, origin,
                           int(ds.nodes.depth[node]), SlotLayout(layout, count).nbytes,
-                          self.first_seen.pop((cloud, node), self.request_ts), read_ms)
+                          self.first_seen.pop((cloud, node), self.request_ts), read_ms, int(self.pool.gen[slot]))
         if not self.send(self.out, msg):
             self.table.release(slot)        # render not there: keep the bytes cached
         self.stats["last_request_to_ready_ms"] = (time.monotonic() - msg.requested_ts) * 1e3

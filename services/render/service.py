@@ -69,6 +69,7 @@ class Render(Service):
         self.instance = f"{os.getpid()}"
         self.send(self.to_loader, M.RenderHello(self.instance))
         self.res = Residency()
+        self.stale = 0
         self.pending: deque = deque()
         self.loader_epoch = None
         self.draw_keys = np.zeros(0, np.int64)
@@ -138,9 +139,17 @@ class Render(Service):
             key = int(M.node_keys([m.cloud], [m.node])[0])
             self.res.make_room(self.pipe, m.count, int(self.config["gpu_memory_points"]), drawn_now)
             model = self.models[m.cloud] if m.cloud < len(self.models) else np.eye(4)
+            released.append(m.slot)
+            if m.slot >= self.pool.spec.slots or int(self.pool.gen[m.slot]) != m.gen:
+                self.stale += 1
+                continue
             ok = self.pipe.upload(key, m.layout, m.count, self.pool.slot(m.slot)[: m.nbytes], m.origin,
                                   model, m.depth, m.scheme)
-            released.append(m.slot)
+            if ok and int(self.pool.gen[m.slot]) != m.gen:      # rewritten while we copied
+                self.pipe.evict(key)
+                self.res.remove(key)
+                self.stale += 1
+                continue
             if ok:
                 self.res.add(key, m.count, m.scheme, self.frame)
                 if m.requested_ts:

@@ -33,3 +33,16 @@ def test_create_attach_write_read(prefix):
 def test_short_prefix_refused():
     with pytest.raises(ValueError):
         shm.unlink_prefix("pcvr")
+
+
+def test_generation_header_is_shared(prefix):
+    spec = shm.PoolSpec(prefix + "pool", 3, 4096)
+    assert spec.header_bytes == 4096 and spec.nbytes == 4096 + 3 * 4096
+    owner = shm.Pool.create(spec)
+    other = shm.Pool.attach(spec)
+    owner.gen[1] += np.uint64(1)
+    np.frombuffer(owner.slot(0), np.uint8)[:1] = 7
+    assert int(other.gen[1]) == 1 and int(other.gen[0]) == 0
+    assert bytes(other.slot(0)[:1]) == b"\x07"          # slots start after the header
+    other.close()
+    owner.close()

@@ -1,0 +1,99 @@
+"""The loader as a real process on real sockets and shared memory, with the test playing lod and render."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zmq
+
+from protocol import messages as M
+from protocol import shm
+from protocol.addresses import RunInfo, make_addresses
+from protocol.dataset import open_dataset
+from protocol.point_layout import SlotLayout
+from protocol.transport import recv, send_msg
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+@pytest.fixture
+def loader(tmp_path):
+    from services.loader.build import build_dataset
+    ds_path = tmp_path / "vol.pcvr"
+    build_dataset([str(ROOT / "data" / "vol_total.laz")], str(ds_path), leaf_size=5000)
+    prefix = f"pcvr_ltest{os.getpid()}_"
+    with open_dataset(ds_path) as ds:
+        spec = shm.PoolSpec.for_budget(prefix + "pool", 8 << 20, int(ds.nodes.own_count.max()))
+    pool = shm.Pool.create(spec)
+    info = RunInfo("t", str(tmp_path), make_addresses(tmp_path), [str(ds_path)], prefix, spec.to_dict(),
+                   launcher_pid=os.getpid())
+    info.write()
+    ctx = zmq.Context.instance()
+    inbox = ctx.socket(zmq.PULL)
+    inbox.bind(info.addresses["render_in"])
+    for name in ("control", "launcher_in"):        # the launcher's ends, so the loader's connects succeed
+        ctx.socket(zmq.PUB if name == "control" else zmq.PULL).bind(info.addresses[name])
+    out = ctx.socket(zmq.PUSH)
+    out.connect(info.addresses["loader_in"])
+    proc = subprocess.Popen([sys.executable, "-m", "services.loader.service", "--run-dir", str(tmp_path)], cwd=ROOT)
+    try:
+        yield {"pool": pool, "in": inbox, "out": out, "ds": open_dataset(ds_path), "spec": spec, "proc": proc}
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        pool.close()
+        shm.unlink_prefix(prefix)
+        ctx.destroy(linger=0)
+
+
+def wait_for(sock, mtype, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if sock.poll(100):
+            env = recv(sock)
+            if env and env.type == mtype:
+                return M.decode(env)
+    raise AssertionError(f"no {mtype}")
+
+
+def request(out, nodes, scheme="rgb", seq=1):
+    n = np.asarray(nodes, np.int32)
+    send_msg(out, M.LoadRequest(seq, np.zeros(len(n), np.int32).tobytes(), n.tobytes(), scheme), sender="lod")
+
+
+def test_loads_into_slots_drops_stale_requests_and_reannounces_cached(loader):
+    hello = wait_for(loader["in"], "loader_hello")
+    assert hello.slots == loader["spec"].slots
+    ds = loader["ds"]
+    everything = list(range(len(ds.nodes)))
+    request(loader["out"], everything, seq=1)
+    request(loader["out"], [5], seq=2)                # replaces: the rest is no longer wanted
+    got = []
+    deadline = time.monotonic() + 20
+    while 5 not in [m.node for m in got] and time.monotonic() < deadline:
+        got.append(wait_for(loader["in"], "node_ready"))
+    time.sleep(0.5)
+    while loader["in"].poll(100):
+        env = recv(loader["in"])
+        if env.type == "node_ready":
+            got.append(M.decode(env))
+    assert len(got) < len(everything) // 2, "stale requests were not dropped"
+    m = next(m for m in got if m.node == 5)
+    assert m.count == ds.nodes.own_count[5] and m.layout == "rgba8" and m.gen == int(loader["pool"].gen[m.slot])
+    pos, attr = SlotLayout(m.layout, m.count).views(loader["pool"].slot(m.slot))
+    assert np.abs(pos + np.asarray(m.origin) - ds.node_xyz_world(5)).max() < 1e-3
+    assert m.requested_ts > 0 and m.read_ms >= 0
+    # released, then asked for again later: announced from the cached slot, same bytes, no read
+    send_msg(loader["out"], M.SlotRelease(m.epoch, [g.slot for g in got]), sender="render")
+    time.sleep(0.7)
+    request(loader["out"], [5], seq=3)
+    again = wait_for(loader["in"], "node_ready")
+    assert (again.node, again.slot, again.gen) == (5, m.slot, m.gen)
+    # another colour scheme is another layout: read again, only the columns it needs
+    request(loader["out"], [5], scheme="elevation", seq=4)
+    el = wait_for(loader["in"], "node_ready")
+    assert el.layout == "none" and el.slot != m.slot and el.nbytes == SlotLayout("none", m.count).nbytes
