@@ -59,7 +59,10 @@ class BudgetController:
     @classmethod
     def from_config(cls, config: Mapping[str, Any], **kw) -> "BudgetController":
         """From the ``budget``, ``dynamic_budget`` and ``target_fps`` keys of :mod:`protocol.config`."""
-        kw.setdefault("initial_budget", int(config["budget"]))
+        budget = int(config["budget"])
+        kw.setdefault("initial_budget", budget)
+        kw.setdefault("min_budget", min(100_000, budget))        # a user's small budget is not raised
+        kw.setdefault("max_budget", max(100_000_000, budget))
         return cls(target_fps=float(config["target_fps"]), enabled=bool(config["dynamic_budget"]), **kw)
 
     @property
