@@ -314,3 +314,13 @@ def test_no_clouds_and_bad_requests():
     nodes = terrain_nodes(3)
     with pytest.raises(ValueError):
         SelectionRequest((CloudView("a", nodes), CloudView("a", nodes)), eyes, 10)
+
+
+def test_selections_larger_than_the_first_buffers_grow_and_stay_exact():
+    nodes = terrain_nodes(20_001, seed=9)             # > 8192 selected: the output buffers grow
+    eyes = stereo_eyes((2000.0, 2000.0, 3000.0), 0.0, -89.0, far=None)    # the whole terrain below
+    sel = select(SelectionRequest((CloudView("t", nodes),), eyes, BIG, min_node_px=0.0,
+                                  resident=all_nodes("t", nodes)))
+    expected = set(np.flatnonzero(~outside_all(nodes, np.eye(4), eyes)).tolist())
+    assert len(expected) > 10_000
+    assert _keys(sel) == expected and sel.points_selected == int(nodes.own_count[list(expected)].sum())
