@@ -192,3 +192,27 @@ def test_kill_9_each_service_is_restarted(run, name):
         _until(lambda: c.stats(frames=3)["points"]["mean"] > 0 and
                c.status()["services"]["loader"]["counters"].get("nodes", 0) > 0, 60, "loads after restart")
         c.config_set("color_scheme", "rgb")
+
+
+def test_input_event_becomes_an_action(run):
+    c = run["client"]
+    before = c.config_get("color_scheme")["value"]
+    c.send_input("key", "c", [1.0])                 # interaction: cycle the colour scheme
+    after = _until(lambda: (lambda v: v if v != before else None)(c.config_get("color_scheme")["value"]), 20,
+                   "the scheme to change")
+    assert after == "classification"
+    c.config_set("color_scheme", before)
+
+
+def test_hung_service_is_killed_and_restarted(run):
+    c = run["client"]
+    st = c.status()["services"]["lod"]
+    os.kill(st["pid"], signal.SIGSTOP)              # alive but silent: no heartbeats
+    new = _until(lambda: (lambda s: s if s["alive"] and s["pid"] != st["pid"] else None)(c.status()["services"]["lod"]),
+                 30, "the hung lod to be replaced")
+    assert new["restarts"] > st["restarts"]
+    with pytest.raises(ProcessLookupError):
+        for _ in range(50):
+            os.kill(st["pid"], 0)
+            time.sleep(0.1)
+    assert "hung, killing it" in (Path(run["info"].run_dir) / "pcvr.log").read_text()
