@@ -19,12 +19,32 @@ from typing import Callable, Iterator, Sequence
 
 import laspy
 import numpy as np
+import pyarrow as pa
 
 from protocol.dataset import COORDINATE_COLUMNS, Dataset, open_dataset
 from services.errors import UserError
 
 #: laspy's composite fields: the dataset stores their parts (return_number, ...) instead
 PACKED = {"bit_fields", "raw_classification", "classification_flags"}
+
+
+class NodeReader:
+    """A node's record batch read into memory through a plain file (not the dataset's memory
+    maps): pages of a mapped file count as resident once touched, so reading every node through
+    the maps would grow the process to the dataset's size; here each batch is freed after use."""
+
+    def __init__(self, ds: Dataset):
+        self.ds = ds
+        self._files = [pa.OSFile(str(ds.path / f)) for f in ds.meta.point_files]
+        self._readers = [pa.ipc.open_file(f) for f in self._files]
+
+    def read(self, node: int) -> pa.RecordBatch:
+        n = self.ds.nodes
+        return self._readers[int(n.file[node])].get_batch(int(n.batch[node]))
+
+    def close(self) -> None:
+        for f in self._files:
+            f.close()
 
 
 def select_nodes(ds: Dataset, box: np.ndarray | None, level: int | None) -> Iterator[tuple[int, bool]]:
@@ -109,13 +129,14 @@ def export(dataset: str, output: str, bbox: Sequence[float] | None = None, level
         tmp = out.parent / f".{out.name}.partial-{os.getpid()}{ext}"
         written, visited = 0, 0
         total = int(ds.nodes.subtree_count[0]) if len(ds.nodes) else 0
+        reader = NodeReader(ds)
         try:
             backend = laspy.LazBackend.LazrsParallel if ext == ".laz" else None
             with laspy.open(str(tmp), mode="w", header=header, do_compress=(ext == ".laz"), laz_backend=backend) as writer:
                 fmt = writer.header.point_format
                 for node, inside in select_nodes(ds, box, level):
                     visited += 1
-                    batch = ds.read_node(node)
+                    batch = reader.read(node)
                     if batch.num_rows == 0:
                         continue
                     cols = {c: batch.column(c).to_numpy(zero_copy_only=False) for c in columns}
@@ -140,5 +161,7 @@ def export(dataset: str, output: str, bbox: Sequence[float] | None = None, level
             if tmp.exists():
                 tmp.unlink()
             raise
+        finally:
+            reader.close()
     return {"output": str(out), "points": written, "nodes": visited, "point_format": header.point_format.id,
             "version": str(header.version)}

@@ -169,14 +169,17 @@ def _check_tree(ds: Dataset, p: _Problems) -> None:
 
 def _check_points(ds: Dataset, p: _Problems, notes: _Problems) -> None:
     """Each node's batch: readable, own_count rows, points inside its box, boxes tight."""
+    from .export import NodeReader
+
     n = ds.nodes
     scale, offset = ds.scale, ds.offset
     tol = 1e-6 * float(np.max(scale))
+    reader = NodeReader(ds)
     lo_box = np.full((len(n), 3), np.inf)          # tight box of each subtree, from the points
     hi_box = np.full((len(n), 3), -np.inf)
     for i in range(len(n)):
         try:
-            batch = ds.read_node(i)
+            batch = reader.read(i)
         except Exception as exc:          # damaged files raise Arrow's or the OS's errors
             p.add("read", f"node {i} cannot be read ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}).")
             continue
@@ -189,6 +192,7 @@ def _check_points(ds: Dataset, p: _Problems, notes: _Problems) -> None:
         lo_box[i], hi_box[i] = mn, mx
         if np.any(mn < n.bbox_min[i] - tol) or np.any(mx > n.bbox_max[i] + tol):
             p.add("inside", f"node {i} has points outside its box (points span {_box(mn, mx)}, box {_box(n.bbox_min[i], n.bbox_max[i])}).")
+    reader.close()
     for i in range(len(n) - 1, -1, -1):            # children have larger ids: fold boxes upwards
         par = int(n.parent[i])
         if 0 <= par < i:

@@ -117,3 +117,29 @@ def test_cli(tmp_path, built):
     r = subprocess.run([PCVR, "export", str(tmp_path / "missing.pcvr"), "-o", str(tmp_path / "m.las")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+_CHILD = """
+import sys
+from services.loader.export import export
+export(sys.argv[1], sys.argv[2], level=int(sys.argv[3]) if len(sys.argv) > 3 else None)
+print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1])
+"""
+
+
+def test_export_memory_does_not_grow_with_the_dataset(tmp_path):
+    from services.loader.synth import synthesize
+
+    synthesize(str(tmp_path / "s.las"), 1_500_000, seed=5)
+    build_dataset([str(tmp_path / "s.las")], str(tmp_path / "s.pcvr"), leaf_size=20_000)
+
+    def peak_kib(*args) -> int:
+        r = subprocess.run([sys.executable, "-c", _CHILD, str(tmp_path / "s.pcvr"), *args], capture_output=True,
+                           text=True, timeout=300, cwd=Path(__file__).parents[3])
+        assert r.returncode == 0, r.stderr
+        return int(r.stdout.strip())
+
+    small = peak_kib(str(tmp_path / "root.las"), "0")               # the root node only
+    full = peak_kib(str(tmp_path / "all.las"))                       # 51 MB of records, 1.5M points
+    assert len(laspy.read(str(tmp_path / "all.las")).points) == 1_500_000
+    assert full < small + 30 * 1024, (small, full)            # holding the records alone: 51 MB
