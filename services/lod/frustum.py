@@ -159,10 +159,10 @@ def frame_params(clouds: tuple[CloudView, ...], eyes: tuple[Eye, ...]) -> FrameP
     """Build the per-frame arrays: O(clouds x eyes) 4x4 work in one compiled call (~10 us; the
     same in numpy costs ~150 us of call overhead, a quarter of a whole selection)."""
     C, E = len(clouds), len(eyes)
-    views = np.stack([e.view for e in eyes])
-    projs = np.stack([e.proj for e in eyes])
-    weights = np.stack([_W[e.depth_range] for e in eyes])
-    models = np.stack([c.model for c in clouds]) if C else np.zeros((0, 4, 4))
+    views = np.array([e.view for e in eyes])           # np.array: 4x cheaper than np.stack here
+    projs = np.array([e.proj for e in eyes])
+    weights = np.array([_W[e.depth_range] for e in eyes])
+    models = np.array([c.model for c in clouds]) if C else np.zeros((0, 4, 4))
     ref = np.empty((C, 3))
     planes = np.empty((C, E, 6, 4))
     eye_rel = np.empty((C, E, 3))
