@@ -1,0 +1,165 @@
+"""The Qt panel, offscreen, against a real run: a widget per config key, edits reach the run,
+refusals show the server's sentence, stats fill in, polling never blocks the GUI thread."""
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+from PySide6.QtWidgets import QCheckBox, QComboBox, QDoubleSpinBox, QGroupBox, QLineEdit, QSpinBox
+
+from protocol import config as cfg
+from services.launcher.client import Client
+from services.ui.app import wait_for
+from services.ui.model import PanelModel, form_groups
+from services.ui.panel import ControlPanel
+
+EDITOR = {"check": QCheckBox, "combo": QComboBox, "spin_int": QSpinBox, "spin_float": QDoubleSpinBox,
+          "text": QLineEdit}
+
+
+@pytest.fixture
+def panel(qapp, run, tmp_path):
+    model = PanelModel.attach(run["info"].run_dir, timeout=10)
+    p = ControlPanel(model, shots_dir=tmp_path / "shots", interval_ms=200)
+    p.start()
+    assert wait_for(lambda: p.snapshot is not None, 30), p.errors
+    yield p
+    p.close()
+    model.close()
+
+
+def value(run, name):
+    return run["client"].config_get(name)["value"]
+
+
+def test_a_widget_per_config_key_with_help_as_tooltip(panel):
+    form = panel.form
+    assert set(form.editors) == set(cfg.BY_NAME)
+    for key in cfg.KEYS:
+        ed = form.editors[key.name]
+        assert isinstance(ed, EDITOR[ed.property("kind")]), key.name
+        assert key.help in ed.toolTip() and key.help in form.labels[key.name].toolTip()
+        if key.kind is bool:
+            assert isinstance(ed, QCheckBox)
+        elif key.choices:
+            assert isinstance(ed, QComboBox) and [ed.itemData(i) for i in range(ed.count())] == list(key.choices)
+        elif key.lo is not None and key.hi is not None:
+            assert isinstance(ed, (QSpinBox, QDoubleSpinBox)) and (ed.minimum(), ed.maximum()) == (key.lo, key.hi)
+    titles = [b.title() for b in panel.form.findChildren(QGroupBox)]
+    for title, keys in form_groups():
+        box = form.groups[title]
+        assert title in titles and all(box.isAncestorOf(form.editors[k.name]) for k in keys)
+
+
+def test_the_form_shows_the_runs_values(panel, run):
+    values = run["client"].config_get()["values"]
+    assert panel.form.value("dynamic_budget") is False is values["dynamic_budget"]
+    for name in ("budget", "edl.strength", "color_scheme", "msaa", "hidden_mesh"):
+        assert panel.form.value(name) == values[name], name
+    assert panel.form.value("elevation.min") == ""           # NaN: automatic
+
+
+def test_toggling_a_checkbox_sends_the_change(panel, run, restore):
+    cb = panel.form.editors["round_points"]
+    before = value(run, "round_points")
+    assert cb.isChecked() is before
+    cb.click()
+    assert wait_for(lambda: value(run, "round_points") is (not before), 15), panel.errors
+    cb.click()
+    assert wait_for(lambda: value(run, "round_points") is before, 15), panel.errors
+
+
+def test_a_switch_greys_its_children(panel, run, restore):
+    ssao = panel.form.editors["ssao"]
+    assert not ssao.isChecked() and not panel.form.editors["ssao.radius"].isEnabled()
+    ssao.click()
+    assert panel.form.editors["ssao.radius"].isEnabled() and panel.form.editors["ssao.samples"].isEnabled()
+    assert wait_for(lambda: value(run, "ssao") is True, 15)
+
+
+def test_combo_and_spin_boxes_send_typed_values(panel, run, restore):
+    combo = panel.form.editors["color_scheme"]
+    combo.activated.emit(combo.findData("intensity"))
+    panel.form.editors["budget"].setValue(2_000_000)
+    panel.form.editors["edl.radius"].setValue(2.5)
+    panel.form.editors["fill.kernel"].activated.emit(panel.form.editors["fill.kernel"].findData(9))
+    assert wait_for(lambda: [value(run, k) for k in ("color_scheme", "budget", "edl.radius", "fill.kernel")]
+                    == ["intensity", 2_000_000, 2.5, 9], 15), panel.errors
+
+
+def test_a_refused_value_shows_the_servers_sentence_not_a_traceback(panel, run, restore):
+    ed = panel.form.editors["elevation.min"]
+    ed.setText("high")
+    ed.editingFinished.emit()
+    want = "config key 'elevation.min' expects a number, got 'high'."
+    assert wait_for(lambda: panel.statusBar().currentMessage() == want, 15), panel.errors
+    assert panel.errors[-1] == want and "Traceback" not in want
+    assert wait_for(lambda: ed.text() == "", 15)             # the run's value is shown again
+    assert value(run, "elevation.min") is None
+
+
+def test_a_change_made_elsewhere_shows_up(panel, run, restore):
+    run["client"].config_set("color_scheme", "classification")
+    combo = panel.form.editors["color_scheme"]
+    assert wait_for(lambda: combo.currentData() == "classification", 15)
+
+
+def test_stats_and_services_fill_in(panel, run):
+    assert wait_for(lambda: len(panel.snapshot.samples) >= 3 and panel.stat_labels["points"].text() != "–", 30)
+    for attr in ("fps", "cpu_ms", "gpu_ms", "nodes", "budget"):
+        assert panel.stat_labels[attr].text() not in ("", "–"), attr
+    assert panel.stat_labels["budget"].text() == f"{value(run, 'budget'):,}"
+    t = panel.services_table
+    names = {t.item(r, 0).text(): t.item(r, 2).text() for r in range(t.rowCount())}
+    pids = run["client"].status()["services"]
+    assert names == {n: str(s["pid"]) for n, s in pids.items()}
+    assert run["info"].run_id in panel.conn_label.text()
+    assert set(panel.plot.series) == {"cpu ms", "gpu ms", "wall ms"} and len(panel.plot.series["cpu ms"]) >= 3
+    assert panel.plot.target == pytest.approx(1000.0 / value(run, "target_fps"))
+
+
+def test_screenshot_buttons_save_pngs_and_show_thumbnails(panel):
+    for eye in ("left", "right"):
+        panel.shot_buttons[eye].click()
+    assert wait_for(lambda: all(panel.thumbs[e].pixmap() is not None and not panel.thumbs[e].pixmap().isNull()
+                                for e in ("left", "right")), 30), panel.errors
+    saved = sorted(p.name for p in panel.shots_dir.glob("*.png"))
+    assert len(saved) == 2 and saved[0].split("-")[-2] == "left" and saved[1].split("-")[-2] == "right"
+    assert all((panel.shots_dir / n).stat().st_size > 100 for n in saved)
+
+
+def test_play_button_starts_a_head_path(panel, run):
+    panel.path_combo.setCurrentText("flyover")
+    panel.play_button.click()
+    assert wait_for(lambda: panel.statusBar().currentMessage() == "playing head path 'flyover'", 15), panel.errors
+    panel.path_combo.setCurrentText("/no/such/path.json")
+    panel.play_button.click()
+    assert wait_for(lambda: len(panel.errors) > 0, 15)
+    assert "\n" not in panel.errors[-1] and "Traceback" not in panel.errors[-1]
+
+
+def test_polling_a_dead_endpoint_never_blocks_the_gui(qapp):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    model = PanelModel(Client(endpoint=f"tcp://127.0.0.1:{port}", timeout=1.5))
+    p = ControlPanel(model, interval_ms=100)
+    try:
+        ticks = []
+        from PySide6.QtCore import QTimer
+        tick = QTimer()
+        tick.timeout.connect(lambda: ticks.append(time.monotonic()))
+        tick.start(20)
+        t0 = time.monotonic()
+        p.start()
+        assert time.monotonic() - t0 < 0.2                      # the request went to the worker
+        assert wait_for(lambda: not p.connected and p.errors, 10)
+        assert p.errors[0].startswith(f"disconnected: no reply to 'status' from tcp://127.0.0.1:{port}")
+        assert "disconnected" in p.conn_label.text()
+        gaps = [b - a for a, b in zip(ticks, ticks[1:])]
+        assert len(ticks) > 40 and max(gaps) < 0.5, max(gaps)   # the event loop kept running meanwhile
+        tick.stop()
+    finally:
+        p.close()
+        model.close()

@@ -1,0 +1,47 @@
+"""The shutdown button (on a run of its own): one click arms it, the second stops every service."""
+from __future__ import annotations
+
+import os
+import time
+
+from protocol import shm
+from services.ui.app import wait_for
+from services.ui.model import PanelModel
+from services.ui.panel import ControlPanel
+
+from .conftest import start_run, stop_run
+
+
+def test_shutdown_needs_two_clicks_and_stops_the_run(qapp, dataset, tmp_path_factory):
+    proc, info, client = start_run(dataset, tmp_path_factory.mktemp("sd"))   # short: ipc paths have a limit
+    model = PanelModel.attach(info.run_dir, timeout=3)
+    panel = ControlPanel(model, interval_ms=200)
+    try:
+        panel.start()
+        assert wait_for(lambda: panel.connected, 30), panel.errors
+        panel.shutdown_button.click()
+        assert panel.shutdown_button.text() == "Click again to stop every service"
+        wait_for(lambda: False, 1.0)
+        assert proc.poll() is None and client.status()["run_id"] == info.run_id
+        panel.shutdown_button.click()
+        assert wait_for(lambda: proc.poll() is not None, 30), "the run did not stop"
+        assert proc.returncode == 0
+        assert wait_for(lambda: not panel.connected, 15)
+        assert panel.errors[-1].startswith("disconnected: no reply to 'status'")
+        assert shm.segments(info.shm_prefix) == []
+        for name, pid in info.pids.items():
+            if name != "launcher":
+                assert wait_for(lambda: not _alive(pid), 10), name
+    finally:
+        panel.close()
+        model.close()
+        client.close()
+        stop_run(proc, info)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
