@@ -127,11 +127,13 @@ class E57Source(FloatSource):
         if s["coords"] == SPHERICAL:
             r, az, el = c
             c = [r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)]
-        xyz = np.stack(c, axis=1)
         if s["rotation"] is not None:
-            xyz = xyz @ np.asarray(s["rotation"]).T + np.asarray(s["translation"], np.float64)
-        out = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]}
-        n = len(xyz)
+            # by columns, not ``xyz @ R.T``: a (n, 3) x (3, 3) BLAS call ran 8x slower than the
+            # arithmetic (thread start-up on a busy machine) and was the reader's slowest line
+            r, t = np.asarray(s["rotation"], np.float64), np.asarray(s["translation"], np.float64)
+            c = [r[i, 0] * c[0] + r[i, 1] * c[1] + r[i, 2] * c[2] + t[i] for i in range(3)]
+        out = {"x": c[0], "y": c[1], "z": c[2]}
+        n = len(c[0])
         if self._has_intensity:
             lo, hi = s["intensity"] or (0.0, 1.0)
             out["intensity"] = (a["intensity"] - lo) / (hi - lo) if s["intensity"] else np.zeros(n)
