@@ -52,6 +52,7 @@ def test_full_export_reproduces_every_record(tmp_path, built, name, ext):
     assert np.array_equal(np.sort(a.points.array), np.sort(b.points.array))
     assert np.allclose(b.header.mins, a.header.mins) and np.allclose(b.header.maxs, a.header.maxs)
     assert _crs(b.header) == _crs(a.header) and _crs(a.header)
+    assert b.header.global_encoding.wkt == a.header.global_encoding.wkt
     assert [p.name for p in tmp_path.iterdir()] == [out.name]       # no temporary left
 
 
