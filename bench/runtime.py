@@ -43,6 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--budget", type=int, default=60_000, help="points per frame (dynamic budget off)")
     p.add_argument("--memory", default="4M",
                    help="shared-memory pool budget (small, so a colour switch must read nodes again, not re-announce cached ones)")
+    p.add_argument("--pipeline", choices=("auto", "simple"), default="auto",
+                   help="render with the multi-pass pipeline, or the runtime's minimal pass (llvmpipe: isolates the runtime)")
     p.add_argument("--out", default=str(ROOT / "bench" / "out" / "runtime.json"), help="JSON results file")
 
 
@@ -122,9 +124,9 @@ def main(args: argparse.Namespace) -> int:
         datasets.append(ensure_dataset(str(laz)))
     base = Path(os.environ.get("PCVR_RUN_BASE") or f"/tmp/pcvr-bench-{os.getuid()}")
     cmd = [sys.executable, "-m", "services.launcher.cli", "run", *datasets, "--scale", str(args.scale), "--quiet",
-           "--memory", args.memory, "--run-base", str(base), "--set", "dynamic_budget=off", "--set", f"budget={args.budget}"]
+           "--memory", args.memory, "--run-base", str(base), "--pipeline", args.pipeline, "--set", "dynamic_budget=off", "--set", f"budget={args.budget}"]
     launcher = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True)
-    results: dict = {"datasets": datasets, "scale": args.scale, "budget": args.budget}
+    results: dict = {"datasets": datasets, "scale": args.scale, "budget": args.budget, "pipeline": args.pipeline}
     try:
         info = None
         deadline = time.monotonic() + 90

@@ -289,6 +289,7 @@ class PathPlay:
 class StatsRequest:
     TYPE: ClassVar[str] = "stats"
     frames: int = 90
+    past: bool = False                  # summarise the last N frames already seen instead of the next N
 
 
 @message

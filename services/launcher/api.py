@@ -90,8 +90,9 @@ def _dispatch(launcher, request: dict, msg) -> None:
         n = int(msg.frames)
         if not 1 <= n <= 20000:
             raise ValueError("stats needs 'frames' between 1 and 20000.")
-        launcher.waiting_stats.append({**request, "frames": n, "from": launcher.frames_seen, "t0": time.monotonic(),
-                                       "deadline": time.monotonic() + 10.0 + n / 10.0})
+        start = launcher.frames_seen - (min(n, len(launcher.frames)) if msg.past else 0)
+        launcher.waiting_stats.append({**request, "frames": n if not msg.past else min(n, len(launcher.frames)),
+                                       "from": start, "t0": time.monotonic(), "deadline": time.monotonic() + 10.0 + n / 10.0})
     elif isinstance(msg, M.ScreenshotRequest):
         if msg.eye not in ("left", "right"):
             raise ValueError("screenshot needs 'eye': left or right.")
@@ -124,7 +125,7 @@ def check_stats(launcher) -> None:
     keep = []
     for req in launcher.waiting_stats:
         got = launcher.frames_seen - req["from"]
-        if got >= req["frames"]:
+        if got >= req["frames"] and req["frames"] > 0:
             frames = list(launcher.frames)[-req["frames"]:]
             secs = frames[-1][0] - frames[0][0] if len(frames) > 1 else None
             body = summarize([f for _, f in frames], secs * len(frames) / max(len(frames) - 1, 1) if secs else None)

@@ -42,6 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     pl.add_argument("--once", action="store_true", help="play once instead of looping")
     st = sub.add_parser("stats", help="frame stats over the next N frames")
     st.add_argument("--frames", type=int, default=90, help="number of frames to summarise")
+    st.add_argument("--past", action="store_true", help="the last N frames already rendered, instead of the next N")
     sc = sub.add_parser("screenshot", help="one eye as PNG")
     sc.add_argument("--eye", choices=("left", "right"), default="left", help="which eye")
     sc.add_argument("-o", "--output", required=True, help="PNG file to write")
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         elif cmd == "play":
             out = c.path_play(args.path, args.speed, not args.once)
         elif cmd == "stats":
-            out = c.stats(args.frames)
+            out = c.stats(args.frames, args.past)
         elif cmd == "screenshot":
             png = c.screenshot(args.eye, args.output)
             out = {"eye": args.eye, "output": args.output, "bytes": len(png)}

@@ -84,8 +84,9 @@ class Client:
     def path_play(self, path: str = "orbit", speed: float = 1.0, loop: bool = True) -> dict:
         return self.request("path_play", {"path": path, "speed": speed, "loop": loop})
 
-    def stats(self, frames: int = 90) -> dict:
-        return self.request("stats", {"frames": frames}, timeout=max(self.timeout, 15 + frames / 10))
+    def stats(self, frames: int = 90, past: bool = False) -> dict:
+        """Summary of the next ``frames`` frames (or, with ``past``, of the last ones already seen)."""
+        return self.request("stats", {"frames": frames, "past": past}, timeout=max(self.timeout, 15 + frames / 10))
 
     def screenshot(self, eye: str = "left", path: str | Path | None = None) -> bytes:
         body = self.request("screenshot", {"eye": eye})

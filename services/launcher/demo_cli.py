@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
             c.screenshot(eye, out / f"flight_{eye}.png")
         time.sleep(max(0.0, t0 + duration - 1.0 - time.monotonic()))
         frames = max(5, c.status()["frames"] - before)
-        summary = c.stats(frames=min(frames, 2000))
+        summary = c.stats(frames=min(frames, 2000), past=True)
         summary["wall_s"] = time.monotonic() - t0
         c.path_play("overview")
         time.sleep(2.0)

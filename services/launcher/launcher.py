@@ -57,7 +57,8 @@ class Launcher:
     def __init__(self, datasets: list[str], *, hmd: str = "simulated", scale: float = 0.15,
                  path: str | None = None, speed: float = 1.0, memory: str | int = "256M",
                  transport: str = "ipc", api_endpoint: str | None = None, base: str | None = None,
-                 config: dict | None = None, hang_timeout: float = 5.0, console: bool = True):
+                 config: dict | None = None, hang_timeout: float = 5.0, console: bool = True,
+                 pipeline: str = "auto"):
         self.base = Path(base) if base else run_base()
         self.base.mkdir(parents=True, exist_ok=True)
         clean_stale_runs(self.base)
@@ -78,7 +79,7 @@ class Launcher:
                             datasets=self.datasets, shm_prefix=self.prefix, pool=self.pool_spec.to_dict(),
                             launcher_pid=os.getpid(), hmd=hmd,
                             options={"scale": scale, "path": path, "speed": speed, "memory": parse_size(memory),
-                                     "hang_timeout": hang_timeout},
+                                     "hang_timeout": hang_timeout, "pipeline": pipeline},
                             scene=arrange(self.datasets), started=time.time())
         self.write_config()
         self.ctx = zmq.Context.instance()

@@ -27,6 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run-base", default=None, help="directory holding run directories (default $PCVR_RUN_BASE or /tmp/pcvr-UID)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="initial config value (repeatable)")
     p.add_argument("--hang-timeout", type=float, default=5.0, help="seconds without a heartbeat before a service is restarted")
+    p.add_argument("--pipeline", choices=("auto", "simple"), default="auto",
+                   help="auto: the multi-pass pipeline; simple: the runtime's minimal GL_POINTS pass (isolates runtime costs)")
     p.add_argument("--quiet", action="store_true", help="log only to the run's log file")
 
 
@@ -54,5 +56,5 @@ def run(args: argparse.Namespace) -> int:
     launcher = Launcher(args.datasets, hmd=args.hmd, scale=args.scale, path=args.path, speed=args.speed,
                         memory=args.memory, transport=args.transport, api_endpoint=args.api,
                         base=args.run_base, config=parse_sets(args.set), hang_timeout=args.hang_timeout,
-                        console=not args.quiet)
+                        console=not args.quiet, pipeline=args.pipeline)
     return launcher.serve()

@@ -28,9 +28,13 @@ from services.render.service_state import Residency, eye_views, rig_navigate
 from services.render.hmd import open_hmd
 
 
-def make_pipeline(ctx, size, config, capacity):
-    """The real pipeline if it has landed, else the fallback; returns (pipeline, EyeView, DrawItem, name)."""
+def make_pipeline(ctx, size, config, capacity, which: str = "auto"):
+    """The real pipeline if it has landed (and ``which`` is auto), else the fallback.
+
+    Returns (pipeline, EyeView, DrawItem, perspective or None, name)."""
     try:
+        if which == "simple":
+            raise ImportError("simple pass requested")
         from services.render.pipeline import DrawItem, EyeView, PointPipeline  # type: ignore
         from services.render.pipeline.views import perspective                 # type: ignore
         return PointPipeline(ctx, size, config, capacity), EyeView, DrawItem, perspective, "pipeline"
@@ -50,7 +54,7 @@ class Render(Service):
         import moderngl
         self.ctx = moderngl.create_standalone_context(backend="egl", require=450)
         self.pipe, self.EyeView, self.DrawItem, self.perspective, self.pipe_name = make_pipeline(
-            self.ctx, self.hmd.size, self.config, int(self.config["gpu_memory_points"]))
+            self.ctx, self.hmd.size, self.config, int(self.config["gpu_memory_points"]), str(opts.get("pipeline", "auto")))
         self.pipe.configure(self.config)
         try:
             from services.render.pipeline import DrawList  # type: ignore

@@ -148,6 +148,9 @@ def test_stats_over_frames(run):
     assert s["frames"] == 20 and s["cpu_ms"]["n"] == 20
     for k in ("drain_ms", "upload_ms", "draw_ms", "submit_ms", "wall_ms", "gpu_ms"):
         assert s[k]["n"] > 0 and s[k]["p99"] >= s[k]["p50"] >= 0
+    t0 = time.monotonic()
+    past = run["client"].stats(frames=10, past=True)
+    assert past["frames"] == 10 and time.monotonic() - t0 < 2.0
 
 
 @pytest.mark.parametrize("payload,match", [
