@@ -16,10 +16,11 @@ Rules, in the order the kernel applies them (Potree's ``updateVisibility`` with 
 * Nodes leave the heap highest priority first (ties: lower global index) and are admitted while
   their points fit the budget. The first node that does not fit closes the selection to new
   nodes (Potree's ``break``: nothing of lower priority sneaks in).
-* Hysteresis, for nodes selected last frame: their heap key is priority x (1 + h), they stay
-  above ``min_node_px x (1 - h)``, they are admitted while they fit the whole budget (also after
-  the close), whereas new nodes must fit ``budget x (1 - h)``. A budget or pose that wobbles by
-  less than h therefore changes nothing.
+* Hysteresis (only when last frame's selection is given), for nodes selected last frame: their
+  heap key is priority x (1 + h), they stay above ``min_node_px x (1 - h)``, they are admitted
+  while they fit the whole budget (also after the close), whereas new nodes must fit
+  ``budget x (1 - h)``. A budget whose peak-to-peak wobble stays inside that band, or a pose
+  that changes priorities by less than h, therefore changes nothing.
 * An admitted node that is resident is drawn and its children are evaluated; one that is not is
   requested for loading, and its subtree is not entered (its children's points would be
   drawn without it: additive LoD).

@@ -91,7 +91,7 @@ class SelectionRequest:
     point_size_px: float = 2.0              # fixed size, or scale applied to adaptive sizes
     point_size_min_px: float = 1.0
     point_size_max_px: float = 12.0
-    hysteresis: float = 0.05                # fraction of budget, min size and priority granted to last frame's nodes
+    hysteresis: float = 0.05                # band granted to `previous`'s nodes: budget, min size, priority
     keep_roots: bool = True                 # a cloud in view always offers its root (never detail-culled)
 
     def __post_init__(self) -> None:
