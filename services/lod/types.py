@@ -78,7 +78,8 @@ class SelectionRequest:
 
     ``resident`` is a frozenset of ``(cloud_id, node)`` pairs, or (faster for big sets) a mapping
     ``cloud_id -> array of node ids``; pass the *same object* while nothing changed, its
-    conversion is memoised by identity. ``previous`` is last frame's selection (hysteresis).
+    conversion is memoised by identity (so never mutate a mapping or its arrays in place: pass a
+    new one). ``previous`` is last frame's selection (hysteresis).
     """
 
     clouds: tuple[CloudView, ...]
