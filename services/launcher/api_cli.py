@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from services.errors import UserError
@@ -78,6 +79,10 @@ def run(args: argparse.Namespace) -> int:
     except ApiError as exc:
         print(json.dumps({"status": "error", "error": str(exc)}))
         raise UserError(str(exc)) from None
-    json.dump(out, sys.stdout, indent=2)
-    sys.stdout.write("\n")
+    try:
+        json.dump(out, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+    except BrokenPipeError:            # `pcvr api status | head`
+        sys.stdout = open(os.devnull, "w")
     return 0

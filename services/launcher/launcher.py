@@ -38,7 +38,34 @@ from services.launcher.supervisor import Supervisor
 log = logging.getLogger("launcher")
 
 
+PID_MAX = 1 << 22   # Linux's largest pid: longer numbers in a segment name are not pids
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale_segments() -> list[str]:
+    """Segments named ``pcvr_<launcher pid>_...`` whose launcher is gone (any run base)."""
+    gone = []
+    for name in shm.segments(SHM_PREFIX):
+        head = name[len(SHM_PREFIX):].split("_", 1)[0]
+        if head.isdigit() and 0 < int(head) < PID_MAX and not _pid_alive(int(head)):
+            if shm.unlink(name):
+                gone.append(name)
+    if gone:
+        log.info("removed %d shared-memory segment(s) of dead runs: %s", len(gone), ", ".join(gone))
+    return gone
+
+
 def clean_stale_runs(base: Path) -> None:
+    clean_stale_segments()
     for info in find_runs(base, live_only=False):
         try:
             os.kill(info.launcher_pid, 0)
@@ -69,7 +96,8 @@ class Launcher:
         self.datasets = [os.path.abspath(ensure_dataset(d)) for d in datasets]
         self.config = cfg.merged(cfg.defaults(), config or {})
         self.config_seq = 1
-        self.prefix = f"{SHM_PREFIX}{self.run_id.replace('-', '')}_"
+        # the launcher's pid in the name lets any later launcher remove it if this one is killed -9
+        self.prefix = f"{SHM_PREFIX}{os.getpid()}_{self.run_id.replace('-', '')}_"
         self.pool_spec = pool_spec(self.datasets, self.prefix, parse_size(memory))
         self.pool = shm.Pool.create(self.pool_spec)
         log.info("run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)", self.run_id, len(self.datasets),
