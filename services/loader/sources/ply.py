@@ -7,8 +7,9 @@ make their points buildable are the same and must not drift apart between reader
 * quantize x/y/z to int32 at ``scale`` (default 1 mm) around ``offset = floor(minimum of the first
   block of finite points)``. The file's true minimum would cost a whole extra pass over a text
   file; at 1 mm the grid reaches +-2,147 km around that offset, which any real survey fits, and a
-  file that does not is refused with one sentence (use a coarser ``--scale``). The offset is whole
-  metres, so tiles of one survey land on one grid (the builder checks).
+  file that does not is refused with one sentence (use a coarser ``--scale``). The offset is a
+  multiple of 1000 grid steps (whole metres at 1 mm), so tiles of one survey read at one scale
+  land on one grid (the builder checks).
 * drop rows with NaN/inf coordinates and count them (``dropped_nonfinite``), or refuse the file
   at the first one when ``strict``.
 * map column names to laspy dimension names with LAS types (colour -> uint16 red/green/blue with
@@ -86,7 +87,8 @@ class FloatSource(PointSource):
         if first is None:
             raise SourceError(f"{self.path}: contains no points with finite coordinates.")
         block, xyz = first
-        self._offset = np.floor(xyz.min(axis=0))
+        step = np.round(self._scale * 1000.0, 12)      # 1 m at 1 mm: a whole number of grid steps
+        self._offset = np.floor(xyz.min(axis=0) / step) * step
         # column -> (laspy name, output dtype, factor): factors come from the column's declared
         # type or, for floats, from the first block (0..1 colours/intensities are rescaled)
         self._map: list[tuple[str, str, np.dtype, float]] = []

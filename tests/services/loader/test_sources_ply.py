@@ -136,3 +136,18 @@ def test_ascii_errors_name_the_line_across_blocks(tmp_path):
     (tmp_path / "a.ply").write_bytes(b"\n".join(lines))
     with pytest.raises(SourceError, match=rf"a\.ply: line {header + 12_346:,} has a non-numeric value 'x'\."):
         read_all(open_source(str(tmp_path / "a.ply")), 3_000)
+
+
+def test_tiles_at_an_odd_scale_share_one_grid(tmp_path):
+    from protocol.dataset import open_dataset
+    from services.loader.build import build_dataset
+
+    a, b = cloud(400, seed=1), cloud(400, seed=2)
+    b["x"] += 778.7                                       # the neighbouring tile (778 m: not 3 m steps)
+    write_ply(tmp_path / "a.ply", a)
+    write_ply(tmp_path / "b.ply", b)
+    offs = [open_source(str(tmp_path / f"{t}.ply"), scale=0.003).info.offset for t in "ab"]
+    assert all(abs(o / 3.0 - round(o / 3.0)) < 1e-9 for off in offs for o in off)   # multiples of 3 m
+    build_dataset([str(tmp_path / "a.ply"), str(tmp_path / "b.ply")], str(tmp_path / "ab.pcvr"), scale=0.003)
+    with open_dataset(tmp_path / "ab.pcvr") as ds:
+        assert ds.meta.point_count == 800 and ds.meta.scale == (0.003, 0.003, 0.003)
