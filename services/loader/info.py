@@ -115,10 +115,18 @@ def _check_meta(ds: Dataset, p: _Problems) -> None:
         p.add("meta", f"the root's subtree_count is {int(n.subtree_count[0]):,} but meta.json says {m.point_count:,} points.")
     if len(n) and int(n.depth.max()) != m.depth:
         p.add("meta", f"meta.json says depth {m.depth} but the deepest node has depth {int(n.depth.max())}.")
-    names = set(ds.schema.names)
-    for col in COORDINATE_COLUMNS + m.attribute_names:
-        if col not in names:
-            p.add("meta", f"column {col!r} is in meta.json but not in the point files.")
+    schema = ds.schema
+    for col in COORDINATE_COLUMNS:
+        if col not in schema.names:
+            p.add("meta", f"the point files have no {col!r} column.")
+        elif str(np.dtype(schema.field(col).type.to_pandas_dtype())) != "int32":
+            p.add("meta", f"column {col!r} is {schema.field(col).type}, not int32.")
+    for a in m.attributes:
+        if a.name not in schema.names:
+            p.add("meta", f"column {a.name!r} is in meta.json but not in the point files.")
+        elif str(np.dtype(schema.field(a.name).type.to_pandas_dtype())) != str(np.dtype(a.dtype)):
+            p.add("meta", f"column {a.name!r} is {np.dtype(schema.field(a.name).type.to_pandas_dtype())} "
+                          f"in the point files but {a.dtype} in meta.json.")
 
 
 def _check_tree(ds: Dataset, p: _Problems) -> None:

@@ -118,9 +118,11 @@ def test_check_catches_a_tampered_hierarchy(copy, what, pattern):
 def test_check_catches_meta_and_point_file_damage(copy):
     meta = json.loads((copy / META_FILE).read_text())
     meta["point_count"] += 1
+    meta["attributes"][0]["dtype"] = "float32"             # intensity is uint16 in the point files
     (copy / META_FILE).write_text(json.dumps(meta))
     problems, _ = check(str(copy))
-    assert any("meta.json says 110,001 points but the nodes hold 110,000." == p for p in problems)
+    assert "meta.json says 110,001 points but the nodes hold 110,000." in problems
+    assert "column 'intensity' is uint16 in the point files but float32 in meta.json." in problems
     victim = copy / meta["point_files"][-1]
     victim.write_bytes(victim.read_bytes()[:200])        # a truncated point file cannot be opened
     r = subprocess.run([PCVR, "info", "--check", str(copy)], capture_output=True, text=True, timeout=120)
