@@ -45,7 +45,8 @@ def _run(args: argparse.Namespace) -> int:
         for line in problems:
             print(line)
         if not problems:
-            print(f"OK: {summary['path']}: {summary['points']:,} points in {summary['nodes']:,} nodes, "
+            print(f"OK: {summary['path']}: {summary['points']:,} points in {summary['nodes']:,} "
+                  f"node{'s' if summary['nodes'] != 1 else ''}, "
                   f"every check passed.")
     else:
         print(render(summary))
