@@ -308,6 +308,7 @@ def run_scene(ctx, scene: Scene, frames: int, log) -> dict:
         pipes.append(pipe)
         runs[label] = (table, pipe, (lambda p=pipe: p.render(eyes, draws)), list(pipe.notes))
     wall = {k: [] for k in runs}
+    work = {k: [] for k in runs}
     gpu = {k: [] for k in runs}
     stats = {}
     for k, (_, _, fn, _) in runs.items():                            # warm-up: compile, first touch
@@ -315,10 +316,11 @@ def run_scene(ctx, scene: Scene, frames: int, log) -> dict:
         ctx.finish()
     for _ in range(frames):
         for k, (_, _, fn, _) in runs.items():
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             r = fn()
             ctx.finish()
             wall[k].append((time.perf_counter() - t) * 1e3)
+            work[k].append((time.process_time() - c) * 1e3)     # all threads: llvmpipe's work
             if isinstance(r, dict):
                 stats[k] = r
                 if r.get("gpu_ms"):
@@ -326,9 +328,9 @@ def run_scene(ctx, scene: Scene, frames: int, log) -> dict:
     rows = {}
     for k, (table, pipe, _, notes) in runs.items():
         st = stats.get(k, {"points": floor.n, "nodes": 1})
-        rows[k] = dict(table=table, ms=min(wall[k]), median_ms=float(np.median(wall[k])),
+        rows[k] = dict(table=table, ms=min(wall[k]), median_ms=float(np.median(wall[k])), cpu_ms=min(work[k]),
                        gpu_ms=min(gpu[k]) if gpu[k] else None, points=st["points"], nodes=st["nodes"], notes=notes)
-        log(f"  {k:26s} {rows[k]['ms']:8.1f} ms (median {rows[k]['median_ms']:.1f})")
+        log(f"  {k:26s} {rows[k]['ms']:8.1f} ms wall (median {rows[k]['median_ms']:.1f}), {rows[k]['cpu_ms']:8.1f} ms CPU")
     images = {k: pipe.read_eye(0) for k, (_, pipe, _, _) in runs.items() if pipe is not None}
     floor.release()
     for pipe in pipes:
@@ -410,16 +412,17 @@ def cpu_scaling(ctx, counts=(50, 500, 5000), frames: int = 30) -> list[dict]:
 
 # -- report -----------------------------------------------------------------------------------
 def table(results: list[dict]) -> str:
+    """Markdown: per technique and scene, wall ms (best of the rounds) and CPU ms of all threads,
+    each with its ratio to the default; the ratio on CPU ms is the robust one on a shared machine."""
     labels = ["bare GL_POINTS floor"] + [t[0] for t in TECHNIQUES]
-    head = "| technique | " + " | ".join(r["name"].split(",")[0] for r in results) + " |"
+    head = "| technique | " + " | ".join(r["name"].split(",")[0] + " wall / CPU ms (ratio)" for r in results) + " |"
     lines = [head, "|---|" + "---|" * len(results)]
     lines.append("| points drawn (nodes) | " + " | ".join(f"{r['points'] / 1e6:.2f}M ({r['nodes']})" for r in results) + " |")
     for lab in labels:
         cells = []
         for r in results:
-            row, base = r["rows"][lab], r["rows"]["default"]["ms"]
-            gpu = f", gpu {row['gpu_ms']:.0f}" if row.get("gpu_ms") else ""
-            cells.append(f"{row['ms']:.0f} ms ({row['ms'] / base:.2f}x{gpu})")
+            row, base = r["rows"][lab], r["rows"]["default"]
+            cells.append(f"{row['ms']:.0f} ({row['ms'] / base['ms']:.2f}x) / {row['cpu_ms']:.0f} ({row['cpu_ms'] / base['cpu_ms']:.2f}x)")
         lines.append(f"| {lab} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -433,13 +436,13 @@ def plot(results: list[dict], path: Path) -> None:
     labels = [t[0] for t in TECHNIQUES]
     fig, axes = plt.subplots(1, len(results), figsize=(5 * len(results), 5), sharey=False, squeeze=False)
     for ax, r in zip(axes[0], results):
-        ms = [r["rows"][lab]["ms"] for lab in labels]
+        ms = [r["rows"][lab]["cpu_ms"] for lab in labels]
         colors = ["#4477aa" if r["rows"][lab]["table"] == 1 else "#cc6677" for lab in labels]
         ax.barh(labels, ms, color=colors)
-        ax.axvline(r["rows"]["bare GL_POINTS floor"]["ms"], color="k", ls="--", label="bare GL_POINTS")
-        ax.axvline(r["rows"]["default"]["ms"] * 1.15, color="grey", ls=":", label="1.15x default")
+        ax.axvline(r["rows"]["bare GL_POINTS floor"]["cpu_ms"], color="k", ls="--", label="bare GL_POINTS")
+        ax.axvline(r["rows"]["bare GL_POINTS floor"]["cpu_ms"] * 1.15, color="grey", ls=":", label="1.15x floor")
         ax.set_title(f"{r['name']}\n{r['points'] / 1e6:.2f}M points", fontsize=9)
-        ax.set_xlabel("ms / frame (llvmpipe)")
+        ax.set_xlabel("CPU ms / frame, all threads (llvmpipe)")
         ax.invert_yaxis()
         ax.legend(fontsize=7)
     fig.tight_layout()
@@ -448,9 +451,9 @@ def plot(results: list[dict], path: Path) -> None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--frames", type=int, default=3, help="measured rounds (frames per technique, best of)")
+    p.add_argument("--frames", type=int, default=4, help="measured rounds (frames per technique, best of)")
     p.add_argument("--points", type=int, default=4_000_000, help="points in the synthetic outdoor cloud")
-    p.add_argument("--budget", type=int, default=1_000_000, help="fixed point budget of scene 1 (scene 2: half)")
+    p.add_argument("--budget", type=int, default=800_000, help="fixed point budget of scene 1 (scene 2: half)")
     p.add_argument("--scan", type=Path, default=Path(__file__).resolve().parent.parent / "data" / "vol_total.laz")
     p.add_argument("--plot", type=Path, default=Path(__file__).resolve().parent / "out" / "render.png")
     p.add_argument("--quick", action="store_true", help="small scenes, one frame each (smoke run)")
@@ -492,8 +495,9 @@ def main(args: argparse.Namespace) -> int:
     log(table(results))
     log("")
     for r in results:
-        ratio = r["rows"]["default"]["ms"] / r["rows"]["bare GL_POINTS floor"]["ms"]
-        log(f"{r['name']}: default pipeline = {ratio:.2f}x the bare GL_POINTS floor (target <= 1.15x)")
+        d, f = r["rows"]["default"], r["rows"]["bare GL_POINTS floor"]
+        log(f"{r['name']}: default pipeline = {d['cpu_ms'] / f['cpu_ms']:.2f}x the bare GL_POINTS floor in CPU ms "
+            f"({d['ms'] / f['ms']:.2f}x wall; target <= 1.15x)")
     log("render CPU time per frame (best of 30): " + "; ".join(
         f"{s['nodes']} nodes: prep {s['prep_ms']:.2f} ms (median {s['prep_median_ms']:.2f}, unsorted list "
         f"{s['unsorted_ms']:.2f}), render() incl. llvmpipe {s['cpu_ms']:.2f} ms, "

@@ -43,19 +43,11 @@ class Residency:
         self._rows: dict[int, int] = {}
         self._free_rows: list[int] = []
         n = max_nodes
-        self.key = np.zeros(n, np.int64)
         self.start = np.zeros(n, np.uint32)
         self.count = np.zeros(n, np.uint32)
-        self.origin = np.zeros((n, 3), np.float64)      # in the cloud's model frame
-        self.cloud = np.zeros(n, np.int32)
-        self.level = np.zeros(n, np.float32)
-        self.layout = np.zeros(n, np.float32)
-        self.elevation = np.zeros(n, np.float64)         # world z of the node origin
-        # the same per-row data packed as the frame gathers it (one fancy index each)
-        self.info = np.zeros((n, 4), np.float32)         # elevation, level, cloud, layout
-        self.span = np.zeros((n, 2), np.uint32)          # count, first
-        # everything a frame reads per row in one float64 record: one gather instead of four
-        # (ox, oy, oz, elevation, level, cloud, layout, count, first); counts < 2**53 are exact
+        # everything a frame reads per row in one float64 record, so a frame does one gather:
+        # origin xyz (cloud frame), world elevation of the origin, level, cloud, layout code,
+        # count, first point. Counts and offsets < 2**53 are exact in float64.
         self.record = np.zeros((n, 9), np.float64)
         self.models: list[np.ndarray] = []               # per cloud model matrix (float64)
         self._model_ids: dict[bytes, int] = {}
@@ -117,7 +109,7 @@ class Residency:
         if row is not None and int(self.count[row]) == count:
             # same node, other colour scheme: only the attribute word changes
             self.attributes.write(words.tobytes(), offset=int(self.start[row]) * 4)
-            self.layout[row] = self.info[row, 3] = self.record[row, 6] = LAYOUT_CODE[layout]
+            self.record[row, 6] = LAYOUT_CODE[layout]
             return True
         if row is not None:
             self.evict(key)
@@ -130,7 +122,7 @@ class Residency:
             row = self._free_rows.pop()
         else:
             row = len(self._rows)
-            if row >= len(self.key):
+            if row >= len(self.count):
                 self._grow()
         self.positions.write(np.ascontiguousarray(pos, np.float32).tobytes(), offset=start * 12)
         self.attributes.write(words.tobytes(), offset=start * 4)
@@ -144,15 +136,11 @@ class Residency:
                 dense[: len(self._dense)] = self._dense
                 self._dense = dense
             self._dense[key] = row
-        self.key[row], self.start[row], self.count[row] = key, start, count
-        self.origin[row], self.cloud[row], self.level[row] = o, cid, depth
-        self.layout[row] = LAYOUT_CODE[layout]
-        self.elevation[row] = m[2, :3] @ o + m[2, 3]
-        self.info[row] = (self.elevation[row], depth, cid, LAYOUT_CODE[layout])
-        self.span[row] = (count, start)
-        self.record[row] = (*o, self.elevation[row], depth, cid, LAYOUT_CODE[layout], count, start)
+        self.start[row], self.count[row] = start, count
+        elevation = m[2, :3] @ o + m[2, 3]
+        self.record[row] = (*o, elevation, depth, cid, LAYOUT_CODE[layout], count, start)
         if count:
-            z = pos.astype(np.float64) @ m[2, :3] + self.elevation[row]
+            z = pos.astype(np.float64) @ m[2, :3] + elevation
             self.z_range = np.array([min(self.z_range[0], z.min()), max(self.z_range[1], z.max())])
         self._dirty = True
         return True
@@ -163,7 +151,6 @@ class Residency:
             return
         self.alloc.free(int(self.start[row]))
         self.count[row] = 0
-        self.span[row] = 0
         self.record[row] = 0
         if 0 <= key < len(self._dense):
             self._dense[key] = -1
@@ -171,7 +158,7 @@ class Residency:
         self._dirty = True
 
     def _grow(self) -> None:
-        for name in ("key", "start", "count", "origin", "cloud", "level", "layout", "elevation", "info", "span", "record"):
+        for name in ("start", "count", "record"):
             a = getattr(self, name)
             b = np.zeros((len(a) * 2,) + a.shape[1:], a.dtype)
             b[: len(a)] = a
