@@ -1,1 +1,12 @@
+"""The desktop control panel (`pcvr ui`): the only package that may import Qt (PySide6).
 
+- :mod:`services.ui.model`: ``PanelModel``, plain Python over the socket API client (no Qt), and
+  the form description generated from ``protocol.config.KEYS``.
+- :mod:`services.ui.worker`: runs API requests on one worker thread, results back on the GUI thread.
+- :mod:`services.ui.form`: the config form (a widget per key, grouped, help as tooltips).
+- :mod:`services.ui.sparkline`: a small custom-painted frame-time plot.
+- :mod:`services.ui.panel`: ``ControlPanel``, the main window.
+- :mod:`services.ui.app`: ``main(model, screenshot=None)``, the window or one offscreen PNG.
+
+Importing this package (or the model) imports no Qt; the Qt modules do.
+"""

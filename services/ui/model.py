@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from protocol import config as cfg
+from protocol.addresses import RUN_FILE
 from services.launcher.client import ApiError, Client
 
 __all__ = ["ApiError", "FrameSample", "PanelModel", "Snapshot", "Widget", "form_groups", "widget_kind", "GROUP_TITLES"]
@@ -119,10 +120,28 @@ class PanelModel:
     history: deque = field(default_factory=lambda: deque(maxlen=240))
     last_error: str | None = None
 
+    target: tuple[str | None, str | None] = (None, None)      # (run, endpoint) as attached
+
     @classmethod
     def attach(cls, run: str | None = None, endpoint: str | None = None, timeout: float = 5.0) -> "PanelModel":
         """The newest live run by default; raises ApiError with one sentence when there is none."""
-        return cls(Client(run, endpoint=endpoint, timeout=timeout))
+        return cls(Client(run, endpoint=endpoint, timeout=timeout), target=(run, endpoint))
+
+    def reattach(self) -> dict:
+        """Connect again: the same endpoint when one was given, else the newest live run (a new
+        ``pcvr run`` after the old one stopped). Returns the new run's status."""
+        run, endpoint = self.target
+        fresh = Client(None if endpoint else (run if run and not self._gone(run) else None), endpoint=endpoint,
+                       timeout=self.client.timeout)
+        self.client.close()
+        self.client, self.status, self.config_seq, self.last_error = fresh, None, -1, None
+        self.history.clear()
+        return self.refresh_status()
+
+    @staticmethod
+    def _gone(run: str) -> bool:
+        p = Path(run)
+        return not (p / RUN_FILE if p.is_dir() else p).exists()
 
     # ---- reading ----------------------------------------------------------------------------
     @property
@@ -192,6 +211,14 @@ class PanelModel:
         self.values.update(body.get("changed", {}))
         self.config_seq = int(body.get("seq", self.config_seq))
         return self.values.get(name)
+
+    def reset_defaults(self) -> dict[str, Any]:
+        """Every key back to its default in one ``config set`` (NaN defaults sent as "nan")."""
+        changes = {k.name: ("nan" if isinstance(k.default, float) and math.isnan(k.default) else k.default)
+                   for k in cfg.KEYS}
+        body = self.client.config_set(changes)
+        self.config_seq = int(body.get("seq", self.config_seq))
+        return self.refresh_config()
 
     def play_path(self, path: str = "orbit", speed: float = 1.0, loop: bool = True) -> dict:
         return self.client.path_play(path, speed, loop)

@@ -63,7 +63,15 @@ class ControlPanel(QMainWindow):
         scroll = QScrollArea()
         scroll.setWidget(self.form)
         scroll.setWidgetResizable(True)
-        row.addWidget(scroll, 1)
+        right = QVBoxLayout()
+        bar = QHBoxLayout()
+        bar.addWidget(QLabel("<b>Runtime config</b> (hover a setting for its help; changes apply at once)"), 1)
+        self.defaults_button = QPushButton("Reset all to defaults")
+        self.defaults_button.clicked.connect(self.reset_defaults)
+        bar.addWidget(self.defaults_button)
+        right.addLayout(bar)
+        right.addWidget(scroll, 1)
+        row.addLayout(right, 1)
         self.setCentralWidget(central)
         self.statusBar().showMessage("connecting…")
         self.timer = QTimer(self)
@@ -88,6 +96,10 @@ class ControlPanel(QMainWindow):
         hdr.setSectionResizeMode(1, QHeaderView.Stretch)
         self.services_table.setFixedHeight(150)
         v.addWidget(self.services_table)
+        self.reconnect_button = QPushButton("Reconnect")
+        self.reconnect_button.setToolTip("attach again: the same endpoint, or the newest live run when this one is gone")
+        self.reconnect_button.clicked.connect(self.reconnect)
+        v.addWidget(self.reconnect_button)
         return box
 
     def _stats_box(self) -> QGroupBox:
@@ -184,8 +196,9 @@ class ControlPanel(QMainWindow):
                             "wall ms": [s.wall_ms for s in tail]}, target=1000.0 / fps)
         if first:
             self.form.set_values(snap.values)
-        if self.statusBar().currentMessage() in ("connecting…", "") or self.statusBar().currentMessage().startswith("disconnected"):
-            self.statusBar().showMessage(f"connected to {self.model.client.endpoint}", 5000)
+        shown = self.statusBar().currentMessage()
+        if shown in ("connecting…", "") or shown.startswith("disconnected"):
+            self.show_info(f"connected to {self.model.client.endpoint}")
 
     def _lost(self, why: str) -> None:
         self.connected = False
@@ -209,6 +222,18 @@ class ControlPanel(QMainWindow):
             self.show_error(why)
             self.runner.submit(self.model.refresh_config, on_ok=self.form.set_values, on_err=self.show_error)
         self.runner.submit(self.model.set_value, name, value, on_ok=ok, on_err=refused, tag="config")
+
+    def reset_defaults(self) -> None:
+        self.runner.submit(self.model.reset_defaults, on_ok=lambda values: (self.form.set_values(values),
+                           self.show_info("every setting is back to its default")), on_err=self.show_error, tag="config")
+
+    def reconnect(self) -> None:
+        def ok(_st):
+            self.snapshot = None
+            self.setWindowTitle(f"pcvr control panel — {self.model.run_id}")
+            self.show_info(f"attached to run {self.model.run_id}")
+            self.poll()
+        self.runner.submit(self.model.reattach, on_ok=ok, on_err=self._lost, tag="reconnect")
 
     def play_path(self) -> None:
         path = self.path_combo.currentText().strip() or "orbit"

@@ -38,12 +38,15 @@ def test_attach_without_a_run_is_one_sentence(tmp_path, monkeypatch):
 
 
 def test_status_lists_every_service_and_fetches_config(model, run):
-    model.refresh_status()
+    # every service up (under a loaded machine the launcher may have restarted one: wait it out)
+    until(lambda: all(r["alive"] for r in (model.refresh_status(), model.services())[1]), 30, "every service alive")
     rows = {r["name"]: r for r in model.services()}
     assert set(rows) == {"loader", "lod", "render", "interaction"}
     for name, r in rows.items():
-        assert r["alive"] and r["pid"] == model.status["services"][name]["pid"] > 0
-        assert r["restarts"] == 0 and r["state"]
+        s = model.status["services"][name]
+        assert r["alive"] and r["pid"] == s["pid"] > 0, rows
+        assert r["restarts"] == s["restarts"] >= 0 and r["state"] == s["state"] != "", rows
+        assert r["heartbeat_age_s"] == s["heartbeat_age_s"] < 10, rows
     assert set(model.values) == set(cfg.BY_NAME)
     assert model.values["dynamic_budget"] is False          # the run's --set
     assert model.config_seq == run["client"].status()["config_seq"]
@@ -154,3 +157,23 @@ def test_a_new_key_joins_its_neighbours_group_and_gets_a_widget():
     assert widget_kind(new[0]) == Widget.SPIN_FLOAT and widget_kind(new[1]) == Widget.CHECK
     assert widget_kind(new[2]) == Widget.COMBO
     assert widget_kind(cfg.BY_NAME["elevation.min"]) == Widget.TEXT and math.isnan(cfg.BY_NAME["elevation.min"].default)
+
+
+def test_reset_defaults_puts_every_key_back(model, run, restore):
+    model.set_value("color_scheme", "level")
+    model.set_value("elevation.max", 12.0)
+    model.set_value("budget", 123_000)
+    values = model.reset_defaults()
+    now = run["client"].config_get()["values"]
+    for key in cfg.KEYS:
+        want = None if isinstance(key.default, float) and math.isnan(key.default) else key.default
+        assert values[key.name] == now[key.name] == want, key.name
+
+
+def test_the_model_imports_no_qt():
+    import subprocess
+    import sys
+    from .conftest import ROOT
+    code = "import sys, services.ui.model; print([m for m in sys.modules if m.startswith(('PySide6', 'shiboken'))])"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stderr

@@ -163,3 +163,12 @@ def test_polling_a_dead_endpoint_never_blocks_the_gui(qapp):
     finally:
         p.close()
         model.close()
+
+
+def test_reset_button_restores_defaults_in_the_run_and_the_form(panel, run, restore):
+    run["client"].config_set({"edl": False, "point_size_px": 5.0})
+    assert wait_for(lambda: panel.form.value("point_size_px") == 5.0 and not panel.form.value("edl"), 15)
+    panel.defaults_button.click()
+    assert wait_for(lambda: value(run, "edl") is True and value(run, "point_size_px") == 2.0, 15), panel.errors
+    assert wait_for(lambda: panel.form.value("edl") is True and panel.form.value("point_size_px") == 2.0, 15)
+    assert value(run, "dynamic_budget") is cfg.BY_NAME["dynamic_budget"].default

@@ -12,8 +12,12 @@ from services.ui.panel import ControlPanel
 from .conftest import start_run, stop_run
 
 
-def test_shutdown_needs_two_clicks_and_stops_the_run(qapp, dataset, tmp_path_factory):
-    proc, info, client = start_run(dataset, tmp_path_factory.mktemp("sd"))   # short: ipc paths have a limit
+def test_shutdown_needs_two_clicks_and_stops_the_run_then_reconnect_finds_the_next(qapp, dataset, tmp_path_factory,
+                                                                                   monkeypatch):
+    base = tmp_path_factory.mktemp("sd")                   # short: ipc socket paths have a length limit
+    monkeypatch.setenv("PCVR_RUN_BASE", str(base))
+    proc, info, client = start_run(dataset, base)
+    second = None
     model = PanelModel.attach(info.run_dir, timeout=3)
     panel = ControlPanel(model, interval_ms=200)
     try:
@@ -32,11 +36,21 @@ def test_shutdown_needs_two_clicks_and_stops_the_run(qapp, dataset, tmp_path_fac
         for name, pid in info.pids.items():
             if name != "launcher":
                 assert wait_for(lambda: not _alive(pid), 10), name
+        # a new run in the same place: Reconnect attaches to it (the old run directory is gone)
+        second = start_run(dataset, base)
+        panel.reconnect_button.click()
+        assert wait_for(lambda: panel.connected and panel.snapshot is not None
+                        and panel.snapshot.status["run_id"] == second[1].run_id, 30), panel.errors
+        assert second[1].run_id in panel.windowTitle() and second[1].run_id in panel.conn_label.text()
+        assert panel.statusBar().currentMessage().startswith(("attached to run", "connected to"))
     finally:
         panel.close()
         model.close()
         client.close()
         stop_run(proc, info)
+        if second is not None:
+            second[2].close()
+            assert stop_run(second[0], second[1]) == 0
 
 
 def _alive(pid: int) -> bool:
