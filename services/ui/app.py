@@ -37,10 +37,8 @@ def render_png(panel: ControlPanel, out: str | Path, polls: int = 6, timeout: fl
     for eye in ("left", "right"):
         panel.take_screenshot(eye, save=False)
     for _ in range(polls):
-        n = len(panel.snapshot.samples) if panel.snapshot else 0
         panel.poll()
-        wait_for(lambda: panel.snapshot is not None and len(panel.snapshot.samples) > n or not panel.runner.busy("poll"),
-                 timeout)
+        wait_for(lambda: not panel.runner.busy("poll"), timeout)
         wait_for(lambda: False, 0.25)
     wait_for(lambda: panel.runner.pending == 0, timeout)
     panel.show_info(f"connected to {panel.model.client.endpoint}")

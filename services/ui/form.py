@@ -4,7 +4,7 @@ A checkbox per bool, a combo per key with choices, a spin box per ranged int/flo
 for open-ended numbers (``elevation.min``: empty = automatic). Groups come from
 :func:`services.ui.model.form_groups`; every editor carries the key's help, range and default as
 its tooltip. Children of a switch (``edl.strength`` under ``edl``) are greyed while it is off.
-User edits emit ``changed(name, value)``; :meth:`ConfigForm.set_values` shows the run's values
+User edits emit ``changed(name, value)`` (spin boxes once their arrows rest); :meth:`ConfigForm.set_values` shows the run's values
 without emitting anything.
 """
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox, QHBoxLayout,
                                QLabel, QLineEdit, QSpinBox, QVBoxLayout, QWidget)
 
@@ -20,6 +20,7 @@ from protocol import config as cfg
 from services.ui.model import Widget, format_value, form_groups, parent_of, widget_kind
 
 INT_MAX = 2**31 - 1
+DEBOUNCE_MS = 150
 
 
 def tooltip(key: cfg.Key) -> str:
@@ -81,6 +82,11 @@ class ConfigForm(QWidget):
         self.labels: dict[str, QLabel] = {}
         self.groups: dict[str, QGroupBox] = {}
         self._setting = False
+        self._pending: dict[str, Any] = {}
+        self._debounce = QTimer(self)
+        self._debounce.setSingleShot(True)
+        self._debounce.setInterval(DEBOUNCE_MS)
+        self._debounce.timeout.connect(self._flush)
         row = QHBoxLayout(self)
         cols = [QVBoxLayout() for _ in range(columns)]
         heights = [0] * columns
@@ -115,9 +121,19 @@ class ConfigForm(QWidget):
         elif isinstance(ed, QComboBox):
             ed.activated.connect(lambda i, e=ed: emit(e.itemData(i)))
         elif isinstance(ed, (QSpinBox, QDoubleSpinBox)):
-            ed.valueChanged.connect(emit)
+            ed.valueChanged.connect(lambda v, n=key.name: None if self._setting else self._later(n, v))
         else:
             ed.editingFinished.connect(lambda e=ed: emit(e.text().strip() or ("nan" if key.kind is float else "")))
+
+    def _later(self, name: str, value: Any) -> None:
+        """Spin boxes: send the last value once the arrows rest for DEBOUNCE_MS (one change, not 30)."""
+        self._pending[name] = value
+        self._debounce.start()
+
+    def _flush(self) -> None:
+        pending, self._pending = self._pending, {}
+        for name, value in pending.items():
+            self.changed.emit(name, value)
 
     # ---- run -> form ------------------------------------------------------------------------
     def set_values(self, values: dict[str, Any]) -> None:
@@ -125,7 +141,7 @@ class ConfigForm(QWidget):
         try:
             for name, value in values.items():
                 ed = self.editors.get(name)
-                if ed is None or ed.hasFocus() and isinstance(ed, QLineEdit):
+                if ed is None or name in self._pending or (ed.hasFocus() and isinstance(ed, QLineEdit)):
                     continue
                 self._show(ed, self.keys[name], value)
         finally:

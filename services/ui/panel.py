@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from PySide6.QtCore import Qt, QTimer
-from PySide6.QtGui import QPixmap
+from PySide6.QtGui import QKeySequence, QPixmap, QShortcut
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGridLayout, QGroupBox, QHBoxLayout,
                                QHeaderView, QLabel, QMainWindow, QPushButton, QScrollArea, QTableWidget,
                                QTableWidgetItem, QVBoxLayout, QWidget)
@@ -77,6 +77,8 @@ class ControlPanel(QMainWindow):
         self.timer = QTimer(self)
         self.timer.setInterval(interval_ms)
         self.timer.timeout.connect(self.poll)
+        QShortcut(QKeySequence.Quit, self, self.close)
+        QShortcut(QKeySequence.Refresh, self, self.reconnect)
         self.resize(1320, 860)
 
     # ---- building -----------------------------------------------------------------------------

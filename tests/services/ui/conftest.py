@@ -1,9 +1,9 @@
 """Fixtures for the control panel tests: offscreen Qt, and a real pcvr run to attach to.
 
 QT_QPA_PLATFORM is set before anything imports Qt. One run (autzen_trim, simulated Vive at scale
-0.15, dynamic budget off so the budget is the configured one) serves the whole ui test session;
-the teardown stops it with SIGTERM and checks it exits cleanly. Tests that change config put the
-values back, so they do not depend on their order.
+0.15, dynamic budget off so the budget is the configured one) serves the ui tests; package scope,
+so it does not keep rendering while the rest of the suite runs. The teardown stops it with SIGTERM
+and checks it exits cleanly. Tests that change config put the values back, so order does not matter.
 """
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ def until(pred, timeout: float, what: str, step: float = 0.2):
     raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def dataset(tmp_path_factory) -> str:
     from services.loader.build import build_dataset
     out = tmp_path_factory.mktemp("uidata") / "autzen.pcvr"
@@ -73,7 +73,7 @@ def stop_run(proc, info) -> int:
         raise
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def run(dataset, tmp_path_factory):
     base = tmp_path_factory.mktemp("uiruns")
     proc, info, client = start_run(dataset, base)

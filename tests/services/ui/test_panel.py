@@ -172,3 +172,15 @@ def test_reset_button_restores_defaults_in_the_run_and_the_form(panel, run, rest
     assert wait_for(lambda: value(run, "edl") is True and value(run, "point_size_px") == 2.0, 15), panel.errors
     assert wait_for(lambda: panel.form.value("edl") is True and panel.form.value("point_size_px") == 2.0, 15)
     assert value(run, "dynamic_budget") is cfg.BY_NAME["dynamic_budget"].default
+
+
+def test_spin_arrows_send_one_change_when_they_rest(panel, run, restore):
+    sent = []
+    panel.form.changed.connect(lambda n, v: sent.append((n, v)))
+    spin = panel.form.editors["point_size_max_px"]
+    for _ in range(10):
+        spin.stepUp()
+    assert sent == []
+    want = round(12.0 + 10 * spin.singleStep(), 6)
+    assert wait_for(lambda: sent == [("point_size_max_px", want)], 5), sent
+    assert wait_for(lambda: value(run, "point_size_max_px") == want, 15), panel.errors
