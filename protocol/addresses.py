@@ -68,9 +68,15 @@ def make_addresses(run_dir: Path, transport: str = "ipc", host: str = "127.0.0.1
     if transport not in ("ipc", "tcp"):
         raise ValueError(f"transport must be ipc or tcp, not {transport!r}")
     out = {}
+    sock_dir = Path(run_dir)
+    longest = max(len(n) for n in SOCKETS) + len(".sock") + 1
+    if transport == "ipc" and len(str(sock_dir)) + longest > 100:
+        # unix socket paths are limited to ~107 bytes: fall back to a short directory under /tmp
+        sock_dir = Path(f"/tmp/pcvr-{os.getuid()}-s") / Path(run_dir).name
+        sock_dir.mkdir(parents=True, exist_ok=True)
     for name in SOCKETS:
         if transport == "ipc":
-            path = Path(run_dir) / f"{name}.sock"
+            path = sock_dir / f"{name}.sock"
             if len(str(path)) > 100:
                 raise ValueError(f"ipc path {path} is too long for a unix socket; use --transport tcp.")
             out[name] = f"ipc://{path}"

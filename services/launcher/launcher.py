@@ -279,8 +279,12 @@ class Launcher:
         if left:
             log.error("segments left in /dev/shm: %s", ", ".join(left))
         self.ctx.destroy(linger=0)
-        for p in self.run_dir.glob("*.sock"):
-            p.unlink(missing_ok=True)
+        for addr in self.info.addresses.values():
+            if addr.startswith("ipc://"):
+                Path(addr[6:]).unlink(missing_ok=True)
+        sock_dir = Path(next(iter(self.info.addresses.values()))[6:]).parent
+        if sock_dir != self.run_dir and sock_dir.name == self.run_dir.name:
+            shutil.rmtree(sock_dir, ignore_errors=True)
         rf = self.run_dir / RUN_FILE
         if rf.exists():
             os.replace(rf, self.run_dir / "run.stopped.json")

@@ -65,7 +65,7 @@ class Service:
         self.config_seq = -1
         self.stopping = False
         self._last_beat = 0.0
-        self._ppid = os.getppid()
+        self._ppid = self.info.launcher_pid or os.getppid()   # not getppid(): the launcher may already be gone
         self.control = self.zctx.socket(zmq.SUB)
         self.control.setsockopt(zmq.LINGER, 0)
         for t in (M.Config.TYPE, M.Command.TYPE, M.Stop.TYPE):

@@ -23,3 +23,10 @@ def test_newest_live_run_is_found(tmp_path):
         RunInfo(f"run{i}", str(d), {}, [], "pcvr_x_", launcher_pid=pid, started=100.0 + i).write()
     assert newest_run(tmp_path).run_id == "run1"        # run2's launcher pid is not alive
     assert len(find_runs(tmp_path, live_only=False)) == 3
+
+
+def test_long_run_dirs_fall_back_to_a_short_socket_dir(tmp_path):
+    deep = tmp_path / ("x" * 90) / "run-1"
+    a = make_addresses(deep)
+    assert all(len(v) - len("ipc://") <= 100 and v.endswith(".sock") for v in a.values())
+    assert "run-1" in a["api"]

@@ -2,7 +2,7 @@
 
 One run (autzen_trim, 110k points, simulated Vive at scale 0.15 = 162x180 per eye on llvmpipe)
 serves every test in this module; the last ones kill -9 each service in turn and the teardown
-stops the launcher with SIGTERM and checks that no segment of the run is left in /dev/shm.
+stops the launcher with SIGINT (Ctrl-C) and checks that no segment of the run is left in /dev/shm.
 """
 from __future__ import annotations
 
@@ -60,7 +60,7 @@ def run(dataset, tmp_path_factory):
     _until(lambda: client.status()["frames"] > 3, 60, "first frames")
     yield {"proc": proc, "client": client, "info": info, "base": base}
     if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(signal.SIGINT)         # Ctrl-C (test_cleanup covers SIGTERM)
     try:
         code = proc.wait(timeout=30)
     except subprocess.TimeoutExpired:
