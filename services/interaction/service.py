@@ -45,6 +45,8 @@ def map_event(ev: M.InputEvent, config: dict, step: float) -> list[M.Action]:
             return [M.Action("set_config", {"values": {"color_scheme": SCHEME_KEYS[code]}})]
         if code == "0":
             return [M.Action("navigate", {"reset": True})]
+        if code in ("escape", "quit"):
+            return [M.Action("shutdown", {"source": ev.source})]
     elif ev.kind == "button" and code in ("trigger", "menu"):
         return [M.Action("cycle_config" if code == "menu" else "measure_point", {"source": ev.source})]
     elif ev.kind == "axis" and code == "trackpad" and len(ev.value) >= 2:

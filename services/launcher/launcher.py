@@ -246,7 +246,10 @@ class Launcher:
                 self.last_pose = env.body
         for env in drain(self.actions):
             act = M.decode(env)
-            if isinstance(act, M.Action) and act.name == "set_config":
+            if isinstance(act, M.Action) and act.name == "shutdown":
+                log.info("shutdown asked for by %s", act.args.get("source", "interaction"))
+                self.stopping = True
+            elif isinstance(act, M.Action) and act.name == "set_config":
                 try:
                     self.set_config(dict(act.args.get("values", {})))
                 except cfg.ConfigError as exc:

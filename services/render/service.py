@@ -52,7 +52,10 @@ class Render(Service):
         self.hmd = open_hmd(self.info.hmd, scale=float(opts.get("scale", 0.15)), scene=self.info.scene,
                             path=opts.get("path"), speed=float(opts.get("speed", 1.0)))
         import moderngl
-        self.ctx = moderngl.create_standalone_context(backend="egl", require=450)
+        if hasattr(self.hmd, "make_context"):          # desktop: the window's context
+            self.ctx = self.hmd.make_context()
+        else:                                          # headless EGL (simulated; openvr submits textures)
+            self.ctx = moderngl.create_standalone_context(backend="egl", require=450)
         self.pipe, self.EyeView, self.DrawItem, self.perspective, self.pipe_name = make_pipeline(
             self.ctx, self.hmd.size, self.config, int(self.config["gpu_memory_points"]), str(opts.get("pipeline", "auto")))
         self.pipe.configure(self.config)

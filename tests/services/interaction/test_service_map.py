@@ -29,3 +29,8 @@ def test_controller_and_unknown():
     (a,) = map_event(M.InputEvent("hmd", "axis", "trackpad", [0.5, -1.0]), defaults(), 4.0)
     assert a.args["translate"] == [2.0, -4.0, 0.0]
     assert map_event(ev("F13"), defaults(), 1.0) == []
+
+
+def test_escape_asks_for_shutdown():
+    (a,) = map_event(ev("escape"), defaults(), 1.0)
+    assert a.name == "shutdown"
