@@ -50,7 +50,7 @@ class PointPipeline:
         self._draw_buf = ctx.buffer(reserve=max_nodes * DRAW_FLOATS * 4)
         self._indirect = ctx.buffer(reserve=max_nodes * INDIRECT_WORDS * 4)
         self._mask_bufs: dict[int, tuple[bytes, moderngl.Buffer, moderngl.VertexArray]] = {}
-        self._queries = [ctx.query(time=True), ctx.query(time=True)]
+        self._queries = [ctx.query(time=True) for _ in range(3)]
         self._frame = 0
         self._last_eyes = 0
         self.gbuf: GBuffer | None = None
@@ -121,6 +121,14 @@ class PointPipeline:
 
     # -- frame ---------------------------------------------------------------------------------
     def render(self, eyes: Sequence[EyeView], draws: "Sequence[DrawItem] | DrawList") -> dict:
+        """Draw one frame of the resident subset of ``draws`` for one or two eyes.
+
+        ``draws`` in the selection's order (front to back when reverse_painter; the pipeline only
+        re-sorts a list that is clearly out of order); a :class:`DrawList` avoids the per-item
+        conversion. Returns ``cpu_ms`` (this call), ``prep_ms`` (its node-count-dependent part),
+        ``gpu_ms`` (timer query of the frame two frames back, None until known), ``points``,
+        ``nodes``. Nothing here waits for the GPU.
+        """
         t_start = time.perf_counter()
         ctx, o, gb = self.ctx, self.opts, self.gbuf
         n_eyes = len(eyes)
@@ -134,11 +142,14 @@ class PointPipeline:
             self._draw_buf.orphan(fr.nodes * DRAW_FLOATS * 8)
             self._make_vao()
         if fr.nodes:
+            # orphan first: the GPU may still read last frame's records; new storage, no stall
+            self._indirect.orphan()
+            self._draw_buf.orphan()
             self._indirect.write(fr.indirect)         # buffer protocol: no intermediate bytes copy
             self._draw_buf.write(fr.draws)
         t_prep = time.perf_counter()
 
-        q = self._queries[self._frame & 1]
+        q = self._queries[self._frame % 3]
         q.mglo.begin()
         gl.reverse_z(ctx)
         ctx.enable(moderngl.DEPTH_TEST)
@@ -160,9 +171,9 @@ class PointPipeline:
         q.mglo.end()
         self._last_eyes = n_eyes
         gpu_ms = None
-        if self._frame > 0:
-            # the previous frame's query: done by now on a real GPU, so this does not stall
-            ns = self._queries[(self._frame - 1) & 1].elapsed
+        if self._frame > 1:
+            # the query of two frames ago: done by now on a GPU running a frame behind, no stall
+            ns = self._queries[(self._frame - 2) % 3].elapsed
             gpu_ms = ns / 1e6 if 0 < ns < 0xFFFFFFFF else None   # llvmpipe's first result is bogus
         self._frame += 1
         t_end = time.perf_counter()
