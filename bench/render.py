@@ -393,11 +393,12 @@ def cpu_scaling(ctx, counts=(50, 500, 5000), frames: int = 30) -> list[dict]:
         items = [DrawItem(int(k), 2.0) for k in keys]
         for _ in range(3):
             pipe.render(eyes, dl)
-        prep, cpu, conv, unsorted = [], [], [], []
+        prep, cpu, conv, unsorted, thread = [], [], [], [], []
         for _ in range(frames):
             r = pipe.render(eyes, dl)
             ctx.finish()
             prep.append(r["prep_ms"])
+            thread.append(r["prep_thread_ms"])
             cpu.append(r["cpu_ms"])
             unsorted.append(pipe.render(eyes, shuffled)["prep_ms"])
             ctx.finish()
@@ -405,6 +406,7 @@ def cpu_scaling(ctx, counts=(50, 500, 5000), frames: int = 30) -> list[dict]:
             DrawList.of(items)
             conv.append((time.perf_counter() - t) * 1e3)
         out.append(dict(nodes=n, prep_ms=float(np.min(prep)), prep_median_ms=float(np.median(prep)),
+                        prep_thread_ms=float(np.median(thread)),
                         unsorted_ms=float(np.min(unsorted)), cpu_ms=float(np.min(cpu)), items_ms=float(np.min(conv))))
         pipe.release()
     return out
@@ -499,7 +501,8 @@ def main(args: argparse.Namespace) -> int:
         log(f"{r['name']}: default pipeline = {d['cpu_ms'] / f['cpu_ms']:.2f}x the bare GL_POINTS floor in CPU ms "
             f"({d['ms'] / f['ms']:.2f}x wall; target <= 1.15x)")
     log("render CPU time per frame (best of 30): " + "; ".join(
-        f"{s['nodes']} nodes: prep {s['prep_ms']:.2f} ms (median {s['prep_median_ms']:.2f}, unsorted list "
+        f"{s['nodes']} nodes: prep {s['prep_ms']:.2f} ms (median {s['prep_median_ms']:.2f}, thread CPU median "
+        f"{s['prep_thread_ms']:.2f}, unsorted list "
         f"{s['unsorted_ms']:.2f}), render() incl. llvmpipe {s['cpu_ms']:.2f} ms, "
         f"DrawItem list -> arrays {s['items_ms']:.2f} ms" for s in scaling))
     plot(results, args.plot)

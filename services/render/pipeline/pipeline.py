@@ -125,11 +125,12 @@ class PointPipeline:
 
         ``draws`` in the selection's order (front to back when reverse_painter; the pipeline only
         re-sorts a list that is clearly out of order); a :class:`DrawList` avoids the per-item
-        conversion. Returns ``cpu_ms`` (this call), ``prep_ms`` (its node-count-dependent part),
+        conversion. Returns ``cpu_ms`` (this call), ``prep_ms`` (its node-count-dependent part;
+        ``prep_thread_ms`` the same as this thread's CPU time, immune to preemption),
         ``gpu_ms`` (timer query of the frame two frames back, None until known), ``points``,
         ``nodes``. Nothing here waits for the GPU.
         """
-        t_start = time.perf_counter()
+        t_start, c_start = time.perf_counter(), time.thread_time()
         ctx, o, gb = self.ctx, self.opts, self.gbuf
         n_eyes = len(eyes)
         dl = DrawList.of(draws)
@@ -147,7 +148,7 @@ class PointPipeline:
             self._draw_buf.orphan()
             self._indirect.write(fr.indirect)         # buffer protocol: no intermediate bytes copy
             self._draw_buf.write(fr.draws)
-        t_prep = time.perf_counter()
+        t_prep, c_prep = time.perf_counter(), time.thread_time()
 
         q = self._queries[self._frame % 3]
         q.mglo.begin()
@@ -178,6 +179,7 @@ class PointPipeline:
         self._frame += 1
         t_end = time.perf_counter()
         return {"cpu_ms": (t_end - t_start) * 1e3, "prep_ms": (t_prep - t_start) * 1e3,
+                "prep_thread_ms": (c_prep - c_start) * 1e3,
                 "gpu_ms": gpu_ms, "points": fr.points, "nodes": fr.nodes}
 
     def _mask(self, eyes, target, halves) -> None:
