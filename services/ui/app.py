@@ -31,16 +31,19 @@ def wait_for(pred, timeout: float) -> bool:
     return bool(pred())
 
 
-def render_png(panel: ControlPanel, out: str | Path, polls: int = 6, timeout: float = 20.0) -> Path:
-    """Fill the panel from a few real polls and both eyes' images, then grab it as a PNG."""
+def render_png(panel: ControlPanel, out: str | Path, polls: int = 6, measure_frames: int = 30,
+               timeout: float = 20.0) -> Path:
+    """Fill the panel from a few real polls, both eyes' images and a short measurement, then grab it."""
     out = Path(out)
     for eye in ("left", "right"):
         panel.take_screenshot(eye, save=False)
+    panel.measure_frames.setValue(measure_frames)
+    panel.measure()
     for _ in range(polls):
         panel.poll()
         wait_for(lambda: not panel.runner.busy("poll"), timeout)
         wait_for(lambda: False, 0.25)
-    wait_for(lambda: panel.runner.pending == 0, timeout)
+    wait_for(lambda: panel.runner.pending == 0 and panel.measure_runner.pending == 0, timeout)
     panel.show_info(f"connected to {panel.model.client.endpoint}")
     QCoreApplication.processEvents()
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -63,4 +66,5 @@ def main(model: PanelModel, screenshot: str | None = None, shots_dir: str | None
     finally:
         panel.timer.stop()
         panel.runner.close(wait=True)
+        panel.measure_runner.close(wait=True)
         panel.deleteLater()

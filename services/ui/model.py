@@ -220,6 +220,12 @@ class PanelModel:
         self.config_seq = int(body.get("seq", self.config_seq))
         return self.refresh_config()
 
+    def measure(self, frames: int = 300) -> dict:
+        """Frame stats over the next ``frames`` frames (mean/p50/p95/p99/max), on a socket of its
+        own so it can run beside the polling (it takes frames / fps seconds)."""
+        with Client(endpoint=self.client.endpoint, timeout=self.client.timeout) as c:
+            return c.stats(frames=frames)
+
     def play_path(self, path: str = "orbit", speed: float = 1.0, loop: bool = True) -> dict:
         return self.client.path_play(path, speed, loop)
 

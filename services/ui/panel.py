@@ -15,7 +15,7 @@ from pathlib import Path
 from PySide6.QtCore import Qt, QTimer
 from PySide6.QtGui import QKeySequence, QPixmap, QShortcut
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGridLayout, QGroupBox, QHBoxLayout,
-                               QHeaderView, QLabel, QMainWindow, QPushButton, QScrollArea, QTableWidget,
+                               QHeaderView, QLabel, QMainWindow, QPushButton, QScrollArea, QSpinBox, QTableWidget,
                                QTableWidgetItem, QVBoxLayout, QWidget)
 
 from services.ui.form import ConfigForm
@@ -26,6 +26,20 @@ from services.ui.worker import Runner
 STAT_ROWS = (("fps", "fps"), ("cpu ms", "cpu_ms"), ("cpu p99 ms", "cpu_p99_ms"), ("gpu ms", "gpu_ms"),
              ("wall ms", "wall_ms"), ("points drawn", "points"), ("nodes", "nodes"), ("budget", "budget"),
              ("missed vsyncs", "missed"))
+
+
+def compact_table(summary: dict, keys=("cpu_ms", "gpu_ms", "wall_ms"), cols=("mean", "p50", "p99", "max")) -> str:
+    lines = [" " * 8 + "".join(f"{c:>8s}" for c in cols)]
+    for k in keys:
+        d = summary.get(k) or {}
+        if d.get("n"):
+            lines.append(f"{k.replace('_ms', ' ms'):8s}" + "".join(f"{d[c]:8.2f}" for c in cols))
+    return "\n".join(lines)
+
+
+def _uptime(s: float) -> str:
+    s = int(s)
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
 def _fmt(v) -> str:
@@ -42,6 +56,8 @@ class ControlPanel(QMainWindow):
         self.model = model
         self.shots_dir = Path(shots_dir) if shots_dir else Path.cwd() / "pcvr-screenshots"
         self.runner = Runner(self)
+        self.measure_runner = Runner(self)          # long stats requests, beside the polling
+        self.measure_result: dict | None = None
         self.snapshot: Snapshot | None = None
         self.connected = False
         self.errors: list[str] = []               # every sentence shown in the status bar, for tests
@@ -57,7 +73,13 @@ class ControlPanel(QMainWindow):
         holder = QWidget()
         holder.setLayout(left)
         holder.setFixedWidth(430)
-        row.addWidget(holder)
+        side = QScrollArea()                         # never squeezed: scrolls on a small screen
+        side.setWidget(holder)
+        side.setWidgetResizable(True)
+        side.setHorizontalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
+        side.setFrameShape(QScrollArea.NoFrame)
+        side.setFixedWidth(430 + side.verticalScrollBar().sizeHint().width())
+        row.addWidget(side)
         self.form = ConfigForm()
         self.form.changed.connect(self.send_config)
         scroll = QScrollArea()
@@ -79,7 +101,7 @@ class ControlPanel(QMainWindow):
         self.timer.timeout.connect(self.poll)
         QShortcut(QKeySequence.Quit, self, self.close)
         QShortcut(QKeySequence.Refresh, self, self.reconnect)
-        self.resize(1320, 860)
+        self.resize(1340, 920)
 
     # ---- building -----------------------------------------------------------------------------
     def _connection_box(self) -> QGroupBox:
@@ -96,7 +118,10 @@ class ControlPanel(QMainWindow):
         hdr = self.services_table.horizontalHeader()
         hdr.setSectionResizeMode(QHeaderView.ResizeToContents)
         hdr.setSectionResizeMode(1, QHeaderView.Stretch)
-        self.services_table.setFixedHeight(150)
+        self.services_table.setWordWrap(False)
+        self.services_table.setTextElideMode(Qt.ElideRight)
+        self.services_table.verticalHeader().setDefaultSectionSize(22)
+        self.services_table.setFixedHeight(22 * 4 + self.services_table.horizontalHeader().sizeHint().height() + 4)
         v.addWidget(self.services_table)
         self.reconnect_button = QPushButton("Reconnect")
         self.reconnect_button.setToolTip("attach again: the same endpoint, or the newest live run when this one is gone")
@@ -146,7 +171,7 @@ class ControlPanel(QMainWindow):
             b.clicked.connect(lambda _=False, e=eye: self.take_screenshot(e))
             thumb = QLabel("no screenshot yet")
             thumb.setAlignment(Qt.AlignCenter)
-            thumb.setFixedSize(190, 150)
+            thumb.setFixedSize(190, 128)
             thumb.setStyleSheet("border: 1px solid palette(mid);")
             shots.addWidget(b, 0, col)
             shots.addWidget(thumb, 1, col)
@@ -155,6 +180,21 @@ class ControlPanel(QMainWindow):
         self.shot_label = QLabel(f"saved under {self.shots_dir}")
         self.shot_label.setWordWrap(True)
         v.addWidget(self.shot_label)
+        m = QHBoxLayout()
+        self.measure_frames = QSpinBox()
+        self.measure_frames.setRange(2, 20000)
+        self.measure_frames.setValue(300)
+        self.measure_frames.setSuffix(" frames")
+        self.measure_button = QPushButton("Measure")
+        self.measure_button.setToolTip("frame-time percentiles over the next N frames (the stats request)")
+        self.measure_button.clicked.connect(self.measure)
+        m.addWidget(self.measure_frames)
+        m.addWidget(self.measure_button, 1)
+        v.addLayout(m)
+        self.measure_label = QLabel("")
+        self.measure_label.setStyleSheet("font-family: monospace;")
+        self.measure_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        v.addWidget(self.measure_label)
         self.shutdown_button = QPushButton("Shut down pcvr…")
         self.shutdown_button.setToolTip("stop every service of this run (click twice)")
         self.shutdown_button.clicked.connect(self.request_shutdown)
@@ -175,7 +215,7 @@ class ControlPanel(QMainWindow):
         self.snapshot, self.connected = snap, True
         st = snap.status
         self.conn_label.setText(
-            f"<b>run {st.get('run_id', '?')}</b> · {st.get('hmd', '?')} HMD · up {st.get('uptime_s', 0):.0f} s · "
+            f"<b>run {st.get('run_id', '?')}</b> · {st.get('hmd', '?')} HMD · up {_uptime(st.get('uptime_s', 0))} · "
             f"{st.get('frames', 0):,} frames<br>datasets: {', '.join(Path(d).name for d in st.get('datasets', []))}")
         t = self.services_table
         t.setRowCount(len(snap.services))
@@ -237,6 +277,24 @@ class ControlPanel(QMainWindow):
             self.poll()
         self.runner.submit(self.model.reattach, on_ok=ok, on_err=self._lost, tag="reconnect")
 
+    def measure(self) -> None:
+        frames = self.measure_frames.value()
+        self.measure_button.setEnabled(False)
+        self.measure_label.setText(f"measuring {frames} frames…")
+
+        def done(summary):
+            self.measure_button.setEnabled(True)
+            self.measure_result = summary
+            fps = f"{summary['fps']:.1f} fps" if summary.get("fps") else "fps unknown"
+            head = f"{summary.get('frames', 0)} frames, {fps}, {summary.get('missed_vsyncs', 0)} missed vsyncs"
+            self.measure_label.setText(head + "\n" + compact_table(summary))
+
+        def failed(why):
+            self.measure_button.setEnabled(True)
+            self.measure_label.setText("")
+            self.show_error(why)
+        self.measure_runner.submit(self.model.measure, frames, on_ok=done, on_err=failed, tag="measure")
+
     def play_path(self) -> None:
         path = self.path_combo.currentText().strip() or "orbit"
         self.runner.submit(self.model.play_path, path, self.speed_spin.value(), self.loop_check.isChecked(),
@@ -271,4 +329,5 @@ class ControlPanel(QMainWindow):
     def closeEvent(self, event) -> None:
         self.timer.stop()
         self.runner.close(wait=True)
+        self.measure_runner.close(wait=True)
         super().closeEvent(event)

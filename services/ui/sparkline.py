@@ -15,11 +15,11 @@ class Sparkline(QWidget):
         super().__init__(parent)
         self.series: dict[str, list[float | None]] = {}
         self.target: float | None = None
-        self.setMinimumSize(200, 90)
+        self.setMinimumSize(200, 80)
         self.setSizePolicy(QSizePolicy.Expanding, QSizePolicy.Fixed)
 
     def sizeHint(self) -> QSize:
-        return QSize(360, 110)
+        return QSize(360, 96)
 
     def set_data(self, series: dict[str, list[float | None]], target: float | None = None) -> None:
         self.series = {k: list(v) for k, v in series.items()}

@@ -184,3 +184,17 @@ def test_spin_arrows_send_one_change_when_they_rest(panel, run, restore):
     want = round(12.0 + 10 * spin.singleStep(), 6)
     assert wait_for(lambda: sent == [("point_size_max_px", want)], 5), sent
     assert wait_for(lambda: value(run, "point_size_max_px") == want, 15), panel.errors
+
+
+def test_measure_runs_beside_the_polling(panel, run):
+    panel.measure_frames.setValue(40)
+    n = len(panel.snapshot.samples)
+    panel.measure_button.click()
+    assert not panel.measure_button.isEnabled() and panel.measure_label.text() == "measuring 40 frames…"
+    assert wait_for(lambda: panel.measure_result is not None, 60), panel.errors
+    assert len(panel.snapshot.samples) > n + 1                  # polls went on while it measured
+    r = panel.measure_result
+    assert r["frames"] == 40 and r["cpu_ms"]["n"] == 40 and r["cpu_ms"]["p99"] >= r["cpu_ms"]["p50"] > 0
+    text = panel.measure_label.text()
+    assert text.startswith("40 frames, ") and " fps, " in text
+    assert all(k in text for k in ("cpu ms", "gpu ms", "wall ms", "p99", "max")) and panel.measure_button.isEnabled()
