@@ -98,7 +98,7 @@ class ConfigForm(QWidget):
             for key in members:
                 ed = make_editor(key)
                 ed.setMinimumWidth(140)
-                label = QLabel(("    " if parent_of(key) else "") + key.name)
+                label = QLabel(("    " if parent_of(key, self.keys) else "") + key.name)
                 label.setToolTip(ed.toolTip())
                 label.setBuddy(ed)
                 form.addRow(label, ed)
@@ -173,7 +173,7 @@ class ConfigForm(QWidget):
 
     def _grey(self) -> None:
         for name, key in self.keys.items():
-            parent = parent_of(key)
+            parent = parent_of(key, self.keys)
             if parent and parent in self.editors:
                 on = self.editors[parent].isChecked()
                 self.editors[name].setEnabled(on)

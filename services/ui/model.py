@@ -54,10 +54,10 @@ def widget_kind(key: cfg.Key) -> str:
     return Widget.TEXT            # open-ended numbers (elevation.*: NaN = automatic) and text
 
 
-def parent_of(key: cfg.Key) -> str | None:
+def parent_of(key: cfg.Key, by_name: dict[str, cfg.Key] = cfg.BY_NAME) -> str | None:
     """``edl.strength`` -> ``edl`` when ``edl`` is a bool key (the panel greys children of an off switch)."""
     root = key.name.split(".", 1)[0]
-    if root != key.name and root in cfg.BY_NAME and cfg.BY_NAME[root].kind is bool:
+    if root != key.name and root in by_name and by_name[root].kind is bool:
         return root
     return None
 
