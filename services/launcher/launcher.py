@@ -196,7 +196,8 @@ class Launcher:
         poller = zmq.Poller()
         for s in (self.api, self.inbox, self.render_sub, self.actions):
             poller.register(s, zmq.POLLIN)
-        last_check = last_config = last_summary = 0.0
+        last_check = last_config = 0.0
+        last_summary = time.monotonic()         # first summary after 10 s, once services have said something
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             while not self.stopping:

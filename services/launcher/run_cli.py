@@ -23,8 +23,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="head path playback speed")
     p.add_argument("--memory", default="256M", help="shared-memory budget of the point pool, all clouds together")
     p.add_argument("--transport", choices=("ipc", "tcp"), default="ipc", help="ipc:// sockets in the run dir, or tcp://127.0.0.1")
-    p.add_argument("--api", default=None, metavar="ENDPOINT", help="API endpoint, e.g. tcp://127.0.0.1:5555 (default: in the run dir)")
-    p.add_argument("--run-base", default=None, help="directory holding run directories (default $PCVR_RUN_BASE or /tmp/pcvr-UID)")
+    p.add_argument("--api", default=None, metavar="ENDPOINT", help="API endpoint, e.g. tcp://127.0.0.1:5555; unset: ipc in the run dir")
+    p.add_argument("--run-base", default=None, help="directory holding run directories; unset: $PCVR_RUN_BASE, $XDG_RUNTIME_DIR/pcvr or /tmp/pcvr-UID")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="initial config value (repeatable)")
     p.add_argument("--hang-timeout", type=float, default=5.0, help="seconds without a heartbeat before a service is restarted")
     p.add_argument("--pipeline", choices=("auto", "simple"), default="auto",
