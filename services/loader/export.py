@@ -93,9 +93,17 @@ def _header(ds: Dataset, columns: list[str]) -> tuple[laspy.LasHeader, dict]:
     header = laspy.LasHeader(point_format=fmt, version=version)
     have = set(header.point_format.dimension_names)
     extra = [c for c in columns if c not in have and c not in COORDINATE_COLUMNS]
+    described = {e["name"]: e for e in m.build.get("extra_bytes", [])}
     for c in extra:
         dt = ds.schema.field(c).type.to_pandas_dtype()
-        header.add_extra_dim(laspy.ExtraBytesParams(name=c, type=np.dtype(dt)))
+        e = described.get(c)
+        if e is None:
+            header.add_extra_dim(laspy.ExtraBytesParams(name=c, type=np.dtype(dt)))
+        else:   # the input's own descriptor: stored integers written back with their scale/offset
+            header.add_extra_dim(laspy.ExtraBytesParams(
+                name=c, type=np.dtype(e["type"]), description=e.get("description") or "",
+                scales=None if e.get("scales") is None else np.asarray(e["scales"]),
+                offsets=None if e.get("offsets") is None else np.asarray(e["offsets"])))
     header.scales = np.asarray(m.scale, np.float64)
     header.offsets = np.asarray(m.offset, np.float64)
     vlrs = m.build.get("crs_vlrs") or []
@@ -125,6 +133,7 @@ def export(dataset: str, output: str, bbox: Sequence[float] | None = None, level
         box = parse_box(bbox, ds)
         columns = [c for c in ds.schema.names if c not in PACKED]
         header, widen = _header(ds, columns)
+        described = {e["name"] for e in ds.meta.build.get("extra_bytes", [])}
         dims = set(header.point_format.dimension_names)
         tmp = out.parent / f".{out.name}.partial-{os.getpid()}{ext}"
         written, visited = 0, 0
@@ -148,7 +157,9 @@ def export(dataset: str, output: str, bbox: Sequence[float] | None = None, level
                         cols = {c: v[keep] for c, v in cols.items()}
                     rec = laspy.PackedPointRecord.zeros(len(cols["X"]), fmt)
                     for c, v in cols.items():
-                        if c in dims or c in COORDINATE_COLUMNS:
+                        if c in described:
+                            rec.array[c] = v          # stored integers, not laspy's scaled view
+                        elif c in dims or c in COORDINATE_COLUMNS:
                             rec[c] = v * widen[c] if c in widen else v
                     writer.write_points(rec)
                     written += len(rec)

@@ -291,5 +291,5 @@ def _meta(src: Inputs, out: Path, nodes, g, leaf_size, sample_target, limit, n_b
         rgb_bits=(8 if has_rgb and rgb_peak <= 255 else 16),
         build={"leaf_size": leaf_size, "sample_target": sample_target, "memory_limit": limit,
                "buckets": n_buckets, "dropped_nonfinite": src.dropped_nonfinite,
-               "crs_vlrs": src.crs_vlrs, "seconds": {k: round(v, 3) for k, v in phases.items()}},
+               "crs_vlrs": src.crs_vlrs, "extra_bytes": src.extra_bytes, "seconds": {k: round(v, 3) for k, v in phases.items()}},
     )

@@ -104,6 +104,19 @@ def assemble(top: TopTree, results: list[SubtreeResult | None], attributes, samp
         own_cols[a] = {k: v[:na][~take[:na]] for k, v in cand.items()}
         own_cols[c] = {k: v[na:][~take[na:]] for k, v in cand.items()}
 
+    # Tight boxes again: the top sampling moved points out of the bucket roots.
+    for i in range(nt - 1, -1, -1):
+        item = flat[i][0]
+        cols = own_cols[i]
+        parts = [kernels.own_box(cols["X"], cols["Y"], cols["Z"])]
+        if item[0] == "t":
+            parts += [box[k] for k in kids[i]]
+        else:
+            r = results[item[1]]
+            parts += [r.box[c] for c in (r.child_lo[0], r.child_hi[0]) if c >= 0]
+        stack = np.stack(parts)
+        box[i, :3], box[i, 3:] = stack[:, :3].min(axis=0), stack[:, 3:].max(axis=0)
+
     schema = arrow_schema(attributes)
     with pa.OSFile(top_file, "wb") as sink, pa.ipc.new_file(sink, schema) as writer:
         for i in range(nt):

@@ -66,6 +66,8 @@ class Inputs:
     las_point_format = property(lambda self: self.sources[0].info.las_point_format)
     las_version = property(lambda self: self.sources[0].info.las_version)
     crs_vlrs = property(lambda self: self.sources[0].info.extra.get("crs_vlrs", []))
+    extra_bytes = property(lambda self: [e for e in self.sources[0].info.extra.get("extra_bytes", [])
+                                         if e["name"] in self.attribute_names])
 
     # -- reading -----------------------------------------------------------------------------
     def _source_chunks(self, chunk_points: int) -> Iterator[np.ndarray]:

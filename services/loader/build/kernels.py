@@ -338,6 +338,39 @@ def counting_sort(keys, nkeys):
     return order, first
 
 
+@njit(**_OPTS)
+def tight_boxes(x, y, z, first, clo, chi):
+    """Boxes tight over each subtree's points *after* sampling moved points up to ancestors.
+
+    ``x[first[v]:first[v + 1]]`` are node v's own points; children have larger ids than parents.
+    A node whose subtree is empty keeps an inverted box (min > max).
+    """
+    n = first.shape[0] - 1
+    box = np.empty((n, 6), np.int64)
+    for v in range(n):
+        box[v, 0] = box[v, 1] = box[v, 2] = np.int64(2**62)
+        box[v, 3] = box[v, 4] = box[v, 5] = -np.int64(2**62)
+        for i in range(first[v], first[v + 1]):
+            box[v, 0] = min(box[v, 0], x[i]); box[v, 3] = max(box[v, 3], x[i])
+            box[v, 1] = min(box[v, 1], y[i]); box[v, 4] = max(box[v, 4], y[i])
+            box[v, 2] = min(box[v, 2], z[i]); box[v, 5] = max(box[v, 5], z[i])
+    for v in range(n - 1, -1, -1):
+        for c in (clo[v], chi[v]):
+            if c >= 0:
+                for a in range(3):
+                    box[v, a] = min(box[v, a], box[c, a])
+                    box[v, 3 + a] = max(box[v, 3 + a], box[c, 3 + a])
+    return box
+
+
+def own_box(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """(6,) int64 box of a few points; inverted when there are none (a neutral element for union)."""
+    if len(x) == 0:
+        big = 2**62
+        return np.array([big, big, big, -big, -big, -big], np.int64)
+    return np.array([x.min(), y.min(), z.min(), x.max(), y.max(), z.max()], np.int64)
+
+
 def warm_up() -> None:
     """Compile (or load from cache) every kernel on a tiny input."""
     x = np.array([0, 3, 1, 2], np.int32)
@@ -347,6 +380,7 @@ def warm_up() -> None:
     assign_buckets(x, x, x, 0, np.array([-1], np.int8), np.zeros(1, np.int64), np.array([-1], np.int32),
                    np.array([-1], np.int32), np.zeros(1, np.int32), out)
     counting_sort(out, 1)
+    tight_boxes(x, x, x, np.array([0, 2, 3, 4], np.int64), r[3], r[4])
     # the signatures the top of the tree calls from Python (services.loader.build.assemble)
     box = np.array([[0, 0, 0, 3, 3, 3]], np.int64)
     picked, _ = grid_sample(x, x, x, np.arange(4, dtype=np.int64), box[0, :3], box[0, 3:], 2)

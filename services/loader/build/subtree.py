@@ -69,6 +69,7 @@ def build_subtree(raw: np.ndarray, decode, attributes, leaf_size: int, sample_ta
     ordered = np.take(rows, src, axis=0).view(raw.dtype).reshape(n)
     del src, rows
     columns = {c: np.ascontiguousarray(ordered[c]) for c in ("X", "Y", "Z")}
+    box = kernels.tight_boxes(columns["X"], columns["Y"], columns["Z"], first, clo, chi)
     columns.update(decode(ordered))
     del ordered
     rgb_peak = max((int(columns[c].max(initial=0)) for c in ("red", "green", "blue") if c in columns), default=0)

@@ -48,7 +48,16 @@ class LasSource(PointSource):
         self.raw_dtype = h.point_format.dtype()
         sample = laspy.PackedPointRecord.zeros(1, h.point_format)
         self._dims = [d for d in h.point_format.dimension_names if d not in COORDS]
-        self.attributes = tuple(Attribute(d, np.asarray(sample[d]).dtype) for d in self._dims)
+        # Scalar extra bytes are kept as their stored integers (laspy would scale them to
+        # float64), with their descriptors, so an export restores them byte for byte.
+        self._raw_extra = {d.name for d in h.point_format.extra_dimensions if d.num_elements == 1}
+        self.attributes = tuple(
+            Attribute(d, self.raw_dtype[d] if d in self._raw_extra else np.asarray(sample[d]).dtype)
+            for d in self._dims)
+        extra_bytes = [{"name": d.name, "type": np.dtype(d.dtype).str, "description": d.description,
+                        "scales": None if d.scales is None else [float(v) for v in d.scales],
+                        "offsets": None if d.offsets is None else [float(v) for v in d.offsets]}
+                       for d in h.point_format.extra_dimensions if d.name in self._raw_extra]
         wkt = None
         geokeys = None
         crs_vlrs = []
@@ -71,7 +80,7 @@ class LasSource(PointSource):
             offset=tuple(float(o) for o in h.offsets),
             bounds_min=tuple(float(v) for v in h.mins), bounds_max=tuple(float(v) for v in h.maxs),
             crs_wkt=wkt, crs_geotiff_keys=geokeys, las_point_format=int(h.point_format.id),
-            las_version=str(h.version), extra={"crs_vlrs": crs_vlrs},
+            las_version=str(h.version), extra={"crs_vlrs": crs_vlrs, "extra_bytes": extra_bytes},
         )
 
     def chunks(self, chunk_points: int) -> Iterator[np.ndarray]:
@@ -115,7 +124,8 @@ class LasSource(PointSource):
 
     def decode(self, raw: np.ndarray) -> dict[str, np.ndarray]:
         rec = laspy.PackedPointRecord(raw, self.header.point_format)
-        return {a.name: np.ascontiguousarray(np.asarray(rec[a.name]), dtype=a.dtype) for a in self.attributes}
+        return {a.name: np.ascontiguousarray(raw[a.name] if a.name in self._raw_extra else np.asarray(rec[a.name]),
+                                             dtype=a.dtype) for a in self.attributes}
 
     def rgb_bits(self, raw: np.ndarray) -> int:
         names = raw.dtype.names or ()

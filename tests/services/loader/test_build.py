@@ -338,16 +338,38 @@ def test_extra_bytes_are_kept(tmp_path):
     h = laspy.LasHeader(point_format=3, version="1.4")
     h.add_extra_dim(laspy.ExtraBytesParams(name="reflectance", type=np.float32))
     h.add_extra_dim(laspy.ExtraBytesParams(name="segment", type=np.uint16))
+    h.add_extra_dim(laspy.ExtraBytesParams(name="range", type=np.int32, scales=np.array([0.001]), offsets=np.array([10.0])))
     xyz = terrain_xyz(5000, seed=2)
     rec = laspy.ScaleAwarePointRecord.zeros(len(xyz), header=h)
     rec.X, rec.Y, rec.Z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
     rec.reflectance = np.linspace(-3, 3, len(xyz)).astype(np.float32)
     rec.segment = (np.arange(len(xyz)) % 77).astype(np.uint16)
+    rec.array["range"] = np.arange(len(xyz), dtype=np.int32) * 7 - 9000
     path = tmp_path / "eb.las"
     with laspy.open(str(path), mode="w", header=h) as w:
         w.write_points(rec)
     out = tmp_path / "eb.pcvr"
     build_dataset([str(path)], str(out), leaf_size=800)
-    assert_exact(path, out)
     with open_dataset(out) as ds:
         assert "reflectance" in ds.schema.names and "segment" in ds.schema.names
+        assert ds.schema.field("range").type == "int32", "scaled extra bytes are stored as their integers"
+    back = tmp_path / "back.las"
+    subprocess.run([PCVR, "export", str(out), "-o", str(back)], check=True, capture_output=True)
+    a, b = laspy.read(str(path)).points.array, laspy.read(str(back)).points.array
+    assert a.dtype == b.dtype
+    np.testing.assert_array_equal(np.sort(a, order=list(a.dtype.names)), np.sort(b, order=list(b.dtype.names)))
+    assert list(laspy.read(str(back)).header.point_format.extra_dimensions)[2].scales[0] == 0.001
+
+
+@pytest.mark.parametrize("source,limit", [("terrain", "1G"), ("vol_total.laz", "150M")])
+def test_node_boxes_are_tight_over_the_subtree_points(tmp_path, source, limit):
+    path = write_las(tmp_path / "t.las", terrain_xyz(120_000, seed=12)) if source == "terrain" else DATA / source
+    out = tmp_path / "t.pcvr"
+    rep = build_dataset([str(path)], str(out), leaf_size=3000 if source == "terrain" else 10_000, memory_limit=limit)
+    assert (rep.buckets > 1) == (limit == "150M")
+    with open_dataset(out) as ds:
+        n = ds.nodes
+        for v in range(len(n)):
+            pts = np.concatenate([ds.node_xyz_world(d) for d in _subtree(n, v)])
+            np.testing.assert_allclose(n.bbox_min[v], pts.min(axis=0), rtol=0, atol=1e-9)
+            np.testing.assert_allclose(n.bbox_max[v], pts.max(axis=0), rtol=0, atol=1e-9)
