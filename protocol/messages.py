@@ -154,6 +154,7 @@ class Resident:
     frame: int
     keys: bytes                         # uint64[n], node_keys of nodes on the GPU in ``scheme``
     scheme: str = "rgb"
+    stale: bytes = b""                  # uint64[m], nodes on the GPU in another scheme (still drawn)
 
 
 @message

@@ -113,7 +113,8 @@ class Lod(Service):
         self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.Action.TYPE,))
         self.pub = self.socket(zmq.PUB, bind="lod_pub", hwm=10)
         self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=50)
-        self.resident: dict[str, set] = {}
+        self.resident: dict[str, frozenset] = {}
+        self.stale: frozenset = frozenset()
         self.previous = None
         self.last_request: tuple = ()
         self.last_request_t = 0.0
@@ -158,6 +159,11 @@ class Lod(Service):
         self.send(self.pub, M.DrawList(pose.frame, env.ts, dc.tobytes(), dn.tobytes(), sizes.tobytes(),
                                        self.config["color_scheme"], self.budget_points(), pts))
         lc, ln = np.asarray(sel.load_cloud, np.int32), np.asarray(sel.load_node, np.int32)
+        if self.stale:      # drawn in an old colour scheme: load again in this one, after the holes
+            again = [(c, n) for c, n in zip(dc.tolist(), dn.tolist()) if (c, n) in self.stale]
+            if again:
+                lc = np.r_[lc, np.array([a[0] for a in again], np.int32)]
+                ln = np.r_[ln, np.array([a[1] for a in again], np.int32)]
         key = (self.config["color_scheme"], lc.tobytes(), ln.tobytes())
         now = time.monotonic()
         if len(lc) and (key != self.last_request or now - self.last_request_t > REREQUEST_S):
@@ -191,7 +197,11 @@ class Lod(Service):
                         self.budget.update(float(msg.wall_ms), int(msg.points))
                 elif isinstance(msg, M.Resident):
                     c, n = M.split_keys(M.arr(msg.keys, np.uint64))
-                    self.resident = {msg.scheme: frozenset(zip(c.tolist(), n.tolist()))}
+                    sc, sn = M.split_keys(M.arr(msg.stale, np.uint64))
+                    current = frozenset(zip(c.tolist(), n.tolist()))
+                    self.stale = frozenset(zip(sc.tolist(), sn.tolist()))
+                    # drawable = resident in any scheme: a scheme switch recolours, it never empties the view
+                    self.resident = {msg.scheme: current | self.stale}
             now = time.monotonic()
             if newest is not None:
                 self.answer(*newest)

@@ -228,7 +228,8 @@ class Render(Service):
             c4 = time.thread_time()
             scheme = self.config["color_scheme"]
             if self.res.changed and self.frame - last_resident_frame >= 3 or self.frame - last_resident_frame >= 30:
-                self.send(self.pub, M.Resident(self.frame, self.res.keys_in(scheme).astype(np.uint64).tobytes(), scheme))
+                self.send(self.pub, M.Resident(self.frame, self.res.keys_in(scheme).tobytes(), scheme,
+                                               self.res.keys_not_in(scheme).tobytes()))
                 self.res.changed = False
                 last_resident_frame = self.frame
             cpu_ms = (time.thread_time() - c0) * 1e3

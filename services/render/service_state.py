@@ -65,6 +65,9 @@ class Residency:
     def keys_in(self, scheme: str) -> np.ndarray:
         return np.array([k for k, s in self.scheme.items() if s == scheme], np.uint64)
 
+    def keys_not_in(self, scheme: str) -> np.ndarray:
+        return np.array([k for k, s in self.scheme.items() if s != scheme], np.uint64)
+
     def keys_of_cloud(self, cloud: int) -> list[int]:
         return [k for k in self.count if (k >> 32) == cloud]
 
