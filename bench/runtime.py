@@ -87,18 +87,25 @@ class Probe:
         return [f for f in self.frames if f[0] >= t0 and (t1 is None or f[0] <= t1)]
 
 
-def frame_table(frames, title: str) -> dict:
+def frame_table(frames, title: str, contiguous: bool = True) -> dict:
     bodies = [b for _, b, _ in frames]
     out = {"frames": len(bodies)}
     for k in ("cpu_ms", "overhead_ms", "drain_ms", "upload_ms", "draw_ms", "submit_ms", "wall_ms", "gpu_ms"):
         out[k] = _describe(b.get(k) for b in bodies)
     if len(frames) > 2:
         span = frames[-1][1]["frame"] - frames[0][1]["frame"]
-        out["process_cpu_ms_per_frame"] = (frames[-1][2] - frames[0][2]) * 1e3 / max(span, 1)
-        out["fps"] = (len(frames) - 1) / (frames[-1][0] - frames[0][0])
+        if contiguous:   # the loading phase's frames come from several waves: no rate across the gaps
+            out["process_cpu_ms_per_frame"] = (frames[-1][2] - frames[0][2]) * 1e3 / max(span, 1)
+            out["fps"] = (len(frames) - 1) / (frames[-1][0] - frames[0][0])
+        else:
+            pairs = [(b[2] - a[2], b[1]["frame"] - a[1]["frame"]) for a, b in zip(frames, frames[1:])
+                     if 0 < b[1]["frame"] - a[1]["frame"] <= 3]           # within a wave
+            span = sum(p[1] for p in pairs)
+            out["process_cpu_ms_per_frame"] = sum(p[0] for p in pairs) * 1e3 / span if span else 0.0
     out["points"] = float(np.mean([b["points"] for b in bodies])) if bodies else 0.0
     out["uploads"] = int(sum(b["uploads"] for b in bodies))
-    print(f"\n{title}: {out['frames']} frames, {out.get('fps', 0):.1f} fps, {out['points']:.0f} points/eye, "
+    rate = f"{out['fps']:.1f} fps, " if "fps" in out else ""
+    print(f"\n{title}: {out['frames']} frames, {rate}{out['points']:.0f} points/eye, "
           f"render process CPU {out.get('process_cpu_ms_per_frame', 0):.1f} ms/frame (all threads)")
     print(f"  {'':14s} {'mean':>8s} {'p50':>8s} {'p95':>8s} {'p99':>8s} {'max':>8s}")
     for k in ("cpu_ms", "overhead_ms", "drain_ms", "upload_ms", "draw_ms", "submit_ms", "wall_ms"):
@@ -177,7 +184,7 @@ def main(args: argparse.Namespace) -> int:
                           "load_ms": [x for f in up for x in f[1].get("load_ms", [])]})
         loader1 = c.status()["services"]["loader"]["counters"]
         busy = [f for w in waves for f in probe.since(w["t0"], w["t1"]) if w["t1"] > w["t0"]]
-        results["loading"] = frame_table(busy, "loading (frames inside load waves: the loader is busy)")
+        results["loading"] = frame_table(busy, "loading (frames inside load waves: the loader is busy)", contiguous=False)
         mb = (loader1.get("bytes", 0) - loader0.get("bytes", 0)) / 2**20
         busy_s = loader1.get("busy_s", 0) - loader0.get("busy_s", 0)
         results["loader"] = {
