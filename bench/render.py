@@ -286,7 +286,16 @@ class Floor:
             o.release()
 
 
-def run_scene(ctx, scene: Scene, frames: int, log) -> dict:
+#: fragment-bound check of the early-z techniques: big splats, so shading dominates vertex work
+EARLY_Z = (
+    ("8 px points", {"point_size_px": 8.0}),
+    ("8 px + hidden mesh", {"point_size_px": 8.0, "hidden_mesh": True}),
+    ("8 px + reverse painter's", {"point_size_px": 8.0, "reverse_painter": True}),
+    ("8 px + both", {"point_size_px": 8.0, "hidden_mesh": True, "reverse_painter": True}),
+)
+
+
+def run_scene(ctx, scene: Scene, frames: int, log, techniques=None) -> dict:
     """Every technique gets its own pipeline (same nodes uploaded), and the frames are interleaved
     round-robin across techniques and the floor: interference from other work on this shared
     machine then hits every row alike, and the best of the rounds is reported."""
@@ -301,7 +310,7 @@ def run_scene(ctx, scene: Scene, frames: int, log) -> dict:
     floor = Floor(ctx, scene, ids, DEFAULT["point_size_px"])
     runs = {"bare GL_POINTS floor": (0, None, lambda: floor.render(eyes), [])}
     pipes = []
-    for label, table, changes in TECHNIQUES:
+    for label, table, changes in techniques or TECHNIQUES:
         pipe = PointPipeline(ctx, EYE_SIZE, dict(DEFAULT, **changes), capacity_points=points + 1024,
                              max_nodes=len(scene.pos) + 16)
         upload_scene(pipe, scene, ids)
@@ -492,6 +501,8 @@ def main(args: argparse.Namespace) -> int:
         log(f"{scene.name}")
         results.append(run_scene(ctx, scene, frames, log))
         log(f"  ({results[-1]['seconds']:.0f} s)")
+    log("early-z check (fragment-bound: 8 px points), scene 1")
+    ez = run_scene(ctx, scenes[0], frames, log, techniques=[(k, 3, v) for k, v in EARLY_Z])
     scaling = cpu_scaling(ctx, frames=10 if args.quick else 30)
     log("")
     log(table(results))
@@ -505,6 +516,10 @@ def main(args: argparse.Namespace) -> int:
         f"{s['prep_thread_ms']:.2f}, unsorted list "
         f"{s['unsorted_ms']:.2f}), render() incl. llvmpipe {s['cpu_ms']:.2f} ms, "
         f"DrawItem list -> arrays {s['items_ms']:.2f} ms" for s in scaling))
+    base = ez["rows"]["8 px points"]
+    log("early-z check, scene 1, 8 px points: " + "; ".join(
+        f"{k} {ez['rows'][k]['cpu_ms']:.0f} ms CPU ({ez['rows'][k]['cpu_ms'] / base['cpu_ms']:.2f}x), "
+        f"{ez['rows'][k]['ms']:.0f} ms wall" for k, _ in EARLY_Z))
     plot(results, args.plot)
     sheet = args.plot.with_name(args.plot.stem + "_images.png")
     contact_sheet(results, sheet)
