@@ -1,11 +1,13 @@
 """Start the control panel on a model: the window (``pcvr ui``) or one offscreen PNG of it."""
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
 import time
 from pathlib import Path
 
-from PySide6.QtCore import QCoreApplication, QEventLoop
+from PySide6.QtCore import QCoreApplication, QEventLoop, QTimer
 from PySide6.QtWidgets import QApplication
 
 from services.ui.model import PanelModel
@@ -18,6 +20,26 @@ def application() -> QApplication:
         app = QApplication([sys.argv[0] if sys.argv else "pcvr-ui"])
         app.setApplicationName("pcvr control panel")
     return app
+
+
+@contextlib.contextmanager
+def quit_on_signals(app: QApplication):
+    """Ctrl-C / SIGTERM close the window cleanly (Qt's loop would otherwise keep Python's handlers
+    from running: a short timer hands control back to the interpreter)."""
+    stopped = []
+    def stop(signum, _frame):
+        stopped.append(signum)
+        app.quit()
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    tick = QTimer()
+    tick.timeout.connect(lambda: None)
+    tick.start(200)
+    try:
+        yield stopped
+    finally:
+        tick.stop()
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def wait_for(pred, timeout: float) -> bool:
@@ -62,7 +84,8 @@ def main(model: PanelModel, screenshot: str | None = None, shots_dir: str | None
             return 0
         panel.show()
         panel.start()
-        return int(app.exec())
+        with quit_on_signals(app):
+            return int(app.exec())
     finally:
         panel.timer.stop()
         panel.runner.close(wait=True)

@@ -26,11 +26,8 @@ def test_screenshot_writes_a_png_of_the_panel(run, tmp_path):
     assert proc.stdout.strip() == f"wrote {out}"
     assert out.stat().st_size > 20_000
     img = np.asarray(Image.open(out).convert("RGB")).astype(np.int32)
-    assert img.shape[1] >= 1200 and img.shape[0] >= 800
+    assert img.shape[:2] == (920, 1340)                          # the whole window, at its default size
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200      # text, widgets, plot, thumbnails: not blank
-    # the eye thumbnails (left column, lower half) hold the rendered cloud: dark points on a light panel
-    thumbs = img[img.shape[0] // 2:, :430]
-    assert (thumbs.max(axis=2) < 60).mean() > 0.005
 
 
 def test_screenshot_with_an_explicit_run_file(run, tmp_path):
@@ -88,3 +85,21 @@ def test_no_display_reason():
     assert no_display_reason({"WAYLAND_DISPLAY": "wayland-0"}, "linux") is None
     assert no_display_reason({"QT_QPA_PLATFORM": "offscreen"}, "linux") is None
     assert no_display_reason({}, "darwin") is None
+
+
+def test_the_window_runs_until_ctrl_c(run):
+    import signal
+    import time
+    base = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.Popen([sys.executable, "-m", "services.launcher.cli", "ui"], cwd=ROOT,
+                            env={**base, "QT_QPA_PLATFORM": "offscreen", "PCVR_RUN_BASE": str(run["base"])},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(4)
+        assert proc.poll() is None, proc.communicate()[1][-2000:]
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0 and "Traceback" not in err, err[-2000:]

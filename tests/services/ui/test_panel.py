@@ -198,3 +198,22 @@ def test_measure_runs_beside_the_polling(panel, run):
     text = panel.measure_label.text()
     assert text.startswith("40 frames, ") and " fps, " in text
     assert all(k in text for k in ("cpu ms", "gpu ms", "wall ms", "p99", "max")) and panel.measure_button.isEnabled()
+
+
+def test_render_png_fills_the_panel_before_grabbing(qapp, run, tmp_path):
+    from PIL import Image
+    from services.ui.app import render_png
+    model = PanelModel.attach(run["info"].run_dir, timeout=10)
+    p = ControlPanel(model, shots_dir=tmp_path / "shots")
+    try:
+        out = render_png(p, tmp_path / "panel.png", polls=3, measure_frames=5)
+        assert Image.open(out).size == (p.width(), p.height())
+        assert len(p.snapshot.samples) == 3 and p.measure_result["frames"] == 5
+        for eye in ("left", "right"):
+            pix = p.thumbs[eye].pixmap()
+            assert pix is not None and not pix.isNull() and pix.height() <= p.thumbs[eye].height()
+        assert not (tmp_path / "shots").exists()                 # --screenshot saves no eye images
+        assert p.statusBar().currentMessage() == f"connected to {model.client.endpoint}"
+    finally:
+        p.close()
+        model.close()
