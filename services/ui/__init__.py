@@ -2,6 +2,7 @@
 
 - :mod:`services.ui.model`: ``PanelModel``, plain Python over the socket API client (no Qt), and
   the form description generated from ``protocol.config.KEYS``.
+- :mod:`services.ui.fmt`: the panel's text (numbers, uptimes, the percentile table), no Qt.
 - :mod:`services.ui.worker`: runs API requests on one worker thread, results back on the GUI thread.
 - :mod:`services.ui.form`: the config form (a widget per key, grouped, help as tooltips).
 - :mod:`services.ui.sparkline`: a small custom-painted frame-time plot.

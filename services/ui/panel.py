@@ -18,37 +18,11 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGridLayout
                                QHeaderView, QLabel, QMainWindow, QPushButton, QScrollArea, QSpinBox, QTableWidget,
                                QTableWidgetItem, QVBoxLayout, QWidget)
 
+from services.ui.fmt import STAT_ROWS, compact_table, fmt_uptime, fmt_value
 from services.ui.form import ConfigForm
 from services.ui.model import HEAD_PATHS, PanelModel, Snapshot
 from services.ui.sparkline import Sparkline
 from services.ui.worker import Runner
-
-STAT_ROWS = (("fps", "fps"), ("cpu ms", "cpu_ms"), ("cpu p99 ms", "cpu_p99_ms"), ("gpu ms", "gpu_ms"),
-             ("wall ms", "wall_ms"), ("points drawn", "points"), ("nodes", "nodes"), ("budget", "budget"),
-             ("missed vsyncs", "missed"))
-
-
-def compact_table(summary: dict, keys=("cpu_ms", "gpu_ms", "wall_ms"), cols=("mean", "p50", "p99", "max")) -> str:
-    lines = [" " * 8 + "".join(f"{c:>8s}" for c in cols)]
-    for k in keys:
-        d = summary.get(k) or {}
-        if d.get("n"):
-            lines.append(f"{k.replace('_ms', ' ms'):8s}" + "".join(f"{d[c]:8.2f}" for c in cols))
-    return "\n".join(lines)
-
-
-def _uptime(s: float) -> str:
-    s = int(s)
-    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
-
-
-def _fmt(v) -> str:
-    if v is None:
-        return "–"
-    if isinstance(v, float):
-        return f"{v:,.0f}" if abs(v) >= 1000 else f"{v:.2f}"
-    return f"{v:,}"
-
 
 class ControlPanel(QMainWindow):
     def __init__(self, model: PanelModel, shots_dir: str | Path | None = None, interval_ms: int = 500):
@@ -215,7 +189,7 @@ class ControlPanel(QMainWindow):
         self.snapshot, self.connected = snap, True
         st = snap.status
         self.conn_label.setText(
-            f"<b>run {st.get('run_id', '?')}</b> · {st.get('hmd', '?')} HMD · up {_uptime(st.get('uptime_s', 0))} · "
+            f"<b>run {st.get('run_id', '?')}</b> · {st.get('hmd', '?')} HMD · up {fmt_uptime(st.get('uptime_s', 0))} · "
             f"{st.get('frames', 0):,} frames<br>datasets: {', '.join(Path(d).name for d in st.get('datasets', []))}")
         t = self.services_table
         t.setRowCount(len(snap.services))
@@ -231,7 +205,7 @@ class ControlPanel(QMainWindow):
                 t.setItem(r, c, item)
         latest = snap.samples[-1] if snap.samples else None
         for attr, label in self.stat_labels.items():
-            label.setText(_fmt(getattr(latest, attr, None)))
+            label.setText(fmt_value(getattr(latest, attr, None)))
         tail = snap.samples[-120:]
         fps = float(snap.values.get("target_fps") or 90.0)
         self.plot.set_data({"cpu ms": [s.cpu_ms for s in tail], "gpu ms": [s.gpu_ms for s in tail],

@@ -9,7 +9,8 @@ from protocol import config as cfg
 from services.launcher.client import Client
 from services.ui.form import ConfigForm
 from services.ui.model import FrameSample, PanelModel, Snapshot
-from services.ui.panel import ControlPanel, compact_table
+from services.ui.fmt import compact_table
+from services.ui.panel import ControlPanel
 from services.ui.sparkline import Sparkline
 
 
