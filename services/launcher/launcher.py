@@ -86,14 +86,15 @@ class Launcher:
                  transport: str = "ipc", api_endpoint: str | None = None, base: str | None = None,
                  config: dict | None = None, hang_timeout: float = 5.0, console: bool = True,
                  pipeline: str = "auto"):
+        self.datasets = [os.path.abspath(ensure_dataset(d)) for d in datasets]   # fail before creating anything
+        scene = arrange(self.datasets)
         self.base = Path(base) if base else run_base()
         self.base.mkdir(parents=True, exist_ok=True)
-        clean_stale_runs(self.base)
         self.run_id = new_run_id()
         self.run_dir = self.base / self.run_id
         self.run_dir.mkdir(parents=True)
         self._setup_logging(console)
-        self.datasets = [os.path.abspath(ensure_dataset(d)) for d in datasets]
+        clean_stale_runs(self.base)
         self.config = cfg.merged(cfg.defaults(), config or {})
         self.config_seq = 1
         # the launcher's pid in the name lets any later launcher remove it if this one is killed -9
@@ -108,7 +109,7 @@ class Launcher:
                             launcher_pid=os.getpid(), hmd=hmd,
                             options={"scale": scale, "path": path, "speed": speed, "memory": parse_size(memory),
                                      "hang_timeout": hang_timeout, "pipeline": pipeline},
-                            scene=arrange(self.datasets), started=time.time())
+                            scene=scene, started=time.time())
         self.write_config()
         self.ctx = zmq.Context.instance()
         self._sockets()
