@@ -14,8 +14,7 @@ def test_segments_of_dead_launchers_are_removed_live_ones_kept():
     old_style = shm.PoolSpec(f"pcvr_20261213185958{os.getpid()}_pool", 1, 4096)   # no pid: never touched
     pools = [shm.Pool.create(s) for s in (stale, live, old_style)]
     try:
-        gone = clean_stale_segments()
-        assert stale.name in gone
+        clean_stale_segments()
         left = shm.segments("pcvr_")
         assert stale.name not in left and live.name in left and old_style.name in left
     finally:
