@@ -8,7 +8,8 @@ extras="."
 [ "${1:-}" = "--test" ] && extras=".[test]"
 
 need_apt=()
-for lib in libEGL.so.1 libEGL_mesa.so.0 libGL.so.1; do
+# EGL/GL on Mesa (headless rendering) and what Qt's offscreen platform needs (the control panel)
+for lib in libEGL.so.1 libEGL_mesa.so.0 libGL.so.1 libxkbcommon.so.0 libfontconfig.so.1 libdbus-1.so.3 libglib-2.0.so.0; do
   ldconfig -p 2>/dev/null | grep -q "$lib" || need_apt+=("$lib")
 done
 ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1 || ls /usr/lib/*/dri/kms_swrast_dri.so >/dev/null 2>&1 || need_apt+=(dri)
@@ -16,7 +17,8 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   echo "setup: installing system OpenGL/EGL libraries (missing: ${need_apt[*]})"
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgbm1 >/dev/null
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgbm1 \
+    libxkbcommon0 libfontconfig1 libdbus-1-3 libglib2.0-0 >/dev/null
 fi
 
 PY=${PYTHON:-python3}
