@@ -53,6 +53,12 @@ def probe() -> str | None:
     return None
 
 
+#: OpenVR's tracking space is y-up (-z forward); pcvr's scene is z-up (yaw 0 looks along +y):
+#: (x, y, z)_tracking -> (x, -z, y)_scene. The standing user starts at the scene origin (the first
+#: cloud's centre, on its lowest point); navigate actions move the rig from there.
+TRACKING_TO_SCENE = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
+
+
 class OpenVRHMD:
     kind = "openvr"
 
@@ -79,7 +85,7 @@ class OpenVRHMD:
         import time
         self.compositor.waitGetPoses(self._poses, None)
         hmd = self._poses[self.vr.k_unTrackedDeviceIndex_Hmd]
-        head = _m34(hmd.mDeviceToAbsoluteTracking) if hmd.bPoseIsValid else np.eye(4)
+        head = TRACKING_TO_SCENE @ (_m34(hmd.mDeviceToAbsoluteTracking) if hmd.bPoseIsValid else np.eye(4))
         return FramePose(head, time.monotonic() + 1 / 90, 0)
 
     def eye_to_head(self, eye: int) -> np.ndarray:
