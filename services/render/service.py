@@ -58,6 +58,7 @@ class Render(Service):
             self.ctx = moderngl.create_standalone_context(backend="egl", require=450)
         self.pipe, self.EyeView, self.DrawItem, self.perspective, self.pipe_name = make_pipeline(
             self.ctx, self.hmd.size, self.config, int(self.config["gpu_memory_points"]), str(opts.get("pipeline", "auto")))
+        self.capacity = int(self.config["gpu_memory_points"])
         self.pipe.configure(self.config)
         try:
             from services.render.pipeline import DrawList  # type: ignore
@@ -144,7 +145,9 @@ class Render(Service):
         while self.pending and (done == 0 or pts + self.pending[0].count <= budget):
             m = self.pending.popleft()
             key = int(M.node_keys([m.cloud], [m.node])[0])
-            self.res.make_room(self.pipe, m.count, int(self.config["gpu_memory_points"]), drawn_now)
+            # the pipeline's pool was sized at start: a larger gpu_memory_points applies after a restart
+            cap = min(int(self.config["gpu_memory_points"]), self.capacity)
+            self.res.make_room(self.pipe, m.count, cap, drawn_now)
             model = self.models[m.cloud] if m.cloud < len(self.models) else np.eye(4)
             released.append(m.slot)
             if m.slot >= self.pool.spec.slots or int(self.pool.gen[m.slot]) != m.gen:
