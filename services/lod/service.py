@@ -166,7 +166,8 @@ class Lod(Service):
                 ln = np.r_[ln, np.array([a[1] for a in again], np.int32)]
         key = (self.config["color_scheme"], lc.tobytes(), ln.tobytes())
         now = time.monotonic()
-        if len(lc) and (key != self.last_request or now - self.last_request_t > REREQUEST_S):
+        # an empty request too, once: it cancels what the loader still has queued
+        if key != self.last_request or (len(lc) and now - self.last_request_t > REREQUEST_S):
             self.seq += 1
             self.send(self.to_loader, M.LoadRequest(self.seq, lc.tobytes(), ln.tobytes(), self.config["color_scheme"]))
             self.last_request, self.last_request_t = key, now
