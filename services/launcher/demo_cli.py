@@ -24,7 +24,7 @@ SAMPLES = ("vol_total.laz", "autzen_trim.laz")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("-o", "--output", default="pcvr-demo", help="directory for screenshots and the summary")
+    p.add_argument("-o", "--output", default="out/demo", help="directory for screenshots and the summary")
     p.add_argument("--samples", nargs="+", default=list(SAMPLES), help="files under data/ (or paths) to show")
     p.add_argument("--path", default="flyover", help="head path: flyover, orbit, overview or a JSON/CSV file")
     p.add_argument("--seconds", type=float, default=12.0, help="how long to fly before the screenshots")
