@@ -255,3 +255,27 @@ def test_pool_full_evict_and_upload_budget(gl_ctx):
         assert p.upload_budget_left() == 5000                                          # new frame
     finally:
         p.release()
+
+
+@pytest.mark.parametrize("sps", [False, True])
+def test_a_point_at_utm_scale_lands_on_its_projected_pixel(make, sps):
+    """float64 node-to-eye on the CPU: a point 2,600 km from the origin lands where float64 puts it."""
+    from services.render.pipeline import EyeView, look_at, perspective
+
+    p = make(point_size_px=3.0, single_pass_stereo=sps)
+    origin = np.array([2_600_000.0, 1_200_000.0, 450.0])
+    pos = np.array([[0.0, 0.0, 0.0]], np.float32)
+    p.upload(7, "rgba8", 1, slot_bytes("rgba8", pos, rgba(1, (255, 0, 0))), origin, np.eye(4), 0, "rgb")
+    tans = [(-1.3963, 1.2443, -1.4703, 1.4690), (-1.2443, 1.3963, -1.4703, 1.4690)]
+    eyes_ = []
+    for e, t in enumerate(tans):
+        eye = origin + [(-0.032 if e == 0 else 0.032) + 0.4, -2.0, 0.3]
+        eyes_.append(EyeView(look_at(eye, eye + [0, 1, 0]), perspective(*t, 0.05)))
+    p.render(eyes_, [DrawItem(7)])
+    for e in (0, 1):
+        img = p.read_eye(e)
+        clip = eyes_[e].proj @ eyes_[e].view @ np.r_[origin, 1.0]
+        x = (clip[0] / clip[3] + 1) / 2 * EYE[0]
+        y = (1 - clip[1] / clip[3]) / 2 * EYE[1]
+        ys, xs = np.nonzero(img[..., 0] > 200)
+        assert len(xs) and abs(xs.mean() - x) < 1.0 and abs(ys.mean() - y) < 1.0, (e, xs.mean(), x, ys.mean(), y)
