@@ -313,7 +313,7 @@ def run_scene(ctx, scene: Scene, frames: int, log, techniques=None) -> dict:
     for label, table, changes in techniques or TECHNIQUES:
         pipe = PointPipeline(ctx, EYE_SIZE, dict(DEFAULT, **changes), capacity_points=points + 1024,
                              max_nodes=len(scene.pos) + 16)
-        upload_scene(pipe, scene, ids)
+        upload_scene(pipe, scene, ids[order])                       # loading order: not by depth
         pipes.append(pipe)
         runs[label] = (table, pipe, (lambda p=pipe: p.render(eyes, draws)), list(pipe.notes))
     wall = {k: [] for k in runs}

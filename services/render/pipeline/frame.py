@@ -56,8 +56,16 @@ def cloud_matrices(res: Residency, views, projs) -> tuple[np.ndarray, np.ndarray
 
 
 def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views, projs,
-                instances: int, front_to_back: bool) -> Frame:
-    """Assemble one frame's GPU inputs for the resident subset of ``keys`` (in the given order)."""
+                instances: int, order: str = "front_to_back") -> Frame:
+    """Assemble one frame's GPU inputs for the resident subset of ``keys``.
+
+    ``order``: "front_to_back" (reverse painter's: the given order when it is roughly front to
+    back already, else sorted by view depth), "pool" (storage order in the point pool, i.e. no
+    particular depth order: what reverse painter's off means when the selection always sends a
+    front-to-back list), or "given".
+    """
+    if order not in ("front_to_back", "pool", "given"):
+        raise ValueError(f"unknown draw order {order!r}.")
     keys = np.asarray(keys, np.int64)
     sizes = np.asarray(sizes, np.float32)
     rows, hit = res.rows_of(keys)
@@ -66,7 +74,10 @@ def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views, proj
     n = len(rows)
     full, zrow = cloud_matrices(res, views, projs)
     rec = res.record[rows]                                           # one gather per frame
-    if front_to_back and n > 1:
+    if order == "pool" and n > 1:
+        by_start = np.argsort(rec[:, 8], kind="stable")
+        rec, sizes = rec[by_start], sizes[by_start]
+    elif order == "front_to_back" and n > 1:
         # view depth (clip w) of each node origin, summed over both eyes. The selection sends the
         # list front to back already (by its own distance measure): re-sort only when more than
         # SORT_TOLERANCE of neighbouring pairs are out of order - early-z needs a rough order only

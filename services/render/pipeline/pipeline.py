@@ -123,9 +123,9 @@ class PointPipeline:
     def render(self, eyes: Sequence[EyeView], draws: "Sequence[DrawItem] | DrawList") -> dict:
         """Draw one frame of the resident subset of ``draws`` for one or two eyes.
 
-        ``draws`` in the selection's order (front to back when reverse_painter; the pipeline only
-        re-sorts a list that is clearly out of order); a :class:`DrawList` avoids the per-item
-        conversion. Returns ``cpu_ms`` (this call), ``prep_ms`` (its node-count-dependent part;
+        ``draws`` in the selection's order (front to back); with reverse_painter the pipeline only
+        re-sorts a list that is clearly out of order, without it draws in pool order. A
+        :class:`DrawList` avoids the per-item conversion. Returns ``cpu_ms`` (this call), ``prep_ms`` (its node-count-dependent part;
         ``prep_thread_ms`` the same as this thread's CPU time, immune to preemption),
         ``gpu_ms`` (timer query of the frame two frames back, None until known), ``points``,
         ``nodes``. Nothing here waits for the GPU.
@@ -136,7 +136,7 @@ class PointPipeline:
         dl = DrawList.of(draws)
         sps = o.single_pass_stereo and n_eyes == 2
         fr = build_frame(self.res, dl.keys, dl.point_size_px, [e.view for e in eyes], [e.proj for e in eyes],
-                         2 if sps else 1, o.reverse_painter and not o.paraboloids)
+                         2 if sps else 1, self._order(o))
         self._uploaded = 0
         if fr.nodes * INDIRECT_WORDS * 4 > self._indirect.size:
             self._indirect.orphan(fr.nodes * INDIRECT_WORDS * 8)
@@ -181,6 +181,14 @@ class PointPipeline:
         return {"cpu_ms": (t_end - t_start) * 1e3, "prep_ms": (t_prep - t_start) * 1e3,
                 "prep_thread_ms": (c_prep - c_start) * 1e3,
                 "gpu_ms": gpu_ms, "points": fr.points, "nodes": fr.nodes}
+
+    @staticmethod
+    def _order(o: Options) -> str:
+        """Reverse painter's on: front to back. Off: pool order (the selection always sends the
+        list front to back, so off must un-order it). Paraboloids: as given (no early-z to feed)."""
+        if o.paraboloids:
+            return "given"
+        return "front_to_back" if o.reverse_painter else "pool"
 
     def _mask(self, eyes, target, halves) -> None:
         """Hidden-area triangles at depth 1.0 (nearest), colour writes off: later points fail there."""

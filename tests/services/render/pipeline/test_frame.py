@@ -26,7 +26,7 @@ def test_utm_scale_translation_is_exact(gl_ctx):
     view = look_at(eye, o, up=(0, 0, 1))
     res = _res(gl_ctx, [o])
     proj = perspective(-1, 1, -1, 1, 0.1)
-    fr = build_frame(res, np.array([100]), np.array([2.0], np.float32), [view, view], [proj, proj], 1, True)
+    fr = build_frame(res, np.array([100]), np.array([2.0], np.float32), [view, view], [proj, proj], 1)
     # the node origin in clip space: x = y = 0, z = near, w = distance
     np.testing.assert_allclose(fr.draws[0, 0:4], [0.0, 0.0, 0.1, 10.25], atol=1e-6)
     np.testing.assert_allclose(fr.draws[0, 4:8], fr.draws[0, 0:4])
@@ -42,16 +42,19 @@ def test_front_to_back_and_missing_keys(gl_ctx):
     keys = np.array([100, 101, 999, 102, 103])           # 999 is not resident
     sizes = np.arange(5, dtype=np.float32)
     P = [perspective(-1, 1, -1, 1, 0.1)]
-    fr = build_frame(res, keys, sizes, [np.eye(4)], P, 1, True)
+    fr = build_frame(res, keys, sizes, [np.eye(4)], P, 1, "front_to_back")
     assert fr.nodes == 4 and fr.points == 16
     assert list(fr.draws[:, 3]) == [10, 20, 30, 50]      # clip w = distance along the view
     assert list(fr.draws[:, 8]) == [1, 4, 0, 3]          # sizes follow their nodes
-    unordered = build_frame(res, keys, sizes, [np.eye(4)], P, 1, False)
-    assert list(unordered.draws[:, 3]) == [30, 10, 50, 20]
+    given = build_frame(res, keys, sizes, [np.eye(4)], P, 1, "given")
+    assert list(given.draws[:, 3]) == [30, 10, 50, 20]
+    pool = build_frame(res, keys[::-1], sizes[::-1], [np.eye(4)], P, 1, "pool")
+    assert list(pool.draws[:, 3]) == [30, 10, 50, 20]    # upload order (100, 101, 102, 103)
+    assert list(pool.draws[:, 8]) == [0, 1, 3, 4]        # sizes still follow their nodes
     assert (fr.indirect[:, 1] == 1).all() and (fr.indirect[:, 0] == 4).all()
     assert list(fr.indirect[:, 3]) == [0, 1, 2, 3]       # base instance = draw record
     assert fr.groups == [(0, 0, 4)]
-    stereo = build_frame(res, keys, sizes, [np.eye(4), np.eye(4)], P + P, 2, True)
+    stereo = build_frame(res, keys, sizes, [np.eye(4), np.eye(4)], P + P, 2)
     assert (stereo.indirect[:, 1] == 2).all()
 
 
@@ -62,7 +65,7 @@ def test_clouds_grouped_keeping_order(gl_ctx):
     m2[0, 3] = 1000.0
     for k, (z, m) in enumerate([(30, np.eye(4)), (10, m2), (20, np.eye(4)), (5, m2)]):
         res.upload(k, "rgba8", 4, slot_bytes("rgba8", pos, rgba(4, (1, 1, 1))), np.array([0, 0, -z], float), m, 0)
-    fr = build_frame(res, np.arange(4), np.ones(4, np.float32), [np.eye(4)], [perspective(-1, 1, -1, 1, 0.1)], 1, True)
+    fr = build_frame(res, np.arange(4), np.ones(4, np.float32), [np.eye(4)], [perspective(-1, 1, -1, 1, 0.1)], 1)
     assert fr.groups == [(0, 0, 2), (1, 2, 2)]
     assert list(fr.draws[:, 3]) == [20, 30, 5, 10]       # front to back within each cloud
     assert fr.draws[2, 0] == pytest.approx(1000.0 * 1.0, rel=1e-6)
@@ -88,7 +91,7 @@ def test_cpu_time_flat_in_node_count(gl_ctx):
         best = 1e9
         for _ in range(40):
             t = time.perf_counter()
-            build_frame(res, keys, sizes, [v, v], P, 1, True)
+            build_frame(res, keys, sizes, [v, v], P, 1)
             best = min(best, time.perf_counter() - t)
         res.release()
         return best * 1e3
