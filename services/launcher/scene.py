@@ -20,23 +20,11 @@ import numpy as np
 from protocol.dataset import DatasetError, open_dataset
 from protocol.shm import PoolSpec
 from services.errors import UserError
+from services.sizes import parse_size  # noqa: F401  (re-exported for the launcher)
 
 log = logging.getLogger("launcher")
 
 RAW_SUFFIXES = (".las", ".laz", ".ply", ".e57", ".xyz", ".txt", ".csv", ".pts")
-
-
-def parse_size(text: str | int) -> int:
-    if isinstance(text, int):
-        return text
-    t = str(text).strip().upper().rstrip("B")
-    mult = {"K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
-    try:
-        if t and t[-1] in mult:
-            return int(float(t[:-1]) * mult[t[-1]])
-        return int(float(t))
-    except ValueError:
-        raise UserError(f"{text!r} is not a size (use e.g. 512M or 2G).") from None
 
 
 def cache_dir() -> Path:

@@ -20,6 +20,7 @@ import pyarrow as pa
 
 from protocol.dataset import HIERARCHY_FILE, META_FILE, POINTS_DIR, AttributeSpec, DatasetMeta
 from services.errors import UserError
+from services.sizes import parse_size
 
 from . import kernels
 from .assemble import TopTree, assemble, to_node_table
@@ -47,19 +48,6 @@ class BuildReport:
     @property
     def points_per_second(self) -> float:
         return self.points / self.seconds if self.seconds > 0 else 0.0
-
-
-def parse_size(text: str | int) -> int:
-    if isinstance(text, int):
-        return text
-    t = str(text).strip().upper().rstrip("B")
-    mult = {"K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
-    try:
-        if t and t[-1] in mult:
-            return int(float(t[:-1]) * mult[t[-1]])
-        return int(float(t))
-    except ValueError:
-        raise UserError(f"--memory-limit {text!r} is not a size (expected e.g. 680M or 2G).") from None
 
 
 def _return_freed_memory_to_the_os() -> None:
@@ -112,7 +100,7 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
         raise UserError(f"{out} already exists (use --force to replace it).")
     if not out.parent.exists():
         raise UserError(f"{out.parent} does not exist (the dataset's parent directory must exist).")
-    limit = parse_size(memory_limit)
+    limit = parse_size(memory_limit, "--memory-limit")
     _return_freed_memory_to_the_os()
     kernels.warm_up()      # load compiled kernels now, so the memory they take is measured
     progress = progress or Progress(enabled=False if quiet else None)
