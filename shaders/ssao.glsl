@@ -10,6 +10,9 @@ uniform vec4 u_pinfo[2];       // per eye: P00, P11, P02, P12 of the projection
 uniform float u_radius;
 uniform int u_samples;
 uniform vec3 u_kernel[64];     // hemisphere samples (z up), lengths in (0, 1]
+#ifndef NORMAL_PX
+#define NORMAL_PX 3
+#endif
 layout(location = 0) out vec4 out_color;
 
 int g_eye;
@@ -37,11 +40,14 @@ void main() {
     float d = texelFetch(u_depth, px, 0).r;
     if (d <= 0.0) { out_color = c; return; }
     vec3 P = view_pos(px, d);
-    // normal from the neighbour with the smaller depth step on each axis
+    // normal from the neighbour with the smaller depth step on each axis, NORMAL_PX away: splats
+    // are flat screen-aligned squares, so adjacent pixels of one splat would give the splat's
+    // (camera-facing) normal instead of the surface's
     vec3 dx, dy;
     {
-        ivec2 r = clamp_px(px + ivec2(1, 0)), l = clamp_px(px - ivec2(1, 0));
-        ivec2 u = clamp_px(px + ivec2(0, 1)), b = clamp_px(px - ivec2(0, 1));
+        const int k = NORMAL_PX;
+        ivec2 r = clamp_px(px + ivec2(k, 0)), l = clamp_px(px - ivec2(k, 0));
+        ivec2 u = clamp_px(px + ivec2(0, k)), b = clamp_px(px - ivec2(0, k));
         float dr = texelFetch(u_depth, r, 0).r, dl = texelFetch(u_depth, l, 0).r;
         float du = texelFetch(u_depth, u, 0).r, db = texelFetch(u_depth, b, 0).r;
         vec3 pr = dr > 0.0 ? view_pos(r, dr) - P : vec3(1e9);
@@ -51,8 +57,11 @@ void main() {
         dx = abs(pr.z) < abs(pl.z) ? pr : pl;
         dy = abs(pu.z) < abs(pb.z) ? pu : pb;
     }
+    // no surface neighbour on an axis (sparse points, silhouette): no normal, so no occlusion
+    // estimate - guessing one (e.g. facing the camera) darkens grazing surfaces in bands
+    if (dot(dx, dx) > 1e17 || dot(dy, dy) > 1e17) { out_color = c; return; }
     vec3 n = normalize(cross(dx, dy));
-    if (any(isnan(n)) || dot(dx, dx) > 1e17 || dot(dy, dy) > 1e17) n = vec3(0.0, 0.0, 1.0);
+    if (any(isnan(n))) { out_color = c; return; }
     if (dot(n, -P) < 0.0) n = -n;
     // per-pixel rotation of the kernel (interleaved hash) against banding
     float ang = fract(52.9829189 * fract(0.06711056 * float(px.x) + 0.00583715 * float(px.y))) * 6.2831853;

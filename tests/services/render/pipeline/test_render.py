@@ -189,22 +189,23 @@ def test_blur_smooths_colour_noise(make):
 
 
 def test_ssao_darkens_a_crease_not_a_flat_wall(make):
+    """A floor meeting a wall: occlusion gathers in the crease (row ~69), not on the flat parts."""
     def render(ssao):
         p = make(ssao=ssao, point_size_px=3.0, **{"ssao.radius": 1.0, "ssao.samples": 32})
         wall = grid(120, 120, 12, 12)
         add = lambda k, pts, o: p.upload(k, "rgba8", len(pts), slot_bytes("rgba8", pts, rgba(len(pts), (200, 200, 200))),
                                          np.asarray(o, float), np.eye(4), 0, "rgb")
-        add(1, wall, (0, 0, -12.0))
-        floor = wall[:, [0, 2, 1]] * np.array([1, 1, 1], np.float32)   # a horizontal plane (y = const)
-        add(2, floor, (0, -1.0, -6.0))
+        add(1, wall, (0, 0, -12.0))                      # wall 12 m ahead
+        add(2, wall[:, [0, 2, 1]], (0, -1.0, -6.0))      # floor 1 m below the eye, up to the wall
         p.render(eyes(), [DrawItem(2), DrawItem(1)])
         return p.read_eye(0).astype(float)[..., 0]
 
     off, on = render(False), render(True)
-    assert on[20:40, 50:78].mean() > 0.85 * off[20:40, 50:78].mean()    # flat wall well above the floor
-    crease = (off > 0) & (np.abs(on - off) > 0)
-    assert crease.any()
-    assert on.sum() < off.sum()
+    dark = off - on
+    assert (off[40:64, 40:88] == 200).all()
+    assert np.abs(dark[40:64, 40:88]).max() == 0         # the flat wall: untouched
+    assert dark[68:73, 40:88].mean() > 25                # the crease
+    assert dark[82:91, 40:88].mean() < 8                 # the flat floor beyond it
 
 
 def test_adaptive_sizes_come_per_node_from_the_draw_list(make):
