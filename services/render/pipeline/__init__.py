@@ -1,11 +1,22 @@
 """The multi-pass point rendering pipeline (paper sections 3.2, 3.3, 4, 5), every technique
 switchable at runtime through config.
 
-Public API: :class:`PointPipeline`, :class:`EyeView`, :class:`DrawItem`, :class:`DrawList`,
-:func:`perspective`, :func:`look_at`, :func:`hidden_area_ring`. Modules: ``pool`` (point-range
-allocator), ``residency`` (GPU buffers + node table), ``frame`` (vectorised per-frame assembly),
-``programs`` (config -> shader variants), ``gbuffer`` (targets), ``passes`` (image passes),
-``colors`` (every colour table), ``gl`` (glClipControl, float depth via ctypes).
+Use (what the render service does each frame)::
+
+    pipe = PointPipeline(ctx, (w, h), config, capacity_points=config["gpu_memory_points"])
+    pipe.configure(new_config)                    # -> notes ("paraboloids on: ...")
+    pipe.upload(key, layout, count, slot_bytes, origin_f64, model_f64, depth, scheme)  # False: full
+    pipe.evict(key)
+    eyes = [EyeView(view_f64, perspective(l, r, b, t, near), hidden_mesh_ndc) for each eye]
+    stats = pipe.render(eyes, DrawList(keys_int64, sizes_f32))   # or a list of DrawItem
+    pipe.eye_texture(e) / pipe.read_eye(e)
+
+Modules, one concept each: ``pool`` (point-range allocator), ``residency`` (the GPU pool buffers
+and the per-node table), ``frame`` (vectorised per-frame assembly, float64 transforms),
+``programs`` (config -> options -> shader variants, compiled-program cache), ``gbuffer``
+(targets, allocated per enabled pass), ``passes`` (MSAA resolve, fill / SSAO / EDL / blur,
+present), ``colors`` (every colour table), ``views`` (eye views, reverse-Z projection, draw lists),
+``gl`` (glClipControl, float depth, copies and divisors via ctypes). GLSL lives in ``shaders/``.
 """
 from .pipeline import PointPipeline, notes_for
 from .programs import Options, options_from

@@ -1,9 +1,10 @@
 """PointPipeline: residency, the hidden-area mask, the point pass and the image passes per frame.
 
 Frame order (paper Fig. 2 / DESIGN "Rendering"): clear (reverse-Z: depth 0) -> hidden-area mask
-at depth 1.0 -> all nodes in one glMultiDrawArraysIndirect per pass (two passes, or one instanced
-single-pass-stereo pass) -> MSAA resolve -> post chain -> per-eye present. The Python cost per
-frame is a constant number of GL calls plus the vectorised :func:`frame.build_frame`.
+at depth 1.0 -> all nodes of a cloud in one glMultiDrawArraysIndirect per pass (two passes, or
+one instanced single-pass-stereo pass) -> MSAA resolve -> post chain -> per-eye present (a copy).
+The Python cost per frame is a constant number of GL calls per cloud plus the vectorised
+:func:`frame.build_frame`; nothing waits for the GPU.
 """
 from __future__ import annotations
 

@@ -25,15 +25,17 @@ DEFAULT_POST_ORDER = ("fill", "ssao", "edl", "blur")
 
 @dataclass(frozen=True)
 class Options:
-    """The pipeline's view of the config, parsed and defaulted."""
+    """The pipeline's view of the config, parsed and defaulted.
+
+    point_size_min_px / point_size_max_px are not here: the selection (services.lod.point_size)
+    clamps and scales adaptive sizes, the pipeline draws them as given.
+    """
     hidden_mesh: bool = True
     reverse_painter: bool = True
     single_pass_stereo: bool = False
     stereo_border_shrink: float = 0.5
     adaptive: bool = True
     point_size_px: float = 2.0
-    point_size_min_px: float = 1.0
-    point_size_max_px: float = 12.0
     round_points: bool = True
     paraboloids: bool = False
     edl: bool = True
@@ -79,7 +81,6 @@ def options_from(config: Mapping[str, Any]) -> Options:
         hidden_mesh=c["hidden_mesh"], reverse_painter=c["reverse_painter"],
         single_pass_stereo=c["single_pass_stereo"], stereo_border_shrink=c["stereo_border_shrink"],
         adaptive=c["point_size"] == "adaptive", point_size_px=c["point_size_px"],
-        point_size_min_px=c["point_size_min_px"], point_size_max_px=c["point_size_max_px"],
         round_points=c["round_points"], paraboloids=c["paraboloids"],
         edl=c["edl"], edl_strength=c["edl.strength"], edl_radius=c["edl.radius"],
         ssao=c["ssao"], ssao_radius=c["ssao.radius"], ssao_samples=c["ssao.samples"],
