@@ -13,7 +13,12 @@ again for them would overshoot (frame times lag the budget by the pipeline's dep
 
 Anti-windup: when ``points_drawn`` is passed and the selection did not use the budget (the scene
 had less to offer), the budget is not raised, so turning towards a dense region does not start
-from a budget far above what the GPU can draw.
+from a budget far above what the GPU can draw. A caller that knows more passes ``saturated``
+instead: whether the budget limited the frame (the selection left nodes out for it) *and* the
+frame drew that selection (loading had caught up). That is exact where the fraction is not: the
+selection fills new nodes only up to its hysteresis band (95 %), so with nodes that are a few
+percent of the budget, "drawn < 90 % of the budget" can hold at every budget and the budget
+never rises (the running system at llvmpipe's budgets of 20-100k points does this).
 
 ``enabled = False`` freezes the budget (the paper disables it for its measurements); the frame
 time statistics keep updating so the stats stay truthful.
@@ -90,8 +95,11 @@ class BudgetController:
     def _clamp(self, b: float) -> float:
         return min(max(float(b), self.min_budget), self.max_budget)
 
-    def update(self, frame_ms: float, points_drawn: int | None = None) -> int:
-        """Feed the last frame's time (ms); returns the budget for the next selection."""
+    def update(self, frame_ms: float, points_drawn: int | None = None, *, saturated: bool | None = None) -> int:
+        """Feed the last frame's time (ms); returns the budget for the next selection.
+
+        ``saturated`` (when given, it replaces the ``points_drawn`` test): False = the frame was
+        not limited by the budget, so headroom does not raise it; cuts are never blocked."""
         frame_ms = float(frame_ms)
         self.frames += 1
         self.last_frame_ms = frame_ms
@@ -117,8 +125,11 @@ class BudgetController:
             return self.budget
         err = (self.setpoint_ms - self._ema) / self.setpoint_ms
         step = min(max(self.gain * err, -self.max_step_down), self.max_step_up)
-        if step > 0 and points_drawn is not None and points_drawn < self.used_fraction * self._budget:
-            step = 0.0
+        if step > 0:
+            if saturated is None:
+                saturated = points_drawn is None or points_drawn >= self.used_fraction * self._budget
+            if not saturated:
+                step = 0.0
         self._budget = self._clamp(self._budget * (1.0 + step))
         return self.budget
 

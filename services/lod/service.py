@@ -2,20 +2,31 @@
 
 Per new pose (only the newest one: a backlog of old poses is dropped, not answered): build the
 selection request from the pose's eyes, the clouds' hierarchies and model matrices, the budget and
-what render reports resident; run the selection; publish the draw list (front to back, with point
-sizes) tagged with the pose's frame and timestamp (render measures pose -> draw-list latency from
-it); push a load request for the wanted non-resident nodes, in priority order, whenever it changes
-(and every half second, so a restarted loader hears it).
+what render reports resident; run :func:`services.lod.select`; publish the draw list (front to
+back, with point sizes) tagged with the pose's frame and timestamp (render measures pose ->
+draw-list latency from it); push a load request for the wanted non-resident nodes, in priority
+order, whenever it changes (and every half second, so a restarted loader hears it).
 
-The selection itself belongs to :mod:`services.lod` (frustum + detail culling, shared budget,
-dynamic budget controller). Until that package exports ``select``, :func:`simple_select` here does
-frustum culling, projected-size detail culling and a shared budget in priority order.
+The dynamic budget: every ``frame_stats`` of render feeds its ``wall_ms`` (pose -> submit done, the
+frame's work; the vsync wait is not in it) to the :class:`~services.lod.budget.BudgetController`,
+whose budget the next selection uses, with ``saturated`` (anti-windup): the selection that frame
+drew (``draw_list_frame``) left nodes out for the budget, and render drew (nearly) all of it, i.e.
+loading had caught up; otherwise headroom does not raise the budget. With
+``dynamic_budget`` off the ``budget`` key is used as it is and the controller only keeps its frame
+time statistics. The controller's state (budget, frame time, target, late frames, cuts) is in this
+service's heartbeat counters, i.e. in ``pcvr api status`` (``services.lod.counters``) and the
+control panel; every ``draw_list`` carries the budget its selection used, per frame.
+
+Per-frame costs kept off the loop: the resident set is a ``{cloud: node-id array}`` mapping built
+once per *changed* ``resident`` message (render repeats unchanged ones every 30 frames: the same
+object is kept, and the selection's conversion of it is memoised by identity); the drawn points
+come from the selection (``points_drawn``); the stale-scheme re-request is one ``np.isin``.
 """
 from __future__ import annotations
 
-import heapq
 import time
-from types import SimpleNamespace
+from collections import OrderedDict
+from typing import Any
 
 import numpy as np
 import zmq
@@ -24,79 +35,44 @@ from protocol import messages as M
 from protocol.dataset import open_dataset
 from protocol.transport import drain
 from services.launcher.service_base import Service, service_main
-
-try:  # the LoD engineer's pure selection and budget controller, when they have landed
-    import services.lod as _lodpkg
-    _lod_select = getattr(_lodpkg, "select", None)
-    if not callable(_lod_select):
-        from services.lod.selection import select as _lod_select                      # type: ignore
-    from services.lod.types import CloudView, Eye, SelectionRequest                 # type: ignore
-except ImportError:  # pragma: no cover - depends on the tree's state
-    _lod_select = None
-try:
-    from services.lod.budget import BudgetController                                # type: ignore
-except ImportError:  # pragma: no cover
-    BudgetController = None
+from services.lod.budget import BudgetController
+from services.lod.selection import select
+from services.lod.types import CloudView, Eye, SelectionRequest
 
 REREQUEST_S = 0.5
+RECENT_SELECTIONS = 256      # pose frame -> (points selected, nodes over budget), for the frame stats
 
 
-def frustum_planes(clip: np.ndarray) -> np.ndarray:
-    """(6, 4) inward planes of a column-vector clip matrix (Gribb-Hartmann), normalised."""
-    r = clip
-    planes = np.array([r[3] + r[0], r[3] - r[0], r[3] + r[1], r[3] - r[1], r[3] + r[2], r[3] - r[2]])
-    return planes / np.linalg.norm(planes[:, :3], axis=1, keepdims=True)
+def depth_range_of(proj: np.ndarray) -> str:
+    """The clip-depth convention of a perspective projection (column vectors, ``w = -z_eye``).
+
+    The ``pose`` message carries OpenGL projections (depth -1..1, SPEC.md); a reverse-Z one (depth
+    falls with distance: ``P[2, 3] > 0``, e.g. the pipeline's infinite ``perspective``) is
+    glClipControl's 0..1. A forward 0..1 projection cannot be told from a -1..1 one by its matrix;
+    read as -1..1 its near plane moves slightly towards the eye, which keeps more, never less.
+    """
+    return "zero_to_one" if float(proj[2, 3]) > 0.0 else "neg_one_to_one"
 
 
-def simple_select(clouds, pose: M.Pose, config: dict, resident: set):
-    """Frustum + projected size + shared budget; returns the Selection's column names."""
-    views = [np.asarray(v, np.float64).reshape(4, 4) for v in pose.views]
-    projs = [np.asarray(p, np.float64).reshape(4, 4) for p in pose.projs]
-    planes = [frustum_planes(p @ v) for p, v in zip(projs, views)]
-    eye_pos = np.mean([np.linalg.inv(v)[:3, 3] for v in views], axis=0)
-    focal = max(abs(projs[0][1, 1]) * pose.height, abs(projs[0][0, 0]) * pose.width) / 2.0
-    budget, min_px = int(config.get("_budget_points", config["budget"])), float(config["min_node_px"])
-    heap, per_cloud = [], []
-    for ci, (nodes, model) in enumerate(clouds):
-        centre = (nodes.bbox_min + nodes.bbox_max) * 0.5
-        c = centre @ model[:3, :3].T + model[:3, 3]
-        scale = np.cbrt(abs(np.linalg.det(model[:3, :3])))
-        radius = np.linalg.norm(nodes.bbox_max - nodes.bbox_min, axis=1) * 0.5 * scale
-        dist = np.linalg.norm(c - eye_pos, axis=1)
-        vis = np.zeros(len(nodes), bool)
-        hom = np.c_[c, np.ones(len(c))]
-        for pl in planes:
-            vis |= np.all(hom @ pl.T >= -radius[:, None], axis=1)
-        near = np.maximum(dist - radius, 1e-3)
-        px = np.where(dist <= radius, np.inf, radius * 2 * focal / near)
-        spacing_px = nodes.spacing * scale * focal / np.maximum(dist, 1e-3)
-        per_cloud.append((nodes, vis, px, dist, spacing_px))
-        heapq.heappush(heap, (-px[0], ci, 0))
-    draw, load, used = [], [], 0
-    while heap:
-        negpx, ci, n = heapq.heappop(heap)
-        nodes, vis, px, dist, spx = per_cloud[ci]
-        if not vis[n] or (n != 0 and px[n] < min_px):
-            continue
-        cnt = int(nodes.own_count[n])
-        if used + cnt > budget:
-            continue
-        used += cnt
-        (draw if (ci, n) in resident else load).append((ci, n, dist[n], spx[n]))
-        for ch in (nodes.child_lo[n], nodes.child_hi[n]):
-            if ch >= 0:
-                heapq.heappush(heap, (-px[ch], ci, int(ch)))
-    draw.sort(key=lambda t: t[2])
-    if config["point_size"] == "fixed":
-        size = lambda s: float(config["point_size_px"])
-    else:
-        size = lambda s: float(np.clip(s * config["point_size_px"], config["point_size_min_px"],
-                                       config["point_size_max_px"]))
-    return SimpleNamespace(
-        draw_cloud=np.array([d[0] for d in draw], np.int32), draw_node=np.array([d[1] for d in draw], np.int64),
-        draw_point_size_px=np.array([size(d[3]) for d in draw], np.float32),
-        load_cloud=np.array([d[0] for d in load], np.int32), load_node=np.array([d[1] for d in load], np.int64),
-        points_selected=used)
+def pose_eyes(pose: M.Pose) -> tuple[Eye, ...]:
+    """The selection's eyes of a ``pose`` message (float64 matrices, the per-eye viewport)."""
+    eyes = []
+    for v, p in zip(pose.views, pose.projs):
+        proj = np.asarray(p, np.float64).reshape(4, 4)
+        eyes.append(Eye(view=np.asarray(v, np.float64).reshape(4, 4), proj=proj,
+                        viewport=(pose.width, pose.height), depth_range=depth_range_of(proj)))
+    return tuple(eyes)
+
+
+def resident_mapping(keys: np.ndarray) -> dict[int, np.ndarray]:
+    """Node keys (``cloud << 32 | node``) -> ``{cloud: sorted node ids}``, the selection's fast form."""
+    c, n = M.split_keys(np.asarray(keys, np.uint64))
+    if not len(c):
+        return {}
+    order = np.lexsort((n, c))
+    c, n = c[order], n[order].astype(np.int64)
+    cuts = np.flatnonzero(np.diff(c)) + 1
+    return {int(cc[0]): nn for cc, nn in zip(np.split(c, cuts), np.split(n, cuts))}
 
 
 class Lod(Service):
@@ -109,42 +85,73 @@ class Lod(Service):
         self.models += [np.eye(4)] * (len(self.datasets) - len(self.models))
         self.sub = self.socket(zmq.SUB, connect="render_pub",
                                subscribe=(M.Pose.TYPE, M.Resident.TYPE, M.FrameStats.TYPE), hwm=50)
-        self.budget = BudgetController.from_config(self.config) if BudgetController else None
+        self.budget = BudgetController.from_config(self.config)
         self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.Action.TYPE,))
         self.pub = self.socket(zmq.PUB, bind="lod_pub", hwm=10)
         self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=50)
-        self.resident: dict[str, frozenset] = {}
-        self.stale: frozenset = frozenset()
+        self.resident: dict[int, np.ndarray] = {}     # drawable: resident in any scheme
+        self.stale_keys = np.zeros(0, np.uint64)      # resident only in another scheme (sorted)
+        self._resident_msg: tuple = (None, None)      # (keys, stale) bytes of the last resident message
         self.previous = None
+        self.recent: OrderedDict[int, tuple[int, int]] = OrderedDict()
         self.last_request: tuple = ()
         self.last_request_t = 0.0
         self.seq = 0
-        self.stats = {"selections": 0, "select_ms": 0.0, "drawn": 0, "wanted": 0}
-        self.log.info("selection: %s", "services.lod.select" if _lod_select else "built-in simple_select")
+        self.stats: dict[str, Any] = {"selections": 0, "select_ms": 0.0, "drawn": 0, "wanted": 0,
+                                      "points_drawn": 0, "points_selected": 0}
+        self.log.info("selection: services.lod.select; dynamic budget %s, target %.1f fps, budget %d",
+                      "on" if self.budget.enabled else "off", self.budget.target_fps, self.budget.budget)
 
+    # ---- budget ---------------------------------------------------------------------------------
     def on_config(self, changed) -> None:
-        if self.budget is not None:
-            if "budget" in changed:
-                self.budget.set_budget(int(self.config["budget"]))
-            if "target_fps" in changed:
-                self.budget.set_target_fps(float(self.config["target_fps"]))
-            self.budget.enabled = bool(self.config["dynamic_budget"])
+        b = self.budget
+        if "budget" in changed:
+            fresh = BudgetController.from_config(self.config)      # its limits follow the budget
+            b.min_budget, b.max_budget = fresh.min_budget, fresh.max_budget
+            b.set_budget(int(self.config["budget"]))
+        if "target_fps" in changed:
+            b.set_target_fps(float(self.config["target_fps"]))
+        if "dynamic_budget" in changed:
+            b.enabled = bool(self.config["dynamic_budget"])
+            b.set_budget(int(self.config["budget"]))    # on: start from the configured budget
+            self.log.info("dynamic budget %s (budget %d, target %.1f fps)", "on" if b.enabled else "off",
+                          b.budget, b.target_fps)
 
     def budget_points(self) -> int:
-        return int(self.config["budget"]) if self.budget is None or not self.budget.enabled else self.budget.budget
+        return self.budget.budget if self.budget.enabled else int(self.config["budget"])
 
+    def on_frame_stats(self, msg: M.FrameStats) -> None:
+        """One frame's measured time into the controller (it only keeps statistics when off)."""
+        drawn = self.recent.get(int(msg.draw_list_frame))
+        saturated = (drawn is not None and drawn[1] > 0
+                     and int(msg.points) >= self.budget.used_fraction * drawn[0])
+        self.budget.update(float(msg.wall_ms), int(msg.points), saturated=saturated)
+
+    def counters(self) -> dict[str, Any]:
+        """Heartbeat counters: the selection's and the controller's state (``pcvr api status``)."""
+        st = self.budget.state()
+        return {**self.stats, "budget": self.budget_points(), "dynamic_budget": st["enabled"],
+                "target_fps": st["target_fps"], "target_ms": st["target_ms"], "setpoint_ms": st["setpoint_ms"],
+                "frame_ms": st["frame_ms"], "frame_ms_avg": st["frame_ms_avg"], "budget_frames": st["frames"],
+                "late_frames": st["late_frames"], "budget_cuts": st["cuts"]}
+
+    # ---- resident ---------------------------------------------------------------------------------
+    def on_resident(self, msg: M.Resident) -> None:
+        """A new mapping only when render's set changed: an unchanged one keeps its memoised conversion."""
+        if (msg.keys, msg.stale) == self._resident_msg:
+            return
+        self._resident_msg = (msg.keys, msg.stale)
+        keys, stale = M.arr(msg.keys, np.uint64), M.arr(msg.stale, np.uint64)
+        # drawable = resident in any scheme: a scheme switch recolours, it never empties the view
+        self.resident = resident_mapping(np.concatenate([keys, stale]))
+        self.stale_keys = np.sort(stale)
+
+    # ---- one selection ------------------------------------------------------------------------------
     def select(self, pose: M.Pose):
-        scheme = self.config["color_scheme"]
-        res = self.resident.get(scheme, frozenset())
-        if _lod_select is None:
-            return simple_select(list(zip([d.nodes for d in self.datasets], self.models)), pose,
-                                 {**self.config, "_budget_points": self.budget_points()}, res)
-        eyes = [Eye(view=np.asarray(v, np.float64).reshape(4, 4), proj=np.asarray(p, np.float64).reshape(4, 4),
-                    viewport=(pose.width, pose.height)) for v, p in zip(pose.views, pose.projs)]
         clouds = [CloudView(i, d.nodes, self.models[i]) for i, d in enumerate(self.datasets)]
-        req = SelectionRequest.from_config(self.config, clouds, eyes, resident=res, previous=self.previous,
-                                           budget_points=self.budget_points())
-        sel = _lod_select(req)
+        req = SelectionRequest.from_config(self.config, clouds, pose_eyes(pose), resident=self.resident,
+                                           previous=self.previous, budget_points=self.budget_points())
+        sel = select(req)
         self.previous = sel
         return sel
 
@@ -155,15 +162,17 @@ class Lod(Service):
         dc = np.asarray(sel.draw_cloud, np.int32)
         dn = np.asarray(sel.draw_node, np.int32)
         sizes = np.asarray(sel.draw_point_size_px, np.float32)
-        pts = int(sum(int(self.datasets[c].nodes.own_count[n]) for c, n in zip(dc.tolist(), dn.tolist())))
+        pts = int(sel.points_drawn)
+        self.recent[int(pose.frame)] = (int(sel.points_selected), int(sel.stats.over_budget))
+        while len(self.recent) > RECENT_SELECTIONS:
+            self.recent.popitem(last=False)
         self.send(self.pub, M.DrawList(pose.frame, env.ts, dc.tobytes(), dn.tobytes(), sizes.tobytes(),
                                        self.config["color_scheme"], self.budget_points(), pts))
         lc, ln = np.asarray(sel.load_cloud, np.int32), np.asarray(sel.load_node, np.int32)
-        if self.stale:      # drawn in an old colour scheme: load again in this one, after the holes
-            again = [(c, n) for c, n in zip(dc.tolist(), dn.tolist()) if (c, n) in self.stale]
-            if again:
-                lc = np.r_[lc, np.array([a[0] for a in again], np.int32)]
-                ln = np.r_[ln, np.array([a[1] for a in again], np.int32)]
+        if len(self.stale_keys) and len(dn):   # drawn in an old colour scheme: load again, after the holes
+            again = np.isin(M.node_keys(dc, dn), self.stale_keys, assume_unique=True)
+            if again.any():
+                lc, ln = np.r_[lc, dc[again]], np.r_[ln, dn[again]]
         key = (self.config["color_scheme"], lc.tobytes(), ln.tobytes())
         now = time.monotonic()
         # an empty request too, once: it cancels what the loader still has queued
@@ -172,7 +181,7 @@ class Lod(Service):
             self.send(self.to_loader, M.LoadRequest(self.seq, lc.tobytes(), ln.tobytes(), self.config["color_scheme"]))
             self.last_request, self.last_request_t = key, now
         self.stats.update(selections=self.stats["selections"] + 1, select_ms=ms, drawn=len(dn), wanted=len(ln),
-                          budget=self.budget_points(), points_drawn=pts)
+                          points_drawn=pts, points_selected=int(sel.points_selected))
 
     def run(self) -> None:
         poller = zmq.Poller()
@@ -188,35 +197,27 @@ class Lod(Service):
                     c = int(msg.args.get("cloud", 0))
                     if 0 <= c < len(self.models):
                         self.models[c] = np.asarray(msg.args["matrix"], np.float64).reshape(4, 4)
-                        # in the heartbeat: which model matrix culls the cloud now (tests, status)
-                        self.stats["transforms"] = self.stats.get("transforms", 0) + 1
-                        self.stats[f"model_{c}"] = self.models[c].ravel().tolist()
             newest = None
             for env in drain(self.sub, on_error=lambda e: self.log.warning("bad message: %s", e)):
                 msg = M.decode(env)
                 if isinstance(msg, M.Pose):
                     newest = (env, msg)
                 elif isinstance(msg, M.FrameStats):
-                    if self.budget is not None and self.budget.enabled:
-                        self.budget.update(float(msg.wall_ms), int(msg.points))
+                    self.on_frame_stats(msg)
                 elif isinstance(msg, M.Resident):
-                    c, n = M.split_keys(M.arr(msg.keys, np.uint64))
-                    sc, sn = M.split_keys(M.arr(msg.stale, np.uint64))
-                    current = frozenset(zip(c.tolist(), n.tolist()))
-                    self.stale = frozenset(zip(sc.tolist(), sn.tolist()))
-                    # drawable = resident in any scheme: a scheme switch recolours, it never empties the view
-                    self.resident = {msg.scheme: current | self.stale}
+                    self.on_resident(msg)
             now = time.monotonic()
             if newest is not None:
                 self.answer(*newest)
                 last_pose = now
             s = self.stats
-            line = (f"selecting: {s['drawn']} nodes drawn, {s['wanted']} wanted, budget {s.get('budget', 0)}, "
-                    f"{s['select_ms']:.1f} ms" if now - last_pose < 1.0 else "waiting for poses")
+            line = (f"selecting: {s['drawn']} nodes drawn, {s['wanted']} wanted, budget {self.budget_points()}"
+                    f"{' (dynamic)' if self.budget.enabled else ''}, {s['select_ms']:.1f} ms"
+                    if now - last_pose < 1.0 else "waiting for poses")
             if line.split(":")[0] != last_state:
                 last_state = line.split(":")[0]
                 self.log.info("%s", line)
-            self.beat(line, dict(s))
+            self.beat(line, self.counters())
             if newest is None:
                 poller.poll(20)
 

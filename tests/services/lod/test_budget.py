@@ -92,3 +92,20 @@ def test_a_different_target_frame_rate_is_held():
     h = run_hold(c, r, frames=600, step_at=None)
     assert np.isclose(h.target_ms, 1000 / 72)
     assert abs(np.median(h.frame_ms[200:]) / c.target_ms - 1.0) < 0.05
+
+
+def test_saturated_replaces_the_drawn_fraction():
+    """Coarse nodes: the selection draws 89 % of the budget (its hysteresis band less one node), yet
+    the budget is what limits it; ``saturated`` says so, and an unsaturated frame never raises."""
+    c = BudgetController(initial_budget=20_000, min_budget=20_000)
+    for _ in range(10):
+        c.update(4.0, points_drawn=int(0.89 * c.budget))
+    assert c.budget == 20_000                                        # the fraction test blocks
+    for _ in range(10):
+        c.update(4.0, points_drawn=int(0.89 * c.budget), saturated=True)
+    assert c.budget > 25_000
+    b = c.budget
+    for _ in range(10):
+        c.update(4.0, points_drawn=b, saturated=False)              # e.g. still loading
+    assert c.budget == b
+    assert c.update(100.0, saturated=False) < b                      # a late frame cuts regardless
