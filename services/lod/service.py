@@ -197,6 +197,9 @@ class Lod(Service):
                     c = int(msg.args.get("cloud", 0))
                     if 0 <= c < len(self.models):
                         self.models[c] = np.asarray(msg.args["matrix"], np.float64).reshape(4, 4)
+                        # in the heartbeat: which model matrix culls the cloud now (tests, status)
+                        self.stats["transforms"] = self.stats.get("transforms", 0) + 1
+                        self.stats[f"model_{c}"] = self.models[c].ravel().tolist()
             newest = None
             for env in drain(self.sub, on_error=lambda e: self.log.warning("bad message: %s", e)):
                 msg = M.decode(env)
