@@ -247,7 +247,7 @@ class InputEvent:
 @message
 class Action:
     TYPE: ClassVar[str] = "action"
-    name: str                           # navigate | set_config | cycle_config | ...
+    name: str                           # navigate | set_config | shutdown | cloud_transform | cycle_config
     args: dict = field(default_factory=dict)
 
 
@@ -312,5 +312,70 @@ class ShutdownRequest:
     TYPE: ClassVar[str] = "shutdown"
 
 
+# ---- measuring, cloud transforms, navigation (answered by interaction; paper section 3.4) ------
+
+@message
+class MeasurePick:
+    TYPE: ClassVar[str] = "measure_pick"
+    xyz: list                           # 3 float, world units of the cloud (frame world) or scene
+    cloud: int | None = None            # None: every cloud (each in its own world frame)
+    frame: str = "world"                # world | scene (undone through each cloud's model matrix)
+    radius: float | None = None         # world units, the farthest snap (default 1)
+    scope: str = "all"                  # all | resident
+
+
+@message
+class MeasureRay:
+    TYPE: ClassVar[str] = "measure_ray"
+    origin: list                        # 3 float
+    direction: list                     # 3 float, any length
+    frame: str = "scene"                # scene | world
+    radius: float | None = None         # world units around the ray
+    radius_px: float | None = None      # pixels of the current view (a cone); default 6 when neither
+    scope: str = "resident"             # resident | all
+    cloud: int | None = None
+
+
+@message
+class MeasureDistance:
+    TYPE: ClassVar[str] = "measure_distance"
+    a: str                              # picked point id (p3, or 3)
+    b: str
+
+
+@message
+class MeasureList:
+    TYPE: ClassVar[str] = "measure_list"
+
+
+@message
+class MeasureClear:
+    TYPE: ClassVar[str] = "measure_clear"
+
+
+@message
+class TransformRequest:
+    TYPE: ClassVar[str] = "transform"
+    cloud: int = 0
+    scale: float | None = None          # factor, about the pivot
+    rotate_z: float | None = None       # degrees about the scene's z axis through the pivot
+    pivot: list | None = None           # 3 float, scene; default the cloud's box centre
+    reset: bool = False                 # back to the launcher's arrangement first
+    matrix: list | None = None          # 16 float64: set this model matrix instead
+
+
+@message
+class NavigateRequest:
+    TYPE: ClassVar[str] = "navigate"
+    translate: list | None = None       # 3 float, scene units: move the rig
+    yaw: float | None = None            # degrees, turn the rig about the head
+    teleport: list | None = None        # 3 float, scene: put the head there
+    reset: bool = False                 # rig back to the identity
+
+
 API_REQUESTS = ("status", "config_get", "config_set", "pose_set", "path_play", "stats",
-                "screenshot", "send_input", "shutdown")
+                "screenshot", "send_input", "shutdown", "measure_pick", "measure_ray", "measure_distance",
+                "measure_list", "measure_clear", "transform", "navigate")
+#: API requests the launcher forwards to the interaction service as a ``command`` of the same name
+INTERACTION_REQUESTS = ("measure_pick", "measure_ray", "measure_distance", "measure_list", "measure_clear",
+                        "transform", "navigate")

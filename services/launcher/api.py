@@ -5,7 +5,8 @@ the reply has type ``<type>_reply``, the same id and ``status`` ok or error with
 ``error``. Malformed JSON, a wrong major version, an unknown type, a missing or bad field: each
 gets an error reply and the launcher carries on. Requests that need render (screenshot, pose,
 head path) are forwarded as ``command`` on ``control`` and answered when render replies (or with
-an error after a timeout); ``stats`` is answered when N more frames have been seen. REQ and DEALER
+an error after a timeout), and so are those the interaction service answers (``measure_*``,
+``transform``, ``navigate``: it holds the picked points, measurements and cloud transforms); ``stats`` is answered when N more frames have been seen. REQ and DEALER
 clients both work (the ROUTER keeps whatever frames precede the payload).
 """
 from __future__ import annotations
@@ -100,6 +101,9 @@ def _dispatch(launcher, request: dict, msg) -> None:
     elif isinstance(msg, M.InputRequest):
         send_msg(launcher.control, M.InputEvent("api", str(msg.kind), str(msg.code), list(msg.value)), sender="launcher")
         r({"sent": True})
+    elif msg.TYPE in M.INTERACTION_REQUESTS:
+        # picking, measuring, transforms: the interaction service owns the data and the state
+        launcher.forward("interaction", msg.TYPE, M.body_of(msg), request)
     elif isinstance(msg, M.ShutdownRequest):
         r({"stopping": True})
         launcher.stopping = True

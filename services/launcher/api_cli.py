@@ -8,6 +8,12 @@
     pcvr api stats --frames N
     pcvr api screenshot --eye left|right -o F.png
     pcvr api input KIND CODE [VALUE...]
+    pcvr api measure pick X Y Z [--cloud N] [--scene] [--radius R] [--resident]
+    pcvr api measure ray OX OY OZ DX DY DZ [--radius R | --radius-px PX] [--world] [--all]
+    pcvr api measure distance A B
+    pcvr api measure list | clear
+    pcvr api transform CLOUD [--scale S] [--rotate-z DEG] [--pivot X Y Z] [--reset]
+    pcvr api navigate [--translate X Y Z] [--yaw DEG] [--teleport X Y Z] [--reset]
     pcvr api shutdown
 """
 from __future__ import annotations
@@ -51,6 +57,39 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     ip.add_argument("kind", choices=("key", "button", "axis", "move"), help="event kind")
     ip.add_argument("code", help="key or button name, e.g. w, c, trigger")
     ip.add_argument("value", nargs="*", type=float, help="pressed (1/0) or axis values")
+    ms = sub.add_parser("measure", help="pick points (snapped to the data) and measure distances")
+    msub = ms.add_subparsers(dest="measure_op", required=True, help="pick, ray, distance, list or clear")
+    mp = msub.add_parser("pick", help="snap a coordinate to the nearest data point (default: world coordinates of the dataset)")
+    for n in ("x", "y", "z"):
+        mp.add_argument(n, type=float, help=f"{n.upper()} of the coordinate to snap")
+    mp.add_argument("--cloud", type=int, default=None, help="cloud index (default: every cloud)")
+    mp.add_argument("--scene", action="store_true", help="X Y Z are scene coordinates (as in `pose`), not the dataset's")
+    mp.add_argument("--radius", type=float, default=None, help="farthest snap in world units (default 1)")
+    mp.add_argument("--resident", action="store_true", help="only the nodes render has resident (default: the whole dataset)")
+    mr = msub.add_parser("ray", help="the first data point along a ray (default: scene coordinates, resident nodes)")
+    for n in ("ox", "oy", "oz", "dx", "dy", "dz"):
+        mr.add_argument(n, type=float, help=f"ray {'origin' if n[0] == 'o' else 'direction'} {n[1].upper()}")
+    mr.add_argument("--radius", type=float, default=None, help="pick radius in world units around the ray")
+    mr.add_argument("--radius-px", type=float, default=None, help="pick radius in pixels of the current view (default 6)")
+    mr.add_argument("--world", action="store_true", help="the ray is in the dataset's world coordinates")
+    mr.add_argument("--all", action="store_true", help="search the whole dataset, not only resident nodes")
+    mr.add_argument("--cloud", type=int, default=None, help="cloud index (default: every cloud)")
+    md = msub.add_parser("distance", help="distance between two picked points (dx dy dz, horizontal, vertical, slope)")
+    md.add_argument("a", help="first point id, e.g. p1")
+    md.add_argument("b", help="second point id")
+    msub.add_parser("list", help="every picked point and measurement")
+    msub.add_parser("clear", help="forget the points and measurements")
+    tr = sub.add_parser("transform", help="scale and rotate a cloud (about its centre or a pivot)")
+    tr.add_argument("cloud", type=int, help="cloud index (0 = the first dataset)")
+    tr.add_argument("--scale", type=float, default=None, help="scale factor")
+    tr.add_argument("--rotate-z", type=float, default=None, help="degrees about the vertical axis")
+    tr.add_argument("--pivot", nargs=3, type=float, default=None, metavar=("X", "Y", "Z"), help="scene coordinates (default: the cloud's centre)")
+    tr.add_argument("--reset", action="store_true", help="back to the original placement (before --scale/--rotate-z)")
+    nv = sub.add_parser("navigate", help="move the viewer (any HMD): translate, turn, teleport")
+    nv.add_argument("--translate", nargs=3, type=float, default=None, metavar=("X", "Y", "Z"), help="scene units")
+    nv.add_argument("--yaw", type=float, default=None, help="degrees, positive turns left")
+    nv.add_argument("--teleport", nargs=3, type=float, default=None, metavar=("X", "Y", "Z"), help="put the head at this scene point")
+    nv.add_argument("--reset", action="store_true", help="back to the starting place")
     sub.add_parser("shutdown", help="stop every service and clean up")
 
 
@@ -74,6 +113,25 @@ def run(args: argparse.Namespace) -> int:
             out = {"eye": args.eye, "output": args.output, "bytes": len(png)}
         elif cmd == "input":
             out = c.send_input(args.kind, args.code, args.value)
+        elif cmd == "measure":
+            op = args.measure_op
+            if op == "pick":
+                out = c.pick((args.x, args.y, args.z), cloud=args.cloud, frame="scene" if args.scene else "world",
+                             radius=args.radius, scope="resident" if args.resident else "all")
+            elif op == "ray":
+                out = c.pick_ray((args.ox, args.oy, args.oz), (args.dx, args.dy, args.dz), frame="world" if args.world else "scene",
+                                 radius=args.radius, radius_px=args.radius_px,
+                                 scope="all" if args.all else "resident", cloud=args.cloud)
+            elif op == "distance":
+                out = c.measure(args.a, args.b)
+            elif op == "list":
+                out = c.measurements()
+            else:
+                out = c.measure_clear()
+        elif cmd == "transform":
+            out = c.transform(args.cloud, scale=args.scale, rotate_z=args.rotate_z, pivot=args.pivot, reset=args.reset)
+        elif cmd == "navigate":
+            out = c.navigate(translate=args.translate, yaw=args.yaw, teleport=args.teleport, reset=args.reset)
         else:
             out = c.shutdown()
     except ApiError as exc:

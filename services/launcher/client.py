@@ -6,6 +6,12 @@
     c.path_play("orbit")
     print(c.stats(frames=300)["cpu_ms"]["p99"])
 
+or a measurement (world coordinates of the dataset, snapped to the nearest data point)::
+
+    a = c.pick([636500.0, 849100.0, 420.0])
+    b = c.pick([636900.0, 849300.0, 430.0])
+    print(c.measure(a, b)["slope"])
+
 Every method returns the reply's body (a dict) or raises :class:`ApiError` with the server's
 sentence. One DEALER socket; each request waits at most ``timeout`` seconds.
 """
@@ -15,6 +21,7 @@ import base64
 import itertools
 from pathlib import Path
 
+import numpy as np
 import zmq
 
 from protocol.addresses import RunInfo, newest_run
@@ -97,6 +104,47 @@ class Client:
 
     def send_input(self, kind: str, code: str, value=()) -> dict:
         return self.request("send_input", {"kind": kind, "code": code, "value": list(value)})
+
+    # ---- measuring, transforms, navigation (answered by the interaction service) ---------------
+    def pick(self, xyz, *, cloud: int | None = None, frame: str = "world", radius: float | None = None,
+             scope: str = "all") -> dict:
+        """Snap a world (or scene) coordinate to the nearest data point; returns the point (``id``,
+        ``world``, ``quantized``, ``scene``, ``unit``, ``offset``, ``pick_ms``)."""
+        return self.request("measure_pick", {"xyz": [float(v) for v in xyz], "cloud": cloud, "frame": frame,
+                                             "radius": radius, "scope": scope})
+
+    def pick_ray(self, origin, direction, *, frame: str = "scene", radius: float | None = None,
+                 radius_px: float | None = None, scope: str = "resident", cloud: int | None = None) -> dict:
+        """The first data point along a ray within ``radius`` world units or ``radius_px`` pixels."""
+        return self.request("measure_ray", {"origin": [float(v) for v in origin],
+                                            "direction": [float(v) for v in direction], "frame": frame,
+                                            "radius": radius, "radius_px": radius_px, "scope": scope, "cloud": cloud})
+
+    def measure(self, a, b) -> dict:
+        """Distance from picked point ``a`` to ``b`` (ids or the dicts pick returned): ``dx, dy, dz``,
+        ``horizontal``, ``vertical``, ``slope`` in the CRS ``unit``."""
+        ref = lambda p: p["id"] if isinstance(p, dict) else str(p)
+        return self.request("measure_distance", {"a": ref(a), "b": ref(b)})
+
+    def measurements(self) -> dict:
+        """Every picked point and measurement of the run."""
+        return self.request("measure_list")
+
+    def measure_clear(self) -> dict:
+        return self.request("measure_clear")
+
+    def transform(self, cloud: int = 0, *, scale: float | None = None, rotate_z: float | None = None,
+                  pivot=None, reset: bool = False, matrix=None) -> dict:
+        """Scale and/or rotate a cloud about its centre (or ``pivot``, scene); returns its model matrix."""
+        return self.request("transform", {"cloud": int(cloud), "scale": scale, "rotate_z": rotate_z,
+                                          "pivot": None if pivot is None else [float(v) for v in pivot],
+                                          "reset": bool(reset),
+                                          "matrix": None if matrix is None else np.ravel(matrix).astype(float).tolist()})
+
+    def navigate(self, *, translate=None, yaw: float | None = None, teleport=None, reset: bool = False) -> dict:
+        """Move the rig (any HMD): by ``translate``, turn by ``yaw``, put the head at ``teleport``."""
+        return self.request("navigate", {"translate": None if translate is None else list(translate), "yaw": yaw,
+                                         "teleport": None if teleport is None else list(teleport), "reset": reset})
 
     def shutdown(self) -> dict:
         return self.request("shutdown")

@@ -24,7 +24,7 @@ from protocol import messages as M
 from protocol.shm import Pool, PoolSpec
 from protocol.transport import drain
 from services.launcher.service_base import Service, service_main
-from services.render.service_state import Residency, eye_views, rig_navigate
+from services.render.service_state import Residency, apply_cloud_model, eye_views, rig_navigate
 from services.render.hmd import open_hmd
 
 
@@ -84,6 +84,8 @@ class Render(Service):
         self.draw_sizes = np.zeros(0, np.float32)
         self.draw_frame = -1
         self.rig = np.eye(4)
+        self.transforms = 0
+        self.model_note: dict = {}              # heartbeat: the model matrix of each transformed cloud
         self.frame = 0
         self.fps = 0.0
         self.log.info("%s HMD, %dx%d per eye (scale %.2f), %s, pool %s", self.info.hmd, *self.hmd.size,
@@ -104,12 +106,17 @@ class Render(Service):
             if isinstance(msg, M.Action):
                 if msg.name == "navigate":
                     self.rig = rig_navigate(self.rig, msg.args)
-                elif msg.name == "cloud_transform" and hasattr(self.pipe, "set_model"):
+                elif msg.name == "cloud_transform":
                     c = int(msg.args.get("cloud", 0))
                     m = np.asarray(msg.args["matrix"], np.float64).reshape(4, 4)
-                    if c < len(self.models):
-                        self.models[c] = m
-                        self.pipe.set_model(self.res.keys_of_cloud(c), m)
+                    # the same matrix again (interaction repeats them every second): nothing to do
+                    if 0 <= c < len(self.models) and not np.array_equal(self.models[c], m):
+                        self.models[c] = m          # nodes uploaded from now on
+                        if apply_cloud_model(self.pipe, self.res.keys_of_cloud(c), m):
+                            self.transforms += 1
+                            self.model_note[f"model_{c}"] = m.ravel().tolist()
+                        else:
+                            self.log.warning("this pipeline cannot move resident nodes: cloud %d moves as it reloads", c)
         newest = None
         self.lod_answer_ms = -1.0
         for env in drain(self.lists):
@@ -247,7 +254,7 @@ class Render(Service):
                 self.fps = (self.frame - last_fps_frame) / (now - last_fps_t)
                 last_fps_t, last_fps_frame = now, self.frame
             self.beat(f"rendering at {self.fps:.0f} fps: {len(keys)} nodes, {timings.get('points', 0)} points, "
-                      f"{len(self.res)} resident, {len(self.pending)} pending", {"frame": self.frame, "fps": self.fps})
+                      f"{len(self.res)} resident, {len(self.pending)} pending", {"frame": self.frame, "fps": self.fps, "transforms": self.transforms, **self.model_note})
 
     def close(self) -> None:
         try:

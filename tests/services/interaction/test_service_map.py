@@ -1,4 +1,6 @@
 """Input events -> actions: the minimal bindings."""
+import pytest
+
 from protocol import messages as M
 from protocol.config import defaults
 from services.interaction.service import map_event
@@ -34,3 +36,35 @@ def test_controller_and_unknown():
 def test_escape_asks_for_shutdown():
     (a,) = map_event(ev("escape"), defaults(), 1.0)
     assert a.name == "shutdown"
+
+
+def test_trigger_and_m_pick_and_carry_a_controller_ray():
+    (a,) = map_event(M.InputEvent("hmd", "button", "trigger", [1.0]), defaults(), 1.0)
+    assert a.name == "pick" and "ray" not in a.args
+    (a,) = map_event(M.InputEvent("hmd", "button", "33", [1.0, 1, 2, 3, 0, 0, -1]), defaults(), 1.0)
+    assert a.name == "pick" and a.args["ray"] == [1.0, 2.0, 3.0, 0.0, 0.0, -1.0]   # OpenVR's trigger id
+    (a,) = map_event(ev("m"), defaults(), 1.0)
+    assert a.name == "pick"
+    assert map_event(M.InputEvent("hmd", "button", "trigger", [0.0]), defaults(), 1.0) == []
+    (a,) = map_event(ev("n"), defaults(), 1.0)
+    assert a.name == "measure_clear"
+
+
+def test_grip_turns_drags_and_trackpad_into_transforms():
+    (a,) = map_event(M.InputEvent("hmd", "button", "2", [1.0]), defaults(), 1.0)
+    assert a == M.Action("grip", {"held": True})
+    (a,) = map_event(ev("g", value=(0.0,)), defaults(), 1.0)
+    assert a == M.Action("grip", {"held": False})                     # release counts for the grip
+    drag = M.InputEvent("mouse", "move", "look", [40.0, -20.0])
+    (a,) = map_event(drag, defaults(), 1.0, grip=True)
+    assert a.name == "transform" and a.args["rotate_z"] == pytest.approx(10.0) and a.args["scale"] > 1.0
+    (a,) = map_event(drag, defaults(), 1.0, grip=False)
+    assert a.name == "navigate"                                        # without grip: turn as before
+    (a,) = map_event(M.InputEvent("hmd", "axis", "trackpad", [1.0, -1.0]), defaults(), 4.0, grip=True)
+    assert a.name == "transform" and a.args["rotate_z"] < 0 and a.args["scale"] < 1.0
+    (a,) = map_event(ev("]"), defaults(), 1.0)
+    assert a.args == {"rotate_z": -15.0}
+    (a,) = map_event(ev("-"), defaults(), 1.0)
+    assert a.args == {"scale": pytest.approx(0.8)}
+    (a,) = map_event(ev("t"), defaults(), 1.0)
+    assert a.name == "teleport"
