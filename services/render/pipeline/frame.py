@@ -55,12 +55,19 @@ def cloud_matrices(res: Residency, views, projs) -> tuple[np.ndarray, np.ndarray
     return full, zrow
 
 
+def eye_midpoints(res: Residency, views) -> np.ndarray:
+    """The midpoint of the eyes in each cloud's frame (float64), for the front-to-back order."""
+    mid = np.mean([np.linalg.inv(np.asarray(v, np.float64))[:3, 3] for v in views], axis=0)
+    models = res.models or [np.eye(4)]
+    return np.array([(np.linalg.inv(m) @ np.r_[mid, 1.0])[:3] for m in models])
+
+
 def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views, projs,
                 instances: int, order: str = "front_to_back") -> Frame:
     """Assemble one frame's GPU inputs for the resident subset of ``keys``.
 
     ``order``: "front_to_back" (reverse painter's: the given order when it is roughly front to
-    back already, else sorted by view depth), "pool" (storage order in the point pool, i.e. no
+    back already, else sorted by distance from the eyes), "pool" (storage order in the pool, i.e. no
     particular depth order: what reverse painter's off means when the selection always sends a
     front-to-back list), or "given".
     """
@@ -78,22 +85,19 @@ def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views, proj
         by_start = np.argsort(rec[:, 8], kind="stable")
         rec, sizes = rec[by_start], sizes[by_start]
     elif order == "front_to_back" and n > 1:
-        # view depth (clip w) of each node origin, summed over both eyes. The selection sends the
-        # list front to back already (by its own distance measure): re-sort only when more than
-        # SORT_TOLERANCE of neighbouring pairs are out of order - early-z needs a rough order only
-        wrow = full[:, 0, 3] + full[:, 1, 3]                           # (clouds, 4)
-        if len(full) == 1:
-            dist = rec[:, 0:3] @ wrow[0, :3] + wrow[0, 3]
-        else:
-            w = wrow[rec[:, 5].astype(np.intp)]
-            dist = np.einsum("ij,ij->i", rec[:, 0:3], w[:, :3]) + w[:, 3]
+        # distance of each node origin from the eyes' midpoint, the measure services.lod sorts
+        # by, so its lists pass the check as they are; re-sort only when more than
+        # SORT_TOLERANCE of neighbouring pairs are out of order - early-z needs a rough order
+        eye_c = eye_midpoints(res, views)                              # (clouds, 3), cloud frames
+        d = rec[:, 0:3] - (eye_c[0] if len(eye_c) == 1 else eye_c[rec[:, 5].astype(np.intp)])
+        dist = (d * d) @ np.ones(3)
         if np.count_nonzero(np.diff(dist) < 0) > SORT_TOLERANCE * n:
-            order = np.argsort(dist)
-            rec, sizes = rec[order], sizes[order]
-    origin = rec[:, 0:3]
+            order_ = np.argsort(dist)
+            rec, sizes = rec[order_], sizes[order_]
+    origin = np.ascontiguousarray(rec[:, 0:3])                       # BLAS path: 4x faster matmul
     if len(full) == 1:
         m = full[0].reshape(8, 4)                                    # rows: eye 0 x,y,z,w, eye 1 x,y,z,w
-        c = origin @ m[:, :3].T + m[:, 3]                            # (n, 8) float64
+        c = origin @ np.ascontiguousarray(m[:, :3].T) + m[:, 3]      # (n, 8) float64
         cloud = None
     else:
         cloud = rec[:, 5].astype(np.intp)
