@@ -80,44 +80,45 @@ def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views, proj
         rows, sizes = rows[hit], sizes[hit]
     n = len(rows)
     full, zrow = cloud_matrices(res, views, projs)
-    rec = res.record[rows]                                           # one gather per frame
+    origin = res.origin[rows]                                        # (n, 3) float64, contiguous
+    multi = len(full) > 1
+    cloud = res.cloud[rows] if multi else None
+    pick = None                                                      # reorder of rows, if any
     if order == "pool" and n > 1:
-        by_start = np.argsort(rec[:, 8], kind="stable")
-        rec, sizes = rec[by_start], sizes[by_start]
+        pick = np.argsort(res.span[rows, 1], kind="stable")
     elif order == "front_to_back" and n > 1:
         # distance of each node origin from the eyes' midpoint, the measure services.lod sorts
         # by, so its lists pass the check as they are; re-sort only when more than
         # SORT_TOLERANCE of neighbouring pairs are out of order - early-z needs a rough order
         eye_c = eye_midpoints(res, views)                              # (clouds, 3), cloud frames
-        d = rec[:, 0:3] - (eye_c[0] if len(eye_c) == 1 else eye_c[rec[:, 5].astype(np.intp)])
+        d = origin - (eye_c[cloud] if multi else eye_c[0])
         dist = (d * d) @ np.ones(3)
         if np.count_nonzero(np.diff(dist) < 0) > SORT_TOLERANCE * n:
-            order_ = np.argsort(dist)
-            rec, sizes = rec[order_], sizes[order_]
-    origin = np.ascontiguousarray(rec[:, 0:3])                       # BLAS path: 4x faster matmul
-    if len(full) == 1:
-        m = full[0].reshape(8, 4)                                    # rows: eye 0 x,y,z,w, eye 1 x,y,z,w
-        c = origin @ np.ascontiguousarray(m[:, :3].T) + m[:, 3]      # (n, 8) float64
-        cloud = None
-    else:
-        cloud = rec[:, 5].astype(np.intp)
-        m = full.reshape(len(full), 8, 4)[cloud]
-        c = np.einsum("nij,nj->ni", m[:, :, :3], origin) + m[:, :, 3]
+            pick = np.argsort(dist)
+    if pick is not None:
+        rows, sizes, origin = rows[pick], sizes[pick], origin[pick]
+        cloud = cloud[pick] if multi else None
     groups = [(0, 0, n)]
-    if cloud is not None:
-        order = np.argsort(cloud, kind="stable")                     # clouds drawn one after another
-        rec, sizes, c, cloud = rec[order], sizes[order], c[order], cloud[order]
+    if multi:
+        by_cloud = np.argsort(cloud, kind="stable")                  # clouds drawn one after another
+        rows, sizes, origin, cloud = rows[by_cloud], sizes[by_cloud], origin[by_cloud], cloud[by_cloud]
         ids, first, count = np.unique(cloud, return_index=True, return_counts=True)
         groups = [(int(i), int(f), int(k)) for i, f, k in zip(ids, first, count)]
+        m = full.reshape(len(full), 8, 4)[cloud]
+        c = np.einsum("nij,nj->ni", m[:, :, :3], origin) + m[:, :, 3]
+    else:
+        m = full[0].reshape(8, 4)                                    # rows: eye 0 x,y,z,w, eye 1 x,y,z,w
+        c = origin @ np.ascontiguousarray(m[:, :3].T) + m[:, 3]      # (n, 8) float64
     draws = np.empty((n, DRAW_FLOATS), np.float32)
     draws[:, 0:8] = c
     draws[:, 8] = sizes
-    draws[:, 9:12] = rec[:, [3, 4, 6]]                               # elevation, level, layout
+    draws[:, 9:12] = res.info[rows]                                  # elevation, level, layout
     indirect = np.zeros((n, INDIRECT_WORDS), np.uint32)
-    indirect[:, 0] = rec[:, 7]
+    span = res.span[rows]
+    indirect[:, 0] = span[:, 0]
     indirect[:, 1] = instances
-    indirect[:, 2] = rec[:, 8]
+    indirect[:, 2] = span[:, 1]
     indirect[:, 3] = np.arange(n, dtype=np.uint32)                   # base instance = draw record
     pr = full.copy()
     pr[:, :, :, 3] = 0.0                                             # rotation part only
-    return Frame(indirect, draws, groups, pr.astype(np.float32), zrow, int(rec[:, 7].sum()), n)
+    return Frame(indirect, draws, groups, pr.astype(np.float32), zrow, int(span[:, 0].sum(dtype=np.int64)), n)

@@ -45,10 +45,14 @@ class Residency:
         n = max_nodes
         self.start = np.zeros(n, np.uint32)
         self.count = np.zeros(n, np.uint32)
-        # everything a frame reads per row in one float64 record, so a frame does one gather:
-        # origin xyz (cloud frame), world elevation of the origin, level, cloud, layout code,
-        # count, first point. Counts and offsets < 2**53 are exact in float64.
-        self.record = np.zeros((n, 9), np.float64)
+        # what a frame gathers per row, each in the dtype and layout it is used in (a gather per
+        # array, no conversions): origin xyz in the cloud frame (float64, contiguous for the
+        # matmul); world elevation of the origin, level, layout code (float32, straight into the
+        # draw records); count and first point (uint32, straight into the indirect commands)
+        self.origin = np.zeros((n, 3), np.float64)
+        self.info = np.zeros((n, 3), np.float32)
+        self.span = np.zeros((n, 2), np.uint32)
+        self.cloud = np.zeros(n, np.intp)
         self.models: list[np.ndarray] = []               # per cloud model matrix (float64)
         self._model_ids: dict[bytes, int] = {}
         self.z_range = np.array([np.inf, -np.inf])       # world elevation of resident points
@@ -109,7 +113,7 @@ class Residency:
         if row is not None and int(self.count[row]) == count:
             # same node, other colour scheme: only the attribute word changes
             self.attributes.write(words.tobytes(), offset=int(self.start[row]) * 4)
-            self.record[row, 6] = LAYOUT_CODE[layout]
+            self.info[row, 2] = LAYOUT_CODE[layout]
             return True
         if row is not None:
             self.evict(key)
@@ -138,7 +142,10 @@ class Residency:
             self._dense[key] = row
         self.start[row], self.count[row] = start, count
         elevation = m[2, :3] @ o + m[2, 3]
-        self.record[row] = (*o, elevation, depth, cid, LAYOUT_CODE[layout], count, start)
+        self.origin[row] = o
+        self.info[row] = (elevation, depth, LAYOUT_CODE[layout])
+        self.span[row] = (count, start)
+        self.cloud[row] = cid
         if count:
             z = pos.astype(np.float64) @ m[2, :3] + elevation
             self.z_range = np.array([min(self.z_range[0], z.min()), max(self.z_range[1], z.max())])
@@ -151,14 +158,14 @@ class Residency:
             return
         self.alloc.free(int(self.start[row]))
         self.count[row] = 0
-        self.record[row] = 0
+        self.span[row] = 0
         if 0 <= key < len(self._dense):
             self._dense[key] = -1
         self._free_rows.append(row)
         self._dirty = True
 
     def _grow(self) -> None:
-        for name in ("start", "count", "record"):
+        for name in ("start", "count", "origin", "info", "span", "cloud"):
             a = getattr(self, name)
             b = np.zeros((len(a) * 2,) + a.shape[1:], a.dtype)
             b[: len(a)] = a
