@@ -110,6 +110,10 @@ class PointPipeline:
     def resident(self) -> set[int]:
         return self.res.resident()
 
+    def set_model(self, keys, model) -> None:
+        """New float64 model matrix for resident nodes (a cloud transform); takes effect next frame."""
+        self.res.set_model(keys, model)
+
     def upload_budget_left(self) -> int:
         """Points the render loop may still upload before the next frame (config upload_budget)."""
         return max(0, self.opts.upload_budget - self._uploaded)

@@ -152,6 +152,33 @@ class Residency:
         self._dirty = True
         return True
 
+    def set_model(self, keys, model) -> None:
+        """Give resident nodes a new float64 model matrix (an interactive cloud transform).
+
+        The matrix the nodes use is replaced in place when no other resident node shares it, so
+        a drag does not use up the MAX_CLOUDS matrices; else the nodes get a new matrix index.
+        Nodes uploaded later with the same matrix find it by value.
+        """
+        model = np.asarray(model, np.float64).reshape(4, 4)
+        rows, hit = self.rows_of(np.asarray(list(keys), np.int64))
+        rows = np.asarray(rows, np.int64)[hit]
+        target = self._model_ids.get(model.tobytes())
+        if target is None:
+            live = np.fromiter(self._rows.values(), np.int64, len(self._rows))
+            mine = set(self.cloud[rows].tolist())
+            others = set(self.cloud[np.setdiff1d(live, rows)].tolist())
+            free = sorted(mine - others)
+            if free:
+                target = free[0]
+                self._model_ids.pop(self.models[target].tobytes(), None)
+                self.models[target] = model
+                self._model_ids[model.tobytes()] = target
+            else:
+                target = self._cloud_id(model)
+        if len(rows):
+            self.cloud[rows] = target
+            self.info[rows, 0] = self.origin[rows] @ model[2, :3] + model[2, 3]
+
     def evict(self, key: int) -> None:
         row = self._rows.pop(key, None)
         if row is None:

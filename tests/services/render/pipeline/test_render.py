@@ -280,3 +280,23 @@ def test_a_point_at_utm_scale_lands_on_its_projected_pixel(make, sps):
         y = (1 - clip[1] / clip[3]) / 2 * EYE[1]
         ys, xs = np.nonzero(img[..., 0] > 200)
         assert len(xs) and abs(xs.mean() - x) < 1.0 and abs(ys.mean() - y) < 1.0, (e, xs.mean(), x, ys.mean(), y)
+
+
+def test_set_model_moves_a_cloud_and_reuses_its_matrix(make):
+    p = make()
+    for k in (1, 2):
+        add_plane(p, k, size=3.0, n=40, origin_xy=(-3.0 if k == 1 else 3.0, 0.0))
+    p.render(eyes(), [DrawItem(1), DrawItem(2)])
+    before = covered(p.read_eye(0))
+    shift = np.eye(4)
+    shift[1, 3] = 4.0                                        # move node 1 up by 4 m
+    for step in range(5):                                    # a drag: many matrices, one slot
+        s = shift.copy()
+        s[1, 3] = 4.0 * (step + 1) / 5
+        p.set_model([1], s)
+    p.render(eyes(), [DrawItem(1), DrawItem(2)])
+    after = covered(p.read_eye(0))
+    assert len(p.res.models) == 2                            # identity (node 2) + node 1's
+    np.testing.assert_array_equal(after[:, 64:], before[:, 64:])             # node 2 unchanged
+    ys_b, ys_a = np.nonzero(before[:, :64])[0].mean(), np.nonzero(after[:, :64])[0].mean()
+    assert ys_a < ys_b - 20                                  # node 1 moved up the image
