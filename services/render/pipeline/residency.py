@@ -45,14 +45,11 @@ class Residency:
         n = max_nodes
         self.start = np.zeros(n, np.uint32)
         self.count = np.zeros(n, np.uint32)
-        # what a frame gathers per row, each in the dtype and layout it is used in (a gather per
-        # array, no conversions): origin xyz in the cloud frame (float64, contiguous for the
-        # matmul); world elevation of the origin, level, layout code (float32, straight into the
-        # draw records); count and first point (uint32, straight into the indirect commands)
-        self.origin = np.zeros((n, 3), np.float64)
-        self.info = np.zeros((n, 3), np.float32)
-        self.span = np.zeros((n, 2), np.uint32)
-        self.cloud = np.zeros(n, np.intp)
+        # everything a frame reads per row in one float64 record, so a frame does one gather.
+        # Columns (RECORD_*): origin xyz in the cloud frame, world elevation of the origin,
+        # level, cloud (model matrix index), layout code, count, first point; counts and offsets
+        # < 2**53 are exact. services.render.service_state reads columns 0-3 and 5 (keep them).
+        self.record = np.zeros((n, 9), np.float64)
         self.models: list[np.ndarray] = []               # per cloud model matrix (float64)
         self._model_ids: dict[bytes, int] = {}
         self.z_range = np.array([np.inf, -np.inf])       # world elevation of resident points
@@ -113,7 +110,7 @@ class Residency:
         if row is not None and int(self.count[row]) == count:
             # same node, other colour scheme: only the attribute word changes
             self.attributes.write(words.tobytes(), offset=int(self.start[row]) * 4)
-            self.info[row, 2] = LAYOUT_CODE[layout]
+            self.record[row, 6] = LAYOUT_CODE[layout]
             return True
         if row is not None:
             self.evict(key)
@@ -142,10 +139,7 @@ class Residency:
             self._dense[key] = row
         self.start[row], self.count[row] = start, count
         elevation = m[2, :3] @ o + m[2, 3]
-        self.origin[row] = o
-        self.info[row] = (elevation, depth, LAYOUT_CODE[layout])
-        self.span[row] = (count, start)
-        self.cloud[row] = cid
+        self.record[row] = (*o, elevation, depth, cid, LAYOUT_CODE[layout], count, start)
         if count:
             z = pos.astype(np.float64) @ m[2, :3] + elevation
             self.z_range = np.array([min(self.z_range[0], z.min()), max(self.z_range[1], z.max())])
@@ -165,8 +159,8 @@ class Residency:
         target = self._model_ids.get(model.tobytes())
         if target is None:
             live = np.fromiter(self._rows.values(), np.int64, len(self._rows))
-            mine = set(self.cloud[rows].tolist())
-            others = set(self.cloud[np.setdiff1d(live, rows)].tolist())
+            mine = set(self.record[rows, 5].astype(int).tolist())
+            others = set(self.record[np.setdiff1d(live, rows), 5].astype(int).tolist())
             free = sorted(mine - others)
             if free:
                 target = free[0]
@@ -176,8 +170,8 @@ class Residency:
             else:
                 target = self._cloud_id(model)
         if len(rows):
-            self.cloud[rows] = target
-            self.info[rows, 0] = self.origin[rows] @ model[2, :3] + model[2, 3]
+            self.record[rows, 5] = target
+            self.record[rows, 3] = self.record[rows, 0:3] @ model[2, :3] + model[2, 3]
 
     def evict(self, key: int) -> None:
         row = self._rows.pop(key, None)
@@ -185,14 +179,14 @@ class Residency:
             return
         self.alloc.free(int(self.start[row]))
         self.count[row] = 0
-        self.span[row] = 0
+        self.record[row] = 0
         if 0 <= key < len(self._dense):
             self._dense[key] = -1
         self._free_rows.append(row)
         self._dirty = True
 
     def _grow(self) -> None:
-        for name in ("start", "count", "origin", "info", "span", "cloud"):
+        for name in ("start", "count", "record"):
             a = getattr(self, name)
             b = np.zeros((len(a) * 2,) + a.shape[1:], a.dtype)
             b[: len(a)] = a
