@@ -97,43 +97,13 @@ def rig_navigate(rig: np.ndarray, args: dict) -> np.ndarray:
     return out
 
 
-def apply_cloud_model(pipe, keys, model: np.ndarray) -> bool:
-    """Give a cloud's resident nodes a new float64 model matrix (a ``cloud_transform`` action).
 
-    Uses ``pipe.set_model(keys, model)`` where the pipeline has one (the fallback pass does).
-    The multi-pass pipeline keys its per-cloud matrices by value in its residency table
-    (``res.models``; a row's column 5 is its matrix index, column 3 the origin's world
-    elevation); there the matrix the cloud's rows use is replaced in place when no other cloud
-    shares it (so an interactive drag never exhausts its 64 matrices), else the rows get a new
-    index. Nodes uploaded later find the new matrix by value. False when neither is possible.
-    """
-    model = np.asarray(model, np.float64).reshape(4, 4)
+def apply_cloud_model(pipe, keys, model: np.ndarray) -> bool:
+    """Give a cloud's resident nodes a new float64 model matrix (a ``cloud_transform`` action)
+    through the pipeline's ``set_model(keys, model)`` (both pipelines have one; nodes uploaded
+    later get the matrix with their upload). False when the pipeline cannot move resident nodes."""
     setter = getattr(pipe, "set_model", None)
-    if callable(setter):
-        setter(list(keys), model)
-        return True
-    res = getattr(pipe, "res", None)
-    if res is None or not all(hasattr(res, a) for a in ("models", "_model_ids", "record", "_rows", "rows_of")):
+    if not callable(setter):
         return False
-    keys = np.asarray(list(keys), np.int64)
-    rows = np.zeros(0, np.int64)
-    if len(keys):
-        r, hit = res.rows_of(keys)
-        rows = np.asarray(r, np.int64)[hit]
-    target = res._model_ids.get(model.tobytes())
-    if target is None:
-        mine = set(res.record[rows, 5].astype(int).tolist())
-        every = np.fromiter(res._rows.values(), np.int64, len(res._rows))
-        others = set(res.record[np.setdiff1d(every, rows), 5].astype(int).tolist())
-        free = sorted(mine - others)
-        if free:
-            target = free[0]
-            res._model_ids.pop(res.models[target].tobytes(), None)
-            res.models[target] = model
-            res._model_ids[model.tobytes()] = target
-        else:
-            target = res._cloud_id(model)
-    if len(rows):
-        res.record[rows, 5] = target
-        res.record[rows, 3] = res.record[rows, 0:3] @ model[2, :3] + model[2, 3]
+    setter(list(keys), np.asarray(model, np.float64).reshape(4, 4))
     return True

@@ -1,5 +1,4 @@
-"""Cloud transforms: composition about a pivot, exact quarter turns, the render hook on a real
-GPU residency table (EGL on llvmpipe)."""
+"""Cloud transforms: composition about a pivot, exact quarter turns, render's hook."""
 from __future__ import annotations
 
 import numpy as np
@@ -52,46 +51,6 @@ def test_bad_transforms_are_refused():
         T.as_matrix(np.ones((4, 4)))
     with pytest.raises(ValueError, match="non-zero"):
         T.ray_to_world(arranged(), [0, 0, 0], [0, 0, 0])
-
-
-def test_render_hook_moves_resident_rows_without_growing_the_matrix_table():
-    moderngl = pytest.importorskip("moderngl")
-    from services.render.pipeline.residency import Residency
-    from tests.services.render.pipeline.conftest import slot_bytes
-    ctx = moderngl.create_standalone_context(backend="egl", require=450)
-    try:
-        res = Residency(ctx, 10_000)
-        pos = np.zeros((10, 3), np.float32)
-        m0, m1 = arranged(), T.translation([1000.0, 0, 0]) @ arranged()
-        for node in range(3):                          # cloud 0: three nodes, cloud 1: one node
-            assert res.upload(node, "none", 10, slot_bytes("none", pos, None), [LO[0], LO[1], 500.0 + node], m0, 1)
-        k1 = (1 << 32) | 0
-        assert res.upload(k1, "none", 10, slot_bytes("none", pos, None), [LO[0], LO[1], 500.0], m1, 1)
-        pipe = type("P", (), {"res": res})()
-        m = m0
-        for _ in range(100):                           # an interactive drag: 100 matrices
-            m = T.compose(m, rotate={"z": 3.0}, scale=1.01, bbox=(LO, HI))
-            assert apply_cloud_model(pipe, [0, 1, 2], m)
-        assert len(res.models) == 2                    # replaced in place, not 100 new entries
-        rows = [res._rows[k] for k in (0, 1, 2)]
-        cid = int(res.record[rows[0], 5])
-        assert np.array_equal(res.models[cid], m)
-        assert {int(res.record[r, 5]) for r in rows} == {cid}
-        assert np.allclose(res.record[rows, 3], [T.to_scene(m, [LO[0], LO[1], 500.0 + n])[2] for n in range(3)])
-        other = int(res.record[res._rows[k1], 5])
-        assert other != cid and np.array_equal(res.models[other], m1)   # the other cloud did not move
-        # a node of cloud 0 uploaded after the transform finds the same matrix by value
-        assert res.upload(3, "none", 10, slot_bytes("none", pos, None), [LO[0], LO[1], 500.0], m, 1)
-        assert int(res.record[res._rows[3], 5]) == cid
-        # two clouds sharing a matrix: moving one splits it off
-        assert apply_cloud_model(pipe, [k1], m)
-        assert int(res.record[res._rows[k1], 5]) == cid
-        m2 = T.compose(m, rotate={"z": 90.0}, bbox=(LO, HI))
-        assert apply_cloud_model(pipe, [k1], m2)
-        assert int(res.record[res._rows[k1], 5]) != cid and np.array_equal(res.models[cid], m)
-        res.release()
-    finally:
-        ctx.release()
 
 
 def test_render_hook_prefers_set_model():
