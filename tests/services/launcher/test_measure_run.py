@@ -244,3 +244,22 @@ def test_keyboard_picks_measure_and_grip_drag_rotates(run):
     mat = np.asarray(_counters(c, "render")["model_0"]).reshape(4, 4)
     assert np.degrees(np.arctan2(mat[1, 0], mat[0, 0])) == pytest.approx(10.0, abs=1e-6)
     c.transform(0, reset=True)
+
+
+def test_a_killed_interaction_keeps_its_measurements_and_transforms(run, truth):
+    c = run["client"]
+    c.measure_clear()
+    a, b = c.pick(truth["world"][10]), c.pick(truth["world"][20])
+    m = c.measure(a, b)
+    turned = c.transform(0, rotate_z=45.0)["matrix"]
+    _until(lambda: _counters(c, "render").get("model_0") == turned, 20, "render to turn the cloud")
+    old = c.status()["services"]["interaction"]["pid"]
+    os.kill(old, signal.SIGKILL)
+    _until(lambda: (lambda s: s["alive"] and s["pid"] != old and s["heartbeat_age_s"] < 1.0)(
+        c.status()["services"]["interaction"]), 40, "interaction to be restarted")
+    listed = _until(lambda: c.measurements(), 20, "the restarted interaction to answer")
+    assert listed["measurements"] == [m]
+    assert c.pick(truth["world"][30])["id"] == f"p{int(b['id'][1:]) + 1}"     # numbering carries on
+    assert c.transform(0)["matrix"] == turned                        # the transform is still in force
+    assert _counters(c, "render")["model_0"] == turned
+    c.transform(0, reset=True)
