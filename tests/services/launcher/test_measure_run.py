@@ -263,3 +263,19 @@ def test_a_killed_interaction_keeps_its_measurements_and_transforms(run, truth):
     assert c.transform(0)["matrix"] == turned                        # the transform is still in force
     assert _counters(c, "render")["model_0"] == turned
     c.transform(0, reset=True)
+
+
+def test_navigate_teleports_the_head_and_resets(run):
+    c, info = run["client"], run["info"]
+    p0 = [10.0, -300.0, 150.0]
+    c.pose(p0, 0.0, -30.0)
+    head = lambda: np.asarray(c.status()["head"], np.float64).reshape(4, 4)[:3, 3]
+    _until(lambda: np.allclose(head(), p0, atol=1e-9), 20, "the held pose")
+    target = [123.25, 45.5, 80.0]
+    out = c.navigate(teleport=target)
+    assert np.allclose(np.asarray(out["translate"]) + p0, target)
+    _until(lambda: np.allclose(head(), target, atol=1e-6), 20, "the head at the teleport target")
+    c.navigate(reset=True)
+    _until(lambda: np.allclose(head(), p0, atol=1e-9), 20, "the head back after reset")
+    with pytest.raises(ApiError, match="navigate needs"):
+        c.navigate()
