@@ -176,3 +176,14 @@ def test_crs_units():
     assert crs_unit(compound)["name"] == "foot"
     assert crs_unit(None, [1, 1, 0, 1, 3076, 0, 1, 9001]) == {"name": "metre", "metres": 1.0}
     assert crs_unit(None) == {"name": "unknown", "metres": None}
+
+
+def test_distance_across_two_clouds_goes_through_their_placements():
+    a = {"id": "p1", "cloud": 0, "world": [5_000_000.0, 6_000_000.0, 100.0], "quantized": [0, 0, 0]}
+    b = {"id": "p2", "cloud": 1, "world": [2_600_000.0, 1_200_000.0, 400.0], "quantized": [0, 0, 0]}
+    m0 = T.translation([-5_000_000.0, -6_000_000.0, -100.0])                   # a at the scene origin
+    m1 = T.translation([3.0, 4.0, 12.0]) @ T.translation([-2_600_000.0, -1_200_000.0, -400.0])
+    d = distance(a, b, [np.full(3, 0.01)] * 2, [m0, m1])
+    assert (d["dx"], d["dy"], d["dz"]) == (3.0, 4.0, 12.0)
+    assert d["horizontal"] == 5.0 and d["slope"] == 13.0 and d["how"] == "scene placement"
+    assert d["azimuth_deg"] == pytest.approx(np.degrees(np.arctan2(3.0, 4.0)))
