@@ -21,6 +21,8 @@ those names load lazily, so ``import services.lod`` does not pull numba in)::
         stats: sel.stats.as_dict() | {"budget": controller.state()}
         previous = sel
         controller.update(measured_frame_ms, points_drawn=sel.points_drawn)
+        # or, knowing which selection that frame drew and what it drew of it (the service does):
+        # controller.update(frame_ms, saturated=drawn_sel.stats.over_budget > 0 and frame_points >= 0.9 * drawn_sel.points_selected)
 
 Inputs: ``CloudView(cloud_id, nodes: protocol.dataset.NodeTable, model: 4x4 float64)``; eyes
 with float64 column-vector view/projection matrices (clip = P @ V @ M @ p) and a depth range:
@@ -40,7 +42,8 @@ camera arrays), :mod:`.scene` (memoised per-hierarchy arrays), :mod:`.kernel` (t
 traversal), :mod:`.point_size` (adaptive sizes, paper 5.1), :mod:`.order` (front to back),
 :mod:`.selection` (``select``, the call that ties them), :mod:`.budget` (the dynamic budget), :mod:`.simulated`
 (a renderer model to measure the controller), :mod:`.synthetic` (kd-tree terrain and stereo eyes
-for tests and benchmarks). The service loop (sockets) lives in the runtime, not here.
+for tests and benchmarks). The thin service loop (sockets: poses in, draw lists and load requests
+out, frame stats into the controller) is :mod:`.service`, run as ``python -m services.lod.service``.
 """
 from __future__ import annotations
 

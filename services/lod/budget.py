@@ -66,7 +66,9 @@ class BudgetController:
         """From the ``budget``, ``dynamic_budget`` and ``target_fps`` keys of :mod:`protocol.config`."""
         budget = int(config["budget"])
         kw.setdefault("initial_budget", budget)
-        kw.setdefault("min_budget", min(100_000, budget))        # a user's small budget is not raised
+        # the floor: 100k points, or a quarter of a small configured budget (which is never raised
+        # to the floor, and which the controller must be able to cut when a costly pass comes on)
+        kw.setdefault("min_budget", min(100_000, max(1_000, budget // 4)))
         kw.setdefault("max_budget", max(100_000_000, budget))
         return cls(target_fps=float(config["target_fps"]), enabled=bool(config["dynamic_budget"]), **kw)
 

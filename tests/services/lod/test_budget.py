@@ -79,6 +79,8 @@ def test_limits_and_configuration():
     c = BudgetController.from_config(defaults() | {"target_fps": 72.0, "dynamic_budget": False, "budget": 777_000})
     assert (c.target_fps, c.enabled, c.budget) == (72.0, False, 777_000)
     assert BudgetController.from_config(defaults() | {"budget": 5_000}).budget == 5_000
+    assert BudgetController.from_config(defaults()).min_budget == 100_000
+    assert BudgetController.from_config(defaults() | {"budget": 20_000}).min_budget == 5_000   # can cut below it
     assert BudgetController.from_config(defaults() | {"budget": 300_000_000}).budget == 300_000_000
     state = c.state()
     assert {"budget", "frame_ms", "target_fps", "target_ms", "enabled"} <= set(state)
