@@ -88,6 +88,13 @@ def _changed(a: np.ndarray, b: np.ndarray) -> int:
     return int((np.abs(a - b).max(axis=2) > 24).sum())
 
 
+def _restarted(c: Client, service: str, old_pid: int) -> bool:
+    """A new process of ``service`` has sent a heartbeat (until then the launcher shows the old
+    process's counters and the state ``starting``)."""
+    s = c.status()["services"][service]
+    return s["alive"] and s["pid"] != old_pid and s["state"] != "starting"
+
+
 def _counters(c: Client, service: str) -> dict:
     return c.status()["services"][service]["counters"]
 
@@ -246,7 +253,7 @@ def test_keyboard_picks_measure_and_grip_drag_rotates(run):
     c.transform(0, reset=True)
 
 
-def test_a_killed_interaction_keeps_its_measurements_and_transforms(run, truth):
+def test_killed_interaction_and_render_keep_measurements_and_transforms(run, truth):
     c = run["client"]
     c.measure_clear()
     a, b = c.pick(truth["world"][10]), c.pick(truth["world"][20])
@@ -255,13 +262,17 @@ def test_a_killed_interaction_keeps_its_measurements_and_transforms(run, truth):
     _until(lambda: _counters(c, "render").get("model_0") == turned, 20, "render to turn the cloud")
     old = c.status()["services"]["interaction"]["pid"]
     os.kill(old, signal.SIGKILL)
-    _until(lambda: (lambda s: s["alive"] and s["pid"] != old and s["heartbeat_age_s"] < 1.0)(
-        c.status()["services"]["interaction"]), 40, "interaction to be restarted")
+    _until(lambda: _restarted(c, "interaction", old), 40, "interaction to be restarted")
     listed = _until(lambda: c.measurements(), 20, "the restarted interaction to answer")
     assert listed["measurements"] == [m]
     assert c.pick(truth["world"][30])["id"] == f"p{int(b['id'][1:]) + 1}"     # numbering carries on
     assert c.transform(0)["matrix"] == turned                        # the transform is still in force
     assert _counters(c, "render")["model_0"] == turned
+    # a restarted render starts from the launcher's arrangement and gets the matrix within a second
+    old = c.status()["services"]["render"]["pid"]
+    os.kill(old, signal.SIGKILL)
+    _until(lambda: _restarted(c, "render", old) and _counters(c, "render").get("model_0") == turned, 60,
+           "the restarted render to use the transform")
     c.transform(0, reset=True)
 
 
