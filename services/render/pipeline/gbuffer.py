@@ -36,8 +36,8 @@ class GBuffer:
         self.fbo = self._own(ctx.framebuffer([self.color], self.depth))
         self.ms_fbo = None
         if self.msaa:
-            self.ms_color = self._own(ctx.texture(self.size, 4, samples=self.msaa))
-            self.ms_depth = self._depth(depth32f(ctx, self.size, samples=self.msaa), filt=False)
+            self.ms_color = self._own(ctx.texture(self.size, 4, samples=self.msaa))   # no sampler state
+            self.ms_depth = self._depth(depth32f(ctx, self.size, samples=self.msaa), multisample=True)
             self.ms_fbo = self._own(ctx.framebuffer([self.ms_color], self.ms_depth))
         self.ping: list[moderngl.Texture] = []
         self.ping_depth: list[moderngl.Texture] = []
@@ -80,10 +80,10 @@ class GBuffer:
     def _tex(self, tex):
         return self._own(_nearest(tex))
 
-    def _depth(self, tex, filt: bool = True):
-        if filt:
+    def _depth(self, tex, multisample: bool = False):
+        if not multisample:            # sampler state is invalid on multisample textures
             _nearest(tex)
-        tex.compare_func = ""          # sample raw depth, not a shadow comparison
+            tex.compare_func = ""      # sample raw depth, not a shadow comparison
         return self._own(tex)
 
     def release(self) -> None:

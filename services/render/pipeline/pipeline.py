@@ -80,10 +80,16 @@ class PointPipeline:
         """Point VAO: per-vertex position + attribute word, per-draw records as instanced attributes."""
         if getattr(self, "point_vao", None) is not None:
             self.point_vao.release()
-        self.point_vao = self.ctx.vertex_array(
-            self.point_prog, [(self.res.positions, "3f", "in_pos"), (self.res.attributes, "u", "in_attr"),
-                              (self._draw_buf, "4f 4f 4f/i", "in_c0", "in_c1", "in_info")],
-            skip_errors=True)                  # elevation/level variants read no attribute word
+        prog = self.point_prog
+        content = [(self.res.positions, "3f", "in_pos")]
+        if prog.get("in_attr", None) is not None:           # elevation/level read no attribute word
+            content.append((self.res.attributes, "u", "in_attr"))
+        names = [n for n in ("in_c0", "in_c1", "in_info") if prog.get(n, None) is not None]
+        fmt = " ".join("4f" if prog.get(n, None) is not None else "16x" for n in ("in_c0", "in_c1", "in_info"))
+        content.append((self._draw_buf, fmt + "/i", *names))       # a variant may not read all three
+        # no skip_errors: with it, moderngl trips over gl_InstanceID (location -1) and raises
+        # GL_INVALID_VALUE in the single-pass-stereo variants without an attribute word
+        self.point_vao = self.ctx.vertex_array(prog, content)
         self._draw_buf_size = self._draw_buf.size
         if self.opts.single_pass_stereo:       # both eye instances of a draw read the same record
             for name in ("in_c0", "in_c1", "in_info"):

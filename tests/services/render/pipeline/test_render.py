@@ -300,3 +300,29 @@ def test_set_model_moves_a_cloud_and_reuses_its_matrix(make):
     np.testing.assert_array_equal(after[:, 64:], before[:, 64:])             # node 2 unchanged
     ys_b, ys_a = np.nonzero(before[:, :64])[0].mean(), np.nonzero(after[:, :64])[0].mean()
     assert ys_a < ys_b - 20                                  # node 1 moved up the image
+
+
+def _combos():
+    """Everything on, everything off, and seeded random mixes of every switch."""
+    keys = dict(hidden_mesh=(False, True), reverse_painter=(False, True), single_pass_stereo=(False, True),
+                point_size=("fixed", "adaptive"), round_points=(False, True), paraboloids=(False, True),
+                edl=(False, True), ssao=(False, True), fill=(False, True), blur=(False, True), msaa=(0, 2, 4),
+                color_scheme=("rgb", "classification", "elevation", "level"))
+    rng = np.random.default_rng(11)
+    out = [{k: v[-1] for k, v in keys.items()}, {k: v[0] for k, v in keys.items()}]
+    out += [{k: v[rng.integers(len(v))] for k, v in keys.items()} for _ in range(10)]
+    return out
+
+
+@pytest.mark.parametrize("cfg", _combos(), ids=lambda c: ",".join(k for k, v in c.items() if v not in (False, 0, "fixed", "rgb")) or "off")
+def test_any_combination_renders_without_gl_errors(gl_ctx, make, cfg):
+    p = make(**cfg)
+    keys = _stack(p)
+    gl_ctx.error                                            # clear
+    notes = p.configure(base_config(**cfg))
+    p.render(eyes(hidden=hidden_area_ring(0.9, 24)), [DrawItem(k, 3.0) for k in keys])
+    assert gl_ctx.error == "GL_NO_ERROR"
+    img = [p.read_eye(e) for e in (0, 1)]
+    for e in (0, 1):
+        assert covered(img[e]).mean() > 0.2, f"eye {e} nearly empty"
+    assert ("early depth" in " ".join(notes)) == bool(cfg["paraboloids"])
