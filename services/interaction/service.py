@@ -162,6 +162,8 @@ class Interaction(Service):
         self.counts = {"events": 0, "actions": 0, "picks": 0, "measurements": len(self.state.list),
                        "transforms": 0, "pick_ms": 0.0}
         self._last_republish = 0.0
+        self._models_dirty = False
+        self._models_saved = 0.0
 
     # ---- events -------------------------------------------------------------------------------
     def handle(self, env) -> None:
@@ -339,7 +341,8 @@ class Interaction(Service):
             self.state.models.pop(str(c), None)
         else:
             self.state.models[str(c)] = new.ravel().tolist()
-        self.state.save()
+        self._models_dirty = True           # saved at most twice a second (a drag is many transforms)
+        self.save_models()
         self.publish(M.Action("cloud_transform", {"cloud": c, "matrix": new.ravel().tolist()}))
         self.counts["transforms"] += 1
         ds = self.datasets[c].meta
@@ -366,6 +369,12 @@ class Interaction(Service):
             raise ValueError("navigate needs translate, yaw, teleport or reset.")
         self.publish(M.Action("navigate", args))
         return args
+
+    def save_models(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if self._models_dirty and (force or now - self._models_saved >= 0.5):
+            self.state.save()
+            self._models_dirty, self._models_saved = False, now
 
     def republish(self) -> None:
         """Transformed clouds' matrices, every second: a restarted render or lod catches up."""
@@ -427,6 +436,7 @@ class Interaction(Service):
                 else:
                     self.handle(env)
             now = time.monotonic()
+            self.save_models()
             if now - self._last_republish >= 1.0:
                 self._last_republish = now
                 self.republish()
@@ -444,6 +454,8 @@ class Interaction(Service):
             self.command(env, msg)
 
     def close(self) -> None:
+        if hasattr(self, "state"):
+            self.save_models(force=True)
         for ds in getattr(self, "datasets", []):
             ds.close()
         super().close()
