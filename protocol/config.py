@@ -100,6 +100,8 @@ KEYS: tuple[Key, ...] = (
     Key("fill.min_neighbors", int, 2, "neighbours closer than the pixel needed to fill it", lo=1, hi=8),
     Key("blur", bool, False, "blur colours to harmonise z-fighting and aliasing"),
     Key("blur.radius", int, 1, "blur kernel radius in pixels", lo=1, hi=4),
+    Key("post_order", str, "fill,ssao,edl,blur",
+        "order of the enabled post passes: a permutation of fill, ssao, edl, blur"),
     Key("msaa", int, 0, "multisample count for the point pass, 0 = off", choices=(0, 2, 4, 8)),
     # colour
     Key("color_scheme", str, "rgb", "what colours the points", choices=COLOR_SCHEMES),
@@ -124,13 +126,22 @@ def defaults() -> dict[str, Any]:
     return {k.name: k.default for k in KEYS}
 
 
+POST_PASSES = ("fill", "ssao", "edl", "blur")
+
+
 def parse_value(name: str, value: Any) -> Any:
     key = BY_NAME.get(name)
     if key is None:
         raise ConfigError(f"unknown config key {name!r} (known: {', '.join(sorted(BY_NAME))}).")
     if name in _NAN_OK and (value is None or str(value).strip().lower() == "nan"):
         return float("nan")
-    return key.parse(value)
+    v = key.parse(value)
+    if name == "post_order":
+        passes = [p.strip() for p in v.split(",") if p.strip()]
+        if sorted(passes) != sorted(POST_PASSES):
+            raise ConfigError(f"config key 'post_order' expects a permutation of {', '.join(POST_PASSES)}, got {value!r}.")
+        v = ",".join(passes)
+    return v
 
 
 def validate(changes: Mapping[str, Any]) -> dict[str, Any]:
