@@ -101,7 +101,7 @@ KEYS: tuple[Key, ...] = (
     Key("blur", bool, False, "blur colours to harmonise z-fighting and aliasing"),
     Key("blur.radius", int, 1, "blur kernel radius in pixels", lo=1, hi=4),
     Key("post_order", str, "fill,ssao,edl,blur",
-        "order of the enabled post passes: a permutation of fill, ssao, edl, blur"),
+        "order of the post passes: fill, ssao, edl, blur in any order (unnamed ones follow in that order)"),
     Key("msaa", int, 0, "multisample count for the point pass, 0 = off", choices=(0, 2, 4, 8)),
     # colour
     Key("color_scheme", str, "rgb", "what colours the points", choices=COLOR_SCHEMES),
@@ -138,9 +138,9 @@ def parse_value(name: str, value: Any) -> Any:
     v = key.parse(value)
     if name == "post_order":
         passes = [p.strip() for p in v.split(",") if p.strip()]
-        if sorted(passes) != sorted(POST_PASSES):
+        if len(set(passes)) != len(passes) or not set(passes) <= set(POST_PASSES):
             raise ConfigError(f"config key 'post_order' expects a permutation of {', '.join(POST_PASSES)}, got {value!r}.")
-        v = ",".join(passes)
+        v = ",".join(passes + [p for p in POST_PASSES if p not in passes])   # unnamed passes keep their place after
     return v
 
 
