@@ -24,7 +24,7 @@ from services.sizes import parse_size
 
 from . import kernels
 from .assemble import TopTree, assemble, to_node_table
-from .inputs import Inputs, open_inputs
+from .inputs import Inputs, open_inputs, prefetched
 from .progress import Progress
 from .subtree import build_subtree
 
@@ -60,7 +60,7 @@ def _return_freed_memory_to_the_os() -> None:
     try:
         import ctypes
         libc = ctypes.CDLL("libc.so.6")
-        libc.mallopt(-3, 1 << 20)    # M_MMAP_THRESHOLD
+        libc.mallopt(-3, 16 << 20)    # M_MMAP_THRESHOLD
         libc.mallopt(-1, 4 << 20)    # M_TRIM_THRESHOLD
     except (OSError, AttributeError):
         pass
@@ -225,7 +225,7 @@ def _out_of_core(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap
     counts = np.zeros(nb, np.int64)
     try:
         base = 0
-        for chunk in src.shifted_chunks(CHUNK_POINTS, spill_dir):
+        for chunk in prefetched(src.shifted_chunks(CHUNK_POINTS, spill_dir)):
             ids = np.empty(len(chunk), np.int32)
             cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))   # one compiled signature
             kernels.assign_buckets(cx, cy, cz, base, axis, split, clo, chi, bucket, ids)

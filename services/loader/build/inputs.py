@@ -156,6 +156,45 @@ class Inputs:
             s.close()
 
 
+def prefetched(chunks: Iterator[np.ndarray], depth: int = 2) -> Iterator[np.ndarray]:
+    """Read the next chunks in a thread while the caller routes this one (reading releases the
+    GIL; so do the numba kernels), so pass 2 uses both cores. Errors surface in the caller."""
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    done = object()
+    stop = threading.Event()
+
+    def produce():
+        try:
+            for c in chunks:
+                if stop.is_set():
+                    return
+                q.put(c)
+            q.put(done)
+        except BaseException as exc:      # handed to the consumer
+            q.put(exc)
+
+    t = threading.Thread(target=produce, name="pcvr-build-reader", daemon=True)
+    t.start()
+    try:
+        while True:
+            item = q.get()
+            if item is done:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        while t.is_alive():
+            try:
+                q.get_nowait()
+            except queue.Empty:
+                t.join(0.05)
+
+
 def _check_agrees(first: PointSource, other: PointSource) -> None:
     a, b = first.info, other.info
     if not np.allclose(a.scale, b.scale, rtol=1e-12, atol=0):
