@@ -181,6 +181,7 @@ class FrameStats:
     pipeline: str = ""                  # pipeline | simple_points
     load_ms: list = field(default_factory=list)  # per node uploaded this frame: first requested -> on the GPU
     lod_answer_ms: float = -1.0         # pose publish -> lod sent the answering draw list; -1 when none new
+    budget: int = -1                    # points: the budget of the draw list drawn (lod's dynamic budget); -1 before the first
 
 
 # ---- loading (lod -> loader -> render -> loader) ----------------------------------------------

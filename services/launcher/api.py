@@ -133,12 +133,39 @@ def check_stats(launcher) -> None:
             frames = list(launcher.frames)[-req["frames"]:]
             secs = frames[-1][0] - frames[0][0] if len(frames) > 1 else None
             body = summarize([f for _, f in frames], secs * len(frames) / max(len(frames) - 1, 1) if secs else None)
+            body["frame"] = frame_state(launcher)
             reply(launcher.api, req, body)
         elif now > req["deadline"]:
             reply(launcher.api, req, error=f"only {got} of {req['frames']} frames arrived in time (is render running?).")
         else:
             keep.append(req)
     launcher.waiting_stats = keep
+
+
+#: the dynamic budget controller's state, as lod reports it in its heartbeat counters
+BUDGET_KEYS = ("budget", "dynamic_budget", "target_fps", "target_ms", "setpoint_ms", "frame_ms", "frame_ms_avg",
+               "late_frames", "budget_cuts")
+
+
+def frame_state(launcher) -> dict:
+    """The dynamic budget controller's state (``status.frame``, ``stats.frame``).
+
+    Read from lod's latest heartbeat counters (lod owns the controller); while lod is starting
+    or restarting, the configured values (``source``: ``config``) and null for the measured ones.
+    """
+    lod = launcher.sup.children.get("lod")
+    counters = lod.counters if lod is not None and lod.ready else {}
+    if "budget" in counters:
+        out = {k: _clean(counters.get(k)) for k in BUDGET_KEYS}
+        out["source"] = "lod"
+        out["age_s"] = round(time.monotonic() - lod.last_beat, 3)
+        return out
+    cfgv = launcher.config
+    out = {k: None for k in BUDGET_KEYS}
+    out.update(budget=int(cfgv["budget"]), dynamic_budget=bool(cfgv["dynamic_budget"]),
+               target_fps=float(cfgv["target_fps"]), target_ms=1000.0 / float(cfgv["target_fps"]),
+               source="config", age_s=None)
+    return out
 
 
 def status(launcher) -> dict:
@@ -148,6 +175,7 @@ def status(launcher) -> dict:
         "hmd": launcher.info.hmd, "datasets": launcher.datasets, "pool": launcher.pool_spec.to_dict(),
         "services": launcher.sup.status(), "config_seq": launcher.config_seq,
         "frames": launcher.frames_seen, "recent": summarize(recent) if recent else {"frames": 0},
+        "frame": frame_state(launcher),
         "head": launcher.last_pose.get("head") if launcher.last_pose else None,
         "scene": launcher.info.scene,
     }

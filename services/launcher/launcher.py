@@ -85,7 +85,7 @@ class Launcher:
                  path: str | None = None, speed: float = 1.0, memory: str | int = "256M",
                  transport: str = "ipc", api_endpoint: str | None = None, base: str | None = None,
                  config: dict | None = None, hang_timeout: float = 5.0, console: bool = True,
-                 pipeline: str = "auto"):
+                 pipeline: str = "auto", command_timeout: float = 15.0):
         self.datasets = [os.path.abspath(ensure_dataset(d)) for d in datasets]   # fail before creating anything
         scene = arrange(self.datasets)
         self.base = Path(base) if base else run_base()
@@ -119,6 +119,7 @@ class Launcher:
         self.frames_seen = 0
         self.last_pose: dict | None = None
         self.pending: dict[str, dict] = {}            # command id -> API request waiting for a service
+        self.command_timeout = float(command_timeout)  # seconds a command may wait (held + answer)
         self.waiting_stats: list[dict] = []
         self.stopping = False
         self.exit_code = 0
@@ -180,10 +181,33 @@ class Launcher:
         send_msg(self.control, M.Config(dict(self.config), self.config_seq, list(changed)), sender="launcher")
 
     # ---- commands to services -----------------------------------------------------------------
-    def forward(self, target: str, name: str, args: dict, request: dict, timeout: float = 15.0) -> None:
+    def forward(self, target: str, name: str, args: dict, request: dict, timeout: float | None = None) -> None:
+        """Send a command to ``target`` and answer ``request`` with its reply.
+
+        A service that has not yet sent a heartbeat since it (re)started is not listening on
+        ``control`` yet (PUB/SUB would lose the command): the command is *held* and sent on its
+        first heartbeat. A command sent to a process that then dies is held again for the next
+        one. Held past its deadline, the request is refused with one sentence.
+        """
+        timeout = self.command_timeout if timeout is None else timeout
         cmd_env = M.envelope(M.Command(target, name, args), sender="launcher", id=f"cmd-{request['env'].id}-{time.monotonic_ns()}")
-        self.pending[cmd_env.id] = {**request, "deadline": time.monotonic() + timeout, "target": target}
-        send(self.control, cmd_env)
+        child = self.sup.children[target]
+        if child.fatal:
+            self.reply(request, error=f"{target} is not running ({child.fatal}).")
+            return
+        self.pending[cmd_env.id] = {**request, "deadline": time.monotonic() + timeout, "target": target,
+                                    "cmd": cmd_env, "pid": 0}
+        self._send_held()
+
+    def _send_held(self) -> None:
+        """Send held commands whose service is ready; hold again those whose process is gone."""
+        for req in self.pending.values():
+            child = self.sup.children[req["target"]]
+            if req["pid"] and (req["pid"] != child.pid or not child.alive):
+                req["pid"] = 0                      # its process died before it answered: resend
+            if not req["pid"] and child.ready:
+                req["pid"] = child.pid
+                send(self.control, req["cmd"])
 
     def reply(self, request: dict, body: dict | None = None, error: str | None = None) -> None:
         api.reply(self.api, request, body, error)
@@ -212,6 +236,7 @@ class Launcher:
                         log.error("stopping: %s", "; ".join(self.sup.children[n].fatal for n in fatal))
                         self.exit_code = 3
                         self.stopping = True
+                    self._send_held()
                     self._expire(now)
                 if now - last_config >= 1.0:
                     last_config = now
@@ -235,7 +260,10 @@ class Launcher:
         for env in drain(self.inbox, on_error=lambda e: log.warning("bad message from a service: %s", e)):
             if env.type == M.Heartbeat.TYPE:
                 hb = M.decode(env)
+                first = not self.sup.children[hb.service].beats if hb.service in self.sup.children else False
                 self.sup.heartbeat(hb.service, hb.state, hb.counters, hb.pid)
+                if first and any(r["target"] == hb.service for r in self.pending.values()):
+                    self._send_held()
             elif env.type == M.CommandReply.TYPE:
                 req = self.pending.pop(env.id, None)
                 if req is not None:
@@ -268,7 +296,13 @@ class Launcher:
         for cid, req in list(self.pending.items()):
             if now > req["deadline"]:
                 del self.pending[cid]
-                self.reply(req, error=f"{req['target']} did not answer in time (is it restarting?).")
+                child = self.sup.children[req["target"]]
+                if not req["pid"] and not child.fatal:
+                    self.reply(req, error=f"{req['target']} is restarting; try again.")
+                elif child.fatal:
+                    self.reply(req, error=f"{req['target']} is not running ({child.fatal}).")
+                else:
+                    self.reply(req, error=f"{req['target']} did not answer in time.")
 
     def shutdown(self) -> None:
         log.info("stopping")

@@ -26,6 +26,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--api", default=None, metavar="ENDPOINT", help="API endpoint, e.g. tcp://127.0.0.1:5555; unset: ipc in the run dir")
     p.add_argument("--run-base", default=None, help="directory holding run directories; unset: $PCVR_RUN_BASE, $XDG_RUNTIME_DIR/pcvr or /tmp/pcvr-UID")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="initial config value (repeatable)")
+    p.add_argument("--command-timeout", type=float, default=15.0,
+                   help="seconds an API request for render or interaction may wait for its answer (held while the service restarts)")
     p.add_argument("--hang-timeout", type=float, default=5.0, help="seconds without a heartbeat before a service is restarted")
     p.add_argument("--pipeline", choices=("auto", "simple"), default="auto",
                    help="auto: the multi-pass pipeline; simple: the runtime's minimal GL_POINTS pass (isolates runtime costs)")
@@ -56,5 +58,6 @@ def run(args: argparse.Namespace) -> int:
     launcher = Launcher(args.datasets, hmd=args.hmd, scale=args.scale, path=args.path, speed=args.speed,
                         memory=args.memory, transport=args.transport, api_endpoint=args.api,
                         base=args.run_base, config=parse_sets(args.set), hang_timeout=args.hang_timeout,
-                        console=not args.quiet, pipeline=args.pipeline)
+                        console=not args.quiet, pipeline=args.pipeline,
+                        command_timeout=args.command_timeout)
     return launcher.serve()

@@ -34,6 +34,9 @@ def summarize(frames: list[dict], seconds: float | None = None) -> dict:
     out["pose_to_draw_ms"] = describe(f.get("pose_to_draw_ms", -1) for f in frames)
     for k in ("points", "nodes", "resident_nodes", "resident_points"):
         out[k] = {"mean": float(np.mean([f.get(k, 0) for f in frames])), "max": int(max(f.get(k, 0) for f in frames))}
+    budgets = [int(f["budget"]) for f in frames if f.get("budget", -1) >= 0]
+    out["budget"] = ({"mean": float(np.mean(budgets)), "min": int(min(budgets)), "max": int(max(budgets)),
+                      "last": budgets[-1]} if budgets else {"n": 0})
     out["uploads"] = int(sum(f.get("uploads", 0) for f in frames))
     out["upload_points"] = int(sum(f.get("upload_points", 0) for f in frames))
     return out

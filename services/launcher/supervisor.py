@@ -34,6 +34,12 @@ class Child:
     restart_times: list = field(default_factory=list)
     next_start: float = 0.0
     fatal: str | None = None
+    beats: int = 0                  # heartbeats from the current process (0: starting, not ready)
+
+    @property
+    def ready(self) -> bool:
+        """Its current process runs and has sent a heartbeat: it listens on ``control``."""
+        return self.alive and self.beats > 0
 
     @property
     def pid(self) -> int:
@@ -63,8 +69,9 @@ class Supervisor:
         c.proc = subprocess.Popen([sys.executable, "-m", f"services.{name}.service", "--run-dir", self.run_dir],
                                   stdout=self._logf, stderr=self._logf, stdin=subprocess.DEVNULL,
                                   start_new_session=True, env=env)
+        # nothing of the previous process carries over: no counters, no heartbeat yet
         c.started = c.last_beat = time.monotonic()
-        c.state = "starting"
+        c.state, c.counters, c.beats = "starting", {}, 0
         log.info("started %s (pid %d)", name, c.pid)
         self.on_change()
 
@@ -77,6 +84,7 @@ class Supervisor:
         if c is None or pid != c.pid:
             return
         c.last_beat = time.monotonic()
+        c.beats += 1
         c.state, c.counters = state, counters
 
     def check(self) -> list[str]:
@@ -93,7 +101,7 @@ class Supervisor:
                 continue
             code = c.proc.poll()
             if code is None:
-                grace = self.startup_grace if c.state == "starting" else self.hang_timeout
+                grace = self.startup_grace if c.beats == 0 else self.hang_timeout
                 if now - c.last_beat > grace:
                     log.warning("%s (pid %d) sent no heartbeat for %.1f s: hung, killing it", c.name, c.pid,
                                 now - c.last_beat)
@@ -117,6 +125,7 @@ class Supervisor:
             log.warning("%s (pid %d) died (exit %s); restart #%d in %.2f s", c.name, c.proc.pid,
                         _describe(code), c.restarts, delay)
             c.proc, c.next_start, c.state = None, now + delay, "restarting"
+            c.counters, c.beats = {}, 0
         return fatal
 
     def _kill(self, c: Child, sig=signal.SIGKILL) -> None:
@@ -152,9 +161,17 @@ class Supervisor:
 
     def status(self) -> dict:
         now = time.monotonic()
-        return {n: {"pid": c.pid, "alive": c.alive, "state": c.state, "restarts": c.restarts,
-                    "heartbeat_age_s": round(now - c.last_beat, 3) if c.proc else None,
-                    "counters": c.counters, "fatal": c.fatal} for n, c in self.children.items()}
+        out = {}
+        for n, c in self.children.items():
+            alive = c.alive
+            # a process that died since the last check() shows nothing of itself any more
+            gone = not alive and not c.fatal
+            out[n] = {"pid": c.pid, "alive": alive, "ready": alive and c.beats > 0,
+                      "state": "restarting" if gone and c.proc is not None else c.state, "restarts": c.restarts,
+                      "heartbeat_age_s": round(now - c.last_beat, 3) if alive and c.beats else None,
+                      "started_s": round(now - c.started, 3) if c.proc else None,
+                      "counters": {} if gone else c.counters, "fatal": c.fatal}
+        return out
 
 
 def _describe(code: int) -> str:

@@ -83,6 +83,7 @@ class Render(Service):
         self.draw_keys = np.zeros(0, np.int64)
         self.draw_sizes = np.zeros(0, np.float32)
         self.draw_frame = -1
+        self.draw_budget = -1
         self.rig = np.eye(4)
         self.transforms = 0
         self.model_note: dict = {}              # heartbeat: the model matrix of each transformed cloud
@@ -129,6 +130,7 @@ class Render(Service):
             self.draw_keys = M.node_keys(c, n).astype(np.int64)
             self.draw_sizes = M.arr(newest.sizes, np.float32)
             self.draw_frame = newest.frame
+            self.draw_budget = int(newest.budget)
             latency = (time.monotonic() - newest.pose_ts) * 1e3
         for env in drain(self.inbox):
             msg = M.decode(env)
@@ -248,7 +250,8 @@ class Render(Service):
                 self.frame, cpu_ms, float(gpu) if gpu is not None else (t4 - t3) * 1e3, (t4 - t0) * 1e3, (t1 - t0) * 1e3, (t2 - t1) * 1e3,
                 (t3 - t2) * 1e3, (t4 - t3) * 1e3, int(timings.get("points", 0)), int(timings.get("nodes", len(keys))),
                 uploads, upload_pts, len(self.res), self.res.points, fp.missed, self.draw_frame, latency,
-                (c2 - c0 + time.thread_time() - c4) * 1e3, self.pipe_name, self.load_ms, self.lod_answer_ms))
+                (c2 - c0 + time.thread_time() - c4) * 1e3, self.pipe_name, self.load_ms, self.lod_answer_ms,
+                self.draw_budget))
             now = time.monotonic()
             if now - last_fps_t >= 1.0:
                 self.fps = (self.frame - last_fps_frame) / (now - last_fps_t)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -195,6 +196,111 @@ def test_kill_9_each_service_is_restarted(run, name):
         _until(lambda: c.stats(frames=3)["points"]["mean"] > 0 and
                c.status()["services"]["loader"]["counters"].get("nodes", 0) > 0, 60, "loads after restart")
         c.config_set("color_scheme", "rgb")
+
+
+def _render_ready(c, old_pid):
+    s = c.status()["services"]["render"]
+    return s if s["ready"] and s["pid"] not in (0, old_pid) else None
+
+
+def test_command_right_after_a_render_kill_is_held_until_the_new_render_listens(run):
+    c, info = run["client"], run["info"]
+    st = _until(lambda: (lambda s: s if s["ready"] and s["counters"].get("frame", 0) > 10 else None)(
+        c.status()["services"]["render"]), 30, "render a few frames in")
+    old_pid, old_frame = st["pid"], st["counters"]["frame"]
+    lo, hi = np.asarray(info.scene["bbox_min"]), np.asarray(info.scene["bbox_max"])
+    pos = [float((lo[0] + hi[0]) / 2), float(lo[1]) - 5.0, float(hi[2]) + 7.0]
+    result: dict = {}
+
+    def pose():                         # a second client: the pose waits while we watch status
+        with Client(info, timeout=30) as c2:
+            t0 = time.monotonic()
+            try:
+                result["reply"] = c2.pose(pos, 30.0, -10.0)
+            except ApiError as exc:
+                result["error"] = str(exc)
+            result["s"] = time.monotonic() - t0
+
+    os.kill(old_pid, signal.SIGKILL)
+    import threading
+    th = threading.Thread(target=pose)
+    th.start()
+    assert c.config_set("edl.strength", 1.5)["changed"] == {"edl.strength": 1.5}   # the launcher's own: at once
+    starting = []
+    while th.is_alive():
+        s = c.status()["services"]["render"]
+        if not s["ready"]:
+            starting.append(s)
+        time.sleep(0.02)
+    th.join()
+    assert "error" not in result, result
+    assert result["reply"]["position"] == pos and result["s"] < 15
+    # while render restarted, status showed nothing of the dead process
+    assert starting, "never saw render restarting"
+    for s in starting:
+        assert s["counters"] == {} and s["heartbeat_age_s"] is None, s
+        assert s["state"] in ("starting", "restarting") and (s["pid"] != old_pid or not s["alive"]), s
+    new = _until(lambda: _render_ready(c, old_pid), 30, "render ready")
+    assert new["counters"]["frame"] < old_frame
+    # the held pose reached the new render: its head is where we put it
+    head = _until(lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(c.status()["head"]),
+                  10, "the new render's head at the pose")
+    assert np.allclose(np.reshape(head, (4, 4))[:3, 3], pos)
+    c.config_set("edl.strength", 1.0)
+    c.path_play("overview")
+
+
+def test_command_to_a_render_that_never_comes_up_is_refused_in_one_sentence(run):
+    c = run["client"]
+    old_pid = c.status()["services"]["render"]["pid"]
+    os.kill(old_pid, signal.SIGKILL)
+    # catch the new render before its first heartbeat and freeze it there
+    new = _until(lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid else None)(c.status()["services"]["render"]),
+                 20, "the new render process", step=0.01)
+    os.kill(new["pid"], signal.SIGSTOP)
+    try:
+        assert not c.status()["services"]["render"]["ready"]
+        t0 = time.monotonic()
+        with pytest.raises(ApiError) as err:
+            c.pose([0.0, 0.0, 10.0])
+        assert str(err.value) == "render is restarting; try again."
+        assert 10 < time.monotonic() - t0 < 20
+    finally:
+        os.kill(new["pid"], signal.SIGKILL)
+    _until(lambda: _render_ready(c, new["pid"]), 60, "render back")
+    c.path_play("overview")
+
+
+def test_status_and_stats_carry_the_dynamic_budget(run):
+    c = run["client"]
+    lod = _until(lambda: (lambda s: s if s["ready"] and "budget" in s["counters"] else None)(c.status()["services"]["lod"]),
+                 30, "lod's budget counters")
+    budget = c.config_get("budget")["value"]
+    st = c.status()
+    f = st["frame"]
+    assert f["source"] == "lod" and f["budget"] == budget            # dynamic_budget=off: the configured one
+    assert f["dynamic_budget"] is False and f["target_fps"] == c.config_get("target_fps")["value"]
+    assert f["frame_ms_avg"] is not None and f["frame_ms_avg"] > 0 and 0 <= f["age_s"] < 2
+    assert lod["counters"]["budget"] == budget
+    s = c.stats(frames=10)
+    assert s["budget"]["last"] == s["budget"]["min"] == s["budget"]["max"] == budget
+    assert s["frame"]["budget"] == budget and s["frame"]["dynamic_budget"] is False
+    c.config_set({"dynamic_budget": True, "target_fps": 30.0})
+    try:
+        f = _until(lambda: (lambda f: f if f["dynamic_budget"] and f["target_fps"] == 30.0 else None)(c.status()["frame"]),
+                   20, "the controller switched on")
+        assert f["target_ms"] == pytest.approx(1000 / 30.0)
+    finally:
+        c.config_set({"dynamic_budget": False, "target_fps": 90.0})
+    # SPEC.md names every key of the status reply and of its frame block
+    spec = (ROOT / "protocol" / "SPEC.md").read_text()
+    section = spec.split("### `status`", 1)[1].split("### ", 1)[0]
+    named = set(re.findall(r"`([a-z_]+)`", section))
+    assert set(st) <= named, set(st) - named
+    assert set(st["frame"]) <= named, set(st["frame"]) - named
+    assert set(st["services"]["lod"]) <= named, set(st["services"]["lod"]) - named
+    stats_section = spec.split("### `stats`", 1)[1].split("### ", 1)[0]
+    assert "`budget`" in stats_section and "`frame`" in stats_section
 
 
 def test_input_event_becomes_an_action(run):
