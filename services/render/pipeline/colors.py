@@ -32,6 +32,11 @@ ASPRS_CLASSES: tuple[tuple[str, tuple[int, int, int]], ...] = (
     ("bridge deck", (170, 140, 110)),                 # 17
     ("high noise", (255, 0, 160)),                    # 18
 )
+#: the opaque clear colour behind the points (sRGB 0..255, alpha 255): a dark grey-blue night sky,
+#: so an image read back or saved as PNG is never transparent (alpha 0 read as white by viewers)
+BACKGROUND = (26, 30, 40)
+#: the hidden-area mask's pixels (outside the lenses): black
+MASK_COLOR = (0, 0, 0)
 #: classes 19..255 (reserved / user definable) draw in this colour
 OTHER_CLASS = (255, 255, 255)
 

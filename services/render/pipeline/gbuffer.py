@@ -2,8 +2,9 @@
 
 Both eyes share one double-width image (left half eye 0): single-pass stereo needs it, and the
 two-pass path then differs only in its viewport/scissor, so every later pass runs once for both
-eyes. Always: colour (RGBA8, alpha 0 = background) and float depth (reverse-Z, 32F). MSAA adds
-multisampled colour+depth for the point pass, resolved into the g-buffer. Any post pass adds two
+eyes. Always: colour (RGBA8, opaque: the background is colors.BACKGROUND, told apart by depth 0)
+and float depth (reverse-Z, 32F). MSAA adds multisampled colour+depth for the point pass,
+resolved into the g-buffer. Any post pass adds two
 ping-pong colour targets; hole filling (the one pass that rewrites depth) adds two R32F depth
 targets. Each eye's final image gets its own texture for submission to the HMD.
 """

@@ -1,8 +1,8 @@
 """PointPipeline: residency, the hidden-area mask, the point pass and the image passes per frame.
 
-Frame order (paper Fig. 2 / DESIGN "Rendering"): clear (reverse-Z: depth 0) -> hidden-area mask
-at depth 1.0 -> all nodes of a cloud in one glMultiDrawArraysIndirect per pass (two passes, or
-one instanced single-pass-stereo pass) -> MSAA resolve -> post chain -> per-eye present (a copy).
+Frame order (paper Fig. 2 / DESIGN "Rendering"): clear (reverse-Z: depth 0, colour the opaque
+``colors.BACKGROUND``) -> hidden-area mask (black) at depth 1.0 -> all nodes of a cloud in one
+glMultiDrawArraysIndirect per pass (two passes, or one instanced single-pass-stereo pass) -> MSAA resolve -> post chain -> per-eye present (a copy).
 The Python cost per frame is a constant number of GL calls per cloud plus the vectorised
 :func:`frame.build_frame`; nothing waits for the GPU.
 """
@@ -15,6 +15,7 @@ import numpy as np
 import moderngl
 
 from . import gl
+from .colors import BACKGROUND
 from .frame import DRAW_FLOATS, INDIRECT_WORDS, build_frame
 from .gbuffer import GBuffer
 from .passes import Passes, set_uniform
@@ -169,7 +170,7 @@ class PointPipeline:
         target = gb.point_target
         target.use()
         ctx.scissor = None
-        target.clear(0.0, 0.0, 0.0, 0.0, depth=0.0)
+        target.clear(*(c / 255.0 for c in BACKGROUND), 1.0, depth=0.0)   # opaque sky, reverse-Z far
         w, h = self.eye_size
         halves = [(0, 0, w, h), (w, 0, w, h)]
         if o.hidden_mesh:
@@ -202,10 +203,9 @@ class PointPipeline:
         return "front_to_back" if o.reverse_painter else "pool"
 
     def _mask(self, eyes, target, halves) -> None:
-        """Hidden-area triangles at depth 1.0 (nearest), colour writes off: later points fail there."""
+        """Hidden-area triangles at depth 1.0 (nearest), black: later points fail the depth test there."""
         ctx = self.ctx
-        target.color_mask = (False, False, False, False)
-        target.use()                       # moderngl applies a framebuffer's colour mask on use()
+        target.use()
         for e, eye in enumerate(eyes):
             if eye.hidden_mesh is None or len(eye.hidden_mesh) == 0:
                 continue
@@ -220,8 +220,6 @@ class PointPipeline:
                 cached = self._mask_bufs[e] = (raw, buf, ctx.vertex_array(self.mask_prog, [(buf, "2f", "in_pos")]))
             target.viewport = halves[e]
             cached[2].render(moderngl.TRIANGLES)
-        target.color_mask = (True, True, True, True)
-        target.use()
 
     def _points(self, eyes, fr, target, halves, sps: bool) -> None:
         """One multi-draw-indirect per cloud and pass (two passes, or one single-pass-stereo pass)."""

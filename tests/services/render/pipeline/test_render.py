@@ -5,6 +5,8 @@ import pytest
 from services.render.pipeline import DrawItem, DrawList, PointPipeline, hidden_area_ring
 from services.render.pipeline.gl import GL_DEPTH_COMPONENT32F, GL_ZERO_TO_ONE, clip_depth_mode, internal_format
 
+from services.render.pipeline.colors import BACKGROUND, MASK_COLOR
+
 from .conftest import EYE, add_plane, base_config, eyes, grid, rgba, slot_bytes
 
 
@@ -23,7 +25,21 @@ def make(gl_ctx):
 
 
 def covered(img):
-    return img[..., 3] > 0
+    """Pixels a point drew: neither the opaque background colour nor the black hidden-area mask."""
+    rgb = img[..., :3].astype(int)
+    return (np.abs(rgb - BACKGROUND).max(axis=-1) > 2) & (rgb.max(axis=-1) > 0)
+
+
+def test_background_is_opaque_and_the_mask_black(make):
+    p = make(hidden_mesh=True, edl=True)
+    add_plane(p, 1, size=2.0, n=40)                             # a small square in the middle
+    p.render(eyes(hidden=hidden_area_ring(0.8, 48)), [DrawItem(1)])
+    for e in (0, 1):
+        img = p.read_eye(e)
+        assert (img[..., 3] == 255).all()                      # no transparent pixel (PNGs read white)
+        assert tuple(img[64, 20, :3]) == BACKGROUND            # sky between the mask and the square
+        assert tuple(img[0, 0, :3]) == MASK_COLOR == (0, 0, 0)  # hidden area
+        assert (img[64, 64, :3] == (255, 0, 0)).all()
 
 
 def test_reverse_z_float_depth(make):
@@ -46,7 +62,8 @@ def test_hidden_mesh_leaves_masked_pixels_untouched(make):
     img = p.read_eye(0)
     yy, xx = np.mgrid[0:128, 0:128]
     r = np.hypot((xx + 0.5) / 64 - 1, (yy + 0.5) / 64 - 1)
-    assert not covered(img)[r > 0.84].any()                    # masked: still the clear colour
+    assert not covered(img)[r > 0.84].any()                    # masked: black, no point drawn
+    assert (img[r > 0.84][:, :3] == 0).all()
     assert covered(img)[r < 0.75].mean() > 0.99
     assert (p.read_depth(1)[r > 0.84] == 1.0).all()           # the mask sits at the closest depth
     p.configure(base_config(hidden_mesh=False))
@@ -143,6 +160,34 @@ def test_edl_darkens_silhouettes_and_leaves_flat_interiors(make):
     inner = ~win(np.pad(~near, 3), (7, 7)).any(axis=(2, 3))
     assert inner.sum() > 100
     np.testing.assert_array_equal(on[inner], off[inner])   # near interior untouched
+
+
+def test_edl_keeps_a_grazing_ground_plane_lit(make):
+    """A standing viewer's ground (eye 1.7 m up, looking level, 90 deg fov): every pixel's depth
+    differs from its neighbours' (a tilted plane, ~0.5-3 % per pixel in distance), with no depth
+    discontinuity inside. Potree's per-neighbour sum left this plane 6 % of its brightness (the
+    aerial scan went near black); the interior must keep >= 90 % (now ~99.6 %)."""
+    def render(edl):
+        p = make(edl=edl, point_size_px=3.0)
+        xs, zs = np.meshgrid(np.arange(-6.0, 6.0, 0.04), np.arange(-1.5, -14.0, -0.04))
+        pos = np.c_[xs.ravel(), np.zeros(xs.size), zs.ravel()].astype(np.float32)
+        col = rgba(len(pos), (180, 200, 120))
+        assert p.upload(1, "rgba8", len(pos), slot_bytes("rgba8", pos, col), np.array([0.0, -1.7, 0.0]),
+                        np.eye(4), 0, "rgb")
+        p.render(eyes(), [DrawItem(1)])
+        return p.read_eye(0).astype(float), p.read_depth(0)
+
+    (off, depth), (on, _) = render(False), render(True)
+    from numpy.lib.stride_tricks import sliding_window_view as win
+    ground = depth > 0
+    assert 0.2 < ground.mean() < 0.6
+    interior = win(np.pad(ground, 3), (7, 7)).all(axis=(2, 3))    # 3 px away from the sky
+    assert interior.sum() > 1000
+    ratio = on[interior][:, :3].mean() / off[interior][:, :3].mean()
+    assert ratio >= 0.9, f"EDL darkened a flat plane to {ratio:.0%}"
+    # the far edge against the sky is a silhouette: Potree's dark outline on the background side
+    rim = ~ground & win(np.pad(ground, 1), (3, 3)).any(axis=(2, 3))
+    assert on[rim][:, :3].mean() < 0.5 * off[rim][:, :3].mean()
 
 
 def test_paraboloids_change_depth_not_coverage(make):
