@@ -36,12 +36,13 @@ def test_errors_are_one_sentence(bad):
 
 
 def test_every_variant_compiles(gl_ctx):
-    """All point variants (6 schemes x adaptive x round x paraboloids x stereo) and every post pass."""
+    """All point variants (6 schemes x adaptive x round x paraboloids x stereo), the compute
+    rasterizer's two passes per scheme, and every post pass."""
     from services.render.pipeline.programs import ProgramCache, all_variants
 
     cache = ProgramCache(gl_ctx)
     variants = all_variants()
-    assert len(variants) == 6 * 16 + 9
+    assert len(variants) == 6 * 16 + 6 * 2 + 10
     for name, defines in variants:
         prog = cache.get(name, defines)
         assert prog.glo > 0

@@ -14,9 +14,14 @@ Use (what the render service does each frame)::
 Modules, one concept each: ``pool`` (point-range allocator), ``residency`` (the GPU pool buffers
 and the per-node table), ``frame`` (vectorised per-frame assembly, float64 transforms),
 ``programs`` (config -> options -> shader variants, compiled-program cache), ``gbuffer``
-(targets, allocated per enabled pass), ``passes`` (MSAA resolve, fill / SSAO / EDL / blur,
-present), ``colors`` (every colour table), ``views`` (eye views, reverse-Z projection, draw lists),
+(targets, allocated per enabled pass), ``passes`` (MSAA and compute resolve, fill / SSAO / EDL /
+blur, present), ``colors`` (every colour table), ``views`` (eye views, reverse-Z projection, draw lists),
 ``gl`` (glClipControl, float depth, copies and divisors via ctypes). GLSL lives in ``shaders/``.
+
+Two point paths (config ``point_path``, read with a default until it is a protocol key):
+``gl_points`` (multi-draw-indirect GL_POINTS, every point technique) and ``compute`` (a
+compute-shader rasterizer of 1 px points: atomic-max depth words, then the winners' colours,
+resolved into the g-buffer so the post chain runs unchanged; shaders/points_compute.glsl).
 """
 from .pipeline import PointPipeline, notes_for
 from .programs import Options, options_from

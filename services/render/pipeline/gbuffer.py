@@ -4,7 +4,8 @@ Both eyes share one double-width image (left half eye 0): single-pass stereo nee
 two-pass path then differs only in its viewport/scissor, so every later pass runs once for both
 eyes. Always: colour (RGBA8, opaque: the background is colors.BACKGROUND, told apart by depth 0)
 and float depth (reverse-Z, 32F). MSAA adds multisampled colour+depth for the point pass,
-resolved into the g-buffer. Any post pass adds two
+resolved into the g-buffer. The compute point path adds an r32ui depth word and an RGBA8 colour
+image, resolved into the g-buffer the same way. Any post pass adds two
 ping-pong colour targets; hole filling (the one pass that rewrites depth) adds two R32F depth
 targets. Each eye's final image gets its own texture for submission to the HMD.
 """
@@ -46,16 +47,25 @@ class GBuffer:
             self.ping = [self._tex(ctx.texture(self.size, 4)) for _ in range(2)]
         if self.has_fill_depth:
             self.ping_depth = [self._tex(ctx.texture(self.size, 1, dtype="f4")) for _ in range(2)]
+        self.point_path = opts.point_path
+        self.cs_depth = self.cs_color = None
+        if opts.point_path == "compute":       # the compute rasterizer's depth word and colour images
+            self.cs_depth = self._tex(ctx.texture(self.size, 1, dtype="u4"))
+            self.cs_depth.write(bytes(self.size[0] * self.size[1] * 4))   # resolve keeps it cleared
+            self.cs_color = self._tex(ctx.texture(self.size, 4))
         self.eye_color = [self._tex(ctx.texture(self.eye_size, 4)) for _ in range(2)]
         self.eye_fbo = [self._own(ctx.framebuffer([t])) for t in self.eye_color]
         self._fbos: dict[tuple, moderngl.Framebuffer] = {}
 
     def matches(self, eye_size, opts: Options) -> bool:
         return (tuple(eye_size) == self.eye_size and opts.msaa == self.msaa
-                and bool(opts.post_chain) == self.has_post and opts.fill == self.has_fill_depth)
+                and bool(opts.post_chain) == self.has_post and opts.fill == self.has_fill_depth
+                and opts.point_path == self.point_path)
 
     @property
     def point_target(self) -> moderngl.Framebuffer:
+        if self.point_path == "compute":
+            return self.fbo                    # the mask goes straight into the g-buffer
         return self.ms_fbo if self.ms_fbo is not None else self.fbo
 
     def target(self, color: moderngl.Texture, depth: moderngl.Texture | None = None) -> moderngl.Framebuffer:
@@ -72,6 +82,7 @@ class GBuffer:
         total = px * 4 + px * 4 + px * 4          # colour, depth, the two eye images
         total += self.msaa * px * 8                  # multisampled colour + depth
         total += len(self.ping) * px * 4 + len(self.ping_depth) * px * 4
+        total += (px * 8) if self.cs_depth is not None else 0
         return total
 
     def _own(self, obj):

@@ -69,6 +69,10 @@ class Passes:
         self._draw("resolve", gb.fbo, {"u_color": gb.ms_color, "u_depth": gb.ms_depth}, {"u_samples": gb.msaa})
         ctx.depth_func = ">"
 
+    def resolve_compute(self, gb: GBuffer) -> None:
+        """The compute rasterizer's images (bound to image units 0, 1) -> g-buffer colour + depth."""
+        self._draw("resolve_compute", gb.fbo, {}, {})
+
     def post(self, gb: GBuffer, o: Options, projs: list[np.ndarray], near: float) -> moderngl.Texture:
         """Run the enabled post passes in order; returns the texture holding the final colour."""
         color, depth = gb.color, gb.depth

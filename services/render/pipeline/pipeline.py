@@ -19,7 +19,7 @@ from .colors import BACKGROUND
 from .frame import DRAW_FLOATS, INDIRECT_WORDS, build_frame
 from .gbuffer import GBuffer
 from .passes import Passes, set_uniform
-from .programs import Options, ProgramCache, options_from, point_defines_for
+from .programs import Options, ProgramCache, compute_defines, options_from, point_defines_for
 from .residency import Residency
 from .views import DrawItem, DrawList, EyeView, near_of
 
@@ -35,7 +35,10 @@ def notes_for(o: Options) -> list[str]:
         notes.append("single-pass stereo with paraboloids: border shrinking only, spilled fragments are not discarded")
     if o.msaa and o.post_chain:
         notes.append(f"msaa {o.msaa}x: post passes run on the resolved image (depth = closest sample)")
-    if o.round_points:
+    if o.point_path == "compute":
+        notes.append("point path compute: every point is 1 px (point sizes, round points, paraboloids, "
+                     "single-pass stereo and msaa do not apply to it)")
+    if o.round_points and o.point_path != "compute":
         notes.append("round points: fragments outside the disk are discarded (depth written late)")
     return notes
 
@@ -68,6 +71,10 @@ class PointPipeline:
         o = options_from(config)
         self.opts = o
         self.point_prog = self.programs.get("points", point_defines_for(o))
+        self.compute_progs = None
+        if o.point_path == "compute":
+            self.compute_progs = tuple(self.programs.get("points_compute", compute_defines(o.color_scheme, k))
+                                       for k in (1, 2))
         self.mask_prog = self.programs.post("hidden_mesh")
         self._make_vao()
         if self.gbuf is None or not self.gbuf.matches(self.eye_size, o):
@@ -146,7 +153,7 @@ class PointPipeline:
         ctx, o, gb = self.ctx, self.opts, self.gbuf
         n_eyes = len(eyes)
         dl = DrawList.of(draws)
-        sps = o.single_pass_stereo and n_eyes == 2
+        sps = o.single_pass_stereo and n_eyes == 2 and o.point_path != "compute"
         fr = build_frame(self.res, dl.keys, dl.point_size_px, [e.view for e in eyes], [e.proj for e in eyes],
                          2 if sps else 1, self._order(o))
         self._uploaded = 0
@@ -175,9 +182,12 @@ class PointPipeline:
         halves = [(0, 0, w, h), (w, 0, w, h)]
         if o.hidden_mesh:
             self._mask(eyes, target, halves)
-        self._points(eyes, fr, target, halves, sps)
-        if gb.ms_fbo is not None:
-            self.passes.resolve(gb)
+        if o.point_path == "compute":
+            self._points_compute(eyes, fr)
+        else:
+            self._points(eyes, fr, target, halves, sps)
+            if gb.ms_fbo is not None:
+                self.passes.resolve(gb)
         near = near_of(eyes[0].proj)
         final = self.passes.post(gb, o, [np.asarray(e.proj) for e in eyes], near)
         self.passes.present(gb, final, n_eyes)
@@ -255,6 +265,39 @@ class PointPipeline:
         if sps:
             ctx.disable_direct(gl.GL_CLIP_DISTANCE0)
         target.scissor = None
+
+    def _points_compute(self, eyes, fr) -> None:
+        """The compute rasterizer: depth words (atomic max), the winners' colours, then a resolve
+        pass into the g-buffer (depth test greater: the mask keeps its pixels). One workgroup
+        per node, both eyes in the same dispatch; every point is 1 px (sizes are ignored)."""
+        ctx, gb = self.ctx, self.gbuf
+        if fr.nodes:
+            self.res.positions.bind_to_storage_buffer(0)
+            self.res.attributes.bind_to_storage_buffer(1)
+            self._indirect.bind_to_storage_buffer(2)
+            self._draw_buf.bind_to_storage_buffer(3)
+            zmin, zmax = self.res.z_range
+            o = self.opts
+            lo = o.elevation_min if np.isfinite(o.elevation_min) else (zmin if np.isfinite(zmin) else 0.0)
+            hi = o.elevation_max if np.isfinite(o.elevation_max) else (zmax if np.isfinite(zmax) else 1.0)
+            for k, prog in enumerate(self.compute_progs):
+                gb.cs_depth.bind_to_image(0, read=True, write=k == 0)
+                if k == 1:
+                    gb.cs_color.bind_to_image(1, read=False, write=True)
+                set_uniform(prog, "u_eye_size", self.eye_size)
+                set_uniform(prog, "u_eyes", len(eyes))
+                set_uniform(prog, "u_elevation", (float(lo), float(hi)))
+                for cloud, first, count in fr.groups:
+                    set_uniform(prog, "u_pr0", fr.pr[cloud, 0].T.tobytes())
+                    set_uniform(prog, "u_pr1", fr.pr[cloud, min(1, fr.pr.shape[1] - 1)].T.tobytes())
+                    set_uniform(prog, "u_zrow", tuple(float(v) for v in fr.zrow[cloud]))
+                    set_uniform(prog, "u_first", int(first))
+                    prog.run(group_x=int(count))
+                ctx.memory_barrier()
+        gb.cs_depth.bind_to_image(0, read=True, write=True)
+        gb.cs_color.bind_to_image(1, read=True, write=False)
+        self.passes.resolve_compute(gb)
+        ctx.memory_barrier()
 
     # -- output --------------------------------------------------------------------------------
     def eye_texture(self, eye: int) -> moderngl.Texture:

@@ -55,6 +55,7 @@ class Options:
     elevation_min: float = float("nan")
     elevation_max: float = float("nan")
     upload_budget: int = 500_000
+    point_path: str = "gl_points"          # or "compute": the compute rasterizer (1 px points)
     post_order: tuple[str, ...] = field(default=DEFAULT_POST_ORDER)
 
     @property
@@ -89,7 +90,20 @@ def options_from(config: Mapping[str, Any]) -> Options:
         msaa=c["msaa"], color_scheme=c["color_scheme"], elevation_min=c["elevation.min"],
         elevation_max=c["elevation.max"], upload_budget=c["upload_budget"],
         post_order=parse_post_order(config.get("post_order")),
+        point_path=parse_point_path(config.get("point_path")),
     )
+
+
+POINT_PATHS = ("gl_points", "compute")
+
+
+def parse_point_path(value: Any) -> str:
+    """``point_path`` (not a protocol key yet): gl_points (default) or compute."""
+    if value is None:
+        return "gl_points"
+    if value not in POINT_PATHS:
+        raise cfgmod.ConfigError(f"point_path expects one of {', '.join(POINT_PATHS)}, got {value!r}.")
+    return str(value)
 
 
 def point_defines(color_scheme: str, adaptive: bool, round_points: bool, paraboloids: bool,
@@ -110,6 +124,12 @@ def point_defines_for(o: Options) -> dict[str, Any]:
     return point_defines(o.color_scheme, o.adaptive, o.round_points, o.paraboloids, o.single_pass_stereo)
 
 
+def compute_defines(color_scheme: str, pass_no: int) -> dict[str, Any]:
+    """The compute rasterizer's two passes (1: depth, 2: colour of the winner) for a scheme."""
+    return {"COLOR_SCHEME": SCHEME_CODE[color_scheme], "EXPECT_LAYOUT": LAYOUT_CODE[SCHEME_LAYOUT[color_scheme]],
+            "COLOR_TABLES": glsl_tables(), "PASS": pass_no}
+
+
 #: post programs: variant name -> (file, defines)
 POST_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "fill_x": ("fill", {"AXIS": "ivec2(1, 0)"}),
@@ -119,6 +139,7 @@ POST_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "edl": ("edl", {}),
     "ssao": ("ssao", {}),
     "resolve": ("resolve", {}),
+    "resolve_compute": ("resolve_compute", {}),
     "hidden_mesh": ("hidden_mesh", {}),
     "bare": ("bare", {}),
 }
@@ -130,6 +151,7 @@ def all_variants() -> list[tuple[str, dict[str, Any]]]:
     for scheme in SCHEME_CODE:
         for flags in itertools.product((False, True), repeat=4):
             out.append(("points", point_defines(scheme, *flags)))
+        out += [("points_compute", compute_defines(scheme, k)) for k in (1, 2)]
     out += list(POST_VARIANTS.values())
     return out
 

@@ -190,6 +190,33 @@ def test_edl_keeps_a_grazing_ground_plane_lit(make):
     assert on[rim][:, :3].mean() < 0.5 * off[rim][:, :3].mean()
 
 
+@pytest.mark.parametrize("hidden", [False, True])
+def test_compute_rasterizer_matches_gl_points_at_1px(make, hidden):
+    """point_path compute: depth words by atomic max, then the winner's colour, resolved into the
+    g-buffer: the same image and depth as GL_POINTS at 1 px (positions off the pixel borders, where
+    the two may round a tie differently), in both eyes, the mask kept, post passes running after."""
+    ring = hidden_area_ring(0.8, 48) if hidden else None
+    out = {}
+    for path in ("gl_points", "compute"):
+        p = make(point_size_px=1.0, point_path=path, hidden_mesh=hidden, edl=True)
+        add_plane(p, 1, color=(255, 0, 0), z=-10.013, size=10.0071, n=150)
+        add_plane(p, 2, color=(0, 255, 0), z=-8.01, size=4.003, n=80, origin_xy=(2.0013, 1.0017))
+        stats = p.render(eyes(hidden=ring), [DrawItem(2, 1.0), DrawItem(1, 1.0)])
+        out[path] = [p.read_eye(e).astype(int) for e in (0, 1)], p.read_depth(0), stats["points"]
+    (ga, gd, gn), (ca, cd, cn) = out["gl_points"], out["compute"]
+    assert gn == cn == 150 * 150 + 80 * 80
+    for e in (0, 1):
+        differ = np.abs(ga[e] - ca[e]).max(axis=-1) > 2
+        assert differ.mean() < 0.002, f"eye {e}: {differ.mean():.2%} of the pixels differ"
+        assert covered(ca[e]).mean() > 0.2
+        assert len(np.unique(ca[e][covered(ca[e])][:, :3] // 64, axis=0)) >= 2   # both planes
+    np.testing.assert_allclose(cd, gd, rtol=1e-5, atol=0)
+    if hidden:
+        yy, xx = np.mgrid[0:128, 0:128]
+        r = np.hypot((xx + 0.5) / 64 - 1, (yy + 0.5) / 64 - 1)
+        assert (ca[0][r > 0.84][:, :3] == 0).all()
+
+
 def test_paraboloids_change_depth_not_coverage(make):
     def render(par):
         p = make(paraboloids=par, point_size_px=7.0, round_points=True)
@@ -356,10 +383,11 @@ def _combos():
     rng = np.random.default_rng(11)
     out = [{k: v[-1] for k, v in keys.items()}, {k: v[0] for k, v in keys.items()}]
     out += [{k: v[rng.integers(len(v))] for k, v in keys.items()} for _ in range(10)]
+    out += [dict(c, point_path="compute") for c in out[:5]]       # the compute point path under the same mixes
     return out
 
 
-@pytest.mark.parametrize("cfg", _combos(), ids=lambda c: ",".join(k for k, v in c.items() if v not in (False, 0, "fixed", "rgb")) or "off")
+@pytest.mark.parametrize("cfg", _combos(), ids=lambda c: ",".join(k for k, v in c.items() if v not in (False, 0, "fixed", "rgb", "gl_points")) or "off")
 def test_any_combination_renders_without_gl_errors(gl_ctx, make, cfg):
     p = make(**cfg)
     keys = _stack(p)
