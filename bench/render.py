@@ -2,14 +2,16 @@
 
 Three scenes like the paper's (Fig. 9): a close-up and a zoomed-out view of a large outdoor cloud
 (synthetic terrain + buildings, two LoD levels of tiles), and a close-up of a compact real scan
-(data/vol_total.laz, 498,868 points, split into kd-tree leaves). The draw set is selected once per
-scene (frustum of both eyes, coarse tiles far away, nearest first up to a fixed budget: dynamic
-budget off, as in the paper), then every technique of Tables 1 and 2 is rendered alone on top of
-the default (all techniques off, fixed 2 px square points, nodes in storage order), reporting
+(data/vol_total.laz, 498,868 points, built with services.loader.build into bench/cache/ and selected
+by services.lod, as the running system does). The draw set is selected once per scene (scenes 1-2:
+frustum of both eyes, coarse tiles far away, nearest first up to a fixed budget; scene 3: the LoD
+service's SelectionRequest with every node resident; dynamic budget off, as in the paper), then
+every technique of Tables 1 and 2 is rendered alone on top of the default (all techniques off, fixed 2 px square points, nodes in storage order), reporting
 ms/frame (best of N glFinish'd wall times, and the GL timer query), the ratio to the default and the points
 drawn. The floor is one plain glDrawArrays(GL_POINTS) per eye of the same points, pre-transformed
 to one float32 frame. Separately: the render process's CPU time per frame at 50..5,000 nodes.
-Measures only; figures go into bench/RESULTS.md by hand.
+Also the compute-shader point path (point_path = compute) against GL_POINTS, both at 1 px, in
+points per second. Measures only; figures go into bench/RESULTS.md by hand.
 """
 from __future__ import annotations
 
@@ -42,6 +44,9 @@ TECHNIQUES = (
     ("multisampling 4x", 2, {"msaa": 4}),
     ("paraboloids def. (5 px)", 2, {"point_size_px": 5.0, "round_points": True}),
     ("paraboloids (5 px)", 2, {"point_size_px": 5.0, "round_points": True, "paraboloids": True}),
+    # the second point path (DESIGN "Rendering"), against GL_POINTS at the same 1 px
+    ("GL_POINTS 1 px", 3, {"point_size_px": 1.0}),
+    ("compute rasterizer (1 px)", 3, {"point_size_px": 1.0, "point_path": "compute"}),
 )
 
 
@@ -63,13 +68,13 @@ class Scene:
         self.budget = 1_000_000
 
     def add(self, pts: np.ndarray, cols: np.ndarray, level: int, spacing: float, parent: int = -1) -> int:
-        o = (pts.min(0) + pts.max(0)) / 2
+        o = (pts.min(0) + pts.max(0)) / 2 if len(pts) else np.zeros(3)
         self.pos.append((pts - o).astype(np.float32))
         self.rgba.append(cols)
         self.origin.append(o)
         self.level.append(level)
         self.spacing.append(spacing)
-        self.radius.append(float(np.linalg.norm(pts.max(0) - pts.min(0)) / 2))
+        self.radius.append(float(np.linalg.norm(pts.max(0) - pts.min(0)) / 2) if len(pts) else 0.0)
         self.parent.append(parent)
         return len(self.pos) - 1
 
@@ -126,33 +131,36 @@ def tiles(scene: Scene, p: np.ndarray, c: np.ndarray, coarse: float, fine: float
             scene.add(p[sub], c[sub], 1, np.sqrt(fine * fine / len(sub)), parent=cid)
 
 
-def real_scan(path: Path, leaf: int = 8192) -> Scene:
-    import laspy
+def real_scan(path: Path, cache: Path | None = None) -> Scene:
+    """Scene 3 from the real pipeline's data: ``path`` built with services.loader.build into
+    bench/cache/ (once), every kd-tree node read from the dataset (positions relative to the
+    node's box centre in float64, the scan's own RGB); the draw set is chosen by services.lod."""
+    from protocol.dataset import open_dataset
+    from services.loader.build import build_dataset
 
-    las = laspy.read(str(path))
-    p = np.c_[las.x, las.y, las.z].astype(np.float64)
-    rgb = np.c_[las.red, las.green, las.blue]
-    shift = 8 if rgb.max() > 255 else 0
-    c = np.empty((len(p), 4), np.uint8)
-    c[:, :3] = rgb >> shift
-    c[:, 3] = 255
-    s = Scene("3: close-up, compact real scan (vol_total.laz)")
-
-    def split(idx):
-        if len(idx) <= leaf:
-            box = p[idx].max(0) - p[idx].min(0)
-            s.add(p[idx], c[idx], 1, float(np.sqrt(box[0] * box[1] / len(idx))) + 1e-3)
-            return
-        axis = int(np.argmax(p[idx].max(0) - p[idx].min(0)))
-        order = idx[np.argsort(p[idx, axis], kind="stable")]
-        split(order[: len(order) // 2])
-        split(order[len(order) // 2:])
-
-    split(np.arange(len(p)))
-    mid = (p.min(0) + p.max(0)) / 2
-    s.target = np.array([mid[0], mid[1], p[:, 2].min() + 5])
+    cache = cache or Path(__file__).resolve().parent / "cache"
+    out = cache / (path.stem + ".pcvr")
+    if not (out / "meta.json").exists():
+        cache.mkdir(parents=True, exist_ok=True)
+        build_dataset([str(path)], str(out), force=True)
+    ds = open_dataset(out)
+    s = Scene(f"3: close-up, compact real scan ({path.name}, built, services.lod selection)")
+    cols = ("X", "Y", "Z", "red", "green", "blue")
+    for node in range(len(ds.nodes)):
+        b = ds.read_node(node, cols)
+        p = np.stack([b.column(i).to_numpy() for i in range(3)], axis=1) * ds.scale + ds.offset
+        rgb = np.stack([b.column(i).to_numpy() for i in range(3, 6)], axis=1)
+        c = np.empty((len(p), 4), np.uint8)
+        c[:, :3] = rgb >> (8 if rgb.max(initial=0) > 255 else 0)
+        c[:, 3] = 255
+        s.add(p, c, int(ds.nodes.depth[node]), float(ds.nodes.spacing[node]))
+    s.nodes = ds.nodes
+    lo, hi = ds.nodes.bbox_min[0], ds.nodes.bbox_max[0]
+    mid = (lo + hi) / 2
+    s.target = np.array([mid[0], mid[1], lo[2] + 5])
     s.eye = s.target + np.array([-60.0, -45.0, 35.0])
-    s.budget = len(p)
+    s.budget = int(ds.nodes.subtree_count[0])
+    ds.close()
     return s
 
 
@@ -176,6 +184,8 @@ def select(scene: Scene, eyes, refine_px: float = 1.0) -> tuple[np.ndarray, np.n
     A coarse tile is replaced by its fine tiles when its point spacing projects to more than
     ``refine_px`` pixels (detail culling); the nearest nodes fill the fixed budget.
     """
+    if getattr(scene, "nodes", None) is not None:
+        return select_lod(scene, eyes)
     origin = np.asarray(scene.origin)
     radius = np.asarray(scene.radius)
     level = np.asarray(scene.level)
@@ -209,6 +219,20 @@ def select(scene: Scene, eyes, refine_px: float = 1.0) -> tuple[np.ndarray, np.n
     ids = ids[np.cumsum(counts) <= scene.budget]
     sizes = np.clip(spacing[ids] * focal / np.maximum(dist[ids], 0.1), 1.0, 12.0)
     return ids.astype(np.int64), sizes.astype(np.float32)
+
+
+def select_lod(scene: Scene, eyes) -> tuple[np.ndarray, np.ndarray]:
+    """services.lod's selection (what the render loop draws): every node resident, both eyes,
+    the scene's fixed budget, adaptive sizes from the default config keys."""
+    from protocol import config as cfgmod
+    from services.lod import CloudView, Eye, SelectionRequest, select as lod_select
+
+    lod_eyes = tuple(Eye(e.view, e.proj, EYE_SIZE, "zero_to_one") for e in eyes)
+    resident = {0: np.arange(len(scene.nodes.parent), dtype=np.int64)}
+    req = SelectionRequest.from_config(cfgmod.defaults(), (CloudView(0, scene.nodes),), lod_eyes,
+                                       resident=resident, budget_points=scene.budget)
+    sel = lod_select(req)
+    return sel.draw_node.astype(np.int64), sel.draw_point_size_px.astype(np.float32)
 
 
 # -- measurement ------------------------------------------------------------------------------
@@ -507,6 +531,12 @@ def main(args: argparse.Namespace) -> int:
     log("")
     log(table(results))
     log("")
+    for r in results:
+        g, c = r["rows"]["GL_POINTS 1 px"], r["rows"]["compute rasterizer (1 px)"]
+        log(f"{r['name']}: 1 px points, both eyes: GL_POINTS {2 * g['points'] / g['ms'] / 1e3:.1f} M points/s "
+            f"({g['ms']:.1f} ms wall, {g['cpu_ms']:.1f} ms CPU), compute {2 * c['points'] / c['ms'] / 1e3:.1f} M points/s "
+            f"({c['ms']:.1f} ms wall, {c['cpu_ms']:.1f} ms CPU): {g['ms'] / c['ms']:.2f}x wall, "
+            f"{g['cpu_ms'] / c['cpu_ms']:.2f}x CPU")
     for r in results:
         d, f = r["rows"]["default"], r["rows"]["bare GL_POINTS floor"]
         log(f"{r['name']}: default pipeline = {d['cpu_ms'] / f['cpu_ms']:.2f}x the bare GL_POINTS floor in CPU ms "

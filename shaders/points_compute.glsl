@@ -1,7 +1,7 @@
 // The second point path (DESIGN "Rendering"; config point_path = compute): a compute-shader
 // rasterizer of 1 px points, after Schuetz et al. 2021. Two dispatches over the same points:
 //   PASS 1: each point's reverse-Z depth as uint bits (positive floats order like their bits) into
-//           an r32ui image with imageAtomicMax (reverse-Z: larger = nearer), i.e. a depth test
+//           a uint buffer with atomicMax (reverse-Z: larger = nearer), i.e. a depth test
 //           without any fixed-function rasterizer;
 //   PASS 2: the point whose depth equals the winner writes its colour (ties: same depth, any).
 // Then resolve_compute.glsl moves both into the g-buffer, so the post chain runs unchanged.
@@ -16,9 +16,11 @@ layout(std430, binding = 0) readonly buffer Positions { float positions[]; };
 layout(std430, binding = 1) readonly buffer Attributes { uint attributes[]; };
 layout(std430, binding = 2) readonly buffer Indirect { uint commands[]; };
 layout(std430, binding = 3) readonly buffer Draws { vec4 draws[]; };
-layout(r32ui, binding = 0) uniform uimage2D u_depth_img;
+// the double-width image as buffers, row-major (SSBO atomics: on llvmpipe far cheaper than image
+// atomics, which go through its texture path)
+layout(std430, binding = 4) buffer DepthWords { uint depth_words[]; };
 #if PASS == 2
-layout(rgba8, binding = 1) writeonly uniform image2D u_color_img;
+layout(std430, binding = 5) writeonly buffer Colors { uint colors[]; };
 #endif
 
 uniform mat4 u_pr0;
@@ -51,16 +53,15 @@ void main() {
             if (clip.w <= 0.0) continue;
             vec3 ndc = clip.xyz / clip.w;
             if (any(greaterThan(abs(ndc.xy), vec2(1.0))) || ndc.z > 1.0 || ndc.z < 0.0) continue;
-            ivec2 px = ivec2(floor((ndc.xy * 0.5 + 0.5) * vec2(u_eye_size)));
-            px = min(px, u_eye_size - 1);
-            px.x += e * u_eye_size.x;
+            ivec2 px = min(ivec2(floor((ndc.xy * 0.5 + 0.5) * vec2(u_eye_size))), u_eye_size - 1);
+            uint at = uint(px.y) * uint(2 * u_eye_size.x) + uint(px.x + e * u_eye_size.x);
             uint bits = floatBitsToUint(ndc.z);
 #if PASS == 1
-            imageAtomicMax(u_depth_img, px, bits);
+            atomicMax(depth_words[at], bits);
 #else
-            if (imageLoad(u_depth_img, px).r == bits) {
+            if (depth_words[at] == bits) {
                 in_attr = attributes[i];
-                imageStore(u_color_img, px, vec4(scheme_color(), 1.0));
+                colors[at] = packUnorm4x8(vec4(scheme_color(), 1.0));
             }
 #endif
         }

@@ -4,8 +4,8 @@ Both eyes share one double-width image (left half eye 0): single-pass stereo nee
 two-pass path then differs only in its viewport/scissor, so every later pass runs once for both
 eyes. Always: colour (RGBA8, opaque: the background is colors.BACKGROUND, told apart by depth 0)
 and float depth (reverse-Z, 32F). MSAA adds multisampled colour+depth for the point pass,
-resolved into the g-buffer. The compute point path adds an r32ui depth word and an RGBA8 colour
-image, resolved into the g-buffer the same way. Any post pass adds two
+resolved into the g-buffer. The compute point path adds a uint depth-word and an RGBA8 colour
+buffer, resolved into the g-buffer the same way. Any post pass adds two
 ping-pong colour targets; hole filling (the one pass that rewrites depth) adds two R32F depth
 targets. Each eye's final image gets its own texture for submission to the HMD.
 """
@@ -49,10 +49,10 @@ class GBuffer:
             self.ping_depth = [self._tex(ctx.texture(self.size, 1, dtype="f4")) for _ in range(2)]
         self.point_path = opts.point_path
         self.cs_depth = self.cs_color = None
-        if opts.point_path == "compute":       # the compute rasterizer's depth word and colour images
-            self.cs_depth = self._tex(ctx.texture(self.size, 1, dtype="u4"))
-            self.cs_depth.write(bytes(self.size[0] * self.size[1] * 4))   # resolve keeps it cleared
-            self.cs_color = self._tex(ctx.texture(self.size, 4))
+        if opts.point_path == "compute":       # the compute rasterizer's depth words and colours
+            px = self.size[0] * self.size[1]
+            self.cs_depth = self._own(ctx.buffer(bytes(px * 4)))       # zeros; resolve keeps it cleared
+            self.cs_color = self._own(ctx.buffer(reserve=px * 4))
         self.eye_color = [self._tex(ctx.texture(self.eye_size, 4)) for _ in range(2)]
         self.eye_fbo = [self._own(ctx.framebuffer([t])) for t in self.eye_color]
         self._fbos: dict[tuple, moderngl.Framebuffer] = {}

@@ -70,8 +70,8 @@ class Passes:
         ctx.depth_func = ">"
 
     def resolve_compute(self, gb: GBuffer) -> None:
-        """The compute rasterizer's images (bound to image units 0, 1) -> g-buffer colour + depth."""
-        self._draw("resolve_compute", gb.fbo, {}, {})
+        """The compute rasterizer's buffers (storage bindings 4, 5) -> g-buffer colour + depth."""
+        self._draw("resolve_compute", gb.fbo, {}, {"u_width": gb.size[0]})
 
     def post(self, gb: GBuffer, o: Options, projs: list[np.ndarray], near: float) -> moderngl.Texture:
         """Run the enabled post passes in order; returns the texture holding the final colour."""

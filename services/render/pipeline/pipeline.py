@@ -280,10 +280,9 @@ class PointPipeline:
             o = self.opts
             lo = o.elevation_min if np.isfinite(o.elevation_min) else (zmin if np.isfinite(zmin) else 0.0)
             hi = o.elevation_max if np.isfinite(o.elevation_max) else (zmax if np.isfinite(zmax) else 1.0)
-            for k, prog in enumerate(self.compute_progs):
-                gb.cs_depth.bind_to_image(0, read=True, write=k == 0)
-                if k == 1:
-                    gb.cs_color.bind_to_image(1, read=False, write=True)
+            gb.cs_depth.bind_to_storage_buffer(4)
+            gb.cs_color.bind_to_storage_buffer(5)
+            for prog in self.compute_progs:
                 set_uniform(prog, "u_eye_size", self.eye_size)
                 set_uniform(prog, "u_eyes", len(eyes))
                 set_uniform(prog, "u_elevation", (float(lo), float(hi)))
@@ -294,8 +293,8 @@ class PointPipeline:
                     set_uniform(prog, "u_first", int(first))
                     prog.run(group_x=int(count))
                 ctx.memory_barrier()
-        gb.cs_depth.bind_to_image(0, read=True, write=True)
-        gb.cs_color.bind_to_image(1, read=True, write=False)
+        gb.cs_depth.bind_to_storage_buffer(4)
+        gb.cs_color.bind_to_storage_buffer(5)
         self.passes.resolve_compute(gb)
         ctx.memory_barrier()
 
