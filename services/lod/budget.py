@@ -25,6 +25,7 @@ time statistics keep updating so the stats stay truthful.
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping
 
 
@@ -60,6 +61,7 @@ class BudgetController:
         self.frames = 0
         self.late_frames = 0
         self.cuts = 0
+        self.ignored_frames = 0       # frame times that were not finite positive numbers
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any], **kw) -> "BudgetController":
@@ -101,8 +103,18 @@ class BudgetController:
         """Feed the last frame's time (ms); returns the budget for the next selection.
 
         ``saturated`` (when given, it replaces the ``points_drawn`` test): False = the frame was
-        not limited by the budget, so headroom does not raise it; cuts are never blocked."""
-        frame_ms = float(frame_ms)
+        not limited by the budget, so headroom does not raise it; cuts are never blocked.
+
+        A frame time that is not a finite positive number (NaN, inf, 0, negative: a broken timer
+        query, a clock step) is ignored: the budget stays, and no statistic takes it in (one NaN
+        in the average would stick there and break every later update)."""
+        try:
+            frame_ms = float(frame_ms)
+        except (TypeError, ValueError):
+            return self.budget
+        if not (math.isfinite(frame_ms) and frame_ms > 0.0):
+            self.ignored_frames += 1
+            return self.budget
         self.frames += 1
         self.last_frame_ms = frame_ms
         late = frame_ms > self.target_ms
@@ -141,4 +153,5 @@ class BudgetController:
             "target_ms": self.target_ms, "setpoint_ms": self.setpoint_ms,
             "frame_ms": self.last_frame_ms, "frame_ms_avg": self._ema,
             "frames": self.frames, "late_frames": self.late_frames, "cuts": self.cuts,
+            "ignored_frames": self.ignored_frames,
         }

@@ -43,11 +43,12 @@ def point_sizes(mode: str, parent_pos: np.ndarray, depth: np.ndarray, base: np.n
                 size_px: float, min_px: float, max_px: float) -> np.ndarray:
     """Final per-row point size in pixels (float32).
 
-    adaptive: deepest-descendant size clamped to [min_px, max_px], then times ``size_px``
-    (``point_size_px`` is the scale of adaptive sizes); fixed: ``size_px`` for every row.
+    adaptive: deepest-descendant size times ``size_px`` (``point_size_px`` is the scale of adaptive
+    sizes), then clamped to [min_px, max_px], so ``point_size_max_px`` is the largest size drawn
+    whatever the scale; fixed: ``size_px`` for every row.
     """
     if mode == "fixed" or len(base) == 0:
         return np.full(len(base), size_px, dtype=np.float32)
     s = deepest_descendant_sizes(parent_pos, depth, base)
     lo, hi = min(min_px, max_px), max(min_px, max_px)
-    return (np.clip(s, lo, hi) * size_px).astype(np.float32)
+    return np.clip(s * size_px, lo, hi).astype(np.float32)

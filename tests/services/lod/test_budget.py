@@ -111,3 +111,18 @@ def test_saturated_replaces_the_drawn_fraction():
         c.update(4.0, points_drawn=b, saturated=False)              # e.g. still loading
     assert c.budget == b
     assert c.update(100.0, saturated=False) < b                      # a late frame cuts regardless
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf"), 0.0, -5.0])
+def test_a_non_finite_or_non_positive_frame_time_is_ignored(bad):
+    c = BudgetController(initial_budget=1_000_000)
+    for _ in range(5):
+        c.update(8.0)
+    before, frames, avg = c.budget, c.frames, c.state()["frame_ms_avg"]
+    assert c.update(bad) == before
+    assert c.frames == frames and c.state()["frame_ms_avg"] == avg and c.state()["ignored_frames"] == 1
+    # the controller still works afterwards: a late frame cuts, headroom raises again
+    assert c.update(30.0) < before
+    for _ in range(50):
+        b = c.update(5.0)
+    assert b > c.min_budget and np.isfinite(c.state()["frame_ms_avg"])

@@ -24,10 +24,13 @@ def test_a_deeper_descendant_wins_over_a_smaller_shallower_one():
     assert deepest_descendant_sizes(parent_pos, depth, base).tolist() == [3.0, 0.5, 3.0, 3.0]
 
 
-def test_clamp_then_scale_and_fixed_mode():
+def test_scale_then_clamp_and_fixed_mode():
     pp, d, b = np.array([-1, 0], np.int32), np.array([0, 1], np.int32), np.array([50.0, 0.2])
-    assert point_sizes("adaptive", pp, d, b, 2.0, 1.0, 12.0).tolist() == [2.0, 2.0]
-    assert point_sizes("adaptive", pp, d, np.array([50.0, 30.0]), 1.5, 1.0, 12.0).tolist() == [18.0, 18.0]
+    # 0.2 * 2 = 0.4 is raised to the 1 px floor
+    assert point_sizes("adaptive", pp, d, b, 2.0, 1.0, 12.0).tolist() == [1.0, 1.0]
+    # 30 * 1.5 = 45 is cut to the 12 px cap: point_size_max_px is the largest size drawn
+    assert point_sizes("adaptive", pp, d, np.array([50.0, 30.0]), 1.5, 1.0, 12.0).tolist() == [12.0, 12.0]
+    assert point_sizes("adaptive", pp, d, np.array([50.0, 4.0]), 2.0, 1.0, 12.0).tolist() == [8.0, 8.0]
     assert point_sizes("fixed", pp, d, b, 3.0, 1.0, 12.0).tolist() == [3.0, 3.0]
 
 
@@ -72,7 +75,8 @@ def test_clamped_to_the_configured_range_through_select():
                                   resident={"h": list(range(9))}, point_size_px=2.0,
                                   point_size_min_px=30.0, point_size_max_px=40.0))
     s = sel.draw_point_size_px
-    assert len(s) == 9 and np.all((s >= 60.0 - 1e-4) & (s <= 80.0 + 1e-4))
+    # scaled first, then clamped: the configured range is the drawn range whatever point_size_px
+    assert len(s) == 9 and np.all((s >= 30.0 - 1e-4) & (s <= 40.0 + 1e-4))
 
 
 def test_spacing_falls_back_to_the_box_when_missing():
