@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -94,7 +94,12 @@ class DatasetMeta:
 
     @classmethod
     def from_json(cls, text: str, where: str = "meta.json") -> "DatasetMeta":
-        raw = json.loads(text)
+        try:
+            raw = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise DatasetError(f"{where} is not valid JSON ({exc.msg} at line {exc.lineno}).") from None
+        if not isinstance(raw, dict):
+            raise DatasetError(f"{where} does not hold a JSON object.")
         if raw.get("format") != FORMAT_NAME:
             raise DatasetError(f"{where} is not a pcvr dataset (format field is {raw.get('format')!r}).")
         major = str(raw.get("format_version", "0")).split(".")[0]
@@ -109,6 +114,10 @@ class DatasetMeta:
                 raw[key] = tuple(raw[key])
         if raw.get("crs_geotiff_keys") is not None:
             raw["crs_geotiff_keys"] = tuple(raw["crs_geotiff_keys"])
+        missing = [f.name for f in cls.__dataclass_fields__.values()
+                   if f.name not in raw and f.default is MISSING and f.default_factory is MISSING]
+        if missing:
+            raise DatasetError(f"{where} lacks the field {missing[0]!r}: the dataset is incomplete.")
         return cls(**raw)
 
     @property
@@ -161,6 +170,9 @@ class NodeTable:
 
     @classmethod
     def from_arrow(cls, table: pa.Table) -> "NodeTable":
+        missing = [f.name for f in HIERARCHY_SCHEMA if f.name not in table.column_names]
+        if missing:
+            raise DatasetError(f"hierarchy.arrow has no column {missing[0]!r}.")
         c = {name: table.column(name).to_numpy() for name in table.column_names}
         if not np.array_equal(c["id"], np.arange(len(c["id"]))):
             raise DatasetError("hierarchy.arrow rows are not in node-id order.")
@@ -188,11 +200,17 @@ class Dataset:
         try:
             with pa.memory_map(str(self.path / HIERARCHY_FILE)) as src:
                 self.nodes = NodeTable.from_arrow(pa.ipc.open_file(src).read_all())
-            self._maps = [pa.memory_map(str(self.path / f)) for f in self.meta.point_files]
+            self._maps = []
+            for f in self.meta.point_files:
+                self._maps.append(pa.memory_map(str(self.path / f)))
             self._files = [pa.ipc.open_file(m) for m in self._maps]
         except (OSError, pa.ArrowInvalid) as exc:
-            raise DatasetError(f"{self.path}: cannot read its Arrow files ({exc}).") from exc
-        if len(self.nodes) != self.meta.node_count or not self._files:
+            self.close()
+            raise DatasetError(f"{self.path}: cannot read its Arrow files ({exc}).") from None
+        if not self._files:
+            raise DatasetError(f"{self.path}: meta.json lists no point files.")
+        if len(self.nodes) != self.meta.node_count:
+            self.close()
             raise DatasetError(
                 f"{self.path}: the hierarchy has {len(self.nodes)} nodes but meta.json says {self.meta.node_count}.")
 
@@ -211,6 +229,8 @@ class Dataset:
     def read_node(self, node: int, columns: Sequence[str] | None = None) -> pa.RecordBatch:
         """One node's points; with ``columns`` only those buffers are touched (zero-copy mmap)."""
         node = int(node)
+        if not 0 <= node < len(self.nodes):
+            raise DatasetError(f"{self.path}: no node {node} (it has {len(self.nodes)}: 0..{len(self.nodes) - 1}).")
         batch = self._files[self.nodes.file[node]].get_batch(int(self.nodes.batch[node]))
         if columns is not None:
             missing = [c for c in columns if c not in batch.schema.names]
@@ -233,7 +253,7 @@ class Dataset:
             yield int(n), self.read_node(n, columns)
 
     def close(self) -> None:
-        for m in self._maps:
+        for m in getattr(self, "_maps", ()):
             m.close()
 
     def __enter__(self) -> "Dataset":

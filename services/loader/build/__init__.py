@@ -94,7 +94,9 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
     t0 = time.perf_counter()
     if leaf_size < 2:
         raise UserError(f"--leaf-size must be at least 2 (got {leaf_size}).")
-    sample_target = sample_size or max(leaf_size // 4, 1)
+    if sample_size is not None and sample_size < 1:
+        raise UserError(f"--sample-size must be at least 1 (got {sample_size}).")
+    sample_target = max(leaf_size // 4, 1) if sample_size is None else sample_size
     out = Path(output)
     if out.exists() and not force:
         raise UserError(f"{out} already exists (use --force to replace it).")

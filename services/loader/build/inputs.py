@@ -33,8 +33,8 @@ class Inputs:
             d = (np.asarray(s.info.offset) - self.offset) / self.scale
             if np.any(np.abs(d - np.rint(d)) > 1e-6):
                 raise UserError(
-                    f"{s.info.path}: its offset {s.info.offset} is not a whole number of grid steps "
-                    f"({tuple(self.scale)}) from {first.info.path}'s, so the tiles cannot share one grid.")
+                    f"{s.info.path}: its offset {_fmt(s.info.offset)} is not a whole number of grid steps "
+                    f"{_fmt(self.scale)} from {first.info.path}'s, so the tiles cannot share one grid.")
             self.shifts.append(np.rint(d).astype(np.int64))
         self.point_count = -1
         self._spilled: Path | None = None
@@ -195,10 +195,16 @@ def prefetched(chunks: Iterator[np.ndarray], depth: int = 2) -> Iterator[np.ndar
                 t.join(0.05)
 
 
+def _fmt(v) -> str:
+    """(0.001, 0.001, 0.001), not numpy 2's (np.float64(0.001), ...)."""
+    return "(" + ", ".join(f"{float(x):g}" for x in v) + ")"
+
+
 def _check_agrees(first: PointSource, other: PointSource) -> None:
     a, b = first.info, other.info
     if not np.allclose(a.scale, b.scale, rtol=1e-12, atol=0):
-        raise UserError(f"{b.path}: its scale {b.scale} differs from {a.path}'s {a.scale}; tiles of one cloud must share a scale.")
+        raise UserError(f"{b.path}: its scale {_fmt(b.scale)} differs from {a.path}'s {_fmt(a.scale)}; "
+                        f"tiles of one cloud must share a scale.")
     if (a.crs_wkt or None) != (b.crs_wkt or None) or (a.crs_wkt is None and a.crs_geotiff_keys != b.crs_geotiff_keys):
         raise UserError(f"{b.path}: its CRS differs from {a.path}'s; tiles of one cloud must share a CRS.")
     if first.raw_dtype != other.raw_dtype:
@@ -210,6 +216,12 @@ def _check_agrees(first: PointSource, other: PointSource) -> None:
 def open_inputs(paths: list[str], *, strict: bool = False, attributes=None, scale=None, columns=None) -> Inputs:
     if not paths:
         raise UserError("no input files given.")
+    seen: dict[Path, str] = {}
+    for p in paths:
+        key = Path(p).resolve()
+        if key in seen:
+            raise UserError(f"{p}: given twice (as {seen[key]}); each input file counts once.")
+        seen[key] = p
     options = {}
     if strict:
         options["strict"] = True

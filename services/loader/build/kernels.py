@@ -304,17 +304,24 @@ def sample_bottom_up(x, y, z, start, stop, clo, chi, box, target):
 
 @njit(**_OPTS)
 def assign_buckets(x, y, z, index_base, t_axis, t_split, t_lo, t_hi, t_bucket, out):
-    """Route each point down the top tree's split planes to its bucket (ties alternate sides)."""
+    """Route each point down the top tree's split planes to its bucket.
+
+    Points exactly on a plane go to either side by a different bit of their input index at every
+    level, so a million equal points still spread over every bucket (the same bit at every level
+    would send all ties down just two paths, and blow the memory limit).
+    """
     for i in range(x.shape[0]):
         v = 0
+        level = 0
         while t_axis[v] >= 0:
             a = t_axis[v]
             c = x[i] if a == 0 else (y[i] if a == 1 else z[i])
             s = t_split[v]
-            if c < s or (c == s and ((index_base + i) & 1) == 0):
+            if c < s or (c == s and (((index_base + i) >> (level % 62)) & 1) == 0):
                 v = t_lo[v]
             else:
                 v = t_hi[v]
+            level += 1
         out[i] = t_bucket[v]
 
 

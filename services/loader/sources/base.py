@@ -97,6 +97,7 @@ def quantize(xyz: np.ndarray, scale: np.ndarray, offset: np.ndarray, path: str) 
     q = np.rint((xyz - offset) / scale)
     if q.size and (q.min() < -(2**31) or q.max() > 2**31 - 1):
         raise SourceError(
-            f"{path}: coordinates span more than the 32-bit grid allows at scale {tuple(scale)}; "
+            f"{path}: coordinates span more than the 32-bit grid allows at scale "
+            f"({', '.join(f'{float(v):g}' for v in np.ravel(scale))}); "
             f"use a coarser --scale.")
     return q.astype(np.int32)

@@ -373,3 +373,37 @@ def test_node_boxes_are_tight_over_the_subtree_points(tmp_path, source, limit):
             pts = np.concatenate([ds.node_xyz_world(d) for d in _subtree(n, v)])
             np.testing.assert_allclose(n.bbox_min[v], pts.min(axis=0), rtol=0, atol=1e-9)
             np.testing.assert_allclose(n.bbox_max[v], pts.max(axis=0), rtol=0, atol=1e-9)
+
+
+def test_all_equal_points_spread_over_buckets_and_hold_the_limit(tmp_path):
+    # ties on every split plane: each level must use another bit of the index, or two buckets
+    # would take everything and the build would blow through its memory limit
+    n = 3_000_000
+    src = write_las(tmp_path / "eq.las", np.tile([[1000, 2000, 300]], (n, 1)))
+    out = tmp_path / "eq.pcvr"
+    kernels.warm_up()
+    code = ("from services.loader.build import build_dataset; "
+            f"r = build_dataset([{str(src)!r}], {str(out)!r}, memory_limit='300M'); "
+            "print(r.buckets, r.peak_rss // 1024)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          cwd=Path(__file__).resolve().parents[3])
+    buckets, peak_kb = (int(v) for v in proc.stdout.split())
+    assert buckets >= 8 and peak_kb / 1024 <= 300, (buckets, peak_kb / 1024)
+    with open_dataset(out) as ds:
+        sizes = ds.nodes.subtree_count[ds.nodes.depth == 3]
+        assert sizes.max() <= 1.05 * sizes.min(), "ties must split evenly"
+        assert ds.meta.point_count == n
+
+
+def test_sample_size_and_duplicate_inputs_are_checked(tmp_path):
+    src = write_las(tmp_path / "g.las", terrain_xyz(3000))
+    for bad in (0, -5):
+        with pytest.raises(UserError, match="--sample-size must be at least 1"):
+            build_dataset([str(src)], str(tmp_path / f"s{bad}.pcvr"), sample_size=bad)
+    with pytest.raises(UserError, match="given twice"):
+        build_dataset([str(src), str(tmp_path / "." / "g.las")], str(tmp_path / "d.pcvr"))
+    build_dataset([str(src)], str(tmp_path / "one.pcvr"), leaf_size=500, sample_size=1)
+    with open_dataset(tmp_path / "one.pcvr") as ds:
+        inner = ~ds.nodes.is_leaf
+        assert (ds.nodes.own_count[inner] <= 1).all() and ds.nodes.own_count[inner].sum() >= 1
+        assert ds.meta.point_count == 3000
