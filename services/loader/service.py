@@ -26,17 +26,27 @@ from protocol.dataset import COORDINATE_COLUMNS, open_dataset
 from protocol.point_layout import SCHEME_LAYOUT, SlotLayout, columns_for_scheme, pack_attribute
 from protocol.shm import Pool, PoolSpec
 from protocol.transport import drain
+from services.inbox import decoded
 from services.launcher.service_base import Service, service_main
 from services.loader.shm_pool import CACHED, PINNED, SlotTable
 
 RE_ANNOUNCE_AFTER_S = 0.5   # a node released this long ago and requested again was evicted by render
 
 
+def scheme_layout(scheme: str, attribute_names) -> tuple[tuple[str, ...], str]:
+    """(columns to read, slot layout) of ``scheme`` on a dataset with these attribute columns.
+
+    The scheme's layout when the dataset has its columns; else ``none`` (positions only: render
+    colours by position, or falls back when the attribute is missing). Schemes that need no
+    column (elevation, level) are ``none`` either way. KeyError for an unknown scheme."""
+    cols = columns_for_scheme(scheme, tuple(attribute_names))
+    return cols, (SCHEME_LAYOUT[scheme] if cols else "none")
+
+
 def write_node(ds, node: int, scheme: str, buf: memoryview) -> tuple[int, str, list[float], float]:
     """Read one node into ``buf`` in the GPU layout; returns (count, layout, origin, read_ms)."""
     t0 = time.perf_counter()
-    cols = columns_for_scheme(scheme, tuple(ds.meta.attribute_names))
-    layout = SCHEME_LAYOUT[scheme] if cols or scheme in ("elevation", "level") else "none"
+    cols, layout = scheme_layout(scheme, ds.meta.attribute_names)
     batch = ds.read_node(node, COORDINATE_COLUMNS + tuple(cols))
     count = batch.num_rows
     lo, hi = ds.nodes.bbox_min[node], ds.nodes.bbox_max[node]
@@ -81,16 +91,10 @@ class Loader(Service):
         self.send(self.out, M.LoaderHello(self.epoch, self.spec.slots, self.spec.slot_bytes))
 
     def handle_inbox(self) -> None:
-        for env in drain(self.inbox, on_error=lambda e: self.log.warning("bad message: %s", e)):
-            msg = M.decode(env)
+        for env, msg in decoded(drain(self.inbox, on_error=lambda e: self.log.warning("bad message: %s", e)),
+                                self.log):
             if isinstance(msg, M.LoadRequest):
-                clouds, nodes = M.arr(msg.clouds, np.int32), M.arr(msg.nodes, np.int32)
-                self.stats["dropped"] += len(self.queue)
-                self.queue = deque(zip(clouds.tolist(), nodes.tolist()))
-                # when each wanted node was first asked for (request -> ready latency)
-                self.first_seen = {k: self.first_seen.get(k, env.ts) for k in self.queue}
-                self.queue_scheme, self.request_ts = msg.scheme, env.ts
-                self.stats["requests"] += 1
+                self.on_load_request(env, msg)
             elif isinstance(msg, M.SlotRelease):
                 if msg.epoch == self.epoch:
                     now = time.monotonic()
@@ -101,6 +105,25 @@ class Loader(Service):
                 self.log.info("render %s (re)started: %d pinned slots released", msg.instance, n)
                 self.send(self.out, M.LoaderHello(self.epoch, self.spec.slots, self.spec.slot_bytes))
 
+    def on_load_request(self, env, msg: M.LoadRequest) -> None:
+        """The newest request replaces the queue; ``dropped`` counts the queued nodes it no longer wants."""
+        if msg.scheme not in SCHEME_LAYOUT:
+            self.log.warning("skipped a load_request from %s: unknown colour scheme %r", env.sender or "?", msg.scheme)
+            return
+        clouds, nodes = M.arr(msg.clouds, np.int32), M.arr(msg.nodes, np.int32)
+        if len(clouds) != len(nodes):
+            self.log.warning("skipped a load_request from %s: %d clouds for %d nodes", env.sender or "?",
+                             len(clouds), len(nodes))
+            return
+        old = set(self.queue)
+        self.queue = deque(zip(clouds.tolist(), nodes.tolist()))
+        # lod repeats its request every half second: a node still wanted is not dropped
+        self.stats["dropped"] += len(old.difference(self.queue))
+        # when each wanted node was first asked for (request -> ready latency)
+        self.first_seen = {k: self.first_seen.get(k, env.ts) for k in self.queue}
+        self.queue_scheme, self.request_ts = msg.scheme, env.ts
+        self.stats["requests"] += 1
+
     def load_next(self) -> bool:
         """Load (or re-announce) the next queued node; False when nothing could be done."""
         while self.queue:
@@ -109,8 +132,7 @@ class Loader(Service):
                 self.queue.popleft()
                 continue
             scheme = self.queue_scheme
-            cols = columns_for_scheme(scheme, tuple(self.datasets[cloud].meta.attribute_names))
-            layout = SCHEME_LAYOUT[scheme] if cols or scheme in ("elevation", "level") else "none"
+            _, layout = scheme_layout(scheme, self.datasets[cloud].meta.attribute_names)
             key = (cloud, node, layout)
             slot = self.table.lookup(key)
             if slot is not None:

@@ -58,3 +58,46 @@ def test_slot_table_lru_never_evicts_pinned():
     assert t.release_all() == 2 and t.state[slots[2]] == CACHED
     t.give_back(t.acquire())
     assert FREE in t.state and PINNED not in t.state
+
+
+def test_scheme_layout_is_one_rule():
+    from services.loader.service import scheme_layout
+    have = ("red", "green", "blue", "classification", "intensity", "return_number", "number_of_returns")
+    assert scheme_layout("rgb", have) == (("red", "green", "blue"), "rgba8")
+    assert scheme_layout("rgb", ("intensity",)) == ((), "none")          # missing columns: positions only
+    assert scheme_layout("elevation", have)[1] == "none" and scheme_layout("level", ())[1] == "none"
+    with pytest.raises(KeyError):
+        scheme_layout("bogus", have)
+
+
+def _stub_loader():
+    import logging
+    from collections import deque
+    from services.loader.service import Loader
+    ld = object.__new__(Loader)
+    ld.queue, ld.first_seen, ld.log = deque(), {}, logging.getLogger("test-loader")
+    ld.queue_scheme, ld.request_ts = "rgb", 0.0
+    ld.stats = {"dropped": 0, "requests": 0}
+    return ld
+
+
+def _request(ld, nodes, ts=1.0, scheme="rgb"):
+    from protocol import messages as M
+    from protocol.envelope import make
+    n = np.asarray(nodes, np.int32)
+    msg = M.LoadRequest(1, np.zeros(len(n), np.int32).tobytes(), n.tobytes(), scheme)
+    ld.on_load_request(make(msg.TYPE, {}, sender="lod"), msg)
+
+
+def test_dropped_counts_only_queued_nodes_the_new_request_no_longer_wants():
+    ld = _stub_loader()
+    _request(ld, [1, 2, 3, 4])
+    assert ld.stats["dropped"] == 0
+    for _ in range(3):                      # lod repeats the same list every half second
+        _request(ld, [1, 2, 3, 4])
+    assert ld.stats["dropped"] == 0 and ld.stats["requests"] == 4
+    ld.queue.popleft()                      # node 1 loaded: not queued any more, so not dropped
+    _request(ld, [3, 5])                    # 2 and 4 were queued and are no longer wanted
+    assert ld.stats["dropped"] == 2 and list(ld.queue) == [(0, 3), (0, 5)]
+    _request(ld, [3, 5], scheme="bogus")    # refused: the queue stays
+    assert list(ld.queue) == [(0, 3), (0, 5)] and ld.stats["requests"] == 5

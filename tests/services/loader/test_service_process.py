@@ -97,3 +97,19 @@ def test_loads_into_slots_drops_stale_requests_and_reannounces_cached(loader):
     request(loader["out"], [5], scheme="elevation", seq=4)
     el = wait_for(loader["in"], "node_ready")
     assert el.layout == "none" and el.slot != m.slot and el.nbytes == SlotLayout("none", m.count).nbytes
+
+
+def test_a_malformed_message_is_skipped_and_the_loader_keeps_answering(loader):
+    """A load_request without its nodes field (ProtocolError) and one whose int32 array is cut
+    (M.arr's ValueError) are logged and skipped: the same process still loads the next request."""
+    from protocol.envelope import make
+    from protocol.transport import send
+    wait_for(loader["in"], "loader_hello")
+    send(loader["out"], make("load_request", {"seq": 1, "clouds": b""}, sender="lod"))
+    send(loader["out"], make("load_request", {"seq": 2, "clouds": b"\0" * 5, "nodes": b"\0" * 5}, sender="lod"))
+    send(loader["out"], make("load_request", {"seq": "x", "clouds": 3, "nodes": b""}, sender="lod"))
+    time.sleep(0.5)
+    assert loader["proc"].poll() is None, "the loader died on a malformed message"
+    request(loader["out"], [5], seq=3)
+    m = wait_for(loader["in"], "node_ready")
+    assert m.node == 5 and loader["proc"].poll() is None
