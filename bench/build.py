@@ -30,12 +30,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--keep", action="store_true", help="keep the built datasets")
 
 
-def _count(text: str) -> int:
-    t = text.strip().upper()
-    mult = {"K": 1_000, "M": 1_000_000, "G": 1_000_000_000}
-    return int(float(t[:-1]) * mult[t[-1]]) if t[-1] in mult else int(t)
-
-
 def _input(cache: Path, n: int) -> Path:
     from services.loader.synth import synthesize
 
@@ -73,11 +67,12 @@ def _build(src: Path, out: Path, limit: str) -> dict:
 
 def main(args: argparse.Namespace) -> int:
     from services.loader.build import kernels
+    from services.sizes import parse_count
 
     kernels.warm_up()
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
-    sizes = [_count(s) for s in args.sizes.split(",") if s.strip()]
+    sizes = [parse_count(s) for s in args.sizes.split(",") if s.strip()]
     rows = []
     for n in sizes:
         src = _input(cache, n)

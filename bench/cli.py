@@ -24,8 +24,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from services.launcher.cli import HelpFormatter
+
     module = importlib.import_module(f"bench.{args.name}")
     parser = argparse.ArgumentParser(prog=f"pcvr bench {args.name}", description=BENCHMARKS[args.name],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                     formatter_class=HelpFormatter)
     module.add_arguments(parser)
     return int(module.main(parser.parse_args(args.options)) or 0)

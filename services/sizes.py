@@ -1,4 +1,4 @@
-"""Byte sizes as users write them on the command line (680M, 2G, 1.5G, 4096)."""
+"""Sizes and counts as users write them on the command line (680M, 2G bytes; 10M, 2.5e7 points)."""
 from __future__ import annotations
 
 from services.errors import UserError
@@ -17,3 +17,17 @@ def parse_size(text: str | int, option: str = "size") -> int:
         return int(float(t))
     except ValueError:
         raise UserError(f"{option} {text!r} is not a size (expected e.g. 680M or 2G).") from None
+
+
+def parse_count(text: str) -> int:
+    """'10M', '2.5e7', '1_000' -> int (decimal multipliers); ValueError otherwise, which argparse
+    turns into a one-line usage error when this is an option's ``type``."""
+    t = str(text).strip().replace("_", "").upper()
+    mult = {"K": 10**3, "M": 10**6, "G": 10**9}.get(t[-1:], 1)
+    value = float(t[:-1] if mult > 1 else t) * mult
+    if value != int(value):
+        raise ValueError(text)
+    return int(value)
+
+
+parse_count.__name__ = "count"     # argparse says "invalid count value: ..."

@@ -31,7 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="refuse inputs with NaN or infinite coordinates instead of dropping them")
     p.add_argument("--force", action="store_true", help="replace DATASET if it exists")
     p.add_argument("--workers", type=int, default=2, help="subtrees built in parallel")
-    p.add_argument("--quiet", action="store_true", help="no progress bar (also off when stderr is not a terminal)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar (also off when stderr is not a terminal)")
 
 
 def run(args: argparse.Namespace) -> int:

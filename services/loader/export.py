@@ -75,8 +75,10 @@ def parse_box(values: Sequence[float] | None, ds: Dataset) -> np.ndarray | None:
         raise UserError(f"--bbox takes 4 (xmin ymin xmax ymax) or 6 values (... zmin zmax), got {len(v)}.")
     lo = np.array([v[0], v[1], v[4] if len(v) == 6 else -np.inf])
     hi = np.array([v[2], v[3], v[5] if len(v) == 6 else np.inf])
-    if np.any(lo > hi):
-        raise UserError(f"--bbox minimum {tuple(v[:2])} is larger than its maximum {tuple(v[2:4])}.")
+    bad = [axis for axis, a, b in zip("xyz", lo, hi) if a > b]
+    if bad:
+        a = "xyz".index(bad[0])
+        raise UserError(f"--bbox {bad[0]} minimum {lo[a]:g} is larger than its {bad[0]} maximum {hi[a]:g}.")
     return np.stack([lo, hi])
 
 

@@ -5,13 +5,15 @@ import argparse
 import sys
 import time
 
+from services.sizes import parse_count
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("output", metavar="OUT.las|laz", help="file to write (.las or .laz; replaced atomically)")
-    parser.add_argument("--points", "-n", type=_count, required=True,
+    parser.add_argument("--points", "-n", type=parse_count, required=True,
                         help="number of points to generate (e.g. 1000000, 10M, 2.5e7)")
     parser.add_argument("--seed", type=int, default=0, help="random seed: same seed and count, same file")
-    parser.add_argument("--chunk", type=_count, default=1_000_000, help="largest number of points per write")
+    parser.add_argument("--chunk", type=parse_count, default=1_000_000, help="largest number of points per write")
     parser.add_argument("--point-format", type=int, default=3, choices=(0, 1, 2, 3, 6, 7, 8),
                         help="LAS point format (0-3 write LAS 1.2, 6-8 write LAS 1.4)")
     parser.add_argument("--scale", type=float, default=0.001, help="coordinate resolution in metres")
@@ -21,17 +23,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
 
 
-def _count(text: str) -> int:
-    """'10M', '2.5e7', '1_000' -> int; argparse turns the ValueError into a one-line usage error."""
-    t = text.strip().replace("_", "").upper()
-    mult = {"K": 10**3, "M": 10**6, "G": 10**9}.get(t[-1:], 1)
-    value = float(t[:-1] if mult > 1 else t) * mult
-    if value != int(value):
-        raise ValueError(text)
-    return int(value)
-
-
-_count.__name__ = "count"
 
 
 def run(args: argparse.Namespace) -> int:
