@@ -109,7 +109,15 @@ def run(args: argparse.Namespace) -> int:
         elif cmd == "stats":
             out = c.stats(args.frames, args.past)
         elif cmd == "screenshot":
-            png = c.screenshot(args.eye, args.output)
+            out_dir = os.path.dirname(os.path.abspath(args.output))
+            if not os.path.isdir(out_dir):
+                raise UserError(f"cannot write {args.output}: the directory {out_dir} does not exist.")
+            png = c.screenshot(args.eye)
+            try:
+                with open(args.output, "wb") as f:
+                    f.write(png)
+            except OSError as exc:
+                raise UserError(f"cannot write {args.output} ({exc.strerror}).") from None
             out = {"eye": args.eye, "output": args.output, "bytes": len(png)}
         elif cmd == "input":
             out = c.send_input(args.kind, args.code, args.value)

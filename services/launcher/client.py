@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import base64
 import itertools
+import os
 from pathlib import Path
 
 import numpy as np
 import zmq
 
-from protocol.addresses import RunInfo, newest_run
+from protocol.addresses import RUN_FILE, RunInfo, newest_run
 from protocol.envelope import ProtocolError, from_json, make, to_json
 
 
@@ -32,22 +33,56 @@ class ApiError(RuntimeError):
     """The server answered with status error, or did not answer."""
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _read_run(run) -> RunInfo:
+    """The run file at ``run`` (a run directory or its run.json), or one sentence why not."""
+    p = Path(run)
+    f = p / RUN_FILE if p.is_dir() else p
+    if not f.exists():
+        stopped = (p if p.is_dir() else p.parent) / "run.stopped.json"
+        if stopped.exists():
+            raise ApiError(f"the run in {stopped.parent} has stopped (only {stopped.name} is left).")
+        raise ApiError(f"no pcvr run at {run} (no {RUN_FILE} there; `pcvr api status` finds the newest live run).")
+    try:
+        return RunInfo.read(f)
+    except (OSError, ValueError, TypeError) as exc:
+        raise ApiError(f"{f} is not a pcvr run file ({exc.__class__.__name__}).") from None
+
+
 class Client:
     def __init__(self, run: str | RunInfo | None = None, *, endpoint: str | None = None, timeout: float = 20.0):
         if endpoint is None:
-            info = run if isinstance(run, RunInfo) else (RunInfo.read(run) if run else newest_run())
+            info = run if isinstance(run, RunInfo) else (_read_run(run) if run else newest_run())
             if info is None:
                 raise ApiError("no running pcvr found (start one with `pcvr run` or `pcvr demo`).")
+            if not isinstance(run, RunInfo) and run and info.launcher_pid and not _alive(info.launcher_pid):
+                raise ApiError(f"the run in {info.run_dir} has stopped (its launcher, pid {info.launcher_pid}, is gone).")
             endpoint = info.addresses["api"]
             self.info = info
         else:
             self.info = None
+        if not timeout or timeout <= 0:
+            raise ApiError(f"the timeout must be a positive number of seconds, got {timeout}.")
         self.endpoint = endpoint
         self.timeout = timeout
         self.ctx = zmq.Context.instance()
         self.sock = self.ctx.socket(zmq.DEALER)
         self.sock.setsockopt(zmq.LINGER, 0)
-        self.sock.connect(endpoint)
+        try:
+            self.sock.connect(endpoint)
+        except zmq.ZMQError as exc:
+            self.sock.close(0)
+            raise ApiError(f"cannot connect to the API endpoint {endpoint!r} ({str(exc.strerror).split(' (addr=')[0]}; "
+                           "e.g. tcp://127.0.0.1:5555 or ipc:///path/api.sock).") from None
         self._ids = itertools.count(1)
 
     def request(self, mtype: str, body: dict | None = None, timeout: float | None = None) -> dict:

@@ -31,6 +31,7 @@ from protocol import shm
 from protocol.addresses import CONFIG_FILE, LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, find_runs, make_addresses, new_run_id, run_base
 from protocol.envelope import make
 from protocol.transport import drain, send, send_msg
+from services.errors import UserError
 from services.launcher import api
 from services.launcher.scene import arrange, ensure_dataset, parse_size, pool_spec
 from services.launcher.supervisor import Supervisor
@@ -89,9 +90,18 @@ class Launcher:
         self.datasets = [os.path.abspath(ensure_dataset(d)) for d in datasets]   # fail before creating anything
         scene = arrange(self.datasets)
         self.base = Path(base) if base else run_base()
-        self.base.mkdir(parents=True, exist_ok=True)
+        try:
+            self.base.mkdir(parents=True, exist_ok=True)
+            if not os.access(self.base, os.W_OK):
+                raise PermissionError(13, "not writable")
+        except OSError as exc:
+            raise UserError(f"cannot hold run directories in {self.base} ({exc.strerror or exc}); "
+                            "choose another with --run-base.") from None
         self.run_id = new_run_id()
         self.run_dir = self.base / self.run_id
+        # every user mistake (endpoints, sizes) fails here, before a segment exists or a service starts
+        addresses = self._addresses(transport, api_endpoint)
+        memory_bytes = parse_size(memory)
         self.run_dir.mkdir(parents=True)
         self._setup_logging(console)
         clean_stale_runs(self.base)
@@ -99,20 +109,26 @@ class Launcher:
         self.config_seq = 1
         # the launcher's pid in the name lets any later launcher remove it if this one is killed -9
         self.prefix = f"{SHM_PREFIX}{os.getpid()}_{self.run_id.replace('-', '')}_"
-        self.pool_spec = pool_spec(self.datasets, self.prefix, parse_size(memory))
-        self.pool = shm.Pool.create(self.pool_spec)
-        log.info("run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)", self.run_id, len(self.datasets),
-                 self.pool_spec.name, self.pool_spec.slots, self.pool_spec.slot_bytes // 1024, self.pool_spec.nbytes / 2**20)
-        self.info = RunInfo(run_id=self.run_id, run_dir=str(self.run_dir),
-                            addresses=make_addresses(self.run_dir, transport, api=api_endpoint),
+        self.pool_spec = pool_spec(self.datasets, self.prefix, memory_bytes)
+        self.info = RunInfo(run_id=self.run_id, run_dir=str(self.run_dir), addresses=addresses,
                             datasets=self.datasets, shm_prefix=self.prefix, pool=self.pool_spec.to_dict(),
                             launcher_pid=os.getpid(), hmd=hmd,
-                            options={"scale": scale, "path": path, "speed": speed, "memory": parse_size(memory),
+                            options={"scale": scale, "path": path, "speed": speed, "memory": memory_bytes,
                                      "hang_timeout": hang_timeout, "pipeline": pipeline},
                             scene=scene, started=time.time())
         self.write_config()
         self.ctx = zmq.Context.instance()
-        self._sockets()
+        try:
+            self._sockets()
+        except zmq.ZMQError as exc:
+            self.ctx.destroy(linger=0)
+            self._remove_socket_files()
+            logging.getLogger().handlers[:] = []
+            shutil.rmtree(self.run_dir, ignore_errors=True)
+            raise UserError(f"cannot bind the {self._binding} socket at {addresses[self._binding]} ({str(exc.strerror).split(' (addr=')[0]}).") from None
+        self.pool = shm.Pool.create(self.pool_spec)
+        log.info("run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)", self.run_id, len(self.datasets),
+                 self.pool_spec.name, self.pool_spec.slots, self.pool_spec.slot_bytes // 1024, self.pool_spec.nbytes / 2**20)
         self.sup = Supervisor(SERVICES, str(self.run_dir), str(self.run_dir / LOG_FILE),
                               hang_timeout=hang_timeout, on_change=self.write_run_file)
         self.frames: deque = deque(maxlen=20000)      # (arrival monotonic, FrameStats body)
@@ -138,21 +154,45 @@ class Launcher:
             root.addHandler(ch)
         root.setLevel(logging.INFO)
 
+    def _addresses(self, transport: str, api_endpoint: str | None) -> dict[str, str]:
+        """Every endpoint of the run, or one sentence saying which option to change."""
+        try:
+            addresses = make_addresses(self.run_dir, transport, api=api_endpoint)
+        except (ValueError, OSError) as exc:
+            raise UserError(f"cannot make {transport} sockets for the run directory {self.run_dir} "
+                            f"({str(exc).rstrip('.')}); use a shorter --run-base or --transport tcp.") from None
+        limit = getattr(zmq, "IPC_PATH_MAX_LEN", 107) or 107
+        for name, addr in addresses.items():
+            if addr.startswith("ipc://") and len(addr[6:].encode()) > limit:
+                hint = "a shorter --api path or tcp://127.0.0.1:PORT" if name == "api" and api_endpoint else \
+                    "a shorter --run-base or --transport tcp"
+                raise UserError(f"the ipc path {addr[6:]} is {len(addr[6:].encode())} bytes, longer than a unix "
+                                f"socket allows ({limit}); use {hint}.")
+            if "://" not in addr:
+                raise UserError(f"--api {addr!r} is not a ZeroMQ endpoint (e.g. tcp://127.0.0.1:5555 or ipc:///tmp/pcvr-api.sock).")
+        return addresses
+
+    def _remove_socket_files(self) -> None:
+        for addr in self.info.addresses.values():
+            if addr.startswith("ipc://"):
+                Path(addr[6:]).unlink(missing_ok=True)
+
     def _sockets(self) -> None:
         a = self.info.addresses
 
-        def sock(kind, addr, bind, subs=()):
+        def sock(kind, name, bind, subs=()):
+            self._binding = name
             s = self.ctx.socket(kind)
             s.setsockopt(zmq.LINGER, 0)
             for t in subs:
                 s.setsockopt(zmq.SUBSCRIBE, t.encode())
-            (s.bind if bind else s.connect)(addr)
+            (s.bind if bind else s.connect)(a[name])
             return s
-        self.api = sock(zmq.ROUTER, a["api"], True)
-        self.control = sock(zmq.PUB, a["control"], True)
-        self.inbox = sock(zmq.PULL, a["launcher_in"], True)
-        self.render_sub = sock(zmq.SUB, a["render_pub"], False, (M.FrameStats.TYPE, M.Pose.TYPE))
-        self.actions = sock(zmq.SUB, a["interaction_pub"], False, (M.Action.TYPE,))
+        self.api = sock(zmq.ROUTER, "api", True)
+        self.control = sock(zmq.PUB, "control", True)
+        self.inbox = sock(zmq.PULL, "launcher_in", True)
+        self.render_sub = sock(zmq.SUB, "render_pub", False, (M.FrameStats.TYPE, M.Pose.TYPE))
+        self.actions = sock(zmq.SUB, "interaction_pub", False, (M.Action.TYPE,))
 
     def write_run_file(self) -> None:
         self.info.pids = {"launcher": os.getpid(), **self.sup.pids()} if hasattr(self, "sup") else {"launcher": os.getpid()}
@@ -318,9 +358,7 @@ class Launcher:
         if left:
             log.error("segments left in /dev/shm: %s", ", ".join(left))
         self.ctx.destroy(linger=0)
-        for addr in self.info.addresses.values():
-            if addr.startswith("ipc://"):
-                Path(addr[6:]).unlink(missing_ok=True)
+        self._remove_socket_files()
         sock_dir = Path(next(iter(self.info.addresses.values()))[6:]).parent
         if sock_dir != self.run_dir and sock_dir.name == self.run_dir.name:
             shutil.rmtree(sock_dir, ignore_errors=True)

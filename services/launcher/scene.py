@@ -63,6 +63,9 @@ def arrange(paths: list[str], gap: float = 0.1) -> dict:
                 lo, hi = np.asarray(ds.meta.bbox_min, np.float64), np.asarray(ds.meta.bbox_max, np.float64)
         except DatasetError as exc:
             raise UserError(str(exc)) from None
+        except (ValueError, KeyError, TypeError, OSError) as exc:       # a damaged meta.json, an unreadable file
+            raise UserError(f"{path} is not a readable pcvr dataset ({exc.__class__.__name__}: "
+                            f"{str(exc).rstrip('.')}); rebuild it with `pcvr build`.") from None
         size = hi - lo
         centre = (lo + hi) / 2
         m = np.eye(4)

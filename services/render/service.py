@@ -24,7 +24,7 @@ from protocol import messages as M
 from protocol.shm import Pool, PoolSpec
 from protocol.transport import drain
 from services.launcher.service_base import Service, service_main
-from services.render.service_state import Residency, apply_cloud_model, eye_views, rig_navigate
+from services.render.service_state import Residency, apply_cloud_model, eye_views, rig_event_value, rig_navigate
 from services.render.hmd import open_hmd
 
 
@@ -220,7 +220,7 @@ class Render(Service):
                                        [v.ravel().tolist() for v in views], [p.ravel().tolist() for p in projs],
                                        [list(t) for t in tans], w, h))
             for src, kind, code, value in self.hmd.poll_input():
-                self.send(self.pub, M.InputEvent(src, kind, code, value))
+                self.send(self.pub, M.InputEvent(src, kind, code, rig_event_value(self.rig, kind, value)))
             latency = self.drain_sockets()
             t1 = time.perf_counter()
             uploads, upload_pts = self.upload()

@@ -107,3 +107,22 @@ def apply_cloud_model(pipe, keys, model: np.ndarray) -> bool:
         return False
     setter(list(keys), np.asarray(model, np.float64).reshape(4, 4))
     return True
+
+
+def rig_event_value(rig: np.ndarray, kind: str, value: list) -> list:
+    """An HMD input event's value with its controller ray (if any) moved by the rig into the scene.
+
+    A trigger press from the openvr backend carries ``[pressed, ox, oy, oz, dx, dy, dz]`` in the
+    tracking space turned z-up (the frame of ``FramePose.head``); the scene frame the interaction
+    service picks in is the rig's on top of that: ``origin' = rig @ origin``, ``dir' = R(rig) @ dir``.
+    Values without a ray pass through unchanged.
+    """
+    if kind != "button" or len(value) < 7:
+        return list(value)
+    rig = np.asarray(rig, np.float64).reshape(4, 4)
+    o = rig[:3, :3] @ np.asarray(value[1:4], np.float64) + rig[:3, 3]
+    d = rig[:3, :3] @ np.asarray(value[4:7], np.float64)
+    n = float(np.linalg.norm(d))
+    if n > 0:
+        d = d / n
+    return [float(value[0]), *map(float, o), *map(float, d), *map(float, value[7:])]

@@ -192,7 +192,9 @@ def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_pi
     _until(lambda: _counters(c, "lod").get("model_0") == m, 20, "lod to cull with the new matrix")
     time.sleep(1.0)
     after = _png(c.screenshot("left"))
-    drawn = int((before.max(axis=2) > 0).sum())
+    from services.render.pipeline.colors import BACKGROUND
+    rgb = before[..., :3].astype(np.int16)
+    drawn = int(((rgb.max(axis=2) > 0) & (np.abs(rgb - np.asarray(BACKGROUND)).max(axis=2) > 2)).sum())   # not sky, not mask
     assert drawn > 200
     changed = _changed(before, after) / drawn
     assert changed > 0.3, f"only {changed:.1%} of the cloud's pixels changed after rotating and halving it"

@@ -84,6 +84,14 @@ def test_status_every_service_alive(run):
     assert shm.segments(run["info"].shm_prefix) == [run["info"].pool["name"]]
 
 
+def _drawn(img: np.ndarray) -> np.ndarray:
+    """Pixels with a point on them: neither the sky (the pipeline's opaque clear colour), nor the
+    black hidden-area mask, nor transparent (the simple pass clears to transparent black)."""
+    from services.render.pipeline.colors import BACKGROUND
+    rgb = img[..., :3].astype(np.int16)
+    return (img[..., 3] > 0) & (rgb.max(axis=2) > 0) & (np.abs(rgb - np.asarray(BACKGROUND)).max(axis=2) > 2)
+
+
 def _png(data: bytes) -> np.ndarray:
     from PIL import Image
     return np.asarray(Image.open(io.BytesIO(data)).convert("RGBA"))
@@ -116,7 +124,7 @@ def test_screenshots_show_points_where_the_data_is(run):
     for eye, name in ((0, "left"), (1, "right")):
         img = _png(c.screenshot(name))
         h, w = img.shape[:2]
-        drawn = (img[..., 3] > 0) & (img[..., :3].max(axis=2) > 0)
+        drawn = _drawn(img)
         assert drawn.mean() > 0.01, f"{name}: only {drawn.mean():.3%} of pixels drawn"
         x0, y0, x1, y1 = _bbox_pixels(info, pos, yaw, pitch, eye, (w, h))
         ys, xs = np.nonzero(drawn)
@@ -126,7 +134,7 @@ def test_screenshots_show_points_where_the_data_is(run):
     c.pose(pos, 0.0, 80.0)
     _until(lambda: c.stats(frames=3)["points"]["max"] == 0, 30, "an empty view")
     img = _png(c.screenshot("left"))
-    assert ((img[..., 3] > 0) & (img[..., :3].max(axis=2) > 0)).mean() < 0.001
+    assert _drawn(img).mean() < 0.001
     c.path_play("overview")
 
 
