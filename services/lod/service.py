@@ -34,6 +34,7 @@ import zmq
 from protocol import messages as M
 from protocol.dataset import open_dataset
 from protocol.transport import drain
+from services.inbox import decoded
 from services.launcher.service_base import Service, service_main
 from services.lod.budget import BudgetController
 from services.lod.selection import select
@@ -125,7 +126,7 @@ class Lod(Service):
         drawn = self.recent.get(int(msg.draw_list_frame))
         saturated = (drawn is not None and drawn[1] > 0
                      and int(msg.points) >= self.budget.used_fraction * drawn[0])
-        self.budget.update(float(msg.wall_ms), int(msg.points), saturated=saturated)
+        self.budget.update(msg.wall_ms, int(msg.points), saturated=saturated)   # it ignores a NaN wall_ms
 
     def counters(self) -> dict[str, Any]:
         """Heartbeat counters: the selection's and the controller's state (``pcvr api status``)."""
@@ -134,6 +135,21 @@ class Lod(Service):
                 "target_fps": st["target_fps"], "target_ms": st["target_ms"], "setpoint_ms": st["setpoint_ms"],
                 "frame_ms": st["frame_ms"], "frame_ms_avg": st["frame_ms_avg"], "budget_frames": st["frames"],
                 "late_frames": st["late_frames"], "budget_cuts": st["cuts"]}
+
+    def on_cloud_transform(self, msg: M.Action) -> None:
+        try:
+            c = int(msg.args.get("cloud", 0))
+            m = np.asarray(msg.args["matrix"], np.float64).reshape(4, 4)
+            if not np.all(np.isfinite(m)):
+                raise ValueError("not finite")
+        except (KeyError, TypeError, ValueError) as exc:
+            self.log.warning("skipped a malformed cloud_transform: %s", exc)
+            return
+        if 0 <= c < len(self.models):
+            self.models[c] = m
+            # in the heartbeat: which model matrix culls the cloud now (tests, status)
+            self.stats["transforms"] = self.stats.get("transforms", 0) + 1
+            self.stats[f"model_{c}"] = self.models[c].ravel().tolist()
 
     # ---- resident ---------------------------------------------------------------------------------
     def on_resident(self, msg: M.Resident) -> None:
@@ -191,18 +207,13 @@ class Lod(Service):
         last_pose = -1e9
         while not self.stopping:
             self.poll_control()
-            for env in drain(self.actions):
-                msg = M.decode(env)
+            for env, msg in decoded(drain(self.actions, on_error=lambda e: self.log.warning("bad message: %s", e)),
+                                    self.log):
                 if isinstance(msg, M.Action) and msg.name == "cloud_transform":
-                    c = int(msg.args.get("cloud", 0))
-                    if 0 <= c < len(self.models):
-                        self.models[c] = np.asarray(msg.args["matrix"], np.float64).reshape(4, 4)
-                        # in the heartbeat: which model matrix culls the cloud now (tests, status)
-                        self.stats["transforms"] = self.stats.get("transforms", 0) + 1
-                        self.stats[f"model_{c}"] = self.models[c].ravel().tolist()
+                    self.on_cloud_transform(msg)
             newest = None
-            for env in drain(self.sub, on_error=lambda e: self.log.warning("bad message: %s", e)):
-                msg = M.decode(env)
+            for env, msg in decoded(drain(self.sub, on_error=lambda e: self.log.warning("bad message: %s", e)),
+                                    self.log):
                 if isinstance(msg, M.Pose):
                     newest = (env, msg)
                 elif isinstance(msg, M.FrameStats):

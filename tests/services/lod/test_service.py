@@ -270,3 +270,24 @@ def test_resident_and_stale_nodes_are_drawn_and_stale_ones_requested_again(lod, 
     time.sleep(0.1)
     req = lod.load_requests()[-1]
     assert sorted(M.arr(req.nodes, np.int32).tolist()) == sorted(stale.tolist())   # and requested again
+
+
+def test_malformed_messages_are_skipped_and_lod_keeps_answering(lod, dataset):
+    """A pose without its projections (ProtocolError), a resident list whose uint64 keys are cut
+    (M.arr's ValueError), a frame_stats with a string for a number and one with a NaN frame time:
+    the same lod process skips them and keeps answering with a finite budget."""
+    from protocol.envelope import make
+    from protocol.transport import send
+    lod.step(lod.pose, None, timeout=30)                       # the process is up and answering
+    p = lod.pose
+    send(lod.render_pub, make("pose", {"frame": 10**6, "t_display": 0.0, "head": p.head, "views": p.views}))
+    send(lod.render_pub, make("resident", {"frame": 1, "keys": b"\1" * 12}))
+    send(lod.render_pub, make("frame_stats", {**M.body_of(M.FrameStats(1, 1, 1, 5.0, 0, 0, 0, 0, 0, 0, 0)),
+                                              "wall_ms": "slow"}))
+    send(lod.render_pub, M.envelope(M.FrameStats(1, 1, 1, float("nan"), 0, 0, 0, 0, 0, 0, 0), sender="test"))
+    time.sleep(0.3)
+    _resident_everything(lod, dataset)
+    budgets = [lod.step(lod.pose, 20.0).budget for _ in range(5)]
+    assert all(b >= 20_000 for b in budgets)
+    hb = lod.counters()
+    assert hb["frame_ms"] == 20.0 and hb["budget"] >= 20_000 and hb["frame_ms_avg"] == hb["frame_ms_avg"]
