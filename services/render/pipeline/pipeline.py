@@ -290,8 +290,9 @@ class PointPipeline:
                     set_uniform(prog, "u_pr0", fr.pr[cloud, 0].T.tobytes())
                     set_uniform(prog, "u_pr1", fr.pr[cloud, min(1, fr.pr.shape[1] - 1)].T.tobytes())
                     set_uniform(prog, "u_zrow", tuple(float(v) for v in fr.zrow[cloud]))
-                    set_uniform(prog, "u_first", int(first))
-                    prog.run(group_x=int(count))
+                    for at in range(int(first), int(first) + int(count), 65535):   # GL's minimum group limit
+                        set_uniform(prog, "u_first", at)
+                        prog.run(group_x=min(65535, int(first) + int(count) - at))
                 ctx.memory_barrier()
         gb.cs_depth.bind_to_storage_buffer(4)
         gb.cs_color.bind_to_storage_buffer(5)
