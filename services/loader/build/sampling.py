@@ -1,0 +1,212 @@
+"""Compiled additive-LoD sampling: one representative point per grid cell, bottom-up.
+
+Every inner node takes a spatially uniform subset of its children's own points (grid cells sized
+so about ``target`` cells are occupied, the point nearest each cell centre), and boxes are made
+tight again afterwards because sampling moved points up the tree.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_OPTS = dict(nogil=True, cache=True, boundscheck=False)
+
+
+@njit(**_OPTS)
+def _grid_pick(x, y, z, cand, origin, cell, table_keys, table_best, table_dist, out):
+    """One point per occupied cubic cell of size ``cell``: the one nearest the cell centre.
+
+    Returns how many cells were occupied; ``out[:k]`` holds the picked candidate indices.
+    """
+    mask = table_keys.shape[0] - 1
+    table_keys[:, 0] = -1
+    k = 0
+    half = cell * 0.5
+    for t in range(cand.shape[0]):
+        i = cand[t]
+        fx = (x[i] - origin[0]) / cell
+        fy = (y[i] - origin[1]) / cell
+        fz = (z[i] - origin[2]) / cell
+        ix = np.int64(np.floor(fx))
+        iy = np.int64(np.floor(fy))
+        iz = np.int64(np.floor(fz))
+        dx = (x[i] - origin[0]) - (ix * cell + half)
+        dy = (y[i] - origin[1]) - (iy * cell + half)
+        dz = (z[i] - origin[2]) - (iz * cell + half)
+        d = dx * dx + dy * dy + dz * dz
+        h = ((ix * 73856093) ^ (iy * 19349663) ^ (iz * 83492791)) & mask
+        while True:
+            if table_keys[h, 0] == -1:
+                table_keys[h, 0] = ix
+                table_keys[h, 1] = iy
+                table_keys[h, 2] = iz
+                table_best[h] = t
+                table_dist[h] = d
+                out[k] = h
+                k += 1
+                break
+            if table_keys[h, 0] == ix and table_keys[h, 1] == iy and table_keys[h, 2] == iz:
+                if d < table_dist[h]:
+                    table_best[h] = t
+                    table_dist[h] = d
+                break
+            h = (h + 1) & mask
+    for j in range(k):
+        out[j] = table_best[out[j]]
+    return k
+
+
+@njit(**_OPTS)
+def grid_sample(x, y, z, cand, bmin, bmax, target):
+    """Pick about ``target`` spatially uniform points among ``cand`` (indices into x, y, z).
+
+    Cell size starts from the box's two largest extents (LiDAR is mostly surfaces) and is refined
+    from the occupied-cell count until it lands within [0.7, 1.4] x target. Returns (picked
+    candidate positions, cell size in grid units).
+    """
+    m = cand.shape[0]
+    size = 1
+    while size < 2 * m:
+        size <<= 1
+    keys = np.empty((size, 3), np.int64)
+    best = np.empty(size, np.int64)
+    dist = np.empty(size, np.float64)
+    out = np.empty(m, np.int64)
+    ext = np.empty(3, np.float64)
+    for a in range(3):
+        ext[a] = max(float(bmax[a] - bmin[a]), 1.0)
+    ext.sort()
+    origin = np.empty(3, np.float64)
+    for a in range(3):
+        origin[a] = float(bmin[a])
+    cell = max(np.sqrt(ext[1] * ext[2] / max(target, 1)), 1.0)
+    k = 0
+    for _ in range(8):
+        k = _grid_pick(x, y, z, cand, origin, cell, keys, best, dist, out)
+        if 0.7 * target <= k <= 1.4 * target:
+            break
+        if k < 0.7 * target and cell <= 1.0:
+            break  # the quantization grid itself: cannot go finer
+        ratio = k / max(target, 1)
+        cell = max(cell * np.sqrt(ratio) if k > 0 else cell * 0.5, 1.0)
+    if k > 1.4 * target:   # still too many (thin line or cell floor): keep an even subset
+        step = k / target
+        sel = np.empty(int(target), np.int64)
+        for j in range(sel.shape[0]):
+            sel[j] = out[int(j * step)]
+        return sel, cell
+    if k < target and m > k:
+        # duplicates below the grid's resolution: any of them represents the cell, so top up
+        # with an even stride over the unpicked candidates
+        taken = np.zeros(m, np.bool_)
+        for j in range(k):
+            taken[out[j]] = True
+        free = m - k
+        extra = min(int(target) - k, free)
+        step = free / extra
+        nxt = 0.0
+        seen = 0
+        for t in range(m):
+            if taken[t]:
+                continue
+            if seen >= int(nxt) and k < target:
+                out[k] = t
+                k += 1
+                nxt += step
+            seen += 1
+    return out[:k].copy(), cell
+
+
+@njit(**_OPTS)
+def keep_one(picked, cand, owner, a, b):
+    """Un-pick one point of a child the pick would empty (marks it -1): no inner node is empty."""
+    for child in (a, b):
+        had = 0
+        taken = 0
+        last = -1
+        for t in range(cand.shape[0]):
+            if owner[cand[t]] == child:
+                had += 1
+        for t in range(picked.shape[0]):
+            if picked[t] >= 0 and owner[cand[picked[t]]] == child:
+                taken += 1
+                last = t
+        if had > 0 and taken == had:
+            picked[last] = -1
+
+
+@njit(**_OPTS)
+def sample_bottom_up(x, y, z, start, stop, clo, chi, box, target):
+    """Additive LoD: every inner node takes a uniform subset of its children's own points.
+
+    ``owner[i]`` starts as the leaf holding position i; nodes are visited children-first (reverse
+    creation order), each taking at most min(target, candidates // 2) so no child is emptied.
+    Returns owner and each node's sampling cell size (0 for leaves).
+    """
+    n = x.shape[0]
+    nodes = start.shape[0]
+    owner = np.empty(n, np.int32)
+    cells = np.zeros(nodes, np.float64)
+    for v in range(nodes):
+        if clo[v] < 0:
+            for i in range(start[v], stop[v]):
+                owner[i] = v
+    for v in range(nodes - 1, -1, -1):
+        if clo[v] < 0:
+            continue
+        a, b = clo[v], chi[v]
+        m = 0
+        for i in range(start[v], stop[v]):
+            if owner[i] == a or owner[i] == b:
+                m += 1
+        if m < 2:
+            continue
+        cand = np.empty(m, np.int64)
+        m = 0
+        for i in range(start[v], stop[v]):
+            if owner[i] == a or owner[i] == b:
+                cand[m] = i
+                m += 1
+        want = min(target, m // 2)
+        if want < 1:
+            continue
+        picked, cell = grid_sample(x, y, z, cand, box[v, :3], box[v, 3:], want)
+        keep_one(picked, cand, owner, a, b)
+        for t in range(picked.shape[0]):
+            if picked[t] >= 0:
+                owner[cand[picked[t]]] = v
+        cells[v] = cell
+    return owner, cells
+
+
+@njit(**_OPTS)
+def tight_boxes(x, y, z, first, clo, chi):
+    """Boxes tight over each subtree's points *after* sampling moved points up to ancestors.
+
+    ``x[first[v]:first[v + 1]]`` are node v's own points; children have larger ids than parents.
+    A node whose subtree is empty keeps an inverted box (min > max).
+    """
+    n = first.shape[0] - 1
+    box = np.empty((n, 6), np.int64)
+    for v in range(n):
+        box[v, 0] = box[v, 1] = box[v, 2] = np.int64(2**62)
+        box[v, 3] = box[v, 4] = box[v, 5] = -np.int64(2**62)
+        for i in range(first[v], first[v + 1]):
+            box[v, 0] = min(box[v, 0], x[i]); box[v, 3] = max(box[v, 3], x[i])
+            box[v, 1] = min(box[v, 1], y[i]); box[v, 4] = max(box[v, 4], y[i])
+            box[v, 2] = min(box[v, 2], z[i]); box[v, 5] = max(box[v, 5], z[i])
+    for v in range(n - 1, -1, -1):
+        for c in (clo[v], chi[v]):
+            if c >= 0:
+                for a in range(3):
+                    box[v, a] = min(box[v, a], box[c, a])
+                    box[v, 3 + a] = max(box[v, 3 + a], box[c, 3 + a])
+    return box
+
+
+def own_box(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """(6,) int64 box of a few points; inverted when there are none (a neutral element for union)."""
+    if len(x) == 0:
+        big = 2**62
+        return np.array([big, big, big, -big, -big, -big], np.int64)
+    return np.array([x.min(), y.min(), z.min(), x.max(), y.max(), z.max()], np.int64)
