@@ -217,6 +217,19 @@ def test_compute_rasterizer_matches_gl_points_at_1px(make, hidden):
         assert (ca[0][r > 0.84][:, :3] == 0).all()
 
 
+def test_edl_ignores_the_hidden_area_mask(make):
+    """The mask sits at depth 1.0 (the near plane): EDL must neither darken the points along its
+    border (it is no surface in front of them) nor touch the masked pixels."""
+    ring = hidden_area_ring(0.8, 48)
+    imgs = []
+    for edl in (False, True):
+        p = make(hidden_mesh=True, edl=edl)
+        add_plane(p, 1, color=(200, 200, 200), size=30.0, n=200)          # fills the whole view
+        p.render(eyes(hidden=ring), [DrawItem(1)])
+        imgs.append(p.read_eye(0))
+    np.testing.assert_array_equal(imgs[0], imgs[1])
+
+
 def test_paraboloids_change_depth_not_coverage(make):
     def render(par):
         p = make(paraboloids=par, point_size_px=7.0, round_points=True)
