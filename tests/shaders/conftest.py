@@ -1,7 +1,24 @@
+import ctypes
+import ctypes.util
+
 import pytest
 
 
-@pytest.fixture(scope="session")
+def _egl_unbind() -> None:
+    """Leave no EGL context current on this thread: a later test (the desktop HMD's GLX window in
+    the same process) otherwise fails glXMakeCurrent with BadAccess and Xlib exits the process."""
+    name = ctypes.util.find_library("EGL")
+    if not name:
+        return
+    egl = ctypes.CDLL(name)
+    egl.eglGetCurrentDisplay.restype = ctypes.c_void_p
+    egl.eglMakeCurrent.argtypes = [ctypes.c_void_p] * 4
+    dpy = egl.eglGetCurrentDisplay()
+    if dpy:
+        egl.eglMakeCurrent(dpy, None, None, None)
+
+
+@pytest.fixture(scope="module")
 def gl_ctx():
     moderngl = pytest.importorskip("moderngl")
     try:
@@ -10,3 +27,4 @@ def gl_ctx():
         pytest.skip(f"no headless OpenGL 4.5 context: {exc}")
     yield ctx
     ctx.release()
+    _egl_unbind()
