@@ -15,8 +15,10 @@ when the unit is known.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -76,15 +78,39 @@ class Measurements:
         self.models: dict[str, list] = {}        # cloud -> 16 floats, only transformed clouds
         self._next_p = self._next_m = 1
         if self.path and self.path.is_file():
+            self._load()
+
+    def _load(self) -> None:
+        """Read the saved state; a corrupt file is renamed aside (``<name>.corrupt-<time>``) with a
+        warning, so the next save does not destroy what may still be recovered by hand."""
+        log = logging.getLogger("interaction")
+        try:
+            text = self.path.read_text()
+        except OSError as exc:
+            log.warning("cannot read %s (%s): starting without saved points, measurements and transforms",
+                        self.path, exc)
+            return
+        try:
+            raw = json.loads(text)
+            if not isinstance(raw, dict):
+                raise ValueError(f"a JSON {type(raw).__name__}, not an object")
+            points = dict(raw.get("points", {}))
+            meas = list(raw.get("measurements", []))
+            models = dict(raw.get("models", {}))
+            next_p = int(raw.get("next_point", len(points) + 1))
+            next_m = int(raw.get("next_measurement", len(meas) + 1))
+        except (ValueError, TypeError) as exc:
+            aside = self.path.with_name(f"{self.path.name}.corrupt-{time.strftime('%Y%m%d-%H%M%S')}")
             try:
-                raw = json.loads(self.path.read_text())
-                self.points = dict(raw.get("points", {}))
-                self.list = list(raw.get("measurements", []))
-                self.models = dict(raw.get("models", {}))
-                self._next_p = int(raw.get("next_point", len(self.points) + 1))
-                self._next_m = int(raw.get("next_measurement", len(self.list) + 1))
-            except (ValueError, TypeError, OSError):
-                pass
+                os.replace(self.path, aside)
+                where = f"moved to {aside.name}"
+            except OSError as err:
+                where = f"could not be moved aside ({err})"
+            log.warning("%s is corrupt (%s): %s; starting without saved points, measurements and transforms",
+                        self.path, exc, where)
+            return
+        self.points, self.list, self.models = points, meas, models
+        self._next_p, self._next_m = next_p, next_m
 
     def new_point_id(self) -> str:
         pid = f"p{self._next_p}"

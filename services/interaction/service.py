@@ -21,7 +21,9 @@ it, and the transforms are published again every second so a restarted render or
 Bindings (the existing ones stay): trigger / ``m`` pick (second: measure), ``n`` clear the
 measurements, grip held (or ``g`` held) + trackpad / mouse drag: rotate about z and scale the
 selected cloud (the cloud of the last picked point), ``[`` ``]`` rotate it by 15 degrees, ``=``
-``-`` scale it by 1.25, ``t`` teleport above the last picked point.
+``-`` scale it by 1.25, ``t`` teleport above the last picked point (:mod:`services.interaction.bindings`).
+A one-off transform is saved at once; a drag or trackpad stream at most twice a second.
+Every socket is read through :func:`services.inbox.decoded`: a malformed message is skipped.
 """
 from __future__ import annotations
 
@@ -37,89 +39,16 @@ from protocol import messages as M
 from protocol.dataset import open_dataset
 from protocol.transport import drain
 from services.interaction import transforms as T
+from services.inbox import decoded
+from services.interaction.bindings import map_event
 from services.interaction.measure import Measurements, point_record
 from services.interaction.picking import CloudIndex, first_on_ray, nearest
 from services.launcher.service_base import Service, service_main
 
-MOVE_KEYS = {"w": (0, 1, 0), "s": (0, -1, 0), "a": (-1, 0, 0), "d": (1, 0, 0), "r": (0, 0, 1), "f": (0, 0, -1)}
-TURN_KEYS = {"left": 15.0, "right": -15.0, "q": 15.0, "e": -15.0}
-TOGGLE_KEYS = {"h": "hidden_mesh", "p": "paraboloids", "l": "edl", "o": "ssao", "i": "fill", "b": "blur",
-               "v": "reverse_painter", "x": "single_pass_stereo"}
-SCHEME_KEYS = {str(i + 1): s for i, s in enumerate(cfg.COLOR_SCHEMES)}
-ROTATE_KEYS = {"[": 15.0, "]": -15.0}
-SCALE_KEYS = {"=": 1.25, "+": 1.25, "-": 1 / 1.25}
-#: OpenVR's numeric button ids (EVRButtonId) -> our names
-OPENVR_BUTTONS = {"33": "trigger", "2": "grip", "1": "menu", "32": "trackpad"}
 LOCAL = ("pick", "grip", "transform", "teleport", "measure_clear")
-
 PICK_RADIUS = 1.0           # world units: a world-coordinate pick snaps at most this far
 PICK_RADIUS_PX = 6.0        # pixels: default cone of a ray pick
-DRAG_DEG_PER_PX = 0.25      # grip + mouse drag: rotation
-DRAG_SCALE_PER_PX = 0.005   # grip + mouse drag up: scale up (exp)
-PAD_DEG = 5.0               # grip + trackpad x: degrees per event at full deflection
-PAD_SCALE = 0.05            # grip + trackpad y: relative scale per event at full deflection
 EYE_HEIGHT = 1.7            # scene units above the picked point after a teleport
-
-
-def map_event(ev: M.InputEvent, config: dict, step: float, grip: bool = False) -> list[M.Action]:
-    """Pure mapping from one input event to actions (pressed keys and buttons; grip also on release).
-
-    ``grip``: whether the grip (or ``g``) is held: then drags and the trackpad scale and rotate.
-    """
-    pressed = not ev.value or float(ev.value[0]) > 0.5
-    code = ev.code.lower()
-    if ev.kind == "button":
-        code = OPENVR_BUTTONS.get(code, code)
-    if (ev.kind == "button" and code == "grip") or (ev.kind == "key" and code == "g"):
-        return [M.Action("grip", {"held": pressed})]
-    if ev.kind in ("key", "button") and not pressed:
-        return []
-    if ev.kind == "key":
-        if code in MOVE_KEYS:
-            return [M.Action("navigate", {"translate": [c * step for c in MOVE_KEYS[code]]})]
-        if code in TURN_KEYS:
-            return [M.Action("navigate", {"yaw": TURN_KEYS[code]})]
-        if code in TOGGLE_KEYS:
-            k = TOGGLE_KEYS[code]
-            return [M.Action("set_config", {"values": {k: not bool(config.get(k))}})]
-        if code == "c":
-            schemes = cfg.COLOR_SCHEMES
-            nxt = schemes[(schemes.index(config.get("color_scheme", "rgb")) + 1) % len(schemes)]
-            return [M.Action("set_config", {"values": {"color_scheme": nxt}})]
-        if code in SCHEME_KEYS:
-            return [M.Action("set_config", {"values": {"color_scheme": SCHEME_KEYS[code]}})]
-        if code == "0":
-            return [M.Action("navigate", {"reset": True})]
-        if code in ("escape", "quit"):
-            return [M.Action("shutdown", {"source": ev.source})]
-        if code == "m":
-            return [M.Action("pick", {"source": ev.source})]
-        if code == "n":
-            return [M.Action("measure_clear", {"source": ev.source})]
-        if code in ROTATE_KEYS:
-            return [M.Action("transform", {"rotate_z": ROTATE_KEYS[code]})]
-        if code in SCALE_KEYS:
-            return [M.Action("transform", {"scale": SCALE_KEYS[code]})]
-        if code == "t":
-            return [M.Action("teleport", {"source": ev.source})]
-    elif ev.kind == "button" and code == "trigger":
-        args = {"source": ev.source}
-        if len(ev.value) >= 7:          # a controller ray in the scene frame: pressed, origin, direction
-            args["ray"] = [float(v) for v in ev.value[1:7]]
-        return [M.Action("pick", args)]
-    elif ev.kind == "button" and code == "menu":
-        return [M.Action("cycle_config", {"source": ev.source})]
-    elif ev.kind == "axis" and code == "trackpad" and len(ev.value) >= 2:
-        x, y = float(ev.value[0]), float(ev.value[1])
-        if grip:
-            return [M.Action("transform", {"rotate_z": -x * PAD_DEG, "scale": 1.0 + y * PAD_SCALE})]
-        return [M.Action("navigate", {"translate": [x * step, y * step, 0.0]})]
-    elif ev.kind == "move" and code == "look" and len(ev.value) >= 2:
-        dx, dy = float(ev.value[0]), float(ev.value[1])
-        if grip:
-            return [M.Action("transform", {"rotate_z": dx * DRAG_DEG_PER_PX, "scale": math.exp(-dy * DRAG_SCALE_PER_PX)})]
-        return [M.Action("navigate", {"yaw": -dx * 0.2})]
-    return []
 
 
 def _vec3(v, what: str) -> np.ndarray:
@@ -166,16 +95,20 @@ class Interaction(Service):
         self._models_saved = 0.0
 
     # ---- events -------------------------------------------------------------------------------
-    def handle(self, env) -> None:
-        ev = M.decode(env)
+    def handle(self, ev) -> None:
         if not isinstance(ev, M.InputEvent):
             return
         self.counts["events"] += 1
-        for action in map_event(ev, self.config, self.step, self.grip):
+        try:
+            actions = map_event(ev, self.config, self.step, self.grip)
+        except (ValueError, TypeError, AttributeError) as exc:     # e.g. a value that is no number
+            self.log.warning("skipped a malformed input event from %s: %s", ev.source, exc)
+            return
+        for action in actions:
             if action.name in LOCAL:
                 try:
                     self.local(action)
-                except ValueError as exc:
+                except (ValueError, TypeError, KeyError, IndexError, np.linalg.LinAlgError) as exc:
                     self.log.info("%s %s %s: %s", ev.source, ev.kind, ev.code, exc)
                 continue
             self.publish(action)
@@ -207,7 +140,8 @@ class Interaction(Service):
             self.state.clear()
             self.counts["measurements"] = 0
         elif action.name == "transform":
-            self.transform(self.selected, scale=a.get("scale"), rotate_z=a.get("rotate_z"))
+            self.transform(self.selected, scale=a.get("scale"), rotate_z=a.get("rotate_z"),
+                           stream=bool(a.get("stream")))
         elif action.name == "teleport":
             target = self.state.points.get(self.state.pending or "") or (
                 self.state.points[list(self.state.points)[-1]] if self.state.points else None)
@@ -324,7 +258,13 @@ class Interaction(Service):
         return m
 
     # ---- transforms and navigation -----------------------------------------------------------------
-    def transform(self, cloud, scale=None, rotate_z=None, pivot=None, reset: bool = False, matrix=None) -> dict:
+    def transform(self, cloud, scale=None, rotate_z=None, pivot=None, reset: bool = False, matrix=None,
+                  stream: bool = False) -> dict:
+        """Scale/rotate (or set, or reset) a cloud's model matrix, publish it and save it.
+
+        A one-off transform (a key, the API) is saved at once: a kill right after it must not
+        bring the old matrix back. ``stream`` (a drag, the trackpad: many a second) is saved at
+        most twice a second, and on close."""
         (c,) = self._clouds(cloud)
         if matrix is not None:
             new = T.as_matrix(matrix)
@@ -341,8 +281,8 @@ class Interaction(Service):
             self.state.models.pop(str(c), None)
         else:
             self.state.models[str(c)] = new.ravel().tolist()
-        self._models_dirty = True           # saved at most twice a second (a drag is many transforms)
-        self.save_models()
+        self._models_dirty = True
+        self.save_models(force=not stream)
         self.publish(M.Action("cloud_transform", {"cloud": c, "matrix": new.ravel().tolist()}))
         self.counts["transforms"] += 1
         ds = self.datasets[c].meta
@@ -420,21 +360,22 @@ class Interaction(Service):
         self.republish()
         while not self.stopping:
             # control carries config/stop/commands and relayed API input events
-            for env in drain(self.control, on_error=lambda e: self.log.warning("bad control message: %s", e)):
-                if env.type == M.InputEvent.TYPE:
-                    self.handle(env)
+            for env, msg in decoded(drain(self.control, on_error=lambda e: self.log.warning("bad control message: %s", e)),
+                                    self.log):
+                if isinstance(msg, M.InputEvent):
+                    self.handle(msg)
                 else:
-                    self._control_env(env)
-            for env in drain(self.events, on_error=lambda e: self.log.warning("bad message: %s", e)):
-                if env.type == M.Pose.TYPE:
-                    self.pose = M.decode(env)
-                elif env.type == M.Resident.TYPE:
-                    msg = M.decode(env)
+                    self._control_msg(env, msg)
+            for env, msg in decoded(drain(self.events, on_error=lambda e: self.log.warning("bad message: %s", e)),
+                                    self.log):
+                if isinstance(msg, M.Pose):
+                    self.pose = msg
+                elif isinstance(msg, M.Resident):
                     keys = np.r_[M.arr(msg.keys, np.uint64), M.arr(msg.stale, np.uint64)]
                     c, n = M.split_keys(keys)
                     self.resident = {int(ci): n[c == ci] for ci in np.unique(c)}
                 else:
-                    self.handle(env)
+                    self.handle(msg)
             now = time.monotonic()
             self.save_models()
             if now - self._last_republish >= 1.0:
@@ -444,10 +385,12 @@ class Interaction(Service):
                       f"{self.counts['picks']} picks", dict(self.counts))
             poller.poll(50)
 
-    def _control_env(self, env) -> None:
-        msg = M.decode(env)
+    def _control_msg(self, env, msg) -> None:
         if isinstance(msg, M.Config):
-            self.config.update(cfg.validate({k: v for k, v in msg.values.items() if k in cfg.BY_NAME}))
+            try:
+                self.config.update(cfg.validate({k: v for k, v in msg.values.items() if k in cfg.BY_NAME}))
+            except (cfg.ConfigError, ValueError, TypeError) as exc:
+                self.log.warning("skipped a config from %s: %s", env.sender or "?", exc)
         elif isinstance(msg, M.Stop) and msg.target in ("*", self.name):
             self.stopping = True
         elif isinstance(msg, M.Command) and msg.target == self.name:

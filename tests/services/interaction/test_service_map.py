@@ -58,6 +58,7 @@ def test_grip_turns_drags_and_trackpad_into_transforms():
     drag = M.InputEvent("mouse", "move", "look", [40.0, -20.0])
     (a,) = map_event(drag, defaults(), 1.0, grip=True)
     assert a.name == "transform" and a.args["rotate_z"] == pytest.approx(10.0) and a.args["scale"] > 1.0
+    assert a.args["stream"] is True                                    # saved throttled, not per event
     (a,) = map_event(drag, defaults(), 1.0, grip=False)
     assert a.name == "navigate"                                        # without grip: turn as before
     (a,) = map_event(M.InputEvent("hmd", "axis", "trackpad", [1.0, -1.0]), defaults(), 4.0, grip=True)

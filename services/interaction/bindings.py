@@ -1,0 +1,90 @@
+"""Input bindings of the interaction service: one input event -> zero or more actions (pure).
+
+Keys (desktop), HMD buttons (OpenVR's numeric ids or names), the trackpad axis and mouse drags.
+Transforms from a drag or the trackpad are a stream (many per second) and carry ``stream: True``:
+the service saves those at most twice a second, and a one-off transform (``[`` ``]`` ``=`` ``-``,
+the API) at once.
+"""
+from __future__ import annotations
+
+import math
+
+from protocol import config as cfg
+from protocol import messages as M
+
+MOVE_KEYS = {"w": (0, 1, 0), "s": (0, -1, 0), "a": (-1, 0, 0), "d": (1, 0, 0), "r": (0, 0, 1), "f": (0, 0, -1)}
+TURN_KEYS = {"left": 15.0, "right": -15.0, "q": 15.0, "e": -15.0}
+TOGGLE_KEYS = {"h": "hidden_mesh", "p": "paraboloids", "l": "edl", "o": "ssao", "i": "fill", "b": "blur",
+               "v": "reverse_painter", "x": "single_pass_stereo"}
+SCHEME_KEYS = {str(i + 1): s for i, s in enumerate(cfg.COLOR_SCHEMES)}
+ROTATE_KEYS = {"[": 15.0, "]": -15.0}
+SCALE_KEYS = {"=": 1.25, "+": 1.25, "-": 1 / 1.25}
+#: OpenVR's numeric button ids (EVRButtonId) -> our names
+OPENVR_BUTTONS = {"33": "trigger", "2": "grip", "1": "menu", "32": "trackpad"}
+
+DRAG_DEG_PER_PX = 0.25      # grip + mouse drag: rotation
+DRAG_SCALE_PER_PX = 0.005   # grip + mouse drag up: scale up (exp)
+PAD_DEG = 5.0               # grip + trackpad x: degrees per event at full deflection
+PAD_SCALE = 0.05            # grip + trackpad y: relative scale per event at full deflection
+
+
+def map_event(ev: M.InputEvent, config: dict, step: float, grip: bool = False) -> list[M.Action]:
+    """Pure mapping from one input event to actions (pressed keys and buttons; grip also on release).
+
+    ``grip``: whether the grip (or ``g``) is held: then drags and the trackpad scale and rotate.
+    """
+    pressed = not ev.value or float(ev.value[0]) > 0.5
+    code = ev.code.lower()
+    if ev.kind == "button":
+        code = OPENVR_BUTTONS.get(code, code)
+    if (ev.kind == "button" and code == "grip") or (ev.kind == "key" and code == "g"):
+        return [M.Action("grip", {"held": pressed})]
+    if ev.kind in ("key", "button") and not pressed:
+        return []
+    if ev.kind == "key":
+        if code in MOVE_KEYS:
+            return [M.Action("navigate", {"translate": [c * step for c in MOVE_KEYS[code]]})]
+        if code in TURN_KEYS:
+            return [M.Action("navigate", {"yaw": TURN_KEYS[code]})]
+        if code in TOGGLE_KEYS:
+            k = TOGGLE_KEYS[code]
+            return [M.Action("set_config", {"values": {k: not bool(config.get(k))}})]
+        if code == "c":
+            schemes = cfg.COLOR_SCHEMES
+            nxt = schemes[(schemes.index(config.get("color_scheme", "rgb")) + 1) % len(schemes)]
+            return [M.Action("set_config", {"values": {"color_scheme": nxt}})]
+        if code in SCHEME_KEYS:
+            return [M.Action("set_config", {"values": {"color_scheme": SCHEME_KEYS[code]}})]
+        if code == "0":
+            return [M.Action("navigate", {"reset": True})]
+        if code in ("escape", "quit"):
+            return [M.Action("shutdown", {"source": ev.source})]
+        if code == "m":
+            return [M.Action("pick", {"source": ev.source})]
+        if code == "n":
+            return [M.Action("measure_clear", {"source": ev.source})]
+        if code in ROTATE_KEYS:
+            return [M.Action("transform", {"rotate_z": ROTATE_KEYS[code]})]
+        if code in SCALE_KEYS:
+            return [M.Action("transform", {"scale": SCALE_KEYS[code]})]
+        if code == "t":
+            return [M.Action("teleport", {"source": ev.source})]
+    elif ev.kind == "button" and code == "trigger":
+        args = {"source": ev.source}
+        if len(ev.value) >= 7:          # a controller ray in the scene frame: pressed, origin, direction
+            args["ray"] = [float(v) for v in ev.value[1:7]]
+        return [M.Action("pick", args)]
+    elif ev.kind == "button" and code == "menu":
+        return [M.Action("cycle_config", {"source": ev.source})]
+    elif ev.kind == "axis" and code == "trackpad" and len(ev.value) >= 2:
+        x, y = float(ev.value[0]), float(ev.value[1])
+        if grip:
+            return [M.Action("transform", {"rotate_z": -x * PAD_DEG, "scale": 1.0 + y * PAD_SCALE, "stream": True})]
+        return [M.Action("navigate", {"translate": [x * step, y * step, 0.0]})]
+    elif ev.kind == "move" and code == "look" and len(ev.value) >= 2:
+        dx, dy = float(ev.value[0]), float(ev.value[1])
+        if grip:
+            return [M.Action("transform", {"rotate_z": dx * DRAG_DEG_PER_PX, "scale": math.exp(-dy * DRAG_SCALE_PER_PX),
+                                           "stream": True})]
+        return [M.Action("navigate", {"yaw": -dx * 0.2})]
+    return []

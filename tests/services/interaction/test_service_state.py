@@ -1,0 +1,178 @@
+"""The interaction service's state in the run dir (transforms saved, a corrupt file kept aside) and
+the service as a real process that skips malformed messages."""
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zmq
+
+from protocol import messages as M
+from protocol.addresses import RunInfo, make_addresses
+from protocol.envelope import make
+from protocol.transport import recv, send, send_msg
+from services.interaction.measure import Measurements
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    laspy = pytest.importorskip("laspy")
+    from services.loader.build import build_dataset
+    d = tmp_path_factory.mktemp("ia")
+    rng = np.random.default_rng(3)
+    ints = rng.integers(0, 20_000, (3000, 3))
+    hdr = laspy.LasHeader(point_format=3, version="1.2")
+    hdr.offsets, hdr.scales = np.zeros(3), np.array([0.001] * 3)
+    las = laspy.LasData(hdr)
+    las.X, las.Y, las.Z = ints[:, 0], ints[:, 1], ints[:, 2]
+    las.write(str(d / "c.las"))
+    build_dataset([str(d / "c.las")], str(d / "c.pcvr"), leaf_size=500)
+    return str(d / "c.pcvr")
+
+
+def _run_dir(tmp_path, dataset) -> RunInfo:
+    info = RunInfo("t", str(tmp_path), make_addresses(tmp_path), [dataset], f"pcvr_iatest{os.getpid()}_",
+                   launcher_pid=os.getpid())
+    info.write()
+    return info
+
+
+def _saved(tmp_path) -> np.ndarray:
+    """What a restarted service would load: the run dir's file, read afresh (no flush, no close)."""
+    return np.asarray(Measurements(tmp_path / "interaction.json").models["0"]).reshape(4, 4)
+
+
+def _press(svc, ev):
+    """An input event through the bindings into the service's local actions (what handle does)."""
+    from services.interaction.service import map_event
+    for action in map_event(ev, svc.config, svc.step, svc.grip):
+        svc.local(action)
+
+
+def test_a_one_off_transform_is_saved_at_once_a_drag_stream_throttled(tmp_path, dataset):
+    from services.interaction.service import Interaction
+    _run_dir(tmp_path, dataset)
+    svc = Interaction(str(tmp_path))
+    try:
+        key = lambda k: M.InputEvent("keyboard", "key", k, [1.0])          # noqa: E731
+        _press(svc, key("]"))
+        first = svc.models[0].copy()
+        _press(svc, key("]"))                   # inside the old 0.5 s throttle window: killed right after
+        assert not np.array_equal(svc.models[0], first)
+        assert np.array_equal(_saved(tmp_path), svc.models[0])
+        _press(svc, key("="))
+        assert np.array_equal(_saved(tmp_path), svc.models[0])
+        out = svc.transform(0, rotate_z=30.0)   # the API's transform
+        assert np.array_equal(_saved(tmp_path), svc.models[0]) and out["matrix"] == svc.models[0].ravel().tolist()
+        # a drag is many transforms a second: saved at most twice a second, and on close
+        _press(svc, M.InputEvent("keyboard", "key", "g", [1.0]))
+        svc._models_saved = time.monotonic()        # as if a save had just happened
+        drag = M.InputEvent("mouse", "move", "look", [8.0, 0.0])
+        _press(svc, drag)
+        _press(svc, drag)
+        assert not np.array_equal(_saved(tmp_path), svc.models[0])
+        svc.save_models(force=True)
+        assert np.array_equal(_saved(tmp_path), svc.models[0])
+    finally:
+        svc.close()
+
+
+def test_a_corrupt_state_file_is_renamed_aside_with_a_warning(tmp_path, caplog):
+    p = tmp_path / "interaction.json"
+    p.write_text('{"points": {"p1": ')
+    with caplog.at_level(logging.WARNING):
+        m = Measurements(p)
+    aside = list(tmp_path.glob("interaction.json.corrupt-*"))
+    assert len(aside) == 1 and aside[0].read_text() == '{"points": {"p1": '
+    assert not p.exists() and m.points == {} and m.models == {}
+    assert any("corrupt" in r.getMessage() and aside[0].name in r.getMessage() for r in caplog.records)
+    m.models["0"] = np.eye(4).ravel().tolist()
+    m.save()                                   # the next save writes a fresh file, the bad one stays
+    assert json.loads(p.read_text())["models"]["0"][0] == 1.0 and aside[0].exists()
+    p.write_text("[1, 2]")                     # valid JSON, but not the state object
+    with caplog.at_level(logging.WARNING):
+        Measurements(p)
+    assert not p.exists() and len(list(tmp_path.glob("interaction.json.corrupt-*"))) >= 1
+
+
+def test_a_good_state_file_is_loaded_and_left_alone(tmp_path):
+    p = tmp_path / "interaction.json"
+    m = Measurements(p)
+    m.models["0"] = np.eye(4).ravel().tolist()
+    m.save()
+    again = Measurements(p)
+    assert again.models == m.models and not list(tmp_path.glob("*.corrupt-*"))
+
+
+def test_malformed_messages_are_skipped_and_the_process_keeps_answering(tmp_path, dataset):
+    info = _run_dir(tmp_path, dataset)
+    ctx = zmq.Context.instance()
+    a = info.addresses
+    control = ctx.socket(zmq.PUB)
+    control.bind(a["control"])
+    launcher_in = ctx.socket(zmq.PULL)
+    launcher_in.bind(a["launcher_in"])
+    render_pub = ctx.socket(zmq.PUB)
+    render_pub.bind(a["render_pub"])
+    proc = subprocess.Popen([sys.executable, "-m", "services.interaction.service", "--run-dir", str(tmp_path)],
+                            cwd=ROOT)
+
+    def ask(seq, timeout=20.0):
+        """measure_list over control, as the launcher relays it; the reply, or None."""
+        deadline = time.monotonic() + timeout
+        sent = 0.0
+        while time.monotonic() < deadline:
+            if time.monotonic() - sent > 0.5:     # PUB/SUB: repeat until the service has subscribed
+                send_msg(control, M.Command("interaction", "measure_list"), sender="launcher", id=f"q{seq}")
+                sent = time.monotonic()
+            if launcher_in.poll(50):
+                env = recv(launcher_in)
+                if env and env.type == M.CommandReply.TYPE and env.id == f"q{seq}":
+                    return env
+        return None
+
+    try:
+        assert ask(1) is not None, "the service did not answer"
+        bad = [
+            (render_pub, make("input", {"source": "keyboard", "kind": "key"})),             # no code
+            (render_pub, make("input", {"source": "mouse", "kind": "move", "code": "look", "value": ["x", 1]})),
+            (render_pub, make("resident", {"frame": 1, "keys": b"\1" * 7})),                # cut uint64
+            (render_pub, make("pose", {"frame": 2, "head": []})),
+            (control, make("input", {"source": "api", "kind": 3, "code": "w"})),
+            (control, make("command", {"target": "interaction"})),                         # no name
+            (control, make("config", {"values": {"budget": "lots"}, "seq": 9, "changed": ["budget"]})),
+        ]
+        for _ in range(3):
+            for sock, env in bad:
+                send(sock, env)
+            time.sleep(0.1)
+        time.sleep(0.3)
+        assert proc.poll() is None, "interaction died on a malformed message"
+        assert ask(2) is not None and proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        ctx.destroy(linger=0)
+
+
+def test_inbox_yields_only_well_formed_messages_and_logs_each_skipped_one(caplog):
+    from services.inbox import decoded
+    envs = [make("resident", {"frame": 1, "keys": b"\0" * 16}, sender="render"),
+            make("resident", {"frame": 1, "keys": b"\0" * 9}, sender="render"),          # cut uint64
+            make("load_request", {"seq": 1, "clouds": b""}, sender="lod"),                 # no nodes
+            make("input", {"source": "api", "kind": "key", "code": 7}, sender="x"),         # code not a str
+            make("no_such_type", {}, sender="future"),                                      # unknown: silent
+            make("action", {"name": "navigate", "args": {"yaw": 1.0}}, sender="i")]
+    with caplog.at_level(logging.WARNING):
+        got = [m for _, m in decoded(envs, logging.getLogger("test"))]
+    assert [m.TYPE for m in got] == ["resident", "action"] and len(M.arr(got[0].keys, np.uint64)) == 2
+    skipped = [r.getMessage() for r in caplog.records]
+    assert len(skipped) == 3 and "'resident'" in skipped[0] and "'load_request'" in skipped[1] and "'input'" in skipped[2]
