@@ -5,11 +5,12 @@ import numpy as np
 import pytest
 
 from protocol.point_layout import SlotLayout
+from tests.shaders.conftest import _egl_unbind
 
 EYE = (128, 128)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def gl_ctx():
     moderngl = pytest.importorskip("moderngl")
     try:
@@ -18,6 +19,7 @@ def gl_ctx():
         pytest.skip(f"no headless OpenGL 4.5 context: {exc}")
     yield ctx
     ctx.release()
+    _egl_unbind()        # a GLX window later in the same run (desktop HMD tests) must be able to bind
 
 
 def slot_bytes(layout: str, pos: np.ndarray, attr: np.ndarray | None) -> bytearray:
