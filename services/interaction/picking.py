@@ -215,13 +215,22 @@ def crs_unit(wkt: str | None, geokeys=None) -> dict:
             found = _projected_unit(tree)
             if found is not None:
                 return {"name": found[0], "metres": found[1]}
-    if geokeys:
-        keys = list(geokeys)
-        for i in range(4, len(keys) - 3, 4):
-            if keys[i] == 3076 and keys[i + 1] == 0 and keys[i + 3] in EPSG_UNITS:
-                name, m = EPSG_UNITS[keys[i + 3]]
-                return {"name": name, "metres": m}
+    loc, value = geokey_entries(geokeys).get(3076, (1, 0))       # ProjLinearUnitsGeoKey
+    if loc == 0 and value in EPSG_UNITS:
+        name, m = EPSG_UNITS[value]
+        return {"name": name, "metres": m}
     return {"name": "unknown", "metres": None}
+
+
+def geokey_entries(geokeys) -> dict[int, tuple[int, int]]:
+    """A GeoTIFF key directory (``(version, revision, minor, count)`` then ``(key, location, count,
+    value)`` per key) as ``{key: (location, value)}``; location 0 = the value is the number itself.
+    (services/loader/info.py's ``epsg_of`` walks the same directory on its own.)"""
+    if not geokeys or len(geokeys) < 4:
+        return {}
+    keys = [int(k) for k in geokeys]
+    n = min(keys[3], (len(keys) - 4) // 4)
+    return {keys[4 + 4 * i]: (keys[5 + 4 * i], keys[7 + 4 * i]) for i in range(n)}
 
 
 def _projected_unit(tree):

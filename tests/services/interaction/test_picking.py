@@ -16,7 +16,7 @@ import pytest
 from protocol.dataset import open_dataset
 from services.interaction import transforms as T
 from services.interaction.measure import Measurements, distance, point_record
-from services.interaction.picking import CloudIndex, crs_unit, first_on_ray, nearest
+from services.interaction.picking import CloudIndex, crs_unit, first_on_ray, geokey_entries, nearest
 
 OFFSET = (5_123_000.0, 5_987_000.0, 0.0)
 SCALE = 0.001
@@ -176,6 +176,12 @@ def test_crs_units():
     assert crs_unit(compound)["name"] == "foot"
     assert crs_unit(None, [1, 1, 0, 1, 3076, 0, 1, 9001]) == {"name": "metre", "metres": 1.0}
     assert crs_unit(None) == {"name": "unknown", "metres": None}
+    # a real directory: several keys, the unit after the projected CRS; a unit stored elsewhere (loc != 0)
+    keys = [1, 1, 0, 3, 1024, 0, 1, 1, 3072, 0, 1, 2992, 3076, 0, 1, 9002]
+    assert geokey_entries(keys) == {1024: (0, 1), 3072: (0, 2992), 3076: (0, 9002)}
+    assert crs_unit(None, keys) == {"name": "foot", "metres": 0.3048}
+    assert crs_unit(None, [1, 1, 0, 1, 3076, 34737, 1, 9002])["name"] == "unknown"
+    assert geokey_entries([1, 1, 0, 5, 3076, 0, 1]) == {} and geokey_entries(None) == {}
 
 
 def test_distance_across_two_clouds_goes_through_their_placements():
