@@ -85,6 +85,8 @@ KEYS: tuple[Key, ...] = (
     Key("point_size_px", float, 2.0, "point diameter in pixels (fixed), or the scale applied to adaptive sizes", lo=0.5, hi=64.0),
     Key("point_size_min_px", float, 1.0, "smallest adaptive point size in pixels", lo=0.5, hi=64.0),
     Key("point_size_max_px", float, 12.0, "largest adaptive point size in pixels", lo=0.5, hi=128.0),
+    Key("point_path", str, "gl_points", "how points are rasterized: gl_points (every point technique) "
+        "or compute (compute-shader rasterizer, 1 px points)", choices=("gl_points", "compute")),
     Key("round_points", bool, True, "discard fragments outside the point's disk (round splats)"),
     Key("paraboloids", bool, False, "offset each fragment's depth as a paraboloid towards the viewer (disables early-z)"),
     # post-processing (paper section 5.3, 5.4)
