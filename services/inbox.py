@@ -5,8 +5,9 @@ kind (a string for a frame number, an array whose byte length is no multiple of 
 would raise later, in the handler (``M.arr`` raises ValueError), and take the whole loop down. So
 every service loop reads its sockets through :func:`decoded`: a message is yielded only when it
 decodes, its fields have the kinds the message declares (``int``, ``float``, ``str``, ``bytes``,
-``list``, ``dict``, ``bool``) and its array fields have whole elements; each skipped one is one
-warning line with its type and sender. Unknown types are skipped silently (``decode`` returns None
+``list``, ``dict``, ``bool``; an int passes for a float, None only where declared or the default)
+and its array fields have whole elements; each skipped one is one warning line with its type and
+sender. Unknown types are skipped silently (``decode`` returns None
 for them: a newer peer may send more).
 """
 from __future__ import annotations
@@ -36,11 +37,12 @@ _KINDS: dict[str, tuple[type, ...]] = {
 def check(msg) -> None:
     """Raise ValueError when a field of ``msg`` is not of its declared kind or an array is cut."""
     for f in dataclasses.fields(msg):
-        kinds = _KINDS.get(f.type if isinstance(f.type, str) else getattr(f.type, "__name__", ""))
+        parts = [p.strip() for p in str(f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")).split("|")]
+        kinds = _KINDS.get(next((p for p in parts if p != "None"), ""))
         v = getattr(msg, f.name)
-        if kinds is None or v is None and f.default is None:
+        if kinds is None or (v is None and ("None" in parts or f.default is None)):
             continue
-        if not isinstance(v, kinds) or (kinds == (int,) and isinstance(v, bool)):
+        if not isinstance(v, kinds):          # (a bool passes as an int: True is 1 to every reader)
             raise ValueError(f"field {f.name!r} is {type(v).__name__}, not {f.type}")
     for name, dtype in ARRAY_FIELDS.get(msg.TYPE, {}).items():
         data = getattr(msg, name, b"")
