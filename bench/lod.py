@@ -39,13 +39,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=300, help="timed frames per size and budget")
     parser.add_argument("--warmup", type=int, default=40, help="untimed frames first (loading from nothing)")
     parser.add_argument("--budget", type=int, default=3_000_000, help="point budget of the main run")
-    parser.add_argument("--min-node-px", type=float, default=8.0)
+    parser.add_argument("--min-node-px", type=float, default=8.0, help="detail culling: nodes projecting smaller are dropped")
     parser.add_argument("--quick", action="store_true", help="sizes up to 100k, fewer frames")
     parser.add_argument("--plot", default="bench/out/lod.png", help="plot path ('' for none)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic hierarchies and head path jitter")
     from bench.lod_hold import add_hold_arguments
 
     add_hold_arguments(parser)
+
 
 def _path(frames: int):
     """Head poses at 90 Hz: a 30 m high flight at 30 m/s across the terrain, the head turning

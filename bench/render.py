@@ -489,8 +489,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=4, help="measured rounds (frames per technique, best of)")
     p.add_argument("--points", type=int, default=4_000_000, help="points in the synthetic outdoor cloud")
     p.add_argument("--budget", type=int, default=800_000, help="fixed point budget of scene 1 (scene 2: half)")
-    p.add_argument("--scan", type=Path, default=Path(__file__).resolve().parent.parent / "data" / "vol_total.laz")
-    p.add_argument("--plot", type=Path, default=Path(__file__).resolve().parent / "out" / "render.png")
+    p.add_argument("--scan", type=Path, default=Path(__file__).resolve().parent.parent / "data" / "vol_total.laz",
+                   help="the compact real scan of scene 3 (built once into bench/cache/)")
+    p.add_argument("--plot", type=Path, default=Path(__file__).resolve().parent / "out" / "render.png",
+                   help="PNG plot of CPU ms per technique and scene (a second PNG shows each row's image)")
     p.add_argument("--quick", action="store_true", help="small scenes, one frame each (smoke run)")
 
 
