@@ -38,8 +38,8 @@ from protocol import config as cfg
 from protocol import messages as M
 from protocol.dataset import open_dataset
 from protocol.transport import drain
-from services.interaction import transforms as T
 from services.inbox import decoded
+from services.interaction import transforms as T
 from services.interaction.bindings import map_event
 from services.interaction.measure import Measurements, point_record
 from services.interaction.picking import CloudIndex, first_on_ray, nearest
