@@ -13,12 +13,15 @@ for lib in libEGL.so.1 libEGL_mesa.so.0 libGL.so.1 libxkbcommon.so.0 libfontconf
   ldconfig -p 2>/dev/null | grep -q "$lib" || need_apt+=("$lib")
 done
 ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1 || ls /usr/lib/*/dri/kms_swrast_dri.so >/dev/null 2>&1 || need_apt+=(dri)
-if [ ${#need_apt[@]} -gt 0 ]; then
-  echo "setup: installing system OpenGL/EGL libraries (missing: ${need_apt[*]})"
+apt_pkgs=()
+[ ${#need_apt[@]} -gt 0 ] && apt_pkgs+=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgbm1 libxkbcommon0 libfontconfig1 libdbus-1-3 libglib2.0-0)
+# the tests open the desktop backend's window on a virtual X server
+[ "${1:-}" = "--test" ] && ! command -v Xvfb >/dev/null 2>&1 && apt_pkgs+=(xvfb) && need_apt+=(Xvfb)
+if [ ${#apt_pkgs[@]} -gt 0 ]; then
+  echo "setup: installing system libraries with apt-get (missing: ${need_apt[*]})"
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgbm1 \
-    libxkbcommon0 libfontconfig1 libdbus-1-3 libglib2.0-0 >/dev/null
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${apt_pkgs[@]}" >/dev/null
 fi
 
 PY=${PYTHON:-python3}
