@@ -26,8 +26,10 @@ fi
 
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
-stamp=".venv/.pcvr-installed-$(cat pyproject.toml | sha1sum | cut -c1-12)-${extras//[^a-z]/}"
-if [ ! -f "$stamp" ]; then
+hash=$(sha1sum < pyproject.toml | cut -c1-12)
+stamp=".venv/.pcvr-installed-$hash-${extras//[^a-z]/}"
+# an environment set up with the test tools also serves the main job
+if [ ! -f "$stamp" ] && ! { [ "$extras" = "." ] && [ -f ".venv/.pcvr-installed-$hash-test" ]; }; then
   echo "setup: installing pcvr and its Python dependencies into .venv/"
   .venv/bin/python -m pip install -q --upgrade pip
   .venv/bin/python -m pip install -q -e "$extras"
