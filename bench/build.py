@@ -97,11 +97,14 @@ def main(args: argparse.Namespace) -> int:
         print(f"{r['n']:>12,} {r['wall']:8.2f} {r['n'] / r['wall'] / 1e6:8.2f} {r['peak_rss'] / 2**20:8.0f} "
               f"{r['nodes']:>7,} {r['depth']:>5}")
     if len(rows) >= 2:
-        xs = [math.log(r["n"]) for r in rows]
-        ys = [math.log(r["wall"]) for r in rows]
+        # the smallest size is dominated by start-up (interpreter, imports, kernels from cache):
+        # leave it out of the fit when there are enough others
+        fit = rows[1:] if len(rows) >= 3 else rows
+        xs = [math.log(r["n"]) for r in fit]
+        ys = [math.log(r["wall"]) for r in fit]
         mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
         slope = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / max(sum((x - mx) ** 2 for x in xs), 1e-12)
-        print(f"time grows as n^{slope:.2f} between {rows[0]['n']:,} and {rows[-1]['n']:,} points")
+        print(f"time grows as n^{slope:.2f} between {fit[0]['n']:,} and {fit[-1]['n']:,} points")
     _plot(rows, args.plot)
     bar = [r for r in rows if r["n"] == 20_000_000]
     if bar:
