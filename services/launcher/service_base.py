@@ -26,6 +26,7 @@ from protocol import config as cfg
 from protocol import messages as M
 from protocol.addresses import CONFIG_FILE, RunInfo
 from protocol.transport import drain, send_msg
+from services.inbox import decoded
 
 HEARTBEAT_S = 0.5
 
@@ -107,8 +108,8 @@ class Service:
     def poll_control(self) -> list:
         """Apply config and stop messages; return commands addressed to this service."""
         commands = []
-        for env in drain(self.control, on_error=lambda e: self.log.warning("bad control message: %s", e)):
-            msg = M.decode(env)
+        envs = drain(self.control, on_error=lambda e: self.log.warning("bad control message: %s", e))
+        for env, msg in decoded(envs, self.log):
             if isinstance(msg, M.Config):
                 if msg.seq != self.config_seq:
                     old = self.config

@@ -35,13 +35,16 @@ def loader(tmp_path):
     ctx = zmq.Context.instance()
     inbox = ctx.socket(zmq.PULL)
     inbox.bind(info.addresses["render_in"])
+    ends = {}
     for name in ("control", "launcher_in"):        # the launcher's ends, so the loader's connects succeed
-        ctx.socket(zmq.PUB if name == "control" else zmq.PULL).bind(info.addresses[name])
+        ends[name] = ctx.socket(zmq.PUB if name == "control" else zmq.PULL)
+        ends[name].bind(info.addresses[name])
     out = ctx.socket(zmq.PUSH)
     out.connect(info.addresses["loader_in"])
     proc = subprocess.Popen([sys.executable, "-m", "services.loader.service", "--run-dir", str(tmp_path)], cwd=ROOT)
     try:
-        yield {"pool": pool, "in": inbox, "out": out, "ds": open_dataset(ds_path), "spec": spec, "proc": proc}
+        yield {"pool": pool, "in": inbox, "out": out, "ds": open_dataset(ds_path), "spec": spec, "proc": proc,
+               "control": ends["control"]}
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -113,3 +116,19 @@ def test_a_malformed_message_is_skipped_and_the_loader_keeps_answering(loader):
     request(loader["out"], [5], seq=3)
     m = wait_for(loader["in"], "node_ready")
     assert m.node == 5 and loader["proc"].poll() is None
+
+
+def test_a_malformed_control_message_is_skipped(loader):
+    """The launcher's control socket goes through the same filter (services.inbox) as the others:
+    a config without its values and a stop with a number for a target do not end the process."""
+    from protocol.envelope import make
+    from protocol.transport import send
+    wait_for(loader["in"], "loader_hello")
+    for _ in range(10):                          # PUB/SUB: repeat until the subscriber has joined
+        send(loader["control"], make("config", {"seq": 7}, sender="launcher"))
+        send(loader["control"], make("stop", {"target": 3}, sender="launcher"))
+        time.sleep(0.05)
+    time.sleep(0.5)
+    assert loader["proc"].poll() is None, "the loader died on a malformed control message"
+    request(loader["out"], [4], seq=9)
+    assert wait_for(loader["in"], "node_ready").node == 4
