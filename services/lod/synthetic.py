@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from protocol.camera import projection_from_tangents
 from protocol.dataset import NodeTable
 from services.lod.types import Eye
 
@@ -96,32 +97,8 @@ def terrain_nodes(n_nodes: int, size: tuple[float, float] = (4000.0, 4000.0),
 
 def perspective(tangents: tuple[float, float, float, float], near: float, far: float | None = None,
                 depth_range: str = "neg_one_to_one", reverse_z: bool = False) -> np.ndarray:
-    """Projection from tangents (left, right, bottom, top; left/bottom negative), OpenVR style.
-
-    ``neg_one_to_one``: the OpenGL matrix. ``zero_to_one`` with ``reverse_z``: near -> 1,
-    far -> 0 (``far=None``: infinite far plane), as glClipControl + reverse-Z wants."""
-    l, r, b, t = tangents
-    p = np.zeros((4, 4))
-    p[0, 0] = 2.0 / (r - l)
-    p[0, 2] = (r + l) / (r - l)
-    p[1, 1] = 2.0 / (t - b)
-    p[1, 2] = (t + b) / (t - b)
-    p[3, 2] = -1.0
-    if depth_range == "neg_one_to_one":
-        f = 1e7 if far is None else far
-        p[2, 2] = -(f + near) / (f - near)
-        p[2, 3] = -2.0 * f * near / (f - near)
-    elif reverse_z:
-        if far is None:
-            p[2, 3] = near
-        else:
-            p[2, 2] = near / (far - near)
-            p[2, 3] = near * far / (far - near)
-    else:
-        f = 1e7 if far is None else far
-        p[2, 2] = -f / (f - near)
-        p[2, 3] = -f * near / (f - near)
-    return p
+    """Projection from tangents (see :func:`protocol.camera.projection_from_tangents`)."""
+    return projection_from_tangents(tangents, near, far, depth_range, reverse_z)
 
 
 def look_view(position, yaw_deg: float, pitch_deg: float) -> np.ndarray:

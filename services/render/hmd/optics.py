@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from protocol.camera import projection_from_tangents
+
 
 @dataclass(frozen=True)
 class Optics:
@@ -43,16 +45,7 @@ VIVE = Optics(
 
 def projection(tangents, near: float = 0.1, far: float = 1.0e6) -> np.ndarray:
     """OpenGL (depth -1..1) projection of an asymmetric frustum given by its edge tangents."""
-    l, r, b, t = tangents
-    p = np.zeros((4, 4))
-    p[0, 0] = 2.0 / (r - l)
-    p[0, 2] = (r + l) / (r - l)
-    p[1, 1] = 2.0 / (t - b)
-    p[1, 2] = (t + b) / (t - b)
-    p[2, 2] = -(far + near) / (far - near)
-    p[2, 3] = -2.0 * far * near / (far - near)
-    p[3, 2] = -1.0
-    return p
+    return projection_from_tangents(tuple(tangents), near, far, "neg_one_to_one")
 
 
 def eye_offset(eye: int, ipd: float) -> np.ndarray:

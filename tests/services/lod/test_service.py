@@ -185,6 +185,19 @@ class Peers:
                 out.append(M.decode(env))
         return out
 
+    def last_load_request(self, settle: float = 0.3, timeout: float = 10.0):
+        """The newest load request once lod has been quiet for ``settle`` s (it sends them on its
+        own schedule, so one may still be on its way when a draw list arrives)."""
+        last, deadline = None, time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.loader_in.poll(int(settle * 1000)):
+                env = recv(self.loader_in)
+                if env and env.type == M.LoadRequest.TYPE:
+                    last = M.decode(env)
+            elif last is not None:
+                return last
+        raise AssertionError("lod sent no load request")
+
 
 @pytest.fixture
 def lod(dataset, tmp_path):
@@ -254,21 +267,19 @@ def test_resident_and_stale_nodes_are_drawn_and_stale_ones_requested_again(lod, 
         first = lod.step(lod.pose, None)
         assert time.monotonic() < deadline, "the config was not applied"
     assert len(M.arr(first.nodes, np.int32)) == 0                   # nothing is resident yet
-    assert M.arr(lod.load_requests()[-1].nodes, np.int32).tolist() == [0]   # the root first
+    assert M.arr(lod.last_load_request().nodes, np.int32).tolist() == [0]   # the root first
     _resident_everything(lod, dataset)
     while len(M.arr((dl := lod.step(lod.pose, None)).nodes, np.int32)) < 10:
         assert time.monotonic() < deadline, "resident nodes were not drawn"
     drawn = M.arr(dl.nodes, np.int32)
     assert 0.9 * 60_000 <= dl.points <= 60_000 and dl.budget == 60_000
-    time.sleep(0.1)
-    assert M.arr(lod.load_requests()[-1].nodes, np.int32).tolist() == []   # all there: the queue cancelled
+    assert M.arr(lod.last_load_request().nodes, np.int32).tolist() == []   # all there: the queue cancelled
     stale = drawn[[1, 5]]                                            # now only in another colour scheme
     _resident_everything(lod, dataset, stale_nodes=stale)
     for _ in range(3):
         dl = lod.step(lod.pose, None)
     assert M.arr(dl.nodes, np.int32).tolist() == drawn.tolist()      # still drawn: the view never empties
-    time.sleep(0.1)
-    req = lod.load_requests()[-1]
+    req = lod.last_load_request()
     assert sorted(M.arr(req.nodes, np.int32).tolist()) == sorted(stale.tolist())   # and requested again
 
 
