@@ -17,12 +17,12 @@ plus a cone of a few pixels around the line of sight, so a pick is as forgiving 
 """
 from __future__ import annotations
 
-import re
 from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
+from protocol.crs import crs_unit
 from protocol.dataset import Dataset
 
 
@@ -167,93 +167,3 @@ def first_on_ray(index: CloudIndex, cloud: int, o, d, radius: float, tan_px: flo
 
 # ---- units --------------------------------------------------------------------------------------
 
-#: EPSG linear unit codes (GeoTIFF ProjLinearUnitsGeoKey 3076 / VerticalUnitsGeoKey 4099)
-EPSG_UNITS = {9001: ("metre", 1.0), 9002: ("foot", 0.3048), 9003: ("US survey foot", 1200.0 / 3937.0),
-              9036: ("kilometre", 1000.0)}
-
-
-def _wkt_tree(text: str):
-    """WKT1/WKT2 as nested (keyword, [args]) tuples; strings stay quoted-free strings."""
-    tokens = re.findall(r'"(?:[^"]|"")*"|[A-Za-z_][A-Za-z0-9_]*|[-+0-9.eE]+|[\[\](),]', text)
-    pos = 0
-
-    def node():
-        nonlocal pos
-        kw = tokens[pos]
-        pos += 1
-        args = []
-        if pos < len(tokens) and tokens[pos] in "[(":
-            pos += 1
-            while pos < len(tokens) and tokens[pos] not in "])":
-                if tokens[pos] == ",":
-                    pos += 1
-                    continue
-                t = tokens[pos]
-                if t.startswith('"'):
-                    args.append(t[1:-1].replace('""', '"'))
-                    pos += 1
-                elif re.match(r"[-+0-9.]", t):
-                    args.append(float(t))
-                    pos += 1
-                else:
-                    args.append(node())
-            pos += 1
-        return (kw.upper(), args)
-
-    return node()
-
-
-def crs_unit(wkt: str | None, geokeys=None) -> dict:
-    """The horizontal linear unit of a dataset's CRS: ``{"name", "metres"}`` (metres per unit);
-    name ``unknown`` (metres None) when the dataset has no CRS."""
-    if wkt:
-        try:
-            tree = _wkt_tree(wkt)
-        except (IndexError, ValueError):
-            tree = None
-        if tree is not None:
-            found = _projected_unit(tree)
-            if found is not None:
-                return {"name": found[0], "metres": found[1]}
-    loc, value = geokey_entries(geokeys).get(3076, (1, 0))       # ProjLinearUnitsGeoKey
-    if loc == 0 and value in EPSG_UNITS:
-        name, m = EPSG_UNITS[value]
-        return {"name": name, "metres": m}
-    return {"name": "unknown", "metres": None}
-
-
-def geokey_entries(geokeys) -> dict[int, tuple[int, int]]:
-    """A GeoTIFF key directory (``(version, revision, minor, count)`` then ``(key, location, count,
-    value)`` per key) as ``{key: (location, value)}``; location 0 = the value is the number itself.
-    (services/loader/info.py's ``epsg_of`` walks the same directory on its own.)"""
-    if not geokeys or len(geokeys) < 4:
-        return {}
-    keys = [int(k) for k in geokeys]
-    n = min(keys[3], (len(keys) - 4) // 4)
-    return {keys[4 + 4 * i]: (keys[5 + 4 * i], keys[7 + 4 * i]) for i in range(n)}
-
-
-def _projected_unit(tree):
-    kw, args = tree
-    if kw in ("COMPD_CS", "COMPOUNDCRS"):
-        for a in args:
-            if isinstance(a, tuple):
-                u = _projected_unit(a)
-                if u is not None:
-                    return u
-        return None
-    if kw in ("PROJCS", "PROJCRS", "PROJECTEDCRS", "LOCAL_CS", "ENGCRS", "ENGINEERINGCRS"):
-        units = []
-
-        def walk(t, top):
-            k, a = t
-            if k in ("GEOGCS", "BASEGEOGCRS", "BASEGEODCRS", "GEODCRS", "CONVERSION", "DATUM") and not top:
-                return
-            if k in ("UNIT", "LENGTHUNIT") and len(a) >= 2 and isinstance(a[1], float):
-                units.append((str(a[0]), float(a[1])))
-            for x in a:
-                if isinstance(x, tuple):
-                    walk(x, False)
-        walk(tree, True)
-        return units[-1] if units else None
-    return None

@@ -7,38 +7,14 @@ time, so it runs on datasets of any size), and says what is wrong in one sentenc
 """
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
 
+from protocol.crs import crs_name, epsg_of
 from protocol.dataset import COORDINATE_COLUMNS, Dataset, open_dataset
 
 MAX_PER_KIND = 10          # problems of one kind reported before "and N more"
-
-
-def epsg_of(wkt: str | None, geokeys: tuple[int, ...] | None) -> int | None:
-    """EPSG code of the CRS itself: an AUTHORITY/ID directly inside the outermost WKT node (inner
-    ones name the datum or a unit), else GeoTIFF key 3072 (projected) or 2048 (geographic)."""
-    if wkt:
-        for m in re.finditer(r'(?:AUTHORITY|ID)\[\s*"EPSG"\s*,\s*"?(\d+)"?\s*\]', wkt):
-            head = wkt[:m.start()]
-            if head.count("[") - head.count("]") == 1:
-                return int(m.group(1))
-    if geokeys and len(geokeys) >= 4:
-        entries = {geokeys[i]: (geokeys[i + 1], geokeys[i + 3]) for i in range(4, len(geokeys) - 3, 4)}
-        for key in (3072, 2048):
-            loc, value = entries.get(key, (1, 0))
-            if loc == 0 and 0 < value < 32767:
-                return int(value)
-    return None
-
-
-def crs_name(wkt: str | None) -> str | None:
-    if not wkt:
-        return None
-    m = re.match(r'\s*[A-Z_]+\[\s*"([^"]*)"', wkt)
-    return m.group(1) if m else wkt.strip().splitlines()[0][:80]
 
 
 def size_on_disk(path: Path) -> tuple[int, int]:

@@ -16,7 +16,8 @@ import pytest
 from protocol.dataset import open_dataset
 from services.interaction import transforms as T
 from services.interaction.measure import Measurements, distance, point_record
-from services.interaction.picking import CloudIndex, crs_unit, first_on_ray, geokey_entries, nearest
+from protocol.crs import crs_unit, geokey_entries
+from services.interaction.picking import CloudIndex, first_on_ray, nearest
 
 OFFSET = (5_123_000.0, 5_987_000.0, 0.0)
 SCALE = 0.001

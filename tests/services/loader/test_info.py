@@ -14,7 +14,8 @@ import pytest
 
 from protocol.dataset import HIERARCHY_FILE, META_FILE, open_dataset
 from services.loader.build import build_dataset
-from services.loader.info import check, epsg_of, summarize
+from protocol.crs import epsg_of
+from services.loader.info import check, summarize
 from services.loader.synth import WKT_32632, synthesize
 
 DATA = Path(__file__).parents[3] / "data"
