@@ -252,6 +252,15 @@ class Action:
     args: dict = field(default_factory=dict)
 
 
+@message
+class Overlay:
+    TYPE: ClassVar[str] = "overlay"
+    seq: int                            # increases with every change (the same seq again: nothing new)
+    clouds: bytes = b""                 # int32[n], cloud of each picked point
+    points: bytes = b""                 # float64[n, 3], picked points in their cloud's world coordinates
+    segments: bytes = b""               # int32[m, 2], indices into points: one line per measurement
+
+
 # ---- public socket API (JSON; request id in the envelope, reply type <type>_reply) ----------
 
 @message

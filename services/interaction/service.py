@@ -6,7 +6,8 @@ Inputs are HMD controller and desktop keyboard/mouse events (published by render
 ``control``). :func:`map_event` turns one event into zero or more actions. Most are published on
 ``interaction_pub``: ``navigate`` (render moves the rig), ``set_config`` (the launcher validates
 and publishes the change to everyone), ``shutdown``, ``cloud_transform`` (render and lod take the
-new float64 model matrix: drawing and culling follow). Some are handled here first (``LOCAL``):
+new float64 model matrix: drawing and culling follow), and ``overlay`` (the picked points and
+measurements render draws, on every change and every second). Some are handled here first (``LOCAL``):
 ``pick`` (trigger: snap the controller's or the eye centre's ray to a data point; the second
 trigger measures from the first), ``grip`` (held: moves scale and rotate the selected cloud),
 ``transform``, ``teleport``, ``measure_clear``.
@@ -91,6 +92,8 @@ class Interaction(Service):
         self.counts = {"events": 0, "actions": 0, "picks": 0, "measurements": len(self.state.list),
                        "transforms": 0, "pick_ms": 0.0}
         self._last_republish = 0.0
+        self._overlay_key = None
+        self._overlay_seq = 0
         self._models_dirty = False
         self._models_saved = 0.0
 
@@ -322,6 +325,28 @@ class Interaction(Service):
             if not np.array_equal(m, self.initial[c]):
                 self.send(self.pub, M.Action("cloud_transform", {"cloud": c, "matrix": m.ravel().tolist()}))
 
+    def overlay(self) -> M.Overlay:
+        """What render draws: every picked point (world, its cloud) and a line per measurement."""
+        ids = list(self.state.points)
+        at = {pid: i for i, pid in enumerate(ids)}
+        pts = self.state.points
+        clouds = np.array([int(pts[i]["cloud"]) for i in ids], np.int32)
+        world = np.array([[float(v) for v in pts[i]["world"]] for i in ids], np.float64).reshape(-1, 3)
+        seg = np.array([(at[m["a"]], at[m["b"]]) for m in self.state.list
+                        if m.get("a") in at and m.get("b") in at], np.int32).reshape(-1, 2)
+        return M.Overlay(self._overlay_seq, clouds.tobytes(), world.tobytes(), seg.tobytes())
+
+    def publish_overlay(self, force: bool = False) -> None:
+        """The overlay when the points or measurements changed (cheap check: ids and count), or
+        with ``force`` (every second: a restarted render catches up)."""
+        key = (tuple(self.state.points), len(self.state.list))
+        if key != self._overlay_key:
+            self._overlay_key = key
+            self._overlay_seq += 1
+        elif not force:
+            return
+        self.send(self.pub, self.overlay())
+
     # ---- API commands -------------------------------------------------------------------------
     def command(self, env, cmd: M.Command) -> None:
         a = cmd.args
@@ -378,7 +403,9 @@ class Interaction(Service):
                     self.handle(msg)
             now = time.monotonic()
             self.save_models()
-            if now - self._last_republish >= 1.0:
+            republish = now - self._last_republish >= 1.0
+            self.publish_overlay(force=republish)
+            if republish:
                 self._last_republish = now
                 self.republish()
             self.beat(f"listening: {self.counts['events']} events, {self.counts['actions']} actions, "

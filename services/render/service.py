@@ -23,8 +23,10 @@ import zmq
 from protocol import messages as M
 from protocol.shm import Pool, PoolSpec
 from protocol.transport import drain
+from services.inbox import decoded
 from services.launcher.service_base import Service, service_main
-from services.render.service_state import Residency, apply_cloud_model, eye_views, rig_event_value, rig_navigate
+from services.render.service_state import (Residency, apply_cloud_model, eye_views, overlay_scene, rig_event_value,
+                                          rig_navigate)
 from services.render.hmd import open_hmd
 
 
@@ -72,7 +74,7 @@ class Render(Service):
         self.pub = self.socket(zmq.PUB, bind="render_pub", hwm=20)
         self.inbox = self.socket(zmq.PULL, bind="render_in", hwm=10000)
         self.lists = self.socket(zmq.SUB, connect="lod_pub", subscribe=(M.DrawList.TYPE,), hwm=10)
-        self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.Action.TYPE,))
+        self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.Action.TYPE, M.Overlay.TYPE))
         self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=1000)
         self.instance = f"{os.getpid()}"
         self.send(self.to_loader, M.RenderHello(self.instance))
@@ -85,8 +87,12 @@ class Render(Service):
         self.draw_frame = -1
         self.draw_budget = -1
         self.rig = np.eye(4)
+        self.head = np.eye(4)                   # rig @ the HMD's head, in the scene (the turn pivot)
         self.transforms = 0
         self.model_note: dict = {}              # heartbeat: the model matrix of each transformed cloud
+        self.overlay_msg = None                 # newest overlay from interaction (markers, lines)
+        self.overlay_shown = None               # (clouds, points, segments) bytes drawn now
+        self.overlay_points = 0
         self.frame = 0
         self.fps = 0.0
         self.log.info("%s HMD, %dx%d per eye (scale %.2f), %s, pool %s", self.info.hmd, *self.hmd.size,
@@ -102,38 +108,42 @@ class Render(Service):
         latency = -1.0
         for env, cmd in self.poll_control():
             self.command(env, cmd)
-        for env in drain(self.actions):
-            msg = M.decode(env)
-            if isinstance(msg, M.Action):
-                if msg.name == "navigate":
-                    self.rig = rig_navigate(self.rig, msg.args)
-                elif msg.name == "cloud_transform":
-                    c = int(msg.args.get("cloud", 0))
-                    m = np.asarray(msg.args["matrix"], np.float64).reshape(4, 4)
-                    # the same matrix again (interaction repeats them every second): nothing to do
-                    if 0 <= c < len(self.models) and not np.array_equal(self.models[c], m):
-                        self.models[c] = m          # nodes uploaded from now on
-                        if apply_cloud_model(self.pipe, self.res.keys_of_cloud(c), m):
-                            self.transforms += 1
-                            self.model_note[f"model_{c}"] = m.ravel().tolist()
-                        else:
-                            self.log.warning("this pipeline cannot move resident nodes: cloud %d moves as it reloads", c)
+        overlay_dirty = False
+        for env, msg in decoded(drain(self.actions), self.log):
+            if isinstance(msg, M.Overlay):
+                self.overlay_msg = msg
+                overlay_dirty = True
+            elif isinstance(msg, M.Action):
+                try:
+                    dirty = self.action(msg)
+                except (ValueError, TypeError, KeyError, IndexError, AttributeError) as exc:
+                    self.log.warning("skipped a malformed %r action from %s: %s", msg.name, env.sender or "?", exc)
+                    continue
+                overlay_dirty = overlay_dirty or dirty
+        if overlay_dirty:
+            self.update_overlay()
         newest = None
         self.lod_answer_ms = -1.0
-        for env in drain(self.lists):
-            msg = M.decode(env)
-            if isinstance(msg, M.DrawList):
-                newest = msg
-                self.lod_answer_ms = (env.ts - msg.pose_ts) * 1e3
+        for env, msg in decoded(drain(self.lists), self.log):
+            if not isinstance(msg, M.DrawList):
+                continue
+            try:
+                c, n = M.arr(msg.clouds, np.int32), M.arr(msg.nodes, np.int32)
+                sizes = M.arr(msg.sizes, np.float32)
+                if not len(c) == len(n) == len(sizes):
+                    raise ValueError(f"{len(c)} clouds, {len(n)} nodes, {len(sizes)} sizes")
+                keys = M.node_keys(c, n).astype(np.int64)
+            except (ValueError, TypeError) as exc:
+                self.log.warning("skipped a malformed 'draw_list' message from %s: %s", env.sender or "?", exc)
+                continue
+            newest = msg
+            self.lod_answer_ms = (env.ts - msg.pose_ts) * 1e3
+            self.draw_keys, self.draw_sizes = keys, sizes
         if newest is not None:
-            c, n = M.arr(newest.clouds, np.int32), M.arr(newest.nodes, np.int32)
-            self.draw_keys = M.node_keys(c, n).astype(np.int64)
-            self.draw_sizes = M.arr(newest.sizes, np.float32)
             self.draw_frame = newest.frame
             self.draw_budget = int(newest.budget)
             latency = (time.monotonic() - newest.pose_ts) * 1e3
-        for env in drain(self.inbox):
-            msg = M.decode(env)
+        for env, msg in decoded(drain(self.inbox), self.log):
             if isinstance(msg, M.NodeReady):
                 if self.loader_epoch is None:
                     self.loader_epoch = msg.epoch
@@ -144,6 +154,47 @@ class Render(Service):
                 self.loader_epoch = msg.epoch
                 self.pending.clear()
         return latency
+
+    def action(self, msg: M.Action) -> bool:
+        """Apply one action from interaction; True when the overlay must follow (a cloud moved).
+        A malformed one raises before anything changes (the caller skips it with a warning)."""
+        if msg.name == "navigate":
+            self.rig = rig_navigate(self.rig, msg.args, pivot=self.head[:3, 3])
+        elif msg.name == "cloud_transform":
+            c = int(msg.args.get("cloud", 0))
+            m = np.asarray(msg.args["matrix"], np.float64).reshape(4, 4)
+            if not np.isfinite(m).all():
+                raise ValueError("the matrix is not finite")
+            # the same matrix again (interaction repeats them every second): nothing to do
+            if 0 <= c < len(self.models) and not np.array_equal(self.models[c], m):
+                self.models[c] = m          # nodes uploaded from now on
+                self.overlay_shown = None     # picked points move with their cloud
+                if apply_cloud_model(self.pipe, self.res.keys_of_cloud(c), m):
+                    self.transforms += 1
+                    self.model_note[f"model_{c}"] = m.ravel().tolist()
+                else:
+                    self.log.warning("this pipeline cannot move resident nodes: cloud %d moves as it reloads", c)
+                return True
+        return False
+
+    def update_overlay(self) -> None:
+        """Hand the newest overlay to the pipeline in scene coordinates (only when it changed:
+        interaction repeats it every second)."""
+        msg = self.overlay_msg
+        setter = getattr(self.pipe, "set_overlay", None)
+        if msg is None or not callable(setter):
+            return
+        key = (msg.clouds, msg.points, msg.segments)
+        if key == self.overlay_shown:
+            return
+        try:
+            pts = overlay_scene(M.arr(msg.clouds, np.int32), M.arr(msg.points, np.float64), self.models)
+            setter(pts, M.arr(msg.segments, np.int32).reshape(-1, 2))
+        except (ValueError, TypeError) as exc:
+            self.log.warning("skipped an overlay from interaction: %s", exc)
+            return
+        self.overlay_shown = key
+        self.overlay_points = len(pts)
 
     def upload(self) -> tuple[int, int]:
         budget = int(self.config["upload_budget"])
@@ -213,7 +264,7 @@ class Render(Service):
             fp = self.hmd.wait_poses()
             c0, t0 = time.thread_time(), time.perf_counter()
             self.frame += 1
-            head = self.rig @ fp.head
+            head = self.head = self.rig @ fp.head
             views, projs, tans = eye_views(self.hmd, head)
             w, h = self.hmd.size
             self.send(self.pub, M.Pose(self.frame, fp.t_display, head.ravel().tolist(),
@@ -257,7 +308,8 @@ class Render(Service):
                 self.fps = (self.frame - last_fps_frame) / (now - last_fps_t)
                 last_fps_t, last_fps_frame = now, self.frame
             self.beat(f"rendering at {self.fps:.0f} fps: {len(keys)} nodes, {timings.get('points', 0)} points, "
-                      f"{len(self.res)} resident, {len(self.pending)} pending", {"frame": self.frame, "fps": self.fps, "transforms": self.transforms, **self.model_note})
+                      f"{len(self.res)} resident, {len(self.pending)} pending", {"frame": self.frame, "fps": self.fps, "transforms": self.transforms,
+                                "overlay_points": self.overlay_points, **self.model_note})
 
     def close(self) -> None:
         try:

@@ -126,3 +126,19 @@ def rig_event_value(rig: np.ndarray, kind: str, value: list) -> list:
     if n > 0:
         d = d / n
     return [float(value[0]), *map(float, o), *map(float, d), *map(float, value[7:])]
+
+
+def overlay_scene(clouds, world, models) -> np.ndarray:
+    """Picked points (``overlay`` message: float64 world coordinates of their clouds) in the scene,
+    through each cloud's float64 model matrix; a point of an unknown cloud stays where it is."""
+    clouds = np.asarray(clouds, np.int64).reshape(-1)
+    w = np.asarray(world, np.float64).reshape(-1, 3)
+    if len(clouds) != len(w):
+        raise ValueError(f"overlay: {len(clouds)} clouds for {len(w)} points.")
+    out = w.copy()
+    for c in np.unique(clouds):                  # a handful of clouds, not a loop over points
+        if 0 <= c < len(models):
+            m = np.asarray(models[c], np.float64).reshape(4, 4)
+            sel = clouds == c
+            out[sel] = w[sel] @ m[:3, :3].T + m[:3, 3]
+    return out

@@ -2,7 +2,8 @@
 
 Frame order (paper Fig. 2 / DESIGN "Rendering"): clear (reverse-Z: depth 0, colour the opaque
 ``colors.BACKGROUND``) -> hidden-area mask (black) at depth 1.0 -> all nodes of a cloud in one
-glMultiDrawArraysIndirect per pass (two passes, or one instanced single-pass-stereo pass) -> MSAA resolve -> post chain -> per-eye present (a copy).
+glMultiDrawArraysIndirect per pass (two passes, or one instanced single-pass-stereo pass) -> MSAA resolve -> post chain ->
+measuring overlay (markers, lines; config ``overlay``) -> per-eye present (a copy).
 The Python cost per frame is a constant number of GL calls per cloud plus the vectorised
 :func:`frame.build_frame`; nothing waits for the GPU.
 """
@@ -18,6 +19,7 @@ from . import gl
 from .colors import BACKGROUND
 from .frame import DRAW_FLOATS, INDIRECT_WORDS, build_frame
 from .gbuffer import GBuffer
+from .overlay import Overlay
 from .passes import Passes, set_uniform
 from .programs import Options, ProgramCache, compute_defines, options_from, point_defines_for
 from .residency import Residency
@@ -51,6 +53,7 @@ class PointPipeline:
         self.eye_size = (int(eye_size[0]), int(eye_size[1]))
         self.programs = ProgramCache(ctx)
         self.passes = Passes(ctx, self.programs)
+        self.overlay = Overlay(ctx, self.programs)
         self.res = Residency(ctx, capacity_points, max_nodes)
         self._draw_buf = ctx.buffer(reserve=max_nodes * DRAW_FLOATS * 4)
         self._indirect = ctx.buffer(reserve=max_nodes * INDIRECT_WORDS * 4)
@@ -138,6 +141,11 @@ class PointPipeline:
         return {"nodes": self.res.nodes, "points": a.used_points, "free_points": a.free_points,
                 "largest_free": a.largest_free, "capacity": a.capacity}
 
+    def set_overlay(self, points, segments=(), point_colors=None, segment_colors=None) -> None:
+        """The measuring overlay from the next frame on: ``points`` (n, 3) float64 *scene*
+        coordinates (markers), ``segments`` (m, 2) point indices (a line each); see :mod:`overlay`."""
+        self.overlay.set(points, segments, point_colors, segment_colors)
+
     # -- frame ---------------------------------------------------------------------------------
     def render(self, eyes: Sequence[EyeView], draws: "Sequence[DrawItem] | DrawList") -> dict:
         """Draw one frame of the resident subset of ``draws`` for one or two eyes.
@@ -190,6 +198,8 @@ class PointPipeline:
                 self.passes.resolve(gb)
         near = near_of(eyes[0].proj)
         final = self.passes.post(gb, o, [np.asarray(e.proj) for e in eyes], near)
+        if o.overlay and len(self.overlay):
+            self.overlay.draw(gb.target(final), gb.depth, eyes, self.eye_size)
         self.passes.present(gb, final, n_eyes)
         q.mglo.end()
         self._last_eyes = n_eyes
@@ -316,6 +326,7 @@ class PointPipeline:
         return raw[::-1, eye * w:(eye + 1) * w].copy()
 
     def release(self) -> None:
+        self.overlay.release()
         self.passes.release()
         for _, buf, vao in self._mask_bufs.values():
             vao.release()

@@ -56,6 +56,7 @@ class Options:
     elevation_max: float = float("nan")
     upload_budget: int = 500_000
     point_path: str = "gl_points"          # or "compute": the compute rasterizer (1 px points)
+    overlay: bool = True                   # measuring overlay: markers on picks, lines per measurement
     post_order: tuple[str, ...] = field(default=DEFAULT_POST_ORDER)
 
     @property
@@ -91,7 +92,24 @@ def options_from(config: Mapping[str, Any]) -> Options:
         elevation_max=c["elevation.max"], upload_budget=c["upload_budget"],
         post_order=parse_post_order(config.get("post_order")),
         point_path=parse_point_path(config.get("point_path")),
+        overlay=parse_overlay(c.get("overlay", config.get("overlay"))),
     )
+
+
+def parse_overlay(value: Any) -> bool:
+    """``overlay`` (proposed protocol key, bool, default on): read with a default until it lands."""
+    if value is None:
+        return True
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, (int, float)) and value in (0, 1):
+        return bool(value)
+    text = str(value).strip().lower()
+    if text in ("1", "true", "on", "yes"):
+        return True
+    if text in ("0", "false", "off", "no"):
+        return False
+    raise cfgmod.ConfigError(f"overlay expects on or off, got {value!r}.")
 
 
 POINT_PATHS = ("gl_points", "compute")
