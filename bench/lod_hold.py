@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from services.launcher.supervisor import stop_launcher
+
 
 def add_hold_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("hold in the running system")
@@ -90,7 +92,6 @@ class _RunProbe:
 
 def _hold_run(args, datasets: list[str], dynamic: bool, budget: int) -> dict:
     """One whole run from a cold start: ``args.seconds``, the step, ``args.seconds`` more."""
-    import signal
     import subprocess
     from protocol.addresses import find_runs
     from services.launcher.client import Client
@@ -125,12 +126,7 @@ def _hold_run(args, datasets: list[str], dynamic: bool, budget: int) -> dict:
     finally:
         if probe is not None:
             probe.close()
-        if launcher.poll() is None:
-            launcher.send_signal(signal.SIGTERM)
-            try:
-                launcher.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(launcher.pid, signal.SIGKILL)
+        stop_launcher(launcher)
     return {"dynamic": dynamic, "start_budget": budget, "frames": probe.frames, "budget_of": probe.budget_of,
             "step_frame": step_frame, "load": probe.load}
 

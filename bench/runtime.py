@@ -21,13 +21,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from services.launcher.supervisor import stop_launcher
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMES = ("intensity", "classification", "elevation", "rgb")
@@ -222,12 +223,7 @@ def main(args: argparse.Namespace) -> int:
         c.shutdown()
         launcher.wait(timeout=30)
     finally:
-        if launcher.poll() is None:
-            launcher.send_signal(signal.SIGTERM)
-            try:
-                launcher.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(launcher.pid, signal.SIGKILL)
+        stop_launcher(launcher)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(results, indent=2))
     s, ld = results["steady"], results["loading"]

@@ -122,7 +122,8 @@ class RunInfo:
         return cls(**{k: v for k, v in raw.items() if k in known})
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this pid exists (one owned by another user counts)."""
     if pid <= 0:
         return False
     try:
@@ -145,7 +146,7 @@ def find_runs(base: Path | None = None, live_only: bool = True) -> list[RunInfo]
             info = RunInfo.read(p)
         except (OSError, ValueError, TypeError):
             continue
-        if live_only and not _alive(info.launcher_pid):
+        if live_only and not pid_alive(info.launcher_pid):
             continue
         runs.append(info)
     runs.sort(key=lambda r: r.started, reverse=True)

@@ -19,28 +19,17 @@ from __future__ import annotations
 
 import base64
 import itertools
-import os
 from pathlib import Path
 
 import numpy as np
 import zmq
 
-from protocol.addresses import RUN_FILE, RunInfo, newest_run
+from protocol.addresses import RUN_FILE, RunInfo, newest_run, pid_alive
 from protocol.envelope import ProtocolError, from_json, make, to_json
 
 
 class ApiError(RuntimeError):
     """The server answered with status error, or did not answer."""
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _read_run(run) -> RunInfo:
@@ -64,7 +53,7 @@ class Client:
             info = run if isinstance(run, RunInfo) else (_read_run(run) if run else newest_run())
             if info is None:
                 raise ApiError("no running pcvr found (start one with `pcvr run` or `pcvr demo`).")
-            if not isinstance(run, RunInfo) and run and info.launcher_pid and not _alive(info.launcher_pid):
+            if not isinstance(run, RunInfo) and run and info.launcher_pid and not pid_alive(info.launcher_pid):
                 raise ApiError(f"the run in {info.run_dir} has stopped (its launcher, pid {info.launcher_pid}, is gone).")
             endpoint = info.addresses["api"]
             self.info = info

@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 from services.errors import UserError
+from services.launcher.supervisor import stop_launcher
 
 DATA = Path(__file__).resolve().parents[2] / "data"
 SAMPLES = ("vol_total.laz", "autzen_trim.laz")
@@ -106,12 +105,7 @@ def run(args: argparse.Namespace) -> int:
     except ApiError as exc:
         raise UserError(f"the demo's run did not answer: {exc}") from None
     finally:
-        if launcher.poll() is None:
-            launcher.send_signal(signal.SIGTERM)
-            try:
-                launcher.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(launcher.pid, signal.SIGKILL)
+        stop_launcher(launcher)
     print(f"demo: stopped cleanly (exit {launcher.returncode})", flush=True)
     return 0 if launcher.returncode == 0 else 1
 

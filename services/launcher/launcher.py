@@ -28,10 +28,11 @@ import zmq
 from protocol import config as cfg
 from protocol import messages as M
 from protocol import shm
-from protocol.addresses import CONFIG_FILE, LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, find_runs, make_addresses, new_run_id, run_base
-from protocol.envelope import make
+from protocol.addresses import (CONFIG_FILE, LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, find_runs, make_addresses,
+                                new_run_id, pid_alive, run_base)
 from protocol.transport import drain, send, send_msg
 from services.errors import UserError
+from services.inbox import decoded
 from services.launcher import api
 from services.launcher.scene import arrange, ensure_dataset, parse_size, pool_spec
 from services.launcher.supervisor import Supervisor
@@ -42,22 +43,12 @@ log = logging.getLogger("launcher")
 PID_MAX = 1 << 22   # Linux's largest pid: longer numbers in a segment name are not pids
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def clean_stale_segments() -> list[str]:
     """Segments named ``pcvr_<launcher pid>_...`` whose launcher is gone (any run base)."""
     gone = []
     for name in shm.segments(SHM_PREFIX):
         head = name[len(SHM_PREFIX):].split("_", 1)[0]
-        if head.isdigit() and 0 < int(head) < PID_MAX and not _pid_alive(int(head)):
+        if head.isdigit() and 0 < int(head) < PID_MAX and not pid_alive(int(head)):
             if shm.unlink(name):
                 gone.append(name)
     if gone:
@@ -297,33 +288,43 @@ class Launcher:
         self.stopping = True
 
     def _pump(self) -> None:
-        for env in drain(self.inbox, on_error=lambda e: log.warning("bad message from a service: %s", e)):
-            if env.type == M.Heartbeat.TYPE:
-                hb = M.decode(env)
-                first = not self.sup.children[hb.service].beats if hb.service in self.sup.children else False
-                self.sup.heartbeat(hb.service, hb.state, hb.counters, hb.pid)
-                if first and any(r["target"] == hb.service for r in self.pending.values()):
-                    self._send_held()
-            elif env.type == M.CommandReply.TYPE:
-                req = self.pending.pop(env.id, None)
-                if req is not None:
-                    api.finish_command(self, req, env)
-        for env in drain(self.render_sub):
-            if env.type == M.FrameStats.TYPE:
+        # every message is read through services.inbox.decoded and every handler is guarded: one
+        # malformed message (a heartbeat without pid, a config action whose values are no object, a
+        # screenshot reply with a cut image) is one warning line, never the end of the run
+        bad = lambda e: log.warning("bad message from a service: %s", e)
+        for env, msg in decoded(drain(self.inbox, on_error=bad), log):
+            try:
+                if isinstance(msg, M.Heartbeat):
+                    first = not self.sup.children[msg.service].beats if msg.service in self.sup.children else False
+                    self.sup.heartbeat(msg.service, msg.state, msg.counters, msg.pid)
+                    if first and any(r["target"] == msg.service for r in self.pending.values()):
+                        self._send_held()
+                elif isinstance(msg, M.CommandReply):
+                    req = self.pending.pop(env.id, None)
+                    if req is not None:
+                        self._finish(req, env)
+            except Exception as exc:                # noqa: BLE001 - one bad message, one warning line
+                log.warning("skipped a %r message from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc)
+        for env in drain(self.render_sub, on_error=bad):
+            if env.type == M.FrameStats.TYPE and isinstance(env.body, dict):
                 self.frames.append((time.monotonic(), env.body))
                 self.frames_seen += 1
-            elif env.type == M.Pose.TYPE:
+            elif env.type == M.Pose.TYPE and isinstance(env.body, dict):
                 self.last_pose = env.body
-        for env in drain(self.actions):
-            act = M.decode(env)
-            if isinstance(act, M.Action) and act.name == "shutdown":
-                log.info("shutdown asked for by %s", act.args.get("source", "interaction"))
-                self.stopping = True
-            elif isinstance(act, M.Action) and act.name == "set_config":
-                try:
-                    self.set_config(dict(act.args.get("values", {})))
-                except cfg.ConfigError as exc:
-                    log.warning("interaction asked for a bad config: %s", exc)
+        for env, act in decoded(drain(self.actions, on_error=bad), log):
+            try:
+                if isinstance(act, M.Action) and act.name == "shutdown":
+                    log.info("shutdown asked for by %s", act.args.get("source", "interaction"))
+                    self.stopping = True
+                elif isinstance(act, M.Action) and act.name == "set_config":
+                    values = act.args.get("values", {})
+                    if not isinstance(values, dict):
+                        raise ValueError(f"'values' is {type(values).__name__}, not an object")
+                    self.set_config(dict(values))
+            except cfg.ConfigError as exc:
+                log.warning("interaction asked for a bad config: %s", exc)
+            except Exception as exc:                # noqa: BLE001
+                log.warning("skipped a %r message from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc)
         while True:
             try:
                 frames = self.api.recv_multipart(zmq.NOBLOCK)
@@ -331,6 +332,15 @@ class Launcher:
                 break
             api.handle(self, frames)
         api.check_stats(self)
+
+    def _finish(self, req: dict, env) -> None:
+        """Answer an API request with its service's reply; a reply that cannot be turned into an
+        answer (a cut screenshot, a result of the wrong kind) is an error reply, not a crash."""
+        try:
+            api.finish_command(self, req, env)
+        except Exception as exc:                    # noqa: BLE001
+            log.warning("bad %r reply from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc)
+            self.reply(req, error=f"{req['target']} sent a reply that could not be read ({type(exc).__name__}: {exc}).")
 
     def _expire(self, now: float) -> None:
         for cid, req in list(self.pending.items()):

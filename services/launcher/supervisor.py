@@ -174,6 +174,19 @@ class Supervisor:
         return out
 
 
+def stop_launcher(proc: subprocess.Popen, grace: float = 20.0) -> None:
+    """Stop a ``pcvr run`` started by a tool (demo, benchmarks) in its own session: SIGTERM so it
+    stops its services and removes its segments, and SIGKILL to the whole group after ``grace`` s."""
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=grace)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
 def _describe(code: int) -> str:
     if code is not None and code < 0:
         try:

@@ -42,7 +42,7 @@ def test_no_run_is_one_sentence_and_status_2(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr == "pcvr ui: no running pcvr found (start one with `pcvr run` or `pcvr demo`).\n"
     proc = pcvr_ui("--run", str(tmp_path / "nope"), "--screenshot", str(tmp_path / "x.png"))
-    assert proc.returncode == 2 and proc.stderr.startswith("pcvr ui: cannot read the run file")
+    assert proc.returncode == 2 and proc.stderr.startswith(f"pcvr ui: no pcvr run at {tmp_path / 'nope'}")
     assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
     assert not (tmp_path / "x.png").exists()
 
