@@ -115,7 +115,9 @@ KEYS: tuple[Key, ...] = (
     Key("target_fps", float, 90.0, "frame rate the dynamic budget holds", lo=10.0, hi=240.0),
     Key("min_node_px", float, 8.0, "nodes projecting smaller than this many pixels are not drawn (detail culling)", lo=0.0, hi=1000.0),
     Key("upload_budget", int, 500_000, "points uploaded to the GPU per frame at most", lo=1_000, hi=100_000_000),
-    Key("gpu_memory_points", int, 20_000_000, "points resident on the GPU at most", lo=10_000, hi=2_000_000_000),
+    Key("gpu_memory_points", int, 20_000_000,
+        "points resident on the GPU at most (the pool is allocated when render starts: a larger value applies at its next start)",
+        lo=10_000, hi=2_000_000_000),
 )
 
 # NaN defaults compare unequal to themselves; elevation.* parse accepts NaN explicitly.
