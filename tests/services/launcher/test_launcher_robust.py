@@ -1,0 +1,97 @@
+"""The launcher survives malformed messages from its services, and cleans up when it cannot start.
+
+A real :class:`Launcher` (its real sockets, its pool) driven in-process: heartbeats, command
+replies and actions that are malformed are each one warning line; the API still answers status.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import zmq
+
+from protocol import shm
+from protocol.envelope import make
+from protocol.transport import send
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    from services.loader.build import build_dataset
+    d = tmp_path_factory.mktemp("ds")
+    xyz = d / "tiny.xyz"
+    np.savetxt(xyz, np.random.default_rng(1).uniform(0, 10, (2000, 3)), fmt="%.3f")
+    out = d / "tiny.pcvr"
+    build_dataset([str(xyz)], str(out), quiet=True)
+    return str(out)
+
+
+def _ask(launcher, req, body=None, rid="1", timeout=5.0):
+    launcher._test_req.send(json.dumps({"type": req, "id": rid, "body": body or {}}).encode())
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        launcher._pump()
+        if launcher._test_req.poll(10):
+            return json.loads(launcher._test_req.recv())
+    raise AssertionError(f"no answer to {req}")
+
+
+@pytest.fixture
+def launcher(dataset, tmp_path):
+    from services.launcher.launcher import Launcher
+    L = Launcher([dataset], base=str(tmp_path / "runs"), memory="8M", console=False)
+    a = L.info.addresses
+    ctx = zmq.Context.instance()
+    push = ctx.socket(zmq.PUSH); push.setsockopt(zmq.LINGER, 0); push.connect(a["launcher_in"])
+    pub = ctx.socket(zmq.PUB); pub.setsockopt(zmq.LINGER, 0); pub.bind(a["interaction_pub"])  # no interaction here
+    req = ctx.socket(zmq.REQ); req.setsockopt(zmq.LINGER, 0); req.connect(a["api"])
+    L._test_push, L._test_pub, L._test_req = push, pub, req
+    sleeper = subprocess.Popen(["sleep", "60"])
+    L.sup.children["render"].proc = sleeper          # stands in for render: a live process with a pid
+    time.sleep(0.3)                                  # SUB joins
+    yield L
+    sleeper.kill(); sleeper.wait()
+    for s in (push, pub, req):
+        s.close(0)
+    L.sup.children["render"].proc = None
+    L.shutdown()
+
+
+def _pump_for(L, secs=0.3):
+    end = time.monotonic() + secs
+    while time.monotonic() < end:
+        L._pump()
+        time.sleep(0.01)
+
+
+def test_malformed_heartbeat_action_and_command_reply_leave_the_launcher_serving(launcher):
+    L = launcher
+    render = L.sup.children["render"]
+    send(L._test_push, make("heartbeat", {"service": "render", "state": "x"}))             # no pid
+    send(L._test_push, make("heartbeat", {"service": "render", "pid": "many"}))            # pid not an int
+    send(L._test_push, make("heartbeat", {"service": ["render"], "pid": render.pid}))      # service not a str
+    send(L._test_push, make("command_reply", {"name": "screenshot", "result": "no dict"}, id="cmd-x"))
+    send(L._test_pub, make("action", {"name": "set_config", "args": {"values": 3}}))          # values no object
+    send(L._test_pub, make("action", {"name": 7}))                                          # name not a str
+    _pump_for(L)
+    assert _ask(L, "status")["status"] == "ok"
+    # a screenshot whose reply carries a cut image: the request gets an error, the launcher goes on
+    send(L._test_push, make("heartbeat", {"service": "render", "pid": render.pid, "state": "ok"}))
+    _pump_for(L)
+    assert render.ready
+    L._test_req.send(json.dumps({"type": "screenshot", "id": "s1", "body": {"eye": "left"}}).encode())
+    _pump_for(L)
+    (cid,) = list(L.pending)
+    send(L._test_push, make("command_reply", {"name": "screenshot",
+                                              "result": {"rgba": b"xx", "width": 64, "height": 64}}, id=cid, status="ok"))
+    deadline = time.monotonic() + 5
+    while not L._test_req.poll(10) and time.monotonic() < deadline:
+        L._pump()
+    answer = json.loads(L._test_req.recv())
+    assert answer["status"] == "error" and "could not be read" in answer["error"]
+    assert _ask(L, "status", rid="2")["status"] == "ok"
+    assert not L.stopping
