@@ -21,6 +21,7 @@ loader's restart would then find no pool). ``_posixshmem`` + ``mmap`` has no suc
 """
 from __future__ import annotations
 
+import errno
 import mmap
 import os
 from dataclasses import asdict, dataclass
@@ -34,6 +35,14 @@ except ImportError:  # pragma: no cover - Windows
 SHM_DIR = Path("/dev/shm")
 PAGE = 4096
 BYTES_PER_POINT_MAX = 16        # float32 xyz + rgba8, the widest layout
+
+
+def _free_bytes() -> int:
+    try:
+        st = os.statvfs(SHM_DIR)
+    except OSError:
+        return 0
+    return st.f_bavail * st.f_frsize
 
 
 class ShmError(OSError):
@@ -97,11 +106,19 @@ class Pool:
             raise ShmError(f"shared-memory segment {spec.name} already exists (another run?).") from None
         try:
             os.ftruncate(fd, spec.nbytes)
+            # ftruncate alone reserves nothing on tmpfs: a pool larger than /dev/shm would be accepted
+            # and its writer killed by SIGBUS at the first page beyond the space. posix_fallocate
+            # reserves every page now, or fails (ENOSPC) before any service starts.
+            if hasattr(os, "posix_fallocate"):
+                os.posix_fallocate(fd, 0, spec.nbytes)
             mm = mmap.mmap(fd, spec.nbytes)
         except OSError as exc:
             os.close(fd)
             unlink(spec.name)
-            raise ShmError(f"cannot create {spec.nbytes / 2**20:.0f} MiB of shared memory ({exc}).") from None
+            why = exc.strerror or str(exc)
+            if exc.errno == errno.ENOSPC:
+                why = f"{SHM_DIR} has {_free_bytes() / 2**20:.0f} MiB free"
+            raise ShmError(f"cannot create {spec.nbytes / 2**20:.0f} MiB of shared memory ({why}).") from None
         os.close(fd)
         return cls(spec, mm, owner=True)
 

@@ -112,12 +112,13 @@ class Launcher:
         try:
             self._sockets()
         except zmq.ZMQError as exc:
-            self.ctx.destroy(linger=0)
-            self._remove_socket_files()
-            logging.getLogger().handlers[:] = []
-            shutil.rmtree(self.run_dir, ignore_errors=True)
+            self._abandon()
             raise UserError(f"cannot bind the {self._binding} socket at {addresses[self._binding]} ({str(exc.strerror).split(' (addr=')[0]}).") from None
-        self.pool = shm.Pool.create(self.pool_spec)
+        try:
+            self.pool = shm.Pool.create(self.pool_spec)      # reserves every page (no SIGBUS later)
+        except shm.ShmError as exc:
+            self._abandon()
+            raise UserError(f"{str(exc).rstrip('.')}; use a smaller --memory.") from None
         log.info("run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)", self.run_id, len(self.datasets),
                  self.pool_spec.name, self.pool_spec.slots, self.pool_spec.slot_bytes // 1024, self.pool_spec.nbytes / 2**20)
         self.sup = Supervisor(SERVICES, str(self.run_dir), str(self.run_dir / LOG_FILE),
@@ -133,6 +134,18 @@ class Launcher:
         self.started = time.monotonic()
 
     # ---- set-up -------------------------------------------------------------------------------
+    def _abandon(self) -> None:
+        """Undo what __init__ made before a start-up failure: sockets, log file, run directory."""
+        self.ctx.destroy(linger=0)
+        self._remove_socket_files()
+        for h in logging.getLogger().handlers:
+            h.close()
+        logging.getLogger().handlers[:] = []
+        sock_dir = Path(next(iter(self.info.addresses.values()))[6:]).parent
+        if sock_dir != self.run_dir and sock_dir.name == self.run_dir.name:
+            shutil.rmtree(sock_dir, ignore_errors=True)
+        shutil.rmtree(self.run_dir, ignore_errors=True)
+
     def _setup_logging(self, console: bool) -> None:
         fmt = logging.Formatter("%(asctime)s.%(msecs)03d %(name)-11s %(message)s", "%H:%M:%S")
         fh = logging.FileHandler(self.run_dir / LOG_FILE)

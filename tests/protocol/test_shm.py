@@ -46,3 +46,17 @@ def test_generation_header_is_shared(prefix):
     assert bytes(other.slot(0)[:1]) == b"\x07"          # slots start after the header
     other.close()
     owner.close()
+
+
+def test_a_pool_larger_than_dev_shm_is_refused_at_once(prefix):
+    """ftruncate alone would accept it (tmpfs reserves nothing) and the loader die of SIGBUS later."""
+    import os
+    st = os.statvfs("/dev/shm")
+    free = st.f_bavail * st.f_frsize
+    sb = 1 << 20
+    spec = shm.PoolSpec(prefix + "huge", free // sb + 64, sb)
+    with pytest.raises(shm.ShmError) as err:
+        shm.Pool.create(spec)
+    msg = str(err.value)
+    assert msg.startswith("cannot create") and msg.endswith(".") and "free" in msg and "\n" not in msg, msg
+    assert spec.name not in shm.segments(prefix)

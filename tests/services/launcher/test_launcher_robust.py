@@ -95,3 +95,21 @@ def test_malformed_heartbeat_action_and_command_reply_leave_the_launcher_serving
     assert answer["status"] == "error" and "could not be read" in answer["error"]
     assert _ask(L, "status", rid="2")["status"] == "ok"
     assert not L.stopping
+
+
+def test_a_pool_larger_than_dev_shm_is_one_sentence_and_leaves_nothing(dataset, tmp_path):
+    import sys
+    from pathlib import Path
+    st = os.statvfs("/dev/shm")
+    too_much = st.f_bavail * st.f_frsize + (1 << 30)
+    base = tmp_path / "runs"
+    env = dict(os.environ, PCVR_RUN_BASE=str(base))
+    p = subprocess.Popen([str(Path(sys.executable).with_name("pcvr")), "run", dataset, "--quiet", "--memory", str(too_much)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
+    out, err = p.communicate(timeout=60)
+    err = err.strip()
+    assert p.returncode == 2, (p.returncode, out, err)
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert err.startswith("pcvr run: cannot create") and "--memory" in err and err.endswith("."), err
+    assert shm.segments(f"pcvr_{p.pid}_") == []
+    assert not base.exists() or list(base.iterdir()) == [], list(base.iterdir())
