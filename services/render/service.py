@@ -80,6 +80,7 @@ class Render(Service):
         self.send(self.to_loader, M.RenderHello(self.instance))
         self.res = Residency()
         self.stale = 0
+        self.refused = 0                        # uploads the pipeline refused (no free range large enough)
         self.pending: deque = deque()
         self.loader_epoch = None
         self.draw_keys = np.zeros(0, np.int64)
@@ -204,17 +205,26 @@ class Render(Service):
         drawn_now = set(self.draw_keys.tolist())
         while self.pending and (done == 0 or pts + self.pending[0].count <= budget):
             m = self.pending.popleft()
-            key = int(M.node_keys([m.cloud], [m.node])[0])
-            # the pipeline's pool was sized at start: a larger gpu_memory_points applies after a restart
-            cap = min(int(self.config["gpu_memory_points"]), self.capacity)
-            self.res.make_room(self.pipe, m.count, cap, drawn_now)
-            model = self.models[m.cloud] if m.cloud < len(self.models) else np.eye(4)
+            if not 0 <= m.slot < self.pool.spec.slots:
+                self.log.warning("skipped a node_ready for slot %d of %d", m.slot, self.pool.spec.slots)
+                continue
             released.append(m.slot)
-            if m.slot >= self.pool.spec.slots or int(self.pool.gen[m.slot]) != m.gen:
+            if int(self.pool.gen[m.slot]) != m.gen:
                 self.stale += 1
                 continue
-            ok = self.pipe.upload(key, m.layout, m.count, self.pool.slot(m.slot)[: m.nbytes], m.origin,
-                                  model, m.depth, m.scheme)
+            try:
+                key = int(M.node_keys([m.cloud], [m.node])[0])
+                model = self.models[m.cloud] if 0 <= m.cloud < len(self.models) else np.eye(4)
+                # the pipeline's pool was sized at start: a larger gpu_memory_points applies after a restart
+                cap = min(int(self.config["gpu_memory_points"]), self.capacity)
+                self.res.make_room(self.pipe, m.count, cap, drawn_now, replacing=key)
+                ok = self.pipe.upload(key, m.layout, m.count, self.pool.slot(m.slot)[: m.nbytes], m.origin,
+                                      model, m.depth, m.scheme)
+            except (ValueError, TypeError, KeyError, IndexError, OverflowError) as exc:
+                self.log.warning("skipped a malformed node_ready (cloud %s node %s): %s", m.cloud, m.node, exc)
+                continue
+            if not ok:
+                self.refused += 1
             if ok and int(self.pool.gen[m.slot]) != m.gen:      # rewritten while we copied
                 self.pipe.evict(key)
                 self.res.remove(key)
@@ -308,7 +318,7 @@ class Render(Service):
                 self.fps = (self.frame - last_fps_frame) / (now - last_fps_t)
                 last_fps_t, last_fps_frame = now, self.frame
             self.beat(f"rendering at {self.fps:.0f} fps: {len(keys)} nodes, {timings.get('points', 0)} points, "
-                      f"{len(self.res)} resident, {len(self.pending)} pending", {"frame": self.frame, "fps": self.fps, "transforms": self.transforms,
+                      f"{len(self.res)} resident, {len(self.pending)} pending", {"frame": self.frame, "fps": self.fps, "transforms": self.transforms, "refused": self.refused,
                                 "overlay_points": self.overlay_points, **self.model_note})
 
     def close(self) -> None:

@@ -37,15 +37,31 @@ class Residency:
             self.last_drawn.pop(key, None)
             self.changed = True
 
-    def make_room(self, pipe, incoming: int, capacity: int, keep: set) -> int:
-        """Evict least recently drawn nodes not in ``keep`` until ``incoming`` points fit."""
-        if self.points + incoming <= capacity:
+    def make_room(self, pipe, incoming: int, capacity: int, keep: set, replacing: int | None = None) -> int:
+        """Evict least recently drawn nodes not in ``keep`` until ``incoming`` points fit: in the
+        point total, and (when the pipeline reports ``pool_stats()["largest_free"]``: its
+        RangeAllocator needs one contiguous range) in one free range. ``replacing``: the key being
+        uploaded again; its own points leave the total when the upload replaces it."""
+        own = self.count.get(replacing, 0) if replacing is not None else 0
+
+        def contiguous() -> bool:
+            stats = getattr(pipe, "pool_stats", None)
+            if not callable(stats):
+                return True
+            try:
+                largest = stats().get("largest_free")
+            except Exception:
+                return True
+            # a same-count re-upload of a resident key goes back into its own range
+            return largest is None or largest >= incoming or (own and own >= incoming)
+
+        if self.points - own + incoming <= capacity and contiguous():
             return 0
         evicted = 0
         for key in sorted(self.count, key=self.last_drawn.__getitem__):
-            if self.points + incoming <= capacity:
+            if self.points - own + incoming <= capacity and contiguous():
                 break
-            if key in keep:
+            if key in keep or key == replacing:
                 continue
             pipe.evict(key)
             self.remove(key)
@@ -78,16 +94,22 @@ def eye_views(hmd, head: np.ndarray):
     return views, [hmd.projection(e) for e in (0, 1)], [tuple(hmd.tangents(e)) for e in (0, 1)]
 
 
-def rig_navigate(rig: np.ndarray, args: dict) -> np.ndarray:
-    """Apply a ``navigate`` action: translate (scene units) then turn about z (degrees)."""
-    out = rig.copy()
-    t = np.asarray(args.get("translate", (0, 0, 0)), np.float64)
+def rig_navigate(rig: np.ndarray, args: dict, pivot=None) -> np.ndarray:
+    """Apply a ``navigate`` action: translate (scene units) then turn about z (degrees).
+
+    The turn is in place: about the vertical through ``pivot``, the head's position in the scene
+    (``(rig @ hmd head)[:3, 3]``; a simulated or desktop head lives in scene coordinates, far from
+    the rig's own origin). Without a pivot it turns about the rig's translation."""
+    out = np.asarray(rig, np.float64).reshape(4, 4).copy()
+    t = np.asarray(args.get("translate", (0, 0, 0)), np.float64).reshape(3)
     yaw = math.radians(float(args.get("yaw", 0.0)))
+    if not (np.isfinite(t).all() and math.isfinite(yaw)):
+        raise ValueError("navigate: translate and yaw must be finite")
     if yaw:
         r = np.eye(4)
         c, s = math.cos(yaw), math.sin(yaw)
         r[:2, :2] = [[c, -s], [s, c]]
-        pivot = out[:3, 3].copy()
+        pivot = out[:3, 3].copy() if pivot is None else np.asarray(pivot, np.float64).reshape(3).copy()
         out[:3, 3] -= pivot
         out = r @ out
         out[:3, 3] += pivot

@@ -39,6 +39,74 @@ def test_eye_views_and_rig():
     assert np.allclose(left_eye, [10 - 0.0315, 0, 2])
     rig = rig_navigate(np.eye(4), {"translate": [1, 2, 3]})
     assert np.allclose(rig[:3, 3], [1, 2, 3])
-    turned = rig_navigate(rig, {"yaw": 90})
+    turned = rig_navigate(rig, {"yaw": 90})           # no pivot given: about the rig's translation
     assert np.allclose(turned[:3, 3], [1, 2, 3]) and np.allclose(turned[:3, 0], [0, 1, 0], atol=1e-12)
     assert np.allclose(rig_navigate(turned, {"reset": True}), np.eye(4))
+
+
+def test_a_turn_is_in_place_about_the_head():
+    """A simulated/desktop head lives in scene coordinates: turning must not swing it around the
+    scene origin. Render passes the head's scene position ((rig @ hmd head)[:3, 3]) as the pivot."""
+    hmd_head = head_matrix([10, 0, 2], 0, 0)
+    for rig in (np.eye(4), rig_navigate(np.eye(4), {"translate": [3, -4, 1], "yaw": 30})):
+        head = rig @ hmd_head
+        turned = rig_navigate(rig, {"yaw": 90}, pivot=head[:3, 3])
+        new_head = turned @ hmd_head
+        assert np.allclose(new_head[:3, 3], head[:3, 3], atol=1e-9)           # stays where it stands
+        assert np.allclose(new_head[:3, :3], rig_navigate(np.eye(4), {"yaw": 90})[:3, :3] @ head[:3, :3])
+    # translate then turn: the pivot is where the head stood (the turn applies after the translation)
+    head = hmd_head
+    moved = rig_navigate(np.eye(4), {"yaw": 45, "translate": [1, 0, 0]}, pivot=head[:3, 3])
+    assert np.allclose((moved @ hmd_head)[:3, 3], [11, 0, 2])
+
+
+def test_make_room_keeps_evicting_until_a_contiguous_range_fits():
+    """The pipeline's RangeAllocator needs one free range: after the point total fits, make_room
+    evicts on until pool_stats()["largest_free"] holds the node. Random node sizes at full pool:
+    no upload refused (before: about half of them)."""
+    import random
+    from services.render.pipeline.pool import RangeAllocator
+
+    class Pipe:
+        def __init__(self, cap):
+            self.a, self.at = RangeAllocator(cap), {}
+
+        def evict(self, k):
+            self.a.free(self.at.pop(k))
+
+        def upload(self, k, n):
+            if k in self.at:
+                self.evict(k)
+            st = self.a.alloc(n)
+            if st is None:
+                return False
+            self.at[k] = st
+            return True
+
+        def pool_stats(self):
+            return {"largest_free": self.a.largest_free, "free_points": self.a.free_points}
+
+    rnd = random.Random(1)
+    cap = 200_000
+    p, r = Pipe(cap), Residency()
+    refused = 0
+    for f in range(3000):
+        n = rnd.randint(1000, 16384)
+        r.make_room(p, n, cap, set(), replacing=f)
+        if p.upload(f, n):
+            r.add(f, n, "rgb", f)
+        else:
+            refused += 1
+    assert refused == 0
+    assert r.points > 0.6 * cap and r.points == cap - p.a.free_points
+
+
+def test_make_room_does_not_count_a_same_count_reupload():
+    """A colour-scheme switch re-uploads a resident node with its count into its own range:
+    nothing needs to leave for it, even with the pool full."""
+    r, pipe = Residency(), FakePipe()
+    pipe.pool_stats = lambda: {"largest_free": 0}
+    for frame, k in enumerate((1, 2, 3, 4)):
+        r.add(k, 100, "rgb", frame)
+    assert r.make_room(pipe, 100, 400, keep=set(), replacing=3) == 0 and pipe.evicted == []
+    assert r.make_room(pipe, 100, 400, keep=set(), replacing=9) >= 1 and pipe.evicted[0] == 1
