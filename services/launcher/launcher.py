@@ -258,17 +258,22 @@ class Launcher:
 
     # ---- the loop -----------------------------------------------------------------------------
     def serve(self) -> int:
-        self.write_run_file()
-        self.sup.start_all()
-        self.write_run_file()
-        log.info("run file %s (attach with `pcvr api status`)", self.run_dir / RUN_FILE)
-        poller = zmq.Poller()
-        for s in (self.api, self.inbox, self.render_sub, self.actions):
-            poller.register(s, zmq.POLLIN)
-        last_check = last_config = 0.0
-        last_summary = time.monotonic()         # first summary after 10 s, once services have said something
+        # the handlers first and the start inside the try: a Ctrl-C while the services start
+        # stops them and removes the pool and the run file like one at any later time
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
+            self.write_run_file()
+            for name in self.sup.children:
+                if self.stopping:
+                    break
+                self.sup.start(name)
+            self.write_run_file()
+            log.info("run file %s (attach with `pcvr api status`)", self.run_dir / RUN_FILE)
+            poller = zmq.Poller()
+            for s in (self.api, self.inbox, self.render_sub, self.actions):
+                poller.register(s, zmq.POLLIN)
+            last_check = last_config = 0.0
+            last_summary = time.monotonic()         # first summary after 10 s, once services have said something
             while not self.stopping:
                 poller.poll(20)
                 self._pump()

@@ -113,3 +113,29 @@ def test_a_pool_larger_than_dev_shm_is_one_sentence_and_leaves_nothing(dataset, 
     assert err.startswith("pcvr run: cannot create") and "--memory" in err and err.endswith("."), err
     assert shm.segments(f"pcvr_{p.pid}_") == []
     assert not base.exists() or list(base.iterdir()) == [], list(base.iterdir())
+
+
+def test_ctrl_c_while_the_services_start_leaves_no_segment_and_no_run_file(dataset, tmp_path):
+    import glob
+    import signal
+    import sys
+    from pathlib import Path
+    base = tmp_path / "runs"
+    env = dict(os.environ, PCVR_RUN_BASE=str(base))
+    p = subprocess.Popen([str(Path(sys.executable).with_name("pcvr")), "run", dataset, "--quiet", "--memory", "8M",
+                          "--pipeline", "simple", "--scale", "0.05"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
+                         start_new_session=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not glob.glob(str(base / "*" / "run.json")) and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.001)
+        p.send_signal(signal.SIGINT)                 # as soon as the run file exists: the services are starting
+        _, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert "Traceback" not in err, err
+    assert shm.segments(f"pcvr_{p.pid}_") == []
+    assert glob.glob(str(base / "*" / "run.json")) == []
