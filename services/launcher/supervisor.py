@@ -35,6 +35,7 @@ class Child:
     next_start: float = 0.0
     fatal: str | None = None
     beats: int = 0                  # heartbeats from the current process (0: starting, not ready)
+    killing: bool = False           # SIGKILLed, not exited yet (stuck in the kernel): check() picks it up
 
     @property
     def ready(self) -> bool:
@@ -52,13 +53,14 @@ class Child:
 
 class Supervisor:
     def __init__(self, names, run_dir: str, log_path: str, *, hang_timeout: float = 5.0,
-                 startup_grace: float = 20.0, max_restarts: int = 10, on_change=None):
+                 startup_grace: float = 20.0, max_restarts: int = 10, on_change=None, kill_wait: float = 1.0):
         self.children = {n: Child(n) for n in names}
         self.run_dir = run_dir
         self.log_path = log_path
         self.hang_timeout = hang_timeout
         self.startup_grace = startup_grace
         self.max_restarts = max_restarts
+        self.kill_wait = kill_wait              # seconds check() waits for a SIGKILLed child at most
         self.on_change = on_change or (lambda: None)
         self._logf = open(log_path, "ab", buffering=0)
 
@@ -71,7 +73,7 @@ class Supervisor:
                                   start_new_session=True, env=env)
         # nothing of the previous process carries over: no counters, no heartbeat yet
         c.started = c.last_beat = time.monotonic()
-        c.state, c.counters, c.beats = "starting", {}, 0
+        c.state, c.counters, c.beats, c.killing = "starting", {}, 0, False
         log.info("started %s (pid %d)", name, c.pid)
         self.on_change()
 
@@ -100,15 +102,27 @@ class Supervisor:
                     self.start(c.name)
                 continue
             code = c.proc.poll()
+            if code is None and c.killing:
+                self._kill(c)                       # still there: stuck in the kernel; look again next check
+                continue
             if code is None:
                 grace = self.startup_grace if c.beats == 0 else self.hang_timeout
                 if now - c.last_beat > grace:
                     log.warning("%s (pid %d) sent no heartbeat for %.1f s: hung, killing it", c.name, c.pid,
                                 now - c.last_beat)
                     self._kill(c)
-                    code = c.proc.wait()
+                    try:
+                        # bounded: a process in an uninterruptible call dies only when the call returns,
+                        # and the launcher must go on serving meanwhile
+                        code = c.proc.wait(timeout=self.kill_wait)
+                    except subprocess.TimeoutExpired:
+                        log.warning("%s (pid %d) has not exited %.1f s after SIGKILL; waiting for it",
+                                    c.name, c.pid, self.kill_wait)
+                        c.killing, c.state = True, "killing"
+                        continue
                 else:
                     continue
+            c.killing = False
             if code in EXIT_FATAL:
                 c.fatal = f"{c.name} exited with code {code}"
                 log.error("%s cannot run here (exit %d); see the log above", c.name, code)
