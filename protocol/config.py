@@ -102,6 +102,7 @@ KEYS: tuple[Key, ...] = (
     Key("fill.min_neighbors", int, 2, "neighbours closer than the pixel needed to fill it", lo=1, hi=8),
     Key("blur", bool, False, "blur colours to harmonise z-fighting and aliasing"),
     Key("blur.radius", int, 1, "blur kernel radius in pixels", lo=1, hi=4),
+    Key("overlay", bool, True, "draw the measuring overlay: a marker on every picked point, a line per measurement"),
     Key("post_order", str, "fill,ssao,edl,blur",
         "order of the post passes: fill, ssao, edl, blur in any order (unnamed ones follow in that order)"),
     Key("msaa", int, 0, "multisample count for the point pass, 0 = off", choices=(0, 2, 4, 8)),

@@ -136,10 +136,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
 def test_overlay_off_hides_the_markers(run):
     from services.render.pipeline.overlay import MARKER_COLOR
     c = run["client"]
-    try:
-        c.config_get("overlay")
-    except ApiError:
-        pytest.skip("config key overlay is not in protocol/config.py yet (render reads it with a default: on)")
+    assert c.config_get("overlay")["value"] is True          # on by default
     c.measure_clear()
     a = c.pick(PICKS[0])
     s = np.asarray(a["scene"])
