@@ -91,6 +91,9 @@ def _dispatch(launcher, request: dict, msg) -> None:
         n = int(msg.frames)
         if not 1 <= n <= 20000:
             raise ValueError("stats needs 'frames' between 1 and 20000.")
+        if msg.past and not launcher.frames:
+            r({"frames": 0, "frame": frame_state(launcher)})    # nothing seen yet: nothing to wait for
+            return
         start = launcher.frames_seen - (min(n, len(launcher.frames)) if msg.past else 0)
         launcher.waiting_stats.append({**request, "frames": n if not msg.past else min(n, len(launcher.frames)),
                                        "from": start, "t0": time.monotonic(), "deadline": time.monotonic() + 10.0 + n / 10.0})

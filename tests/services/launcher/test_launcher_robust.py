@@ -139,3 +139,11 @@ def test_ctrl_c_while_the_services_start_leaves_no_segment_and_no_run_file(datas
     assert "Traceback" not in err, err
     assert shm.segments(f"pcvr_{p.pid}_") == []
     assert glob.glob(str(base / "*" / "run.json")) == []
+
+
+def test_stats_past_with_no_frames_answers_at_once(launcher):
+    t0 = time.monotonic()
+    answer = _ask(launcher, "stats", {"frames": 90, "past": True}, rid="p", timeout=3.0)
+    assert time.monotonic() - t0 < 1.0
+    assert answer["status"] == "ok" and answer["body"]["frames"] == 0, answer
+    assert launcher.waiting_stats == []
