@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from services.launcher.stats import describe   # one percentile summary for the API and the benchmarks
 from services.launcher.supervisor import stop_launcher
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,14 +48,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pipeline", choices=("auto", "simple"), default="auto",
                    help="render with the multi-pass pipeline, or the runtime's minimal pass (llvmpipe: isolates the runtime)")
     p.add_argument("--out", default=str(ROOT / "bench" / "out" / "runtime.json"), help="JSON results file")
-
-
-def _describe(values) -> dict:
-    a = np.asarray([v for v in values if v is not None and v >= 0], np.float64)
-    if not len(a):
-        return {"n": 0}
-    return {"n": int(len(a)), "mean": float(a.mean()), "p50": float(np.percentile(a, 50)),
-            "p95": float(np.percentile(a, 95)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
 
 
 class Probe:
@@ -92,7 +85,7 @@ def frame_table(frames, title: str, contiguous: bool = True) -> dict:
     bodies = [b for _, b, _ in frames]
     out = {"frames": len(bodies)}
     for k in ("cpu_ms", "overhead_ms", "drain_ms", "upload_ms", "draw_ms", "submit_ms", "wall_ms", "gpu_ms"):
-        out[k] = _describe(b.get(k) for b in bodies)
+        out[k] = describe(b.get(k) for b in bodies)
     if len(frames) > 2:
         span = frames[-1][1]["frame"] - frames[0][1]["frame"]
         if contiguous:   # the loading phase's frames come from several waves: no rate across the gaps
@@ -194,8 +187,8 @@ def main(args: argparse.Namespace) -> int:
             "mb_per_s_wall": mb / sum(w["seconds"] for w in waves) if waves else 0.0,
             "nodes_read": loader1.get("nodes", 0) - loader0.get("nodes", 0),
             "cache_hits": loader1.get("reannounced", 0) - loader0.get("reannounced", 0),
-            "request_to_gpu_ms": _describe(x for w in waves for x in w["load_ms"]),
-            "wave_s": _describe(w["seconds"] for w in waves),
+            "request_to_gpu_ms": describe(x for w in waves for x in w["load_ms"]),
+            "wave_s": describe(w["seconds"] for w in waves),
         }
         L = results["loader"]
         print(f"\nloader: {L['nodes_read']} nodes read ({L['cache_hits']} re-announced from cached slots), {mb:.0f} MB into shared memory at {L['mb_per_s_busy']:.0f} MB/s "
@@ -212,8 +205,8 @@ def main(args: argparse.Namespace) -> int:
         probe.pump(args.seconds)
         orbit = probe.since(t0)
         results["orbit"] = frame_table(orbit, "orbit (head moving, selection changing)")
-        lat = _describe(b.get("pose_to_draw_ms", -1) for _, b, _ in orbit)
-        ans = _describe(b.get("lod_answer_ms", -1) for _, b, _ in orbit)
+        lat = describe(b.get("pose_to_draw_ms", -1) for _, b, _ in orbit)
+        ans = describe(b.get("lod_answer_ms", -1) for _, b, _ in orbit)
         results["pose_to_draw_ms"], results["lod_answer_ms"] = lat, ans
         if lat.get("n"):
             print(f"pose publish -> lod sends the answering draw list: p50 {ans.get('p50', 0):.1f} ms, p95 "
