@@ -7,6 +7,10 @@ for the interaction service. :func:`services.render.hmd.probe` refuses it withou
 """
 from __future__ import annotations
 
+import os
+import warnings
+
+from services.render.hmd import HMDUnavailable
 from services.render.hmd.simulated import SimulatedHMD
 
 
@@ -17,15 +21,25 @@ class DesktopHMD(SimulatedHMD):
         super().__init__(scale=scale, scene=scene)
         import glfw
         self.glfw = glfw
-        if not glfw.init():
-            raise RuntimeError("glfw could not initialise the display")
+        display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or "?"
+        try:
+            with warnings.catch_warnings():      # glfw warns (or raises) GLFWError: the sentence below says it
+                warnings.simplefilter("ignore")
+                ok = glfw.init()
+        except Exception:
+            ok = False
+        if not ok:
+            raise HMDUnavailable(f"the desktop HMD cannot open display {display} (no display server "
+                                 "answers there); use --hmd simulated.")
         glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 4)
         glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 5)
         glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
         w, h = self.size
         self.window = glfw.create_window(2 * w, h, "pcvr (left | right eye)", None, None)
         if not self.window:
-            raise RuntimeError("glfw could not open an OpenGL 4.5 window")
+            glfw.terminate()
+            raise HMDUnavailable(f"the desktop HMD cannot open an OpenGL 4.5 window on display {display}; "
+                                 "use --hmd simulated.")
         glfw.make_context_current(self.window)
         glfw.swap_interval(0)              # the 90 Hz clock is the simulated one
         self._keys: list = []

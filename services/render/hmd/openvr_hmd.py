@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.render.hmd import FramePose
+from services.render.hmd import FramePose, HMDUnavailable
 
 
 class _quiet_stderr:
@@ -144,7 +144,11 @@ class OpenVRHMD:
     def __init__(self, *, scale: float):
         import openvr
         self.vr = openvr
-        self.system = openvr.init(openvr.VRApplication_Scene)
+        try:
+            self.system = openvr.init(openvr.VRApplication_Scene)
+        except Exception as exc:     # openvr.error_code.InitError_*: no SteamVR, no headset, ...
+            raise HMDUnavailable(f"the openvr HMD could not start ({exc.__class__.__name__}: is SteamVR "
+                                 "running with a headset connected?); use --hmd simulated.") from None
         self.compositor = openvr.VRCompositor()
         w, h = self.system.getRecommendedRenderTargetSize()
         self.size = (max(16, int(w * scale)), max(16, int(h * scale)))

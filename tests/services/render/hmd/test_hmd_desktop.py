@@ -181,3 +181,27 @@ def test_whole_run_on_the_desktop_hmd(display, tmp_path):
     assert shm.segments(f"pcvr_{proc.pid}_") == []
     log = (Path(info.run_dir) / "pcvr.log").read_text()
     assert "desktop HMD" in log and "shutdown asked for" in log
+
+
+def test_a_display_that_does_not_answer_is_one_sentence_and_no_restarts(tmp_path):
+    """DISPLAY names a server that is not there (a stale ssh -X, a closed Xvfb): the probe passes
+    (DISPLAY is set, glfw is installed), glfw.init fails in render; render exits with the
+    HMD-unavailable code and the launcher stops with exit code 3 and one sentence, no restarts."""
+    pytest.importorskip("glfw")
+    from services.loader.build import build_dataset
+    ds = tmp_path / "vol.pcvr"
+    build_dataset([str(ROOT / "data" / "vol_total.laz")], str(ds), quiet=True)
+    env = dict(os.environ, DISPLAY=":99999", PCVR_RUN_BASE=str(tmp_path / "runs"))
+    env.pop("WAYLAND_DISPLAY", None)
+    proc = subprocess.run([sys.executable, "-m", "services.launcher.cli", "run", str(ds), "--hmd", "desktop",
+                           "--scale", "0.1", "--memory", "32M"], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=90)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 3, out[-3000:]
+    assert "Traceback" not in out, out[-3000:]
+    assert "render cannot run here (exit 3)" in out and out.count("started render") == 1, out[-3000:]
+    text = next((tmp_path / "runs").rglob("pcvr.log")).read_text()   # render's own sentence: in the run's log
+    lines = [ln for ln in text.splitlines() if ln.split()[1:2] == ["render"] and "started, pid" not in ln]
+    assert len(lines) == 1 and "cannot open display :99999" in lines[0], text[-3000:]
+    assert lines[0].endswith("; use --hmd simulated."), lines[0]
+    assert "Traceback" not in text and "GLFWError" not in text and "restart" not in text.lower(), text[-3000:]

@@ -146,3 +146,21 @@ def test_render_moves_the_ray_with_the_rig_at_float64():
     assert abs(out[1] - 636500.0) < 1.0 and msgpack.unpackb(msgpack.packb(out)) == out   # float64 on the wire
     assert rig_event_value(rig, "button", [1.0]) == [1.0]
     assert rig_event_value(rig, "axis", [0.5, 0.5]) == [0.5, 0.5]
+
+
+def test_an_init_error_is_the_hmd_unavailable_sentence(monkeypatch):
+    """openvr.init raising (no SteamVR running) is one sentence with the no-HMD exit code, not a traceback."""
+    openvr = pytest.importorskip("openvr")
+    from services.render.hmd import EXIT_NO_HMD, HMDUnavailable
+    from services.render.hmd.openvr_hmd import OpenVRHMD
+
+    class InitError(Exception):
+        pass
+
+    def init(*_a, **_k):
+        raise InitError("VRInitError_Init_NoServerForBackgroundApp")
+
+    monkeypatch.setattr(openvr, "init", init)
+    with pytest.raises(HMDUnavailable) as exc:
+        OpenVRHMD(scale=0.1)
+    assert exc.value.exit_code == EXIT_NO_HMD and str(exc.value).endswith("; use --hmd simulated.")
