@@ -205,7 +205,10 @@ class PointPipeline:
         self._last_eyes = n_eyes
         gpu_ms = None
         if self._frame > 1:
-            # the query of two frames ago: done by now on a GPU running a frame behind, no stall
+            # the query of two frames ago: done by now on a GPU running a frame behind. Reading
+            # ``elapsed`` still blocks until the result is ready if the GPU is further behind;
+            # a non-blocking read needs GL_QUERY_RESULT_AVAILABLE on the query's GL name, which
+            # moderngl 5.x's Query does not expose (no glo, no availability call): not done here.
             ns = self._queries[(self._frame - 2) % 3].elapsed
             gpu_ms = ns / 1e6 if 0 < ns < 0xFFFFFFFF else None   # llvmpipe's first result is bogus
         self._frame += 1

@@ -46,8 +46,9 @@ def perspective(fov_l: float, fov_r: float, fov_b: float, fov_t: float, near: fl
     """Infinite reverse-Z projection from signed half-angle tangents (left/bottom negative).
 
     x, y as an OpenGL frustum; z_clip = near, w_clip = -z_eye, so depth = near / distance.
-    OpenVR's GetProjectionRaw gives (left, right, top, bottom) with top negative: pass
-    ``perspective(l, r, -t, -b, near)`` for its y-down convention.
+    For OpenVR do not pass GetProjectionRaw's (left, right, top, bottom) straight in (its top is
+    the negative tangent of a y-down convention): convert them with
+    :func:`services.render.hmd.openvr_hmd.tangents_from_raw` and pass the tangents it returns.
     """
     m = np.zeros((4, 4), np.float64)
     m[0, 0] = 2.0 / (fov_r - fov_l)
