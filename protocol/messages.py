@@ -217,7 +217,7 @@ class NodeReady:
 class SlotRelease:
     TYPE: ClassVar[str] = "slot_release"
     epoch: int
-    slots: list                         # slots render has copied (or dropped)
+    slots: list                         # [slot, gen] pairs render has copied (or dropped); gen: node_ready.gen
 
 
 @message

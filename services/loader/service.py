@@ -85,7 +85,7 @@ class Loader(Service):
         self.queue_scheme = "rgb"
         self.request_ts = 0.0
         self.stats = {"nodes": 0, "bytes": 0, "busy_s": 0.0, "reannounced": 0, "dropped": 0,
-                      "requests": 0, "last_request_to_ready_ms": 0.0}
+                      "requests": 0, "last_request_to_ready_ms": 0.0, "stale_releases": 0}
         self.log.info("attached pool %s: %d slots of %d KiB (%.0f MiB), %d cloud(s)", self.spec.name,
                       self.spec.slots, self.spec.slot_bytes // 1024, self.spec.nbytes / 2**20, len(self.datasets))
         self.send(self.out, M.LoaderHello(self.epoch, self.spec.slots, self.spec.slot_bytes))
@@ -97,13 +97,32 @@ class Loader(Service):
                 self.on_load_request(env, msg)
             elif isinstance(msg, M.SlotRelease):
                 if msg.epoch == self.epoch:
-                    now = time.monotonic()
-                    for s in msg.slots:
-                        self.table.release(int(s), now)
+                    self.on_slot_release(env, msg)
             elif isinstance(msg, M.RenderHello):
                 n = self.table.release_all()
                 self.log.info("render %s (re)started: %d pinned slots released", msg.instance, n)
                 self.send(self.out, M.LoaderHello(self.epoch, self.spec.slots, self.spec.slot_bytes))
+
+    def on_slot_release(self, env, msg: M.SlotRelease) -> None:
+        """Unpin each ``[slot, gen]`` whose generation is still the slot's: a late release of a slot
+        the loader has since written again (another node, pinned for its own announcement) is ignored."""
+        now = time.monotonic()
+        bad = 0
+        for item in msg.slots:
+            try:
+                slot, gen = (int(v) for v in item)
+            except (TypeError, ValueError):
+                bad += 1
+                continue
+            if not 0 <= slot < self.spec.slots:
+                bad += 1
+            elif int(self.pool.gen[slot]) == gen:
+                self.table.release(slot, now)
+            else:
+                self.stats["stale_releases"] += 1
+        if bad:
+            self.log.warning("skipped %d malformed entr%s of a slot_release from %s (not [slot, gen])",
+                             bad, "y" if bad == 1 else "ies", env.sender or "?")
 
     def on_load_request(self, env, msg: M.LoadRequest) -> None:
         """The newest request replaces the queue; ``dropped`` counts the queued nodes it no longer wants."""

@@ -208,7 +208,7 @@ class Render(Service):
             if not 0 <= m.slot < self.pool.spec.slots:
                 self.log.warning("skipped a node_ready for slot %d of %d", m.slot, self.pool.spec.slots)
                 continue
-            released.append(m.slot)
+            released.append([m.slot, m.gen])         # the generation it answers: a late one cannot unpin a reuse
             if int(self.pool.gen[m.slot]) != m.gen:
                 self.stale += 1
                 continue

@@ -91,7 +91,7 @@ def test_loads_into_slots_drops_stale_requests_and_reannounces_cached(loader):
     assert np.abs(pos + np.asarray(m.origin) - ds.node_xyz_world(5)).max() < 1e-3
     assert m.requested_ts > 0 and m.read_ms >= 0
     # released, then asked for again later: announced from the cached slot, same bytes, no read
-    send_msg(loader["out"], M.SlotRelease(m.epoch, [g.slot for g in got]), sender="render")
+    send_msg(loader["out"], M.SlotRelease(m.epoch, [[g.slot, g.gen] for g in got]), sender="render")
     time.sleep(0.7)
     request(loader["out"], [5], seq=3)
     again = wait_for(loader["in"], "node_ready")

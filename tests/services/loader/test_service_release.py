@@ -1,0 +1,93 @@
+"""A late ``slot_release`` (one whose generation is no longer the slot's) does not unpin a slot the
+loader has since written again: the new node stays pinned until render releases *it*."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zmq
+
+from protocol import messages as M
+from protocol import shm
+from protocol.addresses import RunInfo, make_addresses
+from protocol.dataset import open_dataset
+from protocol.transport import recv, send_msg
+
+from .test_service_process import request, wait_for
+
+ROOT = Path(__file__).resolve().parents[3]
+SLOTS = 4
+
+
+@pytest.fixture
+def loader(tmp_path):
+    from services.loader.build import build_dataset
+    ds_path = tmp_path / "vol.pcvr"
+    build_dataset([str(ROOT / "data" / "vol_total.laz")], str(ds_path), leaf_size=5000)
+    prefix = f"pcvr_lrel{os.getpid()}_"
+    with open_dataset(ds_path) as ds:
+        nodes = len(ds.nodes)
+        spec = shm.PoolSpec(prefix + "pool", SLOTS, shm.slot_bytes_for(int(ds.nodes.own_count.max())))
+    assert nodes >= 2 * SLOTS + 1
+    pool = shm.Pool.create(spec)
+    info = RunInfo("t", str(tmp_path), make_addresses(tmp_path), [str(ds_path)], prefix, spec.to_dict(),
+                   launcher_pid=os.getpid())
+    info.write()
+    ctx = zmq.Context.instance()
+    inbox = ctx.socket(zmq.PULL)
+    inbox.bind(info.addresses["render_in"])
+    ends = [ctx.socket(zmq.PUB), ctx.socket(zmq.PULL)]
+    ends[0].bind(info.addresses["control"])
+    ends[1].bind(info.addresses["launcher_in"])
+    out = ctx.socket(zmq.PUSH)
+    out.connect(info.addresses["loader_in"])
+    proc = subprocess.Popen([sys.executable, "-m", "services.loader.service", "--run-dir", str(tmp_path)], cwd=ROOT)
+    try:
+        yield {"pool": pool, "in": inbox, "out": out}
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        pool.close()
+        shm.unlink_prefix(prefix)
+        ctx.destroy(linger=0)
+
+
+def _ready(sock, secs):
+    got, end = [], time.monotonic() + secs
+    while time.monotonic() < end:
+        if sock.poll(50):
+            env = recv(sock)
+            if env is not None and env.type == "node_ready":
+                got.append(M.decode(env))
+    return got
+
+
+def _release(loader, epoch, pairs):
+    send_msg(loader["out"], M.SlotRelease(epoch, [[int(s), int(g)] for s, g in pairs]), sender="render")
+
+
+def test_a_stale_generation_release_leaves_the_reused_slot_pinned(loader):
+    wait_for(loader["in"], "loader_hello")
+    request(loader["out"], list(range(SLOTS)), seq=1)
+    first = [wait_for(loader["in"], "node_ready") for _ in range(SLOTS)]
+    epoch = first[0].epoch
+    _release(loader, epoch, [(m.slot, m.gen) for m in first])       # all cached, first[0]'s slot oldest
+    time.sleep(0.3)
+    request(loader["out"], [SLOTS], seq=2)                           # reuses the oldest cached slot
+    reused = wait_for(loader["in"], "node_ready")
+    old = next(m for m in first if m.slot == reused.slot)
+    assert reused.gen == old.gen + 1 == int(loader["pool"].gen[reused.slot])
+    _release(loader, epoch, [(old.slot, old.gen)])                  # late: the slot's generation moved on
+    time.sleep(0.3)
+    # four more nodes: three cached slots are free to reuse, the reused one is pinned (render has not copied it)
+    request(loader["out"], list(range(SLOTS + 1, 2 * SLOTS + 1)), seq=3)
+    got = _ready(loader["in"], 1.5)
+    assert len(got) == SLOTS - 1 and reused.slot not in [m.slot for m in got], [(m.node, m.slot) for m in got]
+    # render's own release of the new node (its generation) frees it: the last node loads there
+    _release(loader, epoch, [(reused.slot, reused.gen)])
+    last = wait_for(loader["in"], "node_ready")
+    assert last.slot == reused.slot and last.node == 2 * SLOTS
