@@ -147,3 +147,50 @@ def test_stats_past_with_no_frames_answers_at_once(launcher):
     assert time.monotonic() - t0 < 1.0
     assert answer["status"] == "ok" and answer["body"]["frames"] == 0, answer
     assert launcher.waiting_stats == []
+
+
+def test_a_running_pcvr_run_survives_malformed_service_messages(dataset, tmp_path):
+    """End to end: the messages go to the launcher_in socket named in a live run's run file."""
+    import signal
+    import sys
+    from pathlib import Path
+    from protocol.addresses import find_runs
+    from services.launcher.client import Client
+    base = tmp_path / "runs"
+    env = dict(os.environ, PCVR_RUN_BASE=str(base))
+    p = subprocess.Popen([str(Path(sys.executable).with_name("pcvr")), "run", dataset, "--quiet", "--memory", "8M",
+                          "--pipeline", "simple", "--scale", "0.05"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=tmp_path,
+                         start_new_session=True)
+    ctx = zmq.Context.instance()
+    push = ctx.socket(zmq.PUSH)
+    push.setsockopt(zmq.LINGER, 0)
+    try:
+        deadline = time.monotonic() + 60
+        info = None
+        while info is None and time.monotonic() < deadline and p.poll() is None:
+            runs = [r for r in find_runs(base) if r.launcher_pid == p.pid]
+            info = runs[0] if runs else None
+            time.sleep(0.1)
+        assert info is not None, "run did not start"
+        c = Client(info, timeout=10)
+        assert c.status()["run_id"] == info.run_id
+        push.connect(info.addresses["launcher_in"])
+        send(push, make("heartbeat", {"service": "render", "state": "x"}))        # no pid
+        send(push, make("heartbeat", {"service": "lod", "pid": "12"}))            # pid not an int
+        send(push, make("command_reply", {"name": "screenshot", "result": [1, 2]}, id="cmd-nobody"))
+        push.send_multipart([b"heartbeat", b"\x00not an envelope"])
+        time.sleep(1.0)
+        assert p.poll() is None, "the launcher died of a malformed message"
+        assert c.status()["run_id"] == info.run_id
+    finally:
+        push.close(0)
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+    assert p.returncode == 0
+    assert shm.segments(f"pcvr_{p.pid}_") == []
