@@ -38,6 +38,9 @@ BYTES_PER_POINT_MAX = 16        # float32 xyz + rgba8, the widest layout
 
 
 def _free_bytes() -> int:
+    """Bytes free in /dev/shm (0: unknown)."""
+    if not SHM_DIR.is_dir():
+        return 0
     try:
         st = os.statvfs(SHM_DIR)
     except OSError:
@@ -105,6 +108,9 @@ class Pool:
         except FileExistsError:
             raise ShmError(f"shared-memory segment {spec.name} already exists (another run?).") from None
         try:
+            free = _free_bytes()
+            if free and spec.nbytes > free:     # refused before a page is touched (fallocate would fill RAM first)
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
             os.ftruncate(fd, spec.nbytes)
             # ftruncate alone reserves nothing on tmpfs: a pool larger than /dev/shm would be accepted
             # and its writer killed by SIGBUS at the first page beyond the space. posix_fallocate
