@@ -25,8 +25,8 @@ from protocol.shm import Pool, PoolSpec
 from protocol.transport import drain
 from services.inbox import decoded
 from services.launcher.service_base import Service, service_main
-from services.render.service_state import (Residency, apply_cloud_model, eye_views, overlay_scene, rig_event_value,
-                                          rig_navigate)
+from services.render.service_state import (Residency, apply_cloud_model, eye_views, overlay_scene, restore_view,
+                                          rig_event_value, rig_navigate, view_state, write_view)
 from services.render.hmd import open_hmd
 
 
@@ -89,6 +89,13 @@ class Render(Service):
         self.draw_budget = -1
         self.rig = np.eye(4)
         self.head = np.eye(4)                   # rig @ the HMD's head, in the scene (the turn pivot)
+        self.path_note = ({"spec": str(opts["path"]), "speed": float(opts.get("speed", 1.0)), "loop": True,
+                           "t0_wall": time.time()} if opts.get("path") and hasattr(self.hmd, "set_pose") else None)
+        # a restarted render: the viewer where the dead one left them (rig, simulated pose or path)
+        self.rig, path = restore_view(run_dir, self.hmd, self.log)
+        self.path_note = path or self.path_note
+        self.view_saved: dict | None = None
+        self.view_saved_t = 0.0
         self.transforms = 0
         self.model_note: dict = {}              # heartbeat: the model matrix of each transformed cloud
         self.overlay_msg = None                 # newest overlay from interaction (markers, lines)
@@ -253,18 +260,33 @@ class Render(Service):
                 raise ValueError(f"the {self.info.hmd} HMD takes its poses from the headset")
             elif cmd.name == "pose_set":
                 self.rig = np.eye(4)
+                self.path_note = None
                 self.reply(env, cmd.name, self.hmd.set_pose(cmd.args["position"], cmd.args.get("yaw", 0.0),
                                                             cmd.args.get("pitch", 0.0)))
             elif cmd.name == "path_play":
                 self.rig = np.eye(4)
-                self.reply(env, cmd.name, self.hmd.play_path(cmd.args.get("path", "orbit"), cmd.args.get("speed", 1.0),
-                                                             cmd.args.get("loop", True)))
+                spec, speed, loop = cmd.args.get("path", "orbit"), cmd.args.get("speed", 1.0), cmd.args.get("loop", True)
+                self.reply(env, cmd.name, self.hmd.play_path(spec, speed, loop))
+                self.path_note = {"spec": str(spec), "speed": float(speed), "loop": bool(loop), "t0_wall": time.time()}
             elif cmd.name == "path_state":
                 self.reply(env, cmd.name, self.hmd.path_state())
             else:
                 raise ValueError(f"render has no command {cmd.name!r}")
         except Exception as exc:
             self.reply(env, cmd.name, error=str(exc) or exc.__class__.__name__)
+
+    def save_view(self, now: float, force: bool = False) -> None:
+        """Write the viewer's place to the run dir when it changed, at most 4 times a second."""
+        if not force and now - self.view_saved_t < 0.25:
+            return
+        self.view_saved_t = now
+        state = view_state(self.rig, self.hmd, self.path_note if hasattr(self.hmd, "set_pose") else None)
+        if state != self.view_saved:
+            try:
+                write_view(self.run_dir, state)
+                self.view_saved = state
+            except OSError as exc:
+                self.log.warning("could not save the view: %s", exc)
 
     # ---- the loop -----------------------------------------------------------------------------
     def run(self) -> None:
@@ -314,6 +336,7 @@ class Render(Service):
                 (c2 - c0 + time.thread_time() - c4) * 1e3, self.pipe_name, self.load_ms, self.lod_answer_ms,
                 self.draw_budget))
             now = time.monotonic()
+            self.save_view(now)
             if now - last_fps_t >= 1.0:
                 self.fps = (self.frame - last_fps_frame) / (now - last_fps_t)
                 last_fps_t, last_fps_frame = now, self.frame

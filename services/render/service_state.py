@@ -119,6 +119,74 @@ def rig_navigate(rig: np.ndarray, args: dict, pivot=None) -> np.ndarray:
     return out
 
 
+#: in the run directory: where the viewer stands (rig, and the simulated head's pose or path),
+#: so a restarted render puts the viewer back where the dead one left them
+VIEW_FILE = "render_view.json"
+
+
+def view_state(rig: np.ndarray, hmd, path: dict | None) -> dict:
+    """The viewer's place as JSON: the rig, and for a simulated/desktop head its set pose or the
+    path it plays (``path``: spec, speed, loop and the wall-clock time the path's t = 0 was)."""
+    out: dict = {"rig": np.asarray(rig, np.float64).ravel().tolist()}
+    if path is not None:
+        out["path"] = dict(path)
+    else:
+        pose = getattr(hmd, "_pose", None)
+        if pose is not None and getattr(hmd, "_path", None) is None:
+            pos, yaw, pitch = pose
+            out["pose"] = {"position": [float(v) for v in np.asarray(pos, np.float64).reshape(3)],
+                           "yaw": float(yaw), "pitch": float(pitch)}
+    return out
+
+
+def write_view(run_dir, state: dict) -> None:
+    """Atomically (temp file + os.replace): a reader never sees half a file."""
+    import json
+    import os
+    path = os.path.join(run_dir, VIEW_FILE)
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w") as f:
+        json.dump(state, f)
+    os.replace(tmp, path)
+
+
+def restore_view(run_dir, hmd, log=None) -> tuple[np.ndarray, dict | None]:
+    """``(rig, path)`` from the view file, applying its pose or path to ``hmd``; the identity rig
+    and no path when there is no file (the first start) or it does not read."""
+    import json
+    import os
+    import time
+    rig, path = np.eye(4), None
+    try:
+        with open(os.path.join(run_dir, VIEW_FILE)) as f:
+            state = json.load(f)
+    except FileNotFoundError:
+        return rig, path
+    except (OSError, ValueError) as exc:
+        if log:
+            log.warning("ignored the saved view: %s", exc)
+        return rig, path
+    try:
+        r = np.asarray(state.get("rig", np.eye(4).ravel()), np.float64).reshape(4, 4)
+        if not np.isfinite(r).all():
+            raise ValueError("the saved rig is not finite")
+        if hasattr(hmd, "set_pose"):
+            if state.get("path"):
+                p = state["path"]
+                hmd.play_path(str(p["spec"]), float(p.get("speed", 1.0)), bool(p.get("loop", True)))
+                if hasattr(hmd, "_path_t0"):     # the path goes on where it was, not from its start
+                    hmd._path_t0 = time.monotonic() - (time.time() - float(p["t0_wall"]))
+                path = dict(p)
+            elif state.get("pose"):
+                p = state["pose"]
+                hmd.set_pose(p["position"], float(p.get("yaw", 0.0)), float(p.get("pitch", 0.0)))
+        rig = r
+    except (ValueError, TypeError, KeyError, OSError) as exc:
+        if log:
+            log.warning("ignored the saved view: %s", exc)
+        return np.eye(4), None
+    return rig, path
+
 
 def apply_cloud_model(pipe, keys, model: np.ndarray) -> bool:
     """Give a cloud's resident nodes a new float64 model matrix (a ``cloud_transform`` action)

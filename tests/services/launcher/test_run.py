@@ -185,6 +185,14 @@ def test_extra_fields_are_ignored(run):
 @pytest.mark.parametrize("name", ["loader", "lod", "interaction", "render"])
 def test_kill_9_each_service_is_restarted(run, name):
     c, info = run["client"], run["info"]
+    head0 = None
+    if name == "render":        # the viewer stands somewhere: a restarted render puts them back there
+        lo, hi = np.asarray(info.scene["bbox_min"]), np.asarray(info.scene["bbox_max"])
+        pos = [float(lo[0]) + 3.25, float(lo[1]) - 4.5, float(hi[2]) + 6.0]
+        c.pose(pos, 25.0, -12.0)
+        head0 = _until(lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(
+            c.status()["head"]), 10, "the head at the pose")
+        time.sleep(0.6)                                   # render saves its view a few times a second
     st = c.status()
     old_pid, restarts = st["services"][name]["pid"], st["services"][name]["restarts"]
     frames0 = st["frames"]
@@ -198,6 +206,10 @@ def test_kill_9_each_service_is_restarted(run, name):
     assert new["pid"] != old_pid
     frames1 = c.status()["frames"]
     _until(lambda: c.status()["frames"] > frames1 + 3, 60, "frames after the restart")
+    if head0 is not None:
+        head1 = _until(lambda: (lambda s: s["head"] if s["services"]["render"]["pid"] == new["pid"] else None)(
+            c.status()), 10, "the new render's head")
+        assert np.allclose(np.reshape(head1, (4, 4)), np.reshape(head0, (4, 4)), atol=1e-6, rtol=0), (head0, head1)
     assert shm.segments(info.shm_prefix) == [info.pool["name"]]   # only the launcher's pool
     if name == "loader":   # the restarted loader serves loads again: a colour switch reloads every node
         c.config_set("color_scheme", "classification")

@@ -110,3 +110,29 @@ def test_make_room_does_not_count_a_same_count_reupload():
         r.add(k, 100, "rgb", frame)
     assert r.make_room(pipe, 100, 400, keep=set(), replacing=3) == 0 and pipe.evicted == []
     assert r.make_room(pipe, 100, 400, keep=set(), replacing=9) >= 1 and pipe.evicted[0] == 1
+
+
+def test_the_view_survives_a_restart_through_the_run_dir(tmp_path):
+    """Render writes rig + simulated pose (or playing path) to the run dir; a new render reads it back."""
+    import time
+    from services.render.service_state import restore_view, view_state, write_view
+    scene = {"bbox_min": [0, 0, 0], "bbox_max": [100, 50, 20]}
+    a = SimulatedHMD(scale=0.1, scene=scene)
+    a.set_pose([10, -5, 30], 25.0, -12.0)
+    rig = rig_navigate(np.eye(4), {"translate": [1, 2, 3], "yaw": 30}, pivot=[10, -5, 30])
+    write_view(tmp_path, view_state(rig, a, None))
+    b = SimulatedHMD(scale=0.1, scene=scene)
+    rig_b, path = restore_view(tmp_path, b)
+    assert path is None and np.allclose(rig_b, rig, atol=1e-12, rtol=0)
+    assert np.allclose(b.wait_poses().head, a.wait_poses().head, atol=1e-12, rtol=0)
+    # a playing path goes on where it was
+    a.play_path("orbit", 1.0, True)
+    note = {"spec": "orbit", "speed": 1.0, "loop": True, "t0_wall": time.time() - (time.monotonic() - a._path_t0)}
+    write_view(tmp_path, view_state(np.eye(4), a, note))
+    c = SimulatedHMD(scale=0.1, scene=scene)
+    _, path = restore_view(tmp_path, c)
+    assert path["spec"] == "orbit" and abs(c._path_t0 - a._path_t0) < 0.05
+    # no file (first start) or a broken one: identity rig, the HMD's own start
+    (tmp_path / "render_view.json").write_text("{not json")
+    rig_d, path = restore_view(tmp_path, SimulatedHMD(scale=0.1, scene=scene))
+    assert path is None and np.allclose(rig_d, np.eye(4))
