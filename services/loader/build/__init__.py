@@ -54,9 +54,15 @@ def _return_freed_memory_to_the_os() -> None:
     """A fixed mmap threshold: freed chunk buffers go back to the OS instead of staying in RSS.
 
     glibc raises its mmap threshold after every large free, so chunk-sized buffers end up on the
-    heap and the process keeps their pages; for a build under --memory-limit that is the
-    difference between holding the limit and not.
+    heap and the process keeps their pages; and numpy's transparent-huge-page hint rounds RSS up in
+    2 MB steps whenever the kernel has huge pages to give. For a build under --memory-limit that is
+    the difference between holding the limit and not.
     """
+    try:   # numpy asks for transparent huge pages on large arrays: 2 MB steps of RSS we cannot budget
+        from numpy._core import multiarray
+        multiarray._set_madvise_hugepage(False)
+    except (ImportError, AttributeError):
+        pass
     try:
         import ctypes
         libc = ctypes.CDLL("libc.so.6")
@@ -223,11 +229,14 @@ def _out_of_core(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap
     # Pass 2: route raw records to bucket files.
     t = time.perf_counter()
     progress.phase("distributing", n)
-    handles = [open(spill_dir / f"bucket{b:04d}.raw", "wb", buffering=1 << 20) for b in range(nb)]
+    # write buffers share 32 MB whatever the bucket count (1 MB each would grow with the input:
+    # a billion points make ~800 buckets)
+    buffering = max(64 << 10, min(1 << 20, (32 << 20) // nb))
+    handles = [open(spill_dir / f"bucket{b:04d}.raw", "wb", buffering=buffering) for b in range(nb)]
     counts = np.zeros(nb, np.int64)
     try:
         base = 0
-        for chunk in prefetched(src.shifted_chunks(CHUNK_POINTS, spill_dir)):
+        for chunk in prefetched(src.shifted_chunks(CHUNK_POINTS, spill_dir), depth=1):
             ids = np.empty(len(chunk), np.int32)
             cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))   # one compiled signature
             kernels.assign_buckets(cx, cy, cz, base, axis, split, clo, chi, bucket, ids)
