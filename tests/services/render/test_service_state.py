@@ -136,3 +136,35 @@ def test_the_view_survives_a_restart_through_the_run_dir(tmp_path):
     (tmp_path / "render_view.json").write_text("{not json")
     rig_d, path = restore_view(tmp_path, SimulatedHMD(scale=0.1, scene=scene))
     assert path is None and np.allclose(rig_d, np.eye(4))
+
+
+def test_make_room_against_the_real_pipeline_pool_refuses_no_upload():
+    """The same churn on the real PointPipeline (EGL): its pool_stats() drives make_room."""
+    import random
+    import pytest
+    moderngl = pytest.importorskip("moderngl")
+    from protocol import config as cfg
+    from protocol.point_layout import SlotLayout
+    from services.render.service import make_pipeline
+    try:
+        ctx = moderngl.create_standalone_context(backend="egl", require=450)
+    except Exception as exc:  # pragma: no cover - no EGL here
+        pytest.skip(f"no EGL: {exc}")
+    cap = 100_000
+    pipe, *_, name = make_pipeline(ctx, (32, 32), cfg.defaults(), cap)
+    if name != "pipeline":  # pragma: no cover
+        pytest.skip("the real pipeline did not load")
+    try:
+        rnd, r, refused = random.Random(1), Residency(), 0
+        buf = bytearray(SlotLayout("none", 8000).nbytes)
+        for f in range(400):
+            n = rnd.randint(500, 8000)
+            r.make_room(pipe, n, cap, set(), replacing=f)
+            if pipe.upload(f, "none", n, buf[:SlotLayout("none", n).nbytes], np.zeros(3), np.eye(4), 0, "elevation"):
+                r.add(f, n, "elevation", f)
+            else:
+                refused += 1
+        assert refused == 0 and r.points == pipe.pool_stats()["points"] and r.points > 0.8 * cap
+    finally:
+        pipe.release()
+        ctx.release()
