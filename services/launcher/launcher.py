@@ -323,11 +323,11 @@ class Launcher:
                         self._finish(req, env)
             except Exception as exc:                # noqa: BLE001 - one bad message, one warning line
                 log.warning("skipped a %r message from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc)
-        for env in drain(self.render_sub, on_error=bad):
-            if env.type == M.FrameStats.TYPE and isinstance(env.body, dict):
+        for env, msg in decoded(drain(self.render_sub, on_error=bad), log):   # (a frame_stats without frame: skipped)
+            if isinstance(msg, M.FrameStats):
                 self.frames.append((time.monotonic(), env.body))
                 self.frames_seen += 1
-            elif env.type == M.Pose.TYPE and isinstance(env.body, dict):
+            elif isinstance(msg, M.Pose):
                 self.last_pose = env.body
         for env, act in decoded(drain(self.actions, on_error=bad), log):
             try:

@@ -49,13 +49,14 @@ def launcher(dataset, tmp_path):
     push = ctx.socket(zmq.PUSH); push.setsockopt(zmq.LINGER, 0); push.connect(a["launcher_in"])
     pub = ctx.socket(zmq.PUB); pub.setsockopt(zmq.LINGER, 0); pub.bind(a["interaction_pub"])  # no interaction here
     req = ctx.socket(zmq.REQ); req.setsockopt(zmq.LINGER, 0); req.connect(a["api"])
-    L._test_push, L._test_pub, L._test_req = push, pub, req
+    rpub = ctx.socket(zmq.PUB); rpub.setsockopt(zmq.LINGER, 0); rpub.bind(a["render_pub"])  # no render here
+    L._test_push, L._test_pub, L._test_req, L._test_rpub = push, pub, req, rpub
     sleeper = subprocess.Popen(["sleep", "60"])
     L.sup.children["render"].proc = sleeper          # stands in for render: a live process with a pid
     time.sleep(0.3)                                  # SUB joins
     yield L
     sleeper.kill(); sleeper.wait()
-    for s in (push, pub, req):
+    for s in (push, pub, req, rpub):
         s.close(0)
     L.sup.children["render"].proc = None
     L.shutdown()
@@ -194,3 +195,24 @@ def test_a_running_pcvr_run_survives_malformed_service_messages(dataset, tmp_pat
                 p.wait()
     assert p.returncode == 0
     assert shm.segments(f"pcvr_{p.pid}_") == []
+
+
+def test_a_frame_stats_without_its_frame_is_skipped_and_stats_still_answer(launcher):
+    L = launcher
+    good = {"frame": 1, "cpu_ms": 1.0, "gpu_ms": 1.0, "wall_ms": 2.0, "drain_ms": 0.1, "upload_ms": 0.1,
+            "draw_ms": 0.5, "submit_ms": 0.1, "points": 10, "nodes": 1, "uploads": 0}
+    deadline = time.monotonic() + 5
+    while L.frames_seen == 0 and time.monotonic() < deadline:      # until the SUB is connected
+        send(L._test_rpub, make("frame_stats", dict(good, frame=0)))
+        _pump_for(L, 0.05)
+    base = L.frames_seen
+    send(L._test_rpub, make("frame_stats", {k: v for k, v in good.items() if k != "frame"}))   # would KeyError in summarize
+    send(L._test_rpub, make("frame_stats", dict(good, cpu_ms="fast")))
+    send(L._test_rpub, make("pose", {"frame": "x"}))
+    send(L._test_rpub, make("frame_stats", good))
+    send(L._test_rpub, make("frame_stats", dict(good, frame=2)))
+    _pump_for(L, 0.5)
+    assert L.frames_seen == base + 2 and L.last_pose is None
+    answer = _ask(L, "stats", {"frames": 2, "past": True}, rid="f")
+    assert answer["status"] == "ok" and answer["body"]["frames"] == 2, answer
+    assert _ask(L, "status", rid="g")["status"] == "ok"
