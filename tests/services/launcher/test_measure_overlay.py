@@ -4,37 +4,16 @@ screenshot, with the measurement's line between them; clearing the measurements 
 from __future__ import annotations
 
 import io
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from protocol import shm
-from protocol.addresses import find_runs
-from services.launcher.client import ApiError, Client
+from tests.live_run import start_run, stop_run, until
 
 ROOT = Path(__file__).resolve().parents[3]
 LAZ = ROOT / "data" / "autzen_trim.laz"
 PICKS = ([637148.02, 849062.46, 422.24], [636268.20, 849260.72, 427.92])     # README "Measuring"
-
-
-def _until(pred, timeout: float, what: str, step: float = 0.2):
-    deadline = time.monotonic() + timeout
-    last = None
-    while time.monotonic() < deadline:
-        try:
-            last = pred()
-            if last:
-                return last
-        except ApiError:
-            pass
-        time.sleep(step)
-    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
 
 
 def _png(data: bytes) -> np.ndarray:
@@ -48,23 +27,9 @@ def run(tmp_path_factory):
     data = tmp_path_factory.mktemp("data") / "autzen.pcvr"
     build_dataset([str(LAZ)], str(data), leaf_size=10000)
     base = tmp_path_factory.mktemp("runs")
-    env = dict(os.environ, PCVR_RUN_BASE=str(base))
-    proc = subprocess.Popen([sys.executable, "-m", "services.launcher.cli", "run", str(data), "--scale", "0.15",
-                             "--quiet", "--hang-timeout", "4", "--memory", "64M", "--set", "dynamic_budget=off"],
-                            cwd=ROOT, env=env, start_new_session=True)
-    info = _until(lambda: next((r for r in find_runs(base) if r.launcher_pid == proc.pid), None), 60, "the run file")
-    client = Client(info, timeout=30)
-    _until(lambda: client.status()["frames"] > 3, 60, "first frames")
+    proc, info, client, env = start_run(str(data), base)
     yield {"proc": proc, "client": client, "info": info}
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        code = proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        raise
-    assert code == 0, (Path(info.run_dir) / "pcvr.log").read_text()[-3000:]
-    assert shm.segments(info.shm_prefix) == []
+    stop_run(proc, info)
 
 
 def _project(scene_pts, pos, yaw, pitch, size):
@@ -95,7 +60,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
     mid = (sa + sb) / 2
     pos, yaw, pitch = [mid[0], mid[1], max(sa[2], sb[2]) + 1.2 * np.linalg.norm(sa - sb)], 0.0, -90.0
     c.pose(pos, yaw, pitch)
-    _until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
+    until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
     img = _png(c.screenshot("left"))
     size = (img.shape[1], img.shape[0])
     pa, pb = _project([sa, sb], pos, yaw, pitch, size)
@@ -105,7 +70,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
         return all(np.hypot(rows - p[0], cols - p[1]).min(initial=1e9) <= 2.0 for p in (pa, pb))
 
     # the points alone (no measurement yet): two markers, at the projected pixels
-    (img,) = _until(lambda: (lambda im: (im,) if markers_at_both(im) else None)(_png(c.screenshot("left"))),
+    (img,) = until(lambda: (lambda im: (im,) if markers_at_both(im) else None)(_png(c.screenshot("left"))),
                     20, "markers at the picked points")
     rows, cols = np.nonzero(_mask(img, MARKER_COLOR))
     near = np.minimum(np.hypot(rows - pa[0], cols - pa[1]), np.hypot(rows - pb[0], cols - pb[1]))
@@ -119,7 +84,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
         line = _mask(im, LINE_COLORS[0]) & ~_mask(before, LINE_COLORS[0])
         return (im,) if line.sum() > 5 else None
 
-    (img,) = _until(lambda: new_line(_png(c.screenshot("left"))), 20, "the measurement's line")
+    (img,) = until(lambda: new_line(_png(c.screenshot("left"))), 20, "the measurement's line")
     lr, lc = np.nonzero(_mask(img, LINE_COLORS[0]) & ~_mask(before, LINE_COLORS[0]))
     d = pb - pa
     q = np.c_[lr, lc] - pa
@@ -130,7 +95,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
     assert run["client"].status()["services"]["render"]["counters"].get("overlay_points") == 2
     # clearing forgets points and measurements: the overlay goes
     c.measure_clear()
-    _until(lambda: not _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the markers to go")
+    until(lambda: not _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the markers to go")
 
 
 def test_overlay_off_hides_the_markers(run):
@@ -141,12 +106,12 @@ def test_overlay_off_hides_the_markers(run):
     a = c.pick(PICKS[0])
     s = np.asarray(a["scene"])
     c.pose([s[0], s[1], s[2] + 600.0], 0.0, -90.0)
-    _until(lambda: _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker")
+    until(lambda: _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker")
     try:
         c.config_set("overlay", False)
-        _until(lambda: not _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker to go")
+        until(lambda: not _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker to go")
         c.config_set("overlay", True)
-        _until(lambda: _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker back")
+        until(lambda: _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker back")
     finally:
         c.config_set("overlay", True)
         c.measure_clear()

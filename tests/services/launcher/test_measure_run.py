@@ -21,27 +21,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol import shm
-from protocol.addresses import find_runs
 from services.launcher.client import ApiError, Client
+from tests.live_run import start_run, stop_run, until
 
 ROOT = Path(__file__).resolve().parents[3]
 LAZ = ROOT / "data" / "autzen_trim.laz"
 PCVR = str(Path(sys.executable).with_name("pcvr"))
 
 
-def _until(pred, timeout: float, what: str, step: float = 0.2):
-    deadline = time.monotonic() + timeout
-    last = None
-    while time.monotonic() < deadline:
-        try:
-            last = pred()
-            if last:
-                return last
-        except ApiError:
-            pass
-        time.sleep(step)
-    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
 
 
 @pytest.fixture(scope="module")
@@ -59,23 +46,9 @@ def run(tmp_path_factory):
     data = tmp_path_factory.mktemp("data") / "autzen.pcvr"
     build_dataset([str(LAZ)], str(data), leaf_size=10000)
     base = tmp_path_factory.mktemp("runs")
-    env = dict(os.environ, PCVR_RUN_BASE=str(base))
-    proc = subprocess.Popen([sys.executable, "-m", "services.launcher.cli", "run", str(data), "--scale", "0.15",
-                             "--quiet", "--hang-timeout", "4", "--memory", "64M", "--set", "dynamic_budget=off"],
-                            cwd=ROOT, env=env, start_new_session=True)
-    info = _until(lambda: next((r for r in find_runs(base) if r.launcher_pid == proc.pid), None), 60, "the run file")
-    client = Client(info, timeout=30)
-    _until(lambda: client.status()["frames"] > 3, 60, "first frames")
+    proc, info, client, env = start_run(str(data), base)
     yield {"proc": proc, "client": client, "info": info, "env": env}
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        code = proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        raise
-    assert code == 0, (Path(info.run_dir) / "pcvr.log").read_text()[-3000:]
-    assert shm.segments(info.shm_prefix) == []
+    stop_run(proc, info)
 
 
 def _png(data: bytes) -> np.ndarray:
@@ -180,7 +153,7 @@ def test_ray_finds_the_first_point_brute_force_finds(run, truth):
 def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_picks(run, truth):
     c, info = run["client"], run["info"]
     _look_down_at_centre(c, info)
-    _until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
+    until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
     time.sleep(1.0)
     before = _png(c.screenshot("left"))
     initial = list(map(float, info.scene["models"][0]))
@@ -188,8 +161,8 @@ def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_pi
     m = out["matrix"]
     assert out["scale"] == pytest.approx(0.5) and out["rotate_z_deg"] == pytest.approx(90.0)
     assert m != initial
-    _until(lambda: _counters(c, "render").get("model_0") == m, 20, "render to use the new matrix")
-    _until(lambda: _counters(c, "lod").get("model_0") == m, 20, "lod to cull with the new matrix")
+    until(lambda: _counters(c, "render").get("model_0") == m, 20, "render to use the new matrix")
+    until(lambda: _counters(c, "lod").get("model_0") == m, 20, "lod to cull with the new matrix")
     time.sleep(1.0)
     after = _png(c.screenshot("left"))
     from services.render.pipeline.colors import BACKGROUND
@@ -208,8 +181,8 @@ def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_pi
     # reset: back to the launcher's arrangement, the picture with it
     back = c.transform(0, reset=True)
     assert back["matrix"] == initial
-    _until(lambda: _counters(c, "render").get("model_0") == initial, 20, "render to reset")
-    _until(lambda: _counters(c, "lod").get("model_0") == initial, 20, "lod to reset")
+    until(lambda: _counters(c, "render").get("model_0") == initial, 20, "render to reset")
+    until(lambda: _counters(c, "lod").get("model_0") == initial, 20, "lod to reset")
     time.sleep(1.0)
     again = _png(c.screenshot("left"))
     assert _changed(before, again) / drawn < changed / 2
@@ -223,11 +196,11 @@ def test_keyboard_picks_measure_and_grip_drag_rotates(run):
     spots = [centre + [-150.0, 0, 0], centre + [150.0, 60.0, 0]]
     for k, s in enumerate(spots):
         c.pose([s[0], s[1], hi[2] + 400.0], 0.0, -90.0)      # straight down
-        _until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
+        until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
         time.sleep(0.5)
         c.send_input("key", "m", [1.0])
         c.send_input("key", "m", [0.0])
-        _until(lambda: len(c.measurements()["points"]) == k + 1, 20, f"pick {k + 1}")
+        until(lambda: len(c.measurements()["points"]) == k + 1, 20, f"pick {k + 1}")
     listed = c.measurements()
     assert listed["pending"] is None and len(listed["measurements"]) == 1
     pts = {p["id"]: p for p in listed["points"]}
@@ -249,7 +222,7 @@ def test_keyboard_picks_measure_and_grip_drag_rotates(run):
     c.send_input("move", "look", [40.0, 0.0])
     c.send_input("button", "grip", [0.0])
     c.send_input("move", "look", [40.0, 0.0])            # released: turns the view, not the cloud
-    _until(lambda: _counters(c, "render").get("transforms", 0) > before, 20, "the drag to reach render")
+    until(lambda: _counters(c, "render").get("transforms", 0) > before, 20, "the drag to reach render")
     mat = np.asarray(_counters(c, "render")["model_0"]).reshape(4, 4)
     assert np.degrees(np.arctan2(mat[1, 0], mat[0, 0])) == pytest.approx(10.0, abs=1e-6)
     c.transform(0, reset=True)
@@ -261,11 +234,11 @@ def test_killed_interaction_and_render_keep_measurements_and_transforms(run, tru
     a, b = c.pick(truth["world"][10]), c.pick(truth["world"][20])
     m = c.measure(a, b)
     turned = c.transform(0, rotate_z=45.0)["matrix"]
-    _until(lambda: _counters(c, "render").get("model_0") == turned, 20, "render to turn the cloud")
+    until(lambda: _counters(c, "render").get("model_0") == turned, 20, "render to turn the cloud")
     old = c.status()["services"]["interaction"]["pid"]
     os.kill(old, signal.SIGKILL)
-    _until(lambda: _restarted(c, "interaction", old), 40, "interaction to be restarted")
-    listed = _until(lambda: c.measurements(), 20, "the restarted interaction to answer")
+    until(lambda: _restarted(c, "interaction", old), 40, "interaction to be restarted")
+    listed = until(lambda: c.measurements(), 20, "the restarted interaction to answer")
     assert listed["measurements"] == [m]
     assert c.pick(truth["world"][30])["id"] == f"p{int(b['id'][1:]) + 1}"     # numbering carries on
     assert c.transform(0)["matrix"] == turned                        # the transform is still in force
@@ -273,7 +246,7 @@ def test_killed_interaction_and_render_keep_measurements_and_transforms(run, tru
     # a restarted render starts from the launcher's arrangement and gets the matrix within a second
     old = c.status()["services"]["render"]["pid"]
     os.kill(old, signal.SIGKILL)
-    _until(lambda: _restarted(c, "render", old) and _counters(c, "render").get("model_0") == turned, 60,
+    until(lambda: _restarted(c, "render", old) and _counters(c, "render").get("model_0") == turned, 60,
            "the restarted render to use the transform")
     c.transform(0, reset=True)
 
@@ -283,12 +256,12 @@ def test_navigate_teleports_the_head_and_resets(run):
     p0 = [10.0, -300.0, 150.0]
     c.pose(p0, 0.0, -30.0)
     head = lambda: np.asarray(c.status()["head"], np.float64).reshape(4, 4)[:3, 3]
-    _until(lambda: np.allclose(head(), p0, atol=1e-9), 20, "the held pose")
+    until(lambda: np.allclose(head(), p0, atol=1e-9), 20, "the held pose")
     target = [123.25, 45.5, 80.0]
     out = c.navigate(teleport=target)
     assert np.allclose(np.asarray(out["translate"]) + p0, target)
-    _until(lambda: np.allclose(head(), target, atol=1e-6), 20, "the head at the teleport target")
+    until(lambda: np.allclose(head(), target, atol=1e-6), 20, "the head at the teleport target")
     c.navigate(reset=True)
-    _until(lambda: np.allclose(head(), p0, atol=1e-9), 20, "the head back after reset")
+    until(lambda: np.allclose(head(), p0, atol=1e-9), 20, "the head back after reset")
     with pytest.raises(ApiError, match="navigate needs"):
         c.navigate()

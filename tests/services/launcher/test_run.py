@@ -11,8 +11,6 @@ import json
 import os
 import re
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -20,25 +18,13 @@ import numpy as np
 import pytest
 
 from protocol import shm
-from protocol.addresses import find_runs
 from services.launcher.client import ApiError, Client
+from tests.live_run import start_run, stop_run, until
 from services.render.hmd.optics import VIVE, eye_offset, projection
 
 ROOT = Path(__file__).resolve().parents[3]
 
 
-def _until(pred, timeout: float, what: str, step: float = 0.2):
-    deadline = time.monotonic() + timeout
-    last = None
-    while time.monotonic() < deadline:
-        try:
-            last = pred()
-            if last:
-                return last
-        except ApiError:
-            pass
-        time.sleep(step)
-    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
 
 
 @pytest.fixture(scope="module")
@@ -52,24 +38,9 @@ def dataset(tmp_path_factory):
 @pytest.fixture(scope="module")
 def run(dataset, tmp_path_factory):
     base = tmp_path_factory.mktemp("runs")
-    env = dict(os.environ, PCVR_RUN_BASE=str(base))
-    proc = subprocess.Popen([sys.executable, "-m", "services.launcher.cli", "run", dataset, "--scale", "0.15",
-                             "--quiet", "--hang-timeout", "4", "--memory", "64M", "--set", "dynamic_budget=off"],
-                            cwd=ROOT, env=env, start_new_session=True)
-    info = _until(lambda: next((r for r in find_runs(base) if r.launcher_pid == proc.pid), None), 60, "the run file")
-    client = Client(info, timeout=30)
-    _until(lambda: client.status()["frames"] > 3, 60, "first frames")
+    proc, info, client, env = start_run(dataset, base)
     yield {"proc": proc, "client": client, "info": info, "base": base}
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)         # Ctrl-C (test_cleanup covers SIGTERM)
-    try:
-        code = proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        raise
-    log = (Path(info.run_dir) / "pcvr.log").read_text()
-    assert code == 0, log[-3000:]
-    assert shm.segments(info.shm_prefix) == [], "shared memory left behind"
+    stop_run(proc, info)                       # Ctrl-C (test_cleanup covers SIGTERM)
     assert not (Path(info.run_dir) / "run.json").exists()
     for name, pid in info.pids.items():
         if name != "launcher":
@@ -119,7 +90,7 @@ def test_screenshots_show_points_where_the_data_is(run):
     pos = [centre[0], lo[1] - 0.6 * ext, hi[2] + 0.5 * ext]
     yaw, pitch = 0.0, -float(np.degrees(np.arctan2(pos[2] - centre[2], centre[1] - pos[1])))
     c.pose(pos, yaw, pitch)
-    _until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
+    until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
     time.sleep(1.0)
     for eye, name in ((0, "left"), (1, "right")):
         img = _png(c.screenshot(name))
@@ -132,7 +103,7 @@ def test_screenshots_show_points_where_the_data_is(run):
         assert inside.mean() > 0.98, f"{name}: drawn pixels outside the data's projected box"
     # looking up into the sky: nothing to draw
     c.pose(pos, 0.0, 80.0)
-    _until(lambda: c.stats(frames=3)["points"]["max"] == 0, 30, "an empty view")
+    until(lambda: c.stats(frames=3)["points"]["max"] == 0, 30, "an empty view")
     img = _png(c.screenshot("left"))
     assert _drawn(img).mean() < 0.001
     c.path_play("overview")
@@ -190,7 +161,7 @@ def test_kill_9_each_service_is_restarted(run, name):
         lo, hi = np.asarray(info.scene["bbox_min"]), np.asarray(info.scene["bbox_max"])
         pos = [float(lo[0]) + 3.25, float(lo[1]) - 4.5, float(hi[2]) + 6.0]
         c.pose(pos, 25.0, -12.0)
-        head0 = _until(lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(
+        head0 = until(lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(
             c.status()["head"]), 10, "the head at the pose")
         time.sleep(0.6)                                   # render saves its view a few times a second
     st = c.status()
@@ -199,21 +170,21 @@ def test_kill_9_each_service_is_restarted(run, name):
     os.kill(old_pid, signal.SIGKILL)
     if name != "render":
         # render keeps producing frames while the other service is down and restarting
-        _until(lambda: c.status()["frames"] > frames0 + 3, 20, "frames during the outage")
-    new = _until(lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid and s["restarts"] > restarts
+        until(lambda: c.status()["frames"] > frames0 + 3, 20, "frames during the outage")
+    new = until(lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid and s["restarts"] > restarts
                           and s["state"] != "starting" else None)(c.status()["services"][name]), 60,
                  f"{name} restarted")
     assert new["pid"] != old_pid
     frames1 = c.status()["frames"]
-    _until(lambda: c.status()["frames"] > frames1 + 3, 60, "frames after the restart")
+    until(lambda: c.status()["frames"] > frames1 + 3, 60, "frames after the restart")
     if head0 is not None:
-        head1 = _until(lambda: (lambda s: s["head"] if s["services"]["render"]["pid"] == new["pid"] else None)(
+        head1 = until(lambda: (lambda s: s["head"] if s["services"]["render"]["pid"] == new["pid"] else None)(
             c.status()), 10, "the new render's head")
         assert np.allclose(np.reshape(head1, (4, 4)), np.reshape(head0, (4, 4)), atol=1e-6, rtol=0), (head0, head1)
     assert shm.segments(info.shm_prefix) == [info.pool["name"]]   # only the launcher's pool
     if name == "loader":   # the restarted loader serves loads again: a colour switch reloads every node
         c.config_set("color_scheme", "classification")
-        _until(lambda: c.stats(frames=3)["points"]["mean"] > 0 and
+        until(lambda: c.stats(frames=3)["points"]["mean"] > 0 and
                c.status()["services"]["loader"]["counters"].get("nodes", 0) > 0, 60, "loads after restart")
         c.config_set("color_scheme", "rgb")
 
@@ -225,7 +196,7 @@ def _render_ready(c, old_pid):
 
 def test_command_right_after_a_render_kill_is_held_until_the_new_render_listens(run):
     c, info = run["client"], run["info"]
-    st = _until(lambda: (lambda s: s if s["ready"] and s["counters"].get("frame", 0) > 10 else None)(
+    st = until(lambda: (lambda s: s if s["ready"] and s["counters"].get("frame", 0) > 10 else None)(
         c.status()["services"]["render"]), 30, "render a few frames in")
     old_pid, old_frame = st["pid"], st["counters"]["frame"]
     lo, hi = np.asarray(info.scene["bbox_min"]), np.asarray(info.scene["bbox_max"])
@@ -260,10 +231,10 @@ def test_command_right_after_a_render_kill_is_held_until_the_new_render_listens(
     for s in starting:
         assert s["counters"] == {} and s["heartbeat_age_s"] is None, s
         assert s["state"] in ("starting", "restarting") and (s["pid"] != old_pid or not s["alive"]), s
-    new = _until(lambda: _render_ready(c, old_pid), 30, "render ready")
+    new = until(lambda: _render_ready(c, old_pid), 30, "render ready")
     assert new["counters"]["frame"] < old_frame
     # the held pose reached the new render: its head is where we put it
-    head = _until(lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(c.status()["head"]),
+    head = until(lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(c.status()["head"]),
                   10, "the new render's head at the pose")
     assert np.allclose(np.reshape(head, (4, 4))[:3, 3], pos)
     c.config_set("edl.strength", 1.0)
@@ -275,7 +246,7 @@ def test_command_to_a_render_that_never_comes_up_is_refused_in_one_sentence(run)
     old_pid = c.status()["services"]["render"]["pid"]
     os.kill(old_pid, signal.SIGKILL)
     # catch the new render before its first heartbeat and freeze it there
-    new = _until(lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid else None)(c.status()["services"]["render"]),
+    new = until(lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid else None)(c.status()["services"]["render"]),
                  20, "the new render process", step=0.01)
     os.kill(new["pid"], signal.SIGSTOP)
     try:
@@ -287,13 +258,13 @@ def test_command_to_a_render_that_never_comes_up_is_refused_in_one_sentence(run)
         assert 10 < time.monotonic() - t0 < 20
     finally:
         os.kill(new["pid"], signal.SIGKILL)
-    _until(lambda: _render_ready(c, new["pid"]), 60, "render back")
+    until(lambda: _render_ready(c, new["pid"]), 60, "render back")
     c.path_play("overview")
 
 
 def test_status_and_stats_carry_the_dynamic_budget(run):
     c = run["client"]
-    lod = _until(lambda: (lambda s: s if s["ready"] and "budget" in s["counters"] else None)(c.status()["services"]["lod"]),
+    lod = until(lambda: (lambda s: s if s["ready"] and "budget" in s["counters"] else None)(c.status()["services"]["lod"]),
                  30, "lod's budget counters")
     budget = c.config_get("budget")["value"]
     st = c.status()
@@ -307,7 +278,7 @@ def test_status_and_stats_carry_the_dynamic_budget(run):
     assert s["frame"]["budget"] == budget and s["frame"]["dynamic_budget"] is False
     c.config_set({"dynamic_budget": True, "target_fps": 30.0})
     try:
-        f = _until(lambda: (lambda f: f if f["dynamic_budget"] and f["target_fps"] == 30.0 else None)(c.status()["frame"]),
+        f = until(lambda: (lambda f: f if f["dynamic_budget"] and f["target_fps"] == 30.0 else None)(c.status()["frame"]),
                    20, "the controller switched on")
         assert f["target_ms"] == pytest.approx(1000 / 30.0)
     finally:
@@ -327,7 +298,7 @@ def test_input_event_becomes_an_action(run):
     c = run["client"]
     before = c.config_get("color_scheme")["value"]
     c.send_input("key", "c", [1.0])                 # interaction: cycle the colour scheme
-    after = _until(lambda: (lambda v: v if v != before else None)(c.config_get("color_scheme")["value"]), 20,
+    after = until(lambda: (lambda v: v if v != before else None)(c.config_get("color_scheme")["value"]), 20,
                    "the scheme to change")
     assert after == "classification"
     c.config_set("color_scheme", before)
@@ -337,7 +308,7 @@ def test_hung_service_is_killed_and_restarted(run):
     c = run["client"]
     st = c.status()["services"]["lod"]
     os.kill(st["pid"], signal.SIGSTOP)              # alive but silent: no heartbeats
-    new = _until(lambda: (lambda s: s if s["alive"] and s["pid"] != st["pid"] else None)(c.status()["services"]["lod"]),
+    new = until(lambda: (lambda s: s if s["alive"] and s["pid"] != st["pid"] else None)(c.status()["services"]["lod"]),
                  30, "the hung lod to be replaced")
     assert new["restarts"] > st["restarts"]
     with pytest.raises(ProcessLookupError):

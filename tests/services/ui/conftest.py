@@ -12,65 +12,28 @@ import os
 os.environ["QT_QPA_PLATFORM"] = "offscreen"
 
 import signal  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
 
 from protocol import config as cfg  # noqa: E402
-from protocol.addresses import find_runs  # noqa: E402
-from services.launcher.client import ApiError, Client  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[3]
-
-
-def until(pred, timeout: float, what: str, step: float = 0.2):
-    deadline = time.monotonic() + timeout
-    last = None
-    while time.monotonic() < deadline:
-        try:
-            last = pred()
-            if last:
-                return last
-        except ApiError:
-            pass
-        time.sleep(step)
-    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
-
+from tests import live_run  # noqa: E402
+from tests.live_run import ROOT, until  # noqa: E402,F401  (until: used by the ui tests)
 
 @pytest.fixture(scope="package")
 def dataset(tmp_path_factory) -> str:
-    from services.loader.build import build_dataset
-    out = tmp_path_factory.mktemp("uidata") / "autzen.pcvr"
-    build_dataset([str(ROOT / "data" / "autzen_trim.laz")], str(out), leaf_size=10000)
-    return str(out)
+    return live_run.build_autzen(tmp_path_factory, "uidata")
 
 
 def start_run(dataset: str, base: Path):
-    env = dict(os.environ, PCVR_RUN_BASE=str(base))
-    proc = subprocess.Popen([sys.executable, "-m", "services.launcher.cli", "run", dataset, "--scale", "0.15",
-                             "--quiet", "--memory", "64M", "--set", "dynamic_budget=off"],
-                            cwd=ROOT, env=env, start_new_session=True)
-    def started():
-        if proc.poll() is not None:
-            raise AssertionError(f"pcvr run exited with status {proc.returncode} before writing its run file")
-        return next((r for r in find_runs(base) if r.launcher_pid == proc.pid), None)
-    info = until(started, 60, "the run file")
-    client = Client(info, timeout=30)
-    until(lambda: client.status()["frames"] > 3, 90, "first frames")
+    """(process, info, client) of a run as the ui tests want it (no hang timeout override)."""
+    proc, info, client, _ = live_run.start_run(dataset, base, hang_timeout=None, first_frames_s=90)
     return proc, info, client
 
 
 def stop_run(proc, info) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-    try:
-        return proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        raise
+    """SIGTERM, and the exit code (the caller checks it)."""
+    return live_run.stop_run(proc, info, sig=signal.SIGTERM, check=False)
 
 
 @pytest.fixture(scope="package")

@@ -1,0 +1,75 @@
+"""Whole-run test support: a real `pcvr run` (launcher and every service as processes) in a run
+base of its own, waited for until it draws, and stopped with the checks every such test makes."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from protocol import shm
+from protocol.addresses import find_runs
+from services.launcher.client import ApiError, Client
+
+ROOT = Path(__file__).resolve().parents[1]
+AUTZEN = ROOT / "data" / "autzen_trim.laz"
+
+
+def until(pred, timeout: float, what: str, step: float = 0.2):
+    """``pred()`` once it is truthy (API errors count as not yet), or AssertionError naming ``what``."""
+    deadline = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < deadline:
+        try:
+            last = pred()
+            if last:
+                return last
+        except ApiError:
+            pass
+        time.sleep(step)
+    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
+
+
+def build_autzen(tmp_path_factory, folder: str = "data") -> str:
+    from services.loader.build import build_dataset
+
+    out = tmp_path_factory.mktemp(folder) / "autzen.pcvr"
+    build_dataset([str(AUTZEN)], str(out), leaf_size=10000)
+    return str(out)
+
+
+def start_run(dataset: str, base: Path, *extra: str, hang_timeout: float | None = 4.0, first_frames_s: float = 60):
+    """(process, run info, client, env) of a run at scale 0.15 with a fixed budget, drawing."""
+    env = dict(os.environ, PCVR_RUN_BASE=str(base))
+    cmd = [sys.executable, "-m", "services.launcher.cli", "run", dataset, "--scale", "0.15", "--quiet",
+           "--memory", "64M", "--set", "dynamic_budget=off", *extra]
+    if hang_timeout is not None:
+        cmd += ["--hang-timeout", str(hang_timeout)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, start_new_session=True)
+
+    def started():
+        if proc.poll() is not None:
+            raise AssertionError(f"pcvr run exited with status {proc.returncode} before writing its run file")
+        return next((r for r in find_runs(base) if r.launcher_pid == proc.pid), None)
+
+    info = until(started, 60, "the run file")
+    client = Client(info, timeout=30)
+    until(lambda: client.status()["frames"] > 3, first_frames_s, "first frames")
+    return proc, info, client, env
+
+
+def stop_run(proc, info, sig=signal.SIGINT, check: bool = True) -> int:
+    """Stop a run as a user would (Ctrl-C by default); with ``check``: exit 0, no segment left."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        code = proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
+    if check:
+        assert code == 0, (Path(info.run_dir) / "pcvr.log").read_text()[-3000:]
+        assert shm.segments(info.shm_prefix) == [], "shared memory left behind"
+    return code
