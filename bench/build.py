@@ -1,7 +1,8 @@
 """`pcvr bench build`: kd-tree build throughput and peak memory on synthetic urban LAS files.
 
 Each build runs in its own child process (`pcvr build` semantics through build_dataset) so its
-peak RSS (VmHWM) is its own, with numba's compile cache warmed first so the figure is the build's.
+peak RSS (VmHWM) is its own, with numba's compile cache warmed first so the figure is the build's;
+"own" is the peak anonymous memory (RSS less the shared-library pages the process faulted in).
 Reports points/s, peak RSS and how time grows with n (the exponent of a log-log fit), and the
 issue's bar: the 20M-point LAS 1.2 / point format 3 / scale 0.001 file at --memory-limit 680M.
 """
@@ -49,7 +50,8 @@ from services.loader.build import build_dataset
 t = time.perf_counter()
 r = build_dataset([sys.argv[1]], sys.argv[2], memory_limit=sys.argv[3], force=True)
 print(json.dumps({"points": r.points, "nodes": r.nodes, "depth": r.depth, "buckets": r.buckets,
-                  "seconds": time.perf_counter() - t, "peak_rss": r.peak_rss, "phases": r.phases}))
+                  "seconds": time.perf_counter() - t, "peak_rss": r.peak_rss, "peak_anon": r.peak_anon,
+                  "phases": r.phases}))
 """
 
 
@@ -85,17 +87,17 @@ def main(args: argparse.Namespace) -> int:
         best["n"] = n
         rows.append(best)
         print(f"  {n:>12,} points: {best['wall']:7.2f} s wall, {n / best['wall'] / 1e6:5.2f} M pts/s, "
-              f"peak {best['peak_rss'] / 2**20:6.0f} MB, {best['nodes']:,} nodes, depth {best['depth']}, "
+              f"peak {best['peak_rss'] / 2**20:6.0f} MB (own {best['peak_anon'] / 2**20:.0f}), {best['nodes']:,} nodes, depth {best['depth']}, "
               f"{best['buckets']} buckets, phases {json.dumps({k: round(v, 2) for k, v in best['phases'].items()})}",
               flush=True)
         if not args.keep:
             import shutil
             shutil.rmtree(out, ignore_errors=True)
     print()
-    print(f"{'points':>12} {'wall s':>8} {'M pts/s':>8} {'peak MB':>8} {'nodes':>7} {'depth':>5}")
+    print(f"{'points':>12} {'wall s':>8} {'M pts/s':>8} {'peak MB':>8} {'own MB':>7} {'nodes':>7} {'depth':>5}")
     for r in rows:
         print(f"{r['n']:>12,} {r['wall']:8.2f} {r['n'] / r['wall'] / 1e6:8.2f} {r['peak_rss'] / 2**20:8.0f} "
-              f"{r['nodes']:>7,} {r['depth']:>5}")
+              f"{r['peak_anon'] / 2**20:7.0f} {r['nodes']:>7,} {r['depth']:>5}")
     if len(rows) >= 2:
         # the smallest size is dominated by start-up (interpreter, imports, kernels from cache):
         # leave it out of the fit when there are enough others

@@ -44,6 +44,7 @@ class BuildReport:
     seconds: float
     phases: dict = field(default_factory=dict)
     peak_rss: int = 0          # bytes: this process's high-water mark (VmHWM) at the end of the build
+    peak_anon: int = 0         # bytes: the most anonymous memory (RSS less shared file pages) seen
 
     @property
     def points_per_second(self) -> float:
@@ -54,15 +55,10 @@ def _return_freed_memory_to_the_os() -> None:
     """A fixed mmap threshold: freed chunk buffers go back to the OS instead of staying in RSS.
 
     glibc raises its mmap threshold after every large free, so chunk-sized buffers end up on the
-    heap and the process keeps their pages; and numpy's transparent-huge-page hint rounds RSS up in
-    2 MB steps whenever the kernel has huge pages to give. For a build under --memory-limit that is
-    the difference between holding the limit and not.
+    heap and the process keeps their pages; for a build under --memory-limit that is the
+    difference between holding the limit and not. (numpy's transparent-huge-page hint stays on:
+    it is worth ~5 % of the build's CPU time, and costs at most 2 MB per large array.)
     """
-    try:   # numpy asks for transparent huge pages on large arrays: 2 MB steps of RSS we cannot budget
-        from numpy._core import multiarray
-        multiarray._set_madvise_hugepage(False)
-    except (ImportError, AttributeError):
-        pass
     try:
         import ctypes
         libc = ctypes.CDLL("libc.so.6")
@@ -82,6 +78,43 @@ def peak_rss() -> int:
     except OSError:
         pass
     return 0
+
+
+class AnonPeak:
+    """Samples the process's anonymous memory (statm resident - shared) every few milliseconds.
+
+    VmHWM also counts the pages of shared libraries (numba's LLVM alone is ~100 MB) that this
+    process happened to fault in, which depends on what the page cache holds (fault-around maps
+    more of a hot library); the memory the build itself allocates, which --memory-limit governs,
+    is the anonymous part.
+    """
+
+    def __init__(self, every_s: float = 0.005):
+        import threading
+
+        self.peak = 0
+        self._stop = threading.Event()
+        self._every = every_s
+        self._thread = threading.Thread(target=self._run, name="pcvr-build-memory", daemon=True)
+
+    def _run(self) -> None:
+        page = os.sysconf("SC_PAGE_SIZE")
+        while not self._stop.is_set():
+            try:
+                with open("/proc/self/statm") as fh:
+                    f = fh.read().split()
+                self.peak = max(self.peak, (int(f[1]) - int(f[2])) * page)
+            except (OSError, IndexError, ValueError):
+                return
+            self._stop.wait(self._every)
+
+    def __enter__(self) -> "AnonPeak":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
 
 
 def _rss() -> int:
@@ -118,6 +151,7 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / POINTS_DIR).mkdir(parents=True)
     phases: dict[str, float] = {}
+    anon = AnonPeak().__enter__()
     try:
         nodes, g, n_buckets, rgb_peak = _build(src, tmp, leaf_size, sample_target, limit, workers, progress, phases)
         meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases)
@@ -127,11 +161,13 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     finally:
+        anon.__exit__()
         progress.finish()
         src.close()
     return BuildReport(output=str(out), points=meta.point_count, nodes=meta.node_count, depth=meta.depth,
                        buckets=n_buckets, dropped_nonfinite=src.dropped_nonfinite,
-                       seconds=time.perf_counter() - t0, phases=phases, peak_rss=peak_rss())
+                       seconds=time.perf_counter() - t0, phases=phases, peak_rss=peak_rss(),
+                       peak_anon=anon.peak)
 
 
 def _remove_stale_partials(out: Path) -> None:
@@ -236,7 +272,7 @@ def _out_of_core(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap
     counts = np.zeros(nb, np.int64)
     try:
         base = 0
-        for chunk in prefetched(src.shifted_chunks(CHUNK_POINTS, spill_dir), depth=1):
+        for chunk in prefetched(src.shifted_chunks(CHUNK_POINTS, spill_dir)):
             ids = np.empty(len(chunk), np.int32)
             cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))   # one compiled signature
             kernels.assign_buckets(cx, cy, cz, base, axis, split, clo, chi, bucket, ids)

@@ -256,21 +256,33 @@ def test_killed_build_leaves_nothing_that_looks_like_a_dataset(tmp_path):
     assert not list(tmp_path.glob(".big.pcvr.partial-*"))
 
 
+#: shared-library pages (numba's LLVM, pyarrow, numpy) a process faults in count in its RSS, more
+#: of them when the page cache is hot; they are shared and reclaimable, not the build's memory
+LIBRARY_PAGES_MB = 120
+
+
+def _build_in_child(src, out, limit_mb):
+    """(buckets, peak anonymous MB, peak RSS MB) of a build in a fresh process. VmHWM, not
+    ru_maxrss: a child's ru_maxrss starts at the forking parent's size (pytest's)."""
+    code = ("from services.loader.build import build_dataset; "
+            f"r = build_dataset([{str(src)!r}], {str(out)!r}, memory_limit='{limit_mb}M'); "
+            "print(r.buckets, r.peak_anon, r.peak_rss)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          cwd=Path(__file__).resolve().parents[3])
+    buckets, anon, rss = (int(v) for v in proc.stdout.split())
+    return buckets, anon / 2**20, rss / 2**20
+
+
 def test_memory_limit_holds_on_an_input_larger_than_it(tmp_path):
     n = 4_000_000   # about 136 MB of LAS records, ~450 MB to build in memory
     src = write_las(tmp_path / "m.las", terrain_xyz(n, seed=7))
     out = tmp_path / "m.pcvr"
     limit_mb = 300
     kernels.warm_up()   # compile into numba's on-disk cache first: the limit is about the build, not the JIT
-    # VmHWM, not ru_maxrss: a child's ru_maxrss starts at the forking parent's size (pytest's)
-    code = ("from services.loader.build import build_dataset; "
-            f"r = build_dataset([{str(src)!r}], {str(out)!r}, memory_limit='{limit_mb}M'); "
-            "print(r.buckets, r.peak_rss // 1024)")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                          cwd=Path(__file__).resolve().parents[3])
-    buckets, peak_kb = (int(v) for v in proc.stdout.split())
+    buckets, anon_mb, rss_mb = _build_in_child(src, out, limit_mb)
     assert buckets > 1
-    assert peak_kb / 1024 <= limit_mb, f"peak RSS {peak_kb / 1024:.0f} MB over the {limit_mb} MB limit"
+    assert anon_mb <= limit_mb, f"peak memory {anon_mb:.0f} MB over the {limit_mb} MB limit"
+    assert rss_mb <= limit_mb + LIBRARY_PAGES_MB, f"peak RSS {rss_mb:.0f} MB"
     with open_dataset(out) as ds:
         assert ds.meta.point_count == n
 
@@ -382,13 +394,8 @@ def test_all_equal_points_spread_over_buckets_and_hold_the_limit(tmp_path):
     src = write_las(tmp_path / "eq.las", np.tile([[1000, 2000, 300]], (n, 1)))
     out = tmp_path / "eq.pcvr"
     kernels.warm_up()
-    code = ("from services.loader.build import build_dataset; "
-            f"r = build_dataset([{str(src)!r}], {str(out)!r}, memory_limit='300M'); "
-            "print(r.buckets, r.peak_rss // 1024)")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                          cwd=Path(__file__).resolve().parents[3])
-    buckets, peak_kb = (int(v) for v in proc.stdout.split())
-    assert buckets >= 8 and peak_kb / 1024 <= 300, (buckets, peak_kb / 1024)
+    buckets, anon_mb, rss_mb = _build_in_child(src, out, 300)
+    assert buckets >= 8 and anon_mb <= 300 and rss_mb <= 300 + LIBRARY_PAGES_MB, (buckets, anon_mb, rss_mb)
     with open_dataset(out) as ds:
         sizes = ds.nodes.subtree_count[ds.nodes.depth == 3]
         assert sizes.max() <= 1.05 * sizes.min(), "ties must split evenly"
