@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from protocol.addresses import pid_alive
 from protocol.dataset import HIERARCHY_FILE, META_FILE, POINTS_DIR, AttributeSpec, DatasetMeta
 from services.errors import UserError
 from services.sizes import parse_size
@@ -151,17 +152,16 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / POINTS_DIR).mkdir(parents=True)
     phases: dict[str, float] = {}
-    anon = AnonPeak().__enter__()
     try:
-        nodes, g, n_buckets, rgb_peak = _build(src, tmp, leaf_size, sample_target, limit, workers, progress, phases)
-        meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases)
-        (tmp / META_FILE).write_text(meta.to_json())      # written last: a dataset is complete
-        _replace(tmp, out, force)
+        with AnonPeak() as anon:
+            nodes, g, n_buckets, rgb_peak = _build(src, tmp, leaf_size, sample_target, limit, workers, progress, phases)
+            meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases)
+            (tmp / META_FILE).write_text(meta.to_json())      # written last: a dataset is complete
+            _replace(tmp, out, force)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     finally:
-        anon.__exit__()
         progress.finish()
         src.close()
     return BuildReport(output=str(out), points=meta.point_count, nodes=meta.node_count, depth=meta.depth,
@@ -173,13 +173,9 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
 def _remove_stale_partials(out: Path) -> None:
     """Temporary trees of builds that were killed (their pid is gone) are removed."""
     for p in out.parent.glob(f".{out.name}.partial-*"):
-        try:
-            pid = int(p.name.rsplit("-", 1)[1])
-            os.kill(pid, 0)
-        except (ValueError, ProcessLookupError):
+        pid = p.name.rsplit("-", 1)[1]
+        if not pid.isdigit() or not pid_alive(int(pid)):
             shutil.rmtree(p, ignore_errors=True)
-        except PermissionError:
-            pass
 
 
 def _replace(tmp: Path, out: Path, force: bool) -> None:
