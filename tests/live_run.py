@@ -32,6 +32,16 @@ def until(pred, timeout: float, what: str, step: float = 0.2):
     raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
 
 
+def png_rgb(data: bytes):
+    """A PNG screenshot as an (h, w, 3) int16 array (signed, so differences do not wrap)."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB")).astype(np.int16)
+
+
 def build_autzen(tmp_path_factory, folder: str = "data") -> str:
     from services.loader.build import build_dataset
 

@@ -3,31 +3,20 @@ State Plane feet, ~6e5..8e5 ft coordinates) show as markers at their projected p
 screenshot, with the measurement's line between them; clearing the measurements removes them."""
 from __future__ import annotations
 
-import io
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.live_run import start_run, stop_run, until
+from tests.live_run import build_autzen, png_rgb, start_run, stop_run, until
 
-ROOT = Path(__file__).resolve().parents[3]
-LAZ = ROOT / "data" / "autzen_trim.laz"
 PICKS = ([637148.02, 849062.46, 422.24], [636268.20, 849260.72, 427.92])     # README "Measuring"
 
-
-def _png(data: bytes) -> np.ndarray:
-    from PIL import Image
-    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB")).astype(np.int16)
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    from services.loader.build import build_dataset
-    data = tmp_path_factory.mktemp("data") / "autzen.pcvr"
-    build_dataset([str(LAZ)], str(data), leaf_size=10000)
     base = tmp_path_factory.mktemp("runs")
-    proc, info, client, env = start_run(str(data), base)
+    proc, info, client, env = start_run(build_autzen(tmp_path_factory), base)
     yield {"proc": proc, "client": client, "info": info}
     stop_run(proc, info)
 
@@ -61,7 +50,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
     pos, yaw, pitch = [mid[0], mid[1], max(sa[2], sb[2]) + 1.2 * np.linalg.norm(sa - sb)], 0.0, -90.0
     c.pose(pos, yaw, pitch)
     until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
-    img = _png(c.screenshot("left"))
+    img = png_rgb(c.screenshot("left"))
     size = (img.shape[1], img.shape[0])
     pa, pb = _project([sa, sb], pos, yaw, pitch, size)
 
@@ -70,7 +59,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
         return all(np.hypot(rows - p[0], cols - p[1]).min(initial=1e9) <= 2.0 for p in (pa, pb))
 
     # the points alone (no measurement yet): two markers, at the projected pixels
-    (img,) = until(lambda: (lambda im: (im,) if markers_at_both(im) else None)(_png(c.screenshot("left"))),
+    (img,) = until(lambda: (lambda im: (im,) if markers_at_both(im) else None)(png_rgb(c.screenshot("left"))),
                     20, "markers at the picked points")
     rows, cols = np.nonzero(_mask(img, MARKER_COLOR))
     near = np.minimum(np.hypot(rows - pa[0], cols - pa[1]), np.hypot(rows - pb[0], cols - pb[1]))
@@ -84,7 +73,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
         line = _mask(im, LINE_COLORS[0]) & ~_mask(before, LINE_COLORS[0])
         return (im,) if line.sum() > 5 else None
 
-    (img,) = until(lambda: new_line(_png(c.screenshot("left"))), 20, "the measurement's line")
+    (img,) = until(lambda: new_line(png_rgb(c.screenshot("left"))), 20, "the measurement's line")
     lr, lc = np.nonzero(_mask(img, LINE_COLORS[0]) & ~_mask(before, LINE_COLORS[0]))
     d = pb - pa
     q = np.c_[lr, lc] - pa
@@ -95,7 +84,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
     assert run["client"].status()["services"]["render"]["counters"].get("overlay_points") == 2
     # clearing forgets points and measurements: the overlay goes
     c.measure_clear()
-    until(lambda: not _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the markers to go")
+    until(lambda: not _mask(png_rgb(c.screenshot("left")), MARKER_COLOR).any(), 20, "the markers to go")
 
 
 def test_overlay_off_hides_the_markers(run):
@@ -106,12 +95,12 @@ def test_overlay_off_hides_the_markers(run):
     a = c.pick(PICKS[0])
     s = np.asarray(a["scene"])
     c.pose([s[0], s[1], s[2] + 600.0], 0.0, -90.0)
-    until(lambda: _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker")
+    until(lambda: _mask(png_rgb(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker")
     try:
         c.config_set("overlay", False)
-        until(lambda: not _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker to go")
+        until(lambda: not _mask(png_rgb(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker to go")
         c.config_set("overlay", True)
-        until(lambda: _mask(_png(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker back")
+        until(lambda: _mask(png_rgb(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker back")
     finally:
         c.config_set("overlay", True)
         c.measure_clear()

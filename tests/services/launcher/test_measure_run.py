@@ -9,7 +9,6 @@ coordinates; keyboard and grip bindings must pick, measure and rotate.
 """
 from __future__ import annotations
 
-import io
 import json
 import os
 import signal
@@ -22,12 +21,11 @@ import numpy as np
 import pytest
 
 from services.launcher.client import ApiError, Client
-from tests.live_run import start_run, stop_run, until
+from tests.live_run import build_autzen, png_rgb, start_run, stop_run, until
 
 ROOT = Path(__file__).resolve().parents[3]
 LAZ = ROOT / "data" / "autzen_trim.laz"
 PCVR = str(Path(sys.executable).with_name("pcvr"))
-
 
 
 
@@ -42,18 +40,11 @@ def truth():
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    from services.loader.build import build_dataset
-    data = tmp_path_factory.mktemp("data") / "autzen.pcvr"
-    build_dataset([str(LAZ)], str(data), leaf_size=10000)
     base = tmp_path_factory.mktemp("runs")
-    proc, info, client, env = start_run(str(data), base)
+    proc, info, client, env = start_run(build_autzen(tmp_path_factory), base)
     yield {"proc": proc, "client": client, "info": info, "env": env}
     stop_run(proc, info)
 
-
-def _png(data: bytes) -> np.ndarray:
-    from PIL import Image
-    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB")).astype(np.int16)
 
 
 def _changed(a: np.ndarray, b: np.ndarray) -> int:
@@ -155,7 +146,7 @@ def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_pi
     _look_down_at_centre(c, info)
     until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
     time.sleep(1.0)
-    before = _png(c.screenshot("left"))
+    before = png_rgb(c.screenshot("left"))
     initial = list(map(float, info.scene["models"][0]))
     out = c.transform(0, rotate_z=90.0, scale=0.5)
     m = out["matrix"]
@@ -164,7 +155,7 @@ def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_pi
     until(lambda: _counters(c, "render").get("model_0") == m, 20, "render to use the new matrix")
     until(lambda: _counters(c, "lod").get("model_0") == m, 20, "lod to cull with the new matrix")
     time.sleep(1.0)
-    after = _png(c.screenshot("left"))
+    after = png_rgb(c.screenshot("left"))
     from services.render.pipeline.colors import BACKGROUND
     rgb = before[..., :3].astype(np.int16)
     drawn = int(((rgb.max(axis=2) > 0) & (np.abs(rgb - np.asarray(BACKGROUND)).max(axis=2) > 2)).sum())   # not sky, not mask
@@ -184,7 +175,7 @@ def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_pi
     until(lambda: _counters(c, "render").get("model_0") == initial, 20, "render to reset")
     until(lambda: _counters(c, "lod").get("model_0") == initial, 20, "lod to reset")
     time.sleep(1.0)
-    again = _png(c.screenshot("left"))
+    again = png_rgb(c.screenshot("left"))
     assert _changed(before, again) / drawn < changed / 2
 
 
@@ -206,7 +197,7 @@ def test_keyboard_picks_measure_and_grip_drag_rotates(run):
     pts = {p["id"]: p for p in listed["points"]}
     m = listed["measurements"][0]
     from services.render.hmd.optics import VIVE, projection
-    height = _png(c.screenshot("left")).shape[0]
+    height = png_rgb(c.screenshot("left")).shape[0]
     tan_6px = 6.0 / (projection(VIVE.tangents[0])[1, 1] * height / 2)    # the default pick cone
     for pid, s in zip((m["a"], m["b"]), spots):
         # the first point in the eye centre's line of sight, straight below the head
@@ -252,7 +243,7 @@ def test_killed_interaction_and_render_keep_measurements_and_transforms(run, tru
 
 
 def test_navigate_teleports_the_head_and_resets(run):
-    c, info = run["client"], run["info"]
+    c = run["client"]
     p0 = [10.0, -300.0, 150.0]
     c.pose(p0, 0.0, -30.0)
     head = lambda: np.asarray(c.status()["head"], np.float64).reshape(4, 4)[:3, 3]
