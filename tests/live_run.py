@@ -17,8 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 AUTZEN = ROOT / "data" / "autzen_trim.laz"
 
 
-def until(pred, timeout: float, what: str, step: float = 0.2):
-    """``pred()`` once it is truthy (API errors count as not yet), or AssertionError naming ``what``."""
+def until(pred, timeout: float, what: str, step: float = 0.2, diagnose=None):
+    """``pred()`` once it is truthy (API errors count as not yet), or AssertionError naming ``what``
+    (with ``diagnose()``'s text appended: what the run was doing)."""
     deadline = time.monotonic() + timeout
     last = None
     while time.monotonic() < deadline:
@@ -29,7 +30,36 @@ def until(pred, timeout: float, what: str, step: float = 0.2):
         except ApiError:
             pass
         time.sleep(step)
-    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
+    extra = ""
+    if diagnose is not None:
+        try:
+            extra = "\n" + diagnose()
+        except Exception as exc:                   # the diagnosis must not hide the timeout
+            extra = f"\n(no diagnosis: {exc!r})"
+    raise AssertionError(f"timed out waiting for {what} (last: {last!r}){extra}")
+
+
+def diagnosis(client: Client, info, log_lines: int = 60) -> str:
+    """Each service's state and restarts, and the tail of the run's log: a failed wait in CI says
+    what the run was doing."""
+    lines = []
+    try:
+        st = client.status()
+        for name, s in st["services"].items():
+            lines.append(f"{name}: alive={s.get('alive')} pid={s.get('pid')} restarts={s.get('restarts')} "
+                         f"state={s.get('state')!r}")
+    except ApiError as exc:
+        lines.append(f"status: {exc}")
+    log = Path(info.run_dir) / "pcvr.log"
+    if log.exists():
+        lines += ["--- pcvr.log (tail) ---", *log.read_text(errors="replace").splitlines()[-log_lines:]]
+    return "\n".join(lines)
+
+
+def wait_drawn(client: Client, info, min_mean: float = 1000, timeout: float = 60):
+    """Until the last frames drew more than ``min_mean`` points on average."""
+    return until(lambda: client.stats(frames=3)["points"]["mean"] > min_mean, timeout, "points drawn",
+                 diagnose=lambda: diagnosis(client, info))
 
 
 def png_rgb(data: bytes):
@@ -66,7 +96,7 @@ def start_run(dataset: str, base: Path, *extra: str, hang_timeout: float | None 
 
     info = until(started, 60, "the run file")
     client = Client(info, timeout=30)
-    until(lambda: client.status()["frames"] > 3, first_frames_s, "first frames")
+    until(lambda: client.status()["frames"] > 3, first_frames_s, "first frames", diagnose=lambda: diagnosis(client, info))
     return proc, info, client, env
 
 

@@ -1,6 +1,8 @@
 """A small custom-painted frame-time plot: a few series and a target line, no plotting library."""
 from __future__ import annotations
 
+import math
+
 from PySide6.QtCore import QPointF, QRectF, QSize, Qt
 from PySide6.QtGui import QColor, QPainter, QPainterPath, QPen
 from PySide6.QtWidgets import QSizePolicy, QWidget
@@ -47,9 +49,10 @@ class Sparkline(QWidget):
         p.drawText(QRectF(0, plot.bottom() - fm.height() / 2, left - 3, fm.height()), Qt.AlignRight, "0")
         y = lambda v: plot.bottom() - (v / top) * plot.height()
         if self.target:
-            pen = QPen(QColor("#d62728"), 1, Qt.DashLine)
-            p.setPen(pen)
-            p.drawLine(QPointF(plot.left(), y(self.target)), QPointF(plot.right(), y(self.target)))
+            # on a pixel row's centre: a 1 px line between two rows would be two pale rows
+            ty = math.floor(y(self.target)) + 0.5
+            p.setPen(QPen(QColor("#d62728"), 1, Qt.DashLine))
+            p.drawLine(QPointF(plot.left(), ty), QPointF(plot.right(), ty))
         x_legend = left
         for i, (name, values) in enumerate(self.series.items()):
             color = QColor(COLORS[i % len(COLORS)])

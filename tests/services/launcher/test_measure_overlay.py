@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.live_run import build_autzen, png_rgb, start_run, stop_run, until
+from tests.live_run import build_autzen, png_rgb, start_run, stop_run, until, wait_drawn
 
 PICKS = ([637148.02, 849062.46, 422.24], [636268.20, 849260.72, 427.92])     # README "Measuring"
 
@@ -42,14 +42,14 @@ def _mask(img, color, tol=2):
 
 def test_picked_points_show_markers_and_the_measurement_a_line(run):
     from services.render.pipeline.overlay import LINE_COLORS, MARKER_COLOR, MARKER_PX
-    c = run["client"]
+    c, info = run["client"], run["info"]
     c.measure_clear()
     a, b = c.pick(PICKS[0]), c.pick(PICKS[1])
     sa, sb = np.asarray(a["scene"]), np.asarray(b["scene"])
     mid = (sa + sb) / 2
     pos, yaw, pitch = [mid[0], mid[1], max(sa[2], sb[2]) + 1.2 * np.linalg.norm(sa - sb)], 0.0, -90.0
     c.pose(pos, yaw, pitch)
-    until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
+    wait_drawn(c, info)
     img = png_rgb(c.screenshot("left"))
     size = (img.shape[1], img.shape[0])
     pa, pb = _project([sa, sb], pos, yaw, pitch, size)

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from services.launcher.client import ApiError, Client
-from tests.live_run import build_autzen, png_rgb, start_run, stop_run, until
+from tests.live_run import build_autzen, png_rgb, start_run, stop_run, until, wait_drawn
 
 ROOT = Path(__file__).resolve().parents[3]
 LAZ = ROOT / "data" / "autzen_trim.laz"
@@ -144,7 +144,7 @@ def test_ray_finds_the_first_point_brute_force_finds(run, truth):
 def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_picks(run, truth):
     c, info = run["client"], run["info"]
     _look_down_at_centre(c, info)
-    until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
+    wait_drawn(c, info)
     time.sleep(1.0)
     before = png_rgb(c.screenshot("left"))
     initial = list(map(float, info.scene["models"][0]))
@@ -187,7 +187,7 @@ def test_keyboard_picks_measure_and_grip_drag_rotates(run):
     spots = [centre + [-150.0, 0, 0], centre + [150.0, 60.0, 0]]
     for k, s in enumerate(spots):
         c.pose([s[0], s[1], hi[2] + 400.0], 0.0, -90.0)      # straight down
-        until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
+        wait_drawn(c, info)
         time.sleep(0.5)
         c.send_input("key", "m", [1.0])
         c.send_input("key", "m", [0.0])

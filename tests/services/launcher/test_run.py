@@ -19,7 +19,7 @@ import pytest
 
 from protocol import shm
 from services.launcher.client import ApiError, Client
-from tests.live_run import start_run, stop_run, until
+from tests.live_run import start_run, stop_run, until, wait_drawn
 from services.render.hmd.optics import VIVE, eye_offset, projection
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -90,7 +90,7 @@ def test_screenshots_show_points_where_the_data_is(run):
     pos = [centre[0], lo[1] - 0.6 * ext, hi[2] + 0.5 * ext]
     yaw, pitch = 0.0, -float(np.degrees(np.arctan2(pos[2] - centre[2], centre[1] - pos[1])))
     c.pose(pos, yaw, pitch)
-    until(lambda: c.stats(frames=3)["points"]["mean"] > 1000, 60, "points drawn")
+    wait_drawn(c, info)
     time.sleep(1.0)
     for eye, name in ((0, "left"), (1, "right")):
         img = _png(c.screenshot(name))

@@ -52,8 +52,13 @@ def test_sparkline_paints_series_with_gaps_and_a_target(qapp):
     img = _image(s)
     assert s.top() >= 30.0
     assert (np.abs(img.astype(int) - blank.astype(int)).sum(axis=2) > 60).mean() > 0.01
-    red = (img[..., 2] > 150) & (img[..., 1] < 90) & (img[..., 0] < 90)  # BGRA: the dashed target line
-    assert red.any()
+    red = (img[..., 2] > 150) & (img[..., 1] < 90) & (img[..., 0] < 90)  # BGRA
+    legend = s.fontMetrics().height() + 2
+    assert red[legend:].any()                 # the dashed target line itself, not the legend's red text
+    for h in range(90, 110):                  # wherever the line falls (font and size move it), it is crisp
+        s.resize(300, h)
+        img = _image(s)
+        assert ((img[legend:, :, 2] > 150) & (img[legend:, :, 1] < 90) & (img[legend:, :, 0] < 90)).any(), h
     s.set_data({})
     _image(s)                                                           # empty: still paints
 
