@@ -80,9 +80,10 @@ def build_autzen(tmp_path_factory, folder: str = "data") -> str:
     return str(out)
 
 
-def start_run(dataset: str, base: Path, *extra: str, hang_timeout: float | None = 4.0, first_frames_s: float = 60):
+def start_run(dataset: str, base: Path, *extra: str, hang_timeout: float | None = 4.0, first_frames_s: float = 60,
+              env_extra: dict | None = None):
     """(process, run info, client, env) of a run at scale 0.15 with a fixed budget, drawing."""
-    env = dict(os.environ, PCVR_RUN_BASE=str(base))
+    env = dict(os.environ, PCVR_RUN_BASE=str(base), **(env_extra or {}))
     cmd = [sys.executable, "-m", "services.launcher.cli", "run", dataset, "--scale", "0.15", "--quiet",
            "--memory", "64M", "--set", "dynamic_budget=off", *extra]
     if hang_timeout is not None:

@@ -24,6 +24,7 @@ come from the selection (``points_drawn``); the stale-scheme re-request is one `
 """
 from __future__ import annotations
 
+import threading
 import time
 from collections import OrderedDict
 from typing import Any
@@ -39,6 +40,7 @@ from services.launcher.service_base import Service, service_main
 from services.lod.budget import BudgetController
 from services.lod.selection import select
 from services.lod.types import CloudView, Eye, SelectionRequest
+from services.lod.warm import warm_up
 
 REREQUEST_S = 0.5
 RECENT_SELECTIONS = 256      # pose frame -> (points selected, nodes over budget), for the frame stats
@@ -102,6 +104,20 @@ class Lod(Service):
                                       "points_drawn": 0, "points_selected": 0}
         self.log.info("selection: services.lod.select; dynamic budget %s, target %.1f fps, budget %d",
                       "on" if self.budget.enabled else "off", self.budget.target_fps, self.budget.budget)
+        # the kernels compile (or load from numba's cache) beside the loop, which keeps beating
+        self.warm = threading.Event()
+        threading.Thread(target=self._warm_up, name="lod-warm-up", daemon=True).start()
+
+    def _warm_up(self) -> None:
+        try:
+            secs = warm_up([d.nodes for d in self.datasets])
+            self.log.info("selection kernels ready (%.1f s%s)", secs,
+                          ": compiled, now in numba's cache" if secs > 3 else ", from numba's cache")
+        except Exception as exc:           # the first pose compiles them then, in the loop
+            self.log.warning("selection warm-up failed (%s: %s); compiling on the first pose",
+                             type(exc).__name__, exc)
+        finally:
+            self.warm.set()
 
     # ---- budget ---------------------------------------------------------------------------------
     def on_config(self, changed) -> None:
@@ -205,6 +221,7 @@ class Lod(Service):
         poller.register(self.control, zmq.POLLIN)
         last_state = ""
         last_pose = -1e9
+        held = None                                   # the newest pose while the kernels compile
         while not self.stopping:
             self.poll_control()
             for env, msg in decoded(drain(self.actions, on_error=lambda e: self.log.warning("bad message: %s", e)),
@@ -221,13 +238,21 @@ class Lod(Service):
                 elif isinstance(msg, M.Resident):
                     self.on_resident(msg)
             now = time.monotonic()
+            if not self.warm.is_set():                # answered once the kernels are ready
+                held, newest = newest or held, None
+            elif held is not None:
+                newest, held = newest or held, None
             if newest is not None:
                 self.answer(*newest)
                 last_pose = now
             s = self.stats
-            line = (f"selecting: {s['drawn']} nodes drawn, {s['wanted']} wanted, budget {self.budget_points()}"
-                    f"{' (dynamic)' if self.budget.enabled else ''}, {s['select_ms']:.1f} ms"
-                    if now - last_pose < 1.0 else "waiting for poses")
+            if not self.warm.is_set():
+                line = "compiling: the selection kernels (once after an install, ~20 s)"
+            elif now - last_pose < 1.0:
+                line = (f"selecting: {s['drawn']} nodes drawn, {s['wanted']} wanted, budget {self.budget_points()}"
+                        f"{' (dynamic)' if self.budget.enabled else ''}, {s['select_ms']:.1f} ms")
+            else:
+                line = "waiting for poses"
             if line.split(":")[0] != last_state:
                 last_state = line.split(":")[0]
                 self.log.info("%s", line)
