@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import base64
 import io
+import logging
 import math
 import os
 import time
@@ -21,6 +22,8 @@ from protocol import config as cfg
 from protocol import messages as M
 from protocol.envelope import Envelope, ProtocolError, from_json, reply_to, to_json
 from protocol.transport import send_msg
+
+_log = logging.getLogger("launcher")
 from services.launcher.stats import summarize
 
 KNOWN = M.API_REQUESTS
@@ -57,6 +60,10 @@ def handle(launcher, frames: list[bytes]) -> None:
         _dispatch(launcher, request, msg)
     except (ProtocolError, cfg.ConfigError, ValueError, TypeError, KeyError) as exc:
         reply(launcher.api, request, error=str(exc) or exc.__class__.__name__)
+    except Exception as exc:        # a bug of ours: the caller gets an answer, the run keeps serving
+        _log.exception("API request %r failed", env.type)
+        reply(launcher.api, request, error=f"the launcher could not answer {env.type!r} "
+                                           f"({exc.__class__.__name__}: {exc}); see pcvr.log.")
 
 
 def _dispatch(launcher, request: dict, msg) -> None:

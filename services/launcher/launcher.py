@@ -119,10 +119,17 @@ class Launcher:
         except shm.ShmError as exc:
             self._abandon()
             raise UserError(f"{str(exc).rstrip('.')}; use a smaller --memory.") from None
-        log.info("run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)", self.run_id, len(self.datasets),
-                 self.pool_spec.name, self.pool_spec.slots, self.pool_spec.slot_bytes // 1024, self.pool_spec.nbytes / 2**20)
-        self.sup = Supervisor(SERVICES, str(self.run_dir), str(self.run_dir / LOG_FILE),
-                              hang_timeout=hang_timeout, on_change=self.write_run_file)
+        try:
+            log.info("run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)", self.run_id, len(self.datasets),
+                     self.pool_spec.name, self.pool_spec.slots, self.pool_spec.slot_bytes // 1024,
+                     self.pool_spec.nbytes / 2**20)
+            self.sup = Supervisor(SERVICES, str(self.run_dir), str(self.run_dir / LOG_FILE),
+                                  hang_timeout=hang_timeout, on_change=self.write_run_file)
+        except BaseException:          # Ctrl-C right after the pool exists: nobody else would remove it
+            self.pool.close()
+            shm.unlink(self.pool_spec.name)
+            self._abandon()
+            raise
         self.frames: deque = deque(maxlen=20000)      # (arrival monotonic, FrameStats body)
         self.frames_seen = 0
         self.last_pose: dict | None = None

@@ -98,6 +98,43 @@ def test_malformed_heartbeat_action_and_command_reply_leave_the_launcher_serving
     assert not L.stopping
 
 
+def test_a_bug_in_a_request_handler_is_an_error_reply_and_the_launcher_serves_on(launcher, monkeypatch):
+    from services.launcher import api
+
+    def broken(_launcher):
+        raise ZeroDivisionError("a bug")
+    monkeypatch.setattr(api, "status", broken)
+    answer = _ask(launcher, "status", rid="b1")
+    assert answer["status"] == "error" and "ZeroDivisionError: a bug" in answer["error"]
+    assert answer["error"].endswith("see pcvr.log.")
+    monkeypatch.undo()
+    assert _ask(launcher, "status", rid="b2")["status"] == "ok"
+    assert _ask(launcher, "config_get", {"key": "budget"}, rid="b3")["status"] == "ok"
+    assert not launcher.stopping
+
+
+def test_ctrl_c_right_after_the_pool_is_created_removes_it(dataset, tmp_path, monkeypatch):
+    from services.launcher import launcher as launcher_mod
+
+    made = []
+    real_create = shm.Pool.create
+
+    def create(spec):
+        made.append(spec.name)
+        return real_create(spec)
+
+    def interrupted(*_a, **_k):
+        assert shm.segments(made[0]) == [made[0]]          # the pool exists at this moment
+        raise KeyboardInterrupt
+    monkeypatch.setattr(shm.Pool, "create", staticmethod(create))
+    monkeypatch.setattr(launcher_mod, "Supervisor", interrupted)
+    base = tmp_path / "runs"
+    with pytest.raises(KeyboardInterrupt):
+        launcher_mod.Launcher([dataset], base=str(base), memory="8M", console=False)
+    assert made and shm.segments(made[0]) == []
+    assert list(base.iterdir()) == []                     # no run directory, no run file
+
+
 def test_a_pool_larger_than_dev_shm_is_one_sentence_and_leaves_nothing(dataset, tmp_path):
     import sys
     from pathlib import Path
