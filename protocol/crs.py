@@ -53,6 +53,21 @@ def geokey_entries(geokeys) -> dict[int, tuple[int, int]]:
     return {keys[4 + 4 * i]: (keys[5 + 4 * i], keys[7 + 4 * i]) for i in range(n)}
 
 
+def unit_symbol(name: str | None) -> str:
+    """The short form a label prints after a length: ``m``, ``km``, ``ft``, ``ftUS`` (US survey
+    foot), the name itself for another unit, nothing for ``unknown``."""
+    n = (name or "").strip().lower().replace("_", " ")
+    if n in ("", "unknown"):
+        return ""
+    if "foot" in n or "feet" in n:
+        return "ftUS" if "us" in n.split() or "survey" in n else "ft"
+    if n.startswith(("kilomet",)):
+        return "km"
+    if n in ("metre", "meter", "metres", "meters", "m"):
+        return "m"
+    return str(name)
+
+
 def crs_unit(wkt: str | None, geokeys=None) -> dict:
     """The horizontal linear unit of a dataset's CRS: ``{"name", "metres"}`` (metres per unit);
     name ``unknown`` (metres None) when the dataset has no CRS."""

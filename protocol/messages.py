@@ -259,6 +259,7 @@ class Overlay:
     clouds: bytes = b""                 # int32[n], cloud of each picked point
     points: bytes = b""                 # float64[n, 3], picked points in their cloud's world coordinates
     segments: bytes = b""               # int32[m, 2], indices into points: one line per measurement
+    labels: list = field(default_factory=list)   # per measurement: its text (distance and CRS unit)
 
 
 # ---- public socket API (JSON; request id in the envelope, reply type <type>_reply) ----------

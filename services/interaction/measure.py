@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from protocol.crs import unit_symbol
 from services.interaction import transforms as T
 
 
@@ -64,6 +65,12 @@ def distance(a: dict, b: dict, scales: list, models: list) -> dict:
             "slope_angle_deg": math.degrees(math.atan2(dz, horizontal)) if slope else 0.0,
             "azimuth_deg": math.degrees(math.atan2(dx, dy)) % 360.0 if horizontal else 0.0,
             "how": how}
+
+
+def measurement_label(m: dict) -> str:
+    """What render writes beside a measurement's line: the 3D distance to the millimetre in the
+    CRS unit (``12.345 m``, ``40.502 ftUS``; no unit when the CRS has none)."""
+    return f"{float(m['slope']):.3f} {unit_symbol(m.get('unit'))}".rstrip()
 
 
 class Measurements:

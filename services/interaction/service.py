@@ -42,7 +42,7 @@ from protocol.transport import drain
 from services.inbox import decoded
 from services.interaction import transforms as T
 from services.interaction.bindings import map_event
-from services.interaction.measure import Measurements, point_record
+from services.interaction.measure import Measurements, measurement_label, point_record
 from services.interaction.picking import CloudIndex, first_on_ray, nearest
 from services.launcher.service_base import Service, service_main
 
@@ -332,9 +332,10 @@ class Interaction(Service):
         pts = self.state.points
         clouds = np.array([int(pts[i]["cloud"]) for i in ids], np.int32)
         world = np.array([[float(v) for v in pts[i]["world"]] for i in ids], np.float64).reshape(-1, 3)
-        seg = np.array([(at[m["a"]], at[m["b"]]) for m in self.state.list
-                        if m.get("a") in at and m.get("b") in at], np.int32).reshape(-1, 2)
-        return M.Overlay(self._overlay_seq, clouds.tobytes(), world.tobytes(), seg.tobytes())
+        shown = [m for m in self.state.list if m.get("a") in at and m.get("b") in at]
+        seg = np.array([(at[m["a"]], at[m["b"]]) for m in shown], np.int32).reshape(-1, 2)
+        return M.Overlay(self._overlay_seq, clouds.tobytes(), world.tobytes(), seg.tobytes(),
+                         [measurement_label(m) for m in shown])
 
     def publish_overlay(self, force: bool = False) -> None:
         """The overlay when the points or measurements changed (cheap check: ids and count), or

@@ -99,8 +99,9 @@ class Render(Service):
         self.transforms = 0
         self.model_note: dict = {}              # heartbeat: the model matrix of each transformed cloud
         self.overlay_msg = None                 # newest overlay from interaction (markers, lines)
-        self.overlay_shown = None               # (clouds, points, segments) bytes drawn now
+        self.overlay_shown = None               # (clouds, points, segments, labels) drawn now
         self.overlay_points = 0
+        self.overlay_labels = 0
         self.frame = 0
         self.fps = 0.0
         self.log.info("%s HMD, %dx%d per eye (scale %.2f), %s, pool %s", self.info.hmd, *self.hmd.size,
@@ -192,17 +193,23 @@ class Render(Service):
         setter = getattr(self.pipe, "set_overlay", None)
         if msg is None or not callable(setter):
             return
-        key = (msg.clouds, msg.points, msg.segments)
+        labels = msg.labels if isinstance(msg.labels, list) and msg.labels else None
+        key = (msg.clouds, msg.points, msg.segments, tuple(map(str, labels or ())))
         if key == self.overlay_shown:
             return
         try:
             pts = overlay_scene(M.arr(msg.clouds, np.int32), M.arr(msg.points, np.float64), self.models)
-            setter(pts, M.arr(msg.segments, np.int32).reshape(-1, 2))
+            segs = M.arr(msg.segments, np.int32).reshape(-1, 2)
+            if labels is not None and len(labels) != len(segs):      # the lines still show
+                self.log.warning("overlay: %d labels for %d measurements; drawn without labels", len(labels), len(segs))
+                labels = None
+            setter(pts, segs, labels=labels)
         except (ValueError, TypeError) as exc:
             self.log.warning("skipped an overlay from interaction: %s", exc)
             return
         self.overlay_shown = key
         self.overlay_points = len(pts)
+        self.overlay_labels = len(labels or ())
 
     def upload(self) -> tuple[int, int]:
         budget = int(self.config["upload_budget"])
@@ -342,7 +349,7 @@ class Render(Service):
                 last_fps_t, last_fps_frame = now, self.frame
             self.beat(f"rendering at {self.fps:.0f} fps: {len(keys)} nodes, {timings.get('points', 0)} points, "
                       f"{len(self.res)} resident, {len(self.pending)} pending", {"frame": self.frame, "fps": self.fps, "transforms": self.transforms, "refused": self.refused,
-                                "overlay_points": self.overlay_points, **self.model_note})
+                                "overlay_points": self.overlay_points, "overlay_labels": self.overlay_labels, **self.model_note})
 
     def close(self) -> None:
         try:

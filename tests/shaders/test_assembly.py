@@ -42,7 +42,7 @@ def test_every_variant_compiles(gl_ctx):
 
     cache = ProgramCache(gl_ctx)
     variants = all_variants()
-    assert len(variants) == 6 * 16 + 6 * 2 + 10 + 2          # + the overlay's marker and line programs
+    assert len(variants) == 6 * 16 + 6 * 2 + 10 + 3          # + the overlay's marker, line and label programs
     for name, defines in variants:
         prog = cache.get(name, defines)
         assert prog.glo > 0

@@ -1,4 +1,5 @@
-"""The measuring overlay (paper Fig. 1): a marker on every picked point, a line per measurement.
+"""The measuring overlay (paper Fig. 1): a marker on every picked point, a line per measurement,
+its distance as a label at the line's midpoint (:mod:`labels`).
 
 Drawn after the post chain into the final double-width image (so EDL, SSAO and blur never smear
 it) and before present, in both eyes. Markers are discs of a fixed pixel size with a dark ring;
@@ -20,6 +21,7 @@ from typing import Sequence
 import numpy as np
 import moderngl
 
+from .labels import Labels
 from .passes import set_uniform
 
 MARKER_COLOR = (255, 0, 255)                # picked points: magenta, rare in scanned colours
@@ -45,25 +47,36 @@ class Overlay:
         self._cap = 0
         self._buf = None
         self._vaos = None
+        self.labels = Labels(ctx, programs)
 
     def __len__(self) -> int:
         return len(self.points)
 
-    def set(self, points, segments=(), point_colors=None, segment_colors=None) -> None:
+    def set(self, points, segments=(), point_colors=None, segment_colors=None, labels=None) -> None:
         """Replace the overlay: ``points`` (n, 3) float64 scene coordinates, ``segments`` (m, 2)
-        indices of the points a measurement joins; colours (0..255 rgb) default to
-        MARKER_COLOR and LINE_COLORS in order."""
+        indices of the points a measurement joins, ``labels`` one text per segment (drawn at its
+        midpoint; :mod:`labels`) or None; colours (0..255 rgb) default to MARKER_COLOR and
+        LINE_COLORS in order."""
         p = np.asarray(points, np.float64).reshape(-1, 3)
         s = np.asarray(segments, np.int64).reshape(-1, 2)
         if len(s) and (s.min() < 0 or s.max() >= len(p)):
             raise ValueError("overlay segments must index the overlay's points.")
+        texts = [] if labels is None else [str(t) for t in labels]
+        if labels is not None and len(texts) != len(s):
+            raise ValueError(f"overlay labels: {len(texts)} for {len(s)} measurements.")
         keep = np.isfinite(p).all(axis=1)
         if not keep.all():                                     # a non-finite point is dropped, with its lines
-            s = s[keep[s].all(axis=1)]
+            ok = keep[s].all(axis=1)
+            s = s[ok]
+            texts = [t for t, k in zip(texts, ok) if k]
         self.points, self.segments = p, s
         self.point_colors = _rgba(point_colors, len(p), [MARKER_COLOR])
         self.segment_colors = _rgba(segment_colors, len(s), LINE_COLORS)
         self._keep = keep
+        if texts:
+            self.labels.set((p[s[:, 0]] + p[s[:, 1]]) / 2, texts)
+        else:
+            self.labels.set(np.zeros((0, 3)), [])
 
     def _ensure(self, vertices: int) -> None:
         if self._buf is not None and vertices <= self._cap:
@@ -89,7 +102,8 @@ class Overlay:
         return out
 
     def draw(self, target: moderngl.Framebuffer, depth: moderngl.Texture, eyes: Sequence, eye_size) -> None:
-        """Markers and lines of every eye into ``target`` (the final double-width image)."""
+        """Lines, labels, then markers (a marker stays visible over a label near it) of every
+        eye into ``target`` (the final double-width image)."""
         if not len(self.points):
             return
         ctx = self.ctx
@@ -112,24 +126,32 @@ class Overlay:
             set_uniform(prog, "u_size", MARKER_PX)
             set_uniform(prog, "u_hidden_alpha", HIDDEN_ALPHA)
         ctx.line_width = LINE_PX
-        for e, eye in enumerate(eyes):
-            target.viewport = target.scissor = (e * w, 0, w, h)
-            base = e * n
-            proj = np.asarray(eye.proj, np.float64).T.astype(np.float32).tobytes()   # column-major
-            if n - n_m:
-                set_uniform(self.line_prog, "u_proj", proj)
-                set_uniform(self.line_prog, "u_eye_x0", float(e * w))
-                self._vaos[1].render(moderngl.LINES, vertices=n - n_m, first=base + n_m)
-            if n_m:                                            # markers over the lines
-                set_uniform(self.marker_prog, "u_proj", proj)
-                set_uniform(self.marker_prog, "u_eye_x0", float(e * w))
-                self._vaos[0].render(moderngl.POINTS, vertices=n_m, first=base)
-        target.scissor = None
+        self._each_eye(target, eyes, eye_size, self.line_prog, self._vaos[1], moderngl.LINES, n_m, n - n_m, n)
         ctx.line_width = 1.0
+        self.labels.draw(target, eyes, eye_size)               # over the lines, under the markers
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        ctx.enable(moderngl.BLEND | moderngl.PROGRAM_POINT_SIZE)
+        ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+        depth.use(0)
+        self._each_eye(target, eyes, eye_size, self.marker_prog, self._vaos[0], moderngl.POINTS, 0, n_m, n)
+        target.scissor = None
         ctx.disable(moderngl.BLEND)
         ctx.enable(moderngl.DEPTH_TEST)
 
+    @staticmethod
+    def _each_eye(target, eyes, eye_size, prog, vao, mode, first, count, per_eye) -> None:
+        """``count`` vertices from ``first`` of every eye's block, in that eye's half."""
+        w, h = eye_size
+        if not count:
+            return
+        for e, eye in enumerate(eyes):
+            target.viewport = target.scissor = (e * w, 0, w, h)
+            set_uniform(prog, "u_proj", np.asarray(eye.proj, np.float64).T.astype(np.float32).tobytes())  # column-major
+            set_uniform(prog, "u_eye_x0", float(e * w))
+            vao.render(mode, vertices=count, first=e * per_eye + first)
+
     def release(self) -> None:
+        self.labels.release()
         for vao in self._vaos or ():
             vao.release()
         if self._buf is not None:

@@ -141,10 +141,11 @@ class PointPipeline:
         return {"nodes": self.res.nodes, "points": a.used_points, "free_points": a.free_points,
                 "largest_free": a.largest_free, "capacity": a.capacity}
 
-    def set_overlay(self, points, segments=(), point_colors=None, segment_colors=None) -> None:
+    def set_overlay(self, points, segments=(), point_colors=None, segment_colors=None, labels=None) -> None:
         """The measuring overlay from the next frame on: ``points`` (n, 3) float64 *scene*
-        coordinates (markers), ``segments`` (m, 2) point indices (a line each); see :mod:`overlay`."""
-        self.overlay.set(points, segments, point_colors, segment_colors)
+        coordinates (markers), ``segments`` (m, 2) point indices (a line each), ``labels`` a text
+        per segment; see :mod:`overlay`."""
+        self.overlay.set(points, segments, point_colors, segment_colors, labels)
 
     # -- frame ---------------------------------------------------------------------------------
     def render(self, eyes: Sequence[EyeView], draws: "Sequence[DrawItem] | DrawList") -> dict:

@@ -171,7 +171,7 @@ def all_variants() -> list[tuple[str, dict[str, Any]]]:
             out.append(("points", point_defines(scheme, *flags)))
         out += [("points_compute", compute_defines(scheme, k)) for k in (1, 2)]
     out += list(POST_VARIANTS.values())
-    out += [("overlay", {"MARKER": True}), ("overlay", {})]
+    out += [("overlay", {"MARKER": True}), ("overlay", {}), ("labels", {})]
     return out
 
 

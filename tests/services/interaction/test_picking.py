@@ -15,8 +15,8 @@ import pytest
 
 from protocol.dataset import open_dataset
 from services.interaction import transforms as T
-from services.interaction.measure import Measurements, distance, point_record
-from protocol.crs import crs_unit, geokey_entries
+from services.interaction.measure import Measurements, distance, measurement_label, point_record
+from protocol.crs import crs_unit, geokey_entries, unit_symbol
 from services.interaction.picking import CloudIndex, first_on_ray, nearest
 
 OFFSET = (5_123_000.0, 5_987_000.0, 0.0)
@@ -194,3 +194,11 @@ def test_distance_across_two_clouds_goes_through_their_placements():
     assert (d["dx"], d["dy"], d["dz"]) == (3.0, 4.0, 12.0)
     assert d["horizontal"] == 5.0 and d["slope"] == 13.0 and d["how"] == "scene placement"
     assert d["azimuth_deg"] == pytest.approx(np.degrees(np.arctan2(3.0, 4.0)))
+
+
+def test_labels_print_the_distance_to_the_millimetre_with_a_short_unit():
+    assert [unit_symbol(n) for n in ("metre", "Meter", "foot", "US survey foot", "Foot_US", "kilometre",
+                                     "unknown", None, "chain")] == ["m", "m", "ft", "ftUS", "ftUS", "km", "", "", "chain"]
+    assert measurement_label({"slope": 12.3454, "unit": "metre"}) == "12.345 m"
+    assert measurement_label({"slope": 1234567.0, "unit": "US survey foot"}) == "1234567.000 ftUS"
+    assert measurement_label({"slope": 0.0, "unit": "unknown"}) == "0.000"
