@@ -14,10 +14,8 @@ saying what it is doing.
 """
 from __future__ import annotations
 
-import json
 import logging
 import os
-import shutil
 import signal
 import time
 from collections import deque
@@ -28,51 +26,29 @@ import zmq
 from protocol import config as cfg
 from protocol import messages as M
 from protocol import shm
-from protocol.addresses import (CONFIG_FILE, LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, find_runs, make_addresses,
-                                new_run_id, pid_alive, run_base)
-from protocol.transport import drain, send, send_msg
+from protocol.addresses import LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, new_run_id, run_base
+from protocol.transport import drain, send_msg
 from services.errors import UserError
 from services.inbox import decoded
 from services.launcher import api
+from services.launcher.command_relay import CommandRelay
+from services.launcher.run_dir import (PID_MAX, clean_stale_runs, clean_stale_segments, close_logging, remove_run_dir,
+                                       remove_socket_dir, remove_socket_files, run_addresses, setup_logging,
+                                       write_config_file)
 from services.launcher.scene import arrange, ensure_dataset, parse_size, pool_spec
 from services.launcher.supervisor import Supervisor
 
 log = logging.getLogger("launcher")
 
 
-PID_MAX = 1 << 22   # Linux's largest pid: longer numbers in a segment name are not pids
+# the run directory's helpers live in run_dir.py, the command relay in command_relay.py; the
+# names are importable from here as before
+__all__ = ["Launcher", "PID_MAX", "clean_stale_segments", "clean_stale_runs", "remove_run_dir"]
 
 
-def clean_stale_segments() -> list[str]:
-    """Segments named ``pcvr_<launcher pid>_...`` whose launcher is gone (any run base)."""
-    gone = []
-    for name in shm.segments(SHM_PREFIX):
-        head = name[len(SHM_PREFIX):].split("_", 1)[0]
-        if head.isdigit() and 0 < int(head) < PID_MAX and not pid_alive(int(head)):
-            if shm.unlink(name):
-                gone.append(name)
-    if gone:
-        log.info("removed %d shared-memory segment(s) of dead runs: %s", len(gone), ", ".join(gone))
-    return gone
+class Launcher(CommandRelay):
+    """One run: created by ``__init__`` (nothing left behind if that fails), run by :meth:`serve`."""
 
-
-def clean_stale_runs(base: Path) -> None:
-    clean_stale_segments()
-    for info in find_runs(base, live_only=False):
-        try:
-            os.kill(info.launcher_pid, 0)
-            continue
-        except ProcessLookupError:
-            pass
-        except PermissionError:
-            continue
-        gone = shm.unlink_prefix(info.shm_prefix) if info.shm_prefix else []
-        if gone:
-            log.info("removed %d segment(s) left by dead run %s", len(gone), info.run_id)
-        Path(info.run_dir, RUN_FILE).unlink(missing_ok=True)
-
-
-class Launcher:
     def __init__(self, datasets: list[str], *, hmd: str = "simulated", scale: float = 0.15,
                  path: str | None = None, speed: float = 1.0, memory: str | int = "256M",
                  transport: str = "ipc", api_endpoint: str | None = None, base: str | None = None,
@@ -91,10 +67,10 @@ class Launcher:
         self.run_id = new_run_id()
         self.run_dir = self.base / self.run_id
         # every user mistake (endpoints, sizes) fails here, before a segment exists or a service starts
-        addresses = self._addresses(transport, api_endpoint)
+        addresses = run_addresses(self.run_dir, transport, api_endpoint)
         memory_bytes = parse_size(memory)
         self.run_dir.mkdir(parents=True)
-        self._setup_logging(console)
+        setup_logging(self.run_dir, console)
         clean_stale_runs(self.base)
         self.config = cfg.merged(cfg.defaults(), config or {})
         self.config_seq = 1
@@ -144,49 +120,10 @@ class Launcher:
     def _abandon(self) -> None:
         """Undo what __init__ made before a start-up failure: sockets, log file, run directory."""
         self.ctx.destroy(linger=0)
-        self._remove_socket_files()
-        for h in logging.getLogger().handlers:
-            h.close()
-        logging.getLogger().handlers[:] = []
-        sock_dir = Path(next(iter(self.info.addresses.values()))[6:]).parent
-        if sock_dir != self.run_dir and sock_dir.name == self.run_dir.name:
-            shutil.rmtree(sock_dir, ignore_errors=True)
-        shutil.rmtree(self.run_dir, ignore_errors=True)
-
-    def _setup_logging(self, console: bool) -> None:
-        fmt = logging.Formatter("%(asctime)s.%(msecs)03d %(name)-11s %(message)s", "%H:%M:%S")
-        fh = logging.FileHandler(self.run_dir / LOG_FILE)
-        fh.setFormatter(fmt)
-        root = logging.getLogger()
-        root.handlers[:] = [fh]
-        if console:
-            ch = logging.StreamHandler()
-            ch.setFormatter(fmt)
-            root.addHandler(ch)
-        root.setLevel(logging.INFO)
-
-    def _addresses(self, transport: str, api_endpoint: str | None) -> dict[str, str]:
-        """Every endpoint of the run, or one sentence saying which option to change."""
-        try:
-            addresses = make_addresses(self.run_dir, transport, api=api_endpoint)
-        except (ValueError, OSError) as exc:
-            raise UserError(f"cannot make {transport} sockets for the run directory {self.run_dir} "
-                            f"({str(exc).rstrip('.')}); use a shorter --run-base or --transport tcp.") from None
-        limit = getattr(zmq, "IPC_PATH_MAX_LEN", 107) or 107
-        for name, addr in addresses.items():
-            if addr.startswith("ipc://") and len(addr[6:].encode()) > limit:
-                hint = "a shorter --api path or tcp://127.0.0.1:PORT" if name == "api" and api_endpoint else \
-                    "a shorter --run-base or --transport tcp"
-                raise UserError(f"the ipc path {addr[6:]} is {len(addr[6:].encode())} bytes, longer than a unix "
-                                f"socket allows ({limit}); use {hint}.")
-            if "://" not in addr:
-                raise UserError(f"--api {addr!r} is not a ZeroMQ endpoint (e.g. tcp://127.0.0.1:5555 or ipc:///tmp/pcvr-api.sock).")
-        return addresses
-
-    def _remove_socket_files(self) -> None:
-        for addr in self.info.addresses.values():
-            if addr.startswith("ipc://"):
-                Path(addr[6:]).unlink(missing_ok=True)
+        remove_socket_files(self.info.addresses)
+        close_logging()
+        remove_socket_dir(self.info.addresses, self.run_dir)
+        remove_run_dir(str(self.run_dir))
 
     def _sockets(self) -> None:
         a = self.info.addresses
@@ -210,10 +147,7 @@ class Launcher:
         self.info.write()
 
     def write_config(self) -> None:
-        p = self.run_dir / CONFIG_FILE
-        tmp = p.with_suffix(".tmp")
-        tmp.write_text(json.dumps({k: (None if isinstance(v, float) and v != v else v) for k, v in self.config.items()}))
-        os.replace(tmp, p)
+        write_config_file(self.run_dir, self.config)
 
     # ---- config -------------------------------------------------------------------------------
     def set_config(self, changes: dict) -> dict:
@@ -230,38 +164,6 @@ class Launcher:
 
     def publish_config(self, changed=()) -> None:
         send_msg(self.control, M.Config(dict(self.config), self.config_seq, list(changed)), sender="launcher")
-
-    # ---- commands to services -----------------------------------------------------------------
-    def forward(self, target: str, name: str, args: dict, request: dict, timeout: float | None = None) -> None:
-        """Send a command to ``target`` and answer ``request`` with its reply.
-
-        A service that has not yet sent a heartbeat since it (re)started is not listening on
-        ``control`` yet (PUB/SUB would lose the command): the command is *held* and sent on its
-        first heartbeat. A command sent to a process that then dies is held again for the next
-        one. Held past its deadline, the request is refused with one sentence.
-        """
-        timeout = self.command_timeout if timeout is None else timeout
-        cmd_env = M.envelope(M.Command(target, name, args), sender="launcher", id=f"cmd-{request['env'].id}-{time.monotonic_ns()}")
-        child = self.sup.children[target]
-        if child.fatal:
-            self.reply(request, error=f"{target} is not running ({child.fatal}).")
-            return
-        self.pending[cmd_env.id] = {**request, "deadline": time.monotonic() + timeout, "target": target,
-                                    "cmd": cmd_env, "pid": 0}
-        self._send_held()
-
-    def _send_held(self) -> None:
-        """Send held commands whose service is ready; hold again those whose process is gone."""
-        for req in self.pending.values():
-            child = self.sup.children[req["target"]]
-            if req["pid"] and (req["pid"] != child.pid or not child.alive):
-                req["pid"] = 0                      # its process died before it answered: resend
-            if not req["pid"] and child.ready:
-                req["pid"] = child.pid
-                send(self.control, req["cmd"])
-
-    def reply(self, request: dict, body: dict | None = None, error: str | None = None) -> None:
-        api.reply(self.api, request, body, error)
 
     # ---- the loop -----------------------------------------------------------------------------
     def serve(self) -> int:
@@ -358,27 +260,6 @@ class Launcher:
             api.handle(self, frames)
         api.check_stats(self)
 
-    def _finish(self, req: dict, env) -> None:
-        """Answer an API request with its service's reply; a reply that cannot be turned into an
-        answer (a cut screenshot, a result of the wrong kind) is an error reply, not a crash."""
-        try:
-            api.finish_command(self, req, env)
-        except Exception as exc:                    # noqa: BLE001
-            log.warning("bad %r reply from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc)
-            self.reply(req, error=f"{req['target']} sent a reply that could not be read ({type(exc).__name__}: {exc}).")
-
-    def _expire(self, now: float) -> None:
-        for cid, req in list(self.pending.items()):
-            if now > req["deadline"]:
-                del self.pending[cid]
-                child = self.sup.children[req["target"]]
-                if not req["pid"] and not child.fatal:
-                    self.reply(req, error=f"{req['target']} is restarting; try again.")
-                elif child.fatal:
-                    self.reply(req, error=f"{req['target']} is not running ({child.fatal}).")
-                else:
-                    self.reply(req, error=f"{req['target']} did not answer in time.")
-
     def shutdown(self) -> None:
         log.info("stopping")
         for _ in range(3):
@@ -393,17 +274,11 @@ class Launcher:
         if left:
             log.error("segments left in /dev/shm: %s", ", ".join(left))
         self.ctx.destroy(linger=0)
-        self._remove_socket_files()
-        sock_dir = Path(next(iter(self.info.addresses.values()))[6:]).parent
-        if sock_dir != self.run_dir and sock_dir.name == self.run_dir.name:
-            shutil.rmtree(sock_dir, ignore_errors=True)
+        remove_socket_files(self.info.addresses)
+        remove_socket_dir(self.info.addresses, self.run_dir)
         rf = self.run_dir / RUN_FILE
         if rf.exists():
             os.replace(rf, self.run_dir / "run.stopped.json")
         log.info("stopped (log: %s)", self.run_dir / LOG_FILE)
         for h in logging.getLogger().handlers:
             h.flush()
-
-
-def remove_run_dir(run_dir: str) -> None:
-    shutil.rmtree(run_dir, ignore_errors=True)
