@@ -13,6 +13,7 @@ BENCHMARKS = {
     "lod": "LoD selection time per frame for 1k-1M node hierarchies, and the budget controller's hold",
     "runtime": "render-process CPU time per frame, pose-to-draw-list and node load latency, loader MB/s",
     "render": "the paper's Tables 1 and 2: ms/frame per technique against a bare GL_POINTS floor",
+    "quality": "the speed/accuracy trade of the point budget: frame time against image error on a real scan",
 }
 
 

@@ -4,8 +4,6 @@
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 from .base import Attribute, PointSource, SourceError, SourceInfo, require_file
 
 __all__ = ["Attribute", "PointSource", "SourceError", "SourceInfo", "open_source", "FORMATS"]

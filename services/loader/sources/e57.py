@@ -16,7 +16,7 @@ from typing import Iterator
 import numpy as np
 
 from .base import SourceError, require_file
-from .ply import FloatSource
+from .float_source import FloatSource
 
 CARTESIAN = ("cartesianX", "cartesianY", "cartesianZ")
 SPHERICAL = ("sphericalRange", "sphericalAzimuth", "sphericalElevation")

@@ -23,7 +23,8 @@ import pyarrow as pa
 import pyarrow.csv as pcsv
 
 from .base import SourceError, require_file
-from .ply import FloatSource, las_name, line_blocks, parse_block, skip_lines
+from .float_source import FloatSource, las_name
+from .text_lines import line_blocks, parse_block, skip_lines
 
 DELIMITERS = (",", ";", "\t", " ")
 DEFAULT_LAYOUTS = {3: "x,y,z", 4: "x,y,z,intensity", 6: "x,y,z,red,green,blue",

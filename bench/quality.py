@@ -1,0 +1,241 @@
+"""`pcvr bench quality`: the speed/accuracy trade of the point budget, measured on a real scan.
+
+Users trade speed for accuracy by lowering the point budget (the dynamic budget does it for them
+to hold the frame rate). This says what that buys and what it costs: the real scan
+(data/vol_total.laz, built into bench/cache/ like ``pcvr bench render``) is uploaded whole to the
+real pipeline, every node resident; from each view the LoD service's own selection
+(:func:`services.lod.select`) runs at budgets from 1 % to 100 % of the cloud's points, and each
+frame is compared with the same technique's full-detail image (every node in the frustum, no
+detail culling); the 100 % row is then the cost of detail culling (``min_node_px``) alone. Speed: points drawn, selection ms, frame ms (best of N glFinish'd frames), the
+ratio to full detail. Accuracy, per pixel of the left eye: PSNR of the colour image, holes (pixels
+the full image covers and this one does not), and the surface position error where both cover
+(relative depth, p95). Three ways to spend the points are compared: fixed 2 px points, the
+paper's adaptive point size, and adaptive size with the fill pass (which closes holes after the
+fact). Plot: bench/out/quality.png (error against frame time, one curve per way, labelled by
+budget); JSON beside it. Measures only; figures go into bench/RESULTS.md by hand.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+BUDGETS = (0.01, 0.03, 0.1, 0.3, 1.0)
+VARIANTS = (
+    ("fixed 2 px", {"point_size": "fixed", "point_size_px": 2.0}),
+    ("adaptive size", {"point_size": "adaptive"}),
+    ("adaptive + fill", {"point_size": "adaptive", "fill": True}),
+)
+#: (name, eye offset from the scan's centre in units of its box diagonal, look-at height fraction)
+VIEWS = (("overview", (-0.55, -0.45, 0.40)), ("close", (-0.16, -0.12, 0.06)))
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--input", default=str(ROOT / "data" / "vol_total.laz"),
+                   help="the scan to measure on (LAS/LAZ or any input pcvr build reads; built once into bench/cache/)")
+    p.add_argument("--scale", type=float, default=0.5,
+                   help="render scale of the simulated Vive's 1080x1200 per eye (0.5 = 540x600)")
+    p.add_argument("--frames", type=int, default=5, help="timed frames per setting (the best one is reported)")
+    p.add_argument("--budgets", default=",".join(f"{b:g}" for b in BUDGETS),
+                   help="comma-separated fractions of the cloud's points to try as the point budget")
+    p.add_argument("--out", default=str(ROOT / "bench" / "out"), help="folder for quality.png and quality.json")
+
+
+def _dataset(path: Path):
+    from protocol.dataset import open_dataset
+    from services.loader.build import build_dataset
+
+    cache = ROOT / "bench" / "cache"
+    out = cache / (path.stem + ".pcvr")
+    if not (out / "meta.json").exists():
+        cache.mkdir(parents=True, exist_ok=True)
+        build_dataset([str(path)], str(out), force=True, quiet=True)
+    return open_dataset(out)
+
+
+def _upload_all(pipe, ds) -> int:
+    """Every node, exactly as the loader writes it into shared memory (services.loader.service)."""
+    from protocol.point_layout import SlotLayout
+    from services.loader.service import scheme_layout, write_node
+
+    _, slot = scheme_layout("rgb", ds.meta.attribute_names)
+    total = 0
+    for node in range(len(ds.nodes)):
+        buf = bytearray(SlotLayout(slot, int(ds.nodes.own_count[node])).nbytes)
+        count, layout, origin, _ = write_node(ds, node, "rgb", memoryview(buf))
+        if not pipe.upload(node, layout, count, buf, np.asarray(origin), np.eye(4), int(ds.nodes.depth[node]), "rgb"):
+            raise RuntimeError("the benchmark's point pool is too small")
+        total += count
+    return total
+
+
+def _eyes(ds, offset, eye_size):
+    from services.render.hmd.optics import VIVE, eye_offset, head_matrix, look_at_angles
+    from services.render.pipeline import EyeView, perspective
+
+    lo, hi = ds.nodes.bbox_min[0], ds.nodes.bbox_max[0]
+    centre = (lo + hi) / 2
+    diag = float(np.linalg.norm(hi - lo))
+    pos = centre + np.asarray(offset) * diag
+    yaw, pitch = look_at_angles(pos, centre)
+    head = head_matrix(pos, yaw, pitch)
+    return [EyeView(np.linalg.inv(head @ eye_offset(e, VIVE.ipd)), perspective(*VIVE.tangents[e], 0.05), None)
+            for e in (0, 1)]
+
+
+def _select(ds, eyes, eye_size, config, budget: int, full: bool):
+    from services.lod import CloudView, Eye, SelectionRequest, select
+
+    lod_eyes = tuple(Eye(e.view, e.proj, eye_size, "zero_to_one") for e in eyes)
+    resident = {0: np.arange(len(ds.nodes), dtype=np.int64)}
+    cfg = dict(config, min_node_px=0.0) if full else config
+    req = SelectionRequest.from_config(cfg, (CloudView(0, ds.nodes),), lod_eyes, resident=resident,
+                                       budget_points=budget)
+    t = time.perf_counter()
+    sel = select(req)
+    return sel, (time.perf_counter() - t) * 1e3
+
+
+def _frame(pipe, ctx, eyes, sel, frames: int) -> float:
+    from services.render.pipeline import DrawList
+
+    draws = DrawList(sel.draw_node.astype(np.int64), sel.draw_point_size_px.astype(np.float32))
+    pipe.render(eyes, draws)
+    ctx.finish()
+    best = np.inf
+    for _ in range(frames):
+        t = time.perf_counter()
+        pipe.render(eyes, draws)
+        ctx.finish()
+        best = min(best, time.perf_counter() - t)
+    return best * 1e3
+
+
+def image_error(img, depth, ref_img, ref_depth, background=None) -> dict:
+    """PSNR (dB) of the RGB image; holes and extra coverage as fractions of the reference's covered
+    pixels, coverage read off the final colour (not the background colour: the fill pass closes
+    holes in colour, not in depth); p50/p95 relative depth (surface position) error where both
+    g-buffers hold a point (reverse-Z: d = near / distance)."""
+    from services.render.pipeline.colors import BACKGROUND
+
+    bg = np.asarray(BACKGROUND if background is None else background, np.int16)
+    a, b = img[..., :3].astype(np.float64), ref_img[..., :3].astype(np.float64)
+    mse = float(((a - b) ** 2).mean())
+    cov = np.abs(img[..., :3].astype(np.int16) - bg).max(axis=-1) > 2
+    ref_cov = np.abs(ref_img[..., :3].astype(np.int16) - bg).max(axis=-1) > 2
+    n_ref = max(int(ref_cov.sum()), 1)
+    both = (depth > 0) & (ref_depth > 0)
+    rel = np.abs(ref_depth[both] / depth[both] - 1.0) if both.any() else np.zeros(1)
+    return {"psnr_db": float("inf") if mse == 0 else float(10 * np.log10(255.0 ** 2 / mse)),
+            "holes": float((ref_cov & ~cov).sum() / n_ref), "extra": float((cov & ~ref_cov).sum() / n_ref),
+            "depth_rel_p50": float(np.percentile(rel, 50)), "depth_rel_p95": float(np.percentile(rel, 95))}
+
+
+def measure(ds, ctx, eye_size, budgets, frames: int, log=print) -> list[dict]:
+    from protocol import config as cfgmod
+    from services.render.pipeline import PointPipeline
+
+    total = int(ds.nodes.subtree_count[0])
+    rows = []
+    for vname, offset in VIEWS:
+        eyes = _eyes(ds, offset, eye_size)
+        for label, changes in VARIANTS:
+            config = cfgmod.merged(cfgmod.defaults(), {"dynamic_budget": False, **changes})
+            pipe = PointPipeline(ctx, eye_size, config, capacity_points=total + 1024)
+            try:
+                _upload_all(pipe, ds)
+                ref_sel, _ = _select(ds, eyes, eye_size, config, total, full=True)
+                ref_ms = _frame(pipe, ctx, eyes, ref_sel, frames)
+                ref_img, ref_depth = pipe.read_eye(0), pipe.read_depth(0)
+                first = len(rows)
+                for frac in budgets:
+                    sel, sel_ms = _select(ds, eyes, eye_size, config, max(int(total * frac), 1), full=False)
+                    ms = _frame(pipe, ctx, eyes, sel, frames)
+                    err = image_error(pipe.read_eye(0), pipe.read_depth(0), ref_img, ref_depth)
+                    rows.append({"view": vname, "variant": label, "budget": frac, "points": int(sel.points_drawn),
+                                 "full_points": int(ref_sel.points_drawn), "select_ms": sel_ms, "frame_ms": ms, **err})
+                # full detail timed again after the budgets: the best of both (the first frames of a
+                # new pipeline on llvmpipe pay for shader state compiles)
+                ref_ms = min(ref_ms, _frame(pipe, ctx, eyes, ref_sel, frames))
+                for r in rows[first:]:
+                    r.update(full_frame_ms=ref_ms, speedup=ref_ms / r["frame_ms"])
+                    log(f"  {vname:8s} {label:16s} budget {r['budget']:6.0%}: {r['points']:>8,} pts, "
+                        f"{r['frame_ms']:7.1f} ms ({r['speedup']:4.1f}x), PSNR {r['psnr_db']:5.1f} dB, "
+                        f"holes {r['holes']:6.1%}, depth p95 {r['depth_rel_p95']:.2%}")
+            finally:
+                pipe.release()
+    return rows
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    views = sorted({r["view"] for r in rows}, key=[v for v, _ in VIEWS].index)
+    fig, axes = plt.subplots(2, len(views), figsize=(5.5 * len(views), 7), squeeze=False)
+    for j, view in enumerate(views):
+        for label, _ in VARIANTS:
+            rs = [r for r in rows if r["view"] == view and r["variant"] == label]
+            ms = [r["frame_ms"] for r in rs]
+            axes[0, j].plot(ms, [min(r["psnr_db"], 60.0) for r in rs], "o-", label=label)
+            axes[1, j].plot(ms, [100 * r["holes"] for r in rs], "o-", label=label)
+            for r in rs:
+                axes[0, j].annotate(f"{r['budget']:.0%}", (r["frame_ms"], min(r["psnr_db"], 60.0)),
+                                    fontsize=7, xytext=(3, 3), textcoords="offset points")
+        axes[0, j].set_title(f"{view}: image error against frame time")
+        axes[0, j].set_ylabel("PSNR against full detail (dB, higher is closer)")
+        axes[1, j].set_ylabel("holes (% of the full image's covered pixels)")
+        axes[1, j].set_xlabel("frame time, ms (llvmpipe; labels: point budget)")
+        for ax in axes[:, j]:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def headline(rows: list[dict]) -> list[str]:
+    out = []
+    for view, _ in VIEWS:
+        for frac in (0.1, 0.03):
+            for label, _ in VARIANTS:
+                r = next((r for r in rows if r["view"] == view and r["variant"] == label and r["budget"] == frac), None)
+                if r:
+                    out.append(f"{view}, {label}, budget {frac:.0%}: {r['speedup']:.1f}x faster than full detail "
+                               f"({r['frame_ms']:.1f} vs {r['full_frame_ms']:.1f} ms), PSNR {r['psnr_db']:.1f} dB, "
+                               f"holes {r['holes']:.1%}, depth p95 {r['depth_rel_p95']:.2%}")
+    return out
+
+
+def main(args: argparse.Namespace) -> int:
+    import moderngl
+
+    from services.render.hmd.optics import VIVE
+
+    budgets = tuple(float(b) for b in args.budgets.split(","))
+    if not budgets or any(not 0 < b <= 1 for b in budgets):
+        raise SystemExit("pcvr bench quality: --budgets must be fractions in (0, 1], e.g. 0.01,0.1,1.")
+    ds = _dataset(Path(args.input))
+    eye_size = VIVE.eye_size(args.scale)
+    ctx = moderngl.create_standalone_context(backend="egl", require=450)
+    print(f"quality: {Path(args.input).name}, {int(ds.nodes.subtree_count[0]):,} points in {len(ds.nodes)} nodes, "
+          f"{eye_size[0]}x{eye_size[1]} per eye, best of {args.frames} frames")
+    try:
+        rows = measure(ds, ctx, eye_size, budgets, args.frames)
+    finally:
+        ctx.release()
+        ds.close()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "quality.json").write_text(json.dumps(rows, indent=1))
+    plot(rows, out / "quality.png")
+    print(f"plot: {out / 'quality.png'}")
+    for line in headline(rows):
+        print(line)
+    return 0
