@@ -100,19 +100,31 @@ def _select(ds, eyes, eye_size, config, budget: int, full: bool):
     return sel, (time.perf_counter() - t) * 1e3
 
 
-def _frame(pipe, ctx, eyes, sel, frames: int) -> float:
+def _frames(pipe, ctx, eyes, selections, frames: int) -> list[float]:
+    """Best glFinish'd frame ms of each selection, rendered round-robin: interference on this
+    shared machine then hits every one alike, and their ratio holds even when the level drifts."""
     from services.render.pipeline import DrawList
 
-    draws = DrawList(sel.draw_node.astype(np.int64), sel.draw_point_size_px.astype(np.float32))
-    pipe.render(eyes, draws)
-    ctx.finish()
-    best = np.inf
-    for _ in range(frames):
-        t = time.perf_counter()
-        pipe.render(eyes, draws)
+    lists = [DrawList(s.draw_node.astype(np.int64), s.draw_point_size_px.astype(np.float32)) for s in selections]
+    best = [np.inf] * len(lists)
+    for d in lists:                      # warm-up: llvmpipe compiles the state of a new draw once
+        pipe.render(eyes, d)
         ctx.finish()
-        best = min(best, time.perf_counter() - t)
-    return best * 1e3
+    for _ in range(frames):
+        for i, d in enumerate(lists):
+            t = time.perf_counter()
+            pipe.render(eyes, d)
+            ctx.finish()
+            best[i] = min(best[i], time.perf_counter() - t)
+    return [b * 1e3 for b in best]
+
+
+def _image(pipe, ctx, eyes, sel):
+    from services.render.pipeline import DrawList
+
+    pipe.render(eyes, DrawList(sel.draw_node.astype(np.int64), sel.draw_point_size_px.astype(np.float32)))
+    ctx.finish()
+    return pipe.read_eye(0), pipe.read_depth(0)
 
 
 def image_error(img, depth, ref_img, ref_depth, background=None) -> dict:
@@ -149,23 +161,18 @@ def measure(ds, ctx, eye_size, budgets, frames: int, log=print) -> list[dict]:
             try:
                 _upload_all(pipe, ds)
                 ref_sel, _ = _select(ds, eyes, eye_size, config, total, full=True)
-                ref_ms = _frame(pipe, ctx, eyes, ref_sel, frames)
-                ref_img, ref_depth = pipe.read_eye(0), pipe.read_depth(0)
-                first = len(rows)
+                ref_img, ref_depth = _image(pipe, ctx, eyes, ref_sel)
                 for frac in budgets:
                     sel, sel_ms = _select(ds, eyes, eye_size, config, max(int(total * frac), 1), full=False)
-                    ms = _frame(pipe, ctx, eyes, sel, frames)
-                    err = image_error(pipe.read_eye(0), pipe.read_depth(0), ref_img, ref_depth)
+                    err = image_error(*_image(pipe, ctx, eyes, sel), ref_img, ref_depth)
+                    ms, ref_ms = _frames(pipe, ctx, eyes, (sel, ref_sel), frames)
                     rows.append({"view": vname, "variant": label, "budget": frac, "points": int(sel.points_drawn),
-                                 "full_points": int(ref_sel.points_drawn), "select_ms": sel_ms, "frame_ms": ms, **err})
-                # full detail timed again after the budgets: the best of both (the first frames of a
-                # new pipeline on llvmpipe pay for shader state compiles)
-                ref_ms = min(ref_ms, _frame(pipe, ctx, eyes, ref_sel, frames))
-                for r in rows[first:]:
-                    r.update(full_frame_ms=ref_ms, speedup=ref_ms / r["frame_ms"])
-                    log(f"  {vname:8s} {label:16s} budget {r['budget']:6.0%}: {r['points']:>8,} pts, "
-                        f"{r['frame_ms']:7.1f} ms ({r['speedup']:4.1f}x), PSNR {r['psnr_db']:5.1f} dB, "
-                        f"holes {r['holes']:6.1%}, depth p95 {r['depth_rel_p95']:.2%}")
+                                 "full_points": int(ref_sel.points_drawn), "select_ms": sel_ms, "frame_ms": ms,
+                                 "full_frame_ms": ref_ms, "speedup": ref_ms / ms, **err})
+                    r = rows[-1]
+                    log(f"  {vname:8s} {label:16s} budget {frac:6.0%}: {r['points']:>8,} pts, {ms:7.1f} ms "
+                        f"({r['speedup']:4.1f}x), PSNR {r['psnr_db']:5.1f} dB, holes {r['holes']:6.1%}, "
+                        f"depth p95 {r['depth_rel_p95']:.2%}")
             finally:
                 pipe.release()
     return rows
@@ -188,8 +195,9 @@ def plot(rows: list[dict], path: Path) -> None:
                 axes[0, j].annotate(f"{r['budget']:.0%}", (r["frame_ms"], min(r["psnr_db"], 60.0)),
                                     fontsize=7, xytext=(3, 3), textcoords="offset points")
         axes[0, j].set_title(f"{view}: image error against frame time")
-        axes[0, j].set_ylabel("PSNR against full detail (dB, higher is closer)")
+        axes[0, j].set_ylabel("PSNR against full detail (dB; identical: 60)")
         axes[1, j].set_ylabel("holes (% of the full image's covered pixels)")
+        axes[1, j].set_yscale("symlog", linthresh=0.1)
         axes[1, j].set_xlabel("frame time, ms (llvmpipe; labels: point budget)")
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
