@@ -26,7 +26,7 @@ from protocol.transport import drain
 from services.inbox import decoded
 from services.launcher.service_base import Service, service_main
 from services.render.service_state import (Residency, apply_cloud_model, eye_views, overlay_scene, restore_view,
-                                          rig_event_value, rig_navigate, view_state, write_view)
+                                          rig_event_value, rig_navigate, rig_ray, view_state, write_view)
 from services.render.hmd import open_hmd
 
 
@@ -102,6 +102,7 @@ class Render(Service):
         self.overlay_shown = None               # (clouds, points, segments, labels) drawn now
         self.overlay_points = 0
         self.overlay_labels = 0
+        self.pointers_shown = False             # controller rays handed to the pipeline last frame
         self.frame = 0
         self.fps = 0.0
         self.log.info("%s HMD, %dx%d per eye (scale %.2f), %s, pool %s", self.info.hmd, *self.hmd.size,
@@ -304,6 +305,10 @@ class Render(Service):
             c0, t0 = time.thread_time(), time.perf_counter()
             self.frame += 1
             head = self.head = self.rig @ fp.head
+            pointers = getattr(fp, "pointers", ())
+            if (pointers or self.pointers_shown) and hasattr(self.pipe, "set_pointers"):
+                self.pipe.set_pointers([rig_ray(self.rig, r) for r in pointers])   # controllers, through the rig
+                self.pointers_shown = bool(pointers)
             views, projs, tans = eye_views(self.hmd, head)
             w, h = self.hmd.size
             self.send(self.pub, M.Pose(self.frame, fp.t_display, head.ravel().tolist(),

@@ -209,13 +209,18 @@ def rig_event_value(rig: np.ndarray, kind: str, value: list) -> list:
     """
     if kind != "button" or len(value) < 7:
         return list(value)
-    rig = np.asarray(rig, np.float64).reshape(4, 4)
-    o = rig[:3, :3] @ np.asarray(value[1:4], np.float64) + rig[:3, 3]
-    d = rig[:3, :3] @ np.asarray(value[4:7], np.float64)
+    return [float(value[0]), *rig_ray(rig, (value[1:4], value[4:7])), *map(float, value[7:])]
+
+
+def rig_ray(rig: np.ndarray, ray) -> list[float]:
+    """A controller ray (origin xyz, direction xyz) from the tracking frame turned z-up (the frame
+    of ``FramePose.head``) into the scene: ``origin' = rig @ origin``, ``dir' = R(rig) @ dir``,
+    unit length again where it has one. Six floats."""
+    o, d = (np.asarray(v, np.float64).reshape(3) for v in ray)
+    r = np.asarray(rig, np.float64).reshape(4, 4)
+    d = r[:3, :3] @ d
     n = float(np.linalg.norm(d))
-    if n > 0:
-        d = d / n
-    return [float(value[0]), *map(float, o), *map(float, d), *map(float, value[7:])]
+    return [*map(float, r[:3, :3] @ o + r[:3, 3]), *map(float, d / n if n > 0 else d)]
 
 
 def overlay_scene(clouds, world, models) -> np.ndarray:

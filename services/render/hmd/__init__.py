@@ -35,6 +35,7 @@ class FramePose:
     head: np.ndarray        # 4x4 head-to-tracking (the render loop applies the rig on top)
     t_display: float        # predicted photon time, monotonic seconds
     missed: int = 0         # vsyncs missed since the previous frame
+    pointers: tuple = ()    # per tracked controller: (origin xyz, unit direction xyz), scene frame before the rig
 
 
 def probe(kind: str) -> str | None:

@@ -138,6 +138,22 @@ def button_event(button: int, pressed: bool, pose=None, axis=None) -> list[tuple
     return out
 
 
+def pointer_rays(poses, is_controller) -> tuple:
+    """Every tracked controller's pointing ray (see :func:`controller_ray`) from a
+    ``TrackedDevicePose_t`` array; ``is_controller(index)`` says which devices are controllers.
+    Invalid poses are left out (a controller out of the base stations' view has no ray)."""
+    rays = []
+    for i in range(1, len(poses)):               # 0 is the HMD
+        p = poses[i]
+        if not p.bPoseIsValid or not is_controller(i):
+            continue
+        try:
+            rays.append(tuple(controller_ray(m34(p.mDeviceToAbsoluteTracking))))
+        except ValueError:
+            continue
+    return tuple(rays)
+
+
 class OpenVRHMD:
     kind = "openvr"
 
@@ -173,8 +189,12 @@ class OpenVRHMD:
         self.compositor.waitGetPoses(self._poses, None)
         hmd = self._poses[self.vr.k_unTrackedDeviceIndex_Hmd]
         head = TRACKING_TO_SCENE @ (m34(hmd.mDeviceToAbsoluteTracking) if hmd.bPoseIsValid else np.eye(4))
+        rays = pointer_rays(self._poses, self._is_controller)
         # waitGetPoses returns "running start" before the frame: its photons are about a frame out
-        return FramePose(head, time.monotonic() + self.period, 0)
+        return FramePose(head, time.monotonic() + self.period, 0, rays)
+
+    def _is_controller(self, index: int) -> bool:
+        return self.system.getTrackedDeviceClass(index) == self.vr.TrackedDeviceClass_Controller
 
     def eye_to_head(self, eye: int) -> np.ndarray:
         return m34(self.system.getEyeToHeadTransform(self.eyes[eye]))

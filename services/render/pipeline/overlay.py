@@ -31,6 +31,8 @@ MARKER_PX = 11.0                            # marker diameter in pixels
 LINE_PX = 2.0                               # line width where the GL honours it (core: may stay 1)
 DEPTH_BIAS = 0.03                           # relative distance: the scene may be this much nearer
 HIDDEN_ALPHA = 0.35                         # opacity of a line's hidden parts
+POINTER_COLOR = (90, 190, 255)              # controller pointer rays
+POINTER_LENGTH = 200.0                      # scene units a pointer ray is drawn for (behind surfaces: faint)
 _STRIDE = 7 * 4                             # vec3 position + vec4 colour, float32
 
 
@@ -44,13 +46,29 @@ class Overlay:
         self.point_colors = np.zeros((0, 4), np.float32)
         self.segment_colors = np.zeros((0, 4), np.float32)
         self._keep = np.zeros(0, bool)
+        self.pointers = np.zeros((0, 2, 3), np.float64)       # (k, start/end, xyz) scene, float64
         self._cap = 0
         self._buf = None
         self._vaos = None
         self.labels = Labels(ctx, programs)
 
     def __len__(self) -> int:
-        return len(self.points)
+        return len(self.points) + len(self.pointers)
+
+    def set_pointers(self, rays, length: float = POINTER_LENGTH) -> None:
+        """Controller pointer rays, each (origin xyz, direction xyz) in scene coordinates (float64),
+        drawn as lines of ``length``: where one passes behind the data it turns faint, so the
+        user sees where it meets the surface before pulling the trigger. Non-finite or
+        direction-less rays are left out."""
+        segs = []
+        for ray in rays:
+            r = np.asarray(ray, np.float64).reshape(-1)
+            if r.shape != (6,) or not np.isfinite(r).all():
+                continue
+            d = r[3:] / (np.linalg.norm(r[3:]) or np.nan)
+            if np.isfinite(d).all():
+                segs.append((r[:3], r[:3] + length * d))
+        self.pointers = np.asarray(segs, np.float64).reshape(-1, 2, 3)
 
     def set(self, points, segments=(), point_colors=None, segment_colors=None, labels=None) -> None:
         """Replace the overlay: ``points`` (n, 3) float64 scene coordinates, ``segments`` (m, 2)
@@ -88,23 +106,26 @@ class Overlay:
                            for prog in (self.marker_prog, self.line_prog))
 
     def vertices(self, view: np.ndarray) -> np.ndarray:
-        """(markers + 2 * lines, 7) float32 of one eye: eye-space positions (float64 on the CPU,
-        cast at the end) and colours; the markers come first."""
+        """(markers + 2 * (lines + pointers), 7) float32 of one eye: eye-space positions (float64
+        on the CPU, cast at the end) and colours; the markers come first."""
         v = np.asarray(view, np.float64).reshape(4, 4)
         eye = self.points @ v[:3, :3].T + v[:3, 3]              # float64: scene -> eye, no jitter
-        n_m = int(self._keep.sum())
-        out = np.empty((n_m + 2 * len(self.segments), 7), np.float32)
+        n_m, n_l = int(self._keep.sum()), 2 * len(self.segments)
+        out = np.empty((n_m + n_l + 2 * len(self.pointers), 7), np.float32)
         out[:n_m, :3] = eye[self._keep]
         out[:n_m, 3:] = self.point_colors[self._keep]
-        if len(self.segments):
-            out[n_m:, :3] = eye[self.segments.ravel()]
-            out[n_m:, 3:] = np.repeat(self.segment_colors, 2, axis=0)
+        if n_l:
+            out[n_m:n_m + n_l, :3] = eye[self.segments.ravel()]
+            out[n_m:n_m + n_l, 3:] = np.repeat(self.segment_colors, 2, axis=0)
+        if len(self.pointers):
+            out[n_m + n_l:, :3] = self.pointers.reshape(-1, 3) @ v[:3, :3].T + v[:3, 3]
+            out[n_m + n_l:, 3:] = (*np.asarray(POINTER_COLOR) / 255.0, 1.0)
         return out
 
     def draw(self, target: moderngl.Framebuffer, depth: moderngl.Texture, eyes: Sequence, eye_size) -> None:
-        """Lines, labels, then markers (a marker stays visible over a label near it) of every
-        eye into ``target`` (the final double-width image)."""
-        if not len(self.points):
+        """Lines and pointers, labels, then markers (a marker stays visible over a label near it)
+        of every eye into ``target`` (the final double-width image)."""
+        if not len(self):
             return
         ctx = self.ctx
         w, h = eye_size

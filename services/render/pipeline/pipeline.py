@@ -147,6 +147,11 @@ class PointPipeline:
         per segment; see :mod:`overlay`."""
         self.overlay.set(points, segments, point_colors, segment_colors, labels)
 
+    def set_pointers(self, rays) -> None:
+        """Controller pointer rays for the next frame: (origin xyz, direction xyz) each, float64
+        scene coordinates; see :meth:`overlay.Overlay.set_pointers`."""
+        self.overlay.set_pointers(rays)
+
     # -- frame ---------------------------------------------------------------------------------
     def render(self, eyes: Sequence[EyeView], draws: "Sequence[DrawItem] | DrawList") -> dict:
         """Draw one frame of the resident subset of ``draws`` for one or two eyes.

@@ -164,3 +164,26 @@ def test_an_init_error_is_the_hmd_unavailable_sentence(monkeypatch):
     with pytest.raises(HMDUnavailable) as exc:
         OpenVRHMD(scale=0.1)
     assert exc.value.exit_code == EXIT_NO_HMD and str(exc.value).endswith("; use --hmd simulated.")
+
+
+def test_pointer_rays_come_from_every_valid_controller_pose_only():
+    poses = (openvr.TrackedDevicePose_t * 5)()
+    held = [[1, 0, 0, 0.25], [0, 1, 0, 1.2], [0, 0, 1, -0.5]]
+    for i in (0, 1, 2, 3):                       # 0: the HMD; 1, 2: controllers; 3: a tracker
+        poses[i].bPoseIsValid = True
+        for r in range(3):
+            for c in range(4):
+                poses[i].mDeviceToAbsoluteTracking.m[r][c] = held[r][c]
+    poses[2].bPoseIsValid = False                # out of the base stations' view
+    rays = O.pointer_rays(poses, lambda i: i in (1, 2))
+    assert len(rays) == 1
+    origin, direction = rays[0]
+    assert origin == pytest.approx([0.25, 0.5, 1.2]) and direction == pytest.approx([0.0, 1.0, 0.0])
+    assert O.pointer_rays(poses, lambda i: False) == ()
+
+
+def test_a_pointer_ray_follows_the_rig_like_a_trigger_ray():
+    from services.render.service_state import rig_ray
+    rig = rig_navigate(rig_navigate(np.eye(4), {"translate": [636500.0, 849100.0, 0.0]}), {"yaw": 90.0})
+    ray = ([0.125, 0.0, 1.5], [0.0, 2.0, 0.0])               # not unit length: comes back unit
+    assert rig_ray(rig, ray) == rig_event_value(rig, "button", [1.0, *ray[0], 0.0, 1.0, 0.0])[1:7]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from services.render.pipeline import EyeView, PointPipeline, perspective
-from services.render.pipeline.overlay import LINE_COLORS, MARKER_COLOR, MARKER_PX, Overlay
+from services.render.pipeline.overlay import HIDDEN_ALPHA, LINE_COLORS, MARKER_COLOR, MARKER_PX, POINTER_COLOR, Overlay
 from services.render.pipeline.programs import options_from
 
 from .conftest import EYE, base_config, grid, rgba, slot_bytes
@@ -177,3 +177,33 @@ def test_render_takes_world_points_through_each_clouds_model():
     assert np.array_equal(out[2], world[2])                      # unknown cloud: left as is
     with pytest.raises(ValueError):
         overlay_scene([0], world, [np.eye(4)])
+
+
+def test_a_controller_pointer_is_solid_until_it_passes_behind_the_data(make):
+    from services.render.pipeline import DrawItem
+    plain, p = make(), make()
+    origin = np.array([0.3, -0.4, -1.0])                  # a hand below and in front of the eyes
+    direction = np.array([0.0, 0.25, -1.0])               # down into the plane 10 m below the eyes
+    p.set_pointers([(E + origin, direction), (E, [np.nan, 0, 0]), (E, [0.0, 0.0, 0.0])])   # bad ones: left out
+    assert len(p.overlay.pointers) == 1
+    p.render(utm_eyes(), [DrawItem(1)])
+    plain.render(utm_eyes(), [DrawItem(1)])
+    img = p.read_eye(0)
+    solid = (np.abs(img[..., :3].astype(int) - POINTER_COLOR).max(-1) <= 2)
+    faint_rgb = HIDDEN_ALPHA * np.asarray(POINTER_COLOR) + (1 - HIDDEN_ALPHA) * np.array([255, 0, 0])
+    faint = (np.abs(img[..., :3].astype(int) - faint_rgb).max(-1) <= 4)
+    assert solid.sum() > 10 and faint.sum() > 3
+    hit = origin + direction * (9.0 / 1.0)                # where it meets the plane (z = -10)
+    # solid pixels lie between the hand and the hit, faint ones beyond it (towards the far end)
+    a, h = np.array(pixel(origin), float), np.array(pixel(hit), float)
+    d = h - a
+
+    def t_of(mask):
+        rows, cols = np.nonzero(mask)
+        q = np.c_[rows, cols] - a
+        assert (np.abs(q[:, 0] * d[1] - q[:, 1] * d[0]) / np.linalg.norm(d)).max() <= 1.5   # on the ray's image
+        return q @ d / (d @ d)
+    assert t_of(solid).max() <= 1.1 and t_of(faint).min() >= 0.9
+    p.set_pointers([])                                     # controllers gone: the image without a pointer
+    p.render(utm_eyes(), [DrawItem(1)])
+    assert np.array_equal(p.read_eye(0), plain.read_eye(0))
