@@ -1,0 +1,197 @@
+"""The messages pcvr's processes send each other (msgpack over ZeroMQ, never the public API):
+lifecycle, the frame loop, loading, interaction.
+
+Why apart from the API requests (``protocol.messages_api``): these change with the runtime's
+internals and are read at 90 Hz, those are the public contract of the socket API that scripts
+and the CLI rely on. Both register in the one registry of ``protocol.message_codec``; import
+them through ``protocol.messages``. Units: times are seconds on the system monotonic clock,
+durations in milliseconds, lengths in scene units, matrices 16 float64 row-major; array fields
+are raw little-endian bytes (read with ``protocol.messages.arr``).
+"""
+from __future__ import annotations
+
+from dataclasses import field
+from typing import ClassVar
+
+from protocol.message_codec import message
+
+# ---- lifecycle (every service <-> launcher) ---------------------------------------------------
+
+@message
+class Heartbeat:
+    TYPE: ClassVar[str] = "heartbeat"
+    service: str
+    pid: int
+    state: str = ""                     # one line: what the service is doing now
+    counters: dict = field(default_factory=dict)
+
+
+@message
+class Config:
+    TYPE: ClassVar[str] = "config"
+    values: dict                        # every runtime key (protocol.config), full snapshot
+    seq: int = 0                        # increases with every change
+    changed: list = field(default_factory=list)
+
+
+@message
+class Command:
+    TYPE: ClassVar[str] = "command"
+    target: str                         # service that executes it
+    name: str                           # screenshot | pose_set | path_play | path_stop
+    args: dict = field(default_factory=dict)
+
+
+@message
+class CommandReply:
+    TYPE: ClassVar[str] = "command_reply"
+    name: str
+    result: dict = field(default_factory=dict)
+
+
+@message
+class Stop:
+    TYPE: ClassVar[str] = "stop"
+    target: str = "*"                   # service name or * for all
+
+
+# ---- the frame loop (render -> lod, launcher; lod -> render) ------------------------------------
+
+@message
+class Pose:
+    TYPE: ClassVar[str] = "pose"
+    frame: int
+    t_display: float                    # s, predicted photon time of this frame
+    head: list                          # 16 float64: head-to-scene matrix
+    views: list                         # [left, right]: 16 float64 each, scene-to-eye
+    projs: list                         # [left, right]: 16 float64 each, eye-to-clip
+    tangents: list                      # [left, right]: (left, right, bottom, top) tangents
+    width: int                          # per-eye render target, pixels
+    height: int
+
+
+@message
+class DrawList:
+    TYPE: ClassVar[str] = "draw_list"
+    frame: int                          # pose frame this list answers
+    pose_ts: float                      # s, envelope ts of that pose (latency measurement)
+    clouds: bytes                       # int32[n]
+    nodes: bytes                        # int32[n], front to back
+    sizes: bytes                        # float32[n], point size in pixels
+    scheme: str = "rgb"
+    budget: int = 0                     # points, the budget used for this selection
+    points: int = 0                     # points in the list
+
+
+@message
+class Resident:
+    TYPE: ClassVar[str] = "resident"
+    frame: int
+    keys: bytes                         # uint64[n], node_keys of nodes on the GPU in ``scheme``
+    scheme: str = "rgb"
+    stale: bytes = b""                  # uint64[m], nodes on the GPU in another scheme (still drawn)
+
+
+@message
+class FrameStats:
+    TYPE: ClassVar[str] = "frame_stats"
+    frame: int
+    cpu_ms: float                       # render main thread CPU time this frame, excluding vsync wait
+    gpu_ms: float                       # GPU time of the draw (timer query; llvmpipe: CPU threads)
+    wall_ms: float                      # wall time from pose to submit done
+    drain_ms: float                     # wall time per phase
+    upload_ms: float
+    draw_ms: float
+    submit_ms: float
+    points: int                         # points drawn (per eye)
+    nodes: int                          # nodes drawn
+    uploads: int                        # nodes uploaded this frame
+    upload_points: int = 0
+    resident_nodes: int = 0
+    resident_points: int = 0
+    missed: int = 0                     # vsyncs missed before this frame
+    draw_list_frame: int = -1           # pose frame of the draw list drawn
+    pose_to_draw_ms: float = -1.0       # pose publish -> its draw list received (when new)
+    overhead_ms: float = 0.0            # main-thread CPU outside pipeline.render and submit (the runtime's own)
+    pipeline: str = ""                  # pipeline | simple_points
+    load_ms: list = field(default_factory=list)  # per node uploaded this frame: first requested -> on the GPU
+    lod_answer_ms: float = -1.0         # pose publish -> lod sent the answering draw list; -1 when none new
+    budget: int = -1                    # points: the budget of the draw list drawn (lod's dynamic budget); -1 before the first
+
+
+# ---- loading (lod -> loader -> render -> loader) ----------------------------------------------
+
+@message
+class LoadRequest:
+    TYPE: ClassVar[str] = "load_request"
+    seq: int
+    clouds: bytes                       # int32[n]
+    nodes: bytes                        # int32[n], highest priority first; replaces earlier requests
+    scheme: str = "rgb"
+
+
+@message
+class NodeReady:
+    TYPE: ClassVar[str] = "node_ready"
+    epoch: int                          # loader instance; slots of other epochs are stale
+    slot: int
+    cloud: int
+    node: int
+    count: int                          # points
+    layout: str                         # protocol.point_layout layout name
+    scheme: str
+    origin: list                        # 3 float64, node origin in dataset world units
+    depth: int
+    nbytes: int
+    requested_ts: float = 0.0           # s, ts of the load request that asked for it
+    read_ms: float = 0.0
+    gen: int = 0                        # the slot's generation when written (pool header)
+
+
+@message
+class SlotRelease:
+    TYPE: ClassVar[str] = "slot_release"
+    epoch: int
+    slots: list                         # [slot, gen] pairs render has copied (or dropped); gen: node_ready.gen
+
+
+@message
+class LoaderHello:
+    TYPE: ClassVar[str] = "loader_hello"
+    epoch: int
+    slots: int
+    slot_bytes: int
+
+
+@message
+class RenderHello:
+    TYPE: ClassVar[str] = "render_hello"
+    instance: str
+
+
+# ---- interaction ------------------------------------------------------------------------------
+
+@message
+class InputEvent:
+    TYPE: ClassVar[str] = "input"
+    source: str                         # hmd | keyboard | mouse | api
+    kind: str                           # key | button | axis | move
+    code: str                           # e.g. "w", "trigger", "trackpad"
+    value: list = field(default_factory=list)
+
+
+@message
+class Action:
+    TYPE: ClassVar[str] = "action"
+    name: str                           # navigate | set_config | shutdown | cloud_transform | cycle_config
+    args: dict = field(default_factory=dict)
+
+
+@message
+class Overlay:
+    TYPE: ClassVar[str] = "overlay"
+    seq: int                            # increases with every change (the same seq again: nothing new)
+    clouds: bytes = b""                 # int32[n], cloud of each picked point
+    points: bytes = b""                 # float64[n, 3], picked points in their cloud's world coordinates
+    segments: bytes = b""               # int32[m, 2], indices into points: one line per measurement
+    labels: list = field(default_factory=list)   # per measurement: its text (distance and CRS unit)
