@@ -25,10 +25,14 @@ selected cloud (the cloud of the last picked point), ``[`` ``]`` rotate it by 15
 ``-`` scale it by 1.25, ``t`` teleport above the last picked point (:mod:`services.interaction.bindings`).
 A one-off transform is saved at once; a drag or trackpad stream at most twice a second.
 Every socket is read through :func:`services.inbox.decoded`: a malformed message is skipped.
+
+This module holds the process: its sockets and state, the input events and the loop. The rest
+are mix-ins of :class:`Interaction`: picking and measuring (:mod:`services.interaction.measuring`),
+cloud transforms and navigation (:mod:`services.interaction.cloud_moves`), the overlay
+(:mod:`services.interaction.overlay`) and the API commands (:mod:`services.interaction.commands`).
 """
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 
@@ -42,31 +46,19 @@ from protocol.transport import drain
 from services.inbox import decoded
 from services.interaction import transforms as T
 from services.interaction.bindings import map_event
-from services.interaction.measure import Measurements, measurement_label, point_record
-from services.interaction.picking import CloudIndex, first_on_ray, nearest
+from services.interaction.cloud_moves import CloudMoves
+from services.interaction.commands import ApiCommands
+from services.interaction.measure import Measurements
+from services.interaction.measuring import Measuring
+from services.interaction.overlay import OverlayPublisher
+from services.interaction.picking import CloudIndex
 from services.launcher.service_base import Service, service_main
 
 LOCAL = ("pick", "grip", "transform", "teleport", "measure_clear")
-PICK_RADIUS = 1.0           # world units: a world-coordinate pick snaps at most this far
-PICK_RADIUS_PX = 6.0        # pixels: default cone of a ray pick
 EYE_HEIGHT = 1.7            # scene units above the picked point after a teleport
 
 
-def _vec3(v, what: str) -> np.ndarray:
-    try:
-        a = np.asarray([float(x) for x in v], np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} must be three numbers.") from None
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{what} must be three finite numbers.")
-    return a
-
-
-def _fmt(p) -> str:
-    return "(" + ", ".join(f"{float(v):.3f}" for v in p) + ")"
-
-
-class Interaction(Service):
+class Interaction(ApiCommands, Measuring, CloudMoves, OverlayPublisher, Service):
     name = "interaction"
 
     def __init__(self, run_dir: str):
@@ -152,231 +144,6 @@ class Interaction(Service):
                 raise ValueError("pick a point first (trigger or m), then teleport to it.")
             scene = T.to_scene(self.models[target["cloud"]], target["world"])
             self.navigate(teleport=(scene + [0.0, 0.0, EYE_HEIGHT]).tolist())
-
-    # ---- picking ------------------------------------------------------------------------------
-    def _clouds(self, cloud) -> list[int]:
-        if cloud is None:
-            return list(range(len(self.datasets)))
-        c = int(cloud)
-        if not 0 <= c < len(self.datasets):
-            raise ValueError(f"there is no cloud {cloud} (this run has {len(self.datasets)}: 0..{len(self.datasets) - 1}).")
-        return [c]
-
-    def _nodes(self, c: int, scope: str) -> np.ndarray:
-        if scope == "all":
-            return self.index[c].candidates(None)
-        if scope != "resident":
-            raise ValueError(f"scope must be resident or all, not {scope!r}.")
-        r = self.resident.get(c)
-        if r is None or len(r) == 0:
-            raise ValueError(f"render has reported no resident nodes of cloud {c} yet (try scope all).")
-        return self.index[c].candidates(r)
-
-    def _record(self, hit, how: str, t0: float) -> dict:
-        self.selected = hit.cloud
-        rec = point_record(self.state.new_point_id(), hit, self.index[hit.cloud].unit, self.models[hit.cloud], how)
-        rec["pick_ms"] = round((time.perf_counter() - t0) * 1e3, 3)
-        rec["nodes_read"] = hit.nodes_read
-        self.state.add_point(rec)
-        self.counts["picks"] += 1
-        self.counts["pick_ms"] = rec["pick_ms"]
-        self.log.info("picked %s: cloud %d node %d %s %s (%s, %.2f ms)", rec["id"], hit.cloud, hit.node,
-                      _fmt(hit.world), rec["unit"], how, rec["pick_ms"])
-        return rec
-
-    def pick_point(self, xyz, cloud=None, frame: str = "world", radius=None, scope: str = "all") -> dict:
-        t0 = time.perf_counter()
-        q = _vec3(xyz, "xyz")
-        r = PICK_RADIUS if radius is None else float(radius)
-        if not r > 0:
-            raise ValueError("radius must be a positive number of world units.")
-        if frame not in ("world", "scene"):
-            raise ValueError(f"frame must be world or scene, not {frame!r}.")
-        best = None
-        for c in self._clouds(cloud):
-            qw = q if frame == "world" else T.to_world(self.models[c], q)
-            h = nearest(self.index[c], c, qw, r, self._nodes(c, scope))
-            if h is not None and (best is None or h.offset < best.offset):
-                best = h
-        if best is None:
-            unit = self.index[self._clouds(cloud)[0]].unit["name"]
-            raise ValueError(f"no data point within {r:g} {unit} of {_fmt(q)} ({frame} coordinates, "
-                             f"{'resident nodes' if scope == 'resident' else 'whole dataset'}).")
-        return self._record(best, f"pick {frame}", t0)
-
-    def focal_px(self) -> float:
-        if self.pose is None:
-            raise ValueError("no pose from render yet: give the pick radius in world units (radius).")
-        p = np.asarray(self.pose.projs[0], np.float64).reshape(4, 4)
-        return float(abs(p[1, 1]) * self.pose.height / 2.0)
-
-    def eye_ray(self) -> tuple[list, list]:
-        """The eye centre's line of sight (scene frame): the desktop's and a controller-less pick."""
-        if self.pose is None:
-            raise ValueError("no pose from render yet: cannot aim a pick.")
-        head = np.asarray(self.pose.head, np.float64).reshape(4, 4)
-        return head[:3, 3].tolist(), (-head[:3, 2]).tolist()
-
-    def pick_ray(self, origin, direction, frame: str = "scene", radius=None, radius_px=None,
-                 scope: str = "resident", cloud=None, how: str = "ray") -> dict:
-        t0 = time.perf_counter()
-        o, d = _vec3(origin, "origin"), _vec3(direction, "direction")
-        if not np.linalg.norm(d) > 0:
-            raise ValueError("direction must not be zero.")
-        if radius is None and radius_px is None:
-            radius_px = PICK_RADIUS_PX
-        r = 0.0 if radius is None else float(radius)
-        tan_px = 0.0 if radius_px is None else float(radius_px) / self.focal_px()
-        if r < 0 or tan_px < 0:
-            raise ValueError("pick radii must not be negative.")
-        if frame not in ("world", "scene"):
-            raise ValueError(f"frame must be world or scene, not {frame!r}.")
-        best, best_t = None, math.inf
-        for c in self._clouds(cloud):
-            if frame == "scene":
-                ow, dw, k = T.ray_to_world(self.models[c], o, d)
-            else:
-                ow, dw, k = o, d / np.linalg.norm(d), 1.0
-            h = first_on_ray(self.index[c], c, ow, dw, r, tan_px, self._nodes(c, scope))
-            if h is not None and h.t / k < best_t:
-                best, best_t = h, h.t / k
-        if best is None:
-            what = f"{radius_px:g} px" if radius_px is not None else ""
-            what += (" + " if what and r else "") + (f"{r:g} world units" if r else "")
-            raise ValueError(f"no data point within {what} of the ray from {_fmt(o)} along {_fmt(d)} "
-                             f"({frame} coordinates, {'resident nodes' if scope == 'resident' else 'whole dataset'}).")
-        return self._record(best, how, t0)
-
-    def measure(self, a, b) -> dict:
-        pa = self.state.point(a)
-        unit = self.index[pa["cloud"]].unit
-        m = self.state.measure(a, b, [ix.scale for ix in self.index], self.models)
-        if unit["metres"]:
-            m["metres_per_unit"] = unit["metres"]
-            for k in ("horizontal", "vertical", "slope"):
-                m[f"{k}_m"] = m[k] * unit["metres"]
-        self.state.list[-1] = m
-        self.state.save()
-        self.counts["measurements"] = len(self.state.list)
-        return m
-
-    # ---- transforms and navigation -----------------------------------------------------------------
-    def transform(self, cloud, scale=None, rotate_z=None, pivot=None, reset: bool = False, matrix=None,
-                  stream: bool = False) -> dict:
-        """Scale/rotate (or set, or reset) a cloud's model matrix, publish it and save it.
-
-        A one-off transform (a key, the API) is saved at once: a kill right after it must not
-        bring the old matrix back. ``stream`` (a drag, the trackpad: many a second) is saved at
-        most twice a second, and on close."""
-        (c,) = self._clouds(cloud)
-        if matrix is not None:
-            new = T.as_matrix(matrix)
-        else:
-            new = self.initial[c].copy() if reset else self.models[c]
-            if scale is not None or rotate_z:
-                ds = self.datasets[c].meta
-                new = T.compose(new, scale=None if scale is None else float(scale),
-                                rotate={"z": float(rotate_z)} if rotate_z else None,
-                                pivot=None if pivot is None else _vec3(pivot, "pivot"),
-                                bbox=(ds.bbox_min, ds.bbox_max))
-        self.models[c] = new
-        if np.array_equal(new, self.initial[c]):
-            self.state.models.pop(str(c), None)
-        else:
-            self.state.models[str(c)] = new.ravel().tolist()
-        self._models_dirty = True
-        self.save_models(force=not stream)
-        self.publish(M.Action("cloud_transform", {"cloud": c, "matrix": new.ravel().tolist()}))
-        self.counts["transforms"] += 1
-        ds = self.datasets[c].meta
-        centre = T.centre(new, ds.bbox_min, ds.bbox_max)
-        self.log.info("cloud %d: scale %.4g, centre %s", c, T.uniform_scale(new), _fmt(centre))
-        return {"cloud": c, "matrix": new.ravel().tolist(), "scale": T.uniform_scale(new),
-                "rotate_z_deg": math.degrees(math.atan2(new[1, 0], new[0, 0])), "centre": centre.tolist()}
-
-    def navigate(self, translate=None, yaw=None, teleport=None, reset: bool = False) -> dict:
-        args: dict = {}
-        t = np.zeros(3) if translate is None else _vec3(translate, "translate")
-        if teleport is not None:
-            if self.pose is None:
-                raise ValueError("no pose from render yet: cannot teleport.")
-            head = np.asarray(self.pose.head, np.float64).reshape(4, 4)
-            t = t + _vec3(teleport, "teleport") - head[:3, 3]
-        if np.any(t):
-            args["translate"] = t.tolist()
-        if yaw:
-            args["yaw"] = float(yaw)
-        if reset:
-            args["reset"] = True
-        if not args:
-            raise ValueError("navigate needs translate, yaw, teleport or reset.")
-        self.publish(M.Action("navigate", args))
-        return args
-
-    def save_models(self, force: bool = False) -> None:
-        now = time.monotonic()
-        if self._models_dirty and (force or now - self._models_saved >= 0.5):
-            self.state.save()
-            self._models_dirty, self._models_saved = False, now
-
-    def republish(self) -> None:
-        """Transformed clouds' matrices, every second: a restarted render or lod catches up."""
-        for c, m in enumerate(self.models):
-            if not np.array_equal(m, self.initial[c]):
-                self.send(self.pub, M.Action("cloud_transform", {"cloud": c, "matrix": m.ravel().tolist()}))
-
-    def overlay(self) -> M.Overlay:
-        """What render draws: every picked point (world, its cloud) and a line per measurement."""
-        ids = list(self.state.points)
-        at = {pid: i for i, pid in enumerate(ids)}
-        pts = self.state.points
-        clouds = np.array([int(pts[i]["cloud"]) for i in ids], np.int32)
-        world = np.array([[float(v) for v in pts[i]["world"]] for i in ids], np.float64).reshape(-1, 3)
-        shown = [m for m in self.state.list if m.get("a") in at and m.get("b") in at]
-        seg = np.array([(at[m["a"]], at[m["b"]]) for m in shown], np.int32).reshape(-1, 2)
-        return M.Overlay(self._overlay_seq, clouds.tobytes(), world.tobytes(), seg.tobytes(),
-                         [measurement_label(m) for m in shown])
-
-    def publish_overlay(self, force: bool = False) -> None:
-        """The overlay when the points or measurements changed (cheap check: ids and count), or
-        with ``force`` (every second: a restarted render catches up)."""
-        key = (tuple(self.state.points), len(self.state.list))
-        if key != self._overlay_key:
-            self._overlay_key = key
-            self._overlay_seq += 1
-        elif not force:
-            return
-        self.send(self.pub, self.overlay())
-
-    # ---- API commands -------------------------------------------------------------------------
-    def command(self, env, cmd: M.Command) -> None:
-        a = cmd.args
-        try:
-            if cmd.name == "measure_pick":
-                out = self.pick_point(a.get("xyz"), a.get("cloud"), a.get("frame") or "world", a.get("radius"),
-                                      a.get("scope") or "all")
-            elif cmd.name == "measure_ray":
-                out = self.pick_ray(a.get("origin"), a.get("direction"), a.get("frame") or "scene", a.get("radius"),
-                                    a.get("radius_px"), a.get("scope") or "resident", a.get("cloud"), how="api ray")
-            elif cmd.name == "measure_distance":
-                out = self.measure(a.get("a"), a.get("b"))
-            elif cmd.name == "measure_list":
-                out = {"points": list(self.state.points.values()), "measurements": list(self.state.list),
-                       "pending": self.state.pending}
-            elif cmd.name == "measure_clear":
-                out = {"cleared": self.state.clear()}
-                self.counts["measurements"] = 0
-            elif cmd.name == "transform":
-                out = self.transform(a.get("cloud", 0), a.get("scale"), a.get("rotate_z"), a.get("pivot"),
-                                     bool(a.get("reset")), a.get("matrix"))
-            elif cmd.name == "navigate":
-                out = self.navigate(a.get("translate"), a.get("yaw"), a.get("teleport"), bool(a.get("reset")))
-            else:
-                raise ValueError(f"interaction has no command {cmd.name!r}.")
-        except (ValueError, TypeError, KeyError, np.linalg.LinAlgError) as exc:
-            self.reply(env, cmd.name, error=str(exc) or exc.__class__.__name__)
-            return
-        self.reply(env, cmd.name, out)
 
     # ---- the loop -----------------------------------------------------------------------------
     def run(self) -> None:
