@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 from importlib import metadata
+from pathlib import Path
 
 
 def line(name: str, value) -> None:
@@ -17,14 +18,15 @@ def main() -> None:
     line("python", sys.version.split()[0] + " on " + platform.platform())
     line("cpus", f"{os.cpu_count()} (usable {len(os.sched_getaffinity(0))})")
     try:
-        line("cpu", next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")))
+        cpuinfo = Path("/proc/cpuinfo").read_text().splitlines()
+        line("cpu", next(l.split(":", 1)[1].strip() for l in cpuinfo if l.startswith("model name")))
     except (OSError, StopIteration):
         pass
     st = os.statvfs("/dev/shm")
     line("/dev/shm", f"{st.f_blocks * st.f_frsize >> 20} MiB, {st.f_bavail * st.f_frsize >> 20} MiB free")
     for f in ("/sys/fs/cgroup/cpu.max", "/sys/fs/cgroup/memory.max"):
         if os.path.exists(f):
-            line(f, open(f).read().strip())
+            line(f, Path(f).read_text().strip())
     line("load", " ".join(f"{x:.2f}" for x in os.getloadavg()))
     line("TMPDIR", os.environ.get("TMPDIR", "(unset)"))
     fc = shutil.which("fc-list")

@@ -11,7 +11,9 @@ ratio to full detail. Accuracy, per pixel of the left eye: PSNR of the colour im
 the full image covers and this one does not), and the surface position error where both cover
 (relative depth, p95). Three ways to spend the points are compared: fixed 2 px points, the
 paper's adaptive point size, and adaptive size with the fill pass (which closes holes after the
-fact). Plot: bench/out/quality.png (error against frame time, one curve per way, labelled by
+fact). Each way is scored against its own full-detail image (what lowering the budget costs with
+that way) and against the default way's (adaptive size) full-detail image (how the ways compare).
+Plot: bench/out/quality.png (error against frame time, one curve per way, labelled by
 budget); JSON beside it. Measures only; figures go into bench/RESULTS.md by hand.
 """
 from __future__ import annotations
@@ -30,7 +32,7 @@ VARIANTS = (
     ("adaptive size", {"point_size": "adaptive"}),
     ("adaptive + fill", {"point_size": "adaptive", "fill": True}),
 )
-#: (name, eye offset from the scan's centre in units of its box diagonal, look-at height fraction)
+#: (name, eye position relative to the scan's box centre, in units of its box diagonal; looks at the centre)
 VIEWS = (("overview", (-0.55, -0.45, 0.40)), ("close", (-0.16, -0.12, 0.06)))
 
 
@@ -73,7 +75,7 @@ def _upload_all(pipe, ds) -> int:
     return total
 
 
-def _eyes(ds, offset, eye_size):
+def _eyes(ds, offset):
     from services.render.hmd.optics import VIVE, eye_offset, head_matrix, look_at_angles
     from services.render.pipeline import EyeView, perspective
 
@@ -85,6 +87,22 @@ def _eyes(ds, offset, eye_size):
     head = head_matrix(pos, yaw, pitch)
     return [EyeView(np.linalg.inv(head @ eye_offset(e, VIVE.ipd)), perspective(*VIVE.tangents[e], 0.05), None)
             for e in (0, 1)]
+
+
+def _common_reference(ds, ctx, eyes, eye_size, total: int):
+    """The default pipeline's (adaptive size) full-detail image and depth: the one reference every
+    way of spending the points is also scored against, so ways can be compared with each other."""
+    from protocol import config as cfgmod
+    from services.render.pipeline import PointPipeline
+
+    config = cfgmod.merged(cfgmod.defaults(), {"dynamic_budget": False, **dict(VARIANTS)["adaptive size"]})
+    pipe = PointPipeline(ctx, eye_size, config, capacity_points=total + 1024)
+    try:
+        _upload_all(pipe, ds)
+        sel, _ = _select(ds, eyes, eye_size, config, total, full=True)
+        return _image(pipe, ctx, eyes, sel)
+    finally:
+        pipe.release()
 
 
 def _select(ds, eyes, eye_size, config, budget: int, full: bool):
@@ -128,17 +146,18 @@ def _image(pipe, ctx, eyes, sel):
 
 
 def image_error(img, depth, ref_img, ref_depth, background=None) -> dict:
-    """PSNR (dB) of the RGB image; holes and extra coverage as fractions of the reference's covered
+    """PSNR (dB) of the RGB image over the pixels either covers; holes and extra coverage as fractions of the reference's covered
     pixels, coverage read off the final colour (not the background colour: the fill pass closes
     holes in colour, not in depth); p50/p95 relative depth (surface position) error where both
     g-buffers hold a point (reverse-Z: d = near / distance)."""
     from services.render.pipeline.colors import BACKGROUND
 
     bg = np.asarray(BACKGROUND if background is None else background, np.int16)
-    a, b = img[..., :3].astype(np.float64), ref_img[..., :3].astype(np.float64)
-    mse = float(((a - b) ** 2).mean())
     cov = np.abs(img[..., :3].astype(np.int16) - bg).max(axis=-1) > 2
     ref_cov = np.abs(ref_img[..., :3].astype(np.int16) - bg).max(axis=-1) > 2
+    either = cov | ref_cov          # PSNR over the cloud's pixels: an emptier view must not score higher
+    a, b = img[..., :3][either].astype(np.float64), ref_img[..., :3][either].astype(np.float64)
+    mse = float(((a - b) ** 2).mean()) if either.any() else 0.0
     n_ref = max(int(ref_cov.sum()), 1)
     both = (depth > 0) & (ref_depth > 0)
     rel = np.abs(ref_depth[both] / depth[both] - 1.0) if both.any() else np.zeros(1)
@@ -154,7 +173,8 @@ def measure(ds, ctx, eye_size, budgets, frames: int, log=print) -> list[dict]:
     total = int(ds.nodes.subtree_count[0])
     rows = []
     for vname, offset in VIEWS:
-        eyes = _eyes(ds, offset, eye_size)
+        eyes = _eyes(ds, offset)
+        common_img = _common_reference(ds, ctx, eyes, eye_size, total)
         for label, changes in VARIANTS:
             config = cfgmod.merged(cfgmod.defaults(), {"dynamic_budget": False, **changes})
             pipe = PointPipeline(ctx, eye_size, config, capacity_points=total + 1024)
@@ -164,7 +184,10 @@ def measure(ds, ctx, eye_size, budgets, frames: int, log=print) -> list[dict]:
                 ref_img, ref_depth = _image(pipe, ctx, eyes, ref_sel)
                 for frac in budgets:
                     sel, sel_ms = _select(ds, eyes, eye_size, config, max(int(total * frac), 1), full=False)
-                    err = image_error(*_image(pipe, ctx, eyes, sel), ref_img, ref_depth)
+                    img, depth = _image(pipe, ctx, eyes, sel)
+                    err = image_error(img, depth, ref_img, ref_depth)
+                    common = image_error(img, depth, *common_img)
+                    err.update(psnr_common_db=common["psnr_db"], holes_common=common["holes"])
                     ms, ref_ms = _frames(pipe, ctx, eyes, (sel, ref_sel), frames)
                     rows.append({"view": vname, "variant": label, "budget": frac, "points": int(sel.points_drawn),
                                  "full_points": int(ref_sel.points_drawn), "select_ms": sel_ms, "frame_ms": ms,
@@ -172,7 +195,8 @@ def measure(ds, ctx, eye_size, budgets, frames: int, log=print) -> list[dict]:
                     r = rows[-1]
                     log(f"  {vname:8s} {label:16s} budget {frac:6.0%}: {r['points']:>8,} pts, {ms:7.1f} ms "
                         f"({r['speedup']:4.1f}x), PSNR {r['psnr_db']:5.1f} dB, holes {r['holes']:6.1%}, "
-                        f"depth p95 {r['depth_rel_p95']:.2%}")
+                        f"depth p95 {r['depth_rel_p95']:.2%}; against the default's full image "
+                        f"{r['psnr_common_db']:5.1f} dB, holes {r['holes_common']:6.1%}")
             finally:
                 pipe.release()
     return rows
@@ -226,9 +250,12 @@ def main(args: argparse.Namespace) -> int:
 
     from services.render.hmd.optics import VIVE
 
-    budgets = tuple(float(b) for b in args.budgets.split(","))
+    try:
+        budgets = tuple(float(b) for b in args.budgets.split(","))
+    except ValueError:
+        budgets = ()
     if not budgets or any(not 0 < b <= 1 for b in budgets):
-        raise SystemExit("pcvr bench quality: --budgets must be fractions in (0, 1], e.g. 0.01,0.1,1.")
+        raise SystemExit(f"pcvr bench quality: --budgets {args.budgets!r}: expected fractions in (0, 1], e.g. 0.01,0.1,1.")
     ds = _dataset(Path(args.input))
     eye_size = VIVE.eye_size(args.scale)
     ctx = moderngl.create_standalone_context(backend="egl", require=450)

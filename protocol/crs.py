@@ -54,13 +54,16 @@ def geokey_entries(geokeys) -> dict[int, tuple[int, int]]:
 
 
 def unit_symbol(name: str | None) -> str:
-    """The short form a label prints after a length: ``m``, ``km``, ``ft``, ``ftUS`` (US survey
-    foot), the name itself for another unit, nothing for ``unknown``."""
+    """The short form a label prints after a length: ``m``, ``km``, ``ft`` (international foot),
+    ``ftUS`` (US survey foot), the name itself for any other unit (Clarke's foot is not a foot of
+    0.3048 m), nothing for ``unknown``."""
     n = (name or "").strip().lower().replace("_", " ")
     if n in ("", "unknown"):
         return ""
-    if "foot" in n or "feet" in n:
-        return "ftUS" if "us" in n.split() or "survey" in n else "ft"
+    if n in ("foot", "feet", "international foot", "ft"):
+        return "ft"
+    if n in ("us survey foot", "foot us", "us foot", "survey foot", "ftus"):
+        return "ftUS"
     if n.startswith(("kilomet",)):
         return "km"
     if n in ("metre", "meter", "metres", "meters", "m"):

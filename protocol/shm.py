@@ -118,9 +118,11 @@ class Pool:
             if hasattr(os, "posix_fallocate"):
                 os.posix_fallocate(fd, 0, spec.nbytes)
             mm = mmap.mmap(fd, spec.nbytes)
-        except OSError as exc:
+        except BaseException as exc:       # also Ctrl-C during a long fallocate: no segment left
             os.close(fd)
             unlink(spec.name)
+            if not isinstance(exc, OSError):
+                raise
             why = exc.strerror or str(exc)
             if exc.errno == errno.ENOSPC:
                 why = f"{SHM_DIR} has {_free_bytes() / 2**20:.0f} MiB free"

@@ -68,9 +68,13 @@ def distance(a: dict, b: dict, scales: list, models: list) -> dict:
 
 
 def measurement_label(m: dict) -> str:
-    """What render writes beside a measurement's line: the 3D distance to the millimetre in the
-    CRS unit (``12.345 m``, ``40.502 ftUS``; no unit when the CRS has none)."""
-    return f"{float(m['slope']):.3f} {unit_symbol(m.get('unit'))}".rstrip()
+    """What render writes beside a measurement's line: the 3D distance with three decimals in the
+    CRS unit (``12.345 m``, ``40.502 ftUS``; no unit when the CRS has none). A damaged record (a
+    hand-edited interaction.json) gets ``?``: the overlay is built in the service's loop."""
+    try:
+        return f"{float(m['slope']):.3f} {unit_symbol(m.get('unit'))}".rstrip()
+    except (KeyError, TypeError, ValueError, AttributeError):
+        return "?"
 
 
 class Measurements:

@@ -22,9 +22,9 @@ from protocol import config as cfg
 from protocol import messages as M
 from protocol.envelope import Envelope, ProtocolError, from_json, reply_to, to_json
 from protocol.transport import send_msg
+from services.launcher.stats import summarize
 
 _log = logging.getLogger("launcher")
-from services.launcher.stats import summarize
 
 KNOWN = M.API_REQUESTS
 
@@ -37,6 +37,7 @@ def reply(sock, request: dict, body: dict | None = None, error: str | None = Non
     except (ProtocolError, TypeError, ValueError) as exc:
         payload = to_json(reply_to(env, None, sender="launcher", error=f"reply not encodable: {exc}"))
     sock.send_multipart(list(request["prefix"]) + [payload])
+    request["answered"] = True          # a handler that fails after this must not answer twice
 
 
 def _clean(v):
@@ -59,11 +60,13 @@ def handle(launcher, frames: list[bytes]) -> None:
         msg = M.decode(env)
         _dispatch(launcher, request, msg)
     except (ProtocolError, cfg.ConfigError, ValueError, TypeError, KeyError) as exc:
-        reply(launcher.api, request, error=str(exc) or exc.__class__.__name__)
+        if not request.get("answered"):
+            reply(launcher.api, request, error=str(exc) or exc.__class__.__name__)
     except Exception as exc:        # a bug of ours: the caller gets an answer, the run keeps serving
         _log.exception("API request %r failed", env.type)
-        reply(launcher.api, request, error=f"the launcher could not answer {env.type!r} "
-                                           f"({exc.__class__.__name__}: {exc}); see pcvr.log.")
+        if not request.get("answered"):
+            reply(launcher.api, request, error=f"the launcher could not answer {env.type!r} "
+                                               f"({exc.__class__.__name__}: {exc}); see pcvr.log.")
 
 
 def _dispatch(launcher, request: dict, msg) -> None:

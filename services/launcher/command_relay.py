@@ -36,6 +36,7 @@ class CommandRelay:
         if child.fatal:
             self.reply(request, error=f"{target} is not running ({child.fatal}).")
             return
+        request["answered"] = True          # its answer comes with the service's reply, or on expiry
         self.pending[cmd_env.id] = {**request, "deadline": time.monotonic() + timeout, "target": target,
                                     "cmd": cmd_env, "pid": 0}
         self._send_held()

@@ -70,6 +70,26 @@ class Launcher(CommandRelay):
         addresses = run_addresses(self.run_dir, transport, api_endpoint)
         memory_bytes = parse_size(memory)
         self.run_dir.mkdir(parents=True)
+        try:
+            self._set_up(addresses, memory_bytes, scene, console, config, hmd, scale, path, speed, hang_timeout,
+                         pipeline)
+        except BaseException:              # a user mistake, Ctrl-C or a bug half-way: nothing left behind
+            self._abandon()
+            raise
+        self.frames: deque = deque(maxlen=20000)      # (arrival monotonic, FrameStats body)
+        self.frames_seen = 0
+        self.last_pose: dict | None = None
+        self.pending: dict[str, dict] = {}            # command id -> API request waiting for a service
+        self.command_timeout = float(command_timeout)  # seconds a command may wait (held + answer)
+        self.waiting_stats: list[dict] = []
+        self.stopping = False
+        self.exit_code = 0
+        self.started = time.monotonic()
+
+    # ---- set-up -------------------------------------------------------------------------------
+    def _set_up(self, addresses, memory_bytes, scene, console, config, hmd, scale, path, speed, hang_timeout,
+                pipeline) -> None:
+        """Logging, config, run info, sockets, the pool, the supervisor: what :meth:`_abandon` undoes."""
         setup_logging(self.run_dir, console)
         clean_stale_runs(self.base)
         self.config = cfg.merged(cfg.defaults(), config or {})
@@ -95,34 +115,29 @@ class Launcher(CommandRelay):
         except shm.ShmError as exc:
             self._abandon()
             raise UserError(f"{str(exc).rstrip('.')}; use a smaller --memory.") from None
-        try:
-            log.info("run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)", self.run_id, len(self.datasets),
-                     self.pool_spec.name, self.pool_spec.slots, self.pool_spec.slot_bytes // 1024,
-                     self.pool_spec.nbytes / 2**20)
-            self.sup = Supervisor(SERVICES, str(self.run_dir), str(self.run_dir / LOG_FILE),
-                                  hang_timeout=hang_timeout, on_change=self.write_run_file)
-        except BaseException:          # Ctrl-C right after the pool exists: nobody else would remove it
-            self.pool.close()
-            shm.unlink(self.pool_spec.name)
-            self._abandon()
-            raise
-        self.frames: deque = deque(maxlen=20000)      # (arrival monotonic, FrameStats body)
-        self.frames_seen = 0
-        self.last_pose: dict | None = None
-        self.pending: dict[str, dict] = {}            # command id -> API request waiting for a service
-        self.command_timeout = float(command_timeout)  # seconds a command may wait (held + answer)
-        self.waiting_stats: list[dict] = []
-        self.stopping = False
-        self.exit_code = 0
-        self.started = time.monotonic()
+        log.info("run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)", self.run_id, len(self.datasets),
+                 self.pool_spec.name, self.pool_spec.slots, self.pool_spec.slot_bytes // 1024,
+                 self.pool_spec.nbytes / 2**20)
+        self.sup = Supervisor(SERVICES, str(self.run_dir), str(self.run_dir / LOG_FILE),
+                              hang_timeout=hang_timeout, on_change=self.write_run_file)
 
-    # ---- set-up -------------------------------------------------------------------------------
     def _abandon(self) -> None:
-        """Undo what __init__ made before a start-up failure: sockets, log file, run directory."""
-        self.ctx.destroy(linger=0)
-        remove_socket_files(self.info.addresses)
+        """Undo what __init__ made before a start-up failure, however far it got: the pool, sockets,
+        log file, run directory (a run directory without a run file is never swept later). Once."""
+        if getattr(self, "_abandoned", False):
+            return
+        self._abandoned = True
+        pool = getattr(self, "pool", None)
+        if pool is not None:
+            pool.close()
+        if getattr(self, "pool_spec", None) is not None:
+            shm.unlink(self.pool_spec.name)      # ours alone: the name carries our pid and run id
+        if getattr(self, "ctx", None) is not None:
+            self.ctx.destroy(linger=0)
+        if getattr(self, "info", None) is not None:
+            remove_socket_files(self.info.addresses)
+            remove_socket_dir(self.info.addresses, self.run_dir)
         close_logging()
-        remove_socket_dir(self.info.addresses, self.run_dir)
         remove_run_dir(str(self.run_dir))
 
     def _sockets(self) -> None:

@@ -24,6 +24,7 @@ come from the selection (``points_drawn``); the stale-scheme re-request is one `
 """
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections import OrderedDict
@@ -43,7 +44,16 @@ from services.lod.types import CloudView, Eye, SelectionRequest
 from services.lod.warm import warm_up
 
 REREQUEST_S = 0.5
+# a compile still running after this is stuck: fail, and be restarted (PCVR_LOD_WARM_UP_LIMIT_S overrides)
+WARM_UP_LIMIT_S = float(os.environ.get("PCVR_LOD_WARM_UP_LIMIT_S", "300"))
 RECENT_SELECTIONS = 256      # pose frame -> (points selected, nodes over budget), for the frame stats
+
+
+class WarmUpStuck(RuntimeError):
+    """The kernels' compile hung: the service exits with an error line and the launcher restarts it
+    (a stuck compile would otherwise beat forever and never answer a pose)."""
+
+    exit_code = 1
 
 
 def depth_range_of(proj: np.ndarray) -> str:
@@ -106,6 +116,7 @@ class Lod(Service):
                       "on" if self.budget.enabled else "off", self.budget.target_fps, self.budget.budget)
         # the kernels compile (or load from numba's cache) beside the loop, which keeps beating
         self.warm = threading.Event()
+        self.warm_started = time.monotonic()
         threading.Thread(target=self._warm_up, name="lod-warm-up", daemon=True).start()
 
     def _warm_up(self) -> None:
@@ -114,7 +125,8 @@ class Lod(Service):
             self.log.info("selection kernels ready (%.1f s%s)", secs,
                           ": compiled, now in numba's cache" if secs > 3 else ", from numba's cache")
         except Exception as exc:           # the first pose compiles them then, in the loop
-            self.log.warning("selection warm-up failed (%s: %s); compiling on the first pose",
+            self.log.warning("selection warm-up failed (%s: %s); the first pose compiles them in the loop "
+                             "(a long compile there is killed as a hang)",
                              type(exc).__name__, exc)
         finally:
             self.warm.set()
@@ -240,6 +252,8 @@ class Lod(Service):
             now = time.monotonic()
             if not self.warm.is_set():                # answered once the kernels are ready
                 held, newest = newest or held, None
+                if now - self.warm_started > WARM_UP_LIMIT_S:
+                    raise WarmUpStuck(f"the selection kernels did not compile within {WARM_UP_LIMIT_S:.0f} s")
             elif held is not None:
                 newest, held = newest or held, None
             if newest is not None:

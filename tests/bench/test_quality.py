@@ -1,5 +1,6 @@
 """`pcvr bench quality`'s measures: the image-error metrics on known images, and one small real
-measurement (autzen_trim, 64x72 per eye) whose full budget reproduces the reference exactly."""
+measurement (autzen_trim, 64x72 per eye): fewer points give a worse image than more, and every row
+is also scored against the one common reference."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 from bench.quality import image_error, measure
+from tests.shaders.conftest import _egl_unbind
 
 ROOT = Path(__file__).resolve().parents[2]
 BG = (26, 30, 40)
@@ -48,12 +50,15 @@ def test_a_small_real_measurement(tmp_path):
         rows = measure(ds, ctx, (64, 72), (0.03, 1.0), frames=1, log=lambda *_: None)
     finally:
         ctx.release()
+        _egl_unbind()      # else a GLX window later in this pytest process (desktop HMD tests) cannot bind
         ds.close()
     assert {r["view"] for r in rows} == {"overview", "close"} and len(rows) == 2 * 3 * 2
     total = 110_000
     for r in rows:
         assert r["points"] <= min(r["budget"] * total, r["full_points"]) and r["frame_ms"] > 0
-        assert 0 <= r["holes"] <= 1 and r["psnr_db"] > 0
+        assert 0 <= r["holes"] <= 1 and r["psnr_db"] > 0 and 0 <= r["holes_common"] <= 1 and r["psnr_common_db"] > 0
+    adaptive = [r for r in rows if r["variant"] == "adaptive size"]     # the common reference's own way
+    assert all(r["holes_common"] == r["holes"] and r["psnr_common_db"] == r["psnr_db"] for r in adaptive)
     for low, high in zip(rows[0::2], rows[1::2]):       # per view and variant: 3 % then 100 %
         assert low["budget"] == 0.03 and high["budget"] == 1.0
         assert low["points"] < high["points"] and low["psnr_db"] < high["psnr_db"]

@@ -198,7 +198,9 @@ def test_distance_across_two_clouds_goes_through_their_placements():
 
 def test_labels_print_the_distance_to_the_millimetre_with_a_short_unit():
     assert [unit_symbol(n) for n in ("metre", "Meter", "foot", "US survey foot", "Foot_US", "kilometre",
-                                     "unknown", None, "chain")] == ["m", "m", "ft", "ftUS", "ftUS", "km", "", "", "chain"]
+                                     "unknown", None, "chain", "Clarke's foot")] == [
+        "m", "m", "ft", "ftUS", "ftUS", "km", "", "", "chain", "Clarke's foot"]
     assert measurement_label({"slope": 12.3454, "unit": "metre"}) == "12.345 m"
     assert measurement_label({"slope": 1234567.0, "unit": "US survey foot"}) == "1234567.000 ftUS"
     assert measurement_label({"slope": 0.0, "unit": "unknown"}) == "0.000"
+    assert measurement_label({"unit": "metre"}) == measurement_label({"slope": "far"}) == "?"   # damaged records

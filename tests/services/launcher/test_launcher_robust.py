@@ -109,6 +109,23 @@ def test_a_bug_in_a_request_handler_is_an_error_reply_and_the_launcher_serves_on
     assert answer["error"].endswith("see pcvr.log.")
     monkeypatch.undo()
     assert _ask(launcher, "status", rid="b2")["status"] == "ok"
+    # a handler that answered and then failed: no second answer (it would be the next request's)
+    sent = []
+    real_reply = api.reply
+
+    def counted(sock, request, body=None, error=None):
+        sent.append(error or body)
+        real_reply(sock, request, body, error)
+
+    def answers_then_fails(L, request, msg):
+        api.reply(L.api, request, {"early": True})
+        raise ValueError("after the answer")
+    monkeypatch.setattr(api, "reply", counted)
+    monkeypatch.setattr(api, "_dispatch", answers_then_fails)
+    assert _ask(launcher, "status", rid="b4")["body"] == {"early": True}
+    assert sent == [{"early": True}]
+    monkeypatch.undo()
+    assert _ask(launcher, "status", rid="b5")["status"] == "ok"
     assert _ask(launcher, "config_get", {"key": "budget"}, rid="b3")["status"] == "ok"
     assert not launcher.stopping
 
@@ -133,6 +150,36 @@ def test_ctrl_c_right_after_the_pool_is_created_removes_it(dataset, tmp_path, mo
         launcher_mod.Launcher([dataset], base=str(base), memory="8M", console=False)
     assert made and shm.segments(made[0]) == []
     assert list(base.iterdir()) == []                     # no run directory, no run file
+
+
+@pytest.mark.parametrize("where", ["pool", "sockets", "logging"])
+def test_ctrl_c_at_any_step_of_the_set_up_leaves_nothing(dataset, tmp_path, monkeypatch, where):
+    """Ctrl-C while the pool reserves its pages (posix_fallocate: seconds for a big pool), while the
+    sockets bind, or as logging starts: no segment, no socket file, no run directory."""
+    from services.launcher import launcher as launcher_mod
+
+    made = []
+    real_create = shm.Pool.create
+
+    def create(spec):
+        made.append(spec.name)
+        return real_create(spec)
+
+    def interrupt(*_a, **_k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(shm.Pool, "create", staticmethod(create))
+    if where == "pool":
+        monkeypatch.setattr(os, "posix_fallocate", interrupt)
+    elif where == "sockets":
+        monkeypatch.setattr(launcher_mod.Launcher, "_sockets", interrupt)
+    else:
+        monkeypatch.setattr(launcher_mod, "setup_logging", interrupt)
+    base = tmp_path / "runs"
+    with pytest.raises(KeyboardInterrupt):
+        launcher_mod.Launcher([dataset], base=str(base), memory="8M", console=False)
+    if where == "pool":
+        assert made and shm.segments(made[0]) == []
+    assert list(base.iterdir()) == []
 
 
 def test_a_pool_larger_than_dev_shm_is_one_sentence_and_leaves_nothing(dataset, tmp_path):

@@ -84,10 +84,10 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
     until(lambda: (lambda k: k.get("overlay_points") == 2 and k.get("overlay_labels") == 1)(
         c.status()["services"]["render"]["counters"]), 10, "render's heartbeat to count the points and the label")
     # its distance as a label: white text just above the line's projected midpoint
-    mid = (pa + pb) / 2
-    tr, tc = np.nonzero((img > 225).all(axis=2) & ~(before > 225).all(axis=2))
-    near = (np.abs(tc - mid[1]) <= 40) & (tr <= mid[0]) & (tr >= mid[0] - 30)
-    assert near.sum() > 20 and near.mean() > 0.9, (near.sum(), near.mean())
+    mid = np.round((pa + pb) / 2).astype(int)
+    box = (slice(max(mid[0] - 30, 0), mid[0] + 1), slice(max(mid[1] - 40, 0), mid[1] + 41))
+    text = (img[box] > 225).all(axis=2) & ~(before[box] > 225).all(axis=2)     # (its backdrop: test_labels)
+    assert text.sum() > 20, text.sum()
     # clearing forgets points and measurements: the overlay goes
     c.measure_clear()
     until(lambda: not _mask(png_rgb(c.screenshot("left")), MARKER_COLOR).any(), 20, "the markers to go")

@@ -68,7 +68,6 @@ def test_anchors_project_in_float64_and_bad_labels_are_refused(gl_ctx):
         shift = v[:, :2] - rel[:, :2]
         assert np.allclose(shift, shift[0]) and tuple(shift[0]) == (EYE[0] / 2, EYE[1] / 2)
         lab.set([E + [0.0, 0.0, 10.0]], ["behind"])                 # behind the eye: left out
-        lab._laid = None
         lab._ready(font_px(EYE[1]))
         assert all(len(part) == 0 for part in lab.vertices(utm_eyes(), EYE))
         with pytest.raises(ValueError):
@@ -85,4 +84,4 @@ def test_layout_has_a_backdrop_and_a_quad_per_visible_character():
     assert len(v) == 6 * (1 + 4)                                        # the space draws nothing
     assert (v[:6, 2] < 0).all() and (v[6:, 2] >= 0).all()               # backdrop solid, glyphs sampled
     assert v[:, 1].min() == LIFT_PX
-    assert font_px(180) == 10 and font_px(1512) == 54 or font_px(1512) == 48
+    assert font_px(180) == 10 and font_px(1512) == 48 and font_px(840) == 30
