@@ -15,10 +15,13 @@ from services.ui.sparkline import Sparkline
 
 
 def _image(widget) -> np.ndarray:
-    img = widget.grab().toImage()
-    ptr = img.constBits()
-    return np.frombuffer(ptr, np.uint8).reshape(img.height(), img.bytesPerLine())[:, :img.width() * 4].reshape(
-        img.height(), img.width(), 4)
+    """The widget's pixels (BGRA), copied while the QImage lives: a view into its bits would read
+    freed memory once this returns (garbage that only sometimes looks like the picture)."""
+    from PySide6.QtGui import QImage
+
+    img = widget.grab().toImage().convertToFormat(QImage.Format_ARGB32)
+    rows = np.frombuffer(img.constBits(), np.uint8).reshape(img.height(), img.bytesPerLine())
+    return rows[:, :img.width() * 4].reshape(img.height(), img.width(), 4).copy()
 
 
 def test_new_keys_get_widgets_without_ui_changes(qapp):
@@ -47,7 +50,7 @@ def test_new_keys_get_widgets_without_ui_changes(qapp):
 def test_sparkline_paints_series_with_gaps_and_a_target(qapp):
     s = Sparkline()
     s.resize(300, 100)
-    blank = _image(s).copy()
+    blank = _image(s)
     s.set_data({"cpu ms": [5.0, None, 7.0, 30.0, 6.0], "gpu ms": [None, None]}, target=11.1)
     img = _image(s)
     assert s.top() >= 30.0
