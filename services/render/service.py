@@ -10,6 +10,11 @@ dies, render keeps drawing what is resident until they are back.
 
 The points themselves are drawn by :mod:`services.render.pipeline` when it exports
 ``PointPipeline``, else by the fallback :mod:`services.render.simple_points`.
+
+This module holds the process: its sockets and state, the socket draining, view saving and the
+loop. The rest are mix-ins of :class:`Render`: interaction's actions and overlay
+(:mod:`services.render.actions`), the uploads of announced nodes (:mod:`services.render.uploads`)
+and the API commands (:mod:`services.render.commands`).
 """
 from __future__ import annotations
 
@@ -25,9 +30,11 @@ from protocol.shm import Pool, PoolSpec
 from protocol.transport import drain
 from services.inbox import decoded
 from services.launcher.service_base import Service, service_main
-from services.render.service_state import (Residency, apply_cloud_model, eye_views, overlay_scene, restore_view,
-                                          rig_event_value, rig_navigate, rig_ray, view_state, write_view)
+from services.render.actions import InteractionActions
+from services.render.commands import RenderCommands
 from services.render.hmd import open_hmd
+from services.render.service_state import Residency, eye_views, restore_view, rig_event_value, rig_ray, view_state, write_view
+from services.render.uploads import NodeUploads
 
 
 def make_pipeline(ctx, size, config, capacity, which: str = "auto"):
@@ -45,7 +52,7 @@ def make_pipeline(ctx, size, config, capacity, which: str = "auto"):
         return sp.PointPipeline(ctx, size, config, capacity), sp.EyeView, sp.DrawItem, None, "simple_points"
 
 
-class Render(Service):
+class Render(InteractionActions, NodeUploads, RenderCommands, Service):
     name = "render"
 
     def __init__(self, run_dir: str):
@@ -164,124 +171,6 @@ class Render(Service):
                 self.loader_epoch = msg.epoch
                 self.pending.clear()
         return latency
-
-    def action(self, msg: M.Action) -> bool:
-        """Apply one action from interaction; True when the overlay must follow (a cloud moved).
-        A malformed one raises before anything changes (the caller skips it with a warning)."""
-        if msg.name == "navigate":
-            self.rig = rig_navigate(self.rig, msg.args, pivot=self.head[:3, 3])
-        elif msg.name == "cloud_transform":
-            c = int(msg.args.get("cloud", 0))
-            m = np.asarray(msg.args["matrix"], np.float64).reshape(4, 4)
-            if not np.isfinite(m).all():
-                raise ValueError("the matrix is not finite")
-            # the same matrix again (interaction repeats them every second): nothing to do
-            if 0 <= c < len(self.models) and not np.array_equal(self.models[c], m):
-                self.models[c] = m          # nodes uploaded from now on
-                self.overlay_shown = None     # picked points move with their cloud
-                if apply_cloud_model(self.pipe, self.res.keys_of_cloud(c), m):
-                    self.transforms += 1
-                    self.model_note[f"model_{c}"] = m.ravel().tolist()
-                else:
-                    self.log.warning("this pipeline cannot move resident nodes: cloud %d moves as it reloads", c)
-                return True
-        return False
-
-    def update_overlay(self) -> None:
-        """Hand the newest overlay to the pipeline in scene coordinates (only when it changed:
-        interaction repeats it every second)."""
-        msg = self.overlay_msg
-        setter = getattr(self.pipe, "set_overlay", None)
-        if msg is None or not callable(setter):
-            return
-        labels = msg.labels if isinstance(msg.labels, list) and msg.labels else None
-        key = (msg.clouds, msg.points, msg.segments, tuple(map(str, labels or ())))
-        if key == self.overlay_shown:
-            return
-        try:
-            pts = overlay_scene(M.arr(msg.clouds, np.int32), M.arr(msg.points, np.float64), self.models)
-            segs = M.arr(msg.segments, np.int32).reshape(-1, 2)
-            if labels is not None and len(labels) != len(segs):      # the lines still show
-                self.log.warning("overlay: %d labels for %d measurements; drawn without labels", len(labels), len(segs))
-                labels = None
-            setter(pts, segs, labels=labels)
-        except (ValueError, TypeError) as exc:
-            self.log.warning("skipped an overlay from interaction: %s", exc)
-            return
-        self.overlay_shown = key
-        self.overlay_points = len(pts)
-        self.overlay_labels = len(labels or ())
-
-    def upload(self) -> tuple[int, int]:
-        budget = int(self.config["upload_budget"])
-        done = pts = 0
-        released = []
-        self.load_ms = []
-        drawn_now = set(self.draw_keys.tolist())
-        while self.pending and (done == 0 or pts + self.pending[0].count <= budget):
-            m = self.pending.popleft()
-            if not 0 <= m.slot < self.pool.spec.slots:
-                self.log.warning("skipped a node_ready for slot %d of %d", m.slot, self.pool.spec.slots)
-                continue
-            released.append([m.slot, m.gen])         # the generation it answers: a late one cannot unpin a reuse
-            if int(self.pool.gen[m.slot]) != m.gen:
-                self.stale += 1
-                continue
-            try:
-                key = int(M.node_keys([m.cloud], [m.node])[0])
-                model = self.models[m.cloud] if 0 <= m.cloud < len(self.models) else np.eye(4)
-                # the pipeline's pool was sized at start: a larger gpu_memory_points applies after a restart
-                cap = min(int(self.config["gpu_memory_points"]), self.capacity)
-                self.res.make_room(self.pipe, m.count, cap, drawn_now, replacing=key)
-                ok = self.pipe.upload(key, m.layout, m.count, self.pool.slot(m.slot)[: m.nbytes], m.origin,
-                                      model, m.depth, m.scheme)
-            except (ValueError, TypeError, KeyError, IndexError, OverflowError) as exc:
-                self.log.warning("skipped a malformed node_ready (cloud %s node %s): %s", m.cloud, m.node, exc)
-                continue
-            if not ok:
-                self.refused += 1
-            if ok and int(self.pool.gen[m.slot]) != m.gen:      # rewritten while we copied
-                self.pipe.evict(key)
-                self.res.remove(key)
-                self.stale += 1
-                continue
-            if ok:
-                self.res.add(key, m.count, m.scheme, self.frame)
-                if m.requested_ts:
-                    self.load_ms.append(round((time.monotonic() - m.requested_ts) * 1e3, 3))
-                done += 1
-                pts += m.count
-        if released:
-            self.send(self.to_loader, M.SlotRelease(self.loader_epoch or 0, released))
-        return done, pts
-
-    def command(self, env, cmd: M.Command) -> None:
-        try:
-            if cmd.name == "screenshot":
-                eye = {"left": 0, "right": 1}.get(str(cmd.args.get("eye", "left")), None)
-                if eye is None:
-                    raise ValueError("eye must be left or right")
-                img = self.pipe.read_eye(eye)
-                self.reply(env, cmd.name, {"width": img.shape[1], "height": img.shape[0], "rgba": img.tobytes(),
-                                           "frame": self.frame})
-            elif cmd.name in ("pose_set", "path_play", "path_stop", "path_state") and not hasattr(self.hmd, "set_pose"):
-                raise ValueError(f"the {self.info.hmd} HMD takes its poses from the headset")
-            elif cmd.name == "pose_set":
-                self.rig = np.eye(4)
-                self.path_note = None
-                self.reply(env, cmd.name, self.hmd.set_pose(cmd.args["position"], cmd.args.get("yaw", 0.0),
-                                                            cmd.args.get("pitch", 0.0)))
-            elif cmd.name == "path_play":
-                self.rig = np.eye(4)
-                spec, speed, loop = cmd.args.get("path", "orbit"), cmd.args.get("speed", 1.0), cmd.args.get("loop", True)
-                self.reply(env, cmd.name, self.hmd.play_path(spec, speed, loop))
-                self.path_note = {"spec": str(spec), "speed": float(speed), "loop": bool(loop), "t0_wall": time.time()}
-            elif cmd.name == "path_state":
-                self.reply(env, cmd.name, self.hmd.path_state())
-            else:
-                raise ValueError(f"render has no command {cmd.name!r}")
-        except Exception as exc:
-            self.reply(env, cmd.name, error=str(exc) or exc.__class__.__name__)
 
     def save_view(self, now: float, force: bool = False) -> None:
         """Write the viewer's place to the run dir when it changed, at most 4 times a second."""
