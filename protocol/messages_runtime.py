@@ -38,7 +38,7 @@ class Config:
 class Command:
     TYPE: ClassVar[str] = "command"
     target: str                         # service that executes it
-    name: str                           # screenshot | pose_set | path_play | path_stop
+    name: str                           # screenshot | pose_set | path_play | path_state | interaction's measure_* ...
     args: dict = field(default_factory=dict)
 
 

@@ -2,7 +2,8 @@
 
 Builds the samples once (cached under ``$PCVR_CACHE`` or ``~/.cache/pcvr``), starts every service
 with the simulated HMD (the desktop window where a display and glfw exist), flies a scripted path
-over the data, writes both eyes' screenshots and a frame-time summary, and stops cleanly (the
+over the data, writes both eyes' screenshots and a frame-time summary, measures between two known
+points of autzen_trim and photographs the measurement, and stops cleanly (the
 launcher removes its shared memory). The launcher runs as a child process, exactly as
 ``pcvr run`` would, and the demo drives it through the same API a user script would use.
 """
@@ -14,6 +15,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 from services.errors import UserError
 from services.launcher.supervisor import stop_launcher
@@ -91,6 +94,9 @@ def run(args: argparse.Namespace) -> int:
         time.sleep(2.0)
         for eye in ("left", "right"):
             c.screenshot(eye, out / f"{eye}.png")
+        measured = _measure(c, datasets, out)
+        if measured:
+            summary["measurement"] = measured
         status = c.status()
         summary["services"] = {n: {"restarts": s["restarts"], "state": s["state"]} for n, s in status["services"].items()}
         summary["hmd"], summary["scale"], summary["datasets"] = hmd, args.scale, datasets
@@ -108,6 +114,38 @@ def run(args: argparse.Namespace) -> int:
         stop_launcher(launcher)
     print(f"demo: stopped cleanly (exit {launcher.returncode})", flush=True)
     return 0 if launcher.returncode == 0 else 1
+
+
+#: two points of autzen_trim (Oregon State Plane, feet), the README's "Measuring" example
+AUTZEN_PICKS = ((637148.02, 849062.46, 422.24), (636268.20, 849260.72, 427.92))
+
+
+def _measure(c, datasets: list[str], out: Path) -> dict | None:
+    """Measure between two known points of autzen_trim, if it is shown, and photograph the
+    measurement from above (markers, line, distance label): what a surveyor does first."""
+    from protocol.crs import unit_symbol
+    from services.launcher.client import ApiError
+
+    cloud = next((i for i, d in enumerate(datasets) if Path(d).name.startswith("autzen_trim")), None)
+    if cloud is None:
+        return None
+    try:
+        c.measure_clear()
+        a, b = (c.pick(p, cloud=cloud) for p in AUTZEN_PICKS)
+        m = c.measure(a, b)
+        sa, sb = (np.asarray(p["scene"], np.float64) for p in (a, b))
+        mid = (sa + sb) / 2
+        c.pose([mid[0], mid[1], max(sa[2], sb[2]) + 1.2 * float(np.linalg.norm(sb - sa))], 0.0, -90.0)
+        time.sleep(3.0)
+        for eye in ("left", "right"):
+            c.screenshot(eye, out / f"measure_{eye}.png")
+    except ApiError as exc:
+        print(f"demo: the measurement step did not answer ({exc}); skipped", flush=True)
+        return None
+    u = unit_symbol(m["unit"]) or m["unit"]
+    print(f"demo: measured {m['slope']:.3f} {u} between two points of autzen_trim (horizontal "
+          f"{m['horizontal']:.3f} {u}, vertical {m['vertical']:.3f} {u}); shown in {out}/measure_left.png", flush=True)
+    return {k: m[k] for k in ("slope", "horizontal", "vertical", "unit", "how")}
 
 
 def _wait_frames(c, n: int, timeout: float) -> None:

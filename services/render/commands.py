@@ -26,7 +26,7 @@ class RenderCommands:
                 img = self.pipe.read_eye(eye)
                 self.reply(env, cmd.name, {"width": img.shape[1], "height": img.shape[0], "rgba": img.tobytes(),
                                            "frame": self.frame})
-            elif cmd.name in ("pose_set", "path_play", "path_stop", "path_state") and not hasattr(self.hmd, "set_pose"):
+            elif cmd.name in ("pose_set", "path_play", "path_state") and not hasattr(self.hmd, "set_pose"):
                 raise ValueError(f"the {self.info.hmd} HMD takes its poses from the headset")
             elif cmd.name == "pose_set":
                 self.rig = np.eye(4)

@@ -7,6 +7,7 @@
 - :mod:`services.ui.form`: the config form (a widget per key, grouped, help as tooltips).
 - :mod:`services.ui.sparkline`: a small custom-painted frame-time plot.
 - :mod:`services.ui.panel`: ``ControlPanel``, the main window.
+- :mod:`services.ui.actions`: the panel's actions box (head paths, screenshots, measuring, shutdown).
 - :mod:`services.ui.app`: ``main(model, screenshot=None)``, the window or one offscreen PNG.
 
 Importing this package (or the model) imports no Qt; the Qt modules do.

@@ -15,8 +15,10 @@ Modules, one concept each: ``pool`` (point-range allocator), ``residency`` (the 
 and the per-node table), ``frame`` (vectorised per-frame assembly, float64 transforms),
 ``programs`` (config -> options -> shader variants, compiled-program cache), ``gbuffer``
 (targets, allocated per enabled pass), ``passes`` (MSAA and compute resolve, fill / SSAO / EDL /
-blur, present), ``overlay`` (the measuring overlay: markers on picked points, a line per
-measurement, after the post chain; config ``overlay``), ``colors`` (every colour table), ``views`` (eye views, reverse-Z projection, draw lists),
+blur, present), ``point_draws`` (the hidden-area mask and the two point paths' draws),
+``overlay`` (the measuring overlay: markers on picked points, a line per measurement, controller
+pointers, after the post chain; config ``overlay``), ``labels`` (each measurement's distance as
+text), ``colors`` (every colour table), ``views`` (eye views, reverse-Z projection, draw lists),
 ``gl`` (glClipControl, float depth, copies and divisors via ctypes). GLSL lives in ``shaders/``.
 
 Two point paths (config ``point_path``, read with a default until it is a protocol key):
