@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -44,4 +45,6 @@ def test_the_demo_flies_measures_and_stops_cleanly(tmp_path):
     assert f"measured {want:.3f} ft" in proc.stdout
     img = png_rgb((out / "measure_left.png").read_bytes())
     assert (np.abs(img - np.asarray(MARKER_COLOR)).max(axis=2) <= 2).sum() > 20       # the two markers
-    assert shm.segments("pcvr_") == [] or all(not s.startswith(f"pcvr_{proc.pid}") for s in shm.segments("pcvr_"))
+    run_id = re.search(r"demo: run (\S+) started", proc.stdout).group(1).replace("-", "")
+    assert [s for s in shm.segments("pcvr_") if run_id in s] == []                    # the launcher cleaned up
+    assert not list((tmp_path / "runs").glob("*/run.json"))
