@@ -133,7 +133,7 @@ class Labels:
     def vertices(self, eyes: Sequence, eye_size) -> list[np.ndarray]:
         """Per eye, the label vertices in pixels of the double-width image (float64 projection of
         each anchor; a label whose anchor is behind the eye or far off its image is left out).
-        One numpy pass over all labels: ~0.05 ms a frame whatever their number."""
+        One numpy pass over all labels: 0.08 / 0.10 / 0.26 ms a frame for 1 / 10 / 50 of them here."""
         w, h = eye_size
         _, quads, owner = self._laid
         ones = self._homogeneous
