@@ -83,6 +83,7 @@ class Launcher(CommandRelay):
         self.command_timeout = float(command_timeout)  # seconds a command may wait (held + answer)
         self.waiting_stats: list[dict] = []
         self.stopping = False
+        self.stop_signal = ""                         # SIGINT / SIGTERM that asked us to stop, logged once
         self.exit_code = 0
         self.started = time.monotonic()
 
@@ -221,12 +222,16 @@ class Launcher(CommandRelay):
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
+            if self.stop_signal:
+                log.info("%s: stopping every service", self.stop_signal)
             self.shutdown()
         return self.exit_code
 
     def _on_signal(self, signum, _frame) -> None:
-        if not self.stopping:
-            log.info("%s: stopping every service", signal.Signals(signum).name)
+        # no logging here: the signal may land inside a log write of the main flow, and the file
+        # handler's buffer refuses a reentrant write (a "Logging error" traceback on stderr)
+        if not self.stopping and not self.stop_signal:
+            self.stop_signal = signal.Signals(signum).name
         self.stopping = True
 
     def _pump(self) -> None:
