@@ -130,32 +130,11 @@ def test_a_bug_in_a_request_handler_is_an_error_reply_and_the_launcher_serves_on
     assert not launcher.stopping
 
 
-def test_ctrl_c_right_after_the_pool_is_created_removes_it(dataset, tmp_path, monkeypatch):
-    from services.launcher import launcher as launcher_mod
-
-    made = []
-    real_create = shm.Pool.create
-
-    def create(spec):
-        made.append(spec.name)
-        return real_create(spec)
-
-    def interrupted(*_a, **_k):
-        assert shm.segments(made[0]) == [made[0]]          # the pool exists at this moment
-        raise KeyboardInterrupt
-    monkeypatch.setattr(shm.Pool, "create", staticmethod(create))
-    monkeypatch.setattr(launcher_mod, "Supervisor", interrupted)
-    base = tmp_path / "runs"
-    with pytest.raises(KeyboardInterrupt):
-        launcher_mod.Launcher([dataset], base=str(base), memory="8M", console=False)
-    assert made and shm.segments(made[0]) == []
-    assert list(base.iterdir()) == []                     # no run directory, no run file
-
-
-@pytest.mark.parametrize("where", ["pool", "sockets", "logging"])
+@pytest.mark.parametrize("where", ["pool", "sockets", "logging", "supervisor"])
 def test_ctrl_c_at_any_step_of_the_set_up_leaves_nothing(dataset, tmp_path, monkeypatch, where):
     """Ctrl-C while the pool reserves its pages (posix_fallocate: seconds for a big pool), while the
-    sockets bind, or as logging starts: no segment, no socket file, no run directory."""
+    sockets bind, as logging starts, or right after the pool exists: no segment, no socket file,
+    no run directory."""
     from services.launcher import launcher as launcher_mod
 
     made = []
@@ -172,12 +151,17 @@ def test_ctrl_c_at_any_step_of_the_set_up_leaves_nothing(dataset, tmp_path, monk
         monkeypatch.setattr(os, "posix_fallocate", interrupt)
     elif where == "sockets":
         monkeypatch.setattr(launcher_mod.Launcher, "_sockets", interrupt)
-    else:
+    elif where == "logging":
         monkeypatch.setattr(launcher_mod, "setup_logging", interrupt)
+    else:
+        def after_the_pool(*_a, **_k):
+            assert shm.segments(made[0]) == [made[0]]          # the pool exists at this moment
+            raise KeyboardInterrupt
+        monkeypatch.setattr(launcher_mod, "Supervisor", after_the_pool)
     base = tmp_path / "runs"
     with pytest.raises(KeyboardInterrupt):
         launcher_mod.Launcher([dataset], base=str(base), memory="8M", console=False)
-    if where == "pool":
+    if where in ("pool", "supervisor"):
         assert made and shm.segments(made[0]) == []
     assert list(base.iterdir()) == []
 
