@@ -85,6 +85,25 @@ class CloudIndex:
                    float(offset), None if t is None else float(t), reads)
 
 
+def _best_first(index: CloudIndex, nodes: np.ndarray, bound: np.ndarray, best: float, score):
+    """Visit ``nodes`` in increasing ``bound`` (a lower bound of any score in the node) and keep
+    the best ``score(points, best) -> (value, i, *extra) | None``; stop once a node's bound is
+    above the best found. Returns (best, (node, i, *extra) or None, nodes read)."""
+    where, reads = None, 0
+    for k in np.argsort(bound, kind="stable").tolist():
+        if bound[k] > best:
+            break
+        node = int(nodes[k])
+        w = index.world(node)
+        reads += 1
+        if len(w) == 0:
+            continue
+        found = score(w, best)
+        if found is not None:
+            best, where = found[0], (node, *found[1:])
+    return best, where, reads
+
+
 def nearest(index: CloudIndex, cloud: int, q, radius: float, nodes: np.ndarray) -> Hit | None:
     """The data point nearest to ``q`` (world) among ``nodes``, if one is within ``radius``."""
     q = np.asarray(q, np.float64).reshape(3)
@@ -92,22 +111,14 @@ def nearest(index: CloudIndex, cloud: int, q, radius: float, nodes: np.ndarray) 
         return None
     lo, hi = index.nodes.bbox_min[nodes], index.nodes.bbox_max[nodes]
     gap = np.maximum(np.maximum(lo - q, q - hi), 0.0)
-    d2 = np.einsum("ij,ij->i", gap, gap)
-    order = np.argsort(d2, kind="stable")
-    best, where, reads = float(radius) ** 2, None, 0
-    for k in order.tolist():
-        if d2[k] > best:
-            break
-        node = int(nodes[k])
-        w = index.world(node)
-        reads += 1
-        if len(w) == 0:
-            continue
+
+    def closest(w, best):
         v = w - q
         dd = np.einsum("ij,ij->i", v, v)
         i = int(np.argmin(dd))
-        if dd[i] <= best:
-            best, where = float(dd[i]), (node, i)
+        return (float(dd[i]), i) if dd[i] <= best else None
+
+    best, where, reads = _best_first(index, nodes, np.einsum("ij,ij->i", gap, gap), float(radius) ** 2, closest)
     if where is None:
         return None
     return index.hit(cloud, where[0], where[1], best ** 0.5, None, reads)
@@ -142,24 +153,19 @@ def first_on_ray(index: CloudIndex, cloud: int, o, d, radius: float, tan_px: flo
     ok = (tf >= 0.0) & (tn <= tf)
     tn = np.maximum(tn, 0.0)
     cand = np.nonzero(ok)[0]
-    cand = cand[np.argsort(tn[cand], kind="stable")]
-    best_t, where, reads = np.inf, None, 0
-    for k in cand.tolist():
-        if tn[k] > best_t:
-            break
-        node = int(nodes[k])
-        w = index.world(node)
-        reads += 1
-        if len(w) == 0:
-            continue
+
+    def first(w, best_t):
         v = w - o
         t = v @ d
         perp = np.linalg.norm(v - t[:, None] * d, axis=1)
         good = (t > 0.0) & (perp <= radius + t * tan_px) & (t < best_t)
-        if good.any():
-            idx = np.nonzero(good)[0]
-            i = int(idx[np.argmin(t[idx])])
-            best_t, where = float(t[i]), (node, i, float(perp[i]))
+        if not good.any():
+            return None
+        idx = np.nonzero(good)[0]
+        i = int(idx[np.argmin(t[idx])])
+        return float(t[i]), i, float(perp[i])
+
+    best_t, where, reads = _best_first(index, nodes[cand], tn[cand], np.inf, first)
     if where is None:
         return None
     return index.hit(cloud, where[0], where[1], where[2], best_t, reads)
