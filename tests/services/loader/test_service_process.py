@@ -4,6 +4,7 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -20,14 +21,15 @@ from protocol.transport import recv, send_msg
 ROOT = Path(__file__).resolve().parents[3]
 
 
-@pytest.fixture
-def loader(tmp_path):
+@contextmanager
+def loader_process(tmp_path, prefix: str, spec_for):
+    """The loader as a real process on the vol_total sample (leaf size 5000), its pool made by
+    ``spec_for(dataset, name)``, with the launcher's ends bound and the test's lod/render ends."""
     from services.loader.build import build_dataset
     ds_path = tmp_path / "vol.pcvr"
     build_dataset([str(ROOT / "data" / "vol_total.laz")], str(ds_path), leaf_size=5000)
-    prefix = f"pcvr_ltest{os.getpid()}_"
     with open_dataset(ds_path) as ds:
-        spec = shm.PoolSpec.for_budget(prefix + "pool", 8 << 20, int(ds.nodes.own_count.max()))
+        spec = spec_for(ds, prefix + "pool")
     pool = shm.Pool.create(spec)
     info = RunInfo("t", str(tmp_path), make_addresses(tmp_path), [str(ds_path)], prefix, spec.to_dict(),
                    launcher_pid=os.getpid())
@@ -42,15 +44,24 @@ def loader(tmp_path):
     out = ctx.socket(zmq.PUSH)
     out.connect(info.addresses["loader_in"])
     proc = subprocess.Popen([sys.executable, "-m", "services.loader.service", "--run-dir", str(tmp_path)], cwd=ROOT)
+    ds = open_dataset(ds_path)
     try:
-        yield {"pool": pool, "in": inbox, "out": out, "ds": open_dataset(ds_path), "spec": spec, "proc": proc,
+        yield {"pool": pool, "in": inbox, "out": out, "ds": ds, "spec": spec, "proc": proc,
                "control": ends["control"]}
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
+        ds.close()
         pool.close()
         shm.unlink_prefix(prefix)
         ctx.destroy(linger=0)
+
+
+@pytest.fixture
+def loader(tmp_path):
+    with loader_process(tmp_path, f"pcvr_ltest{os.getpid()}_",
+                        lambda ds, name: shm.PoolSpec.for_budget(name, 8 << 20, int(ds.nodes.own_count.max()))) as ld:
+        yield ld
 
 
 def wait_for(sock, mtype, timeout=20.0):

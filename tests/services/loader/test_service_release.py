@@ -1,23 +1,16 @@
 """A late ``slot_release`` (one whose generation is no longer the slot's) does not unpin a slot the
 loader has since written again: the new node stays pinned until render releases *it*."""
 import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
-import zmq
 
 from protocol import messages as M
 from protocol import shm
-from protocol.addresses import RunInfo, make_addresses
-from protocol.dataset import open_dataset
 from protocol.transport import recv, send_msg
 
-from .test_service_process import request, wait_for
+from .test_service_process import loader_process, request, wait_for
 
 ROOT = Path(__file__).resolve().parents[3]
 SLOTS = 4
@@ -25,35 +18,11 @@ SLOTS = 4
 
 @pytest.fixture
 def loader(tmp_path):
-    from services.loader.build import build_dataset
-    ds_path = tmp_path / "vol.pcvr"
-    build_dataset([str(ROOT / "data" / "vol_total.laz")], str(ds_path), leaf_size=5000)
-    prefix = f"pcvr_lrel{os.getpid()}_"
-    with open_dataset(ds_path) as ds:
-        nodes = len(ds.nodes)
-        spec = shm.PoolSpec(prefix + "pool", SLOTS, shm.slot_bytes_for(int(ds.nodes.own_count.max())))
-    assert nodes >= 2 * SLOTS + 1
-    pool = shm.Pool.create(spec)
-    info = RunInfo("t", str(tmp_path), make_addresses(tmp_path), [str(ds_path)], prefix, spec.to_dict(),
-                   launcher_pid=os.getpid())
-    info.write()
-    ctx = zmq.Context.instance()
-    inbox = ctx.socket(zmq.PULL)
-    inbox.bind(info.addresses["render_in"])
-    ends = [ctx.socket(zmq.PUB), ctx.socket(zmq.PULL)]
-    ends[0].bind(info.addresses["control"])
-    ends[1].bind(info.addresses["launcher_in"])
-    out = ctx.socket(zmq.PUSH)
-    out.connect(info.addresses["loader_in"])
-    proc = subprocess.Popen([sys.executable, "-m", "services.loader.service", "--run-dir", str(tmp_path)], cwd=ROOT)
-    try:
-        yield {"pool": pool, "in": inbox, "out": out}
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        pool.close()
-        shm.unlink_prefix(prefix)
-        ctx.destroy(linger=0)
+    def spec_for(ds, name):
+        assert len(ds.nodes) >= 2 * SLOTS + 1
+        return shm.PoolSpec(name, SLOTS, shm.slot_bytes_for(int(ds.nodes.own_count.max())))
+    with loader_process(tmp_path, f"pcvr_lrel{os.getpid()}_", spec_for) as ld:
+        yield ld
 
 
 def _ready(sock, secs):
