@@ -2,7 +2,6 @@
 loader has since written again: the new node stays pinned until render releases *it*."""
 import os
 import time
-from pathlib import Path
 
 import pytest
 
@@ -12,7 +11,6 @@ from protocol.transport import recv, send_msg
 
 from .test_service_process import loader_process, request, wait_for
 
-ROOT = Path(__file__).resolve().parents[3]
 SLOTS = 4
 
 
