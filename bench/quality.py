@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.render_scenes import cached_dataset
+
 ROOT = Path(__file__).resolve().parents[1]
 BUDGETS = (0.01, 0.03, 0.1, 0.3, 1.0)
 VARIANTS = (
@@ -45,18 +47,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--budgets", default=",".join(f"{b:g}" for b in BUDGETS),
                    help="comma-separated fractions of the cloud's points to try as the point budget")
     p.add_argument("--out", default=str(ROOT / "bench" / "out"), help="folder for quality.png and quality.json")
-
-
-def _dataset(path: Path):
-    from protocol.dataset import open_dataset
-    from services.loader.build import build_dataset
-
-    cache = ROOT / "bench" / "cache"
-    out = cache / (path.stem + ".pcvr")
-    if not (out / "meta.json").exists():
-        cache.mkdir(parents=True, exist_ok=True)
-        build_dataset([str(path)], str(out), force=True, quiet=True)
-    return open_dataset(out)
 
 
 def _upload_all(pipe, ds) -> int:
@@ -118,12 +108,16 @@ def _select(ds, eyes, eye_size, config, budget: int, full: bool):
     return sel, (time.perf_counter() - t) * 1e3
 
 
+def _draws(sel):
+    from services.render.pipeline import DrawList
+
+    return DrawList(sel.draw_node.astype(np.int64), sel.draw_point_size_px.astype(np.float32))
+
+
 def _frames(pipe, ctx, eyes, selections, frames: int) -> list[float]:
     """Best glFinish'd frame ms of each selection, rendered round-robin: interference on this
     shared machine then hits every one alike, and their ratio holds even when the level drifts."""
-    from services.render.pipeline import DrawList
-
-    lists = [DrawList(s.draw_node.astype(np.int64), s.draw_point_size_px.astype(np.float32)) for s in selections]
+    lists = [_draws(s) for s in selections]
     best = [np.inf] * len(lists)
     for d in lists:                      # warm-up: llvmpipe compiles the state of a new draw once
         pipe.render(eyes, d)
@@ -138,9 +132,7 @@ def _frames(pipe, ctx, eyes, selections, frames: int) -> list[float]:
 
 
 def _image(pipe, ctx, eyes, sel):
-    from services.render.pipeline import DrawList
-
-    pipe.render(eyes, DrawList(sel.draw_node.astype(np.int64), sel.draw_point_size_px.astype(np.float32)))
+    pipe.render(eyes, _draws(sel))
     ctx.finish()
     return pipe.read_eye(0), pipe.read_depth(0)
 
@@ -256,7 +248,7 @@ def main(args: argparse.Namespace) -> int:
         budgets = ()
     if not budgets or any(not 0 < b <= 1 for b in budgets):
         raise SystemExit(f"pcvr bench quality: --budgets {args.budgets!r}: expected fractions in (0, 1], e.g. 0.01,0.1,1.")
-    ds = _dataset(Path(args.input))
+    ds = cached_dataset(Path(args.input), quiet=True)
     eye_size = VIVE.eye_size(args.scale)
     ctx = moderngl.create_standalone_context(backend="egl", require=450)
     print(f"quality: {Path(args.input).name}, {int(ds.nodes.subtree_count[0]):,} points in {len(ds.nodes)} nodes, "

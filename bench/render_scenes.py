@@ -100,19 +100,25 @@ def tiles(scene: Scene, p: np.ndarray, c: np.ndarray, coarse: float, fine: float
             scene.add(p[sub], c[sub], 1, np.sqrt(fine * fine / len(sub)), parent=cid)
 
 
-def real_scan(path: Path, cache: Path | None = None) -> Scene:
-    """Scene 3 from the real pipeline's data: ``path`` built with services.loader.build into
-    bench/cache/ (once), every kd-tree node read from the dataset (positions relative to the
-    node's box centre in float64, the scan's own RGB); the draw set is chosen by services.lod."""
+def cached_dataset(path: Path, cache: Path | None = None, quiet: bool = False):
+    """``path`` built with services.loader.build into bench/cache/ once, opened: the real scan
+    the render and quality benchmarks share."""
     from protocol.dataset import open_dataset
     from services.loader.build import build_dataset
 
     cache = cache or Path(__file__).resolve().parent / "cache"
-    out = cache / (path.stem + ".pcvr")
+    out = cache / (Path(path).stem + ".pcvr")
     if not (out / "meta.json").exists():
         cache.mkdir(parents=True, exist_ok=True)
-        build_dataset([str(path)], str(out), force=True)
-    ds = open_dataset(out)
+        build_dataset([str(path)], str(out), force=True, quiet=quiet)
+    return open_dataset(out)
+
+
+def real_scan(path: Path, cache: Path | None = None) -> Scene:
+    """Scene 3 from the real pipeline's data: ``path`` from :func:`cached_dataset`, every kd-tree
+    node read from the dataset (positions relative to the node's box centre in float64, the
+    scan's own RGB); the draw set is chosen by services.lod."""
+    ds = cached_dataset(path, cache)
     s = Scene(f"3: close-up, compact real scan ({path.name}, built, services.lod selection)")
     cols = ("X", "Y", "Z", "red", "green", "blue")
     for node in range(len(ds.nodes)):
