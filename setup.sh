@@ -34,7 +34,6 @@ if [ ! -f "$stamp" ] && ! { [ "$extras" = "." ] && [ -f ".venv/.pcvr-installed-$
   .venv/bin/python -m pip install -q --upgrade pip
   .venv/bin/python -m pip install -q -e "$extras"
   echo "setup: compiling the kd-tree build and LoD selection kernels (numba cache, ~40 s once)"
-  .venv/bin/python -c "from services.loader.build import kernels; kernels.warm_up()
-from services.lod.warm import warm_up_standalone; warm_up_standalone()"
+  .venv/bin/python -c "from services.launcher.warm import warm_up_kernels; warm_up_kernels()"
   rm -f .venv/.pcvr-installed-*; touch "$stamp"
 fi

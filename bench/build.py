@@ -69,7 +69,7 @@ def _build(src: Path, out: Path, limit: str) -> dict:
 
 def main(args: argparse.Namespace) -> int:
     from services.loader.build import kernels
-    from services.sizes import parse_count
+    from services.runtime.sizes import parse_count
 
     kernels.warm_up()
     cache = Path(args.cache)

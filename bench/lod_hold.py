@@ -73,7 +73,7 @@ class _RunProbe:
         self._load_t = 0.0
 
     def pump(self, seconds: float, until=None) -> None:
-        from protocol.transport import drain
+        from services.runtime.transport import drain
         end = time.monotonic() + seconds
         while time.monotonic() < end and not (until and until()):
             self.poller.poll(50)

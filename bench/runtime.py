@@ -66,7 +66,7 @@ class Probe:
         self.frames: list[tuple[float, dict, float]] = []   # (arrival, body, render process cpu s)
 
     def pump(self, seconds: float) -> None:
-        from protocol.transport import drain
+        from services.runtime.transport import drain
         end = time.monotonic() + seconds
         while True:
             left = end - time.monotonic()

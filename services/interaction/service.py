@@ -24,7 +24,7 @@ measurements, grip held (or ``g`` held) + trackpad / mouse drag: rotate about z 
 selected cloud (the cloud of the last picked point), ``[`` ``]`` rotate it by 15 degrees, ``=``
 ``-`` scale it by 1.25, ``t`` teleport above the last picked point (:mod:`services.interaction.bindings`).
 A one-off transform is saved at once; a drag or trackpad stream at most twice a second.
-Every socket is read through :func:`services.inbox.decoded`: a malformed message is skipped.
+Every socket is read through :func:`services.runtime.inbox.decoded`: a malformed message is skipped.
 
 This module holds the process: its sockets and state, the input events and the loop. The rest
 are mix-ins of :class:`Interaction`: picking and measuring (:mod:`services.interaction.measuring`),
@@ -42,8 +42,8 @@ import zmq
 from protocol import config as cfg
 from protocol import messages as M
 from protocol.dataset import open_dataset
-from protocol.transport import drain
-from services.inbox import decoded
+from services.runtime.transport import drain
+from services.runtime.inbox import decoded
 from services.interaction import transforms as T
 from services.interaction.bindings import map_event
 from services.interaction.cloud_moves import CloudMoves
@@ -52,7 +52,7 @@ from services.interaction.measure import Measurements
 from services.interaction.measuring import Measuring
 from services.interaction.overlay import OverlayPublisher
 from services.interaction.picking import CloudIndex
-from services.launcher.service_base import Service, service_main
+from services.runtime.service import Service, service_main
 
 LOCAL = ("pick", "grip", "transform", "teleport", "measure_clear")
 EYE_HEIGHT = 1.7            # scene units above the picked point after a teleport

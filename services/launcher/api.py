@@ -21,7 +21,7 @@ import time
 from protocol import config as cfg
 from protocol import messages as M
 from protocol.envelope import Envelope, ProtocolError, from_json, reply_to, to_json
-from protocol.transport import send_msg
+from services.runtime.transport import send_msg
 from services.launcher.stats import summarize
 
 _log = logging.getLogger("launcher")

@@ -23,7 +23,7 @@ import json
 import os
 import sys
 
-from services.errors import UserError
+from services.runtime.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -10,8 +10,9 @@ import argparse
 import importlib
 import sys
 
+from protocol import exit_codes
 from protocol.dataset import DatasetError
-from services.errors import UserError
+from services.runtime.errors import UserError
 
 #: name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -22,7 +23,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "run": ("services.launcher.run_cli", "start every service on one or more datasets"),
     "demo": ("services.launcher.demo_cli", "build the bundled real samples and fly a scripted path over them"),
     "api": ("services.launcher.api_cli", "talk to a running pcvr over its socket API (prints JSON)"),
-    "ui": ("services.launcher.ui_cli", "attach the desktop control panel to a running pcvr"),
+    "ui": ("services.ui.cli", "attach the desktop control panel to a running pcvr"),
     "bench": ("bench.cli", "run a benchmark: pcvr bench build|runtime|lod|render"),
 }
 
@@ -63,19 +64,19 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not args.command:
         parser.print_help()
-        return 2
+        return exit_codes.USER_ERROR
     if getattr(args, "_missing", False):
         print(f"pcvr {args.command}: not available in this build.", file=sys.stderr)
-        return 2
+        return exit_codes.USER_ERROR
     module = importlib.import_module(args._module)
     try:
         return int(module.run(args) or 0)
     except (UserError, DatasetError) as exc:
         print(f"pcvr {args.command}: {exc}", file=sys.stderr)
-        return 2
+        return exit_codes.USER_ERROR
     except KeyboardInterrupt:
         print(f"pcvr {args.command}: interrupted.", file=sys.stderr)
-        return 130
+        return exit_codes.INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ import logging
 import time
 
 from protocol import messages as M
-from protocol.transport import send
+from services.runtime.transport import send
 from services.launcher import api
 
 log = logging.getLogger("launcher")

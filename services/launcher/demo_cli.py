@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.errors import UserError
+from services.runtime.errors import UserError
 from services.launcher.supervisor import stop_launcher
 
 DATA = Path(__file__).resolve().parents[2] / "data"

@@ -23,13 +23,14 @@ from pathlib import Path
 
 import zmq
 
+from protocol import exit_codes
 from protocol import config as cfg
 from protocol import messages as M
 from protocol import shm
 from protocol.addresses import LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, new_run_id, run_base
-from protocol.transport import drain, send_msg
-from services.errors import UserError
-from services.inbox import decoded
+from services.runtime.transport import drain, send_msg
+from services.runtime.errors import UserError
+from services.runtime.inbox import decoded
 from services.launcher import api
 from services.launcher.command_relay import CommandRelay
 from services.launcher.run_dir import (PID_MAX, clean_stale_runs, clean_stale_segments, close_logging, remove_run_dir,
@@ -84,7 +85,7 @@ class Launcher(CommandRelay):
         self.waiting_stats: list[dict] = []
         self.stopping = False
         self.stop_signal = ""                         # SIGINT / SIGTERM that asked us to stop, logged once
-        self.exit_code = 0
+        self.exit_code = exit_codes.OK
         self.started = time.monotonic()
 
     # ---- set-up -------------------------------------------------------------------------------
@@ -208,7 +209,7 @@ class Launcher(CommandRelay):
                     fatal = self.sup.check()
                     if fatal:
                         log.error("stopping: %s", "; ".join(self.sup.children[n].fatal for n in fatal))
-                        self.exit_code = 3
+                        self.exit_code = exit_codes.UNAVAILABLE
                         self.stopping = True
                     self._send_held()
                     self._expire(now)
@@ -235,7 +236,7 @@ class Launcher(CommandRelay):
         self.stopping = True
 
     def _pump(self) -> None:
-        # every message is read through services.inbox.decoded and every handler is guarded: one
+        # every message is read through services.runtime.inbox.decoded and every handler is guarded: one
         # malformed message (a heartbeat without pid, a config action whose values are no object, a
         # screenshot reply with a cut image) is one warning line, never the end of the run
         bad = lambda e: log.warning("bad message from a service: %s", e)

@@ -9,8 +9,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+from protocol import exit_codes
 from protocol import config as cfg
-from services.errors import UserError
+from services.runtime.errors import UserError
 from services.render.hmd import KINDS, probe
 
 
@@ -51,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     why = probe(args.hmd)
     if why:
         print(f"pcvr run: {why}", file=sys.stderr)
-        return 3
+        return exit_codes.UNAVAILABLE
     if args.scale <= 0 or args.scale > 4:
         raise UserError(f"--scale must be in (0, 4], got {args.scale}.")
     from services.launcher.launcher import Launcher

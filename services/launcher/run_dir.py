@@ -18,7 +18,7 @@ import zmq
 
 from protocol import shm
 from protocol.addresses import CONFIG_FILE, LOG_FILE, RUN_FILE, SHM_PREFIX, find_runs, make_addresses, pid_alive
-from services.errors import UserError
+from services.runtime.errors import UserError
 
 log = logging.getLogger("launcher")
 

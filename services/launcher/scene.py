@@ -19,8 +19,8 @@ import numpy as np
 
 from protocol.dataset import DatasetError, open_dataset
 from protocol.shm import PoolSpec
-from services.errors import UserError
-from services.sizes import parse_size  # noqa: F401  (re-exported for the launcher)
+from services.runtime.errors import UserError
+from services.runtime.sizes import parse_size  # noqa: F401  (re-exported for the launcher)
 
 log = logging.getLogger("launcher")
 

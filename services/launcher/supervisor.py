@@ -17,9 +17,11 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+from protocol import exit_codes
+
 log = logging.getLogger("launcher")
 
-EXIT_FATAL = (3,)   # services.render.hmd.EXIT_NO_HMD: restarting cannot help
+EXIT_FATAL = (exit_codes.UNAVAILABLE,)   # restarting cannot bring a headset
 
 
 @dataclass

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from services.errors import UserError
+from services.runtime.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -22,7 +22,7 @@ import numpy as np
 import pyarrow as pa
 
 from protocol.dataset import COORDINATE_COLUMNS, Dataset, open_dataset
-from services.errors import UserError
+from services.runtime.errors import UserError
 
 #: laspy's composite fields: the dataset stores their parts (return_number, ...) instead
 PACKED = {"bit_fields", "raw_classification", "classification_flags"}

@@ -5,7 +5,9 @@ import argparse
 import json
 import sys
 
-from services.errors import UserError
+from protocol import exit_codes
+
+from services.runtime.errors import UserError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,8 +55,8 @@ def _run(args: argparse.Namespace) -> int:
     if problems:
         print(f"pcvr info: {summary['path']} has {len(problems)} problem{'s' if len(problems) != 1 else ''}.",
               file=sys.stderr)
-        return 1
-    return 0
+        return exit_codes.FAILED
+    return exit_codes.OK
 
 
 def _mb(n: int) -> str:

@@ -25,9 +25,9 @@ from protocol import messages as M
 from protocol.dataset import COORDINATE_COLUMNS, open_dataset
 from protocol.point_layout import SCHEME_LAYOUT, SlotLayout, columns_for_scheme, pack_attribute
 from protocol.shm import Pool, PoolSpec
-from protocol.transport import drain
-from services.inbox import decoded
-from services.launcher.service_base import Service, service_main
+from services.runtime.transport import drain
+from services.runtime.inbox import decoded
+from services.runtime.service import Service, service_main
 from services.loader.shm_pool import CACHED, PINNED, SlotTable
 
 RE_ANNOUNCE_AFTER_S = 0.5   # a node released this long ago and requested again was evicted by render

@@ -19,7 +19,7 @@ from typing import Callable
 import laspy
 import numpy as np
 
-from services.errors import UserError
+from services.runtime.errors import UserError
 from services.loader.synth_layout import (ASPHALT, BLOCK_M, BUILDING, CLASS_FRACTIONS, GRASS, GROUND, HIGH_VEG, LOT,
                                           LOW_VEG, MED_VEG, POLE, STREET, WIRE, Scene, build_scene)
 from services.loader.synth_sampling import FEATURES, sample_block

@@ -5,7 +5,7 @@ import argparse
 import sys
 import time
 
-from services.sizes import parse_count
+from services.runtime.sizes import parse_count
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

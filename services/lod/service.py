@@ -33,11 +33,12 @@ from typing import Any
 import numpy as np
 import zmq
 
+from protocol import exit_codes
 from protocol import messages as M
 from protocol.dataset import open_dataset
-from protocol.transport import drain
-from services.inbox import decoded
-from services.launcher.service_base import Service, service_main
+from services.runtime.transport import drain
+from services.runtime.inbox import decoded
+from services.runtime.service import Service, service_main
 from services.lod.budget import BudgetController
 from services.lod.selection import select
 from services.lod.types import CloudView, Eye, SelectionRequest
@@ -53,7 +54,7 @@ class WarmUpStuck(RuntimeError):
     """The kernels' compile hung: the service exits with an error line and the launcher restarts it
     (a stuck compile would otherwise beat forever and never answer a pose)."""
 
-    exit_code = 1
+    exit_code = exit_codes.FAILED
 
 
 def depth_range_of(proj: np.ndarray) -> str:

@@ -9,15 +9,13 @@ service compiles in a thread at start while its loop keeps beating, and ``setup.
 cache at install time, like the builder's kernels.
 
 Each numba function is specialised per argument type, so the warm-up runs :func:`select` the way
-the service does: real :class:`~protocol.dataset.NodeTable` columns (a dataset's own, or one built
-here from a small synthetic cloud), float64 eyes in both depth conventions, with and without a
+the service does: real :class:`~protocol.dataset.NodeTable` columns (a dataset's own, or the small one
+:mod:`services.launcher.warm` builds), float64 eyes in both depth conventions, with and without a
 resident set and a previous selection, with both point-size modes.
 """
 from __future__ import annotations
 
-import tempfile
 import time
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -54,23 +52,3 @@ def warm_up(tables: Sequence[NodeTable]) -> float:
         everything = {i: np.arange(len(t), dtype=np.int64) for i, t in enumerate(tables)}
         select(SelectionRequest.from_config(config, clouds, eyes, resident=everything, previous=first))
     return time.perf_counter() - t0
-
-
-def warm_up_standalone(points: int = 4000) -> float:
-    """The warm-up without a dataset at hand (``setup.sh``): builds a small one in a temporary
-    folder from a synthetic cloud, the way ``pcvr build`` writes every dataset."""
-    from protocol.dataset import open_dataset
-    from services.loader.build import build_dataset
-
-    rng = np.random.default_rng(0)
-    xyz = np.c_[rng.uniform(0, 100, (points, 2)), rng.uniform(0, 5, points)]
-    with tempfile.TemporaryDirectory(prefix="pcvr-warm-") as tmp:
-        src = Path(tmp) / "warm.xyz"
-        np.savetxt(src, xyz, fmt="%.3f")
-        out = Path(tmp) / "warm.pcvr"
-        build_dataset([str(src)], str(out), leaf_size=200, quiet=True)
-        ds = open_dataset(str(out))
-        try:
-            return warm_up([ds.nodes])
-        finally:
-            ds.close()

@@ -27,9 +27,9 @@ import zmq
 
 from protocol import messages as M
 from protocol.shm import Pool, PoolSpec
-from protocol.transport import drain
-from services.inbox import decoded
-from services.launcher.service_base import Service, service_main
+from services.runtime.transport import drain
+from services.runtime.inbox import decoded
+from services.runtime.service import Service, service_main
 from services.render.actions import InteractionActions
 from services.render.commands import RenderCommands
 from services.render.hmd import open_hmd

@@ -20,8 +20,8 @@ import pyarrow as pa
 
 from protocol.addresses import pid_alive
 from protocol.dataset import HIERARCHY_FILE, META_FILE, POINTS_DIR, AttributeSpec, DatasetMeta
-from services.errors import UserError
-from services.sizes import parse_size
+from services.runtime.errors import UserError
+from services.runtime.sizes import parse_size
 
 from . import kernels
 from .assemble import TopTree, assemble, to_node_table

@@ -12,7 +12,7 @@ from typing import Iterator
 
 import numpy as np
 
-from services.errors import UserError
+from services.runtime.errors import UserError
 from services.loader.sources import PointSource, open_source
 
 SAMPLE_TARGET = 500_000

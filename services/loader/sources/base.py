@@ -15,7 +15,7 @@ from typing import Iterator
 
 import numpy as np
 
-from services.errors import UserError
+from services.runtime.errors import UserError
 
 Vec3 = tuple[float, float, float]
 

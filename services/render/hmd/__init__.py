@@ -20,14 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from protocol import exit_codes
+
 KINDS = ("simulated", "openvr", "desktop")
-EXIT_NO_HMD = 3
 
 
 class HMDUnavailable(RuntimeError):
     """This backend cannot run on this machine (one sentence, for the user)."""
 
-    exit_code = EXIT_NO_HMD
+    exit_code = exit_codes.UNAVAILABLE
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ import zmq
 from protocol import messages as M
 from protocol.addresses import RunInfo, make_addresses
 from protocol.envelope import make
-from protocol.transport import recv, send, send_msg
+from services.runtime.transport import recv, send, send_msg
 from services.interaction.measure import Measurements
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -164,7 +164,7 @@ def test_malformed_messages_are_skipped_and_the_process_keeps_answering(tmp_path
 
 
 def test_inbox_yields_only_well_formed_messages_and_logs_each_skipped_one(caplog):
-    from services.inbox import decoded
+    from services.runtime.inbox import decoded
     envs = [make("resident", {"frame": 1, "keys": b"\0" * 16}, sender="render"),
             make("resident", {"frame": 1, "keys": b"\0" * 9}, sender="render"),          # cut uint64
             make("load_request", {"seq": 1, "clouds": b""}, sender="lod"),                 # no nodes

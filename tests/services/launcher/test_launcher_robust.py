@@ -16,7 +16,7 @@ import zmq
 
 from protocol import shm
 from protocol.envelope import make
-from protocol.transport import send
+from services.runtime.transport import send
 
 
 @pytest.fixture(scope="module")

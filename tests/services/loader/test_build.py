@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from protocol.dataset import open_dataset
-from services.errors import UserError
+from services.runtime.errors import UserError
 from services.loader.build import build_dataset, kernels
 
 from .las_fixtures import terrain_xyz, write_las

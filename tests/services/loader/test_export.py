@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from protocol.dataset import open_dataset
-from services.errors import UserError
+from services.runtime.errors import UserError
 from services.loader.build import build_dataset
 from services.loader.export import export
 

@@ -16,7 +16,7 @@ from protocol import shm
 from protocol.addresses import RunInfo, make_addresses
 from protocol.dataset import open_dataset
 from protocol.point_layout import SlotLayout
-from protocol.transport import recv, send_msg
+from services.runtime.transport import recv, send_msg
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -117,7 +117,7 @@ def test_a_malformed_message_is_skipped_and_the_loader_keeps_answering(loader):
     """A load_request without its nodes field (ProtocolError) and one whose int32 array is cut
     (M.arr's ValueError) are logged and skipped: the same process still loads the next request."""
     from protocol.envelope import make
-    from protocol.transport import send
+    from services.runtime.transport import send
     wait_for(loader["in"], "loader_hello")
     send(loader["out"], make("load_request", {"seq": 1, "clouds": b""}, sender="lod"))
     send(loader["out"], make("load_request", {"seq": 2, "clouds": b"\0" * 5, "nodes": b"\0" * 5}, sender="lod"))
@@ -130,10 +130,10 @@ def test_a_malformed_message_is_skipped_and_the_loader_keeps_answering(loader):
 
 
 def test_a_malformed_control_message_is_skipped(loader):
-    """The launcher's control socket goes through the same filter (services.inbox) as the others:
+    """The launcher's control socket goes through the same filter (services.runtime.inbox) as the others:
     a config without its values and a stop with a number for a target do not end the process."""
     from protocol.envelope import make
-    from protocol.transport import send
+    from services.runtime.transport import send
     wait_for(loader["in"], "loader_hello")
     for _ in range(10):                          # PUB/SUB: repeat until the subscriber has joined
         send(loader["control"], make("config", {"seq": 7}, sender="launcher"))

@@ -7,7 +7,7 @@ import pytest
 
 from protocol import messages as M
 from protocol import shm
-from protocol.transport import recv, send_msg
+from services.runtime.transport import recv, send_msg
 
 from .test_service_process import loader_process, request, wait_for
 

@@ -9,7 +9,7 @@ import laspy
 import numpy as np
 import pytest
 
-from services.errors import UserError
+from services.runtime.errors import UserError
 from services.loader.sources import open_source
 from services.loader.synth import BLOCK, DEFAULT_ORIGIN, EPSG, scene_side, synthesize
 

@@ -16,7 +16,7 @@ from protocol import messages as M
 from protocol.addresses import CONFIG_FILE, RunInfo, make_addresses
 from protocol.config import defaults
 from protocol.dataset import NodeTable, open_dataset
-from protocol.transport import recv, send_msg
+from services.runtime.transport import recv, send_msg
 from services.lod import CloudView, Eye, SelectionRequest, select
 from services.lod.service import depth_range_of, pose_eyes, resident_mapping
 from services.render.hmd.optics import VIVE, eye_offset, head_matrix, look_at_angles, projection
@@ -288,7 +288,7 @@ def test_malformed_messages_are_skipped_and_lod_keeps_answering(lod, dataset):
     (M.arr's ValueError), a frame_stats with a string for a number and one with a NaN frame time:
     the same lod process skips them and keeps answering with a finite budget."""
     from protocol.envelope import make
-    from protocol.transport import send
+    from services.runtime.transport import send
     lod.step(lod.pose, None, timeout=30)                       # the process is up and answering
     p = lod.pose
     send(lod.render_pub, make("pose", {"frame": 10**6, "t_display": 0.0, "head": p.head, "views": p.views}))

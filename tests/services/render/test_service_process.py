@@ -14,7 +14,7 @@ from protocol import messages as M
 from protocol import shm
 from protocol.addresses import RunInfo, make_addresses
 from protocol.envelope import make
-from protocol.transport import recv, send
+from services.runtime.transport import recv, send
 
 ROOT = Path(__file__).resolve().parents[3]
 pytest.importorskip("moderngl")

@@ -70,16 +70,17 @@ def test_help_lists_the_options():
         assert opt in proc.stdout
 
 
-def test_the_launcher_module_imports_no_qt():
-    code = ("import sys, services.launcher.ui_cli, services.launcher.cli as c; c.build_parser(); "
-            "print(sorted(m for m in sys.modules if m.startswith(('PySide6', 'shiboken6', 'services.ui'))))")
+def test_the_cli_module_imports_no_qt():
+    code = ("import sys, services.ui.cli, services.launcher.cli as c; c.build_parser(); "
+            "print(sorted(m for m in sys.modules if m.startswith(('PySide6', 'shiboken6', 'services.ui')) "
+            "and m not in ('services.ui', 'services.ui.cli')))")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
 
 
 def test_no_display_reason():
-    from services.launcher.ui_cli import no_display_reason
+    from services.ui.cli import no_display_reason
     assert no_display_reason({}, "linux").startswith("no display is available")
     assert no_display_reason({"DISPLAY": ":0"}, "linux") is None
     assert no_display_reason({"WAYLAND_DISPLAY": "wayland-0"}, "linux") is None

@@ -151,7 +151,8 @@ def test_render_moves_the_ray_with_the_rig_at_float64():
 def test_an_init_error_is_the_hmd_unavailable_sentence(monkeypatch):
     """openvr.init raising (no SteamVR running) is one sentence with the no-HMD exit code, not a traceback."""
     openvr = pytest.importorskip("openvr")
-    from services.render.hmd import EXIT_NO_HMD, HMDUnavailable
+    from protocol import exit_codes
+    from services.render.hmd import HMDUnavailable
     from services.render.hmd.openvr_hmd import OpenVRHMD
 
     class InitError(Exception):
@@ -163,7 +164,7 @@ def test_an_init_error_is_the_hmd_unavailable_sentence(monkeypatch):
     monkeypatch.setattr(openvr, "init", init)
     with pytest.raises(HMDUnavailable) as exc:
         OpenVRHMD(scale=0.1)
-    assert exc.value.exit_code == EXIT_NO_HMD and str(exc.value).endswith("; use --hmd simulated.")
+    assert exc.value.exit_code == exit_codes.UNAVAILABLE and str(exc.value).endswith("; use --hmd simulated.")
 
 
 def test_pointer_rays_come_from_every_valid_controller_pose_only():

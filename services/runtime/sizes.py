@@ -1,7 +1,7 @@
 """Sizes and counts as users write them on the command line (680M, 2G bytes; 10M, 2.5e7 points)."""
 from __future__ import annotations
 
-from services.errors import UserError
+from services.runtime.errors import UserError
 
 _MULT = {"K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
 

@@ -16,6 +16,8 @@ import importlib.util
 import os
 import sys
 
+from protocol import exit_codes
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", default=None, metavar="RUNFILE", help="run directory or run file (default: the newest live run)")
@@ -40,7 +42,7 @@ def no_display_reason(env=os.environ, platform: str = sys.platform) -> str | Non
 
 def _fail(text: str) -> int:
     print(f"pcvr ui: {text}", file=sys.stderr)
-    return 2
+    return exit_codes.USER_ERROR
 
 
 def run(args: argparse.Namespace) -> int:

@@ -22,11 +22,12 @@ from pathlib import Path
 
 import zmq
 
+from protocol import exit_codes
 from protocol import config as cfg
 from protocol import messages as M
 from protocol.addresses import CONFIG_FILE, RunInfo
-from protocol.transport import drain, send_msg
-from services.inbox import decoded
+from services.runtime.transport import drain, send_msg
+from services.runtime.inbox import decoded
 
 HEARTBEAT_S = 0.5
 
@@ -135,7 +136,7 @@ class Service:
         from protocol.envelope import STATUS_ERROR, STATUS_OK, make
         out = make(M.CommandReply.TYPE, {"name": name, "result": result or {}}, sender=self.name,
                    id=env.id, status=STATUS_ERROR if error else STATUS_OK, error=error)
-        from protocol.transport import send
+        from services.runtime.transport import send
         send(self.to_launcher, out)
 
     def on_config(self, changed: list[str]) -> None:
@@ -160,14 +161,14 @@ def service_main(cls, argv=None) -> int:
         svc.log.info("started, pid %d", os.getpid())
         svc.run()
         svc.log.info("stopped")
-        return 0
+        return exit_codes.OK
     except Exception as exc:
         code = getattr(exc, "exit_code", None)
         if code:
             log.error("%s", exc)
             return int(code)
         log.exception("crashed")
-        return 1
+        return exit_codes.FAILED
     finally:
         if svc is not None:
             svc.close()
