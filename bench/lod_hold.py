@@ -15,6 +15,8 @@ Plot: frame time and budget against frame number, target band shaded (``--hold-p
 """
 from __future__ import annotations
 
+import logging
+
 import argparse
 import os
 import sys
@@ -24,6 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from services.launcher.supervisor import stop_launcher
+
+log = logging.getLogger("bench")
 
 
 def add_hold_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,13 +77,13 @@ class _RunProbe:
         self._load_t = 0.0
 
     def pump(self, seconds: float, until=None) -> None:
-        from services.runtime.transport import drain
+        from services.runtime.transport import receive
         end = time.monotonic() + seconds
         while time.monotonic() < end and not (until and until()):
             self.poller.poll(50)
-            for env in drain(self.stats):
+            for env, _ in receive(self.stats, log):
                 self.frames.append((time.monotonic(), env.body))
-            for env in drain(self.lists):
+            for env, _ in receive(self.lists, log):
                 self.budget_of[int(env.body["frame"])] = int(env.body.get("budget", 0))
             if time.monotonic() - self._load_t >= 1.0:
                 self._load_t = time.monotonic()

@@ -18,6 +18,8 @@ headline figures at the end; writes JSON to ``--out``.
 """
 from __future__ import annotations
 
+import logging
+
 import argparse
 import json
 import os
@@ -30,6 +32,8 @@ import numpy as np
 
 from services.launcher.stats import describe   # one percentile summary for the API and the benchmarks
 from services.launcher.supervisor import stop_launcher
+
+log = logging.getLogger("bench")
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMES = ("intensity", "classification", "elevation", "rgb")
@@ -66,7 +70,7 @@ class Probe:
         self.frames: list[tuple[float, dict, float]] = []   # (arrival, body, render process cpu s)
 
     def pump(self, seconds: float) -> None:
-        from services.runtime.transport import drain
+        from services.runtime.transport import receive
         end = time.monotonic() + seconds
         while True:
             left = end - time.monotonic()
@@ -74,7 +78,7 @@ class Probe:
                 break
             if self.sock.poll(min(left, 0.05) * 1000):
                 cpu = sum(self.proc.cpu_times()[:2])
-                for env in drain(self.sock):
+                for env, _ in receive(self.sock, log):
                     self.frames.append((time.monotonic(), env.body, cpu))
 
     def since(self, t0: float, t1: float | None = None):

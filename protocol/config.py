@@ -154,6 +154,12 @@ def validate(changes: Mapping[str, Any]) -> dict[str, Any]:
     return {name: parse_value(name, value) for name, value in changes.items()}
 
 
+def validate_known(values: Mapping[str, Any]) -> dict[str, Any]:
+    """:func:`validate` over the keys this version knows: a newer peer's config snapshot may hold
+    more (the protocol's tolerance), and an older file may still name a removed key."""
+    return validate({name: value for name, value in values.items() if name in BY_NAME})
+
+
 def merged(base: Mapping[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
     out = dict(base)
     out.update(validate(changes))

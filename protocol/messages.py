@@ -1,42 +1,208 @@
-"""Every message type of pcvr's runtime, as frozen dataclasses: the body of an :class:`Envelope`.
-The one import point (``from protocol import messages as M``): the classes live in
-``protocol.messages_runtime`` (between pcvr's processes) and ``protocol.messages_api`` (the public
-socket API's requests), the registry, encoding and array helpers in ``protocol.message_codec``.
+"""The messages pcvr's processes send each other (msgpack over ZeroMQ, never the public API):
+lifecycle, the frame loop, loading, interaction.
 
-Why dataclasses and not free dicts: the field names are the contract (``protocol/SPEC.md`` lists
-them and ``tests/protocol/test_spec.py`` fails when the two disagree), and a typo in a sender
-should fail at the sender, not silently in a reader three processes away.
-
-Why bytes for arrays: a draw list or a load request holds thousands of node ids; numpy arrays as
-raw little-endian bytes cost nothing to pack and to read (``np.frombuffer``), and msgpack carries
-bytes without copying them into a list. Units are in the field comments and in SPEC.md: times are
-seconds on the system monotonic clock, durations in milliseconds, lengths in scene units
-(metres for metric datasets), matrices are 16 float64 in row-major order (numpy's ``ravel()``).
-
-Reading is tolerant: :func:`decode` ignores unknown types (returns None) and unknown fields, and
-fills missing fields that have defaults; a missing field without a default is a ProtocolError.
+Why apart from the API (``protocol.api``): these change with the runtime's internals and are read
+at 90 Hz; the API is the public contract that scripts and the CLI rely on. Both register in the
+one registry of ``protocol.codec``. Units: times are seconds on the system monotonic clock,
+durations in milliseconds, lengths in scene units, matrices 16 float64 row-major; array fields
+are numpy arrays of their declared dtype (raw little-endian bytes on the wire).
 """
 from __future__ import annotations
 
-from protocol.envelope import Envelope, ProtocolError
-from protocol.message_codec import (REGISTRY, arr, body_of, decode, envelope, field_names,
-                                    from_body, message, node_keys, split_keys)
-# runtime first: REGISTRY keeps the order the types had in one module (SPEC.md's order)
-from protocol.messages_runtime import (Heartbeat, Config, Command, CommandReply, Stop, Pose,
-                                       DrawList, Resident, FrameStats, LoadRequest, NodeReady,
-                                       SlotRelease, LoaderHello, RenderHello, InputEvent, Action,
-                                       Overlay)
-from protocol.messages_api import (API_REQUESTS, INTERACTION_REQUESTS, StatusRequest, ConfigGet,
-                                   ConfigSet, PoseSet, PathPlay, StatsRequest, ScreenshotRequest,
-                                   InputRequest, ShutdownRequest, MeasurePick, MeasureRay,
-                                   MeasureDistance, MeasureList, MeasureClear, TransformRequest,
-                                   NavigateRequest)
+from dataclasses import field
+from typing import ClassVar
 
-__all__ = ["Envelope", "ProtocolError", "REGISTRY", "arr", "body_of", "decode", "envelope",
-    "field_names", "from_body", "message", "node_keys", "split_keys", "Heartbeat", "Config",
-    "Command", "CommandReply", "Stop", "Pose", "DrawList", "Resident", "FrameStats", "LoadRequest",
-    "NodeReady", "SlotRelease", "LoaderHello", "RenderHello", "InputEvent", "Action", "Overlay",
-    "API_REQUESTS", "INTERACTION_REQUESTS", "StatusRequest", "ConfigGet", "ConfigSet", "PoseSet",
-    "PathPlay", "StatsRequest", "ScreenshotRequest", "InputRequest", "ShutdownRequest",
-    "MeasurePick", "MeasureRay", "MeasureDistance", "MeasureList", "MeasureClear",
-    "TransformRequest", "NavigateRequest"]
+import numpy as np
+
+from protocol.codec import array, message
+
+
+def node_keys(clouds, nodes) -> np.ndarray:
+    """(cloud, node) pairs as one uint64 per node: cloud in the high 32 bits (``resident.keys``)."""
+    return (np.asarray(clouds, np.uint64) << np.uint64(32)) | np.asarray(nodes, np.uint64)
+
+
+def split_keys(keys) -> tuple[np.ndarray, np.ndarray]:
+    keys = np.asarray(keys, np.uint64)
+    return (keys >> np.uint64(32)).astype(np.int32), (keys & np.uint64(0xFFFFFFFF)).astype(np.int32)
+
+# ---- lifecycle (every service <-> launcher) ---------------------------------------------------
+
+@message
+class Heartbeat:
+    TYPE: ClassVar[str] = "heartbeat"
+    service: str
+    pid: int
+    state: str = ""                     # one line: what the service is doing now
+    counters: dict = field(default_factory=dict)
+
+
+@message
+class Config:
+    TYPE: ClassVar[str] = "config"
+    values: dict                        # every runtime key (protocol.config), full snapshot
+    seq: int = 0                        # increases with every change
+    changed: list = field(default_factory=list)
+
+
+@message
+class Command:
+    TYPE: ClassVar[str] = "command"
+    target: str                         # service that executes it
+    name: str                           # screenshot | pose_set | path_play | path_state | interaction's measure_* ...
+    args: dict = field(default_factory=dict)
+
+
+@message
+class CommandReply:
+    TYPE: ClassVar[str] = "command_reply"
+    name: str
+    result: dict = field(default_factory=dict)
+
+
+@message
+class Stop:
+    TYPE: ClassVar[str] = "stop"
+    target: str = "*"                   # service name or * for all
+
+
+# ---- the frame loop (render -> lod, launcher; lod -> render) ------------------------------------
+
+@message
+class Pose:
+    TYPE: ClassVar[str] = "pose"
+    frame: int
+    t_display: float                    # s, predicted photon time of this frame
+    head: list                          # 16 float64: head-to-scene matrix
+    views: list                         # [left, right]: 16 float64 each, scene-to-eye
+    projs: list                         # [left, right]: 16 float64 each, eye-to-clip
+    tangents: list                      # [left, right]: (left, right, bottom, top) tangents
+    width: int                          # per-eye render target, pixels
+    height: int
+
+
+@message
+class DrawList:
+    TYPE: ClassVar[str] = "draw_list"
+    frame: int                          # pose frame this list answers
+    pose_ts: float                      # s, envelope ts of that pose (latency measurement)
+    clouds: np.ndarray = array(np.int32)
+    nodes: np.ndarray = array(np.int32)   # front to back
+    sizes: np.ndarray = array(np.float32)  # point size in pixels
+    scheme: str = "rgb"
+    budget: int = 0                     # points, the budget used for this selection
+    points: int = 0                     # points in the list
+
+
+@message
+class Resident:
+    TYPE: ClassVar[str] = "resident"
+    frame: int
+    keys: np.ndarray = array(np.uint64)  # node_keys of nodes on the GPU in ``scheme``
+    scheme: str = "rgb"
+    stale: np.ndarray = array(np.uint64, optional=True)  # nodes on the GPU in another scheme (still drawn)
+
+
+@message
+class FrameStats:
+    TYPE: ClassVar[str] = "frame_stats"
+    frame: int
+    cpu_ms: float                       # render main thread CPU time this frame, excluding vsync wait
+    gpu_ms: float                       # GPU time of the draw (timer query; llvmpipe: CPU threads)
+    wall_ms: float                      # wall time from pose to submit done
+    drain_ms: float                     # wall time per phase
+    upload_ms: float
+    draw_ms: float
+    submit_ms: float
+    points: int                         # points drawn (per eye)
+    nodes: int                          # nodes drawn
+    uploads: int                        # nodes uploaded this frame
+    upload_points: int = 0
+    resident_nodes: int = 0
+    resident_points: int = 0
+    missed: int = 0                     # vsyncs missed before this frame
+    draw_list_frame: int = -1           # pose frame of the draw list drawn
+    pose_to_draw_ms: float = -1.0       # pose publish -> its draw list received (when new)
+    overhead_ms: float = 0.0            # main-thread CPU outside pipeline.render and submit (the runtime's own)
+    pipeline: str = ""                  # pipeline | simple_points
+    load_ms: list = field(default_factory=list)  # per node uploaded this frame: first requested -> on the GPU
+    lod_answer_ms: float = -1.0         # pose publish -> lod sent the answering draw list; -1 when none new
+    budget: int = -1                    # points: the budget of the draw list drawn (lod's dynamic budget); -1 before the first
+
+
+# ---- loading (lod -> loader -> render -> loader) ----------------------------------------------
+
+@message
+class LoadRequest:
+    TYPE: ClassVar[str] = "load_request"
+    seq: int
+    clouds: np.ndarray = array(np.int32)
+    nodes: np.ndarray = array(np.int32)   # highest priority first; replaces earlier requests
+    scheme: str = "rgb"
+
+
+@message
+class NodeReady:
+    TYPE: ClassVar[str] = "node_ready"
+    epoch: int                          # loader instance; slots of other epochs are stale
+    slot: int
+    cloud: int
+    node: int
+    count: int                          # points
+    layout: str                         # protocol.point_layout layout name
+    scheme: str
+    origin: list                        # 3 float64, node origin in dataset world units
+    depth: int
+    nbytes: int
+    requested_ts: float = 0.0           # s, ts of the load request that asked for it
+    read_ms: float = 0.0
+    gen: int = 0                        # the slot's generation when written (pool header)
+
+
+@message
+class SlotRelease:
+    TYPE: ClassVar[str] = "slot_release"
+    epoch: int
+    slots: list                         # [slot, gen] pairs render has copied (or dropped); gen: node_ready.gen
+
+
+@message
+class LoaderHello:
+    TYPE: ClassVar[str] = "loader_hello"
+    epoch: int
+    slots: int
+    slot_bytes: int
+
+
+@message
+class RenderHello:
+    TYPE: ClassVar[str] = "render_hello"
+    instance: str
+
+
+# ---- interaction ------------------------------------------------------------------------------
+
+@message
+class InputEvent:
+    TYPE: ClassVar[str] = "input"
+    source: str                         # hmd | keyboard | mouse | api
+    kind: str                           # key | button | axis | move
+    code: str                           # e.g. "w", "trigger", "trackpad"
+    value: list = field(default_factory=list)
+
+
+@message
+class Action:
+    TYPE: ClassVar[str] = "action"
+    name: str                           # navigate | set_config | shutdown | cloud_transform | cycle_config
+    args: dict = field(default_factory=dict)
+
+
+@message
+class Overlay:
+    TYPE: ClassVar[str] = "overlay"
+    seq: int                            # increases with every change (the same seq again: nothing new)
+    clouds: np.ndarray = array(np.int32, optional=True)    # cloud of each picked point
+    points: np.ndarray = array(np.float64, width=3, optional=True)  # in their cloud's world coordinates
+    segments: np.ndarray = array(np.int32, width=2, optional=True)  # indices into points: one per measurement
+    labels: list = field(default_factory=list)   # per measurement: its text (distance and CRS unit)

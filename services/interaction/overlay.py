@@ -27,7 +27,7 @@ class OverlayPublisher:
         world = np.array([[float(v) for v in pts[i]["world"]] for i in ids], np.float64).reshape(-1, 3)
         shown = [m for m in self.state.list if m.get("a") in at and m.get("b") in at]
         seg = np.array([(at[m["a"]], at[m["b"]]) for m in shown], np.int32).reshape(-1, 2)
-        return M.Overlay(self._overlay_seq, clouds.tobytes(), world.tobytes(), seg.tobytes(),
+        return M.Overlay(self._overlay_seq, clouds, world, seg,
                          [measurement_label(m) for m in shown])
 
     def publish_overlay(self, force: bool = False) -> None:

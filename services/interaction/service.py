@@ -24,7 +24,7 @@ measurements, grip held (or ``g`` held) + trackpad / mouse drag: rotate about z 
 selected cloud (the cloud of the last picked point), ``[`` ``]`` rotate it by 15 degrees, ``=``
 ``-`` scale it by 1.25, ``t`` teleport above the last picked point (:mod:`services.interaction.bindings`).
 A one-off transform is saved at once; a drag or trackpad stream at most twice a second.
-Every socket is read through :func:`services.runtime.inbox.decoded`: a malformed message is skipped.
+Every socket is read through :func:`services.runtime.transport.receive`: a malformed message is skipped.
 
 This module holds the process: its sockets and state, the input events and the loop. The rest
 are mix-ins of :class:`Interaction`: picking and measuring (:mod:`services.interaction.measuring`),
@@ -39,11 +39,9 @@ from pathlib import Path
 import numpy as np
 import zmq
 
-from protocol import config as cfg
 from protocol import messages as M
 from protocol.dataset import open_dataset
-from services.runtime.transport import drain
-from services.runtime.inbox import decoded
+from services.runtime.transport import receive
 from services.interaction import transforms as T
 from services.interaction.bindings import map_event
 from services.interaction.cloud_moves import CloudMoves
@@ -153,18 +151,16 @@ class Interaction(ApiCommands, Measuring, CloudMoves, OverlayPublisher, Service)
         self.republish()
         while not self.stopping:
             # control carries config/stop/commands and relayed API input events
-            for env, msg in decoded(drain(self.control, on_error=lambda e: self.log.warning("bad control message: %s", e)),
-                                    self.log):
+            for env, msg in self.poll_control():
                 if isinstance(msg, M.InputEvent):
                     self.handle(msg)
-                else:
-                    self._control_msg(env, msg)
-            for env, msg in decoded(drain(self.events, on_error=lambda e: self.log.warning("bad message: %s", e)),
-                                    self.log):
+                elif isinstance(msg, M.Command):
+                    self.command(env, msg)
+            for _, msg in receive(self.events, self.log):
                 if isinstance(msg, M.Pose):
                     self.pose = msg
                 elif isinstance(msg, M.Resident):
-                    keys = np.r_[M.arr(msg.keys, np.uint64), M.arr(msg.stale, np.uint64)]
+                    keys = np.r_[msg.keys, msg.stale]
                     c, n = M.split_keys(keys)
                     self.resident = {int(ci): n[c == ci] for ci in np.unique(c)}
                 else:
@@ -179,17 +175,6 @@ class Interaction(ApiCommands, Measuring, CloudMoves, OverlayPublisher, Service)
             self.beat(f"listening: {self.counts['events']} events, {self.counts['actions']} actions, "
                       f"{self.counts['picks']} picks", dict(self.counts))
             poller.poll(50)
-
-    def _control_msg(self, env, msg) -> None:
-        if isinstance(msg, M.Config):
-            try:
-                self.config.update(cfg.validate({k: v for k, v in msg.values.items() if k in cfg.BY_NAME}))
-            except (cfg.ConfigError, ValueError, TypeError) as exc:
-                self.log.warning("skipped a config from %s: %s", env.sender or "?", exc)
-        elif isinstance(msg, M.Stop) and msg.target in ("*", self.name):
-            self.stopping = True
-        elif isinstance(msg, M.Command) and msg.target == self.name:
-            self.command(env, msg)
 
     def close(self) -> None:
         if hasattr(self, "state"):

@@ -19,14 +19,16 @@ import os
 import time
 
 from protocol import config as cfg
+from protocol import api as A
+from protocol import codec
 from protocol import messages as M
 from protocol.envelope import Envelope, ProtocolError, from_json, reply_to, to_json
-from services.runtime.transport import send_msg
+from services.runtime.transport import send
 from services.launcher.stats import summarize
 
 _log = logging.getLogger("launcher")
 
-KNOWN = M.API_REQUESTS
+KNOWN = A.API_REQUESTS
 
 
 def reply(sock, request: dict, body: dict | None = None, error: str | None = None) -> None:
@@ -57,7 +59,7 @@ def handle(launcher, frames: list[bytes]) -> None:
         reply(launcher.api, request, error=f"unknown request type {env.type!r} (known: {', '.join(KNOWN)}).")
         return
     try:
-        msg = M.decode(env)
+        msg = codec.decode(env)
         _dispatch(launcher, request, msg)
     except (ProtocolError, cfg.ConfigError, ValueError, TypeError, KeyError) as exc:
         if not request.get("answered"):
@@ -71,9 +73,9 @@ def handle(launcher, frames: list[bytes]) -> None:
 
 def _dispatch(launcher, request: dict, msg) -> None:
     r = lambda body=None, error=None: reply(launcher.api, request, body, error)
-    if isinstance(msg, M.StatusRequest):
+    if isinstance(msg, A.StatusRequest):
         r(status(launcher))
-    elif isinstance(msg, M.ConfigGet):
+    elif isinstance(msg, A.ConfigGet):
         if msg.key is None:
             r({"values": {k: _clean(v) for k, v in launcher.config.items()}, "seq": launcher.config_seq})
         elif msg.key not in cfg.BY_NAME:
@@ -82,22 +84,22 @@ def _dispatch(launcher, request: dict, msg) -> None:
             k = cfg.BY_NAME[msg.key]
             r({"key": msg.key, "value": _clean(launcher.config[msg.key]), "default": _clean(k.default),
                "help": k.help, "choices": list(k.choices), "lo": k.lo, "hi": k.hi})
-    elif isinstance(msg, M.ConfigSet):
+    elif isinstance(msg, A.ConfigSet):
         if not isinstance(msg.values, dict) or not msg.values:
             raise ValueError("config_set needs 'values': a non-empty object of key: value.")
         changed = launcher.set_config(msg.values)
         r({"changed": {k: _clean(v) for k, v in changed.items()}, "seq": launcher.config_seq})
-    elif isinstance(msg, M.PoseSet):
+    elif isinstance(msg, A.PoseSet):
         pos = [float(v) for v in msg.position]
         if len(pos) != 3:
             raise ValueError("pose_set needs 'position': three numbers.")
         launcher.forward("render", "pose_set", {"position": pos, "yaw": float(msg.yaw), "pitch": float(msg.pitch)}, request)
-    elif isinstance(msg, M.PathPlay):
+    elif isinstance(msg, A.PathPlay):
         path = msg.path
         if os.path.isfile(path):
             path = os.path.abspath(path)
         launcher.forward("render", "path_play", {"path": path, "speed": float(msg.speed), "loop": bool(msg.loop)}, request)
-    elif isinstance(msg, M.StatsRequest):
+    elif isinstance(msg, A.StatsRequest):
         n = int(msg.frames)
         if not 1 <= n <= 20000:
             raise ValueError("stats needs 'frames' between 1 and 20000.")
@@ -107,17 +109,17 @@ def _dispatch(launcher, request: dict, msg) -> None:
         start = launcher.frames_seen - (min(n, len(launcher.frames)) if msg.past else 0)
         launcher.waiting_stats.append({**request, "frames": n if not msg.past else min(n, len(launcher.frames)),
                                        "from": start, "t0": time.monotonic(), "deadline": time.monotonic() + 10.0 + n / 10.0})
-    elif isinstance(msg, M.ScreenshotRequest):
+    elif isinstance(msg, A.ScreenshotRequest):
         if msg.eye not in ("left", "right"):
             raise ValueError("screenshot needs 'eye': left or right.")
         launcher.forward("render", "screenshot", {"eye": msg.eye}, request)
-    elif isinstance(msg, M.InputRequest):
-        send_msg(launcher.control, M.InputEvent("api", str(msg.kind), str(msg.code), list(msg.value)), sender="launcher")
+    elif isinstance(msg, A.InputRequest):
+        send(launcher.control, M.InputEvent("api", str(msg.kind), str(msg.code), list(msg.value)), sender="launcher")
         r({"sent": True})
-    elif msg.TYPE in M.INTERACTION_REQUESTS:
+    elif msg.TYPE in A.INTERACTION_REQUESTS:
         # picking, measuring, transforms: the interaction service owns the data and the state
-        launcher.forward("interaction", msg.TYPE, M.body_of(msg), request)
-    elif isinstance(msg, M.ShutdownRequest):
+        launcher.forward("interaction", msg.TYPE, codec.body_of(msg), request)
+    elif isinstance(msg, A.ShutdownRequest):
         r({"stopping": True})
         launcher.stopping = True
 

@@ -11,8 +11,9 @@ from __future__ import annotations
 import logging
 import time
 
+from protocol import codec
 from protocol import messages as M
-from services.runtime.transport import send
+from services.runtime.transport import send_envelope
 from services.launcher import api
 
 log = logging.getLogger("launcher")
@@ -31,7 +32,7 @@ class CommandRelay:
         one. Held past its deadline, the request is refused with one sentence.
         """
         timeout = self.command_timeout if timeout is None else timeout
-        cmd_env = M.envelope(M.Command(target, name, args), sender="launcher", id=f"cmd-{request['env'].id}-{time.monotonic_ns()}")
+        cmd_env = codec.envelope(M.Command(target, name, args), sender="launcher", id=f"cmd-{request['env'].id}-{time.monotonic_ns()}")
         child = self.sup.children[target]
         if child.fatal:
             self.reply(request, error=f"{target} is not running ({child.fatal}).")
@@ -49,7 +50,7 @@ class CommandRelay:
                 req["pid"] = 0                      # its process died before it answered: resend
             if not req["pid"] and child.ready:
                 req["pid"] = child.pid
-                send(self.control, req["cmd"])
+                send_envelope(self.control, req["cmd"])
 
     def reply(self, request: dict, body: dict | None = None, error: str | None = None) -> None:
         api.reply(self.api, request, body, error)

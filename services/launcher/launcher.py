@@ -25,12 +25,12 @@ import zmq
 
 from protocol import exit_codes
 from protocol import config as cfg
+from protocol import codec
 from protocol import messages as M
 from protocol import shm
 from protocol.addresses import LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, new_run_id, run_base
-from services.runtime.transport import drain, send_msg
 from services.runtime.errors import UserError
-from services.runtime.inbox import decoded
+from services.runtime.transport import receive, send
 from services.launcher import api
 from services.launcher.command_relay import CommandRelay
 from services.launcher.run_dir import (PID_MAX, clean_stale_runs, clean_stale_segments, close_logging, remove_run_dir,
@@ -180,7 +180,7 @@ class Launcher(CommandRelay):
         return changed
 
     def publish_config(self, changed=()) -> None:
-        send_msg(self.control, M.Config(dict(self.config), self.config_seq, list(changed)), sender="launcher")
+        send(self.control, M.Config(dict(self.config), self.config_seq, list(changed)), sender="launcher")
 
     # ---- the loop -----------------------------------------------------------------------------
     def serve(self) -> int:
@@ -236,30 +236,29 @@ class Launcher(CommandRelay):
         self.stopping = True
 
     def _pump(self) -> None:
-        # every message is read through services.runtime.inbox.decoded and every handler is guarded: one
-        # malformed message (a heartbeat without pid, a config action whose values are no object, a
-        # screenshot reply with a cut image) is one warning line, never the end of the run
-        bad = lambda e: log.warning("bad message from a service: %s", e)
-        for env, msg in decoded(drain(self.inbox, on_error=bad), log):
+        # every message is read through services.runtime.transport.receive and every handler is
+        # guarded: one malformed message (a heartbeat without pid, a config action whose values are no
+        # object, a screenshot reply with a cut image) is one warning line, never the end of the run
+        for env, msg in receive(self.inbox, log):
             try:
                 if isinstance(msg, M.Heartbeat):
                     first = not self.sup.children[msg.service].beats if msg.service in self.sup.children else False
                     self.sup.heartbeat(msg.service, msg.state, msg.counters, msg.pid)
                     if first and any(r["target"] == msg.service for r in self.pending.values()):
                         self._send_held()
-                elif isinstance(msg, M.CommandReply):
+                elif isinstance(msg, (M.CommandReply, codec.Failed)):
                     req = self.pending.pop(env.id, None)
                     if req is not None:
                         self._finish(req, env)
             except Exception as exc:                # noqa: BLE001 - one bad message, one warning line
                 log.warning("skipped a %r message from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc)
-        for env, msg in decoded(drain(self.render_sub, on_error=bad), log):   # (a frame_stats without frame: skipped)
+        for env, msg in receive(self.render_sub, log):   # (a frame_stats without frame: skipped)
             if isinstance(msg, M.FrameStats):
                 self.frames.append((time.monotonic(), env.body))
                 self.frames_seen += 1
             elif isinstance(msg, M.Pose):
                 self.last_pose = env.body
-        for env, act in decoded(drain(self.actions, on_error=bad), log):
+        for env, act in receive(self.actions, log):
             try:
                 if isinstance(act, M.Action) and act.name == "shutdown":
                     log.info("shutdown asked for by %s", act.args.get("source", "interaction"))
@@ -284,7 +283,7 @@ class Launcher(CommandRelay):
     def shutdown(self) -> None:
         log.info("stopping")
         for _ in range(3):
-            send_msg(self.control, M.Stop("*"), sender="launcher")
+            send(self.control, M.Stop("*"), sender="launcher")
         self.sup.stop_all()
         self.pool.close()
         shm.unlink(self.pool_spec.name)

@@ -25,8 +25,7 @@ from protocol import messages as M
 from protocol.dataset import COORDINATE_COLUMNS, open_dataset
 from protocol.point_layout import SCHEME_LAYOUT, SlotLayout, columns_for_scheme, pack_attribute
 from protocol.shm import Pool, PoolSpec
-from services.runtime.transport import drain
-from services.runtime.inbox import decoded
+from services.runtime.transport import receive
 from services.runtime.service import Service, service_main
 from services.loader.shm_pool import CACHED, PINNED, SlotTable
 
@@ -91,8 +90,7 @@ class Loader(Service):
         self.send(self.out, M.LoaderHello(self.epoch, self.spec.slots, self.spec.slot_bytes))
 
     def handle_inbox(self) -> None:
-        for env, msg in decoded(drain(self.inbox, on_error=lambda e: self.log.warning("bad message: %s", e)),
-                                self.log):
+        for env, msg in receive(self.inbox, self.log):
             if isinstance(msg, M.LoadRequest):
                 self.on_load_request(env, msg)
             elif isinstance(msg, M.SlotRelease):
@@ -129,7 +127,7 @@ class Loader(Service):
         if msg.scheme not in SCHEME_LAYOUT:
             self.log.warning("skipped a load_request from %s: unknown colour scheme %r", env.sender or "?", msg.scheme)
             return
-        clouds, nodes = M.arr(msg.clouds, np.int32), M.arr(msg.nodes, np.int32)
+        clouds, nodes = msg.clouds, msg.nodes
         if len(clouds) != len(nodes):
             self.log.warning("skipped a load_request from %s: %d clouds for %d nodes", env.sender or "?",
                              len(clouds), len(nodes))

@@ -36,8 +36,7 @@ import zmq
 from protocol import exit_codes
 from protocol import messages as M
 from protocol.dataset import open_dataset
-from services.runtime.transport import drain
-from services.runtime.inbox import decoded
+from services.runtime.transport import receive
 from services.runtime.service import Service, service_main
 from services.lod.budget import BudgetController
 from services.lod.selection import select
@@ -183,10 +182,11 @@ class Lod(Service):
     # ---- resident ---------------------------------------------------------------------------------
     def on_resident(self, msg: M.Resident) -> None:
         """A new mapping only when render's set changed: an unchanged one keeps its memoised conversion."""
-        if (msg.keys, msg.stale) == self._resident_msg:
+        seen = (msg.keys.tobytes(), msg.stale.tobytes())
+        if seen == self._resident_msg:
             return
-        self._resident_msg = (msg.keys, msg.stale)
-        keys, stale = M.arr(msg.keys, np.uint64), M.arr(msg.stale, np.uint64)
+        self._resident_msg = seen
+        keys, stale = msg.keys, msg.stale
         # drawable = resident in any scheme: a scheme switch recolours, it never empties the view
         self.resident = resident_mapping(np.concatenate([keys, stale]))
         self.stale_keys = np.sort(stale)
@@ -211,7 +211,7 @@ class Lod(Service):
         self.recent[int(pose.frame)] = (int(sel.points_selected), int(sel.stats.over_budget))
         while len(self.recent) > RECENT_SELECTIONS:
             self.recent.popitem(last=False)
-        self.send(self.pub, M.DrawList(pose.frame, env.ts, dc.tobytes(), dn.tobytes(), sizes.tobytes(),
+        self.send(self.pub, M.DrawList(pose.frame, env.ts, dc, dn, sizes,
                                        self.config["color_scheme"], self.budget_points(), pts))
         lc, ln = np.asarray(sel.load_cloud, np.int32), np.asarray(sel.load_node, np.int32)
         if len(self.stale_keys) and len(dn):   # drawn in an old colour scheme: load again, after the holes
@@ -223,7 +223,7 @@ class Lod(Service):
         # an empty request too, once: it cancels what the loader still has queued
         if key != self.last_request or (len(lc) and now - self.last_request_t > REREQUEST_S):
             self.seq += 1
-            self.send(self.to_loader, M.LoadRequest(self.seq, lc.tobytes(), ln.tobytes(), self.config["color_scheme"]))
+            self.send(self.to_loader, M.LoadRequest(self.seq, lc, ln, self.config["color_scheme"]))
             self.last_request, self.last_request_t = key, now
         self.stats.update(selections=self.stats["selections"] + 1, select_ms=ms, drawn=len(dn), wanted=len(ln),
                           points_drawn=pts, points_selected=int(sel.points_selected))
@@ -237,13 +237,11 @@ class Lod(Service):
         held = None                                   # the newest pose while the kernels compile
         while not self.stopping:
             self.poll_control()
-            for env, msg in decoded(drain(self.actions, on_error=lambda e: self.log.warning("bad message: %s", e)),
-                                    self.log):
+            for _, msg in receive(self.actions, self.log):
                 if isinstance(msg, M.Action) and msg.name == "cloud_transform":
                     self.on_cloud_transform(msg)
             newest = None
-            for env, msg in decoded(drain(self.sub, on_error=lambda e: self.log.warning("bad message: %s", e)),
-                                    self.log):
+            for env, msg in receive(self.sub, self.log):
                 if isinstance(msg, M.Pose):
                     newest = (env, msg)
                 elif isinstance(msg, M.FrameStats):

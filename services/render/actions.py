@@ -47,12 +47,12 @@ class InteractionActions:
         if msg is None or not callable(setter):
             return
         labels = msg.labels if isinstance(msg.labels, list) and msg.labels else None
-        key = (msg.clouds, msg.points, msg.segments, tuple(map(str, labels or ())))
+        key = (msg.clouds.tobytes(), msg.points.tobytes(), msg.segments.tobytes(), tuple(map(str, labels or ())))
         if key == self.overlay_shown:
             return
         try:
-            pts = overlay_scene(M.arr(msg.clouds, np.int32), M.arr(msg.points, np.float64), self.models)
-            segs = M.arr(msg.segments, np.int32).reshape(-1, 2)
+            pts = overlay_scene(msg.clouds, msg.points, self.models)
+            segs = msg.segments
             if labels is not None and len(labels) != len(segs):      # the lines still show
                 self.log.warning("overlay: %d labels for %d measurements; drawn without labels", len(labels), len(segs))
                 labels = None

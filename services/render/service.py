@@ -27,8 +27,7 @@ import zmq
 
 from protocol import messages as M
 from protocol.shm import Pool, PoolSpec
-from services.runtime.transport import drain
-from services.runtime.inbox import decoded
+from services.runtime.transport import receive
 from services.runtime.service import Service, service_main
 from services.render.actions import InteractionActions
 from services.render.commands import RenderCommands
@@ -126,7 +125,7 @@ class Render(InteractionActions, NodeUploads, RenderCommands, Service):
         for env, cmd in self.poll_control():
             self.command(env, cmd)
         overlay_dirty = False
-        for env, msg in decoded(drain(self.actions), self.log):
+        for env, msg in receive(self.actions, self.log):
             if isinstance(msg, M.Overlay):
                 self.overlay_msg = msg
                 overlay_dirty = True
@@ -141,12 +140,11 @@ class Render(InteractionActions, NodeUploads, RenderCommands, Service):
             self.update_overlay()
         newest = None
         self.lod_answer_ms = -1.0
-        for env, msg in decoded(drain(self.lists), self.log):
+        for env, msg in receive(self.lists, self.log):
             if not isinstance(msg, M.DrawList):
                 continue
             try:
-                c, n = M.arr(msg.clouds, np.int32), M.arr(msg.nodes, np.int32)
-                sizes = M.arr(msg.sizes, np.float32)
+                c, n, sizes = msg.clouds, msg.nodes, msg.sizes
                 if not len(c) == len(n) == len(sizes):
                     raise ValueError(f"{len(c)} clouds, {len(n)} nodes, {len(sizes)} sizes")
                 keys = M.node_keys(c, n).astype(np.int64)
@@ -160,7 +158,7 @@ class Render(InteractionActions, NodeUploads, RenderCommands, Service):
             self.draw_frame = newest.frame
             self.draw_budget = int(newest.budget)
             latency = (time.monotonic() - newest.pose_ts) * 1e3
-        for env, msg in decoded(drain(self.inbox), self.log):
+        for env, msg in receive(self.inbox, self.log):
             if isinstance(msg, M.NodeReady):
                 if self.loader_epoch is None:
                     self.loader_epoch = msg.epoch

@@ -22,12 +22,11 @@ from pathlib import Path
 
 import zmq
 
-from protocol import exit_codes
+from protocol import codec, exit_codes
 from protocol import config as cfg
 from protocol import messages as M
 from protocol.addresses import CONFIG_FILE, RunInfo
-from services.runtime.transport import drain, send_msg
-from services.runtime.inbox import decoded
+from services.runtime.transport import receive, send, send_envelope
 
 HEARTBEAT_S = 0.5
 
@@ -47,7 +46,7 @@ def read_config(run_dir: str | os.PathLike) -> dict:
     if p.is_file():
         try:
             raw = json.loads(p.read_text())
-            values.update(cfg.validate({k: v for k, v in raw.items() if k in cfg.BY_NAME}))
+            values.update(cfg.validate_known(raw))
         except (ValueError, cfg.ConfigError):
             pass
     return values
@@ -95,7 +94,7 @@ class Service:
         return s
 
     def send(self, sock: zmq.Socket, msg, id: str = "") -> bool:
-        return send_msg(sock, msg, sender=self.name, id=id)
+        return send(sock, msg, sender=self.name, id=id)
 
     def beat(self, state: str = "", counters: dict | None = None, force: bool = False) -> None:
         now = time.monotonic()
@@ -107,37 +106,39 @@ class Service:
             self.send(self.to_launcher, M.Heartbeat(self.name, os.getpid(), state, counters or {}))
 
     def poll_control(self) -> list:
-        """Apply config and stop messages; return commands addressed to this service."""
-        commands = []
-        envs = drain(self.control, on_error=lambda e: self.log.warning("bad control message: %s", e))
-        for env, msg in decoded(envs, self.log):
+        """Apply config and stop messages; return the other messages on ``control`` meant for this
+        service, as ``(envelope, message)``: commands addressed to it and what it subscribed to
+        besides (interaction: relayed input events)."""
+        others = []
+        for env, msg in receive(self.control, self.log):
             if isinstance(msg, M.Config):
-                if msg.seq != self.config_seq:
-                    old = self.config
-                    try:
-                        new = dict(self.config)
-                        new.update(cfg.validate({k: v for k, v in msg.values.items() if k in cfg.BY_NAME}))
-                    except cfg.ConfigError as exc:
-                        self.log.warning("ignored config: %s", exc)
-                        continue
-                    self.config, self.config_seq = new, msg.seq
-                    changed = [k for k in new if not _same(old.get(k), new[k])]
-                    if changed:
-                        self.on_config(changed)
+                self.apply_config(env, msg)
             elif isinstance(msg, M.Stop):
                 if msg.target in ("*", self.name) and not self.stopping:
                     self.log.info("stop requested")
                     self.stopping = True
-            elif isinstance(msg, M.Command) and msg.target == self.name:
-                commands.append((env, msg))
-        return commands
+            elif not isinstance(msg, M.Command) or msg.target == self.name:
+                others.append((env, msg))
+        return others
+
+    def apply_config(self, env, msg: M.Config) -> None:
+        """Take a config snapshot unless it is the one already applied (the launcher repeats it
+        every second); :meth:`on_config` hears of the keys whose value changed."""
+        if msg.seq == self.config_seq:
+            return
+        try:
+            new = {**self.config, **cfg.validate_known(msg.values)}
+        except cfg.ConfigError as exc:
+            self.log.warning("ignored a config from %s: %s", env.sender or "?", exc)
+            return
+        old, self.config, self.config_seq = self.config, new, msg.seq
+        changed = [k for k in new if not _same(old.get(k), new[k])]
+        if changed:
+            self.on_config(changed)
 
     def reply(self, env, name: str, result: dict | None = None, error: str | None = None) -> None:
-        from protocol.envelope import STATUS_ERROR, STATUS_OK, make
-        out = make(M.CommandReply.TYPE, {"name": name, "result": result or {}}, sender=self.name,
-                   id=env.id, status=STATUS_ERROR if error else STATUS_OK, error=error)
-        from services.runtime.transport import send
-        send(self.to_launcher, out)
+        send_envelope(self.to_launcher, codec.reply(env, M.CommandReply(name, result or {}), sender=self.name,
+                                                    error=error))
 
     def on_config(self, changed: list[str]) -> None:
         """Hook: keys whose value changed."""

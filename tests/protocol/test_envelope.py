@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from protocol import codec
 from protocol import messages as M
 from protocol.envelope import (PROTOCOL_VERSION, Envelope, ProtocolError, from_json, make, pack, reply_to,
                                to_json, unpack)
@@ -11,11 +12,11 @@ def test_msgpack_round_trip_with_arrays():
     nodes = np.arange(1000, dtype=np.int32)
     msg = M.DrawList(7, 1.5, np.zeros(1000, np.int32).tobytes(), nodes.tobytes(),
                      np.ones(1000, np.float32).tobytes(), "rgb", 10, 20)
-    env = unpack(pack(M.envelope(msg, sender="lod", id="x")))
+    env = unpack(pack(codec.envelope(msg, sender="lod", id="x")))
     assert env.type == "draw_list" and env.sender == "lod" and env.id == "x" and env.v == PROTOCOL_VERSION
-    back = M.decode(env)
+    back = codec.decode(env)
     assert back == msg
-    assert np.array_equal(M.arr(back.nodes, np.int32), nodes)
+    assert np.array_equal(back.nodes, nodes)
 
 
 def test_json_round_trip_writes_nan_as_null():
@@ -26,14 +27,14 @@ def test_json_round_trip_writes_nan_as_null():
 
 
 def test_unknown_type_and_extra_fields_are_ignored():
-    assert M.decode(Envelope(type="from_the_future", body={"x": 1})) is None
-    hb = M.decode(Envelope(type="heartbeat", body={"service": "lod", "pid": 3, "new_field": [1, 2]}))
+    assert codec.decode(Envelope(type="from_the_future", body={"x": 1})) is None
+    hb = codec.decode(Envelope(type="heartbeat", body={"service": "lod", "pid": 3, "new_field": [1, 2]}))
     assert hb == M.Heartbeat("lod", 3)          # missing fields with defaults are filled
 
 
 def test_missing_required_field_is_an_error():
     with pytest.raises(ProtocolError, match="lacks its field 'pid'"):
-        M.decode(Envelope(type="heartbeat", body={"service": "lod"}))
+        codec.decode(Envelope(type="heartbeat", body={"service": "lod"}))
 
 
 def test_newer_minor_accepted_other_major_refused():

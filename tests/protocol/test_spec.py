@@ -3,7 +3,9 @@ import dataclasses
 import re
 from pathlib import Path
 
-from protocol import messages as M
+from protocol import api as A
+from protocol import codec
+from protocol import messages as M  # noqa: F401  (registers the runtime messages)
 from protocol.addresses import SOCKETS
 from protocol.envelope import PROTOCOL_VERSION, Envelope
 
@@ -33,12 +35,12 @@ def test_version_matches():
 
 
 def test_every_message_type_is_specified_and_nothing_else():
-    assert set(spec_messages()) == set(M.REGISTRY)
+    assert set(spec_messages()) == set(codec.REGISTRY)
 
 
 def test_fields_match_in_order():
     spec = spec_messages()
-    for mtype, cls in M.REGISTRY.items():
+    for mtype, cls in codec.REGISTRY.items():
         assert spec[mtype] == [f.name for f in dataclasses.fields(cls)], mtype
 
 
@@ -55,5 +57,5 @@ def test_sockets_match():
 
 
 def test_api_requests_are_messages():
-    for t in M.API_REQUESTS:
-        assert t in M.REGISTRY
+    for t in A.API_REQUESTS:
+        assert t in codec.REGISTRY

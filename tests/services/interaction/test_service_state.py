@@ -16,7 +16,7 @@ import zmq
 from protocol import messages as M
 from protocol.addresses import RunInfo, make_addresses
 from protocol.envelope import make
-from services.runtime.transport import recv, send, send_msg
+from services.runtime.transport import recv, send, send_envelope
 from services.interaction.measure import Measurements
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -131,7 +131,7 @@ def test_malformed_messages_are_skipped_and_the_process_keeps_answering(tmp_path
         sent = 0.0
         while time.monotonic() < deadline:
             if time.monotonic() - sent > 0.5:     # PUB/SUB: repeat until the service has subscribed
-                send_msg(control, M.Command("interaction", "measure_list"), sender="launcher", id=f"q{seq}")
+                send(control, M.Command("interaction", "measure_list"), sender="launcher", id=f"q{seq}")
                 sent = time.monotonic()
             if launcher_in.poll(50):
                 env = recv(launcher_in)
@@ -152,7 +152,7 @@ def test_malformed_messages_are_skipped_and_the_process_keeps_answering(tmp_path
         ]
         for _ in range(3):
             for sock, env in bad:
-                send(sock, env)
+                send_envelope(sock, env)
             time.sleep(0.1)
         time.sleep(0.3)
         assert proc.poll() is None, "interaction died on a malformed message"
@@ -161,18 +161,3 @@ def test_malformed_messages_are_skipped_and_the_process_keeps_answering(tmp_path
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         ctx.destroy(linger=0)
-
-
-def test_inbox_yields_only_well_formed_messages_and_logs_each_skipped_one(caplog):
-    from services.runtime.inbox import decoded
-    envs = [make("resident", {"frame": 1, "keys": b"\0" * 16}, sender="render"),
-            make("resident", {"frame": 1, "keys": b"\0" * 9}, sender="render"),          # cut uint64
-            make("load_request", {"seq": 1, "clouds": b""}, sender="lod"),                 # no nodes
-            make("input", {"source": "api", "kind": "key", "code": 7}, sender="x"),         # code not a str
-            make("no_such_type", {}, sender="future"),                                      # unknown: silent
-            make("action", {"name": "navigate", "args": {"yaw": 1.0}}, sender="i")]
-    with caplog.at_level(logging.WARNING):
-        got = [m for _, m in decoded(envs, logging.getLogger("test"))]
-    assert [m.TYPE for m in got] == ["resident", "action"] and len(M.arr(got[0].keys, np.uint64)) == 2
-    skipped = [r.getMessage() for r in caplog.records]
-    assert len(skipped) == 3 and "'resident'" in skipped[0] and "'load_request'" in skipped[1] and "'input'" in skipped[2]

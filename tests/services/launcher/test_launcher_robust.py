@@ -16,7 +16,7 @@ import zmq
 
 from protocol import shm
 from protocol.envelope import make
-from services.runtime.transport import send
+from services.runtime.transport import send, send_envelope
 
 
 @pytest.fixture(scope="module")
@@ -72,22 +72,22 @@ def _pump_for(L, secs=0.3):
 def test_malformed_heartbeat_action_and_command_reply_leave_the_launcher_serving(launcher):
     L = launcher
     render = L.sup.children["render"]
-    send(L._test_push, make("heartbeat", {"service": "render", "state": "x"}))             # no pid
-    send(L._test_push, make("heartbeat", {"service": "render", "pid": "many"}))            # pid not an int
-    send(L._test_push, make("heartbeat", {"service": ["render"], "pid": render.pid}))      # service not a str
-    send(L._test_push, make("command_reply", {"name": "screenshot", "result": "no dict"}, id="cmd-x"))
-    send(L._test_pub, make("action", {"name": "set_config", "args": {"values": 3}}))          # values no object
-    send(L._test_pub, make("action", {"name": 7}))                                          # name not a str
+    send_envelope(L._test_push, make("heartbeat", {"service": "render", "state": "x"}))             # no pid
+    send_envelope(L._test_push, make("heartbeat", {"service": "render", "pid": "many"}))            # pid not an int
+    send_envelope(L._test_push, make("heartbeat", {"service": ["render"], "pid": render.pid}))      # service not a str
+    send_envelope(L._test_push, make("command_reply", {"name": "screenshot", "result": "no dict"}, id="cmd-x"))
+    send_envelope(L._test_pub, make("action", {"name": "set_config", "args": {"values": 3}}))          # values no object
+    send_envelope(L._test_pub, make("action", {"name": 7}))                                          # name not a str
     _pump_for(L)
     assert _ask(L, "status")["status"] == "ok"
     # a screenshot whose reply carries a cut image: the request gets an error, the launcher goes on
-    send(L._test_push, make("heartbeat", {"service": "render", "pid": render.pid, "state": "ok"}))
+    send_envelope(L._test_push, make("heartbeat", {"service": "render", "pid": render.pid, "state": "ok"}))
     _pump_for(L)
     assert render.ready
     L._test_req.send(json.dumps({"type": "screenshot", "id": "s1", "body": {"eye": "left"}}).encode())
     _pump_for(L)
     (cid,) = list(L.pending)
-    send(L._test_push, make("command_reply", {"name": "screenshot",
+    send_envelope(L._test_push, make("command_reply", {"name": "screenshot",
                                               "result": {"rgba": b"xx", "width": 64, "height": 64}}, id=cid, status="ok"))
     deadline = time.monotonic() + 5
     while not L._test_req.poll(10) and time.monotonic() < deadline:
@@ -245,9 +245,9 @@ def test_a_running_pcvr_run_survives_malformed_service_messages(dataset, tmp_pat
         c = Client(info, timeout=10)
         assert c.status()["run_id"] == info.run_id
         push.connect(info.addresses["launcher_in"])
-        send(push, make("heartbeat", {"service": "render", "state": "x"}))        # no pid
-        send(push, make("heartbeat", {"service": "lod", "pid": "12"}))            # pid not an int
-        send(push, make("command_reply", {"name": "screenshot", "result": [1, 2]}, id="cmd-nobody"))
+        send_envelope(push, make("heartbeat", {"service": "render", "state": "x"}))        # no pid
+        send_envelope(push, make("heartbeat", {"service": "lod", "pid": "12"}))            # pid not an int
+        send_envelope(push, make("command_reply", {"name": "screenshot", "result": [1, 2]}, id="cmd-nobody"))
         push.send_multipart([b"heartbeat", b"\x00not an envelope"])
         time.sleep(1.0)
         assert p.poll() is None, "the launcher died of a malformed message"
@@ -271,14 +271,14 @@ def test_a_frame_stats_without_its_frame_is_skipped_and_stats_still_answer(launc
             "draw_ms": 0.5, "submit_ms": 0.1, "points": 10, "nodes": 1, "uploads": 0}
     deadline = time.monotonic() + 5
     while L.frames_seen == 0 and time.monotonic() < deadline:      # until the SUB is connected
-        send(L._test_rpub, make("frame_stats", dict(good, frame=0)))
+        send_envelope(L._test_rpub, make("frame_stats", dict(good, frame=0)))
         _pump_for(L, 0.05)
     base = L.frames_seen
-    send(L._test_rpub, make("frame_stats", {k: v for k, v in good.items() if k != "frame"}))   # would KeyError in summarize
-    send(L._test_rpub, make("frame_stats", dict(good, cpu_ms="fast")))
-    send(L._test_rpub, make("pose", {"frame": "x"}))
-    send(L._test_rpub, make("frame_stats", good))
-    send(L._test_rpub, make("frame_stats", dict(good, frame=2)))
+    send_envelope(L._test_rpub, make("frame_stats", {k: v for k, v in good.items() if k != "frame"}))   # would KeyError in summarize
+    send_envelope(L._test_rpub, make("frame_stats", dict(good, cpu_ms="fast")))
+    send_envelope(L._test_rpub, make("pose", {"frame": "x"}))
+    send_envelope(L._test_rpub, make("frame_stats", good))
+    send_envelope(L._test_rpub, make("frame_stats", dict(good, frame=2)))
     _pump_for(L, 0.5)
     assert L.frames_seen == base + 2 and L.last_pose is None
     answer = _ask(L, "stats", {"frames": 2, "past": True}, rid="f")

@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 import zmq
 
+from protocol import codec
 from protocol import messages as M
 from protocol import shm
 from protocol.addresses import RunInfo, make_addresses
 from protocol.dataset import open_dataset
 from protocol.point_layout import SlotLayout
-from services.runtime.transport import recv, send_msg
+from services.runtime.transport import recv, send, send_envelope
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -70,13 +71,13 @@ def wait_for(sock, mtype, timeout=20.0):
         if sock.poll(100):
             env = recv(sock)
             if env and env.type == mtype:
-                return M.decode(env)
+                return codec.decode(env)
     raise AssertionError(f"no {mtype}")
 
 
 def request(out, nodes, scheme="rgb", seq=1):
     n = np.asarray(nodes, np.int32)
-    send_msg(out, M.LoadRequest(seq, np.zeros(len(n), np.int32).tobytes(), n.tobytes(), scheme), sender="lod")
+    send(out, M.LoadRequest(seq, np.zeros(len(n), np.int32).tobytes(), n.tobytes(), scheme), sender="lod")
 
 
 def test_loads_into_slots_drops_stale_requests_and_reannounces_cached(loader):
@@ -94,7 +95,7 @@ def test_loads_into_slots_drops_stale_requests_and_reannounces_cached(loader):
     while loader["in"].poll(100):
         env = recv(loader["in"])
         if env.type == "node_ready":
-            got.append(M.decode(env))
+            got.append(codec.decode(env))
     assert len(got) < len(everything) // 2, "stale requests were not dropped"
     m = next(m for m in got if m.node == 5)
     assert m.count == ds.nodes.own_count[5] and m.layout == "rgba8" and m.gen == int(loader["pool"].gen[m.slot])
@@ -102,7 +103,7 @@ def test_loads_into_slots_drops_stale_requests_and_reannounces_cached(loader):
     assert np.abs(pos + np.asarray(m.origin) - ds.node_xyz_world(5)).max() < 1e-3
     assert m.requested_ts > 0 and m.read_ms >= 0
     # released, then asked for again later: announced from the cached slot, same bytes, no read
-    send_msg(loader["out"], M.SlotRelease(m.epoch, [[g.slot, g.gen] for g in got]), sender="render")
+    send(loader["out"], M.SlotRelease(m.epoch, [[g.slot, g.gen] for g in got]), sender="render")
     time.sleep(0.7)
     request(loader["out"], [5], seq=3)
     again = wait_for(loader["in"], "node_ready")
@@ -115,13 +116,13 @@ def test_loads_into_slots_drops_stale_requests_and_reannounces_cached(loader):
 
 def test_a_malformed_message_is_skipped_and_the_loader_keeps_answering(loader):
     """A load_request without its nodes field (ProtocolError) and one whose int32 array is cut
-    (M.arr's ValueError) are logged and skipped: the same process still loads the next request."""
+    (a cut array) are logged and skipped: the same process still loads the next request."""
     from protocol.envelope import make
-    from services.runtime.transport import send
+    from services.runtime.transport import send, send_envelope
     wait_for(loader["in"], "loader_hello")
-    send(loader["out"], make("load_request", {"seq": 1, "clouds": b""}, sender="lod"))
-    send(loader["out"], make("load_request", {"seq": 2, "clouds": b"\0" * 5, "nodes": b"\0" * 5}, sender="lod"))
-    send(loader["out"], make("load_request", {"seq": "x", "clouds": 3, "nodes": b""}, sender="lod"))
+    send_envelope(loader["out"], make("load_request", {"seq": 1, "clouds": b""}, sender="lod"))
+    send_envelope(loader["out"], make("load_request", {"seq": 2, "clouds": b"\0" * 5, "nodes": b"\0" * 5}, sender="lod"))
+    send_envelope(loader["out"], make("load_request", {"seq": "x", "clouds": 3, "nodes": b""}, sender="lod"))
     time.sleep(0.5)
     assert loader["proc"].poll() is None, "the loader died on a malformed message"
     request(loader["out"], [5], seq=3)
@@ -133,11 +134,11 @@ def test_a_malformed_control_message_is_skipped(loader):
     """The launcher's control socket goes through the same filter (services.runtime.inbox) as the others:
     a config without its values and a stop with a number for a target do not end the process."""
     from protocol.envelope import make
-    from services.runtime.transport import send
+    from services.runtime.transport import send, send_envelope
     wait_for(loader["in"], "loader_hello")
     for _ in range(10):                          # PUB/SUB: repeat until the subscriber has joined
-        send(loader["control"], make("config", {"seq": 7}, sender="launcher"))
-        send(loader["control"], make("stop", {"target": 3}, sender="launcher"))
+        send_envelope(loader["control"], make("config", {"seq": 7}, sender="launcher"))
+        send_envelope(loader["control"], make("stop", {"target": 3}, sender="launcher"))
         time.sleep(0.05)
     time.sleep(0.5)
     assert loader["proc"].poll() is None, "the loader died on a malformed control message"

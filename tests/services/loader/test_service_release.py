@@ -5,9 +5,10 @@ import time
 
 import pytest
 
+from protocol import codec
 from protocol import messages as M
 from protocol import shm
-from services.runtime.transport import recv, send_msg
+from services.runtime.transport import recv, send
 
 from .test_service_process import loader_process, request, wait_for
 
@@ -29,12 +30,12 @@ def _ready(sock, secs):
         if sock.poll(50):
             env = recv(sock)
             if env is not None and env.type == "node_ready":
-                got.append(M.decode(env))
+                got.append(codec.decode(env))
     return got
 
 
 def _release(loader, epoch, pairs):
-    send_msg(loader["out"], M.SlotRelease(epoch, [[int(s), int(g)] for s, g in pairs]), sender="render")
+    send(loader["out"], M.SlotRelease(epoch, [[int(s), int(g)] for s, g in pairs]), sender="render")
 
 
 def test_a_stale_generation_release_leaves_the_reused_slot_pinned(loader):

@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 import zmq
 
+from protocol import codec
 from protocol import messages as M
 from protocol.addresses import CONFIG_FILE, RunInfo, make_addresses
 from protocol.config import defaults
 from protocol.dataset import NodeTable, open_dataset
-from services.runtime.transport import recv, send_msg
+from services.runtime.transport import recv, send, send_envelope
 from services.lod import CloudView, Eye, SelectionRequest, select
 from services.lod.service import depth_range_of, pose_eyes, resident_mapping
 from services.render.hmd.optics import VIVE, eye_offset, head_matrix, look_at_angles, projection
@@ -127,7 +128,7 @@ class Peers:
         self.heartbeat = None
 
     def send(self, sock, msg):
-        send_msg(sock, msg, sender="test")
+        send(sock, msg, sender="test")
 
     def set_config(self, **values):
         """As the launcher: a new seq on a change, the same message again every so often."""
@@ -150,7 +151,7 @@ class Peers:
             while time.monotonic() < t_end:
                 if self.lists.poll(20):
                     env = recv(self.lists)
-                    dl = M.decode(env)
+                    dl = codec.decode(env)
                     if dl.frame == self.frame:
                         if wall_ms is not None:
                             self.send(self.render_pub, M.FrameStats(self.frame, 1.0, 1.0, wall_ms, 0, 0, wall_ms, 0,
@@ -165,7 +166,7 @@ class Peers:
         while self.launcher_in.poll(0):
             env = recv(self.launcher_in)
             if env and env.type == M.Heartbeat.TYPE:
-                self.heartbeat = M.decode(env)
+                self.heartbeat = codec.decode(env)
 
     def counters(self, timeout: float = 5.0) -> dict:
         """The lod heartbeat's counters once every frame_stats sent so far is in them."""
@@ -182,7 +183,7 @@ class Peers:
         while self.loader_in.poll(0):
             env = recv(self.loader_in)
             if env and env.type == M.LoadRequest.TYPE:
-                out.append(M.decode(env))
+                out.append(codec.decode(env))
         return out
 
     def last_load_request(self, settle: float = 0.3, timeout: float = 10.0):
@@ -193,7 +194,7 @@ class Peers:
             if self.loader_in.poll(int(settle * 1000)):
                 env = recv(self.loader_in)
                 if env and env.type == M.LoadRequest.TYPE:
-                    last = M.decode(env)
+                    last = codec.decode(env)
             elif last is not None:
                 return last
         raise AssertionError("lod sent no load request")
@@ -266,36 +267,36 @@ def test_resident_and_stale_nodes_are_drawn_and_stale_ones_requested_again(lod, 
     while first.budget != 60_000:
         first = lod.step(lod.pose, None)
         assert time.monotonic() < deadline, "the config was not applied"
-    assert len(M.arr(first.nodes, np.int32)) == 0                   # nothing is resident yet
-    assert M.arr(lod.last_load_request().nodes, np.int32).tolist() == [0]   # the root first
+    assert len(first.nodes) == 0                   # nothing is resident yet
+    assert lod.last_load_request().nodes.tolist() == [0]   # the root first
     _resident_everything(lod, dataset)
-    while len(M.arr((dl := lod.step(lod.pose, None)).nodes, np.int32)) < 10:
+    while len((dl := lod.step(lod.pose, None)).nodes) < 10:
         assert time.monotonic() < deadline, "resident nodes were not drawn"
-    drawn = M.arr(dl.nodes, np.int32)
+    drawn = dl.nodes
     assert 0.9 * 60_000 <= dl.points <= 60_000 and dl.budget == 60_000
-    assert M.arr(lod.last_load_request().nodes, np.int32).tolist() == []   # all there: the queue cancelled
+    assert lod.last_load_request().nodes.tolist() == []   # all there: the queue cancelled
     stale = drawn[[1, 5]]                                            # now only in another colour scheme
     _resident_everything(lod, dataset, stale_nodes=stale)
     for _ in range(3):
         dl = lod.step(lod.pose, None)
-    assert M.arr(dl.nodes, np.int32).tolist() == drawn.tolist()      # still drawn: the view never empties
+    assert dl.nodes.tolist() == drawn.tolist()      # still drawn: the view never empties
     req = lod.last_load_request()
-    assert sorted(M.arr(req.nodes, np.int32).tolist()) == sorted(stale.tolist())   # and requested again
+    assert sorted(req.nodes.tolist()) == sorted(stale.tolist())   # and requested again
 
 
 def test_malformed_messages_are_skipped_and_lod_keeps_answering(lod, dataset):
     """A pose without its projections (ProtocolError), a resident list whose uint64 keys are cut
-    (M.arr's ValueError), a frame_stats with a string for a number and one with a NaN frame time:
+    (a cut array), a frame_stats with a string for a number and one with a NaN frame time:
     the same lod process skips them and keeps answering with a finite budget."""
     from protocol.envelope import make
-    from services.runtime.transport import send
+    from services.runtime.transport import send, send_envelope
     lod.step(lod.pose, None, timeout=30)                       # the process is up and answering
     p = lod.pose
-    send(lod.render_pub, make("pose", {"frame": 10**6, "t_display": 0.0, "head": p.head, "views": p.views}))
-    send(lod.render_pub, make("resident", {"frame": 1, "keys": b"\1" * 12}))
-    send(lod.render_pub, make("frame_stats", {**M.body_of(M.FrameStats(1, 1, 1, 5.0, 0, 0, 0, 0, 0, 0, 0)),
+    send_envelope(lod.render_pub, make("pose", {"frame": 10**6, "t_display": 0.0, "head": p.head, "views": p.views}))
+    send_envelope(lod.render_pub, make("resident", {"frame": 1, "keys": b"\1" * 12}))
+    send_envelope(lod.render_pub, make("frame_stats", {**codec.body_of(M.FrameStats(1, 1, 1, 5.0, 0, 0, 0, 0, 0, 0, 0)),
                                               "wall_ms": "slow"}))
-    send(lod.render_pub, M.envelope(M.FrameStats(1, 1, 1, float("nan"), 0, 0, 0, 0, 0, 0, 0), sender="test"))
+    send_envelope(lod.render_pub, codec.envelope(M.FrameStats(1, 1, 1, float("nan"), 0, 0, 0, 0, 0, 0, 0), sender="test"))
     time.sleep(0.3)
     _resident_everything(lod, dataset)
     budgets = [lod.step(lod.pose, 20.0).budget for _ in range(5)]

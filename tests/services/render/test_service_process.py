@@ -10,11 +10,12 @@ from pathlib import Path
 import pytest
 import zmq
 
+from protocol import codec
 from protocol import messages as M
 from protocol import shm
 from protocol.addresses import RunInfo, make_addresses
 from protocol.envelope import make
-from services.runtime.transport import recv, send
+from services.runtime.transport import recv, send, send_envelope
 
 ROOT = Path(__file__).resolve().parents[3]
 pytest.importorskip("moderngl")
@@ -64,7 +65,7 @@ def newest_frame(sock, timeout=30.0) -> int:
             while sock.poll(0):
                 env = recv(sock)
                 if env is not None and env.type == "frame_stats":
-                    frame = max(frame, M.decode(env).frame)
+                    frame = max(frame, codec.decode(env).frame)
             if frame >= 0:
                 return frame
     raise AssertionError("render published no frames")
@@ -74,16 +75,16 @@ def test_malformed_messages_are_skipped_and_render_keeps_drawing(render):
     f0 = newest_frame(render["frames"])
     lod, inter = render["ends"]["lod_pub"], render["ends"]["interaction_pub"]
     for _ in range(3):      # a PUB drops what it sends before the SUB's subscription arrived: repeat
-        send(lod, make("draw_list", {"frame": 1, "pose_ts": 0.0, "clouds": b"", "nodes": b"", "budget": 1},
+        send_envelope(lod, make("draw_list", {"frame": 1, "pose_ts": 0.0, "clouds": b"", "nodes": b"", "budget": 1},
                        sender="lod"))
-        send(lod, make("draw_list", {"frame": 2, "pose_ts": 0.0, "clouds": b"\0" * 4, "nodes": b"",
+        send_envelope(lod, make("draw_list", {"frame": 2, "pose_ts": 0.0, "clouds": b"\0" * 4, "nodes": b"",
                                      "sizes": b"\0" * 4, "budget": 1}, sender="lod"))
-        send(inter, make("action", {"name": "cloud_transform", "args": {"cloud": 0, "matrix": [1.0] * 12}},
+        send_envelope(inter, make("action", {"name": "cloud_transform", "args": {"cloud": 0, "matrix": [1.0] * 12}},
                          sender="interaction"))
-        send(inter, make("action", {"name": "navigate", "args": {"translate": "up", "yaw": "x"}},
+        send_envelope(inter, make("action", {"name": "navigate", "args": {"translate": "up", "yaw": "x"}},
                          sender="interaction"))
-        send(render["inbox"], make("node_ready", {"epoch": 1, "slot": 0}, sender="loader"))
-        send(render["inbox"], make("node_ready", {"epoch": 1, "slot": 10**9, "cloud": 0, "node": 1, "count": 5,
+        send_envelope(render["inbox"], make("node_ready", {"epoch": 1, "slot": 0}, sender="loader"))
+        send_envelope(render["inbox"], make("node_ready", {"epoch": 1, "slot": 10**9, "cloud": 0, "node": 1, "count": 5,
                                                   "layout": "rgba8", "scheme": "rgb", "origin": [0, 0, 0],
                                                   "depth": 0, "nbytes": 5}, sender="loader"))
         time.sleep(0.3)

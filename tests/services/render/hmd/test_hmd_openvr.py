@@ -14,6 +14,7 @@ import numpy as np
 import openvr
 import pytest
 
+from protocol import codec
 from protocol import messages as M
 from protocol.envelope import pack, unpack
 from services.interaction.service import map_event
@@ -116,8 +117,8 @@ def test_trigger_press_carries_the_ray_in_the_format_interaction_picks_along():
     assert (src, kind, code) == ("hmd", "button", "33") and len(value) == 7 and value[0] == 1.0
     assert all(type(v) is float for v in value)
     # through the wire (msgpack float64) and the interaction's binding: a pick along that ray
-    env = unpack(pack(M.envelope(M.InputEvent(src, kind, code, value), sender="render")))
-    ev = M.decode(env)
+    env = unpack(pack(codec.envelope(M.InputEvent(src, kind, code, value), sender="render")))
+    ev = codec.decode(env)
     assert ev.value == value
     actions = map_event(ev, {}, 1.0)
     assert [a.name for a in actions] == ["pick"] and actions[0].args["ray"] == value[1:7]

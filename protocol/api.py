@@ -1,17 +1,16 @@
-"""The requests of the public socket API (JSON; the request id in the envelope, the reply type
-``<type>_reply``), and which of them the interaction service answers.
+"""The public socket API (JSON; the request id in the envelope, the reply type ``<type>_reply``):
+its requests, and which service answers each.
 
-Why apart from the runtime messages (``protocol.messages_runtime``): this is the contract that
-scripts, the CLI and the bench drive pcvr by, so it must change only on purpose; SPEC.md lists
-every field. The classes register in the one registry of ``protocol.message_codec``; import them
-through ``protocol.messages``.
+Why apart from the runtime messages (``protocol.messages``): this is the contract that scripts,
+the CLI and the bench drive pcvr by, so it must change only on purpose; SPEC.md lists every
+field. The classes register in the one registry of ``protocol.codec``.
 """
 from __future__ import annotations
 
 from dataclasses import field
 from typing import ClassVar
 
-from protocol.message_codec import message
+from protocol.codec import message
 
 # ---- public socket API (JSON; request id in the envelope, reply type <type>_reply) ----------
 
