@@ -1,130 +1,160 @@
-"""The panel's actions box: head-path playback, a screenshot per eye with its thumbnail, the
-frame-time measurement, and shutdown.
+"""The panel's actions, one widget each: head-path playback, a screenshot per eye, the timed
+measurement, and shutdown.
 
-Why these live together: each sends one request the run answers after a while (a path starts, an
-eye image is read back, N frames are measured, every service stops), so each button shows its
-own result where it was pressed and a failure goes to the status bar like every other error. The
-measurement has its own runner, so a long one never holds up the polling; shutdown needs a
-second click within 3 s. A mix-in of :class:`services.ui.panel.ControlPanel`, which holds
-``model``, ``runner``, ``measure_runner``, ``shots_dir``, ``show_info`` and ``show_error``.
+Each sends one request the run answers after a while: the widget emits a signal with what the
+user chose, and :class:`services.ui.panel.ControlPanel` sends the request and hands the answer
+back to the widget's ``show_*`` method (a failure goes to the status bar).
 """
 from __future__ import annotations
 
 import time
 from pathlib import Path
 
-from PySide6.QtCore import Qt, QTimer
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QPixmap
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGridLayout, QGroupBox, QHBoxLayout, QLabel,
-                               QPushButton, QSpinBox, QVBoxLayout)
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGridLayout, QHBoxLayout, QLabel, QPushButton,
+                               QSpinBox, QVBoxLayout, QWidget)
 
-from services.ui.fmt import compact_table
+from services.ui.fmt import measurement_text
 from services.ui.model import HEAD_PATHS
 
+EYES = ("left", "right")
 
-class ActionsBox:
-    def _actions_box(self) -> QGroupBox:
-        box = QGroupBox("Actions")
-        v = QVBoxLayout(box)
-        h = QHBoxLayout()
-        self.path_combo = QComboBox()
-        self.path_combo.setEditable(True)
-        self.path_combo.addItems(HEAD_PATHS)
-        self.path_combo.setToolTip("a built-in head path, or a JSON/CSV head path file")
-        self.speed_spin = QDoubleSpinBox()
-        self.speed_spin.setRange(0.05, 20.0)
-        self.speed_spin.setValue(1.0)
-        self.speed_spin.setSuffix("×")
-        self.loop_check = QCheckBox("loop")
-        self.loop_check.setChecked(True)
-        self.play_button = QPushButton("Play head path")
-        self.play_button.clicked.connect(self.play_path)
-        for w in (self.path_combo, self.speed_spin, self.loop_check, self.play_button):
+
+def _bare(layout):
+    """A widget's own layout without margins, so the widget lines up like the layout would alone."""
+    layout.setContentsMargins(0, 0, 0, 0)
+    return layout
+
+
+class HeadPathBox(QWidget):
+    """A head path (built-in or a file), its speed and loop; Play emits ``play_requested(path, speed, loop)``."""
+
+    play_requested = Signal(str, float, bool)
+
+    def __init__(self, parent: QWidget | None = None):
+        super().__init__(parent)
+        h = _bare(QHBoxLayout(self))
+        self.combo = QComboBox()
+        self.combo.setEditable(True)
+        self.combo.addItems(HEAD_PATHS)
+        self.combo.setToolTip("a built-in head path, or a JSON/CSV head path file")
+        self.speed = QDoubleSpinBox()
+        self.speed.setRange(0.05, 20.0)
+        self.speed.setValue(1.0)
+        self.speed.setSuffix("×")
+        self.loop = QCheckBox("loop")
+        self.loop.setChecked(True)
+        self.button = QPushButton("Play head path")
+        self.button.clicked.connect(self.request)
+        for w in (self.combo, self.speed, self.loop, self.button):
             h.addWidget(w)
-        v.addLayout(h)
-        shots = QGridLayout()
-        self.shot_buttons, self.thumbs = {}, {}
-        for col, eye in enumerate(("left", "right")):
+
+    def request(self) -> None:
+        path = self.combo.currentText().strip() or "orbit"
+        self.play_requested.emit(path, self.speed.value(), self.loop.isChecked())
+
+
+class ScreenshotBox(QWidget):
+    """A button and a thumbnail per eye; a button emits ``screenshot_requested(eye)``."""
+
+    screenshot_requested = Signal(str)
+
+    def __init__(self, shots_dir: Path, parent: QWidget | None = None):
+        super().__init__(parent)
+        v = _bare(QVBoxLayout(self))
+        grid = QGridLayout()
+        self.buttons: dict[str, QPushButton] = {}
+        self.thumbs: dict[str, QLabel] = {}
+        for col, eye in enumerate(EYES):
             b = QPushButton(f"Screenshot {eye} eye")
-            b.clicked.connect(lambda _=False, e=eye: self.take_screenshot(e))
+            b.clicked.connect(lambda _=False, e=eye: self.screenshot_requested.emit(e))
             thumb = QLabel("no screenshot yet")
             thumb.setAlignment(Qt.AlignCenter)
             thumb.setFixedSize(190, 128)
             thumb.setStyleSheet("border: 1px solid palette(mid);")
-            shots.addWidget(b, 0, col)
-            shots.addWidget(thumb, 1, col)
-            self.shot_buttons[eye], self.thumbs[eye] = b, thumb
-        v.addLayout(shots)
-        self.shot_label = QLabel(f"saved under {self.shots_dir}")
-        self.shot_label.setWordWrap(True)
-        v.addWidget(self.shot_label)
-        m = QHBoxLayout()
-        self.measure_frames = QSpinBox()
-        self.measure_frames.setRange(2, 20000)
-        self.measure_frames.setValue(300)
-        self.measure_frames.setSuffix(" frames")
-        self.measure_button = QPushButton("Measure")
-        self.measure_button.setToolTip("frame-time percentiles over the next N frames (the stats request)")
-        self.measure_button.clicked.connect(self.measure)
-        m.addWidget(self.measure_frames)
-        m.addWidget(self.measure_button, 1)
-        v.addLayout(m)
-        self.measure_label = QLabel("")
-        self.measure_label.setStyleSheet("font-family: monospace;")
-        self.measure_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
-        v.addWidget(self.measure_label)
-        self.shutdown_button = QPushButton("Shut down pcvr…")
-        self.shutdown_button.setToolTip("stop every service of this run (click twice)")
-        self.shutdown_button.clicked.connect(self.request_shutdown)
-        v.addWidget(self.shutdown_button)
-        return box
-
-    # ---- actions ----------------------------------------------------------------------------------
-    def measure(self) -> None:
-        frames = self.measure_frames.value()
-        self.measure_button.setEnabled(False)
-        self.measure_label.setText(f"measuring {frames} frames…")
-
-        def done(summary):
-            self.measure_button.setEnabled(True)
-            self.measure_result = summary
-            fps = f"{summary['fps']:.1f} fps" if summary.get("fps") else "fps unknown"
-            head = f"{summary.get('frames', 0)} frames, {fps}, {summary.get('missed_vsyncs', 0)} missed vsyncs"
-            self.measure_label.setText(head + "\n" + compact_table(summary))
-
-        def failed(why):
-            self.measure_button.setEnabled(True)
-            self.measure_label.setText("")
-            self.show_error(why)
-        self.measure_runner.submit(self.model.measure, frames, on_ok=done, on_err=failed, tag="measure")
-
-    def play_path(self) -> None:
-        path = self.path_combo.currentText().strip() or "orbit"
-        self.runner.submit(self.model.play_path, path, self.speed_spin.value(), self.loop_check.isChecked(),
-                           on_ok=lambda _b: self.show_info(f"playing head path {path!r}"), on_err=self.show_error,
-                           tag="play")
-
-    def take_screenshot(self, eye: str, save: bool = True) -> None:
-        self.runner.submit(self.model.screenshot, eye, self.shots_dir if save else None,
-                           on_ok=lambda r, e=eye: self.show_screenshot(e, *r), on_err=self.show_error, tag="shot")
+            grid.addWidget(b, 0, col)
+            grid.addWidget(thumb, 1, col)
+            self.buttons[eye], self.thumbs[eye] = b, thumb
+        v.addLayout(grid)
+        self.label = QLabel(f"saved under {shots_dir}")
+        self.label.setWordWrap(True)
+        v.addWidget(self.label)
 
     def show_screenshot(self, eye: str, png: bytes, path: Path | None) -> None:
+        """The eye's PNG as its thumbnail; where it was saved (when it was) under the thumbnails."""
         pix = QPixmap()
         pix.loadFromData(png, "PNG")
         thumb = self.thumbs[eye]
         thumb.setPixmap(pix.scaled(thumb.size(), Qt.KeepAspectRatio, Qt.SmoothTransformation))
         thumb.setToolTip(str(path) if path else f"{eye} eye, {pix.width()}x{pix.height()}")
         if path:
-            self.shot_label.setText(f"{eye} eye ({pix.width()}x{pix.height()}) saved to {path}")
-            self.show_info(f"saved {path}")
+            self.label.setText(f"{eye} eye ({pix.width()}x{pix.height()}) saved to {path}")
 
-    def request_shutdown(self) -> None:
+
+class MeasureBox(QWidget):
+    """A frame count and Measure, which greys itself and emits ``measure_requested(frames)`` until
+    :meth:`show_result` (the stats reply, kept as :attr:`result`) or :meth:`show_failed`."""
+
+    measure_requested = Signal(int)
+
+    def __init__(self, parent: QWidget | None = None):
+        super().__init__(parent)
+        v = _bare(QVBoxLayout(self))
+        row = QHBoxLayout()
+        self.frames = QSpinBox()
+        self.frames.setRange(2, 20000)
+        self.frames.setValue(300)
+        self.frames.setSuffix(" frames")
+        self.button = QPushButton("Measure")
+        self.button.setToolTip("frame-time percentiles over the next N frames (the stats request)")
+        self.button.clicked.connect(self.request)
+        row.addWidget(self.frames)
+        row.addWidget(self.button, 1)
+        v.addLayout(row)
+        self.label = QLabel("")
+        self.label.setStyleSheet("font-family: monospace;")
+        self.label.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        v.addWidget(self.label)
+        self.result: dict | None = None
+
+    def request(self) -> None:
+        frames = self.frames.value()
+        self.button.setEnabled(False)
+        self.label.setText(f"measuring {frames} frames…")
+        self.measure_requested.emit(frames)
+
+    def show_result(self, summary: dict) -> None:
+        self.button.setEnabled(True)
+        self.result = summary
+        self.label.setText(measurement_text(summary))
+
+    def show_failed(self) -> None:
+        self.button.setEnabled(True)
+        self.label.setText("")
+
+
+class ShutdownButton(QPushButton):
+    """The first click arms it for ``ARMED_S`` seconds (its text says so); a second click within
+    them emits ``shutdown_requested``."""
+
+    shutdown_requested = Signal()
+    TEXT = "Shut down pcvr…"
+    ARMED_TEXT = "Click again to stop every service"
+    ARMED_S = 3.0
+
+    def __init__(self, parent: QWidget | None = None):
+        super().__init__(self.TEXT, parent)
+        self.setToolTip("stop every service of this run (click twice)")
+        self._armed_at = 0.0
+        self.clicked.connect(self._click)
+
+    def _click(self) -> None:
         now = time.monotonic()
-        if now - self._shutdown_armed > 3.0:
-            self._shutdown_armed = now
-            self.shutdown_button.setText("Click again to stop every service")
-            QTimer.singleShot(3000, lambda: self.shutdown_button.setText("Shut down pcvr…"))
+        if now - self._armed_at > self.ARMED_S:
+            self._armed_at = now
+            self.setText(self.ARMED_TEXT)
+            QTimer.singleShot(int(self.ARMED_S * 1000), self, lambda: self.setText(self.TEXT))
             return
-        self._shutdown_armed = 0.0
-        self.runner.submit(self.model.shutdown, on_ok=lambda _b: self.show_info("pcvr is shutting down"),
-                           on_err=self.show_error, tag="shutdown")
+        self._armed_at = 0.0
+        self.shutdown_requested.emit()

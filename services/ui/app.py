@@ -59,14 +59,14 @@ def render_png(panel: ControlPanel, out: str | Path, polls: int = 6, measure_fra
     out = Path(out)
     for eye in ("left", "right"):
         panel.take_screenshot(eye, save=False)
-    panel.measure_frames.setValue(measure_frames)
-    panel.measure()
+    panel.measurement.frames.setValue(measure_frames)
+    panel.measurement.request()
     for _ in range(polls):
         panel.poll()
         wait_for(lambda: not panel.runner.busy("poll"), timeout)
         wait_for(lambda: False, 0.25)
     wait_for(lambda: panel.runner.pending == 0 and panel.measure_runner.pending == 0, timeout)
-    panel.show_info(f"connected to {panel.model.client.endpoint}")
+    panel.show_info(f"connected to {panel.model.endpoint}")
     QCoreApplication.processEvents()
     out.parent.mkdir(parents=True, exist_ok=True)
     if not panel.grab().save(str(out), "PNG"):
@@ -87,7 +87,5 @@ def main(model: PanelModel, screenshot: str | None = None, shots_dir: str | None
         with quit_on_signals(app):
             return int(app.exec())
     finally:
-        panel.timer.stop()
-        panel.runner.close(wait=True)
-        panel.measure_runner.close(wait=True)
+        panel.stop()
         panel.deleteLater()

@@ -1,4 +1,4 @@
-"""Text for the panel: stat rows, numbers, uptimes, the percentile table (plain Python, no Qt)."""
+"""Text for the panel: stat rows, numbers, uptimes, a measurement and its percentile table (plain Python, no Qt)."""
 from __future__ import annotations
 
 STAT_ROWS = (("fps", "fps"), ("cpu ms", "cpu_ms"), ("cpu p99 ms", "cpu_p99_ms"), ("gpu ms", "gpu_ms"),
@@ -13,6 +13,13 @@ def compact_table(summary: dict, keys=("cpu_ms", "gpu_ms", "wall_ms"), cols=("me
         if d.get("n"):
             lines.append(f"{k.replace('_ms', ' ms'):8s}" + "".join(f"{d[c]:8.2f}" for c in cols))
     return "\n".join(lines)
+
+
+def measurement_text(summary: dict) -> str:
+    """A stats reply as the measure box shows it: frames, fps and missed vsyncs above the table."""
+    fps = f"{summary['fps']:.1f} fps" if summary.get("fps") else "fps unknown"
+    head = f"{summary.get('frames', 0)} frames, {fps}, {summary.get('missed_vsyncs', 0)} missed vsyncs"
+    return head + "\n" + compact_table(summary)
 
 
 def fmt_uptime(s: float) -> str:

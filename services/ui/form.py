@@ -4,8 +4,9 @@ A checkbox per bool, a combo per key with choices, a spin box per ranged int/flo
 for open-ended numbers (``elevation.min``: empty = automatic). Groups come from
 :func:`services.ui.model.form_groups`; every editor carries the key's help, range and default as
 its tooltip. Children of a switch (``edl.strength`` under ``edl``) are greyed while it is off.
-User edits emit ``changed(name, value)`` (spin boxes once their arrows rest); :meth:`ConfigForm.set_values` shows the run's values
-without emitting anything.
+User edits emit ``changed(name, value)`` (spin boxes once their arrows rest);
+:meth:`ConfigForm.set_values` shows the run's values without emitting anything. :class:`ConfigPane`
+is the panel's right side: the form, scrolling, under a title and "Reset all to defaults".
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from typing import Any
 
 from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox, QHBoxLayout,
-                               QLabel, QLineEdit, QSpinBox, QVBoxLayout, QWidget)
+                               QLabel, QLineEdit, QPushButton, QScrollArea, QSpinBox, QVBoxLayout, QWidget)
 
 from protocol import config as cfg
 from services.ui.model import Widget, format_value, form_groups, parent_of, widget_kind
@@ -178,3 +179,31 @@ class ConfigForm(QWidget):
                 on = self.editors[parent].isChecked()
                 self.editors[name].setEnabled(on)
                 self.labels[name].setEnabled(on)
+
+
+class ConfigPane(QWidget):
+    """The config form in a scroll area under a title and "Reset all to defaults": user edits emit
+    ``changed(name, value)``, the button ``reset_requested``; :meth:`set_values` shows the run's values."""
+
+    changed = Signal(str, object)
+    reset_requested = Signal()
+
+    def __init__(self, keys: tuple[cfg.Key, ...] = cfg.KEYS, parent: QWidget | None = None):
+        super().__init__(parent)
+        self.form = ConfigForm(keys)
+        self.form.changed.connect(self.changed.emit)
+        scroll = QScrollArea()
+        scroll.setWidget(self.form)
+        scroll.setWidgetResizable(True)
+        v = QVBoxLayout(self)
+        v.setContentsMargins(0, 0, 0, 0)
+        bar = QHBoxLayout()
+        bar.addWidget(QLabel("<b>Runtime config</b> (hover a setting for its help; changes apply at once)"), 1)
+        self.defaults_button = QPushButton("Reset all to defaults")
+        self.defaults_button.clicked.connect(lambda: self.reset_requested.emit())
+        bar.addWidget(self.defaults_button)
+        v.addLayout(bar)
+        v.addWidget(scroll, 1)
+
+    def set_values(self, values: dict[str, Any]) -> None:
+        self.form.set_values(values)

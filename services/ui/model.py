@@ -5,6 +5,8 @@ shows: the run's status (services, pids, restarts), the config values, a rolling
 samples (cpu/gpu/wall ms, fps, points, nodes, the dynamic budget) and the last error sentence.
 Every method talks to the socket API synchronously and raises :class:`ApiError` with the server's
 one-sentence reason; the Qt view calls them from one worker thread, never from the GUI thread.
+The status and config replies are read here only (a :class:`Snapshot` carries what the boxes
+show, its :class:`RunHeader` the run's lines); the stats reply is read by :mod:`services.ui.fmt`.
 
 The config form is described by :func:`form_groups`, generated from ``protocol.config.KEYS``:
 a key joins the group of its root name (``edl.strength`` -> ``edl`` -> post-processing); a key
@@ -24,7 +26,8 @@ from protocol import config as cfg
 from protocol.addresses import RUN_FILE
 from services.launcher.client import ApiError, Client
 
-__all__ = ["ApiError", "FrameSample", "PanelModel", "Snapshot", "Widget", "form_groups", "widget_kind", "GROUP_TITLES"]
+__all__ = ["FrameSample", "GROUP_TITLES", "HEAD_PATHS", "PanelModel", "RunHeader", "Snapshot", "Widget", "form_groups",
+           "format_value", "parent_of", "widget_kind"]
 
 GROUP_TITLES = ("Performance techniques", "Point appearance", "Post-processing", "Colour", "Budget", "Other")
 ROOTS = {
@@ -97,6 +100,21 @@ class FrameSample:
     missed: int = 0
 
 
+@dataclass(frozen=True)
+class RunHeader:
+    """What the connection box says about the run, read from its status reply."""
+    run_id: str
+    hmd: str
+    uptime_s: float
+    frames: int
+    datasets: tuple[str, ...]
+
+    @classmethod
+    def of(cls, status: dict) -> "RunHeader":
+        return cls(str(status.get("run_id", "?")), str(status.get("hmd", "?")), float(status.get("uptime_s", 0)),
+                   int(status.get("frames", 0)), tuple(status.get("datasets", ())))
+
+
 @dataclass
 class Snapshot:
     status: dict
@@ -104,6 +122,14 @@ class Snapshot:
     samples: list[FrameSample]
     values: dict[str, Any]
     config_seq: int
+
+    @property
+    def run(self) -> RunHeader:
+        return RunHeader.of(self.status)
+
+    @property
+    def target_fps(self) -> float:
+        return float(self.values.get("target_fps") or 90.0)
 
 
 def _mean(summary: dict, key: str) -> float | None:
@@ -149,6 +175,10 @@ class PanelModel:
         if self.status:
             return str(self.status.get("run_id", "?"))
         return self.client.info.run_id if self.client.info else "?"
+
+    @property
+    def endpoint(self) -> str:
+        return self.client.endpoint
 
     def refresh_status(self) -> dict:
         """One status request: services, a new frame sample, and the config when it changed elsewhere."""

@@ -78,12 +78,12 @@ def test_a_dead_service_shows_down_in_red(qapp):
         snap = Snapshot({"run_id": "r1", "hmd": "simulated", "uptime_s": 3725, "frames": 10, "datasets": ["/x/a.pcvr"]},
                         services, [sample], cfg.defaults(), 3)
         panel.show_snapshot(snap)
-        t = panel.services_table
+        t = panel.connection.services_table
         assert t.item(0, 1).text() == "DOWN: restarting" and t.item(0, 2).text() == "–" and t.item(0, 3).text() == "2"
         assert t.item(0, 0).foreground().color().red() == 255 and t.item(1, 0).foreground().color().red() != 255
-        assert "up 1:02:05" in panel.conn_label.text() and "a.pcvr" in panel.conn_label.text()
-        assert panel.stat_labels["points"].text() == "12,345" and panel.stat_labels["budget"].text() == "100,000"
-        assert panel.stat_labels["fps"].text() == "9.50" and panel.stat_labels["missed"].text() == "0"
+        assert "up 1:02:05" in panel.connection.label.text() and "a.pcvr" in panel.connection.label.text()
+        assert panel.stats.labels["points"].text() == "12,345" and panel.stats.labels["budget"].text() == "100,000"
+        assert panel.stats.labels["fps"].text() == "9.50" and panel.stats.labels["missed"].text() == "0"
     finally:
         panel.close()
         model.close()

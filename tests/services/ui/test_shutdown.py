@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import time
 
 from protocol import shm
 from services.ui.app import wait_for
@@ -38,10 +37,10 @@ def test_shutdown_needs_two_clicks_and_stops_the_run_then_reconnect_finds_the_ne
                 assert wait_for(lambda: not _alive(pid), 10), name
         # a new run in the same place: Reconnect attaches to it (the old run directory is gone)
         second = start_run(dataset, base)
-        panel.reconnect_button.click()
+        panel.connection.reconnect_button.click()
         assert wait_for(lambda: panel.connected and panel.snapshot is not None
                         and panel.snapshot.status["run_id"] == second[1].run_id, 30), panel.errors
-        assert second[1].run_id in panel.windowTitle() and second[1].run_id in panel.conn_label.text()
+        assert second[1].run_id in panel.windowTitle() and second[1].run_id in panel.connection.label.text()
         assert panel.statusBar().currentMessage().startswith(("attached to run", "connected to"))
     finally:
         panel.close()
