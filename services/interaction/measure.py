@@ -14,12 +14,7 @@ when the unit is known.
 """
 from __future__ import annotations
 
-import json
-import logging
 import math
-import os
-import time
-from pathlib import Path
 
 import numpy as np
 
@@ -67,6 +62,18 @@ def distance(a: dict, b: dict, scales: list, models: list) -> dict:
             "how": how}
 
 
+def measurement(mid: str, a: dict, b: dict, scales: list, models: list, unit: dict) -> dict:
+    """The saved record of the measurement ``mid`` from ``a`` to ``b``: the distances, both points
+    and, when the CRS unit has a known length (``unit`` of ``a``'s cloud), the lengths in metres."""
+    m = {"id": mid, **distance(a, b, scales, models), "unit": a["unit"], "world_a": a["world"], "world_b": b["world"],
+         "cloud_a": a["cloud"], "cloud_b": b["cloud"]}
+    if unit["metres"]:
+        m["metres_per_unit"] = unit["metres"]
+        for k in ("horizontal", "vertical", "slope"):
+            m[f"{k}_m"] = m[k] * unit["metres"]
+    return m
+
+
 def measurement_label(m: dict) -> str:
     """What render writes beside a measurement's line: the 3D distance with three decimals in the
     CRS unit (``12.345 m``, ``40.502 ftUS``; no unit when the CRS has none). A damaged record (a
@@ -75,94 +82,3 @@ def measurement_label(m: dict) -> str:
         return f"{float(m['slope']):.3f} {unit_symbol(m.get('unit'))}".rstrip()
     except (KeyError, TypeError, ValueError, AttributeError):
         return "?"
-
-
-class Measurements:
-    """Picked points and measurements of a run; saved to ``interaction.json`` in the run dir so a
-    restarted interaction service keeps them (and the cloud transforms)."""
-
-    def __init__(self, path: str | os.PathLike | None = None):
-        self.path = Path(path) if path else None
-        self.points: dict[str, dict] = {}
-        self.list: list[dict] = []
-        self.pending: str | None = None          # the trigger's first point, waiting for a second
-        self.models: dict[str, list] = {}        # cloud -> 16 floats, only transformed clouds
-        self._next_p = self._next_m = 1
-        if self.path and self.path.is_file():
-            self._load()
-
-    def _load(self) -> None:
-        """Read the saved state; a corrupt file is renamed aside (``<name>.corrupt-<time>``) with a
-        warning, so the next save does not destroy what may still be recovered by hand."""
-        log = logging.getLogger("interaction")
-        try:
-            text = self.path.read_text()
-        except OSError as exc:
-            log.warning("cannot read %s (%s): starting without saved points, measurements and transforms",
-                        self.path, exc)
-            return
-        try:
-            raw = json.loads(text)
-            if not isinstance(raw, dict):
-                raise ValueError(f"a JSON {type(raw).__name__}, not an object")
-            points = dict(raw.get("points", {}))
-            meas = list(raw.get("measurements", []))
-            models = dict(raw.get("models", {}))
-            next_p = int(raw.get("next_point", len(points) + 1))
-            next_m = int(raw.get("next_measurement", len(meas) + 1))
-        except (ValueError, TypeError) as exc:
-            aside = self.path.with_name(f"{self.path.name}.corrupt-{time.strftime('%Y%m%d-%H%M%S')}")
-            try:
-                os.replace(self.path, aside)
-                where = f"moved to {aside.name}"
-            except OSError as err:
-                where = f"could not be moved aside ({err})"
-            log.warning("%s is corrupt (%s): %s; starting without saved points, measurements and transforms",
-                        self.path, exc, where)
-            return
-        self.points, self.list, self.models = points, meas, models
-        self._next_p, self._next_m = next_p, next_m
-
-    def new_point_id(self) -> str:
-        pid = f"p{self._next_p}"
-        self._next_p += 1
-        return pid
-
-    def add_point(self, rec: dict) -> dict:
-        self.points[rec["id"]] = rec
-        self.save()
-        return rec
-
-    def point(self, ref) -> dict:
-        key = str(ref)
-        if key.isdigit():
-            key = f"p{key}"
-        if key not in self.points:
-            known = ", ".join(self.points) or "none yet"
-            raise ValueError(f"no picked point {ref!r} (picked: {known}).")
-        return self.points[key]
-
-    def measure(self, a, b, scales, models) -> dict:
-        pa, pb = self.point(a), self.point(b)
-        m = {"id": f"m{self._next_m}", **distance(pa, pb, scales, models), "unit": pa["unit"],
-             "world_a": pa["world"], "world_b": pb["world"], "cloud_a": pa["cloud"], "cloud_b": pb["cloud"]}
-        self._next_m += 1
-        self.list.append(m)
-        self.save()
-        return m
-
-    def clear(self) -> int:
-        n = len(self.list)
-        self.points.clear()
-        self.list.clear()
-        self.pending = None
-        self.save()
-        return n
-
-    def save(self) -> None:
-        if self.path is None:
-            return
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"points": self.points, "measurements": self.list, "models": self.models,
-                                   "next_point": self._next_p, "next_measurement": self._next_m}))
-        os.replace(tmp, self.path)

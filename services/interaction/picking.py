@@ -169,7 +169,3 @@ def first_on_ray(index: CloudIndex, cloud: int, o, d, radius: float, tan_px: flo
     if where is None:
         return None
     return index.hit(cloud, where[0], where[1], where[2], best_t, reads)
-
-
-# ---- units --------------------------------------------------------------------------------------
-

@@ -14,22 +14,17 @@ trigger measures from the first), ``grip`` (held: moves scale and rotate the sel
 
 API requests that need data (``measure_pick``, ``measure_ray``, ``measure_distance``,
 ``measure_list``, ``measure_clear``, ``transform``, ``navigate``) arrive as ``command`` on
-``control`` and are answered with ``command_reply``. Picking reads the memory-mapped dataset in
-this process (:mod:`services.interaction.picking`), so render's 90 Hz loop never waits for it.
-State (points, measurements, transforms) is saved in the run dir; a restarted interaction keeps
-it, and the transforms are published again every second so a restarted render or lod gets them.
+``control`` and are answered with ``command_reply``; the launcher relays them because the data
+and the state are here, and picking reads the memory-mapped datasets in this process, so
+render's 90 Hz loop never waits for it. A bad argument is the caller's error: it becomes the
+reply's ``error`` and the service goes on.
 
-Bindings (the existing ones stay): trigger / ``m`` pick (second: measure), ``n`` clear the
-measurements, grip held (or ``g`` held) + trackpad / mouse drag: rotate about z and scale the
-selected cloud (the cloud of the last picked point), ``[`` ``]`` rotate it by 15 degrees, ``=``
-``-`` scale it by 1.25, ``t`` teleport above the last picked point (:mod:`services.interaction.bindings`).
-A one-off transform is saved at once; a drag or trackpad stream at most twice a second.
+What is picked, measured and placed is :class:`~services.interaction.scene.Scene`'s, which keeps
+it in the run dir; this process holds the sockets, what render last reported (pose, resident
+nodes), the grip, and the counters of its heartbeat. Matrices and the overlay are published again
+every second so a restarted render or lod catches up; render hands an overlay to its pipeline only
+when its content differs, so a repeat costs little, and the seq grows with every change.
 Every socket is read through :func:`services.runtime.inbox.decoded`: a malformed message is skipped.
-
-This module holds the process: its sockets and state, the input events and the loop. The rest
-are mix-ins of :class:`Interaction`: picking and measuring (:mod:`services.interaction.measuring`),
-cloud transforms and navigation (:mod:`services.interaction.cloud_moves`), the overlay
-(:mod:`services.interaction.overlay`) and the API commands (:mod:`services.interaction.commands`).
 """
 from __future__ import annotations
 
@@ -41,24 +36,18 @@ import zmq
 
 from protocol import config as cfg
 from protocol import messages as M
-from protocol.dataset import open_dataset
-from services.runtime.transport import drain
-from services.runtime.inbox import decoded
-from services.interaction import transforms as T
+from services.interaction import viewer
+from services.interaction.arguments import fmt_point
 from services.interaction.bindings import map_event
-from services.interaction.cloud_moves import CloudMoves
-from services.interaction.commands import ApiCommands
-from services.interaction.measure import Measurements
-from services.interaction.measuring import Measuring
-from services.interaction.overlay import OverlayPublisher
-from services.interaction.picking import CloudIndex
+from services.interaction.scene import Scene
+from services.runtime.inbox import decoded
 from services.runtime.service import Service, service_main
+from services.runtime.transport import drain
 
 LOCAL = ("pick", "grip", "transform", "teleport", "measure_clear")
-EYE_HEIGHT = 1.7            # scene units above the picked point after a teleport
 
 
-class Interaction(ApiCommands, Measuring, CloudMoves, OverlayPublisher, Service):
+class Interaction(Service):
     name = "interaction"
 
     def __init__(self, run_dir: str):
@@ -67,29 +56,82 @@ class Interaction(ApiCommands, Measuring, CloudMoves, OverlayPublisher, Service)
                                   subscribe=(M.InputEvent.TYPE, M.Pose.TYPE, M.Resident.TYPE), hwm=200)
         self.control.setsockopt(zmq.SUBSCRIBE, M.InputEvent.TYPE.encode())
         self.pub = self.socket(zmq.PUB, bind="interaction_pub")
-        scene = self.info.scene
-        lo, hi = scene.get("bbox_min", [0, 0, 0]), scene.get("bbox_max", [50, 50, 0])
-        self.step = max(0.5, 0.02 * max(h - l for l, h in zip(lo, hi)))
-        self.datasets = [open_dataset(p) for p in self.info.datasets]
-        self.index = [CloudIndex(ds) for ds in self.datasets]
-        self.initial = [np.asarray(m, np.float64).reshape(4, 4) for m in scene.get("models", [])]
-        self.initial += [np.eye(4)] * (len(self.datasets) - len(self.initial))
-        self.state = Measurements(Path(run_dir) / "interaction.json")
-        self.models = [np.asarray(self.state.models[str(c)], np.float64).reshape(4, 4)
-                       if str(c) in self.state.models else m.copy() for c, m in enumerate(self.initial)]
-        self.resident: dict[int, np.ndarray] = {}
+        arrangement = self.info.scene
+        lo, hi = arrangement.get("bbox_min", [0, 0, 0]), arrangement.get("bbox_max", [50, 50, 0])
+        self.step = max(0.5, 0.02 * max(b - a for a, b in zip(lo, hi, strict=False)))
+        self.scene = Scene(self.info.datasets, arrangement.get("models", []), Path(run_dir) / "interaction.json")
         self.pose: M.Pose | None = None
         self.grip = False
-        self.selected = 0
-        self.counts = {"events": 0, "actions": 0, "picks": 0, "measurements": len(self.state.list),
+        self.counts = {"events": 0, "actions": 0, "picks": 0, "measurements": len(self.scene.measurements),
                        "transforms": 0, "pick_ms": 0.0}
+        self.api = {"measure_pick": self.measure_pick, "measure_ray": self.measure_ray,
+                    "measure_distance": self.measure_distance, "measure_list": self.measure_list,
+                    "measure_clear": self.measure_clear, "transform": self.transform, "navigate": self.navigate}
         self._last_republish = 0.0
         self._overlay_key = None
         self._overlay_seq = 0
-        self._models_dirty = False
-        self._models_saved = 0.0
 
-    # ---- events -------------------------------------------------------------------------------
+    # ---- API commands: arguments in, the scene's answer out ---------------------------------------
+    def command(self, env, cmd: M.Command) -> None:
+        try:
+            handler = self.api.get(cmd.name)
+            if handler is None:
+                raise ValueError(f"interaction has no command {cmd.name!r}.")
+            out = handler(cmd.args)
+        except (ValueError, TypeError, KeyError, np.linalg.LinAlgError) as exc:
+            self.reply(env, cmd.name, error=str(exc) or exc.__class__.__name__)
+            return
+        self.reply(env, cmd.name, out)
+
+    def measure_pick(self, a: dict) -> dict:
+        return self._picked(self.scene.pick_point(a.get("xyz"), a.get("cloud"), a.get("frame") or "world",
+                                                  a.get("radius"), a.get("scope") or "all"))
+
+    def measure_ray(self, a: dict) -> dict:
+        return self._picked(self.scene.pick_ray(a.get("origin"), a.get("direction"), a.get("frame") or "scene",
+                                                a.get("radius"), a.get("radius_px"), a.get("scope") or "resident",
+                                                a.get("cloud"), how="api ray", focal_px=self._focal_px))
+
+    def measure_distance(self, a: dict) -> dict:
+        return self.scene.measure(a.get("a"), a.get("b"))
+
+    def measure_list(self, a: dict) -> dict:
+        return {"points": list(self.scene.points.values()), "measurements": list(self.scene.measurements),
+                "pending": self.scene.pending}
+
+    def measure_clear(self, a: dict) -> dict:
+        return {"cleared": self.scene.clear()}
+
+    def transform(self, a: dict) -> dict:
+        return self._transformed(self.scene.transform(a.get("cloud", 0), a.get("scale"), a.get("rotate_z"),
+                                                      a.get("pivot"), bool(a.get("reset")), a.get("matrix")))
+
+    def navigate(self, a: dict) -> dict:
+        return self._navigate(a.get("translate"), a.get("yaw"), a.get("teleport"), bool(a.get("reset")))
+
+    # ---- what a pick, a transform and a move send and count ---------------------------------------
+    def _focal_px(self) -> float:
+        return viewer.focal_px(self.pose)
+
+    def _picked(self, rec: dict) -> dict:
+        self.counts["picks"] += 1
+        self.counts["pick_ms"] = rec["pick_ms"]
+        self.log.info("picked %s: cloud %d node %d %s %s (%s, %.2f ms)", rec["id"], rec["cloud"], rec["node"],
+                      fmt_point(rec["world"]), rec["unit"], rec["how"], rec["pick_ms"])
+        return rec
+
+    def _transformed(self, out: dict) -> dict:
+        self.publish(M.Action("cloud_transform", {"cloud": out["cloud"], "matrix": list(out["matrix"])}))
+        self.counts["transforms"] += 1
+        self.log.info("cloud %d: scale %.4g, centre %s", out["cloud"], out["scale"], fmt_point(out["centre"]))
+        return out
+
+    def _navigate(self, translate=None, yaw=None, teleport=None, reset: bool = False) -> dict:
+        args = viewer.navigate_args(self.pose, translate, yaw, teleport, reset)
+        self.publish(M.Action("navigate", args))
+        return args
+
+    # ---- events -----------------------------------------------------------------------------------
     def handle(self, ev) -> None:
         if not isinstance(ev, M.InputEvent):
             return
@@ -121,31 +163,40 @@ class Interaction(ApiCommands, Measuring, CloudMoves, OverlayPublisher, Service)
             if "ray" in a:
                 origin, direction = a["ray"][:3], a["ray"][3:6]
             else:
-                origin, direction = self.eye_ray()
-            rec = self.pick_ray(origin, direction, how=f"trigger ({a.get('source', '')})")
-            pending = self.state.pending
-            if pending and pending in self.state.points and pending != rec["id"]:
-                m = self.measure(pending, rec["id"])
-                self.state.pending = None
+                origin, direction = viewer.eye_ray(self.pose)
+            rec = self._picked(self.scene.pick_ray(origin, direction, how=f"trigger ({a.get('source', '')})",
+                                                   focal_px=self._focal_px))
+            m = self.scene.measure_from_pending(rec["id"])
+            if m is not None:
                 self.log.info("measured %s: slope %.4f %s (horizontal %.4f, vertical %.4f)", m["id"], m["slope"],
                               m["unit"], m["horizontal"], m["vertical"])
-            else:
-                self.state.pending = rec["id"]
         elif action.name == "measure_clear":
-            self.state.clear()
-            self.counts["measurements"] = 0
+            self.scene.clear()
         elif action.name == "transform":
-            self.transform(self.selected, scale=a.get("scale"), rotate_z=a.get("rotate_z"),
-                           stream=bool(a.get("stream")))
+            self._transformed(self.scene.transform(self.scene.selected, scale=a.get("scale"),
+                                                   rotate_z=a.get("rotate_z"), stream=bool(a.get("stream"))))
         elif action.name == "teleport":
-            target = self.state.points.get(self.state.pending or "") or (
-                self.state.points[list(self.state.points)[-1]] if self.state.points else None)
-            if target is None:
-                raise ValueError("pick a point first (trigger or m), then teleport to it.")
-            scene = T.to_scene(self.models[target["cloud"]], target["world"])
-            self.navigate(teleport=(scene + [0.0, 0.0, EYE_HEIGHT]).tolist())
+            target = self.scene.teleport_target()
+            self._navigate(teleport=(target + np.array([0.0, 0.0, viewer.EYE_HEIGHT])).tolist())
 
-    # ---- the loop -----------------------------------------------------------------------------
+    # ---- what is published every turn and every second ---------------------------------------------
+    def publish_overlay(self, force: bool = False) -> None:
+        """The overlay when the points or measurements changed, or with ``force``."""
+        key = self.scene.overlay_key()
+        if key != self._overlay_key:
+            self._overlay_key = key
+            self._overlay_seq += 1
+        elif not force:
+            return
+        o = self.scene.overlay()
+        self.send(self.pub, M.Overlay(self._overlay_seq, o.clouds.tobytes(), o.world.tobytes(),
+                                      o.segments.tobytes(), o.labels))
+
+    def republish(self) -> None:
+        for c, matrix in self.scene.moved():
+            self.send(self.pub, M.Action("cloud_transform", {"cloud": c, "matrix": matrix}))
+
+    # ---- the loop ---------------------------------------------------------------------------------
     def run(self) -> None:
         poller = zmq.Poller()
         poller.register(self.events, zmq.POLLIN)
@@ -166,16 +217,17 @@ class Interaction(ApiCommands, Measuring, CloudMoves, OverlayPublisher, Service)
                 elif isinstance(msg, M.Resident):
                     keys = np.r_[M.arr(msg.keys, np.uint64), M.arr(msg.stale, np.uint64)]
                     c, n = M.split_keys(keys)
-                    self.resident = {int(ci): n[c == ci] for ci in np.unique(c)}
+                    self.scene.resident = {int(ci): n[c == ci] for ci in np.unique(c)}
                 else:
                     self.handle(msg)
             now = time.monotonic()
-            self.save_models()
+            self.scene.save_models()
             republish = now - self._last_republish >= 1.0
             self.publish_overlay(force=republish)
             if republish:
                 self._last_republish = now
                 self.republish()
+            self.counts["measurements"] = len(self.scene.measurements)
             self.beat(f"listening: {self.counts['events']} events, {self.counts['actions']} actions, "
                       f"{self.counts['picks']} picks", dict(self.counts))
             poller.poll(50)
@@ -192,10 +244,8 @@ class Interaction(ApiCommands, Measuring, CloudMoves, OverlayPublisher, Service)
             self.command(env, msg)
 
     def close(self) -> None:
-        if hasattr(self, "state"):
-            self.save_models(force=True)
-        for ds in getattr(self, "datasets", []):
-            ds.close()
+        if hasattr(self, "scene"):
+            self.scene.close()
         super().close()
 
 

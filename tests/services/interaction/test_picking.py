@@ -1,56 +1,18 @@
-"""Picking and measuring at UTM scale on a real built dataset (LAS -> kd-tree -> Arrow), no mocks.
-
-The LAS file has offsets of about 5e6 m and a 1 mm grid; two known points A and B sit among
-random ones. Picks must return them exactly (their stored integers) and their distance must
-equal the true one to 1e-6 m; nearest and ray searches must agree with brute force over every
-point of the dataset (so the bounding-box pruning never misses the answer).
+"""Picking at UTM scale on a real built dataset, no mocks: picks return the stored points exactly,
+and nearest and ray searches agree with brute force over every point of the dataset (so the
+bounding-box pruning never misses the answer).
 """
 from __future__ import annotations
 
 import math
-from fractions import Fraction
 
 import numpy as np
 import pytest
 
-from protocol.dataset import open_dataset
+from protocol.crs import crs_unit, geokey_entries
 from services.interaction import transforms as T
-from services.interaction.measure import Measurements, distance, measurement_label, point_record
-from protocol.crs import crs_unit, geokey_entries, unit_symbol
 from services.interaction.picking import CloudIndex, first_on_ray, nearest
-
-OFFSET = (5_123_000.0, 5_987_000.0, 0.0)
-SCALE = 0.001
-# quantized integers of the two known points (world = int * 0.001 + offset)
-A_INT = (123_456, 654_321, 151_234)       # 5_123_123.456, 5_987_654.321, 151.234: above everything
-B_INT = (187_654, 612_345, 98_765)
-
-
-@pytest.fixture(scope="module")
-def utm(tmp_path_factory):
-    laspy = pytest.importorskip("laspy")
-    from services.loader.build import build_dataset
-    d = tmp_path_factory.mktemp("utm")
-    rng = np.random.default_rng(7)
-    n = 6000
-    ints = np.c_[rng.integers(100_000, 200_000, n), rng.integers(600_000, 700_000, n), rng.integers(90_000, 110_000, n)]
-    ints = np.r_[ints, [A_INT, B_INT]]
-    hdr = laspy.LasHeader(point_format=3, version="1.2")
-    hdr.offsets, hdr.scales = np.array(OFFSET), np.array([SCALE] * 3)
-    las = laspy.LasData(hdr)
-    las.X, las.Y, las.Z = ints[:, 0], ints[:, 1], ints[:, 2]
-    src = d / "utm.las"
-    las.write(str(src))
-    out = d / "utm.pcvr"
-    build_dataset([str(src)], str(out), leaf_size=400)
-    ds = open_dataset(out)
-    assert ds.meta.node_count > 7                     # a real tree: pruning has something to prune
-    yield {"ds": ds, "ints": ints}
-    ds.close()
-
-
-def world(q):
-    return np.asarray(q, np.int64) * SCALE + np.asarray(OFFSET)
+from tests.services.interaction.utm import A_INT, B_INT, OFFSET, SCALE, world
 
 
 def every_point(ds):
@@ -66,27 +28,6 @@ def test_picks_return_the_stored_points_exactly(utm):
         assert h.world == tuple(world(q).tolist())
         assert h.offset == pytest.approx(math.sqrt(0.0004**2 + 0.0003**2 + 0.0002**2), abs=1e-8)
         assert h.nodes_read < len(utm["ds"].nodes)    # pruned: not every node was read
-
-
-def test_distance_at_utm_scale_is_exact(utm):
-    ix = CloudIndex(utm["ds"])
-    nodes = ix.candidates(None)
-    ha = nearest(ix, 0, world(A_INT), 0.01, nodes)
-    hb = nearest(ix, 0, world(B_INT), 0.01, nodes)
-    m = np.eye(4)
-    pa, pb = (point_record(p, h, ix.unit, m, "test") for p, h in (("p1", ha), ("p2", hb)))
-    d = distance(pa, pb, [ix.scale], [m])
-    dq = [Fraction(b - a) / 1000 for a, b in zip(A_INT, B_INT)]           # exact decimal truth
-    true_slope = math.sqrt(sum(float(v * v) for v in dq))
-    true_h = math.sqrt(float(dq[0] ** 2 + dq[1] ** 2))
-    assert abs(d["slope"] - true_slope) < 1e-6
-    assert abs(d["horizontal"] - true_h) < 1e-6
-    assert (d["dx"], d["dy"], d["dz"]) == (64.198, -41.976, -52.469)     # b - a, to the millimetre
-    assert d["vertical"] == pytest.approx(52.469, abs=1e-9)
-    assert d["how"] == "quantized"
-    # float32 coordinates (a GPU's) would be off by decimetres here: the test can tell
-    f32 = np.linalg.norm(world(B_INT).astype(np.float32) - world(A_INT).astype(np.float32))
-    assert abs(f32 - true_slope) > 1e-3
 
 
 def test_nearest_agrees_with_brute_force(utm):
@@ -146,22 +87,6 @@ def test_transformed_cloud_picks_in_world_coordinates(utm):
     assert np.abs(back - world(A_INT)).max() < 1e-6                     # round trip at UTM scale
 
 
-def test_measurements_persist(tmp_path, utm):
-    ix = CloudIndex(utm["ds"])
-    path = tmp_path / "interaction.json"
-    s = Measurements(path)
-    for q in (A_INT, B_INT):
-        h = nearest(ix, 0, world(q), 0.01, ix.candidates(None))
-        s.add_point(point_record(s.new_point_id(), h, ix.unit, np.eye(4), "test"))
-    m = s.measure("p1", "2", [ix.scale], [np.eye(4)])
-    s.models["0"] = np.eye(4).ravel().tolist()
-    s.save()
-    again = Measurements(path)
-    assert again.list == [m] and set(again.points) == {"p1", "p2"} and again.new_point_id() == "p3"
-    with pytest.raises(ValueError, match="no picked point 'p9'"):
-        again.point("p9")
-
-
 def test_crs_units():
     autzen = ('PROJCS["NAD_1983_HARN_Lambert_Conformal_Conic",GEOGCS["GCS_North_American_1983_HARN",'
               'DATUM["NAD83_HARN",SPHEROID["GRS_1980",6378137,298.257222101]],PRIMEM["Greenwich",0],'
@@ -183,24 +108,3 @@ def test_crs_units():
     assert crs_unit(None, keys) == {"name": "foot", "metres": 0.3048}
     assert crs_unit(None, [1, 1, 0, 1, 3076, 34737, 1, 9002])["name"] == "unknown"
     assert geokey_entries([1, 1, 0, 5, 3076, 0, 1]) == {} and geokey_entries(None) == {}
-
-
-def test_distance_across_two_clouds_goes_through_their_placements():
-    a = {"id": "p1", "cloud": 0, "world": [5_000_000.0, 6_000_000.0, 100.0], "quantized": [0, 0, 0]}
-    b = {"id": "p2", "cloud": 1, "world": [2_600_000.0, 1_200_000.0, 400.0], "quantized": [0, 0, 0]}
-    m0 = T.translation([-5_000_000.0, -6_000_000.0, -100.0])                   # a at the scene origin
-    m1 = T.translation([3.0, 4.0, 12.0]) @ T.translation([-2_600_000.0, -1_200_000.0, -400.0])
-    d = distance(a, b, [np.full(3, 0.01)] * 2, [m0, m1])
-    assert (d["dx"], d["dy"], d["dz"]) == (3.0, 4.0, 12.0)
-    assert d["horizontal"] == 5.0 and d["slope"] == 13.0 and d["how"] == "scene placement"
-    assert d["azimuth_deg"] == pytest.approx(np.degrees(np.arctan2(3.0, 4.0)))
-
-
-def test_labels_print_the_distance_to_the_millimetre_with_a_short_unit():
-    assert [unit_symbol(n) for n in ("metre", "Meter", "foot", "US survey foot", "Foot_US", "kilometre",
-                                     "unknown", None, "chain", "Clarke's foot")] == [
-        "m", "m", "ft", "ftUS", "ftUS", "km", "", "", "chain", "Clarke's foot"]
-    assert measurement_label({"slope": 12.3454, "unit": "metre"}) == "12.345 m"
-    assert measurement_label({"slope": 1234567.0, "unit": "US survey foot"}) == "1234567.000 ftUS"
-    assert measurement_label({"slope": 0.0, "unit": "unknown"}) == "0.000"
-    assert measurement_label({"unit": "metre"}) == measurement_label({"slope": "far"}) == "?"   # damaged records

@@ -1,5 +1,5 @@
-"""The interaction service's state in the run dir (transforms saved, a corrupt file kept aside) and
-the service as a real process that skips malformed messages."""
+"""The interaction service: its transforms reach the run dir when a kill would otherwise lose them,
+and as a real process it skips malformed messages."""
 import json
 import logging
 import os
@@ -16,8 +16,8 @@ import zmq
 from protocol import messages as M
 from protocol.addresses import RunInfo, make_addresses
 from protocol.envelope import make
+from services.interaction.bindings import map_event
 from services.runtime.transport import recv, send, send_msg
-from services.interaction.measure import Measurements
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -47,12 +47,11 @@ def _run_dir(tmp_path, dataset) -> RunInfo:
 
 def _saved(tmp_path) -> np.ndarray:
     """What a restarted service would load: the run dir's file, read afresh (no flush, no close)."""
-    return np.asarray(Measurements(tmp_path / "interaction.json").models["0"]).reshape(4, 4)
+    return np.asarray(json.loads((tmp_path / "interaction.json").read_text())["models"]["0"]).reshape(4, 4)
 
 
 def _press(svc, ev):
     """An input event through the bindings into the service's local actions (what handle does)."""
-    from services.interaction.service import map_event
     for action in map_event(ev, svc.config, svc.step, svc.grip):
         svc.local(action)
 
@@ -62,54 +61,28 @@ def test_a_one_off_transform_is_saved_at_once_a_drag_stream_throttled(tmp_path, 
     _run_dir(tmp_path, dataset)
     svc = Interaction(str(tmp_path))
     try:
-        key = lambda k: M.InputEvent("keyboard", "key", k, [1.0])          # noqa: E731
+        key = lambda k: M.InputEvent("keyboard", "key", k, [1.0])
         _press(svc, key("]"))
-        first = svc.models[0].copy()
-        _press(svc, key("]"))                   # inside the old 0.5 s throttle window: killed right after
-        assert not np.array_equal(svc.models[0], first)
-        assert np.array_equal(_saved(tmp_path), svc.models[0])
+        first = svc.scene.models[0].copy()
+        _press(svc, key("]"))                   # within 0.5 s of the last save: killed right after
+        assert not np.array_equal(svc.scene.models[0], first)
+        assert np.array_equal(_saved(tmp_path), svc.scene.models[0])
         _press(svc, key("="))
-        assert np.array_equal(_saved(tmp_path), svc.models[0])
-        out = svc.transform(0, rotate_z=30.0)   # the API's transform
-        assert np.array_equal(_saved(tmp_path), svc.models[0]) and out["matrix"] == svc.models[0].ravel().tolist()
+        assert np.array_equal(_saved(tmp_path), svc.scene.models[0])
+        out = svc.transform({"cloud": 0, "rotate_z": 30.0})   # the API's transform
+        assert np.array_equal(_saved(tmp_path), svc.scene.models[0])
+        assert out["matrix"] == svc.scene.models[0].ravel().tolist()
         # a drag is many transforms a second: saved at most twice a second, and on close
         _press(svc, M.InputEvent("keyboard", "key", "g", [1.0]))
-        svc._models_saved = time.monotonic()        # as if a save had just happened
+        svc.scene.models_saved = time.monotonic()   # as if a save had just happened
         drag = M.InputEvent("mouse", "move", "look", [8.0, 0.0])
         _press(svc, drag)
         _press(svc, drag)
-        assert not np.array_equal(_saved(tmp_path), svc.models[0])
-        svc.save_models(force=True)
-        assert np.array_equal(_saved(tmp_path), svc.models[0])
+        assert not np.array_equal(_saved(tmp_path), svc.scene.models[0])
+        svc.scene.save_models(force=True)
+        assert np.array_equal(_saved(tmp_path), svc.scene.models[0])
     finally:
         svc.close()
-
-
-def test_a_corrupt_state_file_is_renamed_aside_with_a_warning(tmp_path, caplog):
-    p = tmp_path / "interaction.json"
-    p.write_text('{"points": {"p1": ')
-    with caplog.at_level(logging.WARNING):
-        m = Measurements(p)
-    aside = list(tmp_path.glob("interaction.json.corrupt-*"))
-    assert len(aside) == 1 and aside[0].read_text() == '{"points": {"p1": '
-    assert not p.exists() and m.points == {} and m.models == {}
-    assert any("corrupt" in r.getMessage() and aside[0].name in r.getMessage() for r in caplog.records)
-    m.models["0"] = np.eye(4).ravel().tolist()
-    m.save()                                   # the next save writes a fresh file, the bad one stays
-    assert json.loads(p.read_text())["models"]["0"][0] == 1.0 and aside[0].exists()
-    p.write_text("[1, 2]")                     # valid JSON, but not the state object
-    with caplog.at_level(logging.WARNING):
-        Measurements(p)
-    assert not p.exists() and len(list(tmp_path.glob("interaction.json.corrupt-*"))) >= 1
-
-
-def test_a_good_state_file_is_loaded_and_left_alone(tmp_path):
-    p = tmp_path / "interaction.json"
-    m = Measurements(p)
-    m.models["0"] = np.eye(4).ravel().tolist()
-    m.save()
-    again = Measurements(p)
-    assert again.models == m.models and not list(tmp_path.glob("*.corrupt-*"))
 
 
 def test_malformed_messages_are_skipped_and_the_process_keeps_answering(tmp_path, dataset):

@@ -3,7 +3,7 @@ import pytest
 
 from protocol import messages as M
 from protocol.config import defaults
-from services.interaction.service import map_event
+from services.interaction.bindings import map_event
 
 
 def ev(code, kind="key", value=(1.0,)):
