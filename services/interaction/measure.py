@@ -63,8 +63,8 @@ def distance(a: dict, b: dict, scales: list, models: list) -> dict:
 
 
 def measurement(mid: str, a: dict, b: dict, scales: list, models: list, unit: dict) -> dict:
-    """The saved record of the measurement ``mid`` from ``a`` to ``b``: the distances, both points
-    and, when the CRS unit has a known length (``unit`` of ``a``'s cloud), the lengths in metres."""
+    """The record of measurement ``mid`` from ``a`` to ``b``, built whole (the lengths in metres too,
+    when ``unit``, the CRS unit of ``a``'s cloud, has a known length) so it is saved once."""
     m = {"id": mid, **distance(a, b, scales, models), "unit": a["unit"], "world_a": a["world"], "world_b": b["world"],
          "cloud_a": a["cloud"], "cloud_b": b["cloud"]}
     if unit["metres"]:
