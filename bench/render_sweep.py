@@ -75,7 +75,7 @@ class Floor:
     def __init__(self, ctx, scene: Scene, ids, size_px: float):
         from services.render.pipeline import gl
         from services.render.pipeline.programs import ProgramCache
-        from services.render.pipeline.residency import attribute_words
+        from services.render.pipeline.node_store import attribute_words
 
         self.ctx = ctx
         self.size_px = size_px

@@ -11,11 +11,11 @@ Use (what the render service does each frame)::
     stats = pipe.render(eyes, DrawList(keys_int64, sizes_f32))   # or a list of DrawItem
     pipe.eye_texture(e) / pipe.read_eye(e)
 
-Modules, one concept each: ``pool`` (point-range allocator), ``residency`` (the GPU pool buffers
+Modules, one concept each: ``pool`` (point-range allocator), ``node_store`` (the GPU pool buffers
 and the per-node table), ``frame`` (vectorised per-frame assembly, float64 transforms),
 ``programs`` (config -> options -> shader variants, compiled-program cache), ``gbuffer``
 (targets, allocated per enabled pass), ``passes`` (MSAA and compute resolve, fill / SSAO / EDL /
-blur, present), ``point_draws`` (the hidden-area mask and the two point paths' draws),
+blur, present), ``hidden_area`` (the hidden-area mask), ``point_pass`` (the two point paths' draws),
 ``overlay`` (the measuring overlay: markers on picked points, a line per measurement, controller
 pointers, after the post chain; config ``overlay``), ``labels`` (each measurement's distance as
 text), ``colors`` (every colour table), ``views`` (eye views, reverse-Z projection, draw lists),

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .residency import Residency
+from .node_store import NodeStore
 
 DRAW_FLOATS = 12        # per draw: vec4 clip translation eye 0, eye 1, vec4 (size, elevation, level, layout)
 # moderngl's render_indirect steps 20 bytes per command for arrays too (DrawArraysIndirectCommand
@@ -41,12 +41,12 @@ class Frame:
     nodes: int
 
 
-def cloud_matrices(res: Residency, views, projs) -> tuple[np.ndarray, np.ndarray]:
+def cloud_matrices(store: NodeStore, views, projs) -> tuple[np.ndarray, np.ndarray]:
     """(clouds, 2, 4, 4) float64 clip-from-cloud matrices for both eyes (one eye: repeated)."""
     vs = [np.asarray(v, np.float64) for v in views]
     ps = [np.asarray(p, np.float64) for p in projs]
     vs, ps = (vs + vs)[:2], (ps + ps)[:2]
-    models = res.models or [np.eye(4)]
+    models = store.models or [np.eye(4)]
     full = np.empty((len(models), 2, 4, 4), np.float64)
     for c, model in enumerate(models):
         for e in range(2):
@@ -55,14 +55,14 @@ def cloud_matrices(res: Residency, views, projs) -> tuple[np.ndarray, np.ndarray
     return full, zrow
 
 
-def eye_midpoints(res: Residency, views) -> np.ndarray:
+def eye_midpoints(store: NodeStore, views) -> np.ndarray:
     """The midpoint of the eyes in each cloud's frame (float64), for the front-to-back order."""
     mid = np.mean([np.linalg.inv(np.asarray(v, np.float64))[:3, 3] for v in views], axis=0)
-    models = res.models or [np.eye(4)]
+    models = store.models or [np.eye(4)]
     return np.array([(np.linalg.inv(m) @ np.r_[mid, 1.0])[:3] for m in models])
 
 
-def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views, projs,
+def build_frame(store: NodeStore, keys: np.ndarray, sizes: np.ndarray, views, projs,
                 instances: int, order: str = "front_to_back") -> Frame:
     """Assemble one frame's GPU inputs for the resident subset of ``keys``.
 
@@ -75,12 +75,12 @@ def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views, proj
         raise ValueError(f"unknown draw order {order!r}.")
     keys = np.asarray(keys, np.int64)
     sizes = np.asarray(sizes, np.float32)
-    rows, hit = res.rows_of(keys)
+    rows, hit = store.rows_of(keys)
     if not hit.all():
         rows, sizes = rows[hit], sizes[hit]
     n = len(rows)
-    full, zrow = cloud_matrices(res, views, projs)
-    rec = res.record[rows]                                           # one gather per frame
+    full, zrow = cloud_matrices(store, views, projs)
+    rec = store.record[rows]                                           # one gather per frame
     origin = np.ascontiguousarray(rec[:, 0:3])                       # BLAS path: 4x faster matmul
     multi = len(full) > 1
     cloud = rec[:, 5].astype(np.intp) if multi else None
@@ -91,7 +91,7 @@ def build_frame(res: Residency, keys: np.ndarray, sizes: np.ndarray, views, proj
         # distance of each node origin from the eyes' midpoint, the measure services.lod sorts
         # by, so its lists pass the check as they are; re-sort only when more than
         # SORT_TOLERANCE of neighbouring pairs are out of order - early-z needs a rough order
-        eye_c = eye_midpoints(res, views)                              # (clouds, 3), cloud frames
+        eye_c = eye_midpoints(store, views)                              # (clouds, 3), cloud frames
         d = origin - (eye_c[cloud] if multi else eye_c[0])
         dist = (d * d) @ np.ones(3)
         if np.count_nonzero(np.diff(dist) < 0) > SORT_TOLERANCE * n:

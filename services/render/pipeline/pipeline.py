@@ -1,12 +1,14 @@
-"""PointPipeline: residency, the hidden-area mask, the point pass and the image passes per frame.
+"""PointPipeline: one frame of the resident nodes, from the clear to the per-eye images.
 
 Frame order (paper Fig. 2 / DESIGN "Rendering"): clear (reverse-Z: depth 0, colour the opaque
 ``colors.BACKGROUND``) -> hidden-area mask (black) at depth 1.0 -> all nodes of a cloud in one
 glMultiDrawArraysIndirect per pass (two passes, or one instanced single-pass-stereo pass) -> MSAA resolve -> post chain ->
 measuring overlay (markers, lines; config ``overlay``) -> per-eye present (a copy).
 The Python cost per frame is a constant number of GL calls per cloud plus the vectorised
-:func:`frame.build_frame`; nothing waits for the GPU. The mask and point draws themselves
-(``_mask``, ``_points``, ``_points_compute``) are the mix-in :class:`point_draws.PointDraws`.
+:func:`frame.build_frame`; nothing waits for the GPU. The pipeline keeps the order and the
+frame's bookkeeping; each step is an object that owns its own GL state: the node store
+(:mod:`node_store`), the mask (:mod:`hidden_area`), the point pass (:mod:`point_pass`), the
+image passes (:mod:`passes`, :mod:`gbuffer`) and the overlay (:mod:`overlay`).
 """
 from __future__ import annotations
 
@@ -18,13 +20,14 @@ import moderngl
 
 from . import gl
 from .colors import BACKGROUND
-from .frame import DRAW_FLOATS, INDIRECT_WORDS, build_frame
+from .frame import build_frame
 from .gbuffer import GBuffer
+from .hidden_area import HiddenAreaMask
+from .node_store import NodeStore
 from .overlay import Overlay
 from .passes import Passes
-from .point_draws import PointDraws
-from .programs import Options, ProgramCache, compute_defines, options_from, point_defines_for
-from .residency import Residency
+from .point_pass import PointPass
+from .programs import Options, ProgramCache, options_from
 from .views import DrawItem, DrawList, EyeView, near_of
 
 
@@ -47,7 +50,7 @@ def notes_for(o: Options) -> list[str]:
     return notes
 
 
-class PointPipeline(PointDraws):
+class PointPipeline:
     def __init__(self, ctx: moderngl.Context, eye_size: tuple[int, int], config: Mapping, capacity_points: int,
                  max_nodes: int = 1 << 16):
         gl.require(ctx)
@@ -56,15 +59,12 @@ class PointPipeline(PointDraws):
         self.programs = ProgramCache(ctx)
         self.passes = Passes(ctx, self.programs)
         self.overlay = Overlay(ctx, self.programs)
-        self.res = Residency(ctx, capacity_points, max_nodes)
-        self._draw_buf = ctx.buffer(reserve=max_nodes * DRAW_FLOATS * 4)
-        self._indirect = ctx.buffer(reserve=max_nodes * INDIRECT_WORDS * 4)
-        self._mask_bufs: dict[int, tuple[bytes, moderngl.Buffer, moderngl.VertexArray]] = {}
+        self.store = NodeStore(ctx, capacity_points, max_nodes)
+        self.hidden_area = HiddenAreaMask(ctx, self.programs)
+        self.point_pass = PointPass(ctx, self.programs, self.store, self.eye_size, max_nodes)
         self._queries = [ctx.query(time=True) for _ in range(3)]
         self._frame = 0
-        self._last_eyes = 0
         self.gbuf: GBuffer | None = None
-        self.point_vao = None
         self._uploaded = 0
         self.opts = Options()
         self.notes: list[str] = []
@@ -75,13 +75,7 @@ class PointPipeline(PointDraws):
         """Apply a config (variants compile, targets (de)allocate); returns notes for the user."""
         o = options_from(config)
         self.opts = o
-        self.point_prog = self.programs.get("points", point_defines_for(o))
-        self.compute_progs = None
-        if o.point_path == "compute":
-            self.compute_progs = tuple(self.programs.get("points_compute", compute_defines(o.color_scheme, k))
-                                       for k in (1, 2))
-        self.mask_prog = self.programs.post("hidden_mesh")
-        self._make_vao()
+        self.point_pass.configure(o)
         if self.gbuf is None or not self.gbuf.matches(self.eye_size, o):
             if self.gbuf is not None:
                 self.gbuf.release()
@@ -89,28 +83,7 @@ class PointPipeline(PointDraws):
         self.notes = notes_for(o)
         return list(self.notes)
 
-    def _make_vao(self) -> None:
-        """Point VAO: per-vertex position + attribute word, per-draw records as instanced attributes."""
-        if getattr(self, "point_vao", None) is not None:
-            self.point_vao.release()
-        prog = self.point_prog
-        content = [(self.res.positions, "3f", "in_pos")]
-        if prog.get("in_attr", None) is not None:           # elevation/level read no attribute word
-            content.append((self.res.attributes, "u", "in_attr"))
-        names = [n for n in ("in_c0", "in_c1", "in_info") if prog.get(n, None) is not None]
-        fmt = " ".join("4f" if prog.get(n, None) is not None else "16x" for n in ("in_c0", "in_c1", "in_info"))
-        content.append((self._draw_buf, fmt + "/i", *names))       # a variant may not read all three
-        # no skip_errors: with it, moderngl trips over gl_InstanceID (location -1) and raises
-        # GL_INVALID_VALUE in the single-pass-stereo variants without an attribute word
-        self.point_vao = self.ctx.vertex_array(prog, content)
-        self._draw_buf_size = self._draw_buf.size
-        if self.opts.single_pass_stereo:       # both eye instances of a draw read the same record
-            for name in ("in_c0", "in_c1", "in_info"):
-                member = self.point_prog.get(name, None)
-                if member is not None:
-                    gl.attrib_divisor(self.point_vao, member.location, 2)
-
-    # -- residency ---------------------------------------------------------------------------
+    # -- node storage ------------------------------------------------------------------------
     def upload(self, key: int, layout: str, count: int, data, origin, model, depth: int,
                color_scheme: str | None = None) -> bool:
         """Copy a node's slot bytes into the pool; False when the pool has no room (evict first).
@@ -118,20 +91,20 @@ class PointPipeline(PointDraws):
         ``color_scheme`` is informational (the layout says how the attribute is packed). The
         per-frame upload budget is the render loop's to keep: :meth:`upload_budget_left`.
         """
-        ok = self.res.upload(int(key), layout, count, data, origin, model, depth)
+        ok = self.store.upload(int(key), layout, count, data, origin, model, depth)
         if ok:
             self._uploaded += int(count)
         return ok
 
     def evict(self, key: int) -> None:
-        self.res.evict(int(key))
+        self.store.evict(int(key))
 
     def resident(self) -> set[int]:
-        return self.res.resident()
+        return self.store.resident()
 
     def set_model(self, keys, model) -> None:
         """New float64 model matrix for resident nodes (a cloud transform); takes effect next frame."""
-        self.res.set_model(keys, model)
+        self.store.set_model(keys, model)
 
     def upload_budget_left(self) -> int:
         """Points the render loop may still upload before the next frame (config upload_budget)."""
@@ -139,8 +112,8 @@ class PointPipeline(PointDraws):
 
     def pool_stats(self) -> dict:
         """Pool occupancy: resident nodes and points, free points, the largest free range."""
-        a = self.res.alloc
-        return {"nodes": self.res.nodes, "points": a.used_points, "free_points": a.free_points,
+        a = self.store.alloc
+        return {"nodes": self.store.nodes, "points": a.used_points, "free_points": a.free_points,
                 "largest_free": a.largest_free, "capacity": a.capacity}
 
     def set_overlay(self, points, segments=(), point_colors=None, segment_colors=None, labels=None) -> None:
@@ -170,19 +143,10 @@ class PointPipeline(PointDraws):
         n_eyes = len(eyes)
         dl = DrawList.of(draws)
         sps = o.single_pass_stereo and n_eyes == 2 and o.point_path != "compute"
-        fr = build_frame(self.res, dl.keys, dl.point_size_px, [e.view for e in eyes], [e.proj for e in eyes],
+        fr = build_frame(self.store, dl.keys, dl.point_size_px, [e.view for e in eyes], [e.proj for e in eyes],
                          2 if sps else 1, self._order(o))
         self._uploaded = 0
-        if fr.nodes * INDIRECT_WORDS * 4 > self._indirect.size:
-            self._indirect.orphan(fr.nodes * INDIRECT_WORDS * 8)
-            self._draw_buf.orphan(fr.nodes * DRAW_FLOATS * 8)
-            self._make_vao()
-        if fr.nodes:
-            # orphan first: the GPU may still read last frame's records; new storage, no stall
-            self._indirect.orphan()
-            self._draw_buf.orphan()
-            self._indirect.write(fr.indirect)         # buffer protocol: no intermediate bytes copy
-            self._draw_buf.write(fr.draws)
+        self.point_pass.write(fr)
         t_prep, c_prep = time.perf_counter(), time.thread_time()
 
         q = self._queries[self._frame % 3]
@@ -197,11 +161,13 @@ class PointPipeline(PointDraws):
         w, h = self.eye_size
         halves = [(0, 0, w, h), (w, 0, w, h)]
         if o.hidden_mesh:
-            self._mask(eyes, target, halves)
+            self.hidden_area.draw(eyes, target, halves)
         if o.point_path == "compute":
-            self._points_compute(eyes, fr)
+            self.point_pass.draw_compute(eyes, fr, gb)
+            self.passes.resolve_compute(gb)
+            ctx.memory_barrier()
         else:
-            self._points(eyes, fr, target, halves, sps)
+            self.point_pass.draw(eyes, fr, target, halves, sps)
             if gb.ms_fbo is not None:
                 self.passes.resolve(gb)
         near = near_of(eyes[0].proj)
@@ -210,7 +176,6 @@ class PointPipeline(PointDraws):
             self.overlay.draw(gb.target(final), gb.depth, eyes, self.eye_size)
         self.passes.present(gb, final, n_eyes)
         q.mglo.end()
-        self._last_eyes = n_eyes
         gpu_ms = None
         if self._frame > 1:
             # the query of two frames ago: done by now on a GPU running a frame behind. Reading
@@ -252,12 +217,8 @@ class PointPipeline(PointDraws):
     def release(self) -> None:
         self.overlay.release()
         self.passes.release()
-        for _, buf, vao in self._mask_bufs.values():
-            vao.release()
-            buf.release()
+        self.hidden_area.release()
         if self.gbuf is not None:
             self.gbuf.release()
-        self.res.release()
-        self.point_vao.release()
-        for b in (self._draw_buf, self._indirect):
-            b.release()
+        self.store.release()
+        self.point_pass.release()

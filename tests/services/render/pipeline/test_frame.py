@@ -6,17 +6,17 @@ import pytest
 
 from services.render.pipeline import look_at, perspective
 from services.render.pipeline.frame import build_frame
-from services.render.pipeline.residency import Residency, attribute_words
+from services.render.pipeline.node_store import NodeStore, attribute_words
 
 from .conftest import grid, rgba, slot_bytes
 
 
-def _res(ctx, origins, model=np.eye(4), n=4):
-    res = Residency(ctx, capacity_points=max(len(origins) * n, 16), max_nodes=16)
+def _store(ctx, origins, model=np.eye(4), n=4):
+    store = NodeStore(ctx, capacity_points=max(len(origins) * n, 16), max_nodes=16)
     pos = grid(2, 2, 1.0, 1.0)[:n]
     for k, o in enumerate(origins):
-        assert res.upload(100 + k, "rgba8", n, slot_bytes("rgba8", pos, rgba(n, (9, 9, 9))), o, model, k % 5)
-    return res
+        assert store.upload(100 + k, "rgba8", n, slot_bytes("rgba8", pos, rgba(n, (9, 9, 9))), o, model, k % 5)
+    return store
 
 
 def test_utm_scale_translation_is_exact(gl_ctx):
@@ -24,9 +24,9 @@ def test_utm_scale_translation_is_exact(gl_ctx):
     o = np.array([5_123_456.75, 4_987_654.5, 312.0])
     eye = o + np.array([0.0, -10.25, 0.0])
     view = look_at(eye, o, up=(0, 0, 1))
-    res = _res(gl_ctx, [o])
+    store = _store(gl_ctx, [o])
     proj = perspective(-1, 1, -1, 1, 0.1)
-    fr = build_frame(res, np.array([100]), np.array([2.0], np.float32), [view, view], [proj, proj], 1)
+    fr = build_frame(store, np.array([100]), np.array([2.0], np.float32), [view, view], [proj, proj], 1)
     # the node origin in clip space: x = y = 0, z = near, w = distance
     np.testing.assert_allclose(fr.draws[0, 0:4], [0.0, 0.0, 0.1, 10.25], atol=1e-6)
     np.testing.assert_allclose(fr.draws[0, 4:8], fr.draws[0, 0:4])
@@ -38,34 +38,34 @@ def test_utm_scale_translation_is_exact(gl_ctx):
 
 def test_front_to_back_and_missing_keys(gl_ctx):
     origins = [np.array([0, 0, -z], float) for z in (30, 10, 50, 20)]
-    res = _res(gl_ctx, origins)
+    store = _store(gl_ctx, origins)
     keys = np.array([100, 101, 999, 102, 103])           # 999 is not resident
     sizes = np.arange(5, dtype=np.float32)
     P = [perspective(-1, 1, -1, 1, 0.1)]
-    fr = build_frame(res, keys, sizes, [np.eye(4)], P, 1, "front_to_back")
+    fr = build_frame(store, keys, sizes, [np.eye(4)], P, 1, "front_to_back")
     assert fr.nodes == 4 and fr.points == 16
     assert list(fr.draws[:, 3]) == [10, 20, 30, 50]      # clip w = distance along the view
     assert list(fr.draws[:, 8]) == [1, 4, 0, 3]          # sizes follow their nodes
-    given = build_frame(res, keys, sizes, [np.eye(4)], P, 1, "given")
+    given = build_frame(store, keys, sizes, [np.eye(4)], P, 1, "given")
     assert list(given.draws[:, 3]) == [30, 10, 50, 20]
-    pool = build_frame(res, keys[::-1], sizes[::-1], [np.eye(4)], P, 1, "pool")
+    pool = build_frame(store, keys[::-1], sizes[::-1], [np.eye(4)], P, 1, "pool")
     assert list(pool.draws[:, 3]) == [30, 10, 50, 20]    # upload order (100, 101, 102, 103)
     assert list(pool.draws[:, 8]) == [0, 1, 3, 4]        # sizes still follow their nodes
     assert (fr.indirect[:, 1] == 1).all() and (fr.indirect[:, 0] == 4).all()
     assert list(fr.indirect[:, 3]) == [0, 1, 2, 3]       # base instance = draw record
     assert fr.groups == [(0, 0, 4)]
-    stereo = build_frame(res, keys, sizes, [np.eye(4), np.eye(4)], P + P, 2)
+    stereo = build_frame(store, keys, sizes, [np.eye(4), np.eye(4)], P + P, 2)
     assert (stereo.indirect[:, 1] == 2).all()
 
 
 def test_clouds_grouped_keeping_order(gl_ctx):
-    res = Residency(gl_ctx, capacity_points=64, max_nodes=16)
+    store = NodeStore(gl_ctx, capacity_points=64, max_nodes=16)
     pos = grid(2, 2, 1.0, 1.0)
     m2 = np.eye(4)
     m2[0, 3] = 1000.0
     for k, (z, m) in enumerate([(30, np.eye(4)), (10, m2), (20, np.eye(4)), (5, m2)]):
-        res.upload(k, "rgba8", 4, slot_bytes("rgba8", pos, rgba(4, (1, 1, 1))), np.array([0, 0, -z], float), m, 0)
-    fr = build_frame(res, np.arange(4), np.ones(4, np.float32), [np.eye(4)], [perspective(-1, 1, -1, 1, 0.1)], 1)
+        store.upload(k, "rgba8", 4, slot_bytes("rgba8", pos, rgba(4, (1, 1, 1))), np.array([0, 0, -z], float), m, 0)
+    fr = build_frame(store, np.arange(4), np.ones(4, np.float32), [np.eye(4)], [perspective(-1, 1, -1, 1, 0.1)], 1)
     assert fr.groups == [(0, 0, 2), (1, 2, 2)]
     assert list(fr.draws[:, 3]) == [20, 30, 5, 10]       # front to back within each cloud
     assert fr.draws[2, 0] == pytest.approx(1000.0 * 1.0, rel=1e-6)
@@ -78,12 +78,12 @@ def test_cpu_time_flat_in_node_count(gl_ctx):
     of twice the 1 ms target; bench/render.py reports the real figure.
     """
     def timing(n):
-        res = Residency(gl_ctx, capacity_points=n, max_nodes=n)
+        store = NodeStore(gl_ctx, capacity_points=n, max_nodes=n)
         rng = np.random.default_rng(0)
         pos = np.zeros((1, 3), np.float32)
         origins = rng.normal(size=(n, 3)) * 100
         for k in range(n):
-            res.upload(k, "rgba8", 1, slot_bytes("rgba8", pos, rgba(1, (1, 2, 3))), origins[k], np.eye(4), 3)
+            store.upload(k, "rgba8", 1, slot_bytes("rgba8", pos, rgba(1, (1, 2, 3))), origins[k], np.eye(4), 3)
         v = look_at((1, 2, 3), (0, 0, 0))
         keys = np.argsort(np.linalg.norm(origins - (1, 2, 3), axis=1)).astype(np.int64)   # as lod sends
         sizes = np.ones(n, np.float32)
@@ -91,9 +91,9 @@ def test_cpu_time_flat_in_node_count(gl_ctx):
         best = 1e9
         for _ in range(40):
             t = time.perf_counter()
-            build_frame(res, keys, sizes, [v, v], P, 1)
+            build_frame(store, keys, sizes, [v, v], P, 1)
             best = min(best, time.perf_counter() - t)
-        res.release()
+        store.release()
         return best * 1e3
 
     for attempt in range(3):

@@ -381,7 +381,7 @@ def test_set_model_moves_a_cloud_and_reuses_its_matrix(make):
         p.set_model([1], s)
     p.render(eyes(), [DrawItem(1), DrawItem(2)])
     after = covered(p.read_eye(0))
-    assert len(p.res.models) == 2                            # identity (node 2) + node 1's
+    assert len(p.store.models) == 2                            # identity (node 2) + node 1's
     np.testing.assert_array_equal(after[:, 64:], before[:, 64:])             # node 2 unchanged
     ys_b, ys_a = np.nonzero(before[:, :64])[0].mean(), np.nonzero(after[:, :64])[0].mean()
     assert ys_a < ys_b - 20                                  # node 1 moved up the image

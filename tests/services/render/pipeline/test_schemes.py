@@ -94,13 +94,13 @@ def test_rgb_and_mismatched_layout(pipe):
 
 def test_switch_rewrites_only_the_attribute(pipe):
     _node(pipe, 1, "rgba8", np.array([10, 200, 30, 255], np.uint8))
-    start = int(pipe.res.start[pipe.res._rows[1]])
-    before = pipe.res.positions.read()
+    start = int(pipe.store.start[pipe.store._rows[1]])
+    before = pipe.store.positions.read()
     pipe.configure(base_config(point_size_px=4.0, color_scheme="classification"))
     # the loader sends the same node again with the new layout (positions unchanged)
     _node(pipe, 1, "u8", np.uint8(6))
-    assert int(pipe.res.start[pipe.res._rows[1]]) == start   # same range, not reallocated
-    assert pipe.res.positions.read() == before
+    assert int(pipe.store.start[pipe.store._rows[1]]) == start   # same range, not reallocated
+    assert pipe.store.positions.read() == before
     pipe.render(eyes(), [DrawItem(1)])
     _close(_center_color(pipe), colors.classification_color(6))
 

@@ -1,13 +1,17 @@
-"""GPU residency: the point pool buffers and the per-node table the frame assembly gathers from.
+"""Where each resident node's points are on the GPU: the point pool buffers and the per-node table
+the frame assembly gathers from.
 
 Positions (float32 xyz relative to the node origin) and one 32-bit attribute word per point live
 in two big buffers; a node is a range in both (:mod:`pool`). The attribute word holds whatever
 the active colour scheme's layout packs (rgba8, a class byte, a 16-bit intensity, return and
-count bytes), so switching schemes re-uploads only that word: :meth:`Residency.upload` for a
+count bytes), so switching schemes re-uploads only that word: :meth:`NodeStore.upload` for a
 resident key with the same count rewrites the attribute range and keeps the positions.
 
 The node table is a set of numpy columns indexed by row, plus sorted key arrays for a vectorised
 key -> row lookup (``searchsorted``), so a frame never loops over nodes in Python.
+
+Which nodes are resident is not decided here: the render service's ``Residency`` uploads and
+evicts, and reads the free ranges back through ``PointPipeline.pool_stats``.
 """
 from __future__ import annotations
 
@@ -34,7 +38,7 @@ def attribute_words(layout: str, attr: np.ndarray | None, count: int) -> np.ndar
     return np.asarray(attr).astype(np.uint32)
 
 
-class Residency:
+class NodeStore:
     def __init__(self, ctx: moderngl.Context, capacity_points: int, max_nodes: int = 1 << 16):
         self.ctx = ctx
         self.alloc = RangeAllocator(capacity_points)
@@ -48,7 +52,7 @@ class Residency:
         # everything a frame reads per row in one float64 record, so a frame does one gather.
         # Columns (RECORD_*): origin xyz in the cloud frame, world elevation of the origin,
         # level, cloud (model matrix index), layout code, count, first point; counts and offsets
-        # < 2**53 are exact. services.render.service_state reads columns 0-3 and 5 (keep them).
+        # < 2**53 are exact.
         self.record = np.zeros((n, 9), np.float64)
         self.models: list[np.ndarray] = []               # per cloud model matrix (float64)
         self._model_ids: dict[bytes, int] = {}
