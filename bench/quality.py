@@ -67,7 +67,8 @@ def _upload_all(pipe, ds) -> int:
 
 def _eyes(ds, offset):
     from services.render.hmd.optics import VIVE, eye_offset, head_matrix, look_at_angles
-    from services.render.pipeline import EyeView, perspective
+    from services.render.pipeline import perspective
+    from services.render.point_renderer import EyeView
 
     lo, hi = ds.nodes.bbox_min[0], ds.nodes.bbox_max[0]
     centre = (lo + hi) / 2
@@ -109,9 +110,9 @@ def _select(ds, eyes, eye_size, config, budget: int, full: bool):
 
 
 def _draws(sel):
-    from services.render.pipeline import DrawList
+    from services.render.point_renderer import NodeDraws
 
-    return DrawList(sel.draw_node.astype(np.int64), sel.draw_point_size_px.astype(np.float32))
+    return NodeDraws(sel.draw_node.astype(np.int64), sel.draw_point_size_px.astype(np.float32))
 
 
 def _frames(pipe, ctx, eyes, selections, frames: int) -> list[float]:

@@ -20,7 +20,8 @@ def cpu_scaling(ctx, counts=(50, 500, 5000), frames: int = 30) -> list[dict]:
     The draw list comes front to back, as services.lod sends it; ``unsorted_ms`` is the same
     frame when the pipeline has to sort.
     """
-    from services.render.pipeline import DrawItem, DrawList, PointPipeline
+    from services.render.pipeline import PointPipeline
+    from services.render.point_renderer import NodeDraw, NodeDraws
 
     out = []
     sc = Scene("cpu")
@@ -39,9 +40,9 @@ def cpu_scaling(ctx, counts=(50, 500, 5000), frames: int = 30) -> list[dict]:
         for k in range(n):
             pipe.upload(k, "rgba8", 1, buf, origins[k], np.eye(4), 1, "rgb")
         keys = np.argsort(np.linalg.norm(origins - sc.eye, axis=1)).astype(np.int64)
-        dl = DrawList(keys, np.full(n, 2.0, np.float32))
-        shuffled = DrawList(rng.permutation(keys), dl.point_size_px)
-        items = [DrawItem(int(k), 2.0) for k in keys]
+        dl = NodeDraws(keys, np.full(n, 2.0, np.float32))
+        shuffled = NodeDraws(rng.permutation(keys), dl.point_size_px)
+        items = [NodeDraw(int(k), 2.0) for k in keys]
         for _ in range(3):
             pipe.render(eyes, dl)
         prep, cpu, conv, unsorted, thread = [], [], [], [], []
@@ -54,7 +55,7 @@ def cpu_scaling(ctx, counts=(50, 500, 5000), frames: int = 30) -> list[dict]:
             unsorted.append(pipe.render(eyes, shuffled)["prep_ms"])
             ctx.finish()
             t = time.perf_counter()
-            DrawList.of(items)
+            NodeDraws.of(items)
             conv.append((time.perf_counter() - t) * 1e3)
         out.append(dict(nodes=n, prep_ms=float(np.min(prep)), prep_median_ms=float(np.median(prep)),
                         prep_thread_ms=float(np.median(thread)),

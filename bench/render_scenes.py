@@ -158,7 +158,8 @@ def paper_scenes(points: int, budget: int) -> list[Scene]:
 
 # -- views and selection ----------------------------------------------------------------------
 def eye_views(scene: Scene, hidden: bool = True):
-    from services.render.pipeline import EyeView, hidden_area_ring, look_at, perspective
+    from services.render.pipeline import hidden_area_ring, look_at, perspective
+    from services.render.point_renderer import EyeView
 
     head = look_at(scene.eye, scene.target)
     out = []

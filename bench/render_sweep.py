@@ -128,13 +128,14 @@ def run_scene(ctx, scene: Scene, frames: int, log, techniques=None) -> dict:
     """Every technique gets its own pipeline (same nodes uploaded), and the frames are interleaved
     round-robin across techniques and the floor: interference from other work on this shared
     machine then hits every row alike, and the best of the rounds is reported."""
-    from services.render.pipeline import DrawList, PointPipeline
+    from services.render.pipeline import PointPipeline
+    from services.render.point_renderer import NodeDraws
 
     eyes = eye_views(scene)
     ids, sizes = select(scene, eyes)
     points = int(sum(len(scene.pos[i]) for i in ids))
     order = np.random.default_rng(0).permutation(len(ids))          # "storage order"
-    draws = DrawList(ids[order], sizes[order])
+    draws = NodeDraws(ids[order], sizes[order])
     t0 = time.perf_counter()
     floor = Floor(ctx, scene, ids, DEFAULT["point_size_px"])
     runs = {"bare GL_POINTS floor": (0, None, lambda: floor.render(eyes), [])}

@@ -33,23 +33,28 @@ from services.launcher.service_base import Service, service_main
 from services.render.actions import InteractionActions
 from services.render.commands import RenderCommands
 from services.render.hmd import open_hmd
+from services.render.point_renderer import EyeView, NodeDraws, PointRenderer
 from services.render.service_state import Residency, eye_views, restore_view, rig_event_value, rig_ray, view_state, write_view
 from services.render.uploads import NodeUploads
 
 
-def make_pipeline(ctx, size, config, capacity, which: str = "auto"):
-    """The real pipeline if it has landed (and ``which`` is auto), else the fallback.
-
-    Returns (pipeline, EyeView, DrawItem, perspective or None, name)."""
-    try:
-        if which == "simple":
-            raise ImportError("simple pass requested")
-        from services.render.pipeline import DrawItem, EyeView, PointPipeline  # type: ignore
-        from services.render.pipeline.views import perspective                 # type: ignore
-        return PointPipeline(ctx, size, config, capacity), EyeView, DrawItem, perspective, "pipeline"
-    except ImportError:
-        from services.render import simple_points as sp
-        return sp.PointPipeline(ctx, size, config, capacity), sp.EyeView, sp.DrawItem, None, "simple_points"
+def make_renderer(ctx, size, config, capacity: int, which: str = "auto", scene: dict | None = None) -> PointRenderer:
+    """The renderer the run option ``pipeline`` names, configured: ``auto`` the multi-pass
+    pipeline, ``simple`` the bare GL_POINTS pass (which takes its elevation ramp from the
+    ``scene`` box). Each is imported only when chosen; an import error is an error."""
+    if which == "auto":
+        from services.render.pipeline import PointPipeline
+        renderer = PointPipeline(ctx, size, config, capacity)
+        renderer.configure(config)
+        return renderer
+    if which == "simple":
+        from services.render.simple_points import SimplePointPass
+        simple = SimplePointPass(ctx, size, config, capacity)
+        simple.configure(config)
+        if scene and scene.get("bbox_min"):
+            simple.set_zrange(scene["bbox_min"][2], scene["bbox_max"][2])
+        return simple
+    raise ValueError(f"the pipeline option is auto or simple, not {which!r}")
 
 
 class Render(InteractionActions, NodeUploads, RenderCommands, Service):
@@ -65,17 +70,10 @@ class Render(InteractionActions, NodeUploads, RenderCommands, Service):
             self.ctx = self.hmd.make_context()
         else:                                          # headless EGL (simulated; openvr submits textures)
             self.ctx = moderngl.create_standalone_context(backend="egl", require=450)
-        self.pipe, self.EyeView, self.DrawItem, self.perspective, self.pipe_name = make_pipeline(
-            self.ctx, self.hmd.size, self.config, int(self.config["gpu_memory_points"]), str(opts.get("pipeline", "auto")))
+        self.pipe = make_renderer(self.ctx, self.hmd.size, self.config, int(self.config["gpu_memory_points"]),
+                                  str(opts.get("pipeline", "auto")), self.info.scene)
+        self.pipe_name = self.pipe.name
         self.capacity = int(self.config["gpu_memory_points"])
-        self.pipe.configure(self.config)
-        try:
-            from services.render.pipeline import DrawList  # type: ignore
-            self.DrawList = DrawList if self.pipe_name == "pipeline" else None
-        except ImportError:
-            self.DrawList = None
-        if hasattr(self.pipe, "set_zrange") and self.info.scene.get("bbox_min"):
-            self.pipe.set_zrange(self.info.scene["bbox_min"][2], self.info.scene["bbox_max"][2])
         self.pool = Pool.attach(PoolSpec.from_dict(self.info.pool))
         self.models = [np.asarray(m, np.float64).reshape(4, 4) for m in self.info.scene.get("models", [])]
         self.pub = self.socket(zmq.PUB, bind="render_pub", hwm=20)
@@ -211,12 +209,9 @@ class Render(InteractionActions, NodeUploads, RenderCommands, Service):
             t2 = time.perf_counter()
             c2 = time.thread_time()
             keys, sizes = self.res.drawable(self.draw_keys, self.draw_sizes, self.frame)
-            eyes = [self.EyeView(views[e], projs[e] if self.perspective is None else
-                                 self.perspective(*tans[e], 0.05), self.hmd.hidden_mesh(e)) for e in (0, 1)]
-            if self.DrawList is not None:
-                draws = self.DrawList(np.asarray(keys, np.int64), np.asarray(sizes, np.float32))
-            else:
-                draws = [self.DrawItem(int(k), float(s)) for k, s in zip(keys, sizes)]
+            eyes = [EyeView(views[e], self.pipe.eye_projection(tans[e], projs[e]), self.hmd.hidden_mesh(e))
+                    for e in (0, 1)]
+            draws = NodeDraws(np.asarray(keys, np.int64), np.asarray(sizes, np.float32))
             timings = self.pipe.render(eyes, draws)
             t3 = time.perf_counter()
             self.hmd.submit(self.pipe, self.ctx)

@@ -1,9 +1,6 @@
-"""A minimal GL_POINTS pass behind the PointPipeline interface: the runtime's fallback renderer.
-
-The real multi-pass pipeline lives in :mod:`services.render.pipeline` (its own issue); the render
-service uses it when that package exports ``PointPipeline`` and this module otherwise, so the
-runtime (sockets, shared memory, residency, frame loop) is testable on its own. Same calls:
-``upload / evict / render / read_eye / eye_texture / configure``.
+"""A bare GL_POINTS pass, the :class:`~services.render.point_renderer.PointRenderer` that run
+option ``pipeline=simple`` selects: it isolates the runtime's own costs (sockets, shared memory,
+residency, the frame loop) from the multi-pass pipeline's, and tests the runtime without it.
 
 What it does: one vertex buffer pair per node (float32 positions relative to the node origin and
 the packed attribute, copied unchanged from the shared-memory slot), per-eye framebuffers, the
@@ -15,11 +12,12 @@ then cast to float32: the GPU never sees a UTM-sized number.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Sequence
 
 import moderngl
 import numpy as np
+
+from services.render.point_renderer import EyeView, NodeDraw, NodeDraws
 
 _VS = """
 #version 450
@@ -72,26 +70,15 @@ _ATTR = {"rgba8": ("vec4", "4f1", 0), "u8": ("uint", "u1", 1), "u16": ("uint", "
          "u8x2": ("uvec2", "2u1", 3), "none": (None, None, 4)}
 
 
-@dataclass(frozen=True)
-class EyeView:
-    view: np.ndarray
-    proj: np.ndarray
-    hidden_mesh: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class DrawItem:
-    key: int
-    point_size_px: float = 1.0
-
-
 def _translate(v) -> np.ndarray:
     m = np.eye(4)
     m[:3, 3] = v
     return m
 
 
-class PointPipeline:
+class SimplePointPass:
+    name = "simple_points"
+
     def __init__(self, ctx: moderngl.Context, eye_size: tuple[int, int], config: dict, capacity_points: int):
         self.ctx = ctx
         self.size = tuple(int(v) for v in eye_size)
@@ -118,6 +105,7 @@ class PointPipeline:
         return ["simple_points: only hidden_mesh, round_points, point sizes and colour schemes apply"]
 
     def set_zrange(self, lo: float, hi: float) -> None:
+        """The elevation ramp's ends (the scene's box) where the config leaves them automatic."""
         self.zrange = (float(lo), float(hi))
 
     def upload(self, key, layout, count, data, origin, model, depth, color_scheme) -> bool:
@@ -152,6 +140,15 @@ class PointPipeline:
             b.release()
         self.points -= n["count"]
 
+    def pool_stats(self) -> dict:
+        """A buffer per node: any node fits while the point total does (``largest_free`` None)."""
+        return {"nodes": len(self.nodes), "points": self.points, "free_points": self.capacity - self.points,
+                "largest_free": None, "capacity": self.capacity}
+
+    def eye_projection(self, tangents, gl_projection: np.ndarray) -> np.ndarray:
+        """The HMD's own OpenGL projection (depth test less, cleared to 1)."""
+        return gl_projection
+
     def set_model(self, cloud_keys, model) -> None:
         for k in cloud_keys:
             if k in self.nodes:
@@ -165,40 +162,42 @@ class PointPipeline:
             self._mask_vao[eye] = cached
         return cached[1], cached[2]
 
-    def render(self, eyes: Sequence[EyeView], draws: Sequence[DrawItem]) -> dict:
+    def render(self, eyes: Sequence[EyeView], draws: "NodeDraws | Sequence[NodeDraw]") -> dict:
         t0 = time.perf_counter()
+        dl = NodeDraws.of(draws)
+        items = list(zip(dl.keys.tolist(), dl.point_size_px.tolist()))
         ctx = self.ctx
         ctx.enable(moderngl.DEPTH_TEST | moderngl.PROGRAM_POINT_SIZE)
         points = nodes = 0
         round_points = bool(self.config.get("round_points", True))
-        if True:  # GPU time: llvmpipe's timer queries are unreliable; render times the submit (finish)
-            for e, eye in enumerate(eyes):
-                fbo = self.fbo[e]
-                fbo.use()
-                fbo.clear(0.05, 0.05, 0.08, 1.0, depth=1.0)
-                if eye.hidden_mesh is not None and self.config.get("hidden_mesh", True):
-                    vao, n = self._mask(e, eye.hidden_mesh)
-                    vao.render(moderngl.TRIANGLES, vertices=n)
-                pv = np.asarray(eye.proj, np.float64) @ np.asarray(eye.view, np.float64)
-                for d in draws:
-                    node = self.nodes.get(d.key)
-                    if node is None:
-                        continue
-                    local = node["model"] @ _translate(node["origin"])
-                    prog = self.programs[node["layout"]]
-                    prog["mvp"].write((pv @ local).T.astype(np.float32).tobytes())
-                    zr = local[2]
-                    for name, value in (("size", float(d.point_size_px)), ("mode", node["mode"]),
-                                        ("zrange", self.zrange), ("level", float(node["depth"])),
-                                        ("round_points", round_points),
-                                        ("zrow", (float(zr[0]), float(zr[1]), float(zr[2]), float(zr[3])))):
-                        u = prog.get(name, None)
-                        if u is not None:
-                            u.value = value
-                    node["vao"].render(moderngl.POINTS, vertices=node["count"])
-                    if e == 0:
-                        points += node["count"]
-                        nodes += 1
+        # no gpu_ms: llvmpipe's timer queries are unreliable; render times the submit (finish)
+        for e, eye in enumerate(eyes):
+            fbo = self.fbo[e]
+            fbo.use()
+            fbo.clear(0.05, 0.05, 0.08, 1.0, depth=1.0)
+            if eye.hidden_mesh is not None and self.config.get("hidden_mesh", True):
+                vao, n = self._mask(e, eye.hidden_mesh)
+                vao.render(moderngl.TRIANGLES, vertices=n)
+            pv = np.asarray(eye.proj, np.float64) @ np.asarray(eye.view, np.float64)
+            for key, size in items:
+                node = self.nodes.get(key)
+                if node is None:
+                    continue
+                local = node["model"] @ _translate(node["origin"])
+                prog = self.programs[node["layout"]]
+                prog["mvp"].write((pv @ local).T.astype(np.float32).tobytes())
+                zr = local[2]
+                for name, value in (("size", float(size)), ("mode", node["mode"]),
+                                    ("zrange", self.zrange), ("level", float(node["depth"])),
+                                    ("round_points", round_points),
+                                    ("zrow", (float(zr[0]), float(zr[1]), float(zr[2]), float(zr[3])))):
+                    u = prog.get(name, None)
+                    if u is not None:
+                        u.value = value
+                node["vao"].render(moderngl.POINTS, vertices=node["count"])
+                if e == 0:
+                    points += node["count"]
+                    nodes += 1
         return {"draw_ms": (time.perf_counter() - t0) * 1e3, "points": points, "nodes": nodes}
 
     def read_eye(self, eye: int) -> np.ndarray:

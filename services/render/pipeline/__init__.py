@@ -1,14 +1,15 @@
 """The multi-pass point rendering pipeline (paper sections 3.2, 3.3, 4, 5), every technique
 switchable at runtime through config.
 
-Use (what the render service does each frame)::
+Use (what the render service does each frame; EyeView, NodeDraws and NodeDraw are
+:mod:`services.render.point_renderer`'s, the interface this pipeline implements)::
 
     pipe = PointPipeline(ctx, (w, h), config, capacity_points=config["gpu_memory_points"])
     pipe.configure(new_config)                    # -> notes ("paraboloids on: ...")
     pipe.upload(key, layout, count, slot_bytes, origin_f64, model_f64, depth, scheme)  # False: full
     pipe.evict(key)
     eyes = [EyeView(view_f64, perspective(l, r, b, t, near), hidden_mesh_ndc) for each eye]
-    stats = pipe.render(eyes, DrawList(keys_int64, sizes_f32))   # or a list of DrawItem
+    stats = pipe.render(eyes, NodeDraws(keys_int64, sizes_f32))   # or a list of NodeDraw
     pipe.eye_texture(e) / pipe.read_eye(e)
 
 Modules, one concept each: ``pool`` (point-range allocator), ``node_store`` (the GPU pool buffers
@@ -18,7 +19,7 @@ and the per-node table), ``frame`` (vectorised per-frame assembly, float64 trans
 blur, present), ``hidden_area`` (the hidden-area mask), ``point_pass`` (the two point paths' draws),
 ``overlay`` (the measuring overlay: markers on picked points, a line per measurement, controller
 pointers, after the post chain; config ``overlay``), ``labels`` (each measurement's distance as
-text), ``colors`` (every colour table), ``views`` (eye views, reverse-Z projection, draw lists),
+text), ``colors`` (every colour table), ``views`` (reverse-Z projection, look-at, a stand-in mask),
 ``gl`` (glClipControl, float depth, copies and divisors via ctypes). GLSL lives in ``shaders/``.
 
 Two point paths (config ``point_path``, read with a default until it is a protocol key):
@@ -28,7 +29,7 @@ resolved into the g-buffer so the post chain runs unchanged; shaders/points_comp
 """
 from .pipeline import PointPipeline, notes_for
 from .programs import Options, options_from
-from .views import DrawItem, DrawList, EyeView, hidden_area_ring, look_at, near_of, perspective
+from .views import hidden_area_ring, look_at, near_of, perspective
 
-__all__ = ["PointPipeline", "EyeView", "DrawItem", "DrawList", "perspective", "look_at",
-           "hidden_area_ring", "near_of", "Options", "options_from", "notes_for"]
+__all__ = ["PointPipeline", "perspective", "look_at", "hidden_area_ring", "near_of", "Options", "options_from",
+           "notes_for"]

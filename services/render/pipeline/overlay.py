@@ -36,7 +36,7 @@ POINTER_LENGTH = 200.0                      # scene units a pointer ray is drawn
 _STRIDE = 7 * 4                             # vec3 position + vec4 colour, float32
 
 
-class Overlay:
+class OverlayPass:
     def __init__(self, ctx: moderngl.Context, programs):
         self.ctx = ctx
         self.marker_prog = programs.get("overlay", {"MARKER": True})

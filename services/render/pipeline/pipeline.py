@@ -18,17 +18,22 @@ from typing import Mapping, Sequence
 import numpy as np
 import moderngl
 
+from services.render.point_renderer import EyeView, NodeDraw, NodeDraws
+
 from . import gl
 from .colors import BACKGROUND
 from .frame import build_frame
 from .gbuffer import GBuffer
 from .hidden_area import HiddenAreaMask
 from .node_store import NodeStore
-from .overlay import Overlay
+from .overlay import OverlayPass
 from .passes import Passes
 from .point_pass import PointPass
 from .programs import Options, ProgramCache, options_from
-from .views import DrawItem, DrawList, EyeView, near_of
+from .views import near_of, perspective
+
+#: scene units: the near plane of the eye projections the render service draws with
+EYE_NEAR = 0.05
 
 
 def notes_for(o: Options) -> list[str]:
@@ -51,6 +56,8 @@ def notes_for(o: Options) -> list[str]:
 
 
 class PointPipeline:
+    name = "pipeline"
+
     def __init__(self, ctx: moderngl.Context, eye_size: tuple[int, int], config: Mapping, capacity_points: int,
                  max_nodes: int = 1 << 16):
         gl.require(ctx)
@@ -58,7 +65,7 @@ class PointPipeline:
         self.eye_size = (int(eye_size[0]), int(eye_size[1]))
         self.programs = ProgramCache(ctx)
         self.passes = Passes(ctx, self.programs)
-        self.overlay = Overlay(ctx, self.programs)
+        self.overlay = OverlayPass(ctx, self.programs)
         self.store = NodeStore(ctx, capacity_points, max_nodes)
         self.hidden_area = HiddenAreaMask(ctx, self.programs)
         self.point_pass = PointPass(ctx, self.programs, self.store, self.eye_size, max_nodes)
@@ -116,6 +123,10 @@ class PointPipeline:
         return {"nodes": self.store.nodes, "points": a.used_points, "free_points": a.free_points,
                 "largest_free": a.largest_free, "capacity": a.capacity}
 
+    def eye_projection(self, tangents, gl_projection=None) -> np.ndarray:
+        """The reverse-Z projection of an eye's tangents (the HMD's own projection is not used)."""
+        return perspective(*tangents, EYE_NEAR)
+
     def set_overlay(self, points, segments=(), point_colors=None, segment_colors=None, labels=None) -> None:
         """The measuring overlay from the next frame on: ``points`` (n, 3) float64 *scene*
         coordinates (markers), ``segments`` (m, 2) point indices (a line each), ``labels`` a text
@@ -124,16 +135,16 @@ class PointPipeline:
 
     def set_pointers(self, rays) -> None:
         """Controller pointer rays for the next frame: (origin xyz, direction xyz) each, float64
-        scene coordinates; see :meth:`overlay.Overlay.set_pointers`."""
+        scene coordinates; see :meth:`overlay.OverlayPass.set_pointers`."""
         self.overlay.set_pointers(rays)
 
     # -- frame ---------------------------------------------------------------------------------
-    def render(self, eyes: Sequence[EyeView], draws: "Sequence[DrawItem] | DrawList") -> dict:
+    def render(self, eyes: Sequence[EyeView], draws: "Sequence[NodeDraw] | NodeDraws") -> dict:
         """Draw one frame of the resident subset of ``draws`` for one or two eyes.
 
         ``draws`` in the selection's order (front to back); with reverse_painter the pipeline only
         re-sorts a list that is clearly out of order, without it draws in pool order. A
-        :class:`DrawList` avoids the per-item conversion. Returns ``cpu_ms`` (this call), ``prep_ms`` (its node-count-dependent part;
+        :class:`NodeDraws` avoids the per-item conversion. Returns ``cpu_ms`` (this call), ``prep_ms`` (its node-count-dependent part;
         ``prep_thread_ms`` the same as this thread's CPU time, immune to preemption),
         ``gpu_ms`` (timer query of the frame two frames back, None until known), ``points``,
         ``nodes``. Nothing here waits for the GPU.
@@ -141,7 +152,7 @@ class PointPipeline:
         t_start, c_start = time.perf_counter(), time.thread_time()
         ctx, o, gb = self.ctx, self.opts, self.gbuf
         n_eyes = len(eyes)
-        dl = DrawList.of(draws)
+        dl = NodeDraws.of(draws)
         sps = o.single_pass_stereo and n_eyes == 2 and o.point_path != "compute"
         fr = build_frame(self.store, dl.keys, dl.point_size_px, [e.view for e in eyes], [e.proj for e in eyes],
                          2 if sps else 1, self._order(o))

@@ -1,45 +1,13 @@
-"""What a frame is asked to draw: eye views (float64), draw items, reverse-Z projections.
+"""The pipeline's eye matrices: reverse-Z projections, look-at views, a stand-in hidden-area mesh.
 
 The HMD backends give per-eye view matrices and projection tangents; :func:`perspective` turns the
 tangents into an infinite reverse-Z projection (clip depth 0..1 with glClipControl: near -> 1,
 infinity -> 0), which spreads float depth precision evenly in log distance - what a scene spanning
-centimetres to kilometres needs. :class:`DrawList` is the array form of a draw list: a frame with
-thousands of nodes should not be converted from Python objects one by one.
+centimetres to kilometres needs.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Sequence
-
 import numpy as np
-
-
-@dataclass(frozen=True)
-class EyeView:
-    view: np.ndarray                      # 4x4 float64 world -> eye (eye looks down -z)
-    proj: np.ndarray                      # 4x4 float64, from perspective()
-    hidden_mesh: np.ndarray | None = None  # (k, 2) float32 NDC triangle vertices, or None
-
-
-@dataclass(frozen=True)
-class DrawItem:
-    key: int
-    point_size_px: float = 1.0
-
-
-@dataclass(frozen=True)
-class DrawList:
-    """Draw list as arrays (keys int64, point sizes float32): the O(1)-Python form of draws."""
-    keys: np.ndarray
-    point_size_px: np.ndarray
-
-    @staticmethod
-    def of(draws: "Sequence[DrawItem] | DrawList") -> "DrawList":
-        if isinstance(draws, DrawList):
-            return draws
-        n = len(draws)
-        return DrawList(np.fromiter((d.key for d in draws), np.int64, n),
-                        np.fromiter((d.point_size_px for d in draws), np.float32, n))
 
 
 def perspective(fov_l: float, fov_r: float, fov_b: float, fov_t: float, near: float) -> np.ndarray:

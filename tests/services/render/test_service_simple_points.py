@@ -5,7 +5,8 @@ import pytest
 
 from protocol.point_layout import SlotLayout, pack_attribute
 from services.render.hmd.optics import VIVE, eye_offset, head_matrix, hidden_area_mesh, projection
-from services.render.service import make_pipeline
+from services.render.point_renderer import EyeView, NodeDraw
+from services.render.service import make_renderer
 
 moderngl = pytest.importorskip("moderngl")
 
@@ -28,21 +29,21 @@ def slot_bytes(pos: np.ndarray, layout: str, cols: dict) -> bytearray:
     return buf
 
 
-def eyes_looking_at(EyeView, target, mesh=True):
+def eyes_looking_at(target, mesh=True):
     head = head_matrix(np.asarray(target) + [0, -10, 0], 0.0, 0.0)
     return [EyeView(np.linalg.inv(head @ eye_offset(e, VIVE.ipd)), projection(VIVE.tangents[e]),
                     hidden_area_mesh(VIVE.tangents[e], VIVE.visible_tan) if mesh else None) for e in (0, 1)]
 
 
 def test_a_red_point_lands_on_the_projected_pixel_at_utm_scale(ctx):
-    pipe, EyeView, DrawItem, _, name = make_pipeline(ctx, (108, 120), {}, 10**6, which="simple")
-    assert name == "simple_points"
+    pipe = make_renderer(ctx, (108, 120), {}, 10**6, which="simple")
+    assert pipe.name == "simple_points"
     origin = np.array([2_600_000.0, 1_200_000.0, 450.0])          # Swiss LV95-sized coordinates
     pos = np.zeros((1, 3), np.float32)
     cols = {"red": np.array([255]), "green": np.array([0]), "blue": np.array([0])}
     assert pipe.upload(7, "rgba8", 1, slot_bytes(pos, "rgba8", cols), origin, np.eye(4), 0, "rgb")
-    eyes = eyes_looking_at(EyeView, origin)
-    pipe.render(eyes, [DrawItem(7, 5.0)])
+    eyes = eyes_looking_at(origin)
+    pipe.render(eyes, [NodeDraw(7, 5.0)])
     for e in (0, 1):
         img = pipe.read_eye(e)
         clip = eyes[e].proj @ eyes[e].view @ np.r_[origin, 1.0]
@@ -55,18 +56,18 @@ def test_a_red_point_lands_on_the_projected_pixel_at_utm_scale(ctx):
 
 
 def test_hidden_mesh_masks_corners_and_layouts_decode(ctx):
-    pipe, EyeView, DrawItem, _, _ = make_pipeline(ctx, (64, 64), {"hidden_mesh": True}, 10**6, which="simple")
+    pipe = make_renderer(ctx, (64, 64), {"hidden_mesh": True}, 10**6, which="simple")
     g = np.linspace(-20, 20, 201, dtype=np.float32)
     xx, zz = np.meshgrid(g, g)
     pos = np.stack([xx.ravel(), np.zeros(xx.size, np.float32), zz.ravel()], 1)   # a wall filling the view
     n = len(pos)
     cls = {"classification": np.full(n, 6)}
     assert pipe.upload(1, "u8", n, slot_bytes(pos, "u8", cls), [0, 0, 0], np.eye(4), 0, "classification")
-    pipe.render(eyes_looking_at(EyeView, [0, 0, 0]), [DrawItem(1, 3.0)])
+    pipe.render(eyes_looking_at([0, 0, 0]), [NodeDraw(1, 3.0)])
     img = pipe.read_eye(0)
     centre = img[28:36, 28:36, :3].reshape(-1, 3)
     assert np.all(np.abs(centre.astype(int) - [204, 76, 64]).max(axis=1) < 8)   # class 6 = building red
     assert img[0, 0, :3].max() == 0 and img[63, 63, :3].max() == 0              # corners masked
     pipe.configure({"hidden_mesh": False})
-    pipe.render(eyes_looking_at(EyeView, [0, 0, 0]), [DrawItem(1, 3.0)])
+    pipe.render(eyes_looking_at([0, 0, 0]), [NodeDraw(1, 3.0)])
     assert pipe.read_eye(0)[0, 0, 0] > 150

@@ -145,15 +145,14 @@ def test_make_room_against_the_real_pipeline_pool_refuses_no_upload():
     moderngl = pytest.importorskip("moderngl")
     from protocol import config as cfg
     from protocol.point_layout import SlotLayout
-    from services.render.service import make_pipeline
+    from services.render.service import make_renderer
     try:
         ctx = moderngl.create_standalone_context(backend="egl", require=450)
     except Exception as exc:  # pragma: no cover - no EGL here
         pytest.skip(f"no EGL: {exc}")
     cap = 100_000
-    pipe, *_, name = make_pipeline(ctx, (32, 32), cfg.defaults(), cap)
-    if name != "pipeline":  # pragma: no cover
-        pytest.skip("the real pipeline did not load")
+    pipe = make_renderer(ctx, (32, 32), cfg.defaults(), cap)
+    assert pipe.name == "pipeline"
     try:
         rnd, r, refused = random.Random(1), Residency(), 0
         buf = bytearray(SlotLayout("none", 8000).nbytes)

@@ -55,7 +55,8 @@ def base_config(**kw) -> dict:
 
 
 def eyes(view=None, near: float = 0.1, hidden=None, n: int = 2):
-    from services.render.pipeline import EyeView, perspective
+    from services.render.pipeline import perspective
+    from services.render.point_renderer import EyeView
 
     view = np.eye(4) if view is None else view
     proj = perspective(-1.0, 1.0, -1.0, 1.0, near)

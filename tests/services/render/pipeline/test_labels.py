@@ -4,7 +4,7 @@ text, and costs nothing (no atlas, no program) while no measurement has one."""
 import numpy as np
 import pytest
 
-from services.render.pipeline import DrawItem
+from services.render.point_renderer import NodeDraw
 from services.render.pipeline.labels import LIFT_PX, Labels, atlas_for, font_px, layout
 from services.render.pipeline.programs import ProgramCache
 
@@ -26,7 +26,7 @@ def _backdrop(img):
 def test_the_distance_label_sits_above_the_midpoint_in_both_eyes(make):
     p = make()
     p.set_overlay([E + A, E + B], [(0, 1)], labels=["12.345 m"])
-    p.render(utm_eyes(), [DrawItem(1)])
+    p.render(utm_eyes(), [NodeDraw(1)])
     atlas = atlas_for(font_px(EYE[1]))
     mr, mc = pixel(MID)
     for e in (0, 1):
@@ -46,13 +46,13 @@ def test_longer_text_makes_a_wider_label_and_without_labels_nothing_is_built(mak
     for text in ("1 m", "12345.678 ft"):
         p = make()
         p.set_overlay([E + A, E + B], [(0, 1)], labels=[text])
-        p.render(utm_eyes(), [DrawItem(1)])
+        p.render(utm_eyes(), [NodeDraw(1)])
         cols = np.nonzero(_text(p.read_eye(0)))[1]
         spans[text] = cols.max() - cols.min()
     assert spans["12345.678 ft"] > 2.5 * spans["1 m"]
     bare = make()
     bare.set_overlay([E + A, E + B], [(0, 1)])                          # a line without a label
-    bare.render(utm_eyes(), [DrawItem(1)])
+    bare.render(utm_eyes(), [NodeDraw(1)])
     assert not _text(bare.read_eye(0)).any()
     assert bare.overlay.labels._prog is None and bare.overlay.labels._tex is None
 

@@ -4,9 +4,10 @@ points hide a marker, ``overlay`` off gives the image without one."""
 import numpy as np
 import pytest
 
-from services.render.pipeline import EyeView, PointPipeline, perspective
-from services.render.pipeline.overlay import HIDDEN_ALPHA, LINE_COLORS, MARKER_COLOR, MARKER_PX, POINTER_COLOR, Overlay
+from services.render.pipeline import PointPipeline, perspective
+from services.render.pipeline.overlay import HIDDEN_ALPHA, LINE_COLORS, MARKER_COLOR, MARKER_PX, POINTER_COLOR, OverlayPass
 from services.render.pipeline.programs import options_from
+from services.render.point_renderer import EyeView, NodeDraw
 
 from .conftest import EYE, base_config, grid, rgba, slot_bytes
 
@@ -58,10 +59,9 @@ def is_color(img, rc, color, tol=2):
 
 
 def test_markers_at_the_projected_pixel_and_a_line_between(make):
-    from services.render.pipeline import DrawItem
     p = make()
     p.set_overlay([E + A, E + B], [(0, 1)])
-    p.render(utm_eyes(), [DrawItem(1)])
+    p.render(utm_eyes(), [NodeDraw(1)])
     for e in (0, 1):                                     # both eyes
         img = p.read_eye(e)
         ra, rb = pixel(A), pixel(B)
@@ -87,41 +87,39 @@ def test_markers_at_the_projected_pixel_and_a_line_between(make):
 
 
 def test_nearer_points_hide_a_marker_its_own_point_does_not(make):
-    from services.render.pipeline import DrawItem
     p = make()
     behind = np.array([0.5, 0.5, -20.0])                 # under the plane
     p.set_overlay([E + A, E + behind])
-    p.render(utm_eyes(), [DrawItem(1)])
+    p.render(utm_eyes(), [NodeDraw(1)])
     img = p.read_eye(0)
     assert is_color(img, pixel(A), MARKER_COLOR)
     assert is_color(img, pixel(behind), (255, 0, 0))     # the plane stays in front
 
 
 def test_overlay_off_is_the_image_without_one(make):
-    from services.render.pipeline import DrawItem
     plain = make()
-    plain.render(utm_eyes(), [DrawItem(1)])
+    plain.render(utm_eyes(), [NodeDraw(1)])
     off = make(overlay=False)
     off.set_overlay([E + A, E + B], [(0, 1)])
-    off.render(utm_eyes(), [DrawItem(1)])
+    off.render(utm_eyes(), [NodeDraw(1)])
     on = make(edl=True)
     on.set_overlay([E + A, E + B], [(0, 1)])
-    on.render(utm_eyes(), [DrawItem(1)])
+    on.render(utm_eyes(), [NodeDraw(1)])
     for e in (0, 1):
         assert np.array_equal(off.read_eye(e), plain.read_eye(e))
     # switching at runtime: on again draws it, off again removes it
     off.configure(base_config(overlay=True))
-    off.render(utm_eyes(), [DrawItem(1)])
+    off.render(utm_eyes(), [NodeDraw(1)])
     assert is_color(off.read_eye(0), pixel(A), MARKER_COLOR)
     off.configure(base_config(overlay="off"))
-    off.render(utm_eyes(), [DrawItem(1)])
+    off.render(utm_eyes(), [NodeDraw(1)])
     assert np.array_equal(off.read_eye(0), plain.read_eye(0))
     assert is_color(on.read_eye(1), pixel(B), MARKER_COLOR)     # drawn after EDL, not darkened
 
 
 def test_eye_space_is_formed_in_float64(gl_ctx):
     from services.render.pipeline.programs import ProgramCache
-    ov = Overlay(gl_ctx, ProgramCache(gl_ctx))
+    ov = OverlayPass(gl_ctx, ProgramCache(gl_ctx))
     try:
         w = E + np.array([[0.001, -0.002, -3.0], [12.5, 0.25, -40.0]])
         ov.set(w, [(0, 1)])
@@ -146,10 +144,9 @@ def test_overlay_option_defaults_on():
                                  dict(fill=True, blur=True, edl=True, ssao=True)],
                          ids=["msaa", "single_pass_stereo", "compute", "post_chain"])
 def test_every_path_draws_it(make, cfg):
-    from services.render.pipeline import DrawItem
     p = make(**cfg)
     p.set_overlay([E + A, E + B], [(0, 1)])
-    p.render(utm_eyes(), [DrawItem(1)])
+    p.render(utm_eyes(), [NodeDraw(1)])
     for e in (0, 1):
         img = p.read_eye(e)
         assert is_color(img, pixel(A), MARKER_COLOR) and is_color(img, pixel(B), MARKER_COLOR)
@@ -157,12 +154,11 @@ def test_every_path_draws_it(make, cfg):
 
 
 def test_an_empty_overlay_draws_nothing(make):
-    from services.render.pipeline import DrawItem
     plain, cleared = make(), make()
-    plain.render(utm_eyes(), [DrawItem(1)])
+    plain.render(utm_eyes(), [NodeDraw(1)])
     cleared.set_overlay([E + A], [])
     cleared.set_overlay(np.zeros((0, 3)), [])
-    cleared.render(utm_eyes(), [DrawItem(1)])
+    cleared.render(utm_eyes(), [NodeDraw(1)])
     assert np.array_equal(plain.read_eye(0), cleared.read_eye(0))
 
 
@@ -180,14 +176,13 @@ def test_render_takes_world_points_through_each_clouds_model():
 
 
 def test_a_controller_pointer_is_solid_until_it_passes_behind_the_data(make):
-    from services.render.pipeline import DrawItem
     plain, p = make(), make()
     origin = np.array([0.3, -0.4, -1.0])                  # a hand below and in front of the eyes
     direction = np.array([0.0, 0.25, -1.0])               # down into the plane 10 m below the eyes
     p.set_pointers([(E + origin, direction), (E, [np.nan, 0, 0]), (E, [0.0, 0.0, 0.0])])   # bad ones: left out
     assert len(p.overlay.pointers) == 1
-    p.render(utm_eyes(), [DrawItem(1)])
-    plain.render(utm_eyes(), [DrawItem(1)])
+    p.render(utm_eyes(), [NodeDraw(1)])
+    plain.render(utm_eyes(), [NodeDraw(1)])
     img = p.read_eye(0)
     solid = (np.abs(img[..., :3].astype(int) - POINTER_COLOR).max(-1) <= 2)
     faint_rgb = HIDDEN_ALPHA * np.asarray(POINTER_COLOR) + (1 - HIDDEN_ALPHA) * np.array([255, 0, 0])
@@ -205,5 +200,5 @@ def test_a_controller_pointer_is_solid_until_it_passes_behind_the_data(make):
         return q @ d / (d @ d)
     assert t_of(solid).max() <= 1.1 and t_of(faint).min() >= 0.9
     p.set_pointers([])                                     # controllers gone: the image without a pointer
-    p.render(utm_eyes(), [DrawItem(1)])
+    p.render(utm_eyes(), [NodeDraw(1)])
     assert np.array_equal(p.read_eye(0), plain.read_eye(0))

@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from services.render.pipeline import DrawItem, DrawList, PointPipeline, hidden_area_ring
+from services.render.pipeline import PointPipeline, hidden_area_ring
+from services.render.point_renderer import NodeDraw
 from services.render.pipeline.gl import GL_DEPTH_COMPONENT32F, GL_ZERO_TO_ONE, clip_depth_mode, internal_format
 
 from services.render.pipeline.colors import BACKGROUND, MASK_COLOR
@@ -33,7 +34,7 @@ def covered(img):
 def test_background_is_opaque_and_the_mask_black(make):
     p = make(hidden_mesh=True, edl=True)
     add_plane(p, 1, size=2.0, n=40)                             # a small square in the middle
-    p.render(eyes(hidden=hidden_area_ring(0.8, 48)), [DrawItem(1)])
+    p.render(eyes(hidden=hidden_area_ring(0.8, 48)), [NodeDraw(1)])
     for e in (0, 1):
         img = p.read_eye(e)
         assert (img[..., 3] == 255).all()                      # no transparent pixel (PNGs read white)
@@ -45,7 +46,7 @@ def test_background_is_opaque_and_the_mask_black(make):
 def test_reverse_z_float_depth(make):
     p = make()
     add_plane(p, 1, z=-10.0)
-    p.render(eyes(near=0.1), [DrawItem(1)])
+    p.render(eyes(near=0.1), [NodeDraw(1)])
     assert clip_depth_mode() == GL_ZERO_TO_ONE
     assert internal_format(p.gbuf.depth) == GL_DEPTH_COMPONENT32F
     d = p.read_depth(0)
@@ -58,7 +59,7 @@ def test_hidden_mesh_leaves_masked_pixels_untouched(make):
     ring = hidden_area_ring(0.8, 48)
     p = make(hidden_mesh=True)
     add_plane(p, 1, size=30.0, n=200)                          # fills the whole view
-    p.render(eyes(hidden=ring), [DrawItem(1)])
+    p.render(eyes(hidden=ring), [NodeDraw(1)])
     img = p.read_eye(0)
     yy, xx = np.mgrid[0:128, 0:128]
     r = np.hypot((xx + 0.5) / 64 - 1, (yy + 0.5) / 64 - 1)
@@ -67,7 +68,7 @@ def test_hidden_mesh_leaves_masked_pixels_untouched(make):
     assert covered(img)[r < 0.75].mean() > 0.99
     assert (p.read_depth(1)[r > 0.84] == 1.0).all()           # the mask sits at the closest depth
     p.configure(base_config(hidden_mesh=False))
-    p.render(eyes(hidden=ring), [DrawItem(1)])
+    p.render(eyes(hidden=ring), [NodeDraw(1)])
     assert covered(p.read_eye(0))[r > 0.84].mean() > 0.99      # off: the same pixels are drawn
 
 
@@ -84,10 +85,10 @@ def _stack(p, colors=((255, 0, 0), (0, 255, 0), (0, 0, 255))):
 def test_front_to_back_and_unordered_give_the_same_image(make):
     p = make(reverse_painter=True)
     keys = _stack(p)
-    p.render(eyes(), [DrawItem(k) for k in keys])
+    p.render(eyes(), [NodeDraw(k) for k in keys])
     ftb = p.read_eye(0)
     p.configure(base_config(reverse_painter=False))
-    p.render(eyes(), [DrawItem(k) for k in reversed(keys)])    # back to front, as given
+    p.render(eyes(), [NodeDraw(k) for k in reversed(keys)])    # back to front, as given
     unordered = p.read_eye(0)
     assert covered(ftb).mean() > 0.3
     assert len(np.unique(ftb[covered(ftb)][:, :3], axis=0)) == 3
@@ -103,10 +104,10 @@ def test_single_pass_stereo_matches_two_pass_away_from_the_border(make):
     views = [type(base[0])(left, base[0].proj), type(base[0])(right, base[0].proj)]
     p = make(single_pass_stereo=False, point_size_px=4.0)
     keys = _stack(p)
-    p.render(views, [DrawItem(k) for k in keys])
+    p.render(views, [NodeDraw(k) for k in keys])
     two = [p.read_eye(e) for e in (0, 1)]
     p.configure(base_config(single_pass_stereo=True, point_size_px=4.0, stereo_border_shrink=0.5))
-    p.render(views, [DrawItem(k) for k in keys])
+    p.render(views, [NodeDraw(k) for k in keys])
     one = [p.read_eye(e) for e in (0, 1)]
     band = 6                                           # columns next to the middle border
     assert covered(two[0]).mean() > 0.3
@@ -126,7 +127,7 @@ def test_fill_lowers_background_inside_a_dense_surface(make):
         p = make(point_size_px=1.0, **cfg)
         p.upload(1, "rgba8", len(pos), slot_bytes("rgba8", pos, rgba(len(pos), (200, 200, 200))),
                  np.array([0, 0, -8.0]), np.eye(4), 0, "rgb")
-        p.render(eyes(), [DrawItem(1)])
+        p.render(eyes(), [NodeDraw(1)])
         return p.read_eye(0)
 
     holey = 1 - covered(ring_of(render())).mean()
@@ -143,7 +144,7 @@ def test_edl_darkens_silhouettes_and_leaves_flat_interiors(make):
         p = make(edl=edl, point_size_px=3.0)
         add_plane(p, 1, color=(200, 200, 200), z=-20.0, size=40.0, n=220)        # far wall
         add_plane(p, 2, color=(200, 200, 200), z=-10.0, size=4.0, n=60)          # near square
-        p.render(eyes(), [DrawItem(2), DrawItem(1)])
+        p.render(eyes(), [NodeDraw(2), NodeDraw(1)])
         return p.read_eye(0).astype(int), p.read_depth(0)
 
     (off, depth), (on, _) = render(False), render(True)
@@ -174,7 +175,7 @@ def test_edl_keeps_a_grazing_ground_plane_lit(make):
         col = rgba(len(pos), (180, 200, 120))
         assert p.upload(1, "rgba8", len(pos), slot_bytes("rgba8", pos, col), np.array([0.0, -1.7, 0.0]),
                         np.eye(4), 0, "rgb")
-        p.render(eyes(), [DrawItem(1)])
+        p.render(eyes(), [NodeDraw(1)])
         return p.read_eye(0).astype(float), p.read_depth(0)
 
     (off, depth), (on, _) = render(False), render(True)
@@ -201,7 +202,7 @@ def test_compute_rasterizer_matches_gl_points_at_1px(make, hidden):
         p = make(point_size_px=1.0, point_path=path, hidden_mesh=hidden, edl=True)
         add_plane(p, 1, color=(255, 0, 0), z=-10.013, size=10.0071, n=150)
         add_plane(p, 2, color=(0, 255, 0), z=-8.01, size=4.003, n=80, origin_xy=(2.0013, 1.0017))
-        stats = p.render(eyes(hidden=ring), [DrawItem(2, 1.0), DrawItem(1, 1.0)])
+        stats = p.render(eyes(hidden=ring), [NodeDraw(2, 1.0), NodeDraw(1, 1.0)])
         out[path] = [p.read_eye(e).astype(int) for e in (0, 1)], p.read_depth(0), stats["points"]
     (ga, gd, gn), (ca, cd, cn) = out["gl_points"], out["compute"]
     assert gn == cn == 150 * 150 + 80 * 80
@@ -225,7 +226,7 @@ def test_edl_ignores_the_hidden_area_mask(make):
     for edl in (False, True):
         p = make(hidden_mesh=True, edl=edl)
         add_plane(p, 1, color=(200, 200, 200), size=30.0, n=200)          # fills the whole view
-        p.render(eyes(hidden=ring), [DrawItem(1)])
+        p.render(eyes(hidden=ring), [NodeDraw(1)])
         imgs.append(p.read_eye(0))
     np.testing.assert_array_equal(imgs[0], imgs[1])
 
@@ -235,7 +236,7 @@ def test_paraboloids_change_depth_not_coverage(make):
         p = make(paraboloids=par, point_size_px=7.0, round_points=True)
         add_plane(p, 1, size=8.0, n=14)                       # sparse: individual splats
         notes = p.configure(base_config(paraboloids=par, point_size_px=7.0, round_points=True))
-        p.render(eyes(), [DrawItem(1)])
+        p.render(eyes(), [NodeDraw(1)])
         return p.read_eye(0), p.read_depth(0), notes
 
     img0, d0, n0 = render(False)
@@ -251,7 +252,7 @@ def test_paraboloids_change_depth_not_coverage(make):
 def test_msaa_resolves_into_the_gbuffer(make):
     p = make(msaa=4, point_size_px=3.0)
     add_plane(p, 1, z=-10.0)
-    p.render(eyes(), [DrawItem(1)])
+    p.render(eyes(), [NodeDraw(1)])
     img = p.read_eye(0)
     assert (img[64, 64, :3] == (255, 0, 0)).all()
     edge = img[:, :, 0][covered(img)]
@@ -267,7 +268,7 @@ def test_blur_smooths_colour_noise(make):
         col = rgba(len(pos), (0, 0, 0))
         col[:, :3] = rng.integers(0, 256, size=(len(pos), 1))
         p.upload(1, "rgba8", len(pos), slot_bytes("rgba8", pos, col), np.array([0, 0, -5.0]), np.eye(4), 0, "rgb")
-        p.render(eyes(), [DrawItem(1)])
+        p.render(eyes(), [NodeDraw(1)])
         return p.read_eye(0)[40:88, 40:88, 0].astype(float)
 
     assert render(True).std() < 0.7 * render(False).std()
@@ -282,7 +283,7 @@ def test_ssao_darkens_a_crease_not_a_flat_wall(make):
                                          np.asarray(o, float), np.eye(4), 0, "rgb")
         add(1, wall, (0, 0, -12.0))                      # wall 12 m ahead
         add(2, wall[:, [0, 2, 1]], (0, -1.0, -6.0))      # floor 1 m below the eye, up to the wall
-        p.render(eyes(), [DrawItem(2), DrawItem(1)])
+        p.render(eyes(), [NodeDraw(2), NodeDraw(1)])
         return p.read_eye(0).astype(float)[..., 0]
 
     off, on = render(False), render(True)
@@ -297,12 +298,12 @@ def test_adaptive_sizes_come_per_node_from_the_draw_list(make):
     p = make(point_size="adaptive")
     add_plane(p, 1, z=-10.0, size=8.0, n=12, origin_xy=(-5.0, 0.0))
     add_plane(p, 2, z=-10.0, size=8.0, n=12, origin_xy=(5.0, 0.0))
-    p.render(eyes(), [DrawItem(1, 2.0), DrawItem(2, 6.0)])
+    p.render(eyes(), [NodeDraw(1, 2.0), NodeDraw(2, 6.0)])
     img = p.read_eye(0)
     small, large = covered(img)[:, :64].sum(), covered(img)[:, 64:].sum()
     assert large > 5 * small > 0                         # 144 splats of 2x2 vs 6x6 pixels
     p.configure(base_config(point_size="fixed", point_size_px=3.0))
-    p.render(eyes(), [DrawItem(1, 2.0), DrawItem(2, 6.0)])
+    p.render(eyes(), [NodeDraw(1, 2.0), NodeDraw(2, 6.0)])
     img = p.read_eye(0)
     assert covered(img)[:, :64].sum() == covered(img)[:, 64:].sum()
 
@@ -318,7 +319,7 @@ def test_several_clouds_each_with_its_model_matrix(make):
             half = pos[sub::2]
             p.upload(10 * key + sub, "rgba8", len(half), slot_bytes("rgba8", half, rgba(len(half), color)),
                      np.array([0.0, 0.0, -12.0]), model, 0, "rgb")
-    p.render(eyes(), [DrawItem(k) for k in (0, 10, 1, 11)])
+    p.render(eyes(), [NodeDraw(k) for k in (0, 10, 1, 11)])
     img = p.read_eye(0)
     assert tuple(img[64, 24, :3]) == (255, 0, 0) and tuple(img[64, 104, :3]) == (0, 0, 255)
     assert not covered(img)[:, 60:68].any()       # the gap between the two clouds
@@ -337,7 +338,7 @@ def test_pool_full_evict_and_upload_budget(gl_ctx):
         assert p.resident() == {2}
         assert p.upload(3, "rgba8", len(pos), data, np.zeros(3), np.eye(4), 0, "rgb")
         assert p.pool_stats()["points"] == 9800
-        p.render(eyes(), [DrawItem(2), DrawItem(3), DrawItem(1)])                    # 1 is gone: skipped
+        p.render(eyes(), [NodeDraw(2), NodeDraw(3), NodeDraw(1)])                    # 1 is gone: skipped
         assert p.upload_budget_left() == 5000                                          # new frame
     finally:
         p.release()
@@ -346,7 +347,8 @@ def test_pool_full_evict_and_upload_budget(gl_ctx):
 @pytest.mark.parametrize("sps", [False, True])
 def test_a_point_at_utm_scale_lands_on_its_projected_pixel(make, sps):
     """float64 node-to-eye on the CPU: a point 2,600 km from the origin lands where float64 puts it."""
-    from services.render.pipeline import EyeView, look_at, perspective
+    from services.render.pipeline import look_at, perspective
+    from services.render.point_renderer import EyeView
 
     p = make(point_size_px=3.0, single_pass_stereo=sps)
     origin = np.array([2_600_000.0, 1_200_000.0, 450.0])
@@ -357,7 +359,7 @@ def test_a_point_at_utm_scale_lands_on_its_projected_pixel(make, sps):
     for e, t in enumerate(tans):
         eye = origin + [(-0.032 if e == 0 else 0.032) + 0.4, -2.0, 0.3]
         eyes_.append(EyeView(look_at(eye, eye + [0, 1, 0]), perspective(*t, 0.05)))
-    p.render(eyes_, [DrawItem(7)])
+    p.render(eyes_, [NodeDraw(7)])
     for e in (0, 1):
         img = p.read_eye(e)
         clip = eyes_[e].proj @ eyes_[e].view @ np.r_[origin, 1.0]
@@ -371,7 +373,7 @@ def test_set_model_moves_a_cloud_and_reuses_its_matrix(make):
     p = make()
     for k in (1, 2):
         add_plane(p, k, size=3.0, n=40, origin_xy=(-3.0 if k == 1 else 3.0, 0.0))
-    p.render(eyes(), [DrawItem(1), DrawItem(2)])
+    p.render(eyes(), [NodeDraw(1), NodeDraw(2)])
     before = covered(p.read_eye(0))
     shift = np.eye(4)
     shift[1, 3] = 4.0                                        # move node 1 up by 4 m
@@ -379,7 +381,7 @@ def test_set_model_moves_a_cloud_and_reuses_its_matrix(make):
         s = shift.copy()
         s[1, 3] = 4.0 * (step + 1) / 5
         p.set_model([1], s)
-    p.render(eyes(), [DrawItem(1), DrawItem(2)])
+    p.render(eyes(), [NodeDraw(1), NodeDraw(2)])
     after = covered(p.read_eye(0))
     assert len(p.store.models) == 2                            # identity (node 2) + node 1's
     np.testing.assert_array_equal(after[:, 64:], before[:, 64:])             # node 2 unchanged
@@ -406,7 +408,7 @@ def test_any_combination_renders_without_gl_errors(gl_ctx, make, cfg):
     keys = _stack(p)
     gl_ctx.error                                            # clear
     notes = p.configure(base_config(**cfg))
-    p.render(eyes(hidden=hidden_area_ring(0.9, 24)), [DrawItem(k, 3.0) for k in keys])
+    p.render(eyes(hidden=hidden_area_ring(0.9, 24)), [NodeDraw(k, 3.0) for k in keys])
     assert gl_ctx.error == "GL_NO_ERROR"
     img = [p.read_eye(e) for e in (0, 1)]
     for e in (0, 1):

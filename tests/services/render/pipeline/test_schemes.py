@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from services.render.pipeline import DrawItem, PointPipeline, colors
+from services.render.pipeline import PointPipeline, colors
+from services.render.point_renderer import NodeDraw
 from services.render.pipeline.pipeline import notes_for
 from services.render.pipeline.programs import options_from
 
@@ -35,7 +36,7 @@ def _close(a, b, tol=2):
 def test_classification(pipe, cls):
     pipe.configure(base_config(point_size_px=4.0, color_scheme="classification"))
     _node(pipe, 1, "u8", np.uint8(cls))
-    pipe.render(eyes(), [DrawItem(1)])
+    pipe.render(eyes(), [NodeDraw(1)])
     _close(_center_color(pipe), colors.classification_color(cls))
 
 
@@ -50,7 +51,7 @@ def test_asprs_table_shape():
 def test_intensity(pipe, value):
     pipe.configure(base_config(point_size_px=4.0, color_scheme="intensity"))
     _node(pipe, 1, "u16", np.uint16(value))
-    pipe.render(eyes(), [DrawItem(1)])
+    pipe.render(eyes(), [NodeDraw(1)])
     _close(_center_color(pipe), colors.intensity_color(value))
 
 
@@ -58,7 +59,7 @@ def test_intensity(pipe, value):
 def test_return_number(pipe, rn):
     pipe.configure(base_config(point_size_px=4.0, color_scheme="return_number"))
     _node(pipe, 1, "u8x2", np.array([rn, 4], np.uint8))
-    pipe.render(eyes(), [DrawItem(1)])
+    pipe.render(eyes(), [NodeDraw(1)])
     _close(_center_color(pipe), colors.return_color(rn))
 
 
@@ -66,7 +67,7 @@ def test_return_number(pipe, rn):
 def test_level(pipe, level):
     pipe.configure(base_config(point_size_px=4.0, color_scheme="level"))
     _node(pipe, 1, "none", None, depth=level)
-    pipe.render(eyes(), [DrawItem(1)])
+    pipe.render(eyes(), [NodeDraw(1)])
     _close(_center_color(pipe), colors.level_color(level))
 
 
@@ -79,16 +80,16 @@ def test_elevation_ramp(pipe):
     pipe.upload(1, "none", len(pos), slot_bytes("none", pos, None), np.array([0, 0, -10.0]), model, 0, "elevation")
     view = np.eye(4)
     view[2, 3] = -105.0                                     # eye at world z 105, looking down -z
-    pipe.render(eyes(view=view), [DrawItem(1)])
+    pipe.render(eyes(view=view), [NodeDraw(1)])
     _close(_center_color(pipe), colors.elevation_color(0.25))
 
 
 def test_rgb_and_mismatched_layout(pipe):
     _node(pipe, 1, "rgba8", np.array([10, 200, 30, 255], np.uint8))
-    pipe.render(eyes(), [DrawItem(1)])
+    pipe.render(eyes(), [NodeDraw(1)])
     assert _center_color(pipe) == (10, 200, 30)
     pipe.configure(base_config(point_size_px=4.0, color_scheme="classification"))
-    pipe.render(eyes(), [DrawItem(1)])                      # not re-uploaded yet: neutral grey
+    pipe.render(eyes(), [NodeDraw(1)])                      # not re-uploaded yet: neutral grey
     assert _center_color(pipe) == colors.MISMATCH
 
 
@@ -101,7 +102,7 @@ def test_switch_rewrites_only_the_attribute(pipe):
     _node(pipe, 1, "u8", np.uint8(6))
     assert int(pipe.store.start[pipe.store._rows[1]]) == start   # same range, not reallocated
     assert pipe.store.positions.read() == before
-    pipe.render(eyes(), [DrawItem(1)])
+    pipe.render(eyes(), [NodeDraw(1)])
     _close(_center_color(pipe), colors.classification_color(6))
 
 
