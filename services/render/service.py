@@ -8,19 +8,19 @@ not drawn; its ancestors are, because lod selects whole subtrees top-down), subm
 stats. Nothing in the loop waits on a disk, a socket or another process: if lod or the loader
 dies, render keeps drawing what is resident until they are back.
 
-The points themselves are drawn by :mod:`services.render.pipeline` when it exports
-``PointPipeline``, else by the fallback :mod:`services.render.simple_points`.
-
-This module holds the process: its sockets and state, the socket draining, view saving and the
-loop. The rest are mix-ins of :class:`Render`: interaction's actions and overlay
-(:mod:`services.render.actions`), the uploads of announced nodes (:mod:`services.render.uploads`)
-and the API commands (:mod:`services.render.commands`).
+The service holds the sockets, the loop and one handler per message kind; the state is in the
+parts it holds, each owning its own: the renderer (:mod:`services.render.point_renderer`, chosen
+by the run option ``pipeline``), the viewer's place (:mod:`services.render.viewer`), what is on the
+GPU (:mod:`services.render.residency`), the announced nodes and their uploads
+(:mod:`services.render.node_uploads`), the clouds' model matrices
+(:mod:`services.render.cloud_models`) and what is drawn over them
+(:mod:`services.render.scene_overlay`).
 """
 from __future__ import annotations
 
 import os
 import time
-from collections import deque
+from dataclasses import dataclass, field
 
 import numpy as np
 import zmq
@@ -30,12 +30,13 @@ from protocol.shm import Pool, PoolSpec
 from protocol.transport import drain
 from services.inbox import decoded
 from services.launcher.service_base import Service, service_main
-from services.render.actions import InteractionActions
-from services.render.commands import RenderCommands
+from services.render.cloud_models import CloudModels
 from services.render.hmd import open_hmd
+from services.render.node_uploads import NodeUploader
 from services.render.point_renderer import EyeView, NodeDraws, PointRenderer
-from services.render.service_state import Residency, eye_views, restore_view, rig_event_value, rig_ray, view_state, write_view
-from services.render.uploads import NodeUploads
+from services.render.residency import Residency
+from services.render.scene_overlay import SceneOverlay
+from services.render.viewer import Viewer, eye_views
 
 
 def make_renderer(ctx, size, config, capacity: int, which: str = "auto", scene: dict | None = None) -> PointRenderer:
@@ -57,7 +58,18 @@ def make_renderer(ctx, size, config, capacity: int, which: str = "auto", scene: 
     raise ValueError(f"the pipeline option is auto or simple, not {which!r}")
 
 
-class Render(InteractionActions, NodeUploads, RenderCommands, Service):
+@dataclass
+class NewestDrawList:
+    """lod's newest draw list: every frame draws its resident part until the next one arrives."""
+    keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    sizes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    frame: int = -1                         # the pose frame it answers
+    budget: int = -1                        # the point budget lod selected it under
+    lod_answer_ms: float = -1.0             # pose sent -> list sent, for a list that came this frame
+    pose_ts: float | None = None            # the pose it answers, for a list that came this frame
+
+
+class Render(Service):
     name = "render"
 
     def __init__(self, run_dir: str):
@@ -70,12 +82,14 @@ class Render(InteractionActions, NodeUploads, RenderCommands, Service):
             self.ctx = self.hmd.make_context()
         else:                                          # headless EGL (simulated; openvr submits textures)
             self.ctx = moderngl.create_standalone_context(backend="egl", require=450)
-        self.pipe = make_renderer(self.ctx, self.hmd.size, self.config, int(self.config["gpu_memory_points"]),
-                                  str(opts.get("pipeline", "auto")), self.info.scene)
-        self.pipe_name = self.pipe.name
-        self.capacity = int(self.config["gpu_memory_points"])
+        capacity = int(self.config["gpu_memory_points"])
+        self.renderer = make_renderer(self.ctx, self.hmd.size, self.config, capacity, str(opts.get("pipeline", "auto")),
+                                      self.info.scene)
         self.pool = Pool.attach(PoolSpec.from_dict(self.info.pool))
-        self.models = [np.asarray(m, np.float64).reshape(4, 4) for m in self.info.scene.get("models", [])]
+        self.residency = Residency(self.renderer)
+        self.clouds = CloudModels(self.info.scene.get("models", []), self.renderer, self.residency, self.log)
+        self.overlay = SceneOverlay(self.renderer, self.log)
+        self.uploads = NodeUploader(self.pool, self.renderer, self.residency, self.clouds, capacity, self.log)
         self.pub = self.socket(zmq.PUB, bind="render_pub", hwm=20)
         self.inbox = self.socket(zmq.PULL, bind="render_in", hwm=10000)
         self.lists = self.socket(zmq.SUB, connect="lod_pub", subscribe=(M.DrawList.TYPE,), hwm=10)
@@ -83,162 +97,183 @@ class Render(InteractionActions, NodeUploads, RenderCommands, Service):
         self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=1000)
         self.instance = f"{os.getpid()}"
         self.send(self.to_loader, M.RenderHello(self.instance))
-        self.res = Residency()
-        self.stale = 0
-        self.refused = 0                        # uploads the pipeline refused (no free range large enough)
-        self.pending: deque = deque()
-        self.loader_epoch = None
-        self.draw_keys = np.zeros(0, np.int64)
-        self.draw_sizes = np.zeros(0, np.float32)
-        self.draw_frame = -1
-        self.draw_budget = -1
-        self.rig = np.eye(4)
-        self.head = np.eye(4)                   # rig @ the HMD's head, in the scene (the turn pivot)
-        self.path_note = ({"spec": str(opts["path"]), "speed": float(opts.get("speed", 1.0)), "loop": True,
-                           "t0_wall": time.time()} if opts.get("path") and hasattr(self.hmd, "set_pose") else None)
+        self.draw_list = NewestDrawList()
         # a restarted render: the viewer where the dead one left them (rig, simulated pose or path)
-        self.rig, path = restore_view(run_dir, self.hmd, self.log)
-        self.path_note = path or self.path_note
-        self.view_saved: dict | None = None
-        self.view_saved_t = 0.0
-        self.transforms = 0
-        self.model_note: dict = {}              # heartbeat: the model matrix of each transformed cloud
-        self.overlay_msg = None                 # newest overlay from interaction (markers, lines)
-        self.overlay_shown = None               # (clouds, points, segments, labels) drawn now
-        self.overlay_points = 0
-        self.overlay_labels = 0
-        self.pointers_shown = False             # controller rays handed to the pipeline last frame
+        self.viewer = Viewer(self.hmd, self.info.hmd, run_dir, opts, self.log)
         self.frame = 0
         self.fps = 0.0
         self.log.info("%s HMD, %dx%d per eye (scale %.2f), %s, pool %s", self.info.hmd, *self.hmd.size,
-                      float(opts.get("scale", 0.15)), self.pipe_name, self.pool.spec.name)
+                      float(opts.get("scale", 0.15)), self.renderer.name, self.pool.spec.name)
 
     def on_config(self, changed):
-        notes = self.pipe.configure(self.config)
+        notes = self.renderer.configure(self.config)
         self.log.info("config changed: %s%s", ", ".join(changed), f" ({'; '.join(notes)})" if notes else "")
+
+    # ---- commands from the launcher (the API requests render answers itself) --------------------
+    def on_command(self, env, cmd: M.Command) -> None:
+        """A ``command`` in, a ``command_reply`` out. Any failure is the caller's (a bad argument, a
+        real headset that takes no pose): it becomes the reply's error and the frame loop goes on."""
+        handler = {"screenshot": self.on_screenshot, "pose_set": self.on_pose_set, "path_play": self.on_path_play,
+                   "path_state": self.on_path_state}.get(cmd.name)
+        try:
+            if handler is None:
+                raise ValueError(f"render has no command {cmd.name!r}")
+            handler(env, cmd)
+        except Exception as exc:
+            self.reply(env, cmd.name, error=str(exc) or exc.__class__.__name__)
+
+    def on_screenshot(self, env, cmd: M.Command) -> None:
+        eye = {"left": 0, "right": 1}.get(str(cmd.args.get("eye", "left")), None)
+        if eye is None:
+            raise ValueError("eye must be left or right")
+        img = self.renderer.read_eye(eye)
+        self.reply(env, cmd.name, {"width": img.shape[1], "height": img.shape[0], "rgba": img.tobytes(),
+                                   "frame": self.frame})
+
+    def on_pose_set(self, env, cmd: M.Command) -> None:
+        self.reply(env, cmd.name, self.viewer.pose_set(cmd.args))
+
+    def on_path_play(self, env, cmd: M.Command) -> None:
+        self.reply(env, cmd.name, self.viewer.path_play(cmd.args))
+
+    def on_path_state(self, env, cmd: M.Command) -> None:
+        self.reply(env, cmd.name, self.viewer.path_state())
+
+    # ---- interaction's actions and overlay ---------------------------------------------------
+    def on_action(self, env, msg: M.Action) -> None:
+        """A malformed action raises before anything changes and is skipped with a warning."""
+        handler = {"navigate": self.on_navigate, "cloud_transform": self.on_cloud_transform}.get(msg.name)
+        if handler is None:
+            return
+        try:
+            handler(msg.args)
+        except (ValueError, TypeError, KeyError, IndexError, AttributeError) as exc:
+            self.log.warning("skipped a malformed %r action from %s: %s", msg.name, env.sender or "?", exc)
+
+    def on_navigate(self, args: dict) -> None:
+        self.viewer.navigate(args)
+
+    def on_cloud_transform(self, args: dict) -> None:
+        c = int(args.get("cloud", 0))
+        m = np.asarray(args["matrix"], np.float64).reshape(4, 4)
+        if not np.isfinite(m).all():
+            raise ValueError("the matrix is not finite")
+        if self.clouds.transform(c, m):
+            self.overlay.clouds_moved()           # picked points move with their cloud
+
+    def on_overlay(self, env, msg: M.Overlay) -> None:
+        self.overlay.received(msg)
+
+    # ---- lod's draw lists --------------------------------------------------------------------
+    def on_draw_list(self, env, msg: M.DrawList) -> None:
+        try:
+            c, n = M.arr(msg.clouds, np.int32), M.arr(msg.nodes, np.int32)
+            sizes = M.arr(msg.sizes, np.float32)
+            if not len(c) == len(n) == len(sizes):
+                raise ValueError(f"{len(c)} clouds, {len(n)} nodes, {len(sizes)} sizes")
+            keys = M.node_keys(c, n).astype(np.int64)
+        except (ValueError, TypeError) as exc:
+            self.log.warning("skipped a malformed 'draw_list' message from %s: %s", env.sender or "?", exc)
+            return
+        d = self.draw_list
+        d.keys, d.sizes = keys, sizes
+        d.frame, d.budget = msg.frame, int(msg.budget)
+        d.lod_answer_ms = (env.ts - msg.pose_ts) * 1e3
+        d.pose_ts = msg.pose_ts
+
+    # ---- the loader's announcements ------------------------------------------------------------
+    def on_node_ready(self, env, msg: M.NodeReady) -> None:
+        self.uploads.announced(msg)
+
+    def on_loader_hello(self, env, msg: M.LoaderHello) -> None:
+        self.uploads.loader_started(msg.epoch)
 
     # ---- one frame's phases -------------------------------------------------------------------
     def drain_sockets(self) -> float:
         """Returns the pose -> draw-list latency in ms when a new draw list arrived, else -1."""
-        latency = -1.0
         for env, cmd in self.poll_control():
-            self.command(env, cmd)
-        overlay_dirty = False
+            self.on_command(env, cmd)
         for env, msg in decoded(drain(self.actions), self.log):
             if isinstance(msg, M.Overlay):
-                self.overlay_msg = msg
-                overlay_dirty = True
+                self.on_overlay(env, msg)
             elif isinstance(msg, M.Action):
-                try:
-                    dirty = self.action(msg)
-                except (ValueError, TypeError, KeyError, IndexError, AttributeError) as exc:
-                    self.log.warning("skipped a malformed %r action from %s: %s", msg.name, env.sender or "?", exc)
-                    continue
-                overlay_dirty = overlay_dirty or dirty
-        if overlay_dirty:
-            self.update_overlay()
-        newest = None
-        self.lod_answer_ms = -1.0
+                self.on_action(env, msg)
+        self.overlay.update(self.clouds)
+        self.draw_list.lod_answer_ms, self.draw_list.pose_ts = -1.0, None
         for env, msg in decoded(drain(self.lists), self.log):
-            if not isinstance(msg, M.DrawList):
-                continue
-            try:
-                c, n = M.arr(msg.clouds, np.int32), M.arr(msg.nodes, np.int32)
-                sizes = M.arr(msg.sizes, np.float32)
-                if not len(c) == len(n) == len(sizes):
-                    raise ValueError(f"{len(c)} clouds, {len(n)} nodes, {len(sizes)} sizes")
-                keys = M.node_keys(c, n).astype(np.int64)
-            except (ValueError, TypeError) as exc:
-                self.log.warning("skipped a malformed 'draw_list' message from %s: %s", env.sender or "?", exc)
-                continue
-            newest = msg
-            self.lod_answer_ms = (env.ts - msg.pose_ts) * 1e3
-            self.draw_keys, self.draw_sizes = keys, sizes
-        if newest is not None:
-            self.draw_frame = newest.frame
-            self.draw_budget = int(newest.budget)
-            latency = (time.monotonic() - newest.pose_ts) * 1e3
+            if isinstance(msg, M.DrawList):
+                self.on_draw_list(env, msg)
+        pose_ts = self.draw_list.pose_ts
+        latency = -1.0 if pose_ts is None else (time.monotonic() - pose_ts) * 1e3
         for env, msg in decoded(drain(self.inbox), self.log):
             if isinstance(msg, M.NodeReady):
-                if self.loader_epoch is None:
-                    self.loader_epoch = msg.epoch
-                if msg.epoch == self.loader_epoch:
-                    self.pending.append(msg)
-            elif isinstance(msg, M.LoaderHello) and msg.epoch != self.loader_epoch:
-                self.log.info("loader epoch %s: dropping %d stale announcements", msg.epoch, len(self.pending))
-                self.loader_epoch = msg.epoch
-                self.pending.clear()
+                self.on_node_ready(env, msg)
+            elif isinstance(msg, M.LoaderHello):
+                self.on_loader_hello(env, msg)
         return latency
 
-    def save_view(self, now: float, force: bool = False) -> None:
-        """Write the viewer's place to the run dir when it changed, at most 4 times a second."""
-        if not force and now - self.view_saved_t < 0.25:
-            return
-        self.view_saved_t = now
-        state = view_state(self.rig, self.hmd, self.path_note if hasattr(self.hmd, "set_pose") else None)
-        if state != self.view_saved:
-            try:
-                write_view(self.run_dir, state)
-                self.view_saved = state
-            except OSError as exc:
-                self.log.warning("could not save the view: %s", exc)
+    def upload_nodes(self) -> tuple[int, int]:
+        """Nodes and points uploaded this frame; their slots go back to the loader."""
+        done, pts, released = self.uploads.upload(int(self.config["upload_budget"]),
+                                                  int(self.config["gpu_memory_points"]), self.draw_list.keys, self.frame)
+        if released:
+            self.send(self.to_loader, M.SlotRelease(self.uploads.loader_epoch or 0, released))
+        return done, pts
 
     # ---- the loop -----------------------------------------------------------------------------
     def run(self) -> None:
         last_fps_t, last_fps_frame = time.monotonic(), 0
-        last_resident_frame = -100
         while not self.stopping:
             fp = self.hmd.wait_poses()
             c0, t0 = time.thread_time(), time.perf_counter()
             self.frame += 1
-            head = self.head = self.rig @ fp.head
-            pointers = getattr(fp, "pointers", ())
-            if (pointers or self.pointers_shown) and hasattr(self.pipe, "set_pointers"):
-                self.pipe.set_pointers([rig_ray(self.rig, r) for r in pointers])   # controllers, through the rig
-                self.pointers_shown = bool(pointers)
+            head = self.viewer.place_head(fp.head)
+            self.overlay.show_pointers(getattr(fp, "pointers", ()), self.viewer.ray)   # controllers, through the rig
             views, projs, tans = eye_views(self.hmd, head)
             w, h = self.hmd.size
             self.send(self.pub, M.Pose(self.frame, fp.t_display, head.ravel().tolist(),
                                        [v.ravel().tolist() for v in views], [p.ravel().tolist() for p in projs],
                                        [list(t) for t in tans], w, h))
             for src, kind, code, value in self.hmd.poll_input():
-                self.send(self.pub, M.InputEvent(src, kind, code, rig_event_value(self.rig, kind, value)))
+                self.send(self.pub, M.InputEvent(src, kind, code, self.viewer.event_value(kind, value)))
             latency = self.drain_sockets()
             t1 = time.perf_counter()
-            uploads, upload_pts = self.upload()
+            uploads, upload_pts = self.upload_nodes()
             t2 = time.perf_counter()
             c2 = time.thread_time()
-            keys, sizes = self.res.drawable(self.draw_keys, self.draw_sizes, self.frame)
-            eyes = [EyeView(views[e], self.pipe.eye_projection(tans[e], projs[e]), self.hmd.hidden_mesh(e))
+            keys, sizes = self.residency.drawable(self.draw_list.keys, self.draw_list.sizes, self.frame)
+            eyes = [EyeView(views[e], self.renderer.eye_projection(tans[e], projs[e]), self.hmd.hidden_mesh(e))
                     for e in (0, 1)]
-            draws = NodeDraws(np.asarray(keys, np.int64), np.asarray(sizes, np.float32))
-            timings = self.pipe.render(eyes, draws)
+            timings = self.renderer.render(eyes, NodeDraws(np.asarray(keys, np.int64), np.asarray(sizes, np.float32)))
             t3 = time.perf_counter()
-            self.hmd.submit(self.pipe, self.ctx)
+            self.hmd.submit(self.renderer, self.ctx)
             t4 = time.perf_counter()
             c4 = time.thread_time()
-            scheme = self.config["color_scheme"]
-            if self.res.changed and self.frame - last_resident_frame >= 3 or self.frame - last_resident_frame >= 30:
-                self.send(self.pub, M.Resident(self.frame, self.res.keys_in(scheme).tobytes(), scheme,
-                                               self.res.keys_not_in(scheme).tobytes()))
-                self.res.changed = False
-                last_resident_frame = self.frame
+            res = self.residency
+            if res.report_due(self.frame):
+                scheme = self.config["color_scheme"]
+                self.send(self.pub, M.Resident(self.frame, res.keys_in(scheme).tobytes(), scheme,
+                                               res.keys_not_in(scheme).tobytes()))
+                res.reported(self.frame)
             cpu_ms = (time.thread_time() - c0) * 1e3
             gpu = timings.get("gpu_ms")
+            d = self.draw_list
             self.send(self.pub, M.FrameStats(
                 self.frame, cpu_ms, float(gpu) if gpu is not None else (t4 - t3) * 1e3, (t4 - t0) * 1e3, (t1 - t0) * 1e3, (t2 - t1) * 1e3,
                 (t3 - t2) * 1e3, (t4 - t3) * 1e3, int(timings.get("points", 0)), int(timings.get("nodes", len(keys))),
-                uploads, upload_pts, len(self.res), self.res.points, fp.missed, self.draw_frame, latency,
-                (c2 - c0 + time.thread_time() - c4) * 1e3, self.pipe_name, self.load_ms, self.lod_answer_ms,
-                self.draw_budget))
+                uploads, upload_pts, len(res), res.points, fp.missed, d.frame, latency,
+                (c2 - c0 + time.thread_time() - c4) * 1e3, self.renderer.name, self.uploads.load_ms, d.lod_answer_ms,
+                d.budget))
             now = time.monotonic()
-            self.save_view(now)
+            self.viewer.save(now)
             if now - last_fps_t >= 1.0:
                 self.fps = (self.frame - last_fps_frame) / (now - last_fps_t)
                 last_fps_t, last_fps_frame = now, self.frame
             self.beat(f"rendering at {self.fps:.0f} fps: {len(keys)} nodes, {timings.get('points', 0)} points, "
-                      f"{len(self.res)} resident, {len(self.pending)} pending", {"frame": self.frame, "fps": self.fps, "transforms": self.transforms, "refused": self.refused,
-                                "overlay_points": self.overlay_points, "overlay_labels": self.overlay_labels, **self.model_note})
+                      f"{len(res)} resident, {len(self.uploads.pending)} pending",
+                      {"frame": self.frame, "fps": self.fps, "transforms": self.clouds.transforms,
+                       "refused": self.uploads.refused, "overlay_points": self.overlay.points,
+                       "overlay_labels": self.overlay.labels, **self.clouds.note})
 
     def close(self) -> None:
         try:

@@ -22,7 +22,7 @@ pointers, after the post chain; config ``overlay``), ``labels`` (each measuremen
 text), ``colors`` (every colour table), ``views`` (reverse-Z projection, look-at, a stand-in mask),
 ``gl`` (glClipControl, float depth, copies and divisors via ctypes). GLSL lives in ``shaders/``.
 
-Two point paths (config ``point_path``, read with a default until it is a protocol key):
+Two point paths (config ``point_path``):
 ``gl_points`` (multi-draw-indirect GL_POINTS, every point technique) and ``compute`` (a
 compute-shader rasterizer of 1 px points: atomic-max depth words, then the winners' colours,
 resolved into the g-buffer so the post chain runs unchanged; shaders/points_compute.glsl).

@@ -65,7 +65,7 @@ class Options:
 
 
 def parse_post_order(value: Any) -> tuple[str, ...]:
-    """``post_order`` (not a protocol key yet): comma list of fill/ssao/edl/blur; missing ones appended."""
+    """``post_order``: comma list of fill/ssao/edl/blur; missing ones appended (a dict may name only some)."""
     if value is None:
         return DEFAULT_POST_ORDER
     items = [s.strip() for s in (value.split(",") if isinstance(value, str) else value) if s.strip()]
@@ -97,7 +97,7 @@ def options_from(config: Mapping[str, Any]) -> Options:
 
 
 def parse_overlay(value: Any) -> bool:
-    """``overlay`` (proposed protocol key, bool, default on): read with a default until it lands."""
+    """``overlay`` (bool, default on) as a dict may hold it: a bool, 0 / 1, or on / off text."""
     if value is None:
         return True
     if isinstance(value, bool):
@@ -116,7 +116,7 @@ POINT_PATHS = ("gl_points", "compute")
 
 
 def parse_point_path(value: Any) -> str:
-    """``point_path`` (not a protocol key yet): gl_points (default) or compute."""
+    """``point_path``: gl_points (default) or compute."""
     if value is None:
         return "gl_points"
     if value not in POINT_PATHS:

@@ -19,7 +19,7 @@ from protocol.envelope import pack, unpack
 from services.interaction.service import map_event
 from services.render.hmd import openvr_hmd as O
 from services.render.hmd.optics import VIVE, head_matrix, hidden_area_mesh, projection
-from services.render.service_state import rig_event_value, rig_navigate
+from services.render.viewer import rig_event_value, rig_navigate
 
 
 def test_projection_raw_of_a_vive_gives_the_simulated_vives_tangents():
@@ -183,7 +183,7 @@ def test_pointer_rays_come_from_every_valid_controller_pose_only():
 
 
 def test_a_pointer_ray_follows_the_rig_like_a_trigger_ray():
-    from services.render.service_state import rig_ray
+    from services.render.viewer import rig_ray
     rig = rig_navigate(rig_navigate(np.eye(4), {"translate": [636500.0, 849100.0, 0.0]}), {"yaw": 90.0})
     ray = ([0.125, 0.0, 1.5], [0.0, 2.0, 0.0])               # not unit length: comes back unit
     assert rig_ray(rig, ray) == rig_event_value(rig, "button", [1.0, *ray[0], 0.0, 1.0, 0.0])[1:7]

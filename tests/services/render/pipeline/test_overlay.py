@@ -162,19 +162,6 @@ def test_an_empty_overlay_draws_nothing(make):
     assert np.array_equal(plain.read_eye(0), cleared.read_eye(0))
 
 
-def test_render_takes_world_points_through_each_clouds_model():
-    from services.render.service_state import overlay_scene
-    m1 = np.eye(4)
-    m1[:3, :3] *= 0.5
-    m1[:3, 3] = [-318574.0, -424531.0, -200.0]                  # a launcher-style recentring
-    world = np.array([[637148.02, 849062.46, 422.24], [636268.20, 849260.72, 427.92], [1.0, 2.0, 3.0]])
-    out = overlay_scene([1, 1, 7], world, [np.eye(4), m1])
-    assert np.allclose(out[:2], world[:2] * 0.5 + m1[:3, 3], rtol=0, atol=1e-9)
-    assert np.array_equal(out[2], world[2])                      # unknown cloud: left as is
-    with pytest.raises(ValueError):
-        overlay_scene([0], world, [np.eye(4)])
-
-
 def test_a_controller_pointer_is_solid_until_it_passes_behind_the_data(make):
     plain, p = make(), make()
     origin = np.array([0.3, -0.4, -1.0])                  # a hand below and in front of the eyes

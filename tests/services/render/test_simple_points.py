@@ -1,4 +1,4 @@
-"""The fallback point pass (real EGL on llvmpipe): points land where the float64 maths says, the
+"""The simple point pass (real EGL on llvmpipe): points land where the float64 maths says, the
 hidden-area mask hides the corners, colour layouts decode, eviction frees the node."""
 import numpy as np
 import pytest
@@ -71,3 +71,12 @@ def test_hidden_mesh_masks_corners_and_layouts_decode(ctx):
     pipe.configure({"hidden_mesh": False})
     pipe.render(eyes_looking_at([0, 0, 0]), [NodeDraw(1, 3.0)])
     assert pipe.read_eye(0)[0, 0, 0] > 150
+
+
+def test_the_pipeline_option_names_the_renderer(ctx):
+    """auto: the multi-pass pipeline, simple: this pass; anything else is refused, not replaced."""
+    pipe = make_renderer(ctx, (16, 16), {}, 10**4, which="auto")
+    assert pipe.name == "pipeline"
+    pipe.release()
+    with pytest.raises(ValueError, match="auto or simple"):
+        make_renderer(ctx, (16, 16), {}, 10**4, which="fallback")
