@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from services.interaction import transforms as T
-from services.render.service_state import apply_cloud_model
 
 LO, HI = (636001.76, 848935.2, 406.26), (637179.22, 849497.9, 520.51)     # autzen's box (feet)
 
@@ -51,11 +50,3 @@ def test_bad_transforms_are_refused():
         T.as_matrix(np.ones((4, 4)))
     with pytest.raises(ValueError, match="non-zero"):
         T.ray_to_world(arranged(), [0, 0, 0], [0, 0, 0])
-
-
-def test_render_hook_prefers_set_model():
-    seen = []
-    pipe = type("P", (), {"set_model": lambda self, keys, m: seen.append((keys, m))})()
-    assert apply_cloud_model(pipe, [5, 6], np.eye(4))
-    assert seen and seen[0][0] == [5, 6]
-    assert not apply_cloud_model(object(), [1], np.eye(4))

@@ -11,11 +11,10 @@ import pytest
 import zmq
 
 from protocol import codec
-from protocol import messages as M
 from protocol import shm
 from protocol.addresses import RunInfo, make_addresses
 from protocol.envelope import make
-from services.runtime.transport import recv, send, send_envelope
+from services.runtime.transport import recv, send_envelope
 
 ROOT = Path(__file__).resolve().parents[3]
 pytest.importorskip("moderngl")

@@ -1,91 +1,23 @@
-"""The render service's CPU-side state: which nodes are on the GPU, eye matrices, the rig.
+"""Where the viewer is: the rig (the viewer's place in the scene, moved by ``navigate`` actions)
+on top of the HMD's head pose, the eye matrices that follow, and the view file that carries them
+over a restart.
 
-Kept apart from the loop so it can be tested without a GL context. Residency keys are
-``node_keys(cloud, node)`` (cloud in the high 32 bits), the same int the pipeline is keyed by.
-GPU memory is bounded by ``gpu_memory_points``: before an upload that would exceed it, the least
-recently drawn nodes that are not in the current draw list are evicted.
+Why render owns the rig: the HMD gives the head in its own tracking space every frame, and the
+scene the viewer walks through is that space moved by the rig, so the rig must apply to the very
+pose the frame is drawn with, and to the controller rays and input events sent on from it. The
+simulated and desktop heads also take poses and head paths from the API; setting one resets the
+rig, so the viewer is exactly where the request says. A restarted render puts the viewer back
+where the dead one left them (rig, pose or playing path), from the run directory.
 """
 from __future__ import annotations
 
+import json
+import logging
 import math
+import os
+import time
 
 import numpy as np
-
-
-class Residency:
-    def __init__(self):
-        self.count: dict[int, int] = {}
-        self.scheme: dict[int, str] = {}
-        self.last_drawn: dict[int, int] = {}
-        self.points = 0
-        self.changed = True
-
-    def __len__(self) -> int:
-        return len(self.count)
-
-    def add(self, key: int, count: int, scheme: str, frame: int) -> None:
-        self.points += count - self.count.get(key, 0)
-        self.count[key] = count
-        self.scheme[key] = scheme
-        self.last_drawn[key] = frame
-        self.changed = True
-
-    def remove(self, key: int) -> None:
-        if key in self.count:
-            self.points -= self.count.pop(key)
-            self.scheme.pop(key, None)
-            self.last_drawn.pop(key, None)
-            self.changed = True
-
-    def make_room(self, pipe, incoming: int, capacity: int, keep: set, replacing: int | None = None) -> int:
-        """Evict least recently drawn nodes not in ``keep`` until ``incoming`` points fit: in the
-        point total, and (when the pipeline reports ``pool_stats()["largest_free"]``: its
-        RangeAllocator needs one contiguous range) in one free range. ``replacing``: the key being
-        uploaded again; its own points leave the total when the upload replaces it."""
-        own = self.count.get(replacing, 0) if replacing is not None else 0
-
-        def contiguous() -> bool:
-            stats = getattr(pipe, "pool_stats", None)
-            if not callable(stats):
-                return True
-            try:
-                largest = stats().get("largest_free")
-            except Exception:
-                return True
-            # a same-count re-upload of a resident key goes back into its own range
-            return largest is None or largest >= incoming or (own and own >= incoming)
-
-        if self.points - own + incoming <= capacity and contiguous():
-            return 0
-        evicted = 0
-        for key in sorted(self.count, key=self.last_drawn.__getitem__):
-            if self.points - own + incoming <= capacity and contiguous():
-                break
-            if key in keep or key == replacing:
-                continue
-            pipe.evict(key)
-            self.remove(key)
-            evicted += 1
-        return evicted
-
-    def drawable(self, keys: np.ndarray, sizes: np.ndarray, frame: int) -> tuple[list, list]:
-        """The resident part of a draw list, in its order."""
-        out_k, out_s = [], []
-        for k, s in zip(keys.tolist(), sizes.tolist()):
-            if k in self.count:
-                out_k.append(k)
-                out_s.append(s)
-                self.last_drawn[k] = frame
-        return out_k, out_s
-
-    def keys_in(self, scheme: str) -> np.ndarray:
-        return np.array([k for k, s in self.scheme.items() if s == scheme], np.uint64)
-
-    def keys_not_in(self, scheme: str) -> np.ndarray:
-        return np.array([k for k, s in self.scheme.items() if s != scheme], np.uint64)
-
-    def keys_of_cloud(self, cloud: int) -> list[int]:
-        return [k for k in self.count if (k >> 32) == cloud]
 
 
 def eye_views(hmd, head: np.ndarray):
@@ -141,8 +73,6 @@ def view_state(rig: np.ndarray, hmd, path: dict | None) -> dict:
 
 def write_view(run_dir, state: dict) -> None:
     """Atomically (temp file + os.replace): a reader never sees half a file."""
-    import json
-    import os
     path = os.path.join(run_dir, VIEW_FILE)
     tmp = f"{path}.{os.getpid()}.tmp"
     with open(tmp, "w") as f:
@@ -153,9 +83,6 @@ def write_view(run_dir, state: dict) -> None:
 def restore_view(run_dir, hmd, log=None) -> tuple[np.ndarray, dict | None]:
     """``(rig, path)`` from the view file, applying its pose or path to ``hmd``; the identity rig
     and no path when there is no file (the first start) or it does not read."""
-    import json
-    import os
-    import time
     rig, path = np.eye(4), None
     try:
         with open(os.path.join(run_dir, VIEW_FILE)) as f:
@@ -188,17 +115,6 @@ def restore_view(run_dir, hmd, log=None) -> tuple[np.ndarray, dict | None]:
     return rig, path
 
 
-def apply_cloud_model(pipe, keys, model: np.ndarray) -> bool:
-    """Give a cloud's resident nodes a new float64 model matrix (a ``cloud_transform`` action)
-    through the pipeline's ``set_model(keys, model)`` (both pipelines have one; nodes uploaded
-    later get the matrix with their upload). False when the pipeline cannot move resident nodes."""
-    setter = getattr(pipe, "set_model", None)
-    if not callable(setter):
-        return False
-    setter(list(keys), np.asarray(model, np.float64).reshape(4, 4))
-    return True
-
-
 def rig_event_value(rig: np.ndarray, kind: str, value: list) -> list:
     """An HMD input event's value with its controller ray (if any) moved by the rig into the scene.
 
@@ -223,17 +139,70 @@ def rig_ray(rig: np.ndarray, ray) -> list[float]:
     return [*map(float, r[:3, :3] @ o + r[:3, 3]), *map(float, d / n if n > 0 else d)]
 
 
-def overlay_scene(clouds, world, models) -> np.ndarray:
-    """Picked points (``overlay`` message: float64 world coordinates of their clouds) in the scene,
-    through each cloud's float64 model matrix; a point of an unknown cloud stays where it is."""
-    clouds = np.asarray(clouds, np.int64).reshape(-1)
-    w = np.asarray(world, np.float64).reshape(-1, 3)
-    if len(clouds) != len(w):
-        raise ValueError(f"overlay: {len(clouds)} clouds for {len(w)} points.")
-    out = w.copy()
-    for c in np.unique(clouds):                  # a handful of clouds, not a loop over points
-        if 0 <= c < len(models):
-            m = np.asarray(models[c], np.float64).reshape(4, 4)
-            sel = clouds == c
-            out[sel] = w[sel] @ m[:3, :3].T + m[:3, 3]
-    return out
+class Viewer:
+    def __init__(self, hmd, kind: str, run_dir, options: dict, log: logging.Logger):
+        self.hmd = hmd
+        self.kind = kind                        # the HMD backend's name, for the refusal of a pose
+        self.run_dir = run_dir
+        self.log = log
+        self.head = np.eye(4)                   # rig @ the HMD's head, in the scene (the turn pivot)
+        self.path_note = ({"spec": str(options["path"]), "speed": float(options.get("speed", 1.0)), "loop": True,
+                           "t0_wall": time.time()} if options.get("path") and self.posable else None)
+        self.rig, path = restore_view(run_dir, hmd, log)
+        self.path_note = path or self.path_note
+        self._saved: dict | None = None
+        self._saved_t = 0.0
+
+    @property
+    def posable(self) -> bool:
+        """Whether the head takes poses and paths (simulated, desktop), not a headset's tracking."""
+        return hasattr(self.hmd, "set_pose")
+
+    def place_head(self, hmd_head: np.ndarray) -> np.ndarray:
+        """This frame's head in the scene: the rig on top of the HMD's pose."""
+        self.head = self.rig @ hmd_head
+        return self.head
+
+    def navigate(self, args: dict) -> None:
+        self.rig = rig_navigate(self.rig, args, pivot=self.head[:3, 3])
+
+    def ray(self, ray) -> list[float]:
+        return rig_ray(self.rig, ray)
+
+    def event_value(self, kind: str, value: list) -> list:
+        return rig_event_value(self.rig, kind, value)
+
+    def _require_posable(self) -> None:
+        if not self.posable:
+            raise ValueError(f"the {self.kind} HMD takes its poses from the headset")
+
+    def pose_set(self, args: dict) -> dict:
+        self._require_posable()
+        self.rig = np.eye(4)
+        self.path_note = None
+        return self.hmd.set_pose(args["position"], args.get("yaw", 0.0), args.get("pitch", 0.0))
+
+    def path_play(self, args: dict) -> dict:
+        self._require_posable()
+        self.rig = np.eye(4)
+        spec, speed, loop = args.get("path", "orbit"), args.get("speed", 1.0), args.get("loop", True)
+        result = self.hmd.play_path(spec, speed, loop)
+        self.path_note = {"spec": str(spec), "speed": float(speed), "loop": bool(loop), "t0_wall": time.time()}
+        return result
+
+    def path_state(self) -> dict:
+        self._require_posable()
+        return self.hmd.path_state()
+
+    def save(self, now: float) -> None:
+        """Write the viewer's place to the run dir when it changed, at most 4 times a second."""
+        if now - self._saved_t < 0.25:
+            return
+        self._saved_t = now
+        state = view_state(self.rig, self.hmd, self.path_note if self.posable else None)
+        if state != self._saved:
+            try:
+                write_view(self.run_dir, state)
+                self._saved = state
+            except OSError as exc:
+                self.log.warning("could not save the view: %s", exc)
