@@ -21,14 +21,9 @@ from pathlib import Path
 
 from bench.render_cpu import cpu_scaling
 from bench.render_report import contact_sheet, headlines, plot, table
-from bench.render_scenes import (EYE_SIZE, IPD, TANGENTS, Scene, eye_views, outdoor, paper_scenes, real_scan, select,
-                                 select_lod, tiles)
-from bench.render_sweep import DEFAULT, EARLY_Z, TECHNIQUES, Floor, run_scene, timed, upload_scene
+from bench.render_scenes import (EYE_SIZE, paper_scenes, real_scan)
+from bench.render_sweep import EARLY_Z, run_scene
 
-# the pieces live in bench/render_{scenes,sweep,cpu,report}.py; importable from here as before
-__all__ = ["EYE_SIZE", "IPD", "TANGENTS", "DEFAULT", "TECHNIQUES", "EARLY_Z", "Scene", "outdoor", "tiles",
-           "real_scan", "paper_scenes", "eye_views", "select", "select_lod", "upload_scene", "timed", "Floor",
-           "run_scene", "cpu_scaling", "table", "plot", "contact_sheet", "headlines", "add_arguments", "main", "run"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

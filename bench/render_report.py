@@ -93,7 +93,7 @@ def headlines(results: list[dict], ez: dict, scaling: list[dict], log) -> None:
         f"{s['nodes']} nodes: prep {s['prep_ms']:.2f} ms (median {s['prep_median_ms']:.2f}, thread CPU median "
         f"{s['prep_thread_ms']:.2f}, unsorted list "
         f"{s['unsorted_ms']:.2f}), render() incl. llvmpipe {s['cpu_ms']:.2f} ms, "
-        f"DrawItem list -> arrays {s['items_ms']:.2f} ms" for s in scaling))
+        f"NodeDraw list -> arrays {s['items_ms']:.2f} ms" for s in scaling))
     base = ez["rows"]["8 px points"]
     log("early-z check, scene 1, 8 px points: " + "; ".join(
         f"{k} {ez['rows'][k]['cpu_ms']:.0f} ms CPU ({ez['rows'][k]['cpu_ms'] / base['cpu_ms']:.2f}x), "

@@ -143,11 +143,11 @@ def main(args: argparse.Namespace) -> int:
             return 1
         c = Client(info, timeout=60)
         probe = Probe(info)
-        while c.status()["frames"] < 5 and time.monotonic() < deadline + 60:
+        while c.status().frames < 5 and time.monotonic() < deadline + 60:
             time.sleep(0.2)
         st = c.status()
-        print(f"run {info.run_id}: {len(datasets)} clouds, pool {st['pool']['slots']} slots x "
-              f"{st['pool']['slot_bytes'] // 1024} KiB, scale {args.scale}, budget {args.budget} points")
+        print(f"run {info.run_id}: {len(datasets)} clouds, pool {st.pool['slots']} slots x "
+              f"{st.pool['slot_bytes'] // 1024} KiB, scale {args.scale}, budget {args.budget} points")
         c.path_play("overview")
         # let everything load: no uploads for 2 s
         quiet_since = time.monotonic()
@@ -167,7 +167,7 @@ def main(args: argparse.Namespace) -> int:
             c.config_set("color_scheme", scheme)
             probe.pump(args.switch)
         # loading waves: each colour switch makes every selected node load again
-        loader0 = c.status()["services"]["loader"]["counters"]
+        loader0 = c.status().services["loader"]["counters"]
         waves = []
         for i in range(args.waves):
             scheme = SCHEMES[i % len(SCHEMES)]
@@ -180,7 +180,7 @@ def main(args: argparse.Namespace) -> int:
             waves.append({"scheme": scheme, "t0": t_switch, "t1": t_last, "seconds": t_last - t_switch,
                           "nodes": sum(f[1]["uploads"] for f in up), "points": sum(f[1]["upload_points"] for f in up),
                           "load_ms": [x for f in up for x in f[1].get("load_ms", [])]})
-        loader1 = c.status()["services"]["loader"]["counters"]
+        loader1 = c.status().services["loader"]["counters"]
         busy = [f for w in waves for f in probe.since(w["t0"], w["t1"]) if w["t1"] > w["t0"]]
         results["loading"] = frame_table(busy, "loading (frames inside load waves: the loader is busy)", contiguous=False)
         mb = (loader1.get("bytes", 0) - loader0.get("bytes", 0)) / 2**20

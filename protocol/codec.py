@@ -72,10 +72,11 @@ def array_spec(f: dataclasses.Field) -> ArraySpec | None:
 
 def message(cls):
     """Class decorator: a frozen dataclass registered under its ``TYPE``. Array fields are coerced
-    to their declared dtype on construction, and messages compare field by field."""
+    to their declared dtype on construction, a ``check`` method runs then, and messages compare
+    field by field."""
     if cls.TYPE in REGISTRY:
         raise RuntimeError(f"message type {cls.TYPE!r} defined twice")
-    cls.__post_init__ = _coerce_arrays
+    cls.__post_init__ = _post_init
     cls.__eq__ = _equal
     cls = dataclass(frozen=True, eq=False)(cls)
     cls._ARRAYS = tuple((f.name, array_spec(f)) for f in dataclasses.fields(cls) if array_spec(f))
@@ -84,12 +85,20 @@ def message(cls):
     return cls
 
 
-def _coerce_arrays(self) -> None:
+def _post_init(self) -> None:
+    """Arrays to their declared dtype, then the message's own ``check`` (a request's bounds): a
+    message that breaks either is a ProtocolError, at its sender or on decode."""
     for name, spec in self._ARRAYS:
         try:
             object.__setattr__(self, name, spec.view(getattr(self, name)))
         except (ValueError, TypeError) as exc:
             raise ProtocolError(f"message {self.TYPE!r}: field {name!r} {exc}.") from None
+    check = getattr(self, "check", None)
+    if check is not None:
+        try:
+            check()
+        except (ValueError, TypeError) as exc:
+            raise ProtocolError(str(exc)) from None
 
 
 def _equal(self, other) -> bool:

@@ -17,17 +17,15 @@ arrays as raw bytes, no JSON parsing at 90 Hz) and JSON on the public socket API
 """
 from __future__ import annotations
 
-import itertools
 import json
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import msgpack
 
-PROTOCOL_VERSION = "1.0"
+PROTOCOL_VERSION = "1.1"
 PROTOCOL_MAJOR = PROTOCOL_VERSION.split(".")[0]
 
 STATUS_OK = "ok"
@@ -36,14 +34,6 @@ STATUS_ERROR = "error"
 
 class ProtocolError(ValueError):
     """A message this process cannot accept (bad bytes, wrong major version, missing field)."""
-
-
-_ids = itertools.count(1)
-
-
-def new_request_id(sender: str = "") -> str:
-    """Unique enough within one run: pid plus a counter (cheap, no uuid at 90 Hz)."""
-    return f"{sender or 'x'}-{os.getpid()}-{next(_ids)}"
 
 
 @dataclass(frozen=True)
@@ -98,13 +88,6 @@ def make(mtype: str, body: dict[str, Any] | None = None, *, sender: str = "", id
          status: str | None = None, error: str | None = None) -> Envelope:
     return Envelope(type=mtype, body=body or {}, sender=sender, ts=time.monotonic(), id=id,
                     status=status, error=error)
-
-
-def reply_to(request: Envelope, body: dict[str, Any] | None = None, *, sender: str = "",
-             error: str | None = None) -> Envelope:
-    """The reply to ``request``: same id, type ``<type>_reply``, status ok unless ``error``."""
-    return make(f"{request.type}_reply", body, sender=sender, id=request.id,
-                status=STATUS_ERROR if error else STATUS_OK, error=error)
 
 
 # ---- msgpack (internal sockets) ----------------------------------------------------------------

@@ -46,21 +46,6 @@ class Config:
 
 
 @message
-class Command:
-    TYPE: ClassVar[str] = "command"
-    target: str                         # service that executes it
-    name: str                           # screenshot | pose_set | path_play | path_state | interaction's measure_* ...
-    args: dict = field(default_factory=dict)
-
-
-@message
-class CommandReply:
-    TYPE: ClassVar[str] = "command_reply"
-    name: str
-    result: dict = field(default_factory=dict)
-
-
-@message
 class Stop:
     TYPE: ClassVar[str] = "stop"
     target: str = "*"                   # service name or * for all
@@ -192,10 +177,46 @@ class InputEvent:
 
 
 @message
-class Action:
-    TYPE: ClassVar[str] = "action"
-    name: str                           # navigate | set_config | shutdown | cloud_transform | cycle_config
-    args: dict = field(default_factory=dict)
+class RigMove:
+    """Interaction to render: move the viewer's rig (any HMD)."""
+    TYPE: ClassVar[str] = "rig_move"
+    translate: list | None = None       # 3 float, scene units
+    yaw: float | None = None            # degrees, turn about the vertical through the head
+    reset: bool = False                 # rig back to the identity (after the move)
+
+    def check(self) -> None:
+        if self.translate is not None and (len(self.translate) != 3 or not np.isfinite(self.translate).all()):
+            raise ValueError("rig_move: translate must be three finite numbers")
+        if self.yaw is not None and not np.isfinite(self.yaw):
+            raise ValueError("rig_move: yaw must be finite")
+
+
+@message
+class CloudModel:
+    """Interaction to render and lod: a cloud's whole model matrix (not a delta), on every change
+    and every second (a restarted render or lod catches up; the same matrix twice is a no-op)."""
+    TYPE: ClassVar[str] = "cloud_model"
+    cloud: int
+    matrix: np.ndarray = array(np.float64, width=4)   # world -> scene, 4 rows
+
+    def check(self) -> None:
+        if self.matrix.shape != (4, 4) or not np.isfinite(self.matrix).all():
+            raise ValueError("cloud_model: the matrix must be 16 finite numbers")
+
+
+@message
+class ConfigChange:
+    """Interaction to the launcher: the user switched a technique (a key, a button); the launcher
+    validates it and publishes the new config to everyone."""
+    TYPE: ClassVar[str] = "config_change"
+    values: dict
+
+
+@message
+class ShutdownAsked:
+    """Interaction to the launcher: the user asked to stop (Esc, the desktop window closed)."""
+    TYPE: ClassVar[str] = "shutdown_asked"
+    source: str = ""
 
 
 @message

@@ -45,7 +45,7 @@ def diagnosis(client: Client, info, log_lines: int = 60) -> str:
     lines = []
     try:
         st = client.status()
-        for name, s in st["services"].items():
+        for name, s in st.services.items():
             lines.append(f"{name}: alive={s.get('alive')} pid={s.get('pid')} restarts={s.get('restarts')} "
                          f"state={s.get('state')!r}")
     except ApiError as exc:
@@ -58,7 +58,7 @@ def diagnosis(client: Client, info, log_lines: int = 60) -> str:
 
 def wait_drawn(client: Client, info, min_mean: float = 1000, timeout: float = 60):
     """Until the last frames drew more than ``min_mean`` points on average."""
-    return until(lambda: client.stats(frames=3)["points"]["mean"] > min_mean, timeout, "points drawn",
+    return until(lambda: client.stats(frames=3).points["mean"] > min_mean, timeout, "points drawn",
                  diagnose=lambda: diagnosis(client, info))
 
 
@@ -97,7 +97,7 @@ def start_run(dataset: str, base: Path, *extra: str, hang_timeout: float | None 
 
     info = until(started, 60, "the run file")
     client = Client(info, timeout=30)
-    until(lambda: client.status()["frames"] > 3, first_frames_s, "first frames", diagnose=lambda: diagnosis(client, info))
+    until(lambda: client.status().frames > 3, first_frames_s, "first frames", diagnose=lambda: diagnosis(client, info))
     return proc, info, client, env
 
 

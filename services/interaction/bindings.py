@@ -8,9 +8,20 @@ the API) at once.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 from protocol import config as cfg
 from protocol import messages as M
+
+
+@dataclass(frozen=True)
+class Intent:
+    """An input the interaction service acts on itself, because it needs the scene model: ``grip``
+    (held or not), ``pick``, ``measure_clear``, ``transform``, ``teleport``, ``menu`` (nothing is
+    bound to the menu button yet)."""
+    name: str
+    args: dict = field(default_factory=dict)
+
 
 MOVE_KEYS = {"w": (0, 1, 0), "s": (0, -1, 0), "a": (-1, 0, 0), "d": (1, 0, 0), "r": (0, 0, 1), "f": (0, 0, -1)}
 TURN_KEYS = {"left": 15.0, "right": -15.0, "q": 15.0, "e": -15.0}
@@ -28,8 +39,10 @@ PAD_DEG = 5.0               # grip + trackpad x: degrees per event at full defle
 PAD_SCALE = 0.05            # grip + trackpad y: relative scale per event at full deflection
 
 
-def map_event(ev: M.InputEvent, config: dict, step: float, grip: bool = False) -> list[M.Action]:
-    """Pure mapping from one input event to actions (pressed keys and buttons; grip also on release).
+def map_event(ev: M.InputEvent, config: dict, step: float, grip: bool = False) -> list:
+    """Pure mapping from one input event to what it asks for (pressed keys and buttons; grip also
+    on release): :class:`Intent` for the service itself, or a message it publishes as it is
+    (:class:`~protocol.messages.RigMove`, ``ConfigChange``, ``ShutdownAsked``).
 
     ``grip``: whether the grip (or ``g``) is held: then drags and the trackpad scale and rotate.
     """
@@ -38,53 +51,53 @@ def map_event(ev: M.InputEvent, config: dict, step: float, grip: bool = False) -
     if ev.kind == "button":
         code = OPENVR_BUTTONS.get(code, code)
     if (ev.kind == "button" and code == "grip") or (ev.kind == "key" and code == "g"):
-        return [M.Action("grip", {"held": pressed})]
+        return [Intent("grip", {"held": pressed})]
     if ev.kind in ("key", "button") and not pressed:
         return []
     if ev.kind == "key":
         if code in MOVE_KEYS:
-            return [M.Action("navigate", {"translate": [c * step for c in MOVE_KEYS[code]]})]
+            return [M.RigMove(translate=[c * step for c in MOVE_KEYS[code]])]
         if code in TURN_KEYS:
-            return [M.Action("navigate", {"yaw": TURN_KEYS[code]})]
+            return [M.RigMove(yaw=TURN_KEYS[code])]
         if code in TOGGLE_KEYS:
             k = TOGGLE_KEYS[code]
-            return [M.Action("set_config", {"values": {k: not bool(config.get(k))}})]
+            return [M.ConfigChange({k: not bool(config.get(k))})]
         if code == "c":
             schemes = cfg.COLOR_SCHEMES
             nxt = schemes[(schemes.index(config.get("color_scheme", "rgb")) + 1) % len(schemes)]
-            return [M.Action("set_config", {"values": {"color_scheme": nxt}})]
+            return [M.ConfigChange({"color_scheme": nxt})]
         if code in SCHEME_KEYS:
-            return [M.Action("set_config", {"values": {"color_scheme": SCHEME_KEYS[code]}})]
+            return [M.ConfigChange({"color_scheme": SCHEME_KEYS[code]})]
         if code == "0":
-            return [M.Action("navigate", {"reset": True})]
+            return [M.RigMove(reset=True)]
         if code in ("escape", "quit"):
-            return [M.Action("shutdown", {"source": ev.source})]
+            return [M.ShutdownAsked(ev.source)]
         if code == "m":
-            return [M.Action("pick", {"source": ev.source})]
+            return [Intent("pick", {"source": ev.source})]
         if code == "n":
-            return [M.Action("measure_clear", {"source": ev.source})]
+            return [Intent("measure_clear", {"source": ev.source})]
         if code in ROTATE_KEYS:
-            return [M.Action("transform", {"rotate_z": ROTATE_KEYS[code]})]
+            return [Intent("transform", {"rotate_z": ROTATE_KEYS[code]})]
         if code in SCALE_KEYS:
-            return [M.Action("transform", {"scale": SCALE_KEYS[code]})]
+            return [Intent("transform", {"scale": SCALE_KEYS[code]})]
         if code == "t":
-            return [M.Action("teleport", {"source": ev.source})]
+            return [Intent("teleport", {"source": ev.source})]
     elif ev.kind == "button" and code == "trigger":
         args = {"source": ev.source}
         if len(ev.value) >= 7:          # a controller ray in the scene frame: pressed, origin, direction
             args["ray"] = [float(v) for v in ev.value[1:7]]
-        return [M.Action("pick", args)]
+        return [Intent("pick", args)]
     elif ev.kind == "button" and code == "menu":
-        return [M.Action("cycle_config", {"source": ev.source})]
+        return [Intent("menu", {"source": ev.source})]
     elif ev.kind == "axis" and code == "trackpad" and len(ev.value) >= 2:
         x, y = float(ev.value[0]), float(ev.value[1])
         if grip:
-            return [M.Action("transform", {"rotate_z": -x * PAD_DEG, "scale": 1.0 + y * PAD_SCALE, "stream": True})]
-        return [M.Action("navigate", {"translate": [x * step, y * step, 0.0]})]
+            return [Intent("transform", {"rotate_z": -x * PAD_DEG, "scale": 1.0 + y * PAD_SCALE, "stream": True})]
+        return [M.RigMove(translate=[x * step, y * step, 0.0])]
     elif ev.kind == "move" and code == "look" and len(ev.value) >= 2:
         dx, dy = float(ev.value[0]), float(ev.value[1])
         if grip:
-            return [M.Action("transform", {"rotate_z": dx * DRAG_DEG_PER_PX, "scale": math.exp(-dy * DRAG_SCALE_PER_PX),
+            return [Intent("transform", {"rotate_z": dx * DRAG_DEG_PER_PX, "scale": math.exp(-dy * DRAG_SCALE_PER_PX),
                                            "stream": True})]
-        return [M.Action("navigate", {"yaw": -dx * 0.2})]
+        return [M.RigMove(yaw=-dx * 0.2)]
     return []

@@ -1,23 +1,21 @@
-"""The interaction service (paper section 3.4): input events in, actions out; picking, measuring,
-cloud transforms.
+"""The interaction service (paper section 3.4): input events in, rig moves, config changes and
+cloud models out; picking, measuring, cloud transforms.
 
 Inputs are HMD controller and desktop keyboard/mouse events (published by render on
 ``render_pub``) and events sent through the socket API (``send_input``, relayed by the launcher on
-``control``). :func:`map_event` turns one event into zero or more actions. Most are published on
-``interaction_pub``: ``navigate`` (render moves the rig), ``set_config`` (the launcher validates
-and publishes the change to everyone), ``shutdown``, ``cloud_transform`` (render and lod take the
-new float64 model matrix: drawing and culling follow), and ``overlay`` (the picked points and
-measurements render draws, on every change and every second). Some are handled here first (``LOCAL``):
+``control``). :func:`~services.interaction.bindings.map_event` turns one event into what it asks
+for. Published on ``interaction_pub``: ``rig_move`` (render moves the rig), ``config_change``
+(the launcher validates and publishes it to everyone), ``shutdown_asked``, ``cloud_model`` (render
+and lod take the new float64 model matrix: drawing and culling follow) and ``overlay`` (the picked
+points and measurements render draws, on every change and every second). Intents handled here:
 ``pick`` (trigger: snap the controller's or the eye centre's ray to a data point; the second
 trigger measures from the first), ``grip`` (held: moves scale and rotate the selected cloud),
-``transform``, ``teleport``, ``measure_clear``.
+``transform``, ``teleport``, ``measure_clear``, ``menu``.
 
-API requests that need data (``measure_pick``, ``measure_ray``, ``measure_distance``,
-``measure_list``, ``measure_clear``, ``transform``, ``navigate``) arrive as ``command`` on
-``control`` and are answered with ``command_reply``; the launcher relays them because the data
-and the state are here, and picking reads the memory-mapped datasets in this process, so
-render's 90 Hz loop never waits for it. A bad argument is the caller's error: it becomes the
-reply's ``error`` and the service goes on.
+The API requests that need the data (``measure_*``, ``transform``, ``navigate``) are forwarded by
+the launcher on ``control`` and answered with their typed replies: the data and the state are
+here, and picking reads the memory-mapped datasets in this process, so render's 90 Hz loop never
+waits for it. A bad argument is the caller's error: one sentence in the error reply.
 
 What is picked, measured and placed is :class:`~services.interaction.scene.Scene`'s, which keeps
 it in the run dir; this process holds the sockets, what render last reported (pose, resident
@@ -34,15 +32,16 @@ from pathlib import Path
 import numpy as np
 import zmq
 
+from protocol import api as A
+from protocol import codec
 from protocol import messages as M
 from services.interaction import viewer
 from services.interaction.arguments import fmt_point
-from services.interaction.bindings import map_event
+from services.interaction.bindings import Intent, map_event
 from services.interaction.scene import Scene
 from services.runtime.service import Service, service_main
 from services.runtime.transport import receive
 
-LOCAL = ("pick", "grip", "transform", "teleport", "measure_clear")
 
 
 class Interaction(Service):
@@ -62,50 +61,40 @@ class Interaction(Service):
         self.grip = False
         self.counts = {"events": 0, "actions": 0, "picks": 0, "measurements": len(self.scene.measurements),
                        "transforms": 0, "pick_ms": 0.0}
-        self.api = {"measure_pick": self.measure_pick, "measure_ray": self.measure_ray,
-                    "measure_distance": self.measure_distance, "measure_list": self.measure_list,
-                    "measure_clear": self.measure_clear, "transform": self.transform, "navigate": self.navigate}
+        self.answer_requests({A.MeasurePick: self.measure_pick, A.MeasureRay: self.measure_ray,
+                              A.MeasureDistance: self.measure_distance, A.MeasureList: self.measure_list,
+                              A.MeasureClear: self.measure_clear, A.TransformRequest: self.transform,
+                              A.NavigateRequest: self.navigate})
         self._last_republish = 0.0
         self._overlay_key = None
         self._overlay_seq = 0
 
-    # ---- API commands: arguments in, the scene's answer out ---------------------------------------
-    def command(self, env, cmd: M.Command) -> None:
-        try:
-            handler = self.api.get(cmd.name)
-            if handler is None:
-                raise ValueError(f"interaction has no command {cmd.name!r}.")
-            out = handler(cmd.args)
-        except (ValueError, TypeError, KeyError, np.linalg.LinAlgError) as exc:
-            self.reply(env, cmd.name, error=str(exc) or exc.__class__.__name__)
-            return
-        self.reply(env, cmd.name, out)
+    # ---- the API requests: the request in, the scene's answer out -----------------------------------
+    def measure_pick(self, r: A.MeasurePick) -> A.MeasurePickReply:
+        return codec.from_body(A.MeasurePickReply, self._picked(
+            self.scene.pick_point(r.xyz, r.cloud, r.frame, r.radius, r.scope)))
 
-    def measure_pick(self, a: dict) -> dict:
-        return self._picked(self.scene.pick_point(a.get("xyz"), a.get("cloud"), a.get("frame") or "world",
-                                                  a.get("radius"), a.get("scope") or "all"))
+    def measure_ray(self, r: A.MeasureRay) -> A.MeasureRayReply:
+        return codec.from_body(A.MeasureRayReply, self._picked(self.scene.pick_ray(
+            r.origin, r.direction, r.frame, r.radius, r.radius_px, r.scope, r.cloud, how="api ray",
+            focal_px=self._focal_px)))
 
-    def measure_ray(self, a: dict) -> dict:
-        return self._picked(self.scene.pick_ray(a.get("origin"), a.get("direction"), a.get("frame") or "scene",
-                                                a.get("radius"), a.get("radius_px"), a.get("scope") or "resident",
-                                                a.get("cloud"), how="api ray", focal_px=self._focal_px))
+    def measure_distance(self, r: A.MeasureDistance) -> A.MeasureDistanceReply:
+        return codec.from_body(A.MeasureDistanceReply, self.scene.measure(r.a, r.b))
 
-    def measure_distance(self, a: dict) -> dict:
-        return self.scene.measure(a.get("a"), a.get("b"))
+    def measure_list(self, r: A.MeasureList) -> A.MeasureListReply:
+        return A.MeasureListReply(list(self.scene.points.values()), list(self.scene.measurements), self.scene.pending)
 
-    def measure_list(self, a: dict) -> dict:
-        return {"points": list(self.scene.points.values()), "measurements": list(self.scene.measurements),
-                "pending": self.scene.pending}
+    def measure_clear(self, r: A.MeasureClear) -> A.MeasureClearReply:
+        return A.MeasureClearReply(self.scene.clear())
 
-    def measure_clear(self, a: dict) -> dict:
-        return {"cleared": self.scene.clear()}
+    def transform(self, r: A.TransformRequest) -> A.TransformReply:
+        return codec.from_body(A.TransformReply, self._transformed(
+            self.scene.transform(r.cloud, r.scale, r.rotate_z, r.pivot, r.reset, r.matrix)))
 
-    def transform(self, a: dict) -> dict:
-        return self._transformed(self.scene.transform(a.get("cloud", 0), a.get("scale"), a.get("rotate_z"),
-                                                      a.get("pivot"), bool(a.get("reset")), a.get("matrix")))
-
-    def navigate(self, a: dict) -> dict:
-        return self._navigate(a.get("translate"), a.get("yaw"), a.get("teleport"), bool(a.get("reset")))
+    def navigate(self, r: A.NavigateRequest) -> A.NavigateReply:
+        move = self._navigate(r.translate, r.yaw, r.teleport, r.reset)
+        return A.NavigateReply(move.translate, move.yaw, move.reset)
 
     # ---- what a pick, a transform and a move send and count ---------------------------------------
     def _focal_px(self) -> float:
@@ -119,15 +108,15 @@ class Interaction(Service):
         return rec
 
     def _transformed(self, out: dict) -> dict:
-        self.publish(M.Action("cloud_transform", {"cloud": out["cloud"], "matrix": list(out["matrix"])}))
+        self.publish(M.CloudModel(out["cloud"], out["matrix"]))
         self.counts["transforms"] += 1
         self.log.info("cloud %d: scale %.4g, centre %s", out["cloud"], out["scale"], fmt_point(out["centre"]))
         return out
 
-    def _navigate(self, translate=None, yaw=None, teleport=None, reset: bool = False) -> dict:
-        args = viewer.navigate_args(self.pose, translate, yaw, teleport, reset)
-        self.publish(M.Action("navigate", args))
-        return args
+    def _navigate(self, translate=None, yaw=None, teleport=None, reset: bool = False) -> M.RigMove:
+        move = viewer.rig_move(self.pose, translate, yaw, teleport, reset)
+        self.publish(move)
+        return move
 
     # ---- events -----------------------------------------------------------------------------------
     def handle(self, ev) -> None:
@@ -140,20 +129,20 @@ class Interaction(Service):
             self.log.warning("skipped a malformed input event from %s: %s", ev.source, exc)
             return
         for action in actions:
-            if action.name in LOCAL:
+            if isinstance(action, Intent):
                 try:
                     self.local(action)
-                except (ValueError, TypeError, KeyError, IndexError, np.linalg.LinAlgError) as exc:
+                except (ValueError, TypeError, KeyError, IndexError) as exc:
                     self.log.info("%s %s %s: %s", ev.source, ev.kind, ev.code, exc)
                 continue
             self.publish(action)
-            self.log.info("%s %s %s -> %s %s", ev.source, ev.kind, ev.code, action.name, action.args)
+            self.log.info("%s %s %s -> %s %s", ev.source, ev.kind, ev.code, action.TYPE, codec.body_of(action))
 
-    def publish(self, action: M.Action) -> None:
-        self.send(self.pub, action)
+    def publish(self, msg) -> None:
+        self.send(self.pub, msg)
         self.counts["actions"] += 1
 
-    def local(self, action: M.Action) -> None:
+    def local(self, action: Intent) -> None:
         a = action.args
         if action.name == "grip":
             self.grip = bool(a.get("held"))
@@ -176,6 +165,8 @@ class Interaction(Service):
         elif action.name == "teleport":
             target = self.scene.teleport_target()
             self._navigate(teleport=(target + np.array([0.0, 0.0, viewer.EYE_HEIGHT])).tolist())
+        elif action.name == "menu":
+            self.log.info("menu button (%s): nothing is bound to it", action.args.get("source", ""))
 
     # ---- what is published every turn and every second ---------------------------------------------
     def publish_overlay(self, force: bool = False) -> None:
@@ -191,7 +182,7 @@ class Interaction(Service):
 
     def republish(self) -> None:
         for c, matrix in self.scene.moved():
-            self.send(self.pub, M.Action("cloud_transform", {"cloud": c, "matrix": matrix}))
+            self.send(self.pub, M.CloudModel(c, matrix))
 
     # ---- the loop ---------------------------------------------------------------------------------
     def run(self) -> None:
@@ -201,11 +192,8 @@ class Interaction(Service):
         self.republish()
         while not self.stopping:
             # control carries config/stop/commands and relayed API input events
-            for env, msg in self.poll_control():
-                if isinstance(msg, M.InputEvent):
-                    self.handle(msg)
-                elif isinstance(msg, M.Command):
-                    self.command(env, msg)
+            for _, msg in self.poll_control():
+                self.handle(msg)
             for _, msg in receive(self.events, self.log):
                 if isinstance(msg, M.Pose):
                     self.pose = msg

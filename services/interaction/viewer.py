@@ -29,21 +29,14 @@ def focal_px(pose: M.Pose | None) -> float:
     return float(abs(p[1, 1]) * pose.height / 2.0)
 
 
-def navigate_args(pose: M.Pose | None, translate=None, yaw=None, teleport=None, reset: bool = False) -> dict:
-    """The ``navigate`` action's arguments; a teleport becomes the translation that brings the head there."""
-    args: dict = {}
+def rig_move(pose: M.Pose | None, translate=None, yaw=None, teleport=None, reset: bool = False) -> M.RigMove:
+    """The rig move a ``navigate`` asks for; a teleport becomes the translation that brings the head there."""
     t = np.zeros(3) if translate is None else vec3(translate, "translate")
     if teleport is not None:
         if pose is None:
             raise ValueError("no pose from render yet: cannot teleport.")
         head = np.asarray(pose.head, np.float64).reshape(4, 4)
         t = t + vec3(teleport, "teleport") - head[:3, 3]
-    if np.any(t):
-        args["translate"] = t.tolist()
-    if yaw:
-        args["yaw"] = float(yaw)
-    if reset:
-        args["reset"] = True
-    if not args:
+    if not (np.any(t) or yaw or reset):
         raise ValueError("navigate needs translate, yaw, teleport or reset.")
-    return args
+    return M.RigMove(t.tolist() if np.any(t) else None, float(yaw) if yaw else None, bool(reset))

@@ -1,45 +1,80 @@
 """The public socket API, served by the launcher: JSON requests over a ROUTER, tolerant dispatch.
 
-A request is one JSON envelope (``{"type": "status", "id": "1", "body": {...}}``, ``v`` optional);
-the reply has type ``<type>_reply``, the same id and ``status`` ok or error with a one-sentence
-``error``. Malformed JSON, a wrong major version, an unknown type, a missing or bad field: each
-gets an error reply and the launcher carries on. Requests that need render (screenshot, pose,
-head path) are forwarded as ``command`` on ``control`` and answered when render replies (or with
-an error after a timeout), and so are those the interaction service answers (``measure_*``,
-``transform``, ``navigate``: it holds the picked points, measurements and cloud transforms); ``stats`` is answered when N more frames have been seen. REQ and DEALER
-clients both work (the ROUTER keeps whatever frames precede the payload).
+A request is one JSON envelope (``{"type": "status", "id": "1", "body": {...}}``, ``v`` optional)
+that decodes to a request type of :mod:`protocol.api`; the reply has type ``<type>_reply``, the
+same id and ``status`` ok or error with a one-sentence ``error``. Malformed JSON, a wrong major
+version, an unknown type, a missing or bad field: each gets an error reply and the launcher
+carries on. Requests the launcher answers itself go through :data:`HANDLERS`; the others
+(``ANSWERED_BY`` render or interaction) are forwarded as they are, through the
+:class:`~services.launcher.command_relay.CommandRelay`, and answered with the service's typed
+reply. ``stats`` is answered when N more frames have been seen. REQ and DEALER clients both work
+(the ROUTER keeps whatever frames precede the payload).
 """
 from __future__ import annotations
 
 import base64
+import dataclasses
 import io
 import logging
 import math
 import os
 import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable
 
-from protocol import config as cfg
 from protocol import api as A
 from protocol import codec
+from protocol import config as cfg
 from protocol import messages as M
-from protocol.envelope import Envelope, ProtocolError, from_json, reply_to, to_json
-from services.runtime.transport import send
+from protocol.envelope import Envelope, ProtocolError, from_json, to_json
 from services.launcher.stats import summarize
+from services.runtime.transport import send
 
 _log = logging.getLogger("launcher")
 
-KNOWN = A.API_REQUESTS
+
+@dataclass
+class ApiRequest:
+    """One request on the ROUTER: where its answer goes, and whether it has had one (a handler
+    that fails after answering must not answer twice)."""
+    prefix: list
+    env: Envelope
+    answered: bool = False
 
 
-def reply(sock, request: dict, body: dict | None = None, error: str | None = None) -> None:
-    env = request["env"]
-    out = reply_to(env, body, sender="launcher", error=error)
+@dataclass
+class StatsWait:
+    """A ``stats`` request waiting for its frames."""
+    request: ApiRequest
+    frames: int
+    start: int                          # frames_seen when it counts from
+    deadline: float
+
+
+@dataclass
+class FrameLog:
+    """The frame stats and the newest pose render published, as the launcher saw them."""
+    frames: deque = field(default_factory=lambda: deque(maxlen=20000))   # (arrival monotonic, M.FrameStats)
+    seen: int = 0
+    last_pose: M.Pose | None = None
+
+    def add(self, stats: M.FrameStats) -> None:
+        self.frames.append((time.monotonic(), stats))
+        self.seen += 1
+
+    def newest(self, n: int) -> list:
+        return list(self.frames)[-n:] if n > 0 else []
+
+
+def answer(sock, request: ApiRequest, msg=None, error: str | None = None) -> None:
+    """Send ``request``'s reply: the typed ``msg``, or one sentence of ``error``."""
     try:
-        payload = to_json(out)
+        payload = to_json(codec.reply(request.env, msg, sender="launcher", error=error))
     except (ProtocolError, TypeError, ValueError) as exc:
-        payload = to_json(reply_to(env, None, sender="launcher", error=f"reply not encodable: {exc}"))
-    sock.send_multipart(list(request["prefix"]) + [payload])
-    request["answered"] = True          # a handler that fails after this must not answer twice
+        payload = to_json(codec.reply(request.env, None, sender="launcher", error=f"reply not encodable: {exc}"))
+    sock.send_multipart([*request.prefix, payload])
+    request.answered = True
 
 
 def _clean(v):
@@ -51,109 +86,123 @@ def handle(launcher, frames: list[bytes]) -> None:
     try:
         env = from_json(payload)
     except ProtocolError as exc:
-        bad = Envelope(type="error", id="")
-        reply(launcher.api, {"prefix": prefix, "env": bad}, error=str(exc))
+        answer(launcher.api, ApiRequest(prefix, Envelope(type="error")), error=str(exc))
         return
-    request = {"prefix": prefix, "env": env}
-    if env.type not in KNOWN:
-        reply(launcher.api, request, error=f"unknown request type {env.type!r} (known: {', '.join(KNOWN)}).")
+    request = ApiRequest(prefix, env)
+    if env.type not in A.BY_TYPE:
+        answer(launcher.api, request,
+               error=f"unknown request type {env.type!r} (known: {', '.join(A.BY_TYPE)}).")
         return
     try:
         msg = codec.decode(env)
-        _dispatch(launcher, request, msg)
+        if msg.ANSWERED_BY == "launcher":
+            reply = HANDLERS[type(msg)](launcher, request, msg)
+            if reply is not None:
+                answer(launcher.api, request, reply)
+        else:
+            launcher.relay.forward(msg.ANSWERED_BY, _prepared(msg), request)
     except (ProtocolError, cfg.ConfigError, ValueError, TypeError, KeyError) as exc:
-        if not request.get("answered"):
-            reply(launcher.api, request, error=str(exc) or exc.__class__.__name__)
+        if not request.answered:
+            answer(launcher.api, request, error=str(exc) or exc.__class__.__name__)
     except Exception as exc:        # a bug of ours: the caller gets an answer, the run keeps serving
         _log.exception("API request %r failed", env.type)
-        if not request.get("answered"):
-            reply(launcher.api, request, error=f"the launcher could not answer {env.type!r} "
-                                               f"({exc.__class__.__name__}: {exc}); see pcvr.log.")
+        if not request.answered:
+            answer(launcher.api, request, error=f"the launcher could not answer {env.type!r} "
+                                                f"({exc.__class__.__name__}: {exc}); see pcvr.log.")
 
 
-def _dispatch(launcher, request: dict, msg) -> None:
-    r = lambda body=None, error=None: reply(launcher.api, request, body, error)
-    if isinstance(msg, A.StatusRequest):
-        r(status(launcher))
-    elif isinstance(msg, A.ConfigGet):
-        if msg.key is None:
-            r({"values": {k: _clean(v) for k, v in launcher.config.items()}, "seq": launcher.config_seq})
-        elif msg.key not in cfg.BY_NAME:
-            r(error=f"unknown config key {msg.key!r}.")
-        else:
-            k = cfg.BY_NAME[msg.key]
-            r({"key": msg.key, "value": _clean(launcher.config[msg.key]), "default": _clean(k.default),
-               "help": k.help, "choices": list(k.choices), "lo": k.lo, "hi": k.hi})
-    elif isinstance(msg, A.ConfigSet):
-        if not isinstance(msg.values, dict) or not msg.values:
-            raise ValueError("config_set needs 'values': a non-empty object of key: value.")
-        changed = launcher.set_config(msg.values)
-        r({"changed": {k: _clean(v) for k, v in changed.items()}, "seq": launcher.config_seq})
-    elif isinstance(msg, A.PoseSet):
-        pos = [float(v) for v in msg.position]
-        if len(pos) != 3:
-            raise ValueError("pose_set needs 'position': three numbers.")
-        launcher.forward("render", "pose_set", {"position": pos, "yaw": float(msg.yaw), "pitch": float(msg.pitch)}, request)
-    elif isinstance(msg, A.PathPlay):
-        path = msg.path
-        if os.path.isfile(path):
-            path = os.path.abspath(path)
-        launcher.forward("render", "path_play", {"path": path, "speed": float(msg.speed), "loop": bool(msg.loop)}, request)
-    elif isinstance(msg, A.StatsRequest):
-        n = int(msg.frames)
-        if not 1 <= n <= 20000:
-            raise ValueError("stats needs 'frames' between 1 and 20000.")
-        if msg.past and not launcher.frames:
-            r({"frames": 0, "frame": frame_state(launcher)})    # nothing seen yet: nothing to wait for
-            return
-        start = launcher.frames_seen - (min(n, len(launcher.frames)) if msg.past else 0)
-        launcher.waiting_stats.append({**request, "frames": n if not msg.past else min(n, len(launcher.frames)),
-                                       "from": start, "t0": time.monotonic(), "deadline": time.monotonic() + 10.0 + n / 10.0})
-    elif isinstance(msg, A.ScreenshotRequest):
-        if msg.eye not in ("left", "right"):
-            raise ValueError("screenshot needs 'eye': left or right.")
-        launcher.forward("render", "screenshot", {"eye": msg.eye}, request)
-    elif isinstance(msg, A.InputRequest):
-        send(launcher.control, M.InputEvent("api", str(msg.kind), str(msg.code), list(msg.value)), sender="launcher")
-        r({"sent": True})
-    elif msg.TYPE in A.INTERACTION_REQUESTS:
-        # picking, measuring, transforms: the interaction service owns the data and the state
-        launcher.forward("interaction", msg.TYPE, codec.body_of(msg), request)
-    elif isinstance(msg, A.ShutdownRequest):
-        r({"stopping": True})
-        launcher.stopping = True
+def _prepared(msg):
+    """A forwarded request as its service must read it: a head path file named relative to the
+    caller's directory becomes absolute (render runs elsewhere)."""
+    if isinstance(msg, A.PathPlay) and os.path.isfile(msg.path):
+        return dataclasses.replace(msg, path=os.path.abspath(msg.path))
+    return msg
 
 
-def finish_command(launcher, request: dict, env: Envelope) -> None:
-    if not env.ok:
-        reply(launcher.api, request, error=env.error or "the service reported an error")
-        return
-    result = dict(env.body.get("result", {}))
-    if "rgba" in result:
+def service_answer(request: ApiRequest, msg):
+    """The API reply to ``request`` from its service's reply ``msg``; a reply of the wrong type is
+    refused (ValueError), an error reply raises nothing and is returned as it is."""
+    if isinstance(msg, codec.Failed):
+        return msg
+    if isinstance(msg, A.EyeImage):
         from PIL import Image
-        img = Image.frombytes("RGBA", (int(result["width"]), int(result["height"])), result.pop("rgba"))
+        img = Image.frombytes("RGBA", (msg.width, msg.height), bytes(msg.rgba))
         buf = io.BytesIO()
         img.save(buf, format="PNG")
-        result["png_base64"] = base64.b64encode(buf.getvalue()).decode()
-        result["format"] = "png"
-    reply(launcher.api, request, result)
+        return A.ScreenshotReply(msg.width, msg.height, msg.frame, base64.b64encode(buf.getvalue()).decode())
+    if msg.TYPE != f"{request.env.type}_reply":
+        raise ValueError(f"a {msg.TYPE!r} does not answer {request.env.type!r}")
+    return msg
+
+
+# ---- the requests the launcher answers itself --------------------------------------------------
+
+def _status(launcher, request, msg: A.StatusRequest) -> A.StatusReply:
+    recent = [f for _, f in launcher.frame_log.newest(90)]
+    pose = launcher.frame_log.last_pose
+    return A.StatusReply(
+        run_id=launcher.run_id, run_dir=str(launcher.run_dir), uptime_s=time.monotonic() - launcher.started,
+        hmd=launcher.info.hmd, datasets=launcher.datasets, pool=launcher.pool_spec.to_dict(),
+        services=launcher.sup.status(), config_seq=launcher.config_seq, frames=launcher.frame_log.seen,
+        recent=summarize(recent), frame=frame_state(launcher), head=pose.head if pose else None,
+        scene=launcher.info.scene)
+
+
+def _config_get(launcher, request, msg: A.ConfigGet) -> A.ConfigGetReply:
+    if msg.key is None:
+        return A.ConfigGetReply(values={k: _clean(v) for k, v in launcher.config.items()}, seq=launcher.config_seq)
+    if msg.key not in cfg.BY_NAME:
+        raise ValueError(f"unknown config key {msg.key!r}.")
+    k = cfg.BY_NAME[msg.key]
+    return A.ConfigGetReply(key=msg.key, value=_clean(launcher.config[msg.key]), default=_clean(k.default),
+                            help=k.help, choices=list(k.choices), lo=k.lo, hi=k.hi)
+
+
+def _config_set(launcher, request, msg: A.ConfigSet) -> A.ConfigSetReply:
+    changed = launcher.set_config(msg.values)
+    return A.ConfigSetReply({k: _clean(v) for k, v in changed.items()}, launcher.config_seq)
+
+
+def _stats(launcher, request, msg: A.StatsRequest) -> A.StatsReply | None:
+    log = launcher.frame_log
+    if msg.past and not log.frames:
+        return A.StatsReply(0, frame_state(launcher))        # nothing seen yet: nothing to wait for
+    n = min(msg.frames, len(log.frames)) if msg.past else msg.frames
+    launcher.waiting_stats.append(StatsWait(request, n, log.seen - (n if msg.past else 0),
+                                            time.monotonic() + 10.0 + msg.frames / 10.0))
+    return None
+
+
+def _send_input(launcher, request, msg: A.InputRequest) -> A.InputReply:
+    send(launcher.control, M.InputEvent("api", msg.kind, msg.code, list(msg.value)), sender="launcher")
+    return A.InputReply(True)
+
+
+def _shutdown(launcher, request, msg: A.ShutdownRequest) -> A.ShutdownReply:
+    launcher.stopping = True
+    return A.ShutdownReply(True)
+
+
+HANDLERS: dict[type, Callable] = {A.StatusRequest: _status, A.ConfigGet: _config_get, A.ConfigSet: _config_set,
+                                  A.StatsRequest: _stats, A.InputRequest: _send_input, A.ShutdownRequest: _shutdown}
 
 
 def check_stats(launcher) -> None:
     now = time.monotonic()
+    log = launcher.frame_log
     keep = []
-    for req in launcher.waiting_stats:
-        got = launcher.frames_seen - req["from"]
-        if got >= req["frames"] and req["frames"] > 0:
-            frames = list(launcher.frames)[-req["frames"]:]
+    for wait in launcher.waiting_stats:
+        got = log.seen - wait.start
+        if got >= wait.frames:
+            frames = log.newest(wait.frames)
             secs = frames[-1][0] - frames[0][0] if len(frames) > 1 else None
-            body = summarize([f for _, f in frames], secs * len(frames) / max(len(frames) - 1, 1) if secs else None)
-            body["frame"] = frame_state(launcher)
-            reply(launcher.api, req, body)
-        elif now > req["deadline"]:
-            reply(launcher.api, req, error=f"only {got} of {req['frames']} frames arrived in time (is render running?).")
+            summary = summarize([f for _, f in frames], secs * len(frames) / max(len(frames) - 1, 1) if secs else None)
+            answer(launcher.api, wait.request, A.StatsReply(**summary, frame=frame_state(launcher)))
+        elif now > wait.deadline:
+            answer(launcher.api, wait.request,
+                   error=f"only {got} of {wait.frames} frames arrived in time (is render running?).")
         else:
-            keep.append(req)
+            keep.append(wait)
     launcher.waiting_stats = keep
 
 
@@ -181,16 +230,3 @@ def frame_state(launcher) -> dict:
                target_fps=float(cfgv["target_fps"]), target_ms=1000.0 / float(cfgv["target_fps"]),
                source="config", age_s=None)
     return out
-
-
-def status(launcher) -> dict:
-    recent = [f for _, f in list(launcher.frames)[-90:]]
-    return {
-        "run_id": launcher.run_id, "run_dir": str(launcher.run_dir), "uptime_s": time.monotonic() - launcher.started,
-        "hmd": launcher.info.hmd, "datasets": launcher.datasets, "pool": launcher.pool_spec.to_dict(),
-        "services": launcher.sup.status(), "config_seq": launcher.config_seq,
-        "frames": launcher.frames_seen, "recent": summarize(recent) if recent else {"frames": 0},
-        "frame": frame_state(launcher),
-        "head": launcher.last_pose.get("head") if launcher.last_pose else None,
-        "scene": launcher.info.scene,
-    }

@@ -94,6 +94,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from protocol import codec
     from services.launcher.client import ApiError, Client
     try:
         c = Client(args.run, endpoint=args.endpoint, timeout=args.timeout)
@@ -105,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
         elif cmd == "pose":
             out = c.pose(args.xyz, args.yaw, args.pitch)
         elif cmd == "play":
-            out = c.path_play(args.path, args.speed, not args.once)
+            out = c.path_play(args.path, speed=args.speed, loop=not args.once)
         elif cmd == "stats":
             out = c.stats(args.frames, args.past)
         elif cmd == "screenshot":
@@ -145,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
     except ApiError as exc:
         print(json.dumps({"status": "error", "error": str(exc)}))
         raise UserError(str(exc)) from None
+    if not isinstance(out, dict):      # a typed reply of protocol.api: its fields, as on the wire
+        out = codec.body_of(out)
     try:
         json.dump(out, sys.stdout, indent=2)
         sys.stdout.write("\n")

@@ -4,16 +4,16 @@
     c = Client()                                  # the newest live run, no options
     c.config_set("edl", False)
     c.path_play("orbit")
-    print(c.stats(frames=300)["cpu_ms"]["p99"])
+    print(c.stats(frames=300).cpu_ms["p99"])
 
 or a measurement (world coordinates of the dataset, snapped to the nearest data point)::
 
     a = c.pick([636500.0, 849100.0, 420.0])
     b = c.pick([636900.0, 849300.0, 430.0])
-    print(c.measure(a, b)["slope"])
+    print(c.measure(a, b).slope)
 
-Every method returns the reply's body (a dict) or raises :class:`ApiError` with the server's
-sentence. One DEALER socket; each request waits at most ``timeout`` seconds.
+Every method builds a request of :mod:`protocol.api` and returns its typed reply (a frozen
+dataclass: ``reply.slope``), or raises :class:`ApiError` with the server's sentence. One DEALER socket; each request waits at most ``timeout`` seconds.
 """
 from __future__ import annotations
 
@@ -24,12 +24,27 @@ from pathlib import Path
 import numpy as np
 import zmq
 
+from protocol import api as A
+from protocol import codec
 from protocol.addresses import RUN_FILE, RunInfo, newest_run, pid_alive
-from protocol.envelope import ProtocolError, from_json, make, to_json
+from protocol.envelope import ProtocolError, from_json, to_json
 
 
 class ApiError(RuntimeError):
-    """The server answered with status error, or did not answer."""
+    """The server answered with status error, or did not answer, or the request was refused
+    before it was sent (a field its type does not accept)."""
+
+
+def _built(cls, *args):
+    """The request ``cls(*args)``; its own check's sentence as an ApiError."""
+    try:
+        return cls(*args)
+    except ProtocolError as exc:
+        raise ApiError(str(exc)) from None
+
+
+def _floats(values) -> list:
+    return [float(v) for v in values]
 
 
 def _read_run(run) -> RunInfo:
@@ -74,22 +89,29 @@ class Client:
                            "e.g. tcp://127.0.0.1:5555 or ipc:///path/api.sock).") from None
         self._ids = itertools.count(1)
 
-    def request(self, mtype: str, body: dict | None = None, timeout: float | None = None) -> dict:
+    def request(self, msg, timeout: float | None = None):
+        """Send the request ``msg`` (a :mod:`protocol.api` request) and return its typed reply."""
         rid = f"c{next(self._ids)}"
-        self.sock.send(to_json(make(mtype, body or {}, sender="client", id=rid)))
-        deadline = (timeout or self.timeout) * 1000
+        self.sock.send(to_json(codec.envelope(msg, sender="client", id=rid)))
+        wait = timeout or self.timeout
         while True:
-            if not self.sock.poll(deadline):
-                raise ApiError(f"no reply to {mtype!r} from {self.endpoint} within {timeout or self.timeout:.0f} s.")
+            if not self.sock.poll(wait * 1000):
+                raise ApiError(f"no reply to {msg.TYPE!r} from {self.endpoint} within {wait:.0f} s.")
             try:
                 env = from_json(self.sock.recv())
             except ProtocolError as exc:
                 raise ApiError(str(exc)) from None
             if env.id == rid:
                 break
-        if not env.ok:
-            raise ApiError(env.error or "error")
-        return env.body
+        try:
+            reply = codec.decode(env)
+        except ProtocolError as exc:
+            raise ApiError(f"the reply to {msg.TYPE!r} could not be read: {exc}") from None
+        if isinstance(reply, codec.Failed):
+            raise ApiError(reply.error)
+        if reply is None:
+            raise ApiError(f"the reply to {msg.TYPE!r} has a type this client does not know ({env.type!r}).")
+        return reply
 
     def raw(self, payload: bytes, timeout: float | None = None) -> dict:
         """Send arbitrary bytes (tests of malformed requests); returns the reply envelope as a dict."""
@@ -98,80 +120,73 @@ class Client:
             raise ApiError("no reply")
         return from_json(self.sock.recv()).to_dict()
 
-    # ---- the API ------------------------------------------------------------------------------
-    def status(self) -> dict:
-        return self.request("status")
+    # ---- the API: each method builds its request of protocol.api (its fields and defaults) -------
+    def status(self) -> A.StatusReply:
+        return self.request(A.StatusRequest())
 
-    def config_get(self, key: str | None = None) -> dict:
-        return self.request("config_get", {"key": key} if key else {})
+    def config_get(self, key: str | None = None) -> A.ConfigGetReply:
+        return self.request(A.ConfigGet(key))
 
-    def config_set(self, key: str | dict, value=None) -> dict:
-        values = key if isinstance(key, dict) else {key: value}
-        return self.request("config_set", {"values": values})
+    def config_set(self, key: str | dict, value=None) -> A.ConfigSetReply:
+        return self.request(_built(A.ConfigSet, key if isinstance(key, dict) else {key: value}))
 
-    def pose(self, position, yaw: float = 0.0, pitch: float = 0.0) -> dict:
-        return self.request("pose_set", {"position": list(position), "yaw": yaw, "pitch": pitch})
+    def pose(self, position, yaw: float = 0.0, pitch: float = 0.0) -> A.PoseSetReply:
+        return self.request(_built(A.PoseSet, list(position), yaw, pitch))
 
-    def path_play(self, path: str = "orbit", speed: float = 1.0, loop: bool = True) -> dict:
-        return self.request("path_play", {"path": path, "speed": speed, "loop": loop})
+    def path_play(self, path: str = "orbit", **options) -> A.PathPlayReply:
+        """``options``: ``speed``, ``loop`` (:class:`protocol.api.PathPlay`)."""
+        return self.request(A.PathPlay(str(path), **options))
 
-    def stats(self, frames: int = 90, past: bool = False) -> dict:
+    def stats(self, frames: int = 90, past: bool = False) -> A.StatsReply:
         """Summary of the next ``frames`` frames (or, with ``past``, of the last ones already seen)."""
-        return self.request("stats", {"frames": frames, "past": past}, timeout=max(self.timeout, 15 + frames / 10))
+        return self.request(_built(A.StatsRequest, frames, past), timeout=max(self.timeout, 15 + frames / 10))
 
     def screenshot(self, eye: str = "left", path: str | Path | None = None) -> bytes:
-        body = self.request("screenshot", {"eye": eye})
-        png = base64.b64decode(body["png_base64"])
+        png = base64.b64decode(self.request(_built(A.ScreenshotRequest, eye)).png_base64)
         if path is not None:
             Path(path).write_bytes(png)
         return png
 
-    def send_input(self, kind: str, code: str, value=()) -> dict:
-        return self.request("send_input", {"kind": kind, "code": code, "value": list(value)})
+    def send_input(self, kind: str, code: str, value=()) -> A.InputReply:
+        return self.request(A.InputRequest(kind, code, list(value)))
 
     # ---- measuring, transforms, navigation (answered by the interaction service) ---------------
-    def pick(self, xyz, *, cloud: int | None = None, frame: str = "world", radius: float | None = None,
-             scope: str = "all") -> dict:
-        """Snap a world (or scene) coordinate to the nearest data point; returns the point (``id``,
-        ``world``, ``quantized``, ``scene``, ``unit``, ``offset``, ``pick_ms``)."""
-        return self.request("measure_pick", {"xyz": [float(v) for v in xyz], "cloud": cloud, "frame": frame,
-                                             "radius": radius, "scope": scope})
+    def pick(self, xyz, **options) -> A.MeasurePickReply:
+        """Snap a world (or scene) coordinate to the nearest data point. ``options``: ``cloud``,
+        ``frame``, ``radius``, ``scope`` (:class:`protocol.api.MeasurePick`)."""
+        return self.request(A.MeasurePick(_floats(xyz), **options))
 
-    def pick_ray(self, origin, direction, *, frame: str = "scene", radius: float | None = None,
-                 radius_px: float | None = None, scope: str = "resident", cloud: int | None = None) -> dict:
-        """The first data point along a ray within ``radius`` world units or ``radius_px`` pixels."""
-        return self.request("measure_ray", {"origin": [float(v) for v in origin],
-                                            "direction": [float(v) for v in direction], "frame": frame,
-                                            "radius": radius, "radius_px": radius_px, "scope": scope, "cloud": cloud})
+    def pick_ray(self, origin, direction, **options) -> A.MeasureRayReply:
+        """The first data point along a ray. ``options``: ``frame``, ``radius``, ``radius_px``,
+        ``scope``, ``cloud`` (:class:`protocol.api.MeasureRay`)."""
+        return self.request(A.MeasureRay(_floats(origin), _floats(direction), **options))
 
-    def measure(self, a, b) -> dict:
-        """Distance from picked point ``a`` to ``b`` (ids or the dicts pick returned): ``dx, dy, dz``,
-        ``horizontal``, ``vertical``, ``slope`` in the CRS ``unit``."""
-        ref = lambda p: p["id"] if isinstance(p, dict) else str(p)
-        return self.request("measure_distance", {"a": ref(a), "b": ref(b)})
+    def measure(self, a, b) -> A.MeasureDistanceReply:
+        """Distance from picked point ``a`` to ``b`` (ids, or the replies of :meth:`pick`)."""
+        ref = lambda p: p.id if isinstance(p, (A.MeasurePickReply, A.MeasureRayReply)) else str(p)
+        return self.request(A.MeasureDistance(ref(a), ref(b)))
 
-    def measurements(self) -> dict:
+    def measurements(self) -> A.MeasureListReply:
         """Every picked point and measurement of the run."""
-        return self.request("measure_list")
+        return self.request(A.MeasureList())
 
-    def measure_clear(self) -> dict:
-        return self.request("measure_clear")
+    def measure_clear(self) -> A.MeasureClearReply:
+        return self.request(A.MeasureClear())
 
-    def transform(self, cloud: int = 0, *, scale: float | None = None, rotate_z: float | None = None,
-                  pivot=None, reset: bool = False, matrix=None) -> dict:
-        """Scale and/or rotate a cloud about its centre (or ``pivot``, scene); returns its model matrix."""
-        return self.request("transform", {"cloud": int(cloud), "scale": scale, "rotate_z": rotate_z,
-                                          "pivot": None if pivot is None else [float(v) for v in pivot],
-                                          "reset": bool(reset),
-                                          "matrix": None if matrix is None else np.ravel(matrix).astype(float).tolist()})
+    def transform(self, cloud: int = 0, *, pivot=None, matrix=None, **options) -> A.TransformReply:
+        """Scale and/or rotate a cloud about its centre (or ``pivot``, scene). ``options``:
+        ``scale``, ``rotate_z``, ``reset`` (:class:`protocol.api.TransformRequest`)."""
+        return self.request(A.TransformRequest(int(cloud), pivot=None if pivot is None else _floats(pivot),
+                                               matrix=None if matrix is None else _floats(np.ravel(matrix)),
+                                               **options))
 
-    def navigate(self, *, translate=None, yaw: float | None = None, teleport=None, reset: bool = False) -> dict:
+    def navigate(self, *, translate=None, teleport=None, **options) -> A.NavigateReply:
         """Move the rig (any HMD): by ``translate``, turn by ``yaw``, put the head at ``teleport``."""
-        return self.request("navigate", {"translate": None if translate is None else list(translate), "yaw": yaw,
-                                         "teleport": None if teleport is None else list(teleport), "reset": reset})
+        return self.request(A.NavigateRequest(translate=None if translate is None else _floats(translate),
+                                              teleport=None if teleport is None else _floats(teleport), **options))
 
-    def shutdown(self) -> dict:
-        return self.request("shutdown")
+    def shutdown(self) -> A.ShutdownReply:
+        return self.request(A.ShutdownRequest())
 
     def close(self) -> None:
         self.sock.close(0)

@@ -48,6 +48,7 @@ def _find_run(base: Path, launcher_pid: int, deadline: float):
 
 
 def run(args: argparse.Namespace) -> int:
+    from protocol import codec
     from services.launcher.client import ApiError, Client
     from services.launcher.scene import ensure_dataset
     from services.launcher.stats import table
@@ -79,16 +80,16 @@ def run(args: argparse.Namespace) -> int:
         c = Client(info, timeout=30)
         _wait_frames(c, 5, 60)
         played = c.path_play(args.path, loop=False)
-        duration = min(args.seconds, played.get("duration_s") or args.seconds)
-        print(f"demo: flying {played['path']} for {duration:.0f} s", flush=True)
+        duration = min(args.seconds, played.duration_s or args.seconds)
+        print(f"demo: flying {played.path} for {duration:.0f} s", flush=True)
         t0 = time.monotonic()
-        before = c.status()["frames"]
+        before = c.status().frames
         time.sleep(max(0.0, duration / 2))
         for eye in ("left", "right"):
             c.screenshot(eye, out / f"flight_{eye}.png")
         time.sleep(max(0.0, t0 + duration - 1.0 - time.monotonic()))
-        frames = max(5, c.status()["frames"] - before)
-        summary = c.stats(frames=min(frames, 2000), past=True)
+        frames = max(5, c.status().frames - before)
+        summary = codec.body_of(c.stats(frames=min(frames, 2000), past=True))
         summary["wall_s"] = time.monotonic() - t0
         c.path_play("overview")
         time.sleep(2.0)
@@ -98,13 +99,13 @@ def run(args: argparse.Namespace) -> int:
         if measured:
             summary["measurement"] = measured
         status = c.status()
-        summary["services"] = {n: {"restarts": s["restarts"], "state": s["state"]} for n, s in status["services"].items()}
+        summary["services"] = {n: {"restarts": s["restarts"], "state": s["state"]} for n, s in status.services.items()}
         summary["hmd"], summary["scale"], summary["datasets"] = hmd, args.scale, datasets
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
         text = table(summary)
         (out / "summary.txt").write_text(text + "\n")
         print(text)
-        print(f"demo: {summary.get('fps', 0):.1f} fps, {summary['points']['mean']:.0f} points per eye, "
+        print(f"demo: {summary.get('fps') or 0:.1f} fps, {summary['points']['mean']:.0f} points per eye, "
               f"{summary['missed_vsyncs']} missed vsyncs; wrote {out}/left.png, right.png (overview), flight_left.png, flight_right.png, summary.json", flush=True)
         c.shutdown()
         launcher.wait(timeout=30)
@@ -133,7 +134,7 @@ def _measure(c, datasets: list[str], out: Path) -> dict | None:
         c.measure_clear()
         a, b = (c.pick(p, cloud=cloud) for p in AUTZEN_PICKS)
         m = c.measure(a, b)
-        sa, sb = (np.asarray(p["scene"], np.float64) for p in (a, b))
+        sa, sb = (np.asarray(p.scene, np.float64) for p in (a, b))
         mid = (sa + sb) / 2
         c.pose([mid[0], mid[1], max(sa[2], sb[2]) + 1.2 * float(np.linalg.norm(sb - sa))], 0.0, -90.0)
         time.sleep(3.0)
@@ -142,16 +143,16 @@ def _measure(c, datasets: list[str], out: Path) -> dict | None:
     except ApiError as exc:
         print(f"demo: the measurement step did not answer ({exc}); skipped", flush=True)
         return None
-    u = unit_symbol(m["unit"]) or m["unit"]
-    print(f"demo: measured {m['slope']:.3f} {u} between two points of autzen_trim (horizontal "
-          f"{m['horizontal']:.3f} {u}, vertical {m['vertical']:.3f} {u}); shown in {out}/measure_left.png", flush=True)
-    return {k: m[k] for k in ("slope", "horizontal", "vertical", "unit", "how")}
+    u = unit_symbol(m.unit) or m.unit
+    print(f"demo: measured {m.slope:.3f} {u} between two points of autzen_trim (horizontal "
+          f"{m.horizontal:.3f} {u}, vertical {m.vertical:.3f} {u}); shown in {out}/measure_left.png", flush=True)
+    return {k: getattr(m, k) for k in ("slope", "horizontal", "vertical", "unit", "how")}
 
 
 def _wait_frames(c, n: int, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if c.status()["frames"] >= n:
+        if c.status().frames >= n:
             return
         time.sleep(0.3)
     raise UserError("render produced no frames within the time limit (see the run's log).")

@@ -18,36 +18,30 @@ import logging
 import os
 import signal
 import time
-from collections import deque
 from pathlib import Path
 
 import zmq
 
 from protocol import exit_codes
 from protocol import config as cfg
-from protocol import codec
 from protocol import messages as M
 from protocol import shm
 from protocol.addresses import LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, new_run_id, run_base
 from services.runtime.errors import UserError
+from services.runtime.sizes import parse_size
 from services.runtime.transport import receive, send
 from services.launcher import api
 from services.launcher.command_relay import CommandRelay
-from services.launcher.run_dir import (PID_MAX, clean_stale_runs, clean_stale_segments, close_logging, remove_run_dir,
+from services.launcher.run_dir import (clean_stale_runs, close_logging, remove_run_dir,
                                        remove_socket_dir, remove_socket_files, run_addresses, setup_logging,
                                        write_config_file)
-from services.launcher.scene import arrange, ensure_dataset, parse_size, pool_spec
+from services.launcher.scene import arrange, ensure_dataset, pool_spec
 from services.launcher.supervisor import Supervisor
 
 log = logging.getLogger("launcher")
 
 
-# the run directory's helpers live in run_dir.py, the command relay in command_relay.py; the
-# names are importable from here as before
-__all__ = ["Launcher", "PID_MAX", "clean_stale_segments", "clean_stale_runs", "remove_run_dir"]
-
-
-class Launcher(CommandRelay):
+class Launcher:
     """One run: created by ``__init__`` (nothing left behind if that fails), run by :meth:`serve`."""
 
     def __init__(self, datasets: list[str], *, hmd: str = "simulated", scale: float = 0.15,
@@ -77,12 +71,10 @@ class Launcher(CommandRelay):
         except BaseException:              # a user mistake, Ctrl-C or a bug half-way: nothing left behind
             self._abandon()
             raise
-        self.frames: deque = deque(maxlen=20000)      # (arrival monotonic, FrameStats body)
-        self.frames_seen = 0
-        self.last_pose: dict | None = None
-        self.pending: dict[str, dict] = {}            # command id -> API request waiting for a service
-        self.command_timeout = float(command_timeout)  # seconds a command may wait (held + answer)
-        self.waiting_stats: list[dict] = []
+        self.frame_log = api.FrameLog()
+        # an API request for render or interaction may wait this long (held + answer)
+        self.relay = CommandRelay(self.sup, self.control, self.answer, float(command_timeout))
+        self.waiting_stats: list[api.StatsWait] = []
         self.stopping = False
         self.stop_signal = ""                         # SIGINT / SIGTERM that asked us to stop, logged once
         self.exit_code = exit_codes.OK
@@ -157,7 +149,10 @@ class Launcher(CommandRelay):
         self.control = sock(zmq.PUB, "control", True)
         self.inbox = sock(zmq.PULL, "launcher_in", True)
         self.render_sub = sock(zmq.SUB, "render_pub", False, (M.FrameStats.TYPE, M.Pose.TYPE))
-        self.actions = sock(zmq.SUB, "interaction_pub", False, (M.Action.TYPE,))
+        self.actions = sock(zmq.SUB, "interaction_pub", False, (M.ConfigChange.TYPE, M.ShutdownAsked.TYPE))
+
+    def answer(self, request: api.ApiRequest, msg=None, error: str | None = None) -> None:
+        api.answer(self.api, request, msg, error)
 
     def write_run_file(self) -> None:
         self.info.pids = {"launcher": os.getpid(), **self.sup.pids()} if hasattr(self, "sup") else {"launcher": os.getpid()}
@@ -211,8 +206,8 @@ class Launcher(CommandRelay):
                         log.error("stopping: %s", "; ".join(self.sup.children[n].fatal for n in fatal))
                         self.exit_code = exit_codes.UNAVAILABLE
                         self.stopping = True
-                    self._send_held()
-                    self._expire(now)
+                    self.relay.send_held()
+                    self.relay.expire(now)
                 if now - last_config >= 1.0:
                     last_config = now
                     self.publish_config()
@@ -244,30 +239,24 @@ class Launcher(CommandRelay):
                 if isinstance(msg, M.Heartbeat):
                     first = not self.sup.children[msg.service].beats if msg.service in self.sup.children else False
                     self.sup.heartbeat(msg.service, msg.state, msg.counters, msg.pid)
-                    if first and any(r["target"] == msg.service for r in self.pending.values()):
-                        self._send_held()
-                elif isinstance(msg, (M.CommandReply, codec.Failed)):
-                    req = self.pending.pop(env.id, None)
-                    if req is not None:
-                        self._finish(req, env)
+                    if first and self.relay.waits_for(msg.service):
+                        self.relay.send_held()
+                else:
+                    self.relay.on_reply(env, msg)
             except Exception as exc:                # noqa: BLE001 - one bad message, one warning line
                 log.warning("skipped a %r message from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc)
         for env, msg in receive(self.render_sub, log):   # (a frame_stats without frame: skipped)
             if isinstance(msg, M.FrameStats):
-                self.frames.append((time.monotonic(), env.body))
-                self.frames_seen += 1
+                self.frame_log.add(msg)
             elif isinstance(msg, M.Pose):
-                self.last_pose = env.body
-        for env, act in receive(self.actions, log):
+                self.frame_log.last_pose = msg
+        for env, msg in receive(self.actions, log):
             try:
-                if isinstance(act, M.Action) and act.name == "shutdown":
-                    log.info("shutdown asked for by %s", act.args.get("source", "interaction"))
+                if isinstance(msg, M.ShutdownAsked):
+                    log.info("shutdown asked for by %s", msg.source or "interaction")
                     self.stopping = True
-                elif isinstance(act, M.Action) and act.name == "set_config":
-                    values = act.args.get("values", {})
-                    if not isinstance(values, dict):
-                        raise ValueError(f"'values' is {type(values).__name__}, not an object")
-                    self.set_config(dict(values))
+                elif isinstance(msg, M.ConfigChange):
+                    self.set_config(dict(msg.values))
             except cfg.ConfigError as exc:
                 log.warning("interaction asked for a bad config: %s", exc)
             except Exception as exc:                # noqa: BLE001

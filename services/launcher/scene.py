@@ -20,7 +20,6 @@ import numpy as np
 from protocol.dataset import DatasetError, open_dataset
 from protocol.shm import PoolSpec
 from services.runtime.errors import UserError
-from services.runtime.sizes import parse_size  # noqa: F401  (re-exported for the launcher)
 
 log = logging.getLogger("launcher")
 

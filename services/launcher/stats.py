@@ -18,27 +18,28 @@ def describe(values) -> dict:
             "p95": float(np.percentile(a, 95)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
 
 
-def summarize(frames: list[dict], seconds: float | None = None) -> dict:
-    """``frames``: FrameStats bodies (dicts), oldest first."""
+def summarize(frames: list, seconds: float | None = None) -> dict:
+    """``frames``: :class:`~protocol.messages.FrameStats`, oldest first; the fields of
+    :class:`~protocol.api.StatsReply`."""
     if not frames:
         return {"frames": 0}
-    out = {"frames": len(frames), "first_frame": frames[0]["frame"], "last_frame": frames[-1]["frame"]}
-    span = frames[-1]["frame"] - frames[0]["frame"] + 1
+    out = {"frames": len(frames), "first_frame": frames[0].frame, "last_frame": frames[-1].frame}
+    span = frames[-1].frame - frames[0].frame + 1
     if seconds:
         out["seconds"] = seconds
         out["fps"] = len(frames) / seconds
-    out["missed_vsyncs"] = int(sum(f.get("missed", 0) for f in frames))
+    out["missed_vsyncs"] = int(sum(f.missed for f in frames))
     out["dropped_stats"] = int(span - len(frames))
-    for k in DURATIONS:
-        out[k] = describe(f.get(k) for f in frames)
-    out["pose_to_draw_ms"] = describe(f.get("pose_to_draw_ms", -1) for f in frames)
+    for k in DURATIONS + ("pose_to_draw_ms",):
+        out[k] = describe(getattr(f, k) for f in frames)
     for k in ("points", "nodes", "resident_nodes", "resident_points"):
-        out[k] = {"mean": float(np.mean([f.get(k, 0) for f in frames])), "max": int(max(f.get(k, 0) for f in frames))}
-    budgets = [int(f["budget"]) for f in frames if f.get("budget", -1) >= 0]
+        values = [getattr(f, k) for f in frames]
+        out[k] = {"mean": float(np.mean(values)), "max": int(max(values))}
+    budgets = [int(f.budget) for f in frames if f.budget >= 0]
     out["budget"] = ({"mean": float(np.mean(budgets)), "min": int(min(budgets)), "max": int(max(budgets)),
                       "last": budgets[-1]} if budgets else {"n": 0})
-    out["uploads"] = int(sum(f.get("uploads", 0) for f in frames))
-    out["upload_points"] = int(sum(f.get("upload_points", 0) for f in frames))
+    out["uploads"] = int(sum(f.uploads for f in frames))
+    out["upload_points"] = int(sum(f.upload_points for f in frames))
     return out
 
 

@@ -27,7 +27,7 @@ from protocol.point_layout import SCHEME_LAYOUT, SlotLayout, columns_for_scheme,
 from protocol.shm import Pool, PoolSpec
 from services.runtime.transport import receive
 from services.runtime.service import Service, service_main
-from services.loader.shm_pool import CACHED, PINNED, SlotTable
+from services.loader.shm_pool import CACHED, SlotTable
 
 RE_ANNOUNCE_AFTER_S = 0.5   # a node released this long ago and requested again was evicted by render
 

@@ -20,15 +20,9 @@ import laspy
 import numpy as np
 
 from services.runtime.errors import UserError
-from services.loader.synth_layout import (ASPHALT, BLOCK_M, BUILDING, CLASS_FRACTIONS, GRASS, GROUND, HIGH_VEG, LOT,
-                                          LOW_VEG, MED_VEG, POLE, STREET, WIRE, Scene, build_scene)
-from services.loader.synth_sampling import FEATURES, sample_block
+from services.loader.synth_layout import (build_scene)
+from services.loader.synth_sampling import sample_block
 
-# the town's layout is in synth_layout.py, its point samplers in synth_sampling.py; importable
-# from here as before
-__all__ = ["BLOCK", "DEFAULT_ORIGIN", "DENSITY", "EPSG", "WKT_32632", "GEOKEYS_32632", "crs_vlrs", "scene_side",
-           "synthesize", "Scene", "build_scene", "sample_block", "FEATURES", "CLASS_FRACTIONS", "STREET", "BLOCK_M",
-           "LOT", "ASPHALT", "GRASS", "GROUND", "LOW_VEG", "MED_VEG", "HIGH_VEG", "BUILDING", "WIRE", "POLE"]
 
 
 BLOCK = 1 << 18                 # points per RNG block (fixed: output independent of chunk size)

@@ -99,7 +99,7 @@ class Lod(Service):
         self.sub = self.socket(zmq.SUB, connect="render_pub",
                                subscribe=(M.Pose.TYPE, M.Resident.TYPE, M.FrameStats.TYPE), hwm=50)
         self.budget = BudgetController.from_config(self.config)
-        self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.Action.TYPE,))
+        self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.CloudModel.TYPE,))
         self.pub = self.socket(zmq.PUB, bind="lod_pub", hwm=10)
         self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=50)
         self.resident: dict[int, np.ndarray] = {}     # drawable: resident in any scheme
@@ -164,20 +164,12 @@ class Lod(Service):
                 "frame_ms": st["frame_ms"], "frame_ms_avg": st["frame_ms_avg"], "budget_frames": st["frames"],
                 "late_frames": st["late_frames"], "budget_cuts": st["cuts"]}
 
-    def on_cloud_transform(self, msg: M.Action) -> None:
-        try:
-            c = int(msg.args.get("cloud", 0))
-            m = np.asarray(msg.args["matrix"], np.float64).reshape(4, 4)
-            if not np.all(np.isfinite(m)):
-                raise ValueError("not finite")
-        except (KeyError, TypeError, ValueError) as exc:
-            self.log.warning("skipped a malformed cloud_transform: %s", exc)
-            return
-        if 0 <= c < len(self.models):
-            self.models[c] = m
+    def on_cloud_model(self, msg: M.CloudModel) -> None:
+        if 0 <= msg.cloud < len(self.models):
+            self.models[msg.cloud] = np.array(msg.matrix)
             # in the heartbeat: which model matrix culls the cloud now (tests, status)
             self.stats["transforms"] = self.stats.get("transforms", 0) + 1
-            self.stats[f"model_{c}"] = self.models[c].ravel().tolist()
+            self.stats[f"model_{msg.cloud}"] = self.models[msg.cloud].ravel().tolist()
 
     # ---- resident ---------------------------------------------------------------------------------
     def on_resident(self, msg: M.Resident) -> None:
@@ -238,8 +230,8 @@ class Lod(Service):
         while not self.stopping:
             self.poll_control()
             for _, msg in receive(self.actions, self.log):
-                if isinstance(msg, M.Action) and msg.name == "cloud_transform":
-                    self.on_cloud_transform(msg)
+                if isinstance(msg, M.CloudModel):
+                    self.on_cloud_model(msg)
             newest = None
             for env, msg in receive(self.sub, self.log):
                 if isinstance(msg, M.Pose):

@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import zmq
 
+from protocol import api as A
+from protocol import codec
 from protocol import messages as M
 from protocol.shm import Pool, PoolSpec
 from services.render.cloud_models import CloudModels
@@ -89,10 +91,12 @@ class Render(Service):
         self.clouds = CloudModels(self.info.scene.get("models", []), self.renderer, self.residency, self.log)
         self.overlay = SceneOverlay(self.renderer, self.log)
         self.uploads = NodeUploader(self.pool, self.renderer, self.residency, self.clouds, capacity, self.log)
+        self.answer_requests({A.ScreenshotRequest: self.on_screenshot, A.PoseSet: self.on_pose_set,
+                              A.PathPlay: self.on_path_play})
         self.pub = self.socket(zmq.PUB, bind="render_pub", hwm=20)
         self.inbox = self.socket(zmq.PULL, bind="render_in", hwm=10000)
         self.lists = self.socket(zmq.SUB, connect="lod_pub", subscribe=(M.DrawList.TYPE,), hwm=10)
-        self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.Action.TYPE, M.Overlay.TYPE))
+        self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.RigMove.TYPE, M.CloudModel.TYPE, M.Overlay.TYPE))
         self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=1000)
         self.instance = f"{os.getpid()}"
         self.send(self.to_loader, M.RenderHello(self.instance))
@@ -108,56 +112,23 @@ class Render(Service):
         notes = self.renderer.configure(self.config)
         self.log.info("config changed: %s%s", ", ".join(changed), f" ({'; '.join(notes)})" if notes else "")
 
-    # ---- commands from the launcher (the API requests render answers itself) --------------------
-    def on_command(self, env, cmd: M.Command) -> None:
-        """A ``command`` in, a ``command_reply`` out. Any failure is the caller's (a bad argument, a
-        real headset that takes no pose): it becomes the reply's error and the frame loop goes on."""
-        handler = {"screenshot": self.on_screenshot, "pose_set": self.on_pose_set, "path_play": self.on_path_play,
-                   "path_state": self.on_path_state}.get(cmd.name)
-        try:
-            if handler is None:
-                raise ValueError(f"render has no command {cmd.name!r}")
-            handler(env, cmd)
-        except Exception as exc:
-            self.reply(env, cmd.name, error=str(exc) or exc.__class__.__name__)
+    # ---- the API requests render answers (the eye images, the simulated head) -------------------
+    def on_screenshot(self, msg: A.ScreenshotRequest) -> A.EyeImage:
+        img = self.renderer.read_eye(("left", "right").index(msg.eye))
+        return A.EyeImage(img.shape[1], img.shape[0], self.frame, img.tobytes())
 
-    def on_screenshot(self, env, cmd: M.Command) -> None:
-        eye = {"left": 0, "right": 1}.get(str(cmd.args.get("eye", "left")), None)
-        if eye is None:
-            raise ValueError("eye must be left or right")
-        img = self.renderer.read_eye(eye)
-        self.reply(env, cmd.name, {"width": img.shape[1], "height": img.shape[0], "rgba": img.tobytes(),
-                                   "frame": self.frame})
+    def on_pose_set(self, msg: A.PoseSet) -> A.PoseSetReply:
+        return A.PoseSetReply(**self.viewer.pose_set(msg.position, msg.yaw, msg.pitch))
 
-    def on_pose_set(self, env, cmd: M.Command) -> None:
-        self.reply(env, cmd.name, self.viewer.pose_set(cmd.args))
-
-    def on_path_play(self, env, cmd: M.Command) -> None:
-        self.reply(env, cmd.name, self.viewer.path_play(cmd.args))
-
-    def on_path_state(self, env, cmd: M.Command) -> None:
-        self.reply(env, cmd.name, self.viewer.path_state())
+    def on_path_play(self, msg: A.PathPlay) -> A.PathPlayReply:
+        return codec.from_body(A.PathPlayReply, self.viewer.path_play(msg.path, msg.speed, msg.loop))
 
     # ---- interaction's actions and overlay ---------------------------------------------------
-    def on_action(self, env, msg: M.Action) -> None:
-        """A malformed action raises before anything changes and is skipped with a warning."""
-        handler = {"navigate": self.on_navigate, "cloud_transform": self.on_cloud_transform}.get(msg.name)
-        if handler is None:
-            return
-        try:
-            handler(msg.args)
-        except (ValueError, TypeError, KeyError, IndexError, AttributeError) as exc:
-            self.log.warning("skipped a malformed %r action from %s: %s", msg.name, env.sender or "?", exc)
+    def on_rig_move(self, env, msg: M.RigMove) -> None:
+        self.viewer.navigate(msg)
 
-    def on_navigate(self, args: dict) -> None:
-        self.viewer.navigate(args)
-
-    def on_cloud_transform(self, args: dict) -> None:
-        c = int(args.get("cloud", 0))
-        m = np.asarray(args["matrix"], np.float64).reshape(4, 4)
-        if not np.isfinite(m).all():
-            raise ValueError("the matrix is not finite")
-        if self.clouds.transform(c, m):
+    def on_cloud_model(self, env, msg: M.CloudModel) -> None:
+        if self.clouds.transform(msg.cloud, np.array(msg.matrix)):
             self.overlay.clouds_moved()           # picked points move with their cloud
 
     def on_overlay(self, env, msg: M.Overlay) -> None:
@@ -189,13 +160,14 @@ class Render(Service):
     # ---- one frame's phases -------------------------------------------------------------------
     def drain_sockets(self) -> float:
         """Returns the pose -> draw-list latency in ms when a new draw list arrived, else -1."""
-        for env, cmd in self.poll_control():
-            self.on_command(env, cmd)
+        self.poll_control()
         for env, msg in receive(self.actions, self.log):
             if isinstance(msg, M.Overlay):
                 self.on_overlay(env, msg)
-            elif isinstance(msg, M.Action):
-                self.on_action(env, msg)
+            elif isinstance(msg, M.RigMove):
+                self.on_rig_move(env, msg)
+            elif isinstance(msg, M.CloudModel):
+                self.on_cloud_model(env, msg)
         self.overlay.update(self.clouds)
         self.draw_list.lod_answer_ms, self.draw_list.pose_ts = -1.0, None
         for env, msg in receive(self.lists, self.log):

@@ -19,6 +19,8 @@ import time
 
 import numpy as np
 
+from protocol import messages as M
+
 
 def eye_views(hmd, head: np.ndarray):
     """Per eye: scene-to-eye view (float64), OpenGL projection, tangents."""
@@ -26,17 +28,15 @@ def eye_views(hmd, head: np.ndarray):
     return views, [hmd.projection(e) for e in (0, 1)], [tuple(hmd.tangents(e)) for e in (0, 1)]
 
 
-def rig_navigate(rig: np.ndarray, args: dict, pivot=None) -> np.ndarray:
-    """Apply a ``navigate`` action: translate (scene units) then turn about z (degrees).
+def rig_navigate(rig: np.ndarray, move: M.RigMove, pivot=None) -> np.ndarray:
+    """Apply a rig move: translate (scene units) then turn about z (degrees), then a reset.
 
     The turn is in place: about the vertical through ``pivot``, the head's position in the scene
     (``(rig @ hmd head)[:3, 3]``; a simulated or desktop head lives in scene coordinates, far from
     the rig's own origin). Without a pivot it turns about the rig's translation."""
     out = np.asarray(rig, np.float64).reshape(4, 4).copy()
-    t = np.asarray(args.get("translate", (0, 0, 0)), np.float64).reshape(3)
-    yaw = math.radians(float(args.get("yaw", 0.0)))
-    if not (np.isfinite(t).all() and math.isfinite(yaw)):
-        raise ValueError("navigate: translate and yaw must be finite")
+    t = np.asarray(move.translate if move.translate is not None else (0, 0, 0), np.float64).reshape(3)
+    yaw = math.radians(move.yaw or 0.0)
     if yaw:
         r = np.eye(4)
         c, s = math.cos(yaw), math.sin(yaw)
@@ -46,7 +46,7 @@ def rig_navigate(rig: np.ndarray, args: dict, pivot=None) -> np.ndarray:
         out = r @ out
         out[:3, 3] += pivot
     out[:3, 3] += t
-    if args.get("reset"):
+    if move.reset:
         out = np.eye(4)
     return out
 
@@ -163,8 +163,8 @@ class Viewer:
         self.head = self.rig @ hmd_head
         return self.head
 
-    def navigate(self, args: dict) -> None:
-        self.rig = rig_navigate(self.rig, args, pivot=self.head[:3, 3])
+    def navigate(self, move: M.RigMove) -> None:
+        self.rig = rig_navigate(self.rig, move, pivot=self.head[:3, 3])
 
     def ray(self, ray) -> list[float]:
         return rig_ray(self.rig, ray)
@@ -176,23 +176,18 @@ class Viewer:
         if not self.posable:
             raise ValueError(f"the {self.kind} HMD takes its poses from the headset")
 
-    def pose_set(self, args: dict) -> dict:
+    def pose_set(self, position, yaw: float, pitch: float) -> dict:
         self._require_posable()
         self.rig = np.eye(4)
         self.path_note = None
-        return self.hmd.set_pose(args["position"], args.get("yaw", 0.0), args.get("pitch", 0.0))
+        return self.hmd.set_pose(position, yaw, pitch)
 
-    def path_play(self, args: dict) -> dict:
+    def path_play(self, spec: str, speed: float, loop: bool) -> dict:
         self._require_posable()
         self.rig = np.eye(4)
-        spec, speed, loop = args.get("path", "orbit"), args.get("speed", 1.0), args.get("loop", True)
         result = self.hmd.play_path(spec, speed, loop)
         self.path_note = {"spec": str(spec), "speed": float(speed), "loop": bool(loop), "t0_wall": time.time()}
         return result
-
-    def path_state(self) -> dict:
-        self._require_posable()
-        return self.hmd.path_state()
 
     def save(self, now: float) -> None:
         """Write the viewer's place to the run dir when it changed, at most 4 times a second."""

@@ -19,6 +19,7 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import zmq
 
@@ -29,6 +30,8 @@ from protocol.addresses import CONFIG_FILE, RunInfo
 from services.runtime.transport import receive, send, send_envelope
 
 HEARTBEAT_S = 0.5
+#: what a request handler raises for the caller's mistake (numpy's LinAlgError is a ValueError)
+CALLER_ERRORS = (ValueError, TypeError, KeyError, IndexError)
 
 
 def setup_logging(name: str, level: int = logging.INFO) -> logging.Logger:
@@ -65,11 +68,12 @@ class Service:
         self.config = read_config(run_dir)
         self.config_seq = -1
         self.stopping = False
+        self.handlers: dict[type, Callable] = {}
         self._last_beat = 0.0
         self._ppid = self.info.launcher_pid or os.getppid()   # not getppid(): the launcher may already be gone
         self.control = self.zctx.socket(zmq.SUB)
         self.control.setsockopt(zmq.LINGER, 0)
-        for t in (M.Config.TYPE, M.Command.TYPE, M.Stop.TYPE):
+        for t in (M.Config.TYPE, M.Stop.TYPE):
             self.control.setsockopt(zmq.SUBSCRIBE, t.encode())
         self.control.connect(self.info.addresses["control"])
         self.to_launcher = self.socket(zmq.PUSH, connect="launcher_in", hwm=1000)
@@ -105,10 +109,17 @@ class Service:
                 self.stopping = True
             self.send(self.to_launcher, M.Heartbeat(self.name, os.getpid(), state, counters or {}))
 
+    def answer_requests(self, handlers: dict[type, Callable]) -> None:
+        """Answer these API request types (of :mod:`protocol.api`), which the launcher forwards on
+        ``control``: each handler takes the request and returns its typed reply."""
+        self.handlers = dict(handlers)
+        for cls in handlers:
+            self.control.setsockopt(zmq.SUBSCRIBE, cls.TYPE.encode())
+
     def poll_control(self) -> list:
-        """Apply config and stop messages; return the other messages on ``control`` meant for this
-        service, as ``(envelope, message)``: commands addressed to it and what it subscribed to
-        besides (interaction: relayed input events)."""
+        """Apply config and stop messages and answer the requests of :meth:`answer_requests`;
+        return the other messages on ``control`` as ``(envelope, message)`` (interaction: the
+        relayed input events)."""
         others = []
         for env, msg in receive(self.control, self.log):
             if isinstance(msg, M.Config):
@@ -117,9 +128,25 @@ class Service:
                 if msg.target in ("*", self.name) and not self.stopping:
                     self.log.info("stop requested")
                     self.stopping = True
-            elif not isinstance(msg, M.Command) or msg.target == self.name:
+            elif type(msg) in self.handlers:
+                self.answer(env, msg)
+            else:
                 others.append((env, msg))
         return others
+
+    def answer(self, env, request) -> None:
+        """Reply to ``request`` on ``launcher_in``. A failure is the caller's (a bad argument, a
+        headset that takes no pose): one sentence in the error reply, and the loop goes on; a bug
+        of ours is logged with its traceback and answered too."""
+        reply, error = None, None
+        try:
+            reply = self.handlers[type(request)](request)
+        except CALLER_ERRORS as exc:
+            error = str(exc) or exc.__class__.__name__
+        except Exception as exc:        # noqa: BLE001 - the caller gets an answer, the service goes on
+            self.log.exception("%r failed", request.TYPE)
+            error = f"{self.name} could not answer {request.TYPE!r} ({exc.__class__.__name__}: {exc})."
+        send_envelope(self.to_launcher, codec.reply(env, reply, sender=self.name, error=error))
 
     def apply_config(self, env, msg: M.Config) -> None:
         """Take a config snapshot unless it is the one already applied (the launcher repeats it
@@ -135,10 +162,6 @@ class Service:
         changed = [k for k in new if not _same(old.get(k), new[k])]
         if changed:
             self.on_config(changed)
-
-    def reply(self, env, name: str, result: dict | None = None, error: str | None = None) -> None:
-        send_envelope(self.to_launcher, codec.reply(env, M.CommandReply(name, result or {}), sender=self.name,
-                                                    error=error))
 
     def on_config(self, changed: list[str]) -> None:
         """Hook: keys whose value changed."""

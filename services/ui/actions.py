@@ -15,6 +15,7 @@ from PySide6.QtGui import QPixmap
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGridLayout, QHBoxLayout, QLabel, QPushButton,
                                QSpinBox, QVBoxLayout, QWidget)
 
+from protocol import api as A
 from services.ui.fmt import measurement_text
 from services.ui.model import HEAD_PATHS
 
@@ -116,7 +117,7 @@ class MeasureBox(QWidget):
         self.label.setStyleSheet("font-family: monospace;")
         self.label.setTextInteractionFlags(Qt.TextSelectableByMouse)
         v.addWidget(self.label)
-        self.result: dict | None = None
+        self.result: A.StatsReply | None = None
 
     def request(self) -> None:
         frames = self.frames.value()
@@ -124,7 +125,7 @@ class MeasureBox(QWidget):
         self.label.setText(f"measuring {frames} frames…")
         self.measure_requested.emit(frames)
 
-    def show_result(self, summary: dict) -> None:
+    def show_result(self, summary: A.StatsReply) -> None:
         self.button.setEnabled(True)
         self.result = summary
         self.label.setText(measurement_text(summary))

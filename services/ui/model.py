@@ -16,12 +16,12 @@ section, so a new key shows up in the right place without a change here.
 from __future__ import annotations
 
 import math
-import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocol import api as A
 from protocol import config as cfg
 from protocol.addresses import RUN_FILE
 from services.launcher.client import ApiError, Client
@@ -110,14 +110,14 @@ class RunHeader:
     datasets: tuple[str, ...]
 
     @classmethod
-    def of(cls, status: dict) -> "RunHeader":
-        return cls(str(status.get("run_id", "?")), str(status.get("hmd", "?")), float(status.get("uptime_s", 0)),
-                   int(status.get("frames", 0)), tuple(status.get("datasets", ())))
+    def of(cls, status: A.StatusReply) -> "RunHeader":
+        return cls(str(status.run_id), str(status.hmd), float(status.uptime_s), int(status.frames),
+                   tuple(status.datasets or ()))
 
 
 @dataclass
 class Snapshot:
-    status: dict
+    status: A.StatusReply
     services: list[dict]
     samples: list[FrameSample]
     values: dict[str, Any]
@@ -141,7 +141,7 @@ def _mean(summary: dict, key: str) -> float | None:
 class PanelModel:
     client: Client
     values: dict[str, Any] = field(default_factory=dict)
-    status: dict | None = None
+    status: A.StatusReply | None = None
     config_seq: int = -1
     history: deque = field(default_factory=lambda: deque(maxlen=240))
     last_error: str | None = None
@@ -153,7 +153,7 @@ class PanelModel:
         """The newest live run by default; raises ApiError with one sentence when there is none."""
         return cls(Client(run, endpoint=endpoint, timeout=timeout), target=(run, endpoint))
 
-    def reattach(self) -> dict:
+    def reattach(self) -> A.StatusReply:
         """Connect again: the same endpoint when one was given, else the newest live run (a new
         ``pcvr run`` after the old one stopped). Returns the new run's status."""
         run, endpoint = self.target
@@ -173,14 +173,14 @@ class PanelModel:
     @property
     def run_id(self) -> str:
         if self.status:
-            return str(self.status.get("run_id", "?"))
+            return str(self.status.run_id)
         return self.client.info.run_id if self.client.info else "?"
 
     @property
     def endpoint(self) -> str:
         return self.client.endpoint
 
-    def refresh_status(self) -> dict:
+    def refresh_status(self) -> A.StatusReply:
         """One status request: services, a new frame sample, and the config when it changed elsewhere."""
         try:
             st = self.client.status()
@@ -189,32 +189,32 @@ class PanelModel:
             raise
         prev = self.history[-1] if self.history else None
         self.status = st
-        recent = st.get("recent") or {}
-        t, frames = float(st.get("uptime_s", time.monotonic())), int(st.get("frames", 0))
+        recent = st.recent or {}
+        t, frames = float(st.uptime_s), int(st.frames)
         fps = recent.get("fps")
         if prev is not None and t > prev.t:
             fps = (frames - prev.frames) / (t - prev.t)
-        lod = (st.get("services") or {}).get("lod") or {}
+        lod = (st.services or {}).get("lod") or {}
         budget = (lod.get("counters") or {}).get("budget")
         p99 = (recent.get("cpu_ms") or {}).get("p99")
         self.history.append(FrameSample(t, frames, fps, _mean(recent, "cpu_ms"), _mean(recent, "gpu_ms"),
                                         _mean(recent, "wall_ms"), p99, _mean(recent, "points"),
                                         _mean(recent, "nodes"), int(budget) if budget is not None else None,
                                         int(recent.get("missed_vsyncs", 0))))
-        if int(st.get("config_seq", -1)) != self.config_seq:
+        if int(st.config_seq) != self.config_seq:
             self.refresh_config()
         return st
 
     def refresh_config(self) -> dict[str, Any]:
-        body = self.client.config_get()
-        self.values = dict(body["values"])
-        self.config_seq = int(body.get("seq", self.config_seq))
+        reply = self.client.config_get()
+        self.values = dict(reply.values)
+        self.config_seq = self.config_seq if reply.seq is None else int(reply.seq)
         return self.values
 
     def services(self) -> list[dict]:
         """Rows for the services table: name, state, alive, pid, restarts, heartbeat age."""
         rows = []
-        for name, s in sorted(((self.status or {}).get("services") or {}).items()):
+        for name, s in sorted(((self.status.services if self.status else None) or {}).items()):
             rows.append({"name": name, "alive": bool(s.get("alive")), "pid": s.get("pid"),
                          "state": s.get("fatal") or s.get("state") or "", "restarts": int(s.get("restarts", 0)),
                          "heartbeat_age_s": s.get("heartbeat_age_s")})
@@ -233,31 +233,30 @@ class PanelModel:
     def set_value(self, name: str, value: Any) -> Any:
         """Send one ``config set``; returns the value the run now holds (raises with the server's sentence)."""
         try:
-            body = self.client.config_set(name, value)
+            reply = self.client.config_set(name, value)
         except ApiError as exc:
             self.last_error = str(exc)
             raise
         self.last_error = None
-        self.values.update(body.get("changed", {}))
-        self.config_seq = int(body.get("seq", self.config_seq))
+        self.values.update(reply.changed)
+        self.config_seq = int(reply.seq)
         return self.values.get(name)
 
     def reset_defaults(self) -> dict[str, Any]:
         """Every key back to its default in one ``config set`` (NaN defaults sent as "nan")."""
         changes = {k.name: ("nan" if isinstance(k.default, float) and math.isnan(k.default) else k.default)
                    for k in cfg.KEYS}
-        body = self.client.config_set(changes)
-        self.config_seq = int(body.get("seq", self.config_seq))
+        self.config_seq = int(self.client.config_set(changes).seq)
         return self.refresh_config()
 
-    def measure(self, frames: int = 300) -> dict:
+    def measure(self, frames: int = 300) -> A.StatsReply:
         """Frame stats over the next ``frames`` frames (mean/p50/p95/p99/max), on a socket of its
         own so it can run beside the polling (it takes frames / fps seconds)."""
         with Client(endpoint=self.client.endpoint, timeout=self.client.timeout) as c:
             return c.stats(frames=frames)
 
-    def play_path(self, path: str = "orbit", speed: float = 1.0, loop: bool = True) -> dict:
-        return self.client.path_play(path, speed, loop)
+    def play_path(self, path: str = "orbit", speed: float = 1.0, loop: bool = True) -> A.PathPlayReply:
+        return self.client.path_play(path, speed=speed, loop=loop)
 
     def screenshot(self, eye: str, directory: str | Path | None = None) -> tuple[bytes, Path | None]:
         """One eye as PNG bytes, saved as ``<run id>-<eye>-<n>.png`` under ``directory`` when given."""
@@ -273,7 +272,7 @@ class PanelModel:
             path.write_bytes(png)
         return png, path
 
-    def shutdown(self) -> dict:
+    def shutdown(self) -> A.ShutdownReply:
         return self.client.shutdown()
 
     def close(self) -> None:

@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
+from protocol import api as A
 from protocol import codec
 from protocol import messages as M
-from protocol.envelope import (PROTOCOL_VERSION, Envelope, ProtocolError, from_json, make, pack, reply_to,
+from protocol.envelope import (PROTOCOL_VERSION, Envelope, ProtocolError, from_json, make, pack,
                                to_json, unpack)
 
 
@@ -55,11 +56,20 @@ def test_malformed_msgpack_raises_protocol_error():
         unpack(b"\xc1garbage")
 
 
-def test_reply_carries_id_and_status():
-    req = make("status", id="r1")
-    ok, err = reply_to(req, {"a": 1}), reply_to(req, error="nope")
-    assert (ok.type, ok.id, ok.status) == ("status_reply", "r1", "ok")
-    assert (err.status, err.error, err.ok) == ("error", "nope", False)
+def test_reply_carries_id_and_status_and_an_error_decodes_to_failed():
+    req = make("shutdown", id="r1")
+    ok, err = codec.reply(req, A.ShutdownReply(True), sender="x"), codec.reply(req, sender="x", error="nope")
+    assert (ok.type, ok.id, ok.status, ok.body) == ("shutdown_reply", "r1", "ok", {"stopping": True})
+    assert (err.type, err.status, err.error, err.ok, err.body) == ("shutdown_reply", "error", "nope", False, {})
+    assert codec.decode(err) == codec.Failed("shutdown_reply", "nope")
+    assert codec.decode(unpack(pack(ok))) == A.ShutdownReply(True)
+
+
+def test_a_request_check_refuses_it_at_the_sender_and_on_decode():
+    with pytest.raises(ProtocolError, match="between 1 and 20000"):
+        A.StatsRequest(0)
+    with pytest.raises(ProtocolError, match="between 1 and 20000"):
+        codec.decode(make("stats", {"frames": -3}))
 
 
 def test_node_keys_round_trip():

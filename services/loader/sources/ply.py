@@ -14,7 +14,7 @@ from typing import Iterator
 import numpy as np
 
 from .base import SourceError, require_file
-from .float_source import ALIASES, COORDS, LAS_TYPES, FloatSource, las_name, parse_scale
+from .float_source import FloatSource
 from .text_lines import line_blocks, parse_block, skip_lines
 
 
@@ -111,7 +111,3 @@ def _first_line(exc: Exception) -> str:
     return text[0] if text else type(exc).__name__
 
 
-# FloatSource and its helpers live in float_source.py, the text-block parsing in text_lines.py;
-# importable from here as before
-__all__ = ["FloatSource", "PlySource", "las_name", "line_blocks", "parse_block", "skip_lines", "parse_scale",
-           "ALIASES", "COORDS", "LAS_TYPES"]

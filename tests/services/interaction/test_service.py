@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import zmq
 
+from protocol import api as A
 from protocol import messages as M
 from protocol.addresses import RunInfo, make_addresses
 from protocol.envelope import make
@@ -68,9 +69,9 @@ def test_a_one_off_transform_is_saved_at_once_a_drag_stream_throttled(tmp_path, 
         assert np.array_equal(_saved(tmp_path), svc.scene.models[0])
         _press(svc, key("="))
         assert np.array_equal(_saved(tmp_path), svc.scene.models[0])
-        out = svc.transform({"cloud": 0, "rotate_z": 30.0})   # the API's transform
+        out = svc.transform(A.TransformRequest(0, rotate_z=30.0))   # the API's transform
         assert np.array_equal(_saved(tmp_path), svc.scene.models[0])
-        assert out["matrix"] == svc.scene.models[0].ravel().tolist()
+        assert out.matrix == svc.scene.models[0].ravel().tolist()
         # a drag is many transforms a second: saved at most twice a second, and on close
         _press(svc, M.InputEvent("keyboard", "key", "g", [1.0]))
         svc.scene.models_saved = time.monotonic()   # as if a save had just happened
@@ -103,11 +104,11 @@ def test_malformed_messages_are_skipped_and_the_process_keeps_answering(tmp_path
         sent = 0.0
         while time.monotonic() < deadline:
             if time.monotonic() - sent > 0.5:     # PUB/SUB: repeat until the service has subscribed
-                send(control, M.Command("interaction", "measure_list"), sender="launcher", id=f"q{seq}")
+                send(control, A.MeasureList(), sender="launcher", id=f"q{seq}")
                 sent = time.monotonic()
             if launcher_in.poll(50):
                 env = recv(launcher_in)
-                if env and env.type == M.CommandReply.TYPE and env.id == f"q{seq}":
+                if env and env.type == A.MeasureListReply.TYPE and env.id == f"q{seq}":
                     return env
         return None
 
@@ -119,7 +120,7 @@ def test_malformed_messages_are_skipped_and_the_process_keeps_answering(tmp_path
             (render_pub, make("resident", {"frame": 1, "keys": b"\1" * 7})),                # cut uint64
             (render_pub, make("pose", {"frame": 2, "head": []})),
             (control, make("input", {"source": "api", "kind": 3, "code": "w"})),
-            (control, make("command", {"target": "interaction"})),                         # no name
+            (control, make("measure_pick", {"cloud": 0})),                                  # no xyz
             (control, make("config", {"values": {"budget": "lots"}, "seq": 9, "changed": ["budget"]})),
         ]
         for _ in range(3):

@@ -3,7 +3,7 @@ import os
 import subprocess
 
 from protocol import shm
-from services.launcher.launcher import clean_stale_segments
+from services.launcher.run_dir import clean_stale_segments
 
 
 def test_segments_of_dead_launchers_are_removed_live_ones_kept():
@@ -41,7 +41,7 @@ def _wait_run(tmp_path, proc, timeout=60):
         runs = [r for r in find_runs(tmp_path / "runs") if r.launcher_pid == proc.pid and "render" in r.pids]
         if runs:
             c = Client(runs[0], timeout=10)
-            if c.status()["frames"] > 2:
+            if c.status().frames > 2:
                 return runs[0]
         time.sleep(0.3)
     raise AssertionError("run did not start")

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import zmq
 
+from protocol import api as A
 from protocol import shm
 from protocol.envelope import make
 from services.runtime.transport import send, send_envelope
@@ -69,15 +70,15 @@ def _pump_for(L, secs=0.3):
         time.sleep(0.01)
 
 
-def test_malformed_heartbeat_action_and_command_reply_leave_the_launcher_serving(launcher):
+def test_malformed_heartbeat_interaction_message_and_service_reply_leave_the_launcher_serving(launcher):
     L = launcher
     render = L.sup.children["render"]
     send_envelope(L._test_push, make("heartbeat", {"service": "render", "state": "x"}))             # no pid
     send_envelope(L._test_push, make("heartbeat", {"service": "render", "pid": "many"}))            # pid not an int
     send_envelope(L._test_push, make("heartbeat", {"service": ["render"], "pid": render.pid}))      # service not a str
-    send_envelope(L._test_push, make("command_reply", {"name": "screenshot", "result": "no dict"}, id="cmd-x"))
-    send_envelope(L._test_pub, make("action", {"name": "set_config", "args": {"values": 3}}))          # values no object
-    send_envelope(L._test_pub, make("action", {"name": 7}))                                          # name not a str
+    send_envelope(L._test_push, make("eye_image", {"width": "wide", "height": 2, "frame": 1, "rgba": b""}, id="cmd-x"))
+    send_envelope(L._test_pub, make("config_change", {"values": 3}))                                 # values no object
+    send_envelope(L._test_pub, make("shutdown_asked", {"source": 7}))                                # source not a str
     _pump_for(L)
     assert _ask(L, "status")["status"] == "ok"
     # a screenshot whose reply carries a cut image: the request gets an error, the launcher goes on
@@ -86,9 +87,9 @@ def test_malformed_heartbeat_action_and_command_reply_leave_the_launcher_serving
     assert render.ready
     L._test_req.send(json.dumps({"type": "screenshot", "id": "s1", "body": {"eye": "left"}}).encode())
     _pump_for(L)
-    (cid,) = list(L.pending)
-    send_envelope(L._test_push, make("command_reply", {"name": "screenshot",
-                                              "result": {"rgba": b"xx", "width": 64, "height": 64}}, id=cid, status="ok"))
+    (cid,) = list(L.relay.held)
+    send_envelope(L._test_push, make("eye_image", {"rgba": b"xx", "width": 64, "height": 64, "frame": 1}, id=cid,
+                                     status="ok"))
     deadline = time.monotonic() + 5
     while not L._test_req.poll(10) and time.monotonic() < deadline:
         L._pump()
@@ -101,9 +102,9 @@ def test_malformed_heartbeat_action_and_command_reply_leave_the_launcher_serving
 def test_a_bug_in_a_request_handler_is_an_error_reply_and_the_launcher_serves_on(launcher, monkeypatch):
     from services.launcher import api
 
-    def broken(_launcher):
+    def broken(_launcher, _request, _msg):
         raise ZeroDivisionError("a bug")
-    monkeypatch.setattr(api, "status", broken)
+    monkeypatch.setitem(api.HANDLERS, A.StatusRequest, broken)
     answer = _ask(launcher, "status", rid="b1")
     assert answer["status"] == "error" and "ZeroDivisionError: a bug" in answer["error"]
     assert answer["error"].endswith("see pcvr.log.")
@@ -111,19 +112,19 @@ def test_a_bug_in_a_request_handler_is_an_error_reply_and_the_launcher_serves_on
     assert _ask(launcher, "status", rid="b2")["status"] == "ok"
     # a handler that answered and then failed: no second answer (it would be the next request's)
     sent = []
-    real_reply = api.reply
+    real_answer = api.answer
 
-    def counted(sock, request, body=None, error=None):
-        sent.append(error or body)
-        real_reply(sock, request, body, error)
+    def counted(sock, request, msg=None, error=None):
+        sent.append(error or msg)
+        real_answer(sock, request, msg, error)
 
     def answers_then_fails(L, request, msg):
-        api.reply(L.api, request, {"early": True})
+        api.answer(L.api, request, A.InputReply(True))
         raise ValueError("after the answer")
-    monkeypatch.setattr(api, "reply", counted)
-    monkeypatch.setattr(api, "_dispatch", answers_then_fails)
-    assert _ask(launcher, "status", rid="b4")["body"] == {"early": True}
-    assert sent == [{"early": True}]
+    monkeypatch.setattr(api, "answer", counted)
+    monkeypatch.setitem(api.HANDLERS, A.StatusRequest, answers_then_fails)
+    assert _ask(launcher, "status", rid="b4")["body"] == {"sent": True}
+    assert sent == [A.InputReply(True)]
     monkeypatch.undo()
     assert _ask(launcher, "status", rid="b5")["status"] == "ok"
     assert _ask(launcher, "config_get", {"key": "budget"}, rid="b3")["status"] == "ok"
@@ -243,15 +244,15 @@ def test_a_running_pcvr_run_survives_malformed_service_messages(dataset, tmp_pat
             time.sleep(0.1)
         assert info is not None, "run did not start"
         c = Client(info, timeout=10)
-        assert c.status()["run_id"] == info.run_id
+        assert c.status().run_id == info.run_id
         push.connect(info.addresses["launcher_in"])
         send_envelope(push, make("heartbeat", {"service": "render", "state": "x"}))        # no pid
         send_envelope(push, make("heartbeat", {"service": "lod", "pid": "12"}))            # pid not an int
-        send_envelope(push, make("command_reply", {"name": "screenshot", "result": [1, 2]}, id="cmd-nobody"))
+        send_envelope(push, make("eye_image", {"width": 1, "height": 1, "frame": 1, "rgba": [1, 2]}, id="cmd-nobody"))
         push.send_multipart([b"heartbeat", b"\x00not an envelope"])
         time.sleep(1.0)
         assert p.poll() is None, "the launcher died of a malformed message"
-        assert c.status()["run_id"] == info.run_id
+        assert c.status().run_id == info.run_id
     finally:
         push.close(0)
         if p.poll() is None:
@@ -270,17 +271,17 @@ def test_a_frame_stats_without_its_frame_is_skipped_and_stats_still_answer(launc
     good = {"frame": 1, "cpu_ms": 1.0, "gpu_ms": 1.0, "wall_ms": 2.0, "drain_ms": 0.1, "upload_ms": 0.1,
             "draw_ms": 0.5, "submit_ms": 0.1, "points": 10, "nodes": 1, "uploads": 0}
     deadline = time.monotonic() + 5
-    while L.frames_seen == 0 and time.monotonic() < deadline:      # until the SUB is connected
+    while L.frame_log.seen == 0 and time.monotonic() < deadline:      # until the SUB is connected
         send_envelope(L._test_rpub, make("frame_stats", dict(good, frame=0)))
         _pump_for(L, 0.05)
-    base = L.frames_seen
+    base = L.frame_log.seen
     send_envelope(L._test_rpub, make("frame_stats", {k: v for k, v in good.items() if k != "frame"}))   # would KeyError in summarize
     send_envelope(L._test_rpub, make("frame_stats", dict(good, cpu_ms="fast")))
     send_envelope(L._test_rpub, make("pose", {"frame": "x"}))
     send_envelope(L._test_rpub, make("frame_stats", good))
     send_envelope(L._test_rpub, make("frame_stats", dict(good, frame=2)))
     _pump_for(L, 0.5)
-    assert L.frames_seen == base + 2 and L.last_pose is None
+    assert L.frame_log.seen == base + 2 and L.frame_log.last_pose is None
     answer = _ask(L, "stats", {"frames": 2, "past": True}, rid="f")
     assert answer["status"] == "ok" and answer["body"]["frames"] == 2, answer
     assert _ask(L, "status", rid="g")["status"] == "ok"

@@ -45,7 +45,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
     c, info = run["client"], run["info"]
     c.measure_clear()
     a, b = c.pick(PICKS[0]), c.pick(PICKS[1])
-    sa, sb = np.asarray(a["scene"]), np.asarray(b["scene"])
+    sa, sb = np.asarray(a.scene), np.asarray(b.scene)
     mid = (sa + sb) / 2
     pos, yaw, pitch = [mid[0], mid[1], max(sa[2], sb[2]) + 1.2 * np.linalg.norm(sa - sb)], 0.0, -90.0
     c.pose(pos, yaw, pitch)
@@ -67,7 +67,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
     before = img
     # measuring them adds a line between the two markers
     m = c.measure(a, b)
-    assert m["how"] == "quantized"
+    assert m.how == "quantized"
 
     def new_line(im):
         line = _mask(im, LINE_COLORS[0]) & ~_mask(before, LINE_COLORS[0])
@@ -82,7 +82,7 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
     assert dist.max() <= 2.5 and ((t > -0.1) & (t < 1.1)).all()      # on the segment between the markers
     assert markers_at_both(img)
     until(lambda: (lambda k: k.get("overlay_points") == 2 and k.get("overlay_labels") == 1)(
-        c.status()["services"]["render"]["counters"]), 10, "render's heartbeat to count the points and the label")
+        c.status().services["render"]["counters"]), 10, "render's heartbeat to count the points and the label")
     # its distance as a label: white text just above the line's projected midpoint
     mid = np.round((pa + pb) / 2).astype(int)
     box = (slice(max(mid[0] - 30, 0), mid[0] + 1), slice(max(mid[1] - 40, 0), mid[1] + 41))
@@ -96,10 +96,10 @@ def test_picked_points_show_markers_and_the_measurement_a_line(run):
 def test_overlay_off_hides_the_markers(run):
     from services.render.pipeline.overlay import MARKER_COLOR
     c = run["client"]
-    assert c.config_get("overlay")["value"] is True          # on by default
+    assert c.config_get("overlay").value is True          # on by default
     c.measure_clear()
     a = c.pick(PICKS[0])
-    s = np.asarray(a["scene"])
+    s = np.asarray(a.scene)
     c.pose([s[0], s[1], s[2] + 600.0], 0.0, -90.0)
     until(lambda: _mask(png_rgb(c.screenshot("left")), MARKER_COLOR).any(), 20, "the marker")
     try:

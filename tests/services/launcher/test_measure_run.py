@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from protocol import codec
 from services.launcher.client import ApiError, Client
 from tests.live_run import build_autzen, png_rgb, start_run, stop_run, until, wait_drawn
 
@@ -55,12 +56,12 @@ def _changed(a: np.ndarray, b: np.ndarray) -> int:
 def _restarted(c: Client, service: str, old_pid: int) -> bool:
     """A new process of ``service`` has sent a heartbeat (until then the launcher shows the old
     process's counters and the state ``starting``)."""
-    s = c.status()["services"][service]
+    s = c.status().services[service]
     return s["alive"] and s["pid"] != old_pid and s["state"] != "starting"
 
 
 def _counters(c: Client, service: str) -> dict:
-    return c.status()["services"][service]["counters"]
+    return c.status().services[service]["counters"]
 
 
 def _look_down_at_centre(c: Client, info, height: float = 1.2):
@@ -80,19 +81,19 @@ def test_api_picks_two_known_points_and_measures_them_exactly(run, truth):
     # a few hundredths of a foot off: snapped onto the stored points
     a = c.pick(truth["world"][i] + [0.003, -0.002, 0.001])
     b = c.pick(truth["world"][j] + [-0.002, 0.004, 0.0])
-    assert a["quantized"] == qa.tolist() and b["quantized"] == qb.tolist()
-    assert np.array_equal(np.asarray(a["world"]), truth["world"][i])
-    assert a["unit"] == "foot" and a["offset"] == pytest.approx(np.sqrt(0.003**2 + 0.002**2 + 0.001**2), abs=1e-9)
-    assert a["pick_ms"] > 0 and a["nodes_read"] >= 1
+    assert a.quantized == qa.tolist() and b.quantized == qb.tolist()
+    assert np.array_equal(np.asarray(a.world), truth["world"][i])
+    assert a.unit == "foot" and a.offset == pytest.approx(np.sqrt(0.003**2 + 0.002**2 + 0.001**2), abs=1e-9)
+    assert a.pick_ms > 0 and a.nodes_read >= 1
     m = c.measure(a, b)
     d = (qb - qa) * truth["scale"]
-    assert abs(m["slope"] - float(np.linalg.norm(d))) < 1e-6
-    assert abs(m["horizontal"] - float(np.hypot(d[0], d[1]))) < 1e-6
-    assert abs(m["dz"] - d[2]) < 1e-9 and m["vertical"] == pytest.approx(abs(d[2]), abs=1e-9)
-    assert m["unit"] == "foot" and m["slope_m"] == pytest.approx(m["slope"] * 0.3048)
+    assert abs(m.slope - float(np.linalg.norm(d))) < 1e-6
+    assert abs(m.horizontal - float(np.hypot(d[0], d[1]))) < 1e-6
+    assert abs(m.dz - d[2]) < 1e-9 and m.vertical == pytest.approx(abs(d[2]), abs=1e-9)
+    assert m.unit == "foot" and m.slope_m == pytest.approx(m.slope * 0.3048)
     listed = c.measurements()
-    assert [x["id"] for x in listed["measurements"]] == [m["id"]]
-    assert {p["id"] for p in listed["points"]} == {a["id"], b["id"]}
+    assert [x["id"] for x in listed.measurements] == [m.id]
+    assert {p["id"] for p in listed.points} == {a.id, b.id}
 
 
 def test_errors_are_one_sentence(run, truth):
@@ -107,7 +108,7 @@ def test_errors_are_one_sentence(run, truth):
         c.pick(truth["world"][0], scope="visible")
     with pytest.raises(ApiError, match="scale must be a positive number"):
         c.transform(0, scale=-1.0)
-    assert c.status()["services"]["interaction"]["alive"]
+    assert c.status().services["interaction"]["alive"]
 
 
 def test_cli_measure_pick_and_error(run, truth):
@@ -134,11 +135,11 @@ def test_ray_finds_the_first_point_brute_force_finds(run, truth):
         ok = (t > 0) & (perp <= r)
         expect = truth["ints"][np.nonzero(ok)[0][np.argmin(t[ok])]]
         hit = c.pick_ray(o_world, [0, 0, -1], frame="world", radius=r, scope="all")
-        assert hit["quantized"] == expect.tolist()
-        assert hit["ray_t"] == pytest.approx(float(t[ok].min()), abs=1e-6)
+        assert hit.quantized == expect.tolist()
+        assert hit.ray_t == pytest.approx(float(t[ok].min()), abs=1e-6)
         # the same ray in the scene frame (through the cloud's model matrix)
         o_scene = model[:3, :3] @ o_world + model[:3, 3]
-        assert c.pick_ray(o_scene, [0, 0, -1], radius=r, scope="all")["quantized"] == expect.tolist()
+        assert c.pick_ray(o_scene, [0, 0, -1], radius=r, scope="all").quantized == expect.tolist()
 
 
 def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_picks(run, truth):
@@ -149,8 +150,8 @@ def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_pi
     before = png_rgb(c.screenshot("left"))
     initial = list(map(float, info.scene["models"][0]))
     out = c.transform(0, rotate_z=90.0, scale=0.5)
-    m = out["matrix"]
-    assert out["scale"] == pytest.approx(0.5) and out["rotate_z_deg"] == pytest.approx(90.0)
+    m = out.matrix
+    assert out.scale == pytest.approx(0.5) and out.rotate_z_deg == pytest.approx(90.0)
     assert m != initial
     until(lambda: _counters(c, "render").get("model_0") == m, 20, "render to use the new matrix")
     until(lambda: _counters(c, "lod").get("model_0") == m, 20, "lod to cull with the new matrix")
@@ -167,11 +168,11 @@ def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_pi
     i = 3000
     scene = M[:3, :3] @ truth["world"][i] + M[:3, 3]
     p = c.pick(scene, frame="scene", radius=0.01)
-    assert p["quantized"] == truth["ints"][i].tolist()
-    assert np.allclose(p["scene"], scene, atol=1e-6)
+    assert p.quantized == truth["ints"][i].tolist()
+    assert np.allclose(p.scene, scene, atol=1e-6)
     # reset: back to the launcher's arrangement, the picture with it
     back = c.transform(0, reset=True)
-    assert back["matrix"] == initial
+    assert back.matrix == initial
     until(lambda: _counters(c, "render").get("model_0") == initial, 20, "render to reset")
     until(lambda: _counters(c, "lod").get("model_0") == initial, 20, "lod to reset")
     time.sleep(1.0)
@@ -191,11 +192,11 @@ def test_keyboard_picks_measure_and_grip_drag_rotates(run):
         time.sleep(0.5)
         c.send_input("key", "m", [1.0])
         c.send_input("key", "m", [0.0])
-        until(lambda: len(c.measurements()["points"]) == k + 1, 20, f"pick {k + 1}")
+        until(lambda: len(c.measurements().points) == k + 1, 20, f"pick {k + 1}")
     listed = c.measurements()
-    assert listed["pending"] is None and len(listed["measurements"]) == 1
-    pts = {p["id"]: p for p in listed["points"]}
-    m = listed["measurements"][0]
+    assert listed.pending is None and len(listed.measurements) == 1
+    pts = {p["id"]: p for p in listed.points}
+    m = listed.measurements[0]
     from services.render.hmd.optics import VIVE, projection
     height = png_rgb(c.screenshot("left")).shape[0]
     tan_6px = 6.0 / (projection(VIVE.tangents[0])[1, 1] * height / 2)    # the default pick cone
@@ -224,18 +225,18 @@ def test_killed_interaction_and_render_keep_measurements_and_transforms(run, tru
     c.measure_clear()
     a, b = c.pick(truth["world"][10]), c.pick(truth["world"][20])
     m = c.measure(a, b)
-    turned = c.transform(0, rotate_z=45.0)["matrix"]
+    turned = c.transform(0, rotate_z=45.0).matrix
     until(lambda: _counters(c, "render").get("model_0") == turned, 20, "render to turn the cloud")
-    old = c.status()["services"]["interaction"]["pid"]
+    old = c.status().services["interaction"]["pid"]
     os.kill(old, signal.SIGKILL)
     until(lambda: _restarted(c, "interaction", old), 40, "interaction to be restarted")
     listed = until(lambda: c.measurements(), 20, "the restarted interaction to answer")
-    assert listed["measurements"] == [m]
-    assert c.pick(truth["world"][30])["id"] == f"p{int(b['id'][1:]) + 1}"     # numbering carries on
-    assert c.transform(0)["matrix"] == turned                        # the transform is still in force
+    assert listed.measurements == [codec.body_of(m)]
+    assert c.pick(truth["world"][30]).id == f"p{int(b.id[1:]) + 1}"     # numbering carries on
+    assert c.transform(0).matrix == turned                        # the transform is still in force
     assert _counters(c, "render")["model_0"] == turned
     # a restarted render starts from the launcher's arrangement and gets the matrix within a second
-    old = c.status()["services"]["render"]["pid"]
+    old = c.status().services["render"]["pid"]
     os.kill(old, signal.SIGKILL)
     until(lambda: _restarted(c, "render", old) and _counters(c, "render").get("model_0") == turned, 60,
            "the restarted render to use the transform")
@@ -246,11 +247,11 @@ def test_navigate_teleports_the_head_and_resets(run):
     c = run["client"]
     p0 = [10.0, -300.0, 150.0]
     c.pose(p0, 0.0, -30.0)
-    head = lambda: np.asarray(c.status()["head"], np.float64).reshape(4, 4)[:3, 3]
+    head = lambda: np.asarray(c.status().head, np.float64).reshape(4, 4)[:3, 3]
     until(lambda: np.allclose(head(), p0, atol=1e-9), 20, "the held pose")
     target = [123.25, 45.5, 80.0]
     out = c.navigate(teleport=target)
-    assert np.allclose(np.asarray(out["translate"]) + p0, target)
+    assert np.allclose(np.asarray(out.translate) + p0, target)
     until(lambda: np.allclose(head(), target, atol=1e-6), 20, "the head at the teleport target")
     c.navigate(reset=True)
     until(lambda: np.allclose(head(), p0, atol=1e-9), 20, "the head back after reset")

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol import shm
+from protocol import codec, shm
 from services.launcher.client import ApiError, Client
 from tests.live_run import start_run, stop_run, until, wait_drawn
 from services.render.hmd.optics import VIVE, eye_offset, projection
@@ -50,8 +50,8 @@ def run(dataset, tmp_path_factory):
 
 def test_status_every_service_alive(run):
     st = run["client"].status()
-    assert set(st["services"]) == {"loader", "lod", "render", "interaction"}
-    assert all(s["alive"] and s["pid"] > 0 for s in st["services"].values())
+    assert set(st.services) == {"loader", "lod", "render", "interaction"}
+    assert all(s["alive"] and s["pid"] > 0 for s in st.services.values())
     assert shm.segments(run["info"].shm_prefix) == [run["info"].pool["name"]]
 
 
@@ -103,7 +103,7 @@ def test_screenshots_show_points_where_the_data_is(run):
         assert inside.mean() > 0.98, f"{name}: drawn pixels outside the data's projected box"
     # looking up into the sky: nothing to draw
     c.pose(pos, 0.0, 80.0)
-    until(lambda: c.stats(frames=3)["points"]["max"] == 0, 30, "an empty view")
+    until(lambda: c.stats(frames=3).points["max"] == 0, 30, "an empty view")
     img = _png(c.screenshot("left"))
     assert _drawn(img).mean() < 0.001
     c.path_play("overview")
@@ -111,10 +111,10 @@ def test_screenshots_show_points_where_the_data_is(run):
 
 def test_config_get_set(run):
     c = run["client"]
-    assert c.config_get("edl.strength")["value"] == 1.0
-    assert c.config_set("edl.strength", "2.5")["changed"] == {"edl.strength": 2.5}
-    assert c.config_get()["values"]["edl.strength"] == 2.5
-    assert c.config_get()["values"]["elevation.min"] is None       # NaN on the wire is null
+    assert c.config_get("edl.strength").value == 1.0
+    assert c.config_set("edl.strength", "2.5").changed == {"edl.strength": 2.5}
+    assert c.config_get().values["edl.strength"] == 2.5
+    assert c.config_get().values["elevation.min"] is None       # NaN on the wire is null
     with pytest.raises(ApiError, match="expects"):
         c.config_set("msaa", 3)
     with pytest.raises(ApiError, match="unknown config key"):
@@ -125,12 +125,13 @@ def test_config_get_set(run):
 
 def test_stats_over_frames(run):
     s = run["client"].stats(frames=20)
-    assert s["frames"] == 20 and s["cpu_ms"]["n"] == 20
+    assert s.frames == 20 and s.cpu_ms["n"] == 20
     for k in ("drain_ms", "upload_ms", "draw_ms", "submit_ms", "wall_ms", "gpu_ms"):
-        assert s[k]["n"] > 0 and s[k]["p99"] >= s[k]["p50"] >= 0
+        d = getattr(s, k)
+        assert d["n"] > 0 and d["p99"] >= d["p50"] >= 0
     t0 = time.monotonic()
     past = run["client"].stats(frames=10, past=True)
-    assert past["frames"] == 10 and time.monotonic() - t0 < 2.0
+    assert past.frames == 10 and time.monotonic() - t0 < 2.0
 
 
 @pytest.mark.parametrize("payload,match", [
@@ -145,7 +146,7 @@ def test_stats_over_frames(run):
 def test_malformed_and_unknown_requests_get_errors(run, payload, match):
     reply = run["client"].raw(payload)
     assert reply["status"] == "error" and match in reply["error"]
-    assert run["client"].status()["services"]["render"]["alive"]
+    assert run["client"].status().services["render"]["alive"]
 
 
 def test_extra_fields_are_ignored(run):
@@ -162,42 +163,42 @@ def test_kill_9_each_service_is_restarted(run, name):
         pos = [float(lo[0]) + 3.25, float(lo[1]) - 4.5, float(hi[2]) + 6.0]
         c.pose(pos, 25.0, -12.0)
         head0 = until(lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(
-            c.status()["head"]), 10, "the head at the pose")
+            c.status().head), 10, "the head at the pose")
         time.sleep(0.6)                                   # render saves its view a few times a second
     st = c.status()
-    old_pid, restarts = st["services"][name]["pid"], st["services"][name]["restarts"]
-    frames0 = st["frames"]
+    old_pid, restarts = st.services[name]["pid"], st.services[name]["restarts"]
+    frames0 = st.frames
     os.kill(old_pid, signal.SIGKILL)
     if name != "render":
         # render keeps producing frames while the other service is down and restarting
-        until(lambda: c.status()["frames"] > frames0 + 3, 20, "frames during the outage")
+        until(lambda: c.status().frames > frames0 + 3, 20, "frames during the outage")
     new = until(lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid and s["restarts"] > restarts
-                          and s["state"] != "starting" else None)(c.status()["services"][name]), 60,
+                          and s["state"] != "starting" else None)(c.status().services[name]), 60,
                  f"{name} restarted")
     assert new["pid"] != old_pid
-    frames1 = c.status()["frames"]
-    until(lambda: c.status()["frames"] > frames1 + 3, 60, "frames after the restart")
+    frames1 = c.status().frames
+    until(lambda: c.status().frames > frames1 + 3, 60, "frames after the restart")
     if head0 is not None:
-        head1 = until(lambda: (lambda s: s["head"] if s["services"]["render"]["pid"] == new["pid"] else None)(
+        head1 = until(lambda: (lambda s: s.head if s.services["render"]["pid"] == new["pid"] else None)(
             c.status()), 10, "the new render's head")
         assert np.allclose(np.reshape(head1, (4, 4)), np.reshape(head0, (4, 4)), atol=1e-6, rtol=0), (head0, head1)
     assert shm.segments(info.shm_prefix) == [info.pool["name"]]   # only the launcher's pool
     if name == "loader":   # the restarted loader serves loads again: a colour switch reloads every node
         c.config_set("color_scheme", "classification")
-        until(lambda: c.stats(frames=3)["points"]["mean"] > 0 and
-               c.status()["services"]["loader"]["counters"].get("nodes", 0) > 0, 60, "loads after restart")
+        until(lambda: c.stats(frames=3).points["mean"] > 0 and
+               c.status().services["loader"]["counters"].get("nodes", 0) > 0, 60, "loads after restart")
         c.config_set("color_scheme", "rgb")
 
 
 def _render_ready(c, old_pid):
-    s = c.status()["services"]["render"]
+    s = c.status().services["render"]
     return s if s["ready"] and s["pid"] not in (0, old_pid) else None
 
 
 def test_command_right_after_a_render_kill_is_held_until_the_new_render_listens(run):
     c, info = run["client"], run["info"]
     st = until(lambda: (lambda s: s if s["ready"] and s["counters"].get("frame", 0) > 10 else None)(
-        c.status()["services"]["render"]), 30, "render a few frames in")
+        c.status().services["render"]), 30, "render a few frames in")
     old_pid, old_frame = st["pid"], st["counters"]["frame"]
     lo, hi = np.asarray(info.scene["bbox_min"]), np.asarray(info.scene["bbox_max"])
     pos = [float((lo[0] + hi[0]) / 2), float(lo[1]) - 5.0, float(hi[2]) + 7.0]
@@ -216,16 +217,16 @@ def test_command_right_after_a_render_kill_is_held_until_the_new_render_listens(
     import threading
     th = threading.Thread(target=pose)
     th.start()
-    assert c.config_set("edl.strength", 1.5)["changed"] == {"edl.strength": 1.5}   # the launcher's own: at once
+    assert c.config_set("edl.strength", 1.5).changed == {"edl.strength": 1.5}   # the launcher's own: at once
     starting = []
     while th.is_alive():
-        s = c.status()["services"]["render"]
+        s = c.status().services["render"]
         if not s["ready"]:
             starting.append(s)
         time.sleep(0.02)
     th.join()
     assert "error" not in result, result
-    assert result["reply"]["position"] == pos and result["s"] < 15
+    assert result["reply"].position == pos and result["s"] < 15
     # while render restarted, status showed nothing of the dead process
     assert starting, "never saw render restarting"
     for s in starting:
@@ -234,7 +235,7 @@ def test_command_right_after_a_render_kill_is_held_until_the_new_render_listens(
     new = until(lambda: _render_ready(c, old_pid), 30, "render ready")
     assert new["counters"]["frame"] < old_frame
     # the held pose reached the new render: its head is where we put it
-    head = until(lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(c.status()["head"]),
+    head = until(lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(c.status().head),
                   10, "the new render's head at the pose")
     assert np.allclose(np.reshape(head, (4, 4))[:3, 3], pos)
     c.config_set("edl.strength", 1.0)
@@ -243,14 +244,14 @@ def test_command_right_after_a_render_kill_is_held_until_the_new_render_listens(
 
 def test_command_to_a_render_that_never_comes_up_is_refused_in_one_sentence(run):
     c = run["client"]
-    old_pid = c.status()["services"]["render"]["pid"]
+    old_pid = c.status().services["render"]["pid"]
     os.kill(old_pid, signal.SIGKILL)
     # catch the new render before its first heartbeat and freeze it there
-    new = until(lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid else None)(c.status()["services"]["render"]),
+    new = until(lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid else None)(c.status().services["render"]),
                  20, "the new render process", step=0.01)
     os.kill(new["pid"], signal.SIGSTOP)
     try:
-        assert not c.status()["services"]["render"]["ready"]
+        assert not c.status().services["render"]["ready"]
         t0 = time.monotonic()
         with pytest.raises(ApiError) as err:
             c.pose([0.0, 0.0, 10.0])
@@ -264,21 +265,21 @@ def test_command_to_a_render_that_never_comes_up_is_refused_in_one_sentence(run)
 
 def test_status_and_stats_carry_the_dynamic_budget(run):
     c = run["client"]
-    lod = until(lambda: (lambda s: s if s["ready"] and "budget" in s["counters"] else None)(c.status()["services"]["lod"]),
+    lod = until(lambda: (lambda s: s if s["ready"] and "budget" in s["counters"] else None)(c.status().services["lod"]),
                  30, "lod's budget counters")
-    budget = c.config_get("budget")["value"]
+    budget = c.config_get("budget").value
     st = c.status()
-    f = st["frame"]
+    f = st.frame
     assert f["source"] == "lod" and f["budget"] == budget            # dynamic_budget=off: the configured one
-    assert f["dynamic_budget"] is False and f["target_fps"] == c.config_get("target_fps")["value"]
+    assert f["dynamic_budget"] is False and f["target_fps"] == c.config_get("target_fps").value
     assert f["frame_ms_avg"] is not None and f["frame_ms_avg"] > 0 and 0 <= f["age_s"] < 2
     assert lod["counters"]["budget"] == budget
     s = c.stats(frames=10)
-    assert s["budget"]["last"] == s["budget"]["min"] == s["budget"]["max"] == budget
-    assert s["frame"]["budget"] == budget and s["frame"]["dynamic_budget"] is False
+    assert s.budget["last"] == s.budget["min"] == s.budget["max"] == budget
+    assert s.frame["budget"] == budget and s.frame["dynamic_budget"] is False
     c.config_set({"dynamic_budget": True, "target_fps": 30.0})
     try:
-        f = until(lambda: (lambda f: f if f["dynamic_budget"] and f["target_fps"] == 30.0 else None)(c.status()["frame"]),
+        f = until(lambda: (lambda f: f if f["dynamic_budget"] and f["target_fps"] == 30.0 else None)(c.status().frame),
                    20, "the controller switched on")
         assert f["target_ms"] == pytest.approx(1000 / 30.0)
     finally:
@@ -287,18 +288,18 @@ def test_status_and_stats_carry_the_dynamic_budget(run):
     spec = (ROOT / "protocol" / "SPEC.md").read_text()
     section = spec.split("### `status`", 1)[1].split("### ", 1)[0]
     named = set(re.findall(r"`([a-z_]+)`", section))
-    assert set(st) <= named, set(st) - named
-    assert set(st["frame"]) <= named, set(st["frame"]) - named
-    assert set(st["services"]["lod"]) <= named, set(st["services"]["lod"]) - named
+    assert set(codec.body_of(st)) <= named, set(codec.body_of(st)) - named
+    assert set(st.frame) <= named, set(st.frame) - named
+    assert set(st.services["lod"]) <= named, set(st.services["lod"]) - named
     stats_section = spec.split("### `stats`", 1)[1].split("### ", 1)[0]
     assert "`budget`" in stats_section and "`frame`" in stats_section
 
 
 def test_input_event_becomes_an_action(run):
     c = run["client"]
-    before = c.config_get("color_scheme")["value"]
+    before = c.config_get("color_scheme").value
     c.send_input("key", "c", [1.0])                 # interaction: cycle the colour scheme
-    after = until(lambda: (lambda v: v if v != before else None)(c.config_get("color_scheme")["value"]), 20,
+    after = until(lambda: (lambda v: v if v != before else None)(c.config_get("color_scheme").value), 20,
                    "the scheme to change")
     assert after == "classification"
     c.config_set("color_scheme", before)
@@ -306,9 +307,9 @@ def test_input_event_becomes_an_action(run):
 
 def test_hung_service_is_killed_and_restarted(run):
     c = run["client"]
-    st = c.status()["services"]["lod"]
+    st = c.status().services["lod"]
     os.kill(st["pid"], signal.SIGSTOP)              # alive but silent: no heartbeats
-    new = until(lambda: (lambda s: s if s["alive"] and s["pid"] != st["pid"] else None)(c.status()["services"]["lod"]),
+    new = until(lambda: (lambda s: s if s["alive"] and s["pid"] != st["pid"] else None)(c.status().services["lod"]),
                  30, "the hung lod to be replaced")
     assert new["restarts"] > st["restarts"]
     with pytest.raises(ProcessLookupError):

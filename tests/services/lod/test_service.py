@@ -37,7 +37,7 @@ def tree() -> NodeTable:
 
 
 def pose(position, yaw, pitch, frame=1, size=(162, 180)) -> M.Pose:
-    """What render publishes (services.render.service_state.eye_views): OpenGL projections."""
+    """What render publishes (services.render.viewer.eye_views): OpenGL projections."""
     head = head_matrix(position, yaw, pitch)
     views = [np.linalg.inv(head @ eye_offset(e, VIVE.ipd)).ravel().tolist() for e in (0, 1)]
     projs = [projection(VIVE.tangents[e]).ravel().tolist() for e in (0, 1)]

@@ -26,7 +26,7 @@ def test_a_cold_numba_cache_compiles_without_lod_being_killed_as_hung(tmp_path_f
         centre, ext = (lo + hi) / 2, float((hi - lo).max())
         c.pose([centre[0], lo[1] - 0.6 * ext, hi[2] + 0.5 * ext], 0.0, -35.0)
         wait_drawn(c, info, timeout=180)
-        lod = c.status()["services"]["lod"]
+        lod = c.status().services["lod"]
         assert lod["restarts"] == 0, diagnosis(c, info)
         log = (Path(info.run_dir) / "pcvr.log").read_text()
         assert "selection kernels ready" in log and "compiled, now in numba's cache" in log, log[-3000:]

@@ -78,10 +78,8 @@ def test_malformed_messages_are_skipped_and_render_keeps_drawing(render):
                        sender="lod"))
         send_envelope(lod, make("draw_list", {"frame": 2, "pose_ts": 0.0, "clouds": b"\0" * 4, "nodes": b"",
                                      "sizes": b"\0" * 4, "budget": 1}, sender="lod"))
-        send_envelope(inter, make("action", {"name": "cloud_transform", "args": {"cloud": 0, "matrix": [1.0] * 12}},
-                         sender="interaction"))
-        send_envelope(inter, make("action", {"name": "navigate", "args": {"translate": "up", "yaw": "x"}},
-                         sender="interaction"))
+        send_envelope(inter, make("cloud_model", {"cloud": 0, "matrix": b"\0" * 96}, sender="interaction"))  # 12 numbers
+        send_envelope(inter, make("rig_move", {"translate": "up", "yaw": "x"}, sender="interaction"))
         send_envelope(render["inbox"], make("node_ready", {"epoch": 1, "slot": 0}, sender="loader"))
         send_envelope(render["inbox"], make("node_ready", {"epoch": 1, "slot": 10**9, "cloud": 0, "node": 1, "count": 5,
                                                   "layout": "rgba8", "scheme": "rgb", "origin": [0, 0, 0],
@@ -94,5 +92,5 @@ def test_malformed_messages_are_skipped_and_render_keeps_drawing(render):
     assert f2 > f1 > f0
     text = render["log"].read_text()
     assert "Traceback" not in text, text[-3000:]
-    for what in ("'draw_list'", "'cloud_transform'", "'navigate'", "'node_ready'"):
+    for what in ("'draw_list'", "'cloud_model'", "'rig_move'", "'node_ready'"):
         assert what in text and "skipped" in text, (what, text[-3000:])

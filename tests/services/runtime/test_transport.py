@@ -35,14 +35,14 @@ def test_receive_yields_only_well_formed_messages_and_logs_each_skipped_one(capl
             make("load_request", {"seq": 1, "clouds": b""}, sender="lod"),                 # no nodes
             make("input", {"source": "api", "kind": "key", "code": 7}, sender="x"),         # code not a str
             make("no_such_type", {}, sender="future"),                                      # unknown: silent
-            make("action", {"name": "navigate", "args": {"yaw": 1.0}}, sender="i")]
+            make("rig_move", {"yaw": 1.0}, sender="i")]
     for env in envs:
         send_envelope(push, env)
     push.send_multipart([b"pose", b"\xc1 not msgpack"], copy=False)                       # bad bytes
     with caplog.at_level(logging.WARNING):
         time.sleep(0.2)
         got = [m for _, m in receive(pull, logging.getLogger("test"))]
-    assert [m.TYPE for m in got] == ["resident", "action"] and len(got[0].keys) == 2
+    assert [m.TYPE for m in got] == ["resident", "rig_move"] and len(got[0].keys) == 2
     skipped = [r.getMessage() for r in caplog.records]
     assert len(skipped) == 4 and "'resident'" in skipped[0] and "'load_request'" in skipped[1]
     assert "'input'" in skipped[2] and "msgpack" in skipped[3]

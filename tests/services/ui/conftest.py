@@ -50,9 +50,9 @@ def run(dataset, tmp_path_factory):
 @pytest.fixture
 def restore(run):
     """Put back every config value a test changed (compared with the run's values before it)."""
-    before = run["client"].config_get()["values"]
+    before = run["client"].config_get().values
     yield
-    now = run["client"].config_get()["values"]
+    now = run["client"].config_get().values
     back = {k: ("nan" if before[k] is None else before[k]) for k in cfg.BY_NAME if now.get(k) != before.get(k)}
     if back:
         run["client"].config_set(back)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from protocol import api as A
 from protocol import config as cfg
 from services.ui.actions import HeadPathBox, MeasureBox, ScreenshotBox, ShutdownButton
 from services.ui.app import wait_for
@@ -12,9 +13,9 @@ from services.ui.form import ConfigPane
 from services.ui.model import PanelModel
 from services.ui.panel import ControlPanel
 
-STATS = {"frames": 40, "fps": 90.0, "missed_vsyncs": 0,
-         **{k: {"n": 40, "mean": 2.0, "p50": 2.0, "p95": 3.0, "p99": 3.5, "max": 4.0}
-            for k in ("cpu_ms", "gpu_ms", "wall_ms")}}
+STATS = A.StatsReply(frames=40, fps=90.0, missed_vsyncs=0,
+                     **{k: {"n": 40, "mean": 2.0, "p50": 2.0, "p95": 3.0, "p99": 3.5, "max": 4.0}
+                        for k in ("cpu_ms", "gpu_ms", "wall_ms")})
 
 
 def _png() -> bytes:
@@ -45,9 +46,9 @@ def calls(monkeypatch) -> Calls:
         def __init__(self, *_args, **_kwargs):
             pass
 
-        def path_play(self, path="orbit", speed=1.0, loop=True):
+        def path_play(self, path="orbit", *, speed=1.0, loop=True):
             made.append(("path_play", path, speed, loop))
-            return {"path": path, "loop": loop, "duration_s": 10.0}
+            return A.PathPlayReply(path=path, duration_s=10.0, loop=loop)
 
         def screenshot(self, eye="left", path=None):
             made.append(("screenshot", eye))
@@ -60,15 +61,15 @@ def calls(monkeypatch) -> Calls:
         def config_set(self, key, value=None):
             made.append(("config_set", key, value))
             changes = key if isinstance(key, dict) else {key: value}
-            return {"changed": changes, "seq": 2}
+            return A.ConfigSetReply(changed=changes, seq=2)
 
         def config_get(self, key=None):
             made.append(("config_get",))
-            return {"values": cfg.defaults(), "seq": 2}
+            return A.ConfigGetReply(values=cfg.defaults(), seq=2)
 
         def shutdown(self):
             made.append(("shutdown",))
-            return {}
+            return A.ShutdownReply(stopping=True)
 
         def close(self):
             pass

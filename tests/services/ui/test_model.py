@@ -25,7 +25,7 @@ def test_attach_finds_the_newest_run(run, monkeypatch):
     monkeypatch.setenv("PCVR_RUN_BASE", str(run["base"]))
     m = PanelModel.attach()
     try:
-        assert m.refresh_status()["run_id"] == run["info"].run_id
+        assert m.refresh_status().run_id == run["info"].run_id
         assert m.run_id == run["info"].run_id
     finally:
         m.close()
@@ -43,13 +43,13 @@ def test_status_lists_every_service_and_fetches_config(model, run):
     rows = {r["name"]: r for r in model.services()}
     assert set(rows) == {"loader", "lod", "render", "interaction"}
     for name, r in rows.items():
-        s = model.status["services"][name]
+        s = model.status.services[name]
         assert r["alive"] and r["pid"] == s["pid"] > 0, rows
         assert r["restarts"] == s["restarts"] >= 0 and r["state"] == s["state"] != "", rows
         assert r["heartbeat_age_s"] == s["heartbeat_age_s"] < 10, rows
     assert set(model.values) == set(cfg.BY_NAME)
     assert model.values["dynamic_budget"] is False          # the run's --set
-    assert model.config_seq == run["client"].status()["config_seq"]
+    assert model.config_seq == run["client"].status().config_seq
 
 
 def test_frame_samples_carry_rates_times_points_and_budget(model):
@@ -83,7 +83,7 @@ def test_config_set_round_trips_through_config_get(model, run, restore, name, va
     assert model.set_value(name, value) == value
     other = Client(run["info"], timeout=10)
     try:
-        got = other.config_get(name)["value"]
+        got = other.config_get(name).value
     finally:
         other.close()
     assert got == value and type(got) is type(value)
@@ -102,7 +102,7 @@ def test_a_bad_value_gives_the_servers_sentence(model, run, name, value):
         model.set_value(name, value)
     assert str(got.value) == str(expected.value) == model.last_error
     assert "Traceback" not in str(got.value) and str(got.value).endswith(".")
-    assert run["client"].config_get(name)["value"] == before
+    assert run["client"].config_get(name).value == before
 
 
 def test_an_unknown_key_is_refused(model):
@@ -126,10 +126,10 @@ def test_screenshot_saves_a_png_per_eye(model, tmp_path):
 
 def test_path_play_moves_the_head(model):
     def head():
-        h = model.refresh_status()["head"]
+        h = model.refresh_status().head
         return np.asarray(h, np.float64).reshape(4, 4)[:3, 3]
-    body = model.play_path("orbit", speed=2.0)
-    assert body["path"] == "orbit" and body["loop"] is True and body["duration_s"] > 0
+    reply = model.play_path("orbit", speed=2.0)
+    assert reply.path == "orbit" and reply.loop is True and reply.duration_s > 0
     start = head()
     until(lambda: np.linalg.norm(head() - start) > 1.0, 30, "the head to move along the orbit")
 
@@ -164,7 +164,7 @@ def test_reset_defaults_puts_every_key_back(model, run, restore):
     model.set_value("elevation.max", 12.0)
     model.set_value("budget", 123_000)
     values = model.reset_defaults()
-    now = run["client"].config_get()["values"]
+    now = run["client"].config_get().values
     for key in cfg.KEYS:
         want = None if isinstance(key.default, float) and math.isnan(key.default) else key.default
         assert values[key.name] == now[key.name] == want, key.name

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from PySide6.QtWidgets import QCheckBox, QComboBox, QDoubleSpinBox, QLineEdit, QSpinBox
 
+from protocol import api as A
 from protocol import config as cfg
 from services.launcher.client import Client
 from services.ui.form import ConfigForm
@@ -75,8 +76,9 @@ def test_a_dead_service_shows_down_in_red(qapp):
                     {"name": "lod", "alive": True, "pid": 42, "state": "selecting", "restarts": 0,
                      "heartbeat_age_s": 0.2}]
         sample = FrameSample(1.0, 10, 9.5, 3.0, 4.0, 8.0, 6.0, 12345.0, 7.0, 100000)
-        snap = Snapshot({"run_id": "r1", "hmd": "simulated", "uptime_s": 3725, "frames": 10, "datasets": ["/x/a.pcvr"]},
-                        services, [sample], cfg.defaults(), 3)
+        status = A.StatusReply(run_id="r1", run_dir="/x/r1", uptime_s=3725, hmd="simulated", datasets=["/x/a.pcvr"],
+                               pool={}, services={}, config_seq=3, frames=10, recent={}, frame={}, head=None, scene={})
+        snap = Snapshot(status, services, [sample], cfg.defaults(), 3)
         panel.show_snapshot(snap)
         t = panel.connection.services_table
         assert t.item(0, 1).text() == "DOWN: restarting" and t.item(0, 2).text() == "–" and t.item(0, 3).text() == "2"
@@ -91,7 +93,7 @@ def test_a_dead_service_shows_down_in_red(qapp):
 
 def test_compact_table():
     d = {"n": 3, "mean": 1.0, "p50": 2.0, "p99": 3.0, "max": 4.0}
-    text = compact_table({"cpu_ms": d, "gpu_ms": {"n": 0}, "wall_ms": d})
+    text = compact_table(A.StatsReply(frames=3, cpu_ms=d, gpu_ms={"n": 0}, wall_ms=d))
     lines = text.splitlines()
     assert lines[0].split() == ["mean", "p50", "p99", "max"]
     assert lines[1].split() == ["cpu", "ms", "1.00", "2.00", "3.00", "4.00"] and lines[2].startswith("wall ms")

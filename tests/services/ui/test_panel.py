@@ -30,7 +30,7 @@ def panel(qapp, run, tmp_path):
 
 
 def value(run, name):
-    return run["client"].config_get(name)["value"]
+    return run["client"].config_get(name).value
 
 
 def test_a_widget_per_config_key_with_help_as_tooltip(panel):
@@ -53,7 +53,7 @@ def test_a_widget_per_config_key_with_help_as_tooltip(panel):
 
 
 def test_the_form_shows_the_runs_values(panel, run):
-    values, form = run["client"].config_get()["values"], panel.config.form
+    values, form = run["client"].config_get().values, panel.config.form
     assert form.value("dynamic_budget") is False is values["dynamic_budget"]
     for name in ("budget", "edl.strength", "color_scheme", "msaa", "hidden_mesh"):
         assert form.value(name) == values[name], name
@@ -114,7 +114,7 @@ def test_stats_and_services_fill_in(panel, run):
     assert panel.stats.labels["budget"].text() == f"{value(run, 'budget'):,}"
     t = panel.connection.services_table
     names = {t.item(r, 0).text(): t.item(r, 2).text() for r in range(t.rowCount())}
-    pids = run["client"].status()["services"]
+    pids = run["client"].status().services
     assert names == {n: str(s["pid"]) for n, s in pids.items()}
     assert run["info"].run_id in panel.connection.label.text()
     plot = panel.stats.plot
@@ -200,7 +200,7 @@ def test_measure_runs_beside_the_polling(panel, run):
     assert wait_for(lambda: box.result is not None, 60), panel.errors
     assert len(panel.snapshot.samples) > n + 1                  # polls went on while it measured
     r = box.result
-    assert r["frames"] == 40 and r["cpu_ms"]["n"] == 40 and r["cpu_ms"]["p99"] >= r["cpu_ms"]["p50"] > 0
+    assert r.frames == 40 and r.cpu_ms["n"] == 40 and r.cpu_ms["p99"] >= r.cpu_ms["p50"] > 0
     text = box.label.text()
     assert text.startswith("40 frames, ") and " fps, " in text
     assert all(k in text for k in ("cpu ms", "gpu ms", "wall ms", "p99", "max")) and box.button.isEnabled()
@@ -214,7 +214,7 @@ def test_render_png_fills_the_panel_before_grabbing(qapp, run, tmp_path):
     try:
         out = render_png(p, tmp_path / "panel.png", polls=3, measure_frames=5)
         assert Image.open(out).size == (p.width(), p.height())
-        assert len(p.snapshot.samples) == 3 and p.measurement.result["frames"] == 5
+        assert len(p.snapshot.samples) == 3 and p.measurement.result.frames == 5
         for eye in ("left", "right"):
             pix = p.screenshots.thumbs[eye].pixmap()
             assert pix is not None and not pix.isNull() and pix.height() <= p.screenshots.thumbs[eye].height()

@@ -25,7 +25,7 @@ def test_shutdown_needs_two_clicks_and_stops_the_run_then_reconnect_finds_the_ne
         panel.shutdown_button.click()
         assert panel.shutdown_button.text() == "Click again to stop every service"
         wait_for(lambda: False, 1.0)
-        assert proc.poll() is None and client.status()["run_id"] == info.run_id
+        assert proc.poll() is None and client.status().run_id == info.run_id
         panel.shutdown_button.click()
         assert wait_for(lambda: proc.poll() is not None, 30), "the run did not stop"
         assert proc.returncode == 0
@@ -39,7 +39,7 @@ def test_shutdown_needs_two_clicks_and_stops_the_run_then_reconnect_finds_the_ne
         second = start_run(dataset, base)
         panel.connection.reconnect_button.click()
         assert wait_for(lambda: panel.connected and panel.snapshot is not None
-                        and panel.snapshot.status["run_id"] == second[1].run_id, 30), panel.errors
+                        and panel.snapshot.status.run_id == second[1].run_id, 30), panel.errors
         assert second[1].run_id in panel.windowTitle() and second[1].run_id in panel.connection.label.text()
         assert panel.statusBar().currentMessage().startswith(("attached to run", "connected to"))
     finally:

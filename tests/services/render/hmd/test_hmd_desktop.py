@@ -135,8 +135,8 @@ def test_keys_escape_and_closing_the_window_become_input(desktop):
     assert events == [("keyboard", "key", "quit", [1.0])]
     assert not glfw.window_should_close(hmd.window)        # the launcher decides; the window stays
     actions = [map_event(M.InputEvent(*e), {}, 1.0) for e in events]
-    assert actions[0][0].name == "shutdown"
-    assert map_event(M.InputEvent("keyboard", "key", "w", [1.0]), {}, 2.0)[0].args["translate"] == [0, 2.0, 0]
+    assert isinstance(actions[0][0], M.ShutdownAsked)
+    assert map_event(M.InputEvent("keyboard", "key", "w", [1.0]), {}, 2.0)[0] == M.RigMove(translate=[0, 2.0, 0])
 
 
 def test_probe_refuses_without_a_display(monkeypatch):
@@ -164,12 +164,12 @@ def test_whole_run_on_the_desktop_hmd(display, tmp_path):
             time.sleep(0.2)
         assert info is not None, "no run file"
         c = Client(info, timeout=30)
-        while time.monotonic() < deadline and c.status()["frames"] < 10:
+        while time.monotonic() < deadline and c.status().frames < 10:
             assert proc.poll() is None, "the launcher exited"
             time.sleep(0.3)
         st = c.status()
-        assert st["hmd"] == "desktop" and st["frames"] >= 10, st["frames"]
-        assert st["services"]["render"]["ready"] and st["services"]["render"]["restarts"] == 0
+        assert st.hmd == "desktop" and st.frames >= 10, st.frames
+        assert st.services["render"]["ready"] and st.services["render"]["restarts"] == 0
         png = c.screenshot("left")
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
         c.send_input("key", "escape", [1.0])             # Esc: interaction asks the launcher to stop

@@ -134,12 +134,12 @@ def test_touchpad_press_reports_the_pad_position():
     events = O.button_event(O.BUTTON_TOUCHPAD, True, None, axis=(0.5, -0.25))
     assert events == [("hmd", "button", "32", [1.0]), ("hmd", "axis", "trackpad", [0.5, -0.25])]
     nav = map_event(M.InputEvent(*events[1]), {}, 2.0)
-    assert nav[0].name == "navigate" and nav[0].args["translate"] == [1.0, -0.5, 0.0]
+    assert nav[0] == M.RigMove(translate=[1.0, -0.5, 0.0])
 
 
 def test_render_moves_the_ray_with_the_rig_at_float64():
-    rig = rig_navigate(np.eye(4), {"translate": [636500.0, 849100.0, 0.0]})
-    rig = rig_navigate(rig, {"yaw": 90.0})
+    rig = rig_navigate(np.eye(4), M.RigMove(translate=[636500.0, 849100.0, 0.0]))
+    rig = rig_navigate(rig, M.RigMove(yaw=90.0))
     value = [1.0, 0.125, 0.0, 1.5, 0.0, 1.0, 0.0]
     out = rig_event_value(rig, "button", value)
     assert out[1:4] == pytest.approx((rig @ [0.125, 0.0, 1.5, 1.0])[:3].tolist(), abs=1e-9)
@@ -186,6 +186,6 @@ def test_pointer_rays_come_from_every_valid_controller_pose_only():
 
 def test_a_pointer_ray_follows_the_rig_like_a_trigger_ray():
     from services.render.viewer import rig_ray
-    rig = rig_navigate(rig_navigate(np.eye(4), {"translate": [636500.0, 849100.0, 0.0]}), {"yaw": 90.0})
+    rig = rig_navigate(rig_navigate(np.eye(4), M.RigMove(translate=[636500.0, 849100.0, 0.0])), M.RigMove(yaw=90.0))
     ray = ([0.125, 0.0, 1.5], [0.0, 2.0, 0.0])               # not unit length: comes back unit
     assert rig_ray(rig, ray) == rig_event_value(rig, "button", [1.0, *ray[0], 0.0, 1.0, 0.0])[1:7]
