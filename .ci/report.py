@@ -1,4 +1,5 @@
 """What the CI machine is: printed before the tests so a failure there can be told from one here."""
+
 from __future__ import annotations
 
 import os
@@ -40,6 +41,7 @@ def main() -> None:
             line(pkg, "not installed")
     try:
         import moderngl
+
         ctx = moderngl.create_standalone_context(backend="egl", require=450)
         line("GL", f"{ctx.info['GL_RENDERER']} / {ctx.info['GL_VERSION']}")
         ctx.release()
@@ -49,6 +51,7 @@ def main() -> None:
         os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
         from PySide6.QtGui import QFontMetrics
         from PySide6.QtWidgets import QApplication
+
         app = QApplication([])
         f = app.font()
         line("Qt font", f"{f.family()} {f.pointSizeF():g} pt, height {QFontMetrics(f).height()} px")

@@ -6,6 +6,7 @@ peak RSS (VmHWM) is its own, with numba's compile cache warmed first so the figu
 Reports points/s, peak RSS and how time grows with n (the exponent of a log-log fit), and the
 issue's bar: the 20M-point LAS 1.2 / point format 3 / scale 0.001 file at --memory-limit 680M.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,8 +23,11 @@ BAR_PEAK_MB = 680
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sizes", default="1M,10M,20M,50M",
-                   help="synthetic cloud sizes to build (K/M suffixes); 20M is the issue's bar")
+    p.add_argument(
+        "--sizes",
+        default="1M,10M,20M,50M",
+        help="synthetic cloud sizes to build (K/M suffixes); 20M is the issue's bar",
+    )
     p.add_argument("--memory-limit", default="680M", help="--memory-limit passed to every build")
     p.add_argument("--cache", default="bench/cache", help="where generated LAS inputs are kept between runs")
     p.add_argument("--repeat", type=int, default=1, help="builds per size (the best is reported)")
@@ -60,10 +64,11 @@ def _build(src: Path, out: Path, limit: str) -> dict:
     # another's writeback; the build's own writes stay in the measurement.
     os.sync()
     t = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", CHILD, str(src), str(out), limit],
-                          capture_output=True, text=True, check=True)
+    proc = subprocess.run(
+        [sys.executable, "-c", CHILD, str(src), str(out), limit], capture_output=True, text=True, check=True
+    )
     rec = json.loads(proc.stdout.strip().splitlines()[-1])
-    rec["wall"] = time.perf_counter() - t        # includes interpreter start and imports
+    rec["wall"] = time.perf_counter() - t  # includes interpreter start and imports
     return rec
 
 
@@ -86,18 +91,23 @@ def main(args: argparse.Namespace) -> int:
                 best = rec
         best["n"] = n
         rows.append(best)
-        print(f"  {n:>12,} points: {best['wall']:7.2f} s wall, {n / best['wall'] / 1e6:5.2f} M pts/s, "
-              f"peak {best['peak_rss'] / 2**20:6.0f} MB (own {best['peak_anon'] / 2**20:.0f}), {best['nodes']:,} nodes, depth {best['depth']}, "
-              f"{best['buckets']} buckets, phases {json.dumps({k: round(v, 2) for k, v in best['phases'].items()})}",
-              flush=True)
+        print(
+            f"  {n:>12,} points: {best['wall']:7.2f} s wall, {n / best['wall'] / 1e6:5.2f} M pts/s, "
+            f"peak {best['peak_rss'] / 2**20:6.0f} MB (own {best['peak_anon'] / 2**20:.0f}), {best['nodes']:,} nodes, depth {best['depth']}, "
+            f"{best['buckets']} buckets, phases {json.dumps({k: round(v, 2) for k, v in best['phases'].items()})}",
+            flush=True,
+        )
         if not args.keep:
             import shutil
+
             shutil.rmtree(out, ignore_errors=True)
     print()
     print(f"{'points':>12} {'wall s':>8} {'M pts/s':>8} {'peak MB':>8} {'own MB':>7} {'nodes':>7} {'depth':>5}")
     for r in rows:
-        print(f"{r['n']:>12,} {r['wall']:8.2f} {r['n'] / r['wall'] / 1e6:8.2f} {r['peak_rss'] / 2**20:8.0f} "
-              f"{r['peak_anon'] / 2**20:7.0f} {r['nodes']:>7,} {r['depth']:>5}")
+        print(
+            f"{r['n']:>12,} {r['wall']:8.2f} {r['n'] / r['wall'] / 1e6:8.2f} {r['peak_rss'] / 2**20:8.0f} "
+            f"{r['peak_anon'] / 2**20:7.0f} {r['nodes']:>7,} {r['depth']:>5}"
+        )
     if len(rows) >= 2:
         # the smallest size is dominated by start-up (interpreter, imports, kernels from cache):
         # leave it out of the fit when there are enough others
@@ -112,14 +122,17 @@ def main(args: argparse.Namespace) -> int:
     if bar:
         r = bar[0]
         rate, peak = r["n"] / r["wall"], r["peak_rss"] / 2**20
-        print(f"bar (20M, LAS 1.2 PF3, scale 0.001, --memory-limit {args.memory_limit}): "
-              f"{rate / 1e6:.2f} M pts/s (bar {BAR_POINTS_PER_S / 1e6:.2f}: {'met' if rate >= BAR_POINTS_PER_S else 'MISSED'}), "
-              f"peak {peak:.0f} MB (bar {BAR_PEAK_MB}: {'met' if peak <= BAR_PEAK_MB else 'MISSED'})")
+        print(
+            f"bar (20M, LAS 1.2 PF3, scale 0.001, --memory-limit {args.memory_limit}): "
+            f"{rate / 1e6:.2f} M pts/s (bar {BAR_POINTS_PER_S / 1e6:.2f}: {'met' if rate >= BAR_POINTS_PER_S else 'MISSED'}), "
+            f"peak {peak:.0f} MB (bar {BAR_PEAK_MB}: {'met' if peak <= BAR_PEAK_MB else 'MISSED'})"
+        )
     return 0
 
 
 def _plot(rows: list[dict], path: str) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -128,10 +141,16 @@ def _plot(rows: list[dict], path: str) -> None:
     n = [r["n"] / 1e6 for r in rows]
     a.plot(n, [r["n"] / r["wall"] / 1e6 for r in rows], "o-")
     a.axhline(BAR_POINTS_PER_S / 1e6, color="r", ls="--", label="bar 2.85 M/s")
-    a.set_xlabel("points (M)"); a.set_ylabel("M points/s (wall)"); a.set_xscale("log"); a.legend()
+    a.set_xlabel("points (M)")
+    a.set_ylabel("M points/s (wall)")
+    a.set_xscale("log")
+    a.legend()
     b.plot(n, [r["peak_rss"] / 2**20 for r in rows], "o-")
     b.axhline(BAR_PEAK_MB, color="r", ls="--", label="bar 680 MB")
-    b.set_xlabel("points (M)"); b.set_ylabel("peak RSS (MB)"); b.set_xscale("log"); b.legend()
+    b.set_xlabel("points (M)")
+    b.set_ylabel("peak RSS (MB)")
+    b.set_xscale("log")
+    b.legend()
     fig.suptitle("pcvr build: synthetic urban LAS 1.2 PF3, scale 0.001")
     fig.tight_layout()
     fig.savefig(path, dpi=90)

@@ -3,6 +3,7 @@
 Benchmarks measure, they never assert: figures go into bench/RESULTS.md by hand, with the
 command that produced them. Each module exposes ``add_arguments(parser)`` and ``main(args)``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -18,17 +19,20 @@ BENCHMARKS = {
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("name", choices=sorted(BENCHMARKS), metavar="NAME",
-                   help="; ".join(f"{k}: {v}" for k, v in BENCHMARKS.items()))
-    p.add_argument("options", nargs=argparse.REMAINDER,
-                   help="options of the benchmark itself (see pcvr bench NAME --help)")
+    p.add_argument(
+        "name", choices=sorted(BENCHMARKS), metavar="NAME", help="; ".join(f"{k}: {v}" for k, v in BENCHMARKS.items())
+    )
+    p.add_argument(
+        "options", nargs=argparse.REMAINDER, help="options of the benchmark itself (see pcvr bench NAME --help)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from services.launcher.cli import HelpFormatter
 
     module = importlib.import_module(f"bench.{args.name}")
-    parser = argparse.ArgumentParser(prog=f"pcvr bench {args.name}", description=BENCHMARKS[args.name],
-                                     formatter_class=HelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog=f"pcvr bench {args.name}", description=BENCHMARKS[args.name], formatter_class=HelpFormatter
+    )
     module.add_arguments(parser)
     return int(module.main(parser.parse_args(args.options)) or 0)

@@ -17,6 +17,7 @@ Run: ``pcvr bench lod`` or ``python -m bench.lod`` (``--quick`` for sizes up to 
 
 ``--hold`` measures the controller in the running system instead: see bench/lod_hold.py.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,12 +35,18 @@ GPU_POINTS = 20_000_000
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--sizes", type=lambda s: tuple(int(float(v)) for v in s.split(",")), default=DEFAULT_SIZES,
-                        help="hierarchy sizes in nodes, comma separated")
+    parser.add_argument(
+        "--sizes",
+        type=lambda s: tuple(int(float(v)) for v in s.split(",")),
+        default=DEFAULT_SIZES,
+        help="hierarchy sizes in nodes, comma separated",
+    )
     parser.add_argument("--frames", type=int, default=300, help="timed frames per size and budget")
     parser.add_argument("--warmup", type=int, default=40, help="untimed frames first (loading from nothing)")
     parser.add_argument("--budget", type=int, default=3_000_000, help="point budget of the main run")
-    parser.add_argument("--min-node-px", type=float, default=8.0, help="detail culling: nodes projecting smaller are dropped")
+    parser.add_argument(
+        "--min-node-px", type=float, default=8.0, help="detail culling: nodes projecting smaller are dropped"
+    )
     parser.add_argument("--quick", action="store_true", help="sizes up to 100k, fewer frames")
     parser.add_argument("--plot", default="bench/out/lod.png", help="plot path ('' for none)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic hierarchies and head path jitter")
@@ -57,8 +64,9 @@ def _path(frames: int):
         yield pos, 45.0 + 30.0 * t, -12.0 + 6.0 * math.sin(0.7 * t)
 
 
-def bench_selection(n_nodes: int, budget: int, frames: int, warmup: int, min_node_px: float, seed: int,
-                    max_seconds: float = 30.0):
+def bench_selection(
+    n_nodes: int, budget: int, frames: int, warmup: int, min_node_px: float, seed: int, max_seconds: float = 30.0
+):
     from services.lod import CloudView, SelectionRequest, select, stereo_eyes, terrain_nodes
     from services.lod.scene import clear_cache
 
@@ -66,8 +74,8 @@ def bench_selection(n_nodes: int, budget: int, frames: int, warmup: int, min_nod
     cv = CloudView("terrain", nodes)
     clear_cache()
     own = nodes.own_count
-    gpu_points = max(GPU_POINTS, 2 * budget)   # a GPU that holds twice what one frame draws
-    mask = np.zeros(len(nodes), bool)          # the loader's state: what is resident
+    gpu_points = max(GPU_POINTS, 2 * budget)  # a GPU that holds twice what one frame draws
+    mask = np.zeros(len(nodes), bool)  # the loader's state: what is resident
     resident = {"terrain": np.flatnonzero(mask)}
     prev = None
     times, cpu, visited, drawn, pts = [], [], [], [], []
@@ -103,18 +111,29 @@ def bench_selection(n_nodes: int, budget: int, frames: int, warmup: int, min_nod
             resident = {"terrain": np.flatnonzero(mask)}
     t = np.array(times)
     ct = np.array(cpu)
-    return {"nodes": n_nodes, "budget": budget, "p50": float(np.percentile(t, 50)), "p95": float(np.percentile(t, 95)),
-            "cpu_p50": float(np.percentile(ct, 50)), "cpu_p95": float(np.percentile(ct, 95)),
-            "max": float(t.max()), "mean": float(t.mean()), "cold_ms": float(cold_ms), "frames": len(t),
-            "visited": float(np.mean(visited)), "drawn": float(np.mean(drawn)), "points": float(np.mean(pts)),
-            "resident": int(mask.sum())}
+    return {
+        "nodes": n_nodes,
+        "budget": budget,
+        "p50": float(np.percentile(t, 50)),
+        "p95": float(np.percentile(t, 95)),
+        "cpu_p50": float(np.percentile(ct, 50)),
+        "cpu_p95": float(np.percentile(ct, 95)),
+        "max": float(t.max()),
+        "mean": float(t.mean()),
+        "cold_ms": float(cold_ms),
+        "frames": len(t),
+        "visited": float(np.mean(visited)),
+        "drawn": float(np.mean(drawn)),
+        "points": float(np.mean(pts)),
+        "resident": int(mask.sum()),
+    }
 
 
 def bench_controller(latency: int, seed: int = 0):
     from services.lod.budget import BudgetController
     from services.lod.simulated import SimulatedRenderer, run_hold
 
-    c = BudgetController(initial_budget=500_000)      # far from the ~2.9M that holds 90 Hz
+    c = BudgetController(initial_budget=500_000)  # far from the ~2.9M that holds 90 Hz
     r = SimulatedRenderer(base_ms=2.0, ns_per_point=3.0, jitter=0.015, latency=latency, seed=seed)
     h = run_hold(c, r, frames=1800, step_at=900, step_scale=2.0)
     return h, c
@@ -123,6 +142,7 @@ def bench_controller(latency: int, seed: int = 0):
 def _plot(path: str, rows: list[dict], hold, controller) -> str | None:
     try:
         import matplotlib
+
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
@@ -169,28 +189,39 @@ def main(args: argparse.Namespace) -> int:
     sizes = tuple(s for s in args.sizes if s <= 100_000) if args.quick else tuple(args.sizes)
     frames = min(args.frames, 100) if args.quick else args.frames
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"pcvr bench lod: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, load {load:.2f}, "
-          f"python {platform.python_version()}, {frames} timed frames after {args.warmup} warm-up frames per run; "
-          "ms = wall time of one select() for both eyes, cpu = its thread CPU time (immune to other processes)")
+    print(
+        f"pcvr bench lod: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, load {load:.2f}, "
+        f"python {platform.python_version()}, {frames} timed frames after {args.warmup} warm-up frames per run; "
+        "ms = wall time of one select() for both eyes, cpu = its thread CPU time (immune to other processes)"
+    )
     # compile the kernels before timing anything (numba caches them on disk afterwards)
     t0 = time.perf_counter()
     bench_selection(31, args.budget, 2, 1, args.min_node_px, args.seed)
     print(f"kernel compile/load: {(time.perf_counter() - t0) * 1e3:.0f} ms (once per process)")
     rows = []
-    header = (f"{'nodes':>9} {'budget':>7} {'p50 ms':>8} {'p95 ms':>8} {'max ms':>8} {'cpu p50':>8} {'cpu p95':>8} {'cold ms':>8} "
-              f"{'visited':>8} {'drawn':>7} {'pts drawn':>10} {'frames':>6}")
+    header = (
+        f"{'nodes':>9} {'budget':>7} {'p50 ms':>8} {'p95 ms':>8} {'max ms':>8} {'cpu p50':>8} {'cpu p95':>8} {'cold ms':>8} "
+        f"{'visited':>8} {'drawn':>7} {'pts drawn':>10} {'frames':>6}"
+    )
     print(header)
     for budget in (args.budget, 10 * args.budget, 500_000_000):
         for n in sizes:
             r = bench_selection(n, budget, frames, args.warmup, args.min_node_px, args.seed)
             rows.append(r)
-            print(f"{n:>9} {budget / 1e6:>6g}M {r['p50']:>8.3f} {r['p95']:>8.3f} {r['max']:>8.3f} "
-                  f"{r['cpu_p50']:>8.3f} {r['cpu_p95']:>8.3f} {r['cold_ms']:>8.1f} "
-                  f"{r['visited']:>8.0f} {r['drawn']:>7.0f} {r['points'] / 1e6:>9.2f}M {r['frames']:>6}", flush=True)
+            print(
+                f"{n:>9} {budget / 1e6:>6g}M {r['p50']:>8.3f} {r['p95']:>8.3f} {r['max']:>8.3f} "
+                f"{r['cpu_p50']:>8.3f} {r['cpu_p95']:>8.3f} {r['cold_ms']:>8.1f} "
+                f"{r['visited']:>8.0f} {r['drawn']:>7.0f} {r['points'] / 1e6:>9.2f}M {r['frames']:>6}",
+                flush=True,
+            )
     main_rows = [r for r in rows if r["budget"] == args.budget]
-    print("headline (budget %gM): " % (args.budget / 1e6) + ", ".join(
-        f"{r['nodes']:,} nodes p50 {r['p50']:.3f} ms / p95 {r['p95']:.3f} ms (cpu {r['cpu_p50']:.3f} / {r['cpu_p95']:.3f})"
-        for r in main_rows))
+    print(
+        "headline (budget %gM): " % (args.budget / 1e6)
+        + ", ".join(
+            f"{r['nodes']:,} nodes p50 {r['p50']:.3f} ms / p95 {r['p95']:.3f} ms (cpu {r['cpu_p50']:.3f} / {r['cpu_p95']:.3f})"
+            for r in main_rows
+        )
+    )
     print(f"load average after the runs: {os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else "")
     print("controller (simulated renderer: 2 ms + 3 ns/point, 1.5 % jitter, cost x2 at frame 900 of 1800):")
     hold1 = ctl1 = None
@@ -199,11 +230,13 @@ def main(args: argparse.Namespace) -> int:
         if latency == 1:
             hold1, ctl1 = h, c
         s = h.summary()
-        late_step = int(np.sum(h.frame_ms[h.step_at:h.step_at + 30] > c.target_ms))
-        print(f"  latency {latency}: within 5 % of target {s['within_5pct'] * 100:.1f} % of frames "
-              f"({s['within_5pct_settled'] * 100:.1f} % once settled), late {s['late_fraction'] * 100:.1f} %, "
-              f"settle {s['settle_frames']} frames from 0.5M, after the step {s['resettle_frames']} frames "
-              f"({late_step} late frames in the 30 after it)")
+        late_step = int(np.sum(h.frame_ms[h.step_at : h.step_at + 30] > c.target_ms))
+        print(
+            f"  latency {latency}: within 5 % of target {s['within_5pct'] * 100:.1f} % of frames "
+            f"({s['within_5pct_settled'] * 100:.1f} % once settled), late {s['late_fraction'] * 100:.1f} %, "
+            f"settle {s['settle_frames']} frames from 0.5M, after the step {s['resettle_frames']} frames "
+            f"({late_step} late frames in the 30 after it)"
+        )
     if args.plot:
         out = _plot(args.plot, rows, hold1, ctl1)
         if out:
@@ -215,7 +248,10 @@ run = main
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(prog="python -m bench.lod", description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m bench.lod",
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     add_arguments(p)
     sys.exit(main(p.parse_args()))

@@ -13,11 +13,11 @@ slot, and the load average. llvmpipe cannot hold 90 Hz at any budget, so the tar
 can reach (``--target-fps``, default 22.5 = 90/4: a frame within it is shown every 4th vsync).
 Plot: frame time and budget against frame number, target band shaded (``--hold-plot``).
 """
+
 from __future__ import annotations
 
-import logging
-
 import argparse
+import logging
 import os
 import sys
 import time
@@ -32,22 +32,36 @@ log = logging.getLogger("bench")
 
 def add_hold_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("hold in the running system")
-    g.add_argument("--hold", action="store_true",
-                   help="measure the dynamic budget's frame-time hold in two whole runs (on / fixed) instead")
+    g.add_argument(
+        "--hold",
+        action="store_true",
+        help="measure the dynamic budget's frame-time hold in two whole runs (on / fixed) instead",
+    )
     g.add_argument("--datasets", nargs="*", default=None, help="point files or datasets (default: data/vol_total.laz)")
-    g.add_argument("--target-fps", type=float, default=22.5,
-                   help="frame rate to hold; 22.5 = 90/4 is one llvmpipe reaches at scale 0.15")
-    g.add_argument("--start-budget", type=int, default=20_000,
-                   help="budget at the cold start (the controller's floor is min(100k, budget / 4))")
-    g.add_argument("--fixed-budget", type=int, default=0,
-                   help="budget of the fixed run (0: the dynamic run's median budget before the step)")
+    g.add_argument(
+        "--target-fps",
+        type=float,
+        default=22.5,
+        help="frame rate to hold; 22.5 = 90/4 is one llvmpipe reaches at scale 0.15",
+    )
+    g.add_argument(
+        "--start-budget",
+        type=int,
+        default=20_000,
+        help="budget at the cold start (the controller's floor is min(100k, budget / 4))",
+    )
+    g.add_argument(
+        "--fixed-budget",
+        type=int,
+        default=0,
+        help="budget of the fixed run (0: the dynamic run's median budget before the step)",
+    )
     g.add_argument("--path", default="orbit", help="head path of the simulated HMD: orbit, flyover or a file")
     g.add_argument("--scale", type=float, default=0.15, help="fraction of the Vive's 1080x1200 per eye")
     g.add_argument("--seconds", type=float, default=25.0, help="seconds before the step, and after it")
     g.add_argument("--step", default="msaa=4", help="KEY=VALUE set through the API half way (e.g. ssao=on)")
     g.add_argument("--hold-plot", default="bench/out/lod_hold.png", help="plot path ('' for none)")
     g.add_argument("--hold-out", default="bench/out/lod_hold.json", help="JSON results")
-
 
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,12 +72,17 @@ class _RunProbe:
 
     def __init__(self, info):
         import zmq
+
         from protocol import messages as M
+
         ctx = zmq.Context.instance()
         self.zmq = zmq
         self.stats = ctx.socket(zmq.SUB)
         self.lists = ctx.socket(zmq.SUB)
-        for sock, topic, addr in ((self.stats, M.FrameStats.TYPE, "render_pub"), (self.lists, M.DrawList.TYPE, "lod_pub")):
+        for sock, topic, addr in (
+            (self.stats, M.FrameStats.TYPE, "render_pub"),
+            (self.lists, M.DrawList.TYPE, "lod_pub"),
+        ):
             sock.setsockopt(zmq.RCVHWM, 100_000)
             sock.setsockopt(zmq.LINGER, 0)
             sock.setsockopt(zmq.SUBSCRIBE, topic.encode())
@@ -78,6 +97,7 @@ class _RunProbe:
 
     def pump(self, seconds: float, until=None) -> None:
         from services.runtime.transport import receive
+
         end = time.monotonic() + seconds
         while time.monotonic() < end and not (until and until()):
             self.poller.poll(50)
@@ -97,13 +117,31 @@ class _RunProbe:
 def _hold_run(args, datasets: list[str], dynamic: bool, budget: int) -> dict:
     """One whole run from a cold start: ``args.seconds``, the step, ``args.seconds`` more."""
     import subprocess
+
     from protocol.addresses import find_runs
     from services.launcher.client import Client
 
     base = Path(os.environ.get("PCVR_RUN_BASE") or f"/tmp/pcvr-bench-{os.getuid()}")
-    cmd = [sys.executable, "-m", "services.launcher.cli", "run", *datasets, "--scale", str(args.scale), "--quiet",
-           "--path", args.path, "--run-base", str(base), "--set", f"dynamic_budget={'on' if dynamic else 'off'}",
-           "--set", f"target_fps={args.target_fps}", "--set", f"budget={budget}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "services.launcher.cli",
+        "run",
+        *datasets,
+        "--scale",
+        str(args.scale),
+        "--quiet",
+        "--path",
+        args.path,
+        "--run-base",
+        str(base),
+        "--set",
+        f"dynamic_budget={'on' if dynamic else 'off'}",
+        "--set",
+        f"target_fps={args.target_fps}",
+        "--set",
+        f"budget={budget}",
+    ]
     launcher = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True)
     probe = None
     try:
@@ -123,7 +161,7 @@ def _hold_run(args, datasets: list[str], dynamic: bool, budget: int) -> dict:
         key, _, value = args.step.partition("=")
         client.config_set(key.strip(), value.strip())
         probe.pump(0.0)
-        step_frame = int(probe.frames[-1][1]["frame"]) + 1        # render applies it at its next drain
+        step_frame = int(probe.frames[-1][1]["frame"]) + 1  # render applies it at its next drain
         probe.pump(args.seconds)
         client.shutdown()
         launcher.wait(timeout=30)
@@ -131,8 +169,14 @@ def _hold_run(args, datasets: list[str], dynamic: bool, budget: int) -> dict:
         if probe is not None:
             probe.close()
         stop_launcher(launcher)
-    return {"dynamic": dynamic, "start_budget": budget, "frames": probe.frames, "budget_of": probe.budget_of,
-            "step_frame": step_frame, "load": probe.load}
+    return {
+        "dynamic": dynamic,
+        "start_budget": budget,
+        "frames": probe.frames,
+        "budget_of": probe.budget_of,
+        "step_frame": step_frame,
+        "load": probe.load,
+    }
 
 
 def hold_figures(run: dict, target_fps: float, hz: float = 90.0) -> dict:
@@ -144,44 +188,64 @@ def hold_figures(run: dict, target_fps: float, hz: float = 90.0) -> dict:
     arrival = np.array([a for a, _ in run["frames"]])
     frame = np.array([b["frame"] for b in bodies])
     wall = np.array([b["wall_ms"] for b in bodies], np.float64)
-    interval = (1 + np.array([b.get("missed", 0) for b in bodies])) / hz * 1e3   # vsyncs before each frame
+    interval = (1 + np.array([b.get("missed", 0) for b in bodies])) / hz * 1e3  # vsyncs before each frame
     budget, last = np.empty(len(bodies)), np.nan
     for i, b in enumerate(bodies):
         last = run["budget_of"].get(int(b.get("draw_list_frame", -1)), last)
         budget[i] = last
     first = int(np.argmax(np.isfinite(budget))) if np.isfinite(budget).any() else 0
     # the cold start counts from lod's first draw list (before it: processes starting, nothing drawn)
-    arrival, frame, wall, interval, budget = arrival[first:], frame[first:], wall[first:], interval[first:], budget[first:]
+    arrival, frame, wall, interval, budget = (
+        arrival[first:],
+        frame[first:],
+        wall[first:],
+        interval[first:],
+        budget[first:],
+    )
     near = np.abs(wall - t) <= 0.05 * t
-    hold = max(1, int(round(target_fps)))                    # a second of frames
+    hold = max(1, int(round(target_fps)))  # a second of frames
     step = int(np.searchsorted(frame, run["step_frame"]))
-    out = {"dynamic": run["dynamic"], "start_budget": run["start_budget"], "target_ms": t, "frames": len(wall), "step_index": step,
-           "frame": frame.tolist(), "wall_ms": wall.tolist(), "budget": budget.tolist()}
+    out = {
+        "dynamic": run["dynamic"],
+        "start_budget": run["start_budget"],
+        "target_ms": t,
+        "frames": len(wall),
+        "step_index": step,
+        "frame": frame.tolist(),
+        "wall_ms": wall.tolist(),
+        "budget": budget.tolist(),
+    }
     for name, a, b in (("before", 0, step), ("after", step, len(wall))):
         w, s = wall[a:b], settle_index(wall[a:b], t, window=15, tol=0.05, hold=hold)
         settled = s < len(w)
         span = arrival[b - 1] - arrival[a] if b - a > 1 else float("nan")
         bud = budget[a:b]
-        final = float(np.median(bud[len(bud) // 2:])) if len(bud) else float("nan")
+        final = float(np.median(bud[len(bud) // 2 :])) if len(bud) else float("nan")
         sb = settle_index(bud, final, window=15, tol=0.25, hold=hold) if len(bud) else 0
         out[name] = {
             "budget_settle_s": float(arrival[a + sb] - arrival[a]) if sb < len(bud) else None,
             "budget_final_median": final,
-            "noise_ceiling": _best_band_fraction(w[len(w) // 5:]),
-            "frames": int(b - a), "within_5pct": float(near[a:b].mean()) if b > a else 0.0,
-            "within_5pct_settled": float(near[a + s:b].mean()) if settled else None,
+            "noise_ceiling": _best_band_fraction(w[len(w) // 5 :]),
+            "frames": int(b - a),
+            "within_5pct": float(near[a:b].mean()) if b > a else 0.0,
+            "within_5pct_settled": float(near[a + s : b].mean()) if settled else None,
             "late": float((w > t).mean()) if b > a else 0.0,
             "late_first_second": int((w[:hold] > t).sum()),
             "settle_frames": int(s) if settled else None,
             "settle_s": float(arrival[a + s] - arrival[a]) if settled else None,
-            "made_vsync_slot": float((interval[a + 1:b] <= t + 1e-6).mean()) if b - a > 1 else 0.0,
+            "made_vsync_slot": float((interval[a + 1 : b] <= t + 1e-6).mean()) if b - a > 1 else 0.0,
             "fps": float((b - a - 1) / span) if span == span and span > 0 else 0.0,
             "wall_p50": float(np.median(w)) if b > a else 0.0,
-            "budget_median_settled": float(np.nanmedian(budget[a + s:b])) if settled else float(np.nanmedian(budget[a:b])),
+            "budget_median_settled": float(np.nanmedian(budget[a + s : b]))
+            if settled
+            else float(np.nanmedian(budget[a:b])),
         }
     out["within_5pct"] = float(near.mean())
-    out["load"] = {"min": min(run["load"], default=0.0), "mean": float(np.mean(run["load"])) if run["load"] else 0.0,
-                   "max": max(run["load"], default=0.0)}
+    out["load"] = {
+        "min": min(run["load"], default=0.0),
+        "mean": float(np.mean(run["load"])) if run["load"] else 0.0,
+        "max": max(run["load"], default=0.0),
+    }
     return out
 
 
@@ -199,6 +263,7 @@ def _best_band_fraction(wall: np.ndarray, tol: float = 0.05) -> float:
 def _hold_plot(path: str, results: list[dict], step: str) -> str | None:
     try:
         import matplotlib
+
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
@@ -219,8 +284,10 @@ def _hold_plot(path: str, results: list[dict], step: str) -> str | None:
         b2.set_ylabel("budget [k points]")
         b2.set_ylim(0, None)
         kind = "dynamic budget" if r["dynamic"] else f"fixed budget {r['start_budget'] / 1e3:g}k"
-        ax.set_title(f"{kind}: {r['within_5pct'] * 100:.0f} % of frames within 5 % of {t:.1f} ms "
-                     f"(load {r['load']['mean']:.1f})", fontsize=10)
+        ax.set_title(
+            f"{kind}: {r['within_5pct'] * 100:.0f} % of frames within 5 % of {t:.1f} ms (load {r['load']['mean']:.1f})",
+            fontsize=10,
+        )
         h1, l1 = ax.get_legend_handles_labels()
         h2, l2 = b2.get_legend_handles_labels()
         ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
@@ -237,52 +304,66 @@ def _fmt_s(v) -> str:
 
 def main_hold(args: argparse.Namespace) -> int:
     import json
+
     from services.launcher.scene import ensure_dataset
 
     sources = args.datasets or [str(ROOT / "data" / "vol_total.laz")]
     datasets = [ensure_dataset(s) for s in sources]
     t = 1000.0 / args.target_fps
-    print(f"pcvr bench lod --hold: {', '.join(Path(s).name for s in sources)}, simulated Vive at scale {args.scale}, "
-          f"path {args.path}, target {args.target_fps:g} fps = {t:.1f} ms, cold start at {args.start_budget} points, "
-          f"{args.step} after {args.seconds:g} s; load {os.getloadavg()[0]:.2f}, {os.cpu_count()} cpus", flush=True)
+    print(
+        f"pcvr bench lod --hold: {', '.join(Path(s).name for s in sources)}, simulated Vive at scale {args.scale}, "
+        f"path {args.path}, target {args.target_fps:g} fps = {t:.1f} ms, cold start at {args.start_budget} points, "
+        f"{args.step} after {args.seconds:g} s; load {os.getloadavg()[0]:.2f}, {os.cpu_count()} cpus",
+        flush=True,
+    )
     results = []
     dyn = hold_figures(_hold_run(args, datasets, True, args.start_budget), args.target_fps)
     results.append(dyn)
     fixed_budget = args.fixed_budget or int(round(dyn["before"]["budget_median_settled"], -3))
     results.append(hold_figures(_hold_run(args, datasets, False, fixed_budget), args.target_fps))
-    print(f"\n{'run':14s} {'phase':7s} {'frames':>6s} {'within 5%':>9s} {'ceiling':>7s} {'late':>6s} {'settle':>7s} "
-          f"{'budget settle':>13s} {'vsync ok':>8s} {'fps':>5s} {'wall p50':>8s} {'budget':>8s}")
+    print(
+        f"\n{'run':14s} {'phase':7s} {'frames':>6s} {'within 5%':>9s} {'ceiling':>7s} {'late':>6s} {'settle':>7s} "
+        f"{'budget settle':>13s} {'vsync ok':>8s} {'fps':>5s} {'wall p50':>8s} {'budget':>8s}"
+    )
     for r in results:
         name = "dynamic" if r["dynamic"] else f"fixed {r['budget'][-1] / 1e3:g}k"
         for ph in ("before", "after"):
             p = r[ph]
-            print(f"{name:14s} {ph:7s} {p['frames']:>6d} {p['within_5pct'] * 100:>7.0f} % {p['noise_ceiling'] * 100:>5.0f} % "
-                  f"{p['late'] * 100:>4.0f} % {_fmt_s(p['settle_s']):>7s} {_fmt_s(p['budget_settle_s']):>13s} "
-                  f"{p['made_vsync_slot'] * 100:>6.0f} % {p['fps']:>5.1f} {p['wall_p50']:>8.1f} {p['budget_final_median'] / 1e3:>7.1f}k")
-    print("within 5%: frames with |wall_ms - target| <= 5 %; ceiling: the most any one scaling of that phase's frame times "
-          "(its last 80 %) puts in the band; settle: rolling median (15 frames) of the frame time within 5 % of the target "
-          "for a second; budget settle: rolling median budget within 25 % of the phase's final median for a second; "
-          "vsync ok: frames shown at the target rate or faster; budget: median over the phase's second half")
+            print(
+                f"{name:14s} {ph:7s} {p['frames']:>6d} {p['within_5pct'] * 100:>7.0f} % {p['noise_ceiling'] * 100:>5.0f} % "
+                f"{p['late'] * 100:>4.0f} % {_fmt_s(p['settle_s']):>7s} {_fmt_s(p['budget_settle_s']):>13s} "
+                f"{p['made_vsync_slot'] * 100:>6.0f} % {p['fps']:>5.1f} {p['wall_p50']:>8.1f} {p['budget_final_median'] / 1e3:>7.1f}k"
+            )
+    print(
+        "within 5%: frames with |wall_ms - target| <= 5 %; ceiling: the most any one scaling of that phase's frame times "
+        "(its last 80 %) puts in the band; settle: rolling median (15 frames) of the frame time within 5 % of the target "
+        "for a second; budget settle: rolling median budget within 25 % of the phase's final median for a second; "
+        "vsync ok: frames shown at the target rate or faster; budget: median over the phase's second half"
+    )
     out = Path(args.hold_out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"args": {k: v for k, v in vars(args).items()}, "runs": results}, indent=1))
     plot = _hold_plot(args.hold_plot, results, args.step) if args.hold_plot else None
     d, f = results
     print("\n== headline ==")
-    print(f"target {args.target_fps:g} fps ({t:.1f} ms), {args.path} over {', '.join(Path(s).name for s in sources)}, "
-          f"{args.step} switched on half way; load average {min(d['load']['min'], f['load']['min']):.1f}-"
-          f"{max(d['load']['max'], f['load']['max']):.1f}")
+    print(
+        f"target {args.target_fps:g} fps ({t:.1f} ms), {args.path} over {', '.join(Path(s).name for s in sources)}, "
+        f"{args.step} switched on half way; load average {min(d['load']['min'], f['load']['min']):.1f}-"
+        f"{max(d['load']['max'], f['load']['max']):.1f}"
+    )
     for r, name in ((d, "dynamic budget"), (f, f"fixed budget {fixed_budget / 1e3:g}k")):
         b, a = r["before"], r["after"]
-        print(f"{name}: within 5 % of target {r['within_5pct'] * 100:.0f} % of frames (before the step "
-              f"{b['within_5pct'] * 100:.0f} %, after {a['within_5pct'] * 100:.0f} %), late {b['late'] * 100:.0f} % / "
-              f"{a['late'] * 100:.0f} %; frame time settled from cold {_fmt_s(b['settle_s'])}, after the step "
-              f"{_fmt_s(a['settle_s'])}; budget settled from cold {_fmt_s(b['budget_settle_s'])}, after the step "
-              f"{_fmt_s(a['budget_settle_s'])}; frames at the target rate {b['made_vsync_slot'] * 100:.0f} % / "
-              f"{a['made_vsync_slot'] * 100:.0f} %")
-    print(f"noise ceiling (best fraction within 5 % any budget could give, fixed run before the step): "
-          f"{f['before']['noise_ceiling'] * 100:.0f} %")
+        print(
+            f"{name}: within 5 % of target {r['within_5pct'] * 100:.0f} % of frames (before the step "
+            f"{b['within_5pct'] * 100:.0f} %, after {a['within_5pct'] * 100:.0f} %), late {b['late'] * 100:.0f} % / "
+            f"{a['late'] * 100:.0f} %; frame time settled from cold {_fmt_s(b['settle_s'])}, after the step "
+            f"{_fmt_s(a['settle_s'])}; budget settled from cold {_fmt_s(b['budget_settle_s'])}, after the step "
+            f"{_fmt_s(a['budget_settle_s'])}; frames at the target rate {b['made_vsync_slot'] * 100:.0f} % / "
+            f"{a['made_vsync_slot'] * 100:.0f} %"
+        )
+    print(
+        f"noise ceiling (best fraction within 5 % any budget could give, fixed run before the step): "
+        f"{f['before']['noise_ceiling'] * 100:.0f} %"
+    )
     print(f"results: {out}" + (f"; plot: {plot}" if plot else ""))
     return 0
-
-

@@ -16,6 +16,7 @@ that way) and against the default way's (adaptive size) full-detail image (how t
 Plot: bench/out/quality.png (error against frame time, one curve per way, labelled by
 budget); JSON beside it. Measures only; figures go into bench/RESULTS.md by hand.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,13 +40,23 @@ VIEWS = (("overview", (-0.55, -0.45, 0.40)), ("close", (-0.16, -0.12, 0.06)))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--input", default=str(ROOT / "data" / "vol_total.laz"),
-                   help="the scan to measure on (LAS/LAZ or any input pcvr build reads; built once into bench/cache/)")
-    p.add_argument("--scale", type=float, default=0.5,
-                   help="render scale of the simulated Vive's 1080x1200 per eye (0.5 = 540x600)")
+    p.add_argument(
+        "--input",
+        default=str(ROOT / "data" / "vol_total.laz"),
+        help="the scan to measure on (LAS/LAZ or any input pcvr build reads; built once into bench/cache/)",
+    )
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=0.5,
+        help="render scale of the simulated Vive's 1080x1200 per eye (0.5 = 540x600)",
+    )
     p.add_argument("--frames", type=int, default=5, help="timed frames per setting (the best one is reported)")
-    p.add_argument("--budgets", default=",".join(f"{b:g}" for b in BUDGETS),
-                   help="comma-separated fractions of the cloud's points to try as the point budget")
+    p.add_argument(
+        "--budgets",
+        default=",".join(f"{b:g}" for b in BUDGETS),
+        help="comma-separated fractions of the cloud's points to try as the point budget",
+    )
     p.add_argument("--out", default=str(ROOT / "bench" / "out"), help="folder for quality.png and quality.json")
 
 
@@ -76,8 +87,10 @@ def _eyes(ds, offset):
     pos = centre + np.asarray(offset) * diag
     yaw, pitch = look_at_angles(pos, centre)
     head = head_matrix(pos, yaw, pitch)
-    return [EyeView(np.linalg.inv(head @ eye_offset(e, VIVE.ipd)), perspective(*VIVE.tangents[e], 0.05), None)
-            for e in (0, 1)]
+    return [
+        EyeView(np.linalg.inv(head @ eye_offset(e, VIVE.ipd)), perspective(*VIVE.tangents[e], 0.05), None)
+        for e in (0, 1)
+    ]
 
 
 def _common_reference(ds, ctx, eyes, eye_size, total: int):
@@ -102,8 +115,9 @@ def _select(ds, eyes, eye_size, config, budget: int, full: bool):
     lod_eyes = tuple(Eye(e.view, e.proj, eye_size, "zero_to_one") for e in eyes)
     resident = {0: np.arange(len(ds.nodes), dtype=np.int64)}
     cfg = dict(config, min_node_px=0.0) if full else config
-    req = SelectionRequest.from_config(cfg, (CloudView(0, ds.nodes),), lod_eyes, resident=resident,
-                                       budget_points=budget)
+    req = SelectionRequest.from_config(
+        cfg, (CloudView(0, ds.nodes),), lod_eyes, resident=resident, budget_points=budget
+    )
     t = time.perf_counter()
     sel = select(req)
     return sel, (time.perf_counter() - t) * 1e3
@@ -120,7 +134,7 @@ def _frames(pipe, ctx, eyes, selections, frames: int) -> list[float]:
     shared machine then hits every one alike, and their ratio holds even when the level drifts."""
     lists = [_draws(s) for s in selections]
     best = [np.inf] * len(lists)
-    for d in lists:                      # warm-up: llvmpipe compiles the state of a new draw once
+    for d in lists:  # warm-up: llvmpipe compiles the state of a new draw once
         pipe.render(eyes, d)
         ctx.finish()
     for _ in range(frames):
@@ -148,15 +162,19 @@ def image_error(img, depth, ref_img, ref_depth, background=None) -> dict:
     bg = np.asarray(BACKGROUND if background is None else background, np.int16)
     cov = np.abs(img[..., :3].astype(np.int16) - bg).max(axis=-1) > 2
     ref_cov = np.abs(ref_img[..., :3].astype(np.int16) - bg).max(axis=-1) > 2
-    either = cov | ref_cov          # PSNR over the cloud's pixels: an emptier view must not score higher
+    either = cov | ref_cov  # PSNR over the cloud's pixels: an emptier view must not score higher
     a, b = img[..., :3][either].astype(np.float64), ref_img[..., :3][either].astype(np.float64)
     mse = float(((a - b) ** 2).mean()) if either.any() else 0.0
     n_ref = max(int(ref_cov.sum()), 1)
     both = (depth > 0) & (ref_depth > 0)
     rel = np.abs(ref_depth[both] / depth[both] - 1.0) if both.any() else np.zeros(1)
-    return {"psnr_db": float("inf") if mse == 0 else float(10 * np.log10(255.0 ** 2 / mse)),
-            "holes": float((ref_cov & ~cov).sum() / n_ref), "extra": float((cov & ~ref_cov).sum() / n_ref),
-            "depth_rel_p50": float(np.percentile(rel, 50)), "depth_rel_p95": float(np.percentile(rel, 95))}
+    return {
+        "psnr_db": float("inf") if mse == 0 else float(10 * np.log10(255.0**2 / mse)),
+        "holes": float((ref_cov & ~cov).sum() / n_ref),
+        "extra": float((cov & ~ref_cov).sum() / n_ref),
+        "depth_rel_p50": float(np.percentile(rel, 50)),
+        "depth_rel_p95": float(np.percentile(rel, 95)),
+    }
 
 
 def measure(ds, ctx, eye_size, budgets, frames: int, log=print) -> list[dict]:
@@ -182,14 +200,27 @@ def measure(ds, ctx, eye_size, budgets, frames: int, log=print) -> list[dict]:
                     common = image_error(img, depth, *common_img)
                     err.update(psnr_common_db=common["psnr_db"], holes_common=common["holes"])
                     ms, ref_ms = _frames(pipe, ctx, eyes, (sel, ref_sel), frames)
-                    rows.append({"view": vname, "variant": label, "budget": frac, "points": int(sel.points_drawn),
-                                 "full_points": int(ref_sel.points_drawn), "select_ms": sel_ms, "frame_ms": ms,
-                                 "full_frame_ms": ref_ms, "speedup": ref_ms / ms, **err})
+                    rows.append(
+                        {
+                            "view": vname,
+                            "variant": label,
+                            "budget": frac,
+                            "points": int(sel.points_drawn),
+                            "full_points": int(ref_sel.points_drawn),
+                            "select_ms": sel_ms,
+                            "frame_ms": ms,
+                            "full_frame_ms": ref_ms,
+                            "speedup": ref_ms / ms,
+                            **err,
+                        }
+                    )
                     r = rows[-1]
-                    log(f"  {vname:8s} {label:16s} budget {frac:6.0%}: {r['points']:>8,} pts, {ms:7.1f} ms "
+                    log(
+                        f"  {vname:8s} {label:16s} budget {frac:6.0%}: {r['points']:>8,} pts, {ms:7.1f} ms "
                         f"({r['speedup']:4.1f}x), PSNR {r['psnr_db']:5.1f} dB, holes {r['holes']:6.1%}, "
                         f"depth p95 {r['depth_rel_p95']:.2%}; against the default's full image "
-                        f"{r['psnr_common_db']:5.1f} dB, holes {r['holes_common']:6.1%}")
+                        f"{r['psnr_common_db']:5.1f} dB, holes {r['holes_common']:6.1%}"
+                    )
             finally:
                 pipe.release()
     return rows
@@ -197,6 +228,7 @@ def measure(ds, ctx, eye_size, budgets, frames: int, log=print) -> list[dict]:
 
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -209,8 +241,13 @@ def plot(rows: list[dict], path: Path) -> None:
             axes[0, j].plot(ms, [min(r["psnr_db"], 60.0) for r in rs], "o-", label=label)
             axes[1, j].plot(ms, [100 * r["holes"] for r in rs], "o-", label=label)
             for r in rs:
-                axes[0, j].annotate(f"{r['budget']:.0%}", (r["frame_ms"], min(r["psnr_db"], 60.0)),
-                                    fontsize=7, xytext=(3, 3), textcoords="offset points")
+                axes[0, j].annotate(
+                    f"{r['budget']:.0%}",
+                    (r["frame_ms"], min(r["psnr_db"], 60.0)),
+                    fontsize=7,
+                    xytext=(3, 3),
+                    textcoords="offset points",
+                )
         axes[0, j].set_title(f"{view}: image error against frame time")
         axes[0, j].set_ylabel("PSNR against full detail (dB; identical: 60)")
         axes[1, j].set_ylabel("holes (% of the full image's covered pixels)")
@@ -232,9 +269,11 @@ def headline(rows: list[dict]) -> list[str]:
             for label, _ in VARIANTS:
                 r = next((r for r in rows if r["view"] == view and r["variant"] == label and r["budget"] == frac), None)
                 if r:
-                    out.append(f"{view}, {label}, budget {frac:.0%}: {r['speedup']:.1f}x faster than full detail "
-                               f"({r['frame_ms']:.1f} vs {r['full_frame_ms']:.1f} ms), PSNR {r['psnr_db']:.1f} dB, "
-                               f"holes {r['holes']:.1%}, depth p95 {r['depth_rel_p95']:.2%}")
+                    out.append(
+                        f"{view}, {label}, budget {frac:.0%}: {r['speedup']:.1f}x faster than full detail "
+                        f"({r['frame_ms']:.1f} vs {r['full_frame_ms']:.1f} ms), PSNR {r['psnr_db']:.1f} dB, "
+                        f"holes {r['holes']:.1%}, depth p95 {r['depth_rel_p95']:.2%}"
+                    )
     return out
 
 
@@ -248,12 +287,16 @@ def main(args: argparse.Namespace) -> int:
     except ValueError:
         budgets = ()
     if not budgets or any(not 0 < b <= 1 for b in budgets):
-        raise SystemExit(f"pcvr bench quality: --budgets {args.budgets!r}: expected fractions in (0, 1], e.g. 0.01,0.1,1.")
+        raise SystemExit(
+            f"pcvr bench quality: --budgets {args.budgets!r}: expected fractions in (0, 1], e.g. 0.01,0.1,1."
+        )
     ds = cached_dataset(Path(args.input), quiet=True)
     eye_size = VIVE.eye_size(args.scale)
     ctx = moderngl.create_standalone_context(backend="egl", require=450)
-    print(f"quality: {Path(args.input).name}, {int(ds.nodes.subtree_count[0]):,} points in {len(ds.nodes)} nodes, "
-          f"{eye_size[0]}x{eye_size[1]} per eye, best of {args.frames} frames")
+    print(
+        f"quality: {Path(args.input).name}, {int(ds.nodes.subtree_count[0]):,} points in {len(ds.nodes)} nodes, "
+        f"{eye_size[0]}x{eye_size[1]} per eye, best of {args.frames} frames"
+    )
     try:
         rows = measure(ds, ctx, eye_size, budgets, args.frames)
     finally:

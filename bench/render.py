@@ -13,6 +13,7 @@ to one float32 frame. Separately: the render process's CPU time per frame at 50.
 Also the compute-shader point path (point_path = compute) against GL_POINTS, both at 1 px, in
 points per second. Measures only; figures go into bench/RESULTS.md by hand.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,19 +22,26 @@ from pathlib import Path
 
 from bench.render_cpu import cpu_scaling
 from bench.render_report import contact_sheet, headlines, plot, table
-from bench.render_scenes import (EYE_SIZE, paper_scenes, real_scan)
+from bench.render_scenes import EYE_SIZE, paper_scenes, real_scan
 from bench.render_sweep import EARLY_Z, run_scene
-
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=4, help="measured rounds (frames per technique, best of)")
     p.add_argument("--points", type=int, default=4_000_000, help="points in the synthetic outdoor cloud")
     p.add_argument("--budget", type=int, default=800_000, help="fixed point budget of scene 1 (scene 2: half)")
-    p.add_argument("--scan", type=Path, default=Path(__file__).resolve().parent.parent / "data" / "vol_total.laz",
-                   help="the compact real scan of scene 3 (built once into bench/cache/)")
-    p.add_argument("--plot", type=Path, default=Path(__file__).resolve().parent / "out" / "render.png",
-                   help="PNG plot of CPU ms per technique and scene (a second PNG shows each row's image)")
+    p.add_argument(
+        "--scan",
+        type=Path,
+        default=Path(__file__).resolve().parent.parent / "data" / "vol_total.laz",
+        help="the compact real scan of scene 3 (built once into bench/cache/)",
+    )
+    p.add_argument(
+        "--plot",
+        type=Path,
+        default=Path(__file__).resolve().parent / "out" / "render.png",
+        help="PNG plot of CPU ms per technique and scene (a second PNG shows each row's image)",
+    )
     p.add_argument("--quick", action="store_true", help="small scenes, one frame each (smoke run)")
 
 

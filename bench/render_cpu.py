@@ -4,6 +4,7 @@ Why apart from the technique sweep: there the GPU work of millions of points hid
 CPU cost (matrices, sorting, the draw list); here every node holds one point, so what is measured
 is the render loop's own work at 50..5,000 nodes, the scale services.lod sends.
 """
+
 from __future__ import annotations
 
 import time
@@ -33,6 +34,7 @@ def cpu_scaling(ctx, counts=(50, 500, 5000), frames: int = 30) -> list[dict]:
         rng = np.random.default_rng(n)
         pos = rng.normal(size=(1, 3)).astype(np.float32)
         from protocol.point_layout import SlotLayout
+
         sl = SlotLayout("rgba8", 1)
         buf = bytearray(sl.nbytes)
         buf[: pos.nbytes] = pos.tobytes()
@@ -57,8 +59,16 @@ def cpu_scaling(ctx, counts=(50, 500, 5000), frames: int = 30) -> list[dict]:
             t = time.perf_counter()
             NodeDraws.of(items)
             conv.append((time.perf_counter() - t) * 1e3)
-        out.append(dict(nodes=n, prep_ms=float(np.min(prep)), prep_median_ms=float(np.median(prep)),
-                        prep_thread_ms=float(np.median(thread)),
-                        unsorted_ms=float(np.min(unsorted)), cpu_ms=float(np.min(cpu)), items_ms=float(np.min(conv))))
+        out.append(
+            dict(
+                nodes=n,
+                prep_ms=float(np.min(prep)),
+                prep_median_ms=float(np.median(prep)),
+                prep_thread_ms=float(np.median(thread)),
+                unsorted_ms=float(np.min(unsorted)),
+                cpu_ms=float(np.min(cpu)),
+                items_ms=float(np.min(conv)),
+            )
+        )
         pipe.release()
     return out

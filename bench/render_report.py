@@ -6,6 +6,7 @@ the ratio of each technique to the default (and of the default to the bare floor
 into bench/RESULTS.md; the contact sheet shows what each row drew, so a technique that got
 cheap by drawing nothing is seen at once.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -19,12 +20,16 @@ def table(results: list[dict]) -> str:
     labels = ["bare GL_POINTS floor"] + [t[0] for t in TECHNIQUES]
     head = "| technique | " + " | ".join(r["name"].split(",")[0] + " wall / CPU ms (ratio)" for r in results) + " |"
     lines = [head, "|---|" + "---|" * len(results)]
-    lines.append("| points drawn (nodes) | " + " | ".join(f"{r['points'] / 1e6:.2f}M ({r['nodes']})" for r in results) + " |")
+    lines.append(
+        "| points drawn (nodes) | " + " | ".join(f"{r['points'] / 1e6:.2f}M ({r['nodes']})" for r in results) + " |"
+    )
     for lab in labels:
         cells = []
         for r in results:
             row, base = r["rows"][lab], r["rows"]["default"]
-            cells.append(f"{row['ms']:.0f} ({row['ms'] / base['ms']:.2f}x) / {row['cpu_ms']:.0f} ({row['cpu_ms'] / base['cpu_ms']:.2f}x)")
+            cells.append(
+                f"{row['ms']:.0f} ({row['ms'] / base['ms']:.2f}x) / {row['cpu_ms']:.0f} ({row['cpu_ms'] / base['cpu_ms']:.2f}x)"
+            )
         lines.append(f"| {lab} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -81,20 +86,34 @@ def headlines(results: list[dict], ez: dict, scaling: list[dict], log) -> None:
     the default against the floor, render CPU time per node count, the early-z check."""
     for r in results:
         g, c = r["rows"]["GL_POINTS 1 px"], r["rows"]["compute rasterizer (1 px)"]
-        log(f"{r['name']}: 1 px points, both eyes: GL_POINTS {2 * g['points'] / g['ms'] / 1e3:.1f} M points/s "
+        log(
+            f"{r['name']}: 1 px points, both eyes: GL_POINTS {2 * g['points'] / g['ms'] / 1e3:.1f} M points/s "
             f"({g['ms']:.1f} ms wall, {g['cpu_ms']:.1f} ms CPU), compute {2 * c['points'] / c['ms'] / 1e3:.1f} M points/s "
             f"({c['ms']:.1f} ms wall, {c['cpu_ms']:.1f} ms CPU): {g['ms'] / c['ms']:.2f}x wall, "
-            f"{g['cpu_ms'] / c['cpu_ms']:.2f}x CPU")
+            f"{g['cpu_ms'] / c['cpu_ms']:.2f}x CPU"
+        )
     for r in results:
         d, f = r["rows"]["default"], r["rows"]["bare GL_POINTS floor"]
-        log(f"{r['name']}: default pipeline = {d['cpu_ms'] / f['cpu_ms']:.2f}x the bare GL_POINTS floor in CPU ms "
-            f"({d['ms'] / f['ms']:.2f}x wall; target <= 1.15x)")
-    log("render CPU time per frame (best of 30): " + "; ".join(
-        f"{s['nodes']} nodes: prep {s['prep_ms']:.2f} ms (median {s['prep_median_ms']:.2f}, thread CPU median "
-        f"{s['prep_thread_ms']:.2f}, unsorted list "
-        f"{s['unsorted_ms']:.2f}), render() incl. llvmpipe {s['cpu_ms']:.2f} ms, "
-        f"NodeDraw list -> arrays {s['items_ms']:.2f} ms" for s in scaling))
+        log(
+            f"{r['name']}: default pipeline = {d['cpu_ms'] / f['cpu_ms']:.2f}x the bare GL_POINTS floor in CPU ms "
+            f"({d['ms'] / f['ms']:.2f}x wall; target <= 1.15x)"
+        )
+    log(
+        "render CPU time per frame (best of 30): "
+        + "; ".join(
+            f"{s['nodes']} nodes: prep {s['prep_ms']:.2f} ms (median {s['prep_median_ms']:.2f}, thread CPU median "
+            f"{s['prep_thread_ms']:.2f}, unsorted list "
+            f"{s['unsorted_ms']:.2f}), render() incl. llvmpipe {s['cpu_ms']:.2f} ms, "
+            f"NodeDraw list -> arrays {s['items_ms']:.2f} ms"
+            for s in scaling
+        )
+    )
     base = ez["rows"]["8 px points"]
-    log("early-z check, scene 1, 8 px points: " + "; ".join(
-        f"{k} {ez['rows'][k]['cpu_ms']:.0f} ms CPU ({ez['rows'][k]['cpu_ms'] / base['cpu_ms']:.2f}x), "
-        f"{ez['rows'][k]['ms']:.0f} ms wall" for k, _ in EARLY_Z))
+    log(
+        "early-z check, scene 1, 8 px points: "
+        + "; ".join(
+            f"{k} {ez['rows'][k]['cpu_ms']:.0f} ms CPU ({ez['rows'][k]['cpu_ms'] / base['cpu_ms']:.2f}x), "
+            f"{ez['rows'][k]['ms']:.0f} ms wall"
+            for k, _ in EARLY_Z
+        )
+    )

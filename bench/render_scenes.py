@@ -7,6 +7,7 @@ detail choice, and the real scan is built by services.loader.build and selected 
 The draw set is chosen once per scene (dynamic budget off, as in the paper), so every technique
 is timed on the same points.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -31,7 +32,7 @@ class Scene:
         self.level: list[int] = []
         self.spacing: list[float] = []
         self.radius: list[float] = []
-        self.parent: list[int] = []     # coarse tile index of a fine node, -1 for coarse nodes
+        self.parent: list[int] = []  # coarse tile index of a fine node, -1 for coarse nodes
         self.eye = np.zeros(3)
         self.target = np.zeros(3)
         self.budget = 1_000_000
@@ -76,7 +77,9 @@ def outdoor(points: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
         y = np.select([face == 0, face == 1, face == 2, face == 3], [y0, y0 + d, y0 + u * d, y0 + u * d], y0 + v * d)
         z = np.where(face == 4, h, v * h) + 2.0 * np.sin(x / 60) + 1.5 * np.cos(y / 45)
         pts.append(np.c_[x, y, z])
-        cols.append(np.where((face == 4)[:, None], _colors(per, (150, 70, 60), rng), _colors(per, (200, 190, 170), rng)))
+        cols.append(
+            np.where((face == 4)[:, None], _colors(per, (150, 70, 60), rng), _colors(per, (200, 190, 170), rng))
+        )
     p = np.concatenate(pts) + np.array([500_000.0, 5_700_000.0, 40.0])
     return p, np.concatenate(cols)
 
@@ -145,7 +148,7 @@ def paper_scenes(points: int, budget: int) -> list[Scene]:
     p, c = outdoor(points)
     s1 = Scene("1: close-up, large outdoor cloud")
     tiles(s1, p, c, coarse=60.0, fine=15.0)
-    s1.eye = np.array([500_000.0 + 306.0, 5_700_000.0 + 250.0, 40.0 + 1.7 + 2.0])   # in a street, eye height
+    s1.eye = np.array([500_000.0 + 306.0, 5_700_000.0 + 250.0, 40.0 + 1.7 + 2.0])  # in a street, eye height
     s1.target = s1.eye + np.array([0.0, 100.0, -1.0])
     s1.budget = budget
     s2 = Scene("2: zoomed out, large outdoor cloud")
@@ -165,7 +168,7 @@ def eye_views(scene: Scene, hidden: bool = True):
     out = []
     for e, (l, r, b, t) in enumerate(TANGENTS):
         shift = np.eye(4)
-        shift[0, 3] = IPD / 2 if e == 0 else -IPD / 2       # eye-from-head: left eye sees the world shifted right
+        shift[0, 3] = IPD / 2 if e == 0 else -IPD / 2  # eye-from-head: left eye sees the world shifted right
         mesh = hidden_area_ring(1.0, 48, center=(0.05 if e == 0 else -0.05, 0.0)) if hidden else None
         out.append(EyeView(shift @ head, perspective(l, r, b, t, 0.05), mesh))
     return out
@@ -218,11 +221,13 @@ def select_lod(scene: Scene, eyes) -> tuple[np.ndarray, np.ndarray]:
     """services.lod's selection (what the render loop draws): every node resident, both eyes,
     the scene's fixed budget, adaptive sizes from the default config keys."""
     from protocol import config as cfgmod
-    from services.lod import CloudView, Eye, SelectionRequest, select as lod_select
+    from services.lod import CloudView, Eye, SelectionRequest
+    from services.lod import select as lod_select
 
     lod_eyes = tuple(Eye(e.view, e.proj, EYE_SIZE, "zero_to_one") for e in eyes)
     resident = {0: np.arange(len(scene.nodes.parent), dtype=np.int64)}
-    req = SelectionRequest.from_config(cfgmod.defaults(), (CloudView(0, scene.nodes),), lod_eyes,
-                                       resident=resident, budget_points=scene.budget)
+    req = SelectionRequest.from_config(
+        cfgmod.defaults(), (CloudView(0, scene.nodes),), lod_eyes, resident=resident, budget_points=scene.budget
+    )
     sel = lod_select(req)
     return sel.draw_node.astype(np.int64), sel.draw_point_size_px.astype(np.float32)

@@ -7,6 +7,7 @@ pre-transformed to one float32 frame; and this machine is shared, so the frames 
 and the floor are interleaved and the best of the rounds is reported (interference only ever
 adds time, and it then hits every row alike).
 """
+
 from __future__ import annotations
 
 import time
@@ -15,9 +16,22 @@ import numpy as np
 
 from bench.render_scenes import EYE_SIZE, Scene, eye_views, select
 
-DEFAULT = dict(hidden_mesh=False, reverse_painter=False, single_pass_stereo=False, point_size="fixed",
-               point_size_px=2.0, round_points=False, paraboloids=False, edl=False, ssao=False, fill=False,
-               blur=False, msaa=0, color_scheme="rgb", dynamic_budget=False)
+DEFAULT = dict(
+    hidden_mesh=False,
+    reverse_painter=False,
+    single_pass_stereo=False,
+    point_size="fixed",
+    point_size_px=2.0,
+    round_points=False,
+    paraboloids=False,
+    edl=False,
+    ssao=False,
+    fill=False,
+    blur=False,
+    msaa=0,
+    color_scheme="rgb",
+    dynamic_budget=False,
+)
 #: (label, table, changes over DEFAULT)
 TECHNIQUES = (
     ("default", 1, {}),
@@ -47,7 +61,7 @@ def upload_scene(pipe, scene: Scene, ids) -> None:
         sl = SlotLayout("rgba8", len(pos))
         buf = bytearray(sl.nbytes)
         buf[: pos.nbytes] = pos.tobytes()
-        buf[sl.position_bytes: sl.position_bytes + col.nbytes] = col.tobytes()
+        buf[sl.position_bytes : sl.position_bytes + col.nbytes] = col.tobytes()
         if not pipe.upload(int(i), "rgba8", len(pos), buf, scene.origin[i], np.eye(4), scene.level[i], "rgb"):
             raise RuntimeError("the benchmark's point pool is too small")
 
@@ -68,14 +82,13 @@ def timed(render, ctx, frames: int, warmup: int = 1) -> tuple[float, float | Non
     return float(np.min(wall) * 1e3), (float(np.min(gpu)) if gpu else None)
 
 
-
 class Floor:
     """The same points as one plain GL_POINTS draw per eye: the cost of rasterising them at all."""
 
     def __init__(self, ctx, scene: Scene, ids, size_px: float):
         from services.render.pipeline import gl
-        from services.render.pipeline.programs import ProgramCache
         from services.render.pipeline.node_store import attribute_words
+        from services.render.pipeline.programs import ProgramCache
 
         self.ctx = ctx
         self.size_px = size_px
@@ -103,7 +116,7 @@ class Floor:
         w, h = EYE_SIZE
         for e, ev in enumerate(eyes):
             t = np.eye(4)
-            t[:3, 3] = self.scene.eye                                  # float64: camera-relative points
+            t[:3, 3] = self.scene.eye  # float64: camera-relative points
             mvp = (ev.proj @ ev.view @ t).astype(np.float32)
             self.prog["u_mvp"].write(mvp.T.tobytes())
             self.fbo.viewport = (e * w, 0, w, h)
@@ -123,7 +136,6 @@ EARLY_Z = (
 )
 
 
-
 def run_scene(ctx, scene: Scene, frames: int, log, techniques=None) -> dict:
     """Every technique gets its own pipeline (same nodes uploaded), and the frames are interleaved
     round-robin across techniques and the floor: interference from other work on this shared
@@ -134,23 +146,24 @@ def run_scene(ctx, scene: Scene, frames: int, log, techniques=None) -> dict:
     eyes = eye_views(scene)
     ids, sizes = select(scene, eyes)
     points = int(sum(len(scene.pos[i]) for i in ids))
-    order = np.random.default_rng(0).permutation(len(ids))          # "storage order"
+    order = np.random.default_rng(0).permutation(len(ids))  # "storage order"
     draws = NodeDraws(ids[order], sizes[order])
     t0 = time.perf_counter()
     floor = Floor(ctx, scene, ids, DEFAULT["point_size_px"])
     runs = {"bare GL_POINTS floor": (0, None, lambda: floor.render(eyes), [])}
     pipes = []
     for label, table, changes in techniques or TECHNIQUES:
-        pipe = PointPipeline(ctx, EYE_SIZE, dict(DEFAULT, **changes), capacity_points=points + 1024,
-                             max_nodes=len(scene.pos) + 16)
-        upload_scene(pipe, scene, ids[order])                       # loading order: not by depth
+        pipe = PointPipeline(
+            ctx, EYE_SIZE, dict(DEFAULT, **changes), capacity_points=points + 1024, max_nodes=len(scene.pos) + 16
+        )
+        upload_scene(pipe, scene, ids[order])  # loading order: not by depth
         pipes.append(pipe)
         runs[label] = (table, pipe, (lambda p=pipe: p.render(eyes, draws)), list(pipe.notes))
     wall = {k: [] for k in runs}
     work = {k: [] for k in runs}
     gpu = {k: [] for k in runs}
     stats = {}
-    for k, (_, _, fn, _) in runs.items():                            # warm-up: compile, first touch
+    for _, _, fn, _ in runs.values():  # warm-up: compile, first touch
         fn()
         ctx.finish()
     for _ in range(frames):
@@ -159,20 +172,31 @@ def run_scene(ctx, scene: Scene, frames: int, log, techniques=None) -> dict:
             r = fn()
             ctx.finish()
             wall[k].append((time.perf_counter() - t) * 1e3)
-            work[k].append((time.process_time() - c) * 1e3)     # all threads: llvmpipe's work
+            work[k].append((time.process_time() - c) * 1e3)  # all threads: llvmpipe's work
             if isinstance(r, dict):
                 stats[k] = r
                 if r.get("gpu_ms"):
                     gpu[k].append(r["gpu_ms"])
     rows = {}
-    for k, (table, pipe, _, notes) in runs.items():
+    for k, (table, _pipe, _, notes) in runs.items():
         st = stats.get(k, {"points": floor.n, "nodes": 1})
-        rows[k] = dict(table=table, ms=min(wall[k]), median_ms=float(np.median(wall[k])), cpu_ms=min(work[k]),
-                       gpu_ms=min(gpu[k]) if gpu[k] else None, points=st["points"], nodes=st["nodes"], notes=notes)
-        log(f"  {k:26s} {rows[k]['ms']:8.1f} ms wall (median {rows[k]['median_ms']:.1f}), {rows[k]['cpu_ms']:8.1f} ms CPU")
+        rows[k] = dict(
+            table=table,
+            ms=min(wall[k]),
+            median_ms=float(np.median(wall[k])),
+            cpu_ms=min(work[k]),
+            gpu_ms=min(gpu[k]) if gpu[k] else None,
+            points=st["points"],
+            nodes=st["nodes"],
+            notes=notes,
+        )
+        log(
+            f"  {k:26s} {rows[k]['ms']:8.1f} ms wall (median {rows[k]['median_ms']:.1f}), {rows[k]['cpu_ms']:8.1f} ms CPU"
+        )
     images = {k: pipe.read_eye(0) for k, (_, pipe, _, _) in runs.items() if pipe is not None}
     floor.release()
     for pipe in pipes:
         pipe.release()
-    return dict(name=scene.name, points=points, nodes=len(ids), rows=rows, images=images,
-                seconds=time.perf_counter() - t0)
+    return dict(
+        name=scene.name, points=points, nodes=len(ids), rows=rows, images=images, seconds=time.perf_counter() - t0
+    )

@@ -10,6 +10,7 @@ Why ``tcp://127.0.0.1`` only by option: loopback TCP works where ipc paths do no
 containers sharing a network namespace), and binding only to 127.0.0.1 keeps the API private
 unless the user names another host.
 """
+
 from __future__ import annotations
 
 import json
@@ -28,13 +29,13 @@ LOG_FILE = "pcvr.log"
 
 #: socket name -> (pattern of the binding side, the service that binds it)
 SOCKETS: dict[str, tuple[str, str]] = {
-    "api": ("ROUTER", "launcher"),          # public JSON API; scripts connect DEALER/REQ
-    "control": ("PUB", "launcher"),         # config, command, stop -> every service (SUB)
-    "launcher_in": ("PULL", "launcher"),    # heartbeat, command_reply <- every service (PUSH)
-    "render_pub": ("PUB", "render"),        # pose, frame_stats, resident, input -> lod, interaction, launcher
-    "render_in": ("PULL", "render"),        # node_ready, loader_hello <- loader (PUSH)
-    "lod_pub": ("PUB", "lod"),              # draw_list -> render (SUB)
-    "loader_in": ("PULL", "loader"),        # load_request <- lod, slot_release/render_hello <- render
+    "api": ("ROUTER", "launcher"),  # public JSON API; scripts connect DEALER/REQ
+    "control": ("PUB", "launcher"),  # config, command, stop -> every service (SUB)
+    "launcher_in": ("PULL", "launcher"),  # heartbeat, command_reply <- every service (PUSH)
+    "render_pub": ("PUB", "render"),  # pose, frame_stats, resident, input -> lod, interaction, launcher
+    "render_in": ("PULL", "render"),  # node_ready, loader_hello <- loader (PUSH)
+    "lod_pub": ("PUB", "lod"),  # draw_list -> render (SUB)
+    "loader_in": ("PULL", "loader"),  # load_request <- lod, slot_release/render_hello <- render
     "interaction_pub": ("PUB", "interaction"),  # action -> render, launcher (SUB)
 }
 
@@ -62,8 +63,9 @@ def _free_tcp_port(host: str) -> int:
         return s.getsockname()[1]
 
 
-def make_addresses(run_dir: Path, transport: str = "ipc", host: str = "127.0.0.1",
-                   api: str | None = None) -> dict[str, str]:
+def make_addresses(
+    run_dir: Path, transport: str = "ipc", host: str = "127.0.0.1", api: str | None = None
+) -> dict[str, str]:
     """Endpoints for every socket of :data:`SOCKETS`. ``api`` overrides the API endpoint."""
     if transport not in ("ipc", "tcp"):
         raise ValueError(f"transport must be ipc or tcp, not {transport!r}")
@@ -96,13 +98,13 @@ class RunInfo:
     addresses: dict[str, str]
     datasets: list[str]
     shm_prefix: str
-    pool: dict = field(default_factory=dict)        # shm.PoolSpec as a dict
+    pool: dict = field(default_factory=dict)  # shm.PoolSpec as a dict
     pids: dict[str, int] = field(default_factory=dict)
     launcher_pid: int = 0
     hmd: str = "simulated"
-    options: dict = field(default_factory=dict)     # render scale, head path, memory budget...
-    scene: dict = field(default_factory=dict)       # per-cloud model matrices, scene bbox
-    started: float = 0.0                            # time.time()
+    options: dict = field(default_factory=dict)  # render scale, head path, memory budget...
+    scene: dict = field(default_factory=dict)  # per-cloud model matrices, scene bbox
+    started: float = 0.0  # time.time()
     protocol: str = PROTOCOL_VERSION
 
     def write(self) -> Path:
@@ -113,7 +115,7 @@ class RunInfo:
         return path
 
     @classmethod
-    def read(cls, path: str | os.PathLike) -> "RunInfo":
+    def read(cls, path: str | os.PathLike) -> RunInfo:
         p = Path(path)
         if p.is_dir():
             p = p / RUN_FILE

@@ -5,14 +5,19 @@ right, bottom, top; left and bottom negative, as OpenVR's GetProjectionRaw after
 swap); lod reads the depth range back to extract frustum planes, and the render pipeline builds
 its own infinite reverse-Z matrix for drawing. One function, so the matrices cannot drift apart.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 
-def projection_from_tangents(tangents: tuple[float, float, float, float], near: float,
-                             far: float | None = None, depth_range: str = "neg_one_to_one",
-                             reverse_z: bool = False) -> np.ndarray:
+def projection_from_tangents(
+    tangents: tuple[float, float, float, float],
+    near: float,
+    far: float | None = None,
+    depth_range: str = "neg_one_to_one",
+    reverse_z: bool = False,
+) -> np.ndarray:
     """4x4 float64 projection of an (asymmetric) frustum.
 
     ``neg_one_to_one``: the OpenGL matrix. ``zero_to_one`` with ``reverse_z``: near -> 1,

@@ -16,6 +16,7 @@ would raise later, inside a handler three processes away: a missing field withou
 field of another kind than declared (a string for a frame number), an array cut mid-element.
 Each is a :class:`ProtocolError` naming the message and the field.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -30,15 +31,20 @@ REGISTRY: dict[str, type] = {}
 
 #: the Python types a field's annotation admits (an int passes for a float, a bool for an int)
 _KINDS: dict[str, tuple[type, ...]] = {
-    "int": (int,), "float": (int, float), "str": (str,), "bytes": (bytes, bytearray, memoryview),
-    "list": (list, tuple), "dict": (dict,), "bool": (bool, int),
+    "int": (int,),
+    "float": (int, float),
+    "str": (str,),
+    "bytes": (bytes, bytearray, memoryview),
+    "list": (list, tuple),
+    "dict": (dict,),
+    "bool": (bool, int),
 }
 
 
 @dataclass(frozen=True)
 class ArraySpec:
     dtype: np.dtype
-    width: int = 1          # elements per row: float64[n, 3] has width 3
+    width: int = 1  # elements per row: float64[n, 3] has width 3
 
     def view(self, data) -> np.ndarray:
         """A read-only array of ``data`` (wire bytes or any array-like) in this dtype and width."""
@@ -104,8 +110,12 @@ def _post_init(self) -> None:
 def _equal(self, other) -> bool:
     if type(other) is not type(self):
         return NotImplemented
-    return all(np.array_equal(getattr(self, f.name), getattr(other, f.name)) if array_spec(f)
-               else getattr(self, f.name) == getattr(other, f.name) for f in dataclasses.fields(self))
+    return all(
+        np.array_equal(getattr(self, f.name), getattr(other, f.name))
+        if array_spec(f)
+        else getattr(self, f.name) == getattr(other, f.name)
+        for f in dataclasses.fields(self)
+    )
 
 
 def field_names(cls) -> tuple[str, ...]:
@@ -114,8 +124,10 @@ def field_names(cls) -> tuple[str, ...]:
 
 def body_of(msg) -> dict[str, Any]:
     """The message's fields as the envelope's body: arrays as their raw bytes."""
-    return {f.name: getattr(msg, f.name).tobytes() if array_spec(f) else getattr(msg, f.name)
-            for f in dataclasses.fields(msg)}
+    return {
+        f.name: getattr(msg, f.name).tobytes() if array_spec(f) else getattr(msg, f.name)
+        for f in dataclasses.fields(msg)
+    }
 
 
 def envelope(msg, *, sender: str, id: str = "") -> Envelope:
@@ -150,8 +162,10 @@ def from_body(cls, body: dict[str, Any]):
         kinds, nullable = _kinds(f)
         if spec is not None:
             if not isinstance(value, (bytes, bytearray, memoryview)):
-                raise ProtocolError(f"message {cls.TYPE!r}: field {f.name!r} is {type(value).__name__}, "
-                                    f"not the bytes of {spec._name()}.")
+                raise ProtocolError(
+                    f"message {cls.TYPE!r}: field {f.name!r} is {type(value).__name__}, "
+                    f"not the bytes of {spec._name()}."
+                )
         elif kinds is not None and not (value is None and nullable) and not isinstance(value, kinds):
             raise ProtocolError(f"message {cls.TYPE!r}: field {f.name!r} is {type(value).__name__}, not {f.type}.")
         kwargs[f.name] = value

@@ -5,10 +5,12 @@ set of choices, and a sentence of help. The launcher's socket API validates ``co
 the render pipeline compiles shader variants from it, lod reads the budget keys. Keeping it in
 ``protocol`` means every process agrees on names and defaults without importing each other.
 """
+
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 
 class ConfigError(ValueError):
@@ -18,7 +20,7 @@ class ConfigError(ValueError):
 @dataclass(frozen=True)
 class Key:
     name: str
-    kind: type                       # bool, int, float or str
+    kind: type  # bool, int, float or str
     default: Any
     help: str
     choices: tuple[Any, ...] = ()
@@ -79,16 +81,44 @@ KEYS: tuple[Key, ...] = (
     Key("hidden_mesh", bool, True, "mask each eye's invisible lens area before the point pass (early depth rejection)"),
     Key("reverse_painter", bool, True, "draw selected nodes front to back so early-z rejects occluded fragments"),
     Key("single_pass_stereo", bool, False, "draw both eyes in one instanced pass into a double-width target"),
-    Key("stereo_border_shrink", float, 0.5, "single-pass stereo: fraction of the point size kept at the middle border", lo=0.0, hi=1.0),
+    Key(
+        "stereo_border_shrink",
+        float,
+        0.5,
+        "single-pass stereo: fraction of the point size kept at the middle border",
+        lo=0.0,
+        hi=1.0,
+    ),
     # point appearance (paper section 5.1, 5.2)
-    Key("point_size", str, "adaptive", "fixed pixel size, or adaptive per node from its box and spacing", choices=("fixed", "adaptive")),
-    Key("point_size_px", float, 2.0, "point diameter in pixels (fixed), or the scale applied to adaptive sizes", lo=0.5, hi=64.0),
+    Key(
+        "point_size",
+        str,
+        "adaptive",
+        "fixed pixel size, or adaptive per node from its box and spacing",
+        choices=("fixed", "adaptive"),
+    ),
+    Key(
+        "point_size_px",
+        float,
+        2.0,
+        "point diameter in pixels (fixed), or the scale applied to adaptive sizes",
+        lo=0.5,
+        hi=64.0,
+    ),
     Key("point_size_min_px", float, 1.0, "smallest adaptive point size in pixels", lo=0.5, hi=64.0),
     Key("point_size_max_px", float, 12.0, "largest adaptive point size in pixels", lo=0.5, hi=128.0),
-    Key("point_path", str, "gl_points", "how points are rasterized: gl_points (every point technique) "
-        "or compute (compute-shader rasterizer, 1 px points)", choices=("gl_points", "compute")),
+    Key(
+        "point_path",
+        str,
+        "gl_points",
+        "how points are rasterized: gl_points (every point technique) "
+        "or compute (compute-shader rasterizer, 1 px points)",
+        choices=("gl_points", "compute"),
+    ),
     Key("round_points", bool, True, "discard fragments outside the point's disk (round splats)"),
-    Key("paraboloids", bool, False, "offset each fragment's depth as a paraboloid towards the viewer (disables early-z)"),
+    Key(
+        "paraboloids", bool, False, "offset each fragment's depth as a paraboloid towards the viewer (disables early-z)"
+    ),
     # post-processing (paper section 5.3, 5.4)
     Key("edl", bool, True, "eye-dome lighting: darken depth discontinuities to show silhouettes"),
     Key("edl.strength", float, 1.0, "eye-dome lighting response", lo=0.0, hi=10.0),
@@ -103,8 +133,12 @@ KEYS: tuple[Key, ...] = (
     Key("blur", bool, False, "blur colours to harmonise z-fighting and aliasing"),
     Key("blur.radius", int, 1, "blur kernel radius in pixels", lo=1, hi=4),
     Key("overlay", bool, True, "draw the measuring overlay: a marker on every picked point, a line per measurement"),
-    Key("post_order", str, "fill,ssao,edl,blur",
-        "order of the post passes: fill, ssao, edl, blur in any order (unnamed ones follow in that order)"),
+    Key(
+        "post_order",
+        str,
+        "fill,ssao,edl,blur",
+        "order of the post passes: fill, ssao, edl, blur in any order (unnamed ones follow in that order)",
+    ),
     Key("msaa", int, 0, "multisample count for the point pass, 0 = off", choices=(0, 2, 4, 8)),
     # colour
     Key("color_scheme", str, "rgb", "what colours the points", choices=COLOR_SCHEMES),
@@ -114,11 +148,23 @@ KEYS: tuple[Key, ...] = (
     Key("budget", int, 3_000_000, "points drawn per frame, shared by every cloud", lo=1_000, hi=500_000_000),
     Key("dynamic_budget", bool, True, "adjust the budget from measured frame times to hold target_fps"),
     Key("target_fps", float, 90.0, "frame rate the dynamic budget holds", lo=10.0, hi=240.0),
-    Key("min_node_px", float, 8.0, "nodes projecting smaller than this many pixels are not drawn (detail culling)", lo=0.0, hi=1000.0),
+    Key(
+        "min_node_px",
+        float,
+        8.0,
+        "nodes projecting smaller than this many pixels are not drawn (detail culling)",
+        lo=0.0,
+        hi=1000.0,
+    ),
     Key("upload_budget", int, 500_000, "points uploaded to the GPU per frame at most", lo=1_000, hi=100_000_000),
-    Key("gpu_memory_points", int, 20_000_000,
+    Key(
+        "gpu_memory_points",
+        int,
+        20_000_000,
         "points resident on the GPU at most (the pool is allocated when render starts: a larger value applies at its next start)",
-        lo=10_000, hi=2_000_000_000),
+        lo=10_000,
+        hi=2_000_000_000,
+    ),
 )
 
 # NaN defaults compare unequal to themselves; elevation.* parse accepts NaN explicitly.
@@ -144,8 +190,10 @@ def parse_value(name: str, value: Any) -> Any:
     if name == "post_order":
         passes = [p.strip() for p in v.split(",") if p.strip()]
         if len(set(passes)) != len(passes) or not set(passes) <= set(POST_PASSES):
-            raise ConfigError(f"config key 'post_order' expects a permutation of {', '.join(POST_PASSES)}, got {value!r}.")
-        v = ",".join(passes + [p for p in POST_PASSES if p not in passes])   # unnamed passes keep their place after
+            raise ConfigError(
+                f"config key 'post_order' expects a permutation of {', '.join(POST_PASSES)}, got {value!r}."
+            )
+        v = ",".join(passes + [p for p in POST_PASSES if p not in passes])  # unnamed passes keep their place after
     return v
 
 

@@ -3,13 +3,18 @@ GeoTIFF key directories. Only what pcvr needs: the CRS's own EPSG code and name 
 and its horizontal linear unit (measurements report feet as feet, and metres beside them).
 No projection maths: the dataset's coordinates are kept in the input's CRS, untouched.
 """
+
 from __future__ import annotations
 
 import re
 
 #: EPSG linear unit codes (GeoTIFF ProjLinearUnitsGeoKey 3076 / VerticalUnitsGeoKey 4099)
-EPSG_UNITS = {9001: ("metre", 1.0), 9002: ("foot", 0.3048), 9003: ("US survey foot", 1200.0 / 3937.0),
-              9036: ("kilometre", 1000.0)}
+EPSG_UNITS = {
+    9001: ("metre", 1.0),
+    9002: ("foot", 0.3048),
+    9003: ("US survey foot", 1200.0 / 3937.0),
+    9036: ("kilometre", 1000.0),
+}
 
 
 def wkt_tree(text: str):
@@ -83,7 +88,7 @@ def crs_unit(wkt: str | None, geokeys=None) -> dict:
             found = _projected_unit(tree)
             if found is not None:
                 return {"name": found[0], "metres": found[1]}
-    loc, value = geokey_entries(geokeys).get(3076, (1, 0))       # ProjLinearUnitsGeoKey
+    loc, value = geokey_entries(geokeys).get(3076, (1, 0))  # ProjLinearUnitsGeoKey
     if loc == 0 and value in EPSG_UNITS:
         name, m = EPSG_UNITS[value]
         return {"name": name, "metres": m}
@@ -111,6 +116,7 @@ def _projected_unit(tree):
             for x in a:
                 if isinstance(x, tuple):
                     walk(x, False)
+
         walk(tree, True)
         return units[-1] if units else None
     return None

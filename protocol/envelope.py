@@ -15,6 +15,7 @@ refused, with a sentence that names both versions.
 Two encodings of the same envelope: msgpack on the internal sockets (hot messages carry numpy
 arrays as raw bytes, no JSON parsing at 90 Hz) and JSON on the public socket API.
 """
+
 from __future__ import annotations
 
 import json
@@ -44,16 +45,15 @@ class Envelope:
     ts: float = 0.0
     id: str = ""
     v: str = PROTOCOL_VERSION
-    status: str | None = None       # replies only: ok | error
-    error: str | None = None        # replies with status error: one sentence
+    status: str | None = None  # replies only: ok | error
+    error: str | None = None  # replies with status error: one sentence
 
     @property
     def ok(self) -> bool:
         return self.status != STATUS_ERROR
 
     def to_dict(self) -> dict[str, Any]:
-        d = {"type": self.type, "v": self.v, "sender": self.sender, "ts": self.ts, "id": self.id,
-             "body": self.body}
+        d = {"type": self.type, "v": self.v, "sender": self.sender, "ts": self.ts, "id": self.id, "body": self.body}
         if self.status is not None:
             d["status"] = self.status
         if self.error is not None:
@@ -61,7 +61,7 @@ class Envelope:
         return d
 
     @classmethod
-    def from_dict(cls, raw: Any) -> "Envelope":
+    def from_dict(cls, raw: Any) -> Envelope:
         if not isinstance(raw, dict):
             raise ProtocolError("a message must be a map/object with at least a 'type' field.")
         mtype = raw.get("type")
@@ -71,26 +71,40 @@ class Envelope:
         if v.split(".")[0] != PROTOCOL_MAJOR:
             raise ProtocolError(
                 f"message {mtype!r} speaks pcvr protocol {v}, this process speaks {PROTOCOL_VERSION} "
-                f"(major versions must match).")
+                f"(major versions must match)."
+            )
         body = raw.get("body", {})
         if body is None:
             body = {}
         if not isinstance(body, dict):
             raise ProtocolError(f"message {mtype!r}: 'body' must be a map/object.")
         ts = raw.get("ts", 0.0)
-        return cls(type=mtype, body=body, sender=str(raw.get("sender", "")),
-                   ts=float(ts) if isinstance(ts, (int, float)) else 0.0,
-                   id=str(raw.get("id", "") or ""), v=v,
-                   status=raw.get("status"), error=raw.get("error"))
+        return cls(
+            type=mtype,
+            body=body,
+            sender=str(raw.get("sender", "")),
+            ts=float(ts) if isinstance(ts, (int, float)) else 0.0,
+            id=str(raw.get("id", "") or ""),
+            v=v,
+            status=raw.get("status"),
+            error=raw.get("error"),
+        )
 
 
-def make(mtype: str, body: dict[str, Any] | None = None, *, sender: str = "", id: str = "",
-         status: str | None = None, error: str | None = None) -> Envelope:
-    return Envelope(type=mtype, body=body or {}, sender=sender, ts=time.monotonic(), id=id,
-                    status=status, error=error)
+def make(
+    mtype: str,
+    body: dict[str, Any] | None = None,
+    *,
+    sender: str = "",
+    id: str = "",
+    status: str | None = None,
+    error: str | None = None,
+) -> Envelope:
+    return Envelope(type=mtype, body=body or {}, sender=sender, ts=time.monotonic(), id=id, status=status, error=error)
 
 
 # ---- msgpack (internal sockets) ----------------------------------------------------------------
+
 
 def pack(env: Envelope) -> bytes:
     return msgpack.packb(env.to_dict(), use_bin_type=True)
@@ -106,6 +120,7 @@ def unpack(data: bytes) -> Envelope:
 
 # ---- JSON (public socket API) ------------------------------------------------------------------
 
+
 def _jsonable(value: Any) -> Any:
     """NaN/inf are not JSON: the API writes them as null; bytes are not JSON either."""
     if isinstance(value, float) and not math.isfinite(value):
@@ -116,7 +131,7 @@ def _jsonable(value: Any) -> Any:
         return [_jsonable(v) for v in value]
     if isinstance(value, (bytes, bytearray, memoryview)):
         raise ProtocolError("binary fields cannot travel on the JSON API (encode them as base64).")
-    if hasattr(value, "item") and callable(value.item):   # numpy scalars
+    if hasattr(value, "item") and callable(value.item):  # numpy scalars
         return _jsonable(value.item())
     return value
 

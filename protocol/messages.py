@@ -7,6 +7,7 @@ one registry of ``protocol.codec``. Units: times are seconds on the system monot
 durations in milliseconds, lengths in scene units, matrices 16 float64 row-major; array fields
 are numpy arrays of their declared dtype (raw little-endian bytes on the wire).
 """
+
 from __future__ import annotations
 
 from dataclasses import field
@@ -26,57 +27,60 @@ def split_keys(keys) -> tuple[np.ndarray, np.ndarray]:
     keys = np.asarray(keys, np.uint64)
     return (keys >> np.uint64(32)).astype(np.int32), (keys & np.uint64(0xFFFFFFFF)).astype(np.int32)
 
+
 # ---- lifecycle (every service <-> launcher) ---------------------------------------------------
+
 
 @message
 class Heartbeat:
     TYPE: ClassVar[str] = "heartbeat"
     service: str
     pid: int
-    state: str = ""                     # one line: what the service is doing now
+    state: str = ""  # one line: what the service is doing now
     counters: dict = field(default_factory=dict)
 
 
 @message
 class Config:
     TYPE: ClassVar[str] = "config"
-    values: dict                        # every runtime key (protocol.config), full snapshot
-    seq: int = 0                        # increases with every change
+    values: dict  # every runtime key (protocol.config), full snapshot
+    seq: int = 0  # increases with every change
     changed: list = field(default_factory=list)
 
 
 @message
 class Stop:
     TYPE: ClassVar[str] = "stop"
-    target: str = "*"                   # service name or * for all
+    target: str = "*"  # service name or * for all
 
 
 # ---- the frame loop (render -> lod, launcher; lod -> render) ------------------------------------
+
 
 @message
 class Pose:
     TYPE: ClassVar[str] = "pose"
     frame: int
-    t_display: float                    # s, predicted photon time of this frame
-    head: list                          # 16 float64: head-to-scene matrix
-    views: list                         # [left, right]: 16 float64 each, scene-to-eye
-    projs: list                         # [left, right]: 16 float64 each, eye-to-clip
-    tangents: list                      # [left, right]: (left, right, bottom, top) tangents
-    width: int                          # per-eye render target, pixels
+    t_display: float  # s, predicted photon time of this frame
+    head: list  # 16 float64: head-to-scene matrix
+    views: list  # [left, right]: 16 float64 each, scene-to-eye
+    projs: list  # [left, right]: 16 float64 each, eye-to-clip
+    tangents: list  # [left, right]: (left, right, bottom, top) tangents
+    width: int  # per-eye render target, pixels
     height: int
 
 
 @message
 class DrawList:
     TYPE: ClassVar[str] = "draw_list"
-    frame: int                          # pose frame this list answers
-    pose_ts: float                      # s, envelope ts of that pose (latency measurement)
+    frame: int  # pose frame this list answers
+    pose_ts: float  # s, envelope ts of that pose (latency measurement)
     clouds: np.ndarray = array(np.int32)
-    nodes: np.ndarray = array(np.int32)   # front to back
+    nodes: np.ndarray = array(np.int32)  # front to back
     sizes: np.ndarray = array(np.float32)  # point size in pixels
     scheme: str = "rgb"
-    budget: int = 0                     # points, the budget used for this selection
-    points: int = 0                     # points in the list
+    budget: int = 0  # points, the budget used for this selection
+    points: int = 0  # points in the list
 
 
 @message
@@ -92,63 +96,64 @@ class Resident:
 class FrameStats:
     TYPE: ClassVar[str] = "frame_stats"
     frame: int
-    cpu_ms: float                       # render main thread CPU time this frame, excluding vsync wait
-    gpu_ms: float                       # GPU time of the draw (timer query; llvmpipe: CPU threads)
-    wall_ms: float                      # wall time from pose to submit done
-    drain_ms: float                     # wall time per phase
+    cpu_ms: float  # render main thread CPU time this frame, excluding vsync wait
+    gpu_ms: float  # GPU time of the draw (timer query; llvmpipe: CPU threads)
+    wall_ms: float  # wall time from pose to submit done
+    drain_ms: float  # wall time per phase
     upload_ms: float
     draw_ms: float
     submit_ms: float
-    points: int                         # points drawn (per eye)
-    nodes: int                          # nodes drawn
-    uploads: int                        # nodes uploaded this frame
+    points: int  # points drawn (per eye)
+    nodes: int  # nodes drawn
+    uploads: int  # nodes uploaded this frame
     upload_points: int = 0
     resident_nodes: int = 0
     resident_points: int = 0
-    missed: int = 0                     # vsyncs missed before this frame
-    draw_list_frame: int = -1           # pose frame of the draw list drawn
-    pose_to_draw_ms: float = -1.0       # pose publish -> its draw list received (when new)
-    overhead_ms: float = 0.0            # main-thread CPU outside pipeline.render and submit (the runtime's own)
-    pipeline: str = ""                  # pipeline | simple_points
+    missed: int = 0  # vsyncs missed before this frame
+    draw_list_frame: int = -1  # pose frame of the draw list drawn
+    pose_to_draw_ms: float = -1.0  # pose publish -> its draw list received (when new)
+    overhead_ms: float = 0.0  # main-thread CPU outside pipeline.render and submit (the runtime's own)
+    pipeline: str = ""  # pipeline | simple_points
     load_ms: list = field(default_factory=list)  # per node uploaded this frame: first requested -> on the GPU
-    lod_answer_ms: float = -1.0         # pose publish -> lod sent the answering draw list; -1 when none new
-    budget: int = -1                    # points: the budget of the draw list drawn (lod's dynamic budget); -1 before the first
+    lod_answer_ms: float = -1.0  # pose publish -> lod sent the answering draw list; -1 when none new
+    budget: int = -1  # points: the budget of the draw list drawn (lod's dynamic budget); -1 before the first
 
 
 # ---- loading (lod -> loader -> render -> loader) ----------------------------------------------
+
 
 @message
 class LoadRequest:
     TYPE: ClassVar[str] = "load_request"
     seq: int
     clouds: np.ndarray = array(np.int32)
-    nodes: np.ndarray = array(np.int32)   # highest priority first; replaces earlier requests
+    nodes: np.ndarray = array(np.int32)  # highest priority first; replaces earlier requests
     scheme: str = "rgb"
 
 
 @message
 class NodeReady:
     TYPE: ClassVar[str] = "node_ready"
-    epoch: int                          # loader instance; slots of other epochs are stale
+    epoch: int  # loader instance; slots of other epochs are stale
     slot: int
     cloud: int
     node: int
-    count: int                          # points
-    layout: str                         # protocol.point_layout layout name
+    count: int  # points
+    layout: str  # protocol.point_layout layout name
     scheme: str
-    origin: list                        # 3 float64, node origin in dataset world units
+    origin: list  # 3 float64, node origin in dataset world units
     depth: int
     nbytes: int
-    requested_ts: float = 0.0           # s, ts of the load request that asked for it
+    requested_ts: float = 0.0  # s, ts of the load request that asked for it
     read_ms: float = 0.0
-    gen: int = 0                        # the slot's generation when written (pool header)
+    gen: int = 0  # the slot's generation when written (pool header)
 
 
 @message
 class SlotRelease:
     TYPE: ClassVar[str] = "slot_release"
     epoch: int
-    slots: list                         # [slot, gen] pairs render has copied (or dropped); gen: node_ready.gen
+    slots: list  # [slot, gen] pairs render has copied (or dropped); gen: node_ready.gen
 
 
 @message
@@ -167,22 +172,24 @@ class RenderHello:
 
 # ---- interaction ------------------------------------------------------------------------------
 
+
 @message
 class InputEvent:
     TYPE: ClassVar[str] = "input"
-    source: str                         # hmd | keyboard | mouse | api
-    kind: str                           # key | button | axis | move
-    code: str                           # e.g. "w", "trigger", "trackpad"
+    source: str  # hmd | keyboard | mouse | api
+    kind: str  # key | button | axis | move
+    code: str  # e.g. "w", "trigger", "trackpad"
     value: list = field(default_factory=list)
 
 
 @message
 class RigMove:
     """Interaction to render: move the viewer's rig (any HMD)."""
+
     TYPE: ClassVar[str] = "rig_move"
-    translate: list | None = None       # 3 float, scene units
-    yaw: float | None = None            # degrees, turn about the vertical through the head
-    reset: bool = False                 # rig back to the identity (after the move)
+    translate: list | None = None  # 3 float, scene units
+    yaw: float | None = None  # degrees, turn about the vertical through the head
+    reset: bool = False  # rig back to the identity (after the move)
 
     def check(self) -> None:
         if self.translate is not None and (len(self.translate) != 3 or not np.isfinite(self.translate).all()):
@@ -195,9 +202,10 @@ class RigMove:
 class CloudModel:
     """Interaction to render and lod: a cloud's whole model matrix (not a delta), on every change
     and every second (a restarted render or lod catches up; the same matrix twice is a no-op)."""
+
     TYPE: ClassVar[str] = "cloud_model"
     cloud: int
-    matrix: np.ndarray = array(np.float64, width=4)   # world -> scene, 4 rows
+    matrix: np.ndarray = array(np.float64, width=4)  # world -> scene, 4 rows
 
     def check(self) -> None:
         if self.matrix.shape != (4, 4) or not np.isfinite(self.matrix).all():
@@ -208,6 +216,7 @@ class CloudModel:
 class ConfigChange:
     """Interaction to the launcher: the user switched a technique (a key, a button); the launcher
     validates it and publishes the new config to everyone."""
+
     TYPE: ClassVar[str] = "config_change"
     values: dict
 
@@ -215,6 +224,7 @@ class ConfigChange:
 @message
 class ShutdownAsked:
     """Interaction to the launcher: the user asked to stop (Esc, the desktop window closed)."""
+
     TYPE: ClassVar[str] = "shutdown_asked"
     source: str = ""
 
@@ -222,8 +232,8 @@ class ShutdownAsked:
 @message
 class Overlay:
     TYPE: ClassVar[str] = "overlay"
-    seq: int                            # increases with every change (the same seq again: nothing new)
-    clouds: np.ndarray = array(np.int32, optional=True)    # cloud of each picked point
+    seq: int  # increases with every change (the same seq again: nothing new)
+    clouds: np.ndarray = array(np.int32, optional=True)  # cloud of each picked point
     points: np.ndarray = array(np.float64, width=3, optional=True)  # in their cloud's world coordinates
     segments: np.ndarray = array(np.int32, width=2, optional=True)  # indices into points: one per measurement
-    labels: list = field(default_factory=list)   # per measurement: its text (distance and CRS unit)
+    labels: list = field(default_factory=list)  # per measurement: its text (distance and CRS unit)

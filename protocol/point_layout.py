@@ -9,6 +9,7 @@ CPU is what makes UTM-scale coordinates (1e6..1e7 m) render without jitter at 1 
 A slot's bytes: ``positions[count, 3] float32`` then ``attribute[count]`` of :data:`ATTRIBUTE_DTYPE`
 for the layout (nothing for layouts without an attribute), each section padded to 16 bytes.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -20,9 +21,9 @@ SCHEME_COLUMNS: dict[str, tuple[str, ...]] = {
     "rgb": ("red", "green", "blue"),
     "classification": ("classification",),
     "intensity": ("intensity",),
-    "elevation": (),            # from z in the shader
+    "elevation": (),  # from z in the shader
     "return_number": ("return_number", "number_of_returns"),
-    "level": (),                # from the node's depth, a per-draw value
+    "level": (),  # from the node's depth, a per-draw value
 }
 
 #: colour scheme -> layout name (how the attribute is packed for the GPU)
@@ -87,7 +88,7 @@ class SlotLayout:
         if dt is None:
             return pos, None
         start = self.position_bytes
-        attr = np.frombuffer(mv[start: start + self.count * dt.itemsize], dtype=dt.base if dt.shape else dt)
+        attr = np.frombuffer(mv[start : start + self.count * dt.itemsize], dtype=dt.base if dt.shape else dt)
         if dt.shape:
             attr = attr.reshape((self.count,) + dt.shape)
         return pos, attr

@@ -19,6 +19,7 @@ Why not ``multiprocessing.shared_memory``: before Python 3.13 every process that
 registers the segment with its resource tracker, which unlinks it when that process exits (the
 loader's restart would then find no pool). ``_posixshmem`` + ``mmap`` has no such side effect.
 """
+
 from __future__ import annotations
 
 import errno
@@ -34,7 +35,7 @@ except ImportError:  # pragma: no cover - Windows
 
 SHM_DIR = Path("/dev/shm")
 PAGE = 4096
-BYTES_PER_POINT_MAX = 16        # float32 xyz + rgba8, the widest layout
+BYTES_PER_POINT_MAX = 16  # float32 xyz + rgba8, the widest layout
 
 
 def _free_bytes() -> int:
@@ -59,7 +60,7 @@ def slot_bytes_for(max_points: int) -> int:
 
 @dataclass(frozen=True)
 class PoolSpec:
-    name: str           # segment name without the leading slash
+    name: str  # segment name without the leading slash
     slots: int
     slot_bytes: int
 
@@ -75,11 +76,11 @@ class PoolSpec:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "PoolSpec":
+    def from_dict(cls, d: dict) -> PoolSpec:
         return cls(name=str(d["name"]), slots=int(d["slots"]), slot_bytes=int(d["slot_bytes"]))
 
     @classmethod
-    def for_budget(cls, name: str, memory_bytes: int, max_points: int, min_slots: int = 4) -> "PoolSpec":
+    def for_budget(cls, name: str, memory_bytes: int, max_points: int, min_slots: int = 4) -> PoolSpec:
         sb = slot_bytes_for(max_points)
         return cls(name=name, slots=max(min_slots, int(memory_bytes) // sb), slot_bytes=sb)
 
@@ -99,17 +100,18 @@ class Pool:
         self._view = memoryview(mm)
         self.owner = owner
         import numpy as np
-        self.gen = np.frombuffer(self._view[: spec.slots * 8], dtype=np.uint64)   # per-slot generation
+
+        self.gen = np.frombuffer(self._view[: spec.slots * 8], dtype=np.uint64)  # per-slot generation
 
     @classmethod
-    def create(cls, spec: PoolSpec) -> "Pool":
+    def create(cls, spec: PoolSpec) -> Pool:
         try:
             fd = _open(spec.name, os.O_CREAT | os.O_EXCL | os.O_RDWR)
         except FileExistsError:
             raise ShmError(f"shared-memory segment {spec.name} already exists (another run?).") from None
         try:
             free = _free_bytes()
-            if free and spec.nbytes > free:     # refused before a page is touched (fallocate would fill RAM first)
+            if free and spec.nbytes > free:  # refused before a page is touched (fallocate would fill RAM first)
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
             os.ftruncate(fd, spec.nbytes)
             # ftruncate alone reserves nothing on tmpfs: a pool larger than /dev/shm would be accepted
@@ -118,7 +120,7 @@ class Pool:
             if hasattr(os, "posix_fallocate"):
                 os.posix_fallocate(fd, 0, spec.nbytes)
             mm = mmap.mmap(fd, spec.nbytes)
-        except BaseException as exc:       # also Ctrl-C during a long fallocate: no segment left
+        except BaseException as exc:  # also Ctrl-C during a long fallocate: no segment left
             os.close(fd)
             unlink(spec.name)
             if not isinstance(exc, OSError):
@@ -131,7 +133,7 @@ class Pool:
         return cls(spec, mm, owner=True)
 
     @classmethod
-    def attach(cls, spec: PoolSpec) -> "Pool":
+    def attach(cls, spec: PoolSpec) -> Pool:
         try:
             fd = _open(spec.name, os.O_RDWR)
         except FileNotFoundError:
@@ -149,7 +151,7 @@ class Pool:
         if not 0 <= i < self.spec.slots:
             raise IndexError(f"slot {i} outside pool of {self.spec.slots}")
         start = self.spec.header_bytes + i * self.spec.slot_bytes
-        return self._view[start: start + self.spec.slot_bytes]
+        return self._view[start : start + self.spec.slot_bytes]
 
     def close(self) -> None:
         try:

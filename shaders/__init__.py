@@ -8,12 +8,13 @@ pipeline compile exactly the code an enabled technique needs instead of branchin
 The sources ship as package data and are read through :mod:`importlib.resources`, so they work
 from a wheel as well as from the checkout.
 """
+
 from __future__ import annotations
 
 import re
-from functools import lru_cache
+from collections.abc import Mapping
+from functools import cache
 from importlib import resources
-from typing import Mapping
 
 GLSL_VERSION = "#version 450 core"
 STAGES = ("vertex", "fragment", "compute")
@@ -28,11 +29,14 @@ class ShaderSourceError(ValueError):
 
 def available() -> list[str]:
     """Names of the programs shipped in this package (file stems; ``_*.glsl`` are include snippets)."""
-    return sorted(p.name[:-5] for p in resources.files(__name__).iterdir()
-                  if p.name.endswith(".glsl") and not p.name.startswith("_"))
+    return sorted(
+        p.name[:-5]
+        for p in resources.files(__name__).iterdir()
+        if p.name.endswith(".glsl") and not p.name.startswith("_")
+    )
 
 
-@lru_cache(maxsize=None)
+@cache
 def _read(filename: str) -> str:
     path = resources.files(__name__) / filename
     if not path.is_file():

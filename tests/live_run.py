@@ -1,5 +1,6 @@
 """Whole-run test support: a real `pcvr run` (launcher and every service as processes) in a run
 base of its own, waited for until it draws, and stopped with the checks every such test makes."""
+
 from __future__ import annotations
 
 import os
@@ -34,7 +35,7 @@ def until(pred, timeout: float, what: str, step: float = 0.2, diagnose=None):
     if diagnose is not None:
         try:
             extra = "\n" + diagnose()
-        except Exception as exc:                   # the diagnosis must not hide the timeout
+        except Exception as exc:  # the diagnosis must not hide the timeout
             extra = f"\n(no diagnosis: {exc!r})"
     raise AssertionError(f"timed out waiting for {what} (last: {last!r}){extra}")
 
@@ -46,8 +47,10 @@ def diagnosis(client: Client, info, log_lines: int = 60) -> str:
     try:
         st = client.status()
         for name, s in st.services.items():
-            lines.append(f"{name}: alive={s.get('alive')} pid={s.get('pid')} restarts={s.get('restarts')} "
-                         f"state={s.get('state')!r}")
+            lines.append(
+                f"{name}: alive={s.get('alive')} pid={s.get('pid')} restarts={s.get('restarts')} "
+                f"state={s.get('state')!r}"
+            )
     except ApiError as exc:
         lines.append(f"status: {exc}")
     log = Path(info.run_dir) / "pcvr.log"
@@ -58,8 +61,12 @@ def diagnosis(client: Client, info, log_lines: int = 60) -> str:
 
 def wait_drawn(client: Client, info, min_mean: float = 1000, timeout: float = 60):
     """Until the last frames drew more than ``min_mean`` points on average."""
-    return until(lambda: client.stats(frames=3).points["mean"] > min_mean, timeout, "points drawn",
-                 diagnose=lambda: diagnosis(client, info))
+    return until(
+        lambda: client.stats(frames=3).points["mean"] > min_mean,
+        timeout,
+        "points drawn",
+        diagnose=lambda: diagnosis(client, info),
+    )
 
 
 def png_rgb(data: bytes):
@@ -80,12 +87,31 @@ def build_autzen(tmp_path_factory, folder: str = "data") -> str:
     return str(out)
 
 
-def start_run(dataset: str, base: Path, *extra: str, hang_timeout: float | None = 4.0, first_frames_s: float = 60,
-              env_extra: dict | None = None):
+def start_run(
+    dataset: str,
+    base: Path,
+    *extra: str,
+    hang_timeout: float | None = 4.0,
+    first_frames_s: float = 60,
+    env_extra: dict | None = None,
+):
     """(process, run info, client, env) of a run at scale 0.15 with a fixed budget, drawing."""
     env = dict(os.environ, PCVR_RUN_BASE=str(base), **(env_extra or {}))
-    cmd = [sys.executable, "-m", "services.launcher.cli", "run", dataset, "--scale", "0.15", "--quiet",
-           "--memory", "64M", "--set", "dynamic_budget=off", *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "services.launcher.cli",
+        "run",
+        dataset,
+        "--scale",
+        "0.15",
+        "--quiet",
+        "--memory",
+        "64M",
+        "--set",
+        "dynamic_budget=off",
+        *extra,
+    ]
     if hang_timeout is not None:
         cmd += ["--hang-timeout", str(hang_timeout)]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, start_new_session=True)

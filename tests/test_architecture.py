@@ -1,5 +1,7 @@
-"""Import contracts (pyproject's [tool.importlinter]): protocol imports nothing of ours, only
-services/ui may import Qt, and no service imports the ui."""
+"""Import contracts (pyproject's [tool.importlinter]: the layers protocol < runtime < the four
+services < launcher < ui, the four services independent, Qt only in services/ui) and the style
+(pyproject's [tool.ruff]: lint and format)."""
+
 from __future__ import annotations
 
 import subprocess
@@ -14,3 +16,10 @@ def test_import_contracts_are_kept():
     proc = subprocess.run([str(lint), "--no-cache"], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
     assert "broken" in proc.stdout and " 0 broken" in proc.stdout
+
+
+def test_ruff_lint_and_format_are_clean():
+    ruff = Path(sys.executable).with_name("ruff")
+    for args in (["check", "."], ["format", "--check", "."]):
+        proc = subprocess.run([str(ruff), *args], cwd=ROOT, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]

@@ -1,5 +1,6 @@
 """The README stays true: its first lines are the two set-up commands, and it documents every
 config key the runtime accepts."""
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -4,6 +4,7 @@ Why one place: a point, a pivot, a ray's origin and a teleport target all arrive
 JSON (or a binding's numbers), and every command must reject them with the same plain message
 (a ValueError becomes the command's error reply) instead of failing deep inside numpy.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -5,6 +5,7 @@ Transforms from a drag or the trackpad are a stream (many per second) and carry 
 the service saves those at most twice a second, and a one-off transform (``[`` ``]`` ``=`` ``-``,
 the API) at once.
 """
+
 from __future__ import annotations
 
 import math
@@ -19,24 +20,33 @@ class Intent:
     """An input the interaction service acts on itself, because it needs the scene model: ``grip``
     (held or not), ``pick``, ``measure_clear``, ``transform``, ``teleport``, ``menu`` (nothing is
     bound to the menu button yet)."""
+
     name: str
     args: dict = field(default_factory=dict)
 
 
 MOVE_KEYS = {"w": (0, 1, 0), "s": (0, -1, 0), "a": (-1, 0, 0), "d": (1, 0, 0), "r": (0, 0, 1), "f": (0, 0, -1)}
 TURN_KEYS = {"left": 15.0, "right": -15.0, "q": 15.0, "e": -15.0}
-TOGGLE_KEYS = {"h": "hidden_mesh", "p": "paraboloids", "l": "edl", "o": "ssao", "i": "fill", "b": "blur",
-               "v": "reverse_painter", "x": "single_pass_stereo"}
+TOGGLE_KEYS = {
+    "h": "hidden_mesh",
+    "p": "paraboloids",
+    "l": "edl",
+    "o": "ssao",
+    "i": "fill",
+    "b": "blur",
+    "v": "reverse_painter",
+    "x": "single_pass_stereo",
+}
 SCHEME_KEYS = {str(i + 1): s for i, s in enumerate(cfg.COLOR_SCHEMES)}
 ROTATE_KEYS = {"[": 15.0, "]": -15.0}
 SCALE_KEYS = {"=": 1.25, "+": 1.25, "-": 1 / 1.25}
 #: OpenVR's numeric button ids (EVRButtonId) -> our names
 OPENVR_BUTTONS = {"33": "trigger", "2": "grip", "1": "menu", "32": "trackpad"}
 
-DRAG_DEG_PER_PX = 0.25      # grip + mouse drag: rotation
-DRAG_SCALE_PER_PX = 0.005   # grip + mouse drag up: scale up (exp)
-PAD_DEG = 5.0               # grip + trackpad x: degrees per event at full deflection
-PAD_SCALE = 0.05            # grip + trackpad y: relative scale per event at full deflection
+DRAG_DEG_PER_PX = 0.25  # grip + mouse drag: rotation
+DRAG_SCALE_PER_PX = 0.005  # grip + mouse drag up: scale up (exp)
+PAD_DEG = 5.0  # grip + trackpad x: degrees per event at full deflection
+PAD_SCALE = 0.05  # grip + trackpad y: relative scale per event at full deflection
 
 
 def map_event(ev: M.InputEvent, config: dict, step: float, grip: bool = False) -> list:
@@ -84,7 +94,7 @@ def map_event(ev: M.InputEvent, config: dict, step: float, grip: bool = False) -
             return [Intent("teleport", {"source": ev.source})]
     elif ev.kind == "button" and code == "trigger":
         args = {"source": ev.source}
-        if len(ev.value) >= 7:          # a controller ray in the scene frame: pressed, origin, direction
+        if len(ev.value) >= 7:  # a controller ray in the scene frame: pressed, origin, direction
             args["ray"] = [float(v) for v in ev.value[1:7]]
         return [Intent("pick", args)]
     elif ev.kind == "button" and code == "menu":
@@ -97,7 +107,11 @@ def map_event(ev: M.InputEvent, config: dict, step: float, grip: bool = False) -
     elif ev.kind == "move" and code == "look" and len(ev.value) >= 2:
         dx, dy = float(ev.value[0]), float(ev.value[1])
         if grip:
-            return [Intent("transform", {"rotate_z": dx * DRAG_DEG_PER_PX, "scale": math.exp(-dy * DRAG_SCALE_PER_PX),
-                                           "stream": True})]
+            return [
+                Intent(
+                    "transform",
+                    {"rotate_z": dx * DRAG_DEG_PER_PX, "scale": math.exp(-dy * DRAG_SCALE_PER_PX), "stream": True},
+                )
+            ]
         return [M.RigMove(yaw=-dx * 0.2)]
     return []

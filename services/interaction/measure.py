@@ -12,6 +12,7 @@ Reported: ``dx, dy, dz`` (b - a, world units), ``horizontal`` (hypot of dx, dy),
 (grid bearing of a->b, clockwise from +y / grid north), the CRS ``unit`` and ``slope_m`` in metres
 when the unit is known.
 """
+
 from __future__ import annotations
 
 import math
@@ -23,10 +24,19 @@ from services.interaction import transforms as T
 
 
 def point_record(pid: str, hit, unit: dict, model: np.ndarray, how: str) -> dict:
-    return {"id": pid, "cloud": hit.cloud, "node": hit.node, "index": hit.index,
-            "world": list(hit.world), "quantized": list(hit.quantized),
-            "scene": T.to_scene(model, hit.world).tolist(), "unit": unit["name"],
-            "offset": hit.offset, "ray_t": hit.t, "how": how}
+    return {
+        "id": pid,
+        "cloud": hit.cloud,
+        "node": hit.node,
+        "index": hit.index,
+        "world": list(hit.world),
+        "quantized": list(hit.quantized),
+        "scene": T.to_scene(model, hit.world).tolist(),
+        "unit": unit["name"],
+        "offset": hit.offset,
+        "ray_t": hit.t,
+        "how": how,
+    }
 
 
 def quantized_length(q, scale) -> np.ndarray:
@@ -48,25 +58,40 @@ def distance(a: dict, b: dict, scales: list, models: list) -> dict:
         q = np.asarray(b["quantized"], np.int64) - np.asarray(a["quantized"], np.int64)
         d = quantized_length(q, scales[ca])
         how = "quantized"
-    else:      # across clouds: b through both placements into a's world frame
+    else:  # across clouds: b through both placements into a's world frame
         bw = T.to_world(models[ca], T.to_scene(models[cb], b["world"]))
         d = bw - np.asarray(a["world"], np.float64)
         how = "scene placement"
     dx, dy, dz = (float(v) for v in d)
     horizontal = math.hypot(dx, dy)
     slope = math.hypot(dx, dy, dz)
-    return {"a": a["id"], "b": b["id"], "dx": dx, "dy": dy, "dz": dz, "horizontal": horizontal,
-            "vertical": abs(dz), "slope": slope,
-            "slope_angle_deg": math.degrees(math.atan2(dz, horizontal)) if slope else 0.0,
-            "azimuth_deg": math.degrees(math.atan2(dx, dy)) % 360.0 if horizontal else 0.0,
-            "how": how}
+    return {
+        "a": a["id"],
+        "b": b["id"],
+        "dx": dx,
+        "dy": dy,
+        "dz": dz,
+        "horizontal": horizontal,
+        "vertical": abs(dz),
+        "slope": slope,
+        "slope_angle_deg": math.degrees(math.atan2(dz, horizontal)) if slope else 0.0,
+        "azimuth_deg": math.degrees(math.atan2(dx, dy)) % 360.0 if horizontal else 0.0,
+        "how": how,
+    }
 
 
 def measurement(mid: str, a: dict, b: dict, scales: list, models: list, unit: dict) -> dict:
     """The record of measurement ``mid`` from ``a`` to ``b``, built whole (the lengths in metres too,
     when ``unit``, the CRS unit of ``a``'s cloud, has a known length) so it is saved once."""
-    m = {"id": mid, **distance(a, b, scales, models), "unit": a["unit"], "world_a": a["world"], "world_b": b["world"],
-         "cloud_a": a["cloud"], "cloud_b": b["cloud"]}
+    m = {
+        "id": mid,
+        **distance(a, b, scales, models),
+        "unit": a["unit"],
+        "world_a": a["world"],
+        "world_b": b["world"],
+        "cloud_a": a["cloud"],
+        "cloud_b": b["cloud"],
+    }
     if unit["metres"]:
         m["metres_per_unit"] = unit["metres"]
         for k in ("horizontal", "vertical", "slope"):

@@ -15,6 +15,7 @@ Ray picks return the *first* point along the ray (smallest ray parameter ``t > 0
 distance from the ray is at most ``radius + t * tan_px`` world units: a cylinder of ``radius``
 plus a cone of a few pixels around the line of sight, so a pick is as forgiving near as far.
 """
+
 from __future__ import annotations
 
 from collections import OrderedDict
@@ -30,11 +31,11 @@ from protocol.dataset import Dataset
 class Hit:
     cloud: int
     node: int
-    index: int                      # row of the point inside the node's record batch
+    index: int  # row of the point inside the node's record batch
     quantized: tuple[int, int, int]  # the stored integers (world = int * scale + offset)
     world: tuple[float, float, float]
-    offset: float                   # world units: query -> point (nearest) or ray -> point (ray)
-    t: float | None = None          # world units along the ray (ray picks)
+    offset: float  # world units: query -> point (nearest) or ray -> point (ray)
+    t: float | None = None  # world units along the ray (ray picks)
     nodes_read: int = 0
 
 
@@ -81,8 +82,16 @@ class CloudIndex:
     def hit(self, cloud: int, node: int, i: int, offset: float, t: float | None, reads: int) -> Hit:
         q = self.ints(node)[i]
         w = q * self.scale + self.offset
-        return Hit(cloud, int(node), int(i), tuple(int(v) for v in q), tuple(float(v) for v in w),
-                   float(offset), None if t is None else float(t), reads)
+        return Hit(
+            cloud,
+            int(node),
+            int(i),
+            tuple(int(v) for v in q),
+            tuple(float(v) for v in w),
+            float(offset),
+            None if t is None else float(t),
+            reads,
+        )
 
 
 def _best_first(index: CloudIndex, nodes: np.ndarray, bound: np.ndarray, best: float, score):
@@ -121,7 +130,7 @@ def nearest(index: CloudIndex, cloud: int, q, radius: float, nodes: np.ndarray) 
     best, where, reads = _best_first(index, nodes, np.einsum("ij,ij->i", gap, gap), float(radius) ** 2, closest)
     if where is None:
         return None
-    return index.hit(cloud, where[0], where[1], best ** 0.5, None, reads)
+    return index.hit(cloud, where[0], where[1], best**0.5, None, reads)
 
 
 def _slabs(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,8 +145,7 @@ def _slabs(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tupl
     return tmin.max(axis=1), tmax.min(axis=1)
 
 
-def first_on_ray(index: CloudIndex, cloud: int, o, d, radius: float, tan_px: float,
-                 nodes: np.ndarray) -> Hit | None:
+def first_on_ray(index: CloudIndex, cloud: int, o, d, radius: float, tan_px: float, nodes: np.ndarray) -> Hit | None:
     """The first data point along the ray ``o + t d`` (world, ``d`` unit) within
     ``radius + t * tan_px`` of it, among ``nodes``."""
     o = np.asarray(o, np.float64).reshape(3)

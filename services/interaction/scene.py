@@ -12,6 +12,7 @@ old matrix back; a stream of them (a drag, the trackpad: many a second) at most 
 on :meth:`Scene.close`. A corrupt state file is renamed aside (``<name>.corrupt-<time>``) with a
 warning, so the next save does not destroy what may still be recovered by hand.
 """
+
 from __future__ import annotations
 
 import json
@@ -31,19 +32,20 @@ from services.interaction.arguments import clouds_named, fmt_point, vec3
 from services.interaction.measure import measurement, measurement_label, point_record
 from services.interaction.picking import CloudIndex, first_on_ray, nearest
 
-PICK_RADIUS = 1.0           # world units: a world-coordinate pick snaps at most this far
-PICK_RADIUS_PX = 6.0        # pixels: default cone of a ray pick
-STREAM_SAVE_S = 0.5         # a stream of transforms is saved at most this often
+PICK_RADIUS = 1.0  # world units: a world-coordinate pick snaps at most this far
+PICK_RADIUS_PX = 6.0  # pixels: default cone of a ray pick
+STREAM_SAVE_S = 0.5  # a stream of transforms is saved at most this often
 
 log = logging.getLogger("interaction")
 
 
 class OverlayContent(NamedTuple):
     """What render draws over the clouds, as arrays ready for the overlay message."""
-    clouds: np.ndarray          # int32[n]: the cloud of each picked point
-    world: np.ndarray           # float64[n, 3]: each picked point in its cloud's world coordinates
-    segments: np.ndarray        # int32[m, 2]: indices into the points, one line per measurement
-    labels: list                # per measurement: its distance and CRS unit
+
+    clouds: np.ndarray  # int32[n]: the cloud of each picked point
+    world: np.ndarray  # float64[n, 3]: each picked point in its cloud's world coordinates
+    segments: np.ndarray  # int32[m, 2]: indices into the points, one line per measurement
+    labels: list  # per measurement: its distance and CRS unit
 
 
 class Scene:
@@ -62,12 +64,14 @@ class Scene:
         self._next_p = saved.get("next_point", 1)
         self._next_m = saved.get("next_measurement", 1)
         moved = saved.get("models", {})
-        self.models = [np.asarray(moved[str(c)], np.float64).reshape(4, 4) if str(c) in moved else m.copy()
-                       for c, m in enumerate(self.initial)]
-        self.pending: str | None = None      # the trigger's first point, waiting for a second
-        self.selected = 0                    # the cloud of the last pick: what a key or a drag transforms
-        self.resident: dict[int, np.ndarray] = {}    # cloud -> node ids render reports on the GPU
-        self.models_saved = 0.0              # monotonic time of the last save of moved matrices
+        self.models = [
+            np.asarray(moved[str(c)], np.float64).reshape(4, 4) if str(c) in moved else m.copy()
+            for c, m in enumerate(self.initial)
+        ]
+        self.pending: str | None = None  # the trigger's first point, waiting for a second
+        self.selected = 0  # the cloud of the last pick: what a key or a drag transforms
+        self.resident: dict[int, np.ndarray] = {}  # cloud -> node ids render reports on the GPU
+        self.models_saved = 0.0  # monotonic time of the last save of moved matrices
         self._models_dirty = False
 
     # ---- picking ----------------------------------------------------------------------------------
@@ -108,13 +112,24 @@ class Scene:
                 best = h
         if best is None:
             unit = self.index[clouds_named(cloud, len(self.datasets))[0]].unit["name"]
-            raise ValueError(f"no data point within {r:g} {unit} of {fmt_point(q)} ({frame} coordinates, "
-                             f"{'resident nodes' if scope == 'resident' else 'whole dataset'}).")
+            raise ValueError(
+                f"no data point within {r:g} {unit} of {fmt_point(q)} ({frame} coordinates, "
+                f"{'resident nodes' if scope == 'resident' else 'whole dataset'})."
+            )
         return self._record(best, f"pick {frame}", t0)
 
-    def pick_ray(self, origin, direction, frame: str = "scene", radius=None, radius_px=None,
-                 scope: str = "resident", cloud=None, how: str = "ray",
-                 focal_px: Callable[[], float] | None = None) -> dict:
+    def pick_ray(
+        self,
+        origin,
+        direction,
+        frame: str = "scene",
+        radius=None,
+        radius_px=None,
+        scope: str = "resident",
+        cloud=None,
+        how: str = "ray",
+        focal_px: Callable[[], float] | None = None,
+    ) -> dict:
         """The first data point along the ray over the clouds, saved as a new point.
 
         ``focal_px`` (the viewer's focal length in pixels) is asked for only when a pixel radius
@@ -138,13 +153,15 @@ class Scene:
             else:
                 ow, dw, k = o, d / np.linalg.norm(d), 1.0
             h = first_on_ray(self.index[c], c, ow, dw, r, tan_px, self._nodes(c, scope))
-            if h is not None and h.t / k < best_t:        # in the request's frame: clouds differ in scale
+            if h is not None and h.t / k < best_t:  # in the request's frame: clouds differ in scale
                 best, best_t = h, h.t / k
         if best is None:
             what = f"{radius_px:g} px" if radius_px is not None else ""
             what += (" + " if what and r else "") + (f"{r:g} world units" if r else "")
-            raise ValueError(f"no data point within {what} of the ray from {fmt_point(o)} along {fmt_point(d)} "
-                             f"({frame} coordinates, {'resident nodes' if scope == 'resident' else 'whole dataset'}).")
+            raise ValueError(
+                f"no data point within {what} of the ray from {fmt_point(o)} along {fmt_point(d)} "
+                f"({frame} coordinates, {'resident nodes' if scope == 'resident' else 'whole dataset'})."
+            )
         return self._record(best, how, t0)
 
     # ---- measuring --------------------------------------------------------------------------------
@@ -191,15 +208,15 @@ class Scene:
 
     def teleport_target(self) -> np.ndarray:
         """Where a teleport goes (scene coordinates): the waiting point, else the last picked one."""
-        target = self.points.get(self.pending or "") or (
-            self.points[list(self.points)[-1]] if self.points else None)
+        target = self.points.get(self.pending or "") or (self.points[list(self.points)[-1]] if self.points else None)
         if target is None:
             raise ValueError("pick a point first (trigger or m), then teleport to it.")
         return T.to_scene(self.models[target["cloud"]], target["world"])
 
     # ---- placing the clouds -----------------------------------------------------------------------
-    def transform(self, cloud, scale=None, rotate_z=None, pivot=None, reset: bool = False, matrix=None,
-                  stream: bool = False) -> dict:
+    def transform(
+        self, cloud, scale=None, rotate_z=None, pivot=None, reset: bool = False, matrix=None, stream: bool = False
+    ) -> dict:
         """Scale/rotate (about ``pivot``, default the cloud's centre), set or reset a cloud's model
         matrix; the new placement."""
         (c,) = clouds_named(cloud, len(self.datasets))
@@ -209,17 +226,24 @@ class Scene:
             new = self.initial[c].copy() if reset else self.models[c]
             if scale is not None or rotate_z:
                 ds = self.datasets[c].meta
-                new = T.compose(new, scale=None if scale is None else float(scale),
-                                rotate={"z": float(rotate_z)} if rotate_z else None,
-                                pivot=None if pivot is None else vec3(pivot, "pivot"),
-                                bbox=(ds.bbox_min, ds.bbox_max))
+                new = T.compose(
+                    new,
+                    scale=None if scale is None else float(scale),
+                    rotate={"z": float(rotate_z)} if rotate_z else None,
+                    pivot=None if pivot is None else vec3(pivot, "pivot"),
+                    bbox=(ds.bbox_min, ds.bbox_max),
+                )
         self.models[c] = new
         self._models_dirty = True
         self.save_models(force=not stream)
         ds = self.datasets[c].meta
-        return {"cloud": c, "matrix": new.ravel().tolist(), "scale": T.uniform_scale(new),
-                "rotate_z_deg": math.degrees(math.atan2(new[1, 0], new[0, 0])),
-                "centre": T.centre(new, ds.bbox_min, ds.bbox_max).tolist()}
+        return {
+            "cloud": c,
+            "matrix": new.ravel().tolist(),
+            "scale": T.uniform_scale(new),
+            "rotate_z_deg": math.degrees(math.atan2(new[1, 0], new[0, 0])),
+            "centre": T.centre(new, ds.bbox_min, ds.bbox_max).tolist(),
+        }
 
     def moved(self) -> list[tuple[int, list]]:
         """``(cloud, 16 floats)`` of every cloud placed away from its initial arrangement."""
@@ -254,9 +278,17 @@ class Scene:
         if self.path is None:
             return
         tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"points": self.points, "measurements": self.measurements,
-                                   "models": {str(c): m for c, m in self.moved()},
-                                   "next_point": self._next_p, "next_measurement": self._next_m}))
+        tmp.write_text(
+            json.dumps(
+                {
+                    "points": self.points,
+                    "measurements": self.measurements,
+                    "models": {str(c): m for c, m in self.moved()},
+                    "next_point": self._next_p,
+                    "next_measurement": self._next_m,
+                }
+            )
+        )
         os.replace(tmp, self.path)
 
     def close(self) -> None:
@@ -284,9 +316,13 @@ def _read_state(path: Path) -> dict:
             raise ValueError(f"a JSON {type(raw).__name__}, not an object")
         points = dict(raw.get("points", {}))
         meas = list(raw.get("measurements", []))
-        return {"points": points, "measurements": meas, "models": dict(raw.get("models", {})),
-                "next_point": int(raw.get("next_point", len(points) + 1)),
-                "next_measurement": int(raw.get("next_measurement", len(meas) + 1))}
+        return {
+            "points": points,
+            "measurements": meas,
+            "models": dict(raw.get("models", {})),
+            "next_point": int(raw.get("next_point", len(points) + 1)),
+            "next_measurement": int(raw.get("next_measurement", len(meas) + 1)),
+        }
     except (ValueError, TypeError) as exc:
         aside = path.with_name(f"{path.name}.corrupt-{time.strftime('%Y%m%d-%H%M%S')}")
         try:
@@ -294,6 +330,7 @@ def _read_state(path: Path) -> dict:
             where = f"moved to {aside.name}"
         except OSError as err:
             where = f"could not be moved aside ({err})"
-        log.warning("%s is corrupt (%s): %s; starting without saved points, measurements and transforms",
-                    path, exc, where)
+        log.warning(
+            "%s is corrupt (%s): %s; starting without saved points, measurements and transforms", path, exc, where
+        )
         return {}

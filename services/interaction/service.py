@@ -24,6 +24,7 @@ every second so a restarted render or lod catches up; render hands an overlay to
 when its content differs, so a repeat costs little, and the seq grows with every change.
 Every socket is read through :func:`services.runtime.transport.receive`: a malformed message is skipped.
 """
+
 from __future__ import annotations
 
 import time
@@ -43,14 +44,14 @@ from services.runtime.service import Service, service_main
 from services.runtime.transport import receive
 
 
-
 class Interaction(Service):
     name = "interaction"
 
     def __init__(self, run_dir: str):
         super().__init__(run_dir)
-        self.events = self.socket(zmq.SUB, connect="render_pub",
-                                  subscribe=(M.InputEvent.TYPE, M.Pose.TYPE, M.Resident.TYPE), hwm=200)
+        self.events = self.socket(
+            zmq.SUB, connect="render_pub", subscribe=(M.InputEvent.TYPE, M.Pose.TYPE, M.Resident.TYPE), hwm=200
+        )
         self.control.setsockopt(zmq.SUBSCRIBE, M.InputEvent.TYPE.encode())
         self.pub = self.socket(zmq.PUB, bind="interaction_pub")
         arrangement = self.info.scene
@@ -59,25 +60,52 @@ class Interaction(Service):
         self.scene = Scene(self.info.datasets, arrangement.get("models", []), Path(run_dir) / "interaction.json")
         self.pose: M.Pose | None = None
         self.grip = False
-        self.counts = {"events": 0, "actions": 0, "picks": 0, "measurements": len(self.scene.measurements),
-                       "transforms": 0, "pick_ms": 0.0}
-        self.answer_requests({A.MeasurePick: self.measure_pick, A.MeasureRay: self.measure_ray,
-                              A.MeasureDistance: self.measure_distance, A.MeasureList: self.measure_list,
-                              A.MeasureClear: self.measure_clear, A.TransformRequest: self.transform,
-                              A.NavigateRequest: self.navigate})
+        self.counts = {
+            "events": 0,
+            "actions": 0,
+            "picks": 0,
+            "measurements": len(self.scene.measurements),
+            "transforms": 0,
+            "pick_ms": 0.0,
+        }
+        self.answer_requests(
+            {
+                A.MeasurePick: self.measure_pick,
+                A.MeasureRay: self.measure_ray,
+                A.MeasureDistance: self.measure_distance,
+                A.MeasureList: self.measure_list,
+                A.MeasureClear: self.measure_clear,
+                A.TransformRequest: self.transform,
+                A.NavigateRequest: self.navigate,
+            }
+        )
         self._last_republish = 0.0
         self._overlay_key = None
         self._overlay_seq = 0
 
     # ---- the API requests: the request in, the scene's answer out -----------------------------------
     def measure_pick(self, r: A.MeasurePick) -> A.MeasurePickReply:
-        return codec.from_body(A.MeasurePickReply, self._picked(
-            self.scene.pick_point(r.xyz, r.cloud, r.frame, r.radius, r.scope)))
+        return codec.from_body(
+            A.MeasurePickReply, self._picked(self.scene.pick_point(r.xyz, r.cloud, r.frame, r.radius, r.scope))
+        )
 
     def measure_ray(self, r: A.MeasureRay) -> A.MeasureRayReply:
-        return codec.from_body(A.MeasureRayReply, self._picked(self.scene.pick_ray(
-            r.origin, r.direction, r.frame, r.radius, r.radius_px, r.scope, r.cloud, how="api ray",
-            focal_px=self._focal_px)))
+        return codec.from_body(
+            A.MeasureRayReply,
+            self._picked(
+                self.scene.pick_ray(
+                    r.origin,
+                    r.direction,
+                    r.frame,
+                    r.radius,
+                    r.radius_px,
+                    r.scope,
+                    r.cloud,
+                    how="api ray",
+                    focal_px=self._focal_px,
+                )
+            ),
+        )
 
     def measure_distance(self, r: A.MeasureDistance) -> A.MeasureDistanceReply:
         return codec.from_body(A.MeasureDistanceReply, self.scene.measure(r.a, r.b))
@@ -89,8 +117,10 @@ class Interaction(Service):
         return A.MeasureClearReply(self.scene.clear())
 
     def transform(self, r: A.TransformRequest) -> A.TransformReply:
-        return codec.from_body(A.TransformReply, self._transformed(
-            self.scene.transform(r.cloud, r.scale, r.rotate_z, r.pivot, r.reset, r.matrix)))
+        return codec.from_body(
+            A.TransformReply,
+            self._transformed(self.scene.transform(r.cloud, r.scale, r.rotate_z, r.pivot, r.reset, r.matrix)),
+        )
 
     def navigate(self, r: A.NavigateRequest) -> A.NavigateReply:
         move = self._navigate(r.translate, r.yaw, r.teleport, r.reset)
@@ -103,8 +133,16 @@ class Interaction(Service):
     def _picked(self, rec: dict) -> dict:
         self.counts["picks"] += 1
         self.counts["pick_ms"] = rec["pick_ms"]
-        self.log.info("picked %s: cloud %d node %d %s %s (%s, %.2f ms)", rec["id"], rec["cloud"], rec["node"],
-                      fmt_point(rec["world"]), rec["unit"], rec["how"], rec["pick_ms"])
+        self.log.info(
+            "picked %s: cloud %d node %d %s %s (%s, %.2f ms)",
+            rec["id"],
+            rec["cloud"],
+            rec["node"],
+            fmt_point(rec["world"]),
+            rec["unit"],
+            rec["how"],
+            rec["pick_ms"],
+        )
         return rec
 
     def _transformed(self, out: dict) -> dict:
@@ -125,7 +163,7 @@ class Interaction(Service):
         self.counts["events"] += 1
         try:
             actions = map_event(ev, self.config, self.step, self.grip)
-        except (ValueError, TypeError, AttributeError) as exc:     # e.g. a value that is no number
+        except (ValueError, TypeError, AttributeError) as exc:  # e.g. a value that is no number
             self.log.warning("skipped a malformed input event from %s: %s", ev.source, exc)
             return
         for action in actions:
@@ -151,17 +189,27 @@ class Interaction(Service):
                 origin, direction = a["ray"][:3], a["ray"][3:6]
             else:
                 origin, direction = viewer.eye_ray(self.pose)
-            rec = self._picked(self.scene.pick_ray(origin, direction, how=f"trigger ({a.get('source', '')})",
-                                                   focal_px=self._focal_px))
+            rec = self._picked(
+                self.scene.pick_ray(origin, direction, how=f"trigger ({a.get('source', '')})", focal_px=self._focal_px)
+            )
             m = self.scene.measure_from_pending(rec["id"])
             if m is not None:
-                self.log.info("measured %s: slope %.4f %s (horizontal %.4f, vertical %.4f)", m["id"], m["slope"],
-                              m["unit"], m["horizontal"], m["vertical"])
+                self.log.info(
+                    "measured %s: slope %.4f %s (horizontal %.4f, vertical %.4f)",
+                    m["id"],
+                    m["slope"],
+                    m["unit"],
+                    m["horizontal"],
+                    m["vertical"],
+                )
         elif action.name == "measure_clear":
             self.scene.clear()
         elif action.name == "transform":
-            self._transformed(self.scene.transform(self.scene.selected, scale=a.get("scale"),
-                                                   rotate_z=a.get("rotate_z"), stream=bool(a.get("stream"))))
+            self._transformed(
+                self.scene.transform(
+                    self.scene.selected, scale=a.get("scale"), rotate_z=a.get("rotate_z"), stream=bool(a.get("stream"))
+                )
+            )
         elif action.name == "teleport":
             target = self.scene.teleport_target()
             self._navigate(teleport=(target + np.array([0.0, 0.0, viewer.EYE_HEIGHT])).tolist())
@@ -211,8 +259,11 @@ class Interaction(Service):
                 self._last_republish = now
                 self.republish()
             self.counts["measurements"] = len(self.scene.measurements)
-            self.beat(f"listening: {self.counts['events']} events, {self.counts['actions']} actions, "
-                      f"{self.counts['picks']} picks", dict(self.counts))
+            self.beat(
+                f"listening: {self.counts['events']} events, {self.counts['actions']} actions, "
+                f"{self.counts['picks']} picks",
+                dict(self.counts),
+            )
             poller.poll(50)
 
     def close(self) -> None:

@@ -11,6 +11,7 @@ Matrices are 4x4 float64, column-vector convention, 16 numbers row-major on the 
 undoes the model matrix (:func:`to_world`), so measurements stay in the cloud's own coordinates
 whatever its placement.
 """
+
 from __future__ import annotations
 
 import math
@@ -67,8 +68,7 @@ def centre(model: np.ndarray, bbox_min, bbox_max) -> np.ndarray:
     return model[:3, :3] @ c + model[:3, 3]
 
 
-def compose(model, *, scale: float | None = None, rotate: dict | None = None,
-            pivot=None, bbox=None) -> np.ndarray:
+def compose(model, *, scale: float | None = None, rotate: dict | None = None, pivot=None, bbox=None) -> np.ndarray:
     """The new model matrix: ``model`` scaled by ``scale`` and rotated by ``rotate``
     (``{"z": degrees, ...}``, applied x, y, z) about ``pivot`` (scene; default the box centre)."""
     m = as_matrix(model)

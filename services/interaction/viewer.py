@@ -4,6 +4,7 @@ Why only read here: render owns the rig and moves it on a ``navigate`` action; i
 the pose to aim a pick along the line of sight, to turn a pick radius in pixels into an angle, and
 to turn a teleport target (scene coordinates) into a move of the rig relative to the head.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -11,7 +12,7 @@ import numpy as np
 from protocol import messages as M
 from services.interaction.arguments import vec3
 
-EYE_HEIGHT = 1.7            # scene units above the picked point after a teleport
+EYE_HEIGHT = 1.7  # scene units above the picked point after a teleport
 
 
 def eye_ray(pose: M.Pose | None) -> tuple[list, list]:

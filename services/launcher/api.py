@@ -10,6 +10,7 @@ carries on. Requests the launcher answers itself go through :data:`HANDLERS`; th
 reply. ``stats`` is answered when N more frames have been seen. REQ and DEALER clients both work
 (the ROUTER keeps whatever frames precede the payload).
 """
+
 from __future__ import annotations
 
 import base64
@@ -20,8 +21,8 @@ import math
 import os
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 from protocol import api as A
 from protocol import codec
@@ -38,6 +39,7 @@ _log = logging.getLogger("launcher")
 class ApiRequest:
     """One request on the ROUTER: where its answer goes, and whether it has had one (a handler
     that fails after answering must not answer twice)."""
+
     prefix: list
     env: Envelope
     answered: bool = False
@@ -46,16 +48,18 @@ class ApiRequest:
 @dataclass
 class StatsWait:
     """A ``stats`` request waiting for its frames."""
+
     request: ApiRequest
     frames: int
-    start: int                          # frames_seen when it counts from
+    start: int  # frames_seen when it counts from
     deadline: float
 
 
 @dataclass
 class FrameLog:
     """The frame stats and the newest pose render published, as the launcher saw them."""
-    frames: deque = field(default_factory=lambda: deque(maxlen=20000))   # (arrival monotonic, M.FrameStats)
+
+    frames: deque = field(default_factory=lambda: deque(maxlen=20000))  # (arrival monotonic, M.FrameStats)
     seen: int = 0
     last_pose: M.Pose | None = None
 
@@ -90,8 +94,7 @@ def handle(launcher, frames: list[bytes]) -> None:
         return
     request = ApiRequest(prefix, env)
     if env.type not in A.BY_TYPE:
-        answer(launcher.api, request,
-               error=f"unknown request type {env.type!r} (known: {', '.join(A.BY_TYPE)}).")
+        answer(launcher.api, request, error=f"unknown request type {env.type!r} (known: {', '.join(A.BY_TYPE)}).")
         return
     try:
         msg = codec.decode(env)
@@ -104,11 +107,14 @@ def handle(launcher, frames: list[bytes]) -> None:
     except (ProtocolError, cfg.ConfigError, ValueError, TypeError, KeyError) as exc:
         if not request.answered:
             answer(launcher.api, request, error=str(exc) or exc.__class__.__name__)
-    except Exception as exc:        # a bug of ours: the caller gets an answer, the run keeps serving
+    except Exception as exc:  # a bug of ours: the caller gets an answer, the run keeps serving
         _log.exception("API request %r failed", env.type)
         if not request.answered:
-            answer(launcher.api, request, error=f"the launcher could not answer {env.type!r} "
-                                                f"({exc.__class__.__name__}: {exc}); see pcvr.log.")
+            answer(
+                launcher.api,
+                request,
+                error=f"the launcher could not answer {env.type!r} ({exc.__class__.__name__}: {exc}); see pcvr.log.",
+            )
 
 
 def _prepared(msg):
@@ -126,26 +132,37 @@ def service_answer(request: ApiRequest, msg):
         return msg
     if isinstance(msg, A.EyeImage):
         from PIL import Image
+
         img = Image.frombytes("RGBA", (msg.width, msg.height), bytes(msg.rgba))
         buf = io.BytesIO()
         img.save(buf, format="PNG")
         return A.ScreenshotReply(msg.width, msg.height, msg.frame, base64.b64encode(buf.getvalue()).decode())
-    if msg.TYPE != f"{request.env.type}_reply":
+    if f"{request.env.type}_reply" != msg.TYPE:
         raise ValueError(f"a {msg.TYPE!r} does not answer {request.env.type!r}")
     return msg
 
 
 # ---- the requests the launcher answers itself --------------------------------------------------
 
+
 def _status(launcher, request, msg: A.StatusRequest) -> A.StatusReply:
     recent = [f for _, f in launcher.frame_log.newest(90)]
     pose = launcher.frame_log.last_pose
     return A.StatusReply(
-        run_id=launcher.run_id, run_dir=str(launcher.run_dir), uptime_s=time.monotonic() - launcher.started,
-        hmd=launcher.info.hmd, datasets=launcher.datasets, pool=launcher.pool_spec.to_dict(),
-        services=launcher.sup.status(), config_seq=launcher.config_seq, frames=launcher.frame_log.seen,
-        recent=summarize(recent), frame=frame_state(launcher), head=pose.head if pose else None,
-        scene=launcher.info.scene)
+        run_id=launcher.run_id,
+        run_dir=str(launcher.run_dir),
+        uptime_s=time.monotonic() - launcher.started,
+        hmd=launcher.info.hmd,
+        datasets=launcher.datasets,
+        pool=launcher.pool_spec.to_dict(),
+        services=launcher.sup.status(),
+        config_seq=launcher.config_seq,
+        frames=launcher.frame_log.seen,
+        recent=summarize(recent),
+        frame=frame_state(launcher),
+        head=pose.head if pose else None,
+        scene=launcher.info.scene,
+    )
 
 
 def _config_get(launcher, request, msg: A.ConfigGet) -> A.ConfigGetReply:
@@ -154,8 +171,15 @@ def _config_get(launcher, request, msg: A.ConfigGet) -> A.ConfigGetReply:
     if msg.key not in cfg.BY_NAME:
         raise ValueError(f"unknown config key {msg.key!r}.")
     k = cfg.BY_NAME[msg.key]
-    return A.ConfigGetReply(key=msg.key, value=_clean(launcher.config[msg.key]), default=_clean(k.default),
-                            help=k.help, choices=list(k.choices), lo=k.lo, hi=k.hi)
+    return A.ConfigGetReply(
+        key=msg.key,
+        value=_clean(launcher.config[msg.key]),
+        default=_clean(k.default),
+        help=k.help,
+        choices=list(k.choices),
+        lo=k.lo,
+        hi=k.hi,
+    )
 
 
 def _config_set(launcher, request, msg: A.ConfigSet) -> A.ConfigSetReply:
@@ -166,10 +190,11 @@ def _config_set(launcher, request, msg: A.ConfigSet) -> A.ConfigSetReply:
 def _stats(launcher, request, msg: A.StatsRequest) -> A.StatsReply | None:
     log = launcher.frame_log
     if msg.past and not log.frames:
-        return A.StatsReply(0, frame_state(launcher))        # nothing seen yet: nothing to wait for
+        return A.StatsReply(0, frame_state(launcher))  # nothing seen yet: nothing to wait for
     n = min(msg.frames, len(log.frames)) if msg.past else msg.frames
-    launcher.waiting_stats.append(StatsWait(request, n, log.seen - (n if msg.past else 0),
-                                            time.monotonic() + 10.0 + msg.frames / 10.0))
+    launcher.waiting_stats.append(
+        StatsWait(request, n, log.seen - (n if msg.past else 0), time.monotonic() + 10.0 + msg.frames / 10.0)
+    )
     return None
 
 
@@ -183,8 +208,14 @@ def _shutdown(launcher, request, msg: A.ShutdownRequest) -> A.ShutdownReply:
     return A.ShutdownReply(True)
 
 
-HANDLERS: dict[type, Callable] = {A.StatusRequest: _status, A.ConfigGet: _config_get, A.ConfigSet: _config_set,
-                                  A.StatsRequest: _stats, A.InputRequest: _send_input, A.ShutdownRequest: _shutdown}
+HANDLERS: dict[type, Callable] = {
+    A.StatusRequest: _status,
+    A.ConfigGet: _config_get,
+    A.ConfigSet: _config_set,
+    A.StatsRequest: _stats,
+    A.InputRequest: _send_input,
+    A.ShutdownRequest: _shutdown,
+}
 
 
 def check_stats(launcher) -> None:
@@ -199,16 +230,28 @@ def check_stats(launcher) -> None:
             summary = summarize([f for _, f in frames], secs * len(frames) / max(len(frames) - 1, 1) if secs else None)
             answer(launcher.api, wait.request, A.StatsReply(**summary, frame=frame_state(launcher)))
         elif now > wait.deadline:
-            answer(launcher.api, wait.request,
-                   error=f"only {got} of {wait.frames} frames arrived in time (is render running?).")
+            answer(
+                launcher.api,
+                wait.request,
+                error=f"only {got} of {wait.frames} frames arrived in time (is render running?).",
+            )
         else:
             keep.append(wait)
     launcher.waiting_stats = keep
 
 
 #: the dynamic budget controller's state, as lod reports it in its heartbeat counters
-BUDGET_KEYS = ("budget", "dynamic_budget", "target_fps", "target_ms", "setpoint_ms", "frame_ms", "frame_ms_avg",
-               "late_frames", "budget_cuts")
+BUDGET_KEYS = (
+    "budget",
+    "dynamic_budget",
+    "target_fps",
+    "target_ms",
+    "setpoint_ms",
+    "frame_ms",
+    "frame_ms_avg",
+    "late_frames",
+    "budget_cuts",
+)
 
 
 def frame_state(launcher) -> dict:
@@ -226,7 +269,12 @@ def frame_state(launcher) -> dict:
         return out
     cfgv = launcher.config
     out = {k: None for k in BUDGET_KEYS}
-    out.update(budget=int(cfgv["budget"]), dynamic_budget=bool(cfgv["dynamic_budget"]),
-               target_fps=float(cfgv["target_fps"]), target_ms=1000.0 / float(cfgv["target_fps"]),
-               source="config", age_s=None)
+    out.update(
+        budget=int(cfgv["budget"]),
+        dynamic_budget=bool(cfgv["dynamic_budget"]),
+        target_fps=float(cfgv["target_fps"]),
+        target_ms=1000.0 / float(cfgv["target_fps"]),
+        source="config",
+        age_s=None,
+    )
     return out

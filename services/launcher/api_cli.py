@@ -1,21 +1,22 @@
 """`pcvr api ...`: the socket API on the command line, printing JSON (the newest run by default).
 
-    pcvr api status
-    pcvr api config get [KEY]
-    pcvr api config set KEY VALUE
-    pcvr api pose X Y Z [--yaw DEG] [--pitch DEG]
-    pcvr api play [orbit|flyover|overview|FILE] [--speed S] [--once]
-    pcvr api stats --frames N
-    pcvr api screenshot --eye left|right -o F.png
-    pcvr api input KIND CODE [VALUE...]
-    pcvr api measure pick X Y Z [--cloud N] [--scene] [--radius R] [--resident]
-    pcvr api measure ray OX OY OZ DX DY DZ [--radius R | --radius-px PX] [--world] [--all]
-    pcvr api measure distance A B
-    pcvr api measure list | clear
-    pcvr api transform CLOUD [--scale S] [--rotate-z DEG] [--pivot X Y Z] [--reset]
-    pcvr api navigate [--translate X Y Z] [--yaw DEG] [--teleport X Y Z] [--reset]
-    pcvr api shutdown
+pcvr api status
+pcvr api config get [KEY]
+pcvr api config set KEY VALUE
+pcvr api pose X Y Z [--yaw DEG] [--pitch DEG]
+pcvr api play [orbit|flyover|overview|FILE] [--speed S] [--once]
+pcvr api stats --frames N
+pcvr api screenshot --eye left|right -o F.png
+pcvr api input KIND CODE [VALUE...]
+pcvr api measure pick X Y Z [--cloud N] [--scene] [--radius R] [--resident]
+pcvr api measure ray OX OY OZ DX DY DZ [--radius R | --radius-px PX] [--world] [--all]
+pcvr api measure distance A B
+pcvr api measure list | clear
+pcvr api transform CLOUD [--scale S] [--rotate-z DEG] [--pivot X Y Z] [--reset]
+pcvr api navigate [--translate X Y Z] [--yaw DEG] [--teleport X Y Z] [--reset]
+pcvr api shutdown
 """
+
 from __future__ import annotations
 
 import argparse
@@ -59,18 +60,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     ip.add_argument("value", nargs="*", type=float, help="pressed (1/0) or axis values")
     ms = sub.add_parser("measure", help="pick points (snapped to the data) and measure distances")
     msub = ms.add_subparsers(dest="measure_op", required=True, help="pick, ray, distance, list or clear")
-    mp = msub.add_parser("pick", help="snap a coordinate to the nearest data point (default: world coordinates of the dataset)")
+    mp = msub.add_parser(
+        "pick", help="snap a coordinate to the nearest data point (default: world coordinates of the dataset)"
+    )
     for n in ("x", "y", "z"):
         mp.add_argument(n, type=float, help=f"{n.upper()} of the coordinate to snap")
     mp.add_argument("--cloud", type=int, default=None, help="cloud index (default: every cloud)")
-    mp.add_argument("--scene", action="store_true", help="X Y Z are scene coordinates (as in `pose`), not the dataset's")
+    mp.add_argument(
+        "--scene", action="store_true", help="X Y Z are scene coordinates (as in `pose`), not the dataset's"
+    )
     mp.add_argument("--radius", type=float, default=None, help="farthest snap in world units (default 1)")
-    mp.add_argument("--resident", action="store_true", help="only the nodes render has resident (default: the whole dataset)")
+    mp.add_argument(
+        "--resident", action="store_true", help="only the nodes render has resident (default: the whole dataset)"
+    )
     mr = msub.add_parser("ray", help="the first data point along a ray (default: scene coordinates, resident nodes)")
     for n in ("ox", "oy", "oz", "dx", "dy", "dz"):
         mr.add_argument(n, type=float, help=f"ray {'origin' if n[0] == 'o' else 'direction'} {n[1].upper()}")
     mr.add_argument("--radius", type=float, default=None, help="pick radius in world units around the ray")
-    mr.add_argument("--radius-px", type=float, default=None, help="pick radius in pixels of the current view (default 6)")
+    mr.add_argument(
+        "--radius-px", type=float, default=None, help="pick radius in pixels of the current view (default 6)"
+    )
     mr.add_argument("--world", action="store_true", help="the ray is in the dataset's world coordinates")
     mr.add_argument("--all", action="store_true", help="search the whole dataset, not only resident nodes")
     mr.add_argument("--cloud", type=int, default=None, help="cloud index (default: every cloud)")
@@ -83,12 +92,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     tr.add_argument("cloud", type=int, help="cloud index (0 = the first dataset)")
     tr.add_argument("--scale", type=float, default=None, help="scale factor")
     tr.add_argument("--rotate-z", type=float, default=None, help="degrees about the vertical axis")
-    tr.add_argument("--pivot", nargs=3, type=float, default=None, metavar=("X", "Y", "Z"), help="scene coordinates (default: the cloud's centre)")
+    tr.add_argument(
+        "--pivot",
+        nargs=3,
+        type=float,
+        default=None,
+        metavar=("X", "Y", "Z"),
+        help="scene coordinates (default: the cloud's centre)",
+    )
     tr.add_argument("--reset", action="store_true", help="back to the original placement (before --scale/--rotate-z)")
     nv = sub.add_parser("navigate", help="move the viewer (any HMD): translate, turn, teleport")
     nv.add_argument("--translate", nargs=3, type=float, default=None, metavar=("X", "Y", "Z"), help="scene units")
     nv.add_argument("--yaw", type=float, default=None, help="degrees, positive turns left")
-    nv.add_argument("--teleport", nargs=3, type=float, default=None, metavar=("X", "Y", "Z"), help="put the head at this scene point")
+    nv.add_argument(
+        "--teleport",
+        nargs=3,
+        type=float,
+        default=None,
+        metavar=("X", "Y", "Z"),
+        help="put the head at this scene point",
+    )
     nv.add_argument("--reset", action="store_true", help="back to the starting place")
     sub.add_parser("shutdown", help="stop every service and clean up")
 
@@ -96,6 +119,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from protocol import codec
     from services.launcher.client import ApiError, Client
+
     try:
         c = Client(args.run, endpoint=args.endpoint, timeout=args.timeout)
         cmd = args.api_command
@@ -125,12 +149,23 @@ def run(args: argparse.Namespace) -> int:
         elif cmd == "measure":
             op = args.measure_op
             if op == "pick":
-                out = c.pick((args.x, args.y, args.z), cloud=args.cloud, frame="scene" if args.scene else "world",
-                             radius=args.radius, scope="resident" if args.resident else "all")
+                out = c.pick(
+                    (args.x, args.y, args.z),
+                    cloud=args.cloud,
+                    frame="scene" if args.scene else "world",
+                    radius=args.radius,
+                    scope="resident" if args.resident else "all",
+                )
             elif op == "ray":
-                out = c.pick_ray((args.ox, args.oy, args.oz), (args.dx, args.dy, args.dz), frame="world" if args.world else "scene",
-                                 radius=args.radius, radius_px=args.radius_px,
-                                 scope="all" if args.all else "resident", cloud=args.cloud)
+                out = c.pick_ray(
+                    (args.ox, args.oy, args.oz),
+                    (args.dx, args.dy, args.dz),
+                    frame="world" if args.world else "scene",
+                    radius=args.radius,
+                    radius_px=args.radius_px,
+                    scope="all" if args.all else "resident",
+                    cloud=args.cloud,
+                )
             elif op == "distance":
                 out = c.measure(args.a, args.b)
             elif op == "list":
@@ -146,12 +181,12 @@ def run(args: argparse.Namespace) -> int:
     except ApiError as exc:
         print(json.dumps({"status": "error", "error": str(exc)}))
         raise UserError(str(exc)) from None
-    if not isinstance(out, dict):      # a typed reply of protocol.api: its fields, as on the wire
+    if not isinstance(out, dict):  # a typed reply of protocol.api: its fields, as on the wire
         out = codec.body_of(out)
     try:
         json.dump(out, sys.stdout, indent=2)
         sys.stdout.write("\n")
         sys.stdout.flush()
-    except BrokenPipeError:            # `pcvr api status | head`
+    except BrokenPipeError:  # `pcvr api status | head`
         sys.stdout = open(os.devnull, "w")
     return 0

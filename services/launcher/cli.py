@@ -4,6 +4,7 @@ Each subcommand lives in its owner's module and exposes ``add_arguments(parser)`
 ``run(args) -> int``; this table only wires them up, so importing the CLI stays cheap and a
 subcommand's heavy imports (numba, moderngl) happen only when it runs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,8 +35,11 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if (action.default in (None, False, argparse.SUPPRESS) or "default" in text.lower()
-                or isinstance(action, argparse._StoreConstAction)):
+        if (
+            action.default in (None, False, argparse.SUPPRESS)
+            or "default" in text.lower()
+            or isinstance(action, argparse._StoreConstAction)
+        ):
             return text
         return super()._get_help_string(action)
 
@@ -47,8 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in SUBCOMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text,
-                           formatter_class=HelpFormatter)
+        p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=HelpFormatter)
         p.set_defaults(_module=module)
         try:
             importlib.import_module(module).add_arguments(p)

@@ -15,6 +15,7 @@ or a measurement (world coordinates of the dataset, snapped to the nearest data 
 Every method builds a request of :mod:`protocol.api` and returns its typed reply (a frozen
 dataclass: ``reply.slope``), or raises :class:`ApiError` with the server's sentence. One DEALER socket; each request waits at most ``timeout`` seconds.
 """
+
 from __future__ import annotations
 
 import base64
@@ -69,7 +70,9 @@ class Client:
             if info is None:
                 raise ApiError("no running pcvr found (start one with `pcvr run` or `pcvr demo`).")
             if not isinstance(run, RunInfo) and run and info.launcher_pid and not pid_alive(info.launcher_pid):
-                raise ApiError(f"the run in {info.run_dir} has stopped (its launcher, pid {info.launcher_pid}, is gone).")
+                raise ApiError(
+                    f"the run in {info.run_dir} has stopped (its launcher, pid {info.launcher_pid}, is gone)."
+                )
             endpoint = info.addresses["api"]
             self.info = info
         else:
@@ -85,8 +88,10 @@ class Client:
             self.sock.connect(endpoint)
         except zmq.ZMQError as exc:
             self.sock.close(0)
-            raise ApiError(f"cannot connect to the API endpoint {endpoint!r} ({str(exc.strerror).split(' (addr=')[0]}; "
-                           "e.g. tcp://127.0.0.1:5555 or ipc:///path/api.sock).") from None
+            raise ApiError(
+                f"cannot connect to the API endpoint {endpoint!r} ({str(exc.strerror).split(' (addr=')[0]}; "
+                "e.g. tcp://127.0.0.1:5555 or ipc:///path/api.sock)."
+            ) from None
         self._ids = itertools.count(1)
 
     def request(self, msg, timeout: float | None = None):
@@ -176,14 +181,24 @@ class Client:
     def transform(self, cloud: int = 0, *, pivot=None, matrix=None, **options) -> A.TransformReply:
         """Scale and/or rotate a cloud about its centre (or ``pivot``, scene). ``options``:
         ``scale``, ``rotate_z``, ``reset`` (:class:`protocol.api.TransformRequest`)."""
-        return self.request(A.TransformRequest(int(cloud), pivot=None if pivot is None else _floats(pivot),
-                                               matrix=None if matrix is None else _floats(np.ravel(matrix)),
-                                               **options))
+        return self.request(
+            A.TransformRequest(
+                int(cloud),
+                pivot=None if pivot is None else _floats(pivot),
+                matrix=None if matrix is None else _floats(np.ravel(matrix)),
+                **options,
+            )
+        )
 
     def navigate(self, *, translate=None, teleport=None, **options) -> A.NavigateReply:
         """Move the rig (any HMD): by ``translate``, turn by ``yaw``, put the head at ``teleport``."""
-        return self.request(A.NavigateRequest(translate=None if translate is None else _floats(translate),
-                                              teleport=None if teleport is None else _floats(teleport), **options))
+        return self.request(
+            A.NavigateRequest(
+                translate=None if translate is None else _floats(translate),
+                teleport=None if teleport is None else _floats(teleport),
+                **options,
+            )
+        )
 
     def shutdown(self) -> A.ShutdownReply:
         return self.request(A.ShutdownRequest())

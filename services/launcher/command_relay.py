@@ -6,12 +6,13 @@ service is ready, is sent again if that process dies before answering, and a req
 its deadline is answered with one sentence saying why. A reply that cannot be turned into an
 answer is an error reply, never the end of the run.
 """
+
 from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from protocol import codec
 from protocol.envelope import Envelope
@@ -26,9 +27,9 @@ log = logging.getLogger("launcher")
 class HeldRequest:
     request: ApiRequest
     target: str
-    envelope: Envelope                  # the request as forwarded (its own id)
+    envelope: Envelope  # the request as forwarded (its own id)
     deadline: float
-    pid: int = 0                        # the process it was sent to; 0: not sent (or to be sent again)
+    pid: int = 0  # the process it was sent to; 0: not sent (or to be sent again)
 
 
 class CommandRelay:
@@ -39,7 +40,7 @@ class CommandRelay:
         self.control = control
         self.answer = answer
         self.timeout = timeout
-        self.held: dict[str, HeldRequest] = {}      # forwarded id -> the request waiting for its reply
+        self.held: dict[str, HeldRequest] = {}  # forwarded id -> the request waiting for its reply
 
     def forward(self, target: str, msg, request: ApiRequest) -> None:
         """Send ``msg`` to ``target`` (sent when it is ready) and answer ``request`` with its reply."""
@@ -48,7 +49,7 @@ class CommandRelay:
             self.answer(request, error=f"{target} is not running ({child.fatal}).")
             return
         env = codec.envelope(msg, sender="launcher", id=f"cmd-{request.env.id}-{time.monotonic_ns()}")
-        request.answered = True          # its answer comes with the service's reply, or on expiry
+        request.answered = True  # its answer comes with the service's reply, or on expiry
         self.held[env.id] = HeldRequest(request, target, env, time.monotonic() + self.timeout)
         self.send_held()
 
@@ -60,7 +61,7 @@ class CommandRelay:
         for h in self.held.values():
             child = self.sup.children[h.target]
             if h.pid and (h.pid != child.pid or not child.alive):
-                h.pid = 0                      # its process died before it answered: resend
+                h.pid = 0  # its process died before it answered: resend
             if not h.pid and child.ready:
                 h.pid = child.pid
                 send_envelope(self.control, h.envelope)
@@ -73,9 +74,11 @@ class CommandRelay:
             return
         try:
             out = service_answer(h.request, msg)
-        except Exception as exc:                    # noqa: BLE001
+        except Exception as exc:
             log.warning("bad %r reply from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc)
-            self.answer(h.request, error=f"{h.target} sent a reply that could not be read ({type(exc).__name__}: {exc}).")
+            self.answer(
+                h.request, error=f"{h.target} sent a reply that could not be read ({type(exc).__name__}: {exc})."
+            )
             return
         if isinstance(out, codec.Failed):
             self.answer(h.request, error=out.error)

@@ -7,6 +7,7 @@ points of autzen_trim and photographs the measurement, and stops cleanly (the
 launcher removes its shared memory). The launcher runs as a child process, exactly as
 ``pcvr run`` would, and the demo drives it through the same API a user script would use.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -18,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from services.runtime.errors import UserError
 from services.launcher.supervisor import stop_launcher
+from services.runtime.errors import UserError
 
 DATA = Path(__file__).resolve().parents[2] / "data"
 SAMPLES = ("vol_total.laz", "autzen_trim.laz")
@@ -30,15 +31,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--samples", nargs="+", default=list(SAMPLES), help="files under data/ (or paths) to show")
     p.add_argument("--path", default="flyover", help="head path: flyover, orbit, overview or a JSON/CSV file")
     p.add_argument("--seconds", type=float, default=12.0, help="how long to fly before the screenshots")
-    p.add_argument("--scale", type=float, default=0.15,
-                   help="render size as a fraction of the Vive's 1080x1200 per eye (llvmpipe: keep it small)")
-    p.add_argument("--hmd", choices=("auto", "simulated", "desktop"), default="auto",
-                   help="auto: the desktop window where a display exists, else the simulated headset")
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=0.15,
+        help="render size as a fraction of the Vive's 1080x1200 per eye (llvmpipe: keep it small)",
+    )
+    p.add_argument(
+        "--hmd",
+        choices=("auto", "simulated", "desktop"),
+        default="auto",
+        help="auto: the desktop window where a display exists, else the simulated headset",
+    )
     p.add_argument("--memory", default="256M", help="shared-memory budget of the point pool")
 
 
 def _find_run(base: Path, launcher_pid: int, deadline: float):
     from protocol.addresses import find_runs
+
     while time.monotonic() < deadline:
         for info in find_runs(base):
             if info.launcher_pid == launcher_pid:
@@ -49,11 +59,11 @@ def _find_run(base: Path, launcher_pid: int, deadline: float):
 
 def run(args: argparse.Namespace) -> int:
     from protocol import codec
+    from protocol.addresses import run_base
     from services.launcher.client import ApiError, Client
     from services.launcher.scene import ensure_dataset
     from services.launcher.stats import table
     from services.render.hmd import probe
-    from protocol.addresses import run_base
 
     hmd = args.hmd
     if hmd == "auto":
@@ -69,14 +79,30 @@ def run(args: argparse.Namespace) -> int:
         datasets.append(ensure_dataset(str(p)))
         print(f"demo: dataset {p.name} ready ({time.perf_counter() - t0:.1f} s): {datasets[-1]}", flush=True)
     base = run_base()
-    cmd = [sys.executable, "-m", "services.launcher.cli", "run", *datasets, "--hmd", hmd, "--scale", str(args.scale),
-           "--memory", args.memory, "--quiet", "--run-base", str(base)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "services.launcher.cli",
+        "run",
+        *datasets,
+        "--hmd",
+        hmd,
+        "--scale",
+        str(args.scale),
+        "--memory",
+        args.memory,
+        "--quiet",
+        "--run-base",
+        str(base),
+    ]
     launcher = subprocess.Popen(cmd, start_new_session=True)
     try:
         info = _find_run(base, launcher.pid, time.monotonic() + 60)
         if info is None:
             raise UserError("the launcher did not come up within 60 s (see its log under " + str(base) + ").")
-        print(f"demo: run {info.run_id} started ({hmd} HMD, scale {args.scale}); log {info.run_dir}/pcvr.log", flush=True)
+        print(
+            f"demo: run {info.run_id} started ({hmd} HMD, scale {args.scale}); log {info.run_dir}/pcvr.log", flush=True
+        )
         c = Client(info, timeout=30)
         _wait_frames(c, 5, 60)
         played = c.path_play(args.path, loop=False)
@@ -105,8 +131,11 @@ def run(args: argparse.Namespace) -> int:
         text = table(summary)
         (out / "summary.txt").write_text(text + "\n")
         print(text)
-        print(f"demo: {summary.get('fps') or 0:.1f} fps, {summary['points']['mean']:.0f} points per eye, "
-              f"{summary['missed_vsyncs']} missed vsyncs; wrote {out}/left.png, right.png (overview), flight_left.png, flight_right.png, summary.json", flush=True)
+        print(
+            f"demo: {summary.get('fps') or 0:.1f} fps, {summary['points']['mean']:.0f} points per eye, "
+            f"{summary['missed_vsyncs']} missed vsyncs; wrote {out}/left.png, right.png (overview), flight_left.png, flight_right.png, summary.json",
+            flush=True,
+        )
         c.shutdown()
         launcher.wait(timeout=30)
     except ApiError as exc:
@@ -144,8 +173,11 @@ def _measure(c, datasets: list[str], out: Path) -> dict | None:
         print(f"demo: the measurement step did not answer ({exc}); skipped", flush=True)
         return None
     u = unit_symbol(m.unit) or m.unit
-    print(f"demo: measured {m.slope:.3f} {u} between two points of autzen_trim (horizontal "
-          f"{m.horizontal:.3f} {u}, vertical {m.vertical:.3f} {u}); shown in {out}/measure_left.png", flush=True)
+    print(
+        f"demo: measured {m.slope:.3f} {u} between two points of autzen_trim (horizontal "
+        f"{m.horizontal:.3f} {u}, vertical {m.vertical:.3f} {u}); shown in {out}/measure_left.png",
+        flush=True,
+    )
     return {k: getattr(m, k) for k in ("slope", "horizontal", "vertical", "unit", "how")}
 
 

@@ -12,6 +12,7 @@ interaction; every 250 ms a supervision check (restart dead or hung services), e
 full config on ``control`` (so a restarted service catches up), every 10 s one log line per service
 saying what it is doing.
 """
+
 from __future__ import annotations
 
 import logging
@@ -22,21 +23,27 @@ from pathlib import Path
 
 import zmq
 
-from protocol import exit_codes
 from protocol import config as cfg
+from protocol import exit_codes, shm
 from protocol import messages as M
-from protocol import shm
 from protocol.addresses import LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, new_run_id, run_base
+from services.launcher import api
+from services.launcher.command_relay import CommandRelay
+from services.launcher.run_dir import (
+    clean_stale_runs,
+    close_logging,
+    remove_run_dir,
+    remove_socket_dir,
+    remove_socket_files,
+    run_addresses,
+    setup_logging,
+    write_config_file,
+)
+from services.launcher.scene import arrange, ensure_dataset, pool_spec
+from services.launcher.supervisor import Supervisor
 from services.runtime.errors import UserError
 from services.runtime.sizes import parse_size
 from services.runtime.transport import receive, send
-from services.launcher import api
-from services.launcher.command_relay import CommandRelay
-from services.launcher.run_dir import (clean_stale_runs, close_logging, remove_run_dir,
-                                       remove_socket_dir, remove_socket_files, run_addresses, setup_logging,
-                                       write_config_file)
-from services.launcher.scene import arrange, ensure_dataset, pool_spec
-from services.launcher.supervisor import Supervisor
 
 log = logging.getLogger("launcher")
 
@@ -44,12 +51,25 @@ log = logging.getLogger("launcher")
 class Launcher:
     """One run: created by ``__init__`` (nothing left behind if that fails), run by :meth:`serve`."""
 
-    def __init__(self, datasets: list[str], *, hmd: str = "simulated", scale: float = 0.15,
-                 path: str | None = None, speed: float = 1.0, memory: str | int = "256M",
-                 transport: str = "ipc", api_endpoint: str | None = None, base: str | None = None,
-                 config: dict | None = None, hang_timeout: float = 5.0, console: bool = True,
-                 pipeline: str = "auto", command_timeout: float = 15.0):
-        self.datasets = [os.path.abspath(ensure_dataset(d)) for d in datasets]   # fail before creating anything
+    def __init__(
+        self,
+        datasets: list[str],
+        *,
+        hmd: str = "simulated",
+        scale: float = 0.15,
+        path: str | None = None,
+        speed: float = 1.0,
+        memory: str | int = "256M",
+        transport: str = "ipc",
+        api_endpoint: str | None = None,
+        base: str | None = None,
+        config: dict | None = None,
+        hang_timeout: float = 5.0,
+        console: bool = True,
+        pipeline: str = "auto",
+        command_timeout: float = 15.0,
+    ):
+        self.datasets = [os.path.abspath(ensure_dataset(d)) for d in datasets]  # fail before creating anything
         scene = arrange(self.datasets)
         self.base = Path(base) if base else run_base()
         try:
@@ -57,8 +77,9 @@ class Launcher:
             if not os.access(self.base, os.W_OK):
                 raise PermissionError(13, "not writable")
         except OSError as exc:
-            raise UserError(f"cannot hold run directories in {self.base} ({exc.strerror or exc}); "
-                            "choose another with --run-base.") from None
+            raise UserError(
+                f"cannot hold run directories in {self.base} ({exc.strerror or exc}); choose another with --run-base."
+            ) from None
         self.run_id = new_run_id()
         self.run_dir = self.base / self.run_id
         # every user mistake (endpoints, sizes) fails here, before a segment exists or a service starts
@@ -66,9 +87,10 @@ class Launcher:
         memory_bytes = parse_size(memory)
         self.run_dir.mkdir(parents=True)
         try:
-            self._set_up(addresses, memory_bytes, scene, console, config, hmd, scale, path, speed, hang_timeout,
-                         pipeline)
-        except BaseException:              # a user mistake, Ctrl-C or a bug half-way: nothing left behind
+            self._set_up(
+                addresses, memory_bytes, scene, console, config, hmd, scale, path, speed, hang_timeout, pipeline
+            )
+        except BaseException:  # a user mistake, Ctrl-C or a bug half-way: nothing left behind
             self._abandon()
             raise
         self.frame_log = api.FrameLog()
@@ -76,13 +98,14 @@ class Launcher:
         self.relay = CommandRelay(self.sup, self.control, self.answer, float(command_timeout))
         self.waiting_stats: list[api.StatsWait] = []
         self.stopping = False
-        self.stop_signal = ""                         # SIGINT / SIGTERM that asked us to stop, logged once
+        self.stop_signal = ""  # SIGINT / SIGTERM that asked us to stop, logged once
         self.exit_code = exit_codes.OK
         self.started = time.monotonic()
 
     # ---- set-up -------------------------------------------------------------------------------
-    def _set_up(self, addresses, memory_bytes, scene, console, config, hmd, scale, path, speed, hang_timeout,
-                pipeline) -> None:
+    def _set_up(
+        self, addresses, memory_bytes, scene, console, config, hmd, scale, path, speed, hang_timeout, pipeline
+    ) -> None:
         """Logging, config, run info, sockets, the pool, the supervisor: what :meth:`_abandon` undoes."""
         setup_logging(self.run_dir, console)
         clean_stale_runs(self.base)
@@ -91,29 +114,56 @@ class Launcher:
         # the launcher's pid in the name lets any later launcher remove it if this one is killed -9
         self.prefix = f"{SHM_PREFIX}{os.getpid()}_{self.run_id.replace('-', '')}_"
         self.pool_spec = pool_spec(self.datasets, self.prefix, memory_bytes)
-        self.info = RunInfo(run_id=self.run_id, run_dir=str(self.run_dir), addresses=addresses,
-                            datasets=self.datasets, shm_prefix=self.prefix, pool=self.pool_spec.to_dict(),
-                            launcher_pid=os.getpid(), hmd=hmd,
-                            options={"scale": scale, "path": path, "speed": speed, "memory": memory_bytes,
-                                     "hang_timeout": hang_timeout, "pipeline": pipeline},
-                            scene=scene, started=time.time())
+        self.info = RunInfo(
+            run_id=self.run_id,
+            run_dir=str(self.run_dir),
+            addresses=addresses,
+            datasets=self.datasets,
+            shm_prefix=self.prefix,
+            pool=self.pool_spec.to_dict(),
+            launcher_pid=os.getpid(),
+            hmd=hmd,
+            options={
+                "scale": scale,
+                "path": path,
+                "speed": speed,
+                "memory": memory_bytes,
+                "hang_timeout": hang_timeout,
+                "pipeline": pipeline,
+            },
+            scene=scene,
+            started=time.time(),
+        )
         self.write_config()
         self.ctx = zmq.Context.instance()
         try:
             self._sockets()
         except zmq.ZMQError as exc:
             self._abandon()
-            raise UserError(f"cannot bind the {self._binding} socket at {addresses[self._binding]} ({str(exc.strerror).split(' (addr=')[0]}).") from None
+            raise UserError(
+                f"cannot bind the {self._binding} socket at {addresses[self._binding]} ({str(exc.strerror).split(' (addr=')[0]})."
+            ) from None
         try:
-            self.pool = shm.Pool.create(self.pool_spec)      # reserves every page (no SIGBUS later)
+            self.pool = shm.Pool.create(self.pool_spec)  # reserves every page (no SIGBUS later)
         except shm.ShmError as exc:
             self._abandon()
             raise UserError(f"{str(exc).rstrip('.')}; use a smaller --memory.") from None
-        log.info("run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)", self.run_id, len(self.datasets),
-                 self.pool_spec.name, self.pool_spec.slots, self.pool_spec.slot_bytes // 1024,
-                 self.pool_spec.nbytes / 2**20)
-        self.sup = Supervisor(SERVICES, str(self.run_dir), str(self.run_dir / LOG_FILE),
-                              hang_timeout=hang_timeout, on_change=self.write_run_file)
+        log.info(
+            "run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)",
+            self.run_id,
+            len(self.datasets),
+            self.pool_spec.name,
+            self.pool_spec.slots,
+            self.pool_spec.slot_bytes // 1024,
+            self.pool_spec.nbytes / 2**20,
+        )
+        self.sup = Supervisor(
+            SERVICES,
+            str(self.run_dir),
+            str(self.run_dir / LOG_FILE),
+            hang_timeout=hang_timeout,
+            on_change=self.write_run_file,
+        )
 
     def _abandon(self) -> None:
         """Undo what __init__ made before a start-up failure, however far it got: the pool, sockets,
@@ -125,7 +175,7 @@ class Launcher:
         if pool is not None:
             pool.close()
         if getattr(self, "pool_spec", None) is not None:
-            shm.unlink(self.pool_spec.name)      # ours alone: the name carries our pid and run id
+            shm.unlink(self.pool_spec.name)  # ours alone: the name carries our pid and run id
         if getattr(self, "ctx", None) is not None:
             self.ctx.destroy(linger=0)
         if getattr(self, "info", None) is not None:
@@ -145,6 +195,7 @@ class Launcher:
                 s.setsockopt(zmq.SUBSCRIBE, t.encode())
             (s.bind if bind else s.connect)(a[name])
             return s
+
         self.api = sock(zmq.ROUTER, "api", True)
         self.control = sock(zmq.PUB, "control", True)
         self.inbox = sock(zmq.PULL, "launcher_in", True)
@@ -155,7 +206,9 @@ class Launcher:
         api.answer(self.api, request, msg, error)
 
     def write_run_file(self) -> None:
-        self.info.pids = {"launcher": os.getpid(), **self.sup.pids()} if hasattr(self, "sup") else {"launcher": os.getpid()}
+        self.info.pids = (
+            {"launcher": os.getpid(), **self.sup.pids()} if hasattr(self, "sup") else {"launcher": os.getpid()}
+        )
         self.info.write()
 
     def write_config(self) -> None:
@@ -165,7 +218,11 @@ class Launcher:
     def set_config(self, changes: dict) -> dict:
         """Validate and apply; raises ConfigError (nothing applied) on the first bad entry."""
         parsed = cfg.validate(changes)
-        changed = {k: v for k, v in parsed.items() if not (self.config.get(k) == v or (v != v and self.config.get(k) != self.config.get(k)))}
+        changed = {
+            k: v
+            for k, v in parsed.items()
+            if not (self.config.get(k) == v or (v != v and self.config.get(k) != self.config.get(k)))
+        }
         if changed:
             self.config.update(changed)
             self.config_seq += 1
@@ -194,7 +251,7 @@ class Launcher:
             for s in (self.api, self.inbox, self.render_sub, self.actions):
                 poller.register(s, zmq.POLLIN)
             last_check = last_config = 0.0
-            last_summary = time.monotonic()         # first summary after 10 s, once services have said something
+            last_summary = time.monotonic()  # first summary after 10 s, once services have said something
             while not self.stopping:
                 poller.poll(20)
                 self._pump()
@@ -243,9 +300,11 @@ class Launcher:
                         self.relay.send_held()
                 else:
                     self.relay.on_reply(env, msg)
-            except Exception as exc:                # noqa: BLE001 - one bad message, one warning line
-                log.warning("skipped a %r message from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc)
-        for env, msg in receive(self.render_sub, log):   # (a frame_stats without frame: skipped)
+            except Exception as exc:
+                log.warning(
+                    "skipped a %r message from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc
+                )
+        for _, msg in receive(self.render_sub, log):  # (a frame_stats without frame: skipped)
             if isinstance(msg, M.FrameStats):
                 self.frame_log.add(msg)
             elif isinstance(msg, M.Pose):
@@ -259,8 +318,10 @@ class Launcher:
                     self.set_config(dict(msg.values))
             except cfg.ConfigError as exc:
                 log.warning("interaction asked for a bad config: %s", exc)
-            except Exception as exc:                # noqa: BLE001
-                log.warning("skipped a %r message from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc)
+            except Exception as exc:
+                log.warning(
+                    "skipped a %r message from %s: %s: %s", env.type, env.sender or "?", type(exc).__name__, exc
+                )
         while True:
             try:
                 frames = self.api.recv_multipart(zmq.NOBLOCK)
@@ -278,8 +339,9 @@ class Launcher:
         shm.unlink(self.pool_spec.name)
         gone = shm.unlink_prefix(self.prefix)
         left = shm.segments(self.prefix)
-        log.info("removed shared memory %s%s", self.pool_spec.name,
-                 f" and {len(gone)} other segment(s)" if gone else "")
+        log.info(
+            "removed shared memory %s%s", self.pool_spec.name, f" and {len(gone)} other segment(s)" if gone else ""
+        )
         if left:
             log.error("segments left in /dev/shm: %s", ", ".join(left))
         self.ctx.destroy(linger=0)

@@ -4,34 +4,60 @@ A DATASET is a built dataset directory, or a raw point file that is built once a
 Runs in the foreground until Ctrl-C, SIGTERM or ``pcvr api shutdown``; exits 3 when the chosen
 HMD cannot run here (one sentence says why).
 """
+
 from __future__ import annotations
 
 import argparse
 import sys
 
-from protocol import exit_codes
 from protocol import config as cfg
-from services.runtime.errors import UserError
+from protocol import exit_codes
 from services.render.hmd import KINDS, probe
+from services.runtime.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("datasets", nargs="+", metavar="DATASET", help="dataset directories or point files")
     p.add_argument("--hmd", choices=KINDS, default="simulated", help="where poses come from and images go")
-    p.add_argument("--scale", type=float, default=0.15,
-                   help="render size as a fraction of the headset's per-eye resolution (Vive 1080x1200)")
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=0.15,
+        help="render size as a fraction of the headset's per-eye resolution (Vive 1080x1200)",
+    )
     p.add_argument("--path", default=None, help="simulated head path: overview, orbit, flyover or a JSON/CSV file")
     p.add_argument("--speed", type=float, default=1.0, help="head path playback speed")
     p.add_argument("--memory", default="256M", help="shared-memory budget of the point pool, all clouds together")
-    p.add_argument("--transport", choices=("ipc", "tcp"), default="ipc", help="ipc:// sockets in the run dir, or tcp://127.0.0.1")
-    p.add_argument("--api", default=None, metavar="ENDPOINT", help="API endpoint, e.g. tcp://127.0.0.1:5555; unset: ipc in the run dir")
-    p.add_argument("--run-base", default=None, help="directory holding run directories; unset: $PCVR_RUN_BASE, $XDG_RUNTIME_DIR/pcvr or /tmp/pcvr-UID")
+    p.add_argument(
+        "--transport", choices=("ipc", "tcp"), default="ipc", help="ipc:// sockets in the run dir, or tcp://127.0.0.1"
+    )
+    p.add_argument(
+        "--api",
+        default=None,
+        metavar="ENDPOINT",
+        help="API endpoint, e.g. tcp://127.0.0.1:5555; unset: ipc in the run dir",
+    )
+    p.add_argument(
+        "--run-base",
+        default=None,
+        help="directory holding run directories; unset: $PCVR_RUN_BASE, $XDG_RUNTIME_DIR/pcvr or /tmp/pcvr-UID",
+    )
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="initial config value (repeatable)")
-    p.add_argument("--command-timeout", type=float, default=15.0,
-                   help="seconds an API request for render or interaction may wait for its answer (held while the service restarts)")
-    p.add_argument("--hang-timeout", type=float, default=5.0, help="seconds without a heartbeat before a service is restarted")
-    p.add_argument("--pipeline", choices=("auto", "simple"), default="auto",
-                   help="auto: the multi-pass pipeline; simple: the runtime's minimal GL_POINTS pass (isolates runtime costs)")
+    p.add_argument(
+        "--command-timeout",
+        type=float,
+        default=15.0,
+        help="seconds an API request for render or interaction may wait for its answer (held while the service restarts)",
+    )
+    p.add_argument(
+        "--hang-timeout", type=float, default=5.0, help="seconds without a heartbeat before a service is restarted"
+    )
+    p.add_argument(
+        "--pipeline",
+        choices=("auto", "simple"),
+        default="auto",
+        help="auto: the multi-pass pipeline; simple: the runtime's minimal GL_POINTS pass (isolates runtime costs)",
+    )
     p.add_argument("--quiet", action="store_true", help="log only to the run's log file")
 
 
@@ -56,9 +82,21 @@ def run(args: argparse.Namespace) -> int:
     if args.scale <= 0 or args.scale > 4:
         raise UserError(f"--scale must be in (0, 4], got {args.scale}.")
     from services.launcher.launcher import Launcher
-    launcher = Launcher(args.datasets, hmd=args.hmd, scale=args.scale, path=args.path, speed=args.speed,
-                        memory=args.memory, transport=args.transport, api_endpoint=args.api,
-                        base=args.run_base, config=parse_sets(args.set), hang_timeout=args.hang_timeout,
-                        console=not args.quiet, pipeline=args.pipeline,
-                        command_timeout=args.command_timeout)
+
+    launcher = Launcher(
+        args.datasets,
+        hmd=args.hmd,
+        scale=args.scale,
+        path=args.path,
+        speed=args.speed,
+        memory=args.memory,
+        transport=args.transport,
+        api_endpoint=args.api,
+        base=args.run_base,
+        config=parse_sets(args.set),
+        hang_timeout=args.hang_timeout,
+        console=not args.quiet,
+        pipeline=args.pipeline,
+        command_timeout=args.command_timeout,
+    )
     return launcher.serve()

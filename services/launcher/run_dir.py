@@ -6,6 +6,7 @@ what a start-up failure has made so far must be undone before the one-sentence e
 for both (segment names carry the launcher's pid; sockets live in the run directory or in a
 directory of the same name beside it) are kept together here.
 """
+
 from __future__ import annotations
 
 import json
@@ -23,14 +24,14 @@ from services.runtime.errors import UserError
 log = logging.getLogger("launcher")
 
 
-PID_MAX = 1 << 22   # Linux's largest pid: longer numbers in a segment name are not pids
+PID_MAX = 1 << 22  # Linux's largest pid: longer numbers in a segment name are not pids
 
 
 def clean_stale_segments() -> list[str]:
     """Segments named ``pcvr_<launcher pid>_...`` whose launcher is gone (any run base)."""
     gone = []
     for name in shm.segments(SHM_PREFIX):
-        head = name[len(SHM_PREFIX):].split("_", 1)[0]
+        head = name[len(SHM_PREFIX) :].split("_", 1)[0]
         if head.isdigit() and 0 < int(head) < PID_MAX and not pid_alive(int(head)):
             if shm.unlink(name):
                 gone.append(name)
@@ -60,17 +61,26 @@ def run_addresses(run_dir: Path, transport: str, api_endpoint: str | None) -> di
     try:
         addresses = make_addresses(run_dir, transport, api=api_endpoint)
     except (ValueError, OSError) as exc:
-        raise UserError(f"cannot make {transport} sockets for the run directory {run_dir} "
-                        f"({str(exc).rstrip('.')}); use a shorter --run-base or --transport tcp.") from None
+        raise UserError(
+            f"cannot make {transport} sockets for the run directory {run_dir} "
+            f"({str(exc).rstrip('.')}); use a shorter --run-base or --transport tcp."
+        ) from None
     limit = getattr(zmq, "IPC_PATH_MAX_LEN", 107) or 107
     for name, addr in addresses.items():
         if addr.startswith("ipc://") and len(addr[6:].encode()) > limit:
-            hint = "a shorter --api path or tcp://127.0.0.1:PORT" if name == "api" and api_endpoint else \
-                "a shorter --run-base or --transport tcp"
-            raise UserError(f"the ipc path {addr[6:]} is {len(addr[6:].encode())} bytes, longer than a unix "
-                            f"socket allows ({limit}); use {hint}.")
+            hint = (
+                "a shorter --api path or tcp://127.0.0.1:PORT"
+                if name == "api" and api_endpoint
+                else "a shorter --run-base or --transport tcp"
+            )
+            raise UserError(
+                f"the ipc path {addr[6:]} is {len(addr[6:].encode())} bytes, longer than a unix "
+                f"socket allows ({limit}); use {hint}."
+            )
         if "://" not in addr:
-            raise UserError(f"--api {addr!r} is not a ZeroMQ endpoint (e.g. tcp://127.0.0.1:5555 or ipc:///tmp/pcvr-api.sock).")
+            raise UserError(
+                f"--api {addr!r} is not a ZeroMQ endpoint (e.g. tcp://127.0.0.1:5555 or ipc:///tmp/pcvr-api.sock)."
+            )
     return addresses
 
 

@@ -8,6 +8,7 @@ side along x, so two clouds from different continents (Oregon feet, Swiss metres
 Pool size: slots are as large as the largest node of any cloud in the widest layout, and as many
 as the memory budget allows; all clouds share them (one budget, paper section 3.1).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -27,7 +28,9 @@ RAW_SUFFIXES = (".las", ".laz", ".ply", ".e57", ".xyz", ".txt", ".csv", ".pts")
 
 
 def cache_dir() -> Path:
-    base = os.environ.get("PCVR_CACHE") or os.path.join(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "pcvr")
+    base = os.environ.get("PCVR_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "pcvr"
+    )
     p = Path(base)
     p.mkdir(parents=True, exist_ok=True)
     return p
@@ -47,6 +50,7 @@ def ensure_dataset(path: str, quiet: bool = True) -> str:
     out = cache_dir() / f"{p.stem}-{tag}.pcvr"
     if not (out / "meta.json").is_file():
         from services.loader.build import build_dataset
+
         log.info("building %s -> %s (once; cached)", p.name, out)
         build_dataset([str(p)], str(out), force=True, quiet=quiet)
     return str(out)
@@ -62,9 +66,11 @@ def arrange(paths: list[str], gap: float = 0.1) -> dict:
                 lo, hi = np.asarray(ds.meta.bbox_min, np.float64), np.asarray(ds.meta.bbox_max, np.float64)
         except DatasetError as exc:
             raise UserError(str(exc)) from None
-        except (ValueError, KeyError, TypeError, OSError) as exc:       # a damaged meta.json, an unreadable file
-            raise UserError(f"{path} is not a readable pcvr dataset ({exc.__class__.__name__}: "
-                            f"{str(exc).rstrip('.')}); rebuild it with `pcvr build`.") from None
+        except (ValueError, KeyError, TypeError, OSError) as exc:  # a damaged meta.json, an unreadable file
+            raise UserError(
+                f"{path} is not a readable pcvr dataset ({exc.__class__.__name__}: "
+                f"{str(exc).rstrip('.')}); rebuild it with `pcvr build`."
+            ) from None
         size = hi - lo
         centre = (lo + hi) / 2
         m = np.eye(4)

@@ -3,6 +3,7 @@
 Percentiles matter more than means for VR: one 30 ms frame among 89 fast ones is a visible judder,
 so every duration is summarised as mean, p50, p95, p99 and max.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -14,8 +15,14 @@ def describe(values) -> dict:
     a = np.asarray([v for v in values if v is not None and v >= 0], np.float64)
     if not len(a):
         return {"n": 0}
-    return {"n": int(len(a)), "mean": float(a.mean()), "p50": float(np.percentile(a, 50)),
-            "p95": float(np.percentile(a, 95)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+    return {
+        "n": len(a),
+        "mean": float(a.mean()),
+        "p50": float(np.percentile(a, 50)),
+        "p95": float(np.percentile(a, 95)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
 
 
 def summarize(frames: list, seconds: float | None = None) -> dict:
@@ -36,8 +43,11 @@ def summarize(frames: list, seconds: float | None = None) -> dict:
         values = [getattr(f, k) for f in frames]
         out[k] = {"mean": float(np.mean(values)), "max": int(max(values))}
     budgets = [int(f.budget) for f in frames if f.budget >= 0]
-    out["budget"] = ({"mean": float(np.mean(budgets)), "min": int(min(budgets)), "max": int(max(budgets)),
-                      "last": budgets[-1]} if budgets else {"n": 0})
+    out["budget"] = (
+        {"mean": float(np.mean(budgets)), "min": int(min(budgets)), "max": int(max(budgets)), "last": budgets[-1]}
+        if budgets
+        else {"n": 0}
+    )
     out["uploads"] = int(sum(f.uploads for f in frames))
     out["upload_points"] = int(sum(f.upload_points for f in frames))
     return out

@@ -7,6 +7,7 @@ stdout and stderr appended to the run's log. A service is *dead* when its proces
 and restarted like a dead one). Restarts back off when a service keeps dying, and stop after
 ``max_restarts`` within a minute; a service that exits with the no-HMD code is not restarted.
 """
+
 from __future__ import annotations
 
 import logging
@@ -21,7 +22,7 @@ from protocol import exit_codes
 
 log = logging.getLogger("launcher")
 
-EXIT_FATAL = (exit_codes.UNAVAILABLE,)   # restarting cannot bring a headset
+EXIT_FATAL = (exit_codes.UNAVAILABLE,)  # restarting cannot bring a headset
 
 
 @dataclass
@@ -36,8 +37,8 @@ class Child:
     restart_times: list = field(default_factory=list)
     next_start: float = 0.0
     fatal: str | None = None
-    beats: int = 0                  # heartbeats from the current process (0: starting, not ready)
-    killing: bool = False           # SIGKILLed, not exited yet (stuck in the kernel): check() picks it up
+    beats: int = 0  # heartbeats from the current process (0: starting, not ready)
+    killing: bool = False  # SIGKILLed, not exited yet (stuck in the kernel): check() picks it up
 
     @property
     def ready(self) -> bool:
@@ -54,15 +55,25 @@ class Child:
 
 
 class Supervisor:
-    def __init__(self, names, run_dir: str, log_path: str, *, hang_timeout: float = 5.0,
-                 startup_grace: float = 20.0, max_restarts: int = 10, on_change=None, kill_wait: float = 1.0):
+    def __init__(
+        self,
+        names,
+        run_dir: str,
+        log_path: str,
+        *,
+        hang_timeout: float = 5.0,
+        startup_grace: float = 20.0,
+        max_restarts: int = 10,
+        on_change=None,
+        kill_wait: float = 1.0,
+    ):
         self.children = {n: Child(n) for n in names}
         self.run_dir = run_dir
         self.log_path = log_path
         self.hang_timeout = hang_timeout
         self.startup_grace = startup_grace
         self.max_restarts = max_restarts
-        self.kill_wait = kill_wait              # seconds check() waits for a SIGKILLed child at most
+        self.kill_wait = kill_wait  # seconds check() waits for a SIGKILLed child at most
         self.on_change = on_change or (lambda: None)
         self._logf = open(log_path, "ab", buffering=0)
 
@@ -70,9 +81,14 @@ class Supervisor:
         c = self.children[name]
         env = dict(os.environ)
         env["PYTHONUNBUFFERED"] = "1"
-        c.proc = subprocess.Popen([sys.executable, "-m", f"services.{name}.service", "--run-dir", self.run_dir],
-                                  stdout=self._logf, stderr=self._logf, stdin=subprocess.DEVNULL,
-                                  start_new_session=True, env=env)
+        c.proc = subprocess.Popen(
+            [sys.executable, "-m", f"services.{name}.service", "--run-dir", self.run_dir],
+            stdout=self._logf,
+            stderr=self._logf,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            env=env,
+        )
         # nothing of the previous process carries over: no counters, no heartbeat yet
         c.started = c.last_beat = time.monotonic()
         c.state, c.counters, c.beats, c.killing = "starting", {}, 0, False
@@ -105,21 +121,26 @@ class Supervisor:
                 continue
             code = c.proc.poll()
             if code is None and c.killing:
-                self._kill(c)                       # still there: stuck in the kernel; look again next check
+                self._kill(c)  # still there: stuck in the kernel; look again next check
                 continue
             if code is None:
                 grace = self.startup_grace if c.beats == 0 else self.hang_timeout
                 if now - c.last_beat > grace:
-                    log.warning("%s (pid %d) sent no heartbeat for %.1f s: hung, killing it", c.name, c.pid,
-                                now - c.last_beat)
+                    log.warning(
+                        "%s (pid %d) sent no heartbeat for %.1f s: hung, killing it", c.name, c.pid, now - c.last_beat
+                    )
                     self._kill(c)
                     try:
                         # bounded: a process in an uninterruptible call dies only when the call returns,
                         # and the launcher must go on serving meanwhile
                         code = c.proc.wait(timeout=self.kill_wait)
                     except subprocess.TimeoutExpired:
-                        log.warning("%s (pid %d) has not exited %.1f s after SIGKILL; waiting for it",
-                                    c.name, c.pid, self.kill_wait)
+                        log.warning(
+                            "%s (pid %d) has not exited %.1f s after SIGKILL; waiting for it",
+                            c.name,
+                            c.pid,
+                            self.kill_wait,
+                        )
                         c.killing, c.state = True, "killing"
                         continue
                 else:
@@ -138,8 +159,14 @@ class Supervisor:
                 continue
             delay = min(5.0, 0.25 * 2 ** max(0, len(c.restart_times) - 2))
             c.restarts += 1
-            log.warning("%s (pid %d) died (exit %s); restart #%d in %.2f s", c.name, c.proc.pid,
-                        _describe(code), c.restarts, delay)
+            log.warning(
+                "%s (pid %d) died (exit %s); restart #%d in %.2f s",
+                c.name,
+                c.proc.pid,
+                _describe(code),
+                c.restarts,
+                delay,
+            )
             c.proc, c.next_start, c.state = None, now + delay, "restarting"
             c.counters, c.beats = {}, 0
         return fatal
@@ -182,11 +209,17 @@ class Supervisor:
             alive = c.alive
             # a process that died since the last check() shows nothing of itself any more
             gone = not alive and not c.fatal
-            out[n] = {"pid": c.pid, "alive": alive, "ready": alive and c.beats > 0,
-                      "state": "restarting" if gone and c.proc is not None else c.state, "restarts": c.restarts,
-                      "heartbeat_age_s": round(now - c.last_beat, 3) if alive and c.beats else None,
-                      "started_s": round(now - c.started, 3) if c.proc else None,
-                      "counters": {} if gone else c.counters, "fatal": c.fatal}
+            out[n] = {
+                "pid": c.pid,
+                "alive": alive,
+                "ready": alive and c.beats > 0,
+                "state": "restarting" if gone and c.proc is not None else c.state,
+                "restarts": c.restarts,
+                "heartbeat_age_s": round(now - c.last_beat, 3) if alive and c.beats else None,
+                "started_s": round(now - c.started, 3) if c.proc else None,
+                "counters": {} if gone else c.counters,
+                "fatal": c.fatal,
+            }
         return out
 
 

@@ -4,6 +4,7 @@ Why here: the builder's kernels belong to the loader and the selection's to lod,
 launcher may import both; the selection is specialised on real dataset columns, so a small
 dataset is built from a synthetic cloud the way ``pcvr build`` writes every dataset.
 """
+
 from __future__ import annotations
 
 import tempfile

@@ -10,12 +10,13 @@ E57) become LAS 1.4 point format 6/7 (classification up to 255), their 8-bit col
 Streaming: node by node (node boxes prune the tree for ``bbox``), one node's records in memory at
 a time, into a temporary file beside the target that is renamed over it only when complete.
 """
+
 from __future__ import annotations
 
 import base64
 import os
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
 
 import laspy
 import numpy as np
@@ -61,7 +62,7 @@ def select_nodes(ds: Dataset, box: np.ndarray | None, level: int | None) -> Iter
         if box is not None:
             lo, hi = n.bbox_min[i], n.bbox_max[i]
             if np.any(hi < box[0]) or np.any(lo > box[1]):
-                continue                              # boxes nest: the whole subtree is outside
+                continue  # boxes nest: the whole subtree is outside
             inside = bool(np.all(lo >= box[0]) and np.all(hi <= box[1]))
         yield i, inside
         stack.extend(c for c in (int(n.child_hi[i]), int(n.child_lo[i])) if c >= 0)
@@ -101,27 +102,38 @@ def _header(ds: Dataset, columns: list[str]) -> tuple[laspy.LasHeader, dict]:
         e = described.get(c)
         if e is None:
             header.add_extra_dim(laspy.ExtraBytesParams(name=c, type=np.dtype(dt)))
-        else:   # the input's own descriptor: stored integers written back with their scale/offset
-            header.add_extra_dim(laspy.ExtraBytesParams(
-                name=c, type=np.dtype(e["type"]), description=e.get("description") or "",
-                scales=None if e.get("scales") is None else np.asarray(e["scales"]),
-                offsets=None if e.get("offsets") is None else np.asarray(e["offsets"])))
+        else:  # the input's own descriptor: stored integers written back with their scale/offset
+            header.add_extra_dim(
+                laspy.ExtraBytesParams(
+                    name=c,
+                    type=np.dtype(e["type"]),
+                    description=e.get("description") or "",
+                    scales=None if e.get("scales") is None else np.asarray(e["scales"]),
+                    offsets=None if e.get("offsets") is None else np.asarray(e["offsets"]),
+                )
+            )
     header.scales = np.asarray(m.scale, np.float64)
     header.offsets = np.asarray(m.offset, np.float64)
     vlrs = m.build.get("crs_vlrs") or []
     for v in vlrs:
-        header.vlrs.append(laspy.VLR(v["user_id"], int(v["record_id"]), v.get("description", ""),
-                                     base64.b64decode(v["data"])))
+        header.vlrs.append(
+            laspy.VLR(v["user_id"], int(v["record_id"]), v.get("description", ""), base64.b64decode(v["data"]))
+        )
     if not vlrs and m.crs_wkt:
         header.vlrs.append(laspy.VLR("LASF_Projection", 2112, "OGC WKT", m.crs_wkt.encode() + b"\0"))
     if header.version.minor >= 4 and any(v.record_id == 2112 for v in header.vlrs):
-        header.global_encoding.wkt = True           # LAS 1.4: the CRS is the WKT, not GeoTIFF keys
+        header.global_encoding.wkt = True  # LAS 1.4: the CRS is the WKT, not GeoTIFF keys
     header.generating_software = "pcvr export"
     return header, widen
 
 
-def export(dataset: str, output: str, bbox: Sequence[float] | None = None, level: int | None = None,
-           progress: Callable[[int, int], None] | None = None) -> dict:
+def export(
+    dataset: str,
+    output: str,
+    bbox: Sequence[float] | None = None,
+    level: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
     """Write the selected points of ``dataset`` to ``output`` (.las/.laz); returns a summary."""
     out = Path(output)
     ext = out.suffix.lower()
@@ -143,7 +155,9 @@ def export(dataset: str, output: str, bbox: Sequence[float] | None = None, level
         reader = NodeReader(ds)
         try:
             backend = laspy.LazBackend.LazrsParallel if ext == ".laz" else None
-            with laspy.open(str(tmp), mode="w", header=header, do_compress=(ext == ".laz"), laz_backend=backend) as writer:
+            with laspy.open(
+                str(tmp), mode="w", header=header, do_compress=(ext == ".laz"), laz_backend=backend
+            ) as writer:
                 fmt = writer.header.point_format
                 for node, inside in select_nodes(ds, box, level):
                     visited += 1
@@ -160,7 +174,7 @@ def export(dataset: str, output: str, bbox: Sequence[float] | None = None, level
                     rec = laspy.PackedPointRecord.zeros(len(cols["X"]), fmt)
                     for c, v in cols.items():
                         if c in described:
-                            rec.array[c] = v          # stored integers, not laspy's scaled view
+                            rec.array[c] = v  # stored integers, not laspy's scaled view
                         elif c in dims or c in COORDINATE_COLUMNS:
                             rec[c] = v * widen[c] if c in widen else v
                     writer.write_points(rec)
@@ -176,5 +190,10 @@ def export(dataset: str, output: str, bbox: Sequence[float] | None = None, level
             raise
         finally:
             reader.close()
-    return {"output": str(out), "points": written, "nodes": visited, "point_format": header.point_format.id,
-            "version": str(header.version)}
+    return {
+        "output": str(out),
+        "points": written,
+        "nodes": visited,
+        "point_format": header.point_format.id,
+        "version": str(header.version),
+    }

@@ -1,4 +1,5 @@
 """`pcvr export DATASET -o OUT.las|laz`: points back to LAS/LAZ (see :mod:`services.loader.export`)."""
+
 from __future__ import annotations
 
 import argparse
@@ -8,12 +9,28 @@ import time
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dataset", metavar="DATASET", help="dataset directory written by `pcvr build`")
-    parser.add_argument("-o", "--output", required=True, metavar="OUT.las|laz",
-                        help="file to write (.las or .laz); written beside the target and renamed when complete")
-    parser.add_argument("--bbox", type=float, nargs="+", metavar="V", default=None,
-                        help="only points inside xmin ymin xmax ymax [zmin zmax] (world units, bounds included)")
-    parser.add_argument("--level", type=int, default=None, metavar="N",
-                        help="only the LoD down to depth N (root = 0): a thinned but complete overview")
+    parser.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="OUT.las|laz",
+        help="file to write (.las or .laz); written beside the target and renamed when complete",
+    )
+    parser.add_argument(
+        "--bbox",
+        type=float,
+        nargs="+",
+        metavar="V",
+        default=None,
+        help="only points inside xmin ymin xmax ymax [zmin zmax] (world units, bounds included)",
+    )
+    parser.add_argument(
+        "--level",
+        type=int,
+        default=None,
+        metavar="N",
+        help="only the LoD down to depth N (root = 0): a thinned but complete overview",
+    )
     parser.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
 
 
@@ -24,6 +41,9 @@ def run(args: argparse.Namespace) -> int:
     report = export(args.dataset, args.output, bbox=args.bbox, level=args.level)
     if not args.quiet:
         dt = time.perf_counter() - t0
-        print(f"wrote {report['points']:,} points from {report['nodes']:,} nodes to {report['output']} "
-              f"(LAS {report['version']} point format {report['point_format']}) in {dt:.2f} s", file=sys.stdout)
+        print(
+            f"wrote {report['points']:,} points from {report['nodes']:,} nodes to {report['output']} "
+            f"(LAS {report['version']} point format {report['point_format']}) in {dt:.2f} s",
+            file=sys.stdout,
+        )
     return 0

@@ -5,6 +5,7 @@ hand-edited or mis-built one shows up as holes or popping in VR, far from its ca
 verifies every invariant the readers rely on, node by node (one node's coordinates in memory at a
 time, so it runs on datasets of any size), and says what is wrong in one sentence per problem.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -14,7 +15,7 @@ import numpy as np
 from protocol.crs import crs_name, epsg_of
 from protocol.dataset import COORDINATE_COLUMNS, Dataset, open_dataset
 
-MAX_PER_KIND = 10          # problems of one kind reported before "and N more"
+MAX_PER_KIND = 10  # problems of one kind reported before "and N more"
 
 
 def size_on_disk(path: Path) -> tuple[int, int]:
@@ -29,19 +30,36 @@ def summarize(path: str) -> dict:
         size, files = size_on_disk(ds.path)
         ext = np.asarray(m.bbox_max) - np.asarray(m.bbox_min)
         return {
-            "path": str(ds.path), "name": m.name, "points": int(m.point_count), "nodes": int(m.node_count),
-            "depth": int(m.depth), "leaves": int(len(leaves)),
-            "leaf_points": {"min": int(leaves.min()) if len(leaves) else 0,
-                            "mean": float(leaves.mean()) if len(leaves) else 0.0,
-                            "max": int(leaves.max()) if len(leaves) else 0},
-            "bbox_min": list(m.bbox_min), "bbox_max": list(m.bbox_max), "extent": [float(v) for v in ext],
-            "scale": list(m.scale), "offset": list(m.offset),
-            "crs": {"epsg": epsg_of(m.crs_wkt, m.crs_geotiff_keys), "name": crs_name(m.crs_wkt),
-                    "wkt": m.crs_wkt, "has_geotiff_keys": m.crs_geotiff_keys is not None},
+            "path": str(ds.path),
+            "name": m.name,
+            "points": int(m.point_count),
+            "nodes": int(m.node_count),
+            "depth": int(m.depth),
+            "leaves": len(leaves),
+            "leaf_points": {
+                "min": int(leaves.min()) if len(leaves) else 0,
+                "mean": float(leaves.mean()) if len(leaves) else 0.0,
+                "max": int(leaves.max()) if len(leaves) else 0,
+            },
+            "bbox_min": list(m.bbox_min),
+            "bbox_max": list(m.bbox_max),
+            "extent": [float(v) for v in ext],
+            "scale": list(m.scale),
+            "offset": list(m.offset),
+            "crs": {
+                "epsg": epsg_of(m.crs_wkt, m.crs_geotiff_keys),
+                "name": crs_name(m.crs_wkt),
+                "wkt": m.crs_wkt,
+                "has_geotiff_keys": m.crs_geotiff_keys is not None,
+            },
             "attributes": [{"name": a.name, "dtype": a.dtype} for a in m.attributes],
-            "rgb_bits": m.rgb_bits, "source_format": m.source_format, "source_files": list(m.source_files),
-            "las_point_format": m.las_point_format, "las_version": m.las_version,
-            "size_bytes": size, "files": files,
+            "rgb_bits": m.rgb_bits,
+            "source_format": m.source_format,
+            "source_files": list(m.source_files),
+            "las_point_format": m.las_point_format,
+            "las_version": m.las_version,
+            "size_bytes": size,
+            "files": files,
             "build": {k: v for k, v in m.build.items() if k != "crs_vlrs"},
             "crs_vlrs": len(m.build.get("crs_vlrs", []) or []),
             "format_version": m.format_version,
@@ -61,8 +79,11 @@ class _Problems:
             self.items.append(sentence)
 
     def sentences(self) -> list[str]:
-        more = [f"... and {c - MAX_PER_KIND:,} more problems of the kind '{k}'."
-                for k, c in self.counts.items() if c > MAX_PER_KIND]
+        more = [
+            f"... and {c - MAX_PER_KIND:,} more problems of the kind '{k}'."
+            for k, c in self.counts.items()
+            if c > MAX_PER_KIND
+        ]
         return self.items + more
 
 
@@ -88,7 +109,10 @@ def _check_meta(ds: Dataset, p: _Problems) -> None:
     if total != m.point_count:
         p.add("meta", f"meta.json says {m.point_count:,} points but the nodes hold {total:,}.")
     if len(n) and int(n.subtree_count[0]) != m.point_count:
-        p.add("meta", f"the root's subtree_count is {int(n.subtree_count[0]):,} but meta.json says {m.point_count:,} points.")
+        p.add(
+            "meta",
+            f"the root's subtree_count is {int(n.subtree_count[0]):,} but meta.json says {m.point_count:,} points.",
+        )
     if len(n) and int(n.depth.max()) != m.depth:
         p.add("meta", f"meta.json says depth {m.depth} but the deepest node has depth {int(n.depth.max())}.")
     schema = ds.schema
@@ -101,8 +125,11 @@ def _check_meta(ds: Dataset, p: _Problems) -> None:
         if a.name not in schema.names:
             p.add("meta", f"column {a.name!r} is in meta.json but not in the point files.")
         elif str(np.dtype(schema.field(a.name).type.to_pandas_dtype())) != str(np.dtype(a.dtype)):
-            p.add("meta", f"column {a.name!r} is {np.dtype(schema.field(a.name).type.to_pandas_dtype())} "
-                          f"in the point files but {a.dtype} in meta.json.")
+            p.add(
+                "meta",
+                f"column {a.name!r} is {np.dtype(schema.field(a.name).type.to_pandas_dtype())} "
+                f"in the point files but {a.dtype} in meta.json.",
+            )
 
 
 def _check_tree(ds: Dataset, p: _Problems) -> None:
@@ -121,7 +148,10 @@ def _check_tree(ds: Dataset, p: _Problems) -> None:
             if n.split_axis[i] != -1:
                 p.add("tree", f"leaf node {i} has split axis {int(n.split_axis[i])} instead of -1.")
             if int(n.subtree_count[i]) != int(n.own_count[i]):
-                p.add("count", f"leaf node {i} has subtree_count {int(n.subtree_count[i]):,} but own_count {int(n.own_count[i]):,}.")
+                p.add(
+                    "count",
+                    f"leaf node {i} has subtree_count {int(n.subtree_count[i]):,} but own_count {int(n.own_count[i]):,}.",
+                )
             continue
         if min(kids) < 0 or max(kids) >= count or min(kids) <= i:
             p.add("tree", f"node {i} has invalid children {kids} (must be both set, > {i} and < {count}).")
@@ -143,9 +173,15 @@ def _check_tree(ds: Dataset, p: _Problems) -> None:
             continue
         lo, hi = kids
         if n.subtree_count[lo] and n.bbox_max[lo, a] >= s + tol:
-            p.add("split", f"node {i} splits axis {'xyz'[a]} at {s!r} but its lower child {lo} reaches {n.bbox_max[lo, a]!r}.")
+            p.add(
+                "split",
+                f"node {i} splits axis {'xyz'[a]} at {s!r} but its lower child {lo} reaches {n.bbox_max[lo, a]!r}.",
+            )
         if n.subtree_count[hi] and n.bbox_min[hi, a] < s - tol:
-            p.add("split", f"node {i} splits axis {'xyz'[a]} at {s!r} but its upper child {hi} starts at {n.bbox_min[hi, a]!r}.")
+            p.add(
+                "split",
+                f"node {i} splits axis {'xyz'[a]} at {s!r} but its upper child {hi} starts at {n.bbox_min[hi, a]!r}.",
+            )
     orphans = np.flatnonzero(seen[1:] != 1) + 1
     for c in orphans[:MAX_PER_KIND]:
         p.add("tree", f"node {int(c)} is reachable from {int(seen[c])} parents instead of exactly one.")
@@ -159,12 +195,12 @@ def _check_points(ds: Dataset, p: _Problems, notes: _Problems) -> None:
     scale, offset = ds.scale, ds.offset
     tol = 1e-6 * float(np.max(scale))
     reader = NodeReader(ds)
-    lo_box = np.full((len(n), 3), np.inf)          # tight box of each subtree, from the points
+    lo_box = np.full((len(n), 3), np.inf)  # tight box of each subtree, from the points
     hi_box = np.full((len(n), 3), -np.inf)
     for i in range(len(n)):
         try:
             batch = reader.read(i)
-        except Exception as exc:          # damaged files raise Arrow's or the OS's errors
+        except Exception as exc:  # damaged files raise Arrow's or the OS's errors
             p.add("read", f"node {i} cannot be read ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}).")
             continue
         if batch.num_rows != int(n.own_count[i]):
@@ -175,20 +211,31 @@ def _check_points(ds: Dataset, p: _Problems, notes: _Problems) -> None:
         mn, mx = xyz.min(axis=0), xyz.max(axis=0)
         lo_box[i], hi_box[i] = mn, mx
         if np.any(mn < n.bbox_min[i] - tol) or np.any(mx > n.bbox_max[i] + tol):
-            p.add("inside", f"node {i} has points outside its box (points span {_box(mn, mx)}, box {_box(n.bbox_min[i], n.bbox_max[i])}).")
+            p.add(
+                "inside",
+                f"node {i} has points outside its box (points span {_box(mn, mx)}, box {_box(n.bbox_min[i], n.bbox_max[i])}).",
+            )
     reader.close()
-    for i in range(len(n) - 1, -1, -1):            # children have larger ids: fold boxes upwards
+    for i in range(len(n) - 1, -1, -1):  # children have larger ids: fold boxes upwards
         par = int(n.parent[i])
         if 0 <= par < i:
             lo_box[par] = np.minimum(lo_box[par], lo_box[i])
             hi_box[par] = np.maximum(hi_box[par], hi_box[i])
-    loose = [i for i in range(len(n)) if n.subtree_count[i] and np.isfinite(lo_box[i]).all() and (
-        np.any(np.abs(lo_box[i] - n.bbox_min[i]) > tol) or np.any(np.abs(hi_box[i] - n.bbox_max[i]) > tol))]
+    loose = [
+        i
+        for i in range(len(n))
+        if n.subtree_count[i]
+        and np.isfinite(lo_box[i]).all()
+        and (np.any(np.abs(lo_box[i] - n.bbox_min[i]) > tol) or np.any(np.abs(hi_box[i] - n.bbox_max[i]) > tol))
+    ]
     if loose:
         i = loose[0]
-        notes.add("tight", f"{len(loose):,} of {len(n):,} node boxes are larger than the tight box of their subtree's "
-                           f"points (e.g. node {i}: {_box(n.bbox_min[i], n.bbox_max[i])} holds "
-                           f"{_box(lo_box[i], hi_box[i])}); they still contain every point, culling is only looser.")
+        notes.add(
+            "tight",
+            f"{len(loose):,} of {len(n):,} node boxes are larger than the tight box of their subtree's "
+            f"points (e.g. node {i}: {_box(n.bbox_min[i], n.bbox_max[i])} holds "
+            f"{_box(lo_box[i], hi_box[i])}); they still contain every point, culling is only looser.",
+        )
 
 
 def _box(mn, mx) -> str:

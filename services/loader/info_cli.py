@@ -1,4 +1,5 @@
 """`pcvr info DATASET`: summarise a dataset; `--check` verifies it (exit 1 on any problem)."""
+
 from __future__ import annotations
 
 import argparse
@@ -6,22 +7,24 @@ import json
 import sys
 
 from protocol import exit_codes
-
 from services.runtime.errors import UserError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dataset", metavar="DATASET", help="dataset directory written by `pcvr build`")
-    parser.add_argument("--check", action="store_true",
-                        help="verify every node and invariant (counts, boxes, splits, readability); "
-                             "prints OK or one line per problem and exits 1 on any problem")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="verify every node and invariant (counts, boxes, splits, readability); "
+        "prints OK or one line per problem and exits 1 on any problem",
+    )
     parser.add_argument("--json", action="store_true", help="print the summary (and check result) as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         return _run(args)
-    except BrokenPipeError:          # `pcvr info X | head`: the reader left, nothing went wrong
+    except BrokenPipeError:  # `pcvr info X | head`: the reader left, nothing went wrong
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
@@ -47,14 +50,18 @@ def _run(args: argparse.Namespace) -> int:
         for line in problems:
             print(line)
         if not problems:
-            print(f"OK: {summary['path']}: {summary['points']:,} points in {summary['nodes']:,} "
-                  f"node{'s' if summary['nodes'] != 1 else ''}, "
-                  f"every check passed.")
+            print(
+                f"OK: {summary['path']}: {summary['points']:,} points in {summary['nodes']:,} "
+                f"node{'s' if summary['nodes'] != 1 else ''}, "
+                f"every check passed."
+            )
     else:
         print(render(summary))
     if problems:
-        print(f"pcvr info: {summary['path']} has {len(problems)} problem{'s' if len(problems) != 1 else ''}.",
-              file=sys.stderr)
+        print(
+            f"pcvr info: {summary['path']} has {len(problems)} problem{'s' if len(problems) != 1 else ''}.",
+            file=sys.stderr,
+        )
         return exit_codes.FAILED
     return exit_codes.OK
 
@@ -87,8 +94,14 @@ def render(s: dict) -> str:
         ("extent", " x ".join(f"{v:,.2f}" for v in ext)),
         ("scale", " ".join(f"{v:g}" for v in s["scale"]) + "   offset " + " ".join(f"{v:.3f}" for v in s["offset"])),
         ("crs", crs_text),
-        ("attributes", attrs + (f"   (colour {s['rgb_bits']}-bit)" if any(a["name"] == "red" for a in s["attributes"]) else "")),
-        ("source", f"{s['source_format']}: " + (", ".join(src[:3]) + (f" and {len(src) - 3} more" if len(src) > 3 else ""))),
+        (
+            "attributes",
+            attrs + (f"   (colour {s['rgb_bits']}-bit)" if any(a["name"] == "red" for a in s["attributes"]) else ""),
+        ),
+        (
+            "source",
+            f"{s['source_format']}: " + (", ".join(src[:3]) + (f" and {len(src) - 3} more" if len(src) > 3 else "")),
+        ),
         ("on disk", f"{_mb(s['size_bytes'])} in {s['files']} files"),
         ("build", build or "-"),
     ]

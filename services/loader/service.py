@@ -12,6 +12,7 @@ A node already in a cached slot is announced again without a read (render evicte
 again). When every slot is pinned (render is behind), loading waits; it never overwrites a slot
 render has not copied.
 """
+
 from __future__ import annotations
 
 import os
@@ -25,11 +26,11 @@ from protocol import messages as M
 from protocol.dataset import COORDINATE_COLUMNS, open_dataset
 from protocol.point_layout import SCHEME_LAYOUT, SlotLayout, columns_for_scheme, pack_attribute
 from protocol.shm import Pool, PoolSpec
-from services.runtime.transport import receive
-from services.runtime.service import Service, service_main
 from services.loader.shm_pool import CACHED, SlotTable
+from services.runtime.service import Service, service_main
+from services.runtime.transport import receive
 
-RE_ANNOUNCE_AFTER_S = 0.5   # a node released this long ago and requested again was evicted by render
+RE_ANNOUNCE_AFTER_S = 0.5  # a node released this long ago and requested again was evicted by render
 
 
 def scheme_layout(scheme: str, attribute_names) -> tuple[tuple[str, ...], str]:
@@ -58,10 +59,11 @@ def write_node(ds, node: int, scheme: str, buf: memoryview) -> tuple[int, str, l
     for axis, name in enumerate(COORDINATE_COLUMNS):
         ints = batch.column(name).to_numpy(zero_copy_only=False)
         # (int * scale + offset) - origin in float64, then float32: exact to well under a mm
-        pos[:, axis] = (ints * scale[axis] + (offset[axis] - origin[axis]))
+        pos[:, axis] = ints * scale[axis] + (offset[axis] - origin[axis])
     if attr is not None:
-        packed = pack_attribute(layout, {c: batch.column(c).to_numpy(zero_copy_only=False) for c in cols},
-                                rgb_bits=ds.meta.rgb_bits)
+        packed = pack_attribute(
+            layout, {c: batch.column(c).to_numpy(zero_copy_only=False) for c in cols}, rgb_bits=ds.meta.rgb_bits
+        )
         attr[...] = packed
     return count, layout, [float(v) for v in origin], (time.perf_counter() - t0) * 1e3
 
@@ -83,10 +85,24 @@ class Loader(Service):
         self.queue: deque = deque()
         self.queue_scheme = "rgb"
         self.request_ts = 0.0
-        self.stats = {"nodes": 0, "bytes": 0, "busy_s": 0.0, "reannounced": 0, "dropped": 0,
-                      "requests": 0, "last_request_to_ready_ms": 0.0, "stale_releases": 0}
-        self.log.info("attached pool %s: %d slots of %d KiB (%.0f MiB), %d cloud(s)", self.spec.name,
-                      self.spec.slots, self.spec.slot_bytes // 1024, self.spec.nbytes / 2**20, len(self.datasets))
+        self.stats = {
+            "nodes": 0,
+            "bytes": 0,
+            "busy_s": 0.0,
+            "reannounced": 0,
+            "dropped": 0,
+            "requests": 0,
+            "last_request_to_ready_ms": 0.0,
+            "stale_releases": 0,
+        }
+        self.log.info(
+            "attached pool %s: %d slots of %d KiB (%.0f MiB), %d cloud(s)",
+            self.spec.name,
+            self.spec.slots,
+            self.spec.slot_bytes // 1024,
+            self.spec.nbytes / 2**20,
+            len(self.datasets),
+        )
         self.send(self.out, M.LoaderHello(self.epoch, self.spec.slots, self.spec.slot_bytes))
 
     def handle_inbox(self) -> None:
@@ -119,8 +135,12 @@ class Loader(Service):
             else:
                 self.stats["stale_releases"] += 1
         if bad:
-            self.log.warning("skipped %d malformed entr%s of a slot_release from %s (not [slot, gen])",
-                             bad, "y" if bad == 1 else "ies", env.sender or "?")
+            self.log.warning(
+                "skipped %d malformed entr%s of a slot_release from %s (not [slot, gen])",
+                bad,
+                "y" if bad == 1 else "ies",
+                env.sender or "?",
+            )
 
     def on_load_request(self, env, msg: M.LoadRequest) -> None:
         """The newest request replaces the queue; ``dropped`` counts the queued nodes it no longer wants."""
@@ -129,8 +149,9 @@ class Loader(Service):
             return
         clouds, nodes = msg.clouds, msg.nodes
         if len(clouds) != len(nodes):
-            self.log.warning("skipped a load_request from %s: %d clouds for %d nodes", env.sender or "?",
-                             len(clouds), len(nodes))
+            self.log.warning(
+                "skipped a load_request from %s: %d clouds for %d nodes", env.sender or "?", len(clouds), len(nodes)
+            )
             return
         old = set(self.queue)
         self.queue = deque(zip(clouds.tolist(), nodes.tolist()))
@@ -160,14 +181,14 @@ class Loader(Service):
                     self._announce(slot, cloud, node, layout, scheme)
                     self.stats["reannounced"] += 1
                     return True
-                continue        # pinned (render has not copied it yet) or just released
+                continue  # pinned (render has not copied it yet) or just released
             slot = self.table.acquire()
             if slot is None:
-                return False    # every slot pinned: wait for render
+                return False  # every slot pinned: wait for render
             self.queue.popleft()
             t0 = time.perf_counter()
             ds = self.datasets[cloud]
-            self.pool.gen[slot] += np.uint64(1)     # before writing: render detects a reuse under it
+            self.pool.gen[slot] += np.uint64(1)  # before writing: render detects a reuse under it
             try:
                 count, layout, origin, read_ms = write_node(ds, node, scheme, self.pool.slot(slot))
             except Exception as exc:  # a broken node must not stop the loader
@@ -187,19 +208,33 @@ class Loader(Service):
     def _announce(self, slot, cloud, node, layout, scheme) -> None:
         count, origin, read_ms = self.slot_meta[slot]
         ds = self.datasets[cloud]
-        msg = M.NodeReady(self.epoch, slot, cloud, node, count, layout, scheme, origin,
-                          int(ds.nodes.depth[node]), SlotLayout(layout, count).nbytes,
-                          self.first_seen.pop((cloud, node), self.request_ts), read_ms, int(self.pool.gen[slot]))
+        msg = M.NodeReady(
+            self.epoch,
+            slot,
+            cloud,
+            node,
+            count,
+            layout,
+            scheme,
+            origin,
+            int(ds.nodes.depth[node]),
+            SlotLayout(layout, count).nbytes,
+            self.first_seen.pop((cloud, node), self.request_ts),
+            read_ms,
+            int(self.pool.gen[slot]),
+        )
         if not self.send(self.out, msg):
-            self.table.release(slot)        # render not there: keep the bytes cached
+            self.table.release(slot)  # render not there: keep the bytes cached
         self.stats["last_request_to_ready_ms"] = (time.monotonic() - msg.requested_ts) * 1e3
 
     def state_line(self) -> str:
         c = self.table.counts()
         mbs = self.stats["bytes"] / 2**20 / self.stats["busy_s"] if self.stats["busy_s"] else 0.0
         what = f"loading, {len(self.queue)} queued" if self.queue else "idle"
-        return (f"{what}; slots {c['pinned']} pinned / {c['cached']} cached / {c['free']} free; "
-                f"{self.stats['nodes']} nodes read at {mbs:.0f} MB/s")
+        return (
+            f"{what}; slots {c['pinned']} pinned / {c['cached']} cached / {c['free']} free; "
+            f"{self.stats['nodes']} nodes read at {mbs:.0f} MB/s"
+        )
 
     def counters(self) -> dict:
         c = dict(self.stats)

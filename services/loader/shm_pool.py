@@ -8,6 +8,7 @@ cloud shares the same slots, so they share one memory budget.
 
 Pure Python, no sockets: the service drives it and tests exercise it directly.
 """
+
 from __future__ import annotations
 
 import time
@@ -25,7 +26,7 @@ class SlotTable:
         self.key: list[Key | None] = [None] * slots
         self.released_at = [0.0] * slots
         self.by_key: dict[Key, int] = {}
-        self.lru: OrderedDict[int, None] = OrderedDict()   # CACHED slots, oldest first
+        self.lru: OrderedDict[int, None] = OrderedDict()  # CACHED slots, oldest first
         self.free = list(range(slots - 1, -1, -1))
         self.evictions = 0
 
@@ -82,5 +83,4 @@ class SlotTable:
     def counts(self) -> dict[str, int]:
         pinned = sum(1 for s in self.state if s == PINNED)
         cached = len(self.lru)
-        return {"free": self.n - pinned - cached, "pinned": pinned, "cached": cached,
-                "evictions": self.evictions}
+        return {"free": self.n - pinned - cached, "pinned": pinned, "cached": cached, "evictions": self.evictions}

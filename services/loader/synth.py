@@ -10,24 +10,23 @@ alone; points are then drawn in fixed-size *blocks*, each from its own RNG strea
 ``(seed, block index)``, so the output is byte-identical for a seed whatever ``chunk`` is, and a
 block never depends on the points before it: memory stays at one write chunk for any N.
 """
+
 from __future__ import annotations
 
 import math
 import os
-from typing import Callable
+from collections.abc import Callable
 
 import laspy
 import numpy as np
 
-from services.runtime.errors import UserError
-from services.loader.synth_layout import (build_scene)
+from services.loader.synth_layout import build_scene
 from services.loader.synth_sampling import sample_block
+from services.runtime.errors import UserError
 
-
-
-BLOCK = 1 << 18                 # points per RNG block (fixed: output independent of chunk size)
-DEFAULT_ORIGIN = (500000.0, 5400000.0, 250.0)    # UTM 32N, central Europe; H = mean terrain height
-DENSITY = 20.0                  # points per square metre of ground: a typical urban ALS survey
+BLOCK = 1 << 18  # points per RNG block (fixed: output independent of chunk size)
+DEFAULT_ORIGIN = (500000.0, 5400000.0, 250.0)  # UTM 32N, central Europe; H = mean terrain height
+DENSITY = 20.0  # points per square metre of ground: a typical urban ALS survey
 EPSG = 32632
 WKT_32632 = (
     'PROJCS["WGS 84 / UTM zone 32N",GEOGCS["WGS 84",DATUM["WGS_1984",SPHEROID["WGS 84",6378137,'
@@ -45,8 +44,7 @@ GEOKEYS_32632 = (1, 1, 0, 4, 1024, 0, 1, 1, 1025, 0, 1, 1, 3072, 0, 1, EPSG, 307
 def crs_vlrs() -> list[laspy.VLR]:
     """WKT (2112) and GeoTIFF keys (34735): readers of LAS 1.2 use the keys, newer ones the WKT."""
     return [
-        laspy.VLR("LASF_Projection", 34735, "GeoKeyDirectoryTag",
-                  np.asarray(GEOKEYS_32632, dtype="<u2").tobytes()),
+        laspy.VLR("LASF_Projection", 34735, "GeoKeyDirectoryTag", np.asarray(GEOKEYS_32632, dtype="<u2").tobytes()),
         laspy.VLR("LASF_Projection", 2112, "OGC WKT", WKT_32632.encode() + b"\0"),
     ]
 
@@ -56,9 +54,16 @@ def scene_side(n_points: int) -> float:
     return max(120.0, math.sqrt(max(n_points, 1) / DENSITY))
 
 
-def synthesize(path: str, n_points: int, seed: int = 0, chunk: int = 1_000_000, point_format: int = 3,
-               scale: float = 0.001, origin: tuple[float, float, float] | None = None,
-               progress: Callable[[int, int], None] | None = None) -> dict:
+def synthesize(
+    path: str,
+    n_points: int,
+    seed: int = 0,
+    chunk: int = 1_000_000,
+    point_format: int = 3,
+    scale: float = 0.001,
+    origin: tuple[float, float, float] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
     """Write ``n_points`` points of a synthetic town to ``path`` (.las or .laz); returns a summary.
 
     ``progress(done, total)`` is called after every block. Memory holds one block of
@@ -89,19 +94,19 @@ def synthesize(path: str, n_points: int, seed: int = 0, chunk: int = 1_000_000, 
     header.vlrs.extend(crs_vlrs())
     fmt = header.point_format
     dims = set(fmt.dimension_names)
-    shift = np.asarray(origin) - header.offsets        # scene coordinates are relative to origin
+    shift = np.asarray(origin) - header.offsets  # scene coordinates are relative to origin
 
     tmp = f"{path}.tmp-{os.getpid()}"
     done = 0
     try:
-        backend = laspy.LazBackend.LazrsParallel if ext == ".laz" else None   # all cores compress
+        backend = laspy.LazBackend.LazrsParallel if ext == ".laz" else None  # all cores compress
         with laspy.open(tmp, mode="w", header=header, do_compress=(ext == ".laz"), laz_backend=backend) as writer:
             for block in range((n_points + BLOCK - 1) // BLOCK):
                 n = min(BLOCK, n_points - block * BLOCK)
                 rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, block])))
                 rec = _records(sample_block(scene, rng, n), fmt, dims, shift, scale, block * BLOCK)
-                for lo in range(0, n, chunk):            # chunk < BLOCK: smaller writes, same points
-                    writer.write_points(laspy.PackedPointRecord(rec[lo:lo + chunk], fmt))
+                for lo in range(0, n, chunk):  # chunk < BLOCK: smaller writes, same points
+                    writer.write_points(laspy.PackedPointRecord(rec[lo : lo + chunk], fmt))
                 done += n
                 if progress:
                     progress(done, n_points)
@@ -110,8 +115,16 @@ def synthesize(path: str, n_points: int, seed: int = 0, chunk: int = 1_000_000, 
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-    return {"path": path, "points": done, "side_m": side, "seed": seed, "point_format": point_format,
-            "buildings": len(scene.buildings), "trees": len(scene.trees), "poles": len(scene.poles)}
+    return {
+        "path": path,
+        "points": done,
+        "side_m": side,
+        "seed": seed,
+        "point_format": point_format,
+        "buildings": len(scene.buildings),
+        "trees": len(scene.trees),
+        "poles": len(scene.poles),
+    }
 
 
 def _records(pts: dict, fmt, dims: set, shift: np.ndarray, scale: float, first_index: int) -> np.ndarray:
@@ -140,4 +153,3 @@ def _records(pts: dict, fmt, dims: set, shift: np.ndarray, scale: float, first_i
     if "nir" in dims:
         rec["nir"] = pts["nir"]
     return rec
-

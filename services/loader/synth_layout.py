@@ -5,19 +5,27 @@ from its own RNG stream, and every block must see the same town; so the layout i
 small arrays (footprints, wall and roof surfaces, tree and pole positions) plus the pick tables
 that turn a weighted choice among them into one gather, shared read-only by every block.
 """
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-STREET, BLOCK_M = 14.0, 80.0     # street width and street-grid pitch (m); a block holds 2 x 2 lots
+STREET, BLOCK_M = 14.0, 80.0  # street width and street-grid pitch (m); a block holds 2 x 2 lots
 LOT = (BLOCK_M - STREET) / 2
 ASPHALT, GRASS = np.array([[95, 95, 100]], np.uint8), np.array([[85, 125, 60]], np.uint8)
 GROUND, LOW_VEG, MED_VEG, HIGH_VEG, BUILDING, WIRE, POLE = 2, 3, 4, 5, 6, 14, 15
 #: share of the points per feature (airborne surveys see mostly ground and roofs)
-CLASS_FRACTIONS = {"ground": 0.48, "building": 0.30, "crown": 0.14, "trunk": 0.01, "bush": 0.04,
-                   "pole": 0.015, "wire": 0.015}
+CLASS_FRACTIONS = {
+    "ground": 0.48,
+    "building": 0.30,
+    "crown": 0.14,
+    "trunk": 0.01,
+    "bush": 0.04,
+    "pole": 0.015,
+    "wire": 0.015,
+}
 
 
 class Scene:
@@ -30,7 +38,7 @@ class Scene:
         k = 2 * np.pi / rng.uniform(150, 900, 6)
         ang = rng.uniform(0, 2 * np.pi, 6)
         self.terrain = (rng.uniform(0.5, 4.0, 6), k * np.cos(ang), k * np.sin(ang), rng.uniform(0, 2 * np.pi, 6))
-        self.z_min, self.z_max = -30.0, 90.0     # relative to the origin height
+        self.z_min, self.z_max = -30.0, 90.0  # relative to the origin height
         nb = max(1, int(math.ceil(side / BLOCK_M)))
         self.nlots = 2 * nb
         park = rng.random((nb, nb)) < 0.15
@@ -49,13 +57,17 @@ class Scene:
         gable = (~tall) & (rng.random(nbld) < 0.5)
         zb = self.height((x0 + x1) / 2, (y0 + y1) / 2) - 0.5
         self.buildings = np.stack([x0, y0, x1, y1, zb, h], axis=1)
-        rect = np.full((4, self.nlots, self.nlots), -1.0)              # footprint per lot (empty: -1)
+        rect = np.full((4, self.nlots, self.nlots), -1.0)  # footprint per lot (empty: -1)
         rect[:, ix, iy] = np.stack([x0, y0, x1, y1])
         self.rect_x0, self.rect_y0, self.rect_x1, self.rect_y1 = (r.ravel() for r in rect)
-        self.wall_rgb = rng.choice(np.array([[200, 190, 170], [170, 160, 150], [225, 215, 190], [150, 110, 90],
-                                             [205, 205, 210]]), nbld)
-        self.roof_rgb = np.where(gable[:, None], rng.choice(np.array([[150, 60, 45], [120, 70, 55], [90, 90, 95]]), nbld),
-                                 rng.choice(np.array([[110, 110, 110], [140, 135, 125], [80, 85, 80]]), nbld))
+        self.wall_rgb = rng.choice(
+            np.array([[200, 190, 170], [170, 160, 150], [225, 215, 190], [150, 110, 90], [205, 205, 210]]), nbld
+        )
+        self.roof_rgb = np.where(
+            gable[:, None],
+            rng.choice(np.array([[150, 60, 45], [120, 70, 55], [90, 90, 95]]), nbld),
+            rng.choice(np.array([[110, 110, 110], [140, 135, 125], [80, 85, 80]]), nbld),
+        )
         self._surfaces(x0, y0, x1, y1, zb, h, gable)
         self._trees(rng, park, nb)
         self._poles(rng, nb)
@@ -77,35 +89,60 @@ class Scene:
             c = [(x0[b], y0[b]), (x1[b], y0[b]), (x1[b], y1[b]), (x0[b], y1[b])]
             for i in range(4):
                 (ax, ay), (bx, by) = c[i], c[(i + 1) % 4]
-                o.append((ax, ay, zb[b])); u.append((bx - ax, by - ay, 0)); v.append((0, 0, h[b]))
-                tri.append(False); bid.append(b); roof.append(False)
-            if gable[b]:     # ridge along x at mid-y: two slopes and two gable triangles
+                o.append((ax, ay, zb[b]))
+                u.append((bx - ax, by - ay, 0))
+                v.append((0, 0, h[b]))
+                tri.append(False)
+                bid.append(b)
+                roof.append(False)
+            if gable[b]:  # ridge along x at mid-y: two slopes and two gable triangles
                 ym = (y0[b] + y1[b]) / 2
                 for ya in (y0[b], y1[b]):
-                    o.append((x0[b], ya, top[b])); u.append((x1[b] - x0[b], 0, 0)); v.append((0, ym - ya, ridge[b]))
-                    tri.append(False); bid.append(b); roof.append(True)
+                    o.append((x0[b], ya, top[b]))
+                    u.append((x1[b] - x0[b], 0, 0))
+                    v.append((0, ym - ya, ridge[b]))
+                    tri.append(False)
+                    bid.append(b)
+                    roof.append(True)
                 for xa in (x0[b], x1[b]):
-                    o.append((xa, y0[b], top[b])); u.append((0, y1[b] - y0[b], 0)); v.append((0, ym - y0[b], ridge[b]))
-                    tri.append(True); bid.append(b); roof.append(False)
+                    o.append((xa, y0[b], top[b]))
+                    u.append((0, y1[b] - y0[b], 0))
+                    v.append((0, ym - y0[b], ridge[b]))
+                    tri.append(True)
+                    bid.append(b)
+                    roof.append(False)
             else:
-                o.append((x0[b], y0[b], top[b])); u.append((x1[b] - x0[b], 0, 0)); v.append((0, y1[b] - y0[b], 0))
-                tri.append(False); bid.append(b); roof.append(True)
+                o.append((x0[b], y0[b], top[b]))
+                u.append((x1[b] - x0[b], 0, 0))
+                v.append((0, y1[b] - y0[b], 0))
+                tri.append(False)
+                bid.append(b)
+                roof.append(True)
         self.s_o, self.s_u, self.s_v = (np.asarray(a, dtype=np.float64).reshape(-1, 3) for a in (o, u, v))
         self.s_tri, self.s_bid, self.s_roof = np.asarray(tri, bool), np.asarray(bid, np.int64), np.asarray(roof, bool)
         area = np.linalg.norm(np.cross(self.s_u, self.s_v), axis=1) * np.where(self.s_tri, 0.5, 1.0)
-        area *= np.where(self.s_roof, 1.0, 0.35)      # a scanner overhead sees walls obliquely
+        area *= np.where(self.s_roof, 1.0, 0.35)  # a scanner overhead sees walls obliquely
         self.s_pick = _pick_table(area)
         self.s_table = np.concatenate([self.s_o, self.s_u, self.s_v, self.s_tri[:, None]], axis=1)
-        self.s_rgb = np.where(self.s_roof[:, None], self.roof_rgb[self.s_bid], self.wall_rgb[self.s_bid]).astype(np.uint8)
+        self.s_rgb = np.where(self.s_roof[:, None], self.roof_rgb[self.s_bid], self.wall_rgb[self.s_bid]).astype(
+            np.uint8
+        )
         self.s_inten = np.where(self.s_roof, 14000.0, 26000.0).astype(np.float32)
 
     def _trees(self, rng, park, nb) -> None:
         pts = []
-        for bx, by in zip(*np.nonzero(park)):        # parks: scattered trees and bushes
+        for bx, by in zip(*np.nonzero(park)):  # parks: scattered trees and bushes
             n = rng.poisson(40)
-            pts.append(np.stack([bx * BLOCK_M + STREET + rng.uniform(2, BLOCK_M - STREET - 2, n),
-                                 by * BLOCK_M + STREET + rng.uniform(2, BLOCK_M - STREET - 2, n)], 1))
-        along = np.arange(STREET + 4.5, nb * BLOCK_M, 9.0)       # street trees on the kerb
+            pts.append(
+                np.stack(
+                    [
+                        bx * BLOCK_M + STREET + rng.uniform(2, BLOCK_M - STREET - 2, n),
+                        by * BLOCK_M + STREET + rng.uniform(2, BLOCK_M - STREET - 2, n),
+                    ],
+                    1,
+                )
+            )
+        along = np.arange(STREET + 4.5, nb * BLOCK_M, 9.0)  # street trees on the kerb
         for i in range(nb):
             x = np.full(len(along), i * BLOCK_M + STREET + 2.0)
             pts.append(np.stack([x, along], 1)[rng.random(len(along)) < 0.6])
@@ -118,13 +155,21 @@ class Scene:
         self.trees = np.stack([xy[:, 0], xy[:, 1], zg, trunk, r], 1)
         self.tree_pick = _pick_table(r * r)
         self.tree_rgb = rng.uniform([40, 80, 30], [90, 140, 70], (n, 3)).astype(np.uint8)
-        bushes = [np.stack([bx * BLOCK_M + STREET + rng.uniform(1, BLOCK_M - STREET - 1, 60),
-                            by * BLOCK_M + STREET + rng.uniform(1, BLOCK_M - STREET - 1, 60)], 1)
-                  for bx, by in zip(*np.nonzero(park))]
+        bushes = [
+            np.stack(
+                [
+                    bx * BLOCK_M + STREET + rng.uniform(1, BLOCK_M - STREET - 1, 60),
+                    by * BLOCK_M + STREET + rng.uniform(1, BLOCK_M - STREET - 1, 60),
+                ],
+                1,
+            )
+            for bx, by in zip(*np.nonzero(park))
+        ]
         bxy = np.concatenate(bushes) if bushes else xy[:0]
         bxy = bxy[(bxy[:, 0] < self.side) & (bxy[:, 1] < self.side)]
-        self.bushes = np.stack([bxy[:, 0], bxy[:, 1], self.height(bxy[:, 0], bxy[:, 1]),
-                                rng.uniform(0.4, 1.2, len(bxy))], 1)
+        self.bushes = np.stack(
+            [bxy[:, 0], bxy[:, 1], self.height(bxy[:, 0], bxy[:, 1]), rng.uniform(0.4, 1.2, len(bxy))], 1
+        )
 
     def _poles(self, rng, nb) -> None:
         """Utility poles on the west kerb of every north-south street; two conductors per span."""
@@ -156,4 +201,3 @@ def _pick_table(weights: np.ndarray, size: int = 1 << 16) -> np.ndarray:
 
 def build_scene(seed: int, side: float, base_h: float) -> Scene:
     return Scene(seed, side, base_h)
-

@@ -45,16 +45,24 @@ traversal), :mod:`.point_size` (adaptive sizes, paper 5.1), :mod:`.order` (front
 for tests and benchmarks). The thin service loop (sockets: poses in, draw lists and load requests
 out, frame stats into the controller) is :mod:`.service`, run as ``python -m services.lod.service``.
 """
+
 from __future__ import annotations
 
 import importlib
 
 _EXPORTS = {
-    "CloudView": "types", "Eye": "types", "SelectionRequest": "types", "Selection": "types",
-    "DrawItem": "types", "SelectionStats": "types",
-    "select": "selection", "BudgetController": "budget",
-    "SimulatedRenderer": "simulated", "run_hold": "simulated",
-    "terrain_nodes": "synthetic", "stereo_eyes": "synthetic",
+    "CloudView": "types",
+    "Eye": "types",
+    "SelectionRequest": "types",
+    "Selection": "types",
+    "DrawItem": "types",
+    "SelectionStats": "types",
+    "select": "selection",
+    "BudgetController": "budget",
+    "SimulatedRenderer": "simulated",
+    "run_hold": "simulated",
+    "terrain_nodes": "synthetic",
+    "stereo_eyes": "synthetic",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -23,20 +23,35 @@ never rises (the running system at llvmpipe's budgets of 20-100k points does thi
 ``enabled = False`` freezes the budget (the paper disables it for its measurements); the frame
 time statistics keep updating so the stats stay truthful.
 """
+
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 
 class BudgetController:
     """``update(frame_ms) -> budget`` once per frame; ``state()`` goes into the frame stats."""
 
-    def __init__(self, target_fps: float = 90.0, min_budget: int = 100_000, max_budget: int = 100_000_000,
-                 initial_budget: int = 3_000_000, enabled: bool = True, *, headroom: float = 0.03,
-                 gain: float = 0.5, max_step_up: float = 0.05, max_step_down: float = 0.05,
-                 min_cut: float = 0.5, smoothing: float = 0.3, cooldown_frames: int = 2,
-                 used_fraction: float = 0.9, step_late: float = 0.1):
+    def __init__(
+        self,
+        target_fps: float = 90.0,
+        min_budget: int = 100_000,
+        max_budget: int = 100_000_000,
+        initial_budget: int = 3_000_000,
+        enabled: bool = True,
+        *,
+        headroom: float = 0.03,
+        gain: float = 0.5,
+        max_step_up: float = 0.05,
+        max_step_down: float = 0.05,
+        min_cut: float = 0.5,
+        smoothing: float = 0.3,
+        cooldown_frames: int = 2,
+        used_fraction: float = 0.9,
+        step_late: float = 0.1,
+    ):
         if target_fps <= 0:
             raise ValueError("target_fps must be positive")
         if not 0 < min_budget <= max_budget:
@@ -61,10 +76,10 @@ class BudgetController:
         self.frames = 0
         self.late_frames = 0
         self.cuts = 0
-        self.ignored_frames = 0       # frame times that were not finite positive numbers
+        self.ignored_frames = 0  # frame times that were not finite positive numbers
 
     @classmethod
-    def from_config(cls, config: Mapping[str, Any], **kw) -> "BudgetController":
+    def from_config(cls, config: Mapping[str, Any], **kw) -> BudgetController:
         """From the ``budget``, ``dynamic_budget`` and ``target_fps`` keys of :mod:`protocol.config`."""
         budget = int(config["budget"])
         kw.setdefault("initial_budget", budget)
@@ -125,12 +140,12 @@ class BudgetController:
         if self._cooldown > 0:
             self._cooldown -= 1
             if self._cooldown == 0:
-                self._ema = None          # restart the average from frames drawn with the new budget
+                self._ema = None  # restart the average from frames drawn with the new budget
             return self.budget
         if late:
             ratio = self.setpoint_ms / frame_ms
             if frame_ms > self.target_ms * (1.0 + self.step_late):
-                ratio *= ratio        # not jitter: the cost changed, and fixed costs do not shrink
+                ratio *= ratio  # not jitter: the cost changed, and fixed costs do not shrink
             self._budget = self._clamp(self._budget * max(self.min_cut, ratio))
             self._cooldown = self.cooldown_frames
             self.cuts += 1
@@ -149,9 +164,15 @@ class BudgetController:
 
     def state(self) -> dict[str, Any]:
         return {
-            "budget": self.budget, "enabled": self.enabled, "target_fps": self.target_fps,
-            "target_ms": self.target_ms, "setpoint_ms": self.setpoint_ms,
-            "frame_ms": self.last_frame_ms, "frame_ms_avg": self._ema,
-            "frames": self.frames, "late_frames": self.late_frames, "cuts": self.cuts,
+            "budget": self.budget,
+            "enabled": self.enabled,
+            "target_fps": self.target_fps,
+            "target_ms": self.target_ms,
+            "setpoint_ms": self.setpoint_ms,
+            "frame_ms": self.last_frame_ms,
+            "frame_ms_avg": self._ema,
+            "frames": self.frames,
+            "late_frames": self.late_frames,
+            "cuts": self.cuts,
             "ignored_frames": self.ignored_frames,
         }

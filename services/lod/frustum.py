@@ -14,6 +14,7 @@ enter as ``c - r`` (float64 differences of nearby numbers) and the plane offsets
 UTM scale (5e6 m) the test keeps sub-micrometre accuracy, where planes of ``P @ V @ M`` alone
 would carry offsets of 1e6 and products of 1e13 with float64 ulps of a millimetre.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,11 +25,14 @@ from numba import njit
 
 from services.lod.types import CloudView, Eye
 
-
 #: Gribb-Hartmann row weights: plane k = sum_i W[k, i] * row_i of the clip matrix.
 _W = {
-    "neg_one_to_one": np.array([[1, 0, 0, 1], [-1, 0, 0, 1], [0, 1, 0, 1], [0, -1, 0, 1], [0, 0, 1, 1], [0, 0, -1, 1]], float),
-    "zero_to_one": np.array([[1, 0, 0, 1], [-1, 0, 0, 1], [0, 1, 0, 1], [0, -1, 0, 1], [0, 0, 1, 0], [0, 0, -1, 1]], float),
+    "neg_one_to_one": np.array(
+        [[1, 0, 0, 1], [-1, 0, 0, 1], [0, 1, 0, 1], [0, -1, 0, 1], [0, 0, 1, 1], [0, 0, -1, 1]], float
+    ),
+    "zero_to_one": np.array(
+        [[1, 0, 0, 1], [-1, 0, 0, 1], [0, 1, 0, 1], [0, -1, 0, 1], [0, 0, 1, 0], [0, 0, -1, 1]], float
+    ),
 }
 
 
@@ -67,12 +71,12 @@ def translation(t: np.ndarray) -> np.ndarray:
 class FrameParams:
     """Per-frame camera arrays for the traversal kernel, indexed [cloud, eye, ...]."""
 
-    ref: np.ndarray        # (C, 3) cloud-space reference point (midpoint of the eyes)
-    planes: np.ndarray     # (C, E, 6, 4) planes in cloud space relative to ref
-    eye_rel: np.ndarray    # (C, E, 3) each eye in cloud space relative to ref
-    lin: np.ndarray        # (C, E, 3, 3) linear part of V @ M: cloud-space vectors -> view space
-    scale: np.ndarray      # (C, E) largest singular value of lin (sphere radius cloud -> view)
-    focal_px: np.ndarray   # (E,) pixels per unit tangent
+    ref: np.ndarray  # (C, 3) cloud-space reference point (midpoint of the eyes)
+    planes: np.ndarray  # (C, E, 6, 4) planes in cloud space relative to ref
+    eye_rel: np.ndarray  # (C, E, 3) each eye in cloud space relative to ref
+    lin: np.ndarray  # (C, E, 3, 3) linear part of V @ M: cloud-space vectors -> view space
+    scale: np.ndarray  # (C, E) largest singular value of lin (sphere radius cloud -> view)
+    focal_px: np.ndarray  # (E,) pixels per unit tangent
 
 
 @njit(cache=True, nogil=True)
@@ -97,8 +101,11 @@ def _largest_singular(r):
     if p == 0.0:
         return math.sqrt(max(q, 0.0))
     b = (a - q * np.eye(3)) / p
-    det = (b[0, 0] * (b[1, 1] * b[2, 2] - b[1, 2] * b[2, 1]) - b[0, 1] * (b[1, 0] * b[2, 2] - b[1, 2] * b[2, 0])
-           + b[0, 2] * (b[1, 0] * b[2, 1] - b[1, 1] * b[2, 0]))
+    det = (
+        b[0, 0] * (b[1, 1] * b[2, 2] - b[1, 2] * b[2, 1])
+        - b[0, 1] * (b[1, 0] * b[2, 2] - b[1, 2] * b[2, 0])
+        + b[0, 2] * (b[1, 0] * b[2, 1] - b[1, 1] * b[2, 0])
+    )
     phi = math.acos(min(max(det / 2.0, -1.0), 1.0)) / 3.0
     return math.sqrt(max(q + 2.0 * p * math.cos(phi), 0.0))
 
@@ -115,13 +122,19 @@ def _frame_kernel(views, projs, weights, models, ref, planes, eye_rel, lin, scal
             _mul4(views[e], models[c], vm[e])
             r = vm[e]
             # the eye in cloud space solves R p = -t (V @ M is affine): Cramer's rule
-            det = (r[0, 0] * (r[1, 1] * r[2, 2] - r[1, 2] * r[2, 1]) - r[0, 1] * (r[1, 0] * r[2, 2] - r[1, 2] * r[2, 0])
-                   + r[0, 2] * (r[1, 0] * r[2, 1] - r[1, 1] * r[2, 0]))
+            det = (
+                r[0, 0] * (r[1, 1] * r[2, 2] - r[1, 2] * r[2, 1])
+                - r[0, 1] * (r[1, 0] * r[2, 2] - r[1, 2] * r[2, 0])
+                + r[0, 2] * (r[1, 0] * r[2, 1] - r[1, 1] * r[2, 0])
+            )
             for k in range(3):
                 m = r[:3, :3].copy()
                 m[0, k], m[1, k], m[2, k] = -r[0, 3], -r[1, 3], -r[2, 3]
-                dk = (m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]) - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
-                      + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]))
+                dk = (
+                    m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
+                    - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+                    + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0])
+                )
                 pos[e, k] = dk / det
         for k in range(3):
             acc = 0.0
@@ -131,18 +144,22 @@ def _frame_kernel(views, projs, weights, models, ref, planes, eye_rel, lin, scal
         for e in range(n_eyes):
             r = vm[e]
             vmt[:, :] = r
-            for i in range(4):       # V @ M @ T(ref): translation column absorbs ref
+            for i in range(4):  # V @ M @ T(ref): translation column absorbs ref
                 vmt[i, 3] = r[i, 0] * ref[c, 0] + r[i, 1] * ref[c, 1] + r[i, 2] * ref[c, 2] + r[i, 3]
             _mul4(projs[e], vmt, clip)
             for k in range(6):
                 for j in range(4):
-                    planes[c, e, k, j] = (weights[e, k, 0] * clip[0, j] + weights[e, k, 1] * clip[1, j]
-                                          + weights[e, k, 2] * clip[2, j] + weights[e, k, 3] * clip[3, j])
+                    planes[c, e, k, j] = (
+                        weights[e, k, 0] * clip[0, j]
+                        + weights[e, k, 1] * clip[1, j]
+                        + weights[e, k, 2] * clip[2, j]
+                        + weights[e, k, 3] * clip[3, j]
+                    )
                 nrm = math.sqrt(planes[c, e, k, 0] ** 2 + planes[c, e, k, 1] ** 2 + planes[c, e, k, 2] ** 2)
                 if nrm > 0.0:
                     for j in range(4):
                         planes[c, e, k, j] /= nrm
-                else:   # constant plane (infinite far): all-pass or all-fail
+                else:  # constant plane (infinite far): all-pass or all-fail
                     d = planes[c, e, k, 3]
                     planes[c, e, k, 0] = 0.0
                     planes[c, e, k, 1] = 0.0
@@ -159,7 +176,7 @@ def frame_params(clouds: tuple[CloudView, ...], eyes: tuple[Eye, ...]) -> FrameP
     """Build the per-frame arrays: O(clouds x eyes) 4x4 work in one compiled call (~10 us; the
     same in numpy costs ~150 us of call overhead, a quarter of a whole selection)."""
     C, E = len(clouds), len(eyes)
-    views = np.array([e.view for e in eyes])           # np.array: 4x cheaper than np.stack here
+    views = np.array([e.view for e in eyes])  # np.array: 4x cheaper than np.stack here
     projs = np.array([e.proj for e in eyes])
     weights = np.array([_W[e.depth_range] for e in eyes])
     models = np.array([c.model for c in clouds]) if C else np.zeros((0, 4, 4))

@@ -25,6 +25,7 @@ Rules, in the order the kernel applies them (Potree's ``updateVisibility`` with 
   requested for loading, and its subtree is not entered (its children's points would be
   drawn without it: additive LoD).
 """
+
 from __future__ import annotations
 
 import math
@@ -143,11 +144,47 @@ def _box_distance(g, c, ox, oy, oz, e, center, half, ref, lin):
 
 
 @njit(cache=True, nogil=True)
-def traverse(center, half, radius, spacing, child_lo, child_hi, parent, own, depth, cloud, roots,
-             ref, planes, eye_rel, lin, scale, focal,
-             budget, min_px, hyst, keep_roots, resident, prev, resident_idx,
-             state, prio, pos, heap_p, heap_i, vis_idx,
-             sel_idx, sel_prio, sel_draw, sel_base, sel_dist, sel_parent_pos, sel_depth, evict_out, counters):
+def traverse(
+    center,
+    half,
+    radius,
+    spacing,
+    child_lo,
+    child_hi,
+    parent,
+    own,
+    depth,
+    cloud,
+    roots,
+    ref,
+    planes,
+    eye_rel,
+    lin,
+    scale,
+    focal,
+    budget,
+    min_px,
+    hyst,
+    keep_roots,
+    resident,
+    prev,
+    resident_idx,
+    state,
+    prio,
+    pos,
+    heap_p,
+    heap_i,
+    vis_idx,
+    sel_idx,
+    sel_prio,
+    sel_draw,
+    sel_base,
+    sel_dist,
+    sel_parent_pos,
+    sel_depth,
+    evict_out,
+    counters,
+):
     """Run one selection. Outputs go to the sel_* arrays (admission order), evict_out and counters.
 
     Returns with counters[C_OVERFLOW] = 1 (and all scratch reset) when the output buffers are too
@@ -229,8 +266,9 @@ def traverse(center, half, radius, spacing, child_lo, child_hi, parent, own, dep
             b = spacing[g] * scale[c, e] * focal[e] / max(dist, EPS_DIST)
             if b > base:
                 base = b
-            sel_dist[nsel, 1 + e] = _box_distance(g, c, eye_rel[c, e, 0], eye_rel[c, e, 1], eye_rel[c, e, 2],
-                                                  e, center, half, ref, lin)
+            sel_dist[nsel, 1 + e] = _box_distance(
+                g, c, eye_rel[c, e, 0], eye_rel[c, e, 1], eye_rel[c, e, 2], e, center, half, ref, lin
+            )
         sel_base[nsel] = base
         sel_dist[nsel, 0] = _box_distance(g, c, 0.0, 0.0, 0.0, 0, center, half, ref, lin)
         nsel += 1
@@ -317,7 +355,7 @@ def _evict_order(resident_idx, state, prio, depth, out):
         if s == DRAW:
             continue
         if s == UNSEEN or s == CULLED:
-            counts[max_depth - depth[g] + 1] += 1      # bucket 0 = deepest
+            counts[max_depth - depth[g] + 1] += 1  # bucket 0 = deepest
         else:
             warm[w] = g
             w += 1

@@ -9,6 +9,7 @@ deterministic function of the selection.
 Two orders are produced: one for the eye pair (from the eyes' midpoint; single-pass stereo draws
 both eyes at once) and one per eye (multi-pass stereo draws each eye with its own order).
 """
+
 from __future__ import annotations
 
 import numpy as np

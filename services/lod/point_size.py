@@ -12,6 +12,7 @@ Ties (several drawn descendants at the same deepest depth in different branches)
 of their sizes wins, the choice that never inflates points over fine detail; holes it leaves
 elsewhere are the post-processing fill's job, as in the paper.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -39,8 +40,9 @@ def deepest_descendant_sizes(parent_pos, depth, base):
     return best_s
 
 
-def point_sizes(mode: str, parent_pos: np.ndarray, depth: np.ndarray, base: np.ndarray,
-                size_px: float, min_px: float, max_px: float) -> np.ndarray:
+def point_sizes(
+    mode: str, parent_pos: np.ndarray, depth: np.ndarray, base: np.ndarray, size_px: float, min_px: float, max_px: float
+) -> np.ndarray:
     """Final per-row point size in pixels (float32).
 
     adaptive: deepest-descendant size times ``size_px`` (``point_size_px`` is the scale of adaptive

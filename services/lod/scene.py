@@ -11,12 +11,14 @@ The scene also owns per-node scratch arrays (state, priority, position) that the
 after each call, and the resident mask, updated only when the caller passes a new resident
 object. A scene is therefore used by one selection at a time (one LoD loop), not re-entrant.
 """
+
 from __future__ import annotations
 
 import itertools
 import weakref
 from collections import OrderedDict
-from typing import Any, Hashable, Mapping
+from collections.abc import Hashable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +39,7 @@ def effective_spacing(nodes: NodeTable, half: np.ndarray) -> np.ndarray:
     sp = np.asarray(nodes.spacing, dtype=np.float64).copy()
     bad = ~(np.isfinite(sp) & (sp > 0))
     if np.any(bad):
-        ext = np.sort(2.0 * half[bad], axis=1)      # ascending
+        ext = np.sort(2.0 * half[bad], axis=1)  # ascending
         cnt = np.maximum(np.asarray(nodes.own_count, dtype=np.float64)[bad], 1.0)
         area = ext[:, 2] * ext[:, 1]
         sp[bad] = np.where(area > 0, np.sqrt(area / cnt), ext[:, 2] / cnt)
@@ -111,7 +113,7 @@ class Scene:
         self.sel_prio = np.empty(self.capacity)
         self.sel_draw = np.empty(self.capacity, np.bool_)
         self.sel_base = np.empty(self.capacity)
-        self.sel_dist = np.empty((self.capacity, 1 + self.n_eyes))   # pair, then each eye
+        self.sel_dist = np.empty((self.capacity, 1 + self.n_eyes))  # pair, then each eye
         self.sel_parent_pos = np.empty(self.capacity, np.int32)
         self.sel_depth = np.empty(self.capacity, np.int32)
 
@@ -139,10 +141,10 @@ class Scene:
         total = sum(len(p) for p in parts)
         if total == 0:
             self.resident_idx = np.empty(0, np.int64)
-        elif total * 32 < self.n:     # few: sort them (a scan of a 1M-node mask costs ~0.5 ms)
+        elif total * 32 < self.n:  # few: sort them (a scan of a 1M-node mask costs ~0.5 ms)
             self.resident_idx = np.unique(np.concatenate(parts))
             self.resident[self.resident_idx] = True
-        else:                         # many: a scan of the mask beats a sort
+        else:  # many: a scan of the mask beats a sort
             for p in parts:
                 self.resident[p] = True
             self.resident_idx = np.flatnonzero(self.resident)
@@ -155,7 +157,7 @@ class Scene:
         return nodes + self.offsets[c]
 
 
-_cache: "OrderedDict[tuple[int, ...], Scene]" = OrderedDict()
+_cache: OrderedDict[tuple[int, ...], Scene] = OrderedDict()
 
 
 def scene_for(clouds: tuple[CloudView, ...]) -> tuple[Scene, bool]:

@@ -5,10 +5,11 @@ arrays and scratch buffers are invisible; a second call with the same request re
 selection). The steps: scene arrays for the clouds (memoised), per-frame camera arrays, resident
 and last-frame masks, the compiled traversal, adaptive sizes, front-to-back orders.
 """
+
 from __future__ import annotations
 
+from collections.abc import Hashable
 from time import perf_counter
-from typing import Hashable
 
 import numpy as np
 
@@ -51,14 +52,47 @@ def _run_kernel(scene: Scene, fp, request: SelectionRequest, counters: np.ndarra
         scene.grow(scene.capacity, n_eyes)
     evict = np.empty(len(scene.resident_idx), np.int64)
     while True:
-        K.traverse(scene.center, scene.half, scene.radius, scene.spacing, scene.child_lo, scene.child_hi,
-                   scene.parent, scene.own, scene.depth, scene.cloud, scene.roots,
-                   fp.ref, fp.planes, fp.eye_rel, fp.lin, fp.scale, fp.focal_px,
-                   request.budget_points, float(request.min_node_px), hysteresis,
-                   bool(request.keep_roots), scene.resident, scene.prev, scene.resident_idx,
-                   scene.state, scene.prio, scene.pos, scene.heap_p, scene.heap_i, scene.vis_idx,
-                   scene.sel_idx, scene.sel_prio, scene.sel_draw, scene.sel_base, scene.sel_dist,
-                   scene.sel_parent_pos, scene.sel_depth, evict, counters)
+        K.traverse(
+            scene.center,
+            scene.half,
+            scene.radius,
+            scene.spacing,
+            scene.child_lo,
+            scene.child_hi,
+            scene.parent,
+            scene.own,
+            scene.depth,
+            scene.cloud,
+            scene.roots,
+            fp.ref,
+            fp.planes,
+            fp.eye_rel,
+            fp.lin,
+            fp.scale,
+            fp.focal_px,
+            request.budget_points,
+            float(request.min_node_px),
+            hysteresis,
+            bool(request.keep_roots),
+            scene.resident,
+            scene.prev,
+            scene.resident_idx,
+            scene.state,
+            scene.prio,
+            scene.pos,
+            scene.heap_p,
+            scene.heap_i,
+            scene.vis_idx,
+            scene.sel_idx,
+            scene.sel_prio,
+            scene.sel_draw,
+            scene.sel_base,
+            scene.sel_dist,
+            scene.sel_parent_pos,
+            scene.sel_depth,
+            evict,
+            counters,
+        )
         if not counters[K.C_OVERFLOW]:
             return evict[: counters[K.C_NEVICT]]
         scene.grow(min(max(scene.capacity * 4, 1024), scene.n + 1), n_eyes)
@@ -85,13 +119,19 @@ def select(request: SelectionRequest) -> Selection:
     nsel = int(counters[K.C_SEL])
     sel = scene.sel_idx[:nsel].copy()
     is_draw = scene.sel_draw[:nsel]
-    sizes = point_sizes(request.point_size, scene.sel_parent_pos[:nsel], scene.sel_depth[:nsel],
-                        scene.sel_base[:nsel], request.point_size_px, request.point_size_min_px,
-                        request.point_size_max_px)
+    sizes = point_sizes(
+        request.point_size,
+        scene.sel_parent_pos[:nsel],
+        scene.sel_depth[:nsel],
+        scene.sel_base[:nsel],
+        request.point_size_px,
+        request.point_size_min_px,
+        request.point_size_max_px,
+    )
     d_rows = np.flatnonzero(is_draw)
     l_rows = np.flatnonzero(~is_draw)
     d_glob = sel[d_rows]
-    dist = scene.sel_dist[d_rows]                     # (n, 1 + eyes)
+    dist = scene.sel_dist[d_rows]  # (n, 1 + eyes)
     depth = scene.depth[d_glob]
     order = front_to_back(dist[:, 0], depth)
     d_rows, d_glob, dist, depth = d_rows[order], d_glob[order], dist[order], depth[order]
@@ -101,24 +141,59 @@ def select(request: SelectionRequest) -> Selection:
     l_cloud = scene.cloud[l_glob]
     e_cloud = scene.cloud[evict]
     stats = SelectionStats(
-        visited=int(counters[K.C_VISITED]), culled_frustum=int(counters[K.C_CULLED]),
-        culled_detail=int(counters[K.C_SMALL]), over_budget=int(counters[K.C_OVER]),
-        drawn_nodes=len(d_rows), load_nodes=len(l_rows), evict_nodes=len(evict),
-        points_selected=int(counters[K.C_PTS_SEL]), points_drawn=int(counters[K.C_PTS_DRAW]),
-        budget_points=request.budget_points, time_ms=(perf_counter() - t0) * 1e3, cold=cold)
+        visited=int(counters[K.C_VISITED]),
+        culled_frustum=int(counters[K.C_CULLED]),
+        culled_detail=int(counters[K.C_SMALL]),
+        over_budget=int(counters[K.C_OVER]),
+        drawn_nodes=len(d_rows),
+        load_nodes=len(l_rows),
+        evict_nodes=len(evict),
+        points_selected=int(counters[K.C_PTS_SEL]),
+        points_drawn=int(counters[K.C_PTS_DRAW]),
+        budget_points=request.budget_points,
+        time_ms=(perf_counter() - t0) * 1e3,
+        cold=cold,
+    )
     return Selection(
         cloud_ids=cloud_ids,
-        draw_cloud=d_cloud, draw_node=d_glob - scene.offsets[d_cloud],
-        draw_point_size_px=sizes[d_rows], draw_distance=dist[:, 0].copy(),
-        draw_eye_distance=dist[:, 1:].copy(), draw_priority=scene.sel_prio[d_rows], draw_depth=depth,
-        load_cloud=l_cloud, load_node=l_glob - scene.offsets[l_cloud], load_priority=scene.sel_prio[l_rows],
-        evict_cloud=e_cloud, evict_node=evict - scene.offsets[e_cloud],
-        points_selected=stats.points_selected, points_drawn=stats.points_drawn, stats=stats,
-        scene_token=scene.token, selected_global=sel, cloud_tables=scene.table_ids,
+        draw_cloud=d_cloud,
+        draw_node=d_glob - scene.offsets[d_cloud],
+        draw_point_size_px=sizes[d_rows],
+        draw_distance=dist[:, 0].copy(),
+        draw_eye_distance=dist[:, 1:].copy(),
+        draw_priority=scene.sel_prio[d_rows],
+        draw_depth=depth,
+        load_cloud=l_cloud,
+        load_node=l_glob - scene.offsets[l_cloud],
+        load_priority=scene.sel_prio[l_rows],
+        evict_cloud=e_cloud,
+        evict_node=evict - scene.offsets[e_cloud],
+        points_selected=stats.points_selected,
+        points_drawn=stats.points_drawn,
+        stats=stats,
+        scene_token=scene.token,
+        selected_global=sel,
+        cloud_tables=scene.table_ids,
     )
 
 
 def _empty(cloud_ids, n_eyes: int, budget: int, seconds: float) -> Selection:
     stats = SelectionStats(0, 0, 0, 0, 0, 0, 0, 0, 0, budget, seconds * 1e3, False)
-    return Selection(cloud_ids, _I32, _I64, np.empty(0, np.float32), _F64, np.empty((0, n_eyes)), _F64,
-                     _I32, _I32, _I64, _F64, _I32, _I64, 0, 0, stats)
+    return Selection(
+        cloud_ids,
+        _I32,
+        _I64,
+        np.empty(0, np.float32),
+        _F64,
+        np.empty((0, n_eyes)),
+        _F64,
+        _I32,
+        _I32,
+        _I64,
+        _F64,
+        _I32,
+        _I64,
+        0,
+        0,
+        stats,
+    )

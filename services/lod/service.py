@@ -22,6 +22,7 @@ once per *changed* ``resident`` message (render repeats unchanged ones every 30 
 object is kept, and the selection's conversion of it is memoised by identity); the drawn points
 come from the selection (``points_drawn``); the stale-scheme re-request is one ``np.isin``.
 """
+
 from __future__ import annotations
 
 import os
@@ -36,17 +37,17 @@ import zmq
 from protocol import exit_codes
 from protocol import messages as M
 from protocol.dataset import open_dataset
-from services.runtime.transport import receive
-from services.runtime.service import Service, service_main
 from services.lod.budget import BudgetController
 from services.lod.selection import select
 from services.lod.types import CloudView, Eye, SelectionRequest
 from services.lod.warm import warm_up
+from services.runtime.service import Service, service_main
+from services.runtime.transport import receive
 
 REREQUEST_S = 0.5
 # a compile still running after this is stuck: fail, and be restarted (PCVR_LOD_WARM_UP_LIMIT_S overrides)
 WARM_UP_LIMIT_S = float(os.environ.get("PCVR_LOD_WARM_UP_LIMIT_S", "300"))
-RECENT_SELECTIONS = 256      # pose frame -> (points selected, nodes over budget), for the frame stats
+RECENT_SELECTIONS = 256  # pose frame -> (points selected, nodes over budget), for the frame stats
 
 
 class WarmUpStuck(RuntimeError):
@@ -72,8 +73,14 @@ def pose_eyes(pose: M.Pose) -> tuple[Eye, ...]:
     eyes = []
     for v, p in zip(pose.views, pose.projs):
         proj = np.asarray(p, np.float64).reshape(4, 4)
-        eyes.append(Eye(view=np.asarray(v, np.float64).reshape(4, 4), proj=proj,
-                        viewport=(pose.width, pose.height), depth_range=depth_range_of(proj)))
+        eyes.append(
+            Eye(
+                view=np.asarray(v, np.float64).reshape(4, 4),
+                proj=proj,
+                viewport=(pose.width, pose.height),
+                depth_range=depth_range_of(proj),
+            )
+        )
     return tuple(eyes)
 
 
@@ -96,24 +103,35 @@ class Lod(Service):
         self.datasets = [open_dataset(p) for p in self.info.datasets]
         self.models = [np.asarray(m, np.float64).reshape(4, 4) for m in self.info.scene.get("models", [])]
         self.models += [np.eye(4)] * (len(self.datasets) - len(self.models))
-        self.sub = self.socket(zmq.SUB, connect="render_pub",
-                               subscribe=(M.Pose.TYPE, M.Resident.TYPE, M.FrameStats.TYPE), hwm=50)
+        self.sub = self.socket(
+            zmq.SUB, connect="render_pub", subscribe=(M.Pose.TYPE, M.Resident.TYPE, M.FrameStats.TYPE), hwm=50
+        )
         self.budget = BudgetController.from_config(self.config)
         self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.CloudModel.TYPE,))
         self.pub = self.socket(zmq.PUB, bind="lod_pub", hwm=10)
         self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=50)
-        self.resident: dict[int, np.ndarray] = {}     # drawable: resident in any scheme
-        self.stale_keys = np.zeros(0, np.uint64)      # resident only in another scheme (sorted)
-        self._resident_msg: tuple = (None, None)      # (keys, stale) bytes of the last resident message
+        self.resident: dict[int, np.ndarray] = {}  # drawable: resident in any scheme
+        self.stale_keys = np.zeros(0, np.uint64)  # resident only in another scheme (sorted)
+        self._resident_msg: tuple = (None, None)  # (keys, stale) bytes of the last resident message
         self.previous = None
         self.recent: OrderedDict[int, tuple[int, int]] = OrderedDict()
         self.last_request: tuple = ()
         self.last_request_t = 0.0
         self.seq = 0
-        self.stats: dict[str, Any] = {"selections": 0, "select_ms": 0.0, "drawn": 0, "wanted": 0,
-                                      "points_drawn": 0, "points_selected": 0}
-        self.log.info("selection: services.lod.select; dynamic budget %s, target %.1f fps, budget %d",
-                      "on" if self.budget.enabled else "off", self.budget.target_fps, self.budget.budget)
+        self.stats: dict[str, Any] = {
+            "selections": 0,
+            "select_ms": 0.0,
+            "drawn": 0,
+            "wanted": 0,
+            "points_drawn": 0,
+            "points_selected": 0,
+        }
+        self.log.info(
+            "selection: services.lod.select; dynamic budget %s, target %.1f fps, budget %d",
+            "on" if self.budget.enabled else "off",
+            self.budget.target_fps,
+            self.budget.budget,
+        )
         # the kernels compile (or load from numba's cache) beside the loop, which keeps beating
         self.warm = threading.Event()
         self.warm_started = time.monotonic()
@@ -122,12 +140,18 @@ class Lod(Service):
     def _warm_up(self) -> None:
         try:
             secs = warm_up([d.nodes for d in self.datasets])
-            self.log.info("selection kernels ready (%.1f s%s)", secs,
-                          ": compiled, now in numba's cache" if secs > 3 else ", from numba's cache")
-        except Exception as exc:           # the first pose compiles them then, in the loop
-            self.log.warning("selection warm-up failed (%s: %s); the first pose compiles them in the loop "
-                             "(a long compile there is killed as a hang)",
-                             type(exc).__name__, exc)
+            self.log.info(
+                "selection kernels ready (%.1f s%s)",
+                secs,
+                ": compiled, now in numba's cache" if secs > 3 else ", from numba's cache",
+            )
+        except Exception as exc:  # the first pose compiles them then, in the loop
+            self.log.warning(
+                "selection warm-up failed (%s: %s); the first pose compiles them in the loop "
+                "(a long compile there is killed as a hang)",
+                type(exc).__name__,
+                exc,
+            )
         finally:
             self.warm.set()
 
@@ -135,16 +159,17 @@ class Lod(Service):
     def on_config(self, changed) -> None:
         b = self.budget
         if "budget" in changed:
-            fresh = BudgetController.from_config(self.config)      # its limits follow the budget
+            fresh = BudgetController.from_config(self.config)  # its limits follow the budget
             b.min_budget, b.max_budget = fresh.min_budget, fresh.max_budget
             b.set_budget(int(self.config["budget"]))
         if "target_fps" in changed:
             b.set_target_fps(float(self.config["target_fps"]))
         if "dynamic_budget" in changed:
             b.enabled = bool(self.config["dynamic_budget"])
-            b.set_budget(int(self.config["budget"]))    # on: start from the configured budget
-            self.log.info("dynamic budget %s (budget %d, target %.1f fps)", "on" if b.enabled else "off",
-                          b.budget, b.target_fps)
+            b.set_budget(int(self.config["budget"]))  # on: start from the configured budget
+            self.log.info(
+                "dynamic budget %s (budget %d, target %.1f fps)", "on" if b.enabled else "off", b.budget, b.target_fps
+            )
 
     def budget_points(self) -> int:
         return self.budget.budget if self.budget.enabled else int(self.config["budget"])
@@ -152,17 +177,25 @@ class Lod(Service):
     def on_frame_stats(self, msg: M.FrameStats) -> None:
         """One frame's measured time into the controller (it only keeps statistics when off)."""
         drawn = self.recent.get(int(msg.draw_list_frame))
-        saturated = (drawn is not None and drawn[1] > 0
-                     and int(msg.points) >= self.budget.used_fraction * drawn[0])
-        self.budget.update(msg.wall_ms, int(msg.points), saturated=saturated)   # it ignores a NaN wall_ms
+        saturated = drawn is not None and drawn[1] > 0 and int(msg.points) >= self.budget.used_fraction * drawn[0]
+        self.budget.update(msg.wall_ms, int(msg.points), saturated=saturated)  # it ignores a NaN wall_ms
 
     def counters(self) -> dict[str, Any]:
         """Heartbeat counters: the selection's and the controller's state (``pcvr api status``)."""
         st = self.budget.state()
-        return {**self.stats, "budget": self.budget_points(), "dynamic_budget": st["enabled"],
-                "target_fps": st["target_fps"], "target_ms": st["target_ms"], "setpoint_ms": st["setpoint_ms"],
-                "frame_ms": st["frame_ms"], "frame_ms_avg": st["frame_ms_avg"], "budget_frames": st["frames"],
-                "late_frames": st["late_frames"], "budget_cuts": st["cuts"]}
+        return {
+            **self.stats,
+            "budget": self.budget_points(),
+            "dynamic_budget": st["enabled"],
+            "target_fps": st["target_fps"],
+            "target_ms": st["target_ms"],
+            "setpoint_ms": st["setpoint_ms"],
+            "frame_ms": st["frame_ms"],
+            "frame_ms_avg": st["frame_ms_avg"],
+            "budget_frames": st["frames"],
+            "late_frames": st["late_frames"],
+            "budget_cuts": st["cuts"],
+        }
 
     def on_cloud_model(self, msg: M.CloudModel) -> None:
         if 0 <= msg.cloud < len(self.models):
@@ -186,8 +219,14 @@ class Lod(Service):
     # ---- one selection ------------------------------------------------------------------------------
     def select(self, pose: M.Pose):
         clouds = [CloudView(i, d.nodes, self.models[i]) for i, d in enumerate(self.datasets)]
-        req = SelectionRequest.from_config(self.config, clouds, pose_eyes(pose), resident=self.resident,
-                                           previous=self.previous, budget_points=self.budget_points())
+        req = SelectionRequest.from_config(
+            self.config,
+            clouds,
+            pose_eyes(pose),
+            resident=self.resident,
+            previous=self.previous,
+            budget_points=self.budget_points(),
+        )
         sel = select(req)
         self.previous = sel
         return sel
@@ -203,10 +242,12 @@ class Lod(Service):
         self.recent[int(pose.frame)] = (int(sel.points_selected), int(sel.stats.over_budget))
         while len(self.recent) > RECENT_SELECTIONS:
             self.recent.popitem(last=False)
-        self.send(self.pub, M.DrawList(pose.frame, env.ts, dc, dn, sizes,
-                                       self.config["color_scheme"], self.budget_points(), pts))
+        self.send(
+            self.pub,
+            M.DrawList(pose.frame, env.ts, dc, dn, sizes, self.config["color_scheme"], self.budget_points(), pts),
+        )
         lc, ln = np.asarray(sel.load_cloud, np.int32), np.asarray(sel.load_node, np.int32)
-        if len(self.stale_keys) and len(dn):   # drawn in an old colour scheme: load again, after the holes
+        if len(self.stale_keys) and len(dn):  # drawn in an old colour scheme: load again, after the holes
             again = np.isin(M.node_keys(dc, dn), self.stale_keys, assume_unique=True)
             if again.any():
                 lc, ln = np.r_[lc, dc[again]], np.r_[ln, dn[again]]
@@ -217,8 +258,14 @@ class Lod(Service):
             self.seq += 1
             self.send(self.to_loader, M.LoadRequest(self.seq, lc, ln, self.config["color_scheme"]))
             self.last_request, self.last_request_t = key, now
-        self.stats.update(selections=self.stats["selections"] + 1, select_ms=ms, drawn=len(dn), wanted=len(ln),
-                          points_drawn=pts, points_selected=int(sel.points_selected))
+        self.stats.update(
+            selections=self.stats["selections"] + 1,
+            select_ms=ms,
+            drawn=len(dn),
+            wanted=len(ln),
+            points_drawn=pts,
+            points_selected=int(sel.points_selected),
+        )
 
     def run(self) -> None:
         poller = zmq.Poller()
@@ -226,7 +273,7 @@ class Lod(Service):
         poller.register(self.control, zmq.POLLIN)
         last_state = ""
         last_pose = -1e9
-        held = None                                   # the newest pose while the kernels compile
+        held = None  # the newest pose while the kernels compile
         while not self.stopping:
             self.poll_control()
             for _, msg in receive(self.actions, self.log):
@@ -241,7 +288,7 @@ class Lod(Service):
                 elif isinstance(msg, M.Resident):
                     self.on_resident(msg)
             now = time.monotonic()
-            if not self.warm.is_set():                # answered once the kernels are ready
+            if not self.warm.is_set():  # answered once the kernels are ready
                 held, newest = newest or held, None
                 if now - self.warm_started > WARM_UP_LIMIT_S:
                     raise WarmUpStuck(f"the selection kernels did not compile within {WARM_UP_LIMIT_S:.0f} s")
@@ -254,8 +301,10 @@ class Lod(Service):
             if not self.warm.is_set():
                 line = "compiling: the selection kernels (once after an install, ~20 s)"
             elif now - last_pose < 1.0:
-                line = (f"selecting: {s['drawn']} nodes drawn, {s['wanted']} wanted, budget {self.budget_points()}"
-                        f"{' (dynamic)' if self.budget.enabled else ''}, {s['select_ms']:.1f} ms")
+                line = (
+                    f"selecting: {s['drawn']} nodes drawn, {s['wanted']} wanted, budget {self.budget_points()}"
+                    f"{' (dynamic)' if self.budget.enabled else ''}, {s['select_ms']:.1f} ms"
+                )
             else:
                 line = "waiting for poses"
             if line.split(":")[0] != last_state:

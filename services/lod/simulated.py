@@ -6,6 +6,7 @@ controller's hold (fraction of frames near the target, settle time, recovery aft
 of the per-point cost, e.g. a post-processing pass switched on) is measured and tested without a
 GPU; the frame-time hold in the running system is measured by the runtime's benchmark.
 """
+
 from __future__ import annotations
 
 from collections import deque
@@ -17,8 +18,15 @@ from services.lod.budget import BudgetController
 
 
 class SimulatedRenderer:
-    def __init__(self, base_ms: float = 2.0, ns_per_point: float = 3.0, jitter: float = 0.015,
-                 latency: int = 1, scene_points: int = 10**12, seed: int = 0):
+    def __init__(
+        self,
+        base_ms: float = 2.0,
+        ns_per_point: float = 3.0,
+        jitter: float = 0.015,
+        latency: int = 1,
+        scene_points: int = 10**12,
+        seed: int = 0,
+    ):
         self.base_ms = float(base_ms)
         self.ns_per_point = float(ns_per_point)
         self.jitter = float(jitter)
@@ -44,20 +52,24 @@ class HoldResult:
     budget: np.ndarray
     target_ms: float
     step_at: int | None
-    within_5pct: float            # fraction of all frames within +-5 % of the target frame time
-    within_5pct_settled: float    # the same over frames after each phase settled
-    late_fraction: float          # frames over the target frame time
-    settle_frames: int            # frames until the hold settled, from the start
-    resettle_frames: int | None   # frames until it settled again after the step change
+    within_5pct: float  # fraction of all frames within +-5 % of the target frame time
+    within_5pct_settled: float  # the same over frames after each phase settled
+    late_fraction: float  # frames over the target frame time
+    settle_frames: int  # frames until the hold settled, from the start
+    resettle_frames: int | None  # frames until it settled again after the step change
 
     def summary(self) -> dict:
-        return {"within_5pct": self.within_5pct, "within_5pct_settled": self.within_5pct_settled,
-                "late_fraction": self.late_fraction, "settle_frames": self.settle_frames,
-                "resettle_frames": self.resettle_frames, "frames": len(self.frame_ms)}
+        return {
+            "within_5pct": self.within_5pct,
+            "within_5pct_settled": self.within_5pct_settled,
+            "late_fraction": self.late_fraction,
+            "settle_frames": self.settle_frames,
+            "resettle_frames": self.resettle_frames,
+            "frames": len(self.frame_ms),
+        }
 
 
-def settle_index(frame_ms: np.ndarray, target_ms: float, window: int = 15, tol: float = 0.05,
-                 hold: int = 45) -> int:
+def settle_index(frame_ms: np.ndarray, target_ms: float, window: int = 15, tol: float = 0.05, hold: int = 45) -> int:
     """First frame from which the rolling median (``window`` frames) stays within ``tol`` of the
     target for ``hold`` frames (half a second at 90 Hz), or to the end if that comes sooner.
 
@@ -68,18 +80,23 @@ def settle_index(frame_ms: np.ndarray, target_ms: float, window: int = 15, tol: 
     n = len(frame_ms)
     if n < window:
         return n
-    med = np.array([np.median(frame_ms[i:i + window]) for i in range(n - window + 1)])
+    med = np.array([np.median(frame_ms[i : i + window]) for i in range(n - window + 1)])
     ok = np.abs(med - target_ms) <= tol * target_ms
     m = len(ok)
-    run = np.zeros(m + 1, np.int64)               # run[i]: consecutive good windows from i on
+    run = np.zeros(m + 1, np.int64)  # run[i]: consecutive good windows from i on
     for i in range(m - 1, -1, -1):
         run[i] = run[i + 1] + 1 if ok[i] else 0
     good = np.flatnonzero(ok & (run[:m] >= np.minimum(hold, m - np.arange(m))))
     return int(good[0]) if len(good) else n
 
 
-def run_hold(controller: BudgetController, renderer: SimulatedRenderer, frames: int = 1800,
-             step_at: int | None = 900, step_scale: float = 2.0) -> HoldResult:
+def run_hold(
+    controller: BudgetController,
+    renderer: SimulatedRenderer,
+    frames: int = 1800,
+    step_at: int | None = 900,
+    step_scale: float = 2.0,
+) -> HoldResult:
     """Close the loop for ``frames`` frames; at ``step_at`` the per-point cost is multiplied by
     ``step_scale``. Settling is judged on the rolling median frame time (see :func:`settle_index`)."""
     fms = np.empty(frames)
@@ -98,9 +115,15 @@ def run_hold(controller: BudgetController, renderer: SimulatedRenderer, frames: 
     if step_at is not None:
         phases.append((step_at, frames))
     settles = [settle_index(fms[a:b], t) for a, b in phases]
-    settled = np.concatenate([near[a + s:b] for (a, b), s in zip(phases, settles)])
+    settled = np.concatenate([near[a + s : b] for (a, b), s in zip(phases, settles)])
     return HoldResult(
-        frame_ms=fms, budget=bud, target_ms=t, step_at=step_at,
-        within_5pct=float(near.mean()), within_5pct_settled=float(settled.mean()) if len(settled) else 0.0,
-        late_fraction=float((fms > t).mean()), settle_frames=settles[0],
-        resettle_frames=settles[1] if step_at is not None else None)
+        frame_ms=fms,
+        budget=bud,
+        target_ms=t,
+        step_at=step_at,
+        within_5pct=float(near.mean()),
+        within_5pct_settled=float(settled.mean()) if len(settled) else 0.0,
+        late_fraction=float((fms > t).mean()),
+        settle_frames=settles[0],
+        resettle_frames=settles[1] if step_at is not None else None,
+    )

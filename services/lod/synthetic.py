@@ -4,6 +4,7 @@ Why here and not in tests/: the benchmark, the tests and the runtime engineer's 
 all need the same realistic hierarchy (a 4 km terrain, tens of metres of relief, thin boxes,
 spacing shrinking by sqrt(2) per level as a surface's should) without building a dataset.
 """
+
 from __future__ import annotations
 
 import math
@@ -16,13 +17,21 @@ from services.lod.types import Eye
 
 
 def _height(x: np.ndarray, y: np.ndarray, relief: float) -> np.ndarray:
-    return relief * (0.5 * np.sin(x / 310.0) * np.cos(y / 370.0) + 0.3 * np.sin(x / 57.0 + y / 83.0)
-                     + 0.2 * np.cos(x / 23.0 - y / 19.0))
+    return relief * (
+        0.5 * np.sin(x / 310.0) * np.cos(y / 370.0)
+        + 0.3 * np.sin(x / 57.0 + y / 83.0)
+        + 0.2 * np.cos(x / 23.0 - y / 19.0)
+    )
 
 
-def terrain_nodes(n_nodes: int, size: tuple[float, float] = (4000.0, 4000.0),
-                  origin: tuple[float, float, float] = (0.0, 0.0, 0.0), relief: float = 40.0,
-                  points_per_node: int = 10_000, seed: int = 0) -> NodeTable:
+def terrain_nodes(
+    n_nodes: int,
+    size: tuple[float, float] = (4000.0, 4000.0),
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    relief: float = 40.0,
+    points_per_node: int = 10_000,
+    seed: int = 0,
+) -> NodeTable:
     """A balanced kd-tree NodeTable of exactly ``n_nodes`` nodes (heap layout: children of i are
     2i+1 and 2i+2), split across the longer horizontal axis near the middle; boxes are tight to
     a height field sampled on a 3x3 grid (plus 2 m for vegetation) and contain their children.
@@ -89,14 +98,29 @@ def terrain_nodes(n_nodes: int, size: tuple[float, float] = (4000.0, 4000.0),
     area = (bmax[:, 0] - bmin[:, 0]) * (bmax[:, 1] - bmin[:, 1])
     spacing = np.sqrt(area / own)
     return NodeTable(
-        parent=parent.astype(np.int32), child_lo=child_lo.astype(np.int32), child_hi=child_hi.astype(np.int32),
-        depth=depth, split_axis=split_axis, split_value=split_value, bbox_min=bmin, bbox_max=bmax,
-        own_count=own, subtree_count=subtree, spacing=spacing,
-        file=np.zeros(n, np.int32), batch=idx.astype(np.int32))
+        parent=parent.astype(np.int32),
+        child_lo=child_lo.astype(np.int32),
+        child_hi=child_hi.astype(np.int32),
+        depth=depth,
+        split_axis=split_axis,
+        split_value=split_value,
+        bbox_min=bmin,
+        bbox_max=bmax,
+        own_count=own,
+        subtree_count=subtree,
+        spacing=spacing,
+        file=np.zeros(n, np.int32),
+        batch=idx.astype(np.int32),
+    )
 
 
-def perspective(tangents: tuple[float, float, float, float], near: float, far: float | None = None,
-                depth_range: str = "neg_one_to_one", reverse_z: bool = False) -> np.ndarray:
+def perspective(
+    tangents: tuple[float, float, float, float],
+    near: float,
+    far: float | None = None,
+    depth_range: str = "neg_one_to_one",
+    reverse_z: bool = False,
+) -> np.ndarray:
     """Projection from tangents (see :func:`protocol.camera.projection_from_tangents`)."""
     return projection_from_tangents(tangents, near, far, depth_range, reverse_z)
 
@@ -121,16 +145,31 @@ VIVE_TANGENTS = (-1.39, 1.24, -1.47, 1.46)
 VIVE_VIEWPORT = (1512, 1680)
 
 
-def stereo_eyes(position, yaw_deg: float = 0.0, pitch_deg: float = 0.0, ipd: float = 0.064,
-                tangents=VIVE_TANGENTS, viewport=VIVE_VIEWPORT, near: float = 0.05, far: float | None = 5000.0,
-                depth_range: str = "neg_one_to_one", reverse_z: bool = False) -> tuple[Eye, Eye]:
+def stereo_eyes(
+    position,
+    yaw_deg: float = 0.0,
+    pitch_deg: float = 0.0,
+    ipd: float = 0.064,
+    tangents=VIVE_TANGENTS,
+    viewport=VIVE_VIEWPORT,
+    near: float = 0.05,
+    far: float | None = 5000.0,
+    depth_range: str = "neg_one_to_one",
+    reverse_z: bool = False,
+) -> tuple[Eye, Eye]:
     """Left and right eyes of a head at ``position`` looking along (yaw, pitch)."""
     head = look_view(position, yaw_deg, pitch_deg)
     l, r, b, t = tangents
     eyes = []
     for side, tans in ((-1.0, (l, r, b, t)), (1.0, (-r, -l, b, t))):
         offset = np.eye(4)
-        offset[0, 3] = -side * ipd / 2.0        # eye = head translated along its right axis
-        eyes.append(Eye(view=offset @ head, proj=perspective(tans, near, far, depth_range, reverse_z),
-                        viewport=viewport, depth_range=depth_range))
+        offset[0, 3] = -side * ipd / 2.0  # eye = head translated along its right axis
+        eyes.append(
+            Eye(
+                view=offset @ head,
+                proj=perspective(tans, near, far, depth_range, reverse_z),
+                viewport=viewport,
+                depth_range=depth_range,
+            )
+        )
     return eyes[0], eyes[1]

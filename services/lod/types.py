@@ -9,11 +9,13 @@ A selection is stored as numpy columns (struct of arrays) because building one P
 drawn node costs more than the whole traversal; the tuple views (:attr:`Selection.draw`, ...) the
 issue asks for are built lazily, on first access, for callers that want them.
 """
+
 from __future__ import annotations
 
+from collections.abc import Hashable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Hashable, Mapping, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -41,8 +43,8 @@ class Eye:
 
     view: np.ndarray
     proj: np.ndarray
-    viewport: tuple[int, int]                 # (width, height) in pixels
-    depth_range: str = "neg_one_to_one"       # or "zero_to_one" (glClipControl, reverse-Z)
+    viewport: tuple[int, int]  # (width, height) in pixels
+    depth_range: str = "neg_one_to_one"  # or "zero_to_one" (glClipControl, reverse-Z)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "view", _mat4(self.view, "Eye.view", affine=True))
@@ -87,13 +89,13 @@ class SelectionRequest:
     budget_points: int
     min_node_px: float = 8.0
     resident: frozenset | Mapping[Hashable, Any] = frozenset()
-    previous: "Selection | None" = None
-    point_size: str = "adaptive"            # or "fixed"
-    point_size_px: float = 2.0              # fixed size, or scale applied to adaptive sizes
+    previous: Selection | None = None
+    point_size: str = "adaptive"  # or "fixed"
+    point_size_px: float = 2.0  # fixed size, or scale applied to adaptive sizes
     point_size_min_px: float = 1.0
     point_size_max_px: float = 12.0
-    hysteresis: float = 0.05                # band granted to `previous`'s nodes: budget, min size, priority
-    keep_roots: bool = True                 # a cloud in view always offers its root (never detail-culled)
+    hysteresis: float = 0.05  # band granted to `previous`'s nodes: budget, min size, priority
+    keep_roots: bool = True  # a cloud in view always offers its root (never detail-culled)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "clouds", tuple(self.clouds))
@@ -110,15 +112,27 @@ class SelectionRequest:
         object.__setattr__(self, "budget_points", max(0, int(self.budget_points)))
 
     @classmethod
-    def from_config(cls, config: Mapping[str, Any], clouds, eyes, *, resident=frozenset(),
-                    previous: "Selection | None" = None, budget_points: int | None = None) -> "SelectionRequest":
+    def from_config(
+        cls,
+        config: Mapping[str, Any],
+        clouds,
+        eyes,
+        *,
+        resident=frozenset(),
+        previous: Selection | None = None,
+        budget_points: int | None = None,
+    ) -> SelectionRequest:
         """Take ``min_node_px`` and the point-size keys from a :mod:`protocol.config` dict; the budget
         is ``budget_points`` when given (the dynamic controller's), else the ``budget`` key."""
         return cls(
-            clouds=tuple(clouds), eyes=tuple(eyes),
+            clouds=tuple(clouds),
+            eyes=tuple(eyes),
             budget_points=int(config["budget"] if budget_points is None else budget_points),
-            min_node_px=float(config["min_node_px"]), resident=resident, previous=previous,
-            point_size=str(config["point_size"]), point_size_px=float(config["point_size_px"]),
+            min_node_px=float(config["min_node_px"]),
+            resident=resident,
+            previous=previous,
+            point_size=str(config["point_size"]),
+            point_size_px=float(config["point_size_px"]),
             point_size_min_px=float(config["point_size_min_px"]),
             point_size_max_px=float(config["point_size_max_px"]),
         )
@@ -136,18 +150,18 @@ class DrawItem(NamedTuple):
 
 @dataclass(frozen=True)
 class SelectionStats:
-    visited: int            # nodes whose frustum/size was evaluated
-    culled_frustum: int     # evaluated nodes outside both eyes' frusta
-    culled_detail: int      # evaluated nodes smaller than min_node_px
-    over_budget: int        # nodes left out because the budget was spent
+    visited: int  # nodes whose frustum/size was evaluated
+    culled_frustum: int  # evaluated nodes outside both eyes' frusta
+    culled_detail: int  # evaluated nodes smaller than min_node_px
+    over_budget: int  # nodes left out because the budget was spent
     drawn_nodes: int
     load_nodes: int
     evict_nodes: int
-    points_selected: int    # drawn + requested; never above budget_points
+    points_selected: int  # drawn + requested; never above budget_points
     points_drawn: int
     budget_points: int
-    time_ms: float          # wall time of this selection
-    cold: bool              # per-hierarchy arrays were (re)built during this call
+    time_ms: float  # wall time of this selection
+    cold: bool  # per-hierarchy arrays were (re)built during this call
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -165,13 +179,13 @@ class Selection:
     """
 
     cloud_ids: tuple[Hashable, ...]
-    draw_cloud: np.ndarray            # int32
-    draw_node: np.ndarray             # int64
-    draw_point_size_px: np.ndarray    # float32
-    draw_distance: np.ndarray         # float64, eye-pair distance to the box
-    draw_eye_distance: np.ndarray     # (n, eyes) float64
-    draw_priority: np.ndarray         # float64 projected size in px (inf: an eye is inside)
-    draw_depth: np.ndarray            # int32 tree depth (the "level" colour scheme wants it)
+    draw_cloud: np.ndarray  # int32
+    draw_node: np.ndarray  # int64
+    draw_point_size_px: np.ndarray  # float32
+    draw_distance: np.ndarray  # float64, eye-pair distance to the box
+    draw_eye_distance: np.ndarray  # (n, eyes) float64
+    draw_priority: np.ndarray  # float64 projected size in px (inf: an eye is inside)
+    draw_depth: np.ndarray  # int32 tree depth (the "level" colour scheme wants it)
     load_cloud: np.ndarray
     load_node: np.ndarray
     load_priority: np.ndarray
@@ -180,7 +194,7 @@ class Selection:
     points_selected: int
     points_drawn: int
     stats: SelectionStats
-    scene_token: int = -1             # identifies the scene the global indices below refer to
+    scene_token: int = -1  # identifies the scene the global indices below refer to
     selected_global: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     cloud_tables: tuple[int, ...] = ()  # id() of each cloud's NodeTable, to map hysteresis across scenes
 
@@ -191,15 +205,23 @@ class Selection:
     @cached_property
     def eye_order(self) -> tuple[np.ndarray, ...]:
         from services.lod.order import front_to_back
-        return tuple(front_to_back(self.draw_eye_distance[:, e], self.draw_depth)
-                     for e in range(self.draw_eye_distance.shape[1]))
+
+        return tuple(
+            front_to_back(self.draw_eye_distance[:, e], self.draw_depth) for e in range(self.draw_eye_distance.shape[1])
+        )
 
     @cached_property
     def draw(self) -> tuple[DrawItem, ...]:
         ids = self.cloud_ids
-        return tuple(DrawItem(ids[c], n, s, d) for c, n, s, d in zip(
-            self.draw_cloud.tolist(), self.draw_node.tolist(),
-            self.draw_point_size_px.tolist(), self.draw_distance.tolist()))
+        return tuple(
+            DrawItem(ids[c], n, s, d)
+            for c, n, s, d in zip(
+                self.draw_cloud.tolist(),
+                self.draw_node.tolist(),
+                self.draw_point_size_px.tolist(),
+                self.draw_distance.tolist(),
+            )
+        )
 
     @cached_property
     def load(self) -> tuple[tuple[Hashable, int], ...]:

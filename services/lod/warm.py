@@ -13,10 +13,11 @@ the service does: real :class:`~protocol.dataset.NodeTable` columns (a dataset's
 :mod:`services.launcher.warm` builds), float64 eyes in both depth conventions, with and without a
 resident set and a previous selection, with both point-size modes.
 """
+
 from __future__ import annotations
 
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -6,6 +6,7 @@ a node uploaded later must get its cloud's current matrix with its upload. Inter
 its transforms every second (so a restarted render catches up): the same matrix again costs a
 comparison, not a pass over the resident nodes.
 """
+
 from __future__ import annotations
 
 import logging
@@ -33,9 +34,9 @@ class CloudModels:
         self.renderer = renderer
         self.residency = residency
         self.log = log
-        self.version = 0                        # counts matrix changes: what is drawn through them follows
-        self.transforms = 0                     # heartbeat: transforms applied to resident nodes
-        self.note: dict = {}                    # heartbeat: the model matrix of each transformed cloud
+        self.version = 0  # counts matrix changes: what is drawn through them follows
+        self.transforms = 0  # heartbeat: transforms applied to resident nodes
+        self.note: dict = {}  # heartbeat: the model matrix of each transformed cloud
 
     def model(self, cloud: int) -> np.ndarray:
         """The matrix a node of ``cloud`` is uploaded with (identity for a cloud the run file lacks)."""

@@ -8,6 +8,7 @@ the generation it answers, so a late release cannot unpin a reuse. Announcements
 loader (another epoch) are dropped: their slots belong to a pool that was rewritten. Room is made
 by evicting nodes the newest draw list does not draw.
 """
+
 from __future__ import annotations
 
 import logging
@@ -24,19 +25,26 @@ from services.render.residency import Residency
 
 
 class NodeUploader:
-    def __init__(self, pool: Pool, renderer: PointRenderer, residency: Residency, clouds: CloudModels,
-                 capacity: int, log: logging.Logger):
+    def __init__(
+        self,
+        pool: Pool,
+        renderer: PointRenderer,
+        residency: Residency,
+        clouds: CloudModels,
+        capacity: int,
+        log: logging.Logger,
+    ):
         self.pool = pool
         self.renderer = renderer
         self.residency = residency
         self.clouds = clouds
-        self.capacity = capacity                # the renderer's memory, sized at start
+        self.capacity = capacity  # the renderer's memory, sized at start
         self.log = log
-        self.pending: deque = deque()           # announcements not uploaded yet, oldest first
+        self.pending: deque = deque()  # announcements not uploaded yet, oldest first
         self.loader_epoch = None
-        self.stale = 0                          # announcements whose slot was reused before or while we copied
-        self.refused = 0                        # uploads the renderer refused (no free range large enough)
-        self.load_ms: list[float] = []          # request -> uploaded, for each node of the last upload()
+        self.stale = 0  # announcements whose slot was reused before or while we copied
+        self.refused = 0  # uploads the renderer refused (no free range large enough)
+        self.load_ms: list[float] = []  # request -> uploaded, for each node of the last upload()
 
     def announced(self, msg: M.NodeReady) -> None:
         if self.loader_epoch is None:
@@ -64,22 +72,30 @@ class NodeUploader:
             if not 0 <= m.slot < self.pool.spec.slots:
                 self.log.warning("skipped a node_ready for slot %d of %d", m.slot, self.pool.spec.slots)
                 continue
-            released.append([m.slot, m.gen])         # the generation it answers: a late one cannot unpin a reuse
+            released.append([m.slot, m.gen])  # the generation it answers: a late one cannot unpin a reuse
             if int(self.pool.gen[m.slot]) != m.gen:
                 self.stale += 1
                 continue
             try:
                 key = int(M.node_keys([m.cloud], [m.node])[0])
                 self.residency.make_room(m.count, cap, drawn_now, replacing=key)
-                ok = self.renderer.upload(key, m.layout, m.count, self.pool.slot(m.slot)[: m.nbytes], m.origin,
-                                          self.clouds.model(m.cloud), m.depth, m.scheme)
+                ok = self.renderer.upload(
+                    key,
+                    m.layout,
+                    m.count,
+                    self.pool.slot(m.slot)[: m.nbytes],
+                    m.origin,
+                    self.clouds.model(m.cloud),
+                    m.depth,
+                    m.scheme,
+                )
             except (ValueError, TypeError, KeyError, IndexError, OverflowError) as exc:
                 self.log.warning("skipped a malformed node_ready (cloud %s node %s): %s", m.cloud, m.node, exc)
                 continue
             if not ok:
                 self.refused += 1
                 continue
-            if int(self.pool.gen[m.slot]) != m.gen:      # rewritten while we copied
+            if int(self.pool.gen[m.slot]) != m.gen:  # rewritten while we copied
                 self.residency.evict(key)
                 self.stale += 1
                 continue

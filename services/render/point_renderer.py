@@ -9,24 +9,27 @@ images), so the service can run either one and a test can run the service's logi
 Only the pipeline draws the measuring overlay and the controller pointers
 (:class:`OverlayRenderer`).
 """
+
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Protocol, Sequence, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 
 @dataclass(frozen=True)
 class EyeView:
-    view: np.ndarray                      # 4x4 float64 scene -> eye (eye looks down -z)
-    proj: np.ndarray                      # 4x4 float64, from the renderer's eye_projection()
+    view: np.ndarray  # 4x4 float64 scene -> eye (eye looks down -z)
+    proj: np.ndarray  # 4x4 float64, from the renderer's eye_projection()
     hidden_mesh: np.ndarray | None = None  # (k, 2) float32 NDC triangle vertices, or None
 
 
 @dataclass(frozen=True)
 class NodeDraw:
     """One node of a draw list: its key and point size."""
+
     key: int
     point_size_px: float = 1.0
 
@@ -35,16 +38,19 @@ class NodeDraw:
 class NodeDraws:
     """A draw list as arrays (keys int64, point sizes float32), in the order to draw: a frame with
     thousands of nodes should not be converted from Python objects one by one."""
+
     keys: np.ndarray
     point_size_px: np.ndarray
 
     @staticmethod
-    def of(draws: "Sequence[NodeDraw] | NodeDraws") -> "NodeDraws":
+    def of(draws: Sequence[NodeDraw] | NodeDraws) -> NodeDraws:
         if isinstance(draws, NodeDraws):
             return draws
         n = len(draws)
-        return NodeDraws(np.fromiter((d.key for d in draws), np.int64, n),
-                         np.fromiter((d.point_size_px for d in draws), np.float32, n))
+        return NodeDraws(
+            np.fromiter((d.key for d in draws), np.int64, n),
+            np.fromiter((d.point_size_px for d in draws), np.float32, n),
+        )
 
 
 class PointRenderer(Protocol):
@@ -71,7 +77,7 @@ class PointRenderer(Protocol):
         """The projection this renderer draws an eye with, from the eye's tangents (left, right,
         bottom, top) and the HMD's OpenGL projection."""
 
-    def render(self, eyes: Sequence[EyeView], draws: "NodeDraws | Sequence[NodeDraw]") -> dict:
+    def render(self, eyes: Sequence[EyeView], draws: NodeDraws | Sequence[NodeDraw]) -> dict:
         """Draw the resident part of ``draws`` for each eye; returns at least ``points`` and
         ``nodes`` drawn, and ``gpu_ms`` where the renderer measures it."""
 

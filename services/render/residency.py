@@ -8,6 +8,7 @@ reports back is how its free memory is cut up (``pool_stats()["largest_free"]``)
 pipeline's pool needs one contiguous range per node. lod hears the resident set (per colour
 scheme) from :meth:`report_due` on, so it requests only what is missing.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -93,7 +94,7 @@ class Residency:
         when it changed (a burst of uploads is one message), else every 30 (a restarted lod
         learns it)."""
         since = frame - self._reported_frame
-        return self.changed and since >= 3 or since >= 30
+        return (self.changed and since >= 3) or since >= 30
 
     def reported(self, frame: int) -> None:
         self.changed = False

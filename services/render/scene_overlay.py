@@ -8,6 +8,7 @@ restarted render catches up), so the same overlay through the same matrices agai
 comparison, not a re-upload. A renderer without an overlay pass (:class:`OverlayRenderer`) is
 handed nothing and the counters stay 0.
 """
+
 from __future__ import annotations
 
 import logging
@@ -27,7 +28,7 @@ def overlay_scene(clouds, world, models) -> np.ndarray:
     if len(clouds) != len(w):
         raise ValueError(f"overlay: {len(clouds)} clouds for {len(w)} points.")
     out = w.copy()
-    for c in np.unique(clouds):                  # a handful of clouds, not a loop over points
+    for c in np.unique(clouds):  # a handful of clouds, not a loop over points
         if 0 <= c < len(models):
             m = np.asarray(models[c], np.float64).reshape(4, 4)
             sel = clouds == c
@@ -39,12 +40,12 @@ class SceneOverlay:
     def __init__(self, renderer: PointRenderer, log: logging.Logger):
         self.out = renderer if isinstance(renderer, OverlayRenderer) else None
         self.log = log
-        self.msg = None                         # newest overlay from interaction
-        self.pending = False                    # a new overlay or moved clouds since the last update()
-        self.shown = None                       # what the renderer holds: the overlay's arrays and labels, matrices' version
-        self.points = 0                         # heartbeat: markers and labels drawn now
+        self.msg = None  # newest overlay from interaction
+        self.pending = False  # a new overlay or moved clouds since the last update()
+        self.shown = None  # what the renderer holds: the overlay's arrays and labels, matrices' version
+        self.points = 0  # heartbeat: markers and labels drawn now
         self.labels = 0
-        self._pointers_shown = False            # controller rays handed to the renderer last frame
+        self._pointers_shown = False  # controller rays handed to the renderer last frame
 
     def received(self, msg: M.Overlay) -> None:
         self.msg = msg
@@ -63,14 +64,19 @@ class SceneOverlay:
         if msg is None or self.out is None:
             return
         labels = msg.labels if isinstance(msg.labels, list) and msg.labels else None
-        key = (msg.clouds.tobytes(), msg.points.tobytes(), msg.segments.tobytes(), tuple(map(str, labels or ())),
-               clouds.version)
+        key = (
+            msg.clouds.tobytes(),
+            msg.points.tobytes(),
+            msg.segments.tobytes(),
+            tuple(map(str, labels or ())),
+            clouds.version,
+        )
         if key == self.shown:
             return
         try:
             pts = overlay_scene(msg.clouds, msg.points, clouds.matrices)
             segs = msg.segments
-            if labels is not None and len(labels) != len(segs):      # the lines still show
+            if labels is not None and len(labels) != len(segs):  # the lines still show
                 self.log.warning("overlay: %d labels for %d measurements; drawn without labels", len(labels), len(segs))
                 labels = None
             self.out.set_overlay(pts, segs, labels=labels)

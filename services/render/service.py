@@ -16,6 +16,7 @@ GPU (:mod:`services.render.residency`), the announced nodes and their uploads
 (:mod:`services.render.cloud_models`) and what is drawn over them
 (:mod:`services.render.scene_overlay`).
 """
+
 from __future__ import annotations
 
 import os
@@ -46,11 +47,13 @@ def make_renderer(ctx, size, config, capacity: int, which: str = "auto", scene: 
     ``scene`` box). Each is imported only when chosen; an import error is an error."""
     if which == "auto":
         from services.render.pipeline import PointPipeline
+
         renderer = PointPipeline(ctx, size, config, capacity)
         renderer.configure(config)
         return renderer
     if which == "simple":
         from services.render.simple_points import SimplePointPass
+
         simple = SimplePointPass(ctx, size, config, capacity)
         simple.configure(config)
         if scene and scene.get("bbox_min"):
@@ -62,12 +65,13 @@ def make_renderer(ctx, size, config, capacity: int, which: str = "auto", scene: 
 @dataclass
 class NewestDrawList:
     """lod's newest draw list: every frame draws its resident part until the next one arrives."""
+
     keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     sizes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
-    frame: int = -1                         # the pose frame it answers
-    budget: int = -1                        # the point budget lod selected it under
-    lod_answer_ms: float = -1.0             # pose sent -> list sent, for a list that came this frame
-    pose_ts: float | None = None            # the pose it answers, for a list that came this frame
+    frame: int = -1  # the pose frame it answers
+    budget: int = -1  # the point budget lod selected it under
+    lod_answer_ms: float = -1.0  # pose sent -> list sent, for a list that came this frame
+    pose_ts: float | None = None  # the pose it answers, for a list that came this frame
 
 
 class Render(Service):
@@ -76,27 +80,37 @@ class Render(Service):
     def __init__(self, run_dir: str):
         super().__init__(run_dir)
         opts = self.info.options
-        self.hmd = open_hmd(self.info.hmd, scale=float(opts.get("scale", 0.15)), scene=self.info.scene,
-                            path=opts.get("path"), speed=float(opts.get("speed", 1.0)))
+        self.hmd = open_hmd(
+            self.info.hmd,
+            scale=float(opts.get("scale", 0.15)),
+            scene=self.info.scene,
+            path=opts.get("path"),
+            speed=float(opts.get("speed", 1.0)),
+        )
         import moderngl
-        if hasattr(self.hmd, "make_context"):          # desktop: the window's context
+
+        if hasattr(self.hmd, "make_context"):  # desktop: the window's context
             self.ctx = self.hmd.make_context()
-        else:                                          # headless EGL (simulated; openvr submits textures)
+        else:  # headless EGL (simulated; openvr submits textures)
             self.ctx = moderngl.create_standalone_context(backend="egl", require=450)
         capacity = int(self.config["gpu_memory_points"])
-        self.renderer = make_renderer(self.ctx, self.hmd.size, self.config, capacity, str(opts.get("pipeline", "auto")),
-                                      self.info.scene)
+        self.renderer = make_renderer(
+            self.ctx, self.hmd.size, self.config, capacity, str(opts.get("pipeline", "auto")), self.info.scene
+        )
         self.pool = Pool.attach(PoolSpec.from_dict(self.info.pool))
         self.residency = Residency(self.renderer)
         self.clouds = CloudModels(self.info.scene.get("models", []), self.renderer, self.residency, self.log)
         self.overlay = SceneOverlay(self.renderer, self.log)
         self.uploads = NodeUploader(self.pool, self.renderer, self.residency, self.clouds, capacity, self.log)
-        self.answer_requests({A.ScreenshotRequest: self.on_screenshot, A.PoseSet: self.on_pose_set,
-                              A.PathPlay: self.on_path_play})
+        self.answer_requests(
+            {A.ScreenshotRequest: self.on_screenshot, A.PoseSet: self.on_pose_set, A.PathPlay: self.on_path_play}
+        )
         self.pub = self.socket(zmq.PUB, bind="render_pub", hwm=20)
         self.inbox = self.socket(zmq.PULL, bind="render_in", hwm=10000)
         self.lists = self.socket(zmq.SUB, connect="lod_pub", subscribe=(M.DrawList.TYPE,), hwm=10)
-        self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.RigMove.TYPE, M.CloudModel.TYPE, M.Overlay.TYPE))
+        self.actions = self.socket(
+            zmq.SUB, connect="interaction_pub", subscribe=(M.RigMove.TYPE, M.CloudModel.TYPE, M.Overlay.TYPE)
+        )
         self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=1000)
         self.instance = f"{os.getpid()}"
         self.send(self.to_loader, M.RenderHello(self.instance))
@@ -105,8 +119,14 @@ class Render(Service):
         self.viewer = Viewer(self.hmd, self.info.hmd, run_dir, opts, self.log)
         self.frame = 0
         self.fps = 0.0
-        self.log.info("%s HMD, %dx%d per eye (scale %.2f), %s, pool %s", self.info.hmd, *self.hmd.size,
-                      float(opts.get("scale", 0.15)), self.renderer.name, self.pool.spec.name)
+        self.log.info(
+            "%s HMD, %dx%d per eye (scale %.2f), %s, pool %s",
+            self.info.hmd,
+            *self.hmd.size,
+            float(opts.get("scale", 0.15)),
+            self.renderer.name,
+            self.pool.spec.name,
+        )
 
     def on_config(self, changed):
         notes = self.renderer.configure(self.config)
@@ -129,7 +149,7 @@ class Render(Service):
 
     def on_cloud_model(self, env, msg: M.CloudModel) -> None:
         if self.clouds.transform(msg.cloud, np.array(msg.matrix)):
-            self.overlay.clouds_moved()           # picked points move with their cloud
+            self.overlay.clouds_moved()  # picked points move with their cloud
 
     def on_overlay(self, env, msg: M.Overlay) -> None:
         self.overlay.received(msg)
@@ -184,8 +204,9 @@ class Render(Service):
 
     def upload_nodes(self) -> tuple[int, int]:
         """Nodes and points uploaded this frame; their slots go back to the loader."""
-        done, pts, released = self.uploads.upload(int(self.config["upload_budget"]),
-                                                  int(self.config["gpu_memory_points"]), self.draw_list.keys, self.frame)
+        done, pts, released = self.uploads.upload(
+            int(self.config["upload_budget"]), int(self.config["gpu_memory_points"]), self.draw_list.keys, self.frame
+        )
         if released:
             self.send(self.to_loader, M.SlotRelease(self.uploads.loader_epoch or 0, released))
         return done, pts
@@ -198,12 +219,22 @@ class Render(Service):
             c0, t0 = time.thread_time(), time.perf_counter()
             self.frame += 1
             head = self.viewer.place_head(fp.head)
-            self.overlay.show_pointers(getattr(fp, "pointers", ()), self.viewer.ray)   # controllers, through the rig
+            self.overlay.show_pointers(getattr(fp, "pointers", ()), self.viewer.ray)  # controllers, through the rig
             views, projs, tans = eye_views(self.hmd, head)
             w, h = self.hmd.size
-            self.send(self.pub, M.Pose(self.frame, fp.t_display, head.ravel().tolist(),
-                                       [v.ravel().tolist() for v in views], [p.ravel().tolist() for p in projs],
-                                       [list(t) for t in tans], w, h))
+            self.send(
+                self.pub,
+                M.Pose(
+                    self.frame,
+                    fp.t_display,
+                    head.ravel().tolist(),
+                    [v.ravel().tolist() for v in views],
+                    [p.ravel().tolist() for p in projs],
+                    [list(t) for t in tans],
+                    w,
+                    h,
+                ),
+            )
             for src, kind, code, value in self.hmd.poll_input():
                 self.send(self.pub, M.InputEvent(src, kind, code, self.viewer.event_value(kind, value)))
             latency = self.drain_sockets()
@@ -212,8 +243,10 @@ class Render(Service):
             t2 = time.perf_counter()
             c2 = time.thread_time()
             keys, sizes = self.residency.drawable(self.draw_list.keys, self.draw_list.sizes, self.frame)
-            eyes = [EyeView(views[e], self.renderer.eye_projection(tans[e], projs[e]), self.hmd.hidden_mesh(e))
-                    for e in (0, 1)]
+            eyes = [
+                EyeView(views[e], self.renderer.eye_projection(tans[e], projs[e]), self.hmd.hidden_mesh(e))
+                for e in (0, 1)
+            ]
             timings = self.renderer.render(eyes, NodeDraws(np.asarray(keys, np.int64), np.asarray(sizes, np.float32)))
             t3 = time.perf_counter()
             self.hmd.submit(self.renderer, self.ctx)
@@ -222,28 +255,56 @@ class Render(Service):
             res = self.residency
             if res.report_due(self.frame):
                 scheme = self.config["color_scheme"]
-                self.send(self.pub, M.Resident(self.frame, res.keys_in(scheme), scheme,
-                                               res.keys_not_in(scheme)))
+                self.send(self.pub, M.Resident(self.frame, res.keys_in(scheme), scheme, res.keys_not_in(scheme)))
                 res.reported(self.frame)
             cpu_ms = (time.thread_time() - c0) * 1e3
             gpu = timings.get("gpu_ms")
             d = self.draw_list
-            self.send(self.pub, M.FrameStats(
-                self.frame, cpu_ms, float(gpu) if gpu is not None else (t4 - t3) * 1e3, (t4 - t0) * 1e3, (t1 - t0) * 1e3, (t2 - t1) * 1e3,
-                (t3 - t2) * 1e3, (t4 - t3) * 1e3, int(timings.get("points", 0)), int(timings.get("nodes", len(keys))),
-                uploads, upload_pts, len(res), res.points, fp.missed, d.frame, latency,
-                (c2 - c0 + time.thread_time() - c4) * 1e3, self.renderer.name, self.uploads.load_ms, d.lod_answer_ms,
-                d.budget))
+            self.send(
+                self.pub,
+                M.FrameStats(
+                    self.frame,
+                    cpu_ms,
+                    float(gpu) if gpu is not None else (t4 - t3) * 1e3,
+                    (t4 - t0) * 1e3,
+                    (t1 - t0) * 1e3,
+                    (t2 - t1) * 1e3,
+                    (t3 - t2) * 1e3,
+                    (t4 - t3) * 1e3,
+                    int(timings.get("points", 0)),
+                    int(timings.get("nodes", len(keys))),
+                    uploads,
+                    upload_pts,
+                    len(res),
+                    res.points,
+                    fp.missed,
+                    d.frame,
+                    latency,
+                    (c2 - c0 + time.thread_time() - c4) * 1e3,
+                    self.renderer.name,
+                    self.uploads.load_ms,
+                    d.lod_answer_ms,
+                    d.budget,
+                ),
+            )
             now = time.monotonic()
             self.viewer.save(now)
             if now - last_fps_t >= 1.0:
                 self.fps = (self.frame - last_fps_frame) / (now - last_fps_t)
                 last_fps_t, last_fps_frame = now, self.frame
-            self.beat(f"rendering at {self.fps:.0f} fps: {len(keys)} nodes, {timings.get('points', 0)} points, "
-                      f"{len(res)} resident, {len(self.uploads.pending)} pending",
-                      {"frame": self.frame, "fps": self.fps, "transforms": self.clouds.transforms,
-                       "refused": self.uploads.refused, "overlay_points": self.overlay.points,
-                       "overlay_labels": self.overlay.labels, **self.clouds.note})
+            self.beat(
+                f"rendering at {self.fps:.0f} fps: {len(keys)} nodes, {timings.get('points', 0)} points, "
+                f"{len(res)} resident, {len(self.uploads.pending)} pending",
+                {
+                    "frame": self.frame,
+                    "fps": self.fps,
+                    "transforms": self.clouds.transforms,
+                    "refused": self.uploads.refused,
+                    "overlay_points": self.overlay.points,
+                    "overlay_labels": self.overlay.labels,
+                    **self.clouds.note,
+                },
+            )
 
     def close(self) -> None:
         try:

@@ -9,10 +9,11 @@ nodes drawn in the order given (lod sends them front to back) with a per-node po
 model-view matrix is composed in float64 on the CPU (view @ model @ translate(origin)) and only
 then cast to float32: the GPU never sees a UTM-sized number.
 """
+
 from __future__ import annotations
 
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import moderngl
 import numpy as np
@@ -66,8 +67,13 @@ _MASK_VS = "#version 450\nin vec2 in_ndc;\nvoid main() { gl_Position = vec4(in_n
 _MASK_FS = "#version 450\nout vec4 f_color;\nvoid main() { f_color = vec4(0.0, 0.0, 0.0, 1.0); }\n"
 
 #: layout -> (GLSL type, moderngl buffer format, colour mode)
-_ATTR = {"rgba8": ("vec4", "4f1", 0), "u8": ("uint", "u1", 1), "u16": ("uint", "u2", 2),
-         "u8x2": ("uvec2", "2u1", 3), "none": (None, None, 4)}
+_ATTR = {
+    "rgba8": ("vec4", "4f1", 0),
+    "u8": ("uint", "u1", 1),
+    "u16": ("uint", "u2", 2),
+    "u8x2": ("uvec2", "2u1", 3),
+    "none": (None, None, 4),
+}
 
 
 def _translate(v) -> np.ndarray:
@@ -89,7 +95,9 @@ class SimplePointPass:
         self.zrange = (0.0, 1.0)
         self.programs = {}
         for layout, (glsl, _fmt, _mode) in _ATTR.items():
-            head = f"#version 450\n#define MODE {_mode}\n" + (f"#define HAS_ATTR\n#define ATTR_T {glsl}\n" if glsl else "")
+            head = f"#version 450\n#define MODE {_mode}\n" + (
+                f"#define HAS_ATTR\n#define ATTR_T {glsl}\n" if glsl else ""
+            )
             self.programs[layout] = ctx.program(vertex_shader=head + _VS.split("\n", 2)[2], fragment_shader=_FS)
         self.mask_prog = ctx.program(vertex_shader=_MASK_VS, fragment_shader=_MASK_FS)
         self.color = [ctx.texture(self.size, 4) for _ in (0, 1)]
@@ -121,13 +129,21 @@ class SimplePointPass:
         bufs = [vbo]
         if glsl:
             item = {"rgba8": 4, "u8": 1, "u16": 2, "u8x2": 2}[layout]
-            abo = self.ctx.buffer(mv[pos_bytes: pos_bytes + count * item])
+            abo = self.ctx.buffer(mv[pos_bytes : pos_bytes + count * item])
             content.append((abo, fmt, "in_attr"))
             bufs.append(abo)
         vao = self.ctx.vertex_array(self.programs[layout], content)
-        self.nodes[key] = {"vao": vao, "bufs": bufs, "count": int(count), "layout": layout, "mode": mode,
-                           "origin": np.asarray(origin, np.float64), "model": np.asarray(model, np.float64),
-                           "depth": int(depth), "scheme": color_scheme}
+        self.nodes[key] = {
+            "vao": vao,
+            "bufs": bufs,
+            "count": int(count),
+            "layout": layout,
+            "mode": mode,
+            "origin": np.asarray(origin, np.float64),
+            "model": np.asarray(model, np.float64),
+            "depth": int(depth),
+            "scheme": color_scheme,
+        }
         self.points += int(count)
         return True
 
@@ -142,8 +158,13 @@ class SimplePointPass:
 
     def pool_stats(self) -> dict:
         """A buffer per node: any node fits while the point total does (``largest_free`` None)."""
-        return {"nodes": len(self.nodes), "points": self.points, "free_points": self.capacity - self.points,
-                "largest_free": None, "capacity": self.capacity}
+        return {
+            "nodes": len(self.nodes),
+            "points": self.points,
+            "free_points": self.capacity - self.points,
+            "largest_free": None,
+            "capacity": self.capacity,
+        }
 
     def eye_projection(self, tangents, gl_projection: np.ndarray) -> np.ndarray:
         """The HMD's own OpenGL projection (depth test less, cleared to 1)."""
@@ -162,7 +183,7 @@ class SimplePointPass:
             self._mask_vao[eye] = cached
         return cached[1], cached[2]
 
-    def render(self, eyes: Sequence[EyeView], draws: "NodeDraws | Sequence[NodeDraw]") -> dict:
+    def render(self, eyes: Sequence[EyeView], draws: NodeDraws | Sequence[NodeDraw]) -> dict:
         t0 = time.perf_counter()
         dl = NodeDraws.of(draws)
         items = list(zip(dl.keys.tolist(), dl.point_size_px.tolist()))
@@ -187,10 +208,14 @@ class SimplePointPass:
                 prog = self.programs[node["layout"]]
                 prog["mvp"].write((pv @ local).T.astype(np.float32).tobytes())
                 zr = local[2]
-                for name, value in (("size", float(size)), ("mode", node["mode"]),
-                                    ("zrange", self.zrange), ("level", float(node["depth"])),
-                                    ("round_points", round_points),
-                                    ("zrow", (float(zr[0]), float(zr[1]), float(zr[2]), float(zr[3])))):
+                for name, value in (
+                    ("size", float(size)),
+                    ("mode", node["mode"]),
+                    ("zrange", self.zrange),
+                    ("level", float(node["depth"])),
+                    ("round_points", round_points),
+                    ("zrow", (float(zr[0]), float(zr[1]), float(zr[2]), float(zr[3]))),
+                ):
                     u = prog.get(name, None)
                     if u is not None:
                         u.value = value

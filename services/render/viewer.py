@@ -9,6 +9,7 @@ simulated and desktop heads also take poses and head paths from the API; setting
 rig, so the viewer is exactly where the request says. A restarted render puts the viewer back
 where the dead one left them (rig, pose or playing path), from the run directory.
 """
+
 from __future__ import annotations
 
 import json
@@ -66,8 +67,11 @@ def view_state(rig: np.ndarray, hmd, path: dict | None) -> dict:
         pose = getattr(hmd, "_pose", None)
         if pose is not None and getattr(hmd, "_path", None) is None:
             pos, yaw, pitch = pose
-            out["pose"] = {"position": [float(v) for v in np.asarray(pos, np.float64).reshape(3)],
-                           "yaw": float(yaw), "pitch": float(pitch)}
+            out["pose"] = {
+                "position": [float(v) for v in np.asarray(pos, np.float64).reshape(3)],
+                "yaw": float(yaw),
+                "pitch": float(pitch),
+            }
     return out
 
 
@@ -101,7 +105,7 @@ def restore_view(run_dir, hmd, log=None) -> tuple[np.ndarray, dict | None]:
             if state.get("path"):
                 p = state["path"]
                 hmd.play_path(str(p["spec"]), float(p.get("speed", 1.0)), bool(p.get("loop", True)))
-                if hasattr(hmd, "_path_t0"):     # the path goes on where it was, not from its start
+                if hasattr(hmd, "_path_t0"):  # the path goes on where it was, not from its start
                     hmd._path_t0 = time.monotonic() - (time.time() - float(p["t0_wall"]))
                 path = dict(p)
             elif state.get("pose"):
@@ -142,12 +146,20 @@ def rig_ray(rig: np.ndarray, ray) -> list[float]:
 class Viewer:
     def __init__(self, hmd, kind: str, run_dir, options: dict, log: logging.Logger):
         self.hmd = hmd
-        self.kind = kind                        # the HMD backend's name, for the refusal of a pose
+        self.kind = kind  # the HMD backend's name, for the refusal of a pose
         self.run_dir = run_dir
         self.log = log
-        self.head = np.eye(4)                   # rig @ the HMD's head, in the scene (the turn pivot)
-        self.path_note = ({"spec": str(options["path"]), "speed": float(options.get("speed", 1.0)), "loop": True,
-                           "t0_wall": time.time()} if options.get("path") and self.posable else None)
+        self.head = np.eye(4)  # rig @ the HMD's head, in the scene (the turn pivot)
+        self.path_note = (
+            {
+                "spec": str(options["path"]),
+                "speed": float(options.get("speed", 1.0)),
+                "loop": True,
+                "t0_wall": time.time(),
+            }
+            if options.get("path") and self.posable
+            else None
+        )
         self.rig, path = restore_view(run_dir, hmd, log)
         self.path_note = path or self.path_note
         self._saved: dict | None = None

@@ -9,6 +9,7 @@ commands and stop, and pushes a heartbeat with a one-line state to ``launcher_in
 Logging goes to stderr, which the launcher points at the run's log: one line per noteworthy
 action, prefixed with the service name.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -18,8 +19,8 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import zmq
 
@@ -70,7 +71,7 @@ class Service:
         self.stopping = False
         self.handlers: dict[type, Callable] = {}
         self._last_beat = 0.0
-        self._ppid = self.info.launcher_pid or os.getppid()   # not getppid(): the launcher may already be gone
+        self._ppid = self.info.launcher_pid or os.getppid()  # not getppid(): the launcher may already be gone
         self.control = self.zctx.socket(zmq.SUB)
         self.control.setsockopt(zmq.LINGER, 0)
         for t in (M.Config.TYPE, M.Stop.TYPE):
@@ -78,13 +79,20 @@ class Service:
         self.control.connect(self.info.addresses["control"])
         self.to_launcher = self.socket(zmq.PUSH, connect="launcher_in", hwm=1000)
         signal.signal(signal.SIGTERM, self._on_term)
-        signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C goes to the launcher, which stops us
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the launcher, which stops us
 
     def _on_term(self, *_):
         self.stopping = True
 
-    def socket(self, kind: int, *, bind: str | None = None, connect: str | None = None,
-               subscribe: tuple[str, ...] = (), hwm: int = 100) -> zmq.Socket:
+    def socket(
+        self,
+        kind: int,
+        *,
+        bind: str | None = None,
+        connect: str | None = None,
+        subscribe: tuple[str, ...] = (),
+        hwm: int = 100,
+    ) -> zmq.Socket:
         s = self.zctx.socket(kind)
         s.setsockopt(zmq.LINGER, 0)
         s.setsockopt(zmq.SNDHWM, hwm)
@@ -143,7 +151,7 @@ class Service:
             reply = self.handlers[type(request)](request)
         except CALLER_ERRORS as exc:
             error = str(exc) or exc.__class__.__name__
-        except Exception as exc:        # noqa: BLE001 - the caller gets an answer, the service goes on
+        except Exception as exc:
             self.log.exception("%r failed", request.TYPE)
             error = f"{self.name} could not answer {request.TYPE!r} ({exc.__class__.__name__}: {exc})."
         send_envelope(self.to_launcher, codec.reply(env, reply, sender=self.name, error=error))

@@ -1,4 +1,5 @@
 """Sizes and counts as users write them on the command line (680M, 2G bytes; 10M, 2.5e7 points)."""
+
 from __future__ import annotations
 
 from services.runtime.errors import UserError
@@ -30,4 +31,4 @@ def parse_count(text: str) -> int:
     return int(value)
 
 
-parse_count.__name__ = "count"     # argparse says "invalid count value: ..."
+parse_count.__name__ = "count"  # argparse says "invalid count value: ..."

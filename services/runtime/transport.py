@@ -12,6 +12,7 @@ Why :func:`receive` logs and skips instead of raising: one malformed message (ba
 major version, a field of the wrong kind, an array cut mid-element) must never stop a service
 loop; each costs one warning line naming its type and sender.
 """
+
 from __future__ import annotations
 
 import logging
@@ -61,7 +62,7 @@ def receive(sock: zmq.Socket, log: logging.Logger, limit: int = 10_000) -> list[
             break
         try:
             msg = codec.decode(env)
-        except (ValueError, TypeError) as exc:       # ProtocolError is a ValueError
+        except (ValueError, TypeError) as exc:  # ProtocolError is a ValueError
             log.warning("skipped a malformed %r message from %s: %s", env.type, env.sender or "?", exc)
             continue
         if msg is not None:

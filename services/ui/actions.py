@@ -5,6 +5,7 @@ Each sends one request the run answers after a while: the widget emits a signal 
 user chose, and :class:`services.ui.panel.ControlPanel` sends the request and hands the answer
 back to the widget's ``show_*`` method (a failure goes to the status bar).
 """
+
 from __future__ import annotations
 
 import time
@@ -12,8 +13,18 @@ from pathlib import Path
 
 from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QPixmap
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGridLayout, QHBoxLayout, QLabel, QPushButton,
-                               QSpinBox, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QCheckBox,
+    QComboBox,
+    QDoubleSpinBox,
+    QGridLayout,
+    QHBoxLayout,
+    QLabel,
+    QPushButton,
+    QSpinBox,
+    QVBoxLayout,
+    QWidget,
+)
 
 from protocol import api as A
 from services.ui.fmt import measurement_text

@@ -1,4 +1,5 @@
 """Start the control panel on a model: the window (``pcvr ui``) or one offscreen PNG of it."""
+
 from __future__ import annotations
 
 import contextlib
@@ -27,9 +28,11 @@ def quit_on_signals(app: QApplication):
     """Ctrl-C / SIGTERM close the window cleanly (Qt's loop would otherwise keep Python's handlers
     from running: a short timer hands control back to the interpreter)."""
     stopped = []
+
     def stop(signum, _frame):
         stopped.append(signum)
         app.quit()
+
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     tick = QTimer()
     tick.timeout.connect(lambda: None)
@@ -53,8 +56,9 @@ def wait_for(pred, timeout: float) -> bool:
     return bool(pred())
 
 
-def render_png(panel: ControlPanel, out: str | Path, polls: int = 6, measure_frames: int = 30,
-               timeout: float = 20.0) -> Path:
+def render_png(
+    panel: ControlPanel, out: str | Path, polls: int = 6, measure_frames: int = 30, timeout: float = 20.0
+) -> Path:
     """Fill the panel from a few real polls, both eyes' images and a short measurement, then grab it."""
     out = Path(out)
     for eye in ("left", "right"):

@@ -9,6 +9,7 @@ Qt is imported only inside :func:`run` (through services.ui), so `pcvr --help` s
 the launcher package keeps its no-Qt contract. No run, no reply, no display, no PySide6: one
 sentence and exit status 2.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,12 +21,22 @@ from protocol import exit_codes
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--run", default=None, metavar="RUNFILE", help="run directory or run file (default: the newest live run)")
+    p.add_argument(
+        "--run", default=None, metavar="RUNFILE", help="run directory or run file (default: the newest live run)"
+    )
     p.add_argument("--endpoint", default=None, metavar="ADDR", help="API endpoint instead of a run file")
-    p.add_argument("--screenshot", default=None, metavar="PNG",
-                   help="render the panel offscreen (filled from the run) to this PNG file and exit")
-    p.add_argument("--shots", default=None, metavar="DIR",
-                   help="where the eye screenshot buttons save PNGs (default ./pcvr-screenshots)")
+    p.add_argument(
+        "--screenshot",
+        default=None,
+        metavar="PNG",
+        help="render the panel offscreen (filled from the run) to this PNG file and exit",
+    )
+    p.add_argument(
+        "--shots",
+        default=None,
+        metavar="DIR",
+        help="where the eye screenshot buttons save PNGs (default ./pcvr-screenshots)",
+    )
     p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for each API reply")
 
 
@@ -35,8 +46,10 @@ def no_display_reason(env=os.environ, platform: str = sys.platform) -> str | Non
     if qpa.startswith("offscreen") or qpa.startswith("minimal"):
         return None
     if platform.startswith("linux") and not env.get("DISPLAY") and not env.get("WAYLAND_DISPLAY") and not qpa:
-        return ("no display is available (DISPLAY and WAYLAND_DISPLAY are unset): run it on a desktop, "
-                "set QT_QPA_PLATFORM=offscreen, or use --screenshot PNG.")
+        return (
+            "no display is available (DISPLAY and WAYLAND_DISPLAY are unset): run it on a desktop, "
+            "set QT_QPA_PLATFORM=offscreen, or use --screenshot PNG."
+        )
     return None
 
 
@@ -56,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
             return _fail(why)
     from services.launcher.client import ApiError
     from services.ui.model import PanelModel
+
     try:
         model = PanelModel.attach(args.run, endpoint=args.endpoint, timeout=args.timeout)
     except (ApiError, OSError, ValueError) as exc:
@@ -66,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
         model.close()
         return _fail(str(exc))
     from services.ui.app import main
+
     try:
         return main(model, screenshot=args.screenshot, shots_dir=args.shots)
     finally:

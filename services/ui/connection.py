@@ -1,11 +1,20 @@
 """The connection box: the run the panel is attached to, every service's state, and Reconnect."""
+
 from __future__ import annotations
 
 from pathlib import Path
 
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtWidgets import (QGroupBox, QHeaderView, QLabel, QPushButton, QTableWidget, QTableWidgetItem,
-                               QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QGroupBox,
+    QHeaderView,
+    QLabel,
+    QPushButton,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
 
 from services.ui.fmt import fmt_uptime
 from services.ui.model import RunHeader
@@ -47,7 +56,8 @@ class ConnectionBox(QGroupBox):
     def show_run(self, run: RunHeader) -> None:
         self.label.setText(
             f"<b>run {run.run_id}</b> · {run.hmd} HMD · up {fmt_uptime(run.uptime_s)} · {run.frames:,} frames<br>"
-            f"datasets: {', '.join(Path(d).name for d in run.datasets)}")
+            f"datasets: {', '.join(Path(d).name for d in run.datasets)}"
+        )
 
     def show_services(self, rows: list[dict]) -> None:
         """``rows`` as :meth:`services.ui.model.PanelModel.services` makes them."""
@@ -55,8 +65,13 @@ class ConnectionBox(QGroupBox):
         t.setRowCount(len(rows))
         for r, s in enumerate(rows):
             beat = s["heartbeat_age_s"]
-            cells = (s["name"], ("" if s["alive"] else "DOWN: ") + s["state"], str(s["pid"] or "–"),
-                     str(s["restarts"]), "–" if beat is None else f"{beat:.1f}")
+            cells = (
+                s["name"],
+                ("" if s["alive"] else "DOWN: ") + s["state"],
+                str(s["pid"] or "–"),
+                str(s["restarts"]),
+                "–" if beat is None else f"{beat:.1f}",
+            )
             for c, text in enumerate(cells):
                 item = QTableWidgetItem(text)
                 item.setToolTip(text)

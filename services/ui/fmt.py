@@ -1,14 +1,25 @@
 """Text for the panel: stat rows, numbers, uptimes, a measurement and its percentile table (plain Python, no Qt)."""
+
 from __future__ import annotations
 
 from protocol import api as A
 
-STAT_ROWS = (("fps", "fps"), ("cpu ms", "cpu_ms"), ("cpu p99 ms", "cpu_p99_ms"), ("gpu ms", "gpu_ms"),
-             ("wall ms", "wall_ms"), ("points drawn", "points"), ("nodes", "nodes"), ("budget", "budget"),
-             ("missed vsyncs", "missed"))
+STAT_ROWS = (
+    ("fps", "fps"),
+    ("cpu ms", "cpu_ms"),
+    ("cpu p99 ms", "cpu_p99_ms"),
+    ("gpu ms", "gpu_ms"),
+    ("wall ms", "wall_ms"),
+    ("points drawn", "points"),
+    ("nodes", "nodes"),
+    ("budget", "budget"),
+    ("missed vsyncs", "missed"),
+)
 
 
-def compact_table(summary: A.StatsReply, keys=("cpu_ms", "gpu_ms", "wall_ms"), cols=("mean", "p50", "p99", "max")) -> str:
+def compact_table(
+    summary: A.StatsReply, keys=("cpu_ms", "gpu_ms", "wall_ms"), cols=("mean", "p50", "p99", "max")
+) -> str:
     lines = [" " * 8 + "".join(f"{c:>8s}" for c in cols)]
     for k in keys:
         d = getattr(summary, k) or {}

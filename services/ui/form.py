@@ -8,17 +8,31 @@ User edits emit ``changed(name, value)`` (spin boxes once their arrows rest);
 :meth:`ConfigForm.set_values` shows the run's values without emitting anything. :class:`ConfigPane`
 is the panel's right side: the form, scrolling, under a title and "Reset all to defaults".
 """
+
 from __future__ import annotations
 
 import math
 from typing import Any
 
 from PySide6.QtCore import Qt, QTimer, Signal
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox, QHBoxLayout,
-                               QLabel, QLineEdit, QPushButton, QScrollArea, QSpinBox, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QCheckBox,
+    QComboBox,
+    QDoubleSpinBox,
+    QFormLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QLabel,
+    QLineEdit,
+    QPushButton,
+    QScrollArea,
+    QSpinBox,
+    QVBoxLayout,
+    QWidget,
+)
 
 from protocol import config as cfg
-from services.ui.model import Widget, format_value, form_groups, parent_of, widget_kind
+from services.ui.model import Widget, form_groups, format_value, parent_of, widget_kind
 
 INT_MAX = 2**31 - 1
 DEBOUNCE_MS = 150
@@ -65,7 +79,7 @@ def make_editor(key: cfg.Key) -> QWidget:
         w = QLineEdit()
         w.setPlaceholderText("automatic" if key.kind is float else "")
     if isinstance(w, (QSpinBox, QDoubleSpinBox)):
-        w.setKeyboardTracking(False)         # one change per Enter/arrow step, not per keystroke
+        w.setKeyboardTracking(False)  # one change per Enter/arrow step, not per keystroke
         w.setAccelerated(True)
     w.setObjectName(f"config:{key.name}")
     w.setToolTip(tooltip(key))
@@ -105,7 +119,7 @@ class ConfigForm(QWidget):
                 form.addRow(label, ed)
                 self.editors[key.name], self.labels[key.name] = ed, label
                 self._connect(key, ed)
-            col = heights.index(min(heights))          # the shorter column takes the next group
+            col = heights.index(min(heights))  # the shorter column takes the next group
             cols[col].addWidget(box)
             heights[col] += len(members) + 2
             self.groups[title] = box

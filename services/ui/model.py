@@ -13,6 +13,7 @@ a key joins the group of its root name (``edl.strength`` -> ``edl`` -> post-proc
 whose root is not known joins the group of the key before it in ``KEYS``, which is ordered by
 section, so a new key shows up in the right place without a change here.
 """
+
 from __future__ import annotations
 
 import math
@@ -26,17 +27,44 @@ from protocol import config as cfg
 from protocol.addresses import RUN_FILE
 from services.launcher.client import ApiError, Client
 
-__all__ = ["FrameSample", "GROUP_TITLES", "HEAD_PATHS", "PanelModel", "RunHeader", "Snapshot", "Widget", "form_groups",
-           "format_value", "parent_of", "widget_kind"]
+__all__ = [
+    "GROUP_TITLES",
+    "HEAD_PATHS",
+    "FrameSample",
+    "PanelModel",
+    "RunHeader",
+    "Snapshot",
+    "Widget",
+    "form_groups",
+    "format_value",
+    "parent_of",
+    "widget_kind",
+]
 
 GROUP_TITLES = ("Performance techniques", "Point appearance", "Post-processing", "Colour", "Budget", "Other")
 ROOTS = {
-    "hidden_mesh": 0, "reverse_painter": 0, "single_pass_stereo": 0, "stereo_border_shrink": 0,
-    "point_size": 1, "point_size_px": 1, "point_size_min_px": 1, "point_size_max_px": 1,
-    "round_points": 1, "paraboloids": 1,
-    "edl": 2, "ssao": 2, "fill": 2, "blur": 2, "msaa": 2,
-    "color_scheme": 3, "elevation": 3,
-    "budget": 4, "dynamic_budget": 4, "target_fps": 4, "min_node_px": 4, "upload_budget": 4,
+    "hidden_mesh": 0,
+    "reverse_painter": 0,
+    "single_pass_stereo": 0,
+    "stereo_border_shrink": 0,
+    "point_size": 1,
+    "point_size_px": 1,
+    "point_size_min_px": 1,
+    "point_size_max_px": 1,
+    "round_points": 1,
+    "paraboloids": 1,
+    "edl": 2,
+    "ssao": 2,
+    "fill": 2,
+    "blur": 2,
+    "msaa": 2,
+    "color_scheme": 3,
+    "elevation": 3,
+    "budget": 4,
+    "dynamic_budget": 4,
+    "target_fps": 4,
+    "min_node_px": 4,
+    "upload_budget": 4,
     "gpu_memory_points": 4,
 }
 HEAD_PATHS = ("orbit", "flyover", "overview")
@@ -44,6 +72,7 @@ HEAD_PATHS = ("orbit", "flyover", "overview")
 
 class Widget:
     """What kind of editor a key gets."""
+
     CHECK, COMBO, SPIN_INT, SPIN_FLOAT, TEXT = "check", "combo", "spin_int", "spin_float", "text"
 
 
@@ -54,7 +83,7 @@ def widget_kind(key: cfg.Key) -> str:
         return Widget.COMBO
     if key.kind in (int, float) and key.lo is not None and key.hi is not None:
         return Widget.SPIN_INT if key.kind is int else Widget.SPIN_FLOAT
-    return Widget.TEXT            # open-ended numbers (elevation.*: NaN = automatic) and text
+    return Widget.TEXT  # open-ended numbers (elevation.*: NaN = automatic) and text
 
 
 def parent_of(key: cfg.Key, by_name: dict[str, cfg.Key] = cfg.BY_NAME) -> str | None:
@@ -68,7 +97,7 @@ def parent_of(key: cfg.Key, by_name: dict[str, cfg.Key] = cfg.BY_NAME) -> str | 
 def form_groups(keys: tuple[cfg.Key, ...] = cfg.KEYS) -> list[tuple[str, list[cfg.Key]]]:
     """``[(title, [Key...]), ...]`` in GROUP_TITLES order, empty groups left out."""
     groups: dict[int, list[cfg.Key]] = {}
-    prev = len(GROUP_TITLES) - 1                 # "Other", for an unknown first key
+    prev = len(GROUP_TITLES) - 1  # "Other", for an unknown first key
     for key in keys:
         g = ROOTS.get(key.name, ROOTS.get(key.name.split(".", 1)[0]))
         g = prev if g is None else g
@@ -87,22 +116,23 @@ def format_value(key: cfg.Key, value: Any) -> str:
 
 @dataclass
 class FrameSample:
-    t: float                       # launcher uptime, s
-    frames: int                    # frames seen by the launcher so far
-    fps: float | None              # frames per second since the previous sample
-    cpu_ms: float | None           # means over the launcher's last 90 frames
+    t: float  # launcher uptime, s
+    frames: int  # frames seen by the launcher so far
+    fps: float | None  # frames per second since the previous sample
+    cpu_ms: float | None  # means over the launcher's last 90 frames
     gpu_ms: float | None
     wall_ms: float | None
     cpu_p99_ms: float | None
     points: float | None
     nodes: float | None
-    budget: int | None             # lod's current budget (the dynamic controller's, when on)
+    budget: int | None  # lod's current budget (the dynamic controller's, when on)
     missed: int = 0
 
 
 @dataclass(frozen=True)
 class RunHeader:
     """What the connection box says about the run, read from its status reply."""
+
     run_id: str
     hmd: str
     uptime_s: float
@@ -110,9 +140,14 @@ class RunHeader:
     datasets: tuple[str, ...]
 
     @classmethod
-    def of(cls, status: A.StatusReply) -> "RunHeader":
-        return cls(str(status.run_id), str(status.hmd), float(status.uptime_s), int(status.frames),
-                   tuple(status.datasets or ()))
+    def of(cls, status: A.StatusReply) -> RunHeader:
+        return cls(
+            str(status.run_id),
+            str(status.hmd),
+            float(status.uptime_s),
+            int(status.frames),
+            tuple(status.datasets or ()),
+        )
 
 
 @dataclass
@@ -146,10 +181,10 @@ class PanelModel:
     history: deque = field(default_factory=lambda: deque(maxlen=240))
     last_error: str | None = None
 
-    target: tuple[str | None, str | None] = (None, None)      # (run, endpoint) as attached
+    target: tuple[str | None, str | None] = (None, None)  # (run, endpoint) as attached
 
     @classmethod
-    def attach(cls, run: str | None = None, endpoint: str | None = None, timeout: float = 5.0) -> "PanelModel":
+    def attach(cls, run: str | None = None, endpoint: str | None = None, timeout: float = 5.0) -> PanelModel:
         """The newest live run by default; raises ApiError with one sentence when there is none."""
         return cls(Client(run, endpoint=endpoint, timeout=timeout), target=(run, endpoint))
 
@@ -157,8 +192,11 @@ class PanelModel:
         """Connect again: the same endpoint when one was given, else the newest live run (a new
         ``pcvr run`` after the old one stopped). Returns the new run's status."""
         run, endpoint = self.target
-        fresh = Client(None if endpoint else (run if run and not self._gone(run) else None), endpoint=endpoint,
-                       timeout=self.client.timeout)
+        fresh = Client(
+            None if endpoint else (run if run and not self._gone(run) else None),
+            endpoint=endpoint,
+            timeout=self.client.timeout,
+        )
         self.client.close()
         self.client, self.status, self.config_seq, self.last_error = fresh, None, -1, None
         self.history.clear()
@@ -197,10 +235,21 @@ class PanelModel:
         lod = (st.services or {}).get("lod") or {}
         budget = (lod.get("counters") or {}).get("budget")
         p99 = (recent.get("cpu_ms") or {}).get("p99")
-        self.history.append(FrameSample(t, frames, fps, _mean(recent, "cpu_ms"), _mean(recent, "gpu_ms"),
-                                        _mean(recent, "wall_ms"), p99, _mean(recent, "points"),
-                                        _mean(recent, "nodes"), int(budget) if budget is not None else None,
-                                        int(recent.get("missed_vsyncs", 0))))
+        self.history.append(
+            FrameSample(
+                t,
+                frames,
+                fps,
+                _mean(recent, "cpu_ms"),
+                _mean(recent, "gpu_ms"),
+                _mean(recent, "wall_ms"),
+                p99,
+                _mean(recent, "points"),
+                _mean(recent, "nodes"),
+                int(budget) if budget is not None else None,
+                int(recent.get("missed_vsyncs", 0)),
+            )
+        )
         if int(st.config_seq) != self.config_seq:
             self.refresh_config()
         return st
@@ -215,16 +264,23 @@ class PanelModel:
         """Rows for the services table: name, state, alive, pid, restarts, heartbeat age."""
         rows = []
         for name, s in sorted(((self.status.services if self.status else None) or {}).items()):
-            rows.append({"name": name, "alive": bool(s.get("alive")), "pid": s.get("pid"),
-                         "state": s.get("fatal") or s.get("state") or "", "restarts": int(s.get("restarts", 0)),
-                         "heartbeat_age_s": s.get("heartbeat_age_s")})
+            rows.append(
+                {
+                    "name": name,
+                    "alive": bool(s.get("alive")),
+                    "pid": s.get("pid"),
+                    "state": s.get("fatal") or s.get("state") or "",
+                    "restarts": int(s.get("restarts", 0)),
+                    "heartbeat_age_s": s.get("heartbeat_age_s"),
+                }
+            )
         return rows
 
     @property
     def latest(self) -> FrameSample | None:
         return self.history[-1] if self.history else None
 
-    def poll(self) -> "Snapshot":
+    def poll(self) -> Snapshot:
         """refresh_status, returned as a copy the GUI thread can read while the next poll runs."""
         st = self.refresh_status()
         return Snapshot(st, self.services(), list(self.history), dict(self.values), self.config_seq)
@@ -244,8 +300,9 @@ class PanelModel:
 
     def reset_defaults(self) -> dict[str, Any]:
         """Every key back to its default in one ``config set`` (NaN defaults sent as "nan")."""
-        changes = {k.name: ("nan" if isinstance(k.default, float) and math.isnan(k.default) else k.default)
-                   for k in cfg.KEYS}
+        changes = {
+            k.name: ("nan" if isinstance(k.default, float) and math.isnan(k.default) else k.default) for k in cfg.KEYS
+        }
         self.config_seq = int(self.client.config_set(changes).seq)
         return self.refresh_config()
 

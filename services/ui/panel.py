@@ -10,6 +10,7 @@ blocking the GUI, and never queueing a second poll behind a slow one); config ch
 soon as they are made and a refused value puts the server's sentence in the status bar and shows
 the run's value again.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -25,7 +26,7 @@ from services.ui.model import PanelModel, Snapshot
 from services.ui.stats import StatsBox
 from services.ui.worker import Runner
 
-SIDE_PX = 430                 # the left column's width
+SIDE_PX = 430  # the left column's width
 
 
 class ControlPanel(QMainWindow):
@@ -34,10 +35,10 @@ class ControlPanel(QMainWindow):
         self.model = model
         self.shots_dir = Path(shots_dir) if shots_dir else Path.cwd() / "pcvr-screenshots"
         self.runner = Runner(self)
-        self.measure_runner = Runner(self)          # long stats requests, beside the polling
+        self.measure_runner = Runner(self)  # long stats requests, beside the polling
         self.snapshot: Snapshot | None = None
         self.connected = False
-        self.errors: list[str] = []               # every sentence shown in the status bar, for tests
+        self.errors: list[str] = []  # every sentence shown in the status bar, for tests
         self.connection = ConnectionBox()
         self.stats = StatsBox()
         self.head_path = HeadPathBox()
@@ -74,7 +75,7 @@ class ControlPanel(QMainWindow):
         holder = QWidget()
         holder.setLayout(left)
         holder.setFixedWidth(SIDE_PX)
-        side = QScrollArea()                         # never squeezed: scrolls on a small screen
+        side = QScrollArea()  # never squeezed: scrolls on a small screen
         side.setWidget(holder)
         side.setWidgetResizable(True)
         side.setHorizontalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
@@ -131,15 +132,18 @@ class ControlPanel(QMainWindow):
     def send_config(self, name: str, value) -> None:
         def ok(v, n=name):
             self.show_info(f"{n} = {v}")
+
         def refused(why):
             self.show_error(why)
             self.runner.submit(self.model.refresh_config, on_ok=self.config.set_values, on_err=self.show_error)
+
         self.runner.submit(self.model.set_value, name, value, on_ok=ok, on_err=refused, tag="config")
 
     def reset_defaults(self) -> None:
         def ok(values):
             self.config.set_values(values)
             self.show_info("every setting is back to its default")
+
         self.runner.submit(self.model.reset_defaults, on_ok=ok, on_err=self.show_error, tag="config")
 
     def reconnect(self) -> None:
@@ -148,34 +152,51 @@ class ControlPanel(QMainWindow):
             self.setWindowTitle(f"pcvr control panel — {self.model.run_id}")
             self.show_info(f"attached to run {self.model.run_id}")
             self.poll()
+
         self.runner.submit(self.model.reattach, on_ok=ok, on_err=self._lost, tag="reconnect")
 
     def play_path(self, path: str, speed: float = 1.0, loop: bool = True) -> None:
-        self.runner.submit(self.model.play_path, path, speed, loop,
-                           on_ok=lambda _body: self.show_info(f"playing head path {path!r}"), on_err=self.show_error,
-                           tag="play")
+        self.runner.submit(
+            self.model.play_path,
+            path,
+            speed,
+            loop,
+            on_ok=lambda _body: self.show_info(f"playing head path {path!r}"),
+            on_err=self.show_error,
+            tag="play",
+        )
 
     def take_screenshot(self, eye: str, save: bool = True) -> None:
         """One eye's image as its thumbnail; saved under ``shots_dir`` unless ``save`` is false."""
+
         def ok(shot):
             png, path = shot
             self.screenshots.show_screenshot(eye, png, path)
             if path:
                 self.show_info(f"saved {path}")
-        self.runner.submit(self.model.screenshot, eye, self.shots_dir if save else None, on_ok=ok,
-                           on_err=self.show_error, tag="shot")
+
+        self.runner.submit(
+            self.model.screenshot, eye, self.shots_dir if save else None, on_ok=ok, on_err=self.show_error, tag="shot"
+        )
 
     def measure(self, frames: int) -> None:
         """Frame stats over the next ``frames`` frames, on a runner of its own so polling goes on."""
+
         def failed(why):
             self.measurement.show_failed()
             self.show_error(why)
-        self.measure_runner.submit(self.model.measure, frames, on_ok=self.measurement.show_result, on_err=failed,
-                                   tag="measure")
+
+        self.measure_runner.submit(
+            self.model.measure, frames, on_ok=self.measurement.show_result, on_err=failed, tag="measure"
+        )
 
     def shutdown(self) -> None:
-        self.runner.submit(self.model.shutdown, on_ok=lambda _body: self.show_info("pcvr is shutting down"),
-                           on_err=self.show_error, tag="shutdown")
+        self.runner.submit(
+            self.model.shutdown,
+            on_ok=lambda _body: self.show_info("pcvr is shutting down"),
+            on_err=self.show_error,
+            tag="shutdown",
+        )
 
     def closeEvent(self, event) -> None:
         self.stop()

@@ -1,4 +1,5 @@
 """A small custom-painted frame-time plot: a few series and a target line, no plotting library."""
+
 from __future__ import annotations
 
 import math

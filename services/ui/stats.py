@@ -1,4 +1,5 @@
 """The frame stats box: the newest frame sample's numbers and a frame-time plot of the recent ones."""
+
 from __future__ import annotations
 
 from PySide6.QtCore import Qt
@@ -8,7 +9,7 @@ from services.ui.fmt import STAT_ROWS, fmt_value
 from services.ui.model import FrameSample
 from services.ui.sparkline import Sparkline
 
-PLOTTED = 120                 # samples in the plot (one per poll)
+PLOTTED = 120  # samples in the plot (one per poll)
 
 
 class StatsBox(QGroupBox):
@@ -35,5 +36,11 @@ class StatsBox(QGroupBox):
         for attr, label in self.labels.items():
             label.setText(fmt_value(getattr(latest, attr, None)))
         tail = samples[-PLOTTED:]
-        self.plot.set_data({"cpu ms": [s.cpu_ms for s in tail], "gpu ms": [s.gpu_ms for s in tail],
-                            "wall ms": [s.wall_ms for s in tail]}, target=1000.0 / target_fps)
+        self.plot.set_data(
+            {
+                "cpu ms": [s.cpu_ms for s in tail],
+                "gpu ms": [s.gpu_ms for s in tail],
+                "wall ms": [s.wall_ms for s in tail],
+            },
+            target=1000.0 / target_fps,
+        )

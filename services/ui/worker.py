@@ -4,10 +4,12 @@ One worker thread executes jobs in order (the model's one ZeroMQ socket is only 
 that thread); each result comes back through a queued Qt signal, so callbacks run on the GUI
 thread. An exception becomes a one-line sentence for the status bar, never a traceback.
 """
+
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, Callable
+from typing import Any
 
 from PySide6.QtCore import QObject, Signal
 
@@ -40,8 +42,14 @@ class Runner(QObject):
     def pending(self) -> int:
         return sum(self._tags.values())
 
-    def submit(self, fn: Callable[..., Any], *args, on_ok: Callable[[Any], None] | None = None,
-               on_err: Callable[[str], None] | None = None, tag: str = "job") -> None:
+    def submit(
+        self,
+        fn: Callable[..., Any],
+        *args,
+        on_ok: Callable[[Any], None] | None = None,
+        on_err: Callable[[str], None] | None = None,
+        tag: str = "job",
+    ) -> None:
         if self._closed:
             return
         self._tags[tag] = self._tags.get(tag, 0) + 1
@@ -49,7 +57,7 @@ class Runner(QObject):
         def job():
             try:
                 item = (True, fn(*args))
-            except Exception as exc:          # noqa: BLE001 - shown as one sentence
+            except Exception as exc:
                 item = (False, sentence(exc))
             if not self._closed:
                 self._done.emit((tag, item, on_ok, on_err))

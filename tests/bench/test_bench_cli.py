@@ -1,5 +1,6 @@
 """Every benchmark is reachable as `pcvr bench NAME` and explains its options (benchmarks measure;
 they are run by hand, not here)."""
+
 from __future__ import annotations
 
 import subprocess

@@ -1,6 +1,7 @@
 """`pcvr bench quality`'s measures: the image-error metrics on known images, and one small real
 measurement (autzen_trim, 64x72 per eye): fewer points give a worse image than more, and every row
 is also scored against the one common reference."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -29,11 +30,11 @@ def test_image_error_on_known_images():
     same = image_error(ref, rdep, ref, rdep, BG)
     assert same["psnr_db"] == float("inf") and same["holes"] == 0 and same["extra"] == 0
     half, hdep = ref.copy(), rdep.copy()
-    half[5:15, 15:25, :3], hdep[5:15, 15:25] = BG, 0                 # half the covered pixels gone
+    half[5:15, 15:25, :3], hdep[5:15, 15:25] = BG, 0  # half the covered pixels gone
     e = image_error(half, hdep, ref, rdep, BG)
     assert e["holes"] == pytest.approx(0.5) and e["extra"] == 0 and e["depth_rel_p95"] == 0
     assert 0 < e["psnr_db"] < 40
-    farther = rdep / 1.01                                             # the surface 1 % farther away
+    farther = rdep / 1.01  # the surface 1 % farther away
     assert image_error(ref, farther, ref, rdep, BG)["depth_rel_p50"] == pytest.approx(0.01, rel=1e-4)
 
 
@@ -50,16 +51,16 @@ def test_a_small_real_measurement(tmp_path):
         rows = measure(ds, ctx, (64, 72), (0.03, 1.0), frames=1, log=lambda *_: None)
     finally:
         ctx.release()
-        _egl_unbind()      # else a GLX window later in this pytest process (desktop HMD tests) cannot bind
+        _egl_unbind()  # else a GLX window later in this pytest process (desktop HMD tests) cannot bind
         ds.close()
     assert {r["view"] for r in rows} == {"overview", "close"} and len(rows) == 2 * 3 * 2
     total = 110_000
     for r in rows:
         assert r["points"] <= min(r["budget"] * total, r["full_points"]) and r["frame_ms"] > 0
         assert 0 <= r["holes"] <= 1 and r["psnr_db"] > 0 and 0 <= r["holes_common"] <= 1 and r["psnr_common_db"] > 0
-    adaptive = [r for r in rows if r["variant"] == "adaptive size"]     # the common reference's own way
+    adaptive = [r for r in rows if r["variant"] == "adaptive size"]  # the common reference's own way
     assert all(r["holes_common"] == r["holes"] and r["psnr_common_db"] == r["psnr_db"] for r in adaptive)
-    for low, high in zip(rows[0::2], rows[1::2]):       # per view and variant: 3 % then 100 %
+    for low, high in zip(rows[0::2], rows[1::2]):  # per view and variant: 3 % then 100 %
         assert low["budget"] == 0.03 and high["budget"] == 1.0
         assert low["points"] < high["points"] and low["psnr_db"] < high["psnr_db"]
     # at this tiny size the default detail culling (min_node_px) alone leaves most points out of

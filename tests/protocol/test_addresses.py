@@ -1,4 +1,5 @@
 """Addresses and run files: ipc under the run dir by default, loopback tcp by option, newest run."""
+
 import os
 
 from protocol.addresses import SOCKETS, RunInfo, find_runs, make_addresses, newest_run
@@ -21,7 +22,7 @@ def test_newest_live_run_is_found(tmp_path):
         d = tmp_path / f"run{i}"
         d.mkdir()
         RunInfo(f"run{i}", str(d), {}, [], "pcvr_x_", launcher_pid=pid, started=100.0 + i).write()
-    assert newest_run(tmp_path).run_id == "run1"        # run2's launcher pid is not alive
+    assert newest_run(tmp_path).run_id == "run1"  # run2's launcher pid is not alive
     assert len(find_runs(tmp_path, live_only=False)) == 3
 
 

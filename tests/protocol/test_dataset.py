@@ -1,5 +1,6 @@
 """protocol.dataset: a built dataset opens, reads nodes by column, and every way a dataset can be
 broken is one DatasetError sentence, never a traceback or a wrong node."""
+
 from __future__ import annotations
 
 import json
@@ -62,12 +63,21 @@ def test_newer_minor_fields_are_tolerated_and_a_new_major_refused(built, tmp_pat
         open_dataset(d)
 
 
-@pytest.mark.parametrize("breakage,needle", [
-    ("no_dir", "not a pcvr dataset directory"), ("no_meta", "no meta.json"), ("bad_json", "not valid JSON"),
-    ("not_object", "JSON object"), ("other_format", "not a pcvr dataset"), ("missing_field", "lacks the field"),
-    ("no_point_files", "lists no point files"), ("missing_point_file", "cannot read its Arrow files"),
-    ("count_mismatch", "hierarchy has"), ("bad_hierarchy", "cannot read its Arrow files"),
-])
+@pytest.mark.parametrize(
+    "breakage,needle",
+    [
+        ("no_dir", "not a pcvr dataset directory"),
+        ("no_meta", "no meta.json"),
+        ("bad_json", "not valid JSON"),
+        ("not_object", "JSON object"),
+        ("other_format", "not a pcvr dataset"),
+        ("missing_field", "lacks the field"),
+        ("no_point_files", "lists no point files"),
+        ("missing_point_file", "cannot read its Arrow files"),
+        ("count_mismatch", "hierarchy has"),
+        ("bad_hierarchy", "cannot read its Arrow files"),
+    ],
+)
 def test_broken_datasets_give_one_sentence(built, tmp_path, breakage, needle):
     d = copy(built, tmp_path)
     meta = json.loads((d / "meta.json").read_text())

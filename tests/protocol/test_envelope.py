@@ -1,18 +1,19 @@
 """The envelope: round trips, tolerance to the unknown, refusal of another major version."""
+
 import numpy as np
 import pytest
 
 from protocol import api as A
 from protocol import codec
 from protocol import messages as M
-from protocol.envelope import (PROTOCOL_VERSION, Envelope, ProtocolError, from_json, make, pack,
-                               to_json, unpack)
+from protocol.envelope import PROTOCOL_VERSION, Envelope, ProtocolError, from_json, make, pack, to_json, unpack
 
 
 def test_msgpack_round_trip_with_arrays():
     nodes = np.arange(1000, dtype=np.int32)
-    msg = M.DrawList(7, 1.5, np.zeros(1000, np.int32).tobytes(), nodes.tobytes(),
-                     np.ones(1000, np.float32).tobytes(), "rgb", 10, 20)
+    msg = M.DrawList(
+        7, 1.5, np.zeros(1000, np.int32).tobytes(), nodes.tobytes(), np.ones(1000, np.float32).tobytes(), "rgb", 10, 20
+    )
     env = unpack(pack(codec.envelope(msg, sender="lod", id="x")))
     assert env.type == "draw_list" and env.sender == "lod" and env.id == "x" and env.v == PROTOCOL_VERSION
     back = codec.decode(env)
@@ -30,7 +31,7 @@ def test_json_round_trip_writes_nan_as_null():
 def test_unknown_type_and_extra_fields_are_ignored():
     assert codec.decode(Envelope(type="from_the_future", body={"x": 1})) is None
     hb = codec.decode(Envelope(type="heartbeat", body={"service": "lod", "pid": 3, "new_field": [1, 2]}))
-    assert hb == M.Heartbeat("lod", 3)          # missing fields with defaults are filled
+    assert hb == M.Heartbeat("lod", 3)  # missing fields with defaults are filled
 
 
 def test_missing_required_field_is_an_error():
@@ -44,8 +45,10 @@ def test_newer_minor_accepted_other_major_refused():
         from_json(b'{"type": "status", "v": "2.0"}')
 
 
-@pytest.mark.parametrize("payload", [b"", b"not json", b"[1, 2]", b'{"type": 5}', b'{"body": {}}',
-                                     b'{"type": "status", "body": 3}', b"\xff\xfe"])
+@pytest.mark.parametrize(
+    "payload",
+    [b"", b"not json", b"[1, 2]", b'{"type": 5}', b'{"body": {}}', b'{"type": "status", "body": 3}', b"\xff\xfe"],
+)
 def test_malformed_json_raises_protocol_error(payload):
     with pytest.raises(ProtocolError):
         from_json(payload)

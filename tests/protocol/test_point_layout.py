@@ -1,5 +1,6 @@
 """protocol.point_layout: slot byte layouts and attribute packing, as the loader writes and the
 render process reads them."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -27,8 +28,10 @@ def test_sections_are_aligned_and_views_see_what_was_written(layout, count):
 def test_rgb_depth_is_the_datasets_not_the_nodes():
     dark16 = {c: np.array([0, 200, 65535], np.uint16) for c in ("red", "green", "blue")}
     out16 = pack_attribute("rgba8", dark16, rgb_bits=16)
-    np.testing.assert_array_equal(out16[:, 0], [0, 0, 255])     # 200 of 65535 is nearly black
-    out8 = pack_attribute("rgba8", {c: np.array([0, 200, 255], np.uint16) for c in ("red", "green", "blue")}, rgb_bits=8)
+    np.testing.assert_array_equal(out16[:, 0], [0, 0, 255])  # 200 of 65535 is nearly black
+    out8 = pack_attribute(
+        "rgba8", {c: np.array([0, 200, 255], np.uint16) for c in ("red", "green", "blue")}, rgb_bits=8
+    )
     np.testing.assert_array_equal(out8[:, 1], [0, 200, 255])
     assert (out8[:, 3] == 255).all()
 

@@ -1,4 +1,5 @@
 """The shared-memory pool: create, attach from elsewhere, slot views, unlink by prefix."""
+
 import numpy as np
 import pytest
 
@@ -43,7 +44,7 @@ def test_generation_header_is_shared(prefix):
     owner.gen[1] += np.uint64(1)
     np.frombuffer(owner.slot(0), np.uint8)[:1] = 7
     assert int(other.gen[1]) == 1 and int(other.gen[0]) == 0
-    assert bytes(other.slot(0)[:1]) == b"\x07"          # slots start after the header
+    assert bytes(other.slot(0)[:1]) == b"\x07"  # slots start after the header
     other.close()
     owner.close()
 
@@ -51,6 +52,7 @@ def test_generation_header_is_shared(prefix):
 def test_a_pool_larger_than_dev_shm_is_refused_at_once(prefix):
     """ftruncate alone would accept it (tmpfs reserves nothing) and the loader die of SIGBUS later."""
     import os
+
     st = os.statvfs("/dev/shm")
     free = st.f_bavail * st.f_frsize
     sb = 1 << 20

@@ -1,4 +1,5 @@
 """SPEC.md and the code must agree: message types, their fields, sockets, protocol version."""
+
 import dataclasses
 import re
 from pathlib import Path
@@ -34,8 +35,16 @@ def spec_messages() -> dict[str, list[str]]:
     return {t: [r[0] for r in rows] for t, rows in spec_rows().items()}
 
 
-SPEC_TYPES = {"int": "int", "float": "float", "str": "str", "bool": "bool", "dict": "map", "list": "list",
-              "bytes": "bytes", "Any": "any"}
+SPEC_TYPES = {
+    "int": "int",
+    "float": "float",
+    "str": "str",
+    "bool": "bool",
+    "dict": "map",
+    "list": "list",
+    "bytes": "bytes",
+    "Any": "any",
+}
 
 
 def test_version_matches():

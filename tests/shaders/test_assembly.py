@@ -1,4 +1,5 @@
 """The shader assembler: defines after #version, includes, stage selection, every variant compiles."""
+
 import pytest
 
 import shaders
@@ -17,7 +18,7 @@ def test_defines_follow_version_and_stage_macro():
 def test_includes_are_expanded():
     src = shaders.load("fill", "vertex")
     assert "#include" not in src
-    assert "gl_VertexID" in src          # from _fullscreen.glsl
+    assert "gl_VertexID" in src  # from _fullscreen.glsl
 
 
 def test_programs_listed_without_snippets():
@@ -28,8 +29,15 @@ def test_programs_listed_without_snippets():
     assert shaders.stages_of("points") == ("vertex", "fragment")
 
 
-@pytest.mark.parametrize("bad", [("points", "geometry", {}), ("nope", "vertex", {}), ("points", "vertex", {"1X": 1}),
-                                 ("points", "vertex", {"X": "a\nb"})])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        ("points", "geometry", {}),
+        ("nope", "vertex", {}),
+        ("points", "vertex", {"1X": 1}),
+        ("points", "vertex", {"X": "a\nb"}),
+    ],
+)
 def test_errors_are_one_sentence(bad):
     with pytest.raises(shaders.ShaderSourceError):
         shaders.load(*bad)
@@ -42,7 +50,7 @@ def test_every_variant_compiles(gl_ctx):
 
     cache = ProgramCache(gl_ctx)
     variants = all_variants()
-    assert len(variants) == 6 * 16 + 6 * 2 + 10 + 3          # + the overlay's marker, line and label programs
+    assert len(variants) == 6 * 16 + 6 * 2 + 10 + 3  # + the overlay's marker, line and label programs
     for name, defines in variants:
         prog = cache.get(name, defines)
         assert prog.glo > 0

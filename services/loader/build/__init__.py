@@ -6,6 +6,7 @@ built in memory as an independent task, two at a time. A cloud that fits the lim
 spill. The dataset is written under a hidden temporary name beside the target and renamed into
 place only when complete.
 """
+
 from __future__ import annotations
 
 import os
@@ -44,8 +45,8 @@ class BuildReport:
     dropped_nonfinite: int
     seconds: float
     phases: dict = field(default_factory=dict)
-    peak_rss: int = 0          # bytes: this process's high-water mark (VmHWM) at the end of the build
-    peak_anon: int = 0         # bytes: the most anonymous memory (RSS less shared file pages) seen
+    peak_rss: int = 0  # bytes: this process's high-water mark (VmHWM) at the end of the build
+    peak_anon: int = 0  # bytes: the most anonymous memory (RSS less shared file pages) seen
 
     @property
     def points_per_second(self) -> float:
@@ -62,9 +63,10 @@ def _return_freed_memory_to_the_os() -> None:
     """
     try:
         import ctypes
+
         libc = ctypes.CDLL("libc.so.6")
-        libc.mallopt(-3, 16 << 20)    # M_MMAP_THRESHOLD
-        libc.mallopt(-1, 4 << 20)    # M_TRIM_THRESHOLD
+        libc.mallopt(-3, 16 << 20)  # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 4 << 20)  # M_TRIM_THRESHOLD
     except (OSError, AttributeError):
         pass
 
@@ -109,7 +111,7 @@ class AnonPeak:
                 return
             self._stop.wait(self._every)
 
-    def __enter__(self) -> "AnonPeak":
+    def __enter__(self) -> AnonPeak:
         self._thread.start()
         return self
 
@@ -126,11 +128,22 @@ def _rss() -> int:
         return 200 << 20
 
 
-def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LEAF_SIZE,
-                  sample_size: int | None = None, memory_limit: str | int = DEFAULT_MEMORY_LIMIT,
-                  force: bool = False, attributes: tuple[str, ...] | None = None, strict: bool = False,
-                  quiet: bool = True, scale: float | None = None, workers: int = 2,
-                  columns: str | None = None, progress: Progress | None = None) -> BuildReport:
+def build_dataset(
+    inputs: list[str],
+    output: str,
+    *,
+    leaf_size: int = DEFAULT_LEAF_SIZE,
+    sample_size: int | None = None,
+    memory_limit: str | int = DEFAULT_MEMORY_LIMIT,
+    force: bool = False,
+    attributes: tuple[str, ...] | None = None,
+    strict: bool = False,
+    quiet: bool = True,
+    scale: float | None = None,
+    workers: int = 2,
+    columns: str | None = None,
+    progress: Progress | None = None,
+) -> BuildReport:
     t0 = time.perf_counter()
     if leaf_size < 2:
         raise UserError(f"--leaf-size must be at least 2 (got {leaf_size}).")
@@ -144,7 +157,7 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
         raise UserError(f"{out.parent} does not exist (the dataset's parent directory must exist).")
     limit = parse_size(memory_limit, "--memory-limit")
     _return_freed_memory_to_the_os()
-    kernels.warm_up()      # load compiled kernels now, so the memory they take is measured
+    kernels.warm_up()  # load compiled kernels now, so the memory they take is measured
     progress = progress or Progress(enabled=False if quiet else None)
     src = open_inputs(inputs, strict=strict, attributes=attributes, scale=scale, columns=columns)
     _remove_stale_partials(out)
@@ -156,7 +169,7 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
         with AnonPeak() as anon:
             nodes, g, n_buckets, rgb_peak = _build(src, tmp, leaf_size, sample_target, limit, workers, progress, phases)
             meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases)
-            (tmp / META_FILE).write_text(meta.to_json())      # written last: a dataset is complete
+            (tmp / META_FILE).write_text(meta.to_json())  # written last: a dataset is complete
             _replace(tmp, out, force)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -164,10 +177,18 @@ def build_dataset(inputs: list[str], output: str, *, leaf_size: int = DEFAULT_LE
     finally:
         progress.finish()
         src.close()
-    return BuildReport(output=str(out), points=meta.point_count, nodes=meta.node_count, depth=meta.depth,
-                       buckets=n_buckets, dropped_nonfinite=src.dropped_nonfinite,
-                       seconds=time.perf_counter() - t0, phases=phases, peak_rss=peak_rss(),
-                       peak_anon=anon.peak)
+    return BuildReport(
+        output=str(out),
+        points=meta.point_count,
+        nodes=meta.node_count,
+        depth=meta.depth,
+        buckets=n_buckets,
+        dropped_nonfinite=src.dropped_nonfinite,
+        seconds=time.perf_counter() - t0,
+        phases=phases,
+        peak_rss=peak_rss(),
+        peak_anon=anon.peak,
+    )
 
 
 def _remove_stale_partials(out: Path) -> None:
@@ -196,8 +217,16 @@ def _bytes_per_point(src: Inputs) -> int:
     return src.raw_dtype.itemsize + (12 + attr) + 12 + 3 * 8 + 4 + 16
 
 
-def _build(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, limit: int, workers: int,
-           progress: Progress, phases: dict):
+def _build(
+    src: Inputs,
+    tmp: Path,
+    leaf_size: int,
+    sample_target: int,
+    limit: int,
+    workers: int,
+    progress: Progress,
+    phases: dict,
+):
     bpp = _bytes_per_point(src)
     spare = max(limit - _rss() - (64 << 20), 32 << 20)
     n_est = src.point_count_estimate
@@ -238,12 +267,13 @@ def _build(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, limit: in
     return nodes, g, sum(r is not None for r in results), rgb_peak
 
 
-def _out_of_core(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap: int, workers: int,
-                 progress: Progress, phases: dict):
+def _out_of_core(
+    src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap: int, workers: int, progress: Progress, phases: dict
+):
     t = time.perf_counter()
     spill_dir = tmp / "_spill"
     spill_dir.mkdir()
-    sample = src.sample(progress, spill_dir)              # pass 1 (spills input order if not re-readable)
+    sample = src.sample(progress, spill_dir)  # pass 1 (spills input order if not re-readable)
     phases["sample"] = time.perf_counter() - t
     n = src.point_count
     if n == 0:
@@ -270,12 +300,12 @@ def _out_of_core(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap
         base = 0
         for chunk in prefetched(src.shifted_chunks(CHUNK_POINTS, spill_dir)):
             ids = np.empty(len(chunk), np.int32)
-            cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))   # one compiled signature
+            cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))  # one compiled signature
             kernels.assign_buckets(cx, cy, cz, base, axis, split, clo, chi, bucket, ids)
             order, first = kernels.counting_sort(ids, nb)
             rows = np.take(chunk.view(np.uint8).reshape(len(chunk), -1), order, axis=0)
             for b in np.flatnonzero(first[1:] > first[:-1]):
-                handles[b].write(rows[first[b]:first[b + 1]].data)
+                handles[b].write(rows[first[b] : first[b + 1]].data)
             counts += first[1:] - first[:-1]
             base += len(chunk)
             progress.advance(len(chunk))
@@ -294,8 +324,9 @@ def _out_of_core(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap
         path = spill_dir / f"bucket{b:04d}.raw"
         raw = np.fromfile(path, dtype=src.raw_dtype)
         path.unlink()
-        r = build_subtree(raw, src.decode, src.attributes, leaf_size, sample_target,
-                          str(points_dir / f"b{b:04d}.arrow"))
+        r = build_subtree(
+            raw, src.decode, src.attributes, leaf_size, sample_target, str(points_dir / f"b{b:04d}.arrow")
+        )
         progress.advance(len(raw))
         return r
 
@@ -306,21 +337,38 @@ def _out_of_core(src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap
     return results, top
 
 
-def _meta(src: Inputs, out: Path, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases) -> DatasetMeta:
+def _meta(
+    src: Inputs, out: Path, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases
+) -> DatasetMeta:
     root_min = nodes.bbox_min[0]
     root_max = nodes.bbox_max[0]
     has_rgb = "red" in src.attribute_names
     return DatasetMeta(
         name=out.stem if out.suffix == ".pcvr" else out.name,
-        point_count=int(nodes.subtree_count[0]), node_count=len(nodes), depth=int(nodes.depth.max()),
-        offset=tuple(float(v) for v in src.offset), scale=tuple(float(v) for v in src.scale),
-        bbox_min=tuple(float(v) for v in root_min), bbox_max=tuple(float(v) for v in root_max),
+        point_count=int(nodes.subtree_count[0]),
+        node_count=len(nodes),
+        depth=int(nodes.depth.max()),
+        offset=tuple(float(v) for v in src.offset),
+        scale=tuple(float(v) for v in src.scale),
+        bbox_min=tuple(float(v) for v in root_min),
+        bbox_max=tuple(float(v) for v in root_max),
         attributes=tuple(AttributeSpec(a.name, np.dtype(a.dtype).name) for a in src.attributes),
-        crs_wkt=src.crs_wkt, crs_geotiff_keys=src.crs_geotiff_keys,
-        point_files=tuple(g["point_files"]), source_files=tuple(src.paths), source_format=src.format,
-        las_point_format=src.las_point_format, las_version=src.las_version,
+        crs_wkt=src.crs_wkt,
+        crs_geotiff_keys=src.crs_geotiff_keys,
+        point_files=tuple(g["point_files"]),
+        source_files=tuple(src.paths),
+        source_format=src.format,
+        las_point_format=src.las_point_format,
+        las_version=src.las_version,
         rgb_bits=(8 if has_rgb and rgb_peak <= 255 else 16),
-        build={"leaf_size": leaf_size, "sample_target": sample_target, "memory_limit": limit,
-               "buckets": n_buckets, "dropped_nonfinite": src.dropped_nonfinite,
-               "crs_vlrs": src.crs_vlrs, "extra_bytes": src.extra_bytes, "seconds": {k: round(v, 3) for k, v in phases.items()}},
+        build={
+            "leaf_size": leaf_size,
+            "sample_target": sample_target,
+            "memory_limit": limit,
+            "buckets": n_buckets,
+            "dropped_nonfinite": src.dropped_nonfinite,
+            "crs_vlrs": src.crs_vlrs,
+            "extra_bytes": src.extra_bytes,
+            "seconds": {k: round(v, 3) for k, v in phases.items()},
+        },
     )

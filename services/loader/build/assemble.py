@@ -5,6 +5,7 @@ sample's error); its inner nodes take their representative points from the bucke
 points, bottom-up, exactly as inside a bucket. Node ids: the top structure first (root = 0), then
 each bucket's nodes in its local order, so every parent precedes its children.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -25,16 +26,17 @@ class TopTree:
     child_hi: np.ndarray
     split_axis: np.ndarray
     split_value: np.ndarray
-    bucket: np.ndarray      # bucket index of a leaf, -1 for inner nodes
+    bucket: np.ndarray  # bucket index of a leaf, -1 for inner nodes
 
     @classmethod
-    def single(cls) -> "TopTree":
+    def single(cls) -> TopTree:
         m1 = np.array([-1], np.int32)
         return cls(m1, m1, m1, np.array([-1], np.int8), np.zeros(1, np.int64), np.zeros(1, np.int32))
 
 
 def _resolve(top: TopTree, results: list[SubtreeResult | None]):
     """Top structure without empty buckets: ('b', bucket) leaves and ('t', node, lo, hi) inners."""
+
     def walk(v: int):
         if top.child_lo[v] < 0:
             r = results[top.bucket[v]]
@@ -43,6 +45,7 @@ def _resolve(top: TopTree, results: list[SubtreeResult | None]):
         if a is None or c is None:
             return a if c is None else c
         return ("t", v, a, c)
+
     return walk(0)
 
 
@@ -50,8 +53,14 @@ def _concat(dicts: list[dict]) -> dict:
     return {k: np.concatenate([d[k] for d in dicts]) for k in dicts[0]}
 
 
-def assemble(top: TopTree, results: list[SubtreeResult | None], attributes, sample_target: int,
-             top_file: str, bucket_files: dict[int, int]):
+def assemble(
+    top: TopTree,
+    results: list[SubtreeResult | None],
+    attributes,
+    sample_target: int,
+    top_file: str,
+    bucket_files: dict[int, int],
+):
     """Returns (NodeTable in grid units is finished by the caller, per-node arrays) -- see build."""
     root = _resolve(top, results)
     if root is None:
@@ -93,8 +102,9 @@ def assemble(top: TopTree, results: list[SubtreeResult | None], attributes, samp
             own_cols[i] = {k: v[:0] for k, v in ca.items()}
             continue
         cand = _concat([ca, cc])
-        picked, cell[i] = kernels.grid_sample(cand["X"], cand["Y"], cand["Z"], np.arange(m, dtype=np.int64),
-                                              box[i, :3], box[i, 3:], want)
+        picked, cell[i] = kernels.grid_sample(
+            cand["X"], cand["Y"], cand["Z"], np.arange(m, dtype=np.int64), box[i, :3], box[i, 3:], want
+        )
         side = np.zeros(m, np.int32)
         side[na:] = 1
         kernels.keep_one(picked, np.arange(m, dtype=np.int64), side, 0, 1)
@@ -127,33 +137,47 @@ def assemble(top: TopTree, results: list[SubtreeResult | None], attributes, samp
     parts = {k: [] for k in ("parent", "clo", "chi", "depth", "axis", "split", "box", "own", "cell", "file", "batch")}
     top_of_bucket: dict[int, int] = {}
     for i, (item, p, d) in enumerate(flat):
-        parts["parent"].append([p]); parts["depth"].append([d]); parts["box"].append(box[i:i + 1])
-        parts["own"].append([len(own_cols[i]["X"])]); parts["file"].append([0]); parts["batch"].append([i])
+        parts["parent"].append([p])
+        parts["depth"].append([d])
+        parts["box"].append(box[i : i + 1])
+        parts["own"].append([len(own_cols[i]["X"])])
+        parts["file"].append([0])
+        parts["batch"].append([i])
         if item[0] == "t":
             a, c = kids[i]
-            parts["clo"].append([a]); parts["chi"].append([c])
-            parts["axis"].append([top.split_axis[item[1]]]); parts["split"].append([top.split_value[item[1]]])
+            parts["clo"].append([a])
+            parts["chi"].append([c])
+            parts["axis"].append([top.split_axis[item[1]]])
+            parts["split"].append([top.split_value[item[1]]])
             parts["cell"].append([cell[i]])
         else:
             top_of_bucket[item[1]] = i
             r = results[item[1]]
-            parts["axis"].append([r.split_axis[0]]); parts["split"].append([r.split_value[0]])
+            parts["axis"].append([r.split_axis[0]])
+            parts["split"].append([r.split_value[0]])
             parts["cell"].append([r.cell[0]])
-            parts["clo"].append([-2]); parts["chi"].append([-2])   # patched below
+            parts["clo"].append([-2])
+            parts["chi"].append([-2])  # patched below
     base = nt
     clo_fix = {}
     for b, i in sorted(top_of_bucket.items(), key=lambda t: t[1]):
         r = results[b]
         k = len(r.parent) - 1
-        gid = lambda local: np.where(local > 0, local + base - 1, np.where(local == 0, i, -1))
+        gid = lambda local: np.where(local > 0, local + base - 1, np.where(local == 0, i, -1))  # noqa: B023 - called in this iteration only
         clo_fix[i] = (int(gid(np.array([r.child_lo[0]]))[0]), int(gid(np.array([r.child_hi[0]]))[0]))
         if k:
             sl = slice(1, None)
-            parts["parent"].append(gid(r.parent[sl])); parts["clo"].append(gid(r.child_lo[sl]))
-            parts["chi"].append(gid(r.child_hi[sl])); parts["depth"].append(r.depth[sl] + flat[i][2])
-            parts["axis"].append(r.split_axis[sl]); parts["split"].append(r.split_value[sl])
-            parts["box"].append(r.box[sl]); parts["own"].append(r.own_count[sl]); parts["cell"].append(r.cell[sl])
-            parts["file"].append(np.full(k, bucket_files[b], np.int32)); parts["batch"].append(r.batch[sl])
+            parts["parent"].append(gid(r.parent[sl]))
+            parts["clo"].append(gid(r.child_lo[sl]))
+            parts["chi"].append(gid(r.child_hi[sl]))
+            parts["depth"].append(r.depth[sl] + flat[i][2])
+            parts["axis"].append(r.split_axis[sl])
+            parts["split"].append(r.split_value[sl])
+            parts["box"].append(r.box[sl])
+            parts["own"].append(r.own_count[sl])
+            parts["cell"].append(r.cell[sl])
+            parts["file"].append(np.full(k, bucket_files[b], np.int32))
+            parts["batch"].append(r.batch[sl])
         base += k
     out = {k: np.concatenate([np.asarray(a) for a in v]) for k, v in parts.items()}
     for i, (lo, hi) in clo_fix.items():
@@ -178,7 +202,17 @@ def to_node_table(g: dict, scale: np.ndarray, offset: np.ndarray) -> NodeTable:
     spacing = np.where(spacing > 0, spacing, float(np.max(scale)))
     axis = np.where(leaf, -1, axis).astype(np.int8)
     return NodeTable(
-        parent=g["parent"].astype(np.int32), child_lo=g["clo"].astype(np.int32), child_hi=g["chi"].astype(np.int32),
-        depth=g["depth"].astype(np.int16), split_axis=axis, split_value=split.astype(np.float64),
-        bbox_min=bmin, bbox_max=bmax, own_count=g["own"].astype(np.int64), subtree_count=g["sub"].astype(np.int64),
-        spacing=spacing.astype(np.float64), file=g["file"].astype(np.int32), batch=g["batch"].astype(np.int32))
+        parent=g["parent"].astype(np.int32),
+        child_lo=g["clo"].astype(np.int32),
+        child_hi=g["chi"].astype(np.int32),
+        depth=g["depth"].astype(np.int16),
+        split_axis=axis,
+        split_value=split.astype(np.float64),
+        bbox_min=bmin,
+        bbox_max=bmax,
+        own_count=g["own"].astype(np.int64),
+        subtree_count=g["sub"].astype(np.int64),
+        spacing=spacing.astype(np.float64),
+        file=g["file"].astype(np.int32),
+        batch=g["batch"].astype(np.int32),
+    )

@@ -5,15 +5,16 @@ grid steps, which are added to X/Y/Z so every point lands on the first tile's gr
 Pass 1 keeps a decimated sample (for the top splits) and, for inputs that are costly to read
 twice (LAZ, text, PLY, E57), spills raw records in input order so pass 2 reads plain bytes.
 """
+
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
-from services.runtime.errors import UserError
 from services.loader.sources import PointSource, open_source
+from services.runtime.errors import UserError
 
 SAMPLE_TARGET = 500_000
 
@@ -34,7 +35,8 @@ class Inputs:
             if np.any(np.abs(d - np.rint(d)) > 1e-6):
                 raise UserError(
                     f"{s.info.path}: its offset {_fmt(s.info.offset)} is not a whole number of grid steps "
-                    f"{_fmt(self.scale)} from {first.info.path}'s, so the tiles cannot share one grid.")
+                    f"{_fmt(self.scale)} from {first.info.path}'s, so the tiles cannot share one grid."
+                )
             self.shifts.append(np.rint(d).astype(np.int64))
         self.point_count = -1
         self._spilled: Path | None = None
@@ -66,8 +68,9 @@ class Inputs:
     las_point_format = property(lambda self: self.sources[0].info.las_point_format)
     las_version = property(lambda self: self.sources[0].info.las_version)
     crs_vlrs = property(lambda self: self.sources[0].info.extra.get("crs_vlrs", []))
-    extra_bytes = property(lambda self: [e for e in self.sources[0].info.extra.get("extra_bytes", [])
-                                         if e["name"] in self.attribute_names])
+    extra_bytes = property(
+        lambda self: [e for e in self.sources[0].info.extra.get("extra_bytes", []) if e["name"] in self.attribute_names]
+    )
 
     # -- reading -----------------------------------------------------------------------------
     def _source_chunks(self, chunk_points: int) -> Iterator[np.ndarray]:
@@ -80,7 +83,9 @@ class Inputs:
                     for a, c in enumerate(("X", "Y", "Z")):
                         moved = chunk[c].astype(np.int64) + shift[a]
                         if moved.min() < -(2**31) or moved.max() > 2**31 - 1:
-                            raise UserError(f"{s.info.path}: its points do not fit the shared 32-bit grid of the tiles.")
+                            raise UserError(
+                                f"{s.info.path}: its points do not fit the shared 32-bit grid of the tiles."
+                            )
                         chunk[c] = moved
                 yield chunk
 
@@ -108,7 +113,7 @@ class Inputs:
             for chunk in self._source_chunks(1 << 18):
                 if spill is not None:
                     spill.write(chunk.tobytes())
-                take = chunk[(phase % stride)::stride] if stride > 1 else chunk
+                take = chunk[(phase % stride) :: stride] if stride > 1 else chunk
                 phase = (phase - len(chunk)) % stride
                 xyz = np.stack([take["X"], take["Y"], take["Z"]], axis=1).astype(np.int32)
                 kept.append(xyz)
@@ -173,7 +178,7 @@ def prefetched(chunks: Iterator[np.ndarray], depth: int = 2) -> Iterator[np.ndar
                     return
                 q.put(c)
             q.put(done)
-        except BaseException as exc:      # handed to the consumer
+        except BaseException as exc:  # handed to the consumer
             q.put(exc)
 
     t = threading.Thread(target=produce, name="pcvr-build-reader", daemon=True)
@@ -203,14 +208,17 @@ def _fmt(v) -> str:
 def _check_agrees(first: PointSource, other: PointSource) -> None:
     a, b = first.info, other.info
     if not np.allclose(a.scale, b.scale, rtol=1e-12, atol=0):
-        raise UserError(f"{b.path}: its scale {_fmt(b.scale)} differs from {a.path}'s {_fmt(a.scale)}; "
-                        f"tiles of one cloud must share a scale.")
+        raise UserError(
+            f"{b.path}: its scale {_fmt(b.scale)} differs from {a.path}'s {_fmt(a.scale)}; "
+            f"tiles of one cloud must share a scale."
+        )
     if (a.crs_wkt or None) != (b.crs_wkt or None) or (a.crs_wkt is None and a.crs_geotiff_keys != b.crs_geotiff_keys):
         raise UserError(f"{b.path}: its CRS differs from {a.path}'s; tiles of one cloud must share a CRS.")
     if first.raw_dtype != other.raw_dtype:
         raise UserError(
             f"{b.path}: its point layout ({b.format}) differs from {a.path}'s ({a.format}); "
-            f"build them as separate clouds or convert them to one point format.")
+            f"build them as separate clouds or convert them to one point format."
+        )
 
 
 def open_inputs(paths: list[str], *, strict: bool = False, attributes=None, scale=None, columns=None) -> Inputs:

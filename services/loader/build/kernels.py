@@ -1,11 +1,12 @@
 """The kd-tree build's compiled kernels in one namespace, and :func:`warm_up`, which loads every
 signature the build calls from numba's on-disk cache (or compiles it) before memory is budgeted.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from .partition import assign_buckets, counting_sort, kd_build  # noqa: F401
+from .partition import assign_buckets, counting_sort, kd_build
 from .sampling import grid_sample, keep_one, own_box, sample_bottom_up, tight_boxes  # noqa: F401
 
 
@@ -15,8 +16,18 @@ def warm_up() -> None:
     r = kd_build(x.copy(), x.copy(), x.copy(), np.arange(4, dtype=np.int64), 2)
     sample_bottom_up(x, x, x, r[0], r[1], r[3], r[4], r[8], 1)
     out = np.empty(4, np.int32)
-    assign_buckets(x, x, x, 0, np.array([-1], np.int8), np.zeros(1, np.int64), np.array([-1], np.int32),
-                   np.array([-1], np.int32), np.zeros(1, np.int32), out)
+    assign_buckets(
+        x,
+        x,
+        x,
+        0,
+        np.array([-1], np.int8),
+        np.zeros(1, np.int64),
+        np.array([-1], np.int32),
+        np.array([-1], np.int32),
+        np.zeros(1, np.int32),
+        out,
+    )
     counting_sort(out, 1)
     tight_boxes(x, x, x, np.array([0, 2, 3, 4], np.int64), r[3], r[4])
     # the signatures the top of the tree calls from Python (services.loader.build.assemble)

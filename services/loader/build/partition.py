@@ -6,6 +6,7 @@ quickselect, is O(n) per level without copies, and ``nogil`` lets two subtrees b
 two cores in one process (one process = one copy of the interpreter in RSS). All coordinates are
 the quantized int32 grid of the input (exact, no float rounding).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -90,14 +91,24 @@ def kd_build(x, y, z, perm, leaf_size):
         mxx = mxy = mxz = -np.int64(2**62)
         for i in range(lo, hi):
             xi, yi, zi = x[i], y[i], z[i]
-            if xi < mnx: mnx = xi
-            if xi > mxx: mxx = xi
-            if yi < mny: mny = yi
-            if yi > mxy: mxy = yi
-            if zi < mnz: mnz = zi
-            if zi > mxz: mxz = zi
-        box[v, 0] = mnx; box[v, 1] = mny; box[v, 2] = mnz
-        box[v, 3] = mxx; box[v, 4] = mxy; box[v, 5] = mxz
+            if xi < mnx:
+                mnx = xi
+            if xi > mxx:
+                mxx = xi
+            if yi < mny:
+                mny = yi
+            if yi > mxy:
+                mxy = yi
+            if zi < mnz:
+                mnz = zi
+            if zi > mxz:
+                mxz = zi
+        box[v, 0] = mnx
+        box[v, 1] = mny
+        box[v, 2] = mnz
+        box[v, 3] = mxx
+        box[v, 4] = mxy
+        box[v, 5] = mxz
         if hi - lo <= leaf_size:
             continue
         ex, ey, ez = mxx - mnx, mxy - mny, mxz - mnz
@@ -130,8 +141,17 @@ def kd_build(x, y, z, perm, leaf_size):
                 chi[v] = c
             stack[top] = c
             top += 1
-    return (start[:count], stop[:count], parent[:count], clo[:count], chi[:count], depth[:count],
-            axis[:count], split[:count], box[:count])
+    return (
+        start[:count],
+        stop[:count],
+        parent[:count],
+        clo[:count],
+        chi[:count],
+        depth[:count],
+        axis[:count],
+        split[:count],
+        box[:count],
+    )
 
 
 @njit(**_OPTS)

@@ -1,4 +1,5 @@
 """A progress bar for long builds: points/s and ETA on a terminal, silent otherwise."""
+
 from __future__ import annotations
 
 import sys
@@ -8,7 +9,7 @@ import time
 class Progress:
     def __init__(self, enabled: bool | None = None, stream=None):
         self.stream = stream or sys.stderr
-        self.enabled = (self.stream.isatty() if enabled is None else enabled)
+        self.enabled = self.stream.isatty() if enabled is None else enabled
         self._phase = ""
         self._total = 0
         self._done = 0

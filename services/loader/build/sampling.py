@@ -4,6 +4,7 @@ Every inner node takes a spatially uniform subset of its children's own points (
 so about ``target`` cells are occupied, the point nearest each cell centre), and boxes are made
 tight again afterwards because sampling moved points up the tree.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -89,7 +90,7 @@ def grid_sample(x, y, z, cand, bmin, bmax, target):
             break  # the quantization grid itself: cannot go finer
         ratio = k / max(target, 1)
         cell = max(cell * np.sqrt(ratio) if k > 0 else cell * 0.5, 1.0)
-    if k > 1.4 * target:   # still too many (thin line or cell floor): keep an even subset
+    if k > 1.4 * target:  # still too many (thin line or cell floor): keep an even subset
         step = k / target
         sel = np.empty(int(target), np.int64)
         for j in range(sel.shape[0]):
@@ -192,9 +193,12 @@ def tight_boxes(x, y, z, first, clo, chi):
         box[v, 0] = box[v, 1] = box[v, 2] = np.int64(2**62)
         box[v, 3] = box[v, 4] = box[v, 5] = -np.int64(2**62)
         for i in range(first[v], first[v + 1]):
-            box[v, 0] = min(box[v, 0], x[i]); box[v, 3] = max(box[v, 3], x[i])
-            box[v, 1] = min(box[v, 1], y[i]); box[v, 4] = max(box[v, 4], y[i])
-            box[v, 2] = min(box[v, 2], z[i]); box[v, 5] = max(box[v, 5], z[i])
+            box[v, 0] = min(box[v, 0], x[i])
+            box[v, 3] = max(box[v, 3], x[i])
+            box[v, 1] = min(box[v, 1], y[i])
+            box[v, 4] = max(box[v, 4], y[i])
+            box[v, 2] = min(box[v, 2], z[i])
+            box[v, 5] = max(box[v, 5], z[i])
     for v in range(n - 1, -1, -1):
         for c in (clo[v], chi[v]):
             if c >= 0:

@@ -4,6 +4,7 @@ A bucket is an independent task (thread pool here; a Dask worker later): it take
 returns the subtree's node table and its root's own points (which the top of the tree may still
 sample from), and writes every other node of the subtree to its own IPC file.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -21,17 +22,17 @@ class SubtreeResult:
     parent: np.ndarray
     child_lo: np.ndarray
     child_hi: np.ndarray
-    depth: np.ndarray          # local depth (root = 0)
+    depth: np.ndarray  # local depth (root = 0)
     split_axis: np.ndarray
-    split_value: np.ndarray    # quantized
-    box: np.ndarray            # (n, 6) int64, tight over the subtree's points
+    split_value: np.ndarray  # quantized
+    box: np.ndarray  # (n, 6) int64, tight over the subtree's points
     own_count: np.ndarray
     subtree_count: np.ndarray
-    cell: np.ndarray           # sampling cell of inner nodes (grid units), 0 for leaves
-    batch: np.ndarray          # batch index in the subtree's file, -1 for the root
-    root_columns: dict         # root's own points: X, Y, Z and every attribute column
-    rgb_peak: int              # largest red/green/blue value (tells 8-bit colours in 16-bit fields)
-    file: str | None           # IPC file written (None when the subtree is only a root)
+    cell: np.ndarray  # sampling cell of inner nodes (grid units), 0 for leaves
+    batch: np.ndarray  # batch index in the subtree's file, -1 for the root
+    root_columns: dict  # root's own points: X, Y, Z and every attribute column
+    rgb_peak: int  # largest red/green/blue value (tells 8-bit colours in 16-bit fields)
+    file: str | None  # IPC file written (None when the subtree is only a root)
 
 
 def arrow_schema(attributes) -> pa.Schema:
@@ -48,8 +49,9 @@ def subtree_counts(parent: np.ndarray, own: np.ndarray) -> np.ndarray:
     return sub
 
 
-def build_subtree(raw: np.ndarray, decode, attributes, leaf_size: int, sample_target: int,
-                  out_path: str | None) -> SubtreeResult:
+def build_subtree(
+    raw: np.ndarray, decode, attributes, leaf_size: int, sample_target: int, out_path: str | None
+) -> SubtreeResult:
     """Median-split ``raw`` into a kd-tree, sample inner nodes bottom-up, write non-root nodes."""
     n = len(raw)
     x = np.ascontiguousarray(raw["X"])
@@ -61,7 +63,7 @@ def build_subtree(raw: np.ndarray, decode, attributes, leaf_size: int, sample_ta
     order, first = kernels.counting_sort(owner, len(start))
     own = np.diff(first)
     del owner
-    src = perm[order]           # final position -> row of raw
+    src = perm[order]  # final position -> row of raw
     del perm, order, x, y, z
     # Gather whole records as byte rows (one pass, much faster than per-field fancy indexing),
     # then decode the already ordered records.
@@ -77,7 +79,7 @@ def build_subtree(raw: np.ndarray, decode, attributes, leaf_size: int, sample_ta
     batch = np.full(nodes, -1, np.int32)
     schema = arrow_schema(attributes)
     names = schema.names
-    root_columns = {c: columns[c][first[0]:first[1]].copy() for c in names}
+    root_columns = {c: columns[c][first[0] : first[1]].copy() for c in names}
     written = None
     if nodes > 1 and out_path is not None:
         with pa.OSFile(out_path, "wb") as sink, pa.ipc.new_file(sink, schema) as writer:
@@ -89,7 +91,19 @@ def build_subtree(raw: np.ndarray, decode, attributes, leaf_size: int, sample_ta
                 batch[v] = b
                 b += 1
         written = out_path
-    return SubtreeResult(parent=parent, child_lo=clo, child_hi=chi, depth=depth, split_axis=axis,
-                         split_value=split, box=box, own_count=own.astype(np.int64),
-                         subtree_count=subtree_counts(parent, own), cell=cells, batch=batch,
-                         root_columns=root_columns, rgb_peak=rgb_peak, file=written)
+    return SubtreeResult(
+        parent=parent,
+        child_lo=clo,
+        child_hi=chi,
+        depth=depth,
+        split_axis=axis,
+        split_value=split,
+        box=box,
+        own_count=own.astype(np.int64),
+        subtree_count=subtree_counts(parent, own),
+        cell=cells,
+        batch=batch,
+        root_columns=root_columns,
+        rgb_peak=rgb_peak,
+        file=written,
+    )

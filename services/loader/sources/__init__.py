@@ -2,11 +2,12 @@
 
 :func:`open_source` picks the reader from the file's content and extension.
 """
+
 from __future__ import annotations
 
 from .base import Attribute, PointSource, SourceError, SourceInfo, require_file
 
-__all__ = ["Attribute", "PointSource", "SourceError", "SourceInfo", "open_source", "FORMATS"]
+__all__ = ["FORMATS", "Attribute", "PointSource", "SourceError", "SourceInfo", "open_source"]
 
 #: extension -> (module, class); the readers helper adds PLY, XYZ/TXT/CSV and E57.
 FORMATS: dict[str, tuple[str, str]] = {
@@ -35,7 +36,8 @@ def open_source(path: str, **options) -> PointSource:
     if ext not in FORMATS:
         raise SourceError(
             f"{p}: unknown point cloud format {p.suffix or '(no extension)'!r} "
-            f"(pcvr reads {', '.join(sorted(FORMATS))}).")
+            f"(pcvr reads {', '.join(sorted(FORMATS))})."
+        )
     module, cls = FORMATS[ext]
     mod = importlib.import_module(f"{__name__}.{module}")
     return getattr(mod, cls)(str(p), **options) if options else getattr(mod, cls)(str(p))

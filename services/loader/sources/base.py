@@ -7,11 +7,12 @@ subtree is built, so decoding bit fields runs in parallel and only once. For LAS
 the file's own point record (exact, extra bytes included); float formats (PLY, CSV, E57) quantize
 in the reader and drop non-finite rows (counted in ``dropped_nonfinite``, or refused when strict).
 """
+
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -27,23 +28,23 @@ class SourceError(UserError):
 @dataclass(frozen=True)
 class SourceInfo:
     path: str
-    format: str                                # e.g. "LAS 1.2 point format 3", "PLY binary_little_endian"
-    point_count: int                           # declared count (-1 when the format does not say)
+    format: str  # e.g. "LAS 1.2 point format 3", "PLY binary_little_endian"
+    point_count: int  # declared count (-1 when the format does not say)
     scale: Vec3
     offset: Vec3
-    bounds_min: Vec3 | None = None             # declared bounds, when the format has them
+    bounds_min: Vec3 | None = None  # declared bounds, when the format has them
     bounds_max: Vec3 | None = None
     crs_wkt: str | None = None
     crs_geotiff_keys: tuple[int, ...] | None = None
     las_point_format: int | None = None
     las_version: str | None = None
-    rgb_bits: int = 16                         # 8 when colours are 8-bit values (PLY uchar, LAS 8-in-16)
+    rgb_bits: int = 16  # 8 when colours are 8-bit values (PLY uchar, LAS 8-in-16)
     extra: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
 class Attribute:
-    name: str                                  # laspy dimension name ("intensity", "red", ...)
+    name: str  # laspy dimension name ("intensity", "red", ...)
     dtype: np.dtype
 
 
@@ -51,9 +52,9 @@ class PointSource:
     """Base class: subclasses set ``info``, ``raw_dtype``, ``attributes`` and implement the two readers."""
 
     info: SourceInfo
-    raw_dtype: np.dtype                        # structured; has int32 fields X, Y, Z
-    attributes: tuple[Attribute, ...]          # what decode() returns, in order
-    dropped_nonfinite: int = 0                 # rows dropped so far for NaN/inf coordinates
+    raw_dtype: np.dtype  # structured; has int32 fields X, Y, Z
+    attributes: tuple[Attribute, ...]  # what decode() returns, in order
+    dropped_nonfinite: int = 0  # rows dropped so far for NaN/inf coordinates
 
     def chunks(self, chunk_points: int) -> Iterator[np.ndarray]:
         """Raw records in file order, ``chunk_points`` at a time (the last chunk may be shorter)."""
@@ -71,7 +72,8 @@ class PointSource:
         unknown = [n for n in names if n not in have]
         if unknown:
             raise SourceError(
-                f"{self.info.path}: has no attribute {unknown[0]!r} (it has {', '.join(sorted(have)) or 'none'}).")
+                f"{self.info.path}: has no attribute {unknown[0]!r} (it has {', '.join(sorted(have)) or 'none'})."
+            )
         self.attributes = tuple(a for a in self.attributes if a.name in names)
 
     def close(self) -> None:
@@ -99,5 +101,6 @@ def quantize(xyz: np.ndarray, scale: np.ndarray, offset: np.ndarray, path: str) 
         raise SourceError(
             f"{path}: coordinates span more than the 32-bit grid allows at scale "
             f"({', '.join(f'{float(v):g}' for v in np.ravel(scale))}); "
-            f"use a coarser --scale.")
+            f"use a coarser --scale."
+        )
     return q.astype(np.int32)

@@ -9,9 +9,10 @@ of a gridded scan) are not measurements: they are always dropped, even in strict
 counted in ``dropped_invalid``; NaN/inf coordinates of valid points follow the usual rules. Intensity is rescaled from the file's declared
 limits to 0..65535; 8-bit colour stays 0..255 (``rgb_bits`` 8).
 """
+
 from __future__ import annotations
 
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -24,7 +25,7 @@ COLOURS = {"colorRed": "red", "colorGreen": "green", "colorBlue": "blue"}
 
 
 class E57Source(FloatSource):
-    dropped_invalid = 0                      # points flagged invalid by the scanner, last pass
+    dropped_invalid = 0  # points flagged invalid by the scanner, last pass
 
     def __init__(self, path: str, scale=None, strict: bool = False, **_ignored):
         import pye57
@@ -39,7 +40,7 @@ class E57Source(FloatSource):
             self._scans = [self._describe(i) for i in range(self._e57.scan_count)]
         except SourceError:
             raise
-        except Exception as exc:   # libE57 raises its own exception types for damaged files
+        except Exception as exc:  # libE57 raises its own exception types for damaged files
             raise SourceError(f"{self.path}: not a readable E57 file, it may be truncated ({_why(exc)}).") from None
         total = sum(s["count"] for s in self._scans)
         if total == 0:
@@ -55,9 +56,14 @@ class E57Source(FloatSource):
             ranges.update({n: top for n in ("red", "green", "blue")})
         if self._has_intensity:
             self._fields.append(("intensity", np.dtype("f8")))
-            ranges["intensity"] = 1.0                       # normalised to 0..1 in _blocks
-        self._setup(f"E57 ({len(self._scans)} scan{'s' if len(self._scans) != 1 else ''})", total, scale,
-                    strict, native_ranges=ranges)
+            ranges["intensity"] = 1.0  # normalised to 0..1 in _blocks
+        self._setup(
+            f"E57 ({len(self._scans)} scan{'s' if len(self._scans) != 1 else ''})",
+            total,
+            scale,
+            strict,
+            native_ranges=ranges,
+        )
 
     def _describe(self, i: int) -> dict:
         from pye57 import libe57
@@ -80,11 +86,17 @@ class E57Source(FloatSource):
         if colour:
             colour_max = max(_limits(h, proto, c, ("colorLimits", f"{c}Minimum", f"{c}Maximum"))[1] for c in COLOURS)
         invalid = "cartesianInvalidState" if coords == CARTESIAN else "sphericalInvalidState"
-        return {"header": h, "count": int(h.point_count), "coords": coords, "intensity": intensity,
-                "colour": colour, "colour_max": colour_max or 255.0,
-                "invalid": invalid if invalid in fields else None,
-                "rotation": h.rotation_matrix if h.has_pose() else None,
-                "translation": h.translation if h.has_pose() else None}
+        return {
+            "header": h,
+            "count": int(h.point_count),
+            "coords": coords,
+            "intensity": intensity,
+            "colour": colour,
+            "colour_max": colour_max or 255.0,
+            "invalid": invalid if invalid in fields else None,
+            "rotation": h.rotation_matrix if h.has_pose() else None,
+            "translation": h.translation if h.has_pose() else None,
+        }
 
     def _blocks(self, n: int) -> Iterator[dict[str, np.ndarray]]:
         from pye57 import libe57
@@ -93,8 +105,12 @@ class E57Source(FloatSource):
         for s in self._scans:
             if s["count"] == 0:
                 continue
-            names = list(s["coords"]) + (["intensity"] if s["intensity"] else []) + \
-                (list(COLOURS) if s["colour"] else []) + ([s["invalid"]] if s["invalid"] else [])
+            names = (
+                list(s["coords"])
+                + (["intensity"] if s["intensity"] else [])
+                + (list(COLOURS) if s["colour"] else [])
+                + ([s["invalid"]] if s["invalid"] else [])
+            )
             cap = max(1, min(n, s["count"]))
             arrays = {k: np.empty(cap, np.int8 if k == s["invalid"] else np.float64) for k in names}
             bufs = libe57.VectorSourceDestBuffer()

@@ -15,10 +15,11 @@ make their points buildable are the same and must not drift apart between reader
   ``rgb_bits`` 8 for 8-bit values, intensity -> uint16, classification -> uint8, ...); columns
   with other names stay extra attributes with their own type.
 """
+
 from __future__ import annotations
 
 import re
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -27,18 +28,51 @@ from .base import Attribute, PointSource, SourceError, SourceInfo, quantize
 COORDS = ("X", "Y", "Z")
 #: lower-cased input column name -> laspy dimension
 ALIASES = {
-    "x": "x", "y": "y", "z": "z", "easting": "x", "northing": "y", "height": "z", "elevation": "z",
-    "r": "red", "red": "red", "diffuse_red": "red", "g": "green", "green": "green", "diffuse_green": "green",
-    "b": "blue", "blue": "blue", "diffuse_blue": "blue",
-    "i": "intensity", "intensity": "intensity", "scalar_intensity": "intensity", "reflectance": "intensity",
-    "c": "classification", "class": "classification", "classification": "classification",
-    "scalar_classification": "classification", "label": "classification",
-    "return_number": "return_number", "number_of_returns": "number_of_returns", "user_data": "user_data",
-    "point_source_id": "point_source_id", "gps_time": "gps_time", "time": "gps_time", "scalar_gpstime": "gps_time",
+    "x": "x",
+    "y": "y",
+    "z": "z",
+    "easting": "x",
+    "northing": "y",
+    "height": "z",
+    "elevation": "z",
+    "r": "red",
+    "red": "red",
+    "diffuse_red": "red",
+    "g": "green",
+    "green": "green",
+    "diffuse_green": "green",
+    "b": "blue",
+    "blue": "blue",
+    "diffuse_blue": "blue",
+    "i": "intensity",
+    "intensity": "intensity",
+    "scalar_intensity": "intensity",
+    "reflectance": "intensity",
+    "c": "classification",
+    "class": "classification",
+    "classification": "classification",
+    "scalar_classification": "classification",
+    "label": "classification",
+    "return_number": "return_number",
+    "number_of_returns": "number_of_returns",
+    "user_data": "user_data",
+    "point_source_id": "point_source_id",
+    "gps_time": "gps_time",
+    "time": "gps_time",
+    "scalar_gpstime": "gps_time",
 }
-LAS_TYPES = {"red": "u2", "green": "u2", "blue": "u2", "intensity": "u2", "classification": "u1",
-             "return_number": "u1", "number_of_returns": "u1", "user_data": "u1", "point_source_id": "u2",
-             "gps_time": "f8"}
+LAS_TYPES = {
+    "red": "u2",
+    "green": "u2",
+    "blue": "u2",
+    "intensity": "u2",
+    "classification": "u1",
+    "return_number": "u1",
+    "number_of_returns": "u1",
+    "user_data": "u1",
+    "point_source_id": "u2",
+    "gps_time": "f8",
+}
 
 
 def las_name(column: str) -> str:
@@ -67,8 +101,15 @@ class FloatSource(PointSource):
     def _blocks(self, n: int) -> Iterator[dict[str, np.ndarray]]:
         raise NotImplementedError
 
-    def _setup(self, fmt: str, point_count: int, scale, strict: bool, crs_wkt: str | None = None,
-               native_ranges: dict[str, float] | None = None) -> None:
+    def _setup(
+        self,
+        fmt: str,
+        point_count: int,
+        scale,
+        strict: bool,
+        crs_wkt: str | None = None,
+        native_ranges: dict[str, float] | None = None,
+    ) -> None:
         self.strict = bool(strict)
         self._scale = parse_scale(scale)
         first = None
@@ -81,7 +122,7 @@ class FloatSource(PointSource):
         if first is None:
             raise SourceError(f"{self.path}: contains no points with finite coordinates.")
         block, xyz = first
-        step = np.round(self._scale * 1000.0, 12)      # 1 m at 1 mm: a whole number of grid steps
+        step = np.round(self._scale * 1000.0, 12)  # 1 m at 1 mm: a whole number of grid steps
         self._offset = np.floor(xyz.min(axis=0) / step) * step
         # column -> (laspy name, output dtype, factor): factors come from the column's declared
         # type or, for floats, from the first block (0..1 colours/intensities are rescaled)
@@ -99,7 +140,7 @@ class FloatSource(PointSource):
             if name in ("red", "green", "blue", "intensity"):
                 top = (native_ranges or {}).get(key)
                 if top is None:
-                    if dt.kind == "u" and dt.itemsize <= 2:     # uchar / ushort: the type is the range
+                    if dt.kind == "u" and dt.itemsize <= 2:  # uchar / ushort: the type is the range
                         top = float(np.iinfo(dt).max)
                     else:
                         col = np.asarray(block[key], np.float64)
@@ -109,7 +150,7 @@ class FloatSource(PointSource):
                     # integer intensities keep their units; 0..1 floats (and declared ranges) -> 16 bit
                     factor = 1.0 if (key not in (native_ranges or {}) and top > 1.0) else 65535.0 / top
                 elif 1.0 < top <= 255.0:
-                    rgb_bits, factor = 8, 255.0 / top     # 8-bit colours stay 0..255 (LAS 8-in-16)
+                    rgb_bits, factor = 8, 255.0 / top  # 8-bit colours stay 0..255 (LAS 8-in-16)
                 else:
                     factor = 65535.0 / top
             out = np.dtype(LAS_TYPES.get(name, dt if dt.kind in "uif" else "f8"))
@@ -117,10 +158,15 @@ class FloatSource(PointSource):
         self.raw_dtype = np.dtype([(c, "<i4") for c in COORDS] + [(n, o) for _, n, o, _ in self._map])
         self.attributes = tuple(Attribute(n, o) for _, n, o, _ in self._map)
         self.dropped_nonfinite = 0
-        self.info = SourceInfo(path=self.path, format=fmt, point_count=point_count,
-                               scale=tuple(float(v) for v in self._scale),
-                               offset=tuple(float(v) for v in self._offset), crs_wkt=crs_wkt,
-                               rgb_bits=rgb_bits if "red" in seen else 16)
+        self.info = SourceInfo(
+            path=self.path,
+            format=fmt,
+            point_count=point_count,
+            scale=tuple(float(v) for v in self._scale),
+            offset=tuple(float(v) for v in self._offset),
+            crs_wkt=crs_wkt,
+            rgb_bits=rgb_bits if "red" in seen else 16,
+        )
 
     def chunks(self, chunk_points: int) -> Iterator[np.ndarray]:
         self.dropped_nonfinite = 0
@@ -153,11 +199,10 @@ class FloatSource(PointSource):
 
 
 def _convert(col: np.ndarray, dt: np.dtype, factor: float) -> np.ndarray:
-    if factor == 1.0 and (dt.kind == "f" or col.dtype.kind in "ui" and np.can_cast(col.dtype, dt)):
+    if factor == 1.0 and (dt.kind == "f" or (col.dtype.kind in "ui" and np.can_cast(col.dtype, dt))):
         return col.astype(dt, copy=False)
     v = col.astype(np.float64) * factor
     if dt.kind in "ui":
         info = np.iinfo(dt)
         v = np.clip(np.rint(np.nan_to_num(v)), info.min, info.max)
     return v.astype(dt)
-

@@ -3,11 +3,12 @@
 The raw record is the file's own packed point record, so the spill keeps every bit exactly
 (bit fields, extra bytes); bit fields are unpacked only in :meth:`LasSource.decode`.
 """
+
 from __future__ import annotations
 
 import base64
 import os
-from typing import Iterator
+from collections.abc import Iterator
 
 import laspy
 import numpy as np
@@ -15,8 +16,12 @@ import numpy as np
 from .base import Attribute, PointSource, SourceError, SourceInfo, require_file
 
 COORDS = ("X", "Y", "Z")
-CRS_RECORDS = {("LASF_Projection", 2112), ("LASF_Projection", 34735), ("LASF_Projection", 34736),
-               ("LASF_Projection", 34737)}
+CRS_RECORDS = {
+    ("LASF_Projection", 2112),
+    ("LASF_Projection", 34735),
+    ("LASF_Projection", 34736),
+    ("LASF_Projection", 34737),
+}
 
 
 def _vlr_bytes(vlr) -> bytes:
@@ -44,7 +49,8 @@ class LasSource(PointSource):
             if have < need:
                 raise SourceError(
                     f"{self.path}: truncated: the header declares {h.point_count:,} points "
-                    f"({need:,} bytes) but the file has {have:,} bytes.")
+                    f"({need:,} bytes) but the file has {have:,} bytes."
+                )
         self.raw_dtype = h.point_format.dtype()
         sample = laspy.PackedPointRecord.zeros(1, h.point_format)
         self._dims = [d for d in h.point_format.dimension_names if d not in COORDS]
@@ -52,12 +58,19 @@ class LasSource(PointSource):
         # float64), with their descriptors, so an export restores them byte for byte.
         self._raw_extra = {d.name for d in h.point_format.extra_dimensions if d.num_elements == 1}
         self.attributes = tuple(
-            Attribute(d, self.raw_dtype[d] if d in self._raw_extra else np.asarray(sample[d]).dtype)
-            for d in self._dims)
-        extra_bytes = [{"name": d.name, "type": np.dtype(d.dtype).str, "description": d.description,
-                        "scales": None if d.scales is None else [float(v) for v in d.scales],
-                        "offsets": None if d.offsets is None else [float(v) for v in d.offsets]}
-                       for d in h.point_format.extra_dimensions if d.name in self._raw_extra]
+            Attribute(d, self.raw_dtype[d] if d in self._raw_extra else np.asarray(sample[d]).dtype) for d in self._dims
+        )
+        extra_bytes = [
+            {
+                "name": d.name,
+                "type": np.dtype(d.dtype).str,
+                "description": d.description,
+                "scales": None if d.scales is None else [float(v) for v in d.scales],
+                "offsets": None if d.offsets is None else [float(v) for v in d.offsets],
+            }
+            for d in h.point_format.extra_dimensions
+            if d.name in self._raw_extra
+        ]
         wkt = None
         geokeys = None
         crs_vlrs = []
@@ -66,8 +79,14 @@ class LasSource(PointSource):
             if key not in CRS_RECORDS:
                 continue
             data = _vlr_bytes(vlr)
-            crs_vlrs.append({"user_id": key[0], "record_id": key[1], "description": vlr.description,
-                             "data": base64.b64encode(data).decode()})
+            crs_vlrs.append(
+                {
+                    "user_id": key[0],
+                    "record_id": key[1],
+                    "description": vlr.description,
+                    "data": base64.b64encode(data).decode(),
+                }
+            )
             if key[1] == 2112 and wkt is None:
                 wkt = data.rstrip(b"\0").decode("utf-8", "replace") or None
             if key[1] == 34735:
@@ -75,12 +94,18 @@ class LasSource(PointSource):
         is_copc = any(getattr(v, "record_id", None) == 1 and v.user_id.rstrip("\0") == "copc" for v in h.vlrs)
         kind = "COPC" if is_copc else ("LAZ" if compressed else "LAS")
         self.info = SourceInfo(
-            path=self.path, format=f"{kind} {h.version} point format {h.point_format.id}",
-            point_count=int(h.point_count), scale=tuple(float(s) for s in h.scales),
+            path=self.path,
+            format=f"{kind} {h.version} point format {h.point_format.id}",
+            point_count=int(h.point_count),
+            scale=tuple(float(s) for s in h.scales),
             offset=tuple(float(o) for o in h.offsets),
-            bounds_min=tuple(float(v) for v in h.mins), bounds_max=tuple(float(v) for v in h.maxs),
-            crs_wkt=wkt, crs_geotiff_keys=geokeys, las_point_format=int(h.point_format.id),
-            las_version=str(h.version), extra={"crs_vlrs": crs_vlrs, "extra_bytes": extra_bytes},
+            bounds_min=tuple(float(v) for v in h.mins),
+            bounds_max=tuple(float(v) for v in h.maxs),
+            crs_wkt=wkt,
+            crs_geotiff_keys=geokeys,
+            las_point_format=int(h.point_format.id),
+            las_version=str(h.version),
+            extra={"crs_vlrs": crs_vlrs, "extra_bytes": extra_bytes},
         )
 
     def chunks(self, chunk_points: int) -> Iterator[np.ndarray]:
@@ -99,7 +124,8 @@ class LasSource(PointSource):
         if got < self.info.point_count:
             raise SourceError(
                 f"{self.path}: truncated: the header declares {self.info.point_count:,} points "
-                f"but only {got:,} could be read.")
+                f"but only {got:,} could be read."
+            )
 
     @property
     def uncompressed(self) -> bool:
@@ -124,8 +150,12 @@ class LasSource(PointSource):
 
     def decode(self, raw: np.ndarray) -> dict[str, np.ndarray]:
         rec = laspy.PackedPointRecord(raw, self.header.point_format)
-        return {a.name: np.ascontiguousarray(raw[a.name] if a.name in self._raw_extra else np.asarray(rec[a.name]),
-                                             dtype=a.dtype) for a in self.attributes}
+        return {
+            a.name: np.ascontiguousarray(
+                raw[a.name] if a.name in self._raw_extra else np.asarray(rec[a.name]), dtype=a.dtype
+            )
+            for a in self.attributes
+        }
 
     def rgb_bits(self, raw: np.ndarray) -> int:
         names = raw.dtype.names or ()

@@ -6,10 +6,11 @@ neither sits in memory whole. A file pcvr cannot read as points (no vertex eleme
 properties, no x/y/z, zero vertices, a binary file shorter than its header says) is refused with
 one sentence when it is opened.
 """
+
 from __future__ import annotations
 
 import os
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -66,25 +67,31 @@ class PlySource(FloatSource):
             self._data_start = data_start
         else:
             if any(any(hasattr(q, "len_dtype") for q in e.properties) for e in before):
-                raise SourceError(f"{self.path}: elements with list properties come before 'vertex'; "
-                                  f"pcvr reads binary PLY files whose vertices come first.")
+                raise SourceError(
+                    f"{self.path}: elements with list properties come before 'vertex'; "
+                    f"pcvr reads binary PLY files whose vertices come first."
+                )
             self._data_start = data_start + sum(int(e.count) * e.dtype(self._order).itemsize for e in before)
             need = self._data_start + self._count * self._dtype.itemsize
             have = os.path.getsize(p)
             if have < need:
-                raise SourceError(f"{self.path}: truncated: the header declares {self._count:,} vertices "
-                                  f"({need:,} bytes) but the file has {have:,} bytes.")
-        kind = "ascii" if self._ascii else {"<": "binary_little_endian", ">": "binary_big_endian"}.get(
-            self._order, "binary")
+                raise SourceError(
+                    f"{self.path}: truncated: the header declares {self._count:,} vertices "
+                    f"({need:,} bytes) but the file has {have:,} bytes."
+                )
+        kind = (
+            "ascii"
+            if self._ascii
+            else {"<": "binary_little_endian", ">": "binary_big_endian"}.get(self._order, "binary")
+        )
         self._setup(f"PLY {kind}", self._count, scale, strict)
 
     def _blocks(self, n: int) -> Iterator[dict[str, np.ndarray]]:
         if not self._ascii:
             mm = np.memmap(self.path, dtype=self._dtype, mode="r", offset=self._data_start, shape=(self._count,))
             for lo in range(0, self._count, n):
-                part = mm[lo:lo + n]
-                yield {k: np.asarray(part[k]).astype(self._dtype[k].newbyteorder("="), copy=True)
-                       for k in self._props}
+                part = mm[lo : lo + n]
+                yield {k: np.asarray(part[k]).astype(self._dtype[k].newbyteorder("="), copy=True) for k in self._props}
             del mm
             return
         nprop = len(self._props)
@@ -95,19 +102,20 @@ class PlySource(FloatSource):
             done = 0
             for block, lines in line_blocks(fh, n, self._count, line_len=16 * nprop):
                 values = parse_block(block, lines, nprop, self.path, line)
-                if len(values) < lines:        # blank lines are not vertices
-                    raise SourceError(f"{self.path}: line {line:,} and the following lines hold blank lines "
-                                      f"among the vertices.")
+                if len(values) < lines:  # blank lines are not vertices
+                    raise SourceError(
+                        f"{self.path}: line {line:,} and the following lines hold blank lines among the vertices."
+                    )
                 yield {k: values[:, i] for i, k in enumerate(self._props)}
                 done += lines
                 line += lines
             if done < self._count:
-                raise SourceError(f"{self.path}: truncated: the header declares {self._count:,} vertices "
-                                  f"but the file ends after {done:,}.")
+                raise SourceError(
+                    f"{self.path}: truncated: the header declares {self._count:,} vertices "
+                    f"but the file ends after {done:,}."
+                )
 
 
 def _first_line(exc: Exception) -> str:
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
-
-

@@ -13,10 +13,11 @@ in many dialects, so the reader looks at the first lines to find
   index or header name), or, without either, the usual layouts by column count (3: xyz,
   4: xyz+intensity, 6: xyz+rgb, 7: PTS xyz+intensity+rgb).
 """
+
 from __future__ import annotations
 
 import re
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pyarrow as pa
@@ -27,8 +28,7 @@ from .float_source import FloatSource, las_name
 from .text_lines import line_blocks, parse_block, skip_lines
 
 DELIMITERS = (",", ";", "\t", " ")
-DEFAULT_LAYOUTS = {3: "x,y,z", 4: "x,y,z,intensity", 6: "x,y,z,red,green,blue",
-                   7: "x,y,z,intensity,red,green,blue"}
+DEFAULT_LAYOUTS = {3: "x,y,z", 4: "x,y,z,intensity", 6: "x,y,z,red,green,blue", 7: "x,y,z,intensity,red,green,blue"}
 SKIP = {"", "_", "-", "skip"}
 DECIMAL_COMMA = re.compile(r"^[-+]?\d+,\d+([eE][-+]?\d+)?$")
 
@@ -42,8 +42,15 @@ def _is_number(token: str) -> bool:
 
 
 class TextSource(FloatSource):
-    def __init__(self, path: str, scale=None, strict: bool = False, columns: str | None = None,
-                 delimiter: str | None = None, **_ignored):
+    def __init__(
+        self,
+        path: str,
+        scale=None,
+        strict: bool = False,
+        columns: str | None = None,
+        delimiter: str | None = None,
+        **_ignored,
+    ):
         p = require_file(path)
         self.path = str(p)
         with open(p, "rb") as fh:
@@ -52,7 +59,7 @@ class TextSource(FloatSource):
             raise SourceError(f"{self.path}: is binary, not delimited text.")
         lines = head.decode("utf-8", "replace").splitlines()
         if len(head) == 1 << 16 and lines:
-            lines = lines[:-1]                          # the last line of the sample may be cut
+            lines = lines[:-1]  # the last line of the sample may be cut
         skip = 0
         while skip < len(lines) and (not lines[skip].strip() or lines[skip].lstrip().startswith(("#", "//"))):
             skip += 1
@@ -62,16 +69,18 @@ class TextSource(FloatSource):
         self._count = -1
         first = body[0].split()
         if len(first) == 1 and first[0].isdigit() and len(body) > 1 and len(body[1].split()) >= 3:
-            self._count = int(first[0])                # PTS: the first line is the point count
+            self._count = int(first[0])  # PTS: the first line is the point count
             skip += 1
             body = body[1:]
         self._delim = delimiter or _detect(body[:50], self.path)
         self._whitespace = self._delim in (" ", "\t") and any(
-            ln != ln.strip() or re.search(r"\s\s", ln) or (self._delim == " " and "\t" in ln) for ln in body[:50])
+            ln != ln.strip() or re.search(r"\s\s", ln) or (self._delim == " " and "\t" in ln) for ln in body[:50]
+        )
         split = (lambda ln: ln.split()) if self._whitespace else (lambda ln: [t.strip() for t in ln.split(self._delim)])
         # European exports: "1,5;2,5;3,5" -- a semicolon delimiter with decimal commas
-        self._decimal = "," if self._delim == ";" and any(
-            DECIMAL_COMMA.match(t) for ln in body[:6] for t in split(ln)) else "."
+        self._decimal = (
+            "," if self._delim == ";" and any(DECIMAL_COMMA.match(t) for ln in body[:6] for t in split(ln)) else "."
+        )
         number = (lambda t: _is_number(t.replace(",", "."))) if self._decimal == "," else _is_number
         fields = split(body[0])
         header = None if all(number(t) for t in fields) else [t.strip().strip('"').strip("'") for t in fields]
@@ -89,13 +98,13 @@ class TextSource(FloatSource):
         self._skip = skip
         self._sample_line_len = max(8, len(head) // max(len(lines), 1))
         self._names = [f"c{i}" for i in range(self._ncols)]
-        picked = self._columns(columns, header)          # [(index, name)]
+        picked = self._columns(columns, header)  # [(index, name)]
         self._picked = picked
         self._fields = [(name, np.dtype("f8")) for _, name in picked]
         lower = {las_name(n): n for _, n in picked}
         missing = [c for c in "xyz" if c not in lower]
         if missing:
-            raise SourceError(f"{self.path}: no {missing[0]!r} column (give the layout with columns=\"x,y,z,...\").")
+            raise SourceError(f'{self.path}: no {missing[0]!r} column (give the layout with columns="x,y,z,...").')
         self._xyz = tuple(lower[c] for c in "xyz")
         kind = {",": "comma", ";": "semicolon", "\t": "tab", " ": "space"}[self._delim]
         self._setup(f"text ({kind}-separated{', header' if header else ''})", self._count, scale, strict)
@@ -103,13 +112,17 @@ class TextSource(FloatSource):
     def _columns(self, spec: str | None, header: list[str] | None) -> list[tuple[int, str]]:
         n = self._ncols
         if header is not None and len(header) != n:
-            raise SourceError(f"{self.path}: the header has {len(header)} names but the first data line has {n} values.")
+            raise SourceError(
+                f"{self.path}: the header has {len(header)} names but the first data line has {n} values."
+            )
         if spec is None:
             if header is not None:
                 return list(enumerate(header))
             layout = DEFAULT_LAYOUTS.get(n, "x,y,z" if n >= 3 else None)
             if layout is None:
-                raise SourceError(f"{self.path}: has {n} column{'s' if n != 1 else ''}; a point needs at least x, y and z.")
+                raise SourceError(
+                    f"{self.path}: has {n} column{'s' if n != 1 else ''}; a point needs at least x, y and z."
+                )
             names = layout.split(",")
             return list(enumerate(names)) + [(i, f"column{i}") for i in range(len(names), n)]
         items = [t.strip() for t in spec.split(",")]
@@ -122,7 +135,9 @@ class TextSource(FloatSource):
                 elif header is not None and where in header:
                     idx = header.index(where)
                 else:
-                    raise SourceError(f"{self.path}: columns option {t!r} names no column (use an index or a header name).")
+                    raise SourceError(
+                        f"{self.path}: columns option {t!r} names no column (use an index or a header name)."
+                    )
                 if idx >= n:
                     raise SourceError(f"{self.path}: columns option {t!r} points past the {n} columns of the file.")
                 picked.append((idx, name))
@@ -143,12 +158,16 @@ class TextSource(FloatSource):
                 self.path,
                 read_options=pcsv.ReadOptions(skip_rows=self._skip, column_names=self._names, block_size=block),
                 parse_options=pcsv.ParseOptions(delimiter=self._delim, ignore_empty_lines=True),
-                convert_options=pcsv.ConvertOptions(include_columns=list(used), decimal_point=self._decimal,
-                                                     column_types={c: pa.float64() for c in used}))
+                convert_options=pcsv.ConvertOptions(
+                    include_columns=list(used),
+                    decimal_point=self._decimal,
+                    column_types={c: pa.float64() for c in used},
+                ),
+            )
             for batch in reader:
                 cols = {used[c]: batch.column(c).to_numpy(zero_copy_only=False) for c in used}
                 for lo in range(0, batch.num_rows, n):
-                    yield {k: v[lo:lo + n] for k, v in cols.items()}
+                    yield {k: v[lo : lo + n] for k, v in cols.items()}
         except pa.ArrowInvalid as exc:
             raise SourceError(f"{self.path}: {_csv_problem(str(exc), self._names)}.") from None
 
@@ -174,8 +193,9 @@ def _detect(lines: list[str], path: str) -> str:
         common = max(set(counts), key=counts.count)
         if common >= 3 and counts.count(common) >= 0.8 * len(counts):
             return d
-    raise SourceError(f"{path}: no delimiter (comma, semicolon, tab or space) splits its lines into "
-                      f"the same three or more columns.")
+    raise SourceError(
+        f"{path}: no delimiter (comma, semicolon, tab or space) splits its lines into the same three or more columns."
+    )
 
 
 def _csv_problem(message: str, names: list[str]) -> str:

@@ -5,11 +5,12 @@ per line would be the whole build's time; lines are found by counting newlines i
 by pyarrow or numpy a block at a time, and only a block that both refuse is walked line by line,
 to name the bad line in the error.
 """
+
 from __future__ import annotations
 
 import io
 import warnings
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pyarrow as pa
@@ -67,10 +68,14 @@ def parse_block(data: bytes, nlines: int, ncols: int, path: str, first_line: int
     if arrow:
         names = [f"c{i}" for i in range(ncols)]
         try:
-            t = pcsv.read_csv(io.BytesIO(data), read_options=pcsv.ReadOptions(column_names=names),
-                              parse_options=pcsv.ParseOptions(delimiter=" "),
-                              convert_options=pcsv.ConvertOptions(column_types={c: pa.float64() for c in names},
-                                                                  null_values=[], strings_can_be_null=False))
+            t = pcsv.read_csv(
+                io.BytesIO(data),
+                read_options=pcsv.ReadOptions(column_names=names),
+                parse_options=pcsv.ParseOptions(delimiter=" "),
+                convert_options=pcsv.ConvertOptions(
+                    column_types={c: pa.float64() for c in names}, null_values=[], strings_can_be_null=False
+                ),
+            )
             if t.num_rows == nlines:
                 return np.stack([t.column(c).to_numpy() for c in names], axis=1)
         except pa.ArrowInvalid:
@@ -92,11 +97,13 @@ def parse_block(data: bytes, nlines: int, ncols: int, path: str, first_line: int
             try:
                 float(t)
             except ValueError:
-                raise SourceError(f"{path}: line {first_line + i:,} has a non-numeric value "
-                                  f"{t.decode('latin-1')!r}.") from None
+                raise SourceError(
+                    f"{path}: line {first_line + i:,} has a non-numeric value {t.decode('latin-1')!r}."
+                ) from None
         if len(tokens) != ncols:
-            raise SourceError(f"{path}: line {first_line + i:,} has {len(tokens)} value{'s' if len(tokens) != 1 else ''}, "
-                              f"expected {ncols}.")
+            raise SourceError(
+                f"{path}: line {first_line + i:,} has {len(tokens)} value{'s' if len(tokens) != 1 else ''}, "
+                f"expected {ncols}."
+            )
         rows.append(tokens)
     return np.array(rows, dtype=np.bytes_).astype(np.float64).reshape(len(rows), ncols)
-

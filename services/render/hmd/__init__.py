@@ -13,6 +13,7 @@ Every backend has the same small surface, used only by the render loop:
 :func:`probe` says in one sentence why a backend cannot run here (the launcher checks it before
 starting anything, so ``pcvr run --hmd openvr`` without a headset fails at once and clearly).
 """
+
 from __future__ import annotations
 
 import os
@@ -33,10 +34,10 @@ class HMDUnavailable(RuntimeError):
 
 @dataclass(frozen=True)
 class FramePose:
-    head: np.ndarray        # 4x4 head-to-tracking (the render loop applies the rig on top)
-    t_display: float        # predicted photon time, monotonic seconds
-    missed: int = 0         # vsyncs missed since the previous frame
-    pointers: tuple = ()    # per tracked controller: (origin xyz, unit direction xyz), scene frame before the rig
+    head: np.ndarray  # 4x4 head-to-tracking (the render loop applies the rig on top)
+    t_display: float  # predicted photon time, monotonic seconds
+    missed: int = 0  # vsyncs missed since the previous frame
+    pointers: tuple = ()  # per tracked controller: (origin xyz, unit direction xyz), scene frame before the rig
 
 
 def probe(kind: str) -> str | None:
@@ -44,6 +45,7 @@ def probe(kind: str) -> str | None:
         return None
     if kind == "openvr":
         from services.render.hmd.openvr_hmd import probe as p
+
         return p()
     if kind == "desktop":
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
@@ -62,9 +64,12 @@ def open_hmd(kind: str, *, scale: float, scene: dict, path: str | None = None, s
         raise HMDUnavailable(why)
     if kind == "simulated":
         from services.render.hmd.simulated import SimulatedHMD
+
         return SimulatedHMD(scale=scale, scene=scene, path=path, speed=speed)
     if kind == "openvr":
         from services.render.hmd.openvr_hmd import OpenVRHMD
+
         return OpenVRHMD(scale=scale)
     from services.render.hmd.desktop import DesktopHMD
+
     return DesktopHMD(scale=scale, scene=scene)

@@ -5,6 +5,7 @@ from the window's swap interval (or the simulated clock), keys and mouse publish
 for the interaction service. :func:`services.render.hmd.probe` refuses it without a display or glfw
 (neither is present on the development machines, so this path is not exercised in tests).
 """
+
 from __future__ import annotations
 
 import os
@@ -20,17 +21,19 @@ class DesktopHMD(SimulatedHMD):
     def __init__(self, *, scale: float, scene: dict):
         super().__init__(scale=scale, scene=scene)
         import glfw
+
         self.glfw = glfw
         display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or "?"
         try:
-            with warnings.catch_warnings():      # glfw warns (or raises) GLFWError: the sentence below says it
+            with warnings.catch_warnings():  # glfw warns (or raises) GLFWError: the sentence below says it
                 warnings.simplefilter("ignore")
                 ok = glfw.init()
         except Exception:
             ok = False
         if not ok:
-            raise HMDUnavailable(f"the desktop HMD cannot open display {display} (no display server "
-                                 "answers there); use --hmd simulated.")
+            raise HMDUnavailable(
+                f"the desktop HMD cannot open display {display} (no display server answers there); use --hmd simulated."
+            )
         glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 4)
         glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 5)
         glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
@@ -38,10 +41,11 @@ class DesktopHMD(SimulatedHMD):
         self.window = glfw.create_window(2 * w, h, "pcvr (left | right eye)", None, None)
         if not self.window:
             glfw.terminate()
-            raise HMDUnavailable(f"the desktop HMD cannot open an OpenGL 4.5 window on display {display}; "
-                                 "use --hmd simulated.")
+            raise HMDUnavailable(
+                f"the desktop HMD cannot open an OpenGL 4.5 window on display {display}; use --hmd simulated."
+            )
         glfw.make_context_current(self.window)
-        glfw.swap_interval(0)              # the 90 Hz clock is the simulated one
+        glfw.swap_interval(0)  # the 90 Hz clock is the simulated one
         self._keys: list = []
         self._last_cursor = None
         self._vao = None
@@ -50,6 +54,7 @@ class DesktopHMD(SimulatedHMD):
     def make_context(self):
         """The window's GL context (render uses it instead of a headless EGL one)."""
         import moderngl
+
         return moderngl.create_context(require=450)
 
     def _on_key(self, window, key, scancode, action, mods):
@@ -65,7 +70,9 @@ class DesktopHMD(SimulatedHMD):
             self._keys.append(("keyboard", "key", "quit", [1.0]))
         x, y = self.glfw.get_cursor_pos(self.window)
         if self._last_cursor is not None and self.glfw.get_mouse_button(self.window, 0):
-            self._keys.append(("mouse", "move", "look", [float(x - self._last_cursor[0]), float(y - self._last_cursor[1])]))
+            self._keys.append(
+                ("mouse", "move", "look", [float(x - self._last_cursor[0]), float(y - self._last_cursor[1])])
+            )
         self._last_cursor = (x, y)
         out, self._keys = self._keys, []
         return out
@@ -73,12 +80,14 @@ class DesktopHMD(SimulatedHMD):
     def submit(self, pipeline, ctx) -> None:
         """Both eyes side by side in the window: one full-screen triangle per eye, sampling its texture."""
         import moderngl
+
         if self._vao is None:
             prog = ctx.program(
                 vertex_shader="#version 450\nout vec2 uv;\nvoid main() { vec2 p = vec2((gl_VertexID << 1) & 2, "
-                              "gl_VertexID & 2); uv = p; gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0); }\n",
+                "gl_VertexID & 2); uv = p; gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0); }\n",
                 fragment_shader="#version 450\nuniform sampler2D tex;\nin vec2 uv;\nout vec4 color;\n"
-                                "void main() { color = vec4(texture(tex, uv).rgb, 1.0); }\n")
+                "void main() { color = vec4(texture(tex, uv).rgb, 1.0); }\n",
+            )
             self._vao = ctx.vertex_array(prog, [])
         w, h = self.size
         ctx.screen.use()

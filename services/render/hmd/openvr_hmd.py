@@ -6,6 +6,7 @@ runtime calls cannot run on the development machines (no headset); what they ret
 pure functions (projection tangents, hidden-area mesh to NDC, controller pose to a pick ray,
 button events) that the tests exercise with pyopenvr's own structures.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,6 +19,7 @@ class _quiet_stderr:
 
     def __enter__(self):
         import os
+
         self.saved = os.dup(2)
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 2)
@@ -25,6 +27,7 @@ class _quiet_stderr:
 
     def __exit__(self, *exc):
         import os
+
         os.dup2(self.saved, 2)
         os.close(self.saved)
 
@@ -58,6 +61,7 @@ BUTTON_GRIP, BUTTON_TOUCHPAD, BUTTON_TRIGGER = 2, 32, 33
 
 # ---- pure conversions (no runtime needed; tested in tests/services/render/hmd/test_hmd_openvr.py) ----
 
+
 def tangents_from_raw(left: float, right: float, top: float, bottom: float) -> tuple[float, float, float, float]:
     """``IVRSystem::GetProjectionRaw``'s (left, right, top, bottom) -> our (left, right, bottom, top).
 
@@ -87,8 +91,9 @@ def mesh_uv(mesh) -> list[tuple[float, float]]:
     """The vertices of an ``openvr.HiddenAreaMesh_t`` (three per triangle); none when the HMD has none."""
     if not mesh.pVertexData or not mesh.unTriangleCount:
         return []
-    return [(float(mesh.pVertexData[i].v[0]), float(mesh.pVertexData[i].v[1]))
-            for i in range(int(mesh.unTriangleCount) * 3)]
+    return [
+        (float(mesh.pVertexData[i].v[0]), float(mesh.pVertexData[i].v[1])) for i in range(int(mesh.unTriangleCount) * 3)
+    ]
 
 
 def m34(m) -> np.ndarray:
@@ -143,7 +148,7 @@ def pointer_rays(poses, is_controller) -> tuple:
     ``TrackedDevicePose_t`` array; ``is_controller(index)`` says which devices are controllers.
     Invalid poses are left out (a controller out of the base stations' view has no ray)."""
     rays = []
-    for i in range(1, len(poses)):               # 0 is the HMD
+    for i in range(1, len(poses)):  # 0 is the HMD
         p = poses[i]
         if not p.bPoseIsValid or not is_controller(i):
             continue
@@ -159,20 +164,26 @@ class OpenVRHMD:
 
     def __init__(self, *, scale: float):
         import openvr
+
         self.vr = openvr
         try:
             self.system = openvr.init(openvr.VRApplication_Scene)
-        except Exception as exc:     # openvr.error_code.InitError_*: no SteamVR, no headset, ...
-            raise HMDUnavailable(f"the openvr HMD could not start ({exc.__class__.__name__}: is SteamVR "
-                                 "running with a headset connected?); use --hmd simulated.") from None
+        except Exception as exc:  # openvr.error_code.InitError_*: no SteamVR, no headset, ...
+            raise HMDUnavailable(
+                f"the openvr HMD could not start ({exc.__class__.__name__}: is SteamVR "
+                "running with a headset connected?); use --hmd simulated."
+            ) from None
         self.compositor = openvr.VRCompositor()
         w, h = self.system.getRecommendedRenderTargetSize()
         self.size = (max(16, int(w * scale)), max(16, int(h * scale)))
         self.eyes = (openvr.Eye_Left, openvr.Eye_Right)
         self._poses = (openvr.TrackedDevicePose_t * openvr.k_unMaxTrackedDeviceCount)()
         try:
-            self.period = 1.0 / float(self.system.getFloatTrackedDeviceProperty(
-                openvr.k_unTrackedDeviceIndex_Hmd, openvr.Prop_DisplayFrequency_Float))
+            self.period = 1.0 / float(
+                self.system.getFloatTrackedDeviceProperty(
+                    openvr.k_unTrackedDeviceIndex_Hmd, openvr.Prop_DisplayFrequency_Float
+                )
+            )
         except Exception:
             self.period = 1.0 / 90.0
         self._tan = []
@@ -186,6 +197,7 @@ class OpenVRHMD:
 
     def wait_poses(self) -> FramePose:
         import time
+
         self.compositor.waitGetPoses(self._poses, None)
         hmd = self._poses[self.vr.k_unTrackedDeviceIndex_Hmd]
         head = TRACKING_TO_SCENE @ (m34(hmd.mDeviceToAbsoluteTracking) if hmd.bPoseIsValid else np.eye(4))
@@ -201,6 +213,7 @@ class OpenVRHMD:
 
     def projection(self, eye: int) -> np.ndarray:
         from services.render.hmd.optics import projection
+
         return projection(self._tan[eye])
 
     def tangents(self, eye: int) -> tuple:
@@ -220,7 +233,7 @@ class OpenVRHMD:
             except self.vr.error_code.CompositorError:
                 # e.g. DoNotHaveFocus (the dashboard is up): skip the frame, keep the loop running
                 self._submit_errors += 1
-        ctx.finish()                 # hand the driver the frame now (pyopenvr: glFlush after both submits)
+        ctx.finish()  # hand the driver the frame now (pyopenvr: glFlush after both submits)
 
     def poll_input(self) -> list:
         out = []
@@ -234,7 +247,8 @@ class OpenVRHMD:
             pose = axis = None
             if pressed and button in (BUTTON_TRIGGER, BUTTON_TOUCHPAD):
                 ok, state, tracked = self.system.getControllerStateWithPose(
-                    vr.TrackingUniverseStanding, event.trackedDeviceIndex)
+                    vr.TrackingUniverseStanding, event.trackedDeviceIndex
+                )
                 if ok and tracked.bPoseIsValid:
                     pose = m34(tracked.mDeviceToAbsoluteTracking)
                 if ok:

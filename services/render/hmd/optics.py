@@ -12,6 +12,7 @@ screen rectangle, corners included, so the mask covers everything outside the ci
 
 Matrices follow the column-vector convention (``clip = P @ V @ p``), float64, numpy row-major.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,19 +26,23 @@ from protocol.camera import projection_from_tangents
 @dataclass(frozen=True)
 class Optics:
     name: str
-    width: int                      # native per-eye pixels
+    width: int  # native per-eye pixels
     height: int
     hz: float
-    ipd: float                      # metres
-    tangents: tuple                 # per eye (left, right, bottom, top) tangents
-    visible_tan: float              # radius of the lens' visible circle, tangent units
+    ipd: float  # metres
+    tangents: tuple  # per eye (left, right, bottom, top) tangents
+    visible_tan: float  # radius of the lens' visible circle, tangent units
 
     def eye_size(self, scale: float) -> tuple[int, int]:
         return max(16, int(round(self.width * scale))), max(16, int(round(self.height * scale)))
 
 
 VIVE = Optics(
-    name="HTC Vive (simulated)", width=1080, height=1200, hz=90.0, ipd=0.063,
+    name="HTC Vive (simulated)",
+    width=1080,
+    height=1200,
+    hz=90.0,
+    ipd=0.063,
     tangents=((-1.3963, 1.2443, -1.4703, 1.4690), (-1.2443, 1.3963, -1.4703, 1.4690)),
     visible_tan=1.52,
 )
@@ -80,7 +85,7 @@ def look_at_angles(eye, target) -> tuple[float, float]:
 def hidden_area_mesh(tangents, visible_tan: float, segments: int = 48) -> np.ndarray:
     """(n, 2) float32 NDC vertices, three per triangle, covering the screen outside the lens circle."""
     l, r, b, t = tangents
-    cx, cy = -(r + l) / (r - l), -(t + b) / (t - b)          # optical axis in NDC
+    cx, cy = -(r + l) / (r - l), -(t + b) / (t - b)  # optical axis in NDC
     rx, ry = visible_tan * 2.0 / (r - l), visible_tan * 2.0 / (t - b)
     corners = [math.atan2(sy - cy, sx - cx) for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
     angles = sorted(set([2 * math.pi * i / segments - math.pi for i in range(segments)] + corners))
@@ -88,8 +93,10 @@ def hidden_area_mesh(tangents, visible_tan: float, segments: int = 48) -> np.nda
 
     def boundary(a: float) -> tuple[float, float, float]:
         dx, dy = math.cos(a), math.sin(a)
-        s = min(((1 if dx > 0 else -1) - cx) / dx if abs(dx) > 1e-12 else math.inf,
-                ((1 if dy > 0 else -1) - cy) / dy if abs(dy) > 1e-12 else math.inf)
+        s = min(
+            ((1 if dx > 0 else -1) - cx) / dx if abs(dx) > 1e-12 else math.inf,
+            ((1 if dy > 0 else -1) - cy) / dy if abs(dy) > 1e-12 else math.inf,
+        )
         return cx + dx * s, cy + dy * s, s
 
     tris = []
@@ -109,6 +116,7 @@ def hidden_area_mesh(tangents, visible_tan: float, segments: int = 48) -> np.nda
 def hidden_fraction(mesh: np.ndarray) -> float:
     """Share of the screen (NDC area 4) the mesh covers."""
     v = mesh.reshape(-1, 3, 2).astype(np.float64)
-    a = 0.5 * np.abs((v[:, 1, 0] - v[:, 0, 0]) * (v[:, 2, 1] - v[:, 0, 1])
-                     - (v[:, 2, 0] - v[:, 0, 0]) * (v[:, 1, 1] - v[:, 0, 1]))
+    a = 0.5 * np.abs(
+        (v[:, 1, 0] - v[:, 0, 0]) * (v[:, 2, 1] - v[:, 0, 1]) - (v[:, 2, 0] - v[:, 0, 0]) * (v[:, 1, 1] - v[:, 0, 1])
+    )
     return float(a.sum() / 4.0)

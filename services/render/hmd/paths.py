@@ -7,14 +7,15 @@ across the long axis, looking ahead and down), ``overview`` (static, from the so
 A file path (JSON list of ``{"t", "position", "yaw", "pitch"}`` or CSV ``t,x,y,z,yaw,pitch``) is
 replayed with linear interpolation, so a head path recorded on a real headset replays exactly.
 """
+
 from __future__ import annotations
 
 import csv
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -27,7 +28,7 @@ BUILTIN = ("overview", "orbit", "flyover")
 @dataclass(frozen=True)
 class Path_:
     name: str
-    duration: float                         # seconds of one pass (inf for static)
+    duration: float  # seconds of one pass (inf for static)
     at: Callable[[float], HeadPose]
 
 
@@ -57,6 +58,7 @@ def builtin(name: str, scene: dict) -> Path_:
             eye = np.array([c[0] + radius * math.cos(a), c[1] + radius * math.sin(a), height])
             yaw, pitch = look_at_angles(eye, c)
             return eye, yaw, pitch
+
         return Path_(name, period, orbit)
     if name == "flyover":
         axis = 0 if (hi[0] - lo[0]) >= (hi[1] - lo[1]) else 1
@@ -70,6 +72,7 @@ def builtin(name: str, scene: dict) -> Path_:
         def fly(t: float) -> HeadPose:
             f = min(max(t / duration, 0.0), 1.0)
             return start + (end - start) * f, yaw, -30.0
+
         return Path_(name, duration, fly)
     raise KeyError(name)
 
@@ -94,6 +97,7 @@ def from_file(path: str | Path) -> Path_:
         tt = t + t0
         v = [np.interp(tt, a[:, 0], a[:, i]) for i in range(1, 6)]
         return np.array(v[:3]), v[3], v[4]
+
     return Path_(p.name, float(a[-1, 0] - t0), at)
 
 

@@ -9,6 +9,7 @@ The head is either held still (``set_pose``) or follows a path (``play_path``: b
 recorded file, see :mod:`paths`). The rendered size is ``scale`` times the Vive's 1080x1200 per
 eye (tests and the demo on llvmpipe use 0.15, i.e. 162x180; a GPU runs 1.0 or more).
 """
+
 from __future__ import annotations
 
 import time
@@ -23,8 +24,7 @@ from services.render.hmd.optics import VIVE, eye_offset, head_matrix, hidden_are
 class SimulatedHMD:
     kind = "simulated"
 
-    def __init__(self, *, scale: float, scene: dict, path: str | None = None, speed: float = 1.0,
-                 optics=VIVE):
+    def __init__(self, *, scale: float, scene: dict, path: str | None = None, speed: float = 1.0, optics=VIVE):
         self.optics = optics
         self.scene = scene
         self.size = optics.eye_size(scale)
@@ -50,8 +50,7 @@ class SimulatedHMD:
     def play_path(self, spec: str, speed: float = 1.0, loop: bool = True) -> dict:
         self._path = P.resolve(spec, self.scene)
         self._path_t0, self._speed, self._loop = time.monotonic(), float(speed), bool(loop)
-        return {"path": self._path.name, "duration_s": self._path.duration / max(self._speed, 1e-9),
-                "loop": self._loop}
+        return {"path": self._path.name, "duration_s": self._path.duration / max(self._speed, 1e-9), "loop": self._loop}
 
     def head_at(self, t: float):
         if self._path is None:
@@ -66,8 +65,12 @@ class SimulatedHMD:
         if self._path is None:
             return {"path": None}
         s = (time.monotonic() - self._path_t0) * self._speed
-        return {"path": self._path.name, "elapsed_s": s, "duration_s": self._path.duration,
-                "done": (not self._loop) and s >= self._path.duration}
+        return {
+            "path": self._path.name,
+            "elapsed_s": s,
+            "duration_s": self._path.duration,
+            "done": (not self._loop) and s >= self._path.duration,
+        }
 
     # ---- the compositor's side ---------------------------------------------------------------
     def wait_poses(self) -> FramePose:

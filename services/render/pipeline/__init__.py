@@ -27,9 +27,18 @@ Two point paths (config ``point_path``):
 compute-shader rasterizer of 1 px points: atomic-max depth words, then the winners' colours,
 resolved into the g-buffer so the post chain runs unchanged; shaders/points_compute.glsl).
 """
+
 from .pipeline import PointPipeline, notes_for
 from .programs import Options, options_from
 from .views import hidden_area_ring, look_at, near_of, perspective
 
-__all__ = ["PointPipeline", "perspective", "look_at", "hidden_area_ring", "near_of", "Options", "options_from",
-           "notes_for"]
+__all__ = [
+    "Options",
+    "PointPipeline",
+    "hidden_area_ring",
+    "look_at",
+    "near_of",
+    "notes_for",
+    "options_from",
+    "perspective",
+]

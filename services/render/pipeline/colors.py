@@ -6,31 +6,32 @@ pixel against the same table the shader was built from. ASPRS does not standardi
 class codes (LAS 1.4 R15, classes 0-18); the colours below follow the common viewer convention
 (ground brown, vegetation greens from low to high, buildings orange-red, water blue, ...).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 #: ASPRS LAS 1.4 R15 standard classes 0-18 -> (name, sRGB 0..255)
 ASPRS_CLASSES: tuple[tuple[str, tuple[int, int, int]], ...] = (
-    ("created, never classified", (160, 160, 160)),   # 0
-    ("unclassified", (200, 200, 200)),                # 1
-    ("ground", (150, 100, 50)),                       # 2 brown
-    ("low vegetation", (140, 210, 90)),               # 3 light green
-    ("medium vegetation", (60, 170, 40)),             # 4 green
-    ("high vegetation", (20, 110, 20)),               # 5 dark green
-    ("building", (230, 90, 40)),                      # 6 orange-red
-    ("low point (noise)", (255, 0, 255)),             # 7 magenta
-    ("reserved", (120, 120, 120)),                    # 8
-    ("water", (30, 100, 230)),                        # 9 blue
-    ("rail", (110, 60, 130)),                         # 10
-    ("road surface", (80, 80, 80)),                   # 11 asphalt
-    ("reserved", (120, 120, 120)),                    # 12
-    ("wire - guard (shield)", (250, 230, 0)),         # 13
-    ("wire - conductor (phase)", (250, 200, 0)),      # 14
-    ("transmission tower", (200, 40, 40)),            # 15
-    ("wire-structure connector", (250, 150, 0)),      # 16
-    ("bridge deck", (170, 140, 110)),                 # 17
-    ("high noise", (255, 0, 160)),                    # 18
+    ("created, never classified", (160, 160, 160)),  # 0
+    ("unclassified", (200, 200, 200)),  # 1
+    ("ground", (150, 100, 50)),  # 2 brown
+    ("low vegetation", (140, 210, 90)),  # 3 light green
+    ("medium vegetation", (60, 170, 40)),  # 4 green
+    ("high vegetation", (20, 110, 20)),  # 5 dark green
+    ("building", (230, 90, 40)),  # 6 orange-red
+    ("low point (noise)", (255, 0, 255)),  # 7 magenta
+    ("reserved", (120, 120, 120)),  # 8
+    ("water", (30, 100, 230)),  # 9 blue
+    ("rail", (110, 60, 130)),  # 10
+    ("road surface", (80, 80, 80)),  # 11 asphalt
+    ("reserved", (120, 120, 120)),  # 12
+    ("wire - guard (shield)", (250, 230, 0)),  # 13
+    ("wire - conductor (phase)", (250, 200, 0)),  # 14
+    ("transmission tower", (200, 40, 40)),  # 15
+    ("wire-structure connector", (250, 150, 0)),  # 16
+    ("bridge deck", (170, 140, 110)),  # 17
+    ("high noise", (255, 0, 160)),  # 18
 )
 #: the opaque clear colour behind the points (sRGB 0..255, alpha 255): a dark grey-blue night sky,
 #: so an image read back or saved as PNG is never transparent (alpha 0 read as white by viewers)
@@ -42,19 +43,35 @@ OTHER_CLASS = (255, 255, 255)
 
 #: return number 1..7 (index 0: return number 0 / invalid; >7 clamps to 7)
 RETURN_COLORS: tuple[tuple[int, int, int], ...] = (
-    (128, 128, 128), (230, 50, 50), (50, 200, 50), (50, 90, 230),
-    (230, 200, 40), (200, 60, 200), (40, 200, 200), (255, 255, 255),
+    (128, 128, 128),
+    (230, 50, 50),
+    (50, 200, 50),
+    (50, 90, 230),
+    (230, 200, 40),
+    (200, 60, 200),
+    (40, 200, 200),
+    (255, 255, 255),
 )
 
 #: elevation ramp stops, evenly spaced from elevation.min (t=0) to elevation.max (t=1)
 ELEVATION_RAMP: tuple[tuple[int, int, int], ...] = (
-    (40, 30, 140), (30, 130, 200), (60, 190, 90), (240, 220, 60), (200, 40, 30),
+    (40, 30, 140),
+    (30, 130, 200),
+    (60, 190, 90),
+    (240, 220, 60),
+    (200, 40, 30),
 )
 
 #: node depth (LoD level) -> colour, level modulo the table length
 LEVEL_COLORS: tuple[tuple[int, int, int], ...] = (
-    (230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200),
-    (245, 130, 48), (145, 30, 180), (70, 240, 240), (240, 50, 230),
+    (230, 25, 75),
+    (60, 180, 75),
+    (255, 225, 25),
+    (0, 130, 200),
+    (245, 130, 48),
+    (145, 30, 180),
+    (70, 240, 240),
+    (240, 50, 230),
 )
 
 #: a node whose resident attribute does not match the active scheme yet (re-upload pending)

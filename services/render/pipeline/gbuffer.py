@@ -9,6 +9,7 @@ buffer, resolved into the g-buffer the same way. Any post pass adds two
 ping-pong colour targets; hole filling (the one pass that rewrites depth) adds two R32F depth
 targets. Each eye's final image gets its own texture for submission to the HMD.
 """
+
 from __future__ import annotations
 
 import moderngl
@@ -38,7 +39,7 @@ class GBuffer:
         self.fbo = self._own(ctx.framebuffer([self.color], self.depth))
         self.ms_fbo = None
         if self.msaa:
-            self.ms_color = self._own(ctx.texture(self.size, 4, samples=self.msaa))   # no sampler state
+            self.ms_color = self._own(ctx.texture(self.size, 4, samples=self.msaa))  # no sampler state
             self.ms_depth = self._depth(depth32f(ctx, self.size, samples=self.msaa), multisample=True)
             self.ms_fbo = self._own(ctx.framebuffer([self.ms_color], self.ms_depth))
         self.ping: list[moderngl.Texture] = []
@@ -49,23 +50,27 @@ class GBuffer:
             self.ping_depth = [self._tex(ctx.texture(self.size, 1, dtype="f4")) for _ in range(2)]
         self.point_path = opts.point_path
         self.cs_depth = self.cs_color = None
-        if opts.point_path == "compute":       # the compute rasterizer's depth words and colours
+        if opts.point_path == "compute":  # the compute rasterizer's depth words and colours
             px = self.size[0] * self.size[1]
-            self.cs_depth = self._own(ctx.buffer(bytes(px * 4)))       # zeros; resolve keeps it cleared
+            self.cs_depth = self._own(ctx.buffer(bytes(px * 4)))  # zeros; resolve keeps it cleared
             self.cs_color = self._own(ctx.buffer(reserve=px * 4))
         self.eye_color = [self._tex(ctx.texture(self.eye_size, 4)) for _ in range(2)]
         self.eye_fbo = [self._own(ctx.framebuffer([t])) for t in self.eye_color]
         self._fbos: dict[tuple, moderngl.Framebuffer] = {}
 
     def matches(self, eye_size, opts: Options) -> bool:
-        return (tuple(eye_size) == self.eye_size and opts.msaa == self.msaa
-                and bool(opts.post_chain) == self.has_post and opts.fill == self.has_fill_depth
-                and opts.point_path == self.point_path)
+        return (
+            tuple(eye_size) == self.eye_size
+            and opts.msaa == self.msaa
+            and bool(opts.post_chain) == self.has_post
+            and opts.fill == self.has_fill_depth
+            and opts.point_path == self.point_path
+        )
 
     @property
     def point_target(self) -> moderngl.Framebuffer:
         if self.point_path == "compute":
-            return self.fbo                    # the mask goes straight into the g-buffer
+            return self.fbo  # the mask goes straight into the g-buffer
         return self.ms_fbo if self.ms_fbo is not None else self.fbo
 
     def target(self, color: moderngl.Texture, depth: moderngl.Texture | None = None) -> moderngl.Framebuffer:
@@ -79,8 +84,8 @@ class GBuffer:
     def nbytes(self) -> int:
         w, h = self.size
         px = w * h
-        total = px * 4 + px * 4 + px * 4          # colour, depth, the two eye images
-        total += self.msaa * px * 8                  # multisampled colour + depth
+        total = px * 4 + px * 4 + px * 4  # colour, depth, the two eye images
+        total += self.msaa * px * 8  # multisampled colour + depth
         total += len(self.ping) * px * 4 + len(self.ping_depth) * px * 4
         total += (px * 8) if self.cs_depth is not None else 0
         return total
@@ -93,9 +98,9 @@ class GBuffer:
         return self._own(_nearest(tex))
 
     def _depth(self, tex, multisample: bool = False):
-        if not multisample:            # sampler state is invalid on multisample textures
+        if not multisample:  # sampler state is invalid on multisample textures
             _nearest(tex)
-            tex.compare_func = ""      # sample raw depth, not a shadow comparison
+            tex.compare_func = ""  # sample raw depth, not a shadow comparison
         return self._own(tex)
 
     def release(self) -> None:

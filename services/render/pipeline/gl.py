@@ -5,11 +5,12 @@ both (zero-to-one clip depth, a float depth buffer whose precision then peaks fa
 functions are resolved with ``eglGetProcAddress`` / ``glXGetProcAddress`` for the context that is
 current, which is the moderngl context the pipeline was given.
 """
+
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
-from functools import lru_cache
+from functools import cache
 
 import moderngl
 
@@ -33,7 +34,7 @@ class GLUnavailable(RuntimeError):
     """The GL implementation lacks something the pipeline needs (one sentence)."""
 
 
-@lru_cache(maxsize=None)
+@cache
 def _loader():
     for lib, fn in (("EGL", "eglGetProcAddress"), ("GL", "glXGetProcAddress")):
         path = ctypes.util.find_library(lib) or {"EGL": "libEGL.so.1", "GL": "libGL.so.1"}[lib]
@@ -48,7 +49,7 @@ def _loader():
     raise GLUnavailable("neither libEGL nor libGL could be loaded to resolve GL functions.")
 
 
-@lru_cache(maxsize=None)
+@cache
 def proc(name: str, *argtypes, restype=None):
     addr = _loader()(name.encode())
     if not addr:
@@ -80,12 +81,23 @@ def depth32f(ctx: moderngl.Context, size: tuple[int, int], samples: int = 0) -> 
     if samples:
         bind(GL_TEXTURE_2D_MULTISAMPLE, tex.glo)
         proc("glTexImage2DMultisample", _c_uint, ctypes.c_int, _c_uint, ctypes.c_int, ctypes.c_int, ctypes.c_ubyte)(
-            GL_TEXTURE_2D_MULTISAMPLE, samples, GL_DEPTH_COMPONENT32F, w, h, GL_TRUE)
+            GL_TEXTURE_2D_MULTISAMPLE, samples, GL_DEPTH_COMPONENT32F, w, h, GL_TRUE
+        )
         bind(GL_TEXTURE_2D_MULTISAMPLE, 0)
     else:
         bind(GL_TEXTURE_2D, tex.glo)
-        proc("glTexImage2D", _c_uint, _c_int, _c_int, ctypes.c_int, ctypes.c_int, _c_int, _c_uint, _c_uint, ctypes.c_void_p)(
-            GL_TEXTURE_2D, 0, GL_DEPTH_COMPONENT32F, w, h, 0, GL_DEPTH_COMPONENT, GL_FLOAT, None)
+        proc(
+            "glTexImage2D",
+            _c_uint,
+            _c_int,
+            _c_int,
+            ctypes.c_int,
+            ctypes.c_int,
+            _c_int,
+            _c_uint,
+            _c_uint,
+            ctypes.c_void_p,
+        )(GL_TEXTURE_2D, 0, GL_DEPTH_COMPONENT32F, w, h, 0, GL_DEPTH_COMPONENT, GL_FLOAT, None)
         bind(GL_TEXTURE_2D, 0)
     return tex
 
@@ -95,7 +107,8 @@ def internal_format(tex: moderngl.Texture) -> int:
     v = _c_int()
     bind(GL_TEXTURE_2D, tex.glo)
     proc("glGetTexLevelParameteriv", _c_uint, _c_int, _c_uint, ctypes.POINTER(_c_int))(
-        GL_TEXTURE_2D, 0, GL_TEXTURE_INTERNAL_FORMAT, ctypes.byref(v))
+        GL_TEXTURE_2D, 0, GL_TEXTURE_INTERNAL_FORMAT, ctypes.byref(v)
+    )
     bind(GL_TEXTURE_2D, 0)
     return v.value
 
@@ -108,8 +121,24 @@ def require(ctx: moderngl.Context) -> None:
 
 def copy_image(src: moderngl.Texture, src_xy: tuple[int, int], dst: moderngl.Texture, size: tuple[int, int]) -> None:
     """glCopyImageSubData of a region (same format): a plain copy, no draw (memcpy on llvmpipe)."""
-    f = proc("glCopyImageSubData", _c_uint, _c_uint, _c_int, _c_int, _c_int, _c_int,
-             _c_uint, _c_uint, _c_int, _c_int, _c_int, _c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int)
+    f = proc(
+        "glCopyImageSubData",
+        _c_uint,
+        _c_uint,
+        _c_int,
+        _c_int,
+        _c_int,
+        _c_int,
+        _c_uint,
+        _c_uint,
+        _c_int,
+        _c_int,
+        _c_int,
+        _c_int,
+        ctypes.c_int,
+        ctypes.c_int,
+        ctypes.c_int,
+    )
     f(src.glo, GL_TEXTURE_2D, 0, src_xy[0], src_xy[1], 0, dst.glo, GL_TEXTURE_2D, 0, 0, 0, 0, size[0], size[1], 1)
 
 

@@ -4,10 +4,11 @@ depth before any point, so points there fail the depth test early.
 The mesh comes with every frame's eye (the HMD's own); its GL buffer is kept per eye and rebuilt
 only when the mesh's bytes change, so a frame costs one small draw per eye.
 """
+
 from __future__ import annotations
 
-import numpy as np
 import moderngl
+import numpy as np
 
 
 class HiddenAreaMask:

@@ -9,11 +9,12 @@ eye gets its own disparity). A dark backdrop keeps the text legible over any col
 depth test: a label is read, not occluded. The program compiles on the first label (an overlay
 without measurements never builds the atlas).
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from functools import lru_cache
-from typing import Sequence
 
 import moderngl
 import numpy as np
@@ -23,9 +24,9 @@ from .passes import set_uniform
 CHARS = "".join(chr(c) for c in range(32, 127))
 TEXT_COLOR = (1.0, 1.0, 1.0, 1.0)
 BACKDROP_COLOR = (0.08, 0.08, 0.08, 0.78)
-PAD_PX = 2                      # backdrop margin around the text
-LIFT_PX = 6                     # gap between the midpoint and the label's lower edge
-_FLOATS = 8                     # px, py, u, v, r, g, b, a
+PAD_PX = 2  # backdrop margin around the text
+LIFT_PX = 6  # gap between the midpoint and the label's lower edge
+_FLOATS = 8  # px, py, u, v, r, g, b, a
 
 
 def font_px(eye_height: int) -> int:
@@ -67,8 +68,17 @@ def atlas_for(px: int) -> GlyphAtlas:
 def _quad(x0, y0, x1, y1, u0, v0, u1, v1, rgba) -> np.ndarray:
     """Two triangles; (x0, y0) bottom left in pixels, v0 the atlas row at the top edge."""
     c = list(rgba)
-    return np.array([[x0, y0, u0, v1, *c], [x1, y0, u1, v1, *c], [x1, y1, u1, v0, *c],
-                     [x0, y0, u0, v1, *c], [x1, y1, u1, v0, *c], [x0, y1, u0, v0, *c]], np.float32)
+    return np.array(
+        [
+            [x0, y0, u0, v1, *c],
+            [x1, y0, u1, v1, *c],
+            [x1, y1, u1, v0, *c],
+            [x0, y0, u0, v1, *c],
+            [x1, y1, u1, v0, *c],
+            [x0, y1, u0, v0, *c],
+        ],
+        np.float32,
+    )
 
 
 def layout(text: str, atlas: GlyphAtlas) -> np.ndarray:
@@ -85,8 +95,19 @@ def layout(text: str, atlas: GlyphAtlas) -> np.ndarray:
         if c != " ":
             cx, cy = atlas.origin[c]
             x0 = round(pen) - 1
-            out.append(_quad(x0, top - PAD_PX - atlas.line_h, x0 + atlas.cell_w, top - PAD_PX,
-                             cx / w, cy / h, (cx + atlas.cell_w) / w, (cy + atlas.line_h) / h, TEXT_COLOR))
+            out.append(
+                _quad(
+                    x0,
+                    top - PAD_PX - atlas.line_h,
+                    x0 + atlas.cell_w,
+                    top - PAD_PX,
+                    cx / w,
+                    cy / h,
+                    (cx + atlas.cell_w) / w,
+                    (cy + atlas.line_h) / h,
+                    TEXT_COLOR,
+                )
+            )
         pen += atlas.advance[c]
     return np.concatenate(out)
 
@@ -95,10 +116,10 @@ class Labels:
     def __init__(self, ctx: moderngl.Context, programs):
         self.ctx = ctx
         self.programs = programs
-        self.anchors = np.zeros((0, 3), np.float64)      # scene, float64
+        self.anchors = np.zeros((0, 3), np.float64)  # scene, float64
         self._homogeneous = np.zeros((0, 4), np.float64)
         self.texts: list[str] = []
-        self._laid: tuple[int, np.ndarray, np.ndarray] | None = None   # (font px, vertices, label of each)
+        self._laid: tuple[int, np.ndarray, np.ndarray] | None = None  # (font px, vertices, label of each)
         self._prog = self._tex = self._buf = self._vao = None
         self._cap = 0
 
@@ -181,7 +202,7 @@ class Labels:
         for e, part in enumerate(per_eye):
             if len(part):
                 target.viewport = (0, 0, len(eyes) * w, h)
-                target.scissor = (e * w, 0, w, h)         # a label at an eye's edge stays in that eye
+                target.scissor = (e * w, 0, w, h)  # a label at an eye's edge stays in that eye
                 self._vao.render(moderngl.TRIANGLES, vertices=len(part), first=first)
             first += len(part)
         target.scissor = None

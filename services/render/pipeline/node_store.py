@@ -13,10 +13,11 @@ key -> row lookup (``searchsorted``), so a frame never loops over nodes in Pytho
 Which nodes are resident is not decided here: the render service's ``Residency`` uploads and
 evicts, and reads the free ranges back through ``PointPipeline.pool_stats``.
 """
+
 from __future__ import annotations
 
-import numpy as np
 import moderngl
+import numpy as np
 
 from protocol.point_layout import SlotLayout
 
@@ -54,12 +55,12 @@ class NodeStore:
         # level, cloud (model matrix index), layout code, count, first point; counts and offsets
         # < 2**53 are exact.
         self.record = np.zeros((n, 9), np.float64)
-        self.models: list[np.ndarray] = []               # per cloud model matrix (float64)
+        self.models: list[np.ndarray] = []  # per cloud model matrix (float64)
         self._model_ids: dict[bytes, int] = {}
-        self.z_range = np.array([np.inf, -np.inf])       # world elevation of resident points
+        self.z_range = np.array([np.inf, -np.inf])  # world elevation of resident points
         self._sorted_keys = np.zeros(0, np.int64)
         self._sorted_rows = np.zeros(0, np.int64)
-        self._dense = np.full(1024, -1, np.int32)        # key -> row for small non-negative keys
+        self._dense = np.full(1024, -1, np.int32)  # key -> row for small non-negative keys
         self._dirty = True
 
     # -- bookkeeping -------------------------------------------------------------------------

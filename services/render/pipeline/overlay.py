@@ -14,26 +14,27 @@ and eye they go through that eye's float64 view matrix on the CPU, and only the 
 node origins of :mod:`frame`. The per-frame cost is one small numpy product per eye and at most
 four draws; an empty overlay costs nothing.
 """
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
-import numpy as np
 import moderngl
+import numpy as np
 
 from .labels import Labels
 from .passes import set_uniform
 
-MARKER_COLOR = (255, 0, 255)                # picked points: magenta, rare in scanned colours
+MARKER_COLOR = (255, 0, 255)  # picked points: magenta, rare in scanned colours
 #: one colour per measurement, in order (cycled)
 LINE_COLORS = ((255, 214, 0), (0, 229, 255), (255, 128, 0), (118, 255, 3), (255, 64, 129), (255, 255, 255))
-MARKER_PX = 11.0                            # marker diameter in pixels
-LINE_PX = 2.0                               # line width where the GL honours it (core: may stay 1)
-DEPTH_BIAS = 0.03                           # relative distance: the scene may be this much nearer
-HIDDEN_ALPHA = 0.35                         # opacity of a line's hidden parts
-POINTER_COLOR = (90, 190, 255)              # controller pointer rays
-POINTER_LENGTH = 200.0                      # scene units a pointer ray is drawn for (behind surfaces: faint)
-_STRIDE = 7 * 4                             # vec3 position + vec4 colour, float32
+MARKER_PX = 11.0  # marker diameter in pixels
+LINE_PX = 2.0  # line width where the GL honours it (core: may stay 1)
+DEPTH_BIAS = 0.03  # relative distance: the scene may be this much nearer
+HIDDEN_ALPHA = 0.35  # opacity of a line's hidden parts
+POINTER_COLOR = (90, 190, 255)  # controller pointer rays
+POINTER_LENGTH = 200.0  # scene units a pointer ray is drawn for (behind surfaces: faint)
+_STRIDE = 7 * 4  # vec3 position + vec4 colour, float32
 
 
 class OverlayPass:
@@ -41,12 +42,12 @@ class OverlayPass:
         self.ctx = ctx
         self.marker_prog = programs.get("overlay", {"MARKER": True})
         self.line_prog = programs.get("overlay", {})
-        self.points = np.zeros((0, 3), np.float64)            # scene, float64
-        self.segments = np.zeros((0, 2), np.int64)            # indices into points
+        self.points = np.zeros((0, 3), np.float64)  # scene, float64
+        self.segments = np.zeros((0, 2), np.int64)  # indices into points
         self.point_colors = np.zeros((0, 4), np.float32)
         self.segment_colors = np.zeros((0, 4), np.float32)
         self._keep = np.zeros(0, bool)
-        self.pointers = np.zeros((0, 2, 3), np.float64)       # (k, start/end, xyz) scene, float64
+        self.pointers = np.zeros((0, 2, 3), np.float64)  # (k, start/end, xyz) scene, float64
         self._cap = 0
         self._buf = None
         self._vaos = None
@@ -83,7 +84,7 @@ class OverlayPass:
         if labels is not None and len(texts) != len(s):
             raise ValueError(f"overlay labels: {len(texts)} for {len(s)} measurements.")
         keep = np.isfinite(p).all(axis=1)
-        if not keep.all():                                     # a non-finite point is dropped, with its lines
+        if not keep.all():  # a non-finite point is dropped, with its lines
             ok = keep[s].all(axis=1)
             s = s[ok]
             texts = [t for t, k in zip(texts, ok) if k]
@@ -102,24 +103,26 @@ class OverlayPass:
         self.release()
         self._cap = max(64, 1 << int(np.ceil(np.log2(max(vertices, 1)))))
         self._buf = self.ctx.buffer(reserve=self._cap * _STRIDE)
-        self._vaos = tuple(self.ctx.vertex_array(prog, [(self._buf, "3f 4f", "in_pos", "in_color")])
-                           for prog in (self.marker_prog, self.line_prog))
+        self._vaos = tuple(
+            self.ctx.vertex_array(prog, [(self._buf, "3f 4f", "in_pos", "in_color")])
+            for prog in (self.marker_prog, self.line_prog)
+        )
 
     def vertices(self, view: np.ndarray) -> np.ndarray:
         """(markers + 2 * (lines + pointers), 7) float32 of one eye: eye-space positions (float64
         on the CPU, cast at the end) and colours; the markers come first."""
         v = np.asarray(view, np.float64).reshape(4, 4)
-        eye = self.points @ v[:3, :3].T + v[:3, 3]              # float64: scene -> eye, no jitter
+        eye = self.points @ v[:3, :3].T + v[:3, 3]  # float64: scene -> eye, no jitter
         n_m, n_l = int(self._keep.sum()), 2 * len(self.segments)
         out = np.empty((n_m + n_l + 2 * len(self.pointers), 7), np.float32)
         out[:n_m, :3] = eye[self._keep]
         out[:n_m, 3:] = self.point_colors[self._keep]
         if n_l:
-            out[n_m:n_m + n_l, :3] = eye[self.segments.ravel()]
-            out[n_m:n_m + n_l, 3:] = np.repeat(self.segment_colors, 2, axis=0)
+            out[n_m : n_m + n_l, :3] = eye[self.segments.ravel()]
+            out[n_m : n_m + n_l, 3:] = np.repeat(self.segment_colors, 2, axis=0)
         if len(self.pointers):
-            out[n_m + n_l:, :3] = self.pointers.reshape(-1, 3) @ v[:3, :3].T + v[:3, 3]
-            out[n_m + n_l:, 3:] = (*np.asarray(POINTER_COLOR) / 255.0, 1.0)
+            out[n_m + n_l :, :3] = self.pointers.reshape(-1, 3) @ v[:3, :3].T + v[:3, 3]
+            out[n_m + n_l :, 3:] = (*np.asarray(POINTER_COLOR) / 255.0, 1.0)
         return out
 
     def draw(self, target: moderngl.Framebuffer, depth: moderngl.Texture, eyes: Sequence, eye_size) -> None:
@@ -149,7 +152,7 @@ class OverlayPass:
         ctx.line_width = LINE_PX
         self._each_eye(target, eyes, eye_size, self.line_prog, self._vaos[1], moderngl.LINES, n_m, n - n_m, n)
         ctx.line_width = 1.0
-        self.labels.draw(target, eyes, eye_size)               # over the lines, under the markers
+        self.labels.draw(target, eyes, eye_size)  # over the lines, under the markers
         ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         ctx.enable(moderngl.BLEND | moderngl.PROGRAM_POINT_SIZE)
         ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA

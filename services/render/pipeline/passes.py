@@ -6,10 +6,11 @@ order is free, as in the paper's recursive post-processing stage - and ping-pong
 colour targets; hole filling writes depth too (two R32F targets), so passes after it see the
 filled depth. The separable passes (fill, blur) are two 1-D passes each, as in the paper.
 """
+
 from __future__ import annotations
 
-import numpy as np
 import moderngl
+import numpy as np
 
 from .gbuffer import GBuffer
 from .gl import copy_image
@@ -50,8 +51,14 @@ class Passes:
             vao = self._vaos[prog.glo] = self.ctx.vertex_array(prog, [])
         return vao
 
-    def _draw(self, variant: str, fbo: moderngl.Framebuffer, textures: dict[str, moderngl.Texture],
-              uniforms: dict, viewport=None) -> None:
+    def _draw(
+        self,
+        variant: str,
+        fbo: moderngl.Framebuffer,
+        textures: dict[str, moderngl.Texture],
+        uniforms: dict,
+        viewport=None,
+    ) -> None:
         prog = self.programs.post(variant)
         fbo.use()
         fbo.viewport = viewport or (0, 0) + fbo.size
@@ -65,7 +72,7 @@ class Passes:
     def resolve(self, gb: GBuffer) -> None:
         """Multisampled point image -> g-buffer colour + depth (closest sample)."""
         ctx = self.ctx
-        ctx.depth_func = "1"                      # always: every pixel gets the resolved depth
+        ctx.depth_func = "1"  # always: every pixel gets the resolved depth
         self._draw("resolve", gb.fbo, {"u_color": gb.ms_color, "u_depth": gb.ms_depth}, {"u_samples": gb.msaa})
         ctx.depth_func = ">"
 
@@ -91,8 +98,12 @@ class Passes:
 
         for name in o.post_chain:
             if name == "fill":
-                u = dict(common, u_half=o.fill_kernel // 2, u_threshold=float(o.fill_threshold),
-                         u_min_neighbors=int(o.fill_min_neighbors))
+                u = dict(
+                    common,
+                    u_half=o.fill_kernel // 2,
+                    u_threshold=float(o.fill_threshold),
+                    u_min_neighbors=int(o.fill_min_neighbors),
+                )
                 for axis in ("fill_x", "fill_y"):
                     c, d = out(True)
                     self._draw(axis, gb.target(c, d), {"u_color": color, "u_depth": depth}, u)
@@ -105,15 +116,28 @@ class Passes:
                     color = c
             elif name == "edl":
                 c, _ = out(False)
-                self._draw("edl", gb.target(c), {"u_color": color, "u_depth": depth},
-                           dict(common, u_radius=float(o.edl_radius), u_strength=float(o.edl_strength)))
+                self._draw(
+                    "edl",
+                    gb.target(c),
+                    {"u_color": color, "u_depth": depth},
+                    dict(common, u_radius=float(o.edl_radius), u_strength=float(o.edl_strength)),
+                )
                 color = c
             elif name == "ssao":
                 pinfo = np.array([[p[0, 0], p[1, 1], p[0, 2], p[1, 2]] for p in (projs + projs)[:2]], np.float32)
                 c, _ = out(False)
-                self._draw("ssao", gb.target(c), {"u_color": color, "u_depth": depth},
-                           dict(common, u_pinfo=pinfo.tobytes(), u_radius=float(o.ssao_radius),
-                                u_samples=int(o.ssao_samples), u_kernel=self._kernel))
+                self._draw(
+                    "ssao",
+                    gb.target(c),
+                    {"u_color": color, "u_depth": depth},
+                    dict(
+                        common,
+                        u_pinfo=pinfo.tobytes(),
+                        u_radius=float(o.ssao_radius),
+                        u_samples=int(o.ssao_samples),
+                        u_kernel=self._kernel,
+                    ),
+                )
                 color = c
         self.ctx.enable(moderngl.DEPTH_TEST)
         return color

@@ -10,13 +10,14 @@ frame's bookkeeping; each step is an object that owns its own GL state: the node
 (:mod:`node_store`), the mask (:mod:`hidden_area`), the point pass (:mod:`point_pass`), the
 image passes (:mod:`passes`, :mod:`gbuffer`) and the overlay (:mod:`overlay`).
 """
+
 from __future__ import annotations
 
 import time
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
-import numpy as np
 import moderngl
+import numpy as np
 
 from services.render.point_renderer import EyeView, NodeDraw, NodeDraws
 
@@ -40,16 +41,20 @@ def notes_for(o: Options) -> list[str]:
     """What the pipeline turns off or cannot honour for this combination, in one sentence each."""
     notes = []
     if o.paraboloids:
-        notes.append("paraboloids on: fragments write depth, so early depth testing is off; "
-                     "reverse painter's sorting is skipped (it saves nothing without early-z) and the "
-                     "hidden-area mask still masks but is tested late")
+        notes.append(
+            "paraboloids on: fragments write depth, so early depth testing is off; "
+            "reverse painter's sorting is skipped (it saves nothing without early-z) and the "
+            "hidden-area mask still masks but is tested late"
+        )
     if o.single_pass_stereo and o.paraboloids:
         notes.append("single-pass stereo with paraboloids: border shrinking only, spilled fragments are not discarded")
     if o.msaa and o.post_chain:
         notes.append(f"msaa {o.msaa}x: post passes run on the resolved image (depth = closest sample)")
     if o.point_path == "compute":
-        notes.append("point path compute: every point is 1 px (point sizes, round points, paraboloids, "
-                     "single-pass stereo and msaa do not apply to it)")
+        notes.append(
+            "point path compute: every point is 1 px (point sizes, round points, paraboloids, "
+            "single-pass stereo and msaa do not apply to it)"
+        )
     if o.round_points and o.point_path != "compute":
         notes.append("round points: fragments outside the disk are discarded (depth written late)")
     return notes
@@ -58,8 +63,14 @@ def notes_for(o: Options) -> list[str]:
 class PointPipeline:
     name = "pipeline"
 
-    def __init__(self, ctx: moderngl.Context, eye_size: tuple[int, int], config: Mapping, capacity_points: int,
-                 max_nodes: int = 1 << 16):
+    def __init__(
+        self,
+        ctx: moderngl.Context,
+        eye_size: tuple[int, int],
+        config: Mapping,
+        capacity_points: int,
+        max_nodes: int = 1 << 16,
+    ):
         gl.require(ctx)
         self.ctx = ctx
         self.eye_size = (int(eye_size[0]), int(eye_size[1]))
@@ -91,8 +102,9 @@ class PointPipeline:
         return list(self.notes)
 
     # -- node storage ------------------------------------------------------------------------
-    def upload(self, key: int, layout: str, count: int, data, origin, model, depth: int,
-               color_scheme: str | None = None) -> bool:
+    def upload(
+        self, key: int, layout: str, count: int, data, origin, model, depth: int, color_scheme: str | None = None
+    ) -> bool:
         """Copy a node's slot bytes into the pool; False when the pool has no room (evict first).
 
         ``color_scheme`` is informational (the layout says how the attribute is packed). The
@@ -120,8 +132,13 @@ class PointPipeline:
     def pool_stats(self) -> dict:
         """Pool occupancy: resident nodes and points, free points, the largest free range."""
         a = self.store.alloc
-        return {"nodes": self.store.nodes, "points": a.used_points, "free_points": a.free_points,
-                "largest_free": a.largest_free, "capacity": a.capacity}
+        return {
+            "nodes": self.store.nodes,
+            "points": a.used_points,
+            "free_points": a.free_points,
+            "largest_free": a.largest_free,
+            "capacity": a.capacity,
+        }
 
     def eye_projection(self, tangents, gl_projection=None) -> np.ndarray:
         """The reverse-Z projection of an eye's tangents (the HMD's own projection is not used)."""
@@ -139,7 +156,7 @@ class PointPipeline:
         self.overlay.set_pointers(rays)
 
     # -- frame ---------------------------------------------------------------------------------
-    def render(self, eyes: Sequence[EyeView], draws: "Sequence[NodeDraw] | NodeDraws") -> dict:
+    def render(self, eyes: Sequence[EyeView], draws: Sequence[NodeDraw] | NodeDraws) -> dict:
         """Draw one frame of the resident subset of ``draws`` for one or two eyes.
 
         ``draws`` in the selection's order (front to back); with reverse_painter the pipeline only
@@ -154,8 +171,15 @@ class PointPipeline:
         n_eyes = len(eyes)
         dl = NodeDraws.of(draws)
         sps = o.single_pass_stereo and n_eyes == 2 and o.point_path != "compute"
-        fr = build_frame(self.store, dl.keys, dl.point_size_px, [e.view for e in eyes], [e.proj for e in eyes],
-                         2 if sps else 1, self._order(o))
+        fr = build_frame(
+            self.store,
+            dl.keys,
+            dl.point_size_px,
+            [e.view for e in eyes],
+            [e.proj for e in eyes],
+            2 if sps else 1,
+            self._order(o),
+        )
         self._uploaded = 0
         self.point_pass.write(fr)
         t_prep, c_prep = time.perf_counter(), time.thread_time()
@@ -168,7 +192,7 @@ class PointPipeline:
         target = gb.point_target
         target.use()
         ctx.scissor = None
-        target.clear(*(c / 255.0 for c in BACKGROUND), 1.0, depth=0.0)   # opaque sky, reverse-Z far
+        target.clear(*(c / 255.0 for c in BACKGROUND), 1.0, depth=0.0)  # opaque sky, reverse-Z far
         w, h = self.eye_size
         halves = [(0, 0, w, h), (w, 0, w, h)]
         if o.hidden_mesh:
@@ -194,12 +218,17 @@ class PointPipeline:
             # a non-blocking read needs GL_QUERY_RESULT_AVAILABLE on the query's GL name, which
             # moderngl 5.x's Query does not expose (no glo, no availability call): not done here.
             ns = self._queries[(self._frame - 2) % 3].elapsed
-            gpu_ms = ns / 1e6 if 0 < ns < 0xFFFFFFFF else None   # llvmpipe's first result is bogus
+            gpu_ms = ns / 1e6 if 0 < ns < 0xFFFFFFFF else None  # llvmpipe's first result is bogus
         self._frame += 1
         t_end = time.perf_counter()
-        return {"cpu_ms": (t_end - t_start) * 1e3, "prep_ms": (t_prep - t_start) * 1e3,
-                "prep_thread_ms": (c_prep - c_start) * 1e3,
-                "gpu_ms": gpu_ms, "points": fr.points, "nodes": fr.nodes}
+        return {
+            "cpu_ms": (t_end - t_start) * 1e3,
+            "prep_ms": (t_prep - t_start) * 1e3,
+            "prep_thread_ms": (c_prep - c_start) * 1e3,
+            "gpu_ms": gpu_ms,
+            "points": fr.points,
+            "nodes": fr.nodes,
+        }
 
     @staticmethod
     def _order(o: Options) -> str:
@@ -223,7 +252,7 @@ class PointPipeline:
         """HxW float32 reverse-Z depth of the g-buffer for ``eye`` (0 = background), row 0 = top."""
         w, h = self.eye_size
         raw = np.frombuffer(self.gbuf.depth.read(), np.float32).reshape(h, 2 * w)
-        return raw[::-1, eye * w:(eye + 1) * w].copy()
+        return raw[::-1, eye * w : (eye + 1) * w].copy()
 
     def release(self) -> None:
         self.overlay.release()

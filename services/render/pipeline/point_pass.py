@@ -8,10 +8,11 @@ owns what only they use: the point programs of the current options, the VAO over
 store's buffers, and the per-frame draw records and indirect commands
 (:func:`frame.build_frame`), orphaned each frame so the GPU never stalls on last frame's.
 """
+
 from __future__ import annotations
 
-import numpy as np
 import moderngl
+import numpy as np
 
 from . import gl
 from .frame import DRAW_FLOATS, INDIRECT_WORDS, Frame
@@ -22,8 +23,9 @@ from .views import near_of
 
 
 class PointPass:
-    def __init__(self, ctx: moderngl.Context, programs: ProgramCache, store: NodeStore, eye_size: tuple[int, int],
-                 max_nodes: int):
+    def __init__(
+        self, ctx: moderngl.Context, programs: ProgramCache, store: NodeStore, eye_size: tuple[int, int], max_nodes: int
+    ):
         self.ctx = ctx
         self.programs = programs
         self.store = store
@@ -41,8 +43,9 @@ class PointPass:
         self.prog = self.programs.get("points", point_defines_for(o))
         self.compute_progs = None
         if o.point_path == "compute":
-            self.compute_progs = tuple(self.programs.get("points_compute", compute_defines(o.color_scheme, k))
-                                       for k in (1, 2))
+            self.compute_progs = tuple(
+                self.programs.get("points_compute", compute_defines(o.color_scheme, k)) for k in (1, 2)
+            )
         self._make_vao()
 
     def _make_vao(self) -> None:
@@ -51,15 +54,15 @@ class PointPass:
             self.vao.release()
         prog = self.prog
         content = [(self.store.positions, "3f", "in_pos")]
-        if prog.get("in_attr", None) is not None:           # elevation/level read no attribute word
+        if prog.get("in_attr", None) is not None:  # elevation/level read no attribute word
             content.append((self.store.attributes, "u", "in_attr"))
         names = [n for n in ("in_c0", "in_c1", "in_info") if prog.get(n, None) is not None]
         fmt = " ".join("4f" if prog.get(n, None) is not None else "16x" for n in ("in_c0", "in_c1", "in_info"))
-        content.append((self._draw_buf, fmt + "/i", *names))       # a variant may not read all three
+        content.append((self._draw_buf, fmt + "/i", *names))  # a variant may not read all three
         # no skip_errors: with it, moderngl trips over gl_InstanceID (location -1) and raises
         # GL_INVALID_VALUE in the single-pass-stereo variants without an attribute word
         self.vao = self.ctx.vertex_array(prog, content)
-        if self.opts.single_pass_stereo:       # both eye instances of a draw read the same record
+        if self.opts.single_pass_stereo:  # both eye instances of a draw read the same record
             for name in ("in_c0", "in_c1", "in_info"):
                 member = prog.get(name, None)
                 if member is not None:
@@ -75,7 +78,7 @@ class PointPass:
             # orphan first: the GPU may still read last frame's records; new storage, no stall
             self._indirect.orphan()
             self._draw_buf.orphan()
-            self._indirect.write(fr.indirect)         # buffer protocol: no intermediate bytes copy
+            self._indirect.write(fr.indirect)  # buffer protocol: no intermediate bytes copy
             self._draw_buf.write(fr.draws)
 
     def _elevation(self) -> tuple[float, float]:
@@ -110,7 +113,7 @@ class PointPass:
                 target.viewport = halves[e]
                 target.scissor = halves[e]
             for cloud, first, count in fr.groups:
-                set_uniform(prog, "u_pr0", fr.pr[cloud, 0].T.tobytes())     # column-major
+                set_uniform(prog, "u_pr0", fr.pr[cloud, 0].T.tobytes())  # column-major
                 set_uniform(prog, "u_pr1", fr.pr[cloud, 1].T.tobytes())
                 set_uniform(prog, "u_zrow", tuple(float(v) for v in fr.zrow[cloud]))
                 self.vao.render_indirect(self._indirect, moderngl.POINTS, count, first)
@@ -139,7 +142,7 @@ class PointPass:
                     set_uniform(prog, "u_pr0", fr.pr[cloud, 0].T.tobytes())
                     set_uniform(prog, "u_pr1", fr.pr[cloud, min(1, fr.pr.shape[1] - 1)].T.tobytes())
                     set_uniform(prog, "u_zrow", tuple(float(v) for v in fr.zrow[cloud]))
-                    for at in range(int(first), int(first) + int(count), 65535):   # GL's minimum group limit
+                    for at in range(int(first), int(first) + int(count), 65535):  # GL's minimum group limit
                         set_uniform(prog, "u_first", at)
                         prog.run(group_x=min(65535, int(first) + int(count) - at))
                 ctx.memory_barrier()

@@ -6,6 +6,7 @@ module only manages the index space: a sorted free list of ``(start, size)`` ran
 allocation, coalescing with both neighbours on free. Uploads and evictions happen a few times per
 frame at most, so a Python list with bisect is fast enough and easy to check.
 """
+
 from __future__ import annotations
 
 import bisect

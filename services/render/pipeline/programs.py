@@ -5,11 +5,13 @@ technique costs nothing on the GPU and switching one at runtime is one compile (
 first time). :func:`all_variants` enumerates every program the pipeline can ask for, which is what
 the shader tests compile.
 """
+
 from __future__ import annotations
 
 import itertools
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 import moderngl
 
@@ -30,6 +32,7 @@ class Options:
     point_size_min_px / point_size_max_px are not here: the selection (services.lod.point_size)
     clamps and scales adaptive sizes, the pipeline draws them as given.
     """
+
     hidden_mesh: bool = True
     reverse_painter: bool = True
     single_pass_stereo: bool = False
@@ -55,8 +58,8 @@ class Options:
     elevation_min: float = float("nan")
     elevation_max: float = float("nan")
     upload_budget: int = 500_000
-    point_path: str = "gl_points"          # or "compute": the compute rasterizer (1 px points)
-    overlay: bool = True                   # measuring overlay: markers on picks, lines per measurement
+    point_path: str = "gl_points"  # or "compute": the compute rasterizer (1 px points)
+    overlay: bool = True  # measuring overlay: markers on picks, lines per measurement
     post_order: tuple[str, ...] = field(default=DEFAULT_POST_ORDER)
 
     @property
@@ -80,16 +83,31 @@ def options_from(config: Mapping[str, Any]) -> Options:
     c = cfgmod.defaults()
     c.update(cfgmod.validate({k: v for k, v in config.items() if k in cfgmod.BY_NAME}))
     return Options(
-        hidden_mesh=c["hidden_mesh"], reverse_painter=c["reverse_painter"],
-        single_pass_stereo=c["single_pass_stereo"], stereo_border_shrink=c["stereo_border_shrink"],
-        adaptive=c["point_size"] == "adaptive", point_size_px=c["point_size_px"],
-        round_points=c["round_points"], paraboloids=c["paraboloids"],
-        edl=c["edl"], edl_strength=c["edl.strength"], edl_radius=c["edl.radius"],
-        ssao=c["ssao"], ssao_radius=c["ssao.radius"], ssao_samples=c["ssao.samples"],
-        fill=c["fill"], fill_kernel=c["fill.kernel"], fill_threshold=c["fill.depth_threshold"],
-        fill_min_neighbors=c["fill.min_neighbors"], blur=c["blur"], blur_radius=c["blur.radius"],
-        msaa=c["msaa"], color_scheme=c["color_scheme"], elevation_min=c["elevation.min"],
-        elevation_max=c["elevation.max"], upload_budget=c["upload_budget"],
+        hidden_mesh=c["hidden_mesh"],
+        reverse_painter=c["reverse_painter"],
+        single_pass_stereo=c["single_pass_stereo"],
+        stereo_border_shrink=c["stereo_border_shrink"],
+        adaptive=c["point_size"] == "adaptive",
+        point_size_px=c["point_size_px"],
+        round_points=c["round_points"],
+        paraboloids=c["paraboloids"],
+        edl=c["edl"],
+        edl_strength=c["edl.strength"],
+        edl_radius=c["edl.radius"],
+        ssao=c["ssao"],
+        ssao_radius=c["ssao.radius"],
+        ssao_samples=c["ssao.samples"],
+        fill=c["fill"],
+        fill_kernel=c["fill.kernel"],
+        fill_threshold=c["fill.depth_threshold"],
+        fill_min_neighbors=c["fill.min_neighbors"],
+        blur=c["blur"],
+        blur_radius=c["blur.radius"],
+        msaa=c["msaa"],
+        color_scheme=c["color_scheme"],
+        elevation_min=c["elevation.min"],
+        elevation_max=c["elevation.max"],
+        upload_budget=c["upload_budget"],
         post_order=parse_post_order(config.get("post_order")),
         point_path=parse_point_path(config.get("point_path")),
         overlay=parse_overlay(c.get("overlay", config.get("overlay"))),
@@ -124,8 +142,9 @@ def parse_point_path(value: Any) -> str:
     return str(value)
 
 
-def point_defines(color_scheme: str, adaptive: bool, round_points: bool, paraboloids: bool,
-                  single_pass_stereo: bool) -> dict[str, Any]:
+def point_defines(
+    color_scheme: str, adaptive: bool, round_points: bool, paraboloids: bool, single_pass_stereo: bool
+) -> dict[str, Any]:
     layout = SCHEME_LAYOUT[color_scheme]
     return {
         "COLOR_SCHEME": SCHEME_CODE[color_scheme],
@@ -144,8 +163,12 @@ def point_defines_for(o: Options) -> dict[str, Any]:
 
 def compute_defines(color_scheme: str, pass_no: int) -> dict[str, Any]:
     """The compute rasterizer's two passes (1: depth, 2: colour of the winner) for a scheme."""
-    return {"COLOR_SCHEME": SCHEME_CODE[color_scheme], "EXPECT_LAYOUT": LAYOUT_CODE[SCHEME_LAYOUT[color_scheme]],
-            "COLOR_TABLES": glsl_tables(), "PASS": pass_no}
+    return {
+        "COLOR_SCHEME": SCHEME_CODE[color_scheme],
+        "EXPECT_LAYOUT": LAYOUT_CODE[SCHEME_LAYOUT[color_scheme]],
+        "COLOR_TABLES": glsl_tables(),
+        "PASS": pass_no,
+    }
 
 
 #: post programs: variant name -> (file, defines)

@@ -5,6 +5,7 @@ tangents into an infinite reverse-Z projection (clip depth 0..1 with glClipContr
 infinity -> 0), which spreads float depth precision evenly in log distance - what a scene spanning
 centimetres to kilometres needs.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -10,6 +10,6 @@ def utm(tmp_path_factory):
     pytest.importorskip("laspy")
     path, ints = U.build(tmp_path_factory.mktemp("utm"))
     ds = open_dataset(path)
-    assert ds.meta.node_count > 7                     # a real tree: pruning has something to prune
+    assert ds.meta.node_count > 7  # a real tree: pruning has something to prune
     yield {"ds": ds, "ints": ints, "path": path}
     ds.close()

@@ -2,6 +2,7 @@
 and nearest and ray searches agree with brute force over every point of the dataset (so the
 bounding-box pruning never misses the answer).
 """
+
 from __future__ import annotations
 
 import math
@@ -27,7 +28,7 @@ def test_picks_return_the_stored_points_exactly(utm):
         assert h is not None and h.quantized == q
         assert h.world == tuple(world(q).tolist())
         assert h.offset == pytest.approx(math.sqrt(0.0004**2 + 0.0003**2 + 0.0002**2), abs=1e-8)
-        assert h.nodes_read < len(utm["ds"].nodes)    # pruned: not every node was read
+        assert h.nodes_read < len(utm["ds"].nodes)  # pruned: not every node was read
 
 
 def test_nearest_agrees_with_brute_force(utm):
@@ -39,7 +40,7 @@ def test_nearest_agrees_with_brute_force(utm):
         h = nearest(ix, 0, q, 50.0, ix.candidates(None))
         dd = np.linalg.norm(pts - q, axis=1)
         assert h is not None and h.offset == pytest.approx(dd.min(), abs=1e-9)
-    assert nearest(ix, 0, pts[0] + [0, 0, 500.0], 1.0, ix.candidates(None)) is None      # nothing near
+    assert nearest(ix, 0, pts[0] + [0, 0, 500.0], 1.0, ix.candidates(None)) is None  # nothing near
     # resident subset: only those nodes' points are candidates
     some = np.array([len(ds.nodes) - 1])
     h = nearest(ix, 0, pts[0], 1e9, some)
@@ -75,7 +76,7 @@ def test_transformed_cloud_picks_in_world_coordinates(utm):
     """A scene ray through a scaled and rotated cloud lands on the same world point."""
     ix = CloudIndex(utm["ds"])
     lo, hi = utm["ds"].meta.bbox_min, utm["ds"].meta.bbox_max
-    m0 = T.translation(-(np.asarray(lo) + np.asarray(hi)) / 2)        # like the launcher's arrangement
+    m0 = T.translation(-(np.asarray(lo) + np.asarray(hi)) / 2)  # like the launcher's arrangement
     m = T.compose(m0, scale=2.5, rotate={"z": 33.0}, bbox=(lo, hi))
     a_scene = T.to_scene(m, world(A_INT))
     o_scene = a_scene + [0.1, 0.2, 30.0]
@@ -84,19 +85,23 @@ def test_transformed_cloud_picks_in_world_coordinates(utm):
     h = first_on_ray(ix, 0, o, d, 0.01, 0.0, ix.candidates(None))
     assert h is not None and h.quantized == A_INT
     back = T.to_world(m, a_scene)
-    assert np.abs(back - world(A_INT)).max() < 1e-6                     # round trip at UTM scale
+    assert np.abs(back - world(A_INT)).max() < 1e-6  # round trip at UTM scale
 
 
 def test_crs_units():
-    autzen = ('PROJCS["NAD_1983_HARN_Lambert_Conformal_Conic",GEOGCS["GCS_North_American_1983_HARN",'
-              'DATUM["NAD83_HARN",SPHEROID["GRS_1980",6378137,298.257222101]],PRIMEM["Greenwich",0],'
-              'UNIT["degree",0.0174532925199433]],PROJECTION["Lambert_Conformal_Conic_2SP"],'
-              'PARAMETER["false_easting",1312335.958005249],UNIT["foot",0.3048,AUTHORITY["EPSG","9002"]]]')
+    autzen = (
+        'PROJCS["NAD_1983_HARN_Lambert_Conformal_Conic",GEOGCS["GCS_North_American_1983_HARN",'
+        'DATUM["NAD83_HARN",SPHEROID["GRS_1980",6378137,298.257222101]],PRIMEM["Greenwich",0],'
+        'UNIT["degree",0.0174532925199433]],PROJECTION["Lambert_Conformal_Conic_2SP"],'
+        'PARAMETER["false_easting",1312335.958005249],UNIT["foot",0.3048,AUTHORITY["EPSG","9002"]]]'
+    )
     assert crs_unit(autzen) == {"name": "foot", "metres": 0.3048}
-    wkt2 = ('PROJCRS["ETRS89 / UTM zone 32N",BASEGEOGCRS["ETRS89",DATUM["x",ELLIPSOID["GRS 1980",6378137,'
-            '298.257222101,LENGTHUNIT["metre",1]]],ANGLEUNIT["degree",0.0174532925199433]],CONVERSION["UTM",'
-            'METHOD["TM"]],CS[Cartesian,2],AXIS["(E)",east,LENGTHUNIT["metre",1]],AXIS["(N)",north,'
-            'LENGTHUNIT["metre",1]]]')
+    wkt2 = (
+        'PROJCRS["ETRS89 / UTM zone 32N",BASEGEOGCRS["ETRS89",DATUM["x",ELLIPSOID["GRS 1980",6378137,'
+        '298.257222101,LENGTHUNIT["metre",1]]],ANGLEUNIT["degree",0.0174532925199433]],CONVERSION["UTM",'
+        'METHOD["TM"]],CS[Cartesian,2],AXIS["(E)",east,LENGTHUNIT["metre",1]],AXIS["(N)",north,'
+        'LENGTHUNIT["metre",1]]]'
+    )
     assert crs_unit(wkt2) == {"name": "metre", "metres": 1.0}
     compound = f'COMPD_CS["x",{autzen},VERT_CS["NAVD88",VERT_DATUM["v",2005],UNIT["metre",1]]]'
     assert crs_unit(compound)["name"] == "foot"

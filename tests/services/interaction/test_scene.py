@@ -1,5 +1,6 @@
 """The scene model without sockets: picks snap to the stored points, measurements are exact at UTM
 scale whatever the placement, transforms, and the state kept across a reload of ``interaction.json``."""
+
 from __future__ import annotations
 
 import json
@@ -82,16 +83,16 @@ def test_a_ray_pick_meets_the_first_point_through_the_clouds_placement(scene):
 
     rec = scene.pick_ray(o, a_scene - o, radius=0.01, scope="all", focal_px=no_view)
     assert rec["quantized"] == list(A_INT) and rec["how"] == "ray"
-    assert rec["ray_t"] == pytest.approx(np.linalg.norm(o - a_scene) / 2.5, abs=1e-6)    # world units
+    assert rec["ray_t"] == pytest.approx(np.linalg.norm(o - a_scene) / 2.5, abs=1e-6)  # world units
     with pytest.raises(ValueError, match="give the pick radius in world units"):
-        scene.pick_ray(o, a_scene - o, scope="all")                    # the default is a pixel radius
+        scene.pick_ray(o, a_scene - o, scope="all")  # the default is a pixel radius
     scene.resident = {0: np.arange(len(scene.index[0].nodes))}
     rec = scene.pick_ray(o, a_scene - o, focal_px=lambda: 1000.0, how="trigger")
     assert rec["id"] == "p2" and rec["quantized"] == list(A_INT) and rec["how"] == "trigger"
     with pytest.raises(ValueError, match="direction must not be zero"):
         scene.pick_ray(o, [0, 0, 0], radius=0.01)
     with pytest.raises(ValueError, match="no data point within 6 px of the ray"):
-        scene.pick_ray(o, [0, 0, 1], focal_px=lambda: 1000.0)         # looking up
+        scene.pick_ray(o, [0, 0, 1], focal_px=lambda: 1000.0)  # looking up
 
 
 def test_a_measurement_is_exact_at_utm_scale_through_the_stored_integers(scene, path, monkeypatch):
@@ -99,12 +100,12 @@ def test_a_measurement_is_exact_at_utm_scale_through_the_stored_integers(scene, 
     scene.pick_point(world(A_INT))
     scene.pick_point(world(B_INT))
     m = scene.measure("p1", "2")
-    dq = [Fraction(b - a) / 1000 for a, b in zip(A_INT, B_INT, strict=True)]           # exact decimal truth
+    dq = [Fraction(b - a) / 1000 for a, b in zip(A_INT, B_INT, strict=True)]  # exact decimal truth
     true_slope = math.sqrt(sum(float(v * v) for v in dq))
     assert (m["id"], m["a"], m["b"], m["how"], m["unit"]) == ("m1", "p1", "p2", "quantized", "metre")
-    assert (m["dx"], m["dy"], m["dz"]) == (64.198, -41.976, -52.469)     # b - a, to the millimetre
+    assert (m["dx"], m["dy"], m["dz"]) == (64.198, -41.976, -52.469)  # b - a, to the millimetre
     assert abs(m["slope"] - true_slope) < 1e-6 and m["slope_m"] == m["slope"] and m["metres_per_unit"] == 1.0
-    scene.transform(0, scale=3.0, rotate_z=45.0)                          # placement never changes a distance
+    scene.transform(0, scale=3.0, rotate_z=45.0)  # placement never changes a distance
     m2 = scene.measure("p1", "p2")
     assert m2["id"] == "m2" and all(m2[k] == m[k] for k in ("dx", "dy", "dz", "horizontal", "vertical", "slope"))
     assert scene.measurements == [m, m2] and _file(path)["measurements"] == [m, m2]
@@ -116,12 +117,12 @@ def test_a_measurement_is_exact_at_utm_scale_through_the_stored_integers(scene, 
 def test_the_trigger_measures_from_the_point_waiting_for_a_second(scene):
     p1 = scene.pick_point(world(A_INT))["id"]
     assert scene.measure_from_pending(p1) is None and scene.pending == p1
-    assert scene.measure_from_pending(p1) is None and scene.pending == p1       # the same point twice
+    assert scene.measure_from_pending(p1) is None and scene.pending == p1  # the same point twice
     assert np.array_equal(scene.teleport_target(), T.to_scene(scene.models[0], world(A_INT)))
     p2 = scene.pick_point(world(B_INT))["id"]
     m = scene.measure_from_pending(p2)
     assert (m["a"], m["b"]) == (p1, p2) and scene.pending is None and scene.measurements == [m]
-    assert np.array_equal(scene.teleport_target(), T.to_scene(scene.models[0], world(B_INT)))   # the last one
+    assert np.array_equal(scene.teleport_target(), T.to_scene(scene.models[0], world(B_INT)))  # the last one
     scene.clear()
     with pytest.raises(ValueError, match="pick a point first"):
         scene.teleport_target()
@@ -143,7 +144,7 @@ def test_a_transform_places_the_cloud_about_its_centre_and_is_saved_at_once(scen
     scene.transform(0, reset=True)
     assert np.array_equal(scene.models[0], m0) and scene.moved() == [] and _file(path)["models"] == {}
     # a stream (a drag): saved at most twice a second, and on close
-    scene.models_saved = time.monotonic()          # as if a save had just happened
+    scene.models_saved = time.monotonic()  # as if a save had just happened
     scene.transform(0, scale=2.0, stream=True)
     scene.save_models()
     assert _file(path)["models"] == {}
@@ -181,7 +182,7 @@ def test_clear_forgets_points_and_measurements_but_not_the_placement(scene, path
     again = _reopen(utm, path)
     try:
         assert again.points == {} and again.measurements == [] and np.array_equal(again.models[0], scene.models[0])
-        assert again.pick_point(world(A_INT))["id"] == "p3"              # ids are never reused
+        assert again.pick_point(world(A_INT))["id"] == "p3"  # ids are never reused
     finally:
         again.close()
 
@@ -198,7 +199,7 @@ def test_the_overlay_shows_every_point_and_a_labelled_line_per_measurement(scene
     assert o.segments.dtype == np.int32 and o.segments.tolist() == [[0, 1]] and o.labels == [f"{m['slope']:.3f}"]
     key = scene.overlay_key()
     assert key != empty and scene.overlay_key() == key
-    scene.measurements.append({"id": "m9", "a": "p1", "b": "p7", "slope": 1.0})     # a point that is gone
+    scene.measurements.append({"id": "m9", "a": "p1", "b": "p7", "slope": 1.0})  # a point that is gone
     assert scene.overlay().segments.tolist() == [[0, 1]] and scene.overlay_key() != key
 
 
@@ -211,11 +212,11 @@ def test_a_corrupt_state_file_is_renamed_aside_with_a_warning(utm, path, caplog)
         assert len(aside) == 1 and aside[0].read_text() == '{"points": {"p1": '
         assert not path.exists() and s.points == {} and s.moved() == []
         assert any("corrupt" in r.getMessage() and aside[0].name in r.getMessage() for r in caplog.records)
-        s.transform(0, scale=2.0)              # the next save writes a fresh file, the bad one stays
+        s.transform(0, scale=2.0)  # the next save writes a fresh file, the bad one stays
         assert _file(path)["models"]["0"][0] == 2.0 and aside[0].exists()
     finally:
         s.close()
-    path.write_text("[1, 2]")                  # valid JSON, but not the state object
+    path.write_text("[1, 2]")  # valid JSON, but not the state object
     with caplog.at_level(logging.WARNING):
         _reopen(utm, path).close()
     assert not path.exists() and len(list(path.parent.glob("interaction.json.corrupt-*"))) >= 1

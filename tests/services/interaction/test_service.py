@@ -1,5 +1,6 @@
 """The interaction service: its transforms reach the run dir when a kill would otherwise lose them,
 and as a real process it skips malformed messages."""
+
 import json
 import os
 import signal
@@ -26,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[3]
 def dataset(tmp_path_factory):
     laspy = pytest.importorskip("laspy")
     from services.loader.build import build_dataset
+
     d = tmp_path_factory.mktemp("ia")
     rng = np.random.default_rng(3)
     ints = rng.integers(0, 20_000, (3000, 3))
@@ -39,8 +41,9 @@ def dataset(tmp_path_factory):
 
 
 def _run_dir(tmp_path, dataset) -> RunInfo:
-    info = RunInfo("t", str(tmp_path), make_addresses(tmp_path), [dataset], f"pcvr_iatest{os.getpid()}_",
-                   launcher_pid=os.getpid())
+    info = RunInfo(
+        "t", str(tmp_path), make_addresses(tmp_path), [dataset], f"pcvr_iatest{os.getpid()}_", launcher_pid=os.getpid()
+    )
     info.write()
     return info
 
@@ -58,23 +61,24 @@ def _press(svc, ev):
 
 def test_a_one_off_transform_is_saved_at_once_a_drag_stream_throttled(tmp_path, dataset):
     from services.interaction.service import Interaction
+
     _run_dir(tmp_path, dataset)
     svc = Interaction(str(tmp_path))
     try:
         key = lambda k: M.InputEvent("keyboard", "key", k, [1.0])
         _press(svc, key("]"))
         first = svc.scene.models[0].copy()
-        _press(svc, key("]"))                   # within 0.5 s of the last save: killed right after
+        _press(svc, key("]"))  # within 0.5 s of the last save: killed right after
         assert not np.array_equal(svc.scene.models[0], first)
         assert np.array_equal(_saved(tmp_path), svc.scene.models[0])
         _press(svc, key("="))
         assert np.array_equal(_saved(tmp_path), svc.scene.models[0])
-        out = svc.transform(A.TransformRequest(0, rotate_z=30.0))   # the API's transform
+        out = svc.transform(A.TransformRequest(0, rotate_z=30.0))  # the API's transform
         assert np.array_equal(_saved(tmp_path), svc.scene.models[0])
         assert out.matrix == svc.scene.models[0].ravel().tolist()
         # a drag is many transforms a second: saved at most twice a second, and on close
         _press(svc, M.InputEvent("keyboard", "key", "g", [1.0]))
-        svc.scene.models_saved = time.monotonic()   # as if a save had just happened
+        svc.scene.models_saved = time.monotonic()  # as if a save had just happened
         drag = M.InputEvent("mouse", "move", "look", [8.0, 0.0])
         _press(svc, drag)
         _press(svc, drag)
@@ -95,15 +99,16 @@ def test_malformed_messages_are_skipped_and_the_process_keeps_answering(tmp_path
     launcher_in.bind(a["launcher_in"])
     render_pub = ctx.socket(zmq.PUB)
     render_pub.bind(a["render_pub"])
-    proc = subprocess.Popen([sys.executable, "-m", "services.interaction.service", "--run-dir", str(tmp_path)],
-                            cwd=ROOT)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "services.interaction.service", "--run-dir", str(tmp_path)], cwd=ROOT
+    )
 
     def ask(seq, timeout=20.0):
         """measure_list over control, as the launcher relays it; the reply, or None."""
         deadline = time.monotonic() + timeout
         sent = 0.0
         while time.monotonic() < deadline:
-            if time.monotonic() - sent > 0.5:     # PUB/SUB: repeat until the service has subscribed
+            if time.monotonic() - sent > 0.5:  # PUB/SUB: repeat until the service has subscribed
                 send(control, A.MeasureList(), sender="launcher", id=f"q{seq}")
                 sent = time.monotonic()
             if launcher_in.poll(50):
@@ -115,12 +120,12 @@ def test_malformed_messages_are_skipped_and_the_process_keeps_answering(tmp_path
     try:
         assert ask(1) is not None, "the service did not answer"
         bad = [
-            (render_pub, make("input", {"source": "keyboard", "kind": "key"})),             # no code
+            (render_pub, make("input", {"source": "keyboard", "kind": "key"})),  # no code
             (render_pub, make("input", {"source": "mouse", "kind": "move", "code": "look", "value": ["x", 1]})),
-            (render_pub, make("resident", {"frame": 1, "keys": b"\1" * 7})),                # cut uint64
+            (render_pub, make("resident", {"frame": 1, "keys": b"\1" * 7})),  # cut uint64
             (render_pub, make("pose", {"frame": 2, "head": []})),
             (control, make("input", {"source": "api", "kind": 3, "code": "w"})),
-            (control, make("measure_pick", {"cloud": 0})),                                  # no xyz
+            (control, make("measure_pick", {"cloud": 0})),  # no xyz
             (control, make("config", {"values": {"budget": "lots"}, "seq": 9, "changed": ["budget"]})),
         ]
         for _ in range(3):

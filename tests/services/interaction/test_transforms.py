@@ -1,4 +1,5 @@
 """Cloud transforms: composition about a pivot, exact quarter turns, render's hook."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -6,7 +7,7 @@ import pytest
 
 from services.interaction import transforms as T
 
-LO, HI = (636001.76, 848935.2, 406.26), (637179.22, 849497.9, 520.51)     # autzen's box (feet)
+LO, HI = (636001.76, 848935.2, 406.26), (637179.22, 849497.9, 520.51)  # autzen's box (feet)
 
 
 def arranged():
@@ -22,8 +23,9 @@ def test_rotation_about_the_centre_keeps_the_centre():
     corner = T.to_scene(m, HI) - c0
     before = T.to_scene(m0, HI) - c0
     a = np.radians(37.0)
-    expect = 0.5 * np.array([np.cos(a) * before[0] - np.sin(a) * before[1],
-                             np.sin(a) * before[0] + np.cos(a) * before[1], before[2]])
+    expect = 0.5 * np.array(
+        [np.cos(a) * before[0] - np.sin(a) * before[1], np.sin(a) * before[0] + np.cos(a) * before[1], before[2]]
+    )
     assert np.allclose(corner, expect, atol=1e-9)
     assert T.uniform_scale(m) == pytest.approx(0.5)
 
@@ -40,7 +42,7 @@ def test_quarter_turns_are_exact_and_compose():
     two = T.compose(T.compose(m0, rotate={"z": 10.0}, pivot=p), rotate={"z": 10.0}, pivot=p)
     one = T.compose(m0, rotate={"z": 20.0}, pivot=p)
     assert np.allclose(two, one, atol=1e-9)
-    assert np.allclose(T.to_scene(one, T.to_world(m0, p)), p)          # the pivot stays put
+    assert np.allclose(T.to_scene(one, T.to_world(m0, p)), p)  # the pivot stays put
 
 
 def test_bad_transforms_are_refused():

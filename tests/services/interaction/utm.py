@@ -1,6 +1,7 @@
 """A dataset at UTM scale for the picking, measuring and scene tests: offsets of about 5e6 m, a 1 mm
 grid, and two known points A and B among random ones, A above everything (a ray straight down
 meets it first)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,7 +11,7 @@ import numpy as np
 OFFSET = (5_123_000.0, 5_987_000.0, 0.0)
 SCALE = 0.001
 # quantized integers of the two known points (world = int * 0.001 + offset)
-A_INT = (123_456, 654_321, 151_234)       # 5_123_123.456, 5_987_654.321, 151.234: above everything
+A_INT = (123_456, 654_321, 151_234)  # 5_123_123.456, 5_987_654.321, 151.234: above everything
 B_INT = (187_654, 612_345, 98_765)
 
 
@@ -23,6 +24,7 @@ def build(d: Path) -> tuple[str, np.ndarray]:
     import laspy
 
     from services.loader.build import build_dataset
+
     rng = np.random.default_rng(7)
     n = 6000
     ints = np.c_[rng.integers(100_000, 200_000, n), rng.integers(600_000, 700_000, n), rng.integers(90_000, 110_000, n)]

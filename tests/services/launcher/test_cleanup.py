@@ -1,4 +1,5 @@
 """A launcher killed with -9 leaves its pool behind; the next launcher removes it (pid in the name)."""
+
 import os
 import subprocess
 
@@ -11,7 +12,7 @@ def test_segments_of_dead_launchers_are_removed_live_ones_kept():
     dead.wait()
     stale = shm.PoolSpec(f"pcvr_{dead.pid}_test_pool", 1, 4096)
     live = shm.PoolSpec(f"pcvr_{os.getpid()}_test_pool", 1, 4096)
-    old_style = shm.PoolSpec(f"pcvr_20261213185958{os.getpid()}_pool", 1, 4096)   # no pid: never touched
+    old_style = shm.PoolSpec(f"pcvr_20261213185958{os.getpid()}_pool", 1, 4096)  # no pid: never touched
     pools = [shm.Pool.create(s) for s in (stale, live, old_style)]
     try:
         clean_stale_segments()
@@ -26,16 +27,35 @@ def test_segments_of_dead_launchers_are_removed_live_ones_kept():
 def _start(tmp_path, dataset):
     import sys
     from pathlib import Path
+
     env = dict(os.environ, PCVR_RUN_BASE=str(tmp_path / "runs"))
-    return subprocess.Popen([sys.executable, "-m", "services.launcher.cli", "run", dataset, "--quiet", "--scale", "0.1",
-                             "--pipeline", "simple", "--memory", "16M"], env=env, start_new_session=True,
-                            cwd=Path(__file__).resolve().parents[3])
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "services.launcher.cli",
+            "run",
+            dataset,
+            "--quiet",
+            "--scale",
+            "0.1",
+            "--pipeline",
+            "simple",
+            "--memory",
+            "16M",
+        ],
+        env=env,
+        start_new_session=True,
+        cwd=Path(__file__).resolve().parents[3],
+    )
 
 
 def _wait_run(tmp_path, proc, timeout=60):
     import time
+
     from protocol.addresses import find_runs
     from services.launcher.client import Client
+
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         runs = [r for r in find_runs(tmp_path / "runs") if r.launcher_pid == proc.pid and "render" in r.pids]
@@ -51,7 +71,9 @@ def test_sigterm_and_launcher_kill_9(tmp_path):
     import signal
     import time
     from pathlib import Path
+
     from services.loader.build import build_dataset
+
     ds = str(tmp_path / "autzen.pcvr")
     build_dataset([str(Path(__file__).resolve().parents[3] / "data" / "autzen_trim.laz")], ds)
     # SIGTERM: everything stops, exit 0, nothing left in /dev/shm

@@ -1,4 +1,5 @@
 """`pcvr --help` and every subcommand's --help explain every option."""
+
 from __future__ import annotations
 
 import argparse

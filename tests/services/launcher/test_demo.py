@@ -1,6 +1,7 @@
 """`pcvr demo`, the README's main job, end to end: builds the bundled samples (into a cache of its
 own here), flies, measures between the two known autzen points and photographs the measurement,
 stops cleanly. The measured distance must be the one laspy's own integers give."""
+
 from __future__ import annotations
 
 import json
@@ -26,8 +27,14 @@ def test_the_demo_flies_measures_and_stops_cleanly(tmp_path):
 
     out = tmp_path / "demo"
     env = dict(os.environ, PCVR_CACHE=str(tmp_path / "cache"), PCVR_RUN_BASE=str(tmp_path / "runs"))
-    proc = subprocess.run([str(Path(sys.executable).with_name("pcvr")), "demo", "--seconds", "3", "-o", str(out),
-                           "--hmd", "simulated"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [str(Path(sys.executable).with_name("pcvr")), "demo", "--seconds", "3", "-o", str(out), "--hmd", "simulated"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr and "stopped cleanly (exit 0)" in proc.stdout
     for name in ("left", "right", "flight_left", "flight_right", "measure_left", "measure_right"):
@@ -44,7 +51,7 @@ def test_the_demo_flies_measures_and_stops_cleanly(tmp_path):
     assert m["unit"] == "foot" and m["how"] == "quantized" and abs(m["slope"] - want) < 1e-6
     assert f"measured {want:.3f} ft" in proc.stdout
     img = png_rgb((out / "measure_left.png").read_bytes())
-    assert (np.abs(img - np.asarray(MARKER_COLOR)).max(axis=2) <= 2).sum() > 20       # the two markers
+    assert (np.abs(img - np.asarray(MARKER_COLOR)).max(axis=2) <= 2).sum() > 20  # the two markers
     run_id = re.search(r"demo: run (\S+) started", proc.stdout).group(1).replace("-", "")
-    assert [s for s in shm.segments("pcvr_") if run_id in s] == []                    # the launcher cleaned up
+    assert [s for s in shm.segments("pcvr_") if run_id in s] == []  # the launcher cleaned up
     assert not list((tmp_path / "runs").glob("*/run.json"))

@@ -7,6 +7,7 @@ force over every point finds; a cloud transform must reach render and lod (their
 report the matrix they use), change the picture, and leave picking in the cloud's own
 coordinates; keyboard and grip bindings must pick, measure and rotate.
 """
+
 from __future__ import annotations
 
 import json
@@ -29,7 +30,6 @@ LAZ = ROOT / "data" / "autzen_trim.laz"
 PCVR = str(Path(sys.executable).with_name("pcvr"))
 
 
-
 @pytest.fixture(scope="module")
 def truth():
     laspy = pytest.importorskip("laspy")
@@ -45,7 +45,6 @@ def run(tmp_path_factory):
     proc, info, client, env = start_run(build_autzen(tmp_path_factory), base)
     yield {"proc": proc, "client": client, "info": info, "env": env}
     stop_run(proc, info)
-
 
 
 def _changed(a: np.ndarray, b: np.ndarray) -> int:
@@ -117,8 +116,13 @@ def test_cli_measure_pick_and_error(run, truth):
     out = subprocess.run(cmd, capture_output=True, text=True, env=run["env"], timeout=60)
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["quantized"] == truth["ints"][5000].tolist()
-    bad = subprocess.run([PCVR, "api", "--run", run["info"].run_dir, "transform", "3", "--scale", "2"],
-                         capture_output=True, text=True, env=run["env"], timeout=60)
+    bad = subprocess.run(
+        [PCVR, "api", "--run", run["info"].run_dir, "transform", "3", "--scale", "2"],
+        capture_output=True,
+        text=True,
+        env=run["env"],
+        timeout=60,
+    )
     assert bad.returncode != 0 and json.loads(bad.stdout.splitlines()[0])["status"] == "error"
 
 
@@ -130,7 +134,7 @@ def test_ray_finds_the_first_point_brute_force_finds(run, truth):
         o_world = w[i] + [0.004, 0.0, 300.0]
         r = 0.05
         v = w - o_world
-        t = -v[:, 2]                                   # straight down
+        t = -v[:, 2]  # straight down
         perp = np.hypot(v[:, 0], v[:, 1])
         ok = (t > 0) & (perp <= r)
         expect = truth["ints"][np.nonzero(ok)[0][np.argmin(t[ok])]]
@@ -158,8 +162,11 @@ def test_transform_reaches_render_and_lod_changes_the_picture_and_keeps_world_pi
     time.sleep(1.0)
     after = png_rgb(c.screenshot("left"))
     from services.render.pipeline.colors import BACKGROUND
+
     rgb = before[..., :3].astype(np.int16)
-    drawn = int(((rgb.max(axis=2) > 0) & (np.abs(rgb - np.asarray(BACKGROUND)).max(axis=2) > 2)).sum())   # not sky, not mask
+    drawn = int(
+        ((rgb.max(axis=2) > 0) & (np.abs(rgb - np.asarray(BACKGROUND)).max(axis=2) > 2)).sum()
+    )  # not sky, not mask
     assert drawn > 200
     changed = _changed(before, after) / drawn
     assert changed > 0.3, f"only {changed:.1%} of the cloud's pixels changed after rotating and halving it"
@@ -187,7 +194,7 @@ def test_keyboard_picks_measure_and_grip_drag_rotates(run):
     centre = (lo + hi) / 2
     spots = [centre + [-150.0, 0, 0], centre + [150.0, 60.0, 0]]
     for k, s in enumerate(spots):
-        c.pose([s[0], s[1], hi[2] + 400.0], 0.0, -90.0)      # straight down
+        c.pose([s[0], s[1], hi[2] + 400.0], 0.0, -90.0)  # straight down
         wait_drawn(c, info)
         time.sleep(0.5)
         c.send_input("key", "m", [1.0])
@@ -198,13 +205,14 @@ def test_keyboard_picks_measure_and_grip_drag_rotates(run):
     pts = {p["id"]: p for p in listed.points}
     m = listed.measurements[0]
     from services.render.hmd.optics import VIVE, projection
+
     height = png_rgb(c.screenshot("left")).shape[0]
-    tan_6px = 6.0 / (projection(VIVE.tangents[0])[1, 1] * height / 2)    # the default pick cone
+    tan_6px = 6.0 / (projection(VIVE.tangents[0])[1, 1] * height / 2)  # the default pick cone
     for pid, s in zip((m["a"], m["b"]), spots):
         # the first point in the eye centre's line of sight, straight below the head
         p = pts[pid]
         off = float(np.hypot(*(np.asarray(p["scene"][:2]) - s[:2])))
-        assert off == pytest.approx(p["offset"], abs=1e-6)                 # the ray is vertical
+        assert off == pytest.approx(p["offset"], abs=1e-6)  # the ray is vertical
         assert off <= p["ray_t"] * tan_6px + 1e-9
         assert p["scene"][2] < hi[2] + 1.0 and p["how"].startswith("trigger")
     assert m["horizontal"] == pytest.approx(np.hypot(*(spots[1] - spots[0])[:2]), abs=2 * 460 * tan_6px)
@@ -213,7 +221,7 @@ def test_keyboard_picks_measure_and_grip_drag_rotates(run):
     c.send_input("button", "grip", [1.0])
     c.send_input("move", "look", [40.0, 0.0])
     c.send_input("button", "grip", [0.0])
-    c.send_input("move", "look", [40.0, 0.0])            # released: turns the view, not the cloud
+    c.send_input("move", "look", [40.0, 0.0])  # released: turns the view, not the cloud
     until(lambda: _counters(c, "render").get("transforms", 0) > before, 20, "the drag to reach render")
     mat = np.asarray(_counters(c, "render")["model_0"]).reshape(4, 4)
     assert np.degrees(np.arctan2(mat[1, 0], mat[0, 0])) == pytest.approx(10.0, abs=1e-6)
@@ -232,14 +240,17 @@ def test_killed_interaction_and_render_keep_measurements_and_transforms(run, tru
     until(lambda: _restarted(c, "interaction", old), 40, "interaction to be restarted")
     listed = until(lambda: c.measurements(), 20, "the restarted interaction to answer")
     assert listed.measurements == [codec.body_of(m)]
-    assert c.pick(truth["world"][30]).id == f"p{int(b.id[1:]) + 1}"     # numbering carries on
-    assert c.transform(0).matrix == turned                        # the transform is still in force
+    assert c.pick(truth["world"][30]).id == f"p{int(b.id[1:]) + 1}"  # numbering carries on
+    assert c.transform(0).matrix == turned  # the transform is still in force
     assert _counters(c, "render")["model_0"] == turned
     # a restarted render starts from the launcher's arrangement and gets the matrix within a second
     old = c.status().services["render"]["pid"]
     os.kill(old, signal.SIGKILL)
-    until(lambda: _restarted(c, "render", old) and _counters(c, "render").get("model_0") == turned, 60,
-           "the restarted render to use the transform")
+    until(
+        lambda: _restarted(c, "render", old) and _counters(c, "render").get("model_0") == turned,
+        60,
+        "the restarted render to use the transform",
+    )
     c.transform(0, reset=True)
 
 

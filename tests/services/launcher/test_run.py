@@ -4,6 +4,7 @@ One run (autzen_trim, 110k points, simulated Vive at scale 0.15 = 162x180 per ey
 serves every test in this module; the last ones kill -9 each service in turn and the teardown
 stops the launcher with SIGINT (Ctrl-C) and checks that no segment of the run is left in /dev/shm.
 """
+
 from __future__ import annotations
 
 import io
@@ -19,17 +20,16 @@ import pytest
 
 from protocol import codec, shm
 from services.launcher.client import ApiError, Client
-from tests.live_run import start_run, stop_run, until, wait_drawn
 from services.render.hmd.optics import VIVE, eye_offset, projection
+from tests.live_run import start_run, stop_run, until, wait_drawn
 
 ROOT = Path(__file__).resolve().parents[3]
-
-
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     from services.loader.build import build_dataset
+
     out = tmp_path_factory.mktemp("data") / "autzen.pcvr"
     build_dataset([str(ROOT / "data" / "autzen_trim.laz")], str(out), leaf_size=10000)
     return str(out)
@@ -40,7 +40,7 @@ def run(dataset, tmp_path_factory):
     base = tmp_path_factory.mktemp("runs")
     proc, info, client, env = start_run(dataset, base)
     yield {"proc": proc, "client": client, "info": info, "base": base}
-    stop_run(proc, info)                       # Ctrl-C (test_cleanup covers SIGTERM)
+    stop_run(proc, info)  # Ctrl-C (test_cleanup covers SIGTERM)
     assert not (Path(info.run_dir) / "run.json").exists()
     for name, pid in info.pids.items():
         if name != "launcher":
@@ -59,18 +59,21 @@ def _drawn(img: np.ndarray) -> np.ndarray:
     """Pixels with a point on them: neither the sky (the pipeline's opaque clear colour), nor the
     black hidden-area mask, nor transparent (the simple pass clears to transparent black)."""
     from services.render.pipeline.colors import BACKGROUND
+
     rgb = img[..., :3].astype(np.int16)
     return (img[..., 3] > 0) & (rgb.max(axis=2) > 0) & (np.abs(rgb - np.asarray(BACKGROUND)).max(axis=2) > 2)
 
 
 def _png(data: bytes) -> np.ndarray:
     from PIL import Image
+
     return np.asarray(Image.open(io.BytesIO(data)).convert("RGBA"))
 
 
 def _bbox_pixels(info, position, yaw, pitch, eye: int, size) -> tuple[float, float, float, float]:
     """Screen rectangle (x0, y0, x1, y1; row 0 = top) covering the projected scene box."""
     from services.render.hmd.optics import head_matrix
+
     view = np.linalg.inv(head_matrix(position, yaw, pitch) @ eye_offset(eye, VIVE.ipd))
     clip = projection(VIVE.tangents[eye]) @ view
     lo, hi = np.asarray(info.scene["bbox_min"]), np.asarray(info.scene["bbox_max"])
@@ -114,13 +117,13 @@ def test_config_get_set(run):
     assert c.config_get("edl.strength").value == 1.0
     assert c.config_set("edl.strength", "2.5").changed == {"edl.strength": 2.5}
     assert c.config_get().values["edl.strength"] == 2.5
-    assert c.config_get().values["elevation.min"] is None       # NaN on the wire is null
+    assert c.config_get().values["elevation.min"] is None  # NaN on the wire is null
     with pytest.raises(ApiError, match="expects"):
         c.config_set("msaa", 3)
     with pytest.raises(ApiError, match="unknown config key"):
         c.config_set("no.such.key", 1)
     cfg = json.loads((Path(run["info"].run_dir) / "config.json").read_text())
-    assert cfg["edl.strength"] == 2.5                              # restarted services start from here
+    assert cfg["edl.strength"] == 2.5  # restarted services start from here
 
 
 def test_stats_over_frames(run):
@@ -134,15 +137,18 @@ def test_stats_over_frames(run):
     assert past.frames == 10 and time.monotonic() - t0 < 2.0
 
 
-@pytest.mark.parametrize("payload,match", [
-    (b"this is not json", "not a JSON message"),
-    (b'{"type": "make_coffee", "id": "7"}', "unknown request type 'make_coffee'"),
-    (b'{"type": "status", "v": "2.0", "id": "8"}', "speaks pcvr protocol 2.0"),
-    (b'{"type": "stats", "id": "9", "body": {"frames": -3}}', "frames"),
-    (b'{"type": "screenshot", "id": "10", "body": {"eye": "third"}}', "left or right"),
-    (b'{"type": "pose_set", "id": "11", "body": {}}', "position"),
-    (b'[]', "map/object"),
-])
+@pytest.mark.parametrize(
+    "payload,match",
+    [
+        (b"this is not json", "not a JSON message"),
+        (b'{"type": "make_coffee", "id": "7"}', "unknown request type 'make_coffee'"),
+        (b'{"type": "status", "v": "2.0", "id": "8"}', "speaks pcvr protocol 2.0"),
+        (b'{"type": "stats", "id": "9", "body": {"frames": -3}}', "frames"),
+        (b'{"type": "screenshot", "id": "10", "body": {"eye": "third"}}', "left or right"),
+        (b'{"type": "pose_set", "id": "11", "body": {}}', "position"),
+        (b"[]", "map/object"),
+    ],
+)
 def test_malformed_and_unknown_requests_get_errors(run, payload, match):
     reply = run["client"].raw(payload)
     assert reply["status"] == "error" and match in reply["error"]
@@ -150,7 +156,9 @@ def test_malformed_and_unknown_requests_get_errors(run, payload, match):
 
 
 def test_extra_fields_are_ignored(run):
-    reply = run["client"].raw(b'{"type": "config_get", "id": "x", "v": "1.7", "body": {"key": "fill", "shiny": 1}, "more": 2}')
+    reply = run["client"].raw(
+        b'{"type": "config_get", "id": "x", "v": "1.7", "body": {"key": "fill", "shiny": 1}, "more": 2}'
+    )
     assert reply["status"] == "ok" and reply["body"]["value"] is False
 
 
@@ -158,13 +166,16 @@ def test_extra_fields_are_ignored(run):
 def test_kill_9_each_service_is_restarted(run, name):
     c, info = run["client"], run["info"]
     head0 = None
-    if name == "render":        # the viewer stands somewhere: a restarted render puts them back there
+    if name == "render":  # the viewer stands somewhere: a restarted render puts them back there
         lo, hi = np.asarray(info.scene["bbox_min"]), np.asarray(info.scene["bbox_max"])
         pos = [float(lo[0]) + 3.25, float(lo[1]) - 4.5, float(hi[2]) + 6.0]
         c.pose(pos, 25.0, -12.0)
-        head0 = until(lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(
-            c.status().head), 10, "the head at the pose")
-        time.sleep(0.6)                                   # render saves its view a few times a second
+        head0 = until(
+            lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(c.status().head),
+            10,
+            "the head at the pose",
+        )
+        time.sleep(0.6)  # render saves its view a few times a second
     st = c.status()
     old_pid, restarts = st.services[name]["pid"], st.services[name]["restarts"]
     frames0 = st.frames
@@ -172,21 +183,37 @@ def test_kill_9_each_service_is_restarted(run, name):
     if name != "render":
         # render keeps producing frames while the other service is down and restarting
         until(lambda: c.status().frames > frames0 + 3, 20, "frames during the outage")
-    new = until(lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid and s["restarts"] > restarts
-                          and s["state"] != "starting" else None)(c.status().services[name]), 60,
-                 f"{name} restarted")
+    new = until(
+        lambda: (
+            lambda s: (
+                s
+                if s["alive"] and s["pid"] != old_pid and s["restarts"] > restarts and s["state"] != "starting"
+                else None
+            )
+        )(c.status().services[name]),
+        60,
+        f"{name} restarted",
+    )
     assert new["pid"] != old_pid
     frames1 = c.status().frames
     until(lambda: c.status().frames > frames1 + 3, 60, "frames after the restart")
     if head0 is not None:
-        head1 = until(lambda: (lambda s: s.head if s.services["render"]["pid"] == new["pid"] else None)(
-            c.status()), 10, "the new render's head")
+        head1 = until(
+            lambda: (lambda s: s.head if s.services["render"]["pid"] == new["pid"] else None)(c.status()),
+            10,
+            "the new render's head",
+        )
         assert np.allclose(np.reshape(head1, (4, 4)), np.reshape(head0, (4, 4)), atol=1e-6, rtol=0), (head0, head1)
-    assert shm.segments(info.shm_prefix) == [info.pool["name"]]   # only the launcher's pool
-    if name == "loader":   # the restarted loader serves loads again: a colour switch reloads every node
+    assert shm.segments(info.shm_prefix) == [info.pool["name"]]  # only the launcher's pool
+    if name == "loader":  # the restarted loader serves loads again: a colour switch reloads every node
         c.config_set("color_scheme", "classification")
-        until(lambda: c.stats(frames=3).points["mean"] > 0 and
-               c.status().services["loader"]["counters"].get("nodes", 0) > 0, 60, "loads after restart")
+        until(
+            lambda: (
+                c.stats(frames=3).points["mean"] > 0 and c.status().services["loader"]["counters"].get("nodes", 0) > 0
+            ),
+            60,
+            "loads after restart",
+        )
         c.config_set("color_scheme", "rgb")
 
 
@@ -197,14 +224,19 @@ def _render_ready(c, old_pid):
 
 def test_command_right_after_a_render_kill_is_held_until_the_new_render_listens(run):
     c, info = run["client"], run["info"]
-    st = until(lambda: (lambda s: s if s["ready"] and s["counters"].get("frame", 0) > 10 else None)(
-        c.status().services["render"]), 30, "render a few frames in")
+    st = until(
+        lambda: (lambda s: s if s["ready"] and s["counters"].get("frame", 0) > 10 else None)(
+            c.status().services["render"]
+        ),
+        30,
+        "render a few frames in",
+    )
     old_pid, old_frame = st["pid"], st["counters"]["frame"]
     lo, hi = np.asarray(info.scene["bbox_min"]), np.asarray(info.scene["bbox_max"])
     pos = [float((lo[0] + hi[0]) / 2), float(lo[1]) - 5.0, float(hi[2]) + 7.0]
     result: dict = {}
 
-    def pose():                         # a second client: the pose waits while we watch status
+    def pose():  # a second client: the pose waits while we watch status
         with Client(info, timeout=30) as c2:
             t0 = time.monotonic()
             try:
@@ -215,9 +247,10 @@ def test_command_right_after_a_render_kill_is_held_until_the_new_render_listens(
 
     os.kill(old_pid, signal.SIGKILL)
     import threading
+
     th = threading.Thread(target=pose)
     th.start()
-    assert c.config_set("edl.strength", 1.5).changed == {"edl.strength": 1.5}   # the launcher's own: at once
+    assert c.config_set("edl.strength", 1.5).changed == {"edl.strength": 1.5}  # the launcher's own: at once
     starting = []
     while th.is_alive():
         s = c.status().services["render"]
@@ -235,8 +268,11 @@ def test_command_right_after_a_render_kill_is_held_until_the_new_render_listens(
     new = until(lambda: _render_ready(c, old_pid), 30, "render ready")
     assert new["counters"]["frame"] < old_frame
     # the held pose reached the new render: its head is where we put it
-    head = until(lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(c.status().head),
-                  10, "the new render's head at the pose")
+    head = until(
+        lambda: (lambda h: h if h and np.allclose(np.reshape(h, (4, 4))[:3, 3], pos) else None)(c.status().head),
+        10,
+        "the new render's head at the pose",
+    )
     assert np.allclose(np.reshape(head, (4, 4))[:3, 3], pos)
     c.config_set("edl.strength", 1.0)
     c.path_play("overview")
@@ -247,8 +283,12 @@ def test_command_to_a_render_that_never_comes_up_is_refused_in_one_sentence(run)
     old_pid = c.status().services["render"]["pid"]
     os.kill(old_pid, signal.SIGKILL)
     # catch the new render before its first heartbeat and freeze it there
-    new = until(lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid else None)(c.status().services["render"]),
-                 20, "the new render process", step=0.01)
+    new = until(
+        lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid else None)(c.status().services["render"]),
+        20,
+        "the new render process",
+        step=0.01,
+    )
     os.kill(new["pid"], signal.SIGSTOP)
     try:
         assert not c.status().services["render"]["ready"]
@@ -265,12 +305,15 @@ def test_command_to_a_render_that_never_comes_up_is_refused_in_one_sentence(run)
 
 def test_status_and_stats_carry_the_dynamic_budget(run):
     c = run["client"]
-    lod = until(lambda: (lambda s: s if s["ready"] and "budget" in s["counters"] else None)(c.status().services["lod"]),
-                 30, "lod's budget counters")
+    lod = until(
+        lambda: (lambda s: s if s["ready"] and "budget" in s["counters"] else None)(c.status().services["lod"]),
+        30,
+        "lod's budget counters",
+    )
     budget = c.config_get("budget").value
     st = c.status()
     f = st.frame
-    assert f["source"] == "lod" and f["budget"] == budget            # dynamic_budget=off: the configured one
+    assert f["source"] == "lod" and f["budget"] == budget  # dynamic_budget=off: the configured one
     assert f["dynamic_budget"] is False and f["target_fps"] == c.config_get("target_fps").value
     assert f["frame_ms_avg"] is not None and f["frame_ms_avg"] > 0 and 0 <= f["age_s"] < 2
     assert lod["counters"]["budget"] == budget
@@ -279,8 +322,11 @@ def test_status_and_stats_carry_the_dynamic_budget(run):
     assert s.frame["budget"] == budget and s.frame["dynamic_budget"] is False
     c.config_set({"dynamic_budget": True, "target_fps": 30.0})
     try:
-        f = until(lambda: (lambda f: f if f["dynamic_budget"] and f["target_fps"] == 30.0 else None)(c.status().frame),
-                   20, "the controller switched on")
+        f = until(
+            lambda: (lambda f: f if f["dynamic_budget"] and f["target_fps"] == 30.0 else None)(c.status().frame),
+            20,
+            "the controller switched on",
+        )
         assert f["target_ms"] == pytest.approx(1000 / 30.0)
     finally:
         c.config_set({"dynamic_budget": False, "target_fps": 90.0})
@@ -298,9 +344,10 @@ def test_status_and_stats_carry_the_dynamic_budget(run):
 def test_input_event_becomes_an_action(run):
     c = run["client"]
     before = c.config_get("color_scheme").value
-    c.send_input("key", "c", [1.0])                 # interaction: cycle the colour scheme
-    after = until(lambda: (lambda v: v if v != before else None)(c.config_get("color_scheme").value), 20,
-                   "the scheme to change")
+    c.send_input("key", "c", [1.0])  # interaction: cycle the colour scheme
+    after = until(
+        lambda: (lambda v: v if v != before else None)(c.config_get("color_scheme").value), 20, "the scheme to change"
+    )
     assert after == "classification"
     c.config_set("color_scheme", before)
 
@@ -308,9 +355,12 @@ def test_input_event_becomes_an_action(run):
 def test_hung_service_is_killed_and_restarted(run):
     c = run["client"]
     st = c.status().services["lod"]
-    os.kill(st["pid"], signal.SIGSTOP)              # alive but silent: no heartbeats
-    new = until(lambda: (lambda s: s if s["alive"] and s["pid"] != st["pid"] else None)(c.status().services["lod"]),
-                 30, "the hung lod to be replaced")
+    os.kill(st["pid"], signal.SIGSTOP)  # alive but silent: no heartbeats
+    new = until(
+        lambda: (lambda s: s if s["alive"] and s["pid"] != st["pid"] else None)(c.status().services["lod"]),
+        30,
+        "the hung lod to be replaced",
+    )
     assert new["restarts"] > st["restarts"]
     with pytest.raises(ProcessLookupError):
         for _ in range(50):

@@ -1,5 +1,6 @@
 """A hung service that does not die at once on SIGKILL (stuck in an uninterruptible call) does not
 freeze the launcher: check() waits a second at most, marks it ``killing`` and picks it up later."""
+
 from __future__ import annotations
 
 import subprocess
@@ -17,7 +18,7 @@ def test_a_child_that_outlives_its_sigkill_is_picked_up_at_the_next_check(tmp_pa
     c.proc = subprocess.Popen([sys.executable, "-c", STUBBORN], stdout=subprocess.PIPE, text=True)
     try:
         assert c.proc.stdout.readline().strip() == "up"
-        c.beats, c.last_beat = 1, time.monotonic() - 5           # it sent heartbeats, then went silent: hung
+        c.beats, c.last_beat = 1, time.monotonic() - 5  # it sent heartbeats, then went silent: hung
         # a process in an uninterruptible call does not die at SIGKILL until the call returns; the
         # first kill is held back to stand for that (the process itself is real, and waited for)
         real_kill = sup._kill

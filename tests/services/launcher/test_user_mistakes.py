@@ -5,6 +5,7 @@ status 2 (3 for an HMD that cannot run here), one line on stderr that starts wit
 `pcvr api:` and ends with a full stop, no traceback, the expected words, and (for `pcvr run`)
 nothing left behind: no run directory, no shared-memory segment of the launcher.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[3]
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     from services.loader.build import build_dataset
+
     d = tmp_path_factory.mktemp("ds")
     xyz = d / "tiny.xyz"
     rng = np.random.default_rng(1)
@@ -41,7 +43,9 @@ def dataset(tmp_path_factory):
 def _pcvr(args, tmp_path, env_extra=None):
     base = tmp_path / "runs"
     env = dict(os.environ, PCVR_RUN_BASE=str(base), PCVR_CACHE=str(tmp_path / "cache"), **(env_extra or {}))
-    p = subprocess.Popen([PCVR, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
+    p = subprocess.Popen(
+        [PCVR, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path
+    )
     out, err = p.communicate(timeout=60)
     # the launcher is this process: its segments would carry its pid (other tests may run beside us)
     return subprocess.CompletedProcess(p.args, p.returncode, out, err), base, shm.segments(f"pcvr_{p.pid}_")
@@ -61,11 +65,26 @@ def _one_sentence(proc, prefix: str, *words: str, code: int = 2) -> str:
 LONG = "x" * 120
 
 
-@pytest.mark.parametrize("case", [
-    "missing dataset", "file that is not a dataset", "point file that is not one", "directory that is not a dataset", "broken dataset",
-    "set without =", "set unknown key", "set bad value", "bad memory", "bad scale", "run base is a file",
-    "api endpoint not an endpoint", "api ipc path too long", "api endpoint cannot bind", "openvr without a runtime",
-])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "missing dataset",
+        "file that is not a dataset",
+        "point file that is not one",
+        "directory that is not a dataset",
+        "broken dataset",
+        "set without =",
+        "set unknown key",
+        "set bad value",
+        "bad memory",
+        "bad scale",
+        "run base is a file",
+        "api endpoint not an endpoint",
+        "api ipc path too long",
+        "api endpoint cannot bind",
+        "openvr without a runtime",
+    ],
+)
 def test_pcvr_run_mistakes(case, dataset, tmp_path):
     notes = tmp_path / "notes.md"
     notes.write_text("not points\n")
@@ -89,19 +108,24 @@ def test_pcvr_run_mistakes(case, dataset, tmp_path):
         "bad scale": ([dataset, "--scale", "0"], ["--scale"], 2),
         "run base is a file": ([dataset, "--run-base", str(notes)], ["--run-base", str(notes)], 2),
         "api endpoint not an endpoint": ([dataset, "--api", "nonsense"], ["not a ZeroMQ endpoint"], 2),
-        "api ipc path too long": ([dataset, "--api", f"ipc:///tmp/{LONG}/api.sock"], ["longer than a unix socket allows", "tcp://"], 2),
+        "api ipc path too long": (
+            [dataset, "--api", f"ipc:///tmp/{LONG}/api.sock"],
+            ["longer than a unix socket allows", "tcp://"],
+            2,
+        ),
         "api endpoint cannot bind": ([dataset, "--api", "tcp://nohost.invalid:5"], ["cannot bind the api socket"], 2),
         "openvr without a runtime": ([dataset, "--hmd", "openvr"], ["OpenVR", "--hmd simulated"], 3),
     }[case]
     proc, base, new_segments = _pcvr(["run", *args, "--quiet"], tmp_path)
     _one_sentence(proc, "pcvr run: ", *words, code=code)
-    assert not new_segments, new_segments                       # no pool was created (or it was removed)
-    assert not base.exists() or not any(base.iterdir()), list(base.iterdir())   # no run directory left
+    assert not new_segments, new_segments  # no pool was created (or it was removed)
+    assert not base.exists() or not any(base.iterdir()), list(base.iterdir())  # no run directory left
 
 
 def test_pcvr_run_with_a_run_base_too_long_for_ipc_sockets_still_starts(dataset, tmp_path):
     """A run directory too long for unix sockets: the sockets move to a short directory (no error)."""
     from protocol.addresses import make_addresses
+
     run_dir = tmp_path / LONG / "20261213-000000-abcdef"
     addr = make_addresses(run_dir, "ipc")
     assert all(len(a) - 6 <= 107 for a in addr.values()), addr
@@ -113,10 +137,19 @@ def _dead_pid() -> int:
     return p.pid
 
 
-@pytest.mark.parametrize("case", [
-    "no run found", "run dir without a run file", "run file that is not one", "stopped run",
-    "run whose launcher died", "endpoint not an endpoint", "bad timeout", "screenshot into a missing directory",
-])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "no run found",
+        "run dir without a run file",
+        "run file that is not one",
+        "stopped run",
+        "run whose launcher died",
+        "endpoint not an endpoint",
+        "bad timeout",
+        "screenshot into a missing directory",
+    ],
+)
 def test_pcvr_api_mistakes(case, tmp_path):
     run_dir = tmp_path / "runs" / "20261213-000000-abcdef"
     run_dir.mkdir(parents=True)
@@ -125,8 +158,15 @@ def test_pcvr_api_mistakes(case, tmp_path):
     if case == "stopped run":
         (run_dir / "run.stopped.json").write_text("{}")
     if case in ("run whose launcher died", "screenshot into a missing directory"):
-        info = {"run_id": run_dir.name, "run_dir": str(run_dir), "addresses": {"api": f"ipc://{run_dir}/api.sock"},
-                "datasets": [], "shm_prefix": "pcvr_0_x_", "launcher_pid": _dead_pid(), "started": 1.0}
+        info = {
+            "run_id": run_dir.name,
+            "run_dir": str(run_dir),
+            "addresses": {"api": f"ipc://{run_dir}/api.sock"},
+            "datasets": [],
+            "shm_prefix": "pcvr_0_x_",
+            "launcher_pid": _dead_pid(),
+            "started": 1.0,
+        }
         (run_dir / "run.json").write_text(json.dumps(info))
     args, words = {
         "no run found": (["status"], ["no running pcvr found", "pcvr run"]),
@@ -135,12 +175,17 @@ def test_pcvr_api_mistakes(case, tmp_path):
         "stopped run": (["--run", str(run_dir), "status"], ["has stopped"]),
         "run whose launcher died": (["--run", str(run_dir), "status"], ["has stopped", "is gone"]),
         "endpoint not an endpoint": (["--endpoint", "nonsense", "status"], ["cannot connect to the API endpoint"]),
-        "bad timeout": (["--endpoint", "tcp://127.0.0.1:9", "--timeout", "0", "status"], ["timeout must be a positive"]),
-        "screenshot into a missing directory": (["--endpoint", "tcp://127.0.0.1:9", "screenshot", "-o",
-                                                 str(tmp_path / "no" / "dir" / "x.png")], ["does not exist"]),
+        "bad timeout": (
+            ["--endpoint", "tcp://127.0.0.1:9", "--timeout", "0", "status"],
+            ["timeout must be a positive"],
+        ),
+        "screenshot into a missing directory": (
+            ["--endpoint", "tcp://127.0.0.1:9", "screenshot", "-o", str(tmp_path / "no" / "dir" / "x.png")],
+            ["does not exist"],
+        ),
     }[case]
     if case == "no run found":
-        (run_dir / "run.stopped.json").write_text("{}")     # a stopped run is not found either
+        (run_dir / "run.stopped.json").write_text("{}")  # a stopped run is not found either
     proc, _, _ = _pcvr(["api", *args], tmp_path)
     _one_sentence(proc, "pcvr api: ", *words)
 
@@ -151,6 +196,7 @@ def test_pcvr_run_option_mistakes_argparse_catches_exit_2_with_usage(tmp_path):
 
 
 # ---- `pcvr api --help`: every nested request and option explains itself ---------------------
+
 
 def _walk(parser, path):
     for action in parser._actions:
@@ -173,7 +219,9 @@ def test_every_api_request_subrequest_and_option_has_help():
     seen = 0
     for path, item in _walk(_api_parser(), ["api"]):
         if isinstance(item, argparse.Action):
-            assert item.help and item.help.strip(), f"pcvr {' '.join(path)}: {item.option_strings or item.dest} has no help"
+            assert item.help and item.help.strip(), (
+                f"pcvr {' '.join(path)}: {item.option_strings or item.dest} has no help"
+            )
         else:
             assert item and item.strip(), f"pcvr {' '.join(path)} has no help line"
         seen += 1

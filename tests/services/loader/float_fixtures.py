@@ -1,4 +1,5 @@
 """Small real PLY / text / E57 files for the reader tests (written with plyfile and pye57)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -7,8 +8,20 @@ import numpy as np
 def cloud(n: int = 500, seed: int = 0, coord: str = "f8") -> np.ndarray:
     """UTM-scale points with 8-bit colour, 16-bit intensity, a class and an extra scalar."""
     rng = np.random.default_rng(seed)
-    v = np.zeros(n, dtype=[("x", coord), ("y", coord), ("z", coord), ("red", "u1"), ("green", "u1"),
-                           ("blue", "u1"), ("intensity", "u2"), ("classification", "u1"), ("quality", "f4")])
+    v = np.zeros(
+        n,
+        dtype=[
+            ("x", coord),
+            ("y", coord),
+            ("z", coord),
+            ("red", "u1"),
+            ("green", "u1"),
+            ("blue", "u1"),
+            ("intensity", "u2"),
+            ("classification", "u1"),
+            ("quality", "f4"),
+        ],
+    )
     v["x"] = 500123.25 + rng.random(n) * 80
     v["y"] = 5400456.5 + rng.random(n) * 60
     v["z"] = 250.0 + rng.random(n) * 20
@@ -44,8 +57,11 @@ def write_e57(path, scans: list[dict]) -> None:
                 data.update(colorRed=rgb[:, 0].copy(), colorGreen=rgb[:, 1].copy(), colorBlue=rgb[:, 2].copy())
             if "invalid" in s:
                 data["cartesianInvalidState"] = np.asarray(s["invalid"], np.int8)
-            e.write_scan_raw(data, rotation=np.asarray(s.get("rotation", (1.0, 0, 0, 0)), np.float64),
-                             translation=np.asarray(s.get("translation", (0.0, 0, 0)), np.float64))
+            e.write_scan_raw(
+                data,
+                rotation=np.asarray(s.get("rotation", (1.0, 0, 0, 0)), np.float64),
+                translation=np.asarray(s.get("translation", (0.0, 0, 0)), np.float64),
+            )
     finally:
         e.close()
 

@@ -1,12 +1,14 @@
 """Small LAS files written for tests: exact integer coordinates chosen by the test."""
+
 from __future__ import annotations
 
 import laspy
 import numpy as np
 
 
-def write_las(path, xyz_int, *, scale=(0.01, 0.01, 0.01), offset=(0.0, 0.0, 0.0), point_format=3,
-              version="1.2", wkt=None, seed=0):
+def write_las(
+    path, xyz_int, *, scale=(0.01, 0.01, 0.01), offset=(0.0, 0.0, 0.0), point_format=3, version="1.2", wkt=None, seed=0
+):
     """Write integer grid coordinates (n, 3) plus deterministic attributes; returns the path."""
     xyz_int = np.asarray(xyz_int, np.int64)
     h = laspy.LasHeader(point_format=point_format, version=version)

@@ -1,9 +1,8 @@
 """The kd-tree builder on real files: exact round trip, additivity, balance, coverage, limits."""
+
 from __future__ import annotations
 
 import math
-import os
-import resource
 import signal
 import subprocess
 import sys
@@ -15,8 +14,8 @@ import numpy as np
 import pytest
 
 from protocol.dataset import open_dataset
-from services.runtime.errors import UserError
 from services.loader.build import build_dataset, kernels
+from services.runtime.errors import UserError
 
 from .las_fixtures import terrain_xyz, write_las
 
@@ -49,8 +48,9 @@ def assert_exact(las_path, ds_path):
     np.testing.assert_array_equal(sorted_rows(a, names), sorted_rows(b, names))
 
 
-@pytest.mark.parametrize("sample,limit", [("autzen_trim.laz", "1G"), ("vol_total.laz", "150M"),
-                                          ("simple.copc.laz", "1G")])
+@pytest.mark.parametrize(
+    "sample,limit", [("autzen_trim.laz", "1G"), ("vol_total.laz", "150M"), ("simple.copc.laz", "1G")]
+)
 def test_round_trip_is_exact_on_real_samples(tmp_path, sample, limit):
     out = tmp_path / "d.pcvr"
     rep = build_dataset([str(DATA / sample)], str(out), leaf_size=5000, memory_limit=limit)
@@ -158,10 +158,15 @@ def test_degenerate_inputs(tmp_path, case):
         t = rng.integers(0, 1_000_000, 30_000)
         xyz = np.stack([t, 2 * t, np.zeros_like(t)], axis=1)
     elif case == "plane":
-        xyz = np.stack([rng.integers(0, 100_000, 30_000), rng.integers(0, 100_000, 30_000), np.zeros(30_000, int)], axis=1)
+        xyz = np.stack(
+            [rng.integers(0, 100_000, 30_000), rng.integers(0, 100_000, 30_000), np.zeros(30_000, int)], axis=1
+        )
     else:  # UTM northing near 1e7 m at 1 mm: offsets carry the magnitude, integers the millimetres
         scale, offset = (0.001, 0.001, 0.001), (600_000.0, 9_990_000.0, 0.0)
-        xyz = np.stack([rng.integers(0, 500_000, 30_000), rng.integers(0, 500_000, 30_000), rng.integers(0, 20_000, 30_000)], axis=1)
+        xyz = np.stack(
+            [rng.integers(0, 500_000, 30_000), rng.integers(0, 500_000, 30_000), rng.integers(0, 20_000, 30_000)],
+            axis=1,
+        )
     path = write_las(tmp_path / f"{case}.las", xyz, scale=scale, offset=offset)
     out = tmp_path / f"{case}.pcvr"
     build_dataset([str(path)], str(out), leaf_size=1000)
@@ -264,21 +269,28 @@ LIBRARY_PAGES_MB = 120
 def _build_in_child(src, out, limit_mb):
     """(buckets, peak anonymous MB, peak RSS MB) of a build in a fresh process. VmHWM, not
     ru_maxrss: a child's ru_maxrss starts at the forking parent's size (pytest's)."""
-    code = ("from services.loader.build import build_dataset; "
-            f"r = build_dataset([{str(src)!r}], {str(out)!r}, memory_limit='{limit_mb}M'); "
-            "print(r.buckets, r.peak_anon, r.peak_rss)")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                          cwd=Path(__file__).resolve().parents[3])
+    code = (
+        "from services.loader.build import build_dataset; "
+        f"r = build_dataset([{str(src)!r}], {str(out)!r}, memory_limit='{limit_mb}M'); "
+        "print(r.buckets, r.peak_anon, r.peak_rss)"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=Path(__file__).resolve().parents[3],
+    )
     buckets, anon, rss = (int(v) for v in proc.stdout.split())
     return buckets, anon / 2**20, rss / 2**20
 
 
 def test_memory_limit_holds_on_an_input_larger_than_it(tmp_path):
-    n = 4_000_000   # about 136 MB of LAS records, ~450 MB to build in memory
+    n = 4_000_000  # about 136 MB of LAS records, ~450 MB to build in memory
     src = write_las(tmp_path / "m.las", terrain_xyz(n, seed=7))
     out = tmp_path / "m.pcvr"
     limit_mb = 300
-    kernels.warm_up()   # compile into numba's on-disk cache first: the limit is about the build, not the JIT
+    kernels.warm_up()  # compile into numba's on-disk cache first: the limit is about the build, not the JIT
     buckets, anon_mb, rss_mb = _build_in_child(src, out, limit_mb)
     assert buckets > 1
     assert anon_mb <= limit_mb, f"peak memory {anon_mb:.0f} MB over the {limit_mb} MB limit"
@@ -300,22 +312,40 @@ def test_nonfinite_points_are_dropped_with_a_count_or_refused_when_strict(tmp_pa
     with open_dataset(out) as ds:
         assert ds.meta.point_count == 2998 and ds.meta.build["dropped_nonfinite"] == 2
         assert ds.meta.scale == (0.001, 0.001, 0.001)
-    proc = subprocess.run([PCVR, "build", str(path), "-o", str(tmp_path / "s.pcvr"), "--strict", "--quiet"],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [PCVR, "build", str(path), "-o", str(tmp_path / "s.pcvr"), "--strict", "--quiet"],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and str(path) in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "s.pcvr").exists()
 
 
 def test_attributes_option_keeps_only_what_is_asked(tmp_path):
     out = tmp_path / "a.pcvr"
-    proc = subprocess.run([PCVR, "build", str(DATA / "autzen_trim.laz"), "-o", str(out), "--quiet",
-                           "--attributes", "classification,red,green,blue"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            PCVR,
+            "build",
+            str(DATA / "autzen_trim.laz"),
+            "-o",
+            str(out),
+            "--quiet",
+            "--attributes",
+            "classification,red,green,blue",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     with open_dataset(out) as ds:
         assert ds.schema.names == ["X", "Y", "Z", "classification", "red", "green", "blue"]
         assert ds.meta.attribute_names == ("classification", "red", "green", "blue")
-    proc = subprocess.run([PCVR, "build", str(DATA / "autzen_trim.laz"), "-o", str(tmp_path / "b.pcvr"),
-                           "--attributes", "colour"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [PCVR, "build", str(DATA / "autzen_trim.laz"), "-o", str(tmp_path / "b.pcvr"), "--attributes", "colour"],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and "'colour'" in proc.stderr
 
 
@@ -334,11 +364,29 @@ def test_progress_bar_reports_rate_and_eta(tmp_path):
     assert quiet.getvalue() == "", "no bar when the stream is not a terminal"
 
 
-@pytest.mark.parametrize("fmt,version", [(0, "1.0"), (1, "1.1"), (2, "1.2"), (3, "1.2"), (4, "1.3"), (5, "1.3"),
-                                         (6, "1.4"), (7, "1.4"), (8, "1.4"), (9, "1.4"), (10, "1.4")])
+@pytest.mark.parametrize(
+    "fmt,version",
+    [
+        (0, "1.0"),
+        (1, "1.1"),
+        (2, "1.2"),
+        (3, "1.2"),
+        (4, "1.3"),
+        (5, "1.3"),
+        (6, "1.4"),
+        (7, "1.4"),
+        (8, "1.4"),
+        (9, "1.4"),
+        (10, "1.4"),
+    ],
+)
 def test_every_las_point_format_round_trips(tmp_path, fmt, version):
-    path = write_las(tmp_path / f"pf{fmt}.las", terrain_xyz(6000, seed=fmt), point_format=fmt,
-                     version=version if fmt >= 6 or version != "1.0" else "1.2")
+    path = write_las(
+        tmp_path / f"pf{fmt}.las",
+        terrain_xyz(6000, seed=fmt),
+        point_format=fmt,
+        version=version if fmt >= 6 or version != "1.0" else "1.2",
+    )
     out = tmp_path / f"pf{fmt}.pcvr"
     build_dataset([str(path)], str(out), leaf_size=1000)
     assert_exact(path, out)
@@ -350,7 +398,9 @@ def test_extra_bytes_are_kept(tmp_path):
     h = laspy.LasHeader(point_format=3, version="1.4")
     h.add_extra_dim(laspy.ExtraBytesParams(name="reflectance", type=np.float32))
     h.add_extra_dim(laspy.ExtraBytesParams(name="segment", type=np.uint16))
-    h.add_extra_dim(laspy.ExtraBytesParams(name="range", type=np.int32, scales=np.array([0.001]), offsets=np.array([10.0])))
+    h.add_extra_dim(
+        laspy.ExtraBytesParams(name="range", type=np.int32, scales=np.array([0.001]), offsets=np.array([10.0]))
+    )
     xyz = terrain_xyz(5000, seed=2)
     rec = laspy.ScaleAwarePointRecord.zeros(len(xyz), header=h)
     rec.X, rec.Y, rec.Z = xyz[:, 0], xyz[:, 1], xyz[:, 2]

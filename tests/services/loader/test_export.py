@@ -1,4 +1,5 @@
 """`pcvr export`: exact round trips of the real samples, boxes, LoD levels, atomic writes."""
+
 from __future__ import annotations
 
 import subprocess
@@ -10,9 +11,9 @@ import numpy as np
 import pytest
 
 from protocol.dataset import open_dataset
-from services.runtime.errors import UserError
 from services.loader.build import build_dataset
 from services.loader.export import export
+from services.runtime.errors import UserError
 
 from .float_fixtures import cloud, write_ply
 
@@ -32,15 +33,22 @@ def built(tmp_path_factory):
 
 
 def _crs(header) -> list[tuple]:
-    return sorted((v.user_id.rstrip("\0"), v.record_id, bytes(v.record_data_bytes()) if hasattr(
-        v, "record_data_bytes") else bytes(v.record_data)) for v in header.vlrs if v.user_id.startswith("LASF_Proj"))
+    return sorted(
+        (
+            v.user_id.rstrip("\0"),
+            v.record_id,
+            bytes(v.record_data_bytes()) if hasattr(v, "record_data_bytes") else bytes(v.record_data),
+        )
+        for v in header.vlrs
+        if v.user_id.startswith("LASF_Proj")
+    )
 
 
 @pytest.mark.parametrize("name", SAMPLES)
 @pytest.mark.parametrize("ext", [".las", ".laz"])
 def test_full_export_reproduces_every_record(tmp_path, built, name, ext):
     with open_dataset(built[name]) as ds:
-        assert len(ds.nodes) > 3                      # the round trip crosses many nodes
+        assert len(ds.nodes) > 3  # the round trip crosses many nodes
     out = tmp_path / f"out{ext}"
     report = export(str(built[name]), str(out))
     a, b = laspy.read(str(DATA / name)), laspy.read(str(out))
@@ -53,7 +61,7 @@ def test_full_export_reproduces_every_record(tmp_path, built, name, ext):
     assert np.allclose(b.header.mins, a.header.mins) and np.allclose(b.header.maxs, a.header.maxs)
     assert _crs(b.header) == _crs(a.header) and _crs(a.header)
     assert b.header.global_encoding.wkt == a.header.global_encoding.wkt
-    assert [p.name for p in tmp_path.iterdir()] == [out.name]       # no temporary left
+    assert [p.name for p in tmp_path.iterdir()] == [out.name]  # no temporary left
 
 
 def test_bbox_export_equals_a_brute_force_filter(tmp_path, built):
@@ -66,7 +74,7 @@ def test_bbox_export_equals_a_brute_force_filter(tmp_path, built):
     assert 0 < keep.sum() < len(keep) // 2
     assert np.array_equal(np.sort(a.points.array[keep]), np.sort(b.points.array))
     with open_dataset(built["autzen_trim.laz"]) as ds:
-        assert report["nodes"] < len(ds.nodes)              # node boxes pruned whole subtrees
+        assert report["nodes"] < len(ds.nodes)  # node boxes pruned whole subtrees
     box6 = box + [420.0, 440.0]
     export(str(built["autzen_trim.laz"]), str(tmp_path / "box6.las"), bbox=box6)
     keep6 = keep & (z >= 420.0) & (z <= 440.0)
@@ -106,17 +114,25 @@ def test_float_source_dataset_exports_as_las14(tmp_path):
     order = np.lexsort([np.asarray(las.intensity)] + [np.rint(np.asarray(las[c]) * 1000) for c in "zyx"])
     ref = np.lexsort([v["intensity"]] + [np.rint(v[c] * 1000) for c in "zyx"])
     assert np.abs(np.asarray(las.x)[order] - v["x"][ref]).max() <= 0.0005 + 1e-9
-    assert np.array_equal(np.asarray(las.red)[order], v["red"][ref].astype(np.uint16) * 257)   # 8 -> 16 bit
+    assert np.array_equal(np.asarray(las.red)[order], v["red"][ref].astype(np.uint16) * 257)  # 8 -> 16 bit
     assert np.array_equal(np.asarray(las.classification)[order], v["classification"][ref])
 
 
 def test_cli(tmp_path, built):
-    r = subprocess.run([PCVR, "export", str(built["simple.copc.laz"]), "-o", str(tmp_path / "s.laz"), "--level", "1"],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [PCVR, "export", str(built["simple.copc.laz"]), "-o", str(tmp_path / "s.laz"), "--level", "1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     assert "wrote" in r.stdout and (tmp_path / "s.laz").exists()
-    r = subprocess.run([PCVR, "export", str(tmp_path / "missing.pcvr"), "-o", str(tmp_path / "m.las")],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [PCVR, "export", str(tmp_path / "missing.pcvr"), "-o", str(tmp_path / "m.las")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
 
 
@@ -135,12 +151,17 @@ def test_export_memory_does_not_grow_with_the_dataset(tmp_path):
     build_dataset([str(tmp_path / "s.las")], str(tmp_path / "s.pcvr"), leaf_size=20_000)
 
     def peak_kib(*args) -> int:
-        r = subprocess.run([sys.executable, "-c", _CHILD, str(tmp_path / "s.pcvr"), *args], capture_output=True,
-                           text=True, timeout=300, cwd=Path(__file__).parents[3])
+        r = subprocess.run(
+            [sys.executable, "-c", _CHILD, str(tmp_path / "s.pcvr"), *args],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=Path(__file__).parents[3],
+        )
         assert r.returncode == 0, r.stderr
         return int(r.stdout.strip())
 
-    small = peak_kib(str(tmp_path / "root.las"), "0")               # the root node only
-    full = peak_kib(str(tmp_path / "all.las"))                       # 51 MB of records, 1.5M points
+    small = peak_kib(str(tmp_path / "root.las"), "0")  # the root node only
+    full = peak_kib(str(tmp_path / "all.las"))  # 51 MB of records, 1.5M points
     assert len(laspy.read(str(tmp_path / "all.las")).points) == 1_500_000
-    assert full < small + 30 * 1024, (small, full)            # holding the records alone: 51 MB
+    assert full < small + 30 * 1024, (small, full)  # holding the records alone: 51 MB

@@ -1,4 +1,5 @@
 """`pcvr info` summaries and `--check` catching tampered datasets."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -12,9 +13,9 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
+from protocol.crs import epsg_of
 from protocol.dataset import HIERARCHY_FILE, META_FILE, open_dataset
 from services.loader.build import build_dataset
-from protocol.crs import epsg_of
 from services.loader.info import check, summarize
 from services.loader.synth import WKT_32632, synthesize
 
@@ -65,7 +66,7 @@ def test_summary(autzen):
 
 
 def test_epsg_from_wkt_and_geokeys(tmp_path):
-    assert epsg_of(WKT_32632, None) == 32632          # the outermost authority, not the datum's
+    assert epsg_of(WKT_32632, None) == 32632  # the outermost authority, not the datum's
     assert epsg_of('GEOGCS["x",DATUM["d",AUTHORITY["EPSG","6326"]]]', None) is None
     assert epsg_of(None, (1, 1, 0, 2, 1024, 0, 1, 1, 3072, 0, 1, 2992)) == 2992
     synthesize(str(tmp_path / "s.las"), 20_000, seed=1)
@@ -85,13 +86,16 @@ def test_fresh_dataset_checks_ok(autzen):
     assert doc["check"]["ok"] is True and doc["points"] == 110_000
 
 
-@pytest.mark.parametrize("what,pattern", [
-    ("subtree", r"node 0 has subtree_count .* but own \+ children"),
-    ("own", r"node \d+ has \d[\d,]* points but own_count"),
-    ("split", r"splits axis [xyz] at .* but its (lower|upper) child"),
-    ("bbox", r"node \d+ has points outside its box"),
-    ("parent", r"names 0 as its parent"),
-])
+@pytest.mark.parametrize(
+    "what,pattern",
+    [
+        ("subtree", r"node 0 has subtree_count .* but own \+ children"),
+        ("own", r"node \d+ has \d[\d,]* points but own_count"),
+        ("split", r"splits axis [xyz] at .* but its (lower|upper) child"),
+        ("bbox", r"node \d+ has points outside its box"),
+        ("parent", r"names 0 as its parent"),
+    ],
+)
 def test_check_catches_a_tampered_hierarchy(copy, what, pattern):
     inner = _inner(copy)
     if what == "subtree":
@@ -119,13 +123,13 @@ def test_check_catches_a_tampered_hierarchy(copy, what, pattern):
 def test_check_catches_meta_and_point_file_damage(copy):
     meta = json.loads((copy / META_FILE).read_text())
     meta["point_count"] += 1
-    meta["attributes"][0]["dtype"] = "float32"             # intensity is uint16 in the point files
+    meta["attributes"][0]["dtype"] = "float32"  # intensity is uint16 in the point files
     (copy / META_FILE).write_text(json.dumps(meta))
     problems, _ = check(str(copy))
     assert "meta.json says 110,001 points but the nodes hold 110,000." in problems
     assert "column 'intensity' is uint16 in the point files but float32 in meta.json." in problems
     victim = copy / meta["point_files"][-1]
-    victim.write_bytes(victim.read_bytes()[:200])        # a truncated point file cannot be opened
+    victim.write_bytes(victim.read_bytes()[:200])  # a truncated point file cannot be opened
     r = subprocess.run([PCVR, "info", "--check", str(copy)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
 

@@ -1,4 +1,5 @@
 """The loader service's pieces: node -> slot bytes (exact positions), the slot table's LRU."""
+
 import numpy as np
 import pytest
 
@@ -13,14 +14,23 @@ DATA = __import__("pathlib").Path(__file__).resolve().parents[3] / "data"
 @pytest.fixture(scope="module")
 def autzen(tmp_path_factory):
     from services.loader.build import build_dataset
+
     out = tmp_path_factory.mktemp("ds") / "autzen.pcvr"
     build_dataset([str(DATA / "autzen_trim.laz")], str(out), leaf_size=5000)
     with open_dataset(out) as ds:
         yield ds
 
 
-@pytest.mark.parametrize("scheme,layout", [("rgb", "rgba8"), ("classification", "u8"), ("intensity", "u16"),
-                                           ("return_number", "u8x2"), ("elevation", "none")])
+@pytest.mark.parametrize(
+    "scheme,layout",
+    [
+        ("rgb", "rgba8"),
+        ("classification", "u8"),
+        ("intensity", "u16"),
+        ("return_number", "u8x2"),
+        ("elevation", "none"),
+    ],
+)
 def test_write_node_positions_relative_to_node_centre(autzen, scheme, layout):
     node = int(np.argmax(autzen.nodes.own_count))
     buf = bytearray(20000 * 16 + 64)
@@ -30,7 +40,7 @@ def test_write_node_positions_relative_to_node_centre(autzen, scheme, layout):
     world = autzen.node_xyz_world(node)
     assert np.allclose(origin, (autzen.nodes.bbox_min[node] + autzen.nodes.bbox_max[node]) / 2)
     err = np.abs(pos.astype(np.float64) + np.asarray(origin) - world).max()
-    assert err < 1e-3                            # feet at ~1e6: float32 relative keeps sub-mm
+    assert err < 1e-3  # feet at ~1e6: float32 relative keeps sub-mm
     if layout == "rgba8":
         assert attr[:, 3].min() == 255 and attr[:, :3].max() > 0
     if layout == "u8":
@@ -47,11 +57,11 @@ def test_slot_table_lru_never_evicts_pinned():
     slots = [t.acquire() for _ in range(3)]
     for i, s in enumerate(slots):
         t.pin(s, (0, i, "rgba8"))
-    assert t.acquire() is None                     # all pinned: loading waits
+    assert t.acquire() is None  # all pinned: loading waits
     t.release(slots[1], now=1.0)
     t.release(slots[0], now=2.0)
     assert t.state[slots[1]] == CACHED and t.lookup((0, 1, "rgba8")) == slots[1]
-    s = t.acquire()                                # least recently released goes first
+    s = t.acquire()  # least recently released goes first
     assert s == slots[1] and t.lookup((0, 1, "rgba8")) is None and t.evictions == 1
     t.pin(s, (1, 9, "u8"))
     assert t.counts() == {"free": 0, "pinned": 2, "cached": 1, "evictions": 1}
@@ -62,9 +72,10 @@ def test_slot_table_lru_never_evicts_pinned():
 
 def test_scheme_layout_is_one_rule():
     from services.loader.service import scheme_layout
+
     have = ("red", "green", "blue", "classification", "intensity", "return_number", "number_of_returns")
     assert scheme_layout("rgb", have) == (("red", "green", "blue"), "rgba8")
-    assert scheme_layout("rgb", ("intensity",)) == ((), "none")          # missing columns: positions only
+    assert scheme_layout("rgb", ("intensity",)) == ((), "none")  # missing columns: positions only
     assert scheme_layout("elevation", have)[1] == "none" and scheme_layout("level", ())[1] == "none"
     with pytest.raises(KeyError):
         scheme_layout("bogus", have)
@@ -73,7 +84,9 @@ def test_scheme_layout_is_one_rule():
 def _stub_loader():
     import logging
     from collections import deque
+
     from services.loader.service import Loader
+
     ld = object.__new__(Loader)
     ld.queue, ld.first_seen, ld.log = deque(), {}, logging.getLogger("test-loader")
     ld.queue_scheme, ld.request_ts = "rgb", 0.0
@@ -84,6 +97,7 @@ def _stub_loader():
 def _request(ld, nodes, ts=1.0, scheme="rgb"):
     from protocol import messages as M
     from protocol.envelope import make
+
     n = np.asarray(nodes, np.int32)
     msg = M.LoadRequest(1, np.zeros(len(n), np.int32).tobytes(), n.tobytes(), scheme)
     ld.on_load_request(make(msg.TYPE, {}, sender="lod"), msg)
@@ -93,11 +107,11 @@ def test_dropped_counts_only_queued_nodes_the_new_request_no_longer_wants():
     ld = _stub_loader()
     _request(ld, [1, 2, 3, 4])
     assert ld.stats["dropped"] == 0
-    for _ in range(3):                      # lod repeats the same list every half second
+    for _ in range(3):  # lod repeats the same list every half second
         _request(ld, [1, 2, 3, 4])
     assert ld.stats["dropped"] == 0 and ld.stats["requests"] == 4
-    ld.queue.popleft()                      # node 1 loaded: not queued any more, so not dropped
-    _request(ld, [3, 5])                    # 2 and 4 were queued and are no longer wanted
+    ld.queue.popleft()  # node 1 loaded: not queued any more, so not dropped
+    _request(ld, [3, 5])  # 2 and 4 were queued and are no longer wanted
     assert ld.stats["dropped"] == 2 and list(ld.queue) == [(0, 3), (0, 5)]
-    _request(ld, [3, 5], scheme="bogus")    # refused: the queue stays
+    _request(ld, [3, 5], scheme="bogus")  # refused: the queue stays
     assert list(ld.queue) == [(0, 3), (0, 5)] and ld.stats["requests"] == 5

@@ -1,4 +1,5 @@
 """The loader as a real process on real sockets and shared memory, with the test playing lod and render."""
+
 import os
 import signal
 import subprocess
@@ -11,9 +12,8 @@ import numpy as np
 import pytest
 import zmq
 
-from protocol import codec
+from protocol import codec, shm
 from protocol import messages as M
-from protocol import shm
 from protocol.addresses import RunInfo, make_addresses
 from protocol.dataset import open_dataset
 from protocol.point_layout import SlotLayout
@@ -27,19 +27,21 @@ def loader_process(tmp_path, prefix: str, spec_for):
     """The loader as a real process on the vol_total sample (leaf size 5000), its pool made by
     ``spec_for(dataset, name)``, with the launcher's ends bound and the test's lod/render ends."""
     from services.loader.build import build_dataset
+
     ds_path = tmp_path / "vol.pcvr"
     build_dataset([str(ROOT / "data" / "vol_total.laz")], str(ds_path), leaf_size=5000)
     with open_dataset(ds_path) as ds:
         spec = spec_for(ds, prefix + "pool")
     pool = shm.Pool.create(spec)
-    info = RunInfo("t", str(tmp_path), make_addresses(tmp_path), [str(ds_path)], prefix, spec.to_dict(),
-                   launcher_pid=os.getpid())
+    info = RunInfo(
+        "t", str(tmp_path), make_addresses(tmp_path), [str(ds_path)], prefix, spec.to_dict(), launcher_pid=os.getpid()
+    )
     info.write()
     ctx = zmq.Context.instance()
     inbox = ctx.socket(zmq.PULL)
     inbox.bind(info.addresses["render_in"])
     ends = {}
-    for name in ("control", "launcher_in"):        # the launcher's ends, so the loader's connects succeed
+    for name in ("control", "launcher_in"):  # the launcher's ends, so the loader's connects succeed
         ends[name] = ctx.socket(zmq.PUB if name == "control" else zmq.PULL)
         ends[name].bind(info.addresses[name])
     out = ctx.socket(zmq.PUSH)
@@ -47,8 +49,7 @@ def loader_process(tmp_path, prefix: str, spec_for):
     proc = subprocess.Popen([sys.executable, "-m", "services.loader.service", "--run-dir", str(tmp_path)], cwd=ROOT)
     ds = open_dataset(ds_path)
     try:
-        yield {"pool": pool, "in": inbox, "out": out, "ds": ds, "spec": spec, "proc": proc,
-               "control": ends["control"]}
+        yield {"pool": pool, "in": inbox, "out": out, "ds": ds, "spec": spec, "proc": proc, "control": ends["control"]}
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -60,8 +61,11 @@ def loader_process(tmp_path, prefix: str, spec_for):
 
 @pytest.fixture
 def loader(tmp_path):
-    with loader_process(tmp_path, f"pcvr_ltest{os.getpid()}_",
-                        lambda ds, name: shm.PoolSpec.for_budget(name, 8 << 20, int(ds.nodes.own_count.max()))) as ld:
+    with loader_process(
+        tmp_path,
+        f"pcvr_ltest{os.getpid()}_",
+        lambda ds, name: shm.PoolSpec.for_budget(name, 8 << 20, int(ds.nodes.own_count.max())),
+    ) as ld:
         yield ld
 
 
@@ -86,7 +90,7 @@ def test_loads_into_slots_drops_stale_requests_and_reannounces_cached(loader):
     ds = loader["ds"]
     everything = list(range(len(ds.nodes)))
     request(loader["out"], everything, seq=1)
-    request(loader["out"], [5], seq=2)                # replaces: the rest is no longer wanted
+    request(loader["out"], [5], seq=2)  # replaces: the rest is no longer wanted
     got = []
     deadline = time.monotonic() + 20
     while 5 not in [m.node for m in got] and time.monotonic() < deadline:
@@ -118,10 +122,12 @@ def test_a_malformed_message_is_skipped_and_the_loader_keeps_answering(loader):
     """A load_request without its nodes field (ProtocolError) and one whose int32 array is cut
     (a cut array) are logged and skipped: the same process still loads the next request."""
     from protocol.envelope import make
-    from services.runtime.transport import send, send_envelope
+
     wait_for(loader["in"], "loader_hello")
     send_envelope(loader["out"], make("load_request", {"seq": 1, "clouds": b""}, sender="lod"))
-    send_envelope(loader["out"], make("load_request", {"seq": 2, "clouds": b"\0" * 5, "nodes": b"\0" * 5}, sender="lod"))
+    send_envelope(
+        loader["out"], make("load_request", {"seq": 2, "clouds": b"\0" * 5, "nodes": b"\0" * 5}, sender="lod")
+    )
     send_envelope(loader["out"], make("load_request", {"seq": "x", "clouds": 3, "nodes": b""}, sender="lod"))
     time.sleep(0.5)
     assert loader["proc"].poll() is None, "the loader died on a malformed message"
@@ -134,9 +140,9 @@ def test_a_malformed_control_message_is_skipped(loader):
     """The launcher's control socket goes through the same filter (services.runtime.inbox) as the others:
     a config without its values and a stop with a number for a target do not end the process."""
     from protocol.envelope import make
-    from services.runtime.transport import send, send_envelope
+
     wait_for(loader["in"], "loader_hello")
-    for _ in range(10):                          # PUB/SUB: repeat until the subscriber has joined
+    for _ in range(10):  # PUB/SUB: repeat until the subscriber has joined
         send_envelope(loader["control"], make("config", {"seq": 7}, sender="launcher"))
         send_envelope(loader["control"], make("stop", {"target": 3}, sender="launcher"))
         time.sleep(0.05)

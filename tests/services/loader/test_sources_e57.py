@@ -1,4 +1,5 @@
 """E57 reader on real files written with pye57: several scans, poses, colour, intensity, invalid points."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,10 +18,21 @@ def _scans():
     inv = np.zeros(400, bool)
     inv[[0, 17, 399]] = True
     return [
-        {"points": a, "rotation": quat_z(90), "translation": (500000.0, 5400000.0, 250.0),
-         "intensity": rng.random(600) * 0.5 + 0.25, "rgb": rng.integers(0, 256, (600, 3))},
-        {"points": b, "rotation": quat_z(-30), "translation": (500050.0, 5400020.0, 252.0),
-         "intensity": rng.random(400), "rgb": rng.integers(0, 256, (400, 3)), "invalid": inv},
+        {
+            "points": a,
+            "rotation": quat_z(90),
+            "translation": (500000.0, 5400000.0, 250.0),
+            "intensity": rng.random(600) * 0.5 + 0.25,
+            "rgb": rng.integers(0, 256, (600, 3)),
+        },
+        {
+            "points": b,
+            "rotation": quat_z(-30),
+            "translation": (500050.0, 5400020.0, 252.0),
+            "intensity": rng.random(400),
+            "rgb": rng.integers(0, 256, (400, 3)),
+            "invalid": inv,
+        },
     ]
 
 
@@ -35,8 +47,10 @@ def test_every_scan_with_its_pose(tmp_path):
     raw = read_all(src, 128)
     assert len(raw) == 997 and src.dropped_invalid == 3 and src.dropped_nonfinite == 0
     # pye57 stores coordinates as float32: compare with the float32 values it wrote
-    want = [np.asarray(s["points"], np.float32).astype(np.float64) @ rot_z(d).T + np.asarray(s["translation"])
-            for s, d in zip(scans, (90, -30))]
+    want = [
+        np.asarray(s["points"], np.float32).astype(np.float64) @ rot_z(d).T + np.asarray(s["translation"])
+        for s, d in zip(scans, (90, -30))
+    ]
     want[1] = want[1][~scans[1]["invalid"]]
     want = np.concatenate(want)
     assert np.abs(world(src, raw) - want).max() <= 0.0005 + 1e-6
@@ -48,7 +62,7 @@ def test_every_scan_with_its_pose(tmp_path):
     assert cols["intensity"][:600].min() == 0 and cols["intensity"][:600].max() == 65535
     i0 = np.asarray(scans[0]["intensity"], np.float32).astype(np.float64)
     np.testing.assert_allclose(cols["intensity"][:600], np.rint((i0 - i0.min()) / np.ptp(i0) * 65535), atol=1.5)
-    assert np.array_equal(read_all(src, 1000), raw)          # re-iterable, chunk size independent
+    assert np.array_equal(read_all(src, 1000), raw)  # re-iterable, chunk size independent
     src.close()
 
 
@@ -57,7 +71,7 @@ def test_invalid_points_are_no_data_but_nan_is_refused_when_strict(tmp_path):
     write_e57(tmp_path / "s.e57", scans)
     assert len(read_all(open_source(str(tmp_path / "s.e57"), strict=True))) == 997
     rae = np.ones((50, 3))
-    rae[7, 0] = np.nan                                  # pye57's writer refuses NaN; libE57 does not
+    rae[7, 0] = np.nan  # pye57's writer refuses NaN; libE57 does not
     write_e57_spherical(tmp_path / "n.e57", rae)
     src = open_source(str(tmp_path / "n.e57"))
     assert len(read_all(src)) == 49 and src.dropped_nonfinite == 1 and src.dropped_invalid == 0
@@ -108,8 +122,10 @@ def test_build_a_dataset_from_e57(tmp_path):
 def test_scans_with_different_fields_share_one_layout(tmp_path):
     rng = np.random.default_rng(9)
     rgb = rng.integers(0, 256, (40, 3))
-    write_e57(tmp_path / "m.e57", [{"points": rng.random((40, 3)), "rgb": rgb},
-                                   {"points": rng.random((25, 3)), "intensity": rng.random(25)}])
+    write_e57(
+        tmp_path / "m.e57",
+        [{"points": rng.random((40, 3)), "rgb": rgb}, {"points": rng.random((25, 3)), "intensity": rng.random(25)}],
+    )
     src = open_source(str(tmp_path / "m.e57"))
     assert [a.name for a in src.attributes] == ["red", "green", "blue", "intensity"]
     cols = src.decode(read_all(src))

@@ -1,4 +1,5 @@
 """PLY reader on real files: ascii and binary (both byte orders), float and double coordinates."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -77,7 +78,7 @@ def test_nonfinite_rows_are_dropped_and_counted(tmp_path):
     keep = np.ones(50, bool)
     keep[[3, 10, 49]] = False
     assert np.array_equal(src.decode(raw)["intensity"], v["intensity"][keep])
-    read_all(src)                       # a second pass counts afresh
+    read_all(src)  # a second pass counts afresh
     assert src.dropped_nonfinite == 3
 
 
@@ -97,7 +98,7 @@ def test_scale_option_and_int32_range(tmp_path):
     assert src.info.scale == (0.01, 0.01, 0.01)
     assert np.abs(world(src, read_all(src))[:, 0] - v["x"]).max() <= 0.005 + 1e-9
     wide = cloud(20)
-    wide["x"][5] = wide["x"][0] + 5_000_000.0           # 5,000 km: beyond the 1 mm int32 grid
+    wide["x"][5] = wide["x"][0] + 5_000_000.0  # 5,000 km: beyond the 1 mm int32 grid
     write_ply(tmp_path / "w.ply", wide)
     with pytest.raises(SourceError, match=r"w\.ply: coordinates span more than the 32-bit grid"):
         read_all(open_source(str(tmp_path / "w.ply")))
@@ -132,7 +133,7 @@ def test_ascii_errors_name_the_line_across_blocks(tmp_path):
     write_ply(tmp_path / "a.ply", v, text=True)
     lines = (tmp_path / "a.ply").read_bytes().split(b"\n")
     header = lines.index(b"end_header") + 1
-    lines[header + 12_345] = b"1 2 3 4 5 6 7 x"              # vertex 12,346
+    lines[header + 12_345] = b"1 2 3 4 5 6 7 x"  # vertex 12,346
     (tmp_path / "a.ply").write_bytes(b"\n".join(lines))
     with pytest.raises(SourceError, match=rf"a\.ply: line {header + 12_346:,} has a non-numeric value 'x'\."):
         read_all(open_source(str(tmp_path / "a.ply")), 3_000)
@@ -143,11 +144,11 @@ def test_tiles_at_an_odd_scale_share_one_grid(tmp_path):
     from services.loader.build import build_dataset
 
     a, b = cloud(400, seed=1), cloud(400, seed=2)
-    b["x"] += 778.7                                       # the neighbouring tile (778 m: not 3 m steps)
+    b["x"] += 778.7  # the neighbouring tile (778 m: not 3 m steps)
     write_ply(tmp_path / "a.ply", a)
     write_ply(tmp_path / "b.ply", b)
     offs = [open_source(str(tmp_path / f"{t}.ply"), scale=0.003).info.offset for t in "ab"]
-    assert all(abs(o / 3.0 - round(o / 3.0)) < 1e-9 for off in offs for o in off)   # multiples of 3 m
+    assert all(abs(o / 3.0 - round(o / 3.0)) < 1e-9 for off in offs for o in off)  # multiples of 3 m
     build_dataset([str(tmp_path / "a.ply"), str(tmp_path / "b.ply")], str(tmp_path / "ab.pcvr"), scale=0.003)
     with open_dataset(tmp_path / "ab.pcvr") as ds:
         assert ds.meta.point_count == 800 and ds.meta.scale == (0.003, 0.003, 0.003)

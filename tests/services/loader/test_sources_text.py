@@ -1,4 +1,5 @@
 """XYZ/TXT/CSV/PTS reader on real files: dialects, headers, column mapping, NaN rows, streaming."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -41,22 +42,27 @@ def test_header_names_map_to_las_dimensions(tmp_path):
     (tmp_path / "h.csv").write_text("\n".join(lines))
     src = open_source(str(tmp_path / "h.csv"))
     assert [(a.name, a.dtype) for a in src.attributes] == [
-        ("intensity", np.dtype("u2")), ("classification", np.dtype("u1")), ("quality", np.dtype("f8"))]
+        ("intensity", np.dtype("u2")),
+        ("classification", np.dtype("u1")),
+        ("quality", np.dtype("f8")),
+    ]
     cols = src.decode(read_all(src))
     assert np.array_equal(cols["intensity"], v["intensity"])
     assert np.array_equal(cols["classification"], v["classification"])
 
 
 def test_irregular_spacing_comments_and_pts_count(tmp_path):
-    text = "# exported by a scanner\n// more comment\n3\n  10.0   20.0  30.0 -5  1 2 3\n" \
-           "  11.5   21.0  31.0 100 4 5 6\n 12.0 22.0 32.0 7 7 8 9\n"
+    text = (
+        "# exported by a scanner\n// more comment\n3\n  10.0   20.0  30.0 -5  1 2 3\n"
+        "  11.5   21.0  31.0 100 4 5 6\n 12.0 22.0 32.0 7 7 8 9\n"
+    )
     (tmp_path / "s.pts").write_text(text)
     src = open_source(str(tmp_path / "s.pts"))
-    assert src.info.point_count == 3                 # the PTS count line
+    assert src.info.point_count == 3  # the PTS count line
     raw = read_all(src)
     assert world(src, raw).tolist() == [[10.0, 20.0, 30.0], [11.5, 21.0, 31.0], [12.0, 22.0, 32.0]]
     cols = src.decode(raw)
-    assert cols["intensity"].tolist() == [0, 100, 7]        # clipped into LAS's unsigned range
+    assert cols["intensity"].tolist() == [0, 100, 7]  # clipped into LAS's unsigned range
     assert cols["blue"].tolist() == [3, 6, 9]
 
 
@@ -109,11 +115,11 @@ def test_line_numbers_stay_right_across_blocks(tmp_path):
     n = 50_000
     rows = [f"  {i}.5   {i % 97}.25  {i % 13}.0" for i in range(n)]
     rows[31_234] = "  1.0  oops  2.0"
-    rows.insert(20_000, "")                                  # a blank line is skipped, still counted
+    rows.insert(20_000, "")  # a blank line is skipped, still counted
     (tmp_path / "a.xyz").write_text("# header comment\n" + "\n".join(rows) + "\n")
     with pytest.raises(SourceError, match=r"a\.xyz: line 31,237 has a non-numeric value 'oops'\."):
-        read_all(open_source(str(tmp_path / "a.xyz")), 7_000)   # the offset probe may find it first
-    rows[31_235] = "  1.0  2.0  3.0"                        # the bad line, after the blank one moved it
+        read_all(open_source(str(tmp_path / "a.xyz")), 7_000)  # the offset probe may find it first
+    rows[31_235] = "  1.0  2.0  3.0"  # the bad line, after the blank one moved it
     (tmp_path / "b.xyz").write_text("\n".join(rows) + "\n")
     src = open_source(str(tmp_path / "b.xyz"))
     raw = read_all(src, 7_000)
@@ -124,7 +130,7 @@ def test_line_numbers_stay_right_across_blocks(tmp_path):
 def test_cloudcompare_comment_header_and_decimal_commas(tmp_path):
     (tmp_path / "cc.txt").write_text("//X,Y,Z,R,G,B,Intensity\n1.0,2.0,3.0,10,20,30,0.5\n4.0,5.0,6.0,40,50,60,0.25\n")
     src = open_source(str(tmp_path / "cc.txt"))
-    assert [a.name for a in src.attributes] == ["red", "green", "blue", "intensity"]   # not the PTS order
+    assert [a.name for a in src.attributes] == ["red", "green", "blue", "intensity"]  # not the PTS order
     cols = src.decode(read_all(src))
     assert cols["blue"].tolist() == [30, 60] and cols["intensity"].tolist() == [32768, 16384]
     (tmp_path / "eu.csv").write_text("x;y;z;intensity\n1,5;2,25;3,0;7\n4,5;5,75;6,0;8\n")

@@ -1,4 +1,5 @@
 """`pcvr synth`: deterministic, structured, UTM-placed, CRS-tagged, streamed."""
+
 from __future__ import annotations
 
 import subprocess
@@ -9,15 +10,15 @@ import laspy
 import numpy as np
 import pytest
 
-from services.runtime.errors import UserError
 from services.loader.sources import open_source
 from services.loader.synth import BLOCK, DEFAULT_ORIGIN, EPSG, scene_side, synthesize
+from services.runtime.errors import UserError
 
 PCVR = str(Path(sys.executable).with_name("pcvr"))
 
 
 def test_same_seed_same_points_whatever_the_chunk(tmp_path):
-    n = BLOCK + 12_345                        # more than one RNG block, not a multiple of anything
+    n = BLOCK + 12_345  # more than one RNG block, not a multiple of anything
     synthesize(str(tmp_path / "a.las"), n, seed=7, chunk=100_000)
     synthesize(str(tmp_path / "b.las"), n, seed=7, chunk=33_333)
     synthesize(str(tmp_path / "c.las"), n, seed=8)
@@ -46,16 +47,16 @@ def test_scene_has_every_class_at_utm_coordinates(tmp_path):
     assert h0 - 40 < z.min() and z.max() < h0 + 100
     ground = np.asarray(las.classification) == 2
     roofs = np.asarray(las.classification) == 6
-    assert np.median(z[roofs]) > np.median(z[ground]) + 2          # buildings stand on the terrain
+    assert np.median(z[roofs]) > np.median(z[ground]) + 2  # buildings stand on the terrain
     wires = np.asarray(las.classification) == 14
-    assert z[wires].min() > np.percentile(z[ground], 1) + 5         # wires hang in the air
+    assert z[wires].min() > np.percentile(z[ground], 1) + 5  # wires hang in the air
     red, green = np.asarray(las.red, np.float64), np.asarray(las.green, np.float64)
     veg = np.asarray(las.classification) == 5
-    assert green[veg].mean() > red[veg].mean() + 5000               # trees are green
+    assert green[veg].mean() > red[veg].mean() + 5000  # trees are green
     assert np.asarray(las.intensity).min() > 0
     assert np.all(np.diff(np.asarray(las.gps_time)) > 0)
     rn, nr = np.asarray(las.return_number), np.asarray(las.number_of_returns)
-    assert np.all((1 <= rn) & (rn <= nr)) and nr[veg].max() > 1
+    assert np.all((rn >= 1) & (rn <= nr)) and nr[veg].max() > 1
 
 
 def test_crs_round_trips_through_the_reader(tmp_path):
@@ -64,7 +65,9 @@ def test_crs_round_trips_through_the_reader(tmp_path):
     assert 'AUTHORITY["EPSG","32632"]]' in src.info.crs_wkt
     assert EPSG in src.info.crs_geotiff_keys
     assert {(v["user_id"], v["record_id"]) for v in src.info.extra["crs_vlrs"]} == {
-        ("LASF_Projection", 2112), ("LASF_Projection", 34735)}
+        ("LASF_Projection", 2112),
+        ("LASF_Projection", 34735),
+    }
     assert src.info.format.startswith("LAZ 1.2 point format 3")
 
 
@@ -74,7 +77,7 @@ def test_other_point_formats(tmp_path, fmt):
     las = laspy.read(str(tmp_path / "f.las"))
     assert las.header.point_format.id == fmt
     assert str(las.header.version) == ("1.4" if fmt >= 6 else "1.2")
-    assert 300000 <= las.x.min() and 4000000 <= las.y.min()
+    assert las.x.min() >= 300000 and las.y.min() >= 4000000
     assert set(np.unique(np.asarray(las.classification)).tolist()) >= {2, 6}
 
 
@@ -85,7 +88,7 @@ def test_bad_arguments_are_one_sentence(tmp_path):
         synthesize(str(tmp_path / "x.las"), 0)
     with pytest.raises(UserError, match="does not fit the 32-bit grid"):
         synthesize(str(tmp_path / "x.las"), 10, scale=1e-8)
-    assert not list(tmp_path.iterdir())                 # nothing half-written left behind
+    assert not list(tmp_path.iterdir())  # nothing half-written left behind
 
 
 _CHILD = """
@@ -97,25 +100,35 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 
 
 def _peak_kib(tmp_path: Path, n: int) -> int:
-    r = subprocess.run([sys.executable, "-c", _CHILD, str(tmp_path / f"m{n}.las"), str(n)],
-                       capture_output=True, text=True, timeout=300, cwd=Path(__file__).parents[3])
+    r = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(tmp_path / f"m{n}.las"), str(n)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=Path(__file__).parents[3],
+    )
     assert r.returncode == 0, r.stderr
     return int(r.stdout.strip())
 
 
 def test_memory_does_not_grow_with_the_point_count(tmp_path):
     small = _peak_kib(tmp_path, 2 * BLOCK)
-    big = _peak_kib(tmp_path, 4_000_000)                  # 136 MB of LAS records if held at once
+    big = _peak_kib(tmp_path, 4_000_000)  # 136 MB of LAS records if held at once
     assert (tmp_path / "m4000000.las").stat().st_size > 4_000_000 * 34
     assert big < small + 40 * 1024, (small, big)
 
 
 def test_cli(tmp_path):
-    r = subprocess.run([PCVR, "synth", str(tmp_path / "c.laz"), "--points", "20k", "--seed", "4"],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [PCVR, "synth", str(tmp_path / "c.laz"), "--points", "20k", "--seed", "4"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     assert "wrote 20,000 points" in r.stdout and "EPSG:32632" in r.stdout
     assert laspy.read(str(tmp_path / "c.laz")).header.point_count == 20_000
-    r = subprocess.run([PCVR, "synth", str(tmp_path / "c.txt"), "--points", "10"], capture_output=True, text=True,
-                       timeout=120)
+    r = subprocess.run(
+        [PCVR, "synth", str(tmp_path / "c.txt"), "--points", "10"], capture_output=True, text=True, timeout=120
+    )
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr

@@ -1,4 +1,5 @@
 """Brute-force references the LoD tests compare against: every node, every corner, no cleverness."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,7 +27,7 @@ def outside_eye(nodes: NodeTable, model: np.ndarray, eye, origin=None) -> np.nda
         m = m @ t
         cs = cs - np.asarray(origin)
     h = np.concatenate([cs, np.ones(cs.shape[:2] + (1,))], axis=2)
-    clip = h @ m.T                                   # (n, 8, 4)
+    clip = h @ m.T  # (n, 8, 4)
     x, y, z, w = (clip[..., i] for i in range(4))
     zlo = (w + z) if eye.depth_range == "neg_one_to_one" else z
     tests = [w + x, w - x, w + y, w - y, zlo, w - z]
@@ -93,8 +94,18 @@ def hand_tree(boxes, parents, own, spacing) -> NodeTable:
     sub = own.copy()
     for i in range(n - 1, 0, -1):
         sub[parent[i]] += sub[i]
-    return NodeTable(parent=parent, child_lo=lo, child_hi=hi, depth=depth,
-                     split_axis=np.where(lo >= 0, 0, -1).astype(np.int8), split_value=np.zeros(n),
-                     bbox_min=np.array([b[0] for b in boxes], float), bbox_max=np.array([b[1] for b in boxes], float),
-                     own_count=own, subtree_count=sub, spacing=np.asarray(spacing, float),
-                     file=np.zeros(n, np.int32), batch=np.arange(n, dtype=np.int32))
+    return NodeTable(
+        parent=parent,
+        child_lo=lo,
+        child_hi=hi,
+        depth=depth,
+        split_axis=np.where(lo >= 0, 0, -1).astype(np.int8),
+        split_value=np.zeros(n),
+        bbox_min=np.array([b[0] for b in boxes], float),
+        bbox_max=np.array([b[1] for b in boxes], float),
+        own_count=own,
+        subtree_count=sub,
+        spacing=np.asarray(spacing, float),
+        file=np.zeros(n, np.int32),
+        batch=np.arange(n, dtype=np.int32),
+    )

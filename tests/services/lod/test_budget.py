@@ -1,4 +1,5 @@
 """The dynamic budget controller, closed around a renderer whose frame time is known."""
+
 import numpy as np
 import pytest
 
@@ -26,27 +27,27 @@ def test_recovers_after_a_step_change_in_cost_both_ways():
     c = BudgetController(initial_budget=3_000_000)
     r = SimulatedRenderer(jitter=0.015, latency=1, seed=1)
     ideal = r.budget_for(c.setpoint_ms)
-    h = run_hold(c, r, frames=1200, step_at=600, step_scale=2.0)      # a costly pass switched on
+    h = run_hold(c, r, frames=1200, step_at=600, step_scale=2.0)  # a costly pass switched on
     assert h.resettle_frames is not None and h.resettle_frames < 60
     assert abs(_mean_budget(h, 800, 1200) / (ideal / 2) - 1.0) < 0.08
     late_after = np.flatnonzero(h.frame_ms[600:] > c.target_ms)
-    assert np.sum(late_after < 15) <= 6 and np.all(h.frame_ms[615:650] < 1.1 * c.target_ms)   # cut fast
-    h2 = run_hold(c, r, frames=600, step_at=0, step_scale=0.5)        # and switched off again
+    assert np.sum(late_after < 15) <= 6 and np.all(h.frame_ms[615:650] < 1.1 * c.target_ms)  # cut fast
+    h2 = run_hold(c, r, frames=600, step_at=0, step_scale=0.5)  # and switched off again
     assert h2.resettle_frames is not None and h2.resettle_frames < 120
     assert abs(_mean_budget(h2, 300, 600) / ideal - 1.0) < 0.08
 
 
 def test_a_late_frame_cuts_at_once_headroom_raises_slowly():
     c = BudgetController(initial_budget=2_000_000, cooldown_frames=0)
-    assert c.update(2 * c.target_ms) <= 1_000_000 + 1                # 2x late: halved immediately
+    assert c.update(2 * c.target_ms) <= 1_000_000 + 1  # 2x late: halved immediately
     b = c.budget
-    assert b < c.update(5.0) <= int(b * 1.05) + 1                      # lots of headroom: +5 % at most
+    assert b < c.update(5.0) <= int(b * 1.05) + 1  # lots of headroom: +5 % at most
 
 
 def test_cooldown_ignores_frames_already_in_flight():
     c = BudgetController(initial_budget=2_000_000, cooldown_frames=2)
     b1 = c.update(15.0)
-    assert c.update(15.0) == b1 and c.update(15.0) == b1              # the old budget's frames
+    assert c.update(15.0) == b1 and c.update(15.0) == b1  # the old budget's frames
     assert c.update(15.0) < b1
 
 
@@ -76,11 +77,12 @@ def test_limits_and_configuration():
         c.update(100.0)
     assert c.budget == 50_000
     from protocol.config import defaults
+
     c = BudgetController.from_config(defaults() | {"target_fps": 72.0, "dynamic_budget": False, "budget": 777_000})
     assert (c.target_fps, c.enabled, c.budget) == (72.0, False, 777_000)
     assert BudgetController.from_config(defaults() | {"budget": 5_000}).budget == 5_000
     assert BudgetController.from_config(defaults()).min_budget == 100_000
-    assert BudgetController.from_config(defaults() | {"budget": 20_000}).min_budget == 5_000   # can cut below it
+    assert BudgetController.from_config(defaults() | {"budget": 20_000}).min_budget == 5_000  # can cut below it
     assert BudgetController.from_config(defaults() | {"budget": 300_000_000}).budget == 300_000_000
     state = c.state()
     assert {"budget", "frame_ms", "target_fps", "target_ms", "enabled"} <= set(state)
@@ -102,15 +104,15 @@ def test_saturated_replaces_the_drawn_fraction():
     c = BudgetController(initial_budget=20_000, min_budget=20_000)
     for _ in range(10):
         c.update(4.0, points_drawn=int(0.89 * c.budget))
-    assert c.budget == 20_000                                        # the fraction test blocks
+    assert c.budget == 20_000  # the fraction test blocks
     for _ in range(10):
         c.update(4.0, points_drawn=int(0.89 * c.budget), saturated=True)
     assert c.budget > 25_000
     b = c.budget
     for _ in range(10):
-        c.update(4.0, points_drawn=b, saturated=False)              # e.g. still loading
+        c.update(4.0, points_drawn=b, saturated=False)  # e.g. still loading
     assert c.budget == b
-    assert c.update(100.0, saturated=False) < b                      # a late frame cuts regardless
+    assert c.update(100.0, saturated=False) < b  # a late frame cuts regardless
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf"), 0.0, -5.0])

@@ -1,4 +1,5 @@
 """The selection against brute-force references: culling, budget, priority, clouds, residency."""
+
 import numpy as np
 import pytest
 
@@ -6,8 +7,7 @@ from services.lod.scene import clear_cache
 from services.lod.selection import select
 from services.lod.synthetic import stereo_eyes, terrain_nodes
 from services.lod.types import CloudView, SelectionRequest
-from tests.services.lod.reference import (all_nodes, ancestors, eye_position, hand_tree, outside_all,
-                                          projected_size)
+from tests.services.lod.reference import all_nodes, ancestors, eye_position, hand_tree, outside_all, projected_size
 
 BIG = 10**15
 
@@ -29,8 +29,14 @@ def _random_pose(rng):
     return pos, rng.uniform(0, 360), rng.uniform(-80, 60)
 
 
-POSES = [((2000, 2000, 30), 30, -10), ((-300, -300, 200), 45, -20), ((2000, 2000, 30), 0, 85),
-         ((4200, 1000, 10), 180, 0), ((1000, 1000, -80), 0, -30), ((2000, -1000, 1500), 90, -60)]
+POSES = [
+    ((2000, 2000, 30), 30, -10),
+    ((-300, -300, 200), 45, -20),
+    ((2000, 2000, 30), 0, 85),
+    ((4200, 1000, 10), 180, 0),
+    ((1000, 1000, -80), 0, -30),
+    ((2000, -1000, 1500), 90, -60),
+]
 
 
 @pytest.mark.parametrize("pose", POSES)
@@ -42,16 +48,20 @@ def test_frustum_culling_selects_exactly_the_nodes_no_corner_test_rejects(terrai
     sel = select(SelectionRequest((cv,), eyes, BIG, min_node_px=0.0, resident=all_nodes("t", terrain)))
     expected = set(np.flatnonzero(~outside_all(terrain, np.eye(4), eyes)).tolist())
     assert _keys(sel) == expected
-    assert sel.stats.culled_frustum == sum(1 for n in range(len(terrain))
-                                           if n not in expected and terrain.parent[n] in expected)
+    assert sel.stats.culled_frustum == sum(
+        1 for n in range(len(terrain)) if n not in expected and terrain.parent[n] in expected
+    )
 
 
 def test_frustum_culling_with_a_rotated_scaled_translated_model(terrain, rng):
     model = _model(2.0, 33.0, (-1000.0, 500.0, 5.0))
     for _ in range(4):
         eyes = stereo_eyes(*_random_pose(rng))
-        sel = select(SelectionRequest((CloudView("t", terrain, model),), eyes, BIG, min_node_px=0.0,
-                                      resident=all_nodes("t", terrain)))
+        sel = select(
+            SelectionRequest(
+                (CloudView("t", terrain, model),), eyes, BIG, min_node_px=0.0, resident=all_nodes("t", terrain)
+            )
+        )
         assert _keys(sel) == set(np.flatnonzero(~outside_all(terrain, model, eyes)).tolist())
 
 
@@ -62,8 +72,10 @@ def test_union_of_both_eyes_keeps_a_node_only_one_eye_sees():
     left, right = stereo_eyes((0, 0, 0), 0.0, 0.0)
     assert outside_all(nodes, np.eye(4), (left,))[0] and not outside_all(nodes, np.eye(4), (right,))[0]
     cv = CloudView("x", nodes)
-    got = [len(select(SelectionRequest((cv,), eyes, BIG, min_node_px=0.0, resident={"x": [0]})).draw)
-           for eyes in ((left,), (right,), (left, right))]
+    got = [
+        len(select(SelectionRequest((cv,), eyes, BIG, min_node_px=0.0, resident={"x": [0]})).draw)
+        for eyes in ((left,), (right,), (left, right))
+    ]
     assert got == [0, 1, 1]
 
 
@@ -71,8 +83,15 @@ def test_nodes_outside_both_frusta_are_never_selected_under_a_budget(terrain, rn
     res = all_nodes("t", terrain)
     for _ in range(12):
         eyes = stereo_eyes(*_random_pose(rng))
-        sel = select(SelectionRequest((CloudView("t", terrain),), eyes, int(rng.integers(10**4, 10**7)),
-                                      min_node_px=float(rng.uniform(0, 30)), resident=res))
+        sel = select(
+            SelectionRequest(
+                (CloudView("t", terrain),),
+                eyes,
+                int(rng.integers(10**4, 10**7)),
+                min_node_px=float(rng.uniform(0, 30)),
+                resident=res,
+            )
+        )
         out = outside_all(terrain, np.eye(4), eyes)
         assert not any(out[n] for n in _keys(sel))
 
@@ -84,8 +103,16 @@ def test_budget_is_never_exceeded(terrain, rng):
         eyes = stereo_eyes(*_random_pose(rng)) if i % 4 == 0 or prev is None else eyes
         budget = int(rng.choice([0, 5_000, 12_000, 100_000, 1_000_000, 3_000_000, 20_000_000]))
         resident = {"t": np.flatnonzero(rng.random(len(terrain)) < rng.uniform(0.2, 1.0))}
-        sel = select(SelectionRequest((CloudView("t", terrain),), eyes, budget, resident=resident,
-                                      previous=prev, hysteresis=float(rng.choice([0.0, 0.05, 0.2]))))
+        sel = select(
+            SelectionRequest(
+                (CloudView("t", terrain),),
+                eyes,
+                budget,
+                resident=resident,
+                previous=prev,
+                hysteresis=float(rng.choice([0.0, 0.05, 0.2])),
+            )
+        )
         drawn = sel.draw_node
         assert sel.points_selected <= budget
         assert sel.points_selected == own[drawn].sum() + own[sel.load_node].sum()
@@ -99,14 +126,13 @@ def test_budget_is_filled_up_to_the_first_node_that_does_not_fit(terrain):
     for budget in (50_000, 400_000, 2_000_000):
         sel = select(SelectionRequest((CloudView("t", terrain),), eyes, budget, resident=res, hysteresis=0.0))
         assert sel.stats.over_budget > 0
-        assert budget - sel.points_selected < terrain.own_count.max()   # the next node did not fit
+        assert budget - sel.points_selected < terrain.own_count.max()  # the next node did not fit
 
 
 def test_priority_is_the_projected_size(terrain):
     model = _model(1.5, 20.0, (100.0, -50.0, 0.0))
     eyes = stereo_eyes((1500, 900, 40), 60, -15)
-    sel = select(SelectionRequest((CloudView("t", terrain, model),), eyes, 5_000_000,
-                                  resident=all_nodes("t", terrain)))
+    sel = select(SelectionRequest((CloudView("t", terrain, model),), eyes, 5_000_000, resident=all_nodes("t", terrain)))
     ref = projected_size(terrain, eyes, model)
     assert len(sel.draw_node) > 20
     np.testing.assert_allclose(sel.draw_priority, ref[sel.draw_node], rtol=1e-9)
@@ -124,10 +150,11 @@ def _single_node_clouds(rng, k):
 def test_budget_goes_to_the_largest_projected_sizes_in_priority_order(rng):
     clouds = _single_node_clouds(rng, 30)
     eyes = stereo_eyes((0, 0, 0), 0.0, 0.0)
-    sizes = np.array([projected_size(c.nodes, eyes)[0] if not outside_all(c.nodes, np.eye(4), eyes)[0]
-                      else -np.inf for c in clouds])
+    sizes = np.array(
+        [projected_size(c.nodes, eyes)[0] if not outside_all(c.nodes, np.eye(4), eyes)[0] else -np.inf for c in clouds]
+    )
     assert np.isfinite(sizes).sum() >= 12
-    sel = select(SelectionRequest(clouds, eyes, 10_500, min_node_px=0.0, hysteresis=0.0))   # all loads
+    sel = select(SelectionRequest(clouds, eyes, 10_500, min_node_px=0.0, hysteresis=0.0))  # all loads
     expected = [clouds[i].cloud_id for i in np.argsort(-sizes)[:10]]
     assert [cid for cid, _ in sel.load] == expected
     assert np.all(np.diff(sel.load_priority) <= 0)
@@ -157,8 +184,8 @@ def test_detail_culling_drops_nodes_below_min_pixels(terrain):
 def test_a_far_large_cloud_yields_points_to_a_small_near_one():
     big = terrain_nodes(4095, size=(4000.0, 4000.0), seed=1)
     small = terrain_nodes(255, size=(40.0, 40.0), relief=2.0, points_per_node=2_000, seed=2)
-    eyes = stereo_eyes((-20.0, 20.0, 4.0), 0.0, -10.0, far=None)   # standing before the small cloud
-    big_cv = CloudView("big", big, _model(t=(20_000.0, -2000.0, 0.0)))   # 20 km away
+    eyes = stereo_eyes((-20.0, 20.0, 4.0), 0.0, -10.0, far=None)  # standing before the small cloud
+    big_cv = CloudView("big", big, _model(t=(20_000.0, -2000.0, 0.0)))  # 20 km away
     small_cv = CloudView("small", small, _model(t=(0.0, 0.0, 0.0)))
     res = {"big": np.arange(len(big)), "small": np.arange(len(small))}
     budget = 1_000_000
@@ -181,8 +208,9 @@ def test_a_far_large_cloud_yields_points_to_a_small_near_one():
 def test_non_resident_nodes_are_requested_and_their_resident_ancestors_drawn(terrain, rng):
     eyes = stereo_eyes(*POSES[0])
     resident = set(np.flatnonzero(rng.random(len(terrain)) < 0.7).tolist()) | {0}
-    sel = select(SelectionRequest((CloudView("t", terrain),), eyes, 3_000_000,
-                                  resident=frozenset(("t", n) for n in resident)))
+    sel = select(
+        SelectionRequest((CloudView("t", terrain),), eyes, 3_000_000, resident=frozenset(("t", n) for n in resident))
+    )
     drawn = set(sel.draw_node.tolist())
     assert drawn <= resident and sel.load
     for n in drawn:
@@ -221,20 +249,25 @@ def test_draw_order_is_front_to_back_for_the_pair_and_each_eye(terrain):
 
 
 def test_camera_inside_a_node_gives_it_top_priority(terrain):
-    eyes = stereo_eyes((1234.0, 2345.0, 0.0), 10, 0)         # at ground level, inside the root box
-    sel = select(SelectionRequest((CloudView("t", terrain),), eyes, int(terrain.own_count[0]),
-                                  resident=all_nodes("t", terrain)))
+    eyes = stereo_eyes((1234.0, 2345.0, 0.0), 10, 0)  # at ground level, inside the root box
+    sel = select(
+        SelectionRequest((CloudView("t", terrain),), eyes, int(terrain.own_count[0]), resident=all_nodes("t", terrain))
+    )
     assert sel.draw_node.tolist() == [0] and np.isinf(sel.draw_priority[0])
     full = select(SelectionRequest((CloudView("t", terrain),), eyes, 3_000_000, resident=all_nodes("t", terrain)))
-    inside = [n for n in full.draw_node.tolist()
-              if np.all((terrain.bbox_min[n] <= eye_position(eyes[0])) & (eye_position(eyes[0]) <= terrain.bbox_max[n]))]
+    inside = [
+        n
+        for n in full.draw_node.tolist()
+        if np.all((terrain.bbox_min[n] <= eye_position(eyes[0])) & (eye_position(eyes[0]) <= terrain.bbox_max[n]))
+    ]
     assert len(inside) >= 3 and np.all(np.isinf(full.draw_priority[np.isin(full.draw_node, inside)]))
 
 
 def test_a_cloud_behind_the_viewer_is_not_selected(terrain):
-    eyes = stereo_eyes((-100.0, 2000.0, 10.0), 180.0, 0.0)    # west of the terrain, looking west
-    sel = select(SelectionRequest((CloudView("t", terrain),), eyes, BIG, min_node_px=0.0,
-                                  resident=all_nodes("t", terrain)))
+    eyes = stereo_eyes((-100.0, 2000.0, 10.0), 180.0, 0.0)  # west of the terrain, looking west
+    sel = select(
+        SelectionRequest((CloudView("t", terrain),), eyes, BIG, min_node_px=0.0, resident=all_nodes("t", terrain))
+    )
     assert not sel.draw and not sel.load and sel.stats.culled_frustum == 1
 
 
@@ -243,17 +276,17 @@ def test_degenerate_boxes_one_point_all_equal_and_flat():
     point = hand_tree([((10.0, 0.0, 0.0), (10.0, 0.0, 0.0))], [-1], [1], [0.0])
     sel = select(SelectionRequest((CloudView("p", point),), eyes, 100, resident={"p": [0]}))
     assert sel.draw_node.tolist() == [0] and np.isfinite(sel.draw_point_size_px).all()
-    behind = select(SelectionRequest((CloudView("p", point, _model(t=(-20.0, 0, 0))),), eyes, 100,
-                                     resident={"p": [0]}))
+    behind = select(SelectionRequest((CloudView("p", point, _model(t=(-20.0, 0, 0))),), eyes, 100, resident={"p": [0]}))
     assert not behind.draw
     same = hand_tree([((10.0, 1.0, 1.0), (10.0, 1.0, 1.0))] * 3, [-1, 0, 0], [5, 5, 5], [0.0] * 3)
     sel = select(SelectionRequest((CloudView("s", same),), eyes, 100, min_node_px=0.0, resident={"s": [0, 1, 2]}))
     assert sorted(sel.draw_node.tolist()) == [0, 1, 2] and sel.points_drawn == 15
     flat = terrain_nodes(511, size=(100.0, 100.0), relief=0.0, origin=(0.0, -50.0, -1.0))
-    flat.bbox_max[:, 2] = -1.0                                # zero height
+    flat.bbox_max[:, 2] = -1.0  # zero height
     flat_eyes = stereo_eyes((-5.0, 0.0, 1.0), 0.0, -20.0)
-    sel = select(SelectionRequest((CloudView("f", flat),), flat_eyes, BIG, min_node_px=0.0,
-                                  resident=all_nodes("f", flat)))
+    sel = select(
+        SelectionRequest((CloudView("f", flat),), flat_eyes, BIG, min_node_px=0.0, resident=all_nodes("f", flat))
+    )
     assert _keys(sel) == set(np.flatnonzero(~outside_all(flat, np.eye(4), flat_eyes)).tolist())
     assert 0 < len(sel.draw) < len(flat)
 
@@ -267,8 +300,9 @@ def test_utm_scale_coordinates_select_as_at_the_origin():
     e_utm = stereo_eyes(tuple(np.array(pose[0]) + off), *pose[1:])
     a = select(SelectionRequest((CloudView("t", local),), e_local, 3_000_000, resident=all_nodes("t", local)))
     b = select(SelectionRequest((CloudView("t", utm),), e_utm, 3_000_000, resident=all_nodes("t", utm)))
-    c = select(SelectionRequest((CloudView("t", local, _model(t=off)),), e_utm, 3_000_000,
-                                resident=all_nodes("t", local)))
+    c = select(
+        SelectionRequest((CloudView("t", local, _model(t=off)),), e_utm, 3_000_000, resident=all_nodes("t", local))
+    )
     assert len(a.draw) > 50
     for s in (b, c):
         assert sorted(s.draw_node.tolist()) == sorted(a.draw_node.tolist())
@@ -293,13 +327,22 @@ def test_the_same_request_gives_the_same_selection(terrain):
 
 def test_fixed_point_size_mode(terrain):
     eyes = stereo_eyes(*POSES[0])
-    sel = select(SelectionRequest((CloudView("t", terrain),), eyes, 1_000_000, resident=all_nodes("t", terrain),
-                                  point_size="fixed", point_size_px=3.5))
+    sel = select(
+        SelectionRequest(
+            (CloudView("t", terrain),),
+            eyes,
+            1_000_000,
+            resident=all_nodes("t", terrain),
+            point_size="fixed",
+            point_size_px=3.5,
+        )
+    )
     assert len(sel.draw) and np.all(sel.draw_point_size_px == 3.5)
 
 
 def test_from_config_takes_the_keys_of_protocol_config(terrain):
     from protocol.config import defaults
+
     cfg = defaults() | {"budget": 123_456, "min_node_px": 3.0, "point_size": "fixed"}
     req = SelectionRequest.from_config(cfg, (CloudView("t", terrain),), stereo_eyes(*POSES[0]))
     assert (req.budget_points, req.min_node_px, req.point_size) == (123_456, 3.0, "fixed")
@@ -317,10 +360,9 @@ def test_no_clouds_and_bad_requests():
 
 
 def test_selections_larger_than_the_first_buffers_grow_and_stay_exact():
-    nodes = terrain_nodes(20_001, seed=9)             # > 8192 selected: the output buffers grow
-    eyes = stereo_eyes((2000.0, 2000.0, 3000.0), 0.0, -89.0, far=None)    # the whole terrain below
-    sel = select(SelectionRequest((CloudView("t", nodes),), eyes, BIG, min_node_px=0.0,
-                                  resident=all_nodes("t", nodes)))
+    nodes = terrain_nodes(20_001, seed=9)  # > 8192 selected: the output buffers grow
+    eyes = stereo_eyes((2000.0, 2000.0, 3000.0), 0.0, -89.0, far=None)  # the whole terrain below
+    sel = select(SelectionRequest((CloudView("t", nodes),), eyes, BIG, min_node_px=0.0, resident=all_nodes("t", nodes)))
     expected = set(np.flatnonzero(~outside_all(nodes, np.eye(4), eyes)).tolist())
     assert len(expected) > 10_000
     assert _keys(sel) == expected and sel.points_selected == int(nodes.own_count[list(expected)].sum())

@@ -1,5 +1,6 @@
 """The lod service: its request building (pose eyes, depth range, resident mapping) and the service
 itself as a real process on real sockets, with the test playing launcher, render and loader."""
+
 import json
 import os
 import signal
@@ -17,11 +18,11 @@ from protocol import messages as M
 from protocol.addresses import CONFIG_FILE, RunInfo, make_addresses
 from protocol.config import defaults
 from protocol.dataset import NodeTable, open_dataset
-from services.runtime.transport import recv, send, send_envelope
 from services.lod import CloudView, Eye, SelectionRequest, select
 from services.lod.service import depth_range_of, pose_eyes, resident_mapping
 from services.render.hmd.optics import VIVE, eye_offset, head_matrix, look_at_angles, projection
 from services.render.pipeline.views import perspective
+from services.runtime.transport import recv, send, send_envelope
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -30,10 +31,21 @@ def tree() -> NodeTable:
     # root [0,100]^2 split at x=50 into two leaves
     lo = np.array([[0, 0, 0], [0, 0, 0], [50, 0, 0]], float)
     hi = np.array([[100, 100, 10], [50, 100, 10], [100, 100, 10]], float)
-    return NodeTable(parent=np.array([-1, 0, 0]), child_lo=np.array([1, -1, -1]), child_hi=np.array([2, -1, -1]),
-                     depth=np.array([0, 1, 1]), split_axis=np.array([0, -1, -1]), split_value=np.array([50.0, np.nan, np.nan]),
-                     bbox_min=lo, bbox_max=hi, own_count=np.array([100, 1000, 1000]), subtree_count=np.array([2100, 1000, 1000]),
-                     spacing=np.array([5.0, 1.0, 1.0]), file=np.zeros(3, int), batch=np.arange(3))
+    return NodeTable(
+        parent=np.array([-1, 0, 0]),
+        child_lo=np.array([1, -1, -1]),
+        child_hi=np.array([2, -1, -1]),
+        depth=np.array([0, 1, 1]),
+        split_axis=np.array([0, -1, -1]),
+        split_value=np.array([50.0, np.nan, np.nan]),
+        bbox_min=lo,
+        bbox_max=hi,
+        own_count=np.array([100, 1000, 1000]),
+        subtree_count=np.array([2100, 1000, 1000]),
+        spacing=np.array([5.0, 1.0, 1.0]),
+        file=np.zeros(3, int),
+        batch=np.arange(3),
+    )
 
 
 def pose(position, yaw, pitch, frame=1, size=(162, 180)) -> M.Pose:
@@ -52,19 +64,21 @@ def _select(nodes, p, config=None, resident=frozenset()):
 def test_pose_projections_are_opengl_and_reverse_z_is_detected():
     p = pose([25, -30, 20], 0.0, -20.0)
     assert [e.depth_range for e in pose_eyes(p)] == ["neg_one_to_one"] * 2
-    rz = perspective(*VIVE.tangents[0], 0.05)              # the pipeline's infinite reverse-Z
+    rz = perspective(*VIVE.tangents[0], 0.05)  # the pipeline's infinite reverse-Z
     assert depth_range_of(rz) == "zero_to_one" and depth_range_of(projection(VIVE.tangents[0])) == "neg_one_to_one"
 
 
 def test_selection_from_the_pose_equals_the_one_from_the_pipelines_reverse_z_frusta(terrain):
     """The culling frustum lod builds from a pose is the one render draws with."""
     p = pose([1500.0, 1200.0, 40.0], 20.0, -15.0, size=(1080, 1200))
-    eyes_rz = tuple(Eye(e.view, perspective(*VIVE.tangents[i], 0.05), e.viewport, "zero_to_one")
-                    for i, e in enumerate(pose_eyes(p)))
+    eyes_rz = tuple(
+        Eye(e.view, perspective(*VIVE.tangents[i], 0.05), e.viewport, "zero_to_one") for i, e in enumerate(pose_eyes(p))
+    )
     everything = {0: np.arange(len(terrain))}
 
     def sel(eyes):
         return select(SelectionRequest.from_config(defaults(), [CloudView(0, terrain)], eyes, resident=everything))
+
     a, b = sel(pose_eyes(p)), sel(eyes_rz)
     assert len(a.draw_node) > 10
     assert a.draw_node.tolist() == b.draw_node.tolist() and a.points_selected == b.points_selected
@@ -79,7 +93,7 @@ def test_resident_mapping_from_keys():
 
 
 def test_looking_at_the_left_half_selects_it_and_splits_resident():
-    p = pose([25, -30, 20], 0.0, -20.0)        # looking north over the left half
+    p = pose([25, -30, 20], 0.0, -20.0)  # looking north over the left half
     sel = _select(tree(), p, resident=resident_mapping(M.node_keys([0], [0])))
     assert sel.draw_node.tolist() == [0]
     assert 1 in sel.load_node.tolist()
@@ -87,16 +101,18 @@ def test_looking_at_the_left_half_selects_it_and_splits_resident():
 
 def test_budget_and_frustum():
     sel = _select(tree(), pose([25, -30, 20], 0.0, -20.0), dict(defaults(), budget=500))
-    assert sel.load_node.tolist() == [0] and sel.points_selected == 100        # leaves do not fit
+    assert sel.load_node.tolist() == [0] and sel.points_selected == 100  # leaves do not fit
     behind = _select(tree(), pose([50, -30, 20], 180.0, 0.0))
     assert len(behind.draw_node) == 0 and len(behind.load_node) == 0
 
 
 # ---- the service as a process ----------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     from services.loader.build import build_dataset
+
     out = tmp_path_factory.mktemp("data") / "autzen.pcvr"
     build_dataset([str(ROOT / "data" / "autzen_trim.laz")], str(out), leaf_size=3000)
     return str(out)
@@ -154,8 +170,23 @@ class Peers:
                     dl = codec.decode(env)
                     if dl.frame == self.frame:
                         if wall_ms is not None:
-                            self.send(self.render_pub, M.FrameStats(self.frame, 1.0, 1.0, wall_ms, 0, 0, wall_ms, 0,
-                                                                    dl.points, 0, 0, draw_list_frame=dl.frame))
+                            self.send(
+                                self.render_pub,
+                                M.FrameStats(
+                                    self.frame,
+                                    1.0,
+                                    1.0,
+                                    wall_ms,
+                                    0,
+                                    0,
+                                    wall_ms,
+                                    0,
+                                    dl.points,
+                                    0,
+                                    0,
+                                    draw_list_frame=dl.frame,
+                                ),
+                            )
                             self.stats_sent += 1
                         self.drain_heartbeats()
                         return dl
@@ -202,8 +233,9 @@ class Peers:
 
 @pytest.fixture
 def lod(dataset, tmp_path):
-    info = RunInfo("t", str(tmp_path), make_addresses(tmp_path), [dataset], f"pcvr_lodtest{os.getpid()}_",
-                   launcher_pid=os.getpid())
+    info = RunInfo(
+        "t", str(tmp_path), make_addresses(tmp_path), [dataset], f"pcvr_lodtest{os.getpid()}_", launcher_pid=os.getpid()
+    )
     info.write()
     values = {"dynamic_budget": True, "target_fps": 20.0, "budget": 20_000}
     (tmp_path / CONFIG_FILE).write_text(json.dumps(values))
@@ -227,25 +259,32 @@ def _resident_everything(peers, dataset, stale_nodes=()):
     with open_dataset(dataset) as ds:
         n = np.arange(len(ds.nodes))
     stale = np.isin(n, stale_nodes)
-    peers.send(peers.render_pub, M.Resident(peers.frame, M.node_keys(np.zeros((~stale).sum()), n[~stale]).tobytes(),
-                                            "rgb", M.node_keys(np.zeros(stale.sum()), n[stale]).tobytes()))
+    peers.send(
+        peers.render_pub,
+        M.Resident(
+            peers.frame,
+            M.node_keys(np.zeros((~stale).sum()), n[~stale]).tobytes(),
+            "rgb",
+            M.node_keys(np.zeros(stale.sum()), n[stale]).tobytes(),
+        ),
+    )
 
 
 def test_dynamic_budget_rises_with_headroom_cuts_when_late_and_is_in_the_status(lod, dataset):
-    lod.step(lod.pose, None, timeout=30)                       # the process is up and answering
+    lod.step(lod.pose, None, timeout=30)  # the process is up and answering
     _resident_everything(lod, dataset)
     budgets = [lod.step(lod.pose, 20.0).budget for _ in range(40)]  # 20 ms against 50 ms: headroom
     assert budgets[0] >= 20_000 and budgets[-1] > 2 * budgets[0]
     assert all(b >= a for a, b in zip(budgets, budgets[1:]))
     high = budgets[-1]
-    late = [lod.step(lod.pose, 150.0).budget for _ in range(6)]      # 3x late: cut hard, at once
+    late = [lod.step(lod.pose, 150.0).budget for _ in range(6)]  # 3x late: cut hard, at once
     assert min(late) < 0.5 * high and late[-1] >= 20_000
-    hb = lod.counters()                                              # what `pcvr api status` shows
+    hb = lod.counters()  # what `pcvr api status` shows
     assert hb["dynamic_budget"] is True and hb["target_fps"] == 20.0 and hb["target_ms"] == pytest.approx(50.0)
     assert hb["frame_ms"] == 150.0 and hb["late_frames"] >= 6 and hb["budget_cuts"] >= 1
     assert hb["budget"] < high and hb["points_drawn"] > 0
 
-    lod.set_config(dynamic_budget=False, budget=33_000)              # off: the configured budget, fixed
+    lod.set_config(dynamic_budget=False, budget=33_000)  # off: the configured budget, fixed
     deadline = time.monotonic() + 10
     while lod.step(lod.pose, 150.0).budget != 33_000:
         assert time.monotonic() < deadline, "the fixed budget was not applied"
@@ -253,7 +292,7 @@ def test_dynamic_budget_rises_with_headroom_cuts_when_late_and_is_in_the_status(
     lod.step(lod.pose, 7.0)
     hb = lod.counters()
     assert hb["dynamic_budget"] is False and hb["frame_ms"] == 7.0 and hb["budget"] == 33_000
-    lod.set_config(dynamic_budget=True, target_fps=40.0)             # on again: from the configured budget
+    lod.set_config(dynamic_budget=True, target_fps=40.0)  # on again: from the configured budget
     deadline = time.monotonic() + 10
     while lod.step(lod.pose, 10.0) and lod.counters().get("target_fps") != 40.0:
         assert time.monotonic() < deadline, "target_fps was not applied"
@@ -267,21 +306,21 @@ def test_resident_and_stale_nodes_are_drawn_and_stale_ones_requested_again(lod, 
     while first.budget != 60_000:
         first = lod.step(lod.pose, None)
         assert time.monotonic() < deadline, "the config was not applied"
-    assert len(first.nodes) == 0                   # nothing is resident yet
-    assert lod.last_load_request().nodes.tolist() == [0]   # the root first
+    assert len(first.nodes) == 0  # nothing is resident yet
+    assert lod.last_load_request().nodes.tolist() == [0]  # the root first
     _resident_everything(lod, dataset)
     while len((dl := lod.step(lod.pose, None)).nodes) < 10:
         assert time.monotonic() < deadline, "resident nodes were not drawn"
     drawn = dl.nodes
     assert 0.9 * 60_000 <= dl.points <= 60_000 and dl.budget == 60_000
-    assert lod.last_load_request().nodes.tolist() == []   # all there: the queue cancelled
-    stale = drawn[[1, 5]]                                            # now only in another colour scheme
+    assert lod.last_load_request().nodes.tolist() == []  # all there: the queue cancelled
+    stale = drawn[[1, 5]]  # now only in another colour scheme
     _resident_everything(lod, dataset, stale_nodes=stale)
     for _ in range(3):
         dl = lod.step(lod.pose, None)
-    assert dl.nodes.tolist() == drawn.tolist()      # still drawn: the view never empties
+    assert dl.nodes.tolist() == drawn.tolist()  # still drawn: the view never empties
     req = lod.last_load_request()
-    assert sorted(req.nodes.tolist()) == sorted(stale.tolist())   # and requested again
+    assert sorted(req.nodes.tolist()) == sorted(stale.tolist())  # and requested again
 
 
 def test_malformed_messages_are_skipped_and_lod_keeps_answering(lod, dataset):
@@ -289,14 +328,18 @@ def test_malformed_messages_are_skipped_and_lod_keeps_answering(lod, dataset):
     (a cut array), a frame_stats with a string for a number and one with a NaN frame time:
     the same lod process skips them and keeps answering with a finite budget."""
     from protocol.envelope import make
-    from services.runtime.transport import send, send_envelope
-    lod.step(lod.pose, None, timeout=30)                       # the process is up and answering
+
+    lod.step(lod.pose, None, timeout=30)  # the process is up and answering
     p = lod.pose
     send_envelope(lod.render_pub, make("pose", {"frame": 10**6, "t_display": 0.0, "head": p.head, "views": p.views}))
     send_envelope(lod.render_pub, make("resident", {"frame": 1, "keys": b"\1" * 12}))
-    send_envelope(lod.render_pub, make("frame_stats", {**codec.body_of(M.FrameStats(1, 1, 1, 5.0, 0, 0, 0, 0, 0, 0, 0)),
-                                              "wall_ms": "slow"}))
-    send_envelope(lod.render_pub, codec.envelope(M.FrameStats(1, 1, 1, float("nan"), 0, 0, 0, 0, 0, 0, 0), sender="test"))
+    send_envelope(
+        lod.render_pub,
+        make("frame_stats", {**codec.body_of(M.FrameStats(1, 1, 1, 5.0, 0, 0, 0, 0, 0, 0, 0)), "wall_ms": "slow"}),
+    )
+    send_envelope(
+        lod.render_pub, codec.envelope(M.FrameStats(1, 1, 1, float("nan"), 0, 0, 0, 0, 0, 0, 0), sender="test")
+    )
     time.sleep(0.3)
     _resident_everything(lod, dataset)
     budgets = [lod.step(lod.pose, 20.0).budget for _ in range(5)]

@@ -25,14 +25,14 @@ def test_spacing_shrinks_with_depth():
     t = terrain_nodes(4095)
     per_level = [np.median(t.spacing[t.depth == d]) for d in range(12)]
     ratios = np.array(per_level[1:]) / np.array(per_level[:-1])
-    assert np.all((ratios > 0.6) & (ratios < 0.8))        # ~1/sqrt(2) per level
+    assert np.all((ratios > 0.6) & (ratios < 0.8))  # ~1/sqrt(2) per level
 
 
 def test_stereo_eyes_are_an_ipd_apart_and_project_forward():
     left, right = stereo_eyes((10.0, 20.0, 1.7), 90.0, 0.0, ipd=0.064)
     pl, pr = eye_position(left), eye_position(right)
     assert np.isclose(np.linalg.norm(pl - pr), 0.064)
-    assert pl[0] < pr[0]                                   # looking +y, the right eye is at +x
+    assert pl[0] < pr[0]  # looking +y, the right eye is at +x
     ahead = np.array([10.0, 30.0, 1.7, 1.0])
     clip = left.proj @ left.view @ ahead
     assert clip[3] > 0 and np.all(np.abs(clip[:3] / clip[3]) <= 1)

@@ -6,6 +6,7 @@ hung, again and again (CI saw nothing drawn for a minute). Here a real run start
 cache of its own (NUMBA_CACHE_DIR) and a 4 s hang timeout: it must draw with lod never restarted,
 and the log must say the kernels were compiled.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -19,8 +20,9 @@ def test_a_cold_numba_cache_compiles_without_lod_being_killed_as_hung(tmp_path_f
     cache = tmp_path / "numba-cache"
     cache.mkdir()
     dataset = build_autzen(tmp_path_factory, "cold")
-    proc, info, c, _ = start_run(dataset, tmp_path / "runs", hang_timeout=4.0,
-                                 env_extra={"NUMBA_CACHE_DIR": str(cache)})
+    proc, info, c, _ = start_run(
+        dataset, tmp_path / "runs", hang_timeout=4.0, env_extra={"NUMBA_CACHE_DIR": str(cache)}
+    )
     try:
         lo, hi = np.asarray(info.scene["bbox_min"]), np.asarray(info.scene["bbox_max"])
         centre, ext = (lo + hi) / 2, float((hi - lo).max())
@@ -48,15 +50,27 @@ def test_a_compile_that_does_not_finish_in_time_ends_lod_with_one_error_line(tmp
     from tests.live_run import ROOT
 
     dataset = build_autzen_small(tmp_path)
-    info = RunInfo("t", str(tmp_path), make_addresses(tmp_path), [dataset], f"pcvr_warmtest{os.getpid()}_",
-                   launcher_pid=os.getpid())
+    info = RunInfo(
+        "t",
+        str(tmp_path),
+        make_addresses(tmp_path),
+        [dataset],
+        f"pcvr_warmtest{os.getpid()}_",
+        launcher_pid=os.getpid(),
+    )
     info.write()
     (tmp_path / CONFIG_FILE).write_text(json.dumps({}))
     cache = tmp_path / "empty-cache"
     cache.mkdir()
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PCVR_LOD_WARM_UP_LIMIT_S="1")
-    proc = subprocess.run([sys.executable, "-m", "services.lod.service", "--run-dir", str(tmp_path)], cwd=ROOT,
-                          env=env, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "services.lod.service", "--run-dir", str(tmp_path)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 1, proc.stderr[-2000:]
     assert "the selection kernels did not compile within 1 s" in proc.stderr, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr

@@ -1,4 +1,5 @@
 """apply_cloud_model: a cloud's new model matrix reaches the resident nodes where the renderer can move them."""
+
 import numpy as np
 
 from services.render.cloud_models import apply_cloud_model

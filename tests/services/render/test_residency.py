@@ -1,5 +1,6 @@
 """Render's record of what is on the GPU: the resident part of a draw list, GPU-memory eviction
 (least recently drawn first, until one contiguous range fits), against fakes and the real pipeline."""
+
 import numpy as np
 
 from services.render.residency import Residency
@@ -7,6 +8,7 @@ from services.render.residency import Residency
 
 class FakePipe:
     """A renderer with a buffer per node: any node fits while the point total does."""
+
     def __init__(self):
         self.evicted = []
 
@@ -40,6 +42,7 @@ def test_make_room_keeps_evicting_until_a_contiguous_range_fits():
     evicts on until pool_stats()["largest_free"] holds the node. Random node sizes at full pool:
     no upload refused (counting points only, about half of them are)."""
     import random
+
     from services.render.pipeline.pool import RangeAllocator
 
     class Pipe:
@@ -92,11 +95,14 @@ def test_make_room_does_not_count_a_same_count_reupload():
 def test_make_room_against_the_real_pipeline_pool_refuses_no_upload():
     """The same churn on the real PointPipeline (EGL): its pool_stats() drives make_room."""
     import random
+
     import pytest
+
     moderngl = pytest.importorskip("moderngl")
     from protocol import config as cfg
     from protocol.point_layout import SlotLayout
     from services.render.service import make_renderer
+
     try:
         ctx = moderngl.create_standalone_context(backend="egl", require=450)
     except Exception as exc:  # pragma: no cover - no EGL here
@@ -110,7 +116,7 @@ def test_make_room_against_the_real_pipeline_pool_refuses_no_upload():
         for f in range(400):
             n = rnd.randint(500, 8000)
             r.make_room(n, cap, set(), replacing=f)
-            if pipe.upload(f, "none", n, buf[:SlotLayout("none", n).nbytes], np.zeros(3), np.eye(4), 0, "elevation"):
+            if pipe.upload(f, "none", n, buf[: SlotLayout("none", n).nbytes], np.zeros(3), np.eye(4), 0, "elevation"):
                 r.add(f, n, "elevation", f)
             else:
                 refused += 1
@@ -122,7 +128,7 @@ def test_make_room_against_the_real_pipeline_pool_refuses_no_upload():
 
 def test_lod_hears_the_resident_set_3_frames_after_a_change_else_every_30():
     r = Residency(FakePipe())
-    assert r.report_due(1)                              # the first frame: lod knows nothing yet
+    assert r.report_due(1)  # the first frame: lod knows nothing yet
     r.reported(1)
     r.add(7, 10, "rgb", 2)
     assert not r.report_due(3) and r.report_due(4)

@@ -1,5 +1,6 @@
 """Render as a real process on real sockets (simulated HMD on EGL), the test playing launcher, lod,
 loader and interaction: one malformed message is one warning line, never the end of render."""
+
 import os
 import signal
 import subprocess
@@ -10,8 +11,7 @@ from pathlib import Path
 import pytest
 import zmq
 
-from protocol import codec
-from protocol import shm
+from protocol import codec, shm
 from protocol.addresses import RunInfo, make_addresses
 from protocol.envelope import make
 from services.runtime.transport import recv, send_envelope
@@ -25,20 +25,38 @@ def render(tmp_path):
     prefix = f"pcvr_rtest{os.getpid()}_"
     spec = shm.PoolSpec.for_budget(prefix + "pool", 1 << 20, 1000)
     pool = shm.Pool.create(spec)
-    info = RunInfo("t", str(tmp_path), make_addresses(tmp_path), [], prefix, spec.to_dict(),
-                   launcher_pid=os.getpid(), hmd="simulated", options={"scale": 0.05, "pipeline": "simple"},
-                   scene={"models": [[1.0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 1.0]],
-                          "bbox_min": [0, 0, 0], "bbox_max": [10, 10, 5]})
+    info = RunInfo(
+        "t",
+        str(tmp_path),
+        make_addresses(tmp_path),
+        [],
+        prefix,
+        spec.to_dict(),
+        launcher_pid=os.getpid(),
+        hmd="simulated",
+        options={"scale": 0.05, "pipeline": "simple"},
+        scene={
+            "models": [[1.0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 1.0]],
+            "bbox_min": [0, 0, 0],
+            "bbox_max": [10, 10, 5],
+        },
+    )
     info.write()
     ctx = zmq.Context.instance()
     ends = {}
-    for name, kind in (("control", zmq.PUB), ("launcher_in", zmq.PULL), ("lod_pub", zmq.PUB),
-                       ("interaction_pub", zmq.PUB), ("loader_in", zmq.PULL)):
+    for name, kind in (
+        ("control", zmq.PUB),
+        ("launcher_in", zmq.PULL),
+        ("lod_pub", zmq.PUB),
+        ("interaction_pub", zmq.PUB),
+        ("loader_in", zmq.PULL),
+    ):
         ends[name] = ctx.socket(kind)
         ends[name].bind(info.addresses[name])
     log = open(tmp_path / "render.log", "wb")
-    proc = subprocess.Popen([sys.executable, "-m", "services.render.service", "--run-dir", str(tmp_path)],
-                            cwd=ROOT, stderr=log)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "services.render.service", "--run-dir", str(tmp_path)], cwd=ROOT, stderr=log
+    )
     frames = ctx.socket(zmq.SUB)
     frames.setsockopt(zmq.SUBSCRIBE, b"")
     frames.connect(info.addresses["render_pub"])
@@ -73,17 +91,42 @@ def newest_frame(sock, timeout=30.0) -> int:
 def test_malformed_messages_are_skipped_and_render_keeps_drawing(render):
     f0 = newest_frame(render["frames"])
     lod, inter = render["ends"]["lod_pub"], render["ends"]["interaction_pub"]
-    for _ in range(3):      # a PUB drops what it sends before the SUB's subscription arrived: repeat
-        send_envelope(lod, make("draw_list", {"frame": 1, "pose_ts": 0.0, "clouds": b"", "nodes": b"", "budget": 1},
-                       sender="lod"))
-        send_envelope(lod, make("draw_list", {"frame": 2, "pose_ts": 0.0, "clouds": b"\0" * 4, "nodes": b"",
-                                     "sizes": b"\0" * 4, "budget": 1}, sender="lod"))
-        send_envelope(inter, make("cloud_model", {"cloud": 0, "matrix": b"\0" * 96}, sender="interaction"))  # 12 numbers
+    for _ in range(3):  # a PUB drops what it sends before the SUB's subscription arrived: repeat
+        send_envelope(
+            lod, make("draw_list", {"frame": 1, "pose_ts": 0.0, "clouds": b"", "nodes": b"", "budget": 1}, sender="lod")
+        )
+        send_envelope(
+            lod,
+            make(
+                "draw_list",
+                {"frame": 2, "pose_ts": 0.0, "clouds": b"\0" * 4, "nodes": b"", "sizes": b"\0" * 4, "budget": 1},
+                sender="lod",
+            ),
+        )
+        send_envelope(
+            inter, make("cloud_model", {"cloud": 0, "matrix": b"\0" * 96}, sender="interaction")
+        )  # 12 numbers
         send_envelope(inter, make("rig_move", {"translate": "up", "yaw": "x"}, sender="interaction"))
         send_envelope(render["inbox"], make("node_ready", {"epoch": 1, "slot": 0}, sender="loader"))
-        send_envelope(render["inbox"], make("node_ready", {"epoch": 1, "slot": 10**9, "cloud": 0, "node": 1, "count": 5,
-                                                  "layout": "rgba8", "scheme": "rgb", "origin": [0, 0, 0],
-                                                  "depth": 0, "nbytes": 5}, sender="loader"))
+        send_envelope(
+            render["inbox"],
+            make(
+                "node_ready",
+                {
+                    "epoch": 1,
+                    "slot": 10**9,
+                    "cloud": 0,
+                    "node": 1,
+                    "count": 5,
+                    "layout": "rgba8",
+                    "scheme": "rgb",
+                    "origin": [0, 0, 0],
+                    "depth": 0,
+                    "nbytes": 5,
+                },
+                sender="loader",
+            ),
+        )
         time.sleep(0.3)
     f1 = newest_frame(render["frames"])
     time.sleep(0.5)

@@ -1,5 +1,6 @@
 """The simple point pass (real EGL on llvmpipe): points land where the float64 maths says, the
 hidden-area mask hides the corners, colour layouts decode, eviction frees the node."""
+
 import numpy as np
 import pytest
 
@@ -31,14 +32,20 @@ def slot_bytes(pos: np.ndarray, layout: str, cols: dict) -> bytearray:
 
 def eyes_looking_at(target, mesh=True):
     head = head_matrix(np.asarray(target) + [0, -10, 0], 0.0, 0.0)
-    return [EyeView(np.linalg.inv(head @ eye_offset(e, VIVE.ipd)), projection(VIVE.tangents[e]),
-                    hidden_area_mesh(VIVE.tangents[e], VIVE.visible_tan) if mesh else None) for e in (0, 1)]
+    return [
+        EyeView(
+            np.linalg.inv(head @ eye_offset(e, VIVE.ipd)),
+            projection(VIVE.tangents[e]),
+            hidden_area_mesh(VIVE.tangents[e], VIVE.visible_tan) if mesh else None,
+        )
+        for e in (0, 1)
+    ]
 
 
 def test_a_red_point_lands_on_the_projected_pixel_at_utm_scale(ctx):
     pipe = make_renderer(ctx, (108, 120), {}, 10**6, which="simple")
     assert pipe.name == "simple_points"
-    origin = np.array([2_600_000.0, 1_200_000.0, 450.0])          # Swiss LV95-sized coordinates
+    origin = np.array([2_600_000.0, 1_200_000.0, 450.0])  # Swiss LV95-sized coordinates
     pos = np.zeros((1, 3), np.float32)
     cols = {"red": np.array([255]), "green": np.array([0]), "blue": np.array([0])}
     assert pipe.upload(7, "rgba8", 1, slot_bytes(pos, "rgba8", cols), origin, np.eye(4), 0, "rgb")
@@ -59,15 +66,15 @@ def test_hidden_mesh_masks_corners_and_layouts_decode(ctx):
     pipe = make_renderer(ctx, (64, 64), {"hidden_mesh": True}, 10**6, which="simple")
     g = np.linspace(-20, 20, 201, dtype=np.float32)
     xx, zz = np.meshgrid(g, g)
-    pos = np.stack([xx.ravel(), np.zeros(xx.size, np.float32), zz.ravel()], 1)   # a wall filling the view
+    pos = np.stack([xx.ravel(), np.zeros(xx.size, np.float32), zz.ravel()], 1)  # a wall filling the view
     n = len(pos)
     cls = {"classification": np.full(n, 6)}
     assert pipe.upload(1, "u8", n, slot_bytes(pos, "u8", cls), [0, 0, 0], np.eye(4), 0, "classification")
     pipe.render(eyes_looking_at([0, 0, 0]), [NodeDraw(1, 3.0)])
     img = pipe.read_eye(0)
     centre = img[28:36, 28:36, :3].reshape(-1, 3)
-    assert np.all(np.abs(centre.astype(int) - [204, 76, 64]).max(axis=1) < 8)   # class 6 = building red
-    assert img[0, 0, :3].max() == 0 and img[63, 63, :3].max() == 0              # corners masked
+    assert np.all(np.abs(centre.astype(int) - [204, 76, 64]).max(axis=1) < 8)  # class 6 = building red
+    assert img[0, 0, :3].max() == 0 and img[63, 63, :3].max() == 0  # corners masked
     pipe.configure({"hidden_mesh": False})
     pipe.render(eyes_looking_at([0, 0, 0]), [NodeDraw(1, 3.0)])
     assert pipe.read_eye(0)[0, 0, 0] > 150

@@ -1,8 +1,8 @@
 """The viewer's place: eye matrices, rig navigation, the view file that survives a restart."""
+
 import numpy as np
 
 from protocol import messages as M
-
 from services.render.hmd.optics import head_matrix
 from services.render.hmd.simulated import SimulatedHMD
 from services.render.viewer import eye_views, rig_navigate
@@ -16,7 +16,7 @@ def test_eye_views_and_rig():
     assert np.allclose(left_eye, [10 - 0.0315, 0, 2])
     rig = rig_navigate(np.eye(4), M.RigMove(translate=[1, 2, 3]))
     assert np.allclose(rig[:3, 3], [1, 2, 3])
-    turned = rig_navigate(rig, M.RigMove(yaw=90))           # no pivot given: about the rig's translation
+    turned = rig_navigate(rig, M.RigMove(yaw=90))  # no pivot given: about the rig's translation
     assert np.allclose(turned[:3, 3], [1, 2, 3]) and np.allclose(turned[:3, 0], [0, 1, 0], atol=1e-12)
     assert np.allclose(rig_navigate(turned, M.RigMove(reset=True)), np.eye(4))
 
@@ -29,7 +29,7 @@ def test_a_turn_is_in_place_about_the_head():
         head = rig @ hmd_head
         turned = rig_navigate(rig, M.RigMove(yaw=90), pivot=head[:3, 3])
         new_head = turned @ hmd_head
-        assert np.allclose(new_head[:3, 3], head[:3, 3], atol=1e-9)           # stays where it stands
+        assert np.allclose(new_head[:3, 3], head[:3, 3], atol=1e-9)  # stays where it stands
         assert np.allclose(new_head[:3, :3], rig_navigate(np.eye(4), M.RigMove(yaw=90))[:3, :3] @ head[:3, :3])
     # translate then turn: the pivot is where the head stood (the turn applies after the translation)
     head = hmd_head
@@ -40,7 +40,9 @@ def test_a_turn_is_in_place_about_the_head():
 def test_the_view_survives_a_restart_through_the_run_dir(tmp_path):
     """Render writes rig + simulated pose (or playing path) to the run dir; a new render reads it back."""
     import time
+
     from services.render.viewer import restore_view, view_state, write_view
+
     scene = {"bbox_min": [0, 0, 0], "bbox_max": [100, 50, 20]}
     a = SimulatedHMD(scale=0.1, scene=scene)
     a.set_pose([10, -5, 30], 25.0, -12.0)

@@ -1,4 +1,5 @@
 """receive: every waiting message, typed; malformed ones skipped with one warning line each."""
+
 import logging
 import time
 
@@ -30,15 +31,17 @@ def _receive_all(pull, n_sent, log):
 
 def test_receive_yields_only_well_formed_messages_and_logs_each_skipped_one(caplog):
     pull, push = _pair()
-    envs = [make("resident", {"frame": 1, "keys": b"\0" * 16}, sender="render"),
-            make("resident", {"frame": 1, "keys": b"\0" * 9}, sender="render"),          # cut uint64
-            make("load_request", {"seq": 1, "clouds": b""}, sender="lod"),                 # no nodes
-            make("input", {"source": "api", "kind": "key", "code": 7}, sender="x"),         # code not a str
-            make("no_such_type", {}, sender="future"),                                      # unknown: silent
-            make("rig_move", {"yaw": 1.0}, sender="i")]
+    envs = [
+        make("resident", {"frame": 1, "keys": b"\0" * 16}, sender="render"),
+        make("resident", {"frame": 1, "keys": b"\0" * 9}, sender="render"),  # cut uint64
+        make("load_request", {"seq": 1, "clouds": b""}, sender="lod"),  # no nodes
+        make("input", {"source": "api", "kind": "key", "code": 7}, sender="x"),  # code not a str
+        make("no_such_type", {}, sender="future"),  # unknown: silent
+        make("rig_move", {"yaw": 1.0}, sender="i"),
+    ]
     for env in envs:
         send_envelope(push, env)
-    push.send_multipart([b"pose", b"\xc1 not msgpack"], copy=False)                       # bad bytes
+    push.send_multipart([b"pose", b"\xc1 not msgpack"], copy=False)  # bad bytes
     with caplog.at_level(logging.WARNING):
         time.sleep(0.2)
         got = [m for _, m in receive(pull, logging.getLogger("test"))]
@@ -53,7 +56,7 @@ def test_arrays_arrive_as_their_declared_dtype_and_width():
     pull, push = _pair()
     points = np.array([[637148.02, 849062.46, 422.24], [1e7, -1e7, 0.001]])
     send(push, M.Overlay(3, [0, 1], points, [[0, 1]], ["1.000 m"]), sender="interaction")
-    (env, msg), = _receive_all(pull, 1, logging.getLogger("test"))
+    ((env, msg),) = _receive_all(pull, 1, logging.getLogger("test"))
     assert msg.points.dtype == np.float64 and msg.points.shape == (2, 3) and np.array_equal(msg.points, points)
     assert msg.segments.shape == (1, 2) and msg.clouds.dtype == np.int32 and not msg.points.flags.writeable
     assert env.sender == "interaction"

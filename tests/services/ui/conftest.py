@@ -5,20 +5,22 @@ QT_QPA_PLATFORM is set before anything imports Qt. One run (autzen_trim, simulat
 so it does not keep rendering while the rest of the suite runs. The teardown stops it with SIGTERM
 and checks it exits cleanly. Tests that change config put the values back, so order does not matter.
 """
+
 from __future__ import annotations
 
 import os
 
 os.environ["QT_QPA_PLATFORM"] = "offscreen"
 
-import signal  # noqa: E402
-from pathlib import Path  # noqa: E402
+import signal
+from pathlib import Path
 
-import pytest  # noqa: E402
+import pytest
 
-from protocol import config as cfg  # noqa: E402
-from tests import live_run  # noqa: E402
-from tests.live_run import ROOT, until  # noqa: E402,F401  (until: used by the ui tests)
+from protocol import config as cfg
+from tests import live_run
+from tests.live_run import ROOT, until  # noqa: F401  (until: used by the ui tests)
+
 
 @pytest.fixture(scope="package")
 def dataset(tmp_path_factory) -> str:
@@ -61,4 +63,5 @@ def restore(run):
 @pytest.fixture(scope="session")
 def qapp():
     from services.ui.app import application
+
     return application()

@@ -1,5 +1,6 @@
 """The panel's boxes without a run: each button emits its box's signal, and the panel turns each
 signal into the client request it stands for (a recording stand-in for the socket API client)."""
+
 from __future__ import annotations
 
 import pytest
@@ -13,14 +14,21 @@ from services.ui.form import ConfigPane
 from services.ui.model import PanelModel
 from services.ui.panel import ControlPanel
 
-STATS = A.StatsReply(frames=40, fps=90.0, missed_vsyncs=0,
-                     **{k: {"n": 40, "mean": 2.0, "p50": 2.0, "p95": 3.0, "p99": 3.5, "max": 4.0}
-                        for k in ("cpu_ms", "gpu_ms", "wall_ms")})
+STATS = A.StatsReply(
+    frames=40,
+    fps=90.0,
+    missed_vsyncs=0,
+    **{
+        k: {"n": 40, "mean": 2.0, "p50": 2.0, "p95": 3.0, "p99": 3.5, "max": 4.0}
+        for k in ("cpu_ms", "gpu_ms", "wall_ms")
+    },
+)
 
 
 def _png() -> bytes:
     from PySide6.QtCore import QBuffer, QByteArray, QIODevice
     from PySide6.QtGui import QColor, QImage
+
     img = QImage(64, 48, QImage.Format_RGB32)
     img.fill(QColor("#3366aa"))
     data = QByteArray()
@@ -32,6 +40,7 @@ def _png() -> bytes:
 
 class Calls(list):
     """Every request any client made, in order, as (request, args...); ``client`` is the client class."""
+
     client: type
 
 
@@ -80,7 +89,7 @@ def calls(monkeypatch) -> Calls:
         def __exit__(self, *exc):
             self.close()
 
-    monkeypatch.setattr("services.ui.model.Client", RecordingClient)     # measure opens a client of its own
+    monkeypatch.setattr("services.ui.model.Client", RecordingClient)  # measure opens a client of its own
     made.client = RecordingClient
     return made
 
@@ -110,7 +119,7 @@ def test_each_box_emits_its_signal_when_its_button_is_clicked(qapp, tmp_path):
     assert played == [("flyover", 2.5, False)]
     head.combo.setCurrentText("  ")
     head.button.click()
-    assert played[-1] == ("orbit", 2.5, False)                       # an empty path plays the orbit
+    assert played[-1] == ("orbit", 2.5, False)  # an empty path plays the orbit
 
     shots = ScreenshotBox(tmp_path)
     eyes = spy(shots.screenshot_requested)
@@ -148,8 +157,12 @@ def test_each_box_emits_its_signal_when_its_button_is_clicked(qapp, tmp_path):
 
 def test_the_panel_turns_each_click_into_its_request(panel, calls):
     def answered(request):
-        return wait_for(lambda: any(c[0] == request for c in calls) and panel.runner.pending == 0
-                        and panel.measure_runner.pending == 0, 10)
+        return wait_for(
+            lambda: (
+                any(c[0] == request for c in calls) and panel.runner.pending == 0 and panel.measure_runner.pending == 0
+            ),
+            10,
+        )
 
     panel.head_path.combo.setCurrentText("flyover")
     panel.head_path.speed.setValue(2.0)
@@ -177,12 +190,12 @@ def test_the_panel_turns_each_click_into_its_request(panel, calls):
     del calls[:]
     panel.config.defaults_button.click()
     assert answered("config_get") and [c[0] for c in calls] == ["config_set", "config_get"], panel.errors
-    assert set(calls[0][1]) == set(cfg.BY_NAME)                      # every key in one request
+    assert set(calls[0][1]) == set(cfg.BY_NAME)  # every key in one request
     assert panel.statusBar().currentMessage() == "every setting is back to its default"
 
     panel.shutdown_button.click()
     wait_for(lambda: False, 0.2)
-    assert not any(c[0] == "shutdown" for c in calls)                # the first click only arms it
+    assert not any(c[0] == "shutdown" for c in calls)  # the first click only arms it
     panel.shutdown_button.click()
     assert answered("shutdown") and calls[-1] == ("shutdown",), panel.errors
     assert panel.statusBar().currentMessage() == "pcvr is shutting down" and panel.errors == []

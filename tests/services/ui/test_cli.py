@@ -1,5 +1,6 @@
 """`pcvr ui`: --screenshot writes a PNG of the filled panel; no run, no reply or no display is one
 sentence and exit status 2; the launcher module imports no Qt."""
+
 from __future__ import annotations
 
 import os
@@ -14,20 +15,27 @@ from .conftest import ROOT
 
 def pcvr_ui(*args, env=None, timeout=120):
     base = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM")}
-    return subprocess.run([sys.executable, "-m", "services.launcher.cli", "ui", *args], cwd=ROOT,
-                          env={**base, **(env or {})}, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "services.launcher.cli", "ui", *args],
+        cwd=ROOT,
+        env={**base, **(env or {})},
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def test_screenshot_writes_a_png_of_the_panel(run, tmp_path):
     from PIL import Image
+
     out = tmp_path / "docs" / "panel.png"
-    proc = pcvr_ui("--screenshot", str(out), env={"PCVR_RUN_BASE": str(run["base"])})   # newest run, no display
+    proc = pcvr_ui("--screenshot", str(out), env={"PCVR_RUN_BASE": str(run["base"])})  # newest run, no display
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.strip() == f"wrote {out}"
     assert out.stat().st_size > 20_000
     img = np.asarray(Image.open(out).convert("RGB")).astype(np.int32)
-    assert img.shape[:2] == (920, 1340)                          # the whole window, at its default size
-    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200      # text, widgets, plot, thumbnails: not blank
+    assert img.shape[:2] == (920, 1340)  # the whole window, at its default size
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200  # text, widgets, plot, thumbnails: not blank
 
 
 def test_screenshot_with_an_explicit_run_file(run, tmp_path):
@@ -71,9 +79,11 @@ def test_help_lists_the_options():
 
 
 def test_the_cli_module_imports_no_qt():
-    code = ("import sys, services.ui.cli, services.launcher.cli as c; c.build_parser(); "
-            "print(sorted(m for m in sys.modules if m.startswith(('PySide6', 'shiboken6', 'services.ui')) "
-            "and m not in ('services.ui', 'services.ui.cli')))")
+    code = (
+        "import sys, services.ui.cli, services.launcher.cli as c; c.build_parser(); "
+        "print(sorted(m for m in sys.modules if m.startswith(('PySide6', 'shiboken6', 'services.ui')) "
+        "and m not in ('services.ui', 'services.ui.cli')))"
+    )
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
@@ -81,6 +91,7 @@ def test_the_cli_module_imports_no_qt():
 
 def test_no_display_reason():
     from services.ui.cli import no_display_reason
+
     assert no_display_reason({}, "linux").startswith("no display is available")
     assert no_display_reason({"DISPLAY": ":0"}, "linux") is None
     assert no_display_reason({"WAYLAND_DISPLAY": "wayland-0"}, "linux") is None
@@ -91,10 +102,16 @@ def test_no_display_reason():
 def test_the_window_runs_until_ctrl_c(run):
     import signal
     import time
+
     base = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    proc = subprocess.Popen([sys.executable, "-m", "services.launcher.cli", "ui"], cwd=ROOT,
-                            env={**base, "QT_QPA_PLATFORM": "offscreen", "PCVR_RUN_BASE": str(run["base"])},
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "services.launcher.cli", "ui"],
+        cwd=ROOT,
+        env={**base, "QT_QPA_PLATFORM": "offscreen", "PCVR_RUN_BASE": str(run["base"])},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         time.sleep(4)
         assert proc.poll() is None, proc.communicate()[1][-2000:]

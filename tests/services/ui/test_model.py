@@ -1,4 +1,5 @@
 """PanelModel against a real running pcvr: status, frame samples, config round trips, errors."""
+
 from __future__ import annotations
 
 import math
@@ -48,7 +49,7 @@ def test_status_lists_every_service_and_fetches_config(model, run):
         assert r["restarts"] == s["restarts"] >= 0 and r["state"] == s["state"] != "", rows
         assert r["heartbeat_age_s"] == s["heartbeat_age_s"] < 10, rows
     assert set(model.values) == set(cfg.BY_NAME)
-    assert model.values["dynamic_budget"] is False          # the run's --set
+    assert model.values["dynamic_budget"] is False  # the run's --set
     assert model.config_seq == run["client"].status().config_seq
 
 
@@ -57,13 +58,14 @@ def test_frame_samples_carry_rates_times_points_and_budget(model):
         time.sleep(0.3)
         model.refresh_status()
         return len(model.history) >= 2 and (model.latest.points or 0) > 1000 and model.latest.budget
+
     until(drawing, 60, "points drawn")
     s = model.latest
     assert len(model.history) >= 2
     assert s.fps is not None and 0.5 < s.fps < 200
     assert s.cpu_ms > 0 and s.gpu_ms > 0 and s.wall_ms >= s.cpu_ms * 0.5
     assert s.points > 1000 and s.nodes >= 1
-    assert s.budget == model.values["budget"]               # dynamic budget off: lod uses the configured one
+    assert s.budget == model.values["budget"]  # dynamic budget off: lod uses the configured one
 
 
 def test_poll_returns_a_copy(model):
@@ -75,8 +77,17 @@ def test_poll_returns_a_copy(model):
     assert model.values["edl"] != "changed"
 
 
-@pytest.mark.parametrize("name,value", [("ssao", True), ("color_scheme", "elevation"), ("edl.strength", 2.5),
-                                        ("fill.kernel", 7), ("ssao.samples", 20), ("elevation.min", 3.25)])
+@pytest.mark.parametrize(
+    "name,value",
+    [
+        ("ssao", True),
+        ("color_scheme", "elevation"),
+        ("edl.strength", 2.5),
+        ("fill.kernel", 7),
+        ("ssao.samples", 20),
+        ("elevation.min", 3.25),
+    ],
+)
 def test_config_set_round_trips_through_config_get(model, run, restore, name, value):
     model.refresh_config()
     assert model.values[name] != value
@@ -91,8 +102,16 @@ def test_config_set_round_trips_through_config_get(model, run, restore, name, va
     assert model.last_error is None
 
 
-@pytest.mark.parametrize("name,value", [("edl.strength", 99), ("color_scheme", "purple"), ("ssao", "maybe"),
-                                        ("fill.kernel", 4), ("elevation.min", "high")])
+@pytest.mark.parametrize(
+    "name,value",
+    [
+        ("edl.strength", 99),
+        ("color_scheme", "purple"),
+        ("ssao", "maybe"),
+        ("fill.kernel", 4),
+        ("elevation.min", "high"),
+    ],
+)
 def test_a_bad_value_gives_the_servers_sentence(model, run, name, value):
     model.refresh_config()
     before = model.values[name]
@@ -112,6 +131,7 @@ def test_an_unknown_key_is_refused(model):
 
 def test_screenshot_saves_a_png_per_eye(model, tmp_path):
     from PIL import Image
+
     for eye in ("left", "right"):
         png, path = model.screenshot(eye, tmp_path)
         assert path.parent == tmp_path and path.name.startswith(f"{model.run_id}-{eye}-")
@@ -128,6 +148,7 @@ def test_path_play_moves_the_head(model):
     def head():
         h = model.refresh_status().head
         return np.asarray(h, np.float64).reshape(4, 4)[:3, 3]
+
     reply = model.play_path("orbit", speed=2.0)
     assert reply.path == "orbit" and reply.loop is True and reply.duration_s > 0
     start = head()
@@ -148,9 +169,12 @@ def test_form_groups_cover_every_key_once_in_order():
 def test_a_new_key_joins_its_neighbours_group_and_gets_a_widget():
     keys = list(cfg.KEYS)
     i = keys.index(cfg.BY_NAME["msaa"])
-    new = [cfg.Key("edl.gamma", float, 1.0, "new", lo=0.1, hi=4.0), cfg.Key("bloom", bool, False, "new"),
-           cfg.Key("zz_first", str, "a", "new", choices=("a", "b"))]
-    keys[i + 1:i + 1] = new[:2]
+    new = [
+        cfg.Key("edl.gamma", float, 1.0, "new", lo=0.1, hi=4.0),
+        cfg.Key("bloom", bool, False, "new"),
+        cfg.Key("zz_first", str, "a", "new", choices=("a", "b")),
+    ]
+    keys[i + 1 : i + 1] = new[:2]
     groups = dict(form_groups(tuple([new[2]] + keys)))
     assert [k.name for k in groups["Post-processing"]][-2:] == ["edl.gamma", "bloom"]
     assert [k.name for k in groups["Other"]] == ["zz_first"]
@@ -173,7 +197,9 @@ def test_reset_defaults_puts_every_key_back(model, run, restore):
 def test_the_model_imports_no_qt():
     import subprocess
     import sys
+
     from .conftest import ROOT
+
     code = "import sys, services.ui.model; print([m for m in sys.modules if m.startswith(('PySide6', 'shiboken'))])"
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stderr

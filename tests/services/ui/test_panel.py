@@ -1,5 +1,6 @@
 """The Qt panel, offscreen, against a real run: a widget per config key, edits reach the run,
 refusals show the server's sentence, stats fill in, polling never blocks the GUI thread."""
+
 from __future__ import annotations
 
 import socket
@@ -14,8 +15,7 @@ from services.ui.app import wait_for
 from services.ui.model import PanelModel, form_groups
 from services.ui.panel import ControlPanel
 
-EDITOR = {"check": QCheckBox, "combo": QComboBox, "spin_int": QSpinBox, "spin_float": QDoubleSpinBox,
-          "text": QLineEdit}
+EDITOR = {"check": QCheckBox, "combo": QComboBox, "spin_int": QSpinBox, "spin_float": QDoubleSpinBox, "text": QLineEdit}
 
 
 @pytest.fixture
@@ -57,7 +57,7 @@ def test_the_form_shows_the_runs_values(panel, run):
     assert form.value("dynamic_budget") is False is values["dynamic_budget"]
     for name in ("budget", "edl.strength", "color_scheme", "msaa", "hidden_mesh"):
         assert form.value(name) == values[name], name
-    assert form.value("elevation.min") == ""           # NaN: automatic
+    assert form.value("elevation.min") == ""  # NaN: automatic
 
 
 def test_toggling_a_checkbox_sends_the_change(panel, run, restore):
@@ -86,8 +86,13 @@ def test_combo_and_spin_boxes_send_typed_values(panel, run, restore):
     editors["budget"].setValue(2_000_000)
     editors["edl.radius"].setValue(2.5)
     editors["fill.kernel"].activated.emit(editors["fill.kernel"].findData(9))
-    assert wait_for(lambda: [value(run, k) for k in ("color_scheme", "budget", "edl.radius", "fill.kernel")]
-                    == ["intensity", 2_000_000, 2.5, 9], 15), panel.errors
+    assert wait_for(
+        lambda: (
+            [value(run, k) for k in ("color_scheme", "budget", "edl.radius", "fill.kernel")]
+            == ["intensity", 2_000_000, 2.5, 9]
+        ),
+        15,
+    ), panel.errors
 
 
 def test_a_refused_value_shows_the_servers_sentence_not_a_traceback(panel, run, restore):
@@ -97,7 +102,7 @@ def test_a_refused_value_shows_the_servers_sentence_not_a_traceback(panel, run, 
     want = "config key 'elevation.min' expects a number, got 'high'."
     assert wait_for(lambda: panel.statusBar().currentMessage() == want, 15), panel.errors
     assert panel.errors[-1] == want and "Traceback" not in want
-    assert wait_for(lambda: ed.text() == "", 15)             # the run's value is shown again
+    assert wait_for(lambda: ed.text() == "", 15)  # the run's value is shown again
     assert value(run, "elevation.min") is None
 
 
@@ -126,8 +131,9 @@ def test_screenshot_buttons_save_pngs_and_show_thumbnails(panel):
     for eye in ("left", "right"):
         panel.screenshots.buttons[eye].click()
     thumbs = panel.screenshots.thumbs
-    assert wait_for(lambda: all(thumbs[e].pixmap() is not None and not thumbs[e].pixmap().isNull()
-                                for e in ("left", "right")), 30), panel.errors
+    assert wait_for(
+        lambda: all(thumbs[e].pixmap() is not None and not thumbs[e].pixmap().isNull() for e in ("left", "right")), 30
+    ), panel.errors
     saved = sorted(p.name for p in panel.shots_dir.glob("*.png"))
     assert len(saved) == 2 and saved[0].split("-")[-2] == "left" and saved[1].split("-")[-2] == "right"
     assert all((panel.shots_dir / n).stat().st_size > 100 for n in saved)
@@ -152,17 +158,18 @@ def test_polling_a_dead_endpoint_never_blocks_the_gui(qapp):
     try:
         ticks = []
         from PySide6.QtCore import QTimer
+
         tick = QTimer()
         tick.timeout.connect(lambda: ticks.append(time.monotonic()))
         tick.start(20)
         t0 = time.monotonic()
         p.start()
-        assert time.monotonic() - t0 < 0.2                      # the request went to the worker
+        assert time.monotonic() - t0 < 0.2  # the request went to the worker
         assert wait_for(lambda: not p.connected and p.errors, 10)
         assert p.errors[0].startswith(f"disconnected: no reply to 'status' from tcp://127.0.0.1:{port}")
         assert "disconnected" in p.connection.label.text()
         gaps = [b - a for a, b in zip(ticks, ticks[1:])]
-        assert len(ticks) > 40 and max(gaps) < 0.5, max(gaps)   # the event loop kept running meanwhile
+        assert len(ticks) > 40 and max(gaps) < 0.5, max(gaps)  # the event loop kept running meanwhile
         tick.stop()
     finally:
         p.close()
@@ -198,7 +205,7 @@ def test_measure_runs_beside_the_polling(panel, run):
     box.button.click()
     assert not box.button.isEnabled() and box.label.text() == "measuring 40 frames…"
     assert wait_for(lambda: box.result is not None, 60), panel.errors
-    assert len(panel.snapshot.samples) > n + 1                  # polls went on while it measured
+    assert len(panel.snapshot.samples) > n + 1  # polls went on while it measured
     r = box.result
     assert r.frames == 40 and r.cpu_ms["n"] == 40 and r.cpu_ms["p99"] >= r.cpu_ms["p50"] > 0
     text = box.label.text()
@@ -208,7 +215,9 @@ def test_measure_runs_beside_the_polling(panel, run):
 
 def test_render_png_fills_the_panel_before_grabbing(qapp, run, tmp_path):
     from PIL import Image
+
     from services.ui.app import render_png
+
     model = PanelModel.attach(run["info"].run_dir, timeout=10)
     p = ControlPanel(model, shots_dir=tmp_path / "shots")
     try:
@@ -218,7 +227,7 @@ def test_render_png_fills_the_panel_before_grabbing(qapp, run, tmp_path):
         for eye in ("left", "right"):
             pix = p.screenshots.thumbs[eye].pixmap()
             assert pix is not None and not pix.isNull() and pix.height() <= p.screenshots.thumbs[eye].height()
-        assert not (tmp_path / "shots").exists()                 # --screenshot saves no eye images
+        assert not (tmp_path / "shots").exists()  # --screenshot saves no eye images
         assert p.statusBar().currentMessage() == f"connected to {model.client.endpoint}"
     finally:
         p.close()

@@ -1,4 +1,5 @@
 """The shutdown button (on a run of its own): one click arms it, the second stops every service."""
+
 from __future__ import annotations
 
 import os
@@ -11,9 +12,10 @@ from services.ui.panel import ControlPanel
 from .conftest import start_run, stop_run
 
 
-def test_shutdown_needs_two_clicks_and_stops_the_run_then_reconnect_finds_the_next(qapp, dataset, tmp_path_factory,
-                                                                                   monkeypatch):
-    base = tmp_path_factory.mktemp("sd")                   # short: ipc socket paths have a length limit
+def test_shutdown_needs_two_clicks_and_stops_the_run_then_reconnect_finds_the_next(
+    qapp, dataset, tmp_path_factory, monkeypatch
+):
+    base = tmp_path_factory.mktemp("sd")  # short: ipc socket paths have a length limit
     monkeypatch.setenv("PCVR_RUN_BASE", str(base))
     proc, info, client = start_run(dataset, base)
     second = None
@@ -38,8 +40,10 @@ def test_shutdown_needs_two_clicks_and_stops_the_run_then_reconnect_finds_the_ne
         # a new run in the same place: Reconnect attaches to it (the old run directory is gone)
         second = start_run(dataset, base)
         panel.connection.reconnect_button.click()
-        assert wait_for(lambda: panel.connected and panel.snapshot is not None
-                        and panel.snapshot.status.run_id == second[1].run_id, 30), panel.errors
+        assert wait_for(
+            lambda: panel.connected and panel.snapshot is not None and panel.snapshot.status.run_id == second[1].run_id,
+            30,
+        ), panel.errors
         assert second[1].run_id in panel.windowTitle() and second[1].run_id in panel.connection.label.text()
         assert panel.statusBar().currentMessage().startswith(("attached to run", "connected to"))
     finally:

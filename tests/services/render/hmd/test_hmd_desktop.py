@@ -9,6 +9,7 @@ left half and the right eye's in its right half (read back at the moment of the 
 Esc and closing the window become the input events interaction maps to actions; and a whole
 ``pcvr run --hmd desktop`` renders in the window's context, answers the API and stops cleanly.
 """
+
 from __future__ import annotations
 
 import os
@@ -38,9 +39,14 @@ def display():
         import glfw  # noqa: F401
     except ImportError:
         pytest.fail("the glfw package is not installed (pip install glfw); the desktop HMD tests need it.")
-    r, w = os.pipe()                 # -noreset: the server stays up between clients (each test opens its own)
-    proc = subprocess.Popen([xvfb, "-displayfd", str(w), "-screen", "0", "640x480x24", "-nolisten", "tcp", "-noreset"],
-                            pass_fds=(w,), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    r, w = os.pipe()  # -noreset: the server stays up between clients (each test opens its own)
+    proc = subprocess.Popen(
+        [xvfb, "-displayfd", str(w), "-screen", "0", "640x480x24", "-nolisten", "tcp", "-noreset"],
+        pass_fds=(w,),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     os.close(w)
     number = b""
     deadline = time.monotonic() + 20
@@ -53,7 +59,9 @@ def display():
     os.close(r)
     if not number.strip().isdigit():
         proc.kill()
-        pytest.fail(f"Xvfb did not start: {proc.stderr.read().decode(errors='replace')[-500:] if proc.poll() is not None else 'no display number'}")
+        pytest.fail(
+            f"Xvfb did not start: {proc.stderr.read().decode(errors='replace')[-500:] if proc.poll() is not None else 'no display number'}"
+        )
     yield f":{number.strip().decode()}"
     proc.terminate()
     try:
@@ -67,6 +75,7 @@ def desktop(display, monkeypatch):
     monkeypatch.setenv("DISPLAY", display)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     from services.render.hmd import open_hmd, probe
+
     assert probe("desktop") is None
     hmd = open_hmd("desktop", scale=0.1, scene=SCENE)
     try:
@@ -99,9 +108,12 @@ def test_window_shows_left_eye_left_and_right_eye_right(desktop, monkeypatch):
     shown = []
     real_swap = hmd.glfw.swap_buffers
 
-    def swap(window):             # the window's back buffer at the moment it is shown
-        shown.append(np.frombuffer(ctx.screen.read(viewport=(0, 0, 2 * w, h), components=3), np.uint8).reshape(h, 2 * w, 3))
+    def swap(window):  # the window's back buffer at the moment it is shown
+        shown.append(
+            np.frombuffer(ctx.screen.read(viewport=(0, 0, 2 * w, h), components=3), np.uint8).reshape(h, 2 * w, 3)
+        )
         real_swap(window)
+
     monkeypatch.setattr(hmd.glfw, "swap_buffers", swap)
     pipe = _Eyes(ctx, (w, h), [(220, 30, 30), (30, 200, 40)])
     fp = hmd.wait_poses()
@@ -119,21 +131,26 @@ def test_window_shows_left_eye_left_and_right_eye_right(desktop, monkeypatch):
 
 def test_keys_escape_and_closing_the_window_become_input(desktop):
     from services.interaction.service import map_event
+
     hmd = desktop
     glfw = hmd.glfw
     hmd.make_context()
     for key in (glfw.KEY_W, glfw.KEY_ESCAPE):
         hmd._on_key(hmd.window, key, glfw.get_key_scancode(key), glfw.PRESS, 0)
-        hmd._on_key(hmd.window, key, glfw.get_key_scancode(key), glfw.REPEAT, 0)     # repeats are dropped
+        hmd._on_key(hmd.window, key, glfw.get_key_scancode(key), glfw.REPEAT, 0)  # repeats are dropped
         hmd._on_key(hmd.window, key, glfw.get_key_scancode(key), glfw.RELEASE, 0)
     events = hmd.poll_input()
-    assert events == [("keyboard", "key", "w", [1.0]), ("keyboard", "key", "w", [0.0]),
-                      ("keyboard", "key", "escape", [1.0]), ("keyboard", "key", "escape", [0.0])]
+    assert events == [
+        ("keyboard", "key", "w", [1.0]),
+        ("keyboard", "key", "w", [0.0]),
+        ("keyboard", "key", "escape", [1.0]),
+        ("keyboard", "key", "escape", [0.0]),
+    ]
     assert hmd.poll_input() == []
-    glfw.set_window_should_close(hmd.window, True)        # the window's close button
+    glfw.set_window_should_close(hmd.window, True)  # the window's close button
     events = hmd.poll_input()
     assert events == [("keyboard", "key", "quit", [1.0])]
-    assert not glfw.window_should_close(hmd.window)        # the launcher decides; the window stays
+    assert not glfw.window_should_close(hmd.window)  # the launcher decides; the window stays
     actions = [map_event(M.InputEvent(*e), {}, 1.0) for e in events]
     assert isinstance(actions[0][0], M.ShutdownAsked)
     assert map_event(M.InputEvent("keyboard", "key", "w", [1.0]), {}, 2.0)[0] == M.RigMove(translate=[0, 2.0, 0])
@@ -141,21 +158,40 @@ def test_keys_escape_and_closing_the_window_become_input(desktop):
 
 def test_probe_refuses_without_a_display(monkeypatch):
     from services.render.hmd import probe
+
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     assert "needs a display" in probe("desktop")
 
 
 def test_whole_run_on_the_desktop_hmd(display, tmp_path):
+    from protocol.addresses import find_runs
     from services.launcher.client import Client
     from services.loader.build import build_dataset
-    from protocol.addresses import find_runs
+
     ds = tmp_path / "autzen.pcvr"
     build_dataset([str(ROOT / "data" / "autzen_trim.laz")], str(ds), quiet=True)
     env = dict(os.environ, DISPLAY=display, PCVR_RUN_BASE=str(tmp_path / "runs"))
     env.pop("WAYLAND_DISPLAY", None)
-    proc = subprocess.Popen([sys.executable, "-m", "services.launcher.cli", "run", str(ds), "--hmd", "desktop",
-                             "--scale", "0.1", "--quiet", "--memory", "32M"], cwd=ROOT, env=env, start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "services.launcher.cli",
+            "run",
+            str(ds),
+            "--hmd",
+            "desktop",
+            "--scale",
+            "0.1",
+            "--quiet",
+            "--memory",
+            "32M",
+        ],
+        cwd=ROOT,
+        env=env,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 90
         info = None
@@ -172,7 +208,7 @@ def test_whole_run_on_the_desktop_hmd(display, tmp_path):
         assert st.services["render"]["ready"] and st.services["render"]["restarts"] == 0
         png = c.screenshot("left")
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
-        c.send_input("key", "escape", [1.0])             # Esc: interaction asks the launcher to stop
+        c.send_input("key", "escape", [1.0])  # Esc: interaction asks the launcher to stop
         assert proc.wait(timeout=30) == 0
     finally:
         if proc.poll() is None:
@@ -189,18 +225,36 @@ def test_a_display_that_does_not_answer_is_one_sentence_and_no_restarts(tmp_path
     HMD-unavailable code and the launcher stops with exit code 3 and one sentence, no restarts."""
     pytest.importorskip("glfw")
     from services.loader.build import build_dataset
+
     ds = tmp_path / "vol.pcvr"
     build_dataset([str(ROOT / "data" / "vol_total.laz")], str(ds), quiet=True)
     env = dict(os.environ, DISPLAY=":99999", PCVR_RUN_BASE=str(tmp_path / "runs"))
     env.pop("WAYLAND_DISPLAY", None)
-    proc = subprocess.run([sys.executable, "-m", "services.launcher.cli", "run", str(ds), "--hmd", "desktop",
-                           "--scale", "0.1", "--memory", "32M"], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=90)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "services.launcher.cli",
+            "run",
+            str(ds),
+            "--hmd",
+            "desktop",
+            "--scale",
+            "0.1",
+            "--memory",
+            "32M",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=90,
+    )
     out = proc.stdout + proc.stderr
     assert proc.returncode == 3, out[-3000:]
     assert "Traceback" not in out, out[-3000:]
     assert "render cannot run here (exit 3)" in out and out.count("started render") == 1, out[-3000:]
-    text = next((tmp_path / "runs").rglob("pcvr.log")).read_text()   # render's own sentence: in the run's log
+    text = next((tmp_path / "runs").rglob("pcvr.log")).read_text()  # render's own sentence: in the run's log
     lines = [ln for ln in text.splitlines() if ln.split()[1:2] == ["render"] and "started, pid" not in ln]
     assert len(lines) == 1 and "cannot open display :99999" in lines[0], text[-3000:]
     assert lines[0].endswith("; use --hmd simulated."), lines[0]

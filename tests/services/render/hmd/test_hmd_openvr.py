@@ -5,6 +5,7 @@ What the runtime returns (raw projection tangents, the hidden-area mesh in [0, 1
 of pcvr uses: our (left, right, bottom, top) tangents and OpenGL projection, NDC y up, the z-up
 scene with yaw 0 along +y, and the controller ray format the interaction service picks along.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -38,7 +39,7 @@ def test_projection_raw_of_an_asymmetric_headset_puts_the_larger_half_below():
     assert (b, t) == pytest.approx((-1.11, 0.889))
     p = projection((l, r, b, t))
     for tan_y, ndc_y in ((0.889, 1.0), (-1.11, -1.0), (0.0, (t + b) / (b - t))):
-        clip = p @ np.array([0.0, tan_y, -1.0, 1.0])       # a view ray one unit ahead
+        clip = p @ np.array([0.0, tan_y, -1.0, 1.0])  # a view ray one unit ahead
         assert clip[1] / clip[3] == pytest.approx(ndc_y, abs=1e-9)
     # the same values already in a y-up order give the same frustum
     assert O.tangents_from_raw(-1.06, 1.09, 0.889, -1.11) == (l, r, b, t)
@@ -58,7 +59,7 @@ def test_hidden_area_mesh_uv_becomes_ndc():
     uv = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.5, 0.25), (1.0, 1.0), (0.25, 0.75)]
     mesh, keep = _openvr_mesh(uv)
     got = O.mesh_uv(mesh)
-    assert got == uv                                  # exact in float32 too
+    assert got == uv  # exact in float32 too
     ndc = O.hidden_mesh_ndc(got)
     assert ndc.dtype == np.float32 and ndc.shape == (6, 2)
     assert ndc.tolist() == [[-1, -1], [1, -1], [-1, 1], [0, -0.5], [1, 1], [-0.5, 0.5]]
@@ -74,7 +75,7 @@ def test_hidden_area_mesh_round_trip_matches_the_simulated_mask():
 
 
 def test_empty_and_malformed_meshes():
-    mesh = openvr.HiddenAreaMesh_t()             # an HMD without a mask: NULL data, 0 triangles
+    mesh = openvr.HiddenAreaMesh_t()  # an HMD without a mask: NULL data, 0 triangles
     assert O.mesh_uv(mesh) == []
     with pytest.raises(ValueError, match="three vertices"):
         O.hidden_mesh_ndc([(0, 0), (1, 1)])
@@ -143,8 +144,8 @@ def test_render_moves_the_ray_with_the_rig_at_float64():
     value = [1.0, 0.125, 0.0, 1.5, 0.0, 1.0, 0.0]
     out = rig_event_value(rig, "button", value)
     assert out[1:4] == pytest.approx((rig @ [0.125, 0.0, 1.5, 1.0])[:3].tolist(), abs=1e-9)
-    assert out[4:7] == pytest.approx([-1.0, 0.0, 0.0], abs=1e-12)          # +y turned left by 90
-    assert abs(out[1] - 636500.0) < 1.0 and msgpack.unpackb(msgpack.packb(out)) == out   # float64 on the wire
+    assert out[4:7] == pytest.approx([-1.0, 0.0, 0.0], abs=1e-12)  # +y turned left by 90
+    assert abs(out[1] - 636500.0) < 1.0 and msgpack.unpackb(msgpack.packb(out)) == out  # float64 on the wire
     assert rig_event_value(rig, "button", [1.0]) == [1.0]
     assert rig_event_value(rig, "axis", [0.5, 0.5]) == [0.5, 0.5]
 
@@ -171,12 +172,12 @@ def test_an_init_error_is_the_hmd_unavailable_sentence(monkeypatch):
 def test_pointer_rays_come_from_every_valid_controller_pose_only():
     poses = (openvr.TrackedDevicePose_t * 5)()
     held = [[1, 0, 0, 0.25], [0, 1, 0, 1.2], [0, 0, 1, -0.5]]
-    for i in (0, 1, 2, 3):                       # 0: the HMD; 1, 2: controllers; 3: a tracker
+    for i in (0, 1, 2, 3):  # 0: the HMD; 1, 2: controllers; 3: a tracker
         poses[i].bPoseIsValid = True
         for r in range(3):
             for c in range(4):
                 poses[i].mDeviceToAbsoluteTracking.m[r][c] = held[r][c]
-    poses[2].bPoseIsValid = False                # out of the base stations' view
+    poses[2].bPoseIsValid = False  # out of the base stations' view
     rays = O.pointer_rays(poses, lambda i: i in (1, 2))
     assert len(rays) == 1
     origin, direction = rays[0]
@@ -186,6 +187,7 @@ def test_pointer_rays_come_from_every_valid_controller_pose_only():
 
 def test_a_pointer_ray_follows_the_rig_like_a_trigger_ray():
     from services.render.viewer import rig_ray
+
     rig = rig_navigate(rig_navigate(np.eye(4), M.RigMove(translate=[636500.0, 849100.0, 0.0])), M.RigMove(yaw=90.0))
-    ray = ([0.125, 0.0, 1.5], [0.0, 2.0, 0.0])               # not unit length: comes back unit
+    ray = ([0.125, 0.0, 1.5], [0.0, 2.0, 0.0])  # not unit length: comes back unit
     assert rig_ray(rig, ray) == rig_event_value(rig, "button", [1.0, *ray[0], 0.0, 1.0, 0.0])[1:7]

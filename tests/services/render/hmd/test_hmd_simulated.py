@@ -1,4 +1,5 @@
 """The simulated headset: Vive optics, hidden-area mesh, 90 Hz clock, head paths; openvr's refusal."""
+
 import json
 import math
 import subprocess
@@ -9,8 +10,15 @@ import numpy as np
 import pytest
 
 from services.render.hmd import probe
-from services.render.hmd.optics import (VIVE, eye_offset, head_matrix, hidden_area_mesh, hidden_fraction,
-                                        look_at_angles, projection)
+from services.render.hmd.optics import (
+    VIVE,
+    eye_offset,
+    head_matrix,
+    hidden_area_mesh,
+    hidden_fraction,
+    look_at_angles,
+    projection,
+)
 from services.render.hmd.paths import builtin, from_file, resolve
 from services.render.hmd.simulated import SimulatedHMD
 
@@ -21,7 +29,7 @@ def test_vive_parameters():
     assert (VIVE.width, VIVE.height, VIVE.hz, VIVE.ipd) == (1080, 1200, 90.0, 0.063)
     assert VIVE.eye_size(0.15) == (162, 180)
     l, r, b, t = VIVE.tangents[0]
-    assert l < -r < 0 and VIVE.tangents[1] == (-r, -l, b, t)        # asymmetric, mirrored
+    assert l < -r < 0 and VIVE.tangents[1] == (-r, -l, b, t)  # asymmetric, mirrored
 
 
 def test_projection_maps_frustum_edges_to_ndc():
@@ -36,7 +44,7 @@ def test_eyes_sit_ipd_apart_and_look_forward():
     head = head_matrix([1, 2, 3], 0.0, 0.0)
     eyes = [head @ eye_offset(e, VIVE.ipd) for e in (0, 1)]
     assert np.isclose(np.linalg.norm(eyes[1][:3, 3] - eyes[0][:3, 3]), 0.063)
-    assert np.allclose(-head[:3, 2], [0, 1, 0])                      # yaw 0 looks along +y
+    assert np.allclose(-head[:3, 2], [0, 1, 0])  # yaw 0 looks along +y
     yaw, pitch = look_at_angles([0, 0, 10], [10, 10, 0])
     fwd = -head_matrix([0, 0, 10], yaw, pitch)[:3, 2]
     assert np.allclose(fwd, np.array([10, 10, -10]) / math.sqrt(300))
@@ -53,6 +61,7 @@ def test_hidden_mesh_covers_the_corners_not_the_centre():
         d = lambda u, v, w: (u[:, 0] - w[0]) * (v[:, 1] - w[1]) - (v[:, 0] - w[0]) * (u[:, 1] - w[1])
         s1, s2, s3 = d(a, b, p), d(b, c, p), d(c, a, p)
         return bool(np.any(((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))))
+
     assert covered((0.99, 0.99)) and covered((-0.99, -0.99))
     assert not covered((0.0, 0.0)) and not covered((0.5, 0.0))
 
@@ -98,7 +107,15 @@ def test_openvr_and_desktop_refuse_with_one_sentence():
 
 
 def test_pcvr_run_openvr_exits_3_with_a_sentence(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "services.launcher.cli", "run", str(tmp_path), "--hmd", "openvr"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "services.launcher.cli", "run", str(tmp_path), "--hmd", "openvr"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 3
-    assert r.stderr.strip().startswith("pcvr run: ") and "simulated" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert (
+        r.stderr.strip().startswith("pcvr run: ")
+        and "simulated" in r.stderr
+        and len(r.stderr.strip().splitlines()) == 1
+    )

@@ -1,4 +1,5 @@
 """Real EGL rendering on llvmpipe: a session context and small scenes built from slot bytes."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,7 +20,7 @@ def gl_ctx():
         pytest.skip(f"no headless OpenGL 4.5 context: {exc}")
     yield ctx
     ctx.release()
-    _egl_unbind()        # a GLX window later in the same run (desktop HMD tests) must be able to bind
+    _egl_unbind()  # a GLX window later in the same run (desktop HMD tests) must be able to bind
 
 
 def slot_bytes(layout: str, pos: np.ndarray, attr: np.ndarray | None) -> bytearray:
@@ -30,7 +31,7 @@ def slot_bytes(layout: str, pos: np.ndarray, attr: np.ndarray | None) -> bytearr
     buf[: n * 12] = np.ascontiguousarray(pos, np.float32).tobytes()
     if attr is not None:
         raw = np.ascontiguousarray(attr).tobytes()
-        buf[sl.position_bytes: sl.position_bytes + len(raw)] = raw
+        buf[sl.position_bytes : sl.position_bytes + len(raw)] = raw
     return buf
 
 
@@ -47,9 +48,21 @@ def rgba(n: int, color) -> np.ndarray:
 
 
 def base_config(**kw) -> dict:
-    cfg = dict(hidden_mesh=False, reverse_painter=True, single_pass_stereo=False, point_size="fixed",
-               point_size_px=3.0, round_points=False, paraboloids=False, edl=False, ssao=False,
-               fill=False, blur=False, msaa=0, color_scheme="rgb")
+    cfg = dict(
+        hidden_mesh=False,
+        reverse_painter=True,
+        single_pass_stereo=False,
+        point_size="fixed",
+        point_size_px=3.0,
+        round_points=False,
+        paraboloids=False,
+        edl=False,
+        ssao=False,
+        fill=False,
+        blur=False,
+        msaa=0,
+        color_scheme="rgb",
+    )
     cfg.update(kw)
     return cfg
 
@@ -63,13 +76,22 @@ def eyes(view=None, near: float = 0.1, hidden=None, n: int = 2):
     return [EyeView(view, proj, hidden) for _ in range(n)]
 
 
-def add_plane(pipe, key, color=(255, 0, 0), z=-10.0, size=10.0, n=120, origin_xy=(0.0, 0.0), depth=0,
-              layout="rgba8", attr=None):
+def add_plane(
+    pipe, key, color=(255, 0, 0), z=-10.0, size=10.0, n=120, origin_xy=(0.0, 0.0), depth=0, layout="rgba8", attr=None
+):
     """A fronto-parallel plane of n x n points facing the eye (view = identity, eye at origin)."""
     pos = grid(n, n, size, size)
     if attr is None and layout == "rgba8":
         attr = rgba(len(pos), color)
-    ok = pipe.upload(key, layout, len(pos), slot_bytes(layout, pos, attr),
-                     np.array([origin_xy[0], origin_xy[1], z]), np.eye(4), depth, "rgb")
+    ok = pipe.upload(
+        key,
+        layout,
+        len(pos),
+        slot_bytes(layout, pos, attr),
+        np.array([origin_xy[0], origin_xy[1], z]),
+        np.eye(4),
+        depth,
+        "rgb",
+    )
     assert ok
     return len(pos)

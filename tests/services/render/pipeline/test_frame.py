@@ -1,4 +1,5 @@
 """Per-frame assembly: float64 node-to-eye transforms, order, and a CPU cost flat in node count."""
+
 import time
 
 import numpy as np
@@ -30,7 +31,7 @@ def test_utm_scale_translation_is_exact(gl_ctx):
     # the node origin in clip space: x = y = 0, z = near, w = distance
     np.testing.assert_allclose(fr.draws[0, 0:4], [0.0, 0.0, 0.1, 10.25], atol=1e-6)
     np.testing.assert_allclose(fr.draws[0, 4:8], fr.draws[0, 0:4])
-    assert (fr.pr[0, 0, :, 3] == 0).all()                  # rotation only: no big number on the GPU
+    assert (fr.pr[0, 0, :, 3] == 0).all()  # rotation only: no big number on the GPU
     # the naive path (float32 world coordinates) is off by decimetres
     naive = (view.astype(np.float32) @ np.r_[o, 1].astype(np.float32))[:3]
     assert np.abs(naive - [0, 0, -10.25]).max() > 0.05
@@ -39,20 +40,20 @@ def test_utm_scale_translation_is_exact(gl_ctx):
 def test_front_to_back_and_missing_keys(gl_ctx):
     origins = [np.array([0, 0, -z], float) for z in (30, 10, 50, 20)]
     store = _store(gl_ctx, origins)
-    keys = np.array([100, 101, 999, 102, 103])           # 999 is not resident
+    keys = np.array([100, 101, 999, 102, 103])  # 999 is not resident
     sizes = np.arange(5, dtype=np.float32)
     P = [perspective(-1, 1, -1, 1, 0.1)]
     fr = build_frame(store, keys, sizes, [np.eye(4)], P, 1, "front_to_back")
     assert fr.nodes == 4 and fr.points == 16
-    assert list(fr.draws[:, 3]) == [10, 20, 30, 50]      # clip w = distance along the view
-    assert list(fr.draws[:, 8]) == [1, 4, 0, 3]          # sizes follow their nodes
+    assert list(fr.draws[:, 3]) == [10, 20, 30, 50]  # clip w = distance along the view
+    assert list(fr.draws[:, 8]) == [1, 4, 0, 3]  # sizes follow their nodes
     given = build_frame(store, keys, sizes, [np.eye(4)], P, 1, "given")
     assert list(given.draws[:, 3]) == [30, 10, 50, 20]
     pool = build_frame(store, keys[::-1], sizes[::-1], [np.eye(4)], P, 1, "pool")
-    assert list(pool.draws[:, 3]) == [30, 10, 50, 20]    # upload order (100, 101, 102, 103)
-    assert list(pool.draws[:, 8]) == [0, 1, 3, 4]        # sizes still follow their nodes
+    assert list(pool.draws[:, 3]) == [30, 10, 50, 20]  # upload order (100, 101, 102, 103)
+    assert list(pool.draws[:, 8]) == [0, 1, 3, 4]  # sizes still follow their nodes
     assert (fr.indirect[:, 1] == 1).all() and (fr.indirect[:, 0] == 4).all()
-    assert list(fr.indirect[:, 3]) == [0, 1, 2, 3]       # base instance = draw record
+    assert list(fr.indirect[:, 3]) == [0, 1, 2, 3]  # base instance = draw record
     assert fr.groups == [(0, 0, 4)]
     stereo = build_frame(store, keys, sizes, [np.eye(4), np.eye(4)], P + P, 2)
     assert (stereo.indirect[:, 1] == 2).all()
@@ -67,7 +68,7 @@ def test_clouds_grouped_keeping_order(gl_ctx):
         store.upload(k, "rgba8", 4, slot_bytes("rgba8", pos, rgba(4, (1, 1, 1))), np.array([0, 0, -z], float), m, 0)
     fr = build_frame(store, np.arange(4), np.ones(4, np.float32), [np.eye(4)], [perspective(-1, 1, -1, 1, 0.1)], 1)
     assert fr.groups == [(0, 0, 2), (1, 2, 2)]
-    assert list(fr.draws[:, 3]) == [20, 30, 5, 10]       # front to back within each cloud
+    assert list(fr.draws[:, 3]) == [20, 30, 5, 10]  # front to back within each cloud
     assert fr.draws[2, 0] == pytest.approx(1000.0 * 1.0, rel=1e-6)
 
 
@@ -77,6 +78,7 @@ def test_cpu_time_flat_in_node_count(gl_ctx):
     The machine running the tests is shared, so: best of many runs, three attempts, and a bound
     of twice the 1 ms target; bench/render.py reports the real figure.
     """
+
     def timing(n):
         store = NodeStore(gl_ctx, capacity_points=n, max_nodes=n)
         rng = np.random.default_rng(0)
@@ -85,7 +87,7 @@ def test_cpu_time_flat_in_node_count(gl_ctx):
         for k in range(n):
             store.upload(k, "rgba8", 1, slot_bytes("rgba8", pos, rgba(1, (1, 2, 3))), origins[k], np.eye(4), 3)
         v = look_at((1, 2, 3), (0, 0, 0))
-        keys = np.argsort(np.linalg.norm(origins - (1, 2, 3), axis=1)).astype(np.int64)   # as lod sends
+        keys = np.argsort(np.linalg.norm(origins - (1, 2, 3), axis=1)).astype(np.int64)  # as lod sends
         sizes = np.ones(n, np.float32)
         P = [perspective(-1, 1, -1, 1, 0.1)] * 2
         best = 1e9

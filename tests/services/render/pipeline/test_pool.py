@@ -1,4 +1,5 @@
 """The point-range allocator: first fit, coalescing, refusal when no range is large enough."""
+
 import numpy as np
 import pytest
 
@@ -9,7 +10,7 @@ def test_first_fit_and_full():
     a = RangeAllocator(100)
     assert a.alloc(40) == 0
     assert a.alloc(40) == 40
-    assert a.alloc(30) is None           # 20 left
+    assert a.alloc(30) is None  # 20 left
     assert a.alloc(20) == 80
     assert a.free_points == 0
 
@@ -26,9 +27,9 @@ def test_free_coalesces_both_sides():
 
 def test_reuses_holes_first_fit():
     a = RangeAllocator(100)
-    x, y, z = a.alloc(10), a.alloc(50), a.alloc(10)
+    _, y, _ = a.alloc(10), a.alloc(50), a.alloc(10)
     a.free(y)
-    assert a.alloc(20) == 10             # first hole that fits
+    assert a.alloc(20) == 10  # first hole that fits
     assert a.alloc(30) == 30
     assert a.alloc(1) == 70
 

@@ -1,12 +1,12 @@
 """Real renders on llvmpipe (128x128 per eye), read back: each technique does what the paper says."""
+
 import numpy as np
 import pytest
 
 from services.render.pipeline import PointPipeline, hidden_area_ring
-from services.render.point_renderer import NodeDraw
-from services.render.pipeline.gl import GL_DEPTH_COMPONENT32F, GL_ZERO_TO_ONE, clip_depth_mode, internal_format
-
 from services.render.pipeline.colors import BACKGROUND, MASK_COLOR
+from services.render.pipeline.gl import GL_DEPTH_COMPONENT32F, GL_ZERO_TO_ONE, clip_depth_mode, internal_format
+from services.render.point_renderer import NodeDraw
 
 from .conftest import EYE, add_plane, base_config, eyes, grid, rgba, slot_bytes
 
@@ -33,12 +33,12 @@ def covered(img):
 
 def test_background_is_opaque_and_the_mask_black(make):
     p = make(hidden_mesh=True, edl=True)
-    add_plane(p, 1, size=2.0, n=40)                             # a small square in the middle
+    add_plane(p, 1, size=2.0, n=40)  # a small square in the middle
     p.render(eyes(hidden=hidden_area_ring(0.8, 48)), [NodeDraw(1)])
     for e in (0, 1):
         img = p.read_eye(e)
-        assert (img[..., 3] == 255).all()                      # no transparent pixel (PNGs read white)
-        assert tuple(img[64, 20, :3]) == BACKGROUND            # sky between the mask and the square
+        assert (img[..., 3] == 255).all()  # no transparent pixel (PNGs read white)
+        assert tuple(img[64, 20, :3]) == BACKGROUND  # sky between the mask and the square
         assert tuple(img[0, 0, :3]) == MASK_COLOR == (0, 0, 0)  # hidden area
         assert (img[64, 64, :3] == (255, 0, 0)).all()
 
@@ -50,34 +50,33 @@ def test_reverse_z_float_depth(make):
     assert clip_depth_mode() == GL_ZERO_TO_ONE
     assert internal_format(p.gbuf.depth) == GL_DEPTH_COMPONENT32F
     d = p.read_depth(0)
-    assert d[64, 64] == pytest.approx(0.1 / 10.0, rel=1e-5)    # depth = near / distance
-    assert d[0, 0] == 0.0                                      # cleared to 0 = infinitely far
+    assert d[64, 64] == pytest.approx(0.1 / 10.0, rel=1e-5)  # depth = near / distance
+    assert d[0, 0] == 0.0  # cleared to 0 = infinitely far
     assert (p.read_eye(0)[64, 64, :3] == (255, 0, 0)).all()
 
 
 def test_hidden_mesh_leaves_masked_pixels_untouched(make):
     ring = hidden_area_ring(0.8, 48)
     p = make(hidden_mesh=True)
-    add_plane(p, 1, size=30.0, n=200)                          # fills the whole view
+    add_plane(p, 1, size=30.0, n=200)  # fills the whole view
     p.render(eyes(hidden=ring), [NodeDraw(1)])
     img = p.read_eye(0)
     yy, xx = np.mgrid[0:128, 0:128]
     r = np.hypot((xx + 0.5) / 64 - 1, (yy + 0.5) / 64 - 1)
-    assert not covered(img)[r > 0.84].any()                    # masked: black, no point drawn
+    assert not covered(img)[r > 0.84].any()  # masked: black, no point drawn
     assert (img[r > 0.84][:, :3] == 0).all()
     assert covered(img)[r < 0.75].mean() > 0.99
-    assert (p.read_depth(1)[r > 0.84] == 1.0).all()           # the mask sits at the closest depth
+    assert (p.read_depth(1)[r > 0.84] == 1.0).all()  # the mask sits at the closest depth
     p.configure(base_config(hidden_mesh=False))
     p.render(eyes(hidden=ring), [NodeDraw(1)])
-    assert covered(p.read_eye(0))[r > 0.84].mean() > 0.99      # off: the same pixels are drawn
+    assert covered(p.read_eye(0))[r > 0.84].mean() > 0.99  # off: the same pixels are drawn
 
 
 def _stack(p, colors=((255, 0, 0), (0, 255, 0), (0, 0, 255))):
     """Overlapping planes at 10, 20, 30 m, offset so each is partly visible."""
     keys = []
     for i, c in enumerate(colors):
-        add_plane(p, 10 + i, color=c, z=-10.0 * (i + 1), size=12.0 * (i + 1), n=110,
-                  origin_xy=(3.0 * i, 2.0 * i))
+        add_plane(p, 10 + i, color=c, z=-10.0 * (i + 1), size=12.0 * (i + 1), n=110, origin_xy=(3.0 * i, 2.0 * i))
         keys.append(10 + i)
     return keys
 
@@ -88,7 +87,7 @@ def test_front_to_back_and_unordered_give_the_same_image(make):
     p.render(eyes(), [NodeDraw(k) for k in keys])
     ftb = p.read_eye(0)
     p.configure(base_config(reverse_painter=False))
-    p.render(eyes(), [NodeDraw(k) for k in reversed(keys)])    # back to front, as given
+    p.render(eyes(), [NodeDraw(k) for k in reversed(keys)])  # back to front, as given
     unordered = p.read_eye(0)
     assert covered(ftb).mean() > 0.3
     assert len(np.unique(ftb[covered(ftb)][:, :3], axis=0)) == 3
@@ -109,7 +108,7 @@ def test_single_pass_stereo_matches_two_pass_away_from_the_border(make):
     p.configure(base_config(single_pass_stereo=True, point_size_px=4.0, stereo_border_shrink=0.5))
     p.render(views, [NodeDraw(k) for k in keys])
     one = [p.read_eye(e) for e in (0, 1)]
-    band = 6                                           # columns next to the middle border
+    band = 6  # columns next to the middle border
     assert covered(two[0]).mean() > 0.3
     for e, sl in ((0, np.s_[:, : 128 - band]), (1, np.s_[:, band:])):
         diff = (two[e][sl] != one[e][sl]).any(axis=2).mean()
@@ -121,12 +120,20 @@ def test_single_pass_stereo_matches_two_pass_away_from_the_border(make):
 def test_fill_lowers_background_inside_a_dense_surface(make):
     rng = np.random.default_rng(3)
     pos = np.c_[rng.uniform(-4, 4, 3000), rng.uniform(-4, 4, 3000), np.zeros(3000)].astype(np.float32)
-    ring_of = lambda img: img[34:94, 34:94]                    # inside the surface's silhouette
+    ring_of = lambda img: img[34:94, 34:94]  # inside the surface's silhouette
 
     def render(**cfg):
         p = make(point_size_px=1.0, **cfg)
-        p.upload(1, "rgba8", len(pos), slot_bytes("rgba8", pos, rgba(len(pos), (200, 200, 200))),
-                 np.array([0, 0, -8.0]), np.eye(4), 0, "rgb")
+        p.upload(
+            1,
+            "rgba8",
+            len(pos),
+            slot_bytes("rgba8", pos, rgba(len(pos), (200, 200, 200))),
+            np.array([0, 0, -8.0]),
+            np.eye(4),
+            0,
+            "rgb",
+        )
         p.render(eyes(), [NodeDraw(1)])
         return p.read_eye(0)
 
@@ -142,25 +149,26 @@ def test_fill_lowers_background_inside_a_dense_surface(make):
 def test_edl_darkens_silhouettes_and_leaves_flat_interiors(make):
     def render(edl):
         p = make(edl=edl, point_size_px=3.0)
-        add_plane(p, 1, color=(200, 200, 200), z=-20.0, size=40.0, n=220)        # far wall
-        add_plane(p, 2, color=(200, 200, 200), z=-10.0, size=4.0, n=60)          # near square
+        add_plane(p, 1, color=(200, 200, 200), z=-20.0, size=40.0, n=220)  # far wall
+        add_plane(p, 2, color=(200, 200, 200), z=-10.0, size=4.0, n=60)  # near square
         p.render(eyes(), [NodeDraw(2), NodeDraw(1)])
         return p.read_eye(0).astype(int), p.read_depth(0)
 
     (off, depth), (on, _) = render(False), render(True)
-    near = depth > 0.0075                                  # the square at 10 m (far wall: 0.005)
+    near = depth > 0.0075  # the square at 10 m (far wall: 0.005)
     assert 300 < near.sum() < 1500
     dark = on[..., 0] < 0.5 * off[..., 0]
     # darkened: far-wall pixels right outside the square's silhouette, a ring around it
     from numpy.lib.stride_tricks import sliding_window_view as win
+
     ring = win(np.pad(near, 2), (5, 5)).any(axis=(2, 3)) & ~near
     assert dark.sum() > 60
     assert (dark <= ring).all()
     flat = ~win(np.pad(near, 3), (7, 7)).any(axis=(2, 3))
-    np.testing.assert_array_equal(on[flat], off[flat])     # far interior untouched
+    np.testing.assert_array_equal(on[flat], off[flat])  # far interior untouched
     inner = ~win(np.pad(~near, 3), (7, 7)).any(axis=(2, 3))
     assert inner.sum() > 100
-    np.testing.assert_array_equal(on[inner], off[inner])   # near interior untouched
+    np.testing.assert_array_equal(on[inner], off[inner])  # near interior untouched
 
 
 def test_edl_keeps_a_grazing_ground_plane_lit(make):
@@ -168,21 +176,24 @@ def test_edl_keeps_a_grazing_ground_plane_lit(make):
     differs from its neighbours' (a tilted plane, ~0.5-3 % per pixel in distance), with no depth
     discontinuity inside. Potree's per-neighbour sum left this plane 6 % of its brightness (the
     aerial scan went near black); the interior must keep >= 90 % (now ~99.6 %)."""
+
     def render(edl):
         p = make(edl=edl, point_size_px=3.0)
         xs, zs = np.meshgrid(np.arange(-6.0, 6.0, 0.04), np.arange(-1.5, -14.0, -0.04))
         pos = np.c_[xs.ravel(), np.zeros(xs.size), zs.ravel()].astype(np.float32)
         col = rgba(len(pos), (180, 200, 120))
-        assert p.upload(1, "rgba8", len(pos), slot_bytes("rgba8", pos, col), np.array([0.0, -1.7, 0.0]),
-                        np.eye(4), 0, "rgb")
+        assert p.upload(
+            1, "rgba8", len(pos), slot_bytes("rgba8", pos, col), np.array([0.0, -1.7, 0.0]), np.eye(4), 0, "rgb"
+        )
         p.render(eyes(), [NodeDraw(1)])
         return p.read_eye(0).astype(float), p.read_depth(0)
 
     (off, depth), (on, _) = render(False), render(True)
     from numpy.lib.stride_tricks import sliding_window_view as win
+
     ground = depth > 0
     assert 0.2 < ground.mean() < 0.6
-    interior = win(np.pad(ground, 3), (7, 7)).all(axis=(2, 3))    # 3 px away from the sky
+    interior = win(np.pad(ground, 3), (7, 7)).all(axis=(2, 3))  # 3 px away from the sky
     assert interior.sum() > 1000
     ratio = on[interior][:, :3].mean() / off[interior][:, :3].mean()
     assert ratio >= 0.9, f"EDL darkened a flat plane to {ratio:.0%}"
@@ -210,7 +221,7 @@ def test_compute_rasterizer_matches_gl_points_at_1px(make, hidden):
         differ = np.abs(ga[e] - ca[e]).max(axis=-1) > 2
         assert differ.mean() < 0.002, f"eye {e}: {differ.mean():.2%} of the pixels differ"
         assert covered(ca[e]).mean() > 0.2
-        assert len(np.unique(ca[e][covered(ca[e])][:, :3] // 64, axis=0)) >= 2   # both planes
+        assert len(np.unique(ca[e][covered(ca[e])][:, :3] // 64, axis=0)) >= 2  # both planes
     np.testing.assert_allclose(cd, gd, rtol=1e-5, atol=0)
     if hidden:
         yy, xx = np.mgrid[0:128, 0:128]
@@ -225,7 +236,7 @@ def test_edl_ignores_the_hidden_area_mask(make):
     imgs = []
     for edl in (False, True):
         p = make(hidden_mesh=True, edl=edl)
-        add_plane(p, 1, color=(200, 200, 200), size=30.0, n=200)          # fills the whole view
+        add_plane(p, 1, color=(200, 200, 200), size=30.0, n=200)  # fills the whole view
         p.render(eyes(hidden=ring), [NodeDraw(1)])
         imgs.append(p.read_eye(0))
     np.testing.assert_array_equal(imgs[0], imgs[1])
@@ -234,7 +245,7 @@ def test_edl_ignores_the_hidden_area_mask(make):
 def test_paraboloids_change_depth_not_coverage(make):
     def render(par):
         p = make(paraboloids=par, point_size_px=7.0, round_points=True)
-        add_plane(p, 1, size=8.0, n=14)                       # sparse: individual splats
+        add_plane(p, 1, size=8.0, n=14)  # sparse: individual splats
         notes = p.configure(base_config(paraboloids=par, point_size_px=7.0, round_points=True))
         p.render(eyes(), [NodeDraw(1)])
         return p.read_eye(0), p.read_depth(0), notes
@@ -244,7 +255,7 @@ def test_paraboloids_change_depth_not_coverage(make):
     np.testing.assert_array_equal(covered(img0), covered(img1))
     cov = covered(img0)
     assert cov.mean() > 0.1
-    assert (d1[cov] <= d0[cov] + 1e-9).all()                  # pushed away (smaller in reverse-Z)
+    assert (d1[cov] <= d0[cov] + 1e-9).all()  # pushed away (smaller in reverse-Z)
     assert (d1[cov] < d0[cov] * 0.9999).mean() > 0.3
     assert any("early depth" in n for n in n1) and not any("paraboloid" in n for n in n0)
 
@@ -256,7 +267,7 @@ def test_msaa_resolves_into_the_gbuffer(make):
     img = p.read_eye(0)
     assert (img[64, 64, :3] == (255, 0, 0)).all()
     edge = img[:, :, 0][covered(img)]
-    assert ((edge > 0) & (edge < 255)).any()                  # partial coverage blended
+    assert ((edge > 0) & (edge < 255)).any()  # partial coverage blended
     assert p.read_depth(0)[64, 64] == pytest.approx(0.01, rel=1e-4)
 
 
@@ -276,22 +287,31 @@ def test_blur_smooths_colour_noise(make):
 
 def test_ssao_darkens_a_crease_not_a_flat_wall(make):
     """A floor meeting a wall: occlusion gathers in the crease (row ~69), not on the flat parts."""
+
     def render(ssao):
         p = make(ssao=ssao, point_size_px=3.0, **{"ssao.radius": 1.0, "ssao.samples": 32})
         wall = grid(120, 120, 12, 12)
-        add = lambda k, pts, o: p.upload(k, "rgba8", len(pts), slot_bytes("rgba8", pts, rgba(len(pts), (200, 200, 200))),
-                                         np.asarray(o, float), np.eye(4), 0, "rgb")
-        add(1, wall, (0, 0, -12.0))                      # wall 12 m ahead
-        add(2, wall[:, [0, 2, 1]], (0, -1.0, -6.0))      # floor 1 m below the eye, up to the wall
+        add = lambda k, pts, o: p.upload(
+            k,
+            "rgba8",
+            len(pts),
+            slot_bytes("rgba8", pts, rgba(len(pts), (200, 200, 200))),
+            np.asarray(o, float),
+            np.eye(4),
+            0,
+            "rgb",
+        )
+        add(1, wall, (0, 0, -12.0))  # wall 12 m ahead
+        add(2, wall[:, [0, 2, 1]], (0, -1.0, -6.0))  # floor 1 m below the eye, up to the wall
         p.render(eyes(), [NodeDraw(2), NodeDraw(1)])
         return p.read_eye(0).astype(float)[..., 0]
 
     off, on = render(False), render(True)
     dark = off - on
     assert (off[40:64, 40:88] == 200).all()
-    assert np.abs(dark[40:64, 40:88]).max() == 0         # the flat wall: untouched
-    assert dark[68:73, 40:88].mean() > 25                # the crease
-    assert dark[82:91, 40:88].mean() < 8                 # the flat floor beyond it
+    assert np.abs(dark[40:64, 40:88]).max() == 0  # the flat wall: untouched
+    assert dark[68:73, 40:88].mean() > 25  # the crease
+    assert dark[82:91, 40:88].mean() < 8  # the flat floor beyond it
 
 
 def test_adaptive_sizes_come_per_node_from_the_draw_list(make):
@@ -301,7 +321,7 @@ def test_adaptive_sizes_come_per_node_from_the_draw_list(make):
     p.render(eyes(), [NodeDraw(1, 2.0), NodeDraw(2, 6.0)])
     img = p.read_eye(0)
     small, large = covered(img)[:, :64].sum(), covered(img)[:, 64:].sum()
-    assert large > 5 * small > 0                         # 144 splats of 2x2 vs 6x6 pixels
+    assert large > 5 * small > 0  # 144 splats of 2x2 vs 6x6 pixels
     p.configure(base_config(point_size="fixed", point_size_px=3.0))
     p.render(eyes(), [NodeDraw(1, 2.0), NodeDraw(2, 6.0)])
     img = p.read_eye(0)
@@ -315,14 +335,22 @@ def test_several_clouds_each_with_its_model_matrix(make):
     for key, (dx, color) in enumerate([(-5.0, (255, 0, 0)), (5.0, (0, 0, 255))]):
         model = np.eye(4)
         model[0, 3] = dx
-        for sub in range(2):                      # two nodes per cloud
+        for sub in range(2):  # two nodes per cloud
             half = pos[sub::2]
-            p.upload(10 * key + sub, "rgba8", len(half), slot_bytes("rgba8", half, rgba(len(half), color)),
-                     np.array([0.0, 0.0, -12.0]), model, 0, "rgb")
+            p.upload(
+                10 * key + sub,
+                "rgba8",
+                len(half),
+                slot_bytes("rgba8", half, rgba(len(half), color)),
+                np.array([0.0, 0.0, -12.0]),
+                model,
+                0,
+                "rgb",
+            )
     p.render(eyes(), [NodeDraw(k) for k in (0, 10, 1, 11)])
     img = p.read_eye(0)
     assert tuple(img[64, 24, :3]) == (255, 0, 0) and tuple(img[64, 104, :3]) == (0, 0, 255)
-    assert not covered(img)[:, 60:68].any()       # the gap between the two clouds
+    assert not covered(img)[:, 60:68].any()  # the gap between the two clouds
 
 
 def test_pool_full_evict_and_upload_budget(gl_ctx):
@@ -333,13 +361,13 @@ def test_pool_full_evict_and_upload_budget(gl_ctx):
         pos = grid(70, 70, 1, 1)
         data = slot_bytes("rgba8", pos, rgba(len(pos), (1, 2, 3)))
         assert p.upload(2, "rgba8", len(pos), data, np.zeros(3), np.eye(4), 0, "rgb")
-        assert not p.upload(3, "rgba8", len(pos), data, np.zeros(3), np.eye(4), 0, "rgb")   # full
+        assert not p.upload(3, "rgba8", len(pos), data, np.zeros(3), np.eye(4), 0, "rgb")  # full
         p.evict(1)
         assert p.resident() == {2}
         assert p.upload(3, "rgba8", len(pos), data, np.zeros(3), np.eye(4), 0, "rgb")
         assert p.pool_stats()["points"] == 9800
-        p.render(eyes(), [NodeDraw(2), NodeDraw(3), NodeDraw(1)])                    # 1 is gone: skipped
-        assert p.upload_budget_left() == 5000                                          # new frame
+        p.render(eyes(), [NodeDraw(2), NodeDraw(3), NodeDraw(1)])  # 1 is gone: skipped
+        assert p.upload_budget_left() == 5000  # new frame
     finally:
         p.release()
 
@@ -376,37 +404,51 @@ def test_set_model_moves_a_cloud_and_reuses_its_matrix(make):
     p.render(eyes(), [NodeDraw(1), NodeDraw(2)])
     before = covered(p.read_eye(0))
     shift = np.eye(4)
-    shift[1, 3] = 4.0                                        # move node 1 up by 4 m
-    for step in range(5):                                    # a drag: many matrices, one slot
+    shift[1, 3] = 4.0  # move node 1 up by 4 m
+    for step in range(5):  # a drag: many matrices, one slot
         s = shift.copy()
         s[1, 3] = 4.0 * (step + 1) / 5
         p.set_model([1], s)
     p.render(eyes(), [NodeDraw(1), NodeDraw(2)])
     after = covered(p.read_eye(0))
-    assert len(p.store.models) == 2                            # identity (node 2) + node 1's
-    np.testing.assert_array_equal(after[:, 64:], before[:, 64:])             # node 2 unchanged
+    assert len(p.store.models) == 2  # identity (node 2) + node 1's
+    np.testing.assert_array_equal(after[:, 64:], before[:, 64:])  # node 2 unchanged
     ys_b, ys_a = np.nonzero(before[:, :64])[0].mean(), np.nonzero(after[:, :64])[0].mean()
-    assert ys_a < ys_b - 20                                  # node 1 moved up the image
+    assert ys_a < ys_b - 20  # node 1 moved up the image
 
 
 def _combos():
     """Everything on, everything off, and seeded random mixes of every switch."""
-    keys = dict(hidden_mesh=(False, True), reverse_painter=(False, True), single_pass_stereo=(False, True),
-                point_size=("fixed", "adaptive"), round_points=(False, True), paraboloids=(False, True),
-                edl=(False, True), ssao=(False, True), fill=(False, True), blur=(False, True), msaa=(0, 2, 4),
-                color_scheme=("rgb", "classification", "elevation", "level"))
+    keys = dict(
+        hidden_mesh=(False, True),
+        reverse_painter=(False, True),
+        single_pass_stereo=(False, True),
+        point_size=("fixed", "adaptive"),
+        round_points=(False, True),
+        paraboloids=(False, True),
+        edl=(False, True),
+        ssao=(False, True),
+        fill=(False, True),
+        blur=(False, True),
+        msaa=(0, 2, 4),
+        color_scheme=("rgb", "classification", "elevation", "level"),
+    )
     rng = np.random.default_rng(11)
     out = [{k: v[-1] for k, v in keys.items()}, {k: v[0] for k, v in keys.items()}]
     out += [{k: v[rng.integers(len(v))] for k, v in keys.items()} for _ in range(10)]
-    out += [dict(c, point_path="compute") for c in out[:5]]       # the compute point path under the same mixes
+    out += [dict(c, point_path="compute") for c in out[:5]]  # the compute point path under the same mixes
     return out
 
 
-@pytest.mark.parametrize("cfg", _combos(), ids=lambda c: ",".join(k for k, v in c.items() if v not in (False, 0, "fixed", "rgb", "gl_points")) or "off")
+@pytest.mark.parametrize(
+    "cfg",
+    _combos(),
+    ids=lambda c: ",".join(k for k, v in c.items() if v not in (False, 0, "fixed", "rgb", "gl_points")) or "off",
+)
 def test_any_combination_renders_without_gl_errors(gl_ctx, make, cfg):
     p = make(**cfg)
     keys = _stack(p)
-    gl_ctx.error                                            # clear
+    gl_ctx.error  # noqa: B018 - reading the error clears it
     notes = p.configure(base_config(**cfg))
     p.render(eyes(hidden=hidden_area_ring(0.9, 24)), [NodeDraw(k, 3.0) for k in keys])
     assert gl_ctx.error == "GL_NO_ERROR"

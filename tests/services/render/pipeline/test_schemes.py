@@ -1,11 +1,12 @@
 """Colour schemes map a known attribute to the colour of colors.py; switching re-uploads only it."""
+
 import numpy as np
 import pytest
 
 from services.render.pipeline import PointPipeline, colors
-from services.render.point_renderer import NodeDraw
 from services.render.pipeline.pipeline import notes_for
 from services.render.pipeline.programs import options_from
+from services.render.point_renderer import NodeDraw
 
 from .conftest import EYE, base_config, eyes, grid, slot_bytes
 
@@ -44,7 +45,7 @@ def test_asprs_table_shape():
     assert len(colors.ASPRS_CLASSES) == 19
     assert colors.ASPRS_CLASSES[2][0] == "ground" and colors.ASPRS_CLASSES[9][0] == "water"
     b = colors.classification_color(9)
-    assert b[2] > b[0] and b[2] > b[1]                      # water is blue
+    assert b[2] > b[0] and b[2] > b[1]  # water is blue
 
 
 @pytest.mark.parametrize("value", [0, 20000, 65535])
@@ -72,14 +73,16 @@ def test_level(pipe, level):
 
 
 def test_elevation_ramp(pipe):
-    pipe.configure(base_config(point_size_px=4.0, color_scheme="elevation", **{"elevation.min": 90.0, "elevation.max": 110.0}))
+    pipe.configure(
+        base_config(point_size_px=4.0, color_scheme="elevation", **{"elevation.min": 90.0, "elevation.max": 110.0})
+    )
     # node origin z = -10 in the cloud frame, the model lifts it by 105: world z = 95, t = 0.25
     model = np.eye(4)
     model[2, 3] = 105.0
     pos = grid(40, 40, 4.0, 4.0)
     pipe.upload(1, "none", len(pos), slot_bytes("none", pos, None), np.array([0, 0, -10.0]), model, 0, "elevation")
     view = np.eye(4)
-    view[2, 3] = -105.0                                     # eye at world z 105, looking down -z
+    view[2, 3] = -105.0  # eye at world z 105, looking down -z
     pipe.render(eyes(view=view), [NodeDraw(1)])
     _close(_center_color(pipe), colors.elevation_color(0.25))
 
@@ -89,7 +92,7 @@ def test_rgb_and_mismatched_layout(pipe):
     pipe.render(eyes(), [NodeDraw(1)])
     assert _center_color(pipe) == (10, 200, 30)
     pipe.configure(base_config(point_size_px=4.0, color_scheme="classification"))
-    pipe.render(eyes(), [NodeDraw(1)])                      # not re-uploaded yet: neutral grey
+    pipe.render(eyes(), [NodeDraw(1)])  # not re-uploaded yet: neutral grey
     assert _center_color(pipe) == colors.MISMATCH
 
 
@@ -100,7 +103,7 @@ def test_switch_rewrites_only_the_attribute(pipe):
     pipe.configure(base_config(point_size_px=4.0, color_scheme="classification"))
     # the loader sends the same node again with the new layout (positions unchanged)
     _node(pipe, 1, "u8", np.uint8(6))
-    assert int(pipe.store.start[pipe.store._rows[1]]) == start   # same range, not reallocated
+    assert int(pipe.store.start[pipe.store._rows[1]]) == start  # same range, not reallocated
     assert pipe.store.positions.read() == before
     pipe.render(eyes(), [NodeDraw(1)])
     _close(_center_color(pipe), colors.classification_color(6))
