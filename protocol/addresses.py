@@ -30,13 +30,13 @@ LOG_FILE = "pcvr.log"
 #: socket name -> (pattern of the binding side, the service that binds it)
 SOCKETS: dict[str, tuple[str, str]] = {
     "api": ("ROUTER", "launcher"),  # public JSON API; scripts connect DEALER/REQ
-    "control": ("PUB", "launcher"),  # config, command, stop -> every service (SUB)
-    "launcher_in": ("PULL", "launcher"),  # heartbeat, command_reply <- every service (PUSH)
+    "control": ("PUB", "launcher"),  # config, stop, forwarded API requests, input -> every service (SUB)
+    "launcher_in": ("PULL", "launcher"),  # heartbeat, replies to forwarded requests <- every service (PUSH)
     "render_pub": ("PUB", "render"),  # pose, frame_stats, resident, input -> lod, interaction, launcher
     "render_in": ("PULL", "render"),  # node_ready, loader_hello <- loader (PUSH)
     "lod_pub": ("PUB", "lod"),  # draw_list -> render (SUB)
     "loader_in": ("PULL", "loader"),  # load_request <- lod, slot_release/render_hello <- render
-    "interaction_pub": ("PUB", "interaction"),  # action -> render, launcher (SUB)
+    "interaction_pub": ("PUB", "interaction"),  # rig_move, cloud_model, config_change, overlay... (SUB)
 }
 
 SERVICES = ("loader", "lod", "render", "interaction")

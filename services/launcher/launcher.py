@@ -7,8 +7,8 @@ every other /dev/shm segment carrying the run's prefix, and on start the segment
 whose launcher is gone.
 
 Then one loop, never blocking for long: API requests (JSON over ROUTER, see :mod:`api`),
-heartbeats and command replies from the services, frame stats from render, config actions from
-interaction; every 250 ms a supervision check (restart dead or hung services), every second the
+heartbeats and the replies to forwarded requests from the services, frame stats and poses from
+render, config changes and shutdown requests from interaction; every 250 ms a supervision check (restart dead or hung services), every second the
 full config on ``control`` (so a restarted service catches up), every 10 s one log line per service
 saying what it is doing.
 """
@@ -200,7 +200,7 @@ class Launcher:
         self.control = sock(zmq.PUB, "control", True)
         self.inbox = sock(zmq.PULL, "launcher_in", True)
         self.render_sub = sock(zmq.SUB, "render_pub", False, (M.FrameStats.TYPE, M.Pose.TYPE))
-        self.actions = sock(zmq.SUB, "interaction_pub", False, (M.ConfigChange.TYPE, M.ShutdownAsked.TYPE))
+        self.interaction_sub = sock(zmq.SUB, "interaction_pub", False, (M.ConfigChange.TYPE, M.ShutdownAsked.TYPE))
 
     def answer(self, request: api.ApiRequest, msg=None, error: str | None = None) -> None:
         api.answer(self.api, request, msg, error)
@@ -248,7 +248,7 @@ class Launcher:
             self.write_run_file()
             log.info("run file %s (attach with `pcvr api status`)", self.run_dir / RUN_FILE)
             poller = zmq.Poller()
-            for s in (self.api, self.inbox, self.render_sub, self.actions):
+            for s in (self.api, self.inbox, self.render_sub, self.interaction_sub):
                 poller.register(s, zmq.POLLIN)
             last_check = last_config = 0.0
             last_summary = time.monotonic()  # first summary after 10 s, once services have said something
@@ -309,7 +309,7 @@ class Launcher:
                 self.frame_log.add(msg)
             elif isinstance(msg, M.Pose):
                 self.frame_log.last_pose = msg
-        for env, msg in receive(self.actions, log):
+        for env, msg in receive(self.interaction_sub, log):
             try:
                 if isinstance(msg, M.ShutdownAsked):
                     log.info("shutdown asked for by %s", msg.source or "interaction")

@@ -114,17 +114,6 @@ def terrain_nodes(
     )
 
 
-def perspective(
-    tangents: tuple[float, float, float, float],
-    near: float,
-    far: float | None = None,
-    depth_range: str = "neg_one_to_one",
-    reverse_z: bool = False,
-) -> np.ndarray:
-    """Projection from tangents (see :func:`protocol.camera.projection_from_tangents`)."""
-    return projection_from_tangents(tangents, near, far, depth_range, reverse_z)
-
-
 def look_view(position, yaw_deg: float, pitch_deg: float) -> np.ndarray:
     """View matrix of a camera at ``position`` (world z up), yaw about z from +x, pitch up."""
     yaw, pitch = math.radians(yaw_deg), math.radians(pitch_deg)
@@ -167,7 +156,7 @@ def stereo_eyes(
         eyes.append(
             Eye(
                 view=offset @ head,
-                proj=perspective(tans, near, far, depth_range, reverse_z),
+                proj=projection_from_tangents(tans, near, far, depth_range, reverse_z),
                 viewport=viewport,
                 depth_range=depth_range,
             )

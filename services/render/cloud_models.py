@@ -1,5 +1,5 @@
 """Where each cloud is in the scene: its float64 model matrix, set at start from the run file and
-moved by interaction's ``cloud_transform`` actions.
+moved by interaction's ``cloud_model`` messages.
 
 Why render keeps them: the matrices of the nodes on the GPU must change between two frames, and
 a node uploaded later must get its cloud's current matrix with its upload. Interaction repeats

@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
+from protocol.camera import projection_from_tangents as perspective
 from services.lod.frustum import box_outside, frame_params, planes_from_clip
-from services.lod.synthetic import look_view, perspective, stereo_eyes, terrain_nodes
+from services.lod.synthetic import look_view, stereo_eyes, terrain_nodes
 from services.lod.types import CloudView, Eye
 from tests.services.lod.reference import corners, outside_eye
 

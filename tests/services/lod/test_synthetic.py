@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from services.lod.synthetic import perspective, stereo_eyes, terrain_nodes
+from protocol.camera import projection_from_tangents as perspective
+from services.lod.synthetic import stereo_eyes, terrain_nodes
 from tests.services.lod.reference import eye_position
 
 
