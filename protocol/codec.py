@@ -182,11 +182,26 @@ class Failed:
     error: str
 
 
+_all_registered = False
+
+
+def _register_all() -> None:
+    """Import every module that defines messages: a process that decodes must know every type,
+    whether or not it imported the module that defines it (they import this one, so not at the top)."""
+    global _all_registered
+    import protocol.api  # noqa: F401
+    import protocol.messages  # noqa: F401
+
+    _all_registered = True
+
+
 def decode(env: Envelope):
     """The typed message in ``env`` (:class:`Failed` for a reply with status error), or None for
     a type this process does not know (a newer peer may send more)."""
     if env.status == STATUS_ERROR:
         return Failed(env.type, env.error or "the request failed")
+    if not _all_registered:
+        _register_all()
     cls = REGISTRY.get(env.type)
     if cls is None:
         return None

@@ -79,3 +79,16 @@ def test_node_keys_round_trip():
     c, n = np.array([0, 3, 65535], np.int32), np.array([0, 7, 2**31 - 1], np.int32)
     c2, n2 = M.split_keys(M.node_keys(c, n))
     assert np.array_equal(c, c2) and np.array_equal(n, n2)
+
+
+def test_decode_knows_every_type_without_its_module_imported_first():
+    import subprocess
+    import sys
+
+    code = (
+        "from protocol import codec\n"
+        "from protocol.envelope import make\n"
+        "print(type(codec.decode(make('stop', {}))).__name__, type(codec.decode(make('measure_list'))).__name__)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["Stop", "MeasureList"]
