@@ -75,7 +75,8 @@ def make_addresses(
     if transport == "ipc" and len(str(sock_dir)) + longest > 100:
         # unix socket paths are limited to ~107 bytes: fall back to a short directory under /tmp
         sock_dir = Path(f"/tmp/pcvr-{os.getuid()}-s") / Path(run_dir).name
-        sock_dir.mkdir(parents=True, exist_ok=True)
+        sock_dir.parent.mkdir(mode=0o700, exist_ok=True)
+        sock_dir.mkdir(mode=0o700, exist_ok=True)
     for name in SOCKETS:
         if transport == "ipc":
             path = sock_dir / f"{name}.sock"
@@ -105,6 +106,7 @@ class RunInfo:
     options: dict = field(default_factory=dict)  # render scale, head path, memory budget...
     scene: dict = field(default_factory=dict)  # per-cloud model matrices, scene bbox
     started: float = 0.0  # time.time()
+    key_file: str = ""  # the API key (protocol.auth), where the API requires signed requests
     protocol: str = PROTOCOL_VERSION
 
     def write(self) -> Path:

@@ -20,6 +20,7 @@ from dataclasses import field
 from typing import Any, ClassVar
 
 from protocol.codec import message
+from protocol.head_path import check_rows
 
 # ---- answered by the launcher ------------------------------------------------------------------
 
@@ -185,9 +186,14 @@ class PoseSetReply:
 class PathPlay:
     TYPE: ClassVar[str] = "path_play"
     ANSWERED_BY: ClassVar[str] = "render"
-    path: str = "orbit"  # built-in name (overview, orbit, flyover) or a JSON/CSV file
+    path: str = "orbit"  # built-in name (overview, orbit, flyover), a JSON/CSV file, or the name of ``keys``
     speed: float = 1.0
     loop: bool = True
+    keys: list | None = None  # the poses themselves, rows t, x, y, z, yaw, pitch (protocol.head_path)
+
+    def check(self) -> None:
+        if self.keys is not None:
+            check_rows(self.keys, "path_play 'keys'")
 
 
 @message

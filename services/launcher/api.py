@@ -16,6 +16,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import io
+import json
 import logging
 import math
 import os
@@ -25,10 +26,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from protocol import api as A
-from protocol import codec
+from protocol import auth, codec
 from protocol import config as cfg
 from protocol import messages as M
 from protocol.envelope import Envelope, ProtocolError, from_json, to_json
+from protocol.head_path import BUILTIN
 from services.launcher.stats import summarize
 from services.runtime.transport import send
 
@@ -37,12 +39,14 @@ _log = logging.getLogger("launcher")
 
 @dataclass
 class ApiRequest:
-    """One request on the ROUTER: where its answer goes, and whether it has had one (a handler
-    that fails after answering must not answer twice)."""
+    """One request on the ROUTER: where its answer goes, the key its answer is signed with (the
+    request was signed), and whether it has had one (a handler that fails after answering must not
+    answer twice)."""
 
     prefix: list
     env: Envelope
     answered: bool = False
+    key: bytes | None = None
 
 
 @dataclass
@@ -77,7 +81,7 @@ def answer(sock, request: ApiRequest, msg=None, error: str | None = None) -> Non
         payload = to_json(codec.reply(request.env, msg, sender="launcher", error=error))
     except (ProtocolError, TypeError, ValueError) as exc:
         payload = to_json(codec.reply(request.env, None, sender="launcher", error=f"reply not encodable: {exc}"))
-    sock.send_multipart([*request.prefix, payload])
+    sock.send_multipart([*request.prefix, *(auth.sign(request.key, payload) if request.key else [payload])])
     request.answered = True
 
 
@@ -85,14 +89,28 @@ def _clean(v):
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
-def handle(launcher, frames: list[bytes]) -> None:
-    prefix, payload = frames[:-1], frames[-1]
+def _refused(payload: bytes) -> Envelope:
+    """What a refused request's error reply answers: its type and id when they read, nothing else."""
+    try:
+        raw = json.loads(payload)
+        return Envelope(type=str(raw["type"]), id=str(raw.get("id", "")))
+    except Exception:  # anything at all may arrive here: it only names the reply
+        return Envelope(type="error")
+
+
+def handle(launcher, frames: list[bytes], peer: str = "") -> None:
+    prefix, signed, payload = auth.split(frames)
+    why = launcher.guard.admit(signed, payload, peer)
+    if why is not None:
+        answer(launcher.api, ApiRequest(prefix, _refused(payload)), error=f"request refused: {why}.")
+        return
+    key = launcher.guard.key if signed is not None else None
     try:
         env = from_json(payload)
     except ProtocolError as exc:
-        answer(launcher.api, ApiRequest(prefix, Envelope(type="error")), error=str(exc))
+        answer(launcher.api, ApiRequest(prefix, Envelope(type="error"), key=key), error=str(exc))
         return
-    request = ApiRequest(prefix, env)
+    request = ApiRequest(prefix, env, key=key)
     if env.type not in A.BY_TYPE:
         answer(launcher.api, request, error=f"unknown request type {env.type!r} (known: {', '.join(A.BY_TYPE)}).")
         return
@@ -103,7 +121,7 @@ def handle(launcher, frames: list[bytes]) -> None:
             if reply is not None:
                 answer(launcher.api, request, reply)
         else:
-            launcher.relay.forward(msg.ANSWERED_BY, _prepared(msg), request)
+            launcher.relay.forward(msg.ANSWERED_BY, _prepared(msg, launcher.guard.required), request)
     except (ProtocolError, cfg.ConfigError, ValueError, TypeError, KeyError) as exc:
         if not request.answered:
             answer(launcher.api, request, error=str(exc) or exc.__class__.__name__)
@@ -117,11 +135,18 @@ def handle(launcher, frames: list[bytes]) -> None:
             )
 
 
-def _prepared(msg):
-    """A forwarded request as its service must read it: a head path file named relative to the
-    caller's directory becomes absolute (render runs elsewhere)."""
-    if isinstance(msg, A.PathPlay) and os.path.isfile(msg.path):
-        return dataclasses.replace(msg, path=os.path.abspath(msg.path))
+def _prepared(msg, remote: bool):
+    """A forwarded request as its service must read it. A head path file named relative to the
+    caller's directory becomes absolute (render runs elsewhere); on an API reachable from other
+    hosts (``remote``) a request names no file of this machine: its poses come as ``keys``."""
+    if isinstance(msg, A.PathPlay) and msg.keys is None and msg.path not in BUILTIN:
+        if remote:
+            raise ValueError(
+                f"this run's API is reachable from other hosts, so it opens no file a request names ({msg.path!r}): "
+                f"play {', '.join(BUILTIN)}, or send the head path's poses as 'keys' (the Client and `pcvr api play FILE` do)."
+            )
+        if os.path.isfile(msg.path):
+            return dataclasses.replace(msg, path=os.path.abspath(msg.path))
     return msg
 
 

@@ -30,6 +30,12 @@ from services.runtime.errors import UserError
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", default=None, help="run directory or run file (default: the newest live run)")
     p.add_argument("--endpoint", default=None, help="API endpoint instead of a run file")
+    p.add_argument(
+        "--key-file",
+        default=None,
+        metavar="FILE",
+        help="the run's API key, to sign requests (default: the one its run file names)",
+    )
     p.add_argument("--timeout", type=float, default=20.0, help="seconds to wait for a reply")
     sub = p.add_subparsers(dest="api_command", metavar="REQUEST", required=True, help="what to ask the running pcvr")
     sub.add_parser("status", help="services, pids, heartbeats, recent frame times")
@@ -121,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     from services.launcher.client import ApiError, Client
 
     try:
-        c = Client(args.run, endpoint=args.endpoint, timeout=args.timeout)
+        c = Client(args.run, endpoint=args.endpoint, timeout=args.timeout, key_file=args.key_file)
         cmd = args.api_command
         if cmd == "status":
             out = c.status()

@@ -14,21 +14,27 @@ or a measurement (world coordinates of the dataset, snapped to the nearest data 
 
 Every method builds a request of :mod:`protocol.api` and returns its typed reply (a frozen
 dataclass: ``reply.slope``), or raises :class:`ApiError` with the server's sentence. One DEALER socket; each request waits at most ``timeout`` seconds.
+
+A run reachable from other hosts takes only signed requests (:mod:`protocol.auth`): the client
+signs with the key file the run file names, or ``key_file`` (a copy of it on another machine),
+and checks the signature of every reply. A head path file is read here and sent as its poses.
 """
 
 from __future__ import annotations
 
 import base64
 import itertools
+import os
 from pathlib import Path
 
 import numpy as np
 import zmq
 
 from protocol import api as A
-from protocol import codec
+from protocol import auth, codec
 from protocol.addresses import RUN_FILE, RunInfo, newest_run, pid_alive
 from protocol.envelope import ProtocolError, from_json, to_json
+from protocol.head_path import BUILTIN, read_rows
 
 
 class ApiError(RuntimeError):
@@ -36,10 +42,10 @@ class ApiError(RuntimeError):
     before it was sent (a field its type does not accept)."""
 
 
-def _built(cls, *args):
-    """The request ``cls(*args)``; its own check's sentence as an ApiError."""
+def _built(cls, *args, **kwargs):
+    """The request ``cls(*args, **kwargs)``; its own check's sentence as an ApiError."""
     try:
-        return cls(*args)
+        return cls(*args, **kwargs)
     except ProtocolError as exc:
         raise ApiError(str(exc)) from None
 
@@ -64,7 +70,14 @@ def _read_run(run) -> RunInfo:
 
 
 class Client:
-    def __init__(self, run: str | RunInfo | None = None, *, endpoint: str | None = None, timeout: float = 20.0):
+    def __init__(
+        self,
+        run: str | RunInfo | None = None,
+        *,
+        endpoint: str | None = None,
+        timeout: float = 20.0,
+        key_file: str | os.PathLike | None = None,
+    ):
         if endpoint is None:
             info = run if isinstance(run, RunInfo) else (_read_run(run) if run else newest_run())
             if info is None:
@@ -77,6 +90,13 @@ class Client:
             self.info = info
         else:
             self.info = None
+        if key_file is None and self.info is not None and self.info.key_file:
+            key_file = self.info.key_file
+        self.key_file = os.path.expanduser(str(key_file)) if key_file else None
+        try:
+            self.key = auth.read_key_file(self.key_file) if self.key_file else None
+        except auth.AuthError as exc:
+            raise ApiError(str(exc)) from None
         if not timeout or timeout <= 0:
             raise ApiError(f"the timeout must be a positive number of seconds, got {timeout}.")
         self.endpoint = endpoint
@@ -97,13 +117,13 @@ class Client:
     def request(self, msg, timeout: float | None = None):
         """Send the request ``msg`` (a :mod:`protocol.api` request) and return its typed reply."""
         rid = f"c{next(self._ids)}"
-        self.sock.send(to_json(codec.envelope(msg, sender="client", id=rid)))
+        self.send_payload(to_json(codec.envelope(msg, sender="client", id=rid)))
         wait = timeout or self.timeout
         while True:
             if not self.sock.poll(wait * 1000):
                 raise ApiError(f"no reply to {msg.TYPE!r} from {self.endpoint} within {wait:.0f} s.")
             try:
-                env = from_json(self.sock.recv())
+                env = self._received()
             except ProtocolError as exc:
                 raise ApiError(str(exc)) from None
             if env.id == rid:
@@ -118,12 +138,28 @@ class Client:
             raise ApiError(f"the reply to {msg.TYPE!r} has a type this client does not know ({env.type!r}).")
         return reply
 
+    def send_payload(self, payload: bytes) -> None:
+        """Send one request's JSON bytes, signed when this client has a key."""
+        self.sock.send_multipart(auth.sign(self.key, payload) if self.key else [payload])
+
+    def _received(self):
+        """The next reply's envelope. With a key, a reply must be signed with it, but for an error
+        reply (the sentence of a refused request, which the server could not sign for us)."""
+        _, signed, payload = auth.split(self.sock.recv_multipart())
+        env = from_json(payload)
+        if self.key and env.ok and (signed is None or not auth.signature_matches(self.key, signed, payload)):
+            raise ProtocolError(
+                f"a reply from {self.endpoint} is not signed with this client's key "
+                "(a run bound to loopback or ipc takes no key: drop --key-file)."
+            )
+        return env
+
     def raw(self, payload: bytes, timeout: float | None = None) -> dict:
         """Send arbitrary bytes (tests of malformed requests); returns the reply envelope as a dict."""
-        self.sock.send(payload)
+        self.send_payload(payload)
         if not self.sock.poll((timeout or self.timeout) * 1000):
             raise ApiError("no reply")
-        return from_json(self.sock.recv()).to_dict()
+        return self._received().to_dict()
 
     # ---- the API: each method builds its request of protocol.api (its fields and defaults) -------
     def status(self) -> A.StatusReply:
@@ -139,8 +175,16 @@ class Client:
         return self.request(_built(A.PoseSet, list(position), yaw, pitch))
 
     def path_play(self, path: str = "orbit", **options) -> A.PathPlayReply:
-        """``options``: ``speed``, ``loop`` (:class:`protocol.api.PathPlay`)."""
-        return self.request(A.PathPlay(str(path), **options))
+        """A built-in head path, or a JSON/CSV file read here and sent as its poses. ``options``:
+        ``speed``, ``loop`` (:class:`protocol.api.PathPlay`)."""
+        path = str(path)
+        if path not in BUILTIN and "keys" not in options and os.path.isfile(path):
+            try:
+                options["keys"] = read_rows(path)
+            except ValueError as exc:
+                raise ApiError(str(exc)) from None
+            path = os.path.basename(path)
+        return self.request(_built(A.PathPlay, path, **options))
 
     def stats(self, frames: int = 90, past: bool = False) -> A.StatsReply:
         """Summary of the next ``frames`` frames (or, with ``past``, of the last ones already seen)."""

@@ -23,11 +23,12 @@ from pathlib import Path
 
 import zmq
 
+from protocol import auth, exit_codes, shm
 from protocol import config as cfg
-from protocol import exit_codes, shm
 from protocol import messages as M
 from protocol.addresses import LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, new_run_id, run_base
 from services.launcher import api
+from services.launcher.api_guard import ApiGuard
 from services.launcher.command_relay import CommandRelay
 from services.launcher.run_dir import (
     clean_stale_runs,
@@ -68,12 +69,14 @@ class Launcher:
         console: bool = True,
         pipeline: str = "auto",
         command_timeout: float = 15.0,
+        key_file: str | None = None,
     ):
         self.datasets = [os.path.abspath(ensure_dataset(d)) for d in datasets]  # fail before creating anything
         scene = arrange(self.datasets)
+        key = self._read_key(key_file)
         self.base = Path(base) if base else run_base()
         try:
-            self.base.mkdir(parents=True, exist_ok=True)
+            self.base.mkdir(parents=True, exist_ok=True, mode=0o700)
             if not os.access(self.base, os.W_OK):
                 raise PermissionError(13, "not writable")
         except OSError as exc:
@@ -85,8 +88,10 @@ class Launcher:
         # every user mistake (endpoints, sizes) fails here, before a segment exists or a service starts
         addresses = run_addresses(self.run_dir, transport, api_endpoint)
         memory_bytes = parse_size(memory)
-        self.run_dir.mkdir(parents=True)
+        self.run_dir.mkdir(parents=True, mode=0o700)
+        os.chmod(self.run_dir, 0o700)  # the key, the log and the ipc sockets: this user's alone
         try:
+            self.guard = self._api_guard(key, key_file, addresses["api"])
             self._set_up(
                 addresses, memory_bytes, scene, console, config, hmd, scale, path, speed, hang_timeout, pipeline
             )
@@ -103,6 +108,23 @@ class Launcher:
         self.started = time.monotonic()
 
     # ---- set-up -------------------------------------------------------------------------------
+    @staticmethod
+    def _read_key(key_file: str | None) -> bytes | None:
+        if not key_file:
+            return None
+        try:
+            return auth.read_key_file(key_file)
+        except auth.AuthError as exc:
+            raise UserError(str(exc)) from None
+
+    def _api_guard(self, key: bytes | None, key_file: str | None, endpoint: str) -> ApiGuard:
+        """The key every request must be signed with: the one given, or where the API can be
+        reached from other hosts a new one in the run directory (0600); None otherwise."""
+        if key is None and auth.requires_auth(endpoint):
+            key_file = str(self.run_dir / auth.KEY_FILE)
+            key = auth.new_key_file(key_file)
+        return ApiGuard(key, os.path.abspath(key_file) if key is not None else "")
+
     def _set_up(
         self, addresses, memory_bytes, scene, console, config, hmd, scale, path, speed, hang_timeout, pipeline
     ) -> None:
@@ -133,6 +155,7 @@ class Launcher:
             },
             scene=scene,
             started=time.time(),
+            key_file=self.guard.key_file,
         )
         self.write_config()
         self.ctx = zmq.Context.instance()
@@ -148,6 +171,13 @@ class Launcher:
         except shm.ShmError as exc:
             self._abandon()
             raise UserError(f"{str(exc).rstrip('.')}; use a smaller --memory.") from None
+        if self.guard.required:
+            log.warning(
+                "the API at %s takes only requests signed with the key in %s (copy it to reach the run "
+                "from another machine: pcvr api --endpoint ENDPOINT --key-file FILE)",
+                addresses["api"],
+                self.guard.key_file,
+            )
         log.info(
             "run %s: %d dataset(s), pool %s = %d slots x %d KiB (%.0f MiB)",
             self.run_id,
@@ -324,10 +354,10 @@ class Launcher:
                 )
         while True:
             try:
-                frames = self.api.recv_multipart(zmq.NOBLOCK)
+                frames = self.api.recv_multipart(zmq.NOBLOCK, copy=False)
             except zmq.Again:
                 break
-            api.handle(self, frames)
+            api.handle(self, [f.bytes for f in frames], _peer_address(frames[-1]))
         api.check_stats(self)
 
     def shutdown(self) -> None:
@@ -353,3 +383,11 @@ class Launcher:
         log.info("stopped (log: %s)", self.run_dir / LOG_FILE)
         for h in logging.getLogger().handlers:
             h.flush()
+
+
+def _peer_address(frame) -> str:
+    """The remote address a message came from (tcp), "" where ZeroMQ knows none (ipc)."""
+    try:
+        return frame.get("Peer-Address") or ""
+    except (zmq.ZMQError, AttributeError, TypeError):
+        return ""

@@ -38,6 +38,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="API endpoint, e.g. tcp://127.0.0.1:5555; unset: ipc in the run dir",
     )
     p.add_argument(
+        "--key-file",
+        default=None,
+        metavar="FILE",
+        help="the API key (mode 0600): every API request must be signed with it; unset, an API bound "
+        "beyond 127.0.0.1/ipc gets a new key in the run directory",
+    )
+    p.add_argument(
         "--run-base",
         default=None,
         help="directory holding run directories; unset: $PCVR_RUN_BASE, $XDG_RUNTIME_DIR/pcvr or /tmp/pcvr-UID",
@@ -98,5 +105,6 @@ def run(args: argparse.Namespace) -> int:
         console=not args.quiet,
         pipeline=args.pipeline,
         command_timeout=args.command_timeout,
+        key_file=args.key_file,
     )
     return launcher.serve()

@@ -141,7 +141,7 @@ class Render(Service):
         return A.PoseSetReply(**self.viewer.pose_set(msg.position, msg.yaw, msg.pitch))
 
     def on_path_play(self, msg: A.PathPlay) -> A.PathPlayReply:
-        return codec.from_body(A.PathPlayReply, self.viewer.path_play(msg.path, msg.speed, msg.loop))
+        return codec.from_body(A.PathPlayReply, self.viewer.path_play(msg.path, msg.speed, msg.loop, msg.keys))
 
     # ---- interaction's actions and overlay ---------------------------------------------------
     def on_rig_move(self, env, msg: M.RigMove) -> None:

@@ -104,7 +104,7 @@ def restore_view(run_dir, hmd, log=None) -> tuple[np.ndarray, dict | None]:
         if hasattr(hmd, "set_pose"):
             if state.get("path"):
                 p = state["path"]
-                hmd.play_path(str(p["spec"]), float(p.get("speed", 1.0)), bool(p.get("loop", True)))
+                hmd.play_path(str(p["spec"]), float(p.get("speed", 1.0)), bool(p.get("loop", True)), p.get("keys"))
                 if hasattr(hmd, "_path_t0"):  # the path goes on where it was, not from its start
                     hmd._path_t0 = time.monotonic() - (time.time() - float(p["t0_wall"]))
                 path = dict(p)
@@ -194,11 +194,13 @@ class Viewer:
         self.path_note = None
         return self.hmd.set_pose(position, yaw, pitch)
 
-    def path_play(self, spec: str, speed: float, loop: bool) -> dict:
+    def path_play(self, spec: str, speed: float, loop: bool, keys=None) -> dict:
         self._require_posable()
         self.rig = np.eye(4)
-        result = self.hmd.play_path(spec, speed, loop)
+        result = self.hmd.play_path(spec, speed, loop, keys)
         self.path_note = {"spec": str(spec), "speed": float(speed), "loop": bool(loop), "t0_wall": time.time()}
+        if keys is not None:
+            self.path_note["keys"] = [list(map(float, r)) for r in keys]
         return result
 
     def save(self, now: float) -> None:

@@ -3,6 +3,7 @@
     pcvr ui                          the newest live run
     pcvr ui --run RUNDIR|RUNFILE     a given run
     pcvr ui --endpoint ADDR          a given API endpoint (tcp://127.0.0.1:5555)
+    pcvr ui --endpoint ADDR --key-file FILE   a run on another machine (its api.key, copied)
     pcvr ui --screenshot panel.png   render the panel offscreen to a PNG and exit
 
 Qt is imported only inside :func:`run` (through services.ui), so `pcvr --help` stays cheap and
@@ -25,6 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--run", default=None, metavar="RUNFILE", help="run directory or run file (default: the newest live run)"
     )
     p.add_argument("--endpoint", default=None, metavar="ADDR", help="API endpoint instead of a run file")
+    p.add_argument(
+        "--key-file", default=None, metavar="FILE", help="the run's API key (default: the one its run file names)"
+    )
     p.add_argument(
         "--screenshot",
         default=None,
@@ -71,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     from services.ui.model import PanelModel
 
     try:
-        model = PanelModel.attach(args.run, endpoint=args.endpoint, timeout=args.timeout)
+        model = PanelModel.attach(args.run, endpoint=args.endpoint, timeout=args.timeout, key_file=args.key_file)
     except (ApiError, OSError, ValueError) as exc:
         return _fail(str(exc) if isinstance(exc, ApiError) else f"cannot read the run file {args.run!r}: {exc}.")
     try:

@@ -183,10 +183,17 @@ class PanelModel:
 
     target: tuple[str | None, str | None] = (None, None)  # (run, endpoint) as attached
 
+    @property
+    def key_file(self) -> str | None:
+        """The API key file the client signs with (given, or named by the run file)."""
+        return self.client.key_file
+
     @classmethod
-    def attach(cls, run: str | None = None, endpoint: str | None = None, timeout: float = 5.0) -> PanelModel:
+    def attach(
+        cls, run: str | None = None, endpoint: str | None = None, timeout: float = 5.0, key_file: str | None = None
+    ) -> PanelModel:
         """The newest live run by default; raises ApiError with one sentence when there is none."""
-        return cls(Client(run, endpoint=endpoint, timeout=timeout), target=(run, endpoint))
+        return cls(Client(run, endpoint=endpoint, timeout=timeout, key_file=key_file), target=(run, endpoint))
 
     def reattach(self) -> A.StatusReply:
         """Connect again: the same endpoint when one was given, else the newest live run (a new
@@ -196,6 +203,7 @@ class PanelModel:
             None if endpoint else (run if run and not self._gone(run) else None),
             endpoint=endpoint,
             timeout=self.client.timeout,
+            key_file=self.key_file if endpoint else None,
         )
         self.client.close()
         self.client, self.status, self.config_seq, self.last_error = fresh, None, -1, None
@@ -309,7 +317,7 @@ class PanelModel:
     def measure(self, frames: int = 300) -> A.StatsReply:
         """Frame stats over the next ``frames`` frames (mean/p50/p95/p99/max), on a socket of its
         own so it can run beside the polling (it takes frames / fps seconds)."""
-        with Client(endpoint=self.client.endpoint, timeout=self.client.timeout) as c:
+        with Client(endpoint=self.client.endpoint, timeout=self.client.timeout, key_file=self.key_file) as c:
             return c.stats(frames=frames)
 
     def play_path(self, path: str = "orbit", speed: float = 1.0, loop: bool = True) -> A.PathPlayReply:

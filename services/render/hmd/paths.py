@@ -10,8 +10,6 @@ replayed with linear interpolation, so a head path recorded on a real headset re
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from protocol.head_path import BUILTIN, check_rows, read_rows
 from services.render.hmd.optics import look_at_angles
 
 HeadPose = tuple  # (position ndarray(3), yaw_deg, pitch_deg)
-BUILTIN = ("overview", "orbit", "flyover")
 
 
 @dataclass(frozen=True)
@@ -77,20 +75,9 @@ def builtin(name: str, scene: dict) -> Path_:
     raise KeyError(name)
 
 
-def from_file(path: str | Path) -> Path_:
-    p = Path(path)
-    rows = []
-    if p.suffix.lower() == ".json":
-        for r in json.loads(p.read_text()):
-            rows.append([float(r["t"]), *map(float, r["position"]), float(r.get("yaw", 0)), float(r.get("pitch", 0))])
-    else:
-        with p.open() as f:
-            for r in csv.reader(f):
-                if r and not r[0].strip().startswith(("#", "t")):
-                    rows.append([float(v) for v in r[:6]])
-    if not rows:
-        raise ValueError(f"{p}: no head poses in it")
-    a = np.asarray(sorted(rows), np.float64)
+def from_rows(name: str, rows) -> Path_:
+    """A path that replays ``rows`` (t, x, y, z, yaw, pitch) with linear interpolation."""
+    a = np.asarray(sorted(check_rows(rows, name)), np.float64)
     t0 = a[0, 0]
 
     def at(t: float) -> HeadPose:
@@ -98,10 +85,17 @@ def from_file(path: str | Path) -> Path_:
         v = [np.interp(tt, a[:, 0], a[:, i]) for i in range(1, 6)]
         return np.array(v[:3]), v[3], v[4]
 
-    return Path_(p.name, float(a[-1, 0] - t0), at)
+    return Path_(name, float(a[-1, 0] - t0), at)
 
 
-def resolve(spec: str, scene: dict) -> Path_:
+def from_file(path: str | Path) -> Path_:
+    return from_rows(Path(path).name, read_rows(path))
+
+
+def resolve(spec: str, scene: dict, keys=None) -> Path_:
+    """The path ``spec`` names (a built-in or a file), or the poses ``keys`` under that name."""
+    if keys is not None:
+        return from_rows(spec, keys)
     if spec in BUILTIN:
         return builtin(spec, scene)
     if Path(spec).is_file():

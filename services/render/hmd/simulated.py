@@ -47,8 +47,9 @@ class SimulatedHMD:
         self._pose = (np.asarray(position, np.float64), float(yaw), float(pitch))
         return {"position": list(map(float, position)), "yaw": yaw, "pitch": pitch}
 
-    def play_path(self, spec: str, speed: float = 1.0, loop: bool = True) -> dict:
-        self._path = P.resolve(spec, self.scene)
+    def play_path(self, spec: str, speed: float = 1.0, loop: bool = True, keys=None) -> dict:
+        """Follow the path ``spec`` names, or (``keys``: rows t, x, y, z, yaw, pitch) those poses."""
+        self._path = P.resolve(spec, self.scene, keys)
         self._path_t0, self._speed, self._loop = time.monotonic(), float(speed), bool(loop)
         return {"path": self._path.name, "duration_s": self._path.duration / max(self._speed, 1e-9), "loop": self._loop}
 

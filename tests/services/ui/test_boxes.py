@@ -50,7 +50,7 @@ def calls(monkeypatch) -> Calls:
     png = _png()
 
     class RecordingClient:
-        endpoint, timeout, info = "tcp://127.0.0.1:9", 1.0, None
+        endpoint, timeout, info, key_file = "tcp://127.0.0.1:9", 1.0, None, None
 
         def __init__(self, *_args, **_kwargs):
             pass
