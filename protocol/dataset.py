@@ -13,6 +13,13 @@ A dataset is a directory (conventionally ``NAME.pcvr``) holding three files:
 Why Arrow IPC files: they are memory-mappable and random-access per record batch, so a loader
 touches only the node it reads and only the columns the active colour scheme needs.
 
+Why a damaged file is not fatal: a points file truncated (or corrupted) before or while a run reads
+it must cost only its nodes. Each file's footer is read with ``pread`` (never through the mapping)
+into a table of record-batch byte ranges, and before a node's pages are touched the file's size
+now is checked against that node's range, so a truncation is a :class:`DatasetError` naming the
+file and the node, not a SIGBUS. A file whose footer does not read is listed in
+:attr:`Dataset.damaged` and its nodes refuse to read; the other files serve as before.
+
 Every input point is stored exactly once (additive LoD): a node's own points plus its
 descendants' own points are exactly the input points inside its subtree.
 """
@@ -216,6 +223,90 @@ class NodeTable:
         )
 
 
+ARROW_MAGIC = b"ARROW1"
+BLOCK_BYTES = 24  # flatbuffers struct Block {offset: long; metaDataLength: int; (pad); bodyLength: long}
+FOOTER_RECORD_BATCHES = 3  # the field of table Footer {version, schema, dictionaries, recordBatches, ...}
+
+
+def _record_batch_blocks(footer: bytes) -> np.ndarray:
+    """``(n, 2)`` int64 ``[start, end)`` byte ranges of the record batches an Arrow file footer
+    lists (a flatbuffer, read here by hand: pyarrow does not expose the offsets). ValueError when
+    the bytes are not such a footer."""
+
+    def u32(at: int) -> int:
+        if not 0 <= at <= len(footer) - 4:
+            raise ValueError("an offset points outside the footer")
+        return int.from_bytes(footer[at : at + 4], "little")
+
+    table = u32(0)
+    vtable = table - int.from_bytes(footer[table : table + 4], "little", signed=True)
+    if not 0 <= vtable <= len(footer) - 4:
+        raise ValueError("the footer's vtable is outside it")
+    vt_size = int.from_bytes(footer[vtable : vtable + 2], "little")
+    slot = vtable + 4 + 2 * FOOTER_RECORD_BATCHES
+    field_off = int.from_bytes(footer[slot : slot + 2], "little") if slot + 2 <= vtable + vt_size else 0
+    if field_off == 0:
+        return np.zeros((0, 2), np.int64)
+    vec = table + field_off + u32(table + field_off)
+    n = u32(vec)
+    if vec + 4 + n * BLOCK_BYTES > len(footer):
+        raise ValueError("the footer's record batch list runs past its end")
+    raw = np.frombuffer(footer, np.int64, count=n * 3, offset=vec + 4).reshape(n, 3)
+    start, meta_len, body_len = raw[:, 0], raw[:, 1] & 0xFFFFFFFF, raw[:, 2]
+    if n and ((start < 8).any() or (meta_len <= 0).any() or (body_len < 0).any()):
+        raise ValueError("a record batch has a negative offset or length")
+    return np.stack([start, start + meta_len + body_len], axis=1)
+
+
+class PointFile:
+    """One ``points/*.arrow`` file: memory-mapped, with its record batches' byte ranges (read
+    from the footer with ``pread``) and the size it had when opened."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.fd = os.open(path, os.O_RDONLY)
+        try:
+            size = os.fstat(self.fd).st_size
+            tail = os.pread(self.fd, 10, max(size - 10, 0))
+            if size < 22 or tail[4:] != ARROW_MAGIC or os.pread(self.fd, 6, 0) != ARROW_MAGIC:
+                raise DatasetError(f"{path} is not a whole Arrow file ({size} bytes; truncated?).")
+            footer_len = int.from_bytes(tail[:4], "little", signed=True)
+            if not 0 < footer_len <= size - 18:
+                raise DatasetError(f"{path}: its Arrow footer length ({footer_len}) does not fit the file.")
+            try:
+                self.blocks = _record_batch_blocks(os.pread(self.fd, footer_len, size - 10 - footer_len))
+            except ValueError as exc:
+                raise DatasetError(f"{path}: its Arrow footer does not read ({exc}).") from None
+            if len(self.blocks) and int(self.blocks[:, 1].max()) > size - 10 - footer_len:
+                raise DatasetError(f"{path}: a record batch its footer lists lies beyond the data.")
+            with pa.OSFile(str(path)) as f:  # the schema, read (not mapped) once
+                self.schema = pa.ipc.open_file(f).schema
+            self.map = pa.memory_map(str(path))
+        except BaseException:
+            os.close(self.fd)
+            raise
+
+    def read_batch(self, i: int, what: str) -> pa.RecordBatch:
+        """Record batch ``i``, zero-copy from the mapping, once its bytes are known to be there."""
+        if not 0 <= i < len(self.blocks):
+            raise DatasetError(f"{self.path}: {what} is record batch {i}, the file has {len(self.blocks)}.")
+        start, end = (int(v) for v in self.blocks[i])
+        size = os.fstat(self.fd).st_size
+        if end > size:
+            raise DatasetError(f"{self.path} was truncated to {size} bytes: {what} lay at bytes {start}..{end}.")
+        try:
+            message = pa.ipc.read_message(self.map.read_at(end - start, start))
+            return pa.ipc.read_record_batch(message, self.schema)
+        except (pa.ArrowInvalid, OSError, EOFError, ValueError) as exc:  # Arrow's errors for bad bytes
+            raise DatasetError(f"{self.path}: {what} does not read ({exc.__class__.__name__}: {exc}).") from None
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            self.map.close()
+            os.close(self.fd)
+            self.fd = -1
+
+
 class Dataset:
     """A built dataset opened for reading: meta and hierarchy in memory, points memory-mapped."""
 
@@ -228,17 +319,25 @@ class Dataset:
             raise DatasetError(f"{self.path} has no {META_FILE}: it is not a complete pcvr dataset.")
         self.meta = DatasetMeta.from_json(meta_path.read_text(), where=str(meta_path))
         try:
-            with pa.memory_map(str(self.path / HIERARCHY_FILE)) as src:
+            with pa.OSFile(str(self.path / HIERARCHY_FILE)) as src:
                 self.nodes = NodeTable.from_arrow(pa.ipc.open_file(src).read_all())
-            self._maps = []
-            for f in self.meta.point_files:
-                self._maps.append(pa.memory_map(str(self.path / f)))
-            self._files = [pa.ipc.open_file(m) for m in self._maps]
         except (OSError, pa.ArrowInvalid) as exc:
-            self.close()
-            raise DatasetError(f"{self.path}: cannot read its Arrow files ({exc}).") from None
+            raise DatasetError(f"{self.path / HIERARCHY_FILE} does not read as an Arrow file ({exc}).") from None
+        self._files: list[PointFile | None] = []
+        self.damaged: dict[int, str] = {}  # point file index -> why it does not read
+        for i, f in enumerate(self.meta.point_files):
+            try:
+                self._files.append(PointFile(self.path / f))
+            except (DatasetError, OSError, pa.ArrowInvalid) as exc:
+                self._files.append(None)
+                self.damaged[i] = (
+                    str(exc) if isinstance(exc, DatasetError) else f"{self.path / f} does not read ({exc})."
+                )
         if not self._files:
             raise DatasetError(f"{self.path}: meta.json lists no point files.")
+        if len(self.damaged) == len(self._files):
+            self.close()
+            raise DatasetError(f"{self.path}: none of its point files reads ({self.damaged[0]})")
         if len(self.nodes) != self.meta.node_count:
             self.close()
             raise DatasetError(
@@ -247,7 +346,13 @@ class Dataset:
 
     @property
     def schema(self) -> pa.Schema:
-        return self._files[0].schema
+        return next(f for f in self._files if f is not None).schema
+
+    def damaged_nodes(self) -> np.ndarray:
+        """The nodes stored in the point files that did not open (sorted node ids)."""
+        if not self.damaged:
+            return np.zeros(0, np.int64)
+        return np.flatnonzero(np.isin(self.nodes.file, list(self.damaged)))
 
     @property
     def scale(self) -> np.ndarray:
@@ -262,7 +367,17 @@ class Dataset:
         node = int(node)
         if not 0 <= node < len(self.nodes):
             raise DatasetError(f"{self.path}: no node {node} (it has {len(self.nodes)}: 0..{len(self.nodes) - 1}).")
-        batch = self._files[self.nodes.file[node]].get_batch(int(self.nodes.batch[node]))
+        fi = int(self.nodes.file[node])
+        if not 0 <= fi < len(self._files):
+            raise DatasetError(f"{self.path}: node {node} names point file {fi}, meta.json lists {len(self._files)}.")
+        if self._files[fi] is None:
+            raise DatasetError(f"node {node} is unreadable: {self.damaged[fi]}")
+        batch = self._files[fi].read_batch(int(self.nodes.batch[node]), f"node {node}")
+        if batch.num_rows != self.nodes.own_count[node]:
+            raise DatasetError(
+                f"{self._files[fi].path}: node {node} holds {batch.num_rows} points, the hierarchy says "
+                f"{int(self.nodes.own_count[node])}."
+            )
         if columns is not None:
             missing = [c for c in columns if c not in batch.schema.names]
             if missing:
@@ -284,8 +399,9 @@ class Dataset:
             yield int(n), self.read_node(n, columns)
 
     def close(self) -> None:
-        for m in getattr(self, "_maps", ()):
-            m.close()
+        for f in getattr(self, "_files", ()):
+            if f is not None:
+                f.close()
 
     def __enter__(self) -> Dataset:
         return self

@@ -22,7 +22,7 @@ import laspy
 import numpy as np
 import pyarrow as pa
 
-from protocol.dataset import COORDINATE_COLUMNS, Dataset, open_dataset
+from protocol.dataset import COORDINATE_COLUMNS, Dataset, DatasetError, open_dataset
 from services.runtime.errors import UserError
 
 #: laspy's composite fields: the dataset stores their parts (return_number, ...) instead
@@ -36,16 +36,22 @@ class NodeReader:
 
     def __init__(self, ds: Dataset):
         self.ds = ds
-        self._files = [pa.OSFile(str(ds.path / f)) for f in ds.meta.point_files]
-        self._readers = [pa.ipc.open_file(f) for f in self._files]
+        self._files = [
+            None if i in ds.damaged else pa.OSFile(str(ds.path / f)) for i, f in enumerate(ds.meta.point_files)
+        ]
+        self._readers = [None if f is None else pa.ipc.open_file(f) for f in self._files]
 
     def read(self, node: int) -> pa.RecordBatch:
         n = self.ds.nodes
-        return self._readers[int(n.file[node])].get_batch(int(n.batch[node]))
+        fi = int(n.file[node])
+        if self._readers[fi] is None:
+            raise DatasetError(f"node {node} is unreadable: {self.ds.damaged[fi]}")
+        return self._readers[fi].get_batch(int(n.batch[node]))
 
     def close(self) -> None:
         for f in self._files:
-            f.close()
+            if f is not None:
+                f.close()
 
 
 def select_nodes(ds: Dataset, box: np.ndarray | None, level: int | None) -> Iterator[tuple[int, bool]]:

@@ -95,10 +95,32 @@ def check(path: str) -> tuple[list[str], list[str]]:
     """
     p, notes = _Problems(), _Problems()
     with open_dataset(path) as ds:
+        _check_files(ds, p)
         _check_meta(ds, p)
         _check_tree(ds, p)
         _check_points(ds, p, notes)
     return p.sentences(), notes.sentences()
+
+
+def _node_list(nodes) -> str:
+    """Node ids as ranges: ``3-9, 12, 15-16``."""
+    out, nodes = [], [int(v) for v in nodes]
+    start = prev = None
+    for v in nodes + [None]:
+        if start is not None and v == prev + 1:
+            prev = v
+            continue
+        if start is not None:
+            out.append(f"{start}" if start == prev else f"{start}-{prev}")
+        start = prev = v
+    return ", ".join(out)
+
+
+def _check_files(ds: Dataset, p: _Problems) -> None:
+    """Each point file that does not open, and the nodes it takes with it."""
+    for fi, why in ds.damaged.items():
+        nodes = np.flatnonzero(ds.nodes.file == fi)
+        p.add("file", f"{why.rstrip('.')}: {len(nodes):,} node(s) lost ({_node_list(nodes)}).")
 
 
 def _check_meta(ds: Dataset, p: _Problems) -> None:
@@ -198,10 +220,15 @@ def _check_points(ds: Dataset, p: _Problems, notes: _Problems) -> None:
     lo_box = np.full((len(n), 3), np.inf)  # tight box of each subtree, from the points
     hi_box = np.full((len(n), 3), -np.inf)
     for i in range(len(n)):
+        fi = int(n.file[i])
+        if fi in ds.damaged:
+            continue  # named with its file by _check_files
         try:
             batch = reader.read(i)
         except Exception as exc:  # damaged files raise Arrow's or the OS's errors
-            p.add("read", f"node {i} cannot be read ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}).")
+            where = ds.meta.point_files[fi] if 0 <= fi < len(ds.meta.point_files) else f"point file {fi}"
+            why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            p.add("read", f"{ds.path / where}: node {i} cannot be read ({why}).")
             continue
         if batch.num_rows != int(n.own_count[i]):
             p.add("rows", f"node {i} has {batch.num_rows:,} points but own_count {int(n.own_count[i]):,}.")

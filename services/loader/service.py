@@ -11,6 +11,12 @@ its sockets between nodes, so a new request pre-empts a stale queue within one n
 A node already in a cached slot is announced again without a read (render evicted it and lod asks
 again). When every slot is pinned (render is behind), loading waits; it never overwrites a slot
 render has not copied.
+
+A node that does not read (its points file truncated or corrupted, before or during the run) is
+logged once, listed in the heartbeat counters (``bad_nodes``, ``bad``, ``bad_why``: `pcvr api
+status`) and never read again: lod may go on asking for it (its request is replaced wholesale
+twice a second), and the loader drops it from the queue without a read or a log line, so a
+damaged node costs nothing but its own points (and, additive LoD, its subtree's).
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from services.runtime.service import Service, service_main
 from services.runtime.transport import receive
 
 RE_ANNOUNCE_AFTER_S = 0.5  # a node released this long ago and requested again was evicted by render
+BAD_LISTED = 100  # bad nodes named in the heartbeat counters (all are counted)
 
 
 def scheme_layout(scheme: str, attribute_names) -> tuple[tuple[str, ...], str]:
@@ -85,6 +92,7 @@ class Loader(Service):
         self.queue: deque = deque()
         self.queue_scheme = "rgb"
         self.request_ts = 0.0
+        self.bad: dict[tuple[int, int], str] = {}  # (cloud, node) -> why it does not read
         self.stats = {
             "nodes": 0,
             "bytes": 0,
@@ -103,6 +111,14 @@ class Loader(Service):
             self.spec.nbytes / 2**20,
             len(self.datasets),
         )
+        for cloud, ds in enumerate(self.datasets):
+            for why in ds.damaged.values():
+                self.log.warning("cloud %d: %s", cloud, why)
+            nodes = ds.damaged_nodes()
+            for node in nodes.tolist():
+                self.bad[(cloud, node)] = ds.damaged[int(ds.nodes.file[node])]
+            if len(nodes):
+                self.log.warning("cloud %d: %d node(s) in damaged files will not be read", cloud, len(nodes))
         self.send(self.out, M.LoaderHello(self.epoch, self.spec.slots, self.spec.slot_bytes))
 
     def handle_inbox(self) -> None:
@@ -166,7 +182,11 @@ class Loader(Service):
         """Load (or re-announce) the next queued node; False when nothing could be done."""
         while self.queue:
             cloud, node = self.queue[0]
-            if not (0 <= cloud < len(self.datasets)) or not (0 <= node < len(self.datasets[cloud].nodes)):
+            if (
+                not (0 <= cloud < len(self.datasets))
+                or not (0 <= node < len(self.datasets[cloud].nodes))
+                or (cloud, node) in self.bad
+            ):
                 self.queue.popleft()
                 continue
             scheme = self.queue_scheme
@@ -192,7 +212,8 @@ class Loader(Service):
             try:
                 count, layout, origin, read_ms = write_node(ds, node, scheme, self.pool.slot(slot))
             except Exception as exc:  # a broken node must not stop the loader
-                self.log.warning("cloud %d node %d: read failed (%s)", cloud, node, exc)
+                self.bad[(cloud, node)] = str(exc)
+                self.log.warning("cloud %d node %d does not read, and will not be read again: %s", cloud, node, exc)
                 self.table.give_back(slot)
                 continue
             self.table.pin(slot, (cloud, node, layout))
@@ -240,6 +261,9 @@ class Loader(Service):
         c = dict(self.stats)
         c.update(self.table.counts())
         c["queue"] = len(self.queue)
+        c["bad_nodes"] = len(self.bad)
+        c["bad"] = [f"{cloud}:{node}" for cloud, node in list(self.bad)[:BAD_LISTED]]
+        c["bad_why"] = sorted(set(self.bad.values()))[:10]
         c["mb_per_s"] = self.stats["bytes"] / 2**20 / self.stats["busy_s"] if self.stats["busy_s"] else 0.0
         return c
 

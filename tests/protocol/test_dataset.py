@@ -73,9 +73,9 @@ def test_newer_minor_fields_are_tolerated_and_a_new_major_refused(built, tmp_pat
         ("other_format", "not a pcvr dataset"),
         ("missing_field", "lacks the field"),
         ("no_point_files", "lists no point files"),
-        ("missing_point_file", "cannot read its Arrow files"),
+        ("no_readable_point_file", "none of its point files reads"),
         ("count_mismatch", "hierarchy has"),
-        ("bad_hierarchy", "cannot read its Arrow files"),
+        ("bad_hierarchy", "hierarchy.arrow does not read as an Arrow file"),
     ],
 )
 def test_broken_datasets_give_one_sentence(built, tmp_path, breakage, needle):
@@ -95,13 +95,13 @@ def test_broken_datasets_give_one_sentence(built, tmp_path, breakage, needle):
         del meta["scale"]
     elif breakage == "no_point_files":
         meta["point_files"] = []
-    elif breakage == "missing_point_file":
-        meta["point_files"] = meta["point_files"] + ["points/gone.arrow"]
+    elif breakage == "no_readable_point_file":
+        meta["point_files"] = ["points/gone.arrow"]
     elif breakage == "count_mismatch":
         meta["node_count"] += 1
     elif breakage == "bad_hierarchy":
         (d / "hierarchy.arrow").write_bytes(b"garbage")
-    if breakage in ("other_format", "missing_field", "no_point_files", "missing_point_file", "count_mismatch"):
+    if breakage in ("other_format", "missing_field", "no_point_files", "no_readable_point_file", "count_mismatch"):
         (d / "meta.json").write_text(json.dumps(meta))
     with pytest.raises(DatasetError) as err:
         open_dataset(d)
@@ -112,3 +112,82 @@ def test_meta_round_trips_through_json(built):
     with open_dataset(built) as ds:
         again = DatasetMeta.from_json(ds.meta.to_json())
         assert again == ds.meta
+
+
+def _bucket(d: Path) -> Path:
+    """The point file of the subtree buckets (the top file holds the root)."""
+    return next(p for p in sorted((d / "points").iterdir()) if p.name != "top.arrow")
+
+
+def test_a_truncated_or_missing_point_file_costs_only_its_nodes(built, tmp_path):
+    d = copy(built, tmp_path)
+    bucket = _bucket(d)
+    bucket.write_bytes(bucket.read_bytes()[: bucket.stat().st_size // 2])
+    with open_dataset(d) as ds:
+        lost = ds.damaged_nodes()
+        assert list(ds.damaged.values()) == [
+            f"{bucket} is not a whole Arrow file ({bucket.stat().st_size} bytes; truncated?)."
+        ]
+        assert len(lost) and 0 not in lost
+        assert ds.read_node(0).num_rows == ds.nodes.own_count[0]  # the top file serves
+        with pytest.raises(DatasetError, match=f"node {lost[0]} is unreadable: {bucket}"):
+            ds.read_node(int(lost[0]))
+    meta = json.loads((d / "meta.json").read_text())
+    meta["point_files"] = [p if p == "points/top.arrow" else "points/gone.arrow" for p in meta["point_files"]]
+    (d / "meta.json").write_text(json.dumps(meta))
+    with open_dataset(d) as ds:
+        assert "gone.arrow does not read" in next(iter(ds.damaged.values()))
+
+
+TRUNCATE_WHILE_OPEN = """
+import sys
+from pathlib import Path
+from protocol.dataset import DatasetError, open_dataset
+d = Path(sys.argv[1])
+bucket = next(p for p in sorted((d / "points").iterdir()) if p.name != "top.arrow")
+with open_dataset(d) as ds:
+    nodes = [int(n) for n in range(len(ds.nodes)) if ds.nodes.file[n] == ds.nodes.file[len(ds.nodes) - 1]]
+    with open(bucket, "r+b") as f:
+        f.truncate(bucket.stat().st_size // 2)
+    read = refused = 0
+    for n in nodes:
+        try:
+            ds.read_node(n).column("X").to_numpy().sum()
+            read += 1
+        except DatasetError as exc:
+            assert str(bucket) in str(exc) and f"node {n}" in str(exc), exc
+            refused += 1
+    print(read, refused)
+"""
+
+
+def test_a_file_truncated_while_open_is_an_error_not_a_sigbus(built, tmp_path):
+    import subprocess
+    import sys
+
+    d = copy(built, tmp_path)
+    out = subprocess.run(
+        [sys.executable, "-c", TRUNCATE_WHILE_OPEN, str(d)],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[2],
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr  # -7 (SIGBUS) before the byte ranges were checked
+    read, refused = map(int, out.stdout.split())
+    assert read > 0 and refused > 0  # the half that is left still serves
+
+
+def test_a_corrupted_record_batch_is_an_error_naming_the_node(built, tmp_path):
+    d = copy(built, tmp_path)
+    bucket = _bucket(d)
+    with open_dataset(d) as ds:
+        n = len(ds.nodes) - 1
+        start, end = (int(v) for v in ds._files[int(ds.nodes.file[n])].blocks[int(ds.nodes.batch[n])])
+    data = bytearray(bucket.read_bytes())
+    data[start : start + 16] = b"\x00" * 16  # the message header of that batch
+    bucket.write_bytes(bytes(data))
+    with open_dataset(d) as ds:
+        with pytest.raises(DatasetError, match=f"{bucket}: node {n} does not read"):
+            ds.read_node(n)
+        assert ds.read_node(0).num_rows > 0

@@ -114,7 +114,13 @@ def test_check_catches_a_tampered_hierarchy(copy, what, pattern):
         _tamper(copy, parent=lambda a: a.__setitem__(int(open_dataset(copy).nodes.child_lo[inner]), 0))
     problems, _ = check(str(copy))
     assert problems and any(__import__("re").search(pattern, p) for p in problems), problems
-    r = subprocess.run([PCVR, "info", "--check", str(copy)], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "services.launcher.cli", "info", "--check", str(copy)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=Path(__file__).resolve().parents[3],
+    )
     assert r.returncode == 1 and "Traceback" not in r.stderr
     out = [ln for ln in r.stdout.splitlines() if not ln.startswith("note: ")]
     assert out and all(ln.endswith(".") for ln in out) and not any(ln.startswith("OK") for ln in out)
@@ -137,3 +143,20 @@ def test_check_catches_meta_and_point_file_damage(copy):
 def test_missing_dataset_is_one_line(tmp_path):
     r = subprocess.run([PCVR, "info", str(tmp_path / "none.pcvr")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.strip() == f"pcvr info: {tmp_path / 'none.pcvr'}: no such dataset."
+
+
+def test_check_names_a_truncated_point_file_and_its_nodes(copy):
+    bucket = next(p for p in sorted((copy / "points").iterdir()) if p.name != "top.arrow")
+    bucket.write_bytes(bucket.read_bytes()[:1000])
+    with open_dataset(copy) as ds:
+        lost = ds.damaged_nodes()
+    r = subprocess.run(
+        [sys.executable, "-m", "services.launcher.cli", "info", "--check", str(copy)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=Path(__file__).resolve().parents[3],
+    )
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    line = next(x for x in r.stdout.splitlines() if str(bucket) in x)
+    assert "is not a whole Arrow file" in line and f"{len(lost):,} node(s) lost ({lost[0]}-{lost[-1]})" in line
