@@ -135,9 +135,10 @@ def test_check_catches_meta_and_point_file_damage(copy):
     assert "meta.json says 110,001 points but the nodes hold 110,000." in problems
     assert "column 'intensity' is uint16 in the point files but float32 in meta.json." in problems
     victim = copy / meta["point_files"][-1]
-    victim.write_bytes(victim.read_bytes()[:200])  # a truncated point file cannot be opened
+    victim.write_bytes(victim.read_bytes()[:200])  # a truncated point file costs its nodes: a problem, named
     r = subprocess.run([PCVR, "info", "--check", str(copy)], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert victim.name in r.stdout, r.stdout
 
 
 def test_missing_dataset_is_one_line(tmp_path):
