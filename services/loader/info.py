@@ -8,6 +8,7 @@ time, so it runs on datasets of any size), and says what is wrong in one sentenc
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +79,10 @@ class _Problems:
         if c <= MAX_PER_KIND:
             self.items.append(sentence)
 
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
     def sentences(self) -> list[str]:
         more = [
             f"... and {c - MAX_PER_KIND:,} more problems of the kind '{k}'."
@@ -87,18 +92,42 @@ class _Problems:
         return self.items + more
 
 
+@dataclass(frozen=True)
+class CheckReport:
+    problems: list[str]  # one sentence each, at most MAX_PER_KIND of a kind, then "... and N more"
+    notes: list[str]
+    problem_count: int  # every problem found, the ones summarised by "... and N more" included
+
+
 def check(path: str) -> tuple[list[str], list[str]]:
     """Every invariant of the dataset format: (problems, notes). No problems: the dataset is sound.
 
     Notes are findings readers survive: a box that holds its subtree's points but is larger than
     their tight box still culls correctly, it only culls less.
     """
+    report = check_report(path)
+    return report.problems, report.notes
+
+
+def check_report(path: str) -> CheckReport:
     p, notes = _Problems(), _Problems()
     with open_dataset(path) as ds:
         _check_meta(ds, p)
         _check_tree(ds, p)
         _check_points(ds, p, notes)
-    return p.sentences(), notes.sentences()
+    return CheckReport(p.sentences(), notes.sentences(), p.total)
+
+
+def coordinate_tolerance(ds: Dataset) -> float:
+    """How far two world coordinates of one grid point may differ and still be the same value.
+
+    A millionth of the grid step where float64 is fine enough, and a few units in the last place
+    of the largest coordinate where it is not: at 1e8 m one float64 step is 1.5e-8 m, so a
+    tolerance of a millionth of a millimetre adds nothing to a split value there and two equal
+    floats would compare as out of order.
+    """
+    magnitude = float(np.max(np.abs(np.concatenate([ds.offset, ds.meta.bbox_min, ds.meta.bbox_max]))))
+    return max(1e-6 * float(np.max(ds.scale)), 4 * float(np.spacing(magnitude)))
 
 
 def _check_meta(ds: Dataset, p: _Problems) -> None:
@@ -141,7 +170,7 @@ def _check_tree(ds: Dataset, p: _Problems) -> None:
     if n.parent[0] != -1:
         p.add("tree", f"the root (node 0) has parent {int(n.parent[0])} instead of -1.")
     seen = np.zeros(count, np.int64)
-    tol = 1e-6 * float(np.max(ds.scale))
+    tol = coordinate_tolerance(ds)
     for i in range(count):
         kids = [int(c) for c in (n.child_lo[i], n.child_hi[i])]
         if kids == [-1, -1]:
@@ -169,18 +198,18 @@ def _check_tree(ds: Dataset, p: _Problems) -> None:
             p.add("count", f"node {i} has subtree_count {int(n.subtree_count[i]):,} but own + children = {want:,}.")
         a, s = int(n.split_axis[i]), float(n.split_value[i])
         if a not in (0, 1, 2) or not np.isfinite(s):
-            p.add("split", f"inner node {i} has split axis {a} and value {s} (need 0-2 and a finite value).")
+            p.add("split", f"inner node {i} has split axis {a} and value {_num(s)} (need 0-2 and a finite value).")
             continue
         lo, hi = kids
         if n.subtree_count[lo] and n.bbox_max[lo, a] >= s + tol:
             p.add(
                 "split",
-                f"node {i} splits axis {'xyz'[a]} at {s!r} but its lower child {lo} reaches {n.bbox_max[lo, a]!r}.",
+                f"node {i} splits axis {'xyz'[a]} at {_num(s)} but its lower child {lo} reaches {_num(n.bbox_max[lo, a])}.",
             )
         if n.subtree_count[hi] and n.bbox_min[hi, a] < s - tol:
             p.add(
                 "split",
-                f"node {i} splits axis {'xyz'[a]} at {s!r} but its upper child {hi} starts at {n.bbox_min[hi, a]!r}.",
+                f"node {i} splits axis {'xyz'[a]} at {_num(s)} but its upper child {hi} starts at {_num(n.bbox_min[hi, a])}.",
             )
     orphans = np.flatnonzero(seen[1:] != 1) + 1
     for c in orphans[:MAX_PER_KIND]:
@@ -193,7 +222,7 @@ def _check_points(ds: Dataset, p: _Problems, notes: _Problems) -> None:
 
     n = ds.nodes
     scale, offset = ds.scale, ds.offset
-    tol = 1e-6 * float(np.max(scale))
+    tol = coordinate_tolerance(ds)
     reader = NodeReader(ds)
     lo_box = np.full((len(n), 3), np.inf)  # tight box of each subtree, from the points
     hi_box = np.full((len(n), 3), -np.inf)
@@ -236,6 +265,11 @@ def _check_points(ds: Dataset, p: _Problems, notes: _Problems) -> None:
             f"points (e.g. node {i}: {_box(n.bbox_min[i], n.bbox_max[i])} holds "
             f"{_box(lo_box[i], hi_box[i])}); they still contain every point, culling is only looser.",
         )
+
+
+def _num(v) -> str:
+    """A coordinate as Python writes a float: every digit that tells it apart, no numpy type name."""
+    return repr(float(v))
 
 
 def _box(mn, mx) -> str:

@@ -1,4 +1,9 @@
-"""`pcvr info DATASET`: summarise a dataset; `--check` verifies it (exit 1 on any problem)."""
+"""`pcvr info DATASET`: summarise a dataset; `--check` verifies it (exit 1 on any problem).
+
+Under ``--check`` a dataset that exists but cannot be opened (a truncated point file, a broken
+meta.json) is one more problem the check found, so it exits 1 like any other; a path that is not
+there at all is the user's mistake (exit 2).
+"""
 
 from __future__ import annotations
 
@@ -34,15 +39,26 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .info import check, summarize
+    from protocol.dataset import DatasetError
+
+    from .info import check_report, summarize
 
     if not Path(args.dataset).exists():
         raise UserError(f"{args.dataset}: no such dataset.")
-    summary = summarize(args.dataset)
-    problems, notes = check(args.dataset) if args.check else (None, None)
+    if not args.check:
+        summary = summarize(args.dataset)
+        problems = notes = None
+    else:
+        try:
+            summary = summarize(args.dataset)
+            report = check_report(args.dataset)
+            problems, notes, count = report.problems, report.notes, report.problem_count
+        except DatasetError as exc:
+            summary = {"path": args.dataset}
+            problems, notes, count = [str(exc)], [], 1
     if args.json:
         if problems is not None:
-            summary["check"] = {"ok": not problems, "problems": problems, "notes": notes}
+            summary["check"] = {"ok": not problems, "problems": problems, "notes": notes, "problem_count": count}
         print(json.dumps(summary, indent=2))
     elif problems is not None:
         for line in notes:
@@ -59,7 +75,7 @@ def _run(args: argparse.Namespace) -> int:
         print(render(summary))
     if problems:
         print(
-            f"pcvr info: {summary['path']} has {len(problems)} problem{'s' if len(problems) != 1 else ''}.",
+            f"pcvr info: {summary['path']} has {count:,} problem{'s' if count != 1 else ''}.",
             file=sys.stderr,
         )
         return exit_codes.FAILED

@@ -7,6 +7,8 @@ The raw record is the file's own packed point record, so the spill keeps every b
 from __future__ import annotations
 
 import base64
+import io
+import math
 import os
 from collections.abc import Iterator
 
@@ -42,6 +44,7 @@ class LasSource(PointSource):
         self.header = h
         if h.point_count == 0:
             raise SourceError(f"{self.path}: the LAS header declares zero points.")
+        _require_grid(self.path, h)
         compressed = self.path.lower().endswith(".laz") or h.are_points_compressed
         if not compressed:
             need = h.offset_to_point_data + h.point_count * h.point_format.size
@@ -51,6 +54,12 @@ class LasSource(PointSource):
                     f"{self.path}: truncated: the header declares {h.point_count:,} points "
                     f"({need:,} bytes) but the file has {have:,} bytes."
                 )
+        held = _points_held(self.path, h, compressed)
+        if held > h.point_count:
+            raise SourceError(
+                f"{self.path}: its header declares {h.point_count:,} points but the file holds {held:,}, "
+                f"so the header is stale; rewrite it (e.g. las2las) before building."
+            )
         self.raw_dtype = h.point_format.dtype()
         sample = laspy.PackedPointRecord.zeros(1, h.point_format)
         self._dims = [d for d in h.point_format.dimension_names if d not in COORDS]
@@ -166,6 +175,104 @@ class LasSource(PointSource):
 
     def close(self) -> None:
         self._reader.close()
+
+
+def _require_grid(path: str, h) -> None:
+    """Refuses a scale or offset the int32 grid cannot stand on: world = X * scale + offset.
+
+    A negative scale inverts every box the builder computes, a zero one collapses the cloud to
+    its offset and a non-finite one makes every coordinate NaN; none of them is a real survey.
+    """
+    for axis, scale, offset in zip("XYZ", h.scales, h.offsets):
+        if not (math.isfinite(float(scale)) and float(scale) > 0):
+            raise SourceError(
+                f"{path}: the LAS header's {axis} scale is {float(scale):g}; it must be a positive number."
+            )
+        if not math.isfinite(float(offset)):
+            raise SourceError(
+                f"{path}: the LAS header's {axis} offset is {float(offset):g}; it must be a finite number."
+            )
+
+
+def _points_held(path: str, h, compressed: bool) -> int:
+    """How many point records the file holds, whatever its header declares.
+
+    A writer that was interrupted, or one that rewrote the points but not the header, leaves a
+    header that counts fewer points than follow it; building from the header would lose the rest
+    without a word. Uncompressed records are counted from the bytes up to the first EVLR (a
+    trailing partial record is padding). A LAZ's chunk table lists each chunk's count where
+    chunks vary in size (COPC); where they have a fixed size it bounds the count, and decoding
+    pins it down with the points' bytes cut off where the chunk table starts, so that decoding
+    past the last point runs out of bytes instead of reading the table as points.
+    """
+    end = int(h.start_of_first_evlr) if getattr(h, "number_of_evlrs", 0) else os.path.getsize(path)
+    declared = int(h.point_count)
+    if not compressed:
+        return max((end - int(h.offset_to_point_data)) // h.point_format.size, 0)
+    try:
+        import lazrs
+
+        vlr = next(v for v in h.vlrs if v.record_id == 22204 and v.user_id.rstrip("\0") == "laszip encoded")
+        laz_vlr = lazrs.LazVlr(vlr.record_data)
+        chunk = laz_vlr.chunk_size()
+        with open(path, "rb") as fh:
+            fh.seek(int(h.offset_to_point_data))
+            table_at = int(np.frombuffer(fh.read(8), "<i8")[0])
+            raw = _Bounded(fh, end)
+            points = io.BufferedReader(raw, 1 << 16)
+            points.seek(int(h.offset_to_point_data))
+            table = lazrs.read_chunk_table(points, laz_vlr)
+            if chunk == 2**32 - 1:
+                return int(sum(c[0] for c in table))
+            points.seek(int(h.offset_to_point_data))
+            decompressor = lazrs.LasZipDecompressor(points, bytes(vlr.record_data))  # reads the table
+            raw.end = table_at
+            points.seek(0)  # far from what is buffered: drops the table's bytes read above
+
+            def exists(index: int) -> bool:
+                """Decodes from the chunk's first point: lazrs seeks inside a chunk point by point."""
+                first = index // chunk * chunk
+                try:
+                    decompressor.seek(first)
+                    decompressor.decompress_many(bytearray((index - first + 1) * h.point_format.size))
+                except Exception:  # lazrs: "failed to fill whole buffer" past the last point
+                    return False
+                return True
+
+            if not exists(declared):
+                return declared
+            low, high = declared + 1, len(table) * chunk  # exists(low - 1), not exists(high)
+            while low < high:
+                mid = (low + high) // 2
+                low, high = (mid + 1, high) if exists(mid) else (low, mid)
+            return low
+    except Exception:  # no laszip VLR or an unreadable chunk table: reading the points reports it
+        return declared
+
+
+class _Bounded(io.RawIOBase):
+    """A file read only up to ``end``, so a decoder sees the points' bytes and nothing after them."""
+
+    def __init__(self, fh, end: int):
+        self._fh, self.end = fh, end
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def seek(self, pos: int, whence: int = 0) -> int:
+        if whence == 2:
+            return self._fh.seek(self.end + pos)
+        return self._fh.seek(pos, whence)
+
+    def tell(self) -> int:
+        return self._fh.tell()
+
+    def readinto(self, b) -> int:
+        room = max(self.end - self._fh.tell(), 0)
+        return self._fh.readinto(memoryview(b)[:room])
 
 
 def _why(exc: Exception) -> str:

@@ -19,6 +19,8 @@ from services.loader.build import build_dataset
 from services.loader.info import check, summarize
 from services.loader.synth import WKT_32632, synthesize
 
+from .las_fixtures import write_las
+
 DATA = Path(__file__).parents[3] / "data"
 PCVR = str(Path(sys.executable).with_name("pcvr"))
 
@@ -131,7 +133,48 @@ def test_check_catches_meta_and_point_file_damage(copy):
     victim = copy / meta["point_files"][-1]
     victim.write_bytes(victim.read_bytes()[:200])  # a truncated point file cannot be opened
     r = subprocess.run([PCVR, "info", "--check", str(copy)], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert r.returncode == 1, "a dataset the check cannot open is a problem the check found"
+    assert r.stdout.strip().endswith(".") and len(r.stdout.strip().splitlines()) == 1, r.stdout
+    assert r.stderr.strip() == f"pcvr info: {copy} has 1 problem." and "Traceback" not in r.stderr
+
+
+def _duplicated_grid(tmp_path, offset: float) -> Path:
+    """Many points per grid value, so medians fall on runs of equal coordinates: a split value
+    equals the largest coordinate of its lower child, as the same float."""
+    xyz = np.random.default_rng(0).integers(0, 40, (20_000, 3))
+    src = write_las(tmp_path / f"dup{offset:g}.las", xyz, scale=(0.001,) * 3, offset=(offset, offset, offset / 100))
+    out = tmp_path / f"dup{offset:g}.pcvr"
+    build_dataset([str(src)], str(out), leaf_size=500)
+    return out
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e5, 1e6, 1e7, 1e8])
+def test_a_correct_dataset_far_from_the_origin_checks_ok(tmp_path, offset):
+    problems, _ = check(str(_duplicated_grid(tmp_path, offset)))
+    assert problems == []
+
+
+def test_problems_are_counted_in_full_and_written_as_plain_numbers(tmp_path):
+    path = _duplicated_grid(tmp_path, 1e8)
+    with open_dataset(path) as ds:
+        inner = np.flatnonzero(~ds.nodes.is_leaf)
+        lo = ds.nodes.child_lo[inner]
+        axis = ds.nodes.split_axis[inner]
+        below = ds.nodes.bbox_min[lo, axis] - 1.0  # every lower child now reaches past its split
+    assert len(inner) > 10
+
+    def move(a):
+        a[inner] = below
+
+    _tamper(path, split_value=move)
+    r = subprocess.run([PCVR, "info", "--check", str(path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert f"... and {len(inner) - 10:,} more problems of the kind 'split'." in lines
+    assert r.stderr.strip() == f"pcvr info: {path} has {len(inner):,} problems."
+    assert "np." not in r.stdout and "float64" not in r.stdout
+    first = __import__("re").search(r"splits axis [xyz] at (\S+) but its lower child \d+ reaches (\S+)\.$", lines[0])
+    assert first and float(first.group(1)) < float(first.group(2)) and float(first.group(1)) > 1e6, lines[0]
 
 
 def test_missing_dataset_is_one_line(tmp_path):
