@@ -10,6 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
+#: The eyes' near plane, in the head's metres: the HMD's projection (which lod culls with) and the
+#: render pipeline's reverse-Z one both use it, so a point lod selects is never clipped by render
+#: and none render would draw is dropped by lod (5 cm: a hand's width before the eye).
+EYE_NEAR = 0.05
+
 
 def projection_from_tangents(
     tangents: tuple[float, float, float, float],

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from protocol.camera import projection_from_tangents
+from protocol.camera import EYE_NEAR, projection_from_tangents
 from protocol.dataset import NodeTable
 from services.lod.types import Eye
 
@@ -152,7 +152,7 @@ def stereo_eyes(
     ipd: float = 0.064,
     tangents=VIVE_TANGENTS,
     viewport=VIVE_VIEWPORT,
-    near: float = 0.05,
+    near: float = EYE_NEAR,
     far: float | None = 5000.0,
     depth_range: str = "neg_one_to_one",
     reverse_z: bool = False,

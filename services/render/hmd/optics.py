@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.camera import projection_from_tangents
+from protocol.camera import EYE_NEAR, projection_from_tangents
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ VIVE = Optics(
 )
 
 
-def projection(tangents, near: float = 0.1, far: float = 1.0e6) -> np.ndarray:
+def projection(tangents, near: float = EYE_NEAR, far: float = 1.0e6) -> np.ndarray:
     """OpenGL (depth -1..1) projection of an asymmetric frustum given by its edge tangents."""
     return projection_from_tangents(tuple(tangents), near, far, "neg_one_to_one")
 

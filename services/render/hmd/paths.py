@@ -19,10 +19,16 @@ from pathlib import Path
 
 import numpy as np
 
+from protocol.camera import EYE_NEAR
 from services.render.hmd.optics import look_at_angles
 
 HeadPose = tuple  # (position ndarray(3), yaw_deg, pitch_deg)
 BUILTIN = ("overview", "orbit", "flyover")
+
+#: the smallest extent a path frames: a cloud with no extent (one point, all points equal) or a
+#: tiny one is viewed as if it were this wide, so the head starts about a metre away from it, 24
+#: near planes, instead of on it, where the near plane clips it away
+MIN_FRAMED_EXTENT = 20 * EYE_NEAR
 
 
 @dataclass(frozen=True)
@@ -35,7 +41,13 @@ class Path_:
 def _box(scene: dict):
     lo = np.asarray(scene.get("bbox_min", (-10, -10, 0)), np.float64)
     hi = np.asarray(scene.get("bbox_max", (10, 10, 5)), np.float64)
-    return lo, hi, (lo + hi) / 2, float(np.max(hi - lo))
+    c = (lo + hi) / 2
+    ext = float(np.max(hi - lo))
+    if ext < MIN_FRAMED_EXTENT:
+        half = MIN_FRAMED_EXTENT / 2
+        lo, hi = np.minimum(lo, c - half), np.maximum(hi, c + half)
+        ext = MIN_FRAMED_EXTENT
+    return lo, hi, c, ext
 
 
 def overview_pose(scene: dict) -> HeadPose:

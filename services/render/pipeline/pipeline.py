@@ -19,6 +19,7 @@ from collections.abc import Mapping, Sequence
 import moderngl
 import numpy as np
 
+from protocol.camera import EYE_NEAR
 from services.render.point_renderer import EyeView, NodeDraw, NodeDraws
 
 from . import gl
@@ -32,9 +33,6 @@ from .passes import Passes
 from .point_pass import PointPass
 from .programs import Options, ProgramCache, options_from
 from .views import near_of, perspective
-
-#: scene units: the near plane of the eye projections the render service draws with
-EYE_NEAR = 0.05
 
 
 def notes_for(o: Options) -> list[str]:
