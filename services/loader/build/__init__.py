@@ -151,6 +151,7 @@ def build_dataset(
         raise UserError(f"--sample-size must be at least 1 (got {sample_size}).")
     sample_target = max(leaf_size // 4, 1) if sample_size is None else sample_size
     out = Path(output)
+    _remove_stale_partials(out)
     if out.exists() and not force:
         raise UserError(f"{out} already exists (use --force to replace it).")
     if not out.parent.exists():
@@ -160,7 +161,6 @@ def build_dataset(
     kernels.warm_up()  # load compiled kernels now, so the memory they take is measured
     progress = progress or Progress(enabled=False if quiet else None)
     src = open_inputs(inputs, strict=strict, attributes=attributes, scale=scale, columns=columns)
-    _remove_stale_partials(out)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / POINTS_DIR).mkdir(parents=True)
@@ -192,11 +192,27 @@ def build_dataset(
 
 
 def _remove_stale_partials(out: Path) -> None:
-    """Temporary trees of builds that were killed (their pid is gone) are removed."""
+    """Trees left by builds that were killed (their pid is gone): temporary ones are removed, and
+    so is the previous dataset a ``--force`` build had moved aside (``.NAME.old-PID``), unless the
+    kill came between its two renames and it is the only dataset left: then it is put back."""
     for p in out.parent.glob(f".{out.name}.partial-*"):
-        pid = p.name.rsplit("-", 1)[1]
-        if not pid.isdigit() or not pid_alive(int(pid)):
+        if _dead(p):
             shutil.rmtree(p, ignore_errors=True)
+    for p in sorted(out.parent.glob(f".{out.name}.old-*")):
+        if not _dead(p):
+            continue
+        if not out.exists() and (p / META_FILE).is_file():
+            os.rename(p, out)
+        elif p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+
+
+def _dead(leftover: Path) -> bool:
+    """Whether the build that named ``leftover`` after its pid has gone."""
+    pid = leftover.name.rsplit("-", 1)[1]
+    return not pid.isdigit() or not pid_alive(int(pid))
 
 
 def _replace(tmp: Path, out: Path, force: bool) -> None:

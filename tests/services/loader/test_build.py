@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -259,6 +261,33 @@ def test_killed_build_leaves_nothing_that_looks_like_a_dataset(tmp_path):
     assert not list(tmp_path.glob(".big.pcvr.partial-*/meta.json")), "which never looks like a dataset"
     build_dataset([str(write_las(tmp_path / "s.las", terrain_xyz(100)))], str(out))  # next build sweeps it
     assert not list(tmp_path.glob(".big.pcvr.partial-*"))
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_a_force_build_killed_while_replacing_leaves_nothing_the_next_build_keeps(tmp_path):
+    src = write_las(tmp_path / "s.las", terrain_xyz(500))
+    out = tmp_path / "d.pcvr"
+    build_dataset([str(src)], str(out))
+    previous = tmp_path / f".d.pcvr.old-{_dead_pid()}"  # killed after moving the old dataset aside
+    shutil.copytree(out, previous)
+    build_dataset([str(src)], str(out), force=True)
+    assert not list(tmp_path.glob(".d.pcvr.old-*")), "the next build must sweep the old tree"
+    assert open_dataset(out).meta.point_count == 500
+
+
+def test_a_force_build_killed_between_its_renames_gets_the_old_dataset_back(tmp_path):
+    src = write_las(tmp_path / "s.las", terrain_xyz(500))
+    out = tmp_path / "d.pcvr"
+    build_dataset([str(src)], str(out))
+    os.rename(out, tmp_path / f".d.pcvr.old-{_dead_pid()}")  # out gone, the old one aside: the only copy
+    with pytest.raises(UserError, match="already exists"):
+        build_dataset([str(src)], str(out))  # put back first, so it is not replaced without --force
+    assert open_dataset(out).meta.point_count == 500 and not list(tmp_path.glob(".d.pcvr.old-*"))
 
 
 #: shared-library pages (numba's LLVM, pyarrow, numpy) a process faults in count in its RSS, more
