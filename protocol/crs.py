@@ -76,6 +76,14 @@ def unit_symbol(name: str | None) -> str:
     return str(name)
 
 
+def length_text(value: float, unit: str | None) -> str:
+    """A length for a sentence: ``1 foot``, ``0.5 metre``; where the CRS names no unit (``unknown``)
+    it is in the dataset's own coordinate units, and says so rather than "1 unknown"."""
+    if (unit or "").strip().lower() in ("", "unknown"):
+        return f"{value:g} coordinate unit{'' if value == 1 else 's'} (the dataset's CRS names no unit)"
+    return f"{value:g} {unit}"
+
+
 def crs_unit(wkt: str | None, geokeys=None) -> dict:
     """The horizontal linear unit of a dataset's CRS: ``{"name", "metres"}`` (metres per unit);
     name ``unknown`` (metres None) when the dataset has no CRS."""

@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from protocol.crs import length_text
 from protocol.dataset import open_dataset
 from services.interaction import transforms as T
 from services.interaction.arguments import clouds_named, fmt_point, vec3
@@ -113,7 +114,7 @@ class Scene:
         if best is None:
             unit = self.index[clouds_named(cloud, len(self.datasets))[0]].unit["name"]
             raise ValueError(
-                f"no data point within {r:g} {unit} of {fmt_point(q)} ({frame} coordinates, "
+                f"no data point within {length_text(r, unit)} of {fmt_point(q)} ({frame} coordinates, "
                 f"{'resident nodes' if scope == 'resident' else 'whole dataset'})."
             )
         return self._record(best, f"pick {frame}", t0)

@@ -169,7 +169,10 @@ class TextSource(FloatSource):
                 for lo in range(0, batch.num_rows, n):
                     yield {k: v[lo : lo + n] for k, v in cols.items()}
         except pa.ArrowInvalid as exc:
-            raise SourceError(f"{self.path}: {_csv_problem(str(exc), self._names)}.") from None
+            problem = _first_bad_line(
+                self.path, self._skip, self._delim, len(self._names), self._decimal, [i for i, _ in self._picked]
+            )
+            raise SourceError(f"{self.path}: {problem or _csv_problem(str(exc), self._names)}.") from None
 
     def _token_blocks(self, n: int) -> Iterator[dict[str, np.ndarray]]:
         """Irregular whitespace: numpy's text parser on blocks of lines (pyarrow would see empty
@@ -196,6 +199,28 @@ def _detect(lines: list[str], path: str) -> str:
     raise SourceError(
         f"{path}: no delimiter (comma, semicolon, tab or space) splits its lines into the same three or more columns."
     )
+
+
+def _first_bad_line(path: str, skip: int, delim: str, ncols: int, decimal: str, columns: list[int]) -> str | None:
+    """The first data line pyarrow refused, found by reading the file again line by line (only
+    after a refusal, so a good file never pays for it), so the sentence names where it is."""
+    with open(path, "rb") as fh:
+        for number, raw in enumerate(fh, start=1):
+            if number <= skip or not raw.strip():
+                continue
+            text = raw.decode("utf-8", "replace").rstrip("\r\n")
+            fields = text.split(delim)
+            if len(fields) != ncols:
+                values = f"{len(fields)} value{'s' if len(fields) != 1 else ''}"
+                return f"line {number:,} has {values} where {ncols} were expected ({text[:40]!r})"
+            for column, field in enumerate(fields):
+                if column not in columns:
+                    continue
+                try:
+                    float(field.replace(decimal, ".") if decimal != "." else field)
+                except ValueError:
+                    return f"line {number:,}, column {column + 1} has a non-numeric value {field.strip()!r}"
+    return None
 
 
 def _csv_problem(message: str, names: list[str]) -> str:

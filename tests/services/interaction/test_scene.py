@@ -58,7 +58,9 @@ def test_a_pick_snaps_to_the_stored_point_and_is_saved(scene, path):
 
 
 def test_a_pick_names_what_it_could_not_do(scene):
-    with pytest.raises(ValueError, match=r"no data point within 1 unknown of \("):
+    with pytest.raises(
+        ValueError, match=r"no data point within 1 coordinate unit \(the dataset's CRS names no unit\) of \("
+    ):
         scene.pick_point(world(A_INT) + [0, 0, 500.0])
     with pytest.raises(ValueError, match="render has reported no resident nodes of cloud 0 yet"):
         scene.pick_point(world(A_INT), scope="resident")

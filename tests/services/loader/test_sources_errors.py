@@ -97,11 +97,15 @@ CASES = {
     "csv header only": (_csv("h.csv", "x,y,z\n"), r"h\.csv: contains no points \(only a header line\)\."),
     "csv non-numeric": (
         _csv("n.csv", "1,2,3\n4,5,6\n7,8,nine\n"),
-        r"n\.csv: column 3 has a non-numeric value 'nine'\.",
+        r"n\.csv: line 3, column 3 has a non-numeric value 'nine'\.",
     ),
     "csv short line": (
         _csv("s.csv", "1,2,3\n4,5,6\n7,8,9\n1,2,3\n4,5\n6,7,8\n"),
-        r"s\.csv: a line has 2 values where 3 were expected",
+        r"s\.csv: line 5 has 2 values where 3 were expected \('4,5'\)\.",
+    ),
+    "xyz stray line": (
+        _csv("st.xyz", "1 2 3\n4 5 6\n\n7 8 9\nstray\n1 2 3\n"),
+        r"st\.xyz: line 5 has 1 value where 3 were expected \('stray'\)\.",
     ),
     "csv two columns": (_csv("two.csv", "1,2\n3,4\n"), r"two\.csv: no delimiter .* three or more columns\."),
     "csv all nan": (

@@ -105,7 +105,7 @@ def test_non_numeric_value_is_one_sentence(tmp_path):
     (tmp_path / "b.csv").write_text("1,2,3\n4,5,6\n7,eight,9\n")
     with pytest.raises(SourceError) as e:
         read_all(open_source(str(tmp_path / "b.csv")))
-    assert str(e.value) == f"{tmp_path / 'b.csv'}: column 2 has a non-numeric value 'eight'."
+    assert str(e.value) == f"{tmp_path / 'b.csv'}: line 3, column 2 has a non-numeric value 'eight'."
     (tmp_path / "w.xyz").write_text(" 1 2 3\n 4  5 6\n 7 x 9\n")
     with pytest.raises(SourceError, match=r"w\.xyz: line 3 has a non-numeric value 'x'"):
         read_all(open_source(str(tmp_path / "w.xyz")))
