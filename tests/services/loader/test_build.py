@@ -148,7 +148,7 @@ def _subtree(n, v):
     return out
 
 
-@pytest.mark.parametrize("case", ["one", "equal", "line", "plane", "utm_mm"])
+@pytest.mark.parametrize("case", ["one", "equal", "line", "plane", "cluster_10km", "utm_mm"])
 def test_degenerate_inputs(tmp_path, case):
     rng = np.random.default_rng(1)
     scale, offset = (0.01, 0.01, 0.01), (0.0, 0.0, 0.0)
@@ -163,6 +163,10 @@ def test_degenerate_inputs(tmp_path, case):
         xyz = np.stack(
             [rng.integers(0, 100_000, 30_000), rng.integers(0, 100_000, 30_000), np.zeros(30_000, int)], axis=1
         )
+    elif case == "cluster_10km":  # 29,000 points in a 1 m cube, 1,000 spread over a 10 km square beside it
+        dense = np.stack([rng.integers(0, 100, 29_000) for _ in range(3)], axis=1)
+        sparse = np.stack([rng.integers(1_000_000, 2_000_000, 1000) for _ in range(2)] + [np.zeros(1000, int)], axis=1)
+        xyz = np.concatenate([dense, sparse])
     else:  # UTM northing near 1e7 m at 1 mm: offsets carry the magnitude, integers the millimetres
         scale, offset = (0.001, 0.001, 0.001), (600_000.0, 9_990_000.0, 0.0)
         xyz = np.stack(

@@ -42,3 +42,36 @@ def test_a_cloud_without_extent_starts_in_view_at_a_sensible_distance(gl_ctx, co
     assert 0.5 <= distance <= 5.0, f"the head starts {distance:.3f} from the point"
     for img in imgs:
         assert covered(img).any(), "the point is not drawn in the first frame"
+
+
+def _render_at_offset(gl_ctx, offset: np.ndarray, **cfg) -> list[np.ndarray]:
+    """Two overlapping point planes and a line of points, placed at ``offset`` in the scene and
+    viewed from ``offset`` + (0, 0, 0): what the viewer sees must not depend on where it is."""
+    from services.render.pipeline import look_at, perspective
+
+    pipe = PointPipeline(gl_ctx, (128, 128), base_config(**cfg), capacity_points=40_000)
+    try:
+        rng = np.random.default_rng(5)
+        for key, (z, color) in enumerate([(-10.0, (255, 0, 0)), (-10.5, (0, 0, 255))], start=1):
+            pos = np.c_[rng.uniform(-4, 4, (6000, 2)), np.zeros(6000)].astype(np.float32)
+            origin = offset + np.array([0.0, 0.0, z])  # float64 node origin, float32 positions inside
+            pipe.upload(
+                key, "rgba8", len(pos), slot_bytes("rgba8", pos, rgba(len(pos), color)), origin, np.eye(4), 0, "rgb"
+            )
+        eye = offset + np.array([0.3, -0.2, 0.0])
+        view = look_at(eye, offset + np.array([0.0, 0.0, -10.0]), up=(0.0, 1.0, 0.0))
+        proj = perspective(-0.8, 0.8, -0.8, 0.8, 0.05)
+        pipe.render([EyeView(view, proj, None) for _ in range(2)], [NodeDraw(1), NodeDraw(2)])
+        return [pipe.read_eye(e) for e in (0, 1)]
+    finally:
+        pipe.release()
+
+
+@pytest.mark.parametrize("technique", [{}, {"paraboloids": True, "edl": True, "point_size_px": 6.0}])
+def test_the_same_scene_renders_the_same_pixels_at_any_offset(gl_ctx, technique):
+    base = _render_at_offset(gl_ctx, np.zeros(3), **technique)
+    assert covered(base[0]).mean() > 0.2
+    for offset in (1e5, 1e6, 1e7, 1e8):
+        got = _render_at_offset(gl_ctx, np.array([offset, -offset, offset / 100]), **technique)
+        for a, b in zip(base, got):
+            np.testing.assert_array_equal(a, b, err_msg=f"offset {offset:g}")
