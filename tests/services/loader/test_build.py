@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -146,7 +148,7 @@ def _subtree(n, v):
     return out
 
 
-@pytest.mark.parametrize("case", ["one", "equal", "line", "plane", "utm_mm"])
+@pytest.mark.parametrize("case", ["one", "equal", "line", "plane", "cluster_10km", "utm_mm"])
 def test_degenerate_inputs(tmp_path, case):
     rng = np.random.default_rng(1)
     scale, offset = (0.01, 0.01, 0.01), (0.0, 0.0, 0.0)
@@ -161,6 +163,10 @@ def test_degenerate_inputs(tmp_path, case):
         xyz = np.stack(
             [rng.integers(0, 100_000, 30_000), rng.integers(0, 100_000, 30_000), np.zeros(30_000, int)], axis=1
         )
+    elif case == "cluster_10km":  # 29,000 points in a 1 m cube, 1,000 spread over a 10 km square beside it
+        dense = np.stack([rng.integers(0, 100, 29_000) for _ in range(3)], axis=1)
+        sparse = np.stack([rng.integers(1_000_000, 2_000_000, 1000) for _ in range(2)] + [np.zeros(1000, int)], axis=1)
+        xyz = np.concatenate([dense, sparse])
     else:  # UTM northing near 1e7 m at 1 mm: offsets carry the magnitude, integers the millimetres
         scale, offset = (0.001, 0.001, 0.001), (600_000.0, 9_990_000.0, 0.0)
         xyz = np.stack(
@@ -259,6 +265,33 @@ def test_killed_build_leaves_nothing_that_looks_like_a_dataset(tmp_path):
     assert not list(tmp_path.glob(".big.pcvr.partial-*/meta.json")), "which never looks like a dataset"
     build_dataset([str(write_las(tmp_path / "s.las", terrain_xyz(100)))], str(out))  # next build sweeps it
     assert not list(tmp_path.glob(".big.pcvr.partial-*"))
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_a_force_build_killed_while_replacing_leaves_nothing_the_next_build_keeps(tmp_path):
+    src = write_las(tmp_path / "s.las", terrain_xyz(500))
+    out = tmp_path / "d.pcvr"
+    build_dataset([str(src)], str(out))
+    previous = tmp_path / f".d.pcvr.old-{_dead_pid()}"  # killed after moving the old dataset aside
+    shutil.copytree(out, previous)
+    build_dataset([str(src)], str(out), force=True)
+    assert not list(tmp_path.glob(".d.pcvr.old-*")), "the next build must sweep the old tree"
+    assert open_dataset(out).meta.point_count == 500
+
+
+def test_a_force_build_killed_between_its_renames_gets_the_old_dataset_back(tmp_path):
+    src = write_las(tmp_path / "s.las", terrain_xyz(500))
+    out = tmp_path / "d.pcvr"
+    build_dataset([str(src)], str(out))
+    os.rename(out, tmp_path / f".d.pcvr.old-{_dead_pid()}")  # out gone, the old one aside: the only copy
+    with pytest.raises(UserError, match="already exists"):
+        build_dataset([str(src)], str(out))  # put back first, so it is not replaced without --force
+    assert open_dataset(out).meta.point_count == 500 and not list(tmp_path.glob(".d.pcvr.old-*"))
 
 
 #: shared-library pages (numba's LLVM, pyarrow, numpy) a process faults in count in its RSS, more
