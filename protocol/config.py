@@ -134,6 +134,12 @@ KEYS: tuple[Key, ...] = (
     Key("blur.radius", int, 1, "blur kernel radius in pixels", lo=1, hi=4),
     Key("overlay", bool, True, "draw the measuring overlay: a marker on every picked point, a line per measurement"),
     Key(
+        "hud",
+        bool,
+        True,
+        "desktop views: draw the heads-up display (frame rate, points drawn, budget, colour scheme, CRS unit)",
+    ),
+    Key(
         "post_order",
         str,
         "fill,ssao,edl,blur",

@@ -63,9 +63,9 @@ class Pose:
     frame: int
     t_display: float  # s, predicted photon time of this frame
     head: list  # 16 float64: head-to-scene matrix
-    views: list  # [left, right]: 16 float64 each, scene-to-eye
-    projs: list  # [left, right]: 16 float64 each, eye-to-clip
-    tangents: list  # [left, right]: (left, right, bottom, top) tangents
+    views: list  # per eye ([left, right], or the desktop's one): 16 float64 each, scene-to-eye
+    projs: list  # per eye: 16 float64 each, eye-to-clip
+    tangents: list  # per eye: (left, right, bottom, top) tangents
     width: int  # per-eye render target, pixels
     height: int
 
@@ -177,7 +177,7 @@ class RenderHello:
 class InputEvent:
     TYPE: ClassVar[str] = "input"
     source: str  # hmd | keyboard | mouse | api
-    kind: str  # key | button | axis | move
+    kind: str  # key | button | axis | move | fly | drag | scroll | click
     code: str  # e.g. "w", "trigger", "trackpad"
     value: list = field(default_factory=list)
 
@@ -188,14 +188,23 @@ class RigMove:
 
     TYPE: ClassVar[str] = "rig_move"
     translate: list | None = None  # 3 float, scene units
-    yaw: float | None = None  # degrees, turn about the vertical through the head
+    yaw: float | None = None  # degrees, turn about the vertical through the pivot (the head)
     reset: bool = False  # rig back to the identity (after the move)
+    pitch: float | None = None  # degrees, tilt the view up about the head's horizontal axis through the pivot
+    pivot: list | None = None  # 3 float, scene units: what yaw and pitch turn about (None: the head)
+    place: list | None = None  # 16 float64: put the head here (head-to-scene), before the rest
 
     def check(self) -> None:
-        if self.translate is not None and (len(self.translate) != 3 or not np.isfinite(self.translate).all()):
-            raise ValueError("rig_move: translate must be three finite numbers")
-        if self.yaw is not None and not np.isfinite(self.yaw):
-            raise ValueError("rig_move: yaw must be finite")
+        for name in ("translate", "pivot"):
+            v = getattr(self, name)
+            if v is not None and (len(v) != 3 or not np.isfinite(np.asarray(v, np.float64)).all()):
+                raise ValueError(f"rig_move: {name} must be three finite numbers")
+        for name in ("yaw", "pitch"):
+            v = getattr(self, name)
+            if v is not None and not np.isfinite(v):
+                raise ValueError(f"rig_move: {name} must be finite")
+        if self.place is not None and (len(self.place) != 16 or not np.isfinite(np.asarray(self.place)).all()):
+            raise ValueError("rig_move: place must be 16 finite numbers (a 4x4 head matrix)")
 
 
 @message

@@ -54,7 +54,7 @@ void main() {
             vec3 ndc = clip.xyz / clip.w;
             if (any(greaterThan(abs(ndc.xy), vec2(1.0))) || ndc.z > 1.0 || ndc.z < 0.0) continue;
             ivec2 px = min(ivec2(floor((ndc.xy * 0.5 + 0.5) * vec2(u_eye_size))), u_eye_size - 1);
-            uint at = uint(px.y) * uint(2 * u_eye_size.x) + uint(px.x + e * u_eye_size.x);
+            uint at = uint(px.y) * uint(u_eyes * u_eye_size.x) + uint(px.x + e * u_eye_size.x);  // the image is u_eyes wide
             uint bits = floatBitsToUint(ndc.z);
 #if PASS == 1
             atomicMax(depth_words[at], bits);

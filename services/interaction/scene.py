@@ -135,6 +135,19 @@ class Scene:
         ``focal_px`` (the viewer's focal length in pixels) is asked for only when a pixel radius
         needs it, so a pick with a world radius works before render has sent a pose."""
         t0 = time.perf_counter()
+        best = self._first_on_ray(origin, direction, frame, radius, radius_px, scope, cloud, focal_px)
+        return self._record(best, how, t0)
+
+    def ray_hit(self, origin, direction, focal_px: Callable[[], float]) -> np.ndarray | None:
+        """The scene position of the first resident data point along a scene ray, or None; saves
+        nothing (the desktop view's orbit pivot, what a zoom or a pan moves towards)."""
+        try:
+            hit = self._first_on_ray(origin, direction, "scene", None, None, "resident", None, focal_px)
+        except ValueError:
+            return None
+        return T.to_scene(self.models[hit.cloud], hit.world)
+
+    def _first_on_ray(self, origin, direction, frame, radius, radius_px, scope, cloud, focal_px):
         o, d = vec3(origin, "origin"), vec3(direction, "direction")
         if not np.linalg.norm(d) > 0:
             raise ValueError("direction must not be zero.")
@@ -162,7 +175,7 @@ class Scene:
                 f"no data point within {what} of the ray from {fmt_point(o)} along {fmt_point(d)} "
                 f"({frame} coordinates, {'resident nodes' if scope == 'resident' else 'whole dataset'})."
             )
-        return self._record(best, how, t0)
+        return best
 
     # ---- measuring --------------------------------------------------------------------------------
     def point(self, ref) -> dict:

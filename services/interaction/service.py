@@ -10,7 +10,9 @@ and lod take the new float64 model matrix: drawing and culling follow) and ``ove
 points and measurements render draws, on every change and every second). Intents handled here:
 ``pick`` (trigger: snap the controller's or the eye centre's ray to a data point; the second
 trigger measures from the first), ``grip`` (held: moves scale and rotate the selected cloud),
-``transform``, ``teleport``, ``measure_clear``, ``menu``.
+``transform``, ``teleport``, ``measure_clear``, ``menu``, and the desktop view's navigation
+(orbit, pan, zoom to the cursor, fly, fit, top view: :mod:`~services.interaction.navigation`;
+a double click picks along the cursor's ray and the point becomes the orbit's pivot).
 
 The API requests that need the data (``measure_*``, ``transform``, ``navigate``) are forwarded by
 the launcher on ``control`` and answered with their typed replies: the data and the state are
@@ -38,7 +40,8 @@ from protocol import codec
 from protocol import messages as M
 from services.interaction import viewer
 from services.interaction.arguments import fmt_point
-from services.interaction.bindings import Intent, map_event
+from services.interaction.bindings import NAVIGATION, Intent, map_event
+from services.interaction.navigation import Navigator, cursor_ray
 from services.interaction.scene import Scene
 from services.runtime.service import Service, service_main
 from services.runtime.transport import receive
@@ -58,6 +61,7 @@ class Interaction(Service):
         lo, hi = arrangement.get("bbox_min", [0, 0, 0]), arrangement.get("bbox_max", [50, 50, 0])
         self.step = max(0.5, 0.02 * max(b - a for a, b in zip(lo, hi, strict=False)))
         self.scene = Scene(self.info.datasets, arrangement.get("models", []), Path(run_dir) / "interaction.json")
+        self.nav = Navigator(lo, hi, lambda o, d: self.scene.ray_hit(o, d, self._focal_px))
         self.pose: M.Pose | None = None
         self.grip = False
         self.counts = {
@@ -187,11 +191,14 @@ class Interaction(Service):
         elif action.name == "pick":
             if "ray" in a:
                 origin, direction = a["ray"][:3], a["ray"][3:6]
+            elif "cursor" in a:  # the desktop view's double click
+                origin, direction = cursor_ray(self.pose, *a["cursor"])
             else:
                 origin, direction = viewer.eye_ray(self.pose)
             rec = self._picked(
                 self.scene.pick_ray(origin, direction, how=f"trigger ({a.get('source', '')})", focal_px=self._focal_px)
             )
+            self.nav.picked = np.asarray(rec["scene"], np.float64)  # the desktop view orbits about it
             m = self.scene.measure_from_pending(rec["id"])
             if m is not None:
                 self.log.info(
@@ -213,6 +220,10 @@ class Interaction(Service):
         elif action.name == "teleport":
             target = self.scene.teleport_target()
             self._navigate(teleport=(target + np.array([0.0, 0.0, viewer.EYE_HEIGHT])).tolist())
+        elif action.name in NAVIGATION:
+            move = self.nav.act(action.name, self.pose, a)
+            if move is not None:
+                self.publish(move)
         elif action.name == "menu":
             self.log.info("menu button (%s): nothing is bound to it", action.args.get("source", ""))
 

@@ -57,6 +57,7 @@ class Launcher:
         *,
         hmd: str = "simulated",
         scale: float = 0.15,
+        window: tuple[int, int] = (1280, 800),
         path: str | None = None,
         speed: float = 1.0,
         memory: str | int = "256M",
@@ -86,6 +87,7 @@ class Launcher:
         addresses = run_addresses(self.run_dir, transport, api_endpoint)
         memory_bytes = parse_size(memory)
         self.run_dir.mkdir(parents=True)
+        self._window = [int(window[0]), int(window[1])]
         try:
             self._set_up(
                 addresses, memory_bytes, scene, console, config, hmd, scale, path, speed, hang_timeout, pipeline
@@ -125,6 +127,7 @@ class Launcher:
             hmd=hmd,
             options={
                 "scale": scale,
+                "window": self._window,
                 "path": path,
                 "speed": speed,
                 "memory": memory_bytes,

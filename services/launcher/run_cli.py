@@ -12,13 +12,44 @@ import sys
 
 from protocol import config as cfg
 from protocol import exit_codes
+from services.interaction.bindings import DESKTOP_HELP
+from services.launcher.cli import HelpFormatter
 from services.render.hmd import KINDS, probe
 from services.runtime.errors import UserError
 
 
+class RunHelpFormatter(HelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """The options' defaults, and the desktop view's bindings as a table (not reflowed)."""
+
+
+def window_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--window takes WIDTHxHEIGHT, e.g. 1280x800, not {text!r}") from None
+    if not (64 <= w <= 16384 and 64 <= h <= 16384):
+        raise argparse.ArgumentTypeError(f"--window sides must be 64..16384 pixels, not {text!r}")
+    return w, h
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.formatter_class = RunHelpFormatter
+    p.epilog = DESKTOP_HELP
     p.add_argument("datasets", nargs="+", metavar="DATASET", help="dataset directories or point files")
-    p.add_argument("--hmd", choices=KINDS, default="simulated", help="where poses come from and images go")
+    p.add_argument(
+        "--hmd",
+        choices=KINDS,
+        default="simulated",
+        help="where poses come from and images go: desktop is a mono view in a resizable window, "
+        "desktop-stereo the simulated headset's two eyes side by side",
+    )
+    p.add_argument(
+        "--window",
+        type=window_size,
+        default=(1280, 800),
+        metavar="WxH",
+        help="--hmd desktop: the size the window opens at (it renders at the window's size, resized or not)",
+    )
     p.add_argument(
         "--scale",
         type=float,
@@ -87,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
         args.datasets,
         hmd=args.hmd,
         scale=args.scale,
+        window=tuple(args.window),
         path=args.path,
         speed=args.speed,
         memory=args.memory,

@@ -7,7 +7,7 @@ Why an interface and not a base class: the two share no code, only the calls the
 makes (node uploads keyed by ``node_keys(cloud, node)``, cloud transforms, one frame, the eye
 images), so the service can run either one and a test can run the service's logic against a fake.
 Only the pipeline draws the measuring overlay and the controller pointers
-(:class:`OverlayRenderer`).
+(:class:`OverlayRenderer`) and the desktop view's heads-up display (:class:`HudRenderer`).
 """
 
 from __future__ import annotations
@@ -56,6 +56,8 @@ class NodeDraws:
 class PointRenderer(Protocol):
     #: in every frame_stats and the start log line
     name: str
+    #: per-eye pixels the renderer draws at
+    eye_size: tuple[int, int]
 
     def configure(self, config: Mapping) -> list[str]:
         """Apply a config; returns one sentence per technique it turns off or cannot honour."""
@@ -76,6 +78,10 @@ class PointRenderer(Protocol):
     def eye_projection(self, tangents, gl_projection: np.ndarray) -> np.ndarray:
         """The projection this renderer draws an eye with, from the eye's tangents (left, right,
         bottom, top) and the HMD's OpenGL projection."""
+
+    def resize(self, eye_size: tuple[int, int], eyes: int | None = None) -> None:
+        """Draw at a new per-eye size (a resized window) from the next frame on; ``eyes`` the
+        eye count where it changes (1 for a mono view)."""
 
     def render(self, eyes: Sequence[EyeView], draws: NodeDraws | Sequence[NodeDraw]) -> dict:
         """Draw the resident part of ``draws`` for each eye; returns at least ``points`` and
@@ -98,3 +104,9 @@ class OverlayRenderer(PointRenderer, Protocol):
 
     def set_pointers(self, rays) -> None:
         """Controller rays (origin xyz, direction xyz, scene coordinates) for the next frame."""
+
+
+@runtime_checkable
+class HudRenderer(PointRenderer, Protocol):
+    def set_hud(self, lines) -> None:
+        """The heads-up display's lines of text for the next frame (none: no display)."""

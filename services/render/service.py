@@ -32,8 +32,9 @@ from protocol import messages as M
 from protocol.shm import Pool, PoolSpec
 from services.render.cloud_models import CloudModels
 from services.render.hmd import open_hmd
+from services.render.hud import HudText, dataset_unit
 from services.render.node_uploads import NodeUploader
-from services.render.point_renderer import EyeView, NodeDraws, PointRenderer
+from services.render.point_renderer import EyeView, HudRenderer, NodeDraws, PointRenderer
 from services.render.residency import Residency
 from services.render.scene_overlay import SceneOverlay
 from services.render.viewer import Viewer, eye_views
@@ -41,14 +42,16 @@ from services.runtime.service import Service, service_main
 from services.runtime.transport import receive
 
 
-def make_renderer(ctx, size, config, capacity: int, which: str = "auto", scene: dict | None = None) -> PointRenderer:
+def make_renderer(
+    ctx, size, config, capacity: int, which: str = "auto", scene: dict | None = None, eyes: int = 2
+) -> PointRenderer:
     """The renderer the run option ``pipeline`` names, configured: ``auto`` the multi-pass
     pipeline, ``simple`` the bare GL_POINTS pass (which takes its elevation ramp from the
     ``scene`` box). Each is imported only when chosen; an import error is an error."""
     if which == "auto":
         from services.render.pipeline import PointPipeline
 
-        renderer = PointPipeline(ctx, size, config, capacity)
+        renderer = PointPipeline(ctx, size, config, capacity, eyes=eyes)
         renderer.configure(config)
         return renderer
     if which == "simple":
@@ -86,7 +89,9 @@ class Render(Service):
             scene=self.info.scene,
             path=opts.get("path"),
             speed=float(opts.get("speed", 1.0)),
+            window=opts.get("window"),
         )
+        self.eyes = int(getattr(self.hmd, "eye_count", 2))
         import moderngl
 
         if hasattr(self.hmd, "make_context"):  # desktop: the window's context
@@ -95,8 +100,18 @@ class Render(Service):
             self.ctx = moderngl.create_standalone_context(backend="egl", require=450)
         capacity = int(self.config["gpu_memory_points"])
         self.renderer = make_renderer(
-            self.ctx, self.hmd.size, self.config, capacity, str(opts.get("pipeline", "auto")), self.info.scene
+            self.ctx,
+            self.hmd.size,
+            self.config,
+            capacity,
+            str(opts.get("pipeline", "auto")),
+            self.info.scene,
+            self.eyes,
         )
+        # the desktop backends' heads-up display (config ``hud``), where the renderer draws one
+        self.hud = HudText(dataset_unit(self.info.datasets)) if getattr(self.hmd, "has_window", False) else None
+        if not isinstance(self.renderer, HudRenderer):
+            self.hud = None
         self.pool = Pool.attach(PoolSpec.from_dict(self.info.pool))
         self.residency = Residency(self.renderer)
         self.clouds = CloudModels(self.info.scene.get("models", []), self.renderer, self.residency, self.log)
@@ -119,9 +134,12 @@ class Render(Service):
         self.viewer = Viewer(self.hmd, self.info.hmd, run_dir, opts, self.log)
         self.frame = 0
         self.fps = 0.0
+        self._points_drawn = 0
         self.log.info(
-            "%s HMD, %dx%d per eye (scale %.2f), %s, pool %s",
+            "%s HMD, %d eye%s of %dx%d (scale %.2f), %s, pool %s",
             self.info.hmd,
+            self.eyes,
+            "s" if self.eyes > 1 else "",
             *self.hmd.size,
             float(opts.get("scale", 0.15)),
             self.renderer.name,
@@ -134,7 +152,8 @@ class Render(Service):
 
     # ---- the API requests render answers (the eye images, the simulated head) -------------------
     def on_screenshot(self, msg: A.ScreenshotRequest) -> A.EyeImage:
-        img = self.renderer.read_eye(("left", "right").index(msg.eye))
+        # a mono view is both eyes' image
+        img = self.renderer.read_eye(min(("left", "right").index(msg.eye), self.eyes - 1))
         return A.EyeImage(img.shape[1], img.shape[0], self.frame, img.tobytes())
 
     def on_pose_set(self, msg: A.PoseSet) -> A.PoseSetReply:
@@ -220,8 +239,10 @@ class Render(Service):
             self.frame += 1
             head = self.viewer.place_head(fp.head)
             self.overlay.show_pointers(getattr(fp, "pointers", ()), self.viewer.ray)  # controllers, through the rig
-            views, projs, tans = eye_views(self.hmd, head)
-            w, h = self.hmd.size
+            views, projs, tans = eye_views(self.hmd, head, self.eyes)
+            w, h = self.hmd.size  # a window's follows its resizes
+            if (w, h) != tuple(self.renderer.eye_size):
+                self.renderer.resize((w, h))
             self.send(
                 self.pub,
                 M.Pose(
@@ -245,10 +266,24 @@ class Render(Service):
             keys, sizes = self.residency.drawable(self.draw_list.keys, self.draw_list.sizes, self.frame)
             eyes = [
                 EyeView(views[e], self.renderer.eye_projection(tans[e], projs[e]), self.hmd.hidden_mesh(e))
-                for e in (0, 1)
+                for e in range(self.eyes)
             ]
+            if self.hud is not None:
+                lines = self.hud.update(
+                    time.monotonic(),
+                    bool(self.config.get("hud", True)),
+                    fps=self.fps,
+                    size=(w, h),
+                    points=self._points_drawn,
+                    budget=self.draw_list.budget,
+                    dynamic=bool(self.config.get("dynamic_budget", True)),
+                    scheme=str(self.config["color_scheme"]),
+                )
+                if lines is not None:
+                    self.renderer.set_hud(lines)
             timings = self.renderer.render(eyes, NodeDraws(np.asarray(keys, np.int64), np.asarray(sizes, np.float32)))
             t3 = time.perf_counter()
+            self._points_drawn = int(timings.get("points", 0))
             self.hmd.submit(self.renderer, self.ctx)
             t4 = time.perf_counter()
             c4 = time.thread_time()

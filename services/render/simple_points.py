@@ -100,10 +100,23 @@ class SimplePointPass:
             )
             self.programs[layout] = ctx.program(vertex_shader=head + _VS.split("\n", 2)[2], fragment_shader=_FS)
         self.mask_prog = ctx.program(vertex_shader=_MASK_VS, fragment_shader=_MASK_FS)
+        self.color, self.depth, self.fbo = [], [], []
+        self.resize(self.size)
+        self._mask_vao: dict[int, tuple] = {}
+
+    @property
+    def eye_size(self) -> tuple[int, int]:
+        return self.size
+
+    def resize(self, eye_size: tuple[int, int], eyes: int | None = None) -> None:
+        """Per-eye targets of a new size (a resized window), from the next frame on."""
+        for obj in (*self.fbo, *self.color, *self.depth):
+            obj.release()
+        self.size = tuple(int(v) for v in eye_size)
+        ctx = self.ctx
         self.color = [ctx.texture(self.size, 4) for _ in (0, 1)]
         self.depth = [ctx.depth_renderbuffer(self.size) for _ in (0, 1)]
         self.fbo = [ctx.framebuffer([c], d) for c, d in zip(self.color, self.depth)]
-        self._mask_vao: dict[int, tuple] = {}
 
     def configure(self, config: dict) -> list[str]:
         self.config.update(config)

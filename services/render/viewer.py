@@ -23,29 +23,64 @@ import numpy as np
 from protocol import messages as M
 
 
-def eye_views(hmd, head: np.ndarray):
-    """Per eye: scene-to-eye view (float64), OpenGL projection, tangents."""
-    views = [np.linalg.inv(head @ hmd.eye_to_head(e)) for e in (0, 1)]
-    return views, [hmd.projection(e) for e in (0, 1)], [tuple(hmd.tangents(e)) for e in (0, 1)]
+def eye_views(hmd, head: np.ndarray, eyes: int = 2):
+    """Per eye (two, or the one of a mono view): scene-to-eye view (float64), OpenGL projection, tangents."""
+    views = [np.linalg.inv(head @ hmd.eye_to_head(e)) for e in range(eyes)]
+    return views, [hmd.projection(e) for e in range(eyes)], [tuple(hmd.tangents(e)) for e in range(eyes)]
 
 
-def rig_navigate(rig: np.ndarray, move: M.RigMove, pivot=None) -> np.ndarray:
-    """Apply a rig move: translate (scene units) then turn about z (degrees), then a reset.
+def _about(pivot, r3: np.ndarray) -> np.ndarray:
+    """The 4x4 rotation ``r3`` about the point ``pivot``."""
+    m = np.eye(4)
+    m[:3, :3] = r3
+    m[:3, 3] = pivot - r3 @ pivot
+    return m
 
-    The turn is in place: about the vertical through ``pivot``, the head's position in the scene
-    (``(rig @ hmd head)[:3, 3]``; a simulated or desktop head lives in scene coordinates, far from
-    the rig's own origin). Without a pivot it turns about the rig's translation."""
+
+def _axis_angle(axis, rad: float) -> np.ndarray:
+    a = np.asarray(axis, np.float64)
+    a = a / np.linalg.norm(a)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + math.sin(rad) * k + (1 - math.cos(rad)) * (k @ k)
+
+
+def rig_navigate(rig: np.ndarray, move: M.RigMove, pivot=None, head=None) -> np.ndarray:
+    """Apply a rig move: place the head, turn about z (yaw) and tilt (pitch) about ``move.pivot``,
+    translate (scene units), then a reset.
+
+    ``head`` is this frame's head in the scene (``rig @ hmd head``); each part moves it by
+    multiplying the rig on the left, so the head is turned about the pivot with it. The turns
+    are about the vertical through ``move.pivot``, else ``pivot`` (the head's position: a
+    simulated or desktop head lives in scene coordinates, far from the rig's own origin), else
+    the rig's translation. The tilt is about the head's horizontal (right) axis and stops with the
+    view straight down or straight up, so the view never rolls over."""
     out = np.asarray(rig, np.float64).reshape(4, 4).copy()
-    t = np.asarray(move.translate if move.translate is not None else (0, 0, 0), np.float64).reshape(3)
+    head = None if head is None else np.asarray(head, np.float64).reshape(4, 4)
+    if move.place is not None and head is not None:
+        place = np.asarray(move.place, np.float64).reshape(4, 4)
+        out = place @ np.linalg.inv(head) @ out  # the same hmd head, now at ``place``
+        head = place
+    if move.pivot is not None:
+        pivot = np.asarray(move.pivot, np.float64).reshape(3).copy()
+    elif head is not None:
+        pivot = head[:3, 3].copy()
+    elif pivot is not None:
+        pivot = np.asarray(pivot, np.float64).reshape(3).copy()
+    else:
+        pivot = out[:3, 3].copy()
     yaw = math.radians(move.yaw or 0.0)
     if yaw:
-        r = np.eye(4)
-        c, s = math.cos(yaw), math.sin(yaw)
-        r[:2, :2] = [[c, -s], [s, c]]
-        pivot = out[:3, 3].copy() if pivot is None else np.asarray(pivot, np.float64).reshape(3).copy()
-        out[:3, 3] -= pivot
+        r = _about(pivot, _axis_angle((0, 0, 1), yaw))
         out = r @ out
-        out[:3, 3] += pivot
+        head = None if head is None else r @ head
+    if move.pitch and head is not None:
+        fwd = -head[:3, 2]
+        now = math.asin(max(-1.0, min(1.0, float(fwd[2]))))
+        want = max(-math.pi / 2, min(math.pi / 2, now + math.radians(move.pitch)))
+        if want != now:
+            r = _about(pivot, _axis_angle(head[:3, 0], want - now))
+            out = r @ out
+    t = np.asarray(move.translate if move.translate is not None else (0, 0, 0), np.float64).reshape(3)
     out[:3, 3] += t
     if move.reset:
         out = np.eye(4)
@@ -176,7 +211,9 @@ class Viewer:
         return self.head
 
     def navigate(self, move: M.RigMove) -> None:
-        self.rig = rig_navigate(self.rig, move, pivot=self.head[:3, 3])
+        old_rig = self.rig
+        self.rig = rig_navigate(self.rig, move, pivot=self.head[:3, 3], head=self.head)
+        self.head = self.rig @ np.linalg.inv(old_rig) @ self.head  # moves in one frame compose
 
     def ray(self, ray) -> list[float]:
         return rig_ray(self.rig, ray)

@@ -3,12 +3,15 @@
 Every backend has the same small surface, used only by the render loop:
 ``wait_poses() -> FramePose`` (blocks until the next vsync: this is the loop's only wait),
 ``eye_to_head(eye)``, ``projection(eye)``, ``tangents(eye)``, ``hidden_mesh(eye)``,
-``submit(pipeline)``, ``poll_input()``; the simulated one also takes ``set_pose`` and
-``play_path``. Backends:
+``submit(pipeline)``, ``poll_input()``, ``size`` (per-eye pixels; a window's follows its resizes)
+and ``eye_count`` (2, or 1 for the desktop's mono view); the simulated and desktop ones also
+take ``set_pose`` and ``play_path``. Backends:
 
 * ``simulated`` -- headless (EGL), the HTC Vive's optics and 90 Hz clock, scripted or replayed heads;
 * ``openvr``    -- a real headset through pyopenvr (SteamVR must be running);
-* ``desktop``   -- a window with mouse and keyboard, where a display and glfw exist.
+* ``desktop``   -- a desktop viewer: one perspective camera in a resizable window, mouse and
+  keyboard navigation, where a display and glfw exist;
+* ``desktop-stereo`` -- the simulated Vive's two eyes side by side in a window (checking stereo).
 
 :func:`probe` says in one sentence why a backend cannot run here (the launcher checks it before
 starting anything, so ``pcvr run --hmd openvr`` without a headset fails at once and clearly).
@@ -23,7 +26,8 @@ import numpy as np
 
 from protocol import exit_codes
 
-KINDS = ("simulated", "openvr", "desktop")
+KINDS = ("simulated", "openvr", "desktop", "desktop-stereo")
+DESKTOP_KINDS = ("desktop", "desktop-stereo")
 
 
 class HMDUnavailable(RuntimeError):
@@ -47,7 +51,7 @@ def probe(kind: str) -> str | None:
         from services.render.hmd.openvr_hmd import probe as p
 
         return p()
-    if kind == "desktop":
+    if kind in DESKTOP_KINDS:
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             return "the desktop HMD needs a display (no DISPLAY or WAYLAND_DISPLAY here); use --hmd simulated."
         try:
@@ -58,7 +62,15 @@ def probe(kind: str) -> str | None:
     return f"unknown HMD {kind!r}; choose one of {', '.join(KINDS)}."
 
 
-def open_hmd(kind: str, *, scale: float, scene: dict, path: str | None = None, speed: float = 1.0):
+def open_hmd(
+    kind: str,
+    *,
+    scale: float,
+    scene: dict,
+    path: str | None = None,
+    speed: float = 1.0,
+    window: tuple[int, int] | None = None,
+):
     why = probe(kind)
     if why:
         raise HMDUnavailable(why)
@@ -70,6 +82,10 @@ def open_hmd(kind: str, *, scale: float, scene: dict, path: str | None = None, s
         from services.render.hmd.openvr_hmd import OpenVRHMD
 
         return OpenVRHMD(scale=scale)
-    from services.render.hmd.desktop import DesktopHMD
+    if kind == "desktop-stereo":
+        from services.render.hmd.desktop_stereo import DesktopStereoHMD
 
-    return DesktopHMD(scale=scale, scene=scene)
+        return DesktopStereoHMD(scale=scale, scene=scene)
+    from services.render.hmd.desktop import WINDOW, DesktopHMD
+
+    return DesktopHMD(scene=scene, window=tuple(window or WINDOW), path=path, speed=speed)

@@ -161,6 +161,7 @@ def pointer_rays(poses, is_controller) -> tuple:
 
 class OpenVRHMD:
     kind = "openvr"
+    eye_count = 2
 
     def __init__(self, *, scale: float):
         import openvr

@@ -23,6 +23,8 @@ from services.render.hmd.optics import VIVE, eye_offset, head_matrix, hidden_are
 
 class SimulatedHMD:
     kind = "simulated"
+    eye_count = 2
+    has_window = False  # the desktop backends show a window (and the heads-up display in it)
 
     def __init__(self, *, scale: float, scene: dict, path: str | None = None, speed: float = 1.0, optics=VIVE):
         self.optics = optics

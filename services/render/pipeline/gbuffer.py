@@ -2,7 +2,7 @@
 
 Both eyes share one double-width image (left half eye 0): single-pass stereo needs it, and the
 two-pass path then differs only in its viewport/scissor, so every later pass runs once for both
-eyes. Always: colour (RGBA8, opaque: the background is colors.BACKGROUND, told apart by depth 0)
+eyes. A mono view (the desktop's) has an image one eye wide: no pass touches a second half. Always: colour (RGBA8, opaque: the background is colors.BACKGROUND, told apart by depth 0)
 and float depth (reverse-Z, 32F). MSAA adds multisampled colour+depth for the point pass,
 resolved into the g-buffer. The compute point path adds a uint depth-word and an RGBA8 colour
 buffer, resolved into the g-buffer the same way. Any post pass adds two
@@ -25,11 +25,12 @@ def _nearest(tex: moderngl.Texture) -> moderngl.Texture:
 
 
 class GBuffer:
-    def __init__(self, ctx: moderngl.Context, eye_size: tuple[int, int], opts: Options):
+    def __init__(self, ctx: moderngl.Context, eye_size: tuple[int, int], opts: Options, eyes: int = 2):
         self.ctx = ctx
         self.eye_size = (int(eye_size[0]), int(eye_size[1]))
+        self.eyes = int(eyes)
         w, h = self.eye_size
-        self.size = (2 * w, h)
+        self.size = (self.eyes * w, h)
         self.msaa = opts.msaa
         self.has_post = bool(opts.post_chain)
         self.has_fill_depth = opts.fill
@@ -54,13 +55,14 @@ class GBuffer:
             px = self.size[0] * self.size[1]
             self.cs_depth = self._own(ctx.buffer(bytes(px * 4)))  # zeros; resolve keeps it cleared
             self.cs_color = self._own(ctx.buffer(reserve=px * 4))
-        self.eye_color = [self._tex(ctx.texture(self.eye_size, 4)) for _ in range(2)]
+        self.eye_color = [self._tex(ctx.texture(self.eye_size, 4)) for _ in range(self.eyes)]
         self.eye_fbo = [self._own(ctx.framebuffer([t])) for t in self.eye_color]
         self._fbos: dict[tuple, moderngl.Framebuffer] = {}
 
-    def matches(self, eye_size, opts: Options) -> bool:
+    def matches(self, eye_size, opts: Options, eyes: int = 2) -> bool:
         return (
             tuple(eye_size) == self.eye_size
+            and eyes == self.eyes
             and opts.msaa == self.msaa
             and bool(opts.post_chain) == self.has_post
             and opts.fill == self.has_fill_depth
@@ -84,7 +86,7 @@ class GBuffer:
     def nbytes(self) -> int:
         w, h = self.size
         px = w * h
-        total = px * 4 + px * 4 + px * 4  # colour, depth, the two eye images
+        total = px * 4 + px * 4 + px * 4  # colour, depth, the eye images
         total += self.msaa * px * 8  # multisampled colour + depth
         total += len(self.ping) * px * 4 + len(self.ping_depth) * px * 4
         total += (px * 8) if self.cs_depth is not None else 0

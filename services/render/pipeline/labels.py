@@ -81,12 +81,13 @@ def _quad(x0, y0, x1, y1, u0, v0, u1, v1, rgba) -> np.ndarray:
     )
 
 
-def layout(text: str, atlas: GlyphAtlas) -> np.ndarray:
+def layout(text: str, atlas: GlyphAtlas, centred: bool = True) -> np.ndarray:
     """(6 * (1 + glyphs), 8) vertices of one label relative to its anchor (0, 0): the backdrop,
-    then a quad per character, centred horizontally above the anchor."""
+    then a quad per character, centred horizontally above the anchor (``centred``), or with the
+    backdrop's lower left corner on it."""
     h, w = atlas.image.shape
     tw = atlas.width(text)
-    left, bottom = -round(tw / 2), LIFT_PX
+    left, bottom = (-round(tw / 2), LIFT_PX) if centred else (PAD_PX, 0)
     top = bottom + atlas.line_h + 2 * PAD_PX
     out = [_quad(left - PAD_PX, bottom, left + math.ceil(tw) + PAD_PX, top, -1.0, 0.0, -1.0, 0.0, BACKDROP_COLOR)]
     pen = float(left)

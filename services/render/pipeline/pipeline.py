@@ -3,7 +3,8 @@
 Frame order (paper Fig. 2 / DESIGN "Rendering"): clear (reverse-Z: depth 0, colour the opaque
 ``colors.BACKGROUND``) -> hidden-area mask (black) at depth 1.0 -> all nodes of a cloud in one
 glMultiDrawArraysIndirect per pass (two passes, or one instanced single-pass-stereo pass) -> MSAA resolve -> post chain ->
-measuring overlay (markers, lines; config ``overlay``) -> per-eye present (a copy).
+measuring overlay (markers, lines; config ``overlay``) -> heads-up display (the desktop view's) ->
+per-eye present (a copy). A mono view (one eye) draws an image one eye wide.
 The Python cost per frame is a constant number of GL calls per cloud plus the vectorised
 :func:`frame.build_frame`; nothing waits for the GPU. The pipeline keeps the order and the
 frame's bookkeeping; each step is an object that owns its own GL state: the node store
@@ -26,6 +27,7 @@ from .colors import BACKGROUND
 from .frame import build_frame
 from .gbuffer import GBuffer
 from .hidden_area import HiddenAreaMask
+from .hud import Hud
 from .node_store import NodeStore
 from .overlay import OverlayPass
 from .passes import Passes
@@ -70,13 +72,16 @@ class PointPipeline:
         config: Mapping,
         capacity_points: int,
         max_nodes: int = 1 << 16,
+        eyes: int = 2,
     ):
         gl.require(ctx)
         self.ctx = ctx
         self.eye_size = (int(eye_size[0]), int(eye_size[1]))
+        self.eyes = int(eyes)  # 2, or 1 for a mono view; a frame with another count reallocates
         self.programs = ProgramCache(ctx)
         self.passes = Passes(ctx, self.programs)
         self.overlay = OverlayPass(ctx, self.programs)
+        self.hud = Hud(ctx, self.programs)
         self.store = NodeStore(ctx, capacity_points, max_nodes)
         self.hidden_area = HiddenAreaMask(ctx, self.programs)
         self.point_pass = PointPass(ctx, self.programs, self.store, self.eye_size, max_nodes)
@@ -94,12 +99,22 @@ class PointPipeline:
         o = options_from(config)
         self.opts = o
         self.point_pass.configure(o)
-        if self.gbuf is None or not self.gbuf.matches(self.eye_size, o):
-            if self.gbuf is not None:
-                self.gbuf.release()
-            self.gbuf = GBuffer(self.ctx, self.eye_size, o)
+        self._targets()
         self.notes = notes_for(o)
         return list(self.notes)
+
+    def resize(self, eye_size: tuple[int, int], eyes: int | None = None) -> None:
+        """Draw at a new per-eye size (a resized window) and eye count from the next frame on."""
+        self.eye_size = (int(eye_size[0]), int(eye_size[1]))
+        self.eyes = self.eyes if eyes is None else int(eyes)
+        self.point_pass.eye_size = self.eye_size
+        self._targets()
+
+    def _targets(self) -> None:
+        if self.gbuf is None or not self.gbuf.matches(self.eye_size, self.opts, self.eyes):
+            if self.gbuf is not None:
+                self.gbuf.release()
+            self.gbuf = GBuffer(self.ctx, self.eye_size, self.opts, self.eyes)
 
     # -- node storage ------------------------------------------------------------------------
     def upload(
@@ -150,6 +165,10 @@ class PointPipeline:
         per segment; see :mod:`overlay`."""
         self.overlay.set(points, segments, point_colors, segment_colors, labels)
 
+    def set_hud(self, lines) -> None:
+        """The heads-up display's lines from the next frame on (none: no display); see :mod:`hud`."""
+        self.hud.set(lines)
+
     def set_pointers(self, rays) -> None:
         """Controller pointer rays for the next frame: (origin xyz, direction xyz) each, float64
         scene coordinates; see :meth:`overlay.OverlayPass.set_pointers`."""
@@ -167,8 +186,10 @@ class PointPipeline:
         ``nodes``. Nothing here waits for the GPU.
         """
         t_start, c_start = time.perf_counter(), time.thread_time()
-        ctx, o, gb = self.ctx, self.opts, self.gbuf
         n_eyes = len(eyes)
+        if n_eyes != self.eyes:
+            self.resize(self.eye_size, n_eyes)
+        ctx, o, gb = self.ctx, self.opts, self.gbuf
         dl = NodeDraws.of(draws)
         sps = o.single_pass_stereo and n_eyes == 2 and o.point_path != "compute"
         fr = build_frame(
@@ -209,6 +230,8 @@ class PointPipeline:
         final = self.passes.post(gb, o, [np.asarray(e.proj) for e in eyes], near)
         if o.overlay and len(self.overlay):
             self.overlay.draw(gb.target(final), gb.depth, eyes, self.eye_size)
+        if len(self.hud):
+            self.hud.draw(gb.target(final), self.eye_size, n_eyes)
         self.passes.present(gb, final, n_eyes)
         q.mglo.end()
         gpu_ms = None
@@ -251,11 +274,12 @@ class PointPipeline:
     def read_depth(self, eye: int) -> np.ndarray:
         """HxW float32 reverse-Z depth of the g-buffer for ``eye`` (0 = background), row 0 = top."""
         w, h = self.eye_size
-        raw = np.frombuffer(self.gbuf.depth.read(), np.float32).reshape(h, 2 * w)
+        raw = np.frombuffer(self.gbuf.depth.read(), np.float32).reshape(h, self.gbuf.eyes * w)
         return raw[::-1, eye * w : (eye + 1) * w].copy()
 
     def release(self) -> None:
         self.overlay.release()
+        self.hud.release()
         self.passes.release()
         self.hidden_area.release()
         if self.gbuf is not None:
