@@ -10,7 +10,7 @@ few times a second, so it can be read and the pipeline lays it out again only th
 from __future__ import annotations
 
 from protocol.crs import crs_unit, unit_symbol
-from protocol.dataset import open_dataset
+from protocol.dataset import DatasetError, open_dataset
 
 REFRESH_S = 0.25
 
@@ -20,7 +20,7 @@ def dataset_unit(paths) -> str:
     for path in paths:
         try:
             meta = open_dataset(path).meta
-        except (OSError, ValueError):
+        except (OSError, ValueError, DatasetError):
             continue
         name = crs_unit(meta.crs_wkt, meta.crs_geotiff_keys)["name"]
         return unit_symbol(name) or "no CRS"

@@ -70,3 +70,43 @@ def test_grip_turns_drags_and_trackpad_into_transforms():
     assert a.args == {"scale": pytest.approx(0.8)}
     (a,) = map_event(ev("t"), defaults(), 1.0)
     assert a.name == "teleport"
+
+
+def test_the_desktop_views_mouse_flight_and_view_keys_become_navigation():
+    from services.interaction.bindings import NAVIGATION
+
+    cfg = defaults()
+    (a,) = map_event(M.InputEvent("mouse", "button", "orbit", [1.0, 10.0, 20.0]), cfg, 1.0)
+    assert a == Intent("drag", {"what": "orbit", "held": True, "x": 10.0, "y": 20.0})
+    (a,) = map_event(M.InputEvent("mouse", "button", "pan", [0.0, 11.0, 21.0]), cfg, 1.0)
+    assert a == Intent("drag", {"what": "pan", "held": False, "x": 11.0, "y": 21.0})  # the release counts
+    (a,) = map_event(M.InputEvent("mouse", "drag", "pan", [3.0, -4.0, 13.0, 17.0]), cfg, 1.0)
+    assert a == Intent("pan", {"dx": 3.0, "dy": -4.0, "x": 13.0, "y": 17.0})
+    (a,) = map_event(M.InputEvent("mouse", "scroll", "zoom", [-2.0, 5.0, 6.0]), cfg, 1.0)
+    assert a == Intent("zoom", {"steps": -2.0, "x": 5.0, "y": 6.0})
+    (a,) = map_event(M.InputEvent("mouse", "click", "pick", [5.0, 6.0]), cfg, 1.0)
+    assert a == Intent("pick", {"source": "mouse", "cursor": [5.0, 6.0]})
+    (a,) = map_event(M.InputEvent("keyboard", "fly", "move", [1.0, 1.0, 0.0, 0.011]), cfg, 1.0)
+    assert a == Intent("fly", {"move": [1.0, 1.0, 0.0], "seconds": 0.011})
+    assert [map_event(ev(k), cfg, 1.0)[0].name for k in ("z", "home", "u")] == ["fit", "fit", "top"]
+    assert {"drag", "pan", "zoom", "fly", "fit", "top", "orbit"} <= set(NAVIGATION)
+    (a,) = map_event(ev("f1"), cfg, 1.0)
+    assert a == M.ConfigChange({"hud": not cfg["hud"]})
+    assert map_event(M.InputEvent("mouse", "drag", "orbit", [1.0]), cfg, 1.0) == []  # too short: nothing
+
+
+def test_the_desktop_bindings_are_in_the_help_and_the_readme():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from services.interaction.bindings import DESKTOP_HELP
+
+    root = Path(__file__).resolve().parents[3]
+    readme = (root / "README.md").read_text()
+    out = subprocess.run(
+        [sys.executable, "-m", "services.launcher.cli", "run", "--help"], cwd=root, capture_output=True, text=True
+    ).stdout
+    for line in DESKTOP_HELP.splitlines():
+        assert line in out, f"pcvr run --help lacks {line!r}"
+        assert line in readme, f"README lacks {line!r}"

@@ -18,6 +18,7 @@ class BareRenderer:
     """A PointRenderer without an overlay pass (like the simple pass)."""
 
     name = "fake"
+    eye_size = (1, 1)
 
     def __init__(self):
         self.overlays, self.pointers, self.models = [], [], []
@@ -39,6 +40,9 @@ class BareRenderer:
 
     def eye_projection(self, tangents, gl_projection):
         return gl_projection
+
+    def resize(self, eye_size, eyes=None):
+        self.eye_size = tuple(eye_size)
 
     def render(self, eyes, draws):
         return {}

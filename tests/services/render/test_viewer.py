@@ -1,6 +1,7 @@
 """The viewer's place: eye matrices, rig navigation, the view file that survives a restart."""
 
 import numpy as np
+import pytest
 
 from protocol import messages as M
 from services.render.hmd.optics import head_matrix
@@ -63,3 +64,31 @@ def test_the_view_survives_a_restart_through_the_run_dir(tmp_path):
     (tmp_path / "render_view.json").write_text("{not json")
     rig_d, path = restore_view(tmp_path, SimulatedHMD(scale=0.1, scene=scene))
     assert path is None and np.allclose(rig_d, np.eye(4))
+
+
+def test_pitch_about_a_pivot_place_and_their_order():
+    from services.render.hmd.optics import look_at_angles
+
+    eye, pivot = np.array([0.0, -10.0, 5.0]), np.array([0.0, 0.0, 0.0])
+    hmd_head = head_matrix(eye, *look_at_angles(eye, pivot))
+    rig = rig_navigate(np.eye(4), M.RigMove(translate=[1.0, 2.0, 0.0]))  # any rig under it
+    head = rig @ hmd_head
+    p = pivot + [1.0, 2.0, 0.0]
+    tilted = rig_navigate(rig, M.RigMove(pitch=-20.0, pivot=p.tolist()), head=head) @ hmd_head
+    assert np.isclose(np.linalg.norm(tilted[:3, 3] - p), np.linalg.norm(head[:3, 3] - p))
+    f0, f1 = -head[:3, 2], -tilted[:3, 2]
+    assert np.isclose(np.degrees(np.arcsin(f1[2]) - np.arcsin(f0[2])), -20.0)
+    assert np.allclose(np.cross(f1, (p - tilted[:3, 3]) / np.linalg.norm(p - tilted[:3, 3])), 0, atol=1e-12)
+    assert np.allclose(tilted[:3, 0], head[:3, 0])  # about the head's right axis: no roll
+    # place: the head lands exactly there, whatever the rig and the hmd head were
+    target = head_matrix([100.0, 50.0, 30.0], 45.0, -60.0)
+    placed = rig_navigate(rig, M.RigMove(place=target.ravel().tolist()), head=head)
+    assert np.allclose(placed @ hmd_head, target)
+    # place, then a yaw about the placed head, then a translation
+    m = M.RigMove(place=target.ravel().tolist(), yaw=90.0, translate=[0.0, 0.0, 1.0])
+    both = rig_navigate(rig, m, head=head) @ hmd_head
+    assert np.allclose(both[:3, 3], target[:3, 3] + [0, 0, 1])
+    with pytest.raises(ValueError, match="place"):
+        M.RigMove(place=[1.0] * 15).check()
+    with pytest.raises(ValueError, match="pivot"):
+        M.RigMove(pivot=[0.0, float("nan"), 0.0]).check()

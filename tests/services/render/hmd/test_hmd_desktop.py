@@ -1,4 +1,4 @@
-"""The desktop backend on a real X display: Xvfb, started here, and glfw's own libglfw.
+"""The side-by-side stereo desktop backend (``--hmd desktop-stereo``) on a real X display: Xvfb, started here, and glfw's own libglfw.
 
 No test is skipped: without ``Xvfb`` on PATH (Debian: ``apt-get install -y xvfb``) or the ``glfw``
 package (``pip install glfw``) these tests fail with one sentence saying what to install. The
@@ -7,7 +7,8 @@ window's OpenGL 4.5 context is Mesa's llvmpipe through GLX, as a desktop without
 What is checked: ``probe`` accepts the display; the window shows the left eye's texture in its
 left half and the right eye's in its right half (read back at the moment of the swap); keys,
 Esc and closing the window become the input events interaction maps to actions; and a whole
-``pcvr run --hmd desktop`` renders in the window's context, answers the API and stops cleanly.
+``pcvr run --hmd desktop-stereo`` renders in the window's context, answers the API and stops
+cleanly. The mono desktop view (``--hmd desktop``) is tested in :mod:`test_desktop_view`.
 """
 
 from __future__ import annotations
@@ -76,8 +77,8 @@ def desktop(display, monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     from services.render.hmd import open_hmd, probe
 
-    assert probe("desktop") is None
-    hmd = open_hmd("desktop", scale=0.1, scene=SCENE)
+    assert probe("desktop-stereo") is None
+    hmd = open_hmd("desktop-stereo", scale=0.1, scene=SCENE)
     try:
         yield hmd
     finally:
@@ -154,6 +155,8 @@ def test_keys_escape_and_closing_the_window_become_input(desktop):
     actions = [map_event(M.InputEvent(*e), {}, 1.0) for e in events]
     assert isinstance(actions[0][0], M.ShutdownAsked)
     assert map_event(M.InputEvent("keyboard", "key", "w", [1.0]), {}, 2.0)[0] == M.RigMove(translate=[0, 2.0, 0])
+    hmd._on_key(hmd.window, glfw.KEY_LEFT, glfw.get_key_scancode(glfw.KEY_LEFT), glfw.PRESS, 0)  # named
+    assert hmd.poll_input() == [("keyboard", "key", "left", [1.0])]
 
 
 def test_probe_refuses_without_a_display(monkeypatch):
@@ -181,7 +184,7 @@ def test_whole_run_on_the_desktop_hmd(display, tmp_path):
             "run",
             str(ds),
             "--hmd",
-            "desktop",
+            "desktop-stereo",
             "--scale",
             "0.1",
             "--quiet",
@@ -204,7 +207,7 @@ def test_whole_run_on_the_desktop_hmd(display, tmp_path):
             assert proc.poll() is None, "the launcher exited"
             time.sleep(0.3)
         st = c.status()
-        assert st.hmd == "desktop" and st.frames >= 10, st.frames
+        assert st.hmd == "desktop-stereo" and st.frames >= 10, st.frames
         assert st.services["render"]["ready"] and st.services["render"]["restarts"] == 0
         png = c.screenshot("left")
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
@@ -216,7 +219,7 @@ def test_whole_run_on_the_desktop_hmd(display, tmp_path):
             proc.wait()
     assert shm.segments(f"pcvr_{proc.pid}_") == []
     log = (Path(info.run_dir) / "pcvr.log").read_text()
-    assert "desktop HMD" in log and "shutdown asked for" in log
+    assert "desktop-stereo HMD, 2 eyes of 108x120" in log and "shutdown asked for" in log
 
 
 def test_a_display_that_does_not_answer_is_one_sentence_and_no_restarts(tmp_path):

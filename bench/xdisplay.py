@@ -1,5 +1,5 @@
-"""A real X display for the desktop backends' tests: Xvfb started here, and what a user does to
-a window through the X server itself (libX11 and the XTEST extension, by ctypes): find the
+"""A real X display for the desktop view's tests and benchmark: Xvfb started here, and what a user
+does to a window through the X server itself (libX11 and the XTEST extension, by ctypes): find the
 window, read back its pixels as the server holds them, move the pointer, press buttons and keys.
 
 Why through the server: the window's pixels read back this way are what is on the screen (what
@@ -17,17 +17,20 @@ import subprocess
 import time
 
 import numpy as np
-import pytest
+
+
+class XError(RuntimeError):
+    """No X display to work with (one sentence: what is missing)."""
 
 
 def start_xvfb(size: str = "1600x1000x24") -> tuple[subprocess.Popen, str]:
     xvfb = shutil.which("Xvfb")
     if xvfb is None:
-        pytest.fail("Xvfb is not installed (Debian: apt-get install -y xvfb); the desktop HMD tests need it.")
+        raise XError("Xvfb is not installed (Debian: apt-get install -y xvfb); the desktop HMD tests need it.")
     try:
         import glfw  # noqa: F401
     except ImportError:
-        pytest.fail("the glfw package is not installed (pip install glfw); the desktop HMD tests need it.")
+        raise XError("the glfw package is not installed (pip install glfw); the desktop HMD tests need it.") from None
     r, w = os.pipe()  # -noreset: the server stays up between clients (each test opens its own)
     proc = subprocess.Popen(
         [xvfb, "-displayfd", str(w), "-screen", "0", size, "-nolisten", "tcp", "-noreset"],
@@ -49,7 +52,7 @@ def start_xvfb(size: str = "1600x1000x24") -> tuple[subprocess.Popen, str]:
     if not number.strip().isdigit():
         proc.kill()
         why = proc.stderr.read().decode(errors="replace")[-500:] if proc.poll() is not None else "no display number"
-        pytest.fail(f"Xvfb did not start: {why}")
+        raise XError(f"Xvfb did not start: {why}")
     return proc, f":{number.strip().decode()}"
 
 
@@ -99,13 +102,14 @@ class XDisplay:
         x.XStringToKeysym.restype = ctypes.c_ulong
         x.XStringToKeysym.argtypes = [ctypes.c_char_p]
         x.XCloseDisplay.argtypes = [ctypes.c_void_p]
+        x.XResizeWindow.argtypes = [ctypes.c_void_p, ctypes.c_ulong, ctypes.c_uint, ctypes.c_uint]
         t = self.xtst
         t.XTestFakeMotionEvent.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_ulong]
         t.XTestFakeButtonEvent.argtypes = [ctypes.c_void_p, ctypes.c_uint, ctypes.c_int, ctypes.c_ulong]
         t.XTestFakeKeyEvent.argtypes = [ctypes.c_void_p, ctypes.c_uint, ctypes.c_int, ctypes.c_ulong]
         self.dpy = x.XOpenDisplay(display.encode())
         if not self.dpy:
-            pytest.fail(f"cannot open X display {display}")
+            raise XError(f"cannot open X display {display}")
 
     def close(self) -> None:
         self.x11.XCloseDisplay(self.dpy)
@@ -127,7 +131,7 @@ class XDisplay:
                     "height": num["Height"],
                 }
             if time.monotonic() > deadline:
-                pytest.fail(f"no window named {title!r} on {self.name}")
+                raise XError(f"no window named {title!r} on {self.name}")
             time.sleep(0.2)
 
     def grab(self, window_id: int, width: int, height: int) -> np.ndarray:
@@ -135,12 +139,17 @@ class XDisplay:
         self.x11.XSync(self.dpy, 0)
         img = self.x11.XGetImage(self.dpy, window_id, 0, 0, width, height, 0xFFFFFFFF, self.ZPIXMAP)
         if not img:
-            pytest.fail("XGetImage returned nothing")
+            raise XError("XGetImage returned nothing")
         im = img.contents
         assert im.bits_per_pixel == 32, im.bits_per_pixel
         raw = ctypes.string_at(im.data, im.bytes_per_line * im.height)
         a = np.frombuffer(raw, np.uint8).reshape(im.height, im.bytes_per_line // 4, 4)[:, : im.width]
         return a[:, :, 2::-1].copy()  # BGRX -> RGB
+
+    def resize(self, window_id: int, width: int, height: int) -> None:
+        """What a window manager does when the user drags the window's corner."""
+        self.x11.XResizeWindow(self.dpy, window_id, int(width), int(height))
+        self.x11.XFlush(self.dpy)
 
     def move(self, x: int, y: int) -> None:
         self.xtst.XTestFakeMotionEvent(self.dpy, -1, int(x), int(y), 0)
