@@ -4,8 +4,9 @@ Starts Xvfb (:mod:`bench.xdisplay`), runs ``pcvr run DATASET... --hmd desktop --
 each ``--window`` (1280x800, and a quarter of its pixels as the baseline measured in the same
 run), fits everything in view (the ``z`` key, sent through the API) and measures render's frame
 times from its ``frame_stats`` in four phases: every point drawn (dynamic budget off, the budget
-above the data's size) with the heads-up display on, the same with it off, a fixed lower
-``--budget``, and the dynamic budget holding ``--target-fps``. The window is Mesa's llvmpipe
+above the data's size) with the heads-up display on, the same with it off, the same with
+eye-dome lighting off (the default's one post pass), a fixed lower ``--budget``, and the dynamic
+budget holding ``--target-fps``. The window is Mesa's llvmpipe
 through GLX, as on a desktop without a GPU. With ``--screenshots DIR`` it also writes the
 README's pictures of the first window, read back from the X server: the view orbited by a drag
 (``desktop_view.png``) and a measurement made by two double clicks in the top view
@@ -40,7 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--window", type=window_size, action="append", default=None, help="window sizes (default: 1280x800 640x400)"
     )
-    p.add_argument("--frames", type=int, default=40, help="frames summarised per phase")
+    p.add_argument("--frames", type=int, default=20, help="frames summarised per phase")
     p.add_argument("--budget", type=int, default=50_000, help="the fixed lower budget of the third phase")
     p.add_argument("--target-fps", type=float, default=15.0, help="what the dynamic budget holds in the last phase")
     p.add_argument("--screenshots", default=None, metavar="DIR", help="write the README's window pictures here")
@@ -58,7 +59,12 @@ def _wait_loaded(c, seconds: float = 90.0) -> None:
 
 
 def _phase(c, name: str, frames: int) -> dict:
-    st = c.stats(frames=frames)
+    """The next ``frames`` frames, summarised once they are drawn (a slow window takes its time)."""
+    start = c.status().frames
+    deadline = time.monotonic() + 600
+    while c.status().frames < start + frames and time.monotonic() < deadline:
+        time.sleep(0.5)
+    st = c.stats(frames=frames, past=True)
     return {
         "phase": name,
         "fps": st.fps,
@@ -151,6 +157,9 @@ def run_window(datasets, size, args, display: str, screenshots: Path | None) -> 
         c.config_set("hud", False)
         rows.append(dict(_phase(c, "all points, hud off", args.frames), window=label))
         c.config_set("hud", True)
+        c.config_set("edl", False)
+        rows.append(dict(_phase(c, "all points, edl off", args.frames), window=label))
+        c.config_set("edl", True)
         c.config_set("budget", args.budget)
         time.sleep(1.0)
         rows.append(dict(_phase(c, f"budget {args.budget:,}", args.frames), window=label))
