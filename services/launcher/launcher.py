@@ -58,6 +58,7 @@ class Launcher:
         *,
         hmd: str = "simulated",
         scale: float = 0.15,
+        window: tuple[int, int] = (1280, 800),
         path: str | None = None,
         speed: float = 1.0,
         memory: str | int = "256M",
@@ -90,6 +91,7 @@ class Launcher:
         memory_bytes = parse_size(memory)
         self.run_dir.mkdir(parents=True, mode=0o700)
         os.chmod(self.run_dir, 0o700)  # the key, the log and the ipc sockets: this user's alone
+        self._window = [int(window[0]), int(window[1])]
         try:
             self.guard = self._api_guard(key, key_file, addresses["api"])
             self._set_up(
@@ -147,6 +149,7 @@ class Launcher:
             hmd=hmd,
             options={
                 "scale": scale,
+                "window": self._window,
                 "path": path,
                 "speed": speed,
                 "memory": memory_bytes,
