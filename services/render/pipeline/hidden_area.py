@@ -14,7 +14,7 @@ import numpy as np
 class HiddenAreaMask:
     def __init__(self, ctx: moderngl.Context, programs):
         self.ctx = ctx
-        self.prog = programs.post("hidden_mesh")
+        self.programs = programs
         self._bufs: dict[int, tuple[bytes, moderngl.Buffer, moderngl.VertexArray]] = {}
 
     def draw(self, eyes, target, halves) -> None:
@@ -32,7 +32,8 @@ class HiddenAreaMask:
                     cached[2].release()
                     cached[1].release()
                 buf = ctx.buffer(raw)
-                cached = self._bufs[e] = (raw, buf, ctx.vertex_array(self.prog, [(buf, "2f", "in_pos")]))
+                prog = self.programs.post("hidden_mesh")  # compiled with the first mesh: off costs nothing
+                cached = self._bufs[e] = (raw, buf, ctx.vertex_array(prog, [(buf, "2f", "in_pos")]))
             target.viewport = halves[e]
             cached[2].render(moderngl.TRIANGLES)
 

@@ -40,8 +40,7 @@ _STRIDE = 7 * 4  # vec3 position + vec4 colour, float32
 class OverlayPass:
     def __init__(self, ctx: moderngl.Context, programs):
         self.ctx = ctx
-        self.marker_prog = programs.get("overlay", {"MARKER": True})
-        self.line_prog = programs.get("overlay", {})
+        self.programs = programs
         self.points = np.zeros((0, 3), np.float64)  # scene, float64
         self.segments = np.zeros((0, 2), np.int64)  # indices into points
         self.point_colors = np.zeros((0, 4), np.float32)
@@ -55,6 +54,16 @@ class OverlayPass:
 
     def __len__(self) -> int:
         return len(self.points) + len(self.pointers)
+
+    @property
+    def marker_prog(self) -> moderngl.Program:
+        """Compiled on the first frame with something to draw: an overlay that stays empty (or is
+        off) compiles nothing."""
+        return self.programs.get("overlay", {"MARKER": True})
+
+    @property
+    def line_prog(self) -> moderngl.Program:
+        return self.programs.get("overlay", {})
 
     def set_pointers(self, rays, length: float = POINTER_LENGTH) -> None:
         """Controller pointer rays, each (origin xyz, direction xyz) in scene coordinates (float64),
