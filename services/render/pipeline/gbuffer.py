@@ -12,10 +12,27 @@ targets. Each eye's final image gets its own texture for submission to the HMD.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import moderngl
 
 from .gl import depth32f
 from .programs import Options
+
+
+@dataclass(frozen=True)
+class GpuTarget:
+    """One GPU allocation of the g-buffer: which target it is and its bytes."""
+
+    name: str
+    nbytes: int
+
+
+def _texture(name: str, tex: moderngl.Texture, depth: bool = False) -> GpuTarget:
+    """Bytes of a texture as specified: depth textures are DEPTH_COMPONENT32F (:func:`gl.depth32f`)."""
+    w, h = tex.size
+    texel = 4 if depth else tex.components * int(tex.dtype[1:])
+    return GpuTarget(name, w * h * texel * max(tex.samples, 1))
 
 
 def _nearest(tex: moderngl.Texture) -> moderngl.Texture:
@@ -81,14 +98,21 @@ class GBuffer:
             fbo = self._fbos[key] = self._own(self.ctx.framebuffer([color] + ([depth] if depth is not None else [])))
         return fbo
 
+    def targets(self) -> list[GpuTarget]:
+        """Every image and buffer this g-buffer holds, named, with its bytes as allocated (so a
+        benchmark or a test sees what a combination of passes costs on the GPU)."""
+        out = [_texture("color", self.color), _texture("depth", self.depth, depth=True)]
+        if self.ms_fbo is not None:
+            out += [_texture("ms_color", self.ms_color), _texture("ms_depth", self.ms_depth, depth=True)]
+        out += [_texture(f"ping[{i}]", t) for i, t in enumerate(self.ping)]
+        out += [_texture(f"ping_depth[{i}]", t) for i, t in enumerate(self.ping_depth)]
+        if self.cs_depth is not None:
+            out += [GpuTarget("cs_depth", self.cs_depth.size), GpuTarget("cs_color", self.cs_color.size)]
+        out += [_texture(f"eye_color[{i}]", t) for i, t in enumerate(self.eye_color)]
+        return out
+
     def nbytes(self) -> int:
-        w, h = self.size
-        px = w * h
-        total = px * 4 + px * 4 + px * 4  # colour, depth, the two eye images
-        total += self.msaa * px * 8  # multisampled colour + depth
-        total += len(self.ping) * px * 4 + len(self.ping_depth) * px * 4
-        total += (px * 8) if self.cs_depth is not None else 0
-        return total
+        return sum(t.nbytes for t in self.targets())
 
     def _own(self, obj):
         self._owned.append(obj)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from protocol.dataset import open_dataset
-from protocol.point_layout import SlotLayout
+from protocol.dataset import COORDINATE_COLUMNS, open_dataset
+from protocol.point_layout import SCHEME_COLUMNS, SlotLayout
 from services.loader.service import write_node
 from services.loader.shm_pool import CACHED, FREE, PINNED, SlotTable
 
@@ -115,3 +115,28 @@ def test_dropped_counts_only_queued_nodes_the_new_request_no_longer_wants():
     assert ld.stats["dropped"] == 2 and list(ld.queue) == [(0, 3), (0, 5)]
     _request(ld, [3, 5], scheme="bogus")  # refused: the queue stays
     assert list(ld.queue) == [(0, 3), (0, 5)] and ld.stats["requests"] == 5
+
+
+@pytest.mark.parametrize("scheme", sorted(SCHEME_COLUMNS))
+def test_a_scheme_reads_exactly_its_columns(autzen, scheme):
+    """RGB reads no intensity, classification or GPS time: the loader's read of a node touches the
+    coordinates and the scheme's columns only, and no more bytes than those columns hold."""
+    seen = []
+    real = autzen.read_node
+
+    def recording(node, columns=None):
+        seen.append(real(node, columns))
+        return seen[-1]
+
+    autzen.read_node = recording
+    try:
+        node = int(np.argmax(autzen.nodes.own_count))
+        count, _, _, _ = write_node(autzen, node, scheme, memoryview(bytearray(20000 * 16 + 64)))
+    finally:
+        del autzen.read_node
+    (batch,) = seen
+    assert tuple(batch.schema.names) == COORDINATE_COLUMNS + SCHEME_COLUMNS[scheme]
+    width = sum(np.dtype(batch.schema.field(c).type.to_pandas_dtype()).itemsize for c in batch.schema.names)
+    touched = sum(b.size for col in batch.columns for b in col.buffers() if b is not None)
+    assert touched == count * width
+    assert {"intensity", "classification", "gps_time"} <= set(autzen.schema.names)  # there, and left unread
