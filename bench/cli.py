@@ -16,6 +16,7 @@ BENCHMARKS = {
     "render": "the paper's Tables 1 and 2: ms/frame per technique against a bare GL_POINTS floor",
     "quality": "the speed/accuracy trade of the point budget: frame time against image error on a real scan",
     "stability": "numerical stability: image and measure error against offset (0-1e8 m), reverse-Z depth ordering",
+    "requires": "only what a scene requires: bytes read per node per colour scheme, g-buffer targets per pass combination, shader variants and the frame cost of a disabled technique",
 }
 
 
