@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from protocol.camera import EYE_NEAR
 from services.lod.scene import clear_cache
 from services.lod.selection import select
 from services.lod.synthetic import stereo_eyes, terrain_nodes
@@ -312,6 +313,32 @@ def test_utm_scale_coordinates_select_as_at_the_origin():
         np.testing.assert_allclose(s.draw_priority[ib], a.draw_priority[ia], rtol=1e-6)
     sel = select(SelectionRequest((CloudView("t", utm),), e_utm, BIG, min_node_px=0.0, resident=all_nodes("t", utm)))
     assert _keys(sel) == set(np.flatnonzero(~outside_all(utm, np.eye(4), e_utm, origin=off)).tolist())
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e3])
+def test_a_scaled_cloud_seen_from_a_scaled_distance_selects_as_unscaled(terrain, scale):
+    """Scaled by its model matrix and seen by a head scaled alike (position, eye separation, near and
+    far planes): the same nodes, the same point sizes, the same priorities in the same order."""
+    for pose in POSES[:3]:
+        base = stereo_eyes(*pose)
+        eyes = stereo_eyes(
+            tuple(np.array(pose[0]) * scale), *pose[1:], ipd=0.064 * scale, near=EYE_NEAR * scale, far=5000.0 * scale
+        )
+        a = select(SelectionRequest((CloudView("t", terrain),), base, 3_000_000, resident=all_nodes("t", terrain)))
+        b = select(
+            SelectionRequest(
+                (CloudView("t", terrain, _model(scale)),), eyes, 3_000_000, resident=all_nodes("t", terrain)
+            )
+        )
+        assert len(a.draw) >= 8  # nodes to compare (8 looking down from 30 m, 301 otherwise)
+        assert sorted(b.draw_node.tolist()) == sorted(a.draw_node.tolist()), f"pose {pose}"
+        assert sorted(b.load_node.tolist()) == sorted(a.load_node.tolist())
+        ia, ib = np.argsort(a.draw_node), np.argsort(b.draw_node)
+        np.testing.assert_allclose(b.draw_point_size_px[ib], a.draw_point_size_px[ia], rtol=1e-9)
+        np.testing.assert_allclose(b.draw_priority[ib], a.draw_priority[ia], rtol=1e-9)
+        np.testing.assert_allclose(b.draw_distance[ib], a.draw_distance[ia] * scale, rtol=1e-9)
+        # front to back alike: the order differs only among nodes at the same distance
+        np.testing.assert_allclose(b.draw_distance, a.draw_distance * scale, rtol=1e-9)
 
 
 def test_the_same_request_gives_the_same_selection(terrain):
