@@ -14,8 +14,11 @@ Three questions, each answered from the real code paths:
 * **Shader variants compiled, and what a disabled technique costs per frame.** The programs a
   fresh pipeline has compiled after one frame, for the all-off default and for each technique
   on; then, for each technique, the frame time of a pipeline that had it on and turned it off
-  against a pipeline that never had it (same points, same eyes, frames interleaved, best of N),
-  and the bare GL_POINTS floor of the same points.
+  against a pipeline that never had it and a second one that never had it (the A/A spread: the
+  noise), same points, same eyes, frames interleaved in a shuffled order. The figure is the CPU
+  time of all the process's threads per glFinish'd frame (llvmpipe rasterises in them), best of N:
+  on a shared machine wall time mostly measures the queue. The bare GL_POINTS floor of the same
+  points beside it.
 
 Measures only; figures go into bench/RESULTS.md by hand.
 """
@@ -210,6 +213,7 @@ def disabled_cost(ctx, frames: int, scan: Path) -> dict:
     fns = {k: (lambda p=p: p.render(eyes, draws)) for k, p in runs.items()}
     fns["bare GL_POINTS floor"] = lambda: floor.render(eyes)
     wall = {k: [] for k in fns}
+    work = {k: [] for k in fns}
     for fn in fns.values():
         fn()
         ctx.finish()
@@ -219,24 +223,28 @@ def disabled_cost(ctx, frames: int, scan: Path) -> dict:
         rng.shuffle(order)  # no pipeline always follows the same one
         for k in order:
             fn = fns[k]
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             fn()
             ctx.finish()
             wall[k].append((time.perf_counter() - t) * 1e3)
+            work[k].append((time.process_time() - c) * 1e3)  # all threads: llvmpipe's work, not the queue
     for p in runs.values():
         p.release()
     floor.release()
-    best = {k: float(np.min(v)) for k, v in wall.items()}
-    median = {k: float(np.median(v)) for k, v in wall.items()}
+    best = {k: float(np.min(v)) for k, v in work.items()}
+    median = {k: float(np.median(v)) for k, v in work.items()}
+    best_wall = {k: float(np.min(v)) for k, v in wall.items()}
     for r in rows:
         r["off_ms"] = best[r["technique"]]
         r["off_median_ms"] = median[r["technique"]]
+        r["off_wall_ms"] = best_wall[r["technique"]]
     return {
         "points": points,
         "eye": EYE_SIZE,
         "base_variants": base_variants,
         "never_ms": best["never had it"],
         "never_median_ms": median["never had it"],
+        "never_wall_ms": best_wall["never had it"],
         "control_ms": best["never had it (2nd)"],
         "floor_ms": best["bare GL_POINTS floor"],
         "scan": Path(scan).name,
@@ -271,25 +279,28 @@ def main(args: argparse.Namespace) -> int:
         log(f"{'passes':>26} {'MiB':>7}  targets")
         for r in gt:
             log(f"{r['passes']:>26} {r['bytes'] / 2**20:>7.2f}  {', '.join(r['targets'])}")
-        log(f"\n(c) shader variants and the frame cost of a disabled technique ({Path(args.scan).name}, every node)")
+        log(
+            f"\n(c) shader variants and the frame cost of a disabled technique ({Path(args.scan).name}, every node; "
+            f"CPU ms of all threads per glFinish'd frame, best of {frames})"
+        )
         dc = disabled_cost(ctx, frames, Path(args.scan))
     finally:
         ctx.release()
     log(f"default (all off): {len(dc['base_variants'])} programs: {', '.join(dc['base_variants'])}")
     log(
-        f"{'technique':>20} {'variants on':>11} {'added when on':<44} {'off after on ms':>16} {'never had it ms':>16} {'diff':>7}"
+        f"{'technique':>20} {'variants on':>11} {'added when on':<44} {'off after on':>13} {'never had it':>13} {'diff':>7}"
     )
     for r in dc["rows"]:
         d = r["off_ms"] - dc["never_ms"]
         log(
             f"{r['technique']:>20} {len(r['variants_on']):>11} {', '.join(r['added_on']) or '-':<44} "
-            f"{r['off_ms']:>16.2f} {dc['never_ms']:>16.2f} {100 * d / dc['never_ms']:>+6.1f}%"
+            f"{r['off_ms']:>13.2f} {dc['never_ms']:>13.2f} {100 * d / dc['never_ms']:>+6.1f}%"
         )
     aa = dc["control_ms"] - dc["never_ms"]
     log(
-        f"{'A/A control':>20} {'':>11} {'(a second pipeline that never had any)':<44} {dc['control_ms']:>16.2f} {dc['never_ms']:>16.2f} {100 * aa / dc['never_ms']:>+6.1f}%"
+        f"{'A/A control':>20} {'':>11} {'(a second pipeline that never had any)':<44} {dc['control_ms']:>13.2f} {dc['never_ms']:>13.2f} {100 * aa / dc['never_ms']:>+6.1f}%"
     )
-    log(f"bare GL_POINTS floor of the same {dc['points']:,} points: {dc['floor_ms']:.2f} ms (best of {frames})")
+    log(f"bare GL_POINTS floor of the same {dc['points']:,} points: {dc['floor_ms']:.2f} ms")
     rgb = [r for r in bt if r["scheme"] == "rgb" and r["scan"] == scans[0]][0]
     none_ = next(r for r in gt if r["passes"] == "none")
     worst = max(abs(r["off_ms"] - dc["never_ms"]) / dc["never_ms"] for r in dc["rows"])
