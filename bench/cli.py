@@ -17,6 +17,7 @@ BENCHMARKS = {
     "quality": "the speed/accuracy trade of the point budget: frame time against image error on a real scan",
     "stability": "numerical stability: image and measure error against offset (0-1e8 m), reverse-Z depth ordering",
     "desktop": "frame times of the desktop view in a real window (Xvfb) at 1280x800, and its README screenshots",
+    "requires": "only what a scene requires: bytes read per node per colour scheme, g-buffer targets per pass combination, shader variants and the frame cost of a disabled technique",
 }
 
 

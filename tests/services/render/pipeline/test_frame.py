@@ -1,6 +1,6 @@
 """Per-frame assembly: float64 node-to-eye transforms, order, and a CPU cost flat in node count."""
 
-import time
+import sys
 
 import numpy as np
 import pytest
@@ -72,14 +72,12 @@ def test_clouds_grouped_keeping_order(gl_ctx):
     assert fr.draws[2, 0] == pytest.approx(1000.0 * 1.0, rel=1e-6)
 
 
-def test_cpu_time_flat_in_node_count(gl_ctx):
-    """build_frame at 5,000 nodes stays around a millisecond (numpy only, no per-node Python).
+def test_frame_preparation_runs_no_python_per_node(gl_ctx):
+    """build_frame at 5,000 nodes makes exactly the Python calls it makes at 50: the per-node work
+    is numpy's, so its cost stays flat in Python overhead (bench/render.py reports the time; a timed
+    assertion here would fail on a loaded machine, not on slow code)."""
 
-    The machine running the tests is shared, so: best of many runs, three attempts, and a bound
-    of twice the 1 ms target; bench/render.py reports the real figure.
-    """
-
-    def timing(n):
+    def calls(n):
         store = NodeStore(gl_ctx, capacity_points=n, max_nodes=n)
         rng = np.random.default_rng(0)
         pos = np.zeros((1, 3), np.float32)
@@ -90,20 +88,17 @@ def test_cpu_time_flat_in_node_count(gl_ctx):
         keys = np.argsort(np.linalg.norm(origins - (1, 2, 3), axis=1)).astype(np.int64)  # as lod sends
         sizes = np.ones(n, np.float32)
         P = [perspective(-1, 1, -1, 1, 0.1)] * 2
-        best = 1e9
-        for _ in range(40):
-            t = time.perf_counter()
+        build_frame(store, keys, sizes, [v, v], P, 1)  # warm: first-use caches
+        seen = []
+        sys.setprofile(lambda frame, event, arg: seen.append(event) if event in ("call", "c_call") else None)
+        try:
             build_frame(store, keys, sizes, [v, v], P, 1)
-            best = min(best, time.perf_counter() - t)
+        finally:
+            sys.setprofile(None)
         store.release()
-        return best * 1e3
+        return len(seen)
 
-    for attempt in range(3):
-        small, large = timing(50), timing(5000)
-        if large < 2.0 and large - small < 1.5:
-            break
-    assert large < 2.0, f"build_frame at 5000 nodes took {large:.2f} ms"
-    assert large - small < 1.5
+    assert calls(5000) == calls(50) > 0
 
 
 def test_attribute_words_pack_each_layout():
