@@ -12,6 +12,15 @@ median of 15 frames within 5 % of the target for a second), the frames that made
 slot, and the load average. llvmpipe cannot hold 90 Hz at any budget, so the target is one it
 can reach (``--target-fps``, default 22.5 = 90/4: a frame within it is shown every 4th vsync).
 Plot: frame time and budget against frame number, target band shaded (``--hold-plot``).
+
+Targets across the machine's range (``--hold --targets F ...``, instead of the two runs): one
+whole run on both real samples, driven only through the API as a user would. It measures an
+empty frame (``budget`` 1000: no root fits) and a full one (``budget`` ``--full-points``, 600k:
+both samples whole) with the dynamic budget off, then, with it on, sets ``target_fps`` so that the
+target frame time lies at each fraction F of the way from the empty to the full frame's time, lets
+it settle (``--settle``) and takes ``pcvr api stats --frames 90``: the median ``wall_ms`` against
+the target (goal: within 5 %), with ``status.frame`` (budget, floor, limit). Last, a target below
+the empty frame's time, which ``status.frame`` must report as out of reach (``budget_limit``).
 """
 
 from __future__ import annotations
@@ -60,6 +69,17 @@ def add_hold_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--scale", type=float, default=0.15, help="fraction of the Vive's 1080x1200 per eye")
     g.add_argument("--seconds", type=float, default=25.0, help="seconds before the step, and after it")
     g.add_argument("--step", default="msaa=4", help="KEY=VALUE set through the API half way (e.g. ssao=on)")
+    g.add_argument(
+        "--targets",
+        nargs="+",
+        type=float,
+        default=None,
+        metavar="F",
+        help="instead: targets at these fractions of the way from an empty frame's time to a full one's "
+        "(e.g. 0.1 0.25 0.5 0.75 0.9), on both samples by default",
+    )
+    g.add_argument("--full-points", type=int, default=600_000, help="--targets: the full frame's budget")
+    g.add_argument("--settle", type=float, default=10.0, help="--targets: seconds to settle at each target")
     g.add_argument("--hold-plot", default="bench/out/lod_hold.png", help="plot path ('' for none)")
     g.add_argument("--hold-out", default="bench/out/lod_hold.json", help="JSON results")
 
@@ -305,6 +325,9 @@ def _fmt_s(v) -> str:
 def main_hold(args: argparse.Namespace) -> int:
     import json
 
+    if args.targets:
+        return main_targets(args)
+
     from services.launcher.scene import ensure_dataset
 
     sources = args.datasets or [str(ROOT / "data" / "vol_total.laz")]
@@ -364,6 +387,190 @@ def main_hold(args: argparse.Namespace) -> int:
     print(
         f"noise ceiling (best fraction within 5 % any budget could give, fixed run before the step): "
         f"{f['before']['noise_ceiling'] * 100:.0f} %"
+    )
+    print(f"results: {out}" + (f"; plot: {plot}" if plot else ""))
+    return 0
+
+
+def _start_run(args, datasets: list[str], settings: dict):
+    """A whole run (``pcvr run``) in the background; (launcher process, run info, client)."""
+    import subprocess
+
+    from protocol.addresses import find_runs
+    from services.launcher.client import Client
+
+    base = Path(os.environ.get("PCVR_RUN_BASE") or f"/tmp/pcvr-bench-{os.getuid()}")
+    cmd = [sys.executable, "-m", "services.launcher.cli", "run", *datasets, "--scale", str(args.scale), "--quiet"]
+    cmd += ["--path", args.path, "--run-base", str(base)]
+    for k, v in settings.items():
+        cmd += ["--set", f"{k}={v}"]
+    launcher = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True)
+    deadline = time.monotonic() + 120
+    info = None
+    while info is None and time.monotonic() < deadline:
+        if launcher.poll() is not None:
+            raise RuntimeError(f"pcvr run exited with status {launcher.returncode}")
+        info = next((r for r in find_runs(base) if r.launcher_pid == launcher.pid and "render" in r.pids), None)
+        time.sleep(0.05)
+    if info is None:
+        stop_launcher(launcher)
+        raise RuntimeError("the run did not start")
+    return launcher, info, Client(info, timeout=60)
+
+
+def _median_wall(client, frames: int = 90) -> tuple[float, dict]:
+    """The median ``wall_ms`` of the next ``frames`` frames: waits for them, then ``stats --past``
+    (a slow frame rate outlasts the wait a plain ``stats`` grants)."""
+    first = client.stats(1, past=True).last_frame or 0
+    while (client.stats(1, past=True).last_frame or 0) < first + frames:
+        time.sleep(0.2)
+    reply = client.stats(frames, past=True)
+    return float(reply.wall_ms["p50"]), dict(reply.frame)
+
+
+def targets_figures(empty_ms: float, full_ms: float, rows: list[dict]) -> dict:
+    """The sweep's headline: worst and median |error| of the median frame time against the target."""
+    errors = [abs(r["error"]) for r in rows]
+    return {
+        "empty_ms": empty_ms,
+        "full_ms": full_ms,
+        "targets": len(rows),
+        "within_5pct": sum(e <= 0.05 for e in errors),
+        "worst_error": max(errors, default=float("nan")),
+        "median_error": float(np.median(errors)) if errors else float("nan"),
+    }
+
+
+def _targets_plot(path: str, empty_ms: float, full_ms: float, rows: list[dict]) -> str | None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 5), dpi=90)
+    t = np.array([r["target_ms"] for r in rows])
+    m = np.array([r["wall_p50"] for r in rows])
+    lim = [0, max(full_ms, m.max(initial=0)) * 1.15]
+    ax.fill_between(lim, [v * 0.95 for v in lim], [v * 1.05 for v in lim], color="g", alpha=0.2, label="target +-5 %")
+    ax.plot(lim, lim, color="g", lw=0.8)
+    ax.axvline(empty_ms, color="0.5", ls=":", label=f"empty frame {empty_ms:.1f} ms")
+    ax.axvline(full_ms, color="0.3", ls="--", label=f"full frame {full_ms:.1f} ms")
+    ax.plot(t, m, "o", color="tab:blue", label="median wall_ms of 90 frames")
+    for r in rows:
+        ax.annotate(
+            f"{r['budget'] / 1e3:.0f}k",
+            (r["target_ms"], r["wall_p50"]),
+            fontsize=7,
+            xytext=(4, -10),
+            textcoords="offset points",
+        )
+    ax.set_xlim(lim)
+    ax.set_ylim(lim)
+    ax.set_xlabel("target frame time [ms]")
+    ax.set_ylabel("median frame time [ms]")
+    ax.set_title("dynamic budget: held frame time against the target (labels: budget)", fontsize=10)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def main_targets(args: argparse.Namespace) -> int:
+    """Targets across the range from an empty frame to a full one, through the API (see module doc)."""
+    import json
+
+    from services.launcher.scene import ensure_dataset
+
+    sources = args.datasets or [str(ROOT / "data" / n) for n in ("vol_total.laz", "autzen_trim.laz")]
+    datasets = [ensure_dataset(s) for s in sources]
+    print(
+        f"pcvr bench lod --hold --targets: {', '.join(Path(s).name for s in sources)}, simulated Vive at scale "
+        f"{args.scale}, path {args.path}, settle {args.settle:g} s, median of 90 frames; load "
+        f"{os.getloadavg()[0]:.2f}, {os.cpu_count()} cpus",
+        flush=True,
+    )
+    launcher, _, client = _start_run(args, datasets, {"dynamic_budget": "off", "budget": args.full_points})
+    rows: list[dict] = []
+    try:
+        from services.launcher.client import ApiError
+
+        deadline = time.monotonic() + 180  # everything loaded: the drawn points stop growing
+        last = -1.0
+        while time.monotonic() < deadline:
+            time.sleep(3.0)
+            try:
+                pts = client.stats(10, past=True).points.get("mean")
+            except ApiError:  # starting
+                continue
+            if pts is not None and pts == last:
+                break
+            last = pts
+        full_ms, _ = _median_wall(client)
+        full_pts = client.stats(30, past=True).points["mean"]
+        client.config_set("budget", 1000)
+        time.sleep(1.0)
+        empty_ms, _ = _median_wall(client)
+        print(f"empty frame {empty_ms:.1f} ms; full frame ({full_pts:.0f} points) {full_ms:.1f} ms", flush=True)
+        client.config_set("budget", args.full_points)
+        client.config_set("dynamic_budget", "on")
+        print(
+            f"\n{'F':>5s} {'target ms':>9s} {'fps':>6s} {'median ms':>9s} {'error':>7s} {'budget':>8s} "
+            f"{'floor':>7s} {'limit':>6s}",
+            flush=True,
+        )
+        for f in args.targets:
+            target_ms = empty_ms + f * (full_ms - empty_ms)
+            client.config_set("target_fps", round(1000.0 / target_ms, 3))
+            time.sleep(args.settle)
+            p50, frame = _median_wall(client)
+            row = {
+                "fraction": f,
+                "target_ms": target_ms,
+                "target_fps": 1000.0 / target_ms,
+                "wall_p50": p50,
+                "error": p50 / target_ms - 1.0,
+                "budget": frame.get("budget"),
+                "floor": frame.get("budget_floor"),
+                "limit": frame.get("budget_limit"),
+            }
+            rows.append(row)
+            print(
+                f"{f:>5.2f} {target_ms:>9.1f} {row['target_fps']:>6.1f} {p50:>9.1f} {row['error'] * 100:>+6.1f}% "
+                f"{row['budget'] or 0:>8d} {row['floor'] or 0:>7d} {row['limit'] or '-':>6s}",
+                flush=True,
+            )
+        unreachable_fps = min(240.0, 2000.0 / empty_ms)  # half the empty frame's time
+        client.config_set("target_fps", round(unreachable_fps, 3))
+        time.sleep(min(args.settle, 6.0))
+        frame = dict(client.status().frame)
+        client.shutdown()
+        launcher.wait(timeout=30)
+    finally:
+        stop_launcher(launcher)
+    head = targets_figures(empty_ms, full_ms, rows)
+    out = Path(args.hold_out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    result = {
+        "args": vars(args),
+        "headline": head,
+        "rows": rows,
+        "unreachable": {"target_fps": unreachable_fps, "frame": frame},
+    }
+    out.write_text(json.dumps(result, indent=1, default=str))
+    plot = _targets_plot(args.hold_plot, empty_ms, full_ms, rows) if args.hold_plot else None
+    print(
+        f"unreachable target {unreachable_fps:.0f} fps: status.frame budget_limit={frame.get('budget_limit')!r}, "
+        f"target_reachable={frame.get('target_reachable')}: {frame.get('budget_limit_reason')}"
+    )
+    print("\n== headline ==")
+    print(
+        f"{head['within_5pct']} of {head['targets']} targets between an empty frame ({empty_ms:.1f} ms) and a "
+        f"{full_pts / 1e3:.0f}k-point frame ({full_ms:.1f} ms) held within 5 % (median of 90 frames); worst error "
+        f"{head['worst_error'] * 100:.1f} %, median {head['median_error'] * 100:.1f} %"
     )
     print(f"results: {out}" + (f"; plot: {plot}" if plot else ""))
     return 0

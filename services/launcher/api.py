@@ -251,6 +251,10 @@ BUDGET_KEYS = (
     "frame_ms_avg",
     "late_frames",
     "budget_cuts",
+    "budget_floor",
+    "budget_limit",
+    "budget_limit_reason",
+    "target_reachable",
 )
 
 

@@ -20,6 +20,21 @@ selection fills new nodes only up to its hysteresis band (95 %), so with nodes t
 percent of the budget, "drawn < 90 % of the budget" can hold at every budget and the budget
 never rises (the running system at llvmpipe's budgets of 20-100k points does this).
 
+The floor comes from the scene, not from a constant: each update may pass ``floor``, the points of
+the roots in view (:attr:`~services.lod.types.SelectionStats.points_floor`), the fewest points
+that still draw every cloud in view. The budget never goes below it (a cloud in view never
+vanishes to hold a frame rate) and may go down to it, however slow the machine or dear the
+technique; a constant floor pins the budget above what a slow machine can
+draw in a frame and leaves the target out of reach. ``min_budget`` is only the absolute lower
+bound (1 point: a budget of 0 would draw nothing at all when nothing is in view yet).
+
+Out of reach. The state says why the frame time is not on the target (``limit``): ``floor``
+when the budget sits at the scene's floor and frames are still late (the target is faster than
+this machine draws the roots plus its fixed costs), ``max_budget`` when the budget is at its
+ceiling and frames are early, ``scene`` when everything in view is drawn and frames are early
+(the view has nothing more to offer; the target is met, not held). ``limit_reason`` is that in one
+sentence, for ``pcvr api status``.
+
 ``enabled = False`` freezes the budget (the paper disables it for its measurements); the frame
 time statistics keep updating so the stats stay truthful.
 """
@@ -37,7 +52,7 @@ class BudgetController:
     def __init__(
         self,
         target_fps: float = 90.0,
-        min_budget: int = 100_000,
+        min_budget: int = 1,
         max_budget: int = 100_000_000,
         initial_budget: int = 3_000_000,
         enabled: bool = True,
@@ -69,8 +84,11 @@ class BudgetController:
         self.cooldown_frames = int(cooldown_frames)
         self.used_fraction = float(used_fraction)
         self.step_late = float(step_late)
+        self.floor = 0  # the scene's floor: points of the roots in view (update's ``floor``)
         self._budget = float(self._clamp(initial_budget))
         self._ema: float | None = None
+        self._slow_ms: float | None = None  # a slower average that cuts do not reset (the limit)
+        self._saturated = True
         self._cooldown = 0
         self.last_frame_ms: float | None = None
         self.frames = 0
@@ -83,9 +101,6 @@ class BudgetController:
         """From the ``budget``, ``dynamic_budget`` and ``target_fps`` keys of :mod:`protocol.config`."""
         budget = int(config["budget"])
         kw.setdefault("initial_budget", budget)
-        # the floor: 100k points, or a quarter of a small configured budget (which is never raised
-        # to the floor, and which the controller must be able to cut when a costly pass comes on)
-        kw.setdefault("min_budget", min(100_000, max(1_000, budget // 4)))
         kw.setdefault("max_budget", max(100_000_000, budget))
         return cls(target_fps=float(config["target_fps"]), enabled=bool(config["dynamic_budget"]), **kw)
 
@@ -111,11 +126,26 @@ class BudgetController:
         self.target_fps = float(fps)
         self._ema = None
 
-    def _clamp(self, b: float) -> float:
-        return min(max(float(b), self.min_budget), self.max_budget)
+    @property
+    def lowest(self) -> int:
+        """The least budget now: the scene's floor (within the absolute limits)."""
+        return min(max(self.min_budget, self.floor), self.max_budget)
 
-    def update(self, frame_ms: float, points_drawn: int | None = None, *, saturated: bool | None = None) -> int:
+    def _clamp(self, b: float) -> float:
+        return min(max(float(b), self.lowest), self.max_budget)
+
+    def update(
+        self,
+        frame_ms: float,
+        points_drawn: int | None = None,
+        *,
+        saturated: bool | None = None,
+        floor: int | None = None,
+    ) -> int:
         """Feed the last frame's time (ms); returns the budget for the next selection.
+
+        ``floor`` (when given): the scene's floor now, the points of the roots in view; the
+        budget is raised to it at once and never cut below it (kept from the last call if None).
 
         ``saturated`` (when given, it replaces the ``points_drawn`` test): False = the frame was
         not limited by the budget, so headroom does not raise it; cuts are never blocked.
@@ -127,6 +157,10 @@ class BudgetController:
             frame_ms = float(frame_ms)
         except (TypeError, ValueError):
             return self.budget
+        if floor is not None:
+            self.floor = max(0, int(floor))
+            if self.enabled:
+                self._budget = self._clamp(self._budget)
         if not (math.isfinite(frame_ms) and frame_ms > 0.0):
             self.ignored_frames += 1
             return self.budget
@@ -135,6 +169,10 @@ class BudgetController:
         late = frame_ms > self.target_ms
         self.late_frames += late
         self._ema = frame_ms if self._ema is None else self._ema + self.smoothing * (frame_ms - self._ema)
+        self._slow_ms = frame_ms if self._slow_ms is None else self._slow_ms + 0.1 * (frame_ms - self._slow_ms)
+        if saturated is None:
+            saturated = points_drawn is None or points_drawn >= self.used_fraction * self._budget
+        self._saturated = bool(saturated)
         if not self.enabled:
             return self.budget
         if self._cooldown > 0:
@@ -154,15 +192,35 @@ class BudgetController:
             return self.budget
         err = (self.setpoint_ms - self._ema) / self.setpoint_ms
         step = min(max(self.gain * err, -self.max_step_down), self.max_step_up)
-        if step > 0:
-            if saturated is None:
-                saturated = points_drawn is None or points_drawn >= self.used_fraction * self._budget
-            if not saturated:
-                step = 0.0
+        if step > 0 and not saturated:
+            step = 0.0
         self._budget = self._clamp(self._budget * (1.0 + step))
         return self.budget
 
+    def limit(self) -> tuple[str, str]:
+        """(``limit``, ``limit_reason``): what keeps the frame time off the target, if anything."""
+        ms = self._slow_ms
+        if not self.enabled or ms is None:
+            return "", ""
+        if ms > self.target_ms and self.budget <= self.lowest:
+            return "floor", (
+                f"target {self.target_fps:g} fps ({self.target_ms:.1f} ms) is out of reach: frames take "
+                f"{ms:.1f} ms at the budget's floor, {self.lowest} points (the roots of the clouds in view)"
+            )
+        if ms < self.setpoint_ms * 0.95 and self.budget >= self.max_budget:
+            return "max_budget", (
+                f"frames take {ms:.1f} ms at the largest budget, {self.max_budget} points: "
+                f"faster than the target {self.target_ms:.1f} ms"
+            )
+        if ms < self.setpoint_ms * 0.95 and not self._saturated:
+            return "scene", (
+                f"everything in view is drawn and frames take {ms:.1f} ms: the view has less to draw than "
+                f"the target {self.target_ms:.1f} ms allows"
+            )
+        return "", ""
+
     def state(self) -> dict[str, Any]:
+        limit, reason = self.limit()
         return {
             "budget": self.budget,
             "enabled": self.enabled,
@@ -175,4 +233,7 @@ class BudgetController:
             "late_frames": self.late_frames,
             "cuts": self.cuts,
             "ignored_frames": self.ignored_frames,
+            "floor": self.lowest,
+            "limit": limit,
+            "limit_reason": reason,
         }

@@ -13,6 +13,10 @@ Rules, in the order the kernel applies them (Potree's ``updateVisibility`` with 
   ``inf`` when an eye is inside its box. Nodes below ``min_node_px`` are dropped (roots are
   exempt when ``keep_roots``: a far cloud stays a speck instead of vanishing, and a one-point
   cloud, of zero extent, can be drawn at all).
+* With ``keep_roots`` the roots in view leave the heap first and are admitted while they fit the
+  whole budget (no hysteresis band, no close): their points are the selection's *floor*
+  (``C_PTS_FLOOR``), the fewest points that still draw every cloud in view, so any budget at or
+  above the floor draws all of them (the dynamic budget never goes below it).
 * Nodes leave the heap highest priority first (ties: lower global index) and are admitted while
   their points fit the budget. The first node that does not fit closes the selection to new
   nodes (Potree's ``break``: nothing of lower priority sneaks in).
@@ -39,7 +43,8 @@ EPS_DIST = 1e-12
 
 # counters
 C_VISITED, C_CULLED, C_SMALL, C_OVER, C_SEL, C_DRAW, C_PTS_SEL, C_PTS_DRAW, C_NVIS, C_OVERFLOW, C_NEVICT = range(11)
-N_COUNTERS = 11
+C_PTS_FLOOR = 11  # points of the roots in view: what any budget must cover (the budget's floor)
+N_COUNTERS = 12
 
 
 @njit(cache=True, nogil=True)
@@ -204,6 +209,11 @@ def traverse(
     points_drawn = 0
     closed = False
     overflow = False
+    floor_points = 0
+    # with keep_roots the roots in view go first, in their priority order (ties: lower index)
+    root_key = np.empty(roots.shape[0], np.float64)
+    root_ids = np.empty(roots.shape[0], np.int64)
+    n_root = 0
 
     for ri in range(roots.shape[0]):
         g = roots[ri]
@@ -218,14 +228,27 @@ def traverse(
         if not keep_roots and p < (min_prev if prev[g] else min_px):
             state[g] = SMALL
             continue
-        nheap = _push(heap_p, heap_i, nheap, p * (1.0 + hyst) if prev[g] else p, g)
+        key = p * (1.0 + hyst) if prev[g] else p
+        if keep_roots:
+            floor_points += own[g]
+            root_key[n_root] = -key
+            root_ids[n_root] = g
+            n_root += 1
+        else:
+            nheap = _push(heap_p, heap_i, nheap, key, g)
+    root_order = np.argsort(root_key[:n_root], kind="mergesort")
+    next_root = 0
 
-    while nheap > 0:
-        g = heap_i[0]
-        nheap = _pop(heap_p, heap_i, nheap)
+    while nheap > 0 or next_root < n_root:
+        if next_root < n_root:
+            g = root_ids[root_order[next_root]]
+            next_root += 1
+        else:
+            g = heap_i[0]
+            nheap = _pop(heap_p, heap_i, nheap)
         c = cloud[g]
         n_pts = own[g]
-        if prev[g]:
+        if prev[g] or (keep_roots and parent[g] < 0):
             admit = points + n_pts <= budget
         else:
             admit = (not closed) and points + n_pts <= budget_new
@@ -291,6 +314,8 @@ def traverse(
     # everything still in the heap was never admitted: over budget
     for k in range(nheap):
         state[heap_i[k]] = OVER
+    for k in range(next_root, n_root):
+        state[root_ids[root_order[k]]] = OVER
 
     n_evict = 0
     if not overflow:
@@ -315,6 +340,7 @@ def traverse(
     counters[C_NVIS] = nvis
     counters[C_OVERFLOW] = 1 if overflow else 0
     counters[C_NEVICT] = n_evict
+    counters[C_PTS_FLOOR] = floor_points
     ndraw = 0
     for k in range(nsel):
         if sel_draw[k]:

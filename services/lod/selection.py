@@ -153,6 +153,7 @@ def select(request: SelectionRequest) -> Selection:
         budget_points=request.budget_points,
         time_ms=(perf_counter() - t0) * 1e3,
         cold=cold,
+        points_floor=int(counters[K.C_PTS_FLOOR]),
     )
     return Selection(
         cloud_ids=cloud_ids,

@@ -11,11 +11,14 @@ The dynamic budget: every ``frame_stats`` of render feeds its ``wall_ms`` (pose 
 frame's work; the vsync wait is not in it) to the :class:`~services.lod.budget.BudgetController`,
 whose budget the next selection uses, with ``saturated`` (anti-windup): the selection that frame
 drew (``draw_list_frame``) left nodes out for the budget, and render drew (nearly) all of it, i.e.
-loading had caught up; otherwise headroom does not raise the budget. With
+loading had caught up; otherwise headroom does not raise the budget; and ``floor``, the points of
+the roots in view in the newest selection (the scene's floor: the budget never goes below what
+draws every cloud in view, and goes down to it on a slow machine). With
 ``dynamic_budget`` off the ``budget`` key is used as it is and the controller only keeps its frame
-time statistics. The controller's state (budget, frame time, target, late frames, cuts) is in this
-service's heartbeat counters, i.e. in ``pcvr api status`` (``services.lod.counters``) and the
-control panel; every ``draw_list`` carries the budget its selection used, per frame.
+time statistics. The controller's state (budget, frame time, target, late frames, cuts, the floor,
+and ``budget_limit``/``budget_limit_reason``: why the target is out of reach, if it is) is in this
+service's heartbeat counters, i.e. in ``pcvr api status`` (``services.lod.counters`` and
+``frame``) and the control panel; every ``draw_list`` carries the budget its selection used, per frame.
 
 Per-frame costs kept off the loop: the resident set is a ``{cloud: node-id array}`` mapping built
 once per *changed* ``resident`` message (render repeats unchanged ones every 30 frames: the same
@@ -114,6 +117,7 @@ class Lod(Service):
         self.stale_keys = np.zeros(0, np.uint64)  # resident only in another scheme (sorted)
         self._resident_msg: tuple = (None, None)  # (keys, stale) bytes of the last resident message
         self.previous = None
+        self.floor = 0  # points of the roots in view in the newest selection
         self.recent: OrderedDict[int, tuple[int, int]] = OrderedDict()
         self.last_request: tuple = ()
         self.last_request_t = 0.0
@@ -178,7 +182,8 @@ class Lod(Service):
         """One frame's measured time into the controller (it only keeps statistics when off)."""
         drawn = self.recent.get(int(msg.draw_list_frame))
         saturated = drawn is not None and drawn[1] > 0 and int(msg.points) >= self.budget.used_fraction * drawn[0]
-        self.budget.update(msg.wall_ms, int(msg.points), saturated=saturated)  # it ignores a NaN wall_ms
+        # it ignores a NaN wall_ms
+        self.budget.update(msg.wall_ms, int(msg.points), saturated=saturated, floor=self.floor)
 
     def counters(self) -> dict[str, Any]:
         """Heartbeat counters: the selection's and the controller's state (``pcvr api status``)."""
@@ -195,6 +200,10 @@ class Lod(Service):
             "budget_frames": st["frames"],
             "late_frames": st["late_frames"],
             "budget_cuts": st["cuts"],
+            "budget_floor": st["floor"],
+            "budget_limit": st["limit"],
+            "budget_limit_reason": st["limit_reason"],
+            "target_reachable": st["limit"] != "floor",
         }
 
     def on_cloud_model(self, msg: M.CloudModel) -> None:
@@ -229,6 +238,7 @@ class Lod(Service):
         )
         sel = select(req)
         self.previous = sel
+        self.floor = sel.stats.points_floor
         return sel
 
     def answer(self, env, pose: M.Pose) -> None:

@@ -162,6 +162,9 @@ class SelectionStats:
     budget_points: int
     time_ms: float  # wall time of this selection
     cold: bool  # per-hierarchy arrays were (re)built during this call
+    #: points of the roots in view (with ``keep_roots``): the fewest points that draw every cloud
+    #: in view, so the least budget worth giving (the dynamic budget's floor for the next frame)
+    points_floor: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)

@@ -81,8 +81,7 @@ def test_limits_and_configuration():
     c = BudgetController.from_config(defaults() | {"target_fps": 72.0, "dynamic_budget": False, "budget": 777_000})
     assert (c.target_fps, c.enabled, c.budget) == (72.0, False, 777_000)
     assert BudgetController.from_config(defaults() | {"budget": 5_000}).budget == 5_000
-    assert BudgetController.from_config(defaults()).min_budget == 100_000
-    assert BudgetController.from_config(defaults() | {"budget": 20_000}).min_budget == 5_000  # can cut below it
+    assert BudgetController.from_config(defaults() | {"budget": 20_000}).lowest == 1  # the scene sets the floor
     assert BudgetController.from_config(defaults() | {"budget": 300_000_000}).budget == 300_000_000
     state = c.state()
     assert {"budget", "frame_ms", "target_fps", "target_ms", "enabled"} <= set(state)
@@ -128,3 +127,33 @@ def test_a_non_finite_or_non_positive_frame_time_is_ignored(bad):
     for _ in range(50):
         b = c.update(5.0)
     assert b > c.min_budget and np.isfinite(c.state()["frame_ms_avg"])
+
+
+def test_the_floor_comes_from_the_scene_and_follows_the_view():
+    """A machine where even 20k points are late: the budget goes down to the scene's floor (the
+    roots in view), not to a constant, rises to a new floor at once, and says why it is late."""
+    c = BudgetController(target_fps=40.0, initial_budget=200_000, cooldown_frames=0)
+    r = SimulatedRenderer(base_ms=10.0, ns_per_point=700.0, jitter=0.0, latency=0)  # 0.7 us a point
+    for _ in range(200):
+        ms, drawn = r.frame(c.budget)
+        c.update(ms, drawn, saturated=True, floor=8_000)
+    ideal = r.budget_for(c.setpoint_ms)  # ~20.7k points: below the constant 100k the floor used to be
+    assert abs(c.budget / ideal - 1.0) < 0.05
+    assert c.state()["limit"] == "" and c.state()["floor"] == 8_000
+    c.update(ms, drawn, saturated=True, floor=30_000)  # the view turned: more roots in view
+    assert c.budget == 30_000
+    for _ in range(100):
+        ms, drawn = r.frame(c.budget)
+        c.update(ms, drawn, saturated=True)  # the floor is kept while none is passed
+    st = c.state()
+    assert c.budget == 30_000 and st["limit"] == "floor" and "out of reach" in st["limit_reason"]
+    assert "30000 points" in st["limit_reason"]
+
+
+def test_a_view_with_little_to_draw_is_reported_not_raised():
+    c = BudgetController(initial_budget=500_000)
+    for _ in range(100):
+        c.update(3.0, points_drawn=40_000, saturated=False, floor=5_000)
+    assert c.budget == 500_000 and c.state()["limit"] == "scene"
+    c.enabled = False
+    assert c.state()["limit"] == ""

@@ -366,3 +366,31 @@ def test_selections_larger_than_the_first_buffers_grow_and_stay_exact():
     expected = set(np.flatnonzero(~outside_all(nodes, np.eye(4), eyes)).tolist())
     assert len(expected) > 10_000
     assert _keys(sel) == expected and sel.points_selected == int(nodes.own_count[list(expected)].sum())
+
+
+def test_the_floor_is_the_roots_in_view_and_a_budget_at_the_floor_draws_every_one():
+    """A near cloud's children outrank a far cloud's root; at a budget of exactly the floor (and
+    with last frame's selection, so the hysteresis band applies to new nodes) every root in view
+    is still drawn, and the root behind the eyes is not counted."""
+    near = terrain_nodes(255, size=(40.0, 40.0), relief=2.0, points_per_node=2_000, seed=2)
+    far = terrain_nodes(63, size=(400.0, 400.0), points_per_node=3_000, seed=3)
+    behind = terrain_nodes(15, size=(40.0, 40.0), points_per_node=1_000, seed=4)
+    eyes = stereo_eyes((-20.0, 20.0, 4.0), 0.0, -10.0, far=None)
+    clouds = (
+        CloudView("near", near),
+        CloudView("far", far, _model(t=(3_000.0, -200.0, 0.0))),
+        CloudView("behind", behind, _model(t=(-2_000.0, 0.0, 0.0))),
+    )
+    res = {c.cloud_id: np.arange(len(c.nodes)) for c in clouds}
+    roomy = select(SelectionRequest(clouds, eyes, 10_000_000, resident=res))
+    visible = [c for c in clouds if c.cloud_id != "behind"]
+    floor = sum(int(c.nodes.own_count[c.nodes.parent < 0].sum()) for c in visible)
+    assert roomy.stats.points_floor == floor
+    is_far_root = (roomy.draw_cloud == 1) & (roomy.draw_node == 0)
+    near_children = (roomy.draw_cloud == 0) & (roomy.draw_node != 0)
+    assert roomy.draw_priority[near_children].max() > roomy.draw_priority[is_far_root][0]  # outranked
+    tight = select(SelectionRequest(clouds, eyes, floor, resident=res, previous=roomy))
+    assert tight.points_selected <= floor
+    assert tight.drawn_keys == {("near", 0), ("far", 0)}
+    below = select(SelectionRequest(clouds, eyes, floor - 1, resident=res, previous=tight))
+    assert below.points_selected <= floor - 1 and len(below.draw_node) == 1  # the budget still rules

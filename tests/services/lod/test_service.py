@@ -283,6 +283,14 @@ def test_dynamic_budget_rises_with_headroom_cuts_when_late_and_is_in_the_status(
     assert hb["dynamic_budget"] is True and hb["target_fps"] == 20.0 and hb["target_ms"] == pytest.approx(50.0)
     assert hb["frame_ms"] == 150.0 and hb["late_frames"] >= 6 and hb["budget_cuts"] >= 1
     assert hb["budget"] < high and hb["points_drawn"] > 0
+    with open_dataset(dataset) as ds:
+        root_points = int(ds.nodes.own_count[ds.nodes.parent < 0].sum())
+    assert hb["budget_floor"] == root_points  # the floor is the root in view, not a constant
+    for _ in range(40):
+        lod.step(lod.pose, 150.0)  # late at any budget: down to the floor, and out of reach
+    hb = lod.counters()
+    assert hb["budget"] == root_points and hb["budget_limit"] == "floor" and hb["target_reachable"] is False
+    assert "out of reach" in hb["budget_limit_reason"]
 
     lod.set_config(dynamic_budget=False, budget=33_000)  # off: the configured budget, fixed
     deadline = time.monotonic() + 10
