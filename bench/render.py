@@ -43,6 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="PNG plot of CPU ms per technique and scene (a second PNG shows each row's image)",
     )
     p.add_argument("--quick", action="store_true", help="small scenes, one frame each (smoke run)")
+    p.add_argument("--json", type=Path, default=None, help="also write every row and headline as JSON here")
+    p.add_argument("--no-scan", action="store_true", help="leave out scene 3 (the real scan)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -55,7 +57,7 @@ def main(args: argparse.Namespace) -> int:
     if args.quick:
         points, budget, frames = 200_000, 100_000, 1
     scenes = paper_scenes(points, budget)
-    if args.scan.exists():
+    if args.scan.exists() and not args.no_scan:
         s3 = real_scan(args.scan)
         if args.quick:
             s3.budget = 100_000
@@ -71,12 +73,44 @@ def main(args: argparse.Namespace) -> int:
     log("")
     log(table(results))
     log("")
-    headlines(results, ez, scaling, log)
+    lines: list[str] = []
+    headlines(results, ez, scaling, lambda line: (lines.append(line), log(line)))
+    if args.json:
+        import json
+
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(
+            json.dumps(
+                {
+                    "gl_renderer": ctx.info["GL_RENDERER"],
+                    "eye_size": EYE_SIZE,
+                    "points": points,
+                    "budget": budget,
+                    "scenes": [{k: v for k, v in r.items() if k != "images"} for r in results],
+                    "early_z": {k: v for k, v in ez.items() if k != "images"},
+                    "cpu_scaling": scaling,
+                    "headlines": lines,
+                },
+                indent=1,
+                default=_jsonable,
+            )
+        )
     plot(results, args.plot)
     sheet = args.plot.with_name(args.plot.stem + "_images.png")
     contact_sheet(results, sheet)
     log(f"plot: {args.plot}; images: {sheet}")
     return 0
+
+
+def _jsonable(v):
+    """numpy scalars and small arrays, paths; anything else as its text."""
+    import numpy as np
+
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist() if v.size <= 64 else f"<array {v.shape} {v.dtype}>"
+    return str(v)
 
 
 run = main

@@ -10,11 +10,22 @@ is timed on the same points.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 
-EYE_SIZE = (640, 720)
+
+def _eye_size(text: str | None) -> tuple[int, int]:
+    """``PCVR_BENCH_EYE_SIZE`` (``WxH``, e.g. the paper's 1512x1680) or the default 640x720."""
+    if not text:
+        return (640, 720)
+    w, _, h = text.lower().partition("x")
+    return (int(w), int(h))
+
+
+#: pixels per eye; the GPU kit (bench/gpu/run.sh) sets the paper's 1512x1680 through the environment
+EYE_SIZE = _eye_size(os.environ.get("PCVR_BENCH_EYE_SIZE"))
 IPD = 0.064
 #: per eye (l, r, b, t) tangents, roughly an HTC Vive's (the inner side is narrower)
 TANGENTS = ((-1.39, 1.25, -1.47, 1.47), (-1.25, 1.39, -1.47, 1.47))
