@@ -298,6 +298,7 @@ class Render(Service):
                 {
                     "frame": self.frame,
                     "fps": self.fps,
+                    "gl_renderer": self.ctx.info.get("GL_RENDERER", ""),
                     "transforms": self.clouds.transforms,
                     "refused": self.uploads.refused,
                     "overlay_points": self.overlay.points,

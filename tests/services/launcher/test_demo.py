@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -41,6 +42,16 @@ def test_the_demo_flies_measures_and_stops_cleanly(tmp_path):
         assert (out / f"{name}.png").stat().st_size > 0, name
     summary = json.loads((out / "summary.json").read_text())
     assert all(s["restarts"] == 0 for s in summary["services"].values()), summary["services"]
+    # the target it holds: one this machine reaches (llvmpipe here), the fraction on time, the plot
+    target = summary["target"]
+    assert target["software"] == ("llvmpipe" in target["gl_renderer"] or "softpipe" in target["gl_renderer"])
+    assert target["target_fps"] < 90 if target["software"] else target["target_fps"] == 90
+    assert target["frames"] > 0 and 0.0 <= target["on_time"] <= 1.0
+    assert f"{target['on_time'] * 100:.0f} % of {target['frames']} frames on time" in proc.stdout
+    assert (out / "frame_times.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the stills at the headset's full per-eye resolution (the simulated Vive: 1080x1200)
+    for name in ("left", "right", "measure_left"):
+        assert struct.unpack(">II", (out / f"{name}.png").read_bytes()[16:24]) == (1080, 1200), name
     # the truth: the stored points nearest the two picks, differenced in their integers
     las = laspy.read(str(ROOT / "data" / "autzen_trim.laz"))
     ints = np.c_[np.asarray(las.X), np.asarray(las.Y), np.asarray(las.Z)].astype(np.int64)
