@@ -26,11 +26,15 @@ class SimulatedRenderer:
         latency: int = 1,
         scene_points: int = 10**12,
         seed: int = 0,
+        contention: float = 0.0,
     ):
+        """``contention``: the fraction of frames that other processes slow down by 1.3-2x (a
+        shared machine: the two-core machine of the benchmarks shows 10-20 %)."""
         self.base_ms = float(base_ms)
         self.ns_per_point = float(ns_per_point)
         self.jitter = float(jitter)
         self.scene_points = int(scene_points)
+        self.contention = float(contention)
         self._rng = np.random.default_rng(seed)
         self._pipe: deque[int] = deque([0] * max(0, int(latency)))
 
@@ -39,6 +43,8 @@ class SimulatedRenderer:
         self._pipe.append(int(budget))
         drawn = min(self._pipe.popleft(), self.scene_points)
         ms = (self.base_ms + self.ns_per_point * drawn * 1e-6) * (1.0 + self.jitter * self._rng.standard_normal())
+        if self.contention and self._rng.random() < self.contention:
+            ms *= self._rng.uniform(1.3, 2.0)
         return max(ms, 0.0), drawn
 
     def budget_for(self, frame_ms: float) -> float:

@@ -37,18 +37,22 @@ def test_recovers_after_a_step_change_in_cost_both_ways():
     assert abs(_mean_budget(h2, 300, 600) / ideal - 1.0) < 0.08
 
 
-def test_a_late_frame_cuts_at_once_headroom_raises_slowly():
+def test_lateness_is_cut_at_its_second_frame_headroom_raises_slowly():
     c = BudgetController(initial_budget=2_000_000, cooldown_frames=0)
-    assert c.update(2 * c.target_ms) <= 1_000_000 + 1  # 2x late: halved immediately
+    assert c.update(2 * c.target_ms) == 2_000_000  # one late frame alone: contention, not a cost change
+    assert c.update(2 * c.target_ms) <= 1_000_000 + 1  # the second: 2x late, halved at once
     b = c.budget
     assert b < c.update(5.0) <= int(b * 1.05) + 1  # lots of headroom: +5 % at most
+    immediate = BudgetController(initial_budget=2_000_000, cooldown_frames=0, confirm_late=1)
+    assert immediate.update(2 * immediate.target_ms) <= 1_000_000 + 1  # the paper's rule: every late frame
 
 
 def test_cooldown_ignores_frames_already_in_flight():
     c = BudgetController(initial_budget=2_000_000, cooldown_frames=2)
+    c.update(15.0)
     b1 = c.update(15.0)
-    assert c.update(15.0) == b1 and c.update(15.0) == b1  # the old budget's frames
-    assert c.update(15.0) < b1
+    assert b1 < 2_000_000 and c.update(15.0) == b1 and c.update(15.0) == b1  # the old budget's frames
+    assert c.update(15.0) == b1 and c.update(15.0) < b1  # then two late frames of the new budget
 
 
 def test_disabled_controller_holds_the_budget_but_reports_frames():
@@ -111,7 +115,8 @@ def test_saturated_replaces_the_drawn_fraction():
     for _ in range(10):
         c.update(4.0, points_drawn=b, saturated=False)  # e.g. still loading
     assert c.budget == b
-    assert c.update(100.0, saturated=False) < b  # a late frame cuts regardless
+    c.update(100.0, saturated=False)
+    assert c.update(100.0, saturated=False) < b  # late frames cut regardless
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf"), 0.0, -5.0])
@@ -122,7 +127,8 @@ def test_a_non_finite_or_non_positive_frame_time_is_ignored(bad):
     before, frames, avg = c.budget, c.frames, c.state()["frame_ms_avg"]
     assert c.update(bad) == before
     assert c.frames == frames and c.state()["frame_ms_avg"] == avg and c.state()["ignored_frames"] == 1
-    # the controller still works afterwards: a late frame cuts, headroom raises again
+    # the controller still works afterwards: late frames cut, headroom raises again
+    c.update(30.0)
     assert c.update(30.0) < before
     for _ in range(50):
         b = c.update(5.0)
@@ -157,3 +163,13 @@ def test_a_view_with_little_to_draw_is_reported_not_raised():
     assert c.budget == 500_000 and c.state()["limit"] == "scene"
     c.enabled = False
     assert c.state()["limit"] == ""
+
+
+@pytest.mark.parametrize("contention", [0.05, 0.1])
+def test_the_median_frame_time_holds_the_target_on_a_shared_machine(contention):
+    """Other processes slow 10-20 % of the frames by 1.3-2x: those frames are not a change of
+    cost, and cutting for each one would hold the median far below the target."""
+    c = BudgetController(target_fps=10.0, initial_budget=50_000)
+    r = SimulatedRenderer(base_ms=17.0, ns_per_point=900.0, jitter=0.05, latency=1, contention=contention, seed=7)
+    h = run_hold(c, r, frames=700, step_at=None)
+    assert abs(np.median(h.frame_ms[200:]) / c.target_ms - 1.0) < 0.05

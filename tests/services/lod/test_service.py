@@ -277,7 +277,7 @@ def test_dynamic_budget_rises_with_headroom_cuts_when_late_and_is_in_the_status(
     assert budgets[0] >= 20_000 and budgets[-1] > 2 * budgets[0]
     assert all(b >= a for a, b in zip(budgets, budgets[1:]))
     high = budgets[-1]
-    late = [lod.step(lod.pose, 150.0).budget for _ in range(6)]  # 3x late: cut hard, at once
+    late = [lod.step(lod.pose, 150.0).budget for _ in range(8)]  # 3x late: cut hard, from the second
     assert min(late) < 0.5 * high and late[-1] >= 20_000
     hb = lod.counters()  # what `pcvr api status` shows
     assert hb["dynamic_budget"] is True and hb["target_fps"] == 20.0 and hb["target_ms"] == pytest.approx(50.0)
