@@ -418,13 +418,15 @@ def _start_run(args, datasets: list[str], settings: dict):
     return launcher, info, Client(info, timeout=60)
 
 
-def _median_wall(client, frames: int = 90) -> tuple[float, dict]:
+def _median_wall(client, frames: int = 90, spread: list | None = None) -> tuple[float, dict]:
     """The median ``wall_ms`` of the next ``frames`` frames: waits for them, then ``stats --past``
     (a slow frame rate outlasts the wait a plain ``stats`` grants)."""
     first = client.stats(1, past=True).last_frame or 0
     while (client.stats(1, past=True).last_frame or 0) < first + frames:
         time.sleep(0.2)
     reply = client.stats(frames, past=True)
+    if spread is not None:
+        spread.append(float(reply.wall_ms["p95"]) / float(reply.wall_ms["p50"]))
     return float(reply.wall_ms["p50"]), dict(reply.frame)
 
 
@@ -519,14 +521,15 @@ def main_targets(args: argparse.Namespace) -> int:
         client.config_set("dynamic_budget", "on")
         print(
             f"\n{'F':>5s} {'target ms':>9s} {'fps':>6s} {'median ms':>9s} {'error':>7s} {'budget':>8s} "
-            f"{'floor':>7s} {'limit':>6s}",
+            f"{'floor':>7s} {'limit':>6s} {'load':>5s} {'p95/p50':>7s}",
             flush=True,
         )
         for f in args.targets:
             target_ms = empty_ms + f * (full_ms - empty_ms)
             client.config_set("target_fps", round(1000.0 / target_ms, 3))
             time.sleep(args.settle)
-            p50, frame = _median_wall(client)
+            spread: list = []
+            p50, frame = _median_wall(client, spread=spread)
             row = {
                 "fraction": f,
                 "target_ms": target_ms,
@@ -536,11 +539,13 @@ def main_targets(args: argparse.Namespace) -> int:
                 "budget": frame.get("budget"),
                 "floor": frame.get("budget_floor"),
                 "limit": frame.get("budget_limit"),
+                "load": os.getloadavg()[0],
+                "p95_over_p50": spread[0],
             }
             rows.append(row)
             print(
                 f"{f:>5.2f} {target_ms:>9.1f} {row['target_fps']:>6.1f} {p50:>9.1f} {row['error'] * 100:>+6.1f}% "
-                f"{row['budget'] or 0:>8d} {row['floor'] or 0:>7d} {row['limit'] or '-':>6s}",
+                f"{row['budget'] or 0:>8d} {row['floor'] or 0:>7d} {row['limit'] or '-':>6s} {row['load']:>5.1f} {row['p95_over_p50']:>7.2f}",
                 flush=True,
             )
         unreachable_fps = min(240.0, 2000.0 / empty_ms)  # half the empty frame's time
