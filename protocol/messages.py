@@ -81,6 +81,7 @@ class DrawList:
     scheme: str = "rgb"
     budget: int = 0  # points, the budget used for this selection
     points: int = 0  # points in the list
+    counts: np.ndarray = array(np.int32, optional=True)  # points to draw per node (fewer: a partial node)
 
 
 @message

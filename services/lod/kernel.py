@@ -25,6 +25,10 @@ Rules, in the order the kernel applies them (Potree's ``updateVisibility`` with 
   while they fit the whole budget (also after the close), whereas new nodes must fit
   ``budget x (1 - h)``. A budget whose peak-to-peak wobble stays inside that band, or a pose
   that changes priorities by less than h, therefore changes nothing.
+* With ``partial``, the first node that does not fit, if resident, is drawn in part: its first
+  ``budget - points`` points (the budget's remainder), and its children are not evaluated. The
+  selection then fills the budget to the point instead of to a node (~10k points, a third of a
+  slow machine's frame), so the frame time follows the budget smoothly.
 * An admitted node that is resident is drawn and its children are evaluated; one that is not is
   requested for loading, and its subtree is not entered (its children's points would be
   drawn without it: additive LoD).
@@ -171,6 +175,7 @@ def traverse(
     min_px,
     hyst,
     keep_roots,
+    partial,
     resident,
     prev,
     resident_idx,
@@ -187,6 +192,7 @@ def traverse(
     sel_dist,
     sel_parent_pos,
     sel_depth,
+    sel_count,
     evict_out,
     counters,
 ):
@@ -210,6 +216,7 @@ def traverse(
     closed = False
     overflow = False
     floor_points = 0
+    partial_used = False
     # with keep_roots the roots in view go first, in their priority order (ties: lower index)
     root_key = np.empty(roots.shape[0], np.float64)
     root_ids = np.empty(roots.shape[0], np.int64)
@@ -253,15 +260,22 @@ def traverse(
         else:
             admit = (not closed) and points + n_pts <= budget_new
         if not admit:
-            closed = True
-            state[g] = OVER
-            continue
+            room = (budget if (prev[g] or (keep_roots and parent[g] < 0)) else budget_new) - points
+            if partial and not partial_used and not closed and resident[g] and room > 0:
+                n_pts = room  # the first node that does not fit: drawn in part, its children not entered
+                partial_used = True
+                closed = True
+            else:
+                closed = True
+                state[g] = OVER
+                continue
         if nsel >= cap_sel or nvis + 2 > cap_vis:
             overflow = True
             break
         points += n_pts
         pos[g] = nsel
         sel_idx[nsel] = g
+        sel_count[nsel] = n_pts
         sel_prio[nsel] = prio[g]
         par = parent[g]
         sel_parent_pos[nsel] = pos[par] if par >= 0 else -1
@@ -295,6 +309,8 @@ def traverse(
         sel_base[nsel] = base
         sel_dist[nsel, 0] = _box_distance(g, c, 0.0, 0.0, 0.0, 0, center, half, ref, lin)
         nsel += 1
+        if n_pts < own[g]:
+            continue
         for side in range(2):
             ch = child_lo[g] if side == 0 else child_hi[g]
             if ch < 0:

@@ -116,6 +116,7 @@ class Scene:
         self.sel_dist = np.empty((self.capacity, 1 + self.n_eyes))  # pair, then each eye
         self.sel_parent_pos = np.empty(self.capacity, np.int32)
         self.sel_depth = np.empty(self.capacity, np.int32)
+        self.sel_count = np.empty(self.capacity, np.int64)  # points to draw (fewer than own: a partial node)
 
     def set_resident(self, resident: frozenset | Mapping[Hashable, Any], cloud_ids: tuple) -> None:
         """Update the resident mask; a no-op when the same object (and clouds) come again."""

@@ -74,6 +74,7 @@ def _run_kernel(scene: Scene, fp, request: SelectionRequest, counters: np.ndarra
             float(request.min_node_px),
             hysteresis,
             bool(request.keep_roots),
+            bool(request.partial_nodes),
             scene.resident,
             scene.prev,
             scene.resident_idx,
@@ -90,6 +91,7 @@ def _run_kernel(scene: Scene, fp, request: SelectionRequest, counters: np.ndarra
             scene.sel_dist,
             scene.sel_parent_pos,
             scene.sel_depth,
+            scene.sel_count,
             evict,
             counters,
         )
@@ -164,6 +166,7 @@ def select(request: SelectionRequest) -> Selection:
         draw_eye_distance=dist[:, 1:].copy(),
         draw_priority=scene.sel_prio[d_rows],
         draw_depth=depth,
+        draw_count=scene.sel_count[d_rows].copy(),
         load_cloud=l_cloud,
         load_node=l_glob - scene.offsets[l_cloud],
         load_priority=scene.sel_prio[l_rows],

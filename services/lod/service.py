@@ -2,8 +2,9 @@
 
 Per new pose (only the newest one: a backlog of old poses is dropped, not answered): build the
 selection request from the pose's eyes, the clouds' hierarchies and model matrices, the budget and
-what render reports resident; run :func:`services.lod.select`; publish the draw list (front to
-back, with point sizes) tagged with the pose's frame and timestamp (render measures pose ->
+what render reports resident; run :func:`services.lod.select` (with ``partial_nodes``: the budget is filled to the point, the
+first node that does not fit drawn in part); publish the draw list (front to
+back, with point sizes and the points to draw of each node) tagged with the pose's frame and timestamp (render measures pose ->
 draw-list latency from it); push a load request for the wanted non-resident nodes, in priority
 order, whenever it changes (and every half second, so a restarted loader hears it).
 
@@ -235,6 +236,7 @@ class Lod(Service):
             resident=self.resident,
             previous=self.previous,
             budget_points=self.budget_points(),
+            partial_nodes=True,
         )
         sel = select(req)
         self.previous = sel
@@ -248,13 +250,16 @@ class Lod(Service):
         dc = np.asarray(sel.draw_cloud, np.int32)
         dn = np.asarray(sel.draw_node, np.int32)
         sizes = np.asarray(sel.draw_point_size_px, np.float32)
+        counts = np.asarray(sel.draw_count, np.int32)
         pts = int(sel.points_drawn)
         self.recent[int(pose.frame)] = (int(sel.points_selected), int(sel.stats.over_budget))
         while len(self.recent) > RECENT_SELECTIONS:
             self.recent.popitem(last=False)
         self.send(
             self.pub,
-            M.DrawList(pose.frame, env.ts, dc, dn, sizes, self.config["color_scheme"], self.budget_points(), pts),
+            M.DrawList(
+                pose.frame, env.ts, dc, dn, sizes, self.config["color_scheme"], self.budget_points(), pts, counts
+            ),
         )
         lc, ln = np.asarray(sel.load_cloud, np.int32), np.asarray(sel.load_node, np.int32)
         if len(self.stale_keys) and len(dn):  # drawn in an old colour scheme: load again, after the holes

@@ -96,6 +96,7 @@ class SelectionRequest:
     point_size_max_px: float = 12.0
     hysteresis: float = 0.05  # band granted to `previous`'s nodes: budget, min size, priority
     keep_roots: bool = True  # a cloud in view always offers its root (never detail-culled)
+    partial_nodes: bool = False  # draw the first node that does not fit in part (the budget's remainder)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "clouds", tuple(self.clouds))
@@ -121,6 +122,7 @@ class SelectionRequest:
         resident=frozenset(),
         previous: Selection | None = None,
         budget_points: int | None = None,
+        partial_nodes: bool = False,
     ) -> SelectionRequest:
         """Take ``min_node_px`` and the point-size keys from a :mod:`protocol.config` dict; the budget
         is ``budget_points`` when given (the dynamic controller's), else the ``budget`` key."""
@@ -135,6 +137,7 @@ class SelectionRequest:
             point_size_px=float(config["point_size_px"]),
             point_size_min_px=float(config["point_size_min_px"]),
             point_size_max_px=float(config["point_size_max_px"]),
+            partial_nodes=partial_nodes,
         )
 
 
@@ -200,6 +203,8 @@ class Selection:
     scene_token: int = -1  # identifies the scene the global indices below refer to
     selected_global: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     cloud_tables: tuple[int, ...] = ()  # id() of each cloud's NodeTable, to map hysteresis across scenes
+    #: int64 points to draw of each draw row: its own count, fewer for a partial node (``partial_nodes``)
+    draw_count: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
 
     def _keys(self, clouds: np.ndarray, nodes: np.ndarray) -> tuple:
         ids = self.cloud_ids

@@ -41,6 +41,8 @@ class NodeDraws:
 
     keys: np.ndarray
     point_size_px: np.ndarray
+    #: points to draw of each node, its first ones (None: all; fewer: the budget draws it in part)
+    counts: np.ndarray | None = None
 
     @staticmethod
     def of(draws: Sequence[NodeDraw] | NodeDraws) -> NodeDraws:

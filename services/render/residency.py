@@ -70,15 +70,22 @@ class Residency:
             evicted += 1
         return evicted
 
-    def drawable(self, keys: np.ndarray, sizes: np.ndarray, frame: int) -> tuple[list, list]:
-        """The resident part of a draw list, in its order; those nodes count as drawn at ``frame``."""
+    def drawable(
+        self, keys: np.ndarray, sizes: np.ndarray, frame: int, counts: np.ndarray | None = None
+    ) -> tuple[list, list, list | None]:
+        """The resident part of a draw list, in its order (keys, sizes, and the points to draw of
+        each when ``counts`` is given); those nodes count as drawn at ``frame``."""
         out_k, out_s = [], []
-        for k, s in zip(keys.tolist(), sizes.tolist()):
+        out_c = [] if counts is not None else None
+        per = counts.tolist() if counts is not None else [0] * len(keys)
+        for k, s, n in zip(keys.tolist(), sizes.tolist(), per):
             if k in self.count:
                 out_k.append(k)
                 out_s.append(s)
+                if out_c is not None:
+                    out_c.append(n)
                 self.last_drawn[k] = frame
-        return out_k, out_s
+        return out_k, out_s, out_c
 
     def keys_in(self, scheme: str) -> np.ndarray:
         return np.array([k for k, s in self.scheme.items() if s == scheme], np.uint64)

@@ -68,6 +68,7 @@ class NewestDrawList:
 
     keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     sizes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    counts: np.ndarray | None = None  # points to draw per node (None: every node whole)
     frame: int = -1  # the pose frame it answers
     budget: int = -1  # the point budget lod selected it under
     lod_answer_ms: float = -1.0  # pose sent -> list sent, for a list that came this frame
@@ -161,11 +162,14 @@ class Render(Service):
             if not len(c) == len(n) == len(sizes):
                 raise ValueError(f"{len(c)} clouds, {len(n)} nodes, {len(sizes)} sizes")
             keys = M.node_keys(c, n).astype(np.int64)
+            counts = np.asarray(msg.counts, np.int64) if msg.counts is not None and len(msg.counts) else None
+            if counts is not None and len(counts) != len(n):
+                raise ValueError(f"{len(n)} nodes, {len(counts)} counts")
         except (ValueError, TypeError) as exc:
             self.log.warning("skipped a malformed 'draw_list' message from %s: %s", env.sender or "?", exc)
             return
         d = self.draw_list
-        d.keys, d.sizes = keys, sizes
+        d.keys, d.sizes, d.counts = keys, sizes, counts
         d.frame, d.budget = msg.frame, int(msg.budget)
         d.lod_answer_ms = (env.ts - msg.pose_ts) * 1e3
         d.pose_ts = msg.pose_ts
@@ -242,12 +246,18 @@ class Render(Service):
             uploads, upload_pts = self.upload_nodes()
             t2 = time.perf_counter()
             c2 = time.thread_time()
-            keys, sizes = self.residency.drawable(self.draw_list.keys, self.draw_list.sizes, self.frame)
+            d = self.draw_list
+            keys, sizes, counts = self.residency.drawable(d.keys, d.sizes, self.frame, d.counts)
             eyes = [
                 EyeView(views[e], self.renderer.eye_projection(tans[e], projs[e]), self.hmd.hidden_mesh(e))
                 for e in (0, 1)
             ]
-            timings = self.renderer.render(eyes, NodeDraws(np.asarray(keys, np.int64), np.asarray(sizes, np.float32)))
+            draws = NodeDraws(
+                np.asarray(keys, np.int64),
+                np.asarray(sizes, np.float32),
+                np.asarray(counts, np.int64) if counts is not None else None,
+            )
+            timings = self.renderer.render(eyes, draws)
             t3 = time.perf_counter()
             self.hmd.submit(self.renderer, self.ctx)
             t4 = time.perf_counter()

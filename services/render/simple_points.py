@@ -186,7 +186,8 @@ class SimplePointPass:
     def render(self, eyes: Sequence[EyeView], draws: NodeDraws | Sequence[NodeDraw]) -> dict:
         t0 = time.perf_counter()
         dl = NodeDraws.of(draws)
-        items = list(zip(dl.keys.tolist(), dl.point_size_px.tolist()))
+        counts = dl.counts.tolist() if dl.counts is not None else [None] * len(dl.keys)
+        items = list(zip(dl.keys.tolist(), dl.point_size_px.tolist(), counts))
         ctx = self.ctx
         ctx.enable(moderngl.DEPTH_TEST | moderngl.PROGRAM_POINT_SIZE)
         points = nodes = 0
@@ -200,7 +201,7 @@ class SimplePointPass:
                 vao, n = self._mask(e, eye.hidden_mesh)
                 vao.render(moderngl.TRIANGLES, vertices=n)
             pv = np.asarray(eye.proj, np.float64) @ np.asarray(eye.view, np.float64)
-            for key, size in items:
+            for key, size, count in items:
                 node = self.nodes.get(key)
                 if node is None:
                     continue
@@ -219,9 +220,10 @@ class SimplePointPass:
                     u = prog.get(name, None)
                     if u is not None:
                         u.value = value
-                node["vao"].render(moderngl.POINTS, vertices=node["count"])
+                n = node["count"] if count is None else min(node["count"], max(int(count), 0))
+                node["vao"].render(moderngl.POINTS, vertices=n)
                 if e == 0:
-                    points += node["count"]
+                    points += n
                     nodes += 1
         return {"draw_ms": (time.perf_counter() - t0) * 1e3, "points": points, "nodes": nodes}
 

@@ -64,7 +64,14 @@ def eye_midpoints(store: NodeStore, views) -> np.ndarray:
 
 
 def build_frame(
-    store: NodeStore, keys: np.ndarray, sizes: np.ndarray, views, projs, instances: int, order: str = "front_to_back"
+    store: NodeStore,
+    keys: np.ndarray,
+    sizes: np.ndarray,
+    views,
+    projs,
+    instances: int,
+    order: str = "front_to_back",
+    counts: np.ndarray | None = None,
 ) -> Frame:
     """Assemble one frame's GPU inputs for the resident subset of ``keys``.
 
@@ -78,8 +85,11 @@ def build_frame(
     keys = np.asarray(keys, np.int64)
     sizes = np.asarray(sizes, np.float32)
     rows, hit = store.rows_of(keys)
+    if counts is not None:
+        counts = np.asarray(counts, np.int64)
     if not hit.all():
         rows, sizes = rows[hit], sizes[hit]
+        counts = counts[hit] if counts is not None else None
     n = len(rows)
     full, zrow = cloud_matrices(store, views, projs)
     rec = store.record[rows]  # one gather per frame
@@ -101,10 +111,12 @@ def build_frame(
     if pick is not None:
         rec, sizes, origin = rec[pick], sizes[pick], origin[pick]
         cloud = cloud[pick] if multi else None
+        counts = counts[pick] if counts is not None else None
     groups = [(0, 0, n)]
     if multi:
         by_cloud = np.argsort(cloud, kind="stable")  # clouds drawn one after another
         rec, sizes, origin, cloud = rec[by_cloud], sizes[by_cloud], origin[by_cloud], cloud[by_cloud]
+        counts = counts[by_cloud] if counts is not None else None
         ids, first, count = np.unique(cloud, return_index=True, return_counts=True)
         groups = [(int(i), int(f), int(k)) for i, f, k in zip(ids, first, count)]
         m = full.reshape(len(full), 8, 4)[cloud]
@@ -117,7 +129,7 @@ def build_frame(
     draws[:, 8] = sizes
     draws[:, 9:12] = rec[:, [3, 4, 6]]  # elevation, level, layout
     indirect = np.zeros((n, INDIRECT_WORDS), np.uint32)
-    indirect[:, 0] = rec[:, 7]
+    indirect[:, 0] = rec[:, 7] if counts is None else np.minimum(rec[:, 7], np.maximum(counts, 0))
     indirect[:, 1] = instances
     indirect[:, 2] = rec[:, 8]
     indirect[:, 3] = np.arange(n, dtype=np.uint32)  # base instance = draw record

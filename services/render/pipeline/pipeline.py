@@ -179,6 +179,7 @@ class PointPipeline:
             [e.proj for e in eyes],
             2 if sps else 1,
             self._order(o),
+            dl.counts,
         )
         self._uploaded = 0
         self.point_pass.write(fr)

@@ -394,3 +394,29 @@ def test_the_floor_is_the_roots_in_view_and_a_budget_at_the_floor_draws_every_on
     assert tight.drawn_keys == {("near", 0), ("far", 0)}
     below = select(SelectionRequest(clouds, eyes, floor - 1, resident=res, previous=tight))
     assert below.points_selected <= floor - 1 and len(below.draw_node) == 1  # the budget still rules
+
+
+def test_partial_nodes_fill_the_budget_to_the_point(terrain, rng):
+    """The first node that does not fit is drawn in part (the remainder of the budget), its
+    children are not entered, and the budget still holds, with last frame's hysteresis too."""
+    eyes = stereo_eyes(*POSES[0])
+    res = all_nodes("t", terrain)
+    prev = None
+    for budget in (12_345, 50_001, 400_007, 2_000_003):
+        whole = select(SelectionRequest((CloudView("t", terrain),), eyes, budget, resident=res, hysteresis=0.0))
+        sel = select(
+            SelectionRequest((CloudView("t", terrain),), eyes, budget, resident=res, hysteresis=0.0, partial_nodes=True)
+        )
+        assert sel.points_selected == sel.points_drawn == budget  # to the point
+        own = terrain.own_count[sel.draw_node]
+        part = np.flatnonzero(sel.draw_count < own)
+        assert len(part) == 1 and sel.draw_count[part[0]] == budget - whole.points_selected
+        assert np.array_equal(np.delete(sel.draw_count, part), np.delete(own, part))
+        assert not np.isin(terrain.parent[sel.draw_node], sel.draw_node[part]).any()  # no child of it
+        assert int(sel.draw_count.sum()) == budget and len(whole.draw_count) == len(whole.draw_node)
+        assert np.array_equal(whole.draw_count, terrain.own_count[whole.draw_node])
+        again = select(
+            SelectionRequest((CloudView("t", terrain),), eyes, budget, resident=res, previous=prev, partial_nodes=True)
+        )
+        assert again.points_selected <= budget
+        prev = again

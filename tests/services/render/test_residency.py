@@ -23,7 +23,8 @@ def test_drawable_keeps_order_and_skips_missing():
     r = Residency(FakePipe())
     for k in (5, 1, 9):
         r.add(k, 100, "rgb", 0)
-    keys, sizes = r.drawable(np.array([9, 7, 5], np.int64), np.array([1.0, 2.0, 3.0], np.float32), 3)
+    keys, sizes, counts = r.drawable(np.array([9, 7, 5], np.int64), np.array([1.0, 2.0, 3.0], np.float32), 3)
+    assert counts is None
     assert keys == [9, 5] and sizes == [1.0, 3.0]
     assert r.points == 300 and list(r.keys_in("rgb")) == [5, 1, 9] and len(r.keys_in("u8")) == 0
 

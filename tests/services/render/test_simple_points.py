@@ -87,3 +87,28 @@ def test_the_pipeline_option_names_the_renderer(ctx):
     pipe.release()
     with pytest.raises(ValueError, match="auto or simple"):
         make_renderer(ctx, (16, 16), {}, 10**4, which="fallback")
+
+
+@pytest.mark.parametrize("which", ["simple", "auto"])
+def test_a_node_drawn_in_part_draws_its_first_points(ctx, which):
+    """``NodeDraws.counts``: the budget's remainder draws a node's first points, in both renderers
+    (the multi-pass pipeline through its indirect commands)."""
+    from services.render.point_renderer import NodeDraws
+
+    pipe = make_renderer(ctx, (108, 120), {}, 10**6, which=which)
+    origin = np.array([2_600_000.0, 1_200_000.0, 450.0])
+    pos = np.c_[np.linspace(-0.6, 0.6, 4), np.zeros(4), np.zeros(4)].astype(np.float32)  # a row, left to right
+    cols = {"red": np.full(4, 255), "green": np.zeros(4, int), "blue": np.zeros(4, int)}
+    assert pipe.upload(7, "rgba8", 4, slot_bytes(pos, "rgba8", cols), origin, np.eye(4), 0, "rgb")
+    eyes = eyes_looking_at(origin, mesh=False)
+
+    def red_columns(counts):
+        stats = pipe.render(eyes, NodeDraws(np.array([7]), np.array([3.0], np.float32), counts))
+        img = pipe.read_eye(0)
+        xs = np.nonzero(((img[..., 0] > 150) & (img[..., 1] < 80)).any(axis=0))[0]
+        return stats["points"], xs
+
+    all_pts, all_x = red_columns(None)
+    two_pts, two_x = red_columns(np.array([2]))
+    assert (all_pts, two_pts) == (4, 2)
+    assert len(two_x) and two_x.max() < all_x.max() and two_x.min() == all_x.min()  # the left two only

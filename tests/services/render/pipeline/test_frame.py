@@ -59,6 +59,21 @@ def test_front_to_back_and_missing_keys(gl_ctx):
     assert (stereo.indirect[:, 1] == 2).all()
 
 
+def test_counts_draw_the_first_points_of_a_node_and_follow_it(gl_ctx):
+    """A node drawn in part (the budget's remainder): its command draws its first points only,
+    whatever order the frame puts the nodes in; a count above the node's is the node whole."""
+    origins = [np.array([0, 0, -z], float) for z in (30, 10, 50, 20)]
+    store = _store(gl_ctx, origins)
+    keys = np.array([100, 101, 999, 102, 103])  # 999 is not resident
+    counts = np.array([4, 4, 4, 3, 9])  # node 102 in part
+    P = [perspective(-1, 1, -1, 1, 0.1)]
+    fr = build_frame(store, keys, np.ones(5, np.float32), [np.eye(4)], P, 1, "front_to_back", counts)
+    assert list(fr.draws[:, 3]) == [10, 20, 30, 50] and list(fr.indirect[:, 0]) == [4, 4, 4, 3]
+    assert fr.points == 15
+    pool = build_frame(store, keys[::-1], np.ones(5, np.float32), [np.eye(4)], P, 1, "pool", counts[::-1])
+    assert list(pool.draws[:, 3]) == [30, 10, 50, 20] and list(pool.indirect[:, 0]) == [4, 4, 3, 4]
+
+
 def test_clouds_grouped_keeping_order(gl_ctx):
     store = NodeStore(gl_ctx, capacity_points=64, max_nodes=16)
     pos = grid(2, 2, 1.0, 1.0)
