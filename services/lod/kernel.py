@@ -349,6 +349,8 @@ def traverse(
         state[g] = UNSEEN
         prio[g] = -np.inf
         pos[g] = -1
+    if partial_used:  # drawn in part: the budget left the rest of it out
+        counters[C_OVER] += 1
     counters[C_VISITED] = nvis
     counters[C_SEL] = nsel
     counters[C_PTS_SEL] = points

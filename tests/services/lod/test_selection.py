@@ -411,6 +411,7 @@ def test_partial_nodes_fill_the_budget_to_the_point(terrain, rng):
         own = terrain.own_count[sel.draw_node]
         part = np.flatnonzero(sel.draw_count < own)
         assert len(part) == 1 and sel.draw_count[part[0]] == budget - whole.points_selected
+        assert sel.stats.over_budget >= 1  # the budget limited this selection (the controller's anti-windup)
         assert np.array_equal(np.delete(sel.draw_count, part), np.delete(own, part))
         assert not np.isin(terrain.parent[sel.draw_node], sel.draw_node[part]).any()  # no child of it
         assert int(sel.draw_count.sum()) == budget and len(whole.draw_count) == len(whole.draw_node)
