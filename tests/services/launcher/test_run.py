@@ -328,6 +328,11 @@ def test_status_and_stats_carry_the_dynamic_budget(run):
             "the controller switched on",
         )
         assert f["target_ms"] == pytest.approx(1000 / 30.0)
+        # the floor is the scene's (the root of the cloud in view), and the limit is said
+        f = until(lambda: (lambda f: f if f["budget_floor"] else None)(c.status().frame), 20, "the scene's floor")
+        assert 0 < f["budget_floor"] < 100_000 and f["budget"] >= f["budget_floor"]
+        assert f["budget_limit"] in ("", "floor", "scene", "max_budget")
+        assert f["target_reachable"] is (f["budget_limit"] != "floor")
     finally:
         c.config_set({"dynamic_budget": False, "target_fps": 90.0})
     # SPEC.md names every key of the status reply and of its frame block
