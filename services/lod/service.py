@@ -2,8 +2,9 @@
 
 Per new pose (only the newest one: a backlog of old poses is dropped, not answered): build the
 selection request from the pose's eyes, the clouds' hierarchies and model matrices, the budget and
-what render reports resident; run :func:`services.lod.select`; publish the draw list (front to
-back, with point sizes) tagged with the pose's frame and timestamp (render measures pose ->
+what render reports resident; run :func:`services.lod.select` (with ``partial_nodes``: the budget is filled to the point, the
+first node that does not fit drawn in part); publish the draw list (front to
+back, with point sizes and the points to draw of each node) tagged with the pose's frame and timestamp (render measures pose ->
 draw-list latency from it); push a load request for the wanted non-resident nodes, in priority
 order, whenever it changes (and every half second, so a restarted loader hears it).
 
@@ -11,11 +12,14 @@ The dynamic budget: every ``frame_stats`` of render feeds its ``wall_ms`` (pose 
 frame's work; the vsync wait is not in it) to the :class:`~services.lod.budget.BudgetController`,
 whose budget the next selection uses, with ``saturated`` (anti-windup): the selection that frame
 drew (``draw_list_frame``) left nodes out for the budget, and render drew (nearly) all of it, i.e.
-loading had caught up; otherwise headroom does not raise the budget. With
+loading had caught up; otherwise headroom does not raise the budget; and ``floor``, the points of
+the roots in view in the newest selection (the scene's floor: the budget never goes below what
+draws every cloud in view, and goes down to it on a slow machine). With
 ``dynamic_budget`` off the ``budget`` key is used as it is and the controller only keeps its frame
-time statistics. The controller's state (budget, frame time, target, late frames, cuts) is in this
-service's heartbeat counters, i.e. in ``pcvr api status`` (``services.lod.counters``) and the
-control panel; every ``draw_list`` carries the budget its selection used, per frame.
+time statistics. The controller's state (budget, frame time, target, late frames, cuts, the floor,
+and ``budget_limit``/``budget_limit_reason``: why the target is out of reach, if it is) is in this
+service's heartbeat counters, i.e. in ``pcvr api status`` (``services.lod.counters`` and
+``frame``) and the control panel; every ``draw_list`` carries the budget its selection used, per frame.
 
 Per-frame costs kept off the loop: the resident set is a ``{cloud: node-id array}`` mapping built
 once per *changed* ``resident`` message (render repeats unchanged ones every 30 frames: the same
@@ -114,6 +118,7 @@ class Lod(Service):
         self.stale_keys = np.zeros(0, np.uint64)  # resident only in another scheme (sorted)
         self._resident_msg: tuple = (None, None)  # (keys, stale) bytes of the last resident message
         self.previous = None
+        self.floor = 0  # points of the roots in view in the newest selection
         self.recent: OrderedDict[int, tuple[int, int]] = OrderedDict()
         self.last_request: tuple = ()
         self.last_request_t = 0.0
@@ -178,7 +183,8 @@ class Lod(Service):
         """One frame's measured time into the controller (it only keeps statistics when off)."""
         drawn = self.recent.get(int(msg.draw_list_frame))
         saturated = drawn is not None and drawn[1] > 0 and int(msg.points) >= self.budget.used_fraction * drawn[0]
-        self.budget.update(msg.wall_ms, int(msg.points), saturated=saturated)  # it ignores a NaN wall_ms
+        # it ignores a NaN wall_ms
+        self.budget.update(msg.wall_ms, int(msg.points), saturated=saturated, floor=self.floor)
 
     def counters(self) -> dict[str, Any]:
         """Heartbeat counters: the selection's and the controller's state (``pcvr api status``)."""
@@ -195,6 +201,10 @@ class Lod(Service):
             "budget_frames": st["frames"],
             "late_frames": st["late_frames"],
             "budget_cuts": st["cuts"],
+            "budget_floor": st["floor"],
+            "budget_limit": st["limit"],
+            "budget_limit_reason": st["limit_reason"],
+            "target_reachable": st["limit"] != "floor",
         }
 
     def on_cloud_model(self, msg: M.CloudModel) -> None:
@@ -226,9 +236,11 @@ class Lod(Service):
             resident=self.resident,
             previous=self.previous,
             budget_points=self.budget_points(),
+            partial_nodes=True,
         )
         sel = select(req)
         self.previous = sel
+        self.floor = sel.stats.points_floor
         return sel
 
     def answer(self, env, pose: M.Pose) -> None:
@@ -238,13 +250,16 @@ class Lod(Service):
         dc = np.asarray(sel.draw_cloud, np.int32)
         dn = np.asarray(sel.draw_node, np.int32)
         sizes = np.asarray(sel.draw_point_size_px, np.float32)
+        counts = np.asarray(sel.draw_count, np.int32)
         pts = int(sel.points_drawn)
         self.recent[int(pose.frame)] = (int(sel.points_selected), int(sel.stats.over_budget))
         while len(self.recent) > RECENT_SELECTIONS:
             self.recent.popitem(last=False)
         self.send(
             self.pub,
-            M.DrawList(pose.frame, env.ts, dc, dn, sizes, self.config["color_scheme"], self.budget_points(), pts),
+            M.DrawList(
+                pose.frame, env.ts, dc, dn, sizes, self.config["color_scheme"], self.budget_points(), pts, counts
+            ),
         )
         lc, ln = np.asarray(sel.load_cloud, np.int32), np.asarray(sel.load_node, np.int32)
         if len(self.stale_keys) and len(dn):  # drawn in an old colour scheme: load again, after the holes

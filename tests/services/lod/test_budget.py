@@ -37,18 +37,22 @@ def test_recovers_after_a_step_change_in_cost_both_ways():
     assert abs(_mean_budget(h2, 300, 600) / ideal - 1.0) < 0.08
 
 
-def test_a_late_frame_cuts_at_once_headroom_raises_slowly():
+def test_lateness_is_cut_at_its_second_frame_headroom_raises_slowly():
     c = BudgetController(initial_budget=2_000_000, cooldown_frames=0)
-    assert c.update(2 * c.target_ms) <= 1_000_000 + 1  # 2x late: halved immediately
+    assert c.update(2 * c.target_ms) == 2_000_000  # one late frame alone: contention, not a cost change
+    assert c.update(2 * c.target_ms) <= 1_000_000 + 1  # the second: 2x late, halved at once
     b = c.budget
     assert b < c.update(5.0) <= int(b * 1.05) + 1  # lots of headroom: +5 % at most
+    immediate = BudgetController(initial_budget=2_000_000, cooldown_frames=0, confirm_late=1)
+    assert immediate.update(2 * immediate.target_ms) <= 1_000_000 + 1  # the paper's rule: every late frame
 
 
 def test_cooldown_ignores_frames_already_in_flight():
     c = BudgetController(initial_budget=2_000_000, cooldown_frames=2)
+    c.update(15.0)
     b1 = c.update(15.0)
-    assert c.update(15.0) == b1 and c.update(15.0) == b1  # the old budget's frames
-    assert c.update(15.0) < b1
+    assert b1 < 2_000_000 and c.update(15.0) == b1 and c.update(15.0) == b1  # the old budget's frames
+    assert c.update(15.0) == b1 and c.update(15.0) < b1  # then two late frames of the new budget
 
 
 def test_disabled_controller_holds_the_budget_but_reports_frames():
@@ -81,8 +85,7 @@ def test_limits_and_configuration():
     c = BudgetController.from_config(defaults() | {"target_fps": 72.0, "dynamic_budget": False, "budget": 777_000})
     assert (c.target_fps, c.enabled, c.budget) == (72.0, False, 777_000)
     assert BudgetController.from_config(defaults() | {"budget": 5_000}).budget == 5_000
-    assert BudgetController.from_config(defaults()).min_budget == 100_000
-    assert BudgetController.from_config(defaults() | {"budget": 20_000}).min_budget == 5_000  # can cut below it
+    assert BudgetController.from_config(defaults() | {"budget": 20_000}).lowest == 1  # the scene sets the floor
     assert BudgetController.from_config(defaults() | {"budget": 300_000_000}).budget == 300_000_000
     state = c.state()
     assert {"budget", "frame_ms", "target_fps", "target_ms", "enabled"} <= set(state)
@@ -112,7 +115,8 @@ def test_saturated_replaces_the_drawn_fraction():
     for _ in range(10):
         c.update(4.0, points_drawn=b, saturated=False)  # e.g. still loading
     assert c.budget == b
-    assert c.update(100.0, saturated=False) < b  # a late frame cuts regardless
+    c.update(100.0, saturated=False)
+    assert c.update(100.0, saturated=False) < b  # late frames cut regardless
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf"), 0.0, -5.0])
@@ -123,8 +127,49 @@ def test_a_non_finite_or_non_positive_frame_time_is_ignored(bad):
     before, frames, avg = c.budget, c.frames, c.state()["frame_ms_avg"]
     assert c.update(bad) == before
     assert c.frames == frames and c.state()["frame_ms_avg"] == avg and c.state()["ignored_frames"] == 1
-    # the controller still works afterwards: a late frame cuts, headroom raises again
+    # the controller still works afterwards: late frames cut, headroom raises again
+    c.update(30.0)
     assert c.update(30.0) < before
     for _ in range(50):
         b = c.update(5.0)
     assert b > c.min_budget and np.isfinite(c.state()["frame_ms_avg"])
+
+
+def test_the_floor_comes_from_the_scene_and_follows_the_view():
+    """A machine where even 20k points are late: the budget goes down to the scene's floor (the
+    roots in view), not to a constant, rises to a new floor at once, and says why it is late."""
+    c = BudgetController(target_fps=40.0, initial_budget=200_000, cooldown_frames=0)
+    r = SimulatedRenderer(base_ms=10.0, ns_per_point=700.0, jitter=0.0, latency=0)  # 0.7 us a point
+    for _ in range(200):
+        ms, drawn = r.frame(c.budget)
+        c.update(ms, drawn, saturated=True, floor=8_000)
+    ideal = r.budget_for(c.setpoint_ms)  # ~20.7k points: below the constant 100k the floor used to be
+    assert abs(c.budget / ideal - 1.0) < 0.05
+    assert c.state()["limit"] == "" and c.state()["floor"] == 8_000
+    c.update(ms, drawn, saturated=True, floor=30_000)  # the view turned: more roots in view
+    assert c.budget == 30_000
+    for _ in range(100):
+        ms, drawn = r.frame(c.budget)
+        c.update(ms, drawn, saturated=True)  # the floor is kept while none is passed
+    st = c.state()
+    assert c.budget == 30_000 and st["limit"] == "floor" and "out of reach" in st["limit_reason"]
+    assert "30000 points" in st["limit_reason"]
+
+
+def test_a_view_with_little_to_draw_is_reported_not_raised():
+    c = BudgetController(initial_budget=500_000)
+    for _ in range(100):
+        c.update(3.0, points_drawn=40_000, saturated=False, floor=5_000)
+    assert c.budget == 500_000 and c.state()["limit"] == "scene"
+    c.enabled = False
+    assert c.state()["limit"] == ""
+
+
+@pytest.mark.parametrize("contention", [0.05, 0.1])
+def test_the_median_frame_time_holds_the_target_on_a_shared_machine(contention):
+    """Other processes slow 10-20 % of the frames by 1.3-2x: those frames are not a change of
+    cost, and cutting for each one would hold the median far below the target."""
+    c = BudgetController(target_fps=10.0, initial_budget=50_000)
+    r = SimulatedRenderer(base_ms=17.0, ns_per_point=900.0, jitter=0.05, latency=1, contention=contention, seed=7)
+    h = run_hold(c, r, frames=700, step_at=None)
+    assert abs(np.median(h.frame_ms[200:]) / c.target_ms - 1.0) < 0.05
