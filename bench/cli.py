@@ -15,6 +15,7 @@ BENCHMARKS = {
     "runtime": "render-process CPU time per frame, pose-to-draw-list and node load latency, loader MB/s",
     "render": "the paper's Tables 1 and 2: ms/frame per technique against a bare GL_POINTS floor",
     "quality": "the speed/accuracy trade of the point budget: frame time against image error on a real scan",
+    "fuzz": "mutated LAS/LAZ, PLY, XYZ/CSV inputs and damaged datasets against build, info --check and the loader",
 }
 
 

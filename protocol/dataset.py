@@ -27,6 +27,7 @@ descendants' own points are exactly the input points inside its subtree.
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import MISSING, asdict, dataclass, field
@@ -122,6 +123,10 @@ class DatasetMeta:
             )
         known = {f for f in cls.__dataclass_fields__}
         raw = {k: v for k, v in raw.items() if k in known}  # tolerate fields added by newer minors
+        for key, value in raw.items():
+            rule = META_FIELD_RULES.get(key)
+            if rule is not None and not rule[0](value):
+                raise DatasetError(f"{where}: the field {key!r} must be {rule[1]} (it is {_short(value)}).")
         raw["attributes"] = tuple(AttributeSpec(**a) for a in raw.get("attributes", ()))
         for key in ("offset", "scale", "bbox_min", "bbox_max", "source_files", "point_files"):
             if key in raw and raw[key] is not None:
@@ -140,6 +145,85 @@ class DatasetMeta:
     @property
     def attribute_names(self) -> tuple[str, ...]:
         return tuple(a.name for a in self.attributes)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_count(v) -> bool:
+    return _is_int(v) and v >= 0
+
+
+def _is_triple(v, positive: bool = False) -> bool:
+    return (
+        isinstance(v, list)
+        and len(v) == 3
+        and all((_is_int(x) or isinstance(x, float)) and math.isfinite(x) and (x > 0 or not positive) for x in v)
+    )
+
+
+def _is_dtype(v) -> bool:
+    try:
+        return isinstance(v, str) and np.dtype(v).kind in "biuf"
+    except TypeError:
+        return False
+
+
+def _is_relative_file(v) -> bool:
+    return isinstance(v, str) and bool(v) and not os.path.isabs(v) and ".." not in Path(v).parts and "\0" not in v
+
+
+def _optional(rule):
+    return lambda v: v is None or rule(v)
+
+
+#: meta.json field -> (check of its JSON value, what it must be): a damaged or hand-edited file is
+#: one sentence here, not a TypeError deep in a reader.
+META_FIELD_RULES = {
+    "name": (lambda v: isinstance(v, str), "a string"),
+    "point_count": (_is_count, "a whole number >= 0"),
+    "node_count": (_is_count, "a whole number >= 0"),
+    "depth": (_is_count, "a whole number >= 0"),
+    "offset": (_is_triple, "three finite numbers"),
+    "scale": (lambda v: _is_triple(v, positive=True), "three positive finite numbers"),
+    "bbox_min": (_is_triple, "three finite numbers"),
+    "bbox_max": (_is_triple, "three finite numbers"),
+    "attributes": (
+        lambda v: (
+            isinstance(v, list)
+            and all(
+                isinstance(a, dict)
+                and set(a) == {"name", "dtype"}
+                and isinstance(a["name"], str)
+                and _is_dtype(a["dtype"])
+                for a in v
+            )
+        ),
+        'a list of {"name": ..., "dtype": ...} objects with numeric dtypes',
+    ),
+    "crs_wkt": (_optional(lambda v: isinstance(v, str)), "a string or null"),
+    "crs_geotiff_keys": (
+        _optional(lambda v: isinstance(v, list) and all(map(_is_int, v))),
+        "a list of integers or null",
+    ),
+    "point_files": (
+        lambda v: isinstance(v, list) and all(map(_is_relative_file, v)),
+        "a list of file names inside the dataset",
+    ),
+    "source_files": (lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v), "a list of strings"),
+    "source_format": (lambda v: isinstance(v, str), "a string"),
+    "las_point_format": (_optional(_is_count), "a point format number or null"),
+    "las_version": (_optional(lambda v: isinstance(v, str)), "a string or null"),
+    "rgb_bits": (lambda v: _is_int(v) and v in (8, 16), "8 or 16"),
+    "build": (lambda v: isinstance(v, dict), "an object"),
+    "format_version": (lambda v: isinstance(v, str), "a string"),
+}
+
+
+def _short(value) -> str:
+    text = json.dumps(value, ensure_ascii=True)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 @dataclass(frozen=True)
@@ -199,13 +283,22 @@ class NodeTable:
         return pa.Table.from_arrays(arrays, schema=HIERARCHY_SCHEMA)
 
     @classmethod
-    def from_arrow(cls, table: pa.Table) -> NodeTable:
+    def from_arrow(cls, table: pa.Table, where: str = HIERARCHY_FILE) -> NodeTable:
         missing = [f.name for f in HIERARCHY_SCHEMA if f.name not in table.column_names]
         if missing:
-            raise DatasetError(f"hierarchy.arrow has no column {missing[0]!r}.")
+            raise DatasetError(f"{where} has no column {missing[0]!r}.")
+        wrong = [f for f in HIERARCHY_SCHEMA if table.schema.field(f.name).type != f.type]
+        if wrong:
+            raise DatasetError(
+                f"{where}: column {wrong[0].name!r} is {table.schema.field(wrong[0].name).type}, not {wrong[0].type}."
+            )
+        if table.num_rows == 0:
+            raise DatasetError(f"{where} has no nodes.")
+        if any(table.column(f.name).null_count for f in HIERARCHY_SCHEMA):
+            raise DatasetError(f"{where} has empty (null) cells.")
         c = {name: table.column(name).to_numpy() for name in table.column_names}
         if not np.array_equal(c["id"], np.arange(len(c["id"]))):
-            raise DatasetError("hierarchy.arrow rows are not in node-id order.")
+            raise DatasetError(f"{where}: its rows are not in node-id order.")
         return cls(
             parent=c["parent"],
             child_lo=c["child_lo"],
@@ -317,10 +410,14 @@ class Dataset:
             raise DatasetError(f"{self.path} is not a pcvr dataset directory (build one with `pcvr build`).")
         if not meta_path.is_file():
             raise DatasetError(f"{self.path} has no {META_FILE}: it is not a complete pcvr dataset.")
-        self.meta = DatasetMeta.from_json(meta_path.read_text(), where=str(meta_path))
+        try:
+            text = meta_path.read_bytes().decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise DatasetError(f"{meta_path} is not UTF-8 text (byte {exc.start}).") from None
+        self.meta = DatasetMeta.from_json(text, where=str(meta_path))
         try:
             with pa.OSFile(str(self.path / HIERARCHY_FILE)) as src:
-                self.nodes = NodeTable.from_arrow(pa.ipc.open_file(src).read_all())
+                self.nodes = NodeTable.from_arrow(pa.ipc.open_file(src).read_all(), str(self.path / HIERARCHY_FILE))
         except (OSError, pa.ArrowInvalid) as exc:
             raise DatasetError(f"{self.path / HIERARCHY_FILE} does not read as an Arrow file ({exc}).") from None
         self._files: list[PointFile | None] = []

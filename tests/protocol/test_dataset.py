@@ -191,3 +191,63 @@ def test_a_corrupted_record_batch_is_an_error_naming_the_node(built, tmp_path):
         with pytest.raises(DatasetError, match=f"{bucket}: node {n} does not read"):
             ds.read_node(n)
         assert ds.read_node(0).num_rows > 0
+
+
+# meta.json values the fuzzer (bench/fuzz.py) wrote, each a TypeError or ValueError in a reader
+# before its field was checked: now one sentence naming meta.json, the field and what it must be.
+@pytest.mark.parametrize(
+    "key, value, must",
+    [
+        ("point_count", {"a": None}, "a whole number >= 0"),
+        ("offset", [], "three finite numbers"),
+        ("scale", ["1", 0.01, 0.01], "three positive finite numbers"),
+        ("bbox_min", ["", 0, 0], "three finite numbers"),
+        ("attributes", "intensity", "a list of"),
+        ("point_files", [False], "a list of file names inside the dataset"),
+        ("point_files", ["../../etc/passwd"], "a list of file names inside the dataset"),
+        ("crs_wkt", {"x": 1}, "a string or null"),
+        ("build", None, "an object"),
+        ("rgb_bits", 12, "8 or 16"),
+    ],
+)
+def test_a_meta_field_of_the_wrong_type_is_one_sentence(built, tmp_path, key, value, must):
+    d = copy(built, tmp_path)
+    meta = json.loads((d / "meta.json").read_text())
+    meta[key] = value
+    (d / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetError) as e:
+        open_dataset(d)
+    assert str(d / "meta.json") in str(e.value) and f"the field {key!r} must be {must}" in str(e.value)
+
+
+def test_a_meta_json_that_is_not_utf8_is_one_sentence(built, tmp_path):
+    d = copy(built, tmp_path)
+    data = bytearray((d / "meta.json").read_bytes())
+    data[20:21] = b"\xea"
+    (d / "meta.json").write_bytes(bytes(data))
+    with pytest.raises(DatasetError, match=r"meta\.json is not UTF-8 text \(byte 20\)"):
+        open_dataset(d)
+
+
+def _rewrite_hierarchy(d: Path, change) -> None:
+    import pyarrow as pa
+
+    with pa.OSFile(str(d / "hierarchy.arrow")) as f:
+        table = change(pa.ipc.open_file(f).read_all())
+    with pa.OSFile(str(d / "hierarchy.arrow"), "wb") as sink, pa.ipc.new_file(sink, table.schema) as w:
+        w.write_table(table)
+
+
+@pytest.mark.parametrize(
+    "change, why",
+    [
+        (lambda t: t.slice(0, 0), "has no nodes"),  # was a ValueError from max() of no nodes
+        (lambda t: t.slice(1), "its rows are not in node-id order"),  # did not name the file
+    ],
+)
+def test_a_damaged_hierarchy_names_its_file(built, tmp_path, change, why):
+    d = copy(built, tmp_path)
+    _rewrite_hierarchy(d, change)
+    with pytest.raises(DatasetError) as e:
+        open_dataset(d)
+    assert str(d / "hierarchy.arrow") in str(e.value) and why in str(e.value)

@@ -95,8 +95,10 @@ def require_file(path: str | Path) -> Path:
 
 
 def quantize(xyz: np.ndarray, scale: np.ndarray, offset: np.ndarray, path: str) -> np.ndarray:
-    """float64 (n, 3) -> int32 (n, 3); refuses coordinates the int32 grid cannot hold."""
-    q = np.rint((xyz - offset) / scale)
+    """float64 (n, 3) -> int32 (n, 3); refuses coordinates the int32 grid cannot hold (those that
+    overflow to infinity included, without numpy's warning on stderr)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        q = np.rint((xyz - offset) / scale)
     if q.size and (q.min() < -(2**31) or q.max() > 2**31 - 1):
         raise SourceError(
             f"{path}: coordinates span more than the 32-bit grid allows at scale "

@@ -114,7 +114,7 @@ class FloatSource(PointSource):
         self._scale = parse_scale(scale)
         first = None
         for block in self._blocks(65536):
-            xyz = np.stack([np.asarray(block[k], np.float64) for k in self._xyz], axis=1)
+            xyz = _coordinates(block, self._xyz)
             fin = np.isfinite(xyz).all(axis=1)
             if fin.any():
                 first = (block, xyz[fin])
@@ -172,7 +172,7 @@ class FloatSource(PointSource):
         self.dropped_nonfinite = 0
         row = 0
         for block in self._blocks(chunk_points):
-            xyz = np.stack([np.asarray(block[k], np.float64) for k in self._xyz], axis=1)
+            xyz = _coordinates(block, self._xyz)
             fin = np.isfinite(xyz).all(axis=1)
             bad = len(fin) - int(np.count_nonzero(fin))
             if bad:
@@ -196,6 +196,13 @@ class FloatSource(PointSource):
 
     def decode(self, raw: np.ndarray) -> dict[str, np.ndarray]:
         return {a.name: np.ascontiguousarray(raw[a.name]) for a in self.attributes}
+
+
+def _coordinates(block: dict[str, np.ndarray], keys) -> np.ndarray:
+    """(n, 3) float64 coordinates of a block; values that do not convert (NaN, overflow) become
+    non-finite and are dropped or refused by the caller, without numpy's warning on stderr."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.stack([np.asarray(block[k], np.float64) for k in keys], axis=1)
 
 
 def _convert(col: np.ndarray, dt: np.dtype, factor: float) -> np.ndarray:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import os
+import struct
 from collections.abc import Iterator
 
 import laspy
@@ -16,6 +17,8 @@ import numpy as np
 from .base import Attribute, PointSource, SourceError, SourceInfo, require_file
 
 COORDS = ("X", "Y", "Z")
+VLR_HEADER_BYTES = 54
+EVLR_HEADER_BYTES = 60
 CRS_RECORDS = {
     ("LASF_Projection", 2112),
     ("LASF_Projection", 34735),
@@ -34,6 +37,7 @@ class LasSource(PointSource):
     def __init__(self, path: str):
         p = require_file(path)
         self.path = str(p)
+        _check_record_counts(self.path)
         try:
             self._reader = laspy.open(self.path)
         except Exception as exc:  # laspy raises many types for a bad header
@@ -51,6 +55,7 @@ class LasSource(PointSource):
                     f"{self.path}: truncated: the header declares {h.point_count:,} points "
                     f"({need:,} bytes) but the file has {have:,} bytes."
                 )
+        _check_offsets(self.path, h.scales, h.offsets)
         self.raw_dtype = h.point_format.dtype()
         sample = laspy.PackedPointRecord.zeros(1, h.point_format)
         self._dims = [d for d in h.point_format.dimension_names if d not in COORDS]
@@ -166,6 +171,48 @@ class LasSource(PointSource):
 
     def close(self) -> None:
         self._reader.close()
+
+
+def _check_record_counts(path: str) -> None:
+    """The header's VLR and EVLR counts against the bytes the file has for them.
+
+    laspy reads as many records as the header declares, past the end of the file if need be, so a
+    damaged count (billions) would read empty records for hours instead of failing."""
+    with open(path, "rb") as fh:
+        head = fh.read(247)
+        size = os.fstat(fh.fileno()).st_size
+    if len(head) < 104:
+        return  # too short for a header: laspy says so
+    header_size, point_data, vlrs = struct.unpack_from("<HII", head, 94)
+    room = max(point_data - header_size, 0) // VLR_HEADER_BYTES
+    if vlrs > room:
+        raise SourceError(
+            f"{path}: the header declares {vlrs:,} VLRs but there are {max(point_data - header_size, 0):,} bytes "
+            f"between the header and the point data (room for {room:,})."
+        )
+    if head[25:26] >= b"\x04" and len(head) == 247:
+        start, evlrs = struct.unpack_from("<QI", head, 235)
+        room = max(size - start, 0) // EVLR_HEADER_BYTES
+        if evlrs > room:
+            raise SourceError(
+                f"{path}: the header declares {evlrs:,} extended VLRs at byte {start:,} but the file "
+                f"has room for {room:,} there."
+            )
+
+
+def _check_offsets(path: str, scales, offsets) -> None:
+    """Offsets a float64 world coordinate can hold to the grid step: beyond ``scale * 2**48`` the
+    spacing of doubles near the offset approaches the step, points collapse onto each other and
+    the tree's boxes and splits stop meaning anything. (A scale that is not positive and finite is
+    refused by a check of its own.)"""
+    for axis, scale, offset in zip("xyz", scales, offsets):
+        if not np.isfinite(offset):
+            raise SourceError(f"{path}: the header's {axis} offset is {offset}, not a finite number.")
+        if np.isfinite(scale) and scale > 0 and abs(offset) >= scale * 2**48:
+            raise SourceError(
+                f"{path}: the header's {axis} offset {offset:g} is too large for its scale {scale:g}: "
+                f"world coordinates would not hold the grid step."
+            )
 
 
 def _why(exc: Exception) -> str:

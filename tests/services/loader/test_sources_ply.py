@@ -152,3 +152,34 @@ def test_tiles_at_an_odd_scale_share_one_grid(tmp_path):
     build_dataset([str(tmp_path / "a.ply"), str(tmp_path / "b.ply")], str(tmp_path / "ab.pcvr"), scale=0.003)
     with open_dataset(tmp_path / "ab.pcvr") as ds:
         assert ds.meta.point_count == 800 and ds.meta.scale == (0.003, 0.003, 0.003)
+
+
+def _no_numpy_warnings(path):
+    """Refused in a sentence or read, with no RuntimeWarning (which `pcvr build` would print
+    above its one line)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        try:
+            read_all(open_source(str(path)))
+        except SourceError as exc:
+            return str(exc)
+    return None
+
+
+def test_coordinates_that_overflow_the_grid_are_refused_without_a_warning(tmp_path):
+    v = cloud(20)
+    v["x"][3] = 1e308  # / 0.001 overflows to inf
+    write_ply(tmp_path / "big.ply", v)
+    assert "coordinates span more than the 32-bit grid" in _no_numpy_warnings(tmp_path / "big.ply")
+
+
+def test_misaligned_binary_vertices_read_without_a_warning(tmp_path):
+    """Found by the fuzzer: bytes inserted after end_header shift every double, and converting
+    the garbage warned twice on stderr."""
+    write_ply(tmp_path / "shift.ply", cloud(200))
+    data = (tmp_path / "shift.ply").read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    (tmp_path / "shift.ply").write_bytes(data[:end] + bytes(range(1, 48)) + data[end:-47])
+    _no_numpy_warnings(tmp_path / "shift.ply")
