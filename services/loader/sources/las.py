@@ -58,7 +58,9 @@ class LasSource(PointSource):
         _check_offsets(self.path, h.scales, h.offsets)
         self.raw_dtype = h.point_format.dtype()
         sample = laspy.PackedPointRecord.zeros(1, h.point_format)
-        self._dims = [d for d in h.point_format.dimension_names if d not in COORDS]
+        # Bytes a record has beyond its point format with no descriptor laspy shows as an array
+        # per point: kept in the raw record, not made an attribute.
+        self._dims = [d for d in h.point_format.dimension_names if d not in COORDS and np.asarray(sample[d]).ndim == 1]
         # Scalar extra bytes are kept as their stored integers (laspy would scale them to
         # float64), with their descriptors, so an export restores them byte for byte.
         self._raw_extra = {d.name for d in h.point_format.extra_dimensions if d.num_elements == 1}
@@ -69,7 +71,7 @@ class LasSource(PointSource):
             {
                 "name": d.name,
                 "type": np.dtype(d.dtype).str,
-                "description": d.description,
+                "description": _text(d.description),
                 "scales": None if d.scales is None else [float(v) for v in d.scales],
                 "offsets": None if d.offsets is None else [float(v) for v in d.offsets],
             }
@@ -88,7 +90,7 @@ class LasSource(PointSource):
                 {
                     "user_id": key[0],
                     "record_id": key[1],
-                    "description": vlr.description,
+                    "description": _text(vlr.description),
                     "data": base64.b64encode(data).decode(),
                 }
             )
@@ -208,11 +210,18 @@ def _check_offsets(path: str, scales, offsets) -> None:
     for axis, scale, offset in zip("xyz", scales, offsets):
         if not np.isfinite(offset):
             raise SourceError(f"{path}: the header's {axis} offset is {offset}, not a finite number.")
-        if np.isfinite(scale) and scale > 0 and abs(offset) >= scale * 2**48:
+        with np.errstate(over="ignore"):  # a huge scale: inf, which no offset reaches
+            room = scale * 2.0**48
+        if np.isfinite(scale) and scale > 0 and abs(offset) >= room:
             raise SourceError(
                 f"{path}: the header's {axis} offset {offset:g} is too large for its scale {scale:g}: "
                 f"world coordinates would not hold the grid step."
             )
+
+
+def _text(value) -> str:
+    """A VLR's description as text: laspy hands undecodable ones over as bytes."""
+    return value.decode("utf-8", "replace").rstrip("\0") if isinstance(value, bytes) else value
 
 
 def _why(exc: Exception) -> str:

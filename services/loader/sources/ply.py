@@ -55,6 +55,8 @@ class PlySource(FloatSource):
         self._count = int(vertex.count)
         if self._count == 0:
             raise SourceError(f"{self.path}: the PLY header declares zero vertices.")
+        if self._count < 0:
+            raise SourceError(f"{self.path}: the PLY header declares {self._count:,} vertices.")
         self._dtype = vertex.dtype(self._order)
         self._fields = [(n, self._dtype[n].newbyteorder("=")) for n in props]
         self._props = props

@@ -66,3 +66,31 @@ def test_a_large_offset_that_holds_the_grid_still_reads(tmp_path):
     struct.pack_into("<d", data, 163, 6_000_000.0)  # a UTM northing
     path.write_bytes(bytes(data))
     assert len(read_all(open_source(str(path)))) == 500
+
+
+def test_a_vlr_description_that_is_not_utf8_builds(tmp_path):
+    """laspy hands such a description over as bytes, and writing meta.json raised a TypeError."""
+    import json
+
+    from services.loader.build import build_dataset
+
+    path, data = _las(tmp_path)
+    data[227 + 22 + 5] = 0xE9  # inside the first VLR's description
+    path.write_bytes(bytes(data))
+    build_dataset([str(path)], str(tmp_path / "out.pcvr"), leaf_size=256)
+    vlrs = json.loads((tmp_path / "out.pcvr" / "meta.json").read_text())["build"]["crs_vlrs"]
+    assert "\ufffd" in vlrs[0]["description"]
+
+
+def test_record_bytes_beyond_the_point_format_are_not_an_attribute(tmp_path):
+    """Point format 0 in a header whose records are 34 bytes long: laspy shows the 14 bytes it has
+    no descriptor for as an array per point, which Arrow could not store (ArrowInvalid)."""
+    from services.loader.build import build_dataset
+
+    path, data = _las(tmp_path)
+    data[104] = 0
+    path.write_bytes(bytes(data))
+    source = open_source(str(path))
+    assert all(np.asarray(v).ndim == 1 for v in source.decode(read_all(source)).values())
+    report = build_dataset([str(path)], str(tmp_path / "out.pcvr"), leaf_size=256)
+    assert report.points == 500

@@ -183,3 +183,12 @@ def test_misaligned_binary_vertices_read_without_a_warning(tmp_path):
     end = data.index(b"end_header\n") + len(b"end_header\n")
     (tmp_path / "shift.ply").write_bytes(data[:end] + bytes(range(1, 48)) + data[end:-47])
     _no_numpy_warnings(tmp_path / "shift.ply")
+
+
+def test_a_negative_vertex_count_is_one_sentence(tmp_path):
+    """Was numpy's 'negative dimensions are not allowed' as a traceback."""
+    write_ply(tmp_path / "neg.ply", cloud(20))
+    data = (tmp_path / "neg.ply").read_bytes().replace(b"element vertex 20\n", b"element vertex -1\n")
+    (tmp_path / "neg.ply").write_bytes(data)
+    with pytest.raises(SourceError, match=r"neg\.ply: the PLY header declares -1 vertices\."):
+        open_source(str(tmp_path / "neg.ply"))
