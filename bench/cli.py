@@ -18,6 +18,7 @@ BENCHMARKS = {
     "stability": "numerical stability: image and measure error against offset (0-1e8 m), reverse-Z depth ordering",
     "desktop": "frame times of the desktop view in a real window (Xvfb) at 1280x800, and its README screenshots",
     "requires": "only what a scene requires: bytes read per node per colour scheme, g-buffer targets per pass combination, shader variants and the frame cost of a disabled technique",
+    "fuzz": "mutated LAS/LAZ, PLY, XYZ/CSV inputs and damaged datasets against build, info --check and the loader",
 }
 
 

@@ -39,12 +39,14 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from protocol.dataset import DatasetError
+    from protocol.dataset import META_FILE, DatasetError
 
     from .info import check_report, summarize
 
     if not Path(args.dataset).exists():
         raise UserError(f"{args.dataset}: no such dataset.")
+    if Path(args.dataset).is_dir() and not (Path(args.dataset) / META_FILE).exists():
+        raise UserError(f"{args.dataset}: not a pcvr dataset (it has no {META_FILE}).")
     if not args.check:
         summary = summarize(args.dataset)
         problems = notes = None

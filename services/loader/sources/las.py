@@ -10,6 +10,7 @@ import base64
 import io
 import math
 import os
+import struct
 from collections.abc import Iterator
 
 import laspy
@@ -18,6 +19,8 @@ import numpy as np
 from .base import Attribute, PointSource, SourceError, SourceInfo, require_file
 
 COORDS = ("X", "Y", "Z")
+VLR_HEADER_BYTES = 54
+EVLR_HEADER_BYTES = 60
 CRS_RECORDS = {
     ("LASF_Projection", 2112),
     ("LASF_Projection", 34735),
@@ -36,6 +39,7 @@ class LasSource(PointSource):
     def __init__(self, path: str):
         p = require_file(path)
         self.path = str(p)
+        _check_record_counts(self.path)
         try:
             self._reader = laspy.open(self.path)
         except Exception as exc:  # laspy raises many types for a bad header
@@ -60,9 +64,12 @@ class LasSource(PointSource):
                 f"{self.path}: its header declares {h.point_count:,} points but the file holds {held:,}, "
                 f"so the header is stale; rewrite it (e.g. las2las) before building."
             )
+        _check_offsets(self.path, h.scales, h.offsets)
         self.raw_dtype = h.point_format.dtype()
         sample = laspy.PackedPointRecord.zeros(1, h.point_format)
-        self._dims = [d for d in h.point_format.dimension_names if d not in COORDS]
+        # Bytes a record has beyond its point format with no descriptor laspy shows as an array
+        # per point: kept in the raw record, not made an attribute.
+        self._dims = [d for d in h.point_format.dimension_names if d not in COORDS and np.asarray(sample[d]).ndim == 1]
         # Scalar extra bytes are kept as their stored integers (laspy would scale them to
         # float64), with their descriptors, so an export restores them byte for byte.
         self._raw_extra = {d.name for d in h.point_format.extra_dimensions if d.num_elements == 1}
@@ -73,7 +80,7 @@ class LasSource(PointSource):
             {
                 "name": d.name,
                 "type": np.dtype(d.dtype).str,
-                "description": d.description,
+                "description": _text(d.description),
                 "scales": None if d.scales is None else [float(v) for v in d.scales],
                 "offsets": None if d.offsets is None else [float(v) for v in d.offsets],
             }
@@ -92,7 +99,7 @@ class LasSource(PointSource):
                 {
                     "user_id": key[0],
                     "record_id": key[1],
-                    "description": vlr.description,
+                    "description": _text(vlr.description),
                     "data": base64.b64encode(data).decode(),
                 }
             )
@@ -273,6 +280,53 @@ class _Bounded(io.RawIOBase):
     def readinto(self, b) -> int:
         room = max(self.end - self._fh.tell(), 0)
         return self._fh.readinto(memoryview(b)[:room])
+
+
+def _check_record_counts(path: str) -> None:
+    """The header's VLR and EVLR counts against the bytes the file has for them.
+
+    laspy reads as many records as the header declares, past the end of the file if need be, so a
+    damaged count (billions) would read empty records for hours instead of failing."""
+    with open(path, "rb") as fh:
+        head = fh.read(247)
+        size = os.fstat(fh.fileno()).st_size
+    if len(head) < 104:
+        return  # too short for a header: laspy says so
+    header_size, point_data, vlrs = struct.unpack_from("<HII", head, 94)
+    room = max(point_data - header_size, 0) // VLR_HEADER_BYTES
+    if vlrs > room:
+        raise SourceError(
+            f"{path}: the header declares {vlrs:,} VLRs but there are {max(point_data - header_size, 0):,} bytes "
+            f"between the header and the point data (room for {room:,})."
+        )
+    if head[25:26] >= b"\x04" and len(head) == 247:
+        start, evlrs = struct.unpack_from("<QI", head, 235)
+        room = max(size - start, 0) // EVLR_HEADER_BYTES
+        if evlrs > room:
+            raise SourceError(
+                f"{path}: the header declares {evlrs:,} extended VLRs at byte {start:,} but the file "
+                f"has room for {room:,} there."
+            )
+
+
+def _check_offsets(path: str, scales, offsets) -> None:
+    """Offsets a float64 world coordinate can hold to the grid step: beyond ``scale * 2**48`` the
+    spacing of doubles near the offset approaches the step, points collapse onto each other and
+    the tree's boxes and splits stop meaning anything. (A scale that is not positive and finite,
+    and an offset that is not finite, are refused first, by :func:`_require_grid`.)"""
+    for axis, scale, offset in zip("xyz", scales, offsets):
+        with np.errstate(over="ignore"):  # a huge scale: inf, which no offset reaches
+            room = scale * 2.0**48
+        if np.isfinite(scale) and scale > 0 and abs(offset) >= room:
+            raise SourceError(
+                f"{path}: the header's {axis} offset {offset:g} is too large for its scale {scale:g}: "
+                f"world coordinates would not hold the grid step."
+            )
+
+
+def _text(value) -> str:
+    """A VLR's description as text: laspy hands undecodable ones over as bytes."""
+    return value.decode("utf-8", "replace").rstrip("\0") if isinstance(value, bytes) else value
 
 
 def _why(exc: Exception) -> str:
