@@ -15,23 +15,9 @@ import time
 import numpy as np
 
 from bench.render_scenes import EYE_SIZE, Scene, eye_views, select
+from protocol.config import techniques_off
 
-DEFAULT = dict(
-    hidden_mesh=False,
-    reverse_painter=False,
-    single_pass_stereo=False,
-    point_size="fixed",
-    point_size_px=2.0,
-    round_points=False,
-    paraboloids=False,
-    edl=False,
-    ssao=False,
-    fill=False,
-    blur=False,
-    msaa=0,
-    color_scheme="rgb",
-    dynamic_budget=False,
-)
+DEFAULT = techniques_off(dynamic_budget=False)
 #: (label, table, changes over DEFAULT)
 TECHNIQUES = (
     ("default", 1, {}),

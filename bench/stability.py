@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from protocol.config import techniques_off
+
 ROOT = Path(__file__).resolve().parents[1]
 OFFSETS = (0.0, 1e3, 1e5, 1e6, 1e7, 1e8)
 EYE = (128, 128)
@@ -61,22 +63,7 @@ def _render(ctx, nodes, eye, target, cfg) -> np.ndarray:
     from services.render.pipeline import PointPipeline, look_at, perspective
     from services.render.point_renderer import EyeView, NodeDraw
 
-    config = dict(
-        hidden_mesh=False,
-        reverse_painter=True,
-        single_pass_stereo=False,
-        point_size="fixed",
-        point_size_px=4.0,
-        round_points=False,
-        paraboloids=False,
-        edl=False,
-        ssao=False,
-        fill=False,
-        blur=False,
-        msaa=0,
-        color_scheme="rgb",
-    )
-    config.update(cfg)
+    config = techniques_off(**{"reverse_painter": True, "point_size_px": 4.0, **cfg})
     pipe = PointPipeline(ctx, EYE, config, capacity_points=sum(len(p) for _, p, _ in nodes) + 16)
     try:
         for key, (origin, pos, color) in enumerate(nodes, start=1):

@@ -208,6 +208,27 @@ def validate(changes: Mapping[str, Any]) -> dict[str, Any]:
     return {name: parse_value(name, value) for name, value in changes.items()}
 
 
+def techniques_off(**changes: Any) -> dict[str, Any]:
+    """Every technique of the pipeline off, fixed 2 px square points, RGB: the baseline that the
+    benchmarks and the image tests change one key at a time from (``changes`` on top)."""
+    base = dict(
+        hidden_mesh=False,
+        reverse_painter=False,
+        single_pass_stereo=False,
+        point_size="fixed",
+        point_size_px=2.0,
+        round_points=False,
+        paraboloids=False,
+        edl=False,
+        ssao=False,
+        fill=False,
+        blur=False,
+        msaa=0,
+        color_scheme="rgb",
+    )
+    return {**base, **changes}
+
+
 def validate_known(values: Mapping[str, Any]) -> dict[str, Any]:
     """:func:`validate` over the keys this version knows: a newer peer's config snapshot may hold
     more (the protocol's tolerance), and an older file may still name a removed key."""

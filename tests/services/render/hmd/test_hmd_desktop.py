@@ -14,7 +14,6 @@ cleanly. The mono desktop view (``--hmd desktop``) is tested in :mod:`test_deskt
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bench.xdisplay import XError, start_xvfb, stop_xvfb
 from protocol import messages as M
 from protocol import shm
 
@@ -33,42 +33,12 @@ SCENE = {"bbox_min": [-10.0, -5.0, 0.0], "bbox_max": [10.0, 5.0, 4.0]}
 
 @pytest.fixture(scope="module")
 def display():
-    xvfb = shutil.which("Xvfb")
-    if xvfb is None:
-        pytest.fail("Xvfb is not installed (Debian: apt-get install -y xvfb); the desktop HMD tests need it.")
     try:
-        import glfw  # noqa: F401
-    except ImportError:
-        pytest.fail("the glfw package is not installed (pip install glfw); the desktop HMD tests need it.")
-    r, w = os.pipe()  # -noreset: the server stays up between clients (each test opens its own)
-    proc = subprocess.Popen(
-        [xvfb, "-displayfd", str(w), "-screen", "0", "640x480x24", "-nolisten", "tcp", "-noreset"],
-        pass_fds=(w,),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-    )
-    os.close(w)
-    number = b""
-    deadline = time.monotonic() + 20
-    os.set_blocking(r, False)
-    while not number.endswith(b"\n") and time.monotonic() < deadline and proc.poll() is None:
-        try:
-            number += os.read(r, 16)
-        except BlockingIOError:
-            time.sleep(0.05)
-    os.close(r)
-    if not number.strip().isdigit():
-        proc.kill()
-        pytest.fail(
-            f"Xvfb did not start: {proc.stderr.read().decode(errors='replace')[-500:] if proc.poll() is not None else 'no display number'}"
-        )
-    yield f":{number.strip().decode()}"
-    proc.terminate()
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+        proc, name = start_xvfb("640x480x24")
+    except XError as exc:
+        pytest.fail(str(exc))
+    yield name
+    stop_xvfb(proc)
 
 
 @pytest.fixture()

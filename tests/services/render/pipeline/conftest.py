@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from protocol.config import techniques_off
 from protocol.point_layout import SlotLayout
 from tests.shaders.conftest import _egl_unbind
 
@@ -48,23 +49,7 @@ def rgba(n: int, color) -> np.ndarray:
 
 
 def base_config(**kw) -> dict:
-    cfg = dict(
-        hidden_mesh=False,
-        reverse_painter=True,
-        single_pass_stereo=False,
-        point_size="fixed",
-        point_size_px=3.0,
-        round_points=False,
-        paraboloids=False,
-        edl=False,
-        ssao=False,
-        fill=False,
-        blur=False,
-        msaa=0,
-        color_scheme="rgb",
-    )
-    cfg.update(kw)
-    return cfg
+    return techniques_off(**{"reverse_painter": True, "point_size_px": 3.0, **kw})
 
 
 def eyes(view=None, near: float = 0.1, hidden=None, n: int = 2):
