@@ -1,0 +1,369 @@
+"""`pcvr bench soak --minutes N`: a real run under faults for N minutes, and what it left behind.
+
+Starts a whole run on the bundled ``data/autzen_trim.laz`` with the looping orbit head path, then,
+at random moments, kills one of loader, lod, interaction and render with SIGKILL or freezes it with
+SIGSTOP (SIGCONT after 1-3 s), while three API clients (each its own :class:`Client`) send a mix of
+valid requests and malformed bytes. A fault waits until every service is ready again, so the
+launcher's restart limit (``max_restarts`` within a minute) is not what is measured.
+
+Reported: faults per kind and service, restarts per service, the longest gap between render's
+frames within a few seconds of a fault of another service (in median frame intervals, or missing
+frame numbers, whichever is larger: 1 is no stall), shared-memory segments left once the run has
+stopped, requests unanswered (no reply within the client's timeout; an error reply is an answer),
+and launcher and render RSS at the start and the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SERVICES = ("loader", "lod", "interaction", "render")
+KINDS = ("kill", "stop")
+STALL_WINDOW_S = 5.0  # after a fault: the frames that tell whether render kept drawing
+MALFORMED = (
+    b"{not json",
+    b'{"type": "no_such_request", "id": "m1", "body": {}}',
+    b'{"type": "config_set", "id": "m2"}',
+    b'{"type": "stats", "id": "m3", "body": {"frames": "many"}}',
+    b"\xff\xfe\x00",
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--minutes", type=float, default=10.0, help="length of the soak")
+    p.add_argument("--every", type=float, default=6.0, help="mean seconds between faults (once all are ready)")
+    p.add_argument("--seed", type=int, default=11, help="random seed of the fault schedule and the requests")
+    p.add_argument("--scale", type=float, default=0.15, help="fraction of the Vive's 1080x1200 per eye")
+    p.add_argument("--out", default=str(ROOT / "bench" / "out" / "soak.json"), help="JSON results file")
+
+
+@dataclass
+class Fault:
+    t: float  # time.monotonic() when sent
+    service: str
+    kind: str  # kill | stop
+    pid: int
+    held_s: float = 0.0  # SIGSTOP -> SIGCONT
+
+
+class FrameProbe(threading.Thread):
+    """Every frame_stats of the run: (arrival, frame number), on its own SUB socket and thread."""
+
+    def __init__(self, address: str):
+        super().__init__(daemon=True)
+        self.address = address
+        self.frames: list[tuple[float, int]] = []
+        self.halt = threading.Event()
+
+    def run(self) -> None:
+        import logging
+
+        import zmq
+
+        from protocol import messages as M
+        from services.runtime.transport import receive
+
+        sock = zmq.Context.instance().socket(zmq.SUB)
+        sock.setsockopt(zmq.RCVHWM, 100000)
+        sock.setsockopt(zmq.SUBSCRIBE, M.FrameStats.TYPE.encode())
+        sock.connect(self.address)
+        log = logging.getLogger("bench")
+        try:
+            while not self.halt.is_set():
+                if sock.poll(50):
+                    for env, _ in receive(sock, log):
+                        self.frames.append((time.monotonic(), int(env.body["frame"])))
+        finally:
+            sock.close(0)
+
+
+class ApiLoad(threading.Thread):
+    """One API client sending valid requests and malformed bytes until halted; counts the outcomes."""
+
+    def __init__(self, info, seed: int, timeout: float):
+        super().__init__(daemon=True)
+        self.info, self.rng, self.timeout = info, random.Random(seed), timeout
+        self.halt = threading.Event()
+        self.sent: Counter = Counter()
+        self.errors: Counter = Counter()  # error replies: answers
+        self.unanswered: list[str] = []
+
+    def run(self) -> None:
+        from services.launcher.client import ApiError, Client
+
+        c = Client(self.info, timeout=self.timeout)
+        ops = {
+            "status": lambda: c.status(),
+            "stats_past": lambda: c.stats(30, past=True),
+            "config_set": lambda: c.config_set("point_size_max_px", self.rng.choice((12.0, 12.5))),
+            "measure_list": lambda: c.measurements(),
+            "malformed": lambda: c.raw(self.rng.choice(MALFORMED)),
+        }
+        names = list(ops)
+        try:
+            while not self.halt.is_set():
+                name = self.rng.choice(names)
+                self.sent[name] += 1
+                try:
+                    reply = ops[name]()
+                    if name == "malformed" and (reply.get("error") or reply.get("status") == "error"):
+                        self.errors[name] += 1
+                except ApiError as exc:
+                    if str(exc).startswith("no reply"):
+                        self.unanswered.append(f"{name}: {exc}")
+                        c.close()
+                        c = Client(self.info, timeout=self.timeout)  # a late reply must not answer the next
+                    else:
+                        self.errors[name] += 1
+                self.halt.wait(self.rng.uniform(0.02, 0.2))
+        finally:
+            c.close()
+
+
+def _rss_mb(pid: int) -> float:
+    import psutil
+
+    try:
+        return psutil.Process(pid).memory_info().rss / 2**20
+    except psutil.Error:
+        return float("nan")
+
+
+def _all_ready(client, timeout: float) -> dict:
+    deadline = time.monotonic() + timeout
+    while True:
+        services = client.status().services
+        if all(services[s].get("ready") and services[s].get("alive") for s in SERVICES):
+            return services
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"services not ready again within {timeout:.0f} s: {services}")
+        time.sleep(0.1)
+
+
+def stall_figures(frames: list[tuple[float, int]], faults: list[Fault]) -> dict:
+    """The longest gap between consecutive frames within ``STALL_WINDOW_S`` after a fault of a
+    service other than render (windows that a render fault touches are left out), in median frame
+    intervals or missing frame numbers, whichever is larger."""
+    if len(frames) < 3:
+        return {
+            "median_frame_ms": None,
+            "longest_stall_frames": None,
+            "quiet_longest_gap_frames": None,
+            "worst_fault": None,
+            "windows": 0,
+        }
+    t = np.array([a for a, _ in frames])
+    n = np.array([f for _, f in frames])
+    dt = np.diff(t)
+    median = float(np.median(dt))
+    render_t = [f.t for f in faults if f.service == "render"]
+    worst, worst_fault, windows = 1.0, None, 0
+    for f in faults:
+        if f.service == "render":
+            continue
+        end = f.t + f.held_s + STALL_WINDOW_S
+        if any(f.t - STALL_WINDOW_S - 3 <= r <= end for r in render_t):
+            continue
+        windows += 1
+        i = np.nonzero((t[1:] >= f.t) & (t[:-1] <= end))[0]
+        for k in i:
+            step = int(n[k + 1] - n[k])
+            size = max(dt[k] / median, float(step) if step > 0 else 0.0)
+            if size > worst:
+                worst, worst_fault = size, f"{f.kind} {f.service}"
+    quiet = 1.0  # the baseline: the longest gap of the frames far from every fault
+    for k in range(len(dt)):
+        if all(not (f.t - 1.0 <= t[k + 1] and t[k] <= f.t + f.held_s + STALL_WINDOW_S) for f in faults):
+            step = int(n[k + 1] - n[k])
+            quiet = max(quiet, dt[k] / median, float(step) if step > 0 else 0.0)
+    return {
+        "median_frame_ms": median * 1e3,
+        "longest_stall_frames": round(worst, 1),
+        "quiet_longest_gap_frames": round(quiet, 1),
+        "worst_fault": worst_fault,
+        "windows": windows,
+    }
+
+
+@dataclass
+class SoakPlan:
+    seconds: float
+    every: float = 6.0
+    seed: int = 11
+    scale: float = 0.15
+    services: tuple = SERVICES
+    kinds: tuple = KINDS
+    max_faults: int | None = None
+    first_after: float = 2.0  # seconds of undisturbed frames before the first fault
+    extra_args: list = field(default_factory=list)
+
+
+def soak(plan: SoakPlan) -> dict:
+    """One soak run; returns the report (a dict of plain values)."""
+    from protocol.addresses import find_runs
+    from protocol.shm import segments
+    from services.launcher.client import Client
+    from services.launcher.scene import ensure_dataset
+    from services.launcher.supervisor import stop_launcher
+
+    rng = random.Random(plan.seed)
+    dataset = ensure_dataset(str(ROOT / "data" / "autzen_trim.laz"))
+    base = Path(os.environ.get("PCVR_RUN_BASE") or f"/tmp/pcvr-bench-{os.getuid()}")
+    cmd = [
+        sys.executable,
+        "-m",
+        "services.launcher.cli",
+        "run",
+        dataset,
+        "--scale",
+        str(plan.scale),
+        "--quiet",
+        "--path",
+        "orbit",
+        "--run-base",
+        str(base),
+        *plan.extra_args,
+    ]
+    launcher = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True)
+    probe, loads, faults = None, [], []
+    report: dict = {"dataset": dataset, "seconds": plan.seconds, "seed": plan.seed}
+    try:
+        info = None
+        deadline = time.monotonic() + 90
+        while info is None and time.monotonic() < deadline:
+            info = next((r for r in find_runs(base) if r.launcher_pid == launcher.pid and "render" in r.pids), None)
+            time.sleep(0.1)
+        if info is None:
+            raise RuntimeError("the run did not start")
+        report["run_id"], prefix = info.run_id, info.shm_prefix
+        c = Client(info, timeout=30)
+        while c.status().frames < 5:
+            if time.monotonic() > deadline + 60:
+                raise RuntimeError("no frames from render")
+            time.sleep(0.2)
+        services = _all_ready(c, 60)
+        render_pid0 = services["render"]["pid"]
+        rss0 = {"launcher": _rss_mb(launcher.pid), "render": _rss_mb(render_pid0)}
+        probe = FrameProbe(info.addresses["render_pub"])
+        probe.start()
+        loads = [ApiLoad(info, plan.seed * 100 + i, timeout=30) for i in range(3)]
+        for t in loads:
+            t.start()
+        t_start = time.monotonic()
+        t_end = t_start + plan.seconds
+        next_fault = t_start + plan.first_after
+        while time.monotonic() < t_end:
+            if time.monotonic() < next_fault or (plan.max_faults is not None and len(faults) >= plan.max_faults):
+                time.sleep(min(0.1, max(0.0, t_end - time.monotonic())))
+                continue
+            name, kind = rng.choice(plan.services), rng.choice(plan.kinds)
+            pid = int(services[name]["pid"])
+            fault = Fault(time.monotonic(), name, kind, pid)
+            if kind == "kill":
+                os.kill(pid, signal.SIGKILL)
+            else:
+                os.kill(pid, signal.SIGSTOP)
+                fault.held_s = rng.uniform(1.0, 3.0)
+                time.sleep(fault.held_s)
+                os.kill(pid, signal.SIGCONT)
+            faults.append(fault)
+            time.sleep(0.5)  # the launcher notices the death before "ready" is asked again
+            services = _all_ready(c, 60)
+            next_fault = time.monotonic() + rng.expovariate(1.0 / plan.every)
+        report["soaked_s"] = time.monotonic() - t_start
+        for t in loads:
+            t.halt.set()
+        for t in loads:
+            t.join(timeout=40)
+        services = _all_ready(c, 60)
+        report["restarts"] = {s: int(services[s]["restarts"]) for s in SERVICES}
+        rss1 = {"launcher": _rss_mb(launcher.pid), "render": _rss_mb(int(services["render"]["pid"]))}
+        report["rss_mb"] = {k: {"start": rss0[k], "end": rss1[k]} for k in rss0}
+        report["render_replaced"] = int(services["render"]["pid"]) != render_pid0
+        probe.halt.set()
+        probe.join(timeout=5)
+        c.shutdown()
+        c.close()
+        launcher.wait(timeout=30)
+        report["launcher_exit"] = launcher.returncode
+        report["segments_left"] = segments(prefix)
+    finally:
+        for t in loads:
+            t.halt.set()
+        if probe is not None:
+            probe.halt.set()
+        stop_launcher(launcher)
+    report["faults"] = [
+        {"t": round(f.t - t_start, 2), "service": f.service, "kind": f.kind, "pid": f.pid, "held_s": round(f.held_s, 2)}
+        for f in faults
+    ]
+    report["faults_by"] = {
+        s: {k: sum(1 for f in faults if (f.service, f.kind) == (s, k)) for k in KINDS} for s in SERVICES
+    }
+    report["frames"] = len(probe.frames)
+    report["stall"] = stall_figures(probe.frames, faults)
+    sent, errors = Counter(), Counter()
+    for t in loads:
+        sent.update(t.sent)
+        errors.update(t.errors)
+    report["requests"] = {"sent": dict(sent), "error_replies": dict(errors)}
+    report["unanswered"] = [u for t in loads for u in t.unanswered]
+    return report
+
+
+def print_report(r: dict) -> None:
+    print(f"\nsoak of {r['soaked_s']:.0f} s on {Path(r['dataset']).name}, seed {r['seed']}, run {r['run_id']}")
+    print(f"\n{'service':12s} {'SIGKILL':>8s} {'SIGSTOP':>8s} {'restarts':>9s}")
+    for s in SERVICES:
+        fb = r["faults_by"][s]
+        print(f"{s:12s} {fb['kill']:>8d} {fb['stop']:>8d} {r['restarts'][s]:>9d}")
+    print(f"\n{'request':14s} {'sent':>6s} {'error replies':>14s}")
+    for k, v in sorted(r["requests"]["sent"].items()):
+        print(f"{k:14s} {v:>6d} {r['requests']['error_replies'].get(k, 0):>14d}")
+    print(f"\n{'RSS MB':10s} {'start':>8s} {'end':>8s}")
+    for k, v in r["rss_mb"].items():
+        print(f"{k:10s} {v['start']:>8.1f} {v['end']:>8.1f}")
+    st = r["stall"]
+    print("\n== headline ==")
+    print(
+        f"faults injected: {len(r['faults'])} ({sum(f['kind'] == 'kill' for f in r['faults'])} SIGKILL, "
+        f"{sum(f['kind'] == 'stop' for f in r['faults'])} SIGSTOP); restarts: {sum(r['restarts'].values())}"
+    )
+    print(
+        f"longest render stall after a fault of another service: {st['longest_stall_frames']} frames "
+        f"(median frame {st['median_frame_ms'] or 0:.1f} ms, {st['windows']} fault windows, worst: {st['worst_fault']}); "
+        f"baseline, far from every fault: {st['quiet_longest_gap_frames']} frames"
+    )
+    print(f"shared-memory segments left: {len(r['segments_left'])}; launcher exit {r['launcher_exit']}")
+    print(f"requests: {sum(r['requests']['sent'].values())} sent, unanswered {len(r['unanswered'])}")
+    for u in r["unanswered"][:5]:
+        print(f"  unanswered: {u}")
+    rs = r["rss_mb"]
+    print(
+        f"RSS launcher {rs['launcher']['start']:.0f} -> {rs['launcher']['end']:.0f} MB, render "
+        f"{rs['render']['start']:.0f} -> {rs['render']['end']:.0f} MB"
+        + (" (render was restarted: a new process at the end)" if r["render_replaced"] else "")
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    report = soak(SoakPlan(seconds=args.minutes * 60, every=args.every, seed=args.seed, scale=args.scale))
+    print_report(report)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(report, indent=2))
+    print(f"results: {args.out}")
+    return 0
