@@ -266,7 +266,13 @@ def soak(plan: SoakPlan) -> dict:
         t_start = time.monotonic()
         t_end = t_start + plan.seconds
         next_fault = t_start + plan.first_after
+        render_rss: dict[int, list[float]] = {}  # per render process: RSS when first and last sampled
+        next_sample = 0.0
         while time.monotonic() < t_end:
+            if time.monotonic() >= next_sample:
+                rpid = int(services["render"]["pid"])
+                render_rss.setdefault(rpid, [_rss_mb(rpid)] * 2)[1] = _rss_mb(rpid)
+                next_sample = time.monotonic() + 2.0
             if time.monotonic() < next_fault or (plan.max_faults is not None and len(faults) >= plan.max_faults):
                 time.sleep(min(0.1, max(0.0, t_end - time.monotonic())))
                 continue
@@ -293,6 +299,8 @@ def soak(plan: SoakPlan) -> dict:
         report["restarts"] = {s: int(services[s]["restarts"]) for s in SERVICES}
         rss1 = {"launcher": _rss_mb(launcher.pid), "render": _rss_mb(int(services["render"]["pid"]))}
         report["rss_mb"] = {k: {"start": rss0[k], "end": rss1[k]} for k in rss0}
+        last = render_rss.get(int(services["render"]["pid"]), [rss1["render"]])
+        report["rss_mb"]["render_last_process"] = {"start": last[0], "end": rss1["render"]}
         report["render_replaced"] = int(services["render"]["pid"]) != render_pid0
         probe.halt.set()
         probe.join(timeout=5)
@@ -334,9 +342,9 @@ def print_report(r: dict) -> None:
     print(f"\n{'request':14s} {'sent':>6s} {'error replies':>14s}")
     for k, v in sorted(r["requests"]["sent"].items()):
         print(f"{k:14s} {v:>6d} {r['requests']['error_replies'].get(k, 0):>14d}")
-    print(f"\n{'RSS MB':10s} {'start':>8s} {'end':>8s}")
+    print(f"\n{'RSS MB':20s} {'start':>8s} {'end':>8s}")
     for k, v in r["rss_mb"].items():
-        print(f"{k:10s} {v['start']:>8.1f} {v['end']:>8.1f}")
+        print(f"{k:20s} {v['start']:>8.1f} {v['end']:>8.1f}")
     st = r["stall"]
     print("\n== headline ==")
     print(
@@ -356,7 +364,12 @@ def print_report(r: dict) -> None:
     print(
         f"RSS launcher {rs['launcher']['start']:.0f} -> {rs['launcher']['end']:.0f} MB, render "
         f"{rs['render']['start']:.0f} -> {rs['render']['end']:.0f} MB"
-        + (" (render was restarted: a new process at the end)" if r["render_replaced"] else "")
+        + (
+            f" (render was restarted: a new process at the end, {rs['render_last_process']['start']:.0f} -> "
+            f"{rs['render_last_process']['end']:.0f} MB over its own life)"
+            if r["render_replaced"]
+            else ""
+        )
     )
 
 

@@ -22,7 +22,7 @@ def test_a_short_soak_with_one_kill_fills_every_figure(tmp_path, monkeypatch, ca
     assert stall["windows"] == 1 and stall["worst_fault"] in (None, "kill lod")
     assert stall["longest_stall_frames"] >= 1.0 and stall["median_frame_ms"] > 0
     assert stall["quiet_longest_gap_frames"] >= 1.0
-    for proc in ("launcher", "render"):
+    for proc in ("launcher", "render", "render_last_process"):
         assert report["rss_mb"][proc]["start"] > 10 and report["rss_mb"][proc]["end"] > 10
     assert report["frames"] > 10
 
