@@ -111,7 +111,7 @@ class Lod(Service):
             zmq.SUB, connect="render_pub", subscribe=(M.Pose.TYPE, M.Resident.TYPE, M.FrameStats.TYPE), hwm=50
         )
         self.budget = BudgetController.from_config(self.config)
-        self.actions = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.CloudModel.TYPE,))
+        self.interaction_sub = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.CloudModel.TYPE,))
         self.pub = self.socket(zmq.PUB, bind="lod_pub", hwm=10)
         self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=50)
         self.resident: dict[int, np.ndarray] = {}  # drawable: resident in any scheme
@@ -291,7 +291,7 @@ class Lod(Service):
         held = None  # the newest pose while the kernels compile
         while not self.stopping:
             self.poll_control()
-            for _, msg in receive(self.actions, self.log):
+            for _, msg in receive(self.interaction_sub, self.log):
                 if isinstance(msg, M.CloudModel):
                     self.on_cloud_model(msg)
             newest = None

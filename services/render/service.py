@@ -124,7 +124,7 @@ class Render(Service):
         self.pub = self.socket(zmq.PUB, bind="render_pub", hwm=20)
         self.inbox = self.socket(zmq.PULL, bind="render_in", hwm=10000)
         self.lists = self.socket(zmq.SUB, connect="lod_pub", subscribe=(M.DrawList.TYPE,), hwm=10)
-        self.actions = self.socket(
+        self.interaction_sub = self.socket(
             zmq.SUB, connect="interaction_pub", subscribe=(M.RigMove.TYPE, M.CloudModel.TYPE, M.Overlay.TYPE)
         )
         self.to_loader = self.socket(zmq.PUSH, connect="loader_in", hwm=1000)
@@ -204,7 +204,7 @@ class Render(Service):
     def drain_sockets(self) -> float:
         """Returns the pose -> draw-list latency in ms when a new draw list arrived, else -1."""
         self.poll_control()
-        for env, msg in receive(self.actions, self.log):
+        for env, msg in receive(self.interaction_sub, self.log):
             if isinstance(msg, M.Overlay):
                 self.on_overlay(env, msg)
             elif isinstance(msg, M.RigMove):
