@@ -9,6 +9,7 @@ place only when complete.
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import time
@@ -33,6 +34,8 @@ from .subtree import build_subtree
 DEFAULT_LEAF_SIZE = 20_000
 DEFAULT_MEMORY_LIMIT = "1G"
 CHUNK_POINTS = 1 << 18
+#: errors that mean the dataset's file system ran out of room (or of the user's quota), not a bug
+DISK_FULL = frozenset({errno.ENOSPC, errno.EDQUOT})
 
 
 @dataclass
@@ -171,8 +174,12 @@ def build_dataset(
             meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases)
             (tmp / META_FILE).write_text(meta.to_json())  # written last: a dataset is complete
             _replace(tmp, out, force)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, OSError) and exc.errno in DISK_FULL:
+            raise UserError(
+                f"{out}: the disk is full ({os.strerror(exc.errno)}); the partial dataset was removed."
+            ) from exc
         raise
     finally:
         progress.finish()
