@@ -25,7 +25,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("services.launcher.demo_cli", "build the bundled real samples and fly a scripted path over them"),
     "api": ("services.launcher.api_cli", "talk to a running pcvr over its socket API (prints JSON)"),
     "ui": ("services.ui.cli", "attach the desktop control panel to a running pcvr"),
-    "bench": ("bench.cli", "run a benchmark: pcvr bench build|runtime|lod|render"),
+    "bench": ("bench.cli", "run a benchmark and print its headline figures (pcvr bench --help lists them)"),
 }
 
 
