@@ -15,8 +15,7 @@ from collections.abc import Sequence
 import moderngl
 import numpy as np
 
-from .labels import _FLOATS, PAD_PX, atlas_for, layout
-from .passes import set_uniform
+from .labels import _FLOATS, PAD_PX, GlyphQuads, atlas_for, layout
 
 MARGIN_PX = 8  # from the image's top left corner
 
@@ -32,8 +31,7 @@ class Hud:
         self.programs = programs
         self.lines: list[str] = []
         self._laid: tuple | None = None  # (font px, eye size, eyes, vertices)
-        self._prog = self._tex = self._buf = self._vao = None
-        self._cap = 0
+        self.gl = GlyphQuads(ctx, programs, min_capacity=512)
 
     def __len__(self) -> int:
         return len(self.lines)
@@ -68,46 +66,13 @@ class Hud:
         if not self.lines:
             return
         quads = self.vertices(eye_size, eyes)
-        atlas = atlas_for(self._laid[0])
-        ctx = self.ctx
-        if self._prog is None:
-            self._prog = self.programs.get("labels", {})
-        size = (atlas.image.shape[1], atlas.image.shape[0])
-        if self._tex is None or self._tex.size != size:
-            if self._tex is not None:
-                self._tex.release()
-            self._tex = ctx.texture(size, 1, atlas.image.tobytes())
-            self._tex.filter = moderngl.NEAREST, moderngl.NEAREST
-        if self._buf is None or len(quads) > self._cap:
-            self._release_buffers()
-            self._cap = max(512, 1 << int(np.ceil(np.log2(max(len(quads), 1)))))
-            self._buf = ctx.buffer(reserve=self._cap * _FLOATS * 4)
-            self._vao = ctx.vertex_array(self._prog, [(self._buf, "2f 2f 4f", "in_px", "in_uv", "in_color")])
-        self._buf.orphan()
-        self._buf.write(quads.tobytes())
         w, h = eye_size
-        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-        ctx.enable(moderngl.BLEND)
-        ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
         target.use()
         target.viewport = (0, 0, eyes * w, h)
         target.scissor = None
-        self._tex.use(0)
-        set_uniform(self._prog, "u_atlas", 0)
-        set_uniform(self._prog, "u_target_size", (float(eyes * w), float(h)))
-        self._vao.render(moderngl.TRIANGLES, vertices=len(quads))
-        ctx.disable(moderngl.BLEND)
-        ctx.enable(moderngl.DEPTH_TEST)
-
-    def _release_buffers(self) -> None:
-        for o in (self._vao, self._buf):
-            if o is not None:
-                o.release()
-        self._vao = self._buf = None
-        self._cap = 0
+        self.gl.begin(atlas_for(self._laid[0]), quads, (float(eyes * w), float(h)))
+        self.gl.render(len(quads))
+        self.gl.end()
 
     def release(self) -> None:
-        self._release_buffers()
-        if self._tex is not None:
-            self._tex.release()
-        self._tex = None
+        self.gl.release()

@@ -113,6 +113,64 @@ def layout(text: str, atlas: GlyphAtlas, centred: bool = True) -> np.ndarray:
     return np.concatenate(out)
 
 
+class GlyphQuads:
+    """The GL side of text: the atlas texture, a vertex buffer that grows in powers of two and its
+    vertex array, for :func:`layout`'s quads drawn with the ``labels`` program. The measurement
+    labels and the HUD each hold one; nothing exists until the first text is drawn."""
+
+    def __init__(self, ctx: moderngl.Context, programs, min_capacity: int):
+        self.ctx = ctx
+        self.programs = programs
+        self.min_capacity = min_capacity
+        self.prog = self.tex = self.buf = self.vao = None
+        self.cap = 0
+
+    def begin(self, atlas: GlyphAtlas, quads: np.ndarray, target_size: tuple[float, float]) -> None:
+        """Upload ``quads`` and set the state that blends them over the bound target."""
+        ctx = self.ctx
+        if self.prog is None:
+            self.prog = self.programs.get("labels", {})
+        size = (atlas.image.shape[1], atlas.image.shape[0])
+        if self.tex is None or self.tex.size != size:
+            if self.tex is not None:
+                self.tex.release()
+            self.tex = ctx.texture(size, 1, atlas.image.tobytes())
+            self.tex.filter = moderngl.NEAREST, moderngl.NEAREST
+        if self.buf is None or len(quads) > self.cap:
+            self._release_buffers()
+            self.cap = max(self.min_capacity, 1 << int(np.ceil(np.log2(max(len(quads), 1)))))
+            self.buf = ctx.buffer(reserve=self.cap * _FLOATS * 4)
+            self.vao = ctx.vertex_array(self.prog, [(self.buf, "2f 2f 4f", "in_px", "in_uv", "in_color")])
+        self.buf.orphan()
+        self.buf.write(quads.tobytes())
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        ctx.enable(moderngl.BLEND)
+        ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+        self.tex.use(0)
+        set_uniform(self.prog, "u_atlas", 0)
+        set_uniform(self.prog, "u_target_size", target_size)
+
+    def render(self, vertices: int, first: int = 0) -> None:
+        self.vao.render(moderngl.TRIANGLES, vertices=vertices, first=first)
+
+    def end(self) -> None:
+        self.ctx.disable(moderngl.BLEND)
+        self.ctx.enable(moderngl.DEPTH_TEST)
+
+    def _release_buffers(self) -> None:
+        for o in (self.vao, self.buf):
+            if o is not None:
+                o.release()
+        self.vao = self.buf = None
+        self.cap = 0
+
+    def release(self) -> None:
+        self._release_buffers()
+        if self.tex is not None:
+            self.tex.release()
+        self.tex = None
+
+
 class Labels:
     def __init__(self, ctx: moderngl.Context, programs):
         self.ctx = ctx
@@ -121,8 +179,7 @@ class Labels:
         self._homogeneous = np.zeros((0, 4), np.float64)
         self.texts: list[str] = []
         self._laid: tuple[int, np.ndarray, np.ndarray] | None = None  # (font px, vertices, label of each)
-        self._prog = self._tex = self._buf = self._vao = None
-        self._cap = 0
+        self.gl = GlyphQuads(ctx, programs, min_capacity=256)
 
     def __len__(self) -> int:
         return len(self.texts)
@@ -139,13 +196,6 @@ class Labels:
 
     def _ready(self, px: int) -> GlyphAtlas:
         atlas = atlas_for(px)
-        if self._prog is None:
-            self._prog = self.programs.get("labels", {})
-        if self._tex is None or self._tex.size != (atlas.image.shape[1], atlas.image.shape[0]):
-            if self._tex is not None:
-                self._tex.release()
-            self._tex = self.ctx.texture((atlas.image.shape[1], atlas.image.shape[0]), 1, atlas.image.tobytes())
-            self._tex.filter = moderngl.NEAREST, moderngl.NEAREST
         if self._laid is None or self._laid[0] != px:
             quads = [layout(t, atlas) for t in self.texts]
             owner = np.repeat(np.arange(len(quads)), [len(q) for q in quads])
@@ -178,47 +228,22 @@ class Labels:
     def draw(self, target: moderngl.Framebuffer, eyes: Sequence, eye_size) -> None:
         if not self.texts:
             return
-        self._ready(font_px(int(eye_size[1])))
+        atlas = self._ready(font_px(int(eye_size[1])))
         per_eye = self.vertices(eyes, eye_size)
-        n = sum(len(p) for p in per_eye)
-        if not n:
+        if not sum(len(p) for p in per_eye):
             return
-        if self._buf is None or n > self._cap:
-            self._release_buffers()
-            self._cap = max(256, 1 << int(np.ceil(np.log2(n))))
-            self._buf = self.ctx.buffer(reserve=self._cap * _FLOATS * 4)
-            self._vao = self.ctx.vertex_array(self._prog, [(self._buf, "2f 2f 4f", "in_px", "in_uv", "in_color")])
-        self._buf.orphan()
-        self._buf.write(np.concatenate(per_eye).tobytes())
         w, h = eye_size
-        ctx = self.ctx
-        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-        ctx.enable(moderngl.BLEND)
-        ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
         target.use()
-        self._tex.use(0)
-        set_uniform(self._prog, "u_atlas", 0)
-        set_uniform(self._prog, "u_target_size", (float(len(eyes) * w), float(h)))
+        self.gl.begin(atlas, np.concatenate(per_eye), (float(len(eyes) * w), float(h)))
         first = 0
         for e, part in enumerate(per_eye):
             if len(part):
                 target.viewport = (0, 0, len(eyes) * w, h)
                 target.scissor = (e * w, 0, w, h)  # a label at an eye's edge stays in that eye
-                self._vao.render(moderngl.TRIANGLES, vertices=len(part), first=first)
+                self.gl.render(len(part), first)
             first += len(part)
         target.scissor = None
-        ctx.disable(moderngl.BLEND)
-        ctx.enable(moderngl.DEPTH_TEST)
-
-    def _release_buffers(self) -> None:
-        for o in (self._vao, self._buf):
-            if o is not None:
-                o.release()
-        self._vao = self._buf = None
-        self._cap = 0
+        self.gl.end()
 
     def release(self) -> None:
-        self._release_buffers()
-        if self._tex is not None:
-            self._tex.release()
-        self._tex = None
+        self.gl.release()

@@ -62,7 +62,7 @@ def test_longer_text_makes_a_wider_label_and_without_labels_nothing_is_built(mak
     bare.set_overlay([E + A, E + B], [(0, 1)])  # a line without a label
     bare.render(utm_eyes(), [NodeDraw(1)])
     assert not _text(bare.read_eye(0)).any()
-    assert bare.overlay.labels._prog is None and bare.overlay.labels._tex is None
+    assert bare.overlay.labels.gl.prog is None and bare.overlay.labels.gl.tex is None
 
 
 def test_anchors_project_in_float64_and_bad_labels_are_refused(gl_ctx):
