@@ -136,40 +136,17 @@ class _RunProbe:
 
 def _hold_run(args, datasets: list[str], dynamic: bool, budget: int) -> dict:
     """One whole run from a cold start: ``args.seconds``, the step, ``args.seconds`` more."""
-    import subprocess
 
-    from protocol.addresses import find_runs
+    from bench.live_run import run_base, start_run, wait_for_run
     from services.launcher.client import Client
 
-    base = Path(os.environ.get("PCVR_RUN_BASE") or f"/tmp/pcvr-bench-{os.getuid()}")
-    cmd = [
-        sys.executable,
-        "-m",
-        "services.launcher.cli",
-        "run",
-        *datasets,
-        "--scale",
-        str(args.scale),
-        "--quiet",
-        "--path",
-        args.path,
-        "--run-base",
-        str(base),
-        "--set",
-        f"dynamic_budget={'on' if dynamic else 'off'}",
-        "--set",
-        f"target_fps={args.target_fps}",
-        "--set",
-        f"budget={budget}",
-    ]
-    launcher = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True)
+    base = run_base()
+    options = ["--scale", str(args.scale), "--path", args.path, "--set", f"dynamic_budget={'on' if dynamic else 'off'}"]
+    options += ["--set", f"target_fps={args.target_fps}", "--set", f"budget={budget}"]
+    launcher = start_run(datasets, options, base)
     probe = None
     try:
-        deadline = time.monotonic() + 90
-        info = None
-        while info is None and time.monotonic() < deadline:
-            info = next((r for r in find_runs(base) if r.launcher_pid == launcher.pid and "render" in r.pids), None)
-            time.sleep(0.05)
+        info = wait_for_run(launcher, base)
         if info is None:
             raise RuntimeError("the run did not start")
         probe = _RunProbe(info)

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import subprocess
 import sys
 import time
@@ -131,7 +130,7 @@ def frame_table(frames, title: str, contiguous: bool = True) -> dict:
 
 
 def main(args: argparse.Namespace) -> int:
-    from protocol.addresses import find_runs
+    from bench.live_run import run_base, start_run, wait_for_run
     from services.launcher.client import Client
     from services.launcher.scene import ensure_dataset
 
@@ -148,35 +147,14 @@ def main(args: argparse.Namespace) -> int:
                 cwd=ROOT,
             )
         datasets.append(ensure_dataset(str(laz)))
-    base = Path(os.environ.get("PCVR_RUN_BASE") or f"/tmp/pcvr-bench-{os.getuid()}")
-    cmd = [
-        sys.executable,
-        "-m",
-        "services.launcher.cli",
-        "run",
-        *datasets,
-        "--scale",
-        str(args.scale),
-        "--quiet",
-        "--memory",
-        args.memory,
-        "--run-base",
-        str(base),
-        "--pipeline",
-        args.pipeline,
-        "--set",
-        "dynamic_budget=off",
-        "--set",
-        f"budget={args.budget}",
-    ]
-    launcher = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True)
+    base = run_base()
+    options = ["--scale", str(args.scale), "--memory", args.memory, "--pipeline", args.pipeline]
+    options += ["--set", "dynamic_budget=off", "--set", f"budget={args.budget}"]
+    launcher = start_run(datasets, options, base)
     results: dict = {"datasets": datasets, "scale": args.scale, "budget": args.budget, "pipeline": args.pipeline}
     try:
-        info = None
         deadline = time.monotonic() + 90
-        while info is None and time.monotonic() < deadline:
-            info = next((r for r in find_runs(base) if r.launcher_pid == launcher.pid and "render" in r.pids), None)
-            time.sleep(0.2)
+        info = wait_for_run(launcher, base)
         if info is None:
             print("bench runtime: the run did not start", file=sys.stderr)
             return 1

@@ -20,8 +20,6 @@ import json
 import os
 import random
 import signal
-import subprocess
-import sys
 import threading
 import time
 from collections import Counter
@@ -214,7 +212,7 @@ class SoakPlan:
 
 def soak(plan: SoakPlan) -> dict:
     """One soak run; returns the report (a dict of plain values)."""
-    from protocol.addresses import find_runs
+    from bench.live_run import run_base, start_run, wait_for_run
     from protocol.shm import segments
     from services.launcher.client import Client
     from services.launcher.scene import ensure_dataset
@@ -222,31 +220,13 @@ def soak(plan: SoakPlan) -> dict:
 
     rng = random.Random(plan.seed)
     dataset = ensure_dataset(str(ROOT / "data" / "autzen_trim.laz"))
-    base = Path(os.environ.get("PCVR_RUN_BASE") or f"/tmp/pcvr-bench-{os.getuid()}")
-    cmd = [
-        sys.executable,
-        "-m",
-        "services.launcher.cli",
-        "run",
-        dataset,
-        "--scale",
-        str(plan.scale),
-        "--quiet",
-        "--path",
-        "orbit",
-        "--run-base",
-        str(base),
-        *plan.extra_args,
-    ]
-    launcher = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True)
+    base = run_base()
+    launcher = start_run([dataset], ["--scale", str(plan.scale), "--path", "orbit", *plan.extra_args], base)
     probe, loads, faults = None, [], []
     report: dict = {"dataset": dataset, "seconds": plan.seconds, "seed": plan.seed}
     try:
-        info = None
         deadline = time.monotonic() + 90
-        while info is None and time.monotonic() < deadline:
-            info = next((r for r in find_runs(base) if r.launcher_pid == launcher.pid and "render" in r.pids), None)
-            time.sleep(0.1)
+        info = wait_for_run(launcher, base)
         if info is None:
             raise RuntimeError("the run did not start")
         report["run_id"], prefix = info.run_id, info.shm_prefix
