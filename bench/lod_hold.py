@@ -18,7 +18,7 @@ whole run on both real samples, driven only through the API as a user would. It 
 empty frame (``budget`` 1000: no root fits) and a full one (``budget`` ``--full-points``, 600k:
 both samples whole) with the dynamic budget off, then, with it on, sets ``target_fps`` so that the
 target frame time lies at each fraction F of the way from the empty to the full frame's time, lets
-it settle (``--settle``) and takes ``pcvr api stats --frames 90``: the median ``wall_ms`` against
+it settle (``--settle`` frames) and takes ``pcvr api stats --frames 90``: the median ``wall_ms`` against
 the target (goal: within 5 %), with ``status.frame`` (budget, floor, limit). Last, a target below
 the empty frame's time, which ``status.frame`` must report as out of reach (``budget_limit``).
 """
@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -79,7 +78,12 @@ def add_hold_arguments(parser: argparse.ArgumentParser) -> None:
         "(e.g. 0.1 0.25 0.5 0.75 0.9), on both samples by default",
     )
     g.add_argument("--full-points", type=int, default=600_000, help="--targets: the full frame's budget")
-    g.add_argument("--settle", type=float, default=10.0, help="--targets: seconds to settle at each target")
+    g.add_argument(
+        "--settle",
+        type=int,
+        default=150,
+        help="--targets: frames to settle at each target before the 90 that are measured",
+    )
     g.add_argument("--hold-plot", default="bench/out/lod_hold.png", help="plot path ('' for none)")
     g.add_argument("--hold-out", default="bench/out/lod_hold.json", help="JSON results")
 
@@ -371,36 +375,33 @@ def main_hold(args: argparse.Namespace) -> int:
 
 def _start_run(args, datasets: list[str], settings: dict):
     """A whole run (``pcvr run``) in the background; (launcher process, run info, client)."""
-    import subprocess
-
-    from protocol.addresses import find_runs
+    from bench.live_run import run_base, start_run, wait_for_run
     from services.launcher.client import Client
 
-    base = Path(os.environ.get("PCVR_RUN_BASE") or f"/tmp/pcvr-bench-{os.getuid()}")
-    cmd = [sys.executable, "-m", "services.launcher.cli", "run", *datasets, "--scale", str(args.scale), "--quiet"]
-    cmd += ["--path", args.path, "--run-base", str(base)]
+    base = run_base()
+    options = ["--scale", str(args.scale), "--path", args.path]
     for k, v in settings.items():
-        cmd += ["--set", f"{k}={v}"]
-    launcher = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True)
-    deadline = time.monotonic() + 120
-    info = None
-    while info is None and time.monotonic() < deadline:
-        if launcher.poll() is not None:
-            raise RuntimeError(f"pcvr run exited with status {launcher.returncode}")
-        info = next((r for r in find_runs(base) if r.launcher_pid == launcher.pid and "render" in r.pids), None)
-        time.sleep(0.05)
+        options += ["--set", f"{k}={v}"]
+    launcher = start_run(datasets, options, base)
+    info = wait_for_run(launcher, base, timeout=120)
     if info is None:
         stop_launcher(launcher)
-        raise RuntimeError("the run did not start")
+        raise RuntimeError(f"the run did not start (pcvr run exited with {launcher.poll()})")
     return launcher, info, Client(info, timeout=60)
+
+
+def _wait_frames(client, frames: int) -> None:
+    """Until render has drawn ``frames`` more frames: a settle counted in frames is the same number
+    of controller updates whatever the frame rate (seconds give a slow target a few dozen)."""
+    first = client.stats(1, past=True).last_frame or 0
+    while (client.stats(1, past=True).last_frame or 0) < first + frames:
+        time.sleep(0.2)
 
 
 def _median_wall(client, frames: int = 90, spread: list | None = None) -> tuple[float, dict]:
     """The median ``wall_ms`` of the next ``frames`` frames: waits for them, then ``stats --past``
     (a slow frame rate outlasts the wait a plain ``stats`` grants)."""
-    first = client.stats(1, past=True).last_frame or 0
-    while (client.stats(1, past=True).last_frame or 0) < first + frames:
-        time.sleep(0.2)
+    _wait_frames(client, frames)
     reply = client.stats(frames, past=True)
     if spread is not None:
         spread.append(float(reply.wall_ms["p95"]) / float(reply.wall_ms["p50"]))
@@ -468,7 +469,7 @@ def main_targets(args: argparse.Namespace) -> int:
     datasets = [ensure_dataset(s) for s in sources]
     print(
         f"pcvr bench lod --hold --targets: {', '.join(Path(s).name for s in sources)}, simulated Vive at scale "
-        f"{args.scale}, path {args.path}, settle {args.settle:g} s, median of 90 frames; load "
+        f"{args.scale}, path {args.path}, settle {args.settle} frames, median of 90 frames; load "
         f"{os.getloadavg()[0]:.2f}, {os.cpu_count()} cpus",
         flush=True,
     )
@@ -504,7 +505,7 @@ def main_targets(args: argparse.Namespace) -> int:
         for f in args.targets:
             target_ms = empty_ms + f * (full_ms - empty_ms)
             client.config_set("target_fps", round(1000.0 / target_ms, 3))
-            time.sleep(args.settle)
+            _wait_frames(client, args.settle)
             spread: list = []
             p50, frame = _median_wall(client, spread=spread)
             row = {
@@ -527,7 +528,7 @@ def main_targets(args: argparse.Namespace) -> int:
             )
         unreachable_fps = min(240.0, 2000.0 / empty_ms)  # half the empty frame's time
         client.config_set("target_fps", round(unreachable_fps, 3))
-        time.sleep(min(args.settle, 6.0))
+        _wait_frames(client, min(args.settle, 60))
         frame = dict(client.status().frame)
         client.shutdown()
         launcher.wait(timeout=30)

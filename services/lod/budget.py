@@ -1,23 +1,29 @@
 """The dynamic point budget (paper, 3.1): hold the target frame rate by resizing the budget.
 
-Why this shape. A late frame in VR is a dropped frame (reprojection, judder), so lateness is cut
-fast and multiplicatively, by the ratio that would have put that frame on the setpoint; headroom
-is claimed slowly and proportionally to the smoothed error, so noise does not pump the budget.
-A frame more than ``step_late`` late is not jitter but a change of cost (a technique switched
-on, a dense view): the cut is the square of that ratio, because the frame's fixed costs (post-
-processing, submit) do not shrink with the budget and a proportional cut would leave it late.
-The setpoint sits ``headroom`` below the frame period, because frame times scatter and a frame
-exactly at the period is late half of the time. After a cut the controller waits
-``cooldown_frames``: the frames already in flight were rendered with the old budget, and cutting
-again for them would overshoot (frame times lag the budget by the pipeline's depth).
+Why this shape. The goal is the frame time of the target frame rate, held: the median frame
+time on the setpoint, ``headroom`` below the frame period. Two rules do it, one for each kind of
+error.
 
-Contention is not a change of cost. On a shared machine other processes slow a tenth to a fifth
-of the frames by 1.3-2x whatever the budget; a cut for each such frame holds the median frame
-time 25-35 % below the target (measured: ``pcvr bench lod --hold --targets``). So a cut needs
-``confirm_late`` of the last three frames late (two: a real change of cost is cut one frame
-later, a lone slow frame not at all), its ratio comes from the median of those three, and
-headroom is judged on the median of the last ``window`` frames rather than a mean that the slow
-frames drag up.
+Noise is held by a quantile tracker. Every frame over the setpoint lowers the budget by
+``track_step * late_share``, every frame under it raises the budget by ``track_step * (1 -
+late_share)``; the budget stops moving when a ``late_share`` of the frames are over, i.e. when
+that quantile of the frame time sits on the setpoint (the median for the default one half). It
+reads only whether a frame was over, never by how much, so the frames that other processes slow
+by 1.3-2x on a shared machine count as one late frame each and cannot drag the budget down. The
+rule it replaces cut for late frames by their lateness: there the median sat 10-25 % below the
+target whenever a tenth to a third of the frames were slowed (``pcvr bench lod --hold
+--targets``, and the same in :mod:`services.lod.simulated` with ``contention``). Far from the
+setpoint (``far``: the median of the last ``window`` frames more than 15 % off, on the side this
+frame is on) a proportional step on top brings it there in tens of frames instead of hundreds.
+
+A change of cost is cut at once. A frame never slows by chance for ``confirm_late`` frames in a
+row by more than ``step_late``: when the least of the last ``confirm_late`` frames is that late,
+the cost has changed (a technique switched on, a dense view), and the budget is cut by the square
+of the ratio that would have put that least frame on the setpoint, because the frame's fixed costs
+(post-processing, submit) do not shrink with the budget and a proportional cut would leave it
+late. After a cut the controller waits ``cooldown_frames``: the frames already in flight were
+rendered with the old budget, and cutting again for them would overshoot (frame times lag the
+budget by the pipeline's depth).
 
 Anti-windup: when ``points_drawn`` is passed and the selection did not use the budget (the scene
 had less to offer), the budget is not raised, so turning towards a dense region does not start
@@ -75,8 +81,11 @@ class BudgetController:
         cooldown_frames: int = 2,
         used_fraction: float = 0.9,
         step_late: float = 0.1,
-        confirm_late: int = 2,
-        window: int = 3,
+        confirm_late: int = 4,
+        window: int = 9,
+        late_share: float = 0.5,
+        track_step: float = 0.02,
+        far: float = 0.15,
     ):
         if target_fps <= 0:
             raise ValueError("target_fps must be positive")
@@ -95,8 +104,13 @@ class BudgetController:
         self.cooldown_frames = int(cooldown_frames)
         self.used_fraction = float(used_fraction)
         self.step_late = float(step_late)
-        self.confirm_late = int(confirm_late)
-        self._last3: deque[float] = deque(maxlen=3)
+        self.confirm_late = max(1, int(confirm_late))
+        if not 0.0 < late_share < 1.0:
+            raise ValueError("late_share must lie between 0 and 1")
+        self.late_share = float(late_share)
+        self.track_step = float(track_step)
+        self.far = float(far)
+        self._recent: deque[float] = deque(maxlen=self.confirm_late)
         self._window: deque[float] = deque(maxlen=max(1, int(window)))
         self.floor = 0  # the scene's floor: points of the roots in view (update's ``floor``)
         self._budget = float(self._clamp(initial_budget))
@@ -194,25 +208,23 @@ class BudgetController:
             if self._cooldown == 0:
                 self._restart()  # from frames drawn with the new budget
             return self.budget
-        self._last3.append(frame_ms)
+        self._recent.append(frame_ms)
         self._window.append(frame_ms)
-        if late and sum(ms > self.target_ms for ms in self._last3) >= min(self.confirm_late, 3):
-            typical = sorted(self._last3)[len(self._last3) // 2] if len(self._last3) == 3 else frame_ms
-            typical = max(typical, self.target_ms)  # confirmed late: at least as late as the target
-            ratio = self.setpoint_ms / typical
-            if typical > self.target_ms * (1.0 + self.step_late):
-                ratio *= ratio  # not jitter: the cost changed, and fixed costs do not shrink
-            self._budget = self._clamp(self._budget * max(self.min_cut, ratio))
+        least = min(self._recent)
+        if len(self._recent) == self.confirm_late and least > self.target_ms * (1.0 + self.step_late):
+            ratio = self.setpoint_ms / least
+            self._budget = self._clamp(self._budget * max(self.min_cut, ratio * ratio))
             self._cooldown = self.cooldown_frames
             self.cuts += 1
-            if self._cooldown == 0:
-                self._restart()
+            self._restart()
             return self.budget
-        if late:
-            return self.budget  # one late frame of three: wait for the next before cutting or raising
+        over = frame_ms > self.setpoint_ms
+        step = -self.track_step * self.late_share if over else self.track_step * (1.0 - self.late_share)
         w = sorted(self._window)
         err = (self.setpoint_ms - w[len(w) // 2]) / self.setpoint_ms
-        step = min(max(self.gain * err, -self.max_step_down), self.max_step_up)
+        if len(w) >= min(5, self._window.maxlen) and abs(err) > self.far and (err < 0) == over:
+            step += self.gain * (err - math.copysign(self.far, err))
+        step = min(max(step, -self.max_step_down), self.max_step_up)
         if step > 0 and not saturated:
             step = 0.0
         self._budget = self._clamp(self._budget * (1.0 + step))
@@ -220,7 +232,7 @@ class BudgetController:
 
     def _restart(self) -> None:
         self._ema = None
-        self._last3.clear()
+        self._recent.clear()
         self._window.clear()
 
     def limit(self) -> tuple[str, str]:

@@ -37,22 +37,33 @@ def test_recovers_after_a_step_change_in_cost_both_ways():
     assert abs(_mean_budget(h2, 300, 600) / ideal - 1.0) < 0.08
 
 
-def test_lateness_is_cut_at_its_second_frame_headroom_raises_slowly():
+def test_a_change_of_cost_is_cut_when_confirmed_noise_only_nudges():
     c = BudgetController(initial_budget=2_000_000, cooldown_frames=0)
-    assert c.update(2 * c.target_ms) == 2_000_000  # one late frame alone: contention, not a cost change
-    assert c.update(2 * c.target_ms) <= 1_000_000 + 1  # the second: 2x late, halved at once
+    for _ in range(c.confirm_late - 1):  # late frames alone: contention, not a cost change
+        assert c.update(2 * c.target_ms) >= 2_000_000 * (1 - c.track_step) ** c.confirm_late
+    assert c.update(2 * c.target_ms) <= 1_000_000 + 1  # the confirming one: 2x late, halved at once
     b = c.budget
     assert b < c.update(5.0) <= int(b * 1.05) + 1  # lots of headroom: +5 % at most
     immediate = BudgetController(initial_budget=2_000_000, cooldown_frames=0, confirm_late=1)
     assert immediate.update(2 * immediate.target_ms) <= 1_000_000 + 1  # the paper's rule: every late frame
 
 
+def test_the_tracker_reads_only_whether_a_frame_was_over_not_by_how_much():
+    """A frame slowed 10x by another process moves the budget no more than one just over."""
+    a, b = BudgetController(initial_budget=1_000_000), BudgetController(initial_budget=1_000_000)
+    for _ in range(2):
+        a.update(a.setpoint_ms * 1.01)
+        b.update(b.setpoint_ms * 10.0)
+    assert a.budget == b.budget < 1_000_000
+    assert a.update(a.setpoint_ms * 0.9) > a.budget * 0 and a.budget > b.budget * 0.99
+
+
 def test_cooldown_ignores_frames_already_in_flight():
-    c = BudgetController(initial_budget=2_000_000, cooldown_frames=2)
+    c = BudgetController(initial_budget=2_000_000, cooldown_frames=2, confirm_late=2)
     c.update(15.0)
     b1 = c.update(15.0)
-    assert b1 < 2_000_000 and c.update(15.0) == b1 and c.update(15.0) == b1  # the old budget's frames
-    assert c.update(15.0) == b1 and c.update(15.0) < b1  # then two late frames of the new budget
+    assert b1 < 1_500_000 and c.update(15.0) == b1 and c.update(15.0) == b1  # the old budget's frames
+    assert c.update(15.0) >= 0.98 * b1 and c.update(15.0) < 0.6 * b1  # then two late frames of the new budget
 
 
 def test_disabled_controller_holds_the_budget_but_reports_frames():
@@ -115,7 +126,6 @@ def test_saturated_replaces_the_drawn_fraction():
     for _ in range(10):
         c.update(4.0, points_drawn=b, saturated=False)  # e.g. still loading
     assert c.budget == b
-    c.update(100.0, saturated=False)
     assert c.update(100.0, saturated=False) < b  # late frames cut regardless
 
 
@@ -128,8 +138,10 @@ def test_a_non_finite_or_non_positive_frame_time_is_ignored(bad):
     assert c.update(bad) == before
     assert c.frames == frames and c.state()["frame_ms_avg"] == avg and c.state()["ignored_frames"] == 1
     # the controller still works afterwards: late frames cut, headroom raises again
-    c.update(30.0)
-    assert c.update(30.0) < before
+    for _ in range(c.confirm_late - 1):
+        c.update(30.0)
+    pre = c.budget
+    assert pre <= before and c.update(30.0) <= 0.5 * pre + 1
     for _ in range(50):
         b = c.update(5.0)
     assert b > c.min_budget and np.isfinite(c.state()["frame_ms_avg"])
@@ -147,7 +159,7 @@ def test_the_floor_comes_from_the_scene_and_follows_the_view():
     assert abs(c.budget / ideal - 1.0) < 0.05
     assert c.state()["limit"] == "" and c.state()["floor"] == 8_000
     c.update(ms, drawn, saturated=True, floor=30_000)  # the view turned: more roots in view
-    assert c.budget == 30_000
+    assert 30_000 <= c.budget <= 30_000 * (1 + c.track_step)
     for _ in range(100):
         ms, drawn = r.frame(c.budget)
         c.update(ms, drawn, saturated=True)  # the floor is kept while none is passed
@@ -165,7 +177,7 @@ def test_a_view_with_little_to_draw_is_reported_not_raised():
     assert c.state()["limit"] == ""
 
 
-@pytest.mark.parametrize("contention", [0.05, 0.1])
+@pytest.mark.parametrize("contention", [0.05, 0.1, 0.2])
 def test_the_median_frame_time_holds_the_target_on_a_shared_machine(contention):
     """Other processes slow 10-20 % of the frames by 1.3-2x: those frames are not a change of
     cost, and cutting for each one would hold the median far below the target."""
