@@ -6,9 +6,11 @@ walls, thin wires, dense canopies, big empty roofs), so benchmarks and visual ch
 that has all of them, at UTM-scale coordinates (where float32 jitter bites), of any size.
 
 The layout (streets, lots, buildings, trees, poles, wires) comes from the seed and the point count
-alone; points are then drawn in fixed-size *blocks*, each from its own RNG stream
-``(seed, block index)``, so the output is byte-identical for a seed whatever ``chunk`` is, and a
-block never depends on the points before it: memory stays at one write chunk for any N.
+alone; point ``i`` then depends on the seed and ``i`` only (:mod:`services.loader.synth_kernel`),
+so the output is byte-identical for a seed whatever ``chunk`` is, memory stays at one block of
+:data:`BLOCK` points for any N, and any range of points can be generated without the others:
+`pcvr build synth:town?points=N` streams the very records this module writes to a file
+(:mod:`services.loader.synth_source`).
 """
 
 from __future__ import annotations
@@ -20,11 +22,11 @@ from collections.abc import Callable
 import laspy
 import numpy as np
 
-from services.loader.synth_layout import build_scene
-from services.loader.synth_sampling import sample_block
+from services.loader.synth_layout import Scene, build_scene
+from services.loader.synth_sampling import sample_range
 from services.runtime.errors import UserError
 
-BLOCK = 1 << 18  # points per RNG block (fixed: output independent of chunk size)
+BLOCK = 1 << 18  # points generated at once (memory bound; the output does not depend on it)
 DEFAULT_ORIGIN = (500000.0, 5400000.0, 250.0)  # UTM 32N, central Europe; H = mean terrain height
 DENSITY = 20.0  # points per square metre of ground: a typical urban ALS survey
 EPSG = 32632
@@ -54,6 +56,52 @@ def scene_side(n_points: int) -> float:
     return max(120.0, math.sqrt(max(n_points, 1) / DENSITY))
 
 
+def check_arguments(n_points: int, scale: float, point_format: int) -> None:
+    if n_points < 1:
+        raise UserError(f"--points must be at least 1 (got {n_points}).")
+    if not scale > 0:
+        raise UserError(f"--scale must be positive (got {scale}).")
+    if point_format not in (0, 1, 2, 3, 6, 7, 8):
+        raise UserError(f"--point-format {point_format} is not supported (use 0-3 or 6-8).")
+
+
+class Town:
+    """One synthetic scene as LAS records: the header a file of it has, and any range of its points."""
+
+    def __init__(
+        self,
+        n_points: int,
+        seed: int = 0,
+        point_format: int = 3,
+        scale: float = 0.001,
+        origin: tuple[float, float, float] | None = None,
+    ):
+        check_arguments(n_points, scale, point_format)
+        self.n_points, self.seed, self.scale = int(n_points), int(seed), float(scale)
+        origin = tuple(float(v) for v in (origin or DEFAULT_ORIGIN))
+        self.side = scene_side(n_points)
+        self.scene: Scene = build_scene(seed, self.side, origin[2])
+        if self.side / scale > 2**31 - 1 or (self.scene.z_max - self.scene.z_min + 200) / scale > 2**31 - 1:
+            raise UserError(
+                f"a {self.side:.0f} m scene does not fit the 32-bit grid at scale {scale}; use a coarser --scale."
+            )
+        header = laspy.LasHeader(point_format=point_format, version="1.4" if point_format >= 6 else "1.2")
+        header.scales = np.array([scale] * 3)
+        header.offsets = np.array([math.floor(origin[0]), math.floor(origin[1]), math.floor(origin[2] - 100.0)])
+        header.system_identifier = "pcvr synth"
+        header.generating_software = f"pcvr synth seed={seed}"
+        header.vlrs.extend(crs_vlrs())
+        self.header = header
+        self.fmt = header.point_format
+        self._dims = set(self.fmt.dimension_names)
+        self._shift = np.asarray(origin) - header.offsets  # scene coordinates are relative to origin
+
+    def records(self, start: int, n: int) -> np.ndarray:
+        """Packed LAS records of points ``start .. start + n``."""
+        cols = sample_range(self.scene, self.seed, start, n, self._shift, self.scale)
+        return _records(cols, self.fmt, self._dims, start)
+
+
 def synthesize(
     path: str,
     n_points: int,
@@ -69,44 +117,23 @@ def synthesize(
     ``progress(done, total)`` is called after every block. Memory holds one block of
     :data:`BLOCK` points whatever N; ``chunk`` only caps the size of one write.
     """
-    if n_points < 1:
-        raise UserError(f"--points must be at least 1 (got {n_points}).")
+    check_arguments(n_points, scale, point_format)
     if chunk < 1:
         raise UserError(f"--chunk must be at least 1 (got {chunk}).")
-    if not scale > 0:
-        raise UserError(f"--scale must be positive (got {scale}).")
-    if point_format not in (0, 1, 2, 3, 6, 7, 8):
-        raise UserError(f"--point-format {point_format} is not supported (use 0-3 or 6-8).")
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".las", ".laz"):
         raise UserError(f"{path}: the output must end in .las or .laz.")
-    origin = tuple(float(v) for v in (origin or DEFAULT_ORIGIN))
-    side = scene_side(n_points)
-    scene = build_scene(seed, side, origin[2])
-    if side / scale > 2**31 - 1 or (scene.z_max - scene.z_min + 200) / scale > 2**31 - 1:
-        raise UserError(f"a {side:.0f} m scene does not fit the 32-bit grid at scale {scale}; use a coarser --scale.")
-
-    header = laspy.LasHeader(point_format=point_format, version="1.4" if point_format >= 6 else "1.2")
-    header.scales = np.array([scale] * 3)
-    header.offsets = np.array([math.floor(origin[0]), math.floor(origin[1]), math.floor(origin[2] - 100.0)])
-    header.system_identifier = "pcvr synth"
-    header.generating_software = f"pcvr synth seed={seed}"
-    header.vlrs.extend(crs_vlrs())
-    fmt = header.point_format
-    dims = set(fmt.dimension_names)
-    shift = np.asarray(origin) - header.offsets  # scene coordinates are relative to origin
-
+    town = Town(n_points, seed, point_format, scale, origin)
     tmp = f"{path}.tmp-{os.getpid()}"
     done = 0
     try:
         backend = laspy.LazBackend.LazrsParallel if ext == ".laz" else None  # all cores compress
-        with laspy.open(tmp, mode="w", header=header, do_compress=(ext == ".laz"), laz_backend=backend) as writer:
-            for block in range((n_points + BLOCK - 1) // BLOCK):
-                n = min(BLOCK, n_points - block * BLOCK)
-                rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, block])))
-                rec = _records(sample_block(scene, rng, n), fmt, dims, shift, scale, block * BLOCK)
+        with laspy.open(tmp, mode="w", header=town.header, do_compress=(ext == ".laz"), laz_backend=backend) as writer:
+            for first in range(0, n_points, BLOCK):
+                n = min(BLOCK, n_points - first)
+                rec = town.records(first, n)
                 for lo in range(0, n, chunk):  # chunk < BLOCK: smaller writes, same points
-                    writer.write_points(laspy.PackedPointRecord(rec[lo : lo + chunk], fmt))
+                    writer.write_points(laspy.PackedPointRecord(rec[lo : lo + chunk], town.fmt))
                 done += n
                 if progress:
                     progress(done, n_points)
@@ -115,10 +142,11 @@ def synthesize(
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    scene = town.scene
     return {
         "path": path,
         "points": done,
-        "side_m": side,
+        "side_m": town.side,
         "seed": seed,
         "point_format": point_format,
         "buildings": len(scene.buildings),
@@ -127,29 +155,28 @@ def synthesize(
     }
 
 
-def _records(pts: dict, fmt, dims: set, shift: np.ndarray, scale: float, first_index: int) -> np.ndarray:
-    """Scene columns -> packed LAS records: quantized and bit-packed here (laspy's sub-field
-    setters cost more than the whole scene sampling)."""
-    n = len(pts["x"])
+def _records(cols: dict, fmt, dims: set, first_index: int) -> np.ndarray:
+    """Sampled columns -> packed LAS records (bit fields packed here: laspy's sub-field setters
+    cost more than the sampling)."""
+    n = len(cols["X"])
     rec = np.zeros(n, fmt.dtype())
-    for axis, name in enumerate("xyz"):
-        rec[name.upper()] = np.rint((pts[name] + shift[axis]) * (1.0 / scale))
-    rec["intensity"] = pts["intensity"]
-    ret, nret = pts["return_number"], pts["number_of_returns"]
+    for name in ("X", "Y", "Z", "intensity"):
+        rec[name] = cols[name]
+    ret, nret = cols["return_number"], cols["number_of_returns"]
     if fmt.id >= 6:
         rec["bit_fields"] = ret | (nret << 4)
-        rec["classification"] = pts["classification"]
-        rec["scan_angle"] = np.rint(pts["scan_angle"] * (1 / 0.006))
+        rec["classification"] = cols["classification"]
+        rec["scan_angle"] = np.rint(cols["scan_angle"] * (1 / 0.006))
     else:
         rec["bit_fields"] = ret | (nret << 3)
-        rec["raw_classification"] = pts["classification"]
-        rec["scan_angle_rank"] = pts["scan_angle"]
-    rec["point_source_id"] = pts["strip"]
+        rec["raw_classification"] = cols["classification"]
+        rec["scan_angle_rank"] = cols["scan_angle"]
+    rec["point_source_id"] = cols["strip"]
     if "gps_time" in dims:
         # 200 kHz pulse rate: time follows the point index, so it is monotonic over the file
         rec["gps_time"] = 3.0e8 + (first_index + np.arange(n)) * 5e-6
     if "red" in dims:
-        rec["red"], rec["green"], rec["blue"] = pts["red"], pts["green"], pts["blue"]
+        rec["red"], rec["green"], rec["blue"] = cols["red"], cols["green"], cols["blue"]
     if "nir" in dims:
-        rec["nir"] = pts["nir"]
+        rec["nir"] = cols["nir"]
     return rec

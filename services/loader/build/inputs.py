@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from services.loader.sources import PointSource, open_source
+from services.loader.synth_source import is_synth, open_synth
 from services.runtime.errors import UserError
 
 SAMPLE_TARGET = 500_000
@@ -240,7 +241,7 @@ def open_inputs(paths: list[str], *, strict: bool = False, attributes=None, scal
     sources = []
     try:
         for p in paths:
-            s = open_source(p, **_accepted(p, options))
+            s = open_synth(p) if is_synth(p) else open_source(p, **_accepted(p, options))
             s.narrow(tuple(attributes) if attributes else None)
             sources.append(s)
         return Inputs(sources)

@@ -1,0 +1,206 @@
+"""The compiled point sampler of a `pcvr synth` town: point ``i`` is a pure function of (seed, i).
+
+Why counter-based and compiled: a billion-point scene is streamed into `pcvr build` twice (a
+sample of runs spread over the cloud, then every point), so any range of points must cost only
+its own points, whatever came before it, and generating must stay far cheaper than building
+(numpy's per-feature passes made ~1.4 M points/s, slower than the build itself). Every random
+number is a hash of (seed, point index, draw number) -- splitmix64's finaliser -- so a range is
+generated directly, in any chunking, on any thread (``nogil``), bit for bit the same.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_OPTS = dict(nogil=True, cache=True, boundscheck=False)
+
+_G = np.uint64(0x9E3779B97F4A7C15)  # golden-ratio increment: draw k of a point
+_H = np.uint64(0xD1B54A32D192ED03)  # point index increment
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_INV53 = 1.0 / 9007199254740992.0
+_TAU = 2.0 * math.pi
+
+# feature numbers: the order of services.loader.synth_layout.CLASS_FRACTIONS
+GROUND_F, BUILDING_F, CROWN_F, TRUNK_F, BUSH_F, POLE_F, WIRE_F = range(7)
+GROUND, LOW_VEG, MED_VEG, HIGH_VEG, BUILDING, WIRE, POLE = 2, 3, 4, 5, 6, 14, 15
+GROUND_TRIES = 64  # draws of a ground position before one under a roof is kept anyway
+
+
+def seed_key(seed: int) -> np.uint64:
+    """The 64-bit stream key of a seed (any Python int, negative ones included)."""
+    z = (int(seed) * 0x9E3779B97F4A7C15 + 0x5CE7E) & 0xFFFFFFFFFFFFFFFF
+    for shift, mult in ((30, 0xBF58476D1CE4E5B9), (27, 0x94D049BB133111EB)):
+        z = ((z ^ (z >> shift)) * mult) & 0xFFFFFFFFFFFFFFFF
+    return np.uint64(z ^ (z >> 31))
+
+
+@njit(inline="always")
+def _mix(z):
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@njit(inline="always")
+def _unit(key, k):
+    """Draw ``k`` of the point whose key is ``key``: uniform in [0, 1)."""
+    return float(_mix(key + np.uint64(k) * _G) >> _S11) * _INV53
+
+
+@njit(inline="always")
+def _normal(key, k):
+    u1, u2 = _unit(key, k), _unit(key, k + 1)
+    return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(_TAU * u2)
+
+
+@njit(inline="always")
+def _pick(key, k, n):
+    return min(int(_unit(key, k) * n), n - 1)
+
+
+@njit(inline="always")
+def _height(terrain, x, y):
+    """Terrain height (m above the origin): sin in float32, cm accuracy is plenty and it is ~2x faster."""
+    z = 0.0
+    for t in range(terrain.shape[1]):
+        z += terrain[0, t] * math.sin(np.float32(terrain[1, t] * x + terrain[2, t] * y + terrain[3, t]))
+    return z
+
+
+@njit(**_OPTS)
+def sample_points(
+    start,
+    key0,
+    cum,
+    side,
+    block_m,
+    street,
+    lot_m,
+    nlots,
+    terrain,
+    rect,
+    s_pick,
+    s_table,
+    s_rgb,
+    s_inten,
+    tree_pick,
+    trees,
+    tree_rgb,
+    bushes,
+    poles,
+    wires,
+    shift,
+    inv_scale,
+    out_xyz,
+    out_u16,
+    out_u8,
+    out_scan,
+):
+    """Points ``start .. start + len(out_scan)`` into the output columns.
+
+    ``out_xyz`` (n, 3) int32 quantized X, Y, Z; ``out_u16`` (n, 6) intensity, red, green, blue,
+    nir, strip; ``out_u8`` (n, 3) classification, return number, number of returns; ``out_scan``
+    the scan angle in degrees.
+    """
+    n = len(out_scan)
+    n_lots = rect.shape[1]
+    for j in range(n):
+        key = _mix(np.uint64(start + j) * _H + key0)
+        u = _unit(key, 0)
+        f = 0
+        while f < 6 and u >= cum[f]:
+            f += 1
+        jitter = _unit(key, 1)
+        nr = 1
+        if f == GROUND_F:
+            x = y = 0.0
+            on_street = False
+            for attempt in range(GROUND_TRIES):  # reject points under roofs (nobody measures those)
+                x, y = _unit(key, 30 + 2 * attempt) * side, _unit(key, 31 + 2 * attempt) * side
+                bx, by = math.floor(x / block_m), math.floor(y / block_m)
+                fx, fy = x - bx * block_m, y - by * block_m
+                lot = int((bx * 2 + (fx >= street + lot_m)) * nlots + (by * 2 + (fy >= street + lot_m)))
+                lot = min(lot, n_lots - 1)
+                on_street = fx < street or fy < street
+                if not (rect[0, lot] <= x < rect[2, lot] and rect[1, lot] <= y < rect[3, lot]):
+                    break
+            z = _height(terrain, x, y) + _normal(key, 2) * 0.03
+            c = GROUND
+            if on_street:
+                r, g, b, inten = 95.0, 95.0, 100.0, 9000.0
+            else:
+                r, g, b, inten = 85.0, 125.0, 60.0, 21000.0
+        elif f == BUILDING_F:
+            k = s_pick[_pick(key, 2, len(s_pick))]
+            a, bb = _unit(key, 3), _unit(key, 4)
+            if s_table[k, 9] > 0 and a + bb > 1:  # triangles: fold the far half of the square back
+                a, bb = 1 - a, 1 - bb
+            x = s_table[k, 0] + a * s_table[k, 3] + bb * s_table[k, 6]
+            y = s_table[k, 1] + a * s_table[k, 4] + bb * s_table[k, 7]
+            z = s_table[k, 2] + a * s_table[k, 5] + bb * s_table[k, 8] + _normal(key, 5) * 0.02
+            c = BUILDING
+            r, g, b, inten = float(s_rgb[k, 0]), float(s_rgb[k, 1]), float(s_rgb[k, 2]), float(s_inten[k])
+        elif f == CROWN_F or f == BUSH_F:
+            dz = 2.0 * _unit(key, 3) - 1.0  # a direction uniform on the sphere
+            phi = _TAU * _unit(key, 4)
+            rho = math.sqrt(max(1.0 - dz * dz, 0.0))
+            dx, dy = rho * math.cos(phi), rho * math.sin(phi)
+            if f == CROWN_F:
+                k = tree_pick[_pick(key, 2, len(tree_pick))]
+                rad = trees[k, 4] * (0.55 + 0.45 * math.sqrt(_unit(key, 5)))  # leaves throughout, denser outside
+                x, y = trees[k, 0] + dx * rad, trees[k, 1] + dy * rad
+                z = trees[k, 2] + trees[k, 3] + trees[k, 4] * 1.1 + dz * rad * 1.2
+                c = HIGH_VEG
+                r, g, b = float(tree_rgb[k, 0]), float(tree_rgb[k, 1]), float(tree_rgb[k, 2])
+                inten = 30000.0 * (0.9 + 0.2 * _unit(key, 6))
+                nr = 1 + _pick(key, 7, 4)
+            else:
+                k = _pick(key, 2, len(bushes))
+                rad = bushes[k, 3]
+                x, y, z = bushes[k, 0] + dx * rad, bushes[k, 1] + dy * rad, bushes[k, 2] + abs(dz) * rad
+                c = LOW_VEG
+                r, g, b, inten = 70.0, 120.0, 45.0, 25000.0
+                nr = 1 + _pick(key, 7, 2)
+        elif f == TRUNK_F:
+            k = _pick(key, 2, len(trees))
+            a = _TAU * _unit(key, 3)
+            x, y = trees[k, 0] + 0.2 * math.cos(a), trees[k, 1] + 0.2 * math.sin(a)
+            z = trees[k, 2] + _unit(key, 4) * (trees[k, 3] + trees[k, 4] * 0.5)
+            c = MED_VEG
+            r, g, b, inten = 95.0, 70.0, 45.0, 18000.0
+        elif f == POLE_F:
+            k = _pick(key, 2, len(poles))
+            a = _TAU * _unit(key, 3)
+            x, y = poles[k, 0] + 0.13 * math.cos(a), poles[k, 1] + 0.13 * math.sin(a)
+            z = poles[k, 2] + _unit(key, 4) * poles[k, 3]
+            c = POLE
+            r, g, b, inten = 120.0, 120.0, 125.0, 16000.0
+        else:
+            k = _pick(key, 2, len(wires))
+            t = _unit(key, 3)
+            x = wires[k, 0] + t * (wires[k, 3] - wires[k, 0])
+            y = wires[k, 1] + t * (wires[k, 4] - wires[k, 1])
+            z = wires[k, 2] + t * (wires[k, 5] - wires[k, 2]) - 0.7 * 4 * t * (1 - t)  # sag
+            c = WIRE
+            r, g, b, inten = 40.0, 40.0, 45.0, 6000.0
+            nr = 2
+        out_xyz[j, 0] = np.int32(np.rint((x + shift[0]) * inv_scale))
+        out_xyz[j, 1] = np.int32(np.rint((y + shift[1]) * inv_scale))
+        out_xyz[j, 2] = np.int32(np.rint((z + shift[2]) * inv_scale))
+        noise = jitter * 24.0 - 12.0  # one draw shared by colour and intensity noise
+        out_u16[j, 0] = np.uint16(min(max(inten * (0.85 + 0.3 * jitter), 0.0), 65535.0))
+        out_u16[j, 1] = np.uint16(min(max((r + noise) * 257.0, 0.0), 65535.0))
+        out_u16[j, 2] = np.uint16(min(max((g + noise) * 257.0, 0.0), 65535.0))
+        out_u16[j, 3] = np.uint16(min(max((b + noise) * 257.0, 0.0), 65535.0))
+        out_u16[j, 4] = 48000 if LOW_VEG <= c <= HIGH_VEG else 15000
+        strip = math.floor(x / 250.0)
+        out_u16[j, 5] = np.uint16(strip + 1)
+        out_u8[j, 0] = c
+        out_u8[j, 1] = min(1 + _pick(key, 20, 4), nr)
+        out_u8[j, 2] = nr
+        out_scan[j] = min(max((x - strip * 250.0 - 125.0) * (20.0 / 125.0), -90.0), 90.0)
