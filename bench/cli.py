@@ -20,6 +20,7 @@ BENCHMARKS = {
     "requires": "only what a scene requires: bytes read per node per colour scheme, g-buffer targets per pass combination, shader variants and the frame cost of a disabled technique",
     "fuzz": "mutated LAS/LAZ, PLY, XYZ/CSV inputs and damaged datasets against build, info --check and the loader",
     "soak": "a run under random SIGKILL/SIGSTOP of each service and three API clients' valid and malformed requests: restarts, render stalls, segments left, unanswered requests, RSS",
+    "scale": "a synthetic town of 1e7, 1e8 and 1e9 points built at --memory-limit 680M (s, points/s, peak RSS, bytes/point) and viewed at one fixed budget on one head path (LoD selection, render CPU per frame, node load latency)",
 }
 
 

@@ -14,12 +14,14 @@ import numpy as np
 
 from protocol.dataset import open_dataset
 from services.loader.build import build_dataset, kernels
+from services.loader.synth import Town
 from services.lod.warm import warm_up
 
 
 def warm_up_kernels(points: int = 4000) -> float:
-    """Seconds the selection's warm-up took (the builder's kernels compile first)."""
+    """Seconds the selection's warm-up took (the builder's and `pcvr synth`'s kernels compile first)."""
     kernels.warm_up()
+    Town(16).records(0, 16)
     rng = np.random.default_rng(0)
     xyz = np.c_[rng.uniform(0, 100, (points, 2)), rng.uniform(0, 5, points)]
     with tempfile.TemporaryDirectory(prefix="pcvr-warm-") as tmp:

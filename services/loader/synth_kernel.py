@@ -54,8 +54,27 @@ def _unit(key, k):
 
 @njit(inline="always")
 def _normal(key, k):
-    u1, u2 = _unit(key, k), _unit(key, k + 1)
-    return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(_TAU * u2)
+    """About N(0, 1): the sum of four uniforms, centred and scaled (Irwin-Hall; scanner noise
+    needs its spread, not its tails, and this costs a tenth of Box-Muller's log and cos)."""
+    return (_unit(key, k) + _unit(key, k + 1) + _unit(key, k + 2) + _unit(key, k + 3) - 2.0) * 1.7320508075688772
+
+
+@njit(inline="always")
+def _sin(x):
+    """sin to ~1e-6 for any x: reduced to [-pi/2, pi/2], then a degree-9 polynomial (libm's sin
+    was the generator's largest cost; terrain and circles need millimetres at most)."""
+    x = x - _TAU * math.floor(x / _TAU + 0.5)  # [-pi, pi]
+    if x > 0.5 * math.pi:
+        x = math.pi - x
+    elif x < -0.5 * math.pi:
+        x = -math.pi - x
+    x2 = x * x
+    return x * (1.0 + x2 * (-1.0 / 6 + x2 * (1.0 / 120 + x2 * (-1.0 / 5040 + x2 * (1.0 / 362880)))))
+
+
+@njit(inline="always")
+def _cos(x):
+    return _sin(x + 0.5 * math.pi)
 
 
 @njit(inline="always")
@@ -65,10 +84,10 @@ def _pick(key, k, n):
 
 @njit(inline="always")
 def _height(terrain, x, y):
-    """Terrain height (m above the origin): sin in float32, cm accuracy is plenty and it is ~2x faster."""
+    """Terrain height (m above the origin): a few long-wavelength sinusoids (no seams anywhere)."""
     z = 0.0
     for t in range(terrain.shape[1]):
-        z += terrain[0, t] * math.sin(np.float32(terrain[1, t] * x + terrain[2, t] * y + terrain[3, t]))
+        z += terrain[0, t] * _sin(terrain[1, t] * x + terrain[2, t] * y + terrain[3, t])
     return z
 
 
@@ -149,7 +168,7 @@ def sample_points(
             dz = 2.0 * _unit(key, 3) - 1.0  # a direction uniform on the sphere
             phi = _TAU * _unit(key, 4)
             rho = math.sqrt(max(1.0 - dz * dz, 0.0))
-            dx, dy = rho * math.cos(phi), rho * math.sin(phi)
+            dx, dy = rho * _cos(phi), rho * _sin(phi)
             if f == CROWN_F:
                 k = tree_pick[_pick(key, 2, len(tree_pick))]
                 rad = trees[k, 4] * (0.55 + 0.45 * math.sqrt(_unit(key, 5)))  # leaves throughout, denser outside
@@ -169,14 +188,14 @@ def sample_points(
         elif f == TRUNK_F:
             k = _pick(key, 2, len(trees))
             a = _TAU * _unit(key, 3)
-            x, y = trees[k, 0] + 0.2 * math.cos(a), trees[k, 1] + 0.2 * math.sin(a)
+            x, y = trees[k, 0] + 0.2 * _cos(a), trees[k, 1] + 0.2 * _sin(a)
             z = trees[k, 2] + _unit(key, 4) * (trees[k, 3] + trees[k, 4] * 0.5)
             c = MED_VEG
             r, g, b, inten = 95.0, 70.0, 45.0, 18000.0
         elif f == POLE_F:
             k = _pick(key, 2, len(poles))
             a = _TAU * _unit(key, 3)
-            x, y = poles[k, 0] + 0.13 * math.cos(a), poles[k, 1] + 0.13 * math.sin(a)
+            x, y = poles[k, 0] + 0.13 * _cos(a), poles[k, 1] + 0.13 * _sin(a)
             z = poles[k, 2] + _unit(key, 4) * poles[k, 3]
             c = POLE
             r, g, b, inten = 120.0, 120.0, 125.0, 16000.0

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +15,6 @@ from services.loader.sources import open_source
 from services.loader.synth import synthesize
 from services.loader.synth_source import SynthSource, parse_spec
 from services.runtime.errors import UserError
-
-PCVR = [sys.executable, "-m", "services.launcher.cli"]  # this checkout's pcvr
-ROOT = Path(__file__).parents[3]
 
 
 def _meta(path: Path) -> dict:
@@ -95,22 +91,16 @@ def test_parse_spec_reads_every_parameter():
     }
 
 
-def test_cli_builds_a_spec_and_refuses_a_bad_one(tmp_path):
-    r = subprocess.run(
-        [*PCVR, "build", "synth:town?points=20k&seed=1", "-o", str(tmp_path / "t.pcvr"), "-q"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=ROOT,
-    )
-    assert r.returncode == 0, r.stderr
-    assert "20,000 points" in r.stdout
-    r = subprocess.run(
-        [*PCVR, "build", "synth:town?points=many", "-o", str(tmp_path / "u.pcvr")],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=ROOT,
-    )
-    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
-    assert "points='many'" in r.stderr and not (tmp_path / "u.pcvr").exists()
+def test_cli_builds_a_spec_and_refuses_a_bad_one(tmp_path, capsys):
+    from services.launcher.cli import main
+
+    before = signal.getsignal(signal.SIGTERM)  # pcvr build turns SIGTERM into a clean interrupt
+    try:
+        assert main(["build", "synth:town?points=20k&seed=1", "-o", str(tmp_path / "t.pcvr"), "-q"]) == 0
+        assert "20,000 points" in capsys.readouterr().out
+        assert main(["build", "synth:town?points=many", "-o", str(tmp_path / "u.pcvr")]) == 2
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    err = capsys.readouterr().err
+    assert err.strip().count("\n") == 0 and "Traceback" not in err
+    assert "points='many'" in err and not (tmp_path / "u.pcvr").exists()
