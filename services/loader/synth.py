@@ -23,7 +23,7 @@ import laspy
 import numpy as np
 
 from services.loader.synth_layout import Scene, build_scene
-from services.loader.synth_sampling import sample_range
+from services.loader.synth_sampling import sample_records
 from services.runtime.errors import UserError
 
 BLOCK = 1 << 18  # points generated at once (memory bound; the output does not depend on it)
@@ -93,13 +93,12 @@ class Town:
         header.vlrs.extend(crs_vlrs())
         self.header = header
         self.fmt = header.point_format
-        self._dims = set(self.fmt.dimension_names)
+        self._dtype = self.fmt.dtype()
         self._shift = np.asarray(origin) - header.offsets  # scene coordinates are relative to origin
 
     def records(self, start: int, n: int) -> np.ndarray:
         """Packed LAS records of points ``start .. start + n``."""
-        cols = sample_range(self.scene, self.seed, start, n, self._shift, self.scale)
-        return _records(cols, self.fmt, self._dims, start)
+        return sample_records(self.scene, self.seed, start, n, self._shift, self.scale, self._dtype)
 
 
 def synthesize(
@@ -153,30 +152,3 @@ def synthesize(
         "trees": len(scene.trees),
         "poles": len(scene.poles),
     }
-
-
-def _records(cols: dict, fmt, dims: set, first_index: int) -> np.ndarray:
-    """Sampled columns -> packed LAS records (bit fields packed here: laspy's sub-field setters
-    cost more than the sampling)."""
-    n = len(cols["X"])
-    rec = np.zeros(n, fmt.dtype())
-    for name in ("X", "Y", "Z", "intensity"):
-        rec[name] = cols[name]
-    ret, nret = cols["return_number"], cols["number_of_returns"]
-    if fmt.id >= 6:
-        rec["bit_fields"] = ret | (nret << 4)
-        rec["classification"] = cols["classification"]
-        rec["scan_angle"] = np.rint(cols["scan_angle"] * (1 / 0.006))
-    else:
-        rec["bit_fields"] = ret | (nret << 3)
-        rec["raw_classification"] = cols["classification"]
-        rec["scan_angle_rank"] = cols["scan_angle"]
-    rec["point_source_id"] = cols["strip"]
-    if "gps_time" in dims:
-        # 200 kHz pulse rate: time follows the point index, so it is monotonic over the file
-        rec["gps_time"] = 3.0e8 + (first_index + np.arange(n)) * 5e-6
-    if "red" in dims:
-        rec["red"], rec["green"], rec["blue"] = cols["red"], cols["green"], cols["blue"]
-    if "nir" in dims:
-        rec["nir"] = cols["nir"]
-    return rec

@@ -115,18 +115,19 @@ def sample_points(
     wires,
     shift,
     inv_scale,
-    out_xyz,
-    out_u16,
-    out_u8,
-    out_scan,
+    layout,
+    out,
 ):
-    """Points ``start .. start + len(out_scan)`` into the output columns.
+    """Points ``start .. start + len(out)`` as packed LAS records into ``out`` ((n, record size)
+    uint8, zeroed; GPS time is left to the caller).
 
-    ``out_xyz`` (n, 3) int32 quantized X, Y, Z; ``out_u16`` (n, 6) intensity, red, green, blue,
-    nir, strip; ``out_u8`` (n, 3) classification, return number, number of returns; ``out_scan``
-    the scan angle in degrees.
+    ``layout``: the byte offsets of X, Y, Z, intensity, bit fields, classification, scan angle,
+    point source id, red, green, blue, nir (-1: not in the point format), then the shift of the
+    number of returns in the bit fields (3, or 4 from format 6) and the scan angle's encoding
+    (0: int8 degrees, 1: int16 in 0.006 degree steps). Packing here, not with numpy's field
+    assignments, halves the cost of a record.
     """
-    n = len(out_scan)
+    n = out.shape[0]
     n_lots = rect.shape[1]
     for j in range(n):
         key = _mix(np.uint64(start + j) * _H + key0)
@@ -208,18 +209,30 @@ def sample_points(
             c = WIRE
             r, g, b, inten = 40.0, 40.0, 45.0, 6000.0
             nr = 2
-        out_xyz[j, 0] = np.int32(np.rint((x + shift[0]) * inv_scale))
-        out_xyz[j, 1] = np.int32(np.rint((y + shift[1]) * inv_scale))
-        out_xyz[j, 2] = np.int32(np.rint((z + shift[2]) * inv_scale))
+        for axis, v in enumerate((x, y, z)):
+            _put(out, j, layout[axis], int(np.rint((v + shift[axis]) * inv_scale)), 4)
         noise = jitter * 24.0 - 12.0  # one draw shared by colour and intensity noise
-        out_u16[j, 0] = np.uint16(min(max(inten * (0.85 + 0.3 * jitter), 0.0), 65535.0))
-        out_u16[j, 1] = np.uint16(min(max((r + noise) * 257.0, 0.0), 65535.0))
-        out_u16[j, 2] = np.uint16(min(max((g + noise) * 257.0, 0.0), 65535.0))
-        out_u16[j, 3] = np.uint16(min(max((b + noise) * 257.0, 0.0), 65535.0))
-        out_u16[j, 4] = 48000 if LOW_VEG <= c <= HIGH_VEG else 15000
+        _put(out, j, layout[3], int(min(max(inten * (0.85 + 0.3 * jitter), 0.0), 65535.0)), 2)
+        ret = min(1 + _pick(key, 20, 4), nr)
+        out[j, layout[4]] = ret | (nr << layout[12])
+        out[j, layout[5]] = c
         strip = math.floor(x / 250.0)
-        out_u16[j, 5] = np.uint16(strip + 1)
-        out_u8[j, 0] = c
-        out_u8[j, 1] = min(1 + _pick(key, 20, 4), nr)
-        out_u8[j, 2] = nr
-        out_scan[j] = min(max((x - strip * 250.0 - 125.0) * (20.0 / 125.0), -90.0), 90.0)
+        scan = min(max((x - strip * 250.0 - 125.0) * (20.0 / 125.0), -90.0), 90.0)
+        if layout[13] == 0:
+            out[j, layout[6]] = int(scan) & 0xFF
+        else:
+            _put(out, j, layout[6], int(np.rint(scan * (1 / 0.006))), 2)
+        _put(out, j, layout[7], strip + 1, 2)
+        if layout[8] >= 0:
+            _put(out, j, layout[8], int(min(max((r + noise) * 257.0, 0.0), 65535.0)), 2)
+            _put(out, j, layout[9], int(min(max((g + noise) * 257.0, 0.0), 65535.0)), 2)
+            _put(out, j, layout[10], int(min(max((b + noise) * 257.0, 0.0), 65535.0)), 2)
+        if layout[11] >= 0:
+            _put(out, j, layout[11], 48000 if LOW_VEG <= c <= HIGH_VEG else 15000, 2)
+
+
+@njit(inline="always")
+def _put(out, j, offset, value, size):
+    """``size`` little-endian bytes of the integer ``value`` (two's complement) at ``offset``."""
+    for i in range(size):
+        out[j, offset + i] = (value >> (8 * i)) & 0xFF

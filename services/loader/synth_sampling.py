@@ -62,26 +62,48 @@ def _tables(s: Scene) -> tuple:
     return tables
 
 
-def sample_range(s: Scene, seed: int, start: int, n: int, shift: np.ndarray, scale: float) -> dict:
-    """Points ``start .. start + n`` of the scene, quantized to ``scale`` after adding ``shift``
-    (scene coordinates are metres from the origin; the LAS grid starts at the header's offset)."""
-    xyz = np.empty((n, 3), np.int32)
-    u16 = np.empty((n, 6), np.uint16)
-    u8 = np.empty((n, 3), np.uint8)
-    scan = np.empty(n, np.float64)
-    sample_points(
-        int(start),
-        seed_key(seed),
-        *_tables(s),
-        np.asarray(shift, np.float64),
-        1.0 / float(scale),
-        xyz,
-        u16,
-        u8,
-        scan,
-    )
-    names16 = ("intensity", "red", "green", "blue", "nir", "strip")
-    out = {"X": xyz[:, 0], "Y": xyz[:, 1], "Z": xyz[:, 2], "scan_angle": scan}
-    out.update({k: u16[:, i] for i, k in enumerate(names16)})
-    out.update({k: u8[:, i] for i, k in enumerate(("classification", "return_number", "number_of_returns"))})
-    return out
+#: record fields the kernel writes, in the order of its ``layout`` offsets
+LAYOUT_FIELDS = ("X", "Y", "Z", "intensity", "bit_fields", "classification", "scan_angle", "point_source_id")
+LAYOUT_FIELDS += ("red", "green", "blue", "nir")
+
+
+def record_layout(dtype: np.dtype) -> np.ndarray:
+    """The kernel's ``layout`` for a laspy point format's record dtype."""
+    legacy = "scan_angle_rank" in dtype.names  # formats 0-5
+    aliases = {"classification": "raw_classification", "scan_angle": "scan_angle_rank"} if legacy else {}
+    offsets = [dtype.fields[aliases.get(f, f)][1] if aliases.get(f, f) in dtype.names else -1 for f in LAYOUT_FIELDS]
+    return np.array(offsets + [3 if legacy else 4, 0 if legacy else 1], np.int64)
+
+
+THREADS = 2  # generating threads for a large range (points are independent: any split, same records)
+MIN_PART = 1 << 16
+_POOL: list = []
+
+
+def _pool():
+    if not _POOL:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL.append(ThreadPoolExecutor(max_workers=THREADS, thread_name_prefix="pcvr-synth"))
+    return _POOL[0]
+
+
+def sample_records(s: Scene, seed: int, start: int, n: int, shift, scale: float, dtype: np.dtype) -> np.ndarray:
+    """Points ``start .. start + n`` of the scene as LAS records of ``dtype``, quantized to
+    ``scale`` after adding ``shift`` (scene coordinates are metres from the origin; the LAS grid
+    starts at the header's offset)."""
+    rec = np.zeros(n, dtype)
+    out = rec.view(np.uint8).reshape(n, dtype.itemsize)
+    args = (seed_key(seed), *_tables(s), np.asarray(shift, np.float64), 1.0 / float(scale), record_layout(dtype))
+    parts = min(THREADS, max(n // MIN_PART, 1))
+    cuts = [n * i // parts for i in range(parts + 1)]
+    if parts == 1:
+        sample_points(int(start), *args, out)
+    else:  # the kernel releases the GIL: both cores generate while a build routes the last chunk
+        done = [_pool().submit(sample_points, int(start) + a, *args, out[a:b]) for a, b in zip(cuts, cuts[1:])]
+        for f in done:
+            f.result()
+    if "gps_time" in dtype.names:
+        # 200 kHz pulse rate: time follows the point index, so it is monotonic over the file
+        rec["gps_time"] = 3.0e8 + (start + np.arange(n)) * 5e-6
+    return rec
