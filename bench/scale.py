@@ -87,6 +87,23 @@ def build(n: int, seed: int, out: Path, limit: str) -> dict:
     return rec
 
 
+def input_rate(n: int, seed: int, points: int = 4_000_000) -> float:
+    """Points/s of the streamed input alone (its first ``points`` points, as pass 2 reads them):
+    what generating the input costs, which a LAS file read from the page cache does not."""
+    from services.loader.synth_source import SynthSource
+
+    src = SynthSource(spec(n, seed))
+    next(iter(src.chunks(16)))  # the kernel loaded
+    m = min(n, points)
+    t = time.perf_counter()
+    got = 0
+    for chunk in src.chunks(1 << 18):
+        got += len(chunk)
+        if got >= m:
+            break
+    return got / (time.perf_counter() - t)
+
+
 def view(dataset: Path, args: argparse.Namespace) -> dict:
     """A whole run on ``dataset``: the flyover and an orbit at a fixed budget."""
     from bench.live_run import run_base, start_run, wait_for_run
@@ -158,14 +175,15 @@ def _fmt_n(n: int) -> str:
 def table(rows: list[dict]) -> None:
     print()
     print(
-        f"{'points':>6} {'build s':>8} {'M pts/s':>8} {'peak MB':>8} {'own MB':>7} {'B/pt':>6} {'nodes':>8} "
+        f"{'points':>6} {'build s':>8} {'M pts/s':>8} {'input':>6} {'peak MB':>8} {'own MB':>7} {'B/pt':>6} {'nodes':>8} "
         f"{'select ms':>10} {'answer ms':>10} {'render ms':>10} {'proc ms':>8} {'load p50':>9} {'load p95':>9} {'fps':>5}"
     )
     for r in rows:
         v = r.get("view") or {}
         g = lambda k, s="p50", v=v: (v.get(k) or {}).get(s, float("nan"))  # noqa: E731
         print(
-            f"{_fmt_n(r['n']):>6} {r['wall']:8.1f} {r['rate'] / 1e6:8.2f} {r['peak_rss'] / 2**20:8.0f} "
+            f"{_fmt_n(r['n']):>6} {r['wall']:8.1f} {r['rate'] / 1e6:8.2f} {r.get('input_rate', 0) / 1e6:6.2f} "
+            f"{r['peak_rss'] / 2**20:8.0f} "
             f"{r['peak_anon'] / 2**20:7.0f} {r['bytes_per_point']:6.1f} {r['nodes']:8,} "
             f"{g('select_ms'):10.2f} {g('lod_answer_ms'):10.2f} {g('render_cpu_ms'):10.2f} "
             f"{v.get('render_process_cpu_ms_per_frame', float('nan')):8.1f} {g('load_ms'):9.0f} "
@@ -270,9 +288,10 @@ def main(args: argparse.Namespace) -> int:
         print(f"{_fmt_n(n)} points: building {spec(n, args.seed)} into {out} ...", flush=True)
         try:
             r = build(n, args.seed, out, args.memory_limit)
+            r["input_rate"] = input_rate(n, args.seed)
             print(
                 f"  built in {r['wall']:.1f} s ({r['rate'] / 1e6:.2f} M pts/s), peak {r['peak_rss'] / 2**20:.0f} MB, "
-                f"{r['nodes']:,} nodes, {r['bytes_per_point']:.1f} B/pt, phases "
+                f"{r['nodes']:,} nodes, {r['bytes_per_point']:.1f} B/pt, input alone {r['input_rate'] / 1e6:.2f} M pts/s, phases "
                 f"{json.dumps({k: round(v, 1) for k, v in r['phases'].items()})}",
                 flush=True,
             )
