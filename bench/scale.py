@@ -234,7 +234,7 @@ def headline(rows: list[dict], limit: str) -> list[str]:
     return lines
 
 
-def plot(rows: list[dict], path: str) -> None:
+def plot(rows: list[dict], path: str, limit_mb: float = 680.0) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -250,6 +250,9 @@ def plot(rows: list[dict], path: str) -> None:
     a2 = a.twinx()
     a2.plot(n, [r["peak_rss"] / 2**20 for r in rows], "s--", color="C1", label="peak RSS MB")
     a2.set_ylabel("peak RSS (MB)")
+    a.set_ylim(0, max(r["rate"] for r in rows) / 1e6 * 1.3)
+    a2.set_ylim(0, max(max(r["peak_rss"] for r in rows) / 2**20, limit_mb) * 1.3)
+    a2.axhline(limit_mb, color="C1", lw=0.8, ls=":", label=f"limit {limit_mb:.0f} MB")
     a.legend(loc="lower left")
     a2.legend(loc="lower right")
     a.set_title("build (--memory-limit 680M)")
@@ -312,7 +315,9 @@ def main(args: argparse.Namespace) -> int:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps({"sizes": sizes, "budget": args.budget, "rows": rows}, indent=2))
     if args.plot:
-        plot(rows, args.plot)
+        from services.runtime.sizes import parse_size
+
+        plot(rows, args.plot, parse_size(args.memory_limit, "--memory-limit") / 2**20)
     print("\n== headline ==")
     for line in headline(rows, args.memory_limit):
         print(line)
