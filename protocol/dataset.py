@@ -10,15 +10,17 @@ A dataset is a directory (conventionally ``NAME.pcvr``) holding three files:
   ``batch`` columns say where a node is (several files so subtrees are written in parallel). Columns ``X, Y, Z`` are the exact quantized integers of the input (world = int * scale + offset,
   in float64); the other columns are attributes under laspy's dimension names.
 
-Why Arrow IPC files: they are memory-mappable and random-access per record batch, so a loader
-touches only the node it reads and only the columns the active colour scheme needs.
+Why Arrow IPC files: they are random-access per record batch and per buffer, so a reader fetches
+only the node it reads and only the columns the active colour scheme needs: each file's footer
+gives the record batches' byte ranges, each batch's metadata its buffers' ranges, and a node read
+is those few ranges (``os.pread`` locally, ranged GETs from object storage or HTTP through
+:mod:`protocol.storage`), assembled into a message pyarrow reads.
 
 Why a damaged file is not fatal: a points file truncated (or corrupted) before or while a run reads
-it must cost only its nodes. Each file's footer is read with ``pread`` (never through the mapping)
-into a table of record-batch byte ranges, and before a node's pages are touched the file's size
-now is checked against that node's range, so a truncation is a :class:`DatasetError` naming the
-file and the node, not a SIGBUS. A file whose footer does not read is listed in
-:attr:`Dataset.damaged` and its nodes refuse to read; the other files serve as before.
+it must cost only its nodes. Nothing is memory-mapped: a range that comes back short is a
+:class:`DatasetError` naming the file and the node, not a SIGBUS. A file whose footer does not
+read is listed in :attr:`Dataset.damaged` and its nodes refuse to read; the other files serve as
+before. A dataset without ``meta.json`` is not complete (a build writes it last), on disk or remote.
 
 Every input point is stored exactly once (additive LoD): a node's own points plus its
 descendants' own points are exactly the input points inside its subtree.
@@ -29,6 +31,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from collections.abc import Iterable, Sequence
 from dataclasses import MISSING, asdict, dataclass, field
 from pathlib import Path
@@ -36,6 +39,10 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+
+from protocol.block_cache import BlockCache, default_cache_dir
+from protocol.dataset_errors import DatasetError, StorageError
+from protocol.storage import TAIL_BYTES, ByteSource, Store, is_url, open_store
 
 FORMAT_NAME = "pcvr-dataset"
 FORMAT_VERSION = "1.0"
@@ -68,10 +75,6 @@ HIERARCHY_SCHEMA = pa.schema(
         ("batch", pa.int32()),  # record batch index inside that file
     ]
 )
-
-
-class DatasetError(Exception):
-    """A dataset is missing, incomplete, or of a format this code cannot read (one sentence)."""
 
 
 @dataclass(frozen=True)
@@ -319,131 +322,333 @@ class NodeTable:
 ARROW_MAGIC = b"ARROW1"
 BLOCK_BYTES = 24  # flatbuffers struct Block {offset: long; metaDataLength: int; (pad); bodyLength: long}
 FOOTER_RECORD_BATCHES = 3  # the field of table Footer {version, schema, dictionaries, recordBatches, ...}
+MESSAGE_HEADER_TYPE, MESSAGE_HEADER, MESSAGE_BODY_LENGTH = 1, 2, 3  # fields of table Message
+HEADER_RECORD_BATCH = 3  # MessageHeader union: NONE, Schema, DictionaryBatch, RecordBatch
+RECORD_BATCH_BUFFERS = 2  # the field of table RecordBatch {length, nodes, buffers, compression, ...}
+BUFFER_BYTES = 16  # struct Buffer {offset: long; length: long}
+HEAD_BYTES = 16 * 1024  # fetched from a file's start at open: its schema message, usually whole
+COALESCE_GAP = 64  # buffers of adjacent columns this close (Arrow pads to 8 or 64) are one read
+OPEN_ATTEMPTS = 3  # a points file whose footer fetch times out is tried again before it counts as damaged
+
+
+class _Flatbuffer:
+    """Just enough of the flatbuffers wire format to find tables, vectors and scalars by field
+    index, each offset checked against the buffer (ValueError when it points outside)."""
+
+    def __init__(self, data: bytes):
+        self.data = data
+
+    def u32(self, at: int) -> int:
+        if not 0 <= at <= len(self.data) - 4:
+            raise ValueError("an offset points outside the flatbuffer")
+        return int.from_bytes(self.data[at : at + 4], "little")
+
+    def root(self) -> int:
+        return self.u32(0)
+
+    def field(self, table: int, index: int) -> int:
+        """Absolute position of field ``index`` of the table at ``table``; 0 when it is absent."""
+        vtable = table - int.from_bytes(self.data[table : table + 4], "little", signed=True)
+        if not 0 <= vtable <= len(self.data) - 4:
+            raise ValueError("a vtable is outside the flatbuffer")
+        vt_size = int.from_bytes(self.data[vtable : vtable + 2], "little")
+        slot = vtable + 4 + 2 * index
+        if slot + 2 > vtable + vt_size:
+            return 0
+        off = int.from_bytes(self.data[slot : slot + 2], "little")
+        return table + off if off else 0
+
+    def target(self, at: int) -> int:
+        """Where the offset stored at ``at`` (a table, vector or union) points."""
+        return at + self.u32(at)
+
+    def vector(self, at: int, item_bytes: int) -> tuple[int, int]:
+        """(start of the items, count) of the vector whose offset is stored at ``at``."""
+        vec = self.target(at)
+        n = self.u32(vec)
+        if vec + 4 + n * item_bytes > len(self.data):
+            raise ValueError("a vector runs past the end of the flatbuffer")
+        return vec + 4, n
+
+    def i64(self, at: int) -> int:
+        if not 0 <= at <= len(self.data) - 8:
+            raise ValueError("an offset points outside the flatbuffer")
+        return int.from_bytes(self.data[at : at + 8], "little", signed=True)
 
 
 def _record_batch_blocks(footer: bytes) -> np.ndarray:
-    """``(n, 2)`` int64 ``[start, end)`` byte ranges of the record batches an Arrow file footer
-    lists (a flatbuffer, read here by hand: pyarrow does not expose the offsets). ValueError when
-    the bytes are not such a footer."""
-
-    def u32(at: int) -> int:
-        if not 0 <= at <= len(footer) - 4:
-            raise ValueError("an offset points outside the footer")
-        return int.from_bytes(footer[at : at + 4], "little")
-
-    table = u32(0)
-    vtable = table - int.from_bytes(footer[table : table + 4], "little", signed=True)
-    if not 0 <= vtable <= len(footer) - 4:
-        raise ValueError("the footer's vtable is outside it")
-    vt_size = int.from_bytes(footer[vtable : vtable + 2], "little")
-    slot = vtable + 4 + 2 * FOOTER_RECORD_BATCHES
-    field_off = int.from_bytes(footer[slot : slot + 2], "little") if slot + 2 <= vtable + vt_size else 0
-    if field_off == 0:
-        return np.zeros((0, 2), np.int64)
-    vec = table + field_off + u32(table + field_off)
-    n = u32(vec)
-    if vec + 4 + n * BLOCK_BYTES > len(footer):
-        raise ValueError("the footer's record batch list runs past its end")
-    raw = np.frombuffer(footer, np.int64, count=n * 3, offset=vec + 4).reshape(n, 3)
+    """``(n, 3)`` int64 ``[start, metadata length, body length]`` of the record batches an Arrow
+    file footer lists (a flatbuffer, read here by hand: pyarrow does not expose the offsets).
+    ValueError when the bytes are not such a footer."""
+    fb = _Flatbuffer(footer)
+    table = fb.root()
+    at = fb.field(table, FOOTER_RECORD_BATCHES)
+    if at == 0:
+        return np.zeros((0, 3), np.int64)
+    items, n = fb.vector(at, BLOCK_BYTES)
+    raw = np.frombuffer(footer, np.int64, count=n * 3, offset=items).reshape(n, 3)
     start, meta_len, body_len = raw[:, 0], raw[:, 1] & 0xFFFFFFFF, raw[:, 2]
     if n and ((start < 8).any() or (meta_len <= 0).any() or (body_len < 0).any()):
         raise ValueError("a record batch has a negative offset or length")
-    return np.stack([start, start + meta_len + body_len], axis=1)
+    return np.stack([start, meta_len, body_len], axis=1)
+
+
+def _message_flatbuffer(meta: bytes) -> bytes:
+    """The flatbuffer inside an encapsulated IPC message's metadata (continuation marker, length)."""
+    at = 8 if meta[:4] == b"\xff\xff\xff\xff" else 4
+    n = int.from_bytes(meta[at - 4 : at], "little", signed=True)
+    if not 0 < n <= len(meta) - at:
+        raise ValueError("the message length does not fit its metadata")
+    return meta[at : at + n]
+
+
+def _record_batch_buffers(meta: bytes) -> tuple[int, np.ndarray]:
+    """(body length, ``(k, 2)`` int64 ``[offset, length]`` in the body of each buffer) of a record
+    batch message's metadata. ValueError when it is not one."""
+    fb = _Flatbuffer(_message_flatbuffer(meta))
+    msg = fb.root()
+    kind = fb.field(msg, MESSAGE_HEADER_TYPE)
+    if kind == 0 or fb.data[kind] != HEADER_RECORD_BATCH:
+        raise ValueError("the message is not a record batch")
+    header, body_at = fb.field(msg, MESSAGE_HEADER), fb.field(msg, MESSAGE_BODY_LENGTH)
+    if header == 0:
+        raise ValueError("the record batch message has no header")
+    body_len = fb.i64(body_at) if body_at else 0
+    at = fb.field(fb.target(header), RECORD_BATCH_BUFFERS)
+    if at == 0:
+        return body_len, np.zeros((0, 2), np.int64)
+    items, n = fb.vector(at, BUFFER_BYTES)
+    buffers = np.frombuffer(fb.data, np.int64, count=n * 2, offset=items).reshape(n, 2).copy()
+    if n and ((buffers < 0).any() or (buffers.sum(axis=1) > body_len).any()):
+        raise ValueError("a buffer lies outside the message body")
+    return body_len, buffers
+
+
+def _coalesce(ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """``[offset, length]`` ranges merged where they touch or nearly do (Arrow's padding)."""
+    out: list[list[int]] = []
+    for off, length in sorted(r for r in ranges if r[1] > 0):
+        if out and off - (out[-1][0] + out[-1][1]) <= COALESCE_GAP:
+            out[-1][1] = max(out[-1][1], off + length - out[-1][0])
+        else:
+            out.append([off, length])
+    return [(a, b) for a, b in out]
 
 
 class PointFile:
-    """One ``points/*.arrow`` file: memory-mapped, with its record batches' byte ranges (read
-    from the footer with ``pread``) and the size it had when opened."""
+    """One ``points/*.arrow`` file read by byte range: its record batches' ranges (from the
+    footer) and its schema (from its first message), then per node only the batch's metadata and
+    the buffers of the columns asked for, assembled into a message pyarrow reads.
 
-    def __init__(self, path: Path):
-        self.path = path
-        self.fd = os.open(path, os.O_RDONLY)
+    Why ranges instead of a memory map: one reader for local files and remote objects, a truncated
+    file is a short read (checked) instead of a SIGBUS, and the pages of nodes once read do not
+    stay resident in the loader."""
+
+    def __init__(self, source: ByteSource):
+        self.source = source
+        self.name = source.name
         try:
-            size = os.fstat(self.fd).st_size
-            tail = os.pread(self.fd, 10, max(size - 10, 0))
-            if size < 22 or tail[4:] != ARROW_MAGIC or os.pread(self.fd, 6, 0) != ARROW_MAGIC:
-                raise DatasetError(f"{path} is not a whole Arrow file ({size} bytes; truncated?).")
-            footer_len = int.from_bytes(tail[:4], "little", signed=True)
+            size, tail = source.tail(TAIL_BYTES)
+            self.size = size
+            if size < 22 or tail[-6:] != ARROW_MAGIC:
+                raise DatasetError(f"{self.name} is not a whole Arrow file ({size} bytes; truncated?).")
+            footer_len = int.from_bytes(tail[-10:-6], "little", signed=True)
             if not 0 < footer_len <= size - 18:
-                raise DatasetError(f"{path}: its Arrow footer length ({footer_len}) does not fit the file.")
+                raise DatasetError(f"{self.name}: its Arrow footer length ({footer_len}) does not fit the file.")
+            data_end = size - 10 - footer_len
+            if footer_len + 10 <= len(tail):
+                footer = tail[len(tail) - 10 - footer_len : len(tail) - 10]
+            else:
+                footer = source.read(data_end, footer_len)
             try:
-                self.blocks = _record_batch_blocks(os.pread(self.fd, footer_len, size - 10 - footer_len))
+                blocks = _record_batch_blocks(footer)
             except ValueError as exc:
-                raise DatasetError(f"{path}: its Arrow footer does not read ({exc}).") from None
-            if len(self.blocks) and int(self.blocks[:, 1].max()) > size - 10 - footer_len:
-                raise DatasetError(f"{path}: a record batch its footer lists lies beyond the data.")
-            with pa.OSFile(str(path)) as f:  # the schema, read (not mapped) once
-                self.schema = pa.ipc.open_file(f).schema
-            self.map = pa.memory_map(str(path))
+                raise DatasetError(f"{self.name}: its Arrow footer does not read ({exc}).") from None
+            self.blocks = np.stack([blocks[:, 0], blocks.sum(axis=1)], axis=1)  # [start, end)
+            self.meta_len = blocks[:, 1]
+            if len(self.blocks) and int(self.blocks[:, 1].max()) > data_end:
+                raise DatasetError(f"{self.name}: a record batch its footer lists lies beyond the data.")
+            self.schema = self._read_schema()
+            self._layout = self._buffer_layout(self.schema)
         except BaseException:
-            os.close(self.fd)
+            source.close()
             raise
 
-    def read_batch(self, i: int, what: str) -> pa.RecordBatch:
-        """Record batch ``i``, zero-copy from the mapping, once its bytes are known to be there."""
-        if not 0 <= i < len(self.blocks):
-            raise DatasetError(f"{self.path}: {what} is record batch {i}, the file has {len(self.blocks)}.")
-        start, end = (int(v) for v in self.blocks[i])
-        size = os.fstat(self.fd).st_size
-        if end > size:
-            raise DatasetError(f"{self.path} was truncated to {size} bytes: {what} lay at bytes {start}..{end}.")
+    def _read_schema(self) -> pa.Schema:
+        head = self.source.read(0, HEAD_BYTES)
+        if head[:6] != ARROW_MAGIC or len(head) < 16:
+            raise DatasetError(f"{self.name} is not an Arrow file (its first bytes are not ARROW1).")
+        at = 16 if head[8:12] == b"\xff\xff\xff\xff" else 12
+        n = int.from_bytes(head[at - 4 : at], "little", signed=True)
+        if n <= 0:
+            raise DatasetError(f"{self.name}: its schema message has length {n}.")
+        if at + n > len(head):
+            head = head + self.source.read(len(head), at + n - len(head))
         try:
-            message = pa.ipc.read_message(self.map.read_at(end - start, start))
+            return pa.ipc.read_schema(pa.py_buffer(head[8 : at + n]))
+        except (pa.ArrowInvalid, OSError, EOFError, ValueError) as exc:
+            raise DatasetError(f"{self.name}: its schema does not read ({exc.__class__.__name__}: {exc}).") from None
+
+    @staticmethod
+    def _buffer_layout(schema: pa.Schema) -> dict[str, tuple[int, int]] | None:
+        """Column -> its (validity, values) buffer indices, when every column is a fixed-width
+        number (what ``pcvr build`` writes); None otherwise (whole batches are read)."""
+        if not all(pa.types.is_integer(f.type) or pa.types.is_floating(f.type) for f in schema):
+            return None
+        return {f.name: (2 * i, 2 * i + 1) for i, f in enumerate(schema)}
+
+    def read_batch(self, i: int, what: str, columns: Sequence[str] | None = None) -> pa.RecordBatch:
+        """Record batch ``i`` with the buffers of ``columns`` read (all of them for None); the
+        other columns of the returned batch are zeros, so callers select ``columns``."""
+        if not 0 <= i < len(self.blocks):
+            raise DatasetError(f"{self.name}: {what} is record batch {i}, the file has {len(self.blocks)}.")
+        start, end = (int(v) for v in self.blocks[i])
+        meta_len = int(self.meta_len[i])
+        try:
+            meta = self.source.read(start, meta_len)
+            if len(meta) < meta_len:
+                raise _Truncated
+            body_len = end - start - meta_len
+            ranges = [(0, body_len)]
+            if columns is not None and self._layout is not None:
+                declared, buffers = _record_batch_buffers(meta)
+                if declared != body_len or len(buffers) != 2 * len(self.schema):
+                    raise ValueError("its buffers do not match the file's schema")
+                wanted = [k for c in columns if c in self._layout for k in self._layout[c]]
+                ranges = _coalesce([(int(buffers[k, 0]), int(buffers[k, 1])) for k in wanted])
+            whole = bytearray(meta_len + body_len)
+            whole[:meta_len] = meta
+            view = memoryview(whole)
+            for off, length in ranges:
+                at = meta_len + off
+                if self.source.read_into(start + at, view[at : at + length]) < length:
+                    raise _Truncated
+            message = pa.ipc.read_message(pa.py_buffer(whole))
             return pa.ipc.read_record_batch(message, self.schema)
+        except _Truncated:
+            raise DatasetError(
+                f"{self.name} was truncated: {what} lay at bytes {start}..{end}, past the file's end now."
+            ) from None
+        except StorageError:
+            raise
         except (pa.ArrowInvalid, OSError, EOFError, ValueError) as exc:  # Arrow's errors for bad bytes
-            raise DatasetError(f"{self.path}: {what} does not read ({exc.__class__.__name__}: {exc}).") from None
+            raise DatasetError(f"{self.name}: {what} does not read ({exc.__class__.__name__}: {exc}).") from None
 
     def close(self) -> None:
-        if self.fd >= 0:
-            self.map.close()
-            os.close(self.fd)
-            self.fd = -1
+        self.source.close()
+
+
+class _Truncated(Exception):
+    pass
+
+
+def _open_point_file(store: Store, rel: str) -> PointFile:
+    """A points file, a transient fetch error tried again (with a short pause) before it counts."""
+    for attempt in range(OPEN_ATTEMPTS):
+        try:
+            return PointFile(store.source(rel))
+        except StorageError as exc:
+            if not exc.transient or attempt == OPEN_ATTEMPTS - 1:
+                raise
+            time.sleep(0.2 * 2**attempt)
+    raise AssertionError("unreachable")
 
 
 class Dataset:
-    """A built dataset opened for reading: meta and hierarchy in memory, points memory-mapped."""
+    """A built dataset opened for reading: meta and hierarchy in memory, nodes read by byte range
+    from a local directory or a URL (``s3://bucket/x.pcvr``, ``https://host/x.pcvr``, any fsspec
+    URL), remote blocks through ``cache`` (``~/.cache/pcvr/blocks`` when None)."""
 
-    def __init__(self, path: str | os.PathLike):
-        self.path = Path(path)
-        meta_path = self.path / META_FILE
-        if not self.path.is_dir():
-            raise DatasetError(f"{self.path} is not a pcvr dataset directory (build one with `pcvr build`).")
-        if not meta_path.is_file():
-            raise DatasetError(f"{self.path} has no {META_FILE}: it is not a complete pcvr dataset.")
-        try:
-            text = meta_path.read_bytes().decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise DatasetError(f"{meta_path} is not UTF-8 text (byte {exc.start}).") from None
-        self.meta = DatasetMeta.from_json(text, where=str(meta_path))
-        try:
-            with pa.OSFile(str(self.path / HIERARCHY_FILE)) as src:
-                self.nodes = NodeTable.from_arrow(pa.ipc.open_file(src).read_all(), str(self.path / HIERARCHY_FILE))
-        except (OSError, pa.ArrowInvalid) as exc:
-            raise DatasetError(f"{self.path / HIERARCHY_FILE} does not read as an Arrow file ({exc}).") from None
+    def __init__(self, location: str | os.PathLike, cache: BlockCache | None = None):
+        remote = is_url(location)
+        if remote and cache is None:
+            cache = BlockCache(default_cache_dir())
+        self.store = open_store(location, cache)
+        self.location = self.store.location
+        self.path = None if remote else Path(self.location)
+        self.remote = remote
         self._files: list[PointFile | None] = []
+        if not remote and not self.path.is_dir():
+            raise DatasetError(f"{self.path} is not a pcvr dataset directory (build one with `pcvr build`).")
+        meta_where = self.store.where(META_FILE)
+        try:
+            raw_meta = self.store.read_whole(META_FILE)
+        except StorageError as exc:
+            if exc.kind != "missing":
+                raise
+            raise DatasetError(f"{self.location} has no {META_FILE}: it is not a complete pcvr dataset.") from None
+        try:
+            text = raw_meta.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise DatasetError(f"{meta_where} is not UTF-8 text (byte {exc.start}).") from None
+        self.meta = DatasetMeta.from_json(text, where=meta_where)
+        self.store.bind_cache(raw_meta)
+        hier_where = self.store.where(HIERARCHY_FILE)
+        try:
+            raw = self.store.read_whole(HIERARCHY_FILE, cached=True)
+            table = pa.ipc.open_file(pa.BufferReader(raw)).read_all()
+        except StorageError as exc:
+            if exc.kind != "missing":
+                raise
+            raise DatasetError(f"{hier_where} does not read as an Arrow file ({exc}).") from None
+        except (OSError, pa.ArrowInvalid) as exc:
+            raise DatasetError(f"{hier_where} does not read as an Arrow file ({exc}).") from None
+        self.nodes = NodeTable.from_arrow(table, hier_where)
         self.damaged: dict[int, str] = {}  # point file index -> why it does not read
+        opened = self._open_point_files()
         for i, f in enumerate(self.meta.point_files):
-            try:
-                self._files.append(PointFile(self.path / f))
-            except (DatasetError, OSError, pa.ArrowInvalid) as exc:
-                self._files.append(None)
-                self.damaged[i] = (
-                    str(exc) if isinstance(exc, DatasetError) else f"{self.path / f} does not read ({exc})."
-                )
+            got = opened[i]
+            if isinstance(got, PointFile):
+                self._files.append(got)
+                continue
+            self._files.append(None)
+            if isinstance(got, StorageError) and got.kind in ("denied", "unreachable"):
+                self.close()
+                raise got
+            where = self.store.where(f)
+            if isinstance(got, StorageError):
+                why = str(got).removeprefix(where).lstrip(": ").rstrip(".")
+                self.damaged[i] = f"{where} does not read ({why})."
+            elif isinstance(got, DatasetError) and where in str(got):
+                self.damaged[i] = str(got)
+            else:
+                self.damaged[i] = f"{where} does not read ({got})."
         if not self._files:
-            raise DatasetError(f"{self.path}: meta.json lists no point files.")
+            raise DatasetError(f"{self.location}: meta.json lists no point files.")
         if len(self.damaged) == len(self._files):
             self.close()
-            raise DatasetError(f"{self.path}: none of its point files reads ({self.damaged[0]})")
+            raise DatasetError(f"{self.location}: none of its point files reads ({self.damaged[0]})")
         if len(self.nodes) != self.meta.node_count:
             self.close()
             raise DatasetError(
-                f"{self.path}: the hierarchy has {len(self.nodes)} nodes but meta.json says {self.meta.node_count}."
+                f"{self.location}: the hierarchy has {len(self.nodes)} nodes but meta.json says {self.meta.node_count}."
             )
+
+    def _open_point_files(self) -> list[PointFile | Exception]:
+        """Every points file, or what opening it raised; a remote dataset's in parallel (two
+        small requests each, served by the cache after the first open)."""
+
+        def one(rel: str) -> PointFile | Exception:
+            try:
+                return _open_point_file(self.store, rel)
+            except (DatasetError, OSError, pa.ArrowInvalid) as exc:
+                return exc
+
+        if not self.remote or len(self.meta.point_files) < 2:
+            return [one(f) for f in self.meta.point_files]
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(8, len(self.meta.point_files))) as pool:
+            return list(pool.map(one, self.meta.point_files))
 
     @property
     def schema(self) -> pa.Schema:
         return next(f for f in self._files if f is not None).schema
+
+    @property
+    def transfer_stats(self) -> dict:
+        """Requests and bytes fetched from the remote store, and blocks served by the cache."""
+        return dict(self.store.stats)
 
     def damaged_nodes(self) -> np.ndarray:
         """The nodes stored in the point files that did not open (sorted node ids)."""
@@ -459,26 +664,41 @@ class Dataset:
     def offset(self) -> np.ndarray:
         return np.asarray(self.meta.offset, dtype=np.float64)
 
-    def read_node(self, node: int, columns: Sequence[str] | None = None) -> pa.RecordBatch:
-        """One node's points; with ``columns`` only those buffers are touched (zero-copy mmap)."""
+    def point_file_where(self, fi: int) -> str:
+        """Point file ``fi`` as messages name it (its path or URL)."""
+        if 0 <= fi < len(self.meta.point_files):
+            return self.store.where(self.meta.point_files[fi])
+        return f"point file {fi}"
+
+    def read_batch(self, node: int, columns: Sequence[str] | None = None) -> pa.RecordBatch:
+        """One node's record batch as stored (every column; only ``columns``' bytes read)."""
         node = int(node)
         if not 0 <= node < len(self.nodes):
-            raise DatasetError(f"{self.path}: no node {node} (it has {len(self.nodes)}: 0..{len(self.nodes) - 1}).")
+            raise DatasetError(f"{self.location}: no node {node} (it has {len(self.nodes)}: 0..{len(self.nodes) - 1}).")
         fi = int(self.nodes.file[node])
         if not 0 <= fi < len(self._files):
-            raise DatasetError(f"{self.path}: node {node} names point file {fi}, meta.json lists {len(self._files)}.")
+            raise DatasetError(
+                f"{self.location}: node {node} names point file {fi}, meta.json lists {len(self._files)}."
+            )
         if self._files[fi] is None:
             raise DatasetError(f"node {node} is unreadable: {self.damaged[fi]}")
-        batch = self._files[fi].read_batch(int(self.nodes.batch[node]), f"node {node}")
+        return self._files[fi].read_batch(int(self.nodes.batch[node]), f"node {node}", columns)
+
+    def read_node(self, node: int, columns: Sequence[str] | None = None) -> pa.RecordBatch:
+        """One node's points; with ``columns`` only those columns' bytes are read."""
+        node = int(node)
+        if columns is not None and 0 <= node < len(self.nodes):
+            names = self.schema.names
+            missing = [c for c in columns if c not in names]
+            if missing:
+                raise DatasetError(f"{self.location}: no attribute {missing[0]!r} (has {', '.join(names)}).")
+        batch = self.read_batch(node, columns)
         if batch.num_rows != self.nodes.own_count[node]:
             raise DatasetError(
-                f"{self._files[fi].path}: node {node} holds {batch.num_rows} points, the hierarchy says "
-                f"{int(self.nodes.own_count[node])}."
+                f"{self._files[int(self.nodes.file[node])].name}: node {node} holds {batch.num_rows} points, "
+                f"the hierarchy says {int(self.nodes.own_count[node])}."
             )
         if columns is not None:
-            missing = [c for c in columns if c not in batch.schema.names]
-            if missing:
-                raise DatasetError(f"{self.path}: no attribute {missing[0]!r} (has {', '.join(batch.schema.names)}).")
             batch = batch.select(list(columns))
         return batch
 
@@ -507,5 +727,5 @@ class Dataset:
         self.close()
 
 
-def open_dataset(path: str | os.PathLike) -> Dataset:
-    return Dataset(path)
+def open_dataset(location: str | os.PathLike, cache: BlockCache | None = None) -> Dataset:
+    return Dataset(location, cache)

@@ -191,11 +191,15 @@ class MotoS3:
 
     def __init__(self, bucket: str = "pcvr-test"):
         from moto.server import DomainDispatcherApplication, create_backend_app
-        from werkzeug.serving import make_server
+        from werkzeug.serving import WSGIRequestHandler, make_server
+
+        class QuietHandler(WSGIRequestHandler):
+            def log_request(self, *args, **kwargs) -> None:
+                pass
 
         self.counter = _Counter()
         app = _CountingApp(DomainDispatcherApplication(create_backend_app), self.counter)
-        self._server = make_server(LOOPBACK, 0, app, threaded=True)
+        self._server = make_server(LOOPBACK, 0, app, threaded=True, request_handler=QuietHandler)
         self.endpoint = f"http://{LOOPBACK}:{self._server.server_port}"
         self.bucket = bucket
         self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)

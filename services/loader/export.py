@@ -22,7 +22,7 @@ import laspy
 import numpy as np
 import pyarrow as pa
 
-from protocol.dataset import COORDINATE_COLUMNS, Dataset, DatasetError, open_dataset
+from protocol.dataset import COORDINATE_COLUMNS, Dataset, open_dataset
 from services.runtime.errors import UserError
 
 #: laspy's composite fields: the dataset stores their parts (return_number, ...) instead
@@ -30,28 +30,18 @@ PACKED = {"bit_fields", "raw_classification", "classification_flags"}
 
 
 class NodeReader:
-    """A node's record batch read into memory through a plain file (not the dataset's memory
-    maps): pages of a mapped file count as resident once touched, so reading every node through
-    the maps would grow the process to the dataset's size; here each batch is freed after use."""
+    """Every column of a node's record batch as stored (no row-count check: ``pcvr info --check``
+    reports a wrong count itself), read by byte range into memory that is freed after use, so
+    reading every node does not grow the process to the dataset's size."""
 
     def __init__(self, ds: Dataset):
         self.ds = ds
-        self._files = [
-            None if i in ds.damaged else pa.OSFile(str(ds.path / f)) for i, f in enumerate(ds.meta.point_files)
-        ]
-        self._readers = [None if f is None else pa.ipc.open_file(f) for f in self._files]
 
     def read(self, node: int) -> pa.RecordBatch:
-        n = self.ds.nodes
-        fi = int(n.file[node])
-        if self._readers[fi] is None:
-            raise DatasetError(f"node {node} is unreadable: {self.ds.damaged[fi]}")
-        return self._readers[fi].get_batch(int(n.batch[node]))
+        return self.ds.read_batch(node)
 
     def close(self) -> None:
-        for f in self._files:
-            if f is not None:
-                f.close()
+        pass
 
 
 def select_nodes(ds: Dataset, box: np.ndarray | None, level: int | None) -> Iterator[tuple[int, bool]]:

@@ -24,14 +24,21 @@ def size_on_disk(path: Path) -> tuple[int, int]:
     return sum(p.stat().st_size for p in files), len(files)
 
 
+def remote_size(ds: Dataset) -> tuple[int, int]:
+    """(bytes, files) of a remote dataset: its points files' sizes (known from their footers'
+    fetches) and the hierarchy, without listing the bucket."""
+    points = sum(f.size for f in ds._files if f is not None)
+    return points + len(ds.meta.to_json()), len(ds.meta.point_files) + 2  # meta.json's size, near enough
+
+
 def summarize(path: str) -> dict:
     with open_dataset(path) as ds:
         m, n = ds.meta, ds.nodes
         leaves = n.own_count[n.is_leaf]
-        size, files = size_on_disk(ds.path)
+        size, files = size_on_disk(ds.path) if ds.path is not None else remote_size(ds)
         ext = np.asarray(m.bbox_max) - np.asarray(m.bbox_min)
         return {
-            "path": str(ds.path),
+            "path": ds.location,
             "name": m.name,
             "points": int(m.point_count),
             "nodes": int(m.node_count),
@@ -255,9 +262,8 @@ def _check_points(ds: Dataset, p: _Problems, notes: _Problems) -> None:
         try:
             batch = reader.read(i)
         except Exception as exc:  # damaged files raise Arrow's or the OS's errors
-            where = ds.meta.point_files[fi] if 0 <= fi < len(ds.meta.point_files) else f"point file {fi}"
             why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            p.add("read", f"{ds.path / where}: node {i} cannot be read ({why}).")
+            p.add("read", f"{ds.point_file_where(fi)}: node {i} cannot be read ({why}).")
             continue
         if batch.num_rows != int(n.own_count[i]):
             p.add("rows", f"node {i} has {batch.num_rows:,} points but own_count {int(n.own_count[i]):,}.")

@@ -4,6 +4,7 @@ broken is one DatasetError sentence, never a traceback or a wrong node."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -251,3 +252,23 @@ def test_a_damaged_hierarchy_names_its_file(built, tmp_path, change, why):
     with pytest.raises(DatasetError) as e:
         open_dataset(d)
     assert str(d / "hierarchy.arrow") in str(e.value) and why in str(e.value)
+
+
+def test_a_file_truncated_between_a_nodes_metadata_and_its_columns_is_an_error(built, tmp_path):
+    """The window a size check before a mapped copy left open (issue 11): the bytes are read with
+    pread and their count checked, so a truncation at any moment is one sentence."""
+    from protocol.storage import LocalSource
+
+    d = copy(built, tmp_path)
+    with open_dataset(d) as ds:
+        n = len(ds.nodes) - 1
+        f = ds._files[int(ds.nodes.file[n])]
+        real = LocalSource.read_into
+
+        def truncate_then_read(self, offset, view):
+            os.truncate(self.path, offset)  # after the metadata came, before the columns do
+            return real(self, offset, view)
+
+        f.source.read_into = truncate_then_read.__get__(f.source)
+        with pytest.raises(DatasetError, match=f"{f.name} was truncated: node {n} lay at bytes"):
+            ds.read_node(n, ("X", "Y", "Z"))
