@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import os
 import struct
+import threading
 import time
 import zlib
 from collections import OrderedDict
@@ -39,6 +40,17 @@ def default_cache_dir() -> Path:
     if env:
         return Path(env)
     return Path(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")) / "pcvr" / "blocks"
+
+
+def default_cache() -> BlockCache:
+    """The cache ``$PCVR_CACHE_DIR`` and ``$PCVR_CACHE_SIZE`` name (``pcvr ... --cache-dir
+    --cache-size`` set them), else ``~/.cache/pcvr/blocks`` bounded at 2 GiB."""
+    size = os.environ.get("PCVR_CACHE_SIZE")
+    try:
+        max_bytes = parse_size(size) if size else DEFAULT_SIZE
+    except ValueError:
+        max_bytes = DEFAULT_SIZE
+    return BlockCache(default_cache_dir(), max_bytes)
 
 
 def parse_size(text: str | int) -> int:
@@ -63,6 +75,7 @@ class BlockCache:
         self.root = Path(root)
         self.max_bytes = int(max_bytes)
         self.root.mkdir(parents=True, exist_ok=True, mode=0o700)
+        self._lock = threading.RLock()  # the loader's fetch threads share one cache
         self._index: OrderedDict[str, int] = OrderedDict()  # file name -> size on disk, oldest first
         self.total = 0
         self._scan()
@@ -89,6 +102,14 @@ class BlockCache:
         return hashlib.sha256(key.encode()).hexdigest()[:40]
 
     def get(self, key: str) -> bytes | None:
+        with self._lock:
+            return self._get(key)
+
+    def put(self, key: str, data: bytes) -> None:
+        with self._lock:
+            self._put(key, data)
+
+    def _get(self, key: str) -> bytes | None:
         name = self.name(key)
         path = self.root / name
         try:
@@ -114,7 +135,7 @@ class BlockCache:
             self.total += len(raw)
         return bytes(payload)
 
-    def put(self, key: str, data: bytes) -> None:
+    def _put(self, key: str, data: bytes) -> None:
         if self.max_bytes <= 0 or HEADER.size + len(data) > self.max_bytes:
             return
         name = self.name(key)

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from protocol.block_cache import BlockCache, default_cache_dir
+from protocol.block_cache import BlockCache, default_cache
 from protocol.dataset_errors import DatasetError, StorageError
 from protocol.storage import TAIL_BYTES, ByteSource, Store, is_url, open_store
 
@@ -557,12 +557,12 @@ def _open_point_file(store: Store, rel: str) -> PointFile:
 class Dataset:
     """A built dataset opened for reading: meta and hierarchy in memory, nodes read by byte range
     from a local directory or a URL (``s3://bucket/x.pcvr``, ``https://host/x.pcvr``, any fsspec
-    URL), remote blocks through ``cache`` (``~/.cache/pcvr/blocks`` when None)."""
+    URL), remote blocks through ``cache`` (:func:`~protocol.block_cache.default_cache` when None)."""
 
     def __init__(self, location: str | os.PathLike, cache: BlockCache | None = None):
         remote = is_url(location)
         if remote and cache is None:
-            cache = BlockCache(default_cache_dir())
+            cache = default_cache()
         self.store = open_store(location, cache)
         self.location = self.store.location
         self.path = None if remote else Path(self.location)
@@ -576,7 +576,8 @@ class Dataset:
         except StorageError as exc:
             if exc.kind != "missing":
                 raise
-            raise DatasetError(f"{self.location} has no {META_FILE}: it is not a complete pcvr dataset.") from None
+            message = f"{self.location} has no {META_FILE}: it is not a complete pcvr dataset."
+            raise (StorageError(message, "missing") if remote else DatasetError(message)) from None
         try:
             text = raw_meta.decode("utf-8")
         except UnicodeDecodeError as exc:

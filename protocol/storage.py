@@ -32,7 +32,7 @@ from urllib.parse import urlsplit, urlunsplit
 from protocol.block_cache import BlockCache
 from protocol.dataset_errors import StorageError
 
-HTTP_TIMEOUT_S = 20.0  # per request: connect, and each wait for bytes
+HTTP_TIMEOUT_S = float(os.environ.get("PCVR_HTTP_TIMEOUT", "20"))  # per request: connect, each wait for bytes
 TAIL_BYTES = 64 * 1024  # fetched from a file's end at open: its footer (and the size) in one request
 
 

@@ -72,6 +72,8 @@ Fault = Callable[[str, str], object]
 class _RangeHandler(BaseHTTPRequestHandler):
     server: RangeHTTPServer
     protocol_version = "HTTP/1.1"
+    wbufsize = 1 << 16  # headers and body leave in one write: no Nagle/delayed-ACK stall per request
+    disable_nagle_algorithm = True
 
     def log_message(self, *args) -> None:  # quiet: pytest shows failures, not request lines
         pass
@@ -99,8 +101,7 @@ class _RangeHandler(BaseHTTPRequestHandler):
         if srv.root.resolve() not in target.parents or not target.is_file():
             self._status(HTTPStatus.NOT_FOUND)
             return
-        data = target.read_bytes()
-        size = len(data)
+        size = target.stat().st_size
         rng = self.headers.get("Range")
         start, end = 0, size
         if rng is not None:
@@ -125,7 +126,9 @@ class _RangeHandler(BaseHTTPRequestHandler):
         self.end_headers()
         if body:  # counted before it is sent: a client that has the bytes sees them counted
             srv.counter.record(self.command, path, rng, end - start)
-            self.wfile.write(data[start:end])
+            with open(target, "rb") as f:
+                f.seek(start)
+                self.wfile.write(f.read(end - start))
 
     def _status(self, status: int) -> None:
         self.send_response(status)
@@ -137,6 +140,9 @@ class RangeHTTPServer(ThreadingHTTPServer):
     """Files under ``root`` over HTTP/1.1 on loopback, with Range, byte counting and faults."""
 
     daemon_threads = True
+
+    def handle_error(self, request, client_address) -> None:  # a client that hung up: its business
+        pass
 
     def __init__(self, root: Path):
         self.root = Path(root)
@@ -194,6 +200,8 @@ class MotoS3:
         from werkzeug.serving import WSGIRequestHandler, make_server
 
         class QuietHandler(WSGIRequestHandler):
+            disable_nagle_algorithm = True  # headers and body are two writes: no delayed-ACK stall
+
             def log_request(self, *args, **kwargs) -> None:
                 pass
 

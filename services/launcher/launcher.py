@@ -27,6 +27,7 @@ from protocol import auth, exit_codes, shm
 from protocol import config as cfg
 from protocol import messages as M
 from protocol.addresses import LOG_FILE, RUN_FILE, SERVICES, SHM_PREFIX, RunInfo, new_run_id, run_base
+from protocol.storage import is_url
 from services.launcher import api
 from services.launcher.api_guard import ApiGuard
 from services.launcher.command_relay import CommandRelay
@@ -72,7 +73,7 @@ class Launcher:
         command_timeout: float = 15.0,
         key_file: str | None = None,
     ):
-        self.datasets = [os.path.abspath(ensure_dataset(d)) for d in datasets]  # fail before creating anything
+        self.datasets = [_absolute(ensure_dataset(d)) for d in datasets]  # fail before creating anything
         scene = arrange(self.datasets)
         key = self._read_key(key_file)
         self.base = Path(base) if base else run_base()
@@ -386,6 +387,11 @@ class Launcher:
         log.info("stopped (log: %s)", self.run_dir / LOG_FILE)
         for h in logging.getLogger().handlers:
             h.flush()
+
+
+def _absolute(dataset: str) -> str:
+    """A dataset path made absolute (the services run elsewhere); a URL as it is."""
+    return dataset if is_url(dataset) else os.path.abspath(dataset)
 
 
 def _peer_address(frame) -> str:

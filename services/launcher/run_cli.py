@@ -15,6 +15,7 @@ from protocol import exit_codes
 from services.interaction.bindings import DESKTOP_HELP
 from services.launcher.cli import HelpFormatter
 from services.render.hmd import KINDS, probe
+from services.runtime.cache_options import add_cache_arguments, apply_cache_arguments
 from services.runtime.errors import UserError
 
 
@@ -35,7 +36,12 @@ def window_size(text: str) -> tuple[int, int]:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.formatter_class = RunHelpFormatter
     p.epilog = DESKTOP_HELP
-    p.add_argument("datasets", nargs="+", metavar="DATASET", help="dataset directories or point files")
+    p.add_argument(
+        "datasets",
+        nargs="+",
+        metavar="DATASET",
+        help="dataset directories, their s3:// or http(s):// URLs, or point files",
+    )
     p.add_argument(
         "--hmd",
         choices=KINDS,
@@ -97,6 +103,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="auto: the multi-pass pipeline; simple: the runtime's minimal GL_POINTS pass (isolates runtime costs)",
     )
     p.add_argument("--quiet", action="store_true", help="log only to the run's log file")
+    add_cache_arguments(p)
 
 
 def parse_sets(items: list[str]) -> dict:
@@ -119,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
         return exit_codes.UNAVAILABLE
     if args.scale <= 0 or args.scale > 4:
         raise UserError(f"--scale must be in (0, 4], got {args.scale}.")
+    apply_cache_arguments(args)  # the services inherit the environment
     from services.launcher.launcher import Launcher
 
     launcher = Launcher(

@@ -20,6 +20,7 @@ import numpy as np
 
 from protocol.dataset import DatasetError, open_dataset
 from protocol.shm import PoolSpec
+from protocol.storage import is_url
 from services.runtime.errors import UserError
 
 log = logging.getLogger("launcher")
@@ -37,7 +38,9 @@ def cache_dir() -> Path:
 
 
 def ensure_dataset(path: str, quiet: bool = True) -> str:
-    """A built dataset directory for ``path``: itself, or a cached build of a raw point file."""
+    """A built dataset directory (or URL) for ``path``: itself, or a cached build of a raw point file."""
+    if is_url(path):
+        return path
     p = Path(path)
     if p.is_dir():
         return str(p)

@@ -6,9 +6,13 @@ import argparse
 import sys
 import time
 
+from services.runtime.cache_options import add_cache_arguments, apply_cache_arguments
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("dataset", metavar="DATASET", help="dataset directory written by `pcvr build`")
+    parser.add_argument(
+        "dataset", metavar="DATASET", help="dataset directory written by `pcvr build`, or its s3:// or http(s):// URL"
+    )
     parser.add_argument(
         "-o",
         "--output",
@@ -32,11 +36,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="only the LoD down to depth N (root = 0): a thinned but complete overview",
     )
     parser.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    add_cache_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from .export import export
 
+    apply_cache_arguments(args)
     t0 = time.perf_counter()
     report = export(args.dataset, args.output, bbox=args.bbox, level=args.level)
     if not args.quiet:

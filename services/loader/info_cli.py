@@ -12,11 +12,14 @@ import json
 import sys
 
 from protocol import exit_codes
+from services.runtime.cache_options import add_cache_arguments, apply_cache_arguments
 from services.runtime.errors import UserError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("dataset", metavar="DATASET", help="dataset directory written by `pcvr build`")
+    parser.add_argument(
+        "dataset", metavar="DATASET", help="dataset directory written by `pcvr build`, or its s3:// or http(s):// URL"
+    )
     parser.add_argument(
         "--check",
         action="store_true",
@@ -24,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "prints OK or one line per problem and exits 1 on any problem",
     )
     parser.add_argument("--json", action="store_true", help="print the summary (and check result) as JSON")
+    add_cache_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,11 +43,18 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from protocol.dataset import META_FILE, DatasetError
+    from protocol.dataset import META_FILE, DatasetError, StorageError
+    from protocol.storage import is_url
 
     from .info import check_report, summarize
 
-    if not Path(args.dataset).exists():
+    apply_cache_arguments(args)
+    if is_url(args.dataset):
+        try:  # a URL that is not there, refused or denied is the user's mistake (exit 2), not a problem found
+            summarize(args.dataset)
+        except StorageError as exc:
+            raise UserError(str(exc)) from None
+    elif not Path(args.dataset).exists():
         raise UserError(f"{args.dataset}: no such dataset.")
     if Path(args.dataset).is_dir() and not (Path(args.dataset) / META_FILE).exists():
         raise UserError(f"{args.dataset}: not a pcvr dataset (it has no {META_FILE}).")

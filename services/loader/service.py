@@ -32,6 +32,7 @@ from protocol import messages as M
 from protocol.dataset import COORDINATE_COLUMNS, open_dataset
 from protocol.point_layout import SCHEME_LAYOUT, SlotLayout, columns_for_scheme, pack_attribute
 from protocol.shm import Pool, PoolSpec
+from services.loader.fetcher import NodeFetcher
 from services.loader.shm_pool import CACHED, SlotTable
 from services.runtime.service import Service, service_main
 from services.runtime.transport import receive
@@ -50,11 +51,19 @@ def scheme_layout(scheme: str, attribute_names) -> tuple[tuple[str, ...], str]:
     return cols, (SCHEME_LAYOUT[scheme] if cols else "none")
 
 
-def write_node(ds, node: int, scheme: str, buf: memoryview) -> tuple[int, str, list[float], float]:
-    """Read one node into ``buf`` in the GPU layout; returns (count, layout, origin, read_ms)."""
+def read_columns(ds, node: int, scheme: str):
+    """The record batch of ``node`` with the columns ``scheme`` needs (a remote dataset's on a fetch thread)."""
+    cols, _ = scheme_layout(scheme, ds.meta.attribute_names)
+    return ds.read_node(node, COORDINATE_COLUMNS + tuple(cols))
+
+
+def write_node(ds, node: int, scheme: str, buf: memoryview, batch=None) -> tuple[int, str, list[float], float]:
+    """Read one node (or take its fetched ``batch``) into ``buf`` in the GPU layout; returns
+    (count, layout, origin, read_ms)."""
     t0 = time.perf_counter()
     cols, layout = scheme_layout(scheme, ds.meta.attribute_names)
-    batch = ds.read_node(node, COORDINATE_COLUMNS + tuple(cols))
+    if batch is None:
+        batch = read_columns(ds, node, scheme)
     count = batch.num_rows
     lo, hi = ds.nodes.bbox_min[node], ds.nodes.bbox_max[node]
     origin = (lo + hi) * 0.5
@@ -77,6 +86,7 @@ def write_node(ds, node: int, scheme: str, buf: memoryview) -> tuple[int, str, l
 
 class Loader(Service):
     name = "loader"
+    fetcher: NodeFetcher | None = None  # fetch threads, when a dataset is remote
 
     def __init__(self, run_dir: str):
         super().__init__(run_dir)
@@ -93,6 +103,7 @@ class Loader(Service):
         self.queue_scheme = "rgb"
         self.request_ts = 0.0
         self.bad: dict[tuple[int, int], str] = {}  # (cloud, node) -> why it does not read
+        self.fetcher = NodeFetcher(self.log) if any(ds.remote for ds in self.datasets) else None
         self.stats = {
             "nodes": 0,
             "bytes": 0,
@@ -177,24 +188,53 @@ class Loader(Service):
         self.first_seen = {k: self.first_seen.get(k, env.ts) for k in self.queue}
         self.queue_scheme, self.request_ts = msg.scheme, env.ts
         self.stats["requests"] += 1
+        if self.fetcher is not None:
+            self.fetcher.forget({self._fetch_key(c, n) for c, n in self.queue})
+
+    def _fetch_key(self, cloud: int, node: int) -> tuple:
+        return (cloud, node, self.queue_scheme)
+
+    def pump_fetches(self) -> None:
+        """Take what the fetch threads read; start the next queued remote nodes not resident."""
+        if self.fetcher is None:
+            return
+        self.fetcher.harvest()
+        for cloud, node in list(self.queue)[: 4 * self.fetcher.in_flight]:
+            if self.fetcher.busy() >= self.fetcher.in_flight:
+                break
+            if not (0 <= cloud < len(self.datasets)) or (cloud, node) in self.bad:
+                continue
+            ds = self.datasets[cloud]
+            if not ds.remote or not 0 <= node < len(ds.nodes):
+                continue
+            scheme = self.queue_scheme
+            _, layout = scheme_layout(scheme, ds.meta.attribute_names)
+            if self.table.lookup((cloud, node, layout)) is not None:
+                continue
+            self.fetcher.want(
+                self._fetch_key(cloud, node), lambda ds=ds, node=node, s=scheme: read_columns(ds, node, s)
+            )
 
     def load_next(self) -> bool:
-        """Load (or re-announce) the next queued node; False when nothing could be done."""
-        while self.queue:
-            cloud, node = self.queue[0]
+        """Load (or re-announce) the next queued node; False when nothing could be done. A remote
+        node not fetched yet is passed over (its fetch runs): the nodes behind it go on loading."""
+        i = 0
+        while i < len(self.queue):
+            cloud, node = self.queue[i]
             if (
                 not (0 <= cloud < len(self.datasets))
                 or not (0 <= node < len(self.datasets[cloud].nodes))
                 or (cloud, node) in self.bad
             ):
-                self.queue.popleft()
+                del self.queue[i]
                 continue
             scheme = self.queue_scheme
-            _, layout = scheme_layout(scheme, self.datasets[cloud].meta.attribute_names)
+            ds = self.datasets[cloud]
+            _, layout = scheme_layout(scheme, ds.meta.attribute_names)
             key = (cloud, node, layout)
             slot = self.table.lookup(key)
             if slot is not None:
-                self.queue.popleft()
+                del self.queue[i]
                 st = self.table.state[slot]
                 if st == CACHED and time.monotonic() - self.table.released_at[slot] > RE_ANNOUNCE_AFTER_S:
                     self.table.pin(slot, key)
@@ -202,18 +242,29 @@ class Loader(Service):
                     self.stats["reannounced"] += 1
                     return True
                 continue  # pinned (render has not copied it yet) or just released
+            batch = None
+            if ds.remote and self.fetcher is not None:
+                try:
+                    batch = self.fetcher.take(self._fetch_key(cloud, node))
+                except Exception as exc:  # the object is gone, access denied: a node that does not read
+                    del self.queue[i]
+                    self._mark_bad(cloud, node, exc)
+                    continue
+                if batch is None:
+                    i += 1
+                    continue
             slot = self.table.acquire()
             if slot is None:
+                if batch is not None:
+                    self.fetcher.ready[self._fetch_key(cloud, node)] = batch  # kept for when a slot frees
                 return False  # every slot pinned: wait for render
-            self.queue.popleft()
+            del self.queue[i]
             t0 = time.perf_counter()
-            ds = self.datasets[cloud]
             self.pool.gen[slot] += np.uint64(1)  # before writing: render detects a reuse under it
             try:
-                count, layout, origin, read_ms = write_node(ds, node, scheme, self.pool.slot(slot))
+                count, layout, origin, read_ms = write_node(ds, node, scheme, self.pool.slot(slot), batch)
             except Exception as exc:  # a broken node must not stop the loader
-                self.bad[(cloud, node)] = str(exc)
-                self.log.warning("cloud %d node %d does not read, and will not be read again: %s", cloud, node, exc)
+                self._mark_bad(cloud, node, exc)
                 self.table.give_back(slot)
                 continue
             self.table.pin(slot, (cloud, node, layout))
@@ -225,6 +276,10 @@ class Loader(Service):
             self._announce(slot, cloud, node, layout, scheme)
             return True
         return False
+
+    def _mark_bad(self, cloud: int, node: int, exc: Exception) -> None:
+        self.bad[(cloud, node)] = str(exc)
+        self.log.warning("cloud %d node %d does not read, and will not be read again: %s", cloud, node, exc)
 
     def _announce(self, slot, cloud, node, layout, scheme) -> None:
         count, origin, read_ms = self.slot_meta[slot]
@@ -265,6 +320,11 @@ class Loader(Service):
         c["bad"] = [f"{cloud}:{node}" for cloud, node in list(self.bad)[:BAD_LISTED]]
         c["bad_why"] = sorted(set(self.bad.values()))[:10]
         c["mb_per_s"] = self.stats["bytes"] / 2**20 / self.stats["busy_s"] if self.stats["busy_s"] else 0.0
+        if self.fetcher is not None:
+            c.update(self.fetcher.stats)
+            c["fetching"] = len(self.fetcher.running)
+            for k in ("requests", "bytes_fetched", "cache_hits", "cache_bytes"):
+                c[f"remote_{k}"] = sum(ds.transfer_stats.get(k, 0) for ds in self.datasets)
         return c
 
     def run(self) -> None:
@@ -275,6 +335,7 @@ class Loader(Service):
         while not self.stopping:
             self.poll_control()
             self.handle_inbox()
+            self.pump_fetches()
             busy_until = time.monotonic() + 0.02
             worked = False
             while time.monotonic() < busy_until and self.load_next():
@@ -284,8 +345,8 @@ class Loader(Service):
                 last_state = line.split(";")[0]
                 self.log.info("%s", line)
             self.beat(line, self.counters())
-            if not worked:
-                poller.poll(50)
+            if not worked:  # fetches running: look again soon for what they brought
+                poller.poll(10 if self.fetcher is not None and self.fetcher.running else 50)
 
 
 if __name__ == "__main__":
