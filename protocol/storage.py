@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import http.client
+import logging
 import os
 import socket
 import ssl
@@ -404,9 +405,15 @@ def _fsspec_error(exc: BaseException, where: str) -> StorageError:
     return StorageError(f"{where}: the transfer failed ({exc.__class__.__name__}).", "transient")
 
 
+#: libraries whose INFO lines (where credentials and endpoints were found) are not the run's news
+QUIET_LOGGERS = ("botocore", "aiobotocore", "s3fs", "fsspec", "urllib3")
+
+
 class FsspecStore(RemoteStore):
     def __init__(self, url: str, cache: BlockCache | None = None):
         super().__init__(url, cache)
+        for name in QUIET_LOGGERS:
+            logging.getLogger(name).setLevel(logging.WARNING)
         try:
             import fsspec
         except ImportError:  # pragma: no cover - a dependency of pcvr

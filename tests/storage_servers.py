@@ -291,3 +291,16 @@ def s3_server(_moto_s3, monkeypatch, tmp_path):
     _moto_s3.reset()
     yield _moto_s3
     _moto_s3.reset()
+
+
+@pytest.fixture(scope="session")
+def small_dataset(tmp_path_factory) -> Path:
+    """The autzen sample built once per test session (31 nodes in two points files): what the
+    remote tests upload. Tests must not change it (upload copies it)."""
+    from services.loader.build import build_dataset
+
+    out = tmp_path_factory.mktemp("remote-ds") / "autzen.pcvr"
+    build_dataset(
+        [str(Path(__file__).resolve().parents[1] / "data" / "autzen_trim.laz")], str(out), leaf_size=10_000, quiet=True
+    )
+    return out

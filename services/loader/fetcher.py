@@ -28,6 +28,7 @@ MAX_BACKOFF_S = 8.0
 class NodeFetcher:
     def __init__(self, log, workers: int = WORKERS, in_flight: int = IN_FLIGHT):
         self.log = log
+        self.workers = workers
         self.pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="fetch")
         self.in_flight = in_flight
         self.running: dict[tuple, Future] = {}

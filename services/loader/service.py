@@ -123,6 +123,16 @@ class Loader(Service):
             len(self.datasets),
         )
         for cloud, ds in enumerate(self.datasets):
+            if ds.remote:
+                cache = ds.store.cache
+                self.log.info(
+                    "cloud %d: %s, nodes fetched by byte range on %d threads, cached in %s (%.0f MiB bound)",
+                    cloud,
+                    ds.location,
+                    self.fetcher.workers,
+                    cache.root if cache is not None else "nothing",
+                    (cache.max_bytes if cache is not None else 0) / 2**20,
+                )
             for why in ds.damaged.values():
                 self.log.warning("cloud %d: %s", cloud, why)
             nodes = ds.damaged_nodes()

@@ -13,19 +13,15 @@ import pytest
 
 from protocol.block_cache import BlockCache
 from protocol.dataset import COORDINATE_COLUMNS, DatasetError, StorageError, open_dataset
-from tests.storage_servers import _moto_s3, free_port, http_server, s3_server  # noqa: F401
+from tests.storage_servers import _moto_s3, free_port, http_server, s3_server, small_dataset  # noqa: F401
 
 DATA = Path(__file__).resolve().parents[2] / "data"
 SECRET = "pcvr-test-secret-9f8e7d6c5b4a"
 
 
-@pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    from services.loader.build import build_dataset
-
-    out = tmp_path_factory.mktemp("ds") / "a.pcvr"
-    build_dataset([str(DATA / "autzen_trim.laz")], str(out), leaf_size=10_000, quiet=True)
-    return out
+@pytest.fixture
+def built(small_dataset):
+    return small_dataset
 
 
 def _points_bytes(server) -> int:

@@ -21,19 +21,15 @@ from protocol.block_cache import BlockCache
 from protocol.dataset import open_dataset
 from protocol.point_layout import SlotLayout
 from services.runtime.transport import recv, send
-from tests.storage_servers import http_server  # noqa: F401
+from tests.storage_servers import http_server, small_dataset  # noqa: F401
 
 ROOT = Path(__file__).resolve().parents[3]
 SECRET = "pcvr-loader-secret-1a2b3c4d"
 
 
-@pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    from services.loader.build import build_dataset
-
-    local = tmp_path_factory.mktemp("ds") / "vol.pcvr"
-    build_dataset([str(ROOT / "data" / "vol_total.laz")], str(local), leaf_size=5000, quiet=True)
-    return local
+@pytest.fixture
+def built(small_dataset):
+    return small_dataset
 
 
 @pytest.fixture
@@ -136,17 +132,16 @@ def test_stalled_and_dropped_fetches_are_retried_while_the_loader_keeps_beating(
     n = np.asarray(nodes, np.int32)
     t0 = time.monotonic()
     ready = []
-    while time.monotonic() - t0 < 30 and {m.node for m in ready} != set(nodes):
-        send(
-            socks_out := remote_loader["out"],
-            M.LoadRequest(1, np.zeros(len(n), np.int32).tobytes(), n.tobytes(), "rgb"),
-            sender="lod",
-        )
-        got, more_beats, counters = _collect(socks, lambda r: False, 0.5)
+    out = remote_loader["out"]
+    while time.monotonic() - t0 < 30 and {m.node for m in ready} != set(nodes):  # lod repeats its request
+        send(out, M.LoadRequest(1, np.zeros(len(n), np.int32).tobytes(), n.tobytes(), "rgb"), sender="lod")
+        got, more_beats, _ = _collect(socks, lambda r: False, 0.5)
         ready += got
         beats += more_beats
-        send(socks_out, M.SlotRelease(got[0].epoch, [[m.slot, m.gen] for m in got]), sender="render") if got else None
+        if got:  # render copied them
+            send(out, M.SlotRelease(got[0].epoch, [[m.slot, m.gen] for m in got]), sender="render")
     assert {m.node for m in ready} == set(nodes), "every node arrives once the server serves again"
+    _, _, counters = _collect(socks, lambda r: False, 1.0)
     assert calls["n"] > 0 and counters["retries"] > 0
     during = [b for b in beats if t0 <= b <= faulty_until]
     # beating through the stalls (every 0.5 s): a read on the loop would wait out 1 s timeouts

@@ -1,0 +1,32 @@
+"""`pcvr run s3://bucket/x.pcvr`: a whole run on a dataset in moto's S3 on loopback streams its
+nodes by byte range through the block cache, draws, and keeps every secret of the environment
+out of its log (a second open served by the cache: tests/protocol/test_storage.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tests.live_run import start_run, stop_run, wait_drawn
+from tests.storage_servers import _moto_s3, s3_server, small_dataset  # noqa: F401
+
+SECRET = "pcvr-run-secret-5e6f7a8b9c"
+
+
+def test_a_run_streams_an_s3_dataset_by_range_and_logs_no_secret(tmp_path_factory, s3_server, small_dataset):
+    url = s3_server.upload(small_dataset, "autzen.pcvr")
+    cache = tmp_path_factory.mktemp("cache")
+    env = dict(s3_server.environment(), AWS_SECRET_ACCESS_KEY=SECRET)
+    proc, info, client, _ = start_run(
+        url, tmp_path_factory.mktemp("runs"), "--cache-dir", str(cache), "--cache-size", "256M", env_extra=env
+    )
+    try:
+        wait_drawn(client, info)
+        loader = client.status().services["loader"]["counters"]
+        assert loader["nodes"] > 0 and loader["remote_bytes_fetched"] > 0, loader
+    finally:
+        stop_run(proc, info)
+    points = [(path, rng) for method, path, rng in s3_server.served if "/points/" in path]
+    assert points and all(rng for _, rng in points)  # byte ranges, never a whole points file
+    assert any(p.is_file() for p in cache.iterdir())  # the blocks stayed for the next run
+    log = (Path(info.run_dir) / "pcvr.log").read_text()
+    assert f"cloud 0: {url}" in log and SECRET not in log
