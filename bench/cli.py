@@ -20,6 +20,7 @@ BENCHMARKS = {
     "requires": "only what a scene requires: bytes read per node per colour scheme, g-buffer targets per pass combination, shader variants and the frame cost of a disabled technique",
     "fuzz": "mutated LAS/LAZ, PLY, XYZ/CSV inputs and damaged datasets against build, info --check and the loader",
     "soak": "a run under random SIGKILL/SIGSTOP of each service and three API clients' valid and malformed requests: restarts, render stalls, segments left, unanswered requests, RSS",
+    "remote": "node load latency p50/p95 and MB/s from local disk (pread against the old mmap reader), loopback S3 (moto) and HTTP, cold and warm block cache",
 }
 
 

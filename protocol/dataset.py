@@ -32,6 +32,7 @@ import json
 import math
 import os
 import time
+from collections import OrderedDict
 from collections.abc import Iterable, Sequence
 from dataclasses import MISSING, asdict, dataclass, field
 from pathlib import Path
@@ -324,8 +325,11 @@ BLOCK_BYTES = 24  # flatbuffers struct Block {offset: long; metaDataLength: int;
 FOOTER_RECORD_BATCHES = 3  # the field of table Footer {version, schema, dictionaries, recordBatches, ...}
 MESSAGE_HEADER_TYPE, MESSAGE_HEADER, MESSAGE_BODY_LENGTH = 1, 2, 3  # fields of table Message
 HEADER_RECORD_BATCH = 3  # MessageHeader union: NONE, Schema, DictionaryBatch, RecordBatch
-RECORD_BATCH_BUFFERS = 2  # the field of table RecordBatch {length, nodes, buffers, compression, ...}
+#: fields of table RecordBatch {length, nodes, buffers, compression, variadicBufferCounts}
+RECORD_BATCH_LENGTH, RECORD_BATCH_NODES, RECORD_BATCH_BUFFERS, RECORD_BATCH_COMPRESSION = 0, 1, 2, 3
 BUFFER_BYTES = 16  # struct Buffer {offset: long; length: long}
+FIELD_NODE_BYTES = 16  # struct FieldNode {length: long; null_count: long}
+LAYOUTS_KEPT = 4096  # parsed record batch metadata kept per points file (about 1 kB each)
 HEAD_BYTES = 16 * 1024  # fetched from a file's start at open: its schema message, usually whole
 COALESCE_GAP = 64  # buffers of adjacent columns this close (Arrow pads to 8 or 64) are one read
 OPEN_ATTEMPTS = 3  # a points file whose footer fetch times out is tried again before it counts as damaged
@@ -402,9 +406,19 @@ def _message_flatbuffer(meta: bytes) -> bytes:
     return meta[at : at + n]
 
 
-def _record_batch_buffers(meta: bytes) -> tuple[int, np.ndarray]:
-    """(body length, ``(k, 2)`` int64 ``[offset, length]`` in the body of each buffer) of a record
-    batch message's metadata. ValueError when it is not one."""
+@dataclass(frozen=True)
+class BatchLayout:
+    """Where a record batch's columns lie in its message body (from its metadata)."""
+
+    rows: int
+    body_len: int
+    nodes: np.ndarray  # (columns, 2) int64 [length, null_count] per field
+    buffers: np.ndarray  # (k, 2) int64 [offset, length] in the body per buffer
+    compressed: bool
+
+
+def _record_batch_layout(meta: bytes) -> BatchLayout:
+    """The :class:`BatchLayout` of a record batch message's metadata. ValueError when it is not one."""
     fb = _Flatbuffer(_message_flatbuffer(meta))
     msg = fb.root()
     kind = fb.field(msg, MESSAGE_HEADER_TYPE)
@@ -414,14 +428,23 @@ def _record_batch_buffers(meta: bytes) -> tuple[int, np.ndarray]:
     if header == 0:
         raise ValueError("the record batch message has no header")
     body_len = fb.i64(body_at) if body_at else 0
-    at = fb.field(fb.target(header), RECORD_BATCH_BUFFERS)
-    if at == 0:
-        return body_len, np.zeros((0, 2), np.int64)
-    items, n = fb.vector(at, BUFFER_BYTES)
-    buffers = np.frombuffer(fb.data, np.int64, count=n * 2, offset=items).reshape(n, 2).copy()
-    if n and ((buffers < 0).any() or (buffers.sum(axis=1) > body_len).any()):
+    table = fb.target(header)
+    rows_at = fb.field(table, RECORD_BATCH_LENGTH)
+    rows = fb.i64(rows_at) if rows_at else 0
+    vectors = []
+    for index, item in ((RECORD_BATCH_NODES, FIELD_NODE_BYTES), (RECORD_BATCH_BUFFERS, BUFFER_BYTES)):
+        at = fb.field(table, index)
+        if at == 0:
+            vectors.append(np.zeros((0, 2), np.int64))
+            continue
+        items, n = fb.vector(at, item)
+        vectors.append(np.frombuffer(fb.data, np.int64, count=n * 2, offset=items).reshape(n, 2).copy())
+    nodes, buffers = vectors
+    if len(buffers) and ((buffers < 0).any() or (buffers.sum(axis=1) > body_len).any()):
         raise ValueError("a buffer lies outside the message body")
-    return body_len, buffers
+    if rows < 0 or (nodes < 0).any():
+        raise ValueError("a field has a negative length")
+    return BatchLayout(rows, body_len, nodes, buffers, fb.field(table, RECORD_BATCH_COMPRESSION) != 0)
 
 
 def _coalesce(ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
@@ -438,7 +461,7 @@ def _coalesce(ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
 class PointFile:
     """One ``points/*.arrow`` file read by byte range: its record batches' ranges (from the
     footer) and its schema (from its first message), then per node only the batch's metadata and
-    the buffers of the columns asked for, assembled into a message pyarrow reads.
+    the buffers of the columns asked for, each column an Arrow array over the bytes read.
 
     Why ranges instead of a memory map: one reader for local files and remote objects, a truncated
     file is a short read (checked) instead of a SIGBUS, and the pages of nodes once read do not
@@ -470,6 +493,7 @@ class PointFile:
                 raise DatasetError(f"{self.name}: a record batch its footer lists lies beyond the data.")
             self.schema = self._read_schema()
             self._layout = self._buffer_layout(self.schema)
+            self._metas: OrderedDict[int, tuple[bytes, BatchLayout | None]] = OrderedDict()
         except BaseException:
             source.close()
             raise
@@ -497,34 +521,47 @@ class PointFile:
             return None
         return {f.name: (2 * i, 2 * i + 1) for i, f in enumerate(schema)}
 
+    def _batch_meta(self, i: int) -> tuple[bytes, BatchLayout | None]:
+        """Batch ``i``'s metadata bytes and parsed layout (None for a schema read whole), kept
+        for the :data:`LAYOUTS_KEPT` batches read last."""
+        got = self._metas.get(i)
+        if got is not None:
+            self._metas.move_to_end(i)
+            return got
+        start, meta_len = int(self.blocks[i, 0]), int(self.meta_len[i])
+        meta = self.source.read(start, meta_len)
+        if len(meta) < meta_len:
+            raise _Truncated
+        layout = None
+        if self._layout is not None:
+            layout = _record_batch_layout(meta)
+            end = int(self.blocks[i, 1])
+            if (
+                layout.body_len != end - start - meta_len
+                or len(layout.buffers) != 2 * len(self.schema)
+                or len(layout.nodes) != len(self.schema)
+            ):
+                raise ValueError("its buffers do not match the file's schema")
+        self._metas[i] = (meta, layout)
+        if len(self._metas) > LAYOUTS_KEPT:
+            self._metas.popitem(last=False)
+        return meta, layout
+
     def read_batch(self, i: int, what: str, columns: Sequence[str] | None = None) -> pa.RecordBatch:
-        """Record batch ``i`` with the buffers of ``columns`` read (all of them for None); the
-        other columns of the returned batch are zeros, so callers select ``columns``."""
+        """Record batch ``i``: every column (``columns`` None), or only ``columns``, of which
+        only the buffers are read, each column an Arrow array over the bytes read."""
         if not 0 <= i < len(self.blocks):
             raise DatasetError(f"{self.name}: {what} is record batch {i}, the file has {len(self.blocks)}.")
         start, end = (int(v) for v in self.blocks[i])
-        meta_len = int(self.meta_len[i])
         try:
-            meta = self.source.read(start, meta_len)
-            if len(meta) < meta_len:
-                raise _Truncated
-            body_len = end - start - meta_len
-            ranges = [(0, body_len)]
-            if columns is not None and self._layout is not None:
-                declared, buffers = _record_batch_buffers(meta)
-                if declared != body_len or len(buffers) != 2 * len(self.schema):
-                    raise ValueError("its buffers do not match the file's schema")
-                wanted = [k for c in columns if c in self._layout for k in self._layout[c]]
-                ranges = _coalesce([(int(buffers[k, 0]), int(buffers[k, 1])) for k in wanted])
-            whole = bytearray(meta_len + body_len)
-            whole[:meta_len] = meta
-            view = memoryview(whole)
-            for off, length in ranges:
-                at = meta_len + off
-                if self.source.read_into(start + at, view[at : at + length]) < length:
+            meta, layout = self._batch_meta(i)
+            if columns is None or layout is None or layout.compressed:
+                whole = pa.allocate_buffer(end - start)
+                if self.source.read_into(start, memoryview(whole).cast("B")) < end - start:
                     raise _Truncated
-            message = pa.ipc.read_message(pa.py_buffer(whole))
-            return pa.ipc.read_record_batch(message, self.schema)
+                batch = pa.ipc.read_record_batch(pa.ipc.read_message(whole), self.schema)
+                return batch if columns is None else batch.select(list(columns))
+            return self._read_columns(start + len(meta), layout, columns)
         except _Truncated:
             raise DatasetError(
                 f"{self.name} was truncated: {what} lay at bytes {start}..{end}, past the file's end now."
@@ -533,6 +570,50 @@ class PointFile:
             raise
         except (pa.ArrowInvalid, OSError, EOFError, ValueError) as exc:  # Arrow's errors for bad bytes
             raise DatasetError(f"{self.name}: {what} does not read ({exc.__class__.__name__}: {exc}).") from None
+
+    def _read_columns(self, body: int, layout: BatchLayout, columns: Sequence[str]) -> pa.RecordBatch:
+        """The arrays of ``columns`` from their buffers alone (a validity buffer only where the
+        column has nulls), adjacent buffers read as one range."""
+        wanted = []  # (column, field index, buffer index, validity buffer index or -1)
+        for c in columns:
+            fi = self.schema.get_field_index(c)
+            if fi < 0:
+                raise ValueError(f"the file has no column {c!r}")
+            validity, values = self._layout[c]
+            wanted.append((c, fi, values, validity if layout.nodes[fi, 1] > 0 else -1))
+        ranges = _coalesce(
+            [
+                tuple(int(v) for v in layout.buffers[k])
+                for _, _, values, validity in wanted
+                for k in (values, validity)
+                if k >= 0
+            ]
+        )
+        chunks = []
+        for off, length in ranges:
+            buf = pa.allocate_buffer(length)
+            if self.source.read_into(body + off, memoryview(buf).cast("B")) < length:
+                raise _Truncated
+            chunks.append((off, length, buf))
+
+        def piece(k: int):
+            off, length = (int(v) for v in layout.buffers[k])
+            for c_off, c_len, buf in chunks:
+                if c_off <= off and off + length <= c_off + c_len:
+                    return buf.slice(off - c_off, length)
+            raise ValueError("a buffer was not read")
+
+        arrays, fields = [], []
+        for _, fi, values, validity in wanted:
+            field = self.schema.field(fi)
+            length, nulls = (int(v) for v in layout.nodes[fi])
+            arrays.append(
+                pa.Array.from_buffers(
+                    field.type, length, [piece(validity) if validity >= 0 else None, piece(values)], null_count=nulls
+                )
+            )
+            fields.append(field)
+        return pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields))
 
     def close(self) -> None:
         self.source.close()
@@ -672,7 +753,7 @@ class Dataset:
         return f"point file {fi}"
 
     def read_batch(self, node: int, columns: Sequence[str] | None = None) -> pa.RecordBatch:
-        """One node's record batch as stored (every column; only ``columns``' bytes read)."""
+        """One node's record batch: every column as stored, or ``columns`` (only their bytes read)."""
         node = int(node)
         if not 0 <= node < len(self.nodes):
             raise DatasetError(f"{self.location}: no node {node} (it has {len(self.nodes)}: 0..{len(self.nodes) - 1}).")
@@ -699,8 +780,6 @@ class Dataset:
                 f"{self._files[int(self.nodes.file[node])].name}: node {node} holds {batch.num_rows} points, "
                 f"the hierarchy says {int(self.nodes.own_count[node])}."
             )
-        if columns is not None:
-            batch = batch.select(list(columns))
         return batch
 
     def node_xyz_int(self, node: int) -> np.ndarray:
