@@ -676,6 +676,7 @@ class Dataset:
         except (OSError, pa.ArrowInvalid) as exc:
             raise DatasetError(f"{hier_where} does not read as an Arrow file ({exc}).") from None
         self.nodes = NodeTable.from_arrow(table, hier_where)
+        self.small_file_bytes = len(raw_meta) + len(raw)  # meta.json and hierarchy.arrow
         self.damaged: dict[int, str] = {}  # point file index -> why it does not read
         opened = self._open_point_files()
         for i, f in enumerate(self.meta.point_files):

@@ -28,7 +28,7 @@ def remote_size(ds: Dataset) -> tuple[int, int]:
     """(bytes, files) of a remote dataset: its points files' sizes (known from their footers'
     fetches) and the hierarchy, without listing the bucket."""
     points = sum(f.size for f in ds._files if f is not None)
-    return points + len(ds.meta.to_json()), len(ds.meta.point_files) + 2  # meta.json's size, near enough
+    return points + ds.small_file_bytes, len(ds.meta.point_files) + 2
 
 
 def summarize(path: str) -> dict:

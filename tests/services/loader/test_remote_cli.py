@@ -35,6 +35,7 @@ def test_info_check_and_export_read_an_s3_dataset(built, s3_server, tmp_path, ca
     code, out, _ = _pcvr(capsys, "info", url, "--json", *cache)
     summary = json.loads(out)
     assert code == 0 and summary["path"] == url and summary["points"] > 0
+    assert summary["size_bytes"] == sum(p.stat().st_size for p in built.rglob("*") if p.is_file())
     code, out, _ = _pcvr(capsys, "info", "--check", url, *cache)
     assert code == 0 and out.startswith(f"OK: {url}:")
     fetched = s3_server.bytes_served
