@@ -20,6 +20,7 @@ reaches a log or a terminal.
 
 from __future__ import annotations
 
+import base64
 import hashlib
 import http.client
 import logging
@@ -28,7 +29,7 @@ import socket
 import ssl
 import threading
 from pathlib import Path
-from urllib.parse import urlsplit, urlunsplit
+from urllib.parse import unquote, urlsplit, urlunsplit
 
 from protocol.block_cache import BlockCache
 from protocol.dataset_errors import StorageError
@@ -257,6 +258,10 @@ class HTTPStore(RemoteStore):
         self.scheme, self.host, self.port = parts.scheme, parts.hostname, parts.port
         self.base_path = parts.path.rstrip("/")
         self.query = parts.query
+        self.auth = None  # user:password in the URL: HTTP Basic, never shown (display_url drops it)
+        if parts.username is not None:
+            token = f"{unquote(parts.username)}:{unquote(parts.password or '')}".encode()
+            self.auth = "Basic " + base64.b64encode(token).decode()
         self.timeout = timeout
         self._local = threading.local()
 
@@ -282,6 +287,8 @@ class HTTPStore(RemoteStore):
         """(status, headers, body) of one GET; a connection error is a StorageError."""
         path = f"{self.base_path}/{rel}" + (f"?{self.query}" if self.query else "")
         headers = {"Range": rng} if rng else {}
+        if self.auth:
+            headers["Authorization"] = self.auth
         for attempt in (0, 1):  # a keep-alive connection the server closed meanwhile: once more, fresh
             conn = self._connection()
             try:

@@ -50,6 +50,7 @@ class _Counter:
         self.bytes_served = 0
         self.served: list[tuple[str, str, str | None]] = []
         self.bytes_by_path: dict[str, int] = {}
+        self.headers: list[dict] = []  # every request's headers (HTTP server)
 
     def record(self, method: str, path: str, rng: str | None, nbytes: int) -> None:
         with self.lock:
@@ -62,6 +63,7 @@ class _Counter:
             self.bytes_served = 0
             self.served = []
             self.bytes_by_path = {}
+            self.headers = []
 
 
 #: what ``RangeHTTPServer.fault(method, path)`` returns: None (serve), an HTTP status (e.g. 403),
@@ -87,6 +89,7 @@ class _RangeHandler(BaseHTTPRequestHandler):
     def _serve(self, body: bool) -> None:
         srv = self.server
         path = unquote(urlsplit(self.path).path)
+        srv.counter.headers.append(dict(self.headers))
         fault = srv.fault(self.command, path) if srv.fault else None
         if fault == "drop":
             self.close_connection = True

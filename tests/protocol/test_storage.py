@@ -139,6 +139,18 @@ def test_s3_faults_and_credentials_never_show_a_secret(built, s3_server, tmp_pat
     s3fs.S3FileSystem.clear_instance_cache()
 
 
+def test_user_info_in_an_http_url_is_basic_auth_and_never_shown(built, http_server):
+    import base64
+
+    url = http_server.upload(built, "a.pcvr").replace("http://", f"http://reader:{SECRET}@")
+    http_server.fault = lambda method, path: 403
+    with pytest.raises(StorageError) as err:
+        open_dataset(url, BlockCache(http_server.root / "c", 0))
+    assert SECRET not in str(err.value) and "http://127.0.0.1" in str(err.value)
+    sent = http_server.counter.headers[0]["Authorization"]
+    assert base64.b64decode(sent.removeprefix("Basic ")).decode() == f"reader:{SECRET}"
+
+
 def test_urls_in_messages_lose_user_info_and_query():
     from protocol.storage import display_url
 

@@ -6,8 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from protocol import exit_codes
+from services.launcher.cli import main
 from tests.live_run import start_run, stop_run, wait_drawn
-from tests.storage_servers import _moto_s3, s3_server, small_dataset  # noqa: F401
+from tests.storage_servers import _moto_s3, free_port, s3_server, small_dataset  # noqa: F401
 
 SECRET = "pcvr-run-secret-5e6f7a8b9c"
 
@@ -30,3 +32,14 @@ def test_a_run_streams_an_s3_dataset_by_range_and_logs_no_secret(tmp_path_factor
     assert any(p.is_file() for p in cache.iterdir())  # the blocks stayed for the next run
     log = (Path(info.run_dir) / "pcvr.log").read_text()
     assert f"cloud 0: {url}" in log and SECRET not in log
+
+
+def test_a_run_on_an_unreachable_url_is_one_sentence_and_exit_2(tmp_path, capsys):
+    url = f"http://127.0.0.1:{free_port()}/x.pcvr"
+    code = main(["run", url, "--run-base", str(tmp_path), "--cache-dir", str(tmp_path / "cache")])
+    err = capsys.readouterr().err
+    assert (
+        code == exit_codes.USER_ERROR
+        and err == f"pcvr run: {url}/meta.json: the connection was refused (is the server running?).\n"
+    )
+    assert not any(tmp_path.glob("*/run.json"))  # nothing started
