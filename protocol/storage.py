@@ -444,7 +444,10 @@ class FsspecStore(RemoteStore):
         except StorageError:
             raise
         except Exception as exc:  # s3fs, botocore and aiohttp raise their own types
-            raise _fsspec_error(exc, self.where(rel)) from None
+            error = _fsspec_error(exc, self.where(rel))
+            detail = f"{exc!r} {exc.__cause__!r}"  # not shown: it may hold a request
+            error.past_end = "InvalidRange" in detail or "range is not satisfiable" in detail
+            raise error from None
 
     def _fetch_whole(self, rel: str) -> bytes:
         data = self.call(rel, self.fs.cat_file)
@@ -475,7 +478,7 @@ class FsspecSource(ByteSource):
         try:
             data = self.store.call(self.rel, self.store.fs.cat_file, start=offset, end=end)
         except StorageError as exc:
-            if "InvalidRange" in str(exc.__cause__ or ""):
+            if getattr(exc, "past_end", False):  # the object is shorter now: a short read, not a fault
                 return b""
             raise
         self.store.count(len(data))

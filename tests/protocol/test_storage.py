@@ -127,6 +127,13 @@ def test_s3_faults_and_credentials_never_show_a_secret(built, s3_server, tmp_pat
     cache = BlockCache(tmp_path / "cache", 0)
     with open_dataset(url, cache) as ds:  # moto takes any key: AWS_ENDPOINT_URL alone reached it
         assert ds.read_node(0).num_rows > 0
+    with open_dataset(url, cache) as ds:  # an object cut short under a reader: truncated, not retried
+        n = len(ds.nodes) - 1
+        key = f"a.pcvr/{ds.meta.point_files[int(ds.nodes.file[n])]}"
+        s3_server.client().put_object(Bucket=s3_server.bucket, Key=key, Body=b"ARROW1")
+        with pytest.raises(DatasetError, match=f"{key} was truncated: node {n}") as err:
+            ds.read_node(n, COORDINATE_COLUMNS)
+        assert not isinstance(err.value, StorageError)
     with pytest.raises(DatasetError) as err:
         open_dataset(f"s3://{s3_server.bucket}/nothing.pcvr", cache)
     assert f"s3://{s3_server.bucket}/nothing.pcvr has no meta.json" in str(err.value)
