@@ -43,7 +43,7 @@ import pyarrow as pa
 
 from protocol.block_cache import BlockCache, default_cache
 from protocol.dataset_errors import DatasetError, StorageError
-from protocol.storage import TAIL_BYTES, ByteSource, Store, is_url, open_store
+from protocol.storage import TAIL_BYTES, ByteSource, Store, coalesce, is_url, open_store
 
 FORMAT_NAME = "pcvr-dataset"
 FORMAT_VERSION = "1.0"
@@ -331,7 +331,6 @@ BUFFER_BYTES = 16  # struct Buffer {offset: long; length: long}
 FIELD_NODE_BYTES = 16  # struct FieldNode {length: long; null_count: long}
 LAYOUTS_KEPT = 4096  # parsed record batch metadata kept per points file (about 1 kB each)
 HEAD_BYTES = 16 * 1024  # fetched from a file's start at open: its schema message, usually whole
-COALESCE_GAP = 64  # buffers of adjacent columns this close (Arrow pads to 8 or 64) are one read
 OPEN_ATTEMPTS = 3  # a points file whose footer fetch times out is tried again before it counts as damaged
 
 
@@ -445,17 +444,6 @@ def _record_batch_layout(meta: bytes) -> BatchLayout:
     if rows < 0 or (nodes < 0).any():
         raise ValueError("a field has a negative length")
     return BatchLayout(rows, body_len, nodes, buffers, fb.field(table, RECORD_BATCH_COMPRESSION) != 0)
-
-
-def _coalesce(ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
-    """``[offset, length]`` ranges merged where they touch or nearly do (Arrow's padding)."""
-    out: list[list[int]] = []
-    for off, length in sorted(r for r in ranges if r[1] > 0):
-        if out and off - (out[-1][0] + out[-1][1]) <= COALESCE_GAP:
-            out[-1][1] = max(out[-1][1], off + length - out[-1][0])
-        else:
-            out.append([off, length])
-    return [(a, b) for a, b in out]
 
 
 class PointFile:
@@ -573,7 +561,7 @@ class PointFile:
 
     def _read_columns(self, body: int, layout: BatchLayout, columns: Sequence[str]) -> pa.RecordBatch:
         """The arrays of ``columns`` from their buffers alone (a validity buffer only where the
-        column has nulls), adjacent buffers read as one range."""
+        column has nulls), adjacent buffers fetched as one range."""
         wanted = []  # (column, field index, buffer index, validity buffer index or -1)
         for c in columns:
             fi = self.schema.get_field_index(c)
@@ -581,27 +569,34 @@ class PointFile:
                 raise ValueError(f"the file has no column {c!r}")
             validity, values = self._layout[c]
             wanted.append((c, fi, values, validity if layout.nodes[fi, 1] > 0 else -1))
-        ranges = _coalesce(
-            [
-                tuple(int(v) for v in layout.buffers[k])
-                for _, _, values, validity in wanted
-                for k in (values, validity)
-                if k >= 0
-            ]
-        )
-        chunks = []
-        for off, length in ranges:
-            buf = pa.allocate_buffer(length)
-            if self.source.read_into(body + off, memoryview(buf).cast("B")) < length:
+        needed = [
+            tuple(int(v) for v in layout.buffers[k])
+            for _, _, values, validity in wanted
+            for k in (values, validity)
+            if k >= 0
+        ]
+        if self.source.caches_ranges:  # remote: each buffer its own cache block, shared by every scheme
+            got = dict(zip(needed, self.source.read_ranges([(body + off, n) for off, n in needed])))
+            if any(len(got[r]) < r[1] for r in needed):
                 raise _Truncated
-            chunks.append((off, length, buf))
 
-        def piece(k: int):
-            off, length = (int(v) for v in layout.buffers[k])
-            for c_off, c_len, buf in chunks:
-                if c_off <= off and off + length <= c_off + c_len:
-                    return buf.slice(off - c_off, length)
-            raise ValueError("a buffer was not read")
+            def piece(k: int):
+                return pa.py_buffer(got[tuple(int(v) for v in layout.buffers[k])])
+
+        else:
+            chunks = []
+            for off, length in coalesce(needed):
+                buf = pa.allocate_buffer(length)
+                if self.source.read_into(body + off, memoryview(buf).cast("B")) < length:
+                    raise _Truncated
+                chunks.append((off, length, buf))
+
+            def piece(k: int):
+                off, length = (int(v) for v in layout.buffers[k])
+                for c_off, c_len, buf in chunks:
+                    if c_off <= off and off + length <= c_off + c_len:
+                        return buf.slice(off - c_off, length)
+                raise ValueError("a buffer was not read")
 
         arrays, fields = [], []
         for _, fi, values, validity in wanted:

@@ -36,6 +36,18 @@ from protocol.dataset_errors import StorageError
 
 HTTP_TIMEOUT_S = float(os.environ.get("PCVR_HTTP_TIMEOUT", "20"))  # per request: connect, each wait for bytes
 TAIL_BYTES = 64 * 1024  # fetched from a file's end at open: its footer (and the size) in one request
+COALESCE_GAP = 64  # ranges this close (Arrow pads buffers to 8 or 64 bytes) are fetched as one
+
+
+def coalesce(ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """``[offset, length]`` ranges merged where they touch or nearly do (Arrow's padding)."""
+    out: list[list[int]] = []
+    for off, length in sorted(r for r in ranges if r[1] > 0):
+        if out and off - (out[-1][0] + out[-1][1]) <= COALESCE_GAP:
+            out[-1][1] = max(out[-1][1], off + length - out[-1][0])
+        else:
+            out.append([off, length])
+    return [(a, b) for a, b in out]
 
 
 def is_url(location: str | os.PathLike) -> bool:
@@ -57,6 +69,8 @@ class ByteSource:
     object (a truncated file): callers compare lengths."""
 
     name: str = ""
+    #: whether :meth:`read_ranges` serves each range from a cache of its own (remote sources)
+    caches_ranges: bool = False
 
     def tail(self, n: int) -> tuple[int, bytes]:
         """(the object's size, its last ``min(n, size)`` bytes)."""
@@ -70,6 +84,10 @@ class ByteSource:
         data = self.read(offset, len(view))
         view[: len(data)] = data
         return len(data)
+
+    def read_ranges(self, ranges: list[tuple[int, int]]) -> list[bytes]:
+        """The bytes of each ``(offset, length)``, ranges that (nearly) touch fetched as one."""
+        return _split(ranges, {r: self.read(*r) for r in coalesce(ranges)})
 
     def close(self) -> None:
         pass
@@ -188,6 +206,18 @@ class RemoteStore(Store):
                 self.stats["requests"] += 1
                 self.stats["bytes_fetched"] += nbytes
 
+    def lookup(self, key: str) -> bytes | None:
+        if self.cache is None:
+            return None
+        data = self.cache.get(f"{self._namespace}|{key}")
+        if data is not None:
+            self.count(len(data), hit=True)
+        return data
+
+    def keep(self, key: str, data: bytes) -> None:
+        if self.cache is not None:
+            self.cache.put(f"{self._namespace}|{key}", data)
+
     def cached(self, key: str, fetch):
         """``fetch()``'s bytes, from the cache when it holds them under ``key``; only whole
         answers are kept (``fetch`` returns ``(bytes, keep)``)."""
@@ -217,8 +247,23 @@ class RemoteStore(Store):
         raise NotImplementedError
 
 
+def _split(ranges: list[tuple[int, int]], fetched: dict[tuple[int, int], bytes]) -> list[bytes]:
+    """Each range's bytes out of the coalesced ``fetched`` ranges that hold it (short at an end)."""
+    out = []
+    for off, length in ranges:
+        for (c_off, c_len), data in fetched.items():
+            if c_off <= off and off + length <= c_off + c_len:
+                out.append(data[off - c_off : off - c_off + length])
+                break
+        else:
+            out.append(b"")
+    return out
+
+
 class CachedSource(ByteSource):
     """A remote object's byte ranges through its store's block cache (whole answers only)."""
+
+    caches_ranges = True
 
     def __init__(self, store: RemoteStore, rel: str, raw: ByteSource):
         self.store, self.rel, self.raw = store, rel, raw
@@ -238,6 +283,19 @@ class CachedSource(ByteSource):
             return data, len(data) == length
 
         return self.store.cached(f"{self.rel}|{offset}|{length}", fetch)
+
+    def read_ranges(self, ranges: list[tuple[int, int]]) -> list[bytes]:
+        """Each range a cache block of its own; the missing ones fetched together where they
+        (nearly) touch, then kept one by one, so a column read for one scheme serves the next."""
+        got = {r: self.store.lookup(f"{self.rel}|{r[0]}|{r[1]}") for r in ranges}
+        missing = [r for r, data in got.items() if data is None]
+        if missing:
+            fetched = {r: self.raw.read(*r) for r in coalesce(missing)}
+            for r, data in zip(missing, _split(missing, fetched)):
+                got[r] = data
+                if len(data) == r[1]:
+                    self.store.keep(f"{self.rel}|{r[0]}|{r[1]}", data)
+        return [got[r] for r in ranges]
 
     def close(self) -> None:
         self.raw.close()

@@ -55,6 +55,10 @@ def test_a_node_read_fetches_only_its_columns_and_a_second_open_is_cached(kind, 
         assert _points_bytes(server) == _expected_bytes(local, node, columns)
         whole = int(np.diff(local._files[int(local.nodes.file[node])].blocks[int(local.nodes.batch[node])])[0])
         assert _points_bytes(server) < whole  # only the columns asked for, not the record batch
+        server.reset()  # another scheme (or a pick): only the columns not fetched yet cross the wire
+        assert ds.read_node(node, COORDINATE_COLUMNS).equals(local.read_node(node, COORDINATE_COLUMNS))
+        assert ds.read_node(node, ("X", "red")).equals(local.read_node(node, ("X", "red")))
+        assert _points_bytes(server) == local.read_node(node).column("red").nbytes
     server.reset()
     with open_dataset(url, cache) as ds:
         assert ds.read_node(node, columns).equals(batch)
