@@ -57,7 +57,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--strict", action="store_true", help="refuse inputs with NaN or infinite coordinates instead of dropping them"
     )
     p.add_argument("--force", action="store_true", help="replace DATASET if it exists")
-    p.add_argument("--workers", type=int, default=2, help="subtrees built in parallel")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="tasks run in parallel here; with --scheduler, buckets are still sized so this many fit --memory-limit",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the build's tasks on a dask.distributed cluster: a scheduler address (tcp://host:8786) "
+        "or local:N for a cluster of N worker processes on this machine; workers must reach the inputs "
+        "and the output (see README, 'Building on a Dask cluster')",
+    )
     p.add_argument(
         "--quiet", "-q", action="store_true", help="no progress bar (also off when stderr is not a terminal)"
     )
@@ -89,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
         scale=args.scale,
         workers=args.workers,
         columns=args.columns,
+        scheduler=args.scheduler,
     )
     if report.dropped_nonfinite:
         print(

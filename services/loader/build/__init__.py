@@ -12,8 +12,8 @@ from __future__ import annotations
 import errno
 import os
 import shutil
+import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,13 +27,31 @@ from services.runtime.sizes import parse_size
 
 from . import kernels
 from .assemble import TopTree, assemble, to_node_table
-from .inputs import Inputs, open_inputs, prefetched
+from .executors import open_executor
+from .inputs import Inputs, open_inputs
 from .progress import Progress
 from .subtree import build_subtree
+from .tasks import (
+    BucketJob,
+    DistributeJob,
+    InputSpec,
+    TopRouting,
+    build_bucket,
+    distribute_block,
+    forget_inputs,
+    fragment_path,
+    lend_inputs,
+    remove_fragments,
+)
 
 DEFAULT_LEAF_SIZE = 20_000
 DEFAULT_MEMORY_LIMIT = "1G"
 CHUNK_POINTS = 1 << 18
+#: what a build process holds before its first point (interpreter, numpy, pyarrow, laspy, the
+#: compiled kernels), measured on the build (about 190 MB) and fixed, not read at run time: the
+#: memory budget decides the buckets, so a measured figure would make two builds of the same
+#: input differ, here and on a Dask cluster alike
+PROCESS_BASELINE = 224 << 20
 #: errors that mean the dataset's file system ran out of room (or of the user's quota), not a bug
 DISK_FULL = frozenset({errno.ENOSPC, errno.EDQUOT})
 
@@ -123,14 +141,6 @@ class AnonPeak:
         self._thread.join()
 
 
-def _rss() -> int:
-    try:
-        with open("/proc/self/statm") as fh:
-            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-    except OSError:
-        return 200 << 20
-
-
 def build_dataset(
     inputs: list[str],
     output: str,
@@ -146,7 +156,11 @@ def build_dataset(
     workers: int = 2,
     columns: str | None = None,
     progress: Progress | None = None,
+    scheduler: str | None = None,
 ) -> BuildReport:
+    """Build ``inputs`` into the dataset ``output``; ``scheduler`` (a Dask scheduler address, or
+    ``local:N``) runs the out-of-core tasks on a dask.distributed cluster instead of ``workers``
+    threads here, with the same result byte for byte."""
     t0 = time.perf_counter()
     if leaf_size < 2:
         raise UserError(f"--leaf-size must be at least 2 (got {leaf_size}).")
@@ -163,14 +177,22 @@ def build_dataset(
     _return_freed_memory_to_the_os()
     kernels.warm_up()  # load compiled kernels now, so the memory they take is measured
     progress = progress or Progress(enabled=False if quiet else None)
+    spec = InputSpec(tuple(inputs), strict, tuple(attributes) if attributes else None, scale, columns)
     src = open_inputs(inputs, strict=strict, attributes=attributes, scale=scale, columns=columns)
+    lend_inputs(spec, src)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / POINTS_DIR).mkdir(parents=True)
     phases: dict[str, float] = {}
+    executor = None
     try:
+        executor = open_executor(scheduler, workers)
+        if executor.dashboard_link and not quiet:
+            print(f"pcvr build: Dask dashboard at {executor.dashboard_link}", file=sys.stderr, flush=True)
         with AnonPeak() as anon:
-            nodes, g, n_buckets, rgb_peak = _build(src, tmp, leaf_size, sample_target, limit, workers, progress, phases)
+            nodes, g, n_buckets, rgb_peak = _build(
+                src, spec, tmp, leaf_size, sample_target, limit, workers, executor, progress, phases
+            )
             meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases)
             (tmp / META_FILE).write_text(meta.to_json())  # written last: a dataset is complete
             _replace(tmp, out, force)
@@ -183,6 +205,9 @@ def build_dataset(
         raise
     finally:
         progress.finish()
+        if executor is not None:
+            executor.close()
+        forget_inputs(spec)
         src.close()
     return BuildReport(
         output=str(out),
@@ -242,16 +267,18 @@ def _bytes_per_point(src: Inputs) -> int:
 
 def _build(
     src: Inputs,
+    spec: InputSpec,
     tmp: Path,
     leaf_size: int,
     sample_target: int,
     limit: int,
     workers: int,
+    executor,
     progress: Progress,
     phases: dict,
 ):
     bpp = _bytes_per_point(src)
-    spare = max(limit - _rss() - (64 << 20), 32 << 20)
+    spare = max(limit - PROCESS_BASELINE - (64 << 20), 32 << 20)
     n_est = src.point_count_estimate
     points_dir = tmp / POINTS_DIR
     if n_est >= 0 and n_est * bpp <= spare:
@@ -270,7 +297,10 @@ def _build(
         results, top = [r], TopTree.single()
     else:
         cap = max(spare // (max(workers, 1) * bpp), 4 * leaf_size)
-        results, top = _out_of_core(src, tmp, leaf_size, sample_target, cap, workers, progress, phases)
+        # a distribute task holds its block's records once, routed; the pass holds no bucket
+        block = max(spare // (2 * max(workers, 1) * src.raw_dtype.itemsize), CHUNK_POINTS)
+        block = block // CHUNK_POINTS * CHUNK_POINTS
+        results, top = _out_of_core(src, spec, tmp, leaf_size, sample_target, cap, block, executor, progress, phases)
     t = time.perf_counter()
     point_files = [f"{POINTS_DIR}/top.arrow"]
     file_index: dict[int, int] = {}
@@ -291,7 +321,16 @@ def _build(
 
 
 def _out_of_core(
-    src: Inputs, tmp: Path, leaf_size: int, sample_target: int, cap: int, workers: int, progress: Progress, phases: dict
+    src: Inputs,
+    spec: InputSpec,
+    tmp: Path,
+    leaf_size: int,
+    sample_target: int,
+    cap: int,
+    block_points: int,
+    executor,
+    progress: Progress,
+    phases: dict,
 ):
     t = time.perf_counter()
     spill_dir = tmp / "_spill"
@@ -311,53 +350,71 @@ def _out_of_core(
     bucket[leaves] = np.arange(len(leaves), dtype=np.int32)
     top = TopTree(parent, clo, chi, axis, split, bucket)
     nb = len(leaves)
-    # Pass 2: route raw records to bucket files.
+    routing = TopRouting(axis, split, clo, chi, bucket, nb)
+    # Pass 2: blocks of the input routed to per-bucket fragments, in parallel.
     t = time.perf_counter()
     progress.phase("distributing", n)
-    # write buffers share 32 MB whatever the bucket count (1 MB each would grow with the input:
-    # a billion points make ~800 buckets)
-    buffering = max(64 << 10, min(1 << 20, (32 << 20) // nb))
-    handles = [open(spill_dir / f"bucket{b:04d}.raw", "wb", buffering=buffering) for b in range(nb)]
-    counts = np.zeros(nb, np.int64)
-    try:
-        base = 0
-        for chunk in prefetched(src.shifted_chunks(CHUNK_POINTS, spill_dir)):
-            ids = np.empty(len(chunk), np.int32)
-            cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))  # one compiled signature
-            kernels.assign_buckets(cx, cy, cz, base, axis, split, clo, chi, bucket, ids)
-            order, first = kernels.counting_sort(ids, nb)
-            rows = np.take(chunk.view(np.uint8).reshape(len(chunk), -1), order, axis=0)
-            for b in np.flatnonzero(first[1:] > first[:-1]):
-                handles[b].write(rows[first[b] : first[b + 1]].data)
-            counts += first[1:] - first[:-1]
-            base += len(chunk)
-            progress.advance(len(chunk))
-    finally:
-        for h in handles:
-            h.close()
+    jobs = _distribute_jobs(src, routing, str(spill_dir), block_points)
+    counts = np.zeros((len(jobs), nb), np.int64)
+    for k, c in executor.run(distribute_block, jobs):
+        counts[k] = c
+        progress.advance(jobs[k].count)
+    src.remove_spill()
     phases["distribute"] = time.perf_counter() - t
-    # Build buckets, `workers` at a time (numba kernels release the GIL).
+    # Pass 3: one subtree per bucket.
     t = time.perf_counter()
     progress.phase("building", n)
     points_dir = tmp / POINTS_DIR
-
-    def task(b: int):
-        if counts[b] == 0:
-            return None
-        path = spill_dir / f"bucket{b:04d}.raw"
-        raw = np.fromfile(path, dtype=src.raw_dtype)
-        path.unlink()
-        r = build_subtree(
-            raw, src.decode, src.attributes, leaf_size, sample_target, str(points_dir / f"b{b:04d}.arrow")
+    built = [b for b in range(nb) if counts[:, b].any()]
+    bucket_jobs = [
+        BucketJob(
+            bucket=b,
+            fragments=tuple(
+                (fragment_path(str(spill_dir), k, b), int(counts[k, b])) for k in range(len(jobs)) if counts[k, b]
+            ),
+            dtype=src.raw_dtype,
+            inputs=spec,
+            leaf_size=leaf_size,
+            sample_target=sample_target,
+            out_path=str(points_dir / f"b{b:04d}.arrow"),
         )
-        progress.advance(len(raw))
-        return r
-
-    with ThreadPoolExecutor(max_workers=max(workers, 1)) as pool:
-        results = list(pool.map(task, range(nb)))
+        for b in built
+    ]
+    results: list = [None] * nb
+    for i, r in executor.run(build_bucket, bucket_jobs):
+        job = bucket_jobs[i]
+        remove_fragments(job)
+        results[job.bucket] = r
+        progress.advance(int(counts[:, job.bucket].sum()))
     phases["build"] = time.perf_counter() - t
     shutil.rmtree(spill_dir, ignore_errors=True)
     return results, top
+
+
+def _distribute_jobs(src: Inputs, routing: TopRouting, spill_dir: str, block_points: int) -> list[DistributeJob]:
+    """Blocks of at most ``block_points`` records, in input order, never across two files."""
+    jobs = []
+    base = 0
+    itemsize = src.raw_dtype.itemsize
+    for path, offset, count, shift, source in src.record_ranges():
+        for first in range(0, count, block_points):
+            m = min(block_points, count - first)
+            jobs.append(
+                DistributeJob(
+                    index=len(jobs),
+                    path=path,
+                    byte_offset=offset + first * itemsize,
+                    count=m,
+                    dtype=src.raw_dtype,
+                    shift=shift,
+                    index_base=base + first,
+                    source=source,
+                    routing=routing,
+                    spill_dir=spill_dir,
+                )
+            )
+        base += count
+    return jobs
 
 
 def _meta(

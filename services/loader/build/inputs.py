@@ -143,61 +143,31 @@ class Inputs:
         self.point_count = total
         return np.concatenate(parts).astype(np.int32)
 
-    def shifted_chunks(self, chunk_points: int, spill_dir: Path) -> Iterator[np.ndarray]:
-        """Pass 2: the same records again, from the input-order spill when pass 1 wrote one."""
-        if self._spilled is None:
-            yield from self._source_chunks(chunk_points)
-            return
-        with open(self._spilled, "rb") as fh:
-            while True:
-                buf = fh.read(chunk_points * self.raw_dtype.itemsize)
-                if not buf:
-                    break
-                yield np.frombuffer(buf, dtype=self.raw_dtype).copy()
-        self._spilled.unlink()
+    def record_ranges(self) -> list[tuple[str, int, int, tuple[int, int, int], str]]:
+        """Pass 2's input as (file, byte offset of the first record, records, grid shift, source):
+        each uncompressed LAS file's point records in place, or the input-order spill pass 1 wrote
+        (already shifted)."""
+        if self._spilled is not None:
+            return [(str(self._spilled), 0, self.point_count, (0, 0, 0), self.describe())]
+        return [
+            (
+                s.info.path,
+                int(s.header.offset_to_point_data),
+                int(s.info.point_count),
+                tuple(int(v) for v in shift),
+                s.info.path,
+            )
+            for s, shift in zip(self.sources, self.shifts)
+        ]
+
+    def remove_spill(self) -> None:
+        if self._spilled is not None:
+            self._spilled.unlink(missing_ok=True)
+            self._spilled = None
 
     def close(self) -> None:
         for s in self.sources:
             s.close()
-
-
-def prefetched(chunks: Iterator[np.ndarray], depth: int = 2) -> Iterator[np.ndarray]:
-    """Read the next chunks in a thread while the caller routes this one (reading releases the
-    GIL; so do the numba kernels), so pass 2 uses both cores. Errors surface in the caller."""
-    import queue
-    import threading
-
-    q: queue.Queue = queue.Queue(maxsize=depth)
-    done = object()
-    stop = threading.Event()
-
-    def produce():
-        try:
-            for c in chunks:
-                if stop.is_set():
-                    return
-                q.put(c)
-            q.put(done)
-        except BaseException as exc:  # handed to the consumer
-            q.put(exc)
-
-    t = threading.Thread(target=produce, name="pcvr-build-reader", daemon=True)
-    t.start()
-    try:
-        while True:
-            item = q.get()
-            if item is done:
-                return
-            if isinstance(item, BaseException):
-                raise item
-            yield item
-    finally:
-        stop.set()
-        while t.is_alive():
-            try:
-                q.get_nowait()
-            except queue.Empty:
-                t.join(0.05)
 
 
 def _fmt(v) -> str:

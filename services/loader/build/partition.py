@@ -163,16 +163,17 @@ def assign_buckets(x, y, z, index_base, t_axis, t_split, t_lo, t_hi, t_bucket, o
     would send all ties down just two paths, and blow the memory limit).
     """
     for i in range(x.shape[0]):
+        xi, yi, zi = np.int64(x[i]), np.int64(y[i]), np.int64(z[i])
+        idx = index_base + i
         v = 0
         level = 0
-        while t_axis[v] >= 0:
-            a = t_axis[v]
-            c = x[i] if a == 0 else (y[i] if a == 1 else z[i])
+        a = t_axis[v]
+        while a >= 0:  # the side as a value, not a branch: a plane splits random points 50:50
+            c = xi if a == 0 else (yi if a == 1 else zi)
             s = t_split[v]
-            if c < s or (c == s and (((index_base + i) >> (level % 62)) & 1) == 0):
-                v = t_lo[v]
-            else:
-                v = t_hi[v]
+            up = (c > s) | ((c == s) & (((idx >> (level % 62)) & 1) == 1))
+            v = t_hi[v] if up else t_lo[v]
+            a = t_axis[v]
             level += 1
         out[i] = t_bucket[v]
 

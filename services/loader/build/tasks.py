@@ -1,0 +1,187 @@
+"""The out-of-core build's two kinds of task, as plain functions of picklable jobs.
+
+A distribute task routes one block of input records (a range of one input file, or of the
+input-order spill) down the top tree's split planes and writes one fragment file per bucket it
+touched; a bucket task reads its fragments in block order and builds the bucket's subtree. The
+same functions run in the build's own thread pool and on Dask workers (services.loader.build.
+executors): a job names only files and arrays, never an open reader, and running a job twice
+writes the same bytes, so a task lost with its worker can simply run again.
+
+Blocks are contiguous ranges of the input in input order and a fragment keeps its block's records
+in input order, so a bucket's records arrive in exactly the order one serial pass over the input
+would have written them: the dataset does not depend on how many tasks ran, where, or in what
+order they finished.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from services.runtime.errors import UserError
+
+from . import kernels
+from .subtree import SubtreeResult, build_subtree
+
+#: records routed per kernel call inside a block (bounds the routing's own working memory)
+ROUTE_POINTS = 1 << 18
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """What opens the build's inputs again, in a worker process, exactly as the client did."""
+
+    paths: tuple[str, ...]
+    strict: bool = False
+    attributes: tuple[str, ...] | None = None
+    scale: float | None = None
+    columns: str | None = None
+
+
+@dataclass(frozen=True)
+class TopRouting:
+    """The top tree's arrays that route a point to its bucket (see kernels.assign_buckets)."""
+
+    axis: np.ndarray
+    split: np.ndarray
+    child_lo: np.ndarray
+    child_hi: np.ndarray
+    bucket: np.ndarray
+    buckets: int
+
+
+@dataclass(frozen=True)
+class DistributeJob:
+    index: int  # block number: fragments are concatenated in this order
+    path: str  # an uncompressed LAS file or the input-order spill
+    byte_offset: int  # first record of the block
+    count: int  # records in the block
+    dtype: np.dtype  # the raw record
+    shift: tuple[int, int, int]  # whole grid steps added to X, Y, Z (tiles on the first tile's grid)
+    index_base: int  # the block's first record's index in the whole input (breaks ties on planes)
+    source: str  # the input file the records come from, for messages
+    routing: TopRouting
+    spill_dir: str
+
+
+@dataclass(frozen=True)
+class BucketJob:
+    bucket: int
+    fragments: tuple[tuple[str, int], ...]  # (path, records) in block order
+    dtype: np.dtype
+    inputs: InputSpec
+    leaf_size: int
+    sample_target: int
+    out_path: str
+
+
+def fragment_path(spill_dir: str, block: int, bucket: int) -> str:
+    return os.path.join(spill_dir, f"f{block:05d}-{bucket:04d}.raw")
+
+
+def distribute_block(job: DistributeJob) -> np.ndarray:
+    """Route one block; returns its record count per bucket (the fragments' lengths)."""
+    r = job.routing
+    parts: list[tuple[np.ndarray, np.ndarray]] = []  # (records sorted by bucket, bucket starts)
+    with open(job.path, "rb") as fh:
+        fh.seek(job.byte_offset)
+        done = 0
+        while done < job.count:
+            n = min(ROUTE_POINTS, job.count - done)
+            chunk = np.empty(n, job.dtype)
+            got = fh.readinto(chunk.view(np.uint8))
+            if got != n * job.dtype.itemsize:
+                raise UserError(f"{job.source}: truncated: its point records end early (read {got:,} bytes short).")
+            if any(job.shift):
+                _shift(chunk, job.shift, job.source)
+            ids = np.empty(n, np.int32)
+            cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))
+            kernels.assign_buckets(
+                cx, cy, cz, job.index_base + done, r.axis, r.split, r.child_lo, r.child_hi, r.bucket, ids
+            )
+            del cx, cy, cz
+            order, first = kernels.counting_sort(ids, r.buckets)
+            del ids
+            rows = np.take(chunk.view(np.uint8).reshape(n, -1), order, axis=0)
+            del chunk, order
+            parts.append((rows, first))
+            done += n
+    counts = np.zeros(r.buckets, np.int64)
+    for _, first in parts:
+        counts += first[1:] - first[:-1]
+    for b in np.flatnonzero(counts):
+        with open(fragment_path(job.spill_dir, job.index, int(b)), "wb") as out:
+            for rows, first in parts:
+                if first[b + 1] > first[b]:
+                    out.write(rows[first[b] : first[b + 1]].data)
+    return counts
+
+
+def _shift(chunk: np.ndarray, shift: tuple[int, int, int], source: str) -> None:
+    for a, c in enumerate(("X", "Y", "Z")):
+        if not shift[a]:
+            continue
+        moved = chunk[c].astype(np.int64) + shift[a]
+        if moved.min() < -(2**31) or moved.max() > 2**31 - 1:
+            raise UserError(f"{source}: its points do not fit the shared 32-bit grid of the tiles.")
+        chunk[c] = moved
+
+
+def read_bucket(job: BucketJob) -> np.ndarray:
+    total = sum(n for _, n in job.fragments)
+    raw = np.empty(total, job.dtype)
+    view = raw.view(np.uint8)
+    at = 0
+    for path, n in job.fragments:
+        size = n * job.dtype.itemsize
+        with open(path, "rb") as fh:
+            if fh.readinto(view[at : at + size]) != size:
+                raise OSError(f"{path}: a spill fragment is shorter than the build wrote it")
+        at += size
+    return raw
+
+
+def build_bucket(job: BucketJob) -> SubtreeResult:
+    """Build one bucket's subtree from its fragments (which the caller removes once it has the
+    result: a task that runs again after a lost worker finds them still there)."""
+    raw = read_bucket(job)
+    src = worker_inputs(job.inputs)
+    return build_subtree(raw, src.decode, src.attributes, job.leaf_size, job.sample_target, job.out_path)
+
+
+_opened: dict[InputSpec, object] = {}
+_opened_lock = threading.Lock()
+
+
+def worker_inputs(spec: InputSpec):
+    """The inputs opened once per process (decode needs each format's reader, not just bytes)."""
+    with _opened_lock:
+        src = _opened.get(spec)
+        if src is None:
+            from .inputs import open_inputs
+
+            src = open_inputs(
+                list(spec.paths), strict=spec.strict, attributes=spec.attributes, scale=spec.scale, columns=spec.columns
+            )
+            _opened[spec] = src
+        return src
+
+
+def lend_inputs(spec: InputSpec, src) -> None:
+    """The build's own process already has its inputs open: its tasks use those."""
+    with _opened_lock:
+        _opened[spec] = src
+
+
+def forget_inputs(spec: InputSpec) -> None:
+    with _opened_lock:
+        _opened.pop(spec, None)
+
+
+def remove_fragments(job: BucketJob) -> None:
+    for path, _ in job.fragments:
+        Path(path).unlink(missing_ok=True)
