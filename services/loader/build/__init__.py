@@ -13,9 +13,10 @@ import errno
 import os
 import shutil
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 import pyarrow as pa
@@ -30,6 +31,7 @@ from .assemble import TopTree, assemble, to_node_table
 from .executors import open_executor
 from .inputs import Inputs, open_inputs
 from .progress import Progress
+from .remote_output import RemoteDataset, is_url
 from .subtree import build_subtree
 from .tasks import (
     BucketJob,
@@ -45,6 +47,7 @@ from .tasks import (
 )
 
 DEFAULT_LEAF_SIZE = 20_000
+TOP_FILE = "top.arrow"
 DEFAULT_MEMORY_LIMIT = "1G"
 CHUNK_POINTS = 1 << 18
 #: what a build process holds before its first point (interpreter, numpy, pyarrow, laspy, the
@@ -167,12 +170,14 @@ def build_dataset(
     if sample_size is not None and sample_size < 1:
         raise UserError(f"--sample-size must be at least 1 (got {sample_size}).")
     sample_target = max(leaf_size // 4, 1) if sample_size is None else sample_size
-    out = Path(output)
-    _remove_stale_partials(out)
-    if out.exists() and not force:
-        raise UserError(f"{out} already exists (use --force to replace it).")
-    if not out.parent.exists():
-        raise UserError(f"{out.parent} does not exist (the dataset's parent directory must exist).")
+    remote = RemoteDataset(output, force) if is_url(output) else None
+    out = Path(output) if remote is None else PurePosixPath(remote.root)
+    if remote is None:
+        _remove_stale_partials(out)
+        if out.exists() and not force:
+            raise UserError(f"{out} already exists (use --force to replace it).")
+        if not out.parent.exists():
+            raise UserError(f"{out.parent} does not exist (the dataset's parent directory must exist).")
     limit = parse_size(memory_limit, "--memory-limit")
     _return_freed_memory_to_the_os()
     kernels.warm_up()  # load compiled kernels now, so the memory they take is measured
@@ -180,9 +185,13 @@ def build_dataset(
     spec = InputSpec(tuple(inputs), strict, tuple(attributes) if attributes else None, scale, columns)
     src = open_inputs(inputs, strict=strict, attributes=attributes, scale=scale, columns=columns)
     lend_inputs(spec, src)
-    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
+    if remote is None:
+        tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+    else:  # the spill, the hierarchy and the top of the tree, uploaded once complete
+        tmp = Path(tempfile.mkdtemp(prefix="pcvr-build-"))
     (tmp / POINTS_DIR).mkdir(parents=True)
+    nodes_at = str(tmp / POINTS_DIR) if remote is None else remote.path(POINTS_DIR)
     phases: dict[str, float] = {}
     executor = None
     try:
@@ -191,13 +200,21 @@ def build_dataset(
             print(f"pcvr build: Dask dashboard at {executor.dashboard_link}", file=sys.stderr, flush=True)
         with AnonPeak() as anon:
             nodes, g, n_buckets, rgb_peak = _build(
-                src, spec, tmp, leaf_size, sample_target, limit, workers, executor, progress, phases
+                src, spec, tmp, nodes_at, leaf_size, sample_target, limit, workers, executor, progress, phases
             )
             meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases)
-            (tmp / META_FILE).write_text(meta.to_json())  # written last: a dataset is complete
-            _replace(tmp, out, force)
+            if remote is None:
+                (tmp / META_FILE).write_text(meta.to_json())  # written last: a dataset is complete
+                _replace(tmp, out, force)
+            else:
+                remote.upload(str(tmp / POINTS_DIR / TOP_FILE), f"{POINTS_DIR}/{TOP_FILE}")
+                remote.upload(str(tmp / HIERARCHY_FILE), HIERARCHY_FILE)
+                remote.write_meta(meta.to_json())  # last: a reader sees the dataset complete or not at all
+                shutil.rmtree(tmp, ignore_errors=True)
     except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        if remote is not None:
+            remote.remove()
         if isinstance(exc, OSError) and exc.errno in DISK_FULL:
             raise UserError(
                 f"{out}: the disk is full ({os.strerror(exc.errno)}); the partial dataset was removed."
@@ -269,6 +286,7 @@ def _build(
     src: Inputs,
     spec: InputSpec,
     tmp: Path,
+    nodes_at: str,
     leaf_size: int,
     sample_target: int,
     limit: int,
@@ -290,7 +308,7 @@ def _build(
             raise UserError(f"{src.describe()}: no points to build (all were empty or dropped).")
         t = time.perf_counter()
         progress.phase("building", len(raw))
-        r = build_subtree(raw, src.decode, src.attributes, leaf_size, sample_target, str(points_dir / "b0000.arrow"))
+        r = build_subtree(raw, src.decode, src.attributes, leaf_size, sample_target, f"{nodes_at}/b0000.arrow")
         progress.advance(len(raw))
         del raw
         phases["build"] = time.perf_counter() - t
@@ -300,15 +318,17 @@ def _build(
         # a distribute task holds its block's records once, routed; the pass holds no bucket
         block = max(spare // (2 * max(workers, 1) * src.raw_dtype.itemsize), CHUNK_POINTS)
         block = block // CHUNK_POINTS * CHUNK_POINTS
-        results, top = _out_of_core(src, spec, tmp, leaf_size, sample_target, cap, block, executor, progress, phases)
+        results, top = _out_of_core(
+            src, spec, tmp, nodes_at, leaf_size, sample_target, cap, block, executor, progress, phases
+        )
     t = time.perf_counter()
-    point_files = [f"{POINTS_DIR}/top.arrow"]
+    point_files = [f"{POINTS_DIR}/{TOP_FILE}"]
     file_index: dict[int, int] = {}
     for b, r in enumerate(results):
         if r is not None and r.file is not None:
             file_index[b] = len(point_files)
             point_files.append(f"{POINTS_DIR}/{Path(r.file).name}")
-    g = assemble(top, results, src.attributes, sample_target, str(points_dir / "top.arrow"), file_index)
+    g = assemble(top, results, src.attributes, sample_target, str(points_dir / TOP_FILE), file_index)
     g["point_files"] = point_files
     nodes = to_node_table(g, src.scale, src.offset)
     with pa.OSFile(str(tmp / HIERARCHY_FILE), "wb") as sink:
@@ -324,6 +344,7 @@ def _out_of_core(
     src: Inputs,
     spec: InputSpec,
     tmp: Path,
+    nodes_at: str,
     leaf_size: int,
     sample_target: int,
     cap: int,
@@ -364,7 +385,6 @@ def _out_of_core(
     # Pass 3: one subtree per bucket.
     t = time.perf_counter()
     progress.phase("building", n)
-    points_dir = tmp / POINTS_DIR
     built = [b for b in range(nb) if counts[:, b].any()]
     bucket_jobs = [
         BucketJob(
@@ -376,7 +396,7 @@ def _out_of_core(
             inputs=spec,
             leaf_size=leaf_size,
             sample_target=sample_target,
-            out_path=str(points_dir / f"b{b:04d}.arrow"),
+            out_path=f"{nodes_at}/b{b:04d}.arrow",
         )
         for b in built
     ]

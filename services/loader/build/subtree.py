@@ -13,6 +13,7 @@ import numpy as np
 import pyarrow as pa
 
 from . import kernels
+from .remote_output import open_sink
 
 
 @dataclass
@@ -82,7 +83,7 @@ def build_subtree(
     root_columns = {c: columns[c][first[0] : first[1]].copy() for c in names}
     written = None
     if nodes > 1 and out_path is not None:
-        with pa.OSFile(out_path, "wb") as sink, pa.ipc.new_file(sink, schema) as writer:
+        with open_sink(out_path) as sink, pa.ipc.new_file(sink, schema) as writer:
             b = 0
             for v in range(1, nodes):
                 lo, hi = first[v], first[v + 1]
