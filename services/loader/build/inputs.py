@@ -146,14 +146,14 @@ class Inputs:
 
     def record_ranges(self) -> list[tuple[str, int, int, tuple[int, int, int], str]]:
         """Pass 2's input as (file, byte offset of the first record, records, grid shift, source):
-        each uncompressed LAS file's point records in place, or the input-order spill pass 1 wrote
-        (already shifted)."""
+        each uncompressed LAS file's point records in place (a ``synth:`` input's from byte 0 of
+        the records it generates), or the input-order spill pass 1 wrote (already shifted)."""
         if self._spilled is not None:
             return [(str(self._spilled), 0, self.point_count, (0, 0, 0), self.describe())]
         return [
             (
                 s.info.path,
-                int(s.header.offset_to_point_data),
+                0 if is_synth(s.info.path) else int(s.header.offset_to_point_data),
                 int(s.info.point_count),
                 tuple(int(v) for v in shift),
                 s.info.path,

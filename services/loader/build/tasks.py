@@ -15,13 +15,16 @@ order they finished.
 
 from __future__ import annotations
 
+import functools
 import os
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from services.loader.synth_source import is_synth, open_synth
 from services.runtime.errors import UserError
 
 from . import kernels
@@ -87,29 +90,23 @@ def distribute_block(job: DistributeJob) -> np.ndarray:
     """Route one block; returns its record count per bucket (the fragments' lengths)."""
     r = job.routing
     parts: list[tuple[np.ndarray, np.ndarray]] = []  # (records sorted by bucket, bucket starts)
-    with open(job.path, "rb") as fh:
-        fh.seek(job.byte_offset)
-        done = 0
-        while done < job.count:
-            n = min(ROUTE_POINTS, job.count - done)
-            chunk = np.empty(n, job.dtype)
-            got = fh.readinto(chunk.view(np.uint8))
-            if got != n * job.dtype.itemsize:
-                raise UserError(f"{job.source}: truncated: its point records end early (read {got:,} bytes short).")
-            if any(job.shift):
-                _shift(chunk, job.shift, job.source)
-            ids = np.empty(n, np.int32)
-            cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))
-            kernels.assign_buckets(
-                cx, cy, cz, job.index_base + done, r.axis, r.split, r.child_lo, r.child_hi, r.bucket, ids
-            )
-            del cx, cy, cz
-            order, first = kernels.counting_sort(ids, r.buckets)
-            del ids
-            rows = np.take(chunk.view(np.uint8).reshape(n, -1), order, axis=0)
-            del chunk, order
-            parts.append((rows, first))
-            done += n
+    done = 0
+    for chunk in _block_records(job):
+        n = len(chunk)
+        if any(job.shift):
+            _shift(chunk, job.shift, job.source)
+        ids = np.empty(n, np.int32)
+        cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))
+        kernels.assign_buckets(
+            cx, cy, cz, job.index_base + done, r.axis, r.split, r.child_lo, r.child_hi, r.bucket, ids
+        )
+        del cx, cy, cz
+        order, first = kernels.counting_sort(ids, r.buckets)
+        del ids
+        rows = np.take(chunk.view(np.uint8).reshape(n, -1), order, axis=0)
+        del chunk, order
+        parts.append((rows, first))
+        done += n
     counts = np.zeros(r.buckets, np.int64)
     for _, first in parts:
         counts += first[1:] - first[:-1]
@@ -119,6 +116,34 @@ def distribute_block(job: DistributeJob) -> np.ndarray:
                 if first[b + 1] > first[b]:
                     out.write(rows[first[b] : first[b + 1]].data)
     return counts
+
+
+def _block_records(job: DistributeJob) -> Iterator[np.ndarray]:
+    """The block's records, ``ROUTE_POINTS`` at a time: read from its file, or generated when the
+    input is a ``synth:`` spec (whose records sit at ``byte_offset`` of the file it stands for)."""
+    if is_synth(job.path):
+        town = _town(job.path)
+        start = job.byte_offset // job.dtype.itemsize
+        for done in range(0, job.count, ROUTE_POINTS):
+            yield town.records(start + done, min(ROUTE_POINTS, job.count - done))
+        return
+    with open(job.path, "rb") as fh:
+        fh.seek(job.byte_offset)
+        done = 0
+        while done < job.count:
+            n = min(ROUTE_POINTS, job.count - done)
+            chunk = np.empty(n, job.dtype)
+            got = fh.readinto(chunk.view(np.uint8))
+            if got != n * job.dtype.itemsize:
+                raise UserError(f"{job.source}: truncated: its point records end early (read {got:,} bytes short).")
+            yield chunk
+            done += n
+
+
+@functools.lru_cache(maxsize=2)
+def _town(spec: str):
+    """A worker's generator of a ``synth:`` input (laying out the scene takes seconds at 1e9)."""
+    return open_synth(spec).town
 
 
 def _shift(chunk: np.ndarray, shift: tuple[int, int, int], source: str) -> None:
