@@ -242,7 +242,7 @@ def _start_and_wait_for_spill(src, out):
     proc = subprocess.Popen([PCVR, "build", str(src), "-o", str(out), "--quiet", "--memory-limit", "150M"])
     deadline = time.time() + 60
     while time.time() < deadline:
-        if any(p.stat().st_size > 0 for p in out.parent.glob(f".{out.name}.partial-*/_spill/bucket*.raw")):
+        if any(p.stat().st_size > 0 for p in out.parent.glob(f".{out.name}.partial-*/_spill/f*-*.raw")):
             return proc
         time.sleep(0.02)
     proc.kill()

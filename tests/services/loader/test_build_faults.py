@@ -54,7 +54,7 @@ def test_a_build_killed_at_any_moment_never_leaves_a_complete_looking_dataset(tm
     # what the build has on disk when the kill comes: the moment's trigger, then a wait after it
     moments = {
         "partial tree made": (lambda out: bool(_partials(out)), 0.0),
-        "bucket spilled": (lambda out: _has(out, "_spill/bucket*.raw"), 0.0),
+        "bucket fragment spilled": (lambda out: _has(out, "_spill/f*-*.raw"), 0.0),
         "subtree written": (lambda out: _has(out, "points/b*.arrow"), 0.0),
         "hierarchy written": (lambda out: _has(out, "hierarchy.arrow"), 0.0),
         f"{delay:.2f} s in (seed {seed})": (lambda out: bool(_partials(out)), delay),
