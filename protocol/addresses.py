@@ -32,8 +32,8 @@ SOCKETS: dict[str, tuple[str, str]] = {
     "api": ("ROUTER", "launcher"),  # public JSON API; scripts connect DEALER/REQ
     "control": ("PUB", "launcher"),  # config, stop, forwarded API requests, input -> every service (SUB)
     "launcher_in": ("PULL", "launcher"),  # heartbeat, replies to forwarded requests <- every service (PUSH)
-    "render_pub": ("PUB", "render"),  # pose, frame_stats, resident, input -> lod, interaction, launcher
-    "render_in": ("PULL", "render"),  # node_ready, loader_hello <- loader (PUSH)
+    "render_pub": ("PUB", "render"),  # pose, frame_stats, resident, input, nodes_unreadable -> lod, interaction...
+    "render_in": ("PULL", "render"),  # node_ready, loader_hello, nodes_unreadable <- loader (PUSH)
     "lod_pub": ("PUB", "lod"),  # draw_list -> render (SUB)
     "loader_in": ("PULL", "loader"),  # load_request <- lod, slot_release/render_hello <- render
     "interaction_pub": ("PUB", "interaction"),  # rig_move, cloud_model, config_change, overlay... (SUB)

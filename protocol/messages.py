@@ -151,6 +151,19 @@ class NodeReady:
 
 
 @message
+class NodesUnreadable:
+    """Loader to lod, relayed by render (``render_in`` -> ``render_pub``, the way loading news
+    reaches lod as ``resident``): these nodes do not read (their points file truncated or
+    corrupted), so lod stops asking for them and selects below them. Sent when a read fails and in
+    answer to any ``load_request`` that still names one, so a restarted lod (or a relay lost to a
+    restarting render) learns them again from its next request."""
+
+    TYPE: ClassVar[str] = "nodes_unreadable"
+    clouds: np.ndarray = array(np.int32)
+    nodes: np.ndarray = array(np.int32)
+
+
+@message
 class SlotRelease:
     TYPE: ClassVar[str] = "slot_release"
     epoch: int

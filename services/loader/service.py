@@ -14,9 +14,10 @@ render has not copied.
 
 A node that does not read (its points file truncated or corrupted, before or during the run) is
 logged once, listed in the heartbeat counters (``bad_nodes``, ``bad``, ``bad_why``: `pcvr api
-status`) and never read again: lod may go on asking for it (its request is replaced wholesale
-twice a second), and the loader drops it from the queue without a read or a log line, so a
-damaged node costs nothing but its own points (and, additive LoD, its subtree's).
+status`) and never read again: the loader tells lod (``nodes_unreadable``, relayed by render) when
+the read fails and whenever a request still names the node (a restarted lod asks again), and
+drops it from the queue without a read or a log line. Lod then selects below it, so a damaged
+node costs only its own points, not its subtree's (its children are often in a healthy file).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from services.runtime.transport import receive
 
 RE_ANNOUNCE_AFTER_S = 0.5  # a node released this long ago and requested again was evicted by render
 BAD_LISTED = 100  # bad nodes named in the heartbeat counters (all are counted)
+TELL_AGAIN_S = 1.0  # a bad node still requested is named to lod again at most this often
 
 
 def scheme_layout(scheme: str, attribute_names) -> tuple[tuple[str, ...], str]:
@@ -93,6 +95,7 @@ class Loader(Service):
         self.queue_scheme = "rgb"
         self.request_ts = 0.0
         self.bad: dict[tuple[int, int], str] = {}  # (cloud, node) -> why it does not read
+        self.told: dict[tuple[int, int], float] = {}  # bad node -> when lod was last told
         self.stats = {
             "nodes": 0,
             "bytes": 0,
@@ -102,6 +105,7 @@ class Loader(Service):
             "requests": 0,
             "last_request_to_ready_ms": 0.0,
             "stale_releases": 0,
+            "bad_requested": 0,  # load requests that named a node known not to read
         }
         self.log.info(
             "attached pool %s: %d slots of %d KiB (%.0f MiB), %d cloud(s)",
@@ -177,6 +181,20 @@ class Loader(Service):
         self.first_seen = {k: self.first_seen.get(k, env.ts) for k in self.queue}
         self.queue_scheme, self.request_ts = msg.scheme, env.ts
         self.stats["requests"] += 1
+        if self.bad:
+            named = [k for k in self.queue if k in self.bad]
+            if named:
+                self.stats["bad_requested"] += 1
+                self.tell_unreadable(named)
+
+    def tell_unreadable(self, keys: list[tuple[int, int]]) -> None:
+        """Name these bad nodes to lod (through render), each at most once per ``TELL_AGAIN_S``."""
+        now = time.monotonic()
+        keys = [k for k in keys if now - self.told.get(k, -1e9) >= TELL_AGAIN_S]
+        if keys:
+            self.told.update(dict.fromkeys(keys, now))
+            clouds, nodes = zip(*keys)
+            self.send(self.out, M.NodesUnreadable(np.array(clouds, np.int32), np.array(nodes, np.int32)))
 
     def load_next(self) -> bool:
         """Load (or re-announce) the next queued node; False when nothing could be done."""
@@ -215,6 +233,7 @@ class Loader(Service):
                 self.bad[(cloud, node)] = str(exc)
                 self.log.warning("cloud %d node %d does not read, and will not be read again: %s", cloud, node, exc)
                 self.table.give_back(slot)
+                self.tell_unreadable([(cloud, node)])
                 continue
             self.table.pin(slot, (cloud, node, layout))
             self.slot_meta[slot] = (count, origin, read_ms)

@@ -32,6 +32,17 @@ Rules, in the order the kernel applies them (Potree's ``updateVisibility`` with 
 * An admitted node that is resident is drawn and its children are evaluated; one that is not is
   requested for loading, and its subtree is not entered (its children's points would be
   drawn without it: additive LoD).
+* An *unavailable* node (its points do not read: the loader said so in ``nodes_unreadable``) is
+  treated, while render does not hold it (a copy on the GPU from before the damage is drawn as
+  any resident node), as a resident node with no points: admitted at a cost of 0 points (the
+  same hysteresis and close), never requested, never in the draw list (render has nothing of it),
+  and its children are evaluated as if it were drawn. Why this and not "never resident": a node
+  that can never arrive would block its whole subtree for good (additive LoD waits for the
+  parent), and the subtree is often in other, healthy files; drawing the children without the
+  parent's points leaves that region sparser by exactly the lost points, which is all the damage
+  there is. Why not skip it (treat it as culled): its priority still orders its children in the
+  heap and its row carries their adaptive point size up to its drawn ancestors. It keeps a
+  selection row (neither drawn nor requested, depth -1 like a requested row) for that reason.
 """
 
 from __future__ import annotations
@@ -42,13 +53,14 @@ import numpy as np
 from numba import njit
 
 # node states in Scene.state during one call
-UNSEEN, CULLED, SMALL, OVER, LOAD, DRAW = 0, 1, 2, 3, 4, 5
+UNSEEN, CULLED, SMALL, OVER, LOAD, DRAW, UNAVAILABLE = 0, 1, 2, 3, 4, 5, 6
 EPS_DIST = 1e-12
 
 # counters
 C_VISITED, C_CULLED, C_SMALL, C_OVER, C_SEL, C_DRAW, C_PTS_SEL, C_PTS_DRAW, C_NVIS, C_OVERFLOW, C_NEVICT = range(11)
 C_PTS_FLOOR = 11  # points of the roots in view: what any budget must cover (the budget's floor)
-N_COUNTERS = 12
+C_UNAVAILABLE = 12  # unavailable nodes admitted (passed through to their children)
+N_COUNTERS = 13
 
 
 @njit(cache=True, nogil=True)
@@ -177,6 +189,7 @@ def traverse(
     keep_roots,
     partial,
     resident,
+    unavailable,
     prev,
     resident_idx,
     state,
@@ -217,6 +230,7 @@ def traverse(
     overflow = False
     floor_points = 0
     partial_used = False
+    n_unavailable = 0
     # with keep_roots the roots in view go first, in their priority order (ties: lower index)
     root_key = np.empty(roots.shape[0], np.float64)
     root_ids = np.empty(roots.shape[0], np.int64)
@@ -237,7 +251,7 @@ def traverse(
             continue
         key = p * (1.0 + hyst) if prev[g] else p
         if keep_roots:
-            floor_points += own[g]
+            floor_points += 0 if unavailable[g] and not resident[g] else own[g]
             root_key[n_root] = -key
             root_ids[n_root] = g
             n_root += 1
@@ -254,7 +268,7 @@ def traverse(
             g = heap_i[0]
             nheap = _pop(heap_p, heap_i, nheap)
         c = cloud[g]
-        n_pts = own[g]
+        n_pts = 0 if unavailable[g] and not resident[g] else own[g]
         if prev[g] or (keep_roots and parent[g] < 0):
             admit = points + n_pts <= budget
         else:
@@ -279,37 +293,45 @@ def traverse(
         sel_prio[nsel] = prio[g]
         par = parent[g]
         sel_parent_pos[nsel] = pos[par] if par >= 0 else -1
-        if not resident[g]:
+        if resident[g]:
+            state[g] = DRAW
+            sel_draw[nsel] = True
+            sel_depth[nsel] = depth[g]
+            points_drawn += n_pts
+            # adaptive point size of this node alone: its spacing projected at its distance
+            base = 0.0
+            for e in range(n_eyes):
+                dx = center[g, 0] - ref[c, 0] - eye_rel[c, e, 0]
+                dy = center[g, 1] - ref[c, 1] - eye_rel[c, e, 1]
+                dz = center[g, 2] - ref[c, 2] - eye_rel[c, e, 2]
+                vx = lin[c, e, 0, 0] * dx + lin[c, e, 0, 1] * dy + lin[c, e, 0, 2] * dz
+                vy = lin[c, e, 1, 0] * dx + lin[c, e, 1, 1] * dy + lin[c, e, 1, 2] * dz
+                vz = lin[c, e, 2, 0] * dx + lin[c, e, 2, 1] * dy + lin[c, e, 2, 2] * dz
+                dist = math.sqrt(vx * vx + vy * vy + vz * vz)
+                b = spacing[g] * scale[c, e] * focal[e] / max(dist, EPS_DIST)
+                if b > base:
+                    base = b
+                sel_dist[nsel, 1 + e] = _box_distance(
+                    g, c, eye_rel[c, e, 0], eye_rel[c, e, 1], eye_rel[c, e, 2], e, center, half, ref, lin
+                )
+            sel_base[nsel] = base
+            sel_dist[nsel, 0] = _box_distance(g, c, 0.0, 0.0, 0.0, 0, center, half, ref, lin)
+            nsel += 1
+            if n_pts < own[g]:  # drawn in part: its children are not entered
+                continue
+        elif unavailable[g]:
+            state[g] = UNAVAILABLE
+            sel_draw[nsel] = False
+            sel_depth[nsel] = -1
+            sel_base[nsel] = 0.0
+            nsel += 1
+            n_unavailable += 1
+        else:
             state[g] = LOAD
             sel_draw[nsel] = False
             sel_depth[nsel] = -1
             sel_base[nsel] = 0.0
             nsel += 1
-            continue
-        state[g] = DRAW
-        sel_draw[nsel] = True
-        sel_depth[nsel] = depth[g]
-        points_drawn += n_pts
-        # adaptive point size of this node alone: its spacing projected at its distance
-        base = 0.0
-        for e in range(n_eyes):
-            dx = center[g, 0] - ref[c, 0] - eye_rel[c, e, 0]
-            dy = center[g, 1] - ref[c, 1] - eye_rel[c, e, 1]
-            dz = center[g, 2] - ref[c, 2] - eye_rel[c, e, 2]
-            vx = lin[c, e, 0, 0] * dx + lin[c, e, 0, 1] * dy + lin[c, e, 0, 2] * dz
-            vy = lin[c, e, 1, 0] * dx + lin[c, e, 1, 1] * dy + lin[c, e, 1, 2] * dz
-            vz = lin[c, e, 2, 0] * dx + lin[c, e, 2, 1] * dy + lin[c, e, 2, 2] * dz
-            dist = math.sqrt(vx * vx + vy * vy + vz * vz)
-            b = spacing[g] * scale[c, e] * focal[e] / max(dist, EPS_DIST)
-            if b > base:
-                base = b
-            sel_dist[nsel, 1 + e] = _box_distance(
-                g, c, eye_rel[c, e, 0], eye_rel[c, e, 1], eye_rel[c, e, 2], e, center, half, ref, lin
-            )
-        sel_base[nsel] = base
-        sel_dist[nsel, 0] = _box_distance(g, c, 0.0, 0.0, 0.0, 0, center, half, ref, lin)
-        nsel += 1
-        if n_pts < own[g]:
             continue
         for side in range(2):
             ch = child_lo[g] if side == 0 else child_hi[g]
@@ -359,6 +381,7 @@ def traverse(
     counters[C_OVERFLOW] = 1 if overflow else 0
     counters[C_NEVICT] = n_evict
     counters[C_PTS_FLOOR] = floor_points
+    counters[C_UNAVAILABLE] = n_unavailable
     ndraw = 0
     for k in range(nsel):
         if sel_draw[k]:

@@ -8,8 +8,8 @@ frame. The cache is keyed by the identity of the NodeTables (they are immutable)
 :data:`MAX_SCENES` scenes, and drops any whose tables were garbage collected.
 
 The scene also owns per-node scratch arrays (state, priority, position) that the kernel resets
-after each call, and the resident mask, updated only when the caller passes a new resident
-object. A scene is therefore used by one selection at a time (one LoD loop), not re-entrant.
+after each call, and the resident and unavailable masks, each updated only when the caller passes
+a new object for it. A scene is therefore used by one selection at a time (one LoD loop), not re-entrant.
 """
 
 from __future__ import annotations
@@ -95,6 +95,10 @@ class Scene:
         self.resident_idx = np.empty(0, np.int64)
         self._resident_obj: Any = None
         self._resident_key: tuple = ()
+        self.unavailable = np.zeros(n, np.bool_)  # points that do not read (services.lod.kernel)
+        self.unavailable_idx = np.empty(0, np.int64)
+        self._unavailable_obj: Any = None
+        self._unavailable_key: tuple = ()
         self.capacity = 0
         self.grow(min(n + len(self.roots), 8192))
 
@@ -120,20 +124,32 @@ class Scene:
 
     def set_resident(self, resident: frozenset | Mapping[Hashable, Any], cloud_ids: tuple) -> None:
         """Update the resident mask; a no-op when the same object (and clouds) come again."""
-        key = cloud_ids
-        if resident is self._resident_obj and key == self._resident_key:
+        if resident is self._resident_obj and cloud_ids == self._resident_key:
             return
-        self.resident[self.resident_idx] = False
+        self.resident_idx = self._set_mask(self.resident, self.resident_idx, resident, cloud_ids)
+        self._resident_obj, self._resident_key = resident, cloud_ids
+
+    def set_unavailable(self, unavailable: frozenset | Mapping[Hashable, Any], cloud_ids: tuple) -> None:
+        """Update the unavailable mask (nodes whose points do not read), memoised like the resident one."""
+        if unavailable is self._unavailable_obj and cloud_ids == self._unavailable_key:
+            return
+        self.unavailable_idx = self._set_mask(self.unavailable, self.unavailable_idx, unavailable, cloud_ids)
+        self._unavailable_obj, self._unavailable_key = unavailable, cloud_ids
+
+    def _set_mask(self, mask: np.ndarray, old_idx: np.ndarray, nodes_of, cloud_ids: tuple) -> np.ndarray:
+        """Set ``mask`` to the nodes of ``nodes_of`` (a frozenset of (cloud_id, node) or a mapping
+        cloud_id -> node ids), clearing ``old_idx``; returns the set indices, ascending."""
+        mask[old_idx] = False
         index = {cid: c for c, cid in enumerate(cloud_ids)}
         parts = []
-        if isinstance(resident, Mapping):
-            for cid, nodes in resident.items():
+        if isinstance(nodes_of, Mapping):
+            for cid, nodes in nodes_of.items():
                 c = index.get(cid)
                 if c is not None:
                     parts.append(self._globals(c, np.asarray(nodes, dtype=np.int64).ravel()))
-        elif len(resident):
+        elif len(nodes_of):
             # Vectorised: zip(*) and map() run in C, ~0.15 us a key instead of ~1.3 in a loop.
-            cids, nodes = zip(*resident)
+            cids, nodes = zip(*nodes_of)
             c = np.fromiter(map(index.get, cids, itertools.repeat(-1)), np.int64, len(cids))
             n = np.fromiter(nodes, np.int64, len(nodes))
             size = (self.offsets[1:] - self.offsets[:-1])[np.maximum(c, 0)]
@@ -141,16 +157,14 @@ class Scene:
             parts.append(n[ok] + self.offsets[c[ok]])
         total = sum(len(p) for p in parts)
         if total == 0:
-            self.resident_idx = np.empty(0, np.int64)
-        elif total * 32 < self.n:  # few: sort them (a scan of a 1M-node mask costs ~0.5 ms)
-            self.resident_idx = np.unique(np.concatenate(parts))
-            self.resident[self.resident_idx] = True
-        else:  # many: a scan of the mask beats a sort
-            for p in parts:
-                self.resident[p] = True
-            self.resident_idx = np.flatnonzero(self.resident)
-        self._resident_obj = resident
-        self._resident_key = key
+            return np.empty(0, np.int64)
+        if total * 32 < self.n:  # few: sort them (a scan of a 1M-node mask costs ~0.5 ms)
+            idx = np.unique(np.concatenate(parts))
+            mask[idx] = True
+            return idx
+        for p in parts:  # many: a scan of the mask beats a sort
+            mask[p] = True
+        return np.flatnonzero(mask)
 
     def _globals(self, c: int, nodes: np.ndarray) -> np.ndarray:
         size = self.offsets[c + 1] - self.offsets[c]

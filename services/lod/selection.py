@@ -76,6 +76,7 @@ def _run_kernel(scene: Scene, fp, request: SelectionRequest, counters: np.ndarra
             bool(request.keep_roots),
             bool(request.partial_nodes),
             scene.resident,
+            scene.unavailable,
             scene.prev,
             scene.resident_idx,
             scene.state,
@@ -110,6 +111,7 @@ def select(request: SelectionRequest) -> Selection:
     scene, cold = scene_for(request.clouds)
     fp = frame_params(request.clouds, request.eyes)
     scene.set_resident(request.resident, cloud_ids)
+    scene.set_unavailable(request.unavailable, cloud_ids)
     prev_idx = _previous_globals(request.previous, scene, cloud_ids)
     counters = np.zeros(K.N_COUNTERS, np.int64)
     scene.prev[prev_idx] = True
@@ -132,6 +134,8 @@ def select(request: SelectionRequest) -> Selection:
     )
     d_rows = np.flatnonzero(is_draw)
     l_rows = np.flatnonzero(~is_draw)
+    if len(scene.unavailable_idx):  # passed-through rows are neither drawn nor requested
+        l_rows = l_rows[~scene.unavailable[sel[l_rows]]]
     d_glob = sel[d_rows]
     dist = scene.sel_dist[d_rows]  # (n, 1 + eyes)
     depth = scene.depth[d_glob]
@@ -156,6 +160,7 @@ def select(request: SelectionRequest) -> Selection:
         time_ms=(perf_counter() - t0) * 1e3,
         cold=cold,
         points_floor=int(counters[K.C_PTS_FLOOR]),
+        unavailable_nodes=int(counters[K.C_UNAVAILABLE]),
     )
     return Selection(
         cloud_ids=cloud_ids,

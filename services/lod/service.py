@@ -8,6 +8,11 @@ back, with point sizes and the points to draw of each node) tagged with the pose
 draw-list latency from it); push a load request for the wanted non-resident nodes, in priority
 order, whenever it changes (and every half second, so a restarted loader hears it).
 
+Nodes the loader cannot read (``nodes_unreadable``, relayed by render) are *unavailable*: never
+requested again, and passed through to their children by the selection (a resident node with no
+points, :mod:`services.lod.kernel`), so a damaged file costs its own points, not the subtrees below
+them. Their count is in the heartbeat (``unavailable_nodes``).
+
 The dynamic budget: every ``frame_stats`` of render feeds its ``wall_ms`` (pose -> submit done, the
 frame's work; the vsync wait is not in it) to the :class:`~services.lod.budget.BudgetController`,
 whose budget the next selection uses, with ``saturated`` (anti-windup): the selection that frame
@@ -108,7 +113,10 @@ class Lod(Service):
         self.models = [np.asarray(m, np.float64).reshape(4, 4) for m in self.info.scene.get("models", [])]
         self.models += [np.eye(4)] * (len(self.datasets) - len(self.models))
         self.sub = self.socket(
-            zmq.SUB, connect="render_pub", subscribe=(M.Pose.TYPE, M.Resident.TYPE, M.FrameStats.TYPE), hwm=50
+            zmq.SUB,
+            connect="render_pub",
+            subscribe=(M.Pose.TYPE, M.Resident.TYPE, M.FrameStats.TYPE, M.NodesUnreadable.TYPE),
+            hwm=50,
         )
         self.budget = BudgetController.from_config(self.config)
         self.interaction_sub = self.socket(zmq.SUB, connect="interaction_pub", subscribe=(M.CloudModel.TYPE,))
@@ -117,6 +125,8 @@ class Lod(Service):
         self.resident: dict[int, np.ndarray] = {}  # drawable: resident in any scheme
         self.stale_keys = np.zeros(0, np.uint64)  # resident only in another scheme (sorted)
         self._resident_msg: tuple = (None, None)  # (keys, stale) bytes of the last resident message
+        self.unavailable: dict[int, np.ndarray] = {}  # points that do not read: a new object per change
+        self.unavailable_keys = np.zeros(0, np.uint64)  # the same nodes as sorted node keys
         self.previous = None
         self.floor = 0  # points of the roots in view in the newest selection
         self.recent: OrderedDict[int, tuple[int, int]] = OrderedDict()
@@ -130,6 +140,7 @@ class Lod(Service):
             "wanted": 0,
             "points_drawn": 0,
             "points_selected": 0,
+            "unavailable_nodes": 0,
         }
         self.log.info(
             "selection: services.lod.select; dynamic budget %s, target %.1f fps, budget %d",
@@ -226,6 +237,25 @@ class Lod(Service):
         self.resident = resident_mapping(np.concatenate([keys, stale]))
         self.stale_keys = np.sort(stale)
 
+    def on_nodes_unreadable(self, msg: M.NodesUnreadable) -> None:
+        """Add the loader's unreadable nodes to the unavailable set (a new mapping: the selection
+        memoises its conversion by identity)."""
+        keys = M.node_keys(msg.clouds, msg.nodes) if len(msg.clouds) == len(msg.nodes) else None
+        if keys is None:
+            self.log.warning("skipped a nodes_unreadable with %d clouds for %d nodes", len(msg.clouds), len(msg.nodes))
+            return
+        new = np.setdiff1d(keys, self.unavailable_keys)
+        if not len(new):
+            return
+        self.unavailable_keys = np.union1d(self.unavailable_keys, new)
+        self.unavailable = resident_mapping(self.unavailable_keys)
+        self.stats["unavailable_nodes"] = len(self.unavailable_keys)
+        self.log.info(
+            "%d node(s) do not read (%d in all): not requested again, their children are selected instead",
+            len(new),
+            len(self.unavailable_keys),
+        )
+
     # ---- one selection ------------------------------------------------------------------------------
     def select(self, pose: M.Pose):
         clouds = [CloudView(i, d.nodes, self.models[i]) for i, d in enumerate(self.datasets)]
@@ -237,6 +267,7 @@ class Lod(Service):
             previous=self.previous,
             budget_points=self.budget_points(),
             partial_nodes=True,
+            unavailable=self.unavailable,
         )
         sel = select(req)
         self.previous = sel
@@ -264,6 +295,8 @@ class Lod(Service):
         lc, ln = np.asarray(sel.load_cloud, np.int32), np.asarray(sel.load_node, np.int32)
         if len(self.stale_keys) and len(dn):  # drawn in an old colour scheme: load again, after the holes
             again = np.isin(M.node_keys(dc, dn), self.stale_keys, assume_unique=True)
+            if len(self.unavailable_keys) and again.any():  # an old copy drawn, never a new one
+                again &= ~np.isin(M.node_keys(dc, dn), self.unavailable_keys, assume_unique=True)
             if again.any():
                 lc, ln = np.r_[lc, dc[again]], np.r_[ln, dn[again]]
         key = (self.config["color_scheme"], lc.tobytes(), ln.tobytes())
@@ -302,6 +335,8 @@ class Lod(Service):
                     self.on_frame_stats(msg)
                 elif isinstance(msg, M.Resident):
                     self.on_resident(msg)
+                elif isinstance(msg, M.NodesUnreadable):
+                    self.on_nodes_unreadable(msg)
             now = time.monotonic()
             if not self.warm.is_set():  # answered once the kernels are ready
                 held, newest = newest or held, None

@@ -81,7 +81,10 @@ class SelectionRequest:
     ``resident`` is a frozenset of ``(cloud_id, node)`` pairs, or (faster for big sets) a mapping
     ``cloud_id -> array of node ids``; pass the *same object* while nothing changed, its
     conversion is memoised by identity (so never mutate a mapping or its arrays in place: pass a
-    new one). ``previous`` is last frame's selection (hysteresis).
+    new one). ``unavailable``, in the same forms and memoised the same way, names nodes whose
+    points do not read (the loader's ``nodes_unreadable``): never requested, and passed through
+    to their children as a resident node with no points (:mod:`services.lod.kernel`).
+    ``previous`` is last frame's selection (hysteresis).
     """
 
     clouds: tuple[CloudView, ...]
@@ -97,6 +100,7 @@ class SelectionRequest:
     hysteresis: float = 0.05  # band granted to `previous`'s nodes: budget, min size, priority
     keep_roots: bool = True  # a cloud in view always offers its root (never detail-culled)
     partial_nodes: bool = False  # draw the first node that does not fit in part (the budget's remainder)
+    unavailable: frozenset | Mapping[Hashable, Any] = frozenset()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "clouds", tuple(self.clouds))
@@ -123,6 +127,7 @@ class SelectionRequest:
         previous: Selection | None = None,
         budget_points: int | None = None,
         partial_nodes: bool = False,
+        unavailable=frozenset(),
     ) -> SelectionRequest:
         """Take ``min_node_px`` and the point-size keys from a :mod:`protocol.config` dict; the budget
         is ``budget_points`` when given (the dynamic controller's), else the ``budget`` key."""
@@ -138,6 +143,7 @@ class SelectionRequest:
             point_size_min_px=float(config["point_size_min_px"]),
             point_size_max_px=float(config["point_size_max_px"]),
             partial_nodes=partial_nodes,
+            unavailable=unavailable,
         )
 
 
@@ -168,6 +174,7 @@ class SelectionStats:
     #: points of the roots in view (with ``keep_roots``): the fewest points that draw every cloud
     #: in view, so the least budget worth giving (the dynamic budget's floor for the next frame)
     points_floor: int = 0
+    unavailable_nodes: int = 0  # admitted nodes whose points do not read: passed through to their children
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)

@@ -223,6 +223,8 @@ class Render(Service):
                 self.on_node_ready(env, msg)
             elif isinstance(msg, M.LoaderHello):
                 self.on_loader_hello(env, msg)
+            elif isinstance(msg, M.NodesUnreadable):  # lod's news: relayed as it came (SPEC.md)
+                self.send(self.pub, msg)
         return latency
 
     def upload_nodes(self) -> tuple[int, int]:

@@ -1,9 +1,12 @@
-"""A points file truncated while a run reads it costs its nodes, not the run.
+"""A damaged points file costs its nodes, not the run, and not the nodes below them.
 
 A real run on autzen; half of the bucket file is cut away under it and a colour scheme switch
 makes the loader read every node again. The loader must not die (SIGBUS before its byte ranges
 were checked: eleven restarts and the whole run stopped), must report each bad node once (log
-and `status`), never read it again, and render must keep drawing.
+and `status`), never read it again, and render must keep drawing. And a run whose top file (the
+root) is truncated before it starts: lod, told by the loader, stops asking for the root and
+draws the subtrees below it from the healthy bucket file (before, it asked for the root forever
+and drew nothing).
 """
 
 from __future__ import annotations
@@ -40,6 +43,33 @@ def test_a_file_truncated_during_the_run_is_reported_once_and_the_run_goes_on(tm
             assert log.count(f"cloud {cloud} node {node} does not read") == 1, key
         assert "Bus error" not in log and "SIGBUS" not in log
         assert client.stats(frames=10).points["mean"] > 0  # render keeps drawing
+    finally:
+        stop_run(proc, info)
+        shutil.rmtree(dataset, ignore_errors=True)
+
+
+def test_a_truncated_top_file_costs_the_root_and_lod_draws_the_healthy_subtrees(tmp_path_factory):
+    dataset = Path(build_autzen(tmp_path_factory))
+    top = dataset / "points" / "top.arrow"
+    with open(top, "r+b") as f:
+        f.truncate(top.stat().st_size // 3)
+    base = tmp_path_factory.mktemp("runs")
+    proc, info, client, _ = start_run(str(dataset), base)
+    try:
+        wait_drawn(client, info)  # drawn at all: the root, the only node in top.arrow, is not
+        lod = until(
+            lambda: (s := client.status().services["lod"])["counters"].get("unavailable_nodes") and s, 20, "lod"
+        )
+        asked = client.status().services["loader"]["counters"]
+        time.sleep(3.0)  # lod used to ask for the root twice a second, for ever
+        st = client.status()
+        loader = st.services["loader"]["counters"]
+        assert loader["bad"] == ["0:0"] and lod["counters"]["unavailable_nodes"] == 1
+        assert loader["bad_requested"] == asked["bad_requested"] <= 3  # not named again once lod knew
+        assert all(s["alive"] and s["restarts"] == 0 for s in st.services.values())
+        assert loader["nodes"] >= 2  # nodes of the healthy file read...
+        stats = client.stats(frames=10)
+        assert stats.points["mean"] > 1000  # ...and drawn
     finally:
         stop_run(proc, info)
         shutil.rmtree(dataset, ignore_errors=True)

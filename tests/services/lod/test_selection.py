@@ -448,3 +448,46 @@ def test_partial_nodes_fill_the_budget_to_the_point(terrain, rng):
         )
         assert again.points_selected <= budget
         prev = again
+
+
+def _unavailable_inner_nodes(terrain, sel, k):
+    """``k`` drawn inner nodes of ``sel`` with drawn children: the unreadable nodes of a test."""
+    drawn = set(sel.draw_node.tolist())
+    inner = [n for n in sel.draw_node.tolist() if {int(terrain.child_lo[n]), int(terrain.child_hi[n])} & drawn]
+    return [0] + inner[1 : 1 + k]
+
+
+def test_unavailable_nodes_are_passed_through_to_their_children(terrain):
+    """A node that does not read costs nothing, is never drawn or requested, and the selection
+    goes on below it: the rest is what it would be were the node drawn, point sizes included."""
+    eyes = stereo_eyes(*POSES[0])
+    cv = (CloudView("t", terrain),)
+    res = all_nodes("t", terrain)
+    full = select(SelectionRequest(cv, eyes, BIG, resident=res))
+    bad = _unavailable_inner_nodes(terrain, full, 5)
+    unavailable = {"t": np.array(bad)}
+    rest = {"t": np.setdiff1d(np.arange(len(terrain)), bad)}
+    sel = select(SelectionRequest(cv, eyes, BIG, resident=rest, unavailable=unavailable))
+    assert set(sel.draw_node.tolist()) == set(full.draw_node.tolist()) - set(bad)
+    assert not set(bad) & set(sel.load_node.tolist()) and len(sel.load_node) == 0
+    assert sel.stats.unavailable_nodes == len(bad)
+    assert sel.points_drawn == sel.points_selected == full.points_drawn - int(terrain.own_count[bad].sum())
+    size_of = dict(zip(full.draw_node.tolist(), full.draw_point_size_px.tolist()))
+    assert all(size_of[n] == s for n, s in zip(sel.draw_node.tolist(), sel.draw_point_size_px.tolist()))
+    budget = full.points_drawn // 3  # under a budget: it still holds, and nothing unavailable is charged
+    tight = select(SelectionRequest(cv, eyes, budget, resident=rest, unavailable=unavailable, partial_nodes=True))
+    assert tight.points_selected == tight.points_drawn == budget
+    assert not set(bad) & set(tight.draw_node.tolist()) | set(tight.load_node.tolist())
+
+
+def test_an_unavailable_root_lets_its_children_be_requested_and_a_resident_copy_is_still_drawn(terrain):
+    eyes = stereo_eyes(*POSES[0])
+    cv = (CloudView("t", terrain),)
+    blocked = select(SelectionRequest(cv, eyes, 3_000_000))
+    assert blocked.load_node.tolist() == [0]  # without: the root is wanted, nothing below it ever
+    sel = select(SelectionRequest(cv, eyes, 3_000_000, unavailable=frozenset({("t", 0)})))
+    kids = {int(terrain.child_lo[0]), int(terrain.child_hi[0])}
+    assert set(sel.load_node.tolist()) == kids and len(sel.draw_node) == 0 and sel.points_selected > 0
+    assert sel.stats.points_floor == 0  # an unreadable root is no floor
+    copy = select(SelectionRequest(cv, eyes, 3_000_000, resident=frozenset({("t", 0)}), unavailable={"t": [0]}))
+    assert copy.draw_node.tolist() == [0] and set(copy.load_node.tolist()) == kids  # the old copy on the GPU

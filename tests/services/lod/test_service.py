@@ -354,3 +354,31 @@ def test_malformed_messages_are_skipped_and_lod_keeps_answering(lod, dataset):
     assert all(b >= 20_000 for b in budgets)
     hb = lod.counters()
     assert hb["frame_ms"] == 20.0 and hb["budget"] >= 20_000 and hb["frame_ms_avg"] == hb["frame_ms_avg"]
+
+
+def test_unreadable_nodes_are_not_requested_again_and_their_children_are(lod, dataset):
+    """The loader's nodes_unreadable (render relays it on render_pub): lod stops asking for the
+    root, asks for its children instead, draws them once resident, and counts it in status."""
+    lod.set_config(dynamic_budget=False, budget=60_000)
+    lod.step(lod.pose, None, timeout=30)
+    assert lod.last_load_request().nodes.tolist() == [0]  # the root first, and nothing below it
+    lod.send(lod.render_pub, M.NodesUnreadable(np.array([0], np.int32), np.array([0], np.int32)))
+    with open_dataset(dataset) as ds:
+        kids = {int(ds.nodes.child_lo[0]), int(ds.nodes.child_hi[0])}
+    deadline = time.monotonic() + 10
+    while True:
+        lod.step(lod.pose, None)
+        req = lod.last_load_request()
+        if 0 not in req.nodes.tolist():
+            break
+        assert time.monotonic() < deadline, "lod kept asking for the unreadable root"
+    assert set(req.nodes.tolist()) == kids
+    lod.send(
+        lod.render_pub,
+        M.Resident(lod.frame, M.node_keys(np.zeros(len(kids)), sorted(kids)), "rgb", np.zeros(0, np.uint64)),
+    )
+    while not kids <= set((dl := lod.step(lod.pose, None)).nodes.tolist()):
+        assert time.monotonic() < deadline, "the children were not drawn"
+    assert 0 not in dl.nodes.tolist() and 0 not in lod.last_load_request().nodes.tolist()
+    lod.step(lod.pose, None)
+    assert lod.heartbeat.counters["unavailable_nodes"] == 1
