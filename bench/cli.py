@@ -18,7 +18,7 @@ BENCHMARKS = {
     "stability": "numerical stability: image and measure error against offset (0-1e8 m), reverse-Z depth ordering",
     "desktop": "frame times of the desktop view in a real window (Xvfb) at 1280x800, and its README screenshots",
     "requires": "only what a scene requires: bytes read per node per colour scheme, g-buffer targets per pass combination, shader variants and the frame cost of a disabled technique",
-    "fuzz": "mutated LAS/LAZ, PLY, XYZ/CSV inputs and damaged datasets against build, info --check and the loader",
+    "fuzz": "mutated LAS/LAZ, PLY, XYZ/CSV, E57 inputs and damaged datasets against build, info --check and the loader",
     "soak": "a run under random SIGKILL/SIGSTOP of each service and three API clients' valid and malformed requests: restarts, render stalls, segments left, unanswered requests, RSS",
 }
 

@@ -13,6 +13,11 @@ Why mutate real files: a file written by laspy/plyfile passes every check, so ea
 check at a time. The test suite runs the same targets bounded and derandomized
 (tests/bench/test_fuzz.py); this benchmark runs them for minutes and reports what it found.
 
+E57 runs in a child process (:mod:`bench.isolated`): pye57 is C++, so a malformed file could end
+the interpreter with a signal, which is a ``crash`` defect there, not the end of the fuzzer; its
+mutations keep the page checksums good (:mod:`bench.e57_mutations`) so they reach past libE57's
+checksum test.
+
 Known elsewhere: LAS headers with a non-positive or non-finite scale, or header point counts
 that disagree with the file, are issue 12's (fixed on its own branch); a defect on such a header
 is counted as ``known`` here, not reported.
@@ -531,6 +536,105 @@ def _dataset_target() -> Target:
     return Target("dataset", seed, lambda _s: st.lists(dataset_ops(), min_size=1, max_size=3), check)
 
 
+def write_e57_seed(path: Path) -> bytes:
+    """A small real E57 (pye57): two scans, one with intensity and colour, one posed."""
+    import pye57
+
+    xyz = _xyz(800, 2) / 1000.0
+    e = pye57.E57(str(path), mode="w")
+    try:
+        first = {"cartesianX": xyz[:500, 0], "cartesianY": xyz[:500, 1], "cartesianZ": xyz[:500, 2]}
+        first["intensity"] = np.linspace(0.0, 1.0, 500, dtype=np.float32)
+        rgb = (np.arange(1500) % 256).astype(np.uint8).reshape(500, 3)
+        first.update(colorRed=rgb[:, 0].copy(), colorGreen=rgb[:, 1].copy(), colorBlue=rgb[:, 2].copy())
+        e.write_scan_raw(first)
+        second = {"cartesianX": xyz[500:, 0], "cartesianY": xyz[500:, 1], "cartesianZ": xyz[500:, 2]}
+        e.write_scan_raw(
+            second, rotation=np.array([0.9238795, 0.0, 0.0, 0.3826834]), translation=np.array([5.0, 5.0, 0.0])
+        )
+    finally:
+        e.close()
+    return path.read_bytes()
+
+
+def check_build_file(inp: str, work: str) -> str:
+    """:func:`check_build` with plain strings (what :mod:`bench.isolated` passes to its child)."""
+    return check_build(Path(inp), Path(work))
+
+
+_child = None
+
+
+def isolated_child():
+    """The reusable child process the E57 cases run in (started on first use)."""
+    global _child
+    if _child is None:
+        from bench.isolated import Child
+
+        _child = Child()
+    return _child
+
+
+def _e57_target() -> Target:
+    """E57 through a child process (pye57 is C++: a crash there must not end the fuzzer), with
+    structure-aware mutations (bench/e57_mutations.py): most keep the page checksums good, so the
+    damage reaches the header checks, the XML parser and the point reader."""
+    from bench import e57_mutations as E
+
+    u32 = st.one_of(st.sampled_from([0, 1, 2, 3, 2**31, 2**32 - 1]), st.integers(0, 2**32 - 1))
+
+    def u64(near: int):
+        marks = [0, 1, 47, 48, 1020, 1023, 1024, 1025, 2**31 - 1, 2**32, 2**63 - 1, 2**64 - 1]
+        marks += [max(0, near + d) for d in (-1024, -1021, -1, 1, 4, 1024)]
+        return st.one_of(st.sampled_from(marks), st.integers(0, 2**64 - 1))
+
+    def cases(data: bytes) -> st.SearchStrategy:
+        h = E.header(data)
+        header_op = st.one_of(
+            *(
+                st.tuples(st.just("header"), st.tuples(st.just(k), u32 if k in ("major", "minor") else u64(h[k])))
+                for k in sorted(E.HEADER_FIELDS)
+            )
+        )
+        xml_op = st.one_of(
+            st.tuples(st.just("value"), st.integers(0, 10**4), st.sampled_from(E.XML_VALUES)),
+            st.tuples(st.just("type"), st.integers(0, 10**4), st.sampled_from(E.XML_TYPES)),
+            st.tuples(st.just("drop"), st.integers(0, 10**4), st.just("")),
+        )
+        op = st.one_of(
+            header_op,
+            st.tuples(st.just("xml"), xml_op),
+            st.tuples(st.just("xml"), xml_op),  # twice as likely: the XML drives the reader
+            st.tuples(st.just("xml-bytes"), st.lists(BYTE_OPS, min_size=1, max_size=2)),
+            st.tuples(st.just("binary"), st.lists(BYTE_OPS, min_size=1, max_size=3)),
+            st.tuples(
+                st.just("section"),
+                st.tuples(
+                    st.integers(0, 1),
+                    st.sampled_from(sorted(E.SECTION_FIELDS)),
+                    st.one_of(
+                        st.sampled_from([0, 1, 2, 3, 5, 6, 255, 1020, 1024, 65535, 2**63, 2**64 - 1]),
+                        st.integers(0, 2**64 - 1),
+                    ),
+                ),
+            ),
+            st.tuples(
+                st.just("section"),
+                st.tuples(st.integers(0, 1), st.sampled_from(sorted(E.SECTION_FIELDS)), st.integers(0, 300)),
+            ),
+            st.tuples(st.just("raw"), st.lists(BYTE_OPS, min_size=1, max_size=2)),
+        )
+        return st.lists(op, min_size=1, max_size=3)
+
+    def check(data: bytes, ops, work: Path) -> str:
+        (work / "in.e57").write_bytes(E.mutate(data, ops, apply_bytes))
+        return isolated_child().call(
+            "bench.fuzz", "check_build_file", (str(work / "in.e57"), str(work)), timeout_s=2 * CASE_SECONDS + 20
+        )
+
+    return Target("e57", lambda d: write_e57_seed(d / "in.e57"), cases, check)
+
+
 TARGETS = {
     t.name: t
     for t in (
@@ -541,6 +645,7 @@ TARGETS = {
         _ply_target("ply-ascii", text=True),
         _text_target(),
         _dataset_target(),
+        _e57_target(),
     )
 }
 

@@ -12,7 +12,7 @@ import pytest
 
 from bench import fuzz
 
-EXAMPLES = {"las": 100, "las14": 60, "laz": 50, "ply": 80, "ply-ascii": 60, "text": 120, "dataset": 120}
+EXAMPLES = {"las": 100, "las14": 60, "laz": 50, "ply": 80, "ply-ascii": 60, "text": 120, "dataset": 120, "e57": 30}
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +59,40 @@ def test_a_refusal_in_one_sentence_passes_the_harness(tmp_path):
     fuzz.one_sentence(err, tmp_path.name, "pcvr info")
     with pytest.raises(fuzz.Defect, match="does not name"):
         fuzz.one_sentence(err, "elsewhere.las", "pcvr info")
+
+
+def test_the_child_process_turns_a_crash_and_a_hang_into_defects_and_starts_again():
+    """E57 cases run in bench.isolated's child: pye57 is C++, and a signal there must end only
+    the child, recorded as a defect naming it; a case that never returns is killed."""
+    from bench.isolated import Child
+
+    child = Child(warm=False)
+    try:
+        with pytest.raises(fuzz.Defect, match="SIGABRT") as crash:
+            child.call("os", "abort", (), timeout_s=30)
+        assert crash.value.kind == "crash"
+        with pytest.raises(fuzz.Defect, match="did not return within 0.5 s") as hang:
+            child.call("time", "sleep", (60,), timeout_s=0.5)
+        assert hang.value.kind == "hang"
+        assert child.call("os.path", "basename", ("/x/in.e57",), timeout_s=30) == "in.e57"
+        assert child.started == 3  # a fresh child after each
+    finally:
+        child.close()
+
+
+def test_an_e57_mutation_keeps_its_pages_checksums_good_unless_it_is_raw(seeds):
+    from bench import e57_mutations as E
+
+    data = seeds["e57"]
+    assert all(
+        E.crc32c(data[i : i + E.PAYLOAD]) == int.from_bytes(data[i + E.PAYLOAD : i + E.PAGE], "big")
+        for i in range(0, len(data), E.PAGE)
+    )  # the seed's own, as libE57 wrote them
+    for ops in ([("xml", ("value", 7, "-1"))], [("section", (1, "packet_streams", 0))], [("header", ("minor", 9))]):
+        m = E.mutate(data, ops, fuzz.apply_bytes)
+        assert m != data and E.paged(E.logical(m)) == m and len(m) == E.header(m)["file_length"]
+    raw = E.mutate(data, [("raw", [("flip", 2000, 3)])], fuzz.apply_bytes)
+    assert E.paged(E.logical(raw)) != raw
 
 
 @pytest.mark.parametrize("case", ["header", "body"])

@@ -8,10 +8,15 @@ scans are both read. Points flagged invalid (``*InvalidState`` != 0: no return i
 of a gridded scan) are not measurements: they are always dropped, even in strict mode, and
 counted in ``dropped_invalid``; NaN/inf coordinates of valid points follow the usual rules. Intensity is rescaled from the file's declared
 limits to 0..65535; 8-bit colour stays 0..255 (``rgb_bits`` 8).
+
+The 48-byte physical header is checked here before libE57 opens the file (:func:`check_header`):
+libE57 refuses a bad one too, but in words that do not say which field is wrong (a wrong version
+read as "it may be truncated"), and a header is most of what damage to a file's start does.
 """
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterator
 
 import numpy as np
@@ -22,6 +27,38 @@ from .float_source import FloatSource
 CARTESIAN = ("cartesianX", "cartesianY", "cartesianZ")
 SPHERICAL = ("sphericalRange", "sphericalAzimuth", "sphericalElevation")
 COLOURS = {"colorRed": "red", "colorGreen": "green", "colorBlue": "blue"}
+HEADER_FORMAT = "<8sIIQQQQ"  # signature, major, minor, file length, XML offset, XML length, page size
+HEADER_BYTES = struct.calcsize(HEADER_FORMAT)  # 48
+PAGE, PAYLOAD = 1024, 1020  # an E57 page: 1020 bytes of payload and a 4-byte CRC-32C
+
+
+def check_header(path: str, head: bytes, size: int) -> None:
+    """SourceError naming what is wrong with the E57 header ``head`` (a file of ``size`` bytes):
+    the signature, version 1.0, 1024-byte pages, the length it gives, the XML section inside it."""
+    if head[:8] != b"ASTM-E57":
+        raise SourceError(f"{path}: not an E57 file (it does not start with 'ASTM-E57').")
+    if len(head) < HEADER_BYTES:
+        raise SourceError(f"{path}: {size} bytes, shorter than the {HEADER_BYTES}-byte E57 header (truncated).")
+    _, major, minor, length, xml_offset, xml_length, page = struct.unpack(HEADER_FORMAT, head[:HEADER_BYTES])
+    if (major, minor) != (1, 0):
+        raise SourceError(f"{path}: E57 version {major}.{minor}; pcvr reads E57 1.0 (ASTM E2807).")
+    if page != PAGE:
+        raise SourceError(f"{path}: its E57 header gives a page size of {page} bytes; E57 pages are {PAGE}.")
+    if length != size:
+        how = "truncated" if size < length else "it has bytes beyond its end"
+        raise SourceError(f"{path}: its E57 header gives a length of {length} bytes, the file has {size} ({how}).")
+    in_page = xml_offset % PAGE
+    # the XML's last byte, in physical bytes: the checksums of the pages it crosses count too
+    end = (
+        (xml_offset // PAGE) * PAGE
+        + ((in_page + xml_length - 1) // PAYLOAD) * PAGE
+        + (in_page + xml_length - 1) % PAYLOAD
+    )
+    if xml_offset < HEADER_BYTES or in_page >= PAYLOAD or xml_length == 0 or end >= size:
+        raise SourceError(
+            f"{path}: its E57 header puts the XML section at bytes {xml_offset}..+{xml_length}, "
+            f"outside the file's {size} bytes of pages."
+        )
 
 
 class E57Source(FloatSource):
@@ -33,15 +70,14 @@ class E57Source(FloatSource):
         p = require_file(path)
         self.path = str(p)
         with open(p, "rb") as fh:
-            if fh.read(8) != b"ASTM-E57":
-                raise SourceError(f"{self.path}: not an E57 file (it does not start with 'ASTM-E57').")
+            check_header(self.path, fh.read(HEADER_BYTES), p.stat().st_size)
         try:
             self._e57 = pye57.E57(self.path)
             self._scans = [self._describe(i) for i in range(self._e57.scan_count)]
         except SourceError:
             raise
         except Exception as exc:  # libE57 raises its own exception types for damaged files
-            raise SourceError(f"{self.path}: not a readable E57 file, it may be truncated ({_why(exc)}).") from None
+            raise SourceError(f"{self.path}: not a readable E57 file ({_why(exc)}).") from None
         total = sum(s["count"] for s in self._scans)
         if total == 0:
             raise SourceError(f"{self.path}: contains no points (it has {len(self._scans)} scans, all empty).")

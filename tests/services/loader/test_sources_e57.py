@@ -101,11 +101,38 @@ def test_truncated_and_fake_e57_are_one_sentence(tmp_path):
     write_e57(tmp_path / "s.e57", _scans())
     data = (tmp_path / "s.e57").read_bytes()
     (tmp_path / "cut.e57").write_bytes(data[: len(data) // 2])
-    with pytest.raises(SourceError, match=r"cut\.e57: not a readable E57 file, it may be truncated \(.+\)\.$"):
+    with pytest.raises(
+        SourceError, match=r"cut\.e57: its E57 header gives a length of \d+ bytes, the file has \d+ \(truncated\)\.$"
+    ):
         open_source(str(tmp_path / "cut.e57"))
     (tmp_path / "fake.e57").write_bytes(b"not an e57 file at all" * 10)
     with pytest.raises(SourceError, match=r"fake\.e57: not an E57 file \(it does not start with 'ASTM-E57'\)\.$"):
         open_source(str(tmp_path / "fake.e57"))
+
+
+@pytest.mark.parametrize(
+    "field,value,says",
+    [
+        (8, 2, r"E57 version 2\.0; pcvr reads E57 1\.0"),
+        (40, 4096, r"its E57 header gives a page size of 4096 bytes; E57 pages are 1024"),
+        (24, 10**9, r"its E57 header puts the XML section at bytes 1000000000\.\.\+\d+, outside the file's \d+ bytes"),
+        (32, 10**6, r"its E57 header puts the XML section at bytes \d+\.\.\+1000000, outside"),
+    ],
+)
+def test_a_damaged_e57_header_is_named_before_libe57_reads_the_file(tmp_path, field, value, says):
+    """The 48-byte header is checked first: its fields named (libE57 says "incompatible file
+    version" or "bad file length" for all of these, if it says which at all)."""
+    import struct
+
+    write_e57(tmp_path / "s.e57", _scans())
+    data = bytearray((tmp_path / "s.e57").read_bytes())
+    struct.pack_into("<I" if field < 16 else "<Q", data, field, value)
+    (tmp_path / "bad.e57").write_bytes(bytes(data))
+    with pytest.raises(SourceError, match=rf"^{tmp_path / 'bad.e57'}: {says}"):
+        open_source(str(tmp_path / "bad.e57"))
+    (tmp_path / "bad.e57").write_bytes(bytes(data[:40]))
+    with pytest.raises(SourceError, match=r"bad\.e57: 40 bytes, shorter than the 48-byte E57 header \(truncated\)\.$"):
+        open_source(str(tmp_path / "bad.e57"))
 
 
 def test_build_a_dataset_from_e57(tmp_path):

@@ -113,7 +113,10 @@ CASES = {
         r"nan\.csv: contains no points with finite coordinates\.",
     ),
     "csv binary": (lambda d: (d / "bin.xyz").write_bytes(b"\0\1\2" * 100) and d / "bin.xyz", r"bin\.xyz: is binary"),
-    "e57 truncated": (_e57_truncated, r"x\.e57: not a readable E57 file, it may be truncated"),
+    "e57 truncated": (
+        _e57_truncated,
+        r"x\.e57: its E57 header gives a length of \d+ bytes, the file has \d+ \(truncated\)",
+    ),
 }
 
 
