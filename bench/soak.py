@@ -11,6 +11,14 @@ frames within a few seconds of a fault of another service (in median frame inter
 frame numbers, whichever is larger: 1 is no stall), shared-memory segments left once the run has
 stopped, requests unanswered (no reply within the client's timeout; an error reply is an answer),
 and launcher and render RSS at the start and the end.
+
+The stall attributed to the fault (:func:`fault_stalls`): on a loaded machine render misses frames
+without any fault, so each fault window's longest gap is set against fault-free windows of *as
+many frames* (every run of that many consecutive gaps outside every fault window): the fault's
+excess is its longest gap minus their median longest gap, and its lost frames (the frames its
+gaps skipped) minus theirs. What noise alone gives, the excess of a fault-free window, is about 0;
+the ≤ 2 frames goal is judged on the worst excess, and on how many fault windows lie beyond the
+fault-free windows' 95th percentile (5 % of them would by chance).
 """
 
 from __future__ import annotations
@@ -150,6 +158,67 @@ def _all_ready(client, timeout: float) -> dict:
         if time.monotonic() > deadline:
             raise RuntimeError(f"services not ready again within {timeout:.0f} s: {services}")
         time.sleep(0.1)
+
+
+def _gap_frames(t: np.ndarray, n: np.ndarray, median: float) -> np.ndarray:
+    """Each gap between consecutive frames in frames: median intervals or missing frame numbers,
+    whichever is larger (1: no frame missed)."""
+    steps = np.diff(n).astype(np.float64)
+    return np.maximum(np.diff(t) / median, np.where(steps > 0, steps, 0.0))
+
+
+def fault_stalls(frames: list[tuple[float, int]], faults: list[Fault]) -> dict:
+    """Per fault window of a service other than render (as in :func:`stall_figures`), its longest
+    gap and lost frames against the fault-free windows of as many gaps (module doc)."""
+    empty = {"per_fault": [], "excess_stall_frames": None, "median_excess_frames": None}
+    empty.update(excess_lost_frames=None, beyond_quiet_p95=0, quiet_gaps=0, quiet_p50_frames=None)
+    if len(frames) < 3:
+        return empty
+    t = np.array([a for a, _ in frames])
+    n = np.array([f for _, f in frames])
+    median = float(np.median(np.diff(t)))
+    size = _gap_frames(t, n, median)
+    disturbed = np.zeros(len(size), bool)
+    for f in faults:
+        disturbed |= (t[1:] >= f.t) & (t[:-1] <= f.t + f.held_s + STALL_WINDOW_S)
+    quiet = size[~disturbed]
+    render_t = [f.t for f in faults if f.service == "render"]
+    rows = []
+    for f in faults:
+        end = f.t + f.held_s + STALL_WINDOW_S
+        if f.service == "render" or any(f.t - STALL_WINDOW_S - 3 <= r <= end for r in render_t):
+            continue
+        mine = size[(t[1:] >= f.t) & (t[:-1] <= end)]
+        m = len(mine)
+        if m == 0 or len(quiet) < m:
+            continue
+        runs = np.lib.stride_tricks.sliding_window_view(quiet, m)
+        longest_q = runs.max(axis=1)
+        lost_q = (runs - 1.0).sum(axis=1)
+        p50, p95 = float(np.median(longest_q)), float(np.percentile(longest_q, 95))
+        rows.append(
+            {
+                "fault": f"{f.kind} {f.service}",
+                "gaps": m,
+                "longest": round(float(mine.max()), 1),
+                "quiet_p50": round(p50, 1),
+                "quiet_p95": round(p95, 1),
+                "excess": round(float(mine.max()) - p50, 1),
+                "lost_excess": round(float((mine - 1.0).sum() - np.median(lost_q)), 1),
+            }
+        )
+    if not rows:
+        return {**empty, "quiet_gaps": int(len(quiet))}
+    excess = [r["excess"] for r in rows]
+    return {
+        "per_fault": rows,
+        "excess_stall_frames": max(excess),
+        "median_excess_frames": round(float(np.median(excess)), 1),
+        "excess_lost_frames": max(r["lost_excess"] for r in rows),
+        "beyond_quiet_p95": sum(r["longest"] > r["quiet_p95"] for r in rows),
+        "quiet_gaps": int(len(quiet)),
+        "quiet_p50_frames": round(float(np.median([r["quiet_p50"] for r in rows])), 1),
+    }
 
 
 def stall_figures(frames: list[tuple[float, int]], faults: list[Fault]) -> dict:
@@ -304,6 +373,7 @@ def soak(plan: SoakPlan) -> dict:
     }
     report["frames"] = len(probe.frames)
     report["stall"] = stall_figures(probe.frames, faults)
+    report["fault_stall"] = fault_stalls(probe.frames, faults)
     sent, errors = Counter(), Counter()
     for t in loads:
         sent.update(t.sent)
@@ -336,6 +406,17 @@ def print_report(r: dict) -> None:
         f"(median frame {st['median_frame_ms'] or 0:.1f} ms, {st['windows']} fault windows, worst: {st['worst_fault']}); "
         f"baseline, far from every fault: {st['quiet_longest_gap_frames']} frames"
     )
+    fs = r["fault_stall"]
+    if fs["per_fault"]:
+        print(
+            f"stall the faults caused (a fault window's longest gap minus the median longest gap of fault-free "
+            f"windows of as many frames, typically {fs['quiet_p50_frames']}): worst {fs['excess_stall_frames']} "
+            f"frames, median {fs['median_excess_frames']}; frames lost beyond noise, worst window: "
+            f"{fs['excess_lost_frames']}; fault windows beyond the fault-free 95th percentile: "
+            f"{fs['beyond_quiet_p95']} of {len(fs['per_fault'])} (chance: 5 %)"
+        )
+    else:
+        print(f"stall the faults caused: no fault window to compare ({fs['quiet_gaps']} fault-free gaps)")
     print(f"shared-memory segments left: {len(r['segments_left'])}; launcher exit {r['launcher_exit']}")
     print(f"requests: {sum(r['requests']['sent'].values())} sent, unanswered {len(r['unanswered'])}")
     for u in r["unanswered"][:5]:

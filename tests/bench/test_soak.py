@@ -3,7 +3,7 @@ report is filled in, the fault is counted and restarted, and the stopped run lea
 
 from __future__ import annotations
 
-from bench.soak import SERVICES, SoakPlan, print_report, soak
+from bench.soak import SERVICES, Fault, SoakPlan, fault_stalls, print_report, soak
 
 
 def test_a_short_soak_with_one_kill_fills_every_figure(tmp_path, monkeypatch, capsys):
@@ -18,6 +18,7 @@ def test_a_short_soak_with_one_kill_fills_every_figure(tmp_path, monkeypatch, ca
     sent = report["requests"]["sent"]
     assert set(sent) <= {"status", "stats_past", "config_set", "measure_list", "malformed"} and sum(sent.values()) > 10
     assert report["requests"]["error_replies"].get("malformed", 0) == sent.get("malformed", 0)
+    assert report["fault_stall"]["quiet_gaps"] > 0
     stall = report["stall"]
     assert stall["windows"] == 1 and stall["worst_fault"] in (None, "kill lod")
     assert stall["longest_stall_frames"] >= 1.0 and stall["median_frame_ms"] > 0
@@ -29,3 +30,39 @@ def test_a_short_soak_with_one_kill_fills_every_figure(tmp_path, monkeypatch, ca
     print_report(report)
     out = capsys.readouterr().out
     assert "shared-memory segments left: 0" in out and "unanswered 0" in out
+
+
+def _frames(seconds: float, dt: float, noise_every_s: float, stalls: dict[float, int]):
+    """A render at ``dt`` that, from noise alone, takes 4 intervals for one frame every
+    ``noise_every_s``, and ``stalls[t]`` intervals for the first frame after each time ``t``."""
+    out, t, frame, next_noise, pending = [], 0.0, 0, noise_every_s, sorted(stalls.items())
+    while t < seconds:
+        step = dt
+        if t >= next_noise:
+            step, next_noise = 4 * dt, next_noise + noise_every_s
+        if pending and t >= pending[0][0]:
+            step = pending.pop(0)[1] * dt
+        t += step
+        frame += 1
+        out.append((t, frame))
+    return out
+
+
+def test_the_stall_a_fault_caused_is_what_it_adds_to_the_machines_noise():
+    """Noise alone (a 4-interval frame every 3 s, as a loaded machine gives) is no excess; a
+    fault followed by a 7-interval frame has an excess of 3 over fault-free windows of as many
+    frames, and its window lies beyond their 95th percentile; the raw longest gap is 7 either way."""
+    caused = {30.0 + 40 * k: 7 for k in range(4)}
+    frames = _frames(400.0, 0.0444, 3.0, caused)
+    faults = [Fault(t, "lod", "kill", 1) for t in caused] + [
+        Fault(50.0 + 40 * k, "loader", "kill", 2) for k in range(4)
+    ]
+    got = fault_stalls(frames, sorted(faults, key=lambda f: f.t))
+    rows = {r["fault"]: [] for r in got["per_fault"]}
+    for r in got["per_fault"]:
+        rows[r["fault"]].append(r)
+    assert len(rows["kill lod"]) == len(rows["kill loader"]) == 4
+    assert all(r["longest"] == 7.0 and r["quiet_p50"] == 4.0 and r["excess"] == 3.0 for r in rows["kill lod"])
+    assert all(r["excess"] <= 0.0 and r["lost_excess"] <= 0.0 for r in rows["kill loader"])
+    assert got["excess_stall_frames"] == 3.0 and got["beyond_quiet_p95"] == 4
+    assert all(3.0 <= r["lost_excess"] <= 6.0 for r in rows["kill lod"])  # 6 skipped, give or take a noise frame
