@@ -90,7 +90,8 @@ def _stub_loader():
     ld = object.__new__(Loader)
     ld.queue, ld.first_seen, ld.log = deque(), {}, logging.getLogger("test-loader")
     ld.queue_scheme, ld.request_ts = "rgb", 0.0
-    ld.stats = {"dropped": 0, "requests": 0}
+    ld.stats = {"dropped": 0, "requests": 0, "bad_requested": 0}
+    ld.bad, ld.told = {}, {}
     return ld
 
 
@@ -115,6 +116,24 @@ def test_dropped_counts_only_queued_nodes_the_new_request_no_longer_wants():
     assert ld.stats["dropped"] == 2 and list(ld.queue) == [(0, 3), (0, 5)]
     _request(ld, [3, 5], scheme="bogus")  # refused: the queue stays
     assert list(ld.queue) == [(0, 3), (0, 5)] and ld.stats["requests"] == 5
+
+
+def test_a_request_naming_a_bad_node_tells_lod_once_a_second():
+    """lod learns a bad node (nodes_unreadable) from the first request that still names it, and
+    again only after TELL_AGAIN_S (a restarted lod, a relay lost while render restarted)."""
+    from services.loader import service
+
+    ld, told = _stub_loader(), []
+    ld.out, ld.send = None, lambda sock, msg: told.append(msg)
+    ld.bad = {(0, 2): "points/b0000.arrow is truncated", (0, 7): "points/b0000.arrow is truncated"}
+    _request(ld, [1, 2, 3])
+    _request(ld, [2, 3, 7])
+    _request(ld, [3])
+    assert [(m.clouds.tolist(), m.nodes.tolist()) for m in told] == [([0], [2]), ([0], [7])]
+    assert ld.stats["bad_requested"] == 2 and ld.stats["requests"] == 3
+    ld.told = {k: t - service.TELL_AGAIN_S for k, t in ld.told.items()}  # a second later
+    _request(ld, [7, 2])
+    assert told[-1].nodes.tolist() == [7, 2] and ld.stats["bad_requested"] == 3
 
 
 @pytest.mark.parametrize("scheme", sorted(SCHEME_COLUMNS))
