@@ -122,6 +122,7 @@ class E57Source(FloatSource):
         if colour:
             colour_max = max(_limits(h, proto, c, ("colorLimits", f"{c}Minimum", f"{c}Maximum"))[1] for c in COLOURS)
         invalid = "cartesianInvalidState" if coords == CARTESIAN else "sphericalInvalidState"
+        rotation, translation = self._pose(h, i)
         return {
             "header": h,
             "count": int(h.point_count),
@@ -130,9 +131,48 @@ class E57Source(FloatSource):
             "colour": colour,
             "colour_max": colour_max or 255.0,
             "invalid": invalid if invalid in fields else None,
-            "rotation": h.rotation_matrix if h.has_pose() else None,
-            "translation": h.translation if h.has_pose() else None,
+            "rotation": rotation,
+            "translation": translation,
         }
+
+    def _pose(self, h, i: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Scan ``i``'s rotation matrix and translation, read by name: pye57's ``translation`` and
+        ``rotation_matrix`` take the children in file order, so a pose missing ``y`` or listing
+        ``z`` first was read as two values or the wrong axes. A part that is absent is the
+        identity; one missing a component, non-finite, or a zero quaternion is one sentence."""
+        if not h.has_pose():
+            return None, None
+        pose = h.node["pose"]
+        parts = {}
+        for name, keys in (("rotation", "wxyz"), ("translation", "xyz")):
+            try:
+                part = pose[name]
+            except Exception:
+                continue
+            values = []
+            for k in keys:
+                try:
+                    values.append(float(part[k].value()))
+                except Exception:
+                    raise SourceError(
+                        f"{self.path}: scan {i}'s pose {name} has no number {k} (it needs {', '.join(keys)})."
+                    ) from None
+            if not np.isfinite(values).all():
+                raise SourceError(f"{self.path}: scan {i}'s pose {name} is not finite ({values}).")
+            parts[name] = np.array(values)
+        q = parts.get("rotation", np.array([1.0, 0.0, 0.0, 0.0]))
+        norm = float(np.sqrt((q * q).sum()))
+        if norm == 0.0:
+            raise SourceError(f"{self.path}: scan {i}'s pose rotation is the zero quaternion (no rotation).")
+        w, x, y, z = q / norm
+        r = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        return r, parts.get("translation", np.zeros(3))
 
     def _blocks(self, n: int) -> Iterator[dict[str, np.ndarray]]:
         from pye57 import libe57

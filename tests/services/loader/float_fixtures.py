@@ -86,9 +86,10 @@ def world(source, raw: np.ndarray) -> np.ndarray:
     return xyz * np.asarray(source.info.scale) + np.asarray(source.info.offset)
 
 
-def write_e57_spherical(path, rae: np.ndarray, translation=(0.0, 0.0, 0.0)) -> None:
+def write_e57_spherical(path, rae: np.ndarray, translation=(0.0, 0.0, 0.0), translation_keys="xyz") -> None:
     """One scan in spherical coordinates (range, azimuth, elevation), written through libE57
-    directly: pye57's writer only writes cartesian scans."""
+    directly: pye57's writer only writes cartesian scans. ``translation_keys``: the names of the
+    translation's components, in the order written (``"zxy"``, or ``"xz"`` for one missing)."""
     import uuid
 
     import pye57
@@ -102,7 +103,7 @@ def write_e57_spherical(path, rae: np.ndarray, translation=(0.0, 0.0, 0.0)) -> N
         pose, rot, tr = (libe57.StructureNode(imf) for _ in range(3))
         for k, v in zip("wxyz", (1.0, 0.0, 0.0, 0.0)):
             rot.set(k, libe57.FloatNode(imf, v))
-        for k, v in zip("xyz", translation):
+        for k, v in zip(translation_keys, translation):
             tr.set(k, libe57.FloatNode(imf, float(v)))
         pose.set("rotation", rot)
         pose.set("translation", tr)

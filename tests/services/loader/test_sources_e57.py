@@ -97,6 +97,21 @@ def test_spherical_scan(tmp_path):
     assert np.abs(world(src, read_all(src, 64)) - (want + [500000.0, 5400000.0, 250.0])).max() <= 0.0005 + 1e-9
 
 
+def test_a_pose_is_read_by_name_and_one_missing_a_component_is_one_sentence(tmp_path):
+    """pye57 reads a pose's components in file order: a translation written z first moved the
+    scan along the wrong axes, and one without y raised IndexError (found by bench fuzz e57)."""
+    rae = np.array([[10.0, 0.0, 0.0], [20.0, np.pi / 2, 0.0], [5.0, 0.0, np.pi / 2]])
+    want = np.array([[10.0, 0.0, 0.0], [0.0, 20.0, 0.0], [0.0, 0.0, 5.0]]) + [500000.0, 5400000.0, 250.0]
+    write_e57_spherical(tmp_path / "zfirst.e57", rae, translation=(250.0, 500000.0, 5400000.0), translation_keys="zxy")
+    src = open_source(str(tmp_path / "zfirst.e57"))
+    assert np.abs(world(src, read_all(src, 64)) - want).max() <= 0.0005 + 1e-9
+    write_e57_spherical(tmp_path / "noy.e57", rae, translation=(1.0, 2.0), translation_keys="xz")
+    with pytest.raises(
+        SourceError, match=r"noy\.e57: scan 0's pose translation has no number y \(it needs x, y, z\)\.$"
+    ):
+        open_source(str(tmp_path / "noy.e57"))
+
+
 def test_truncated_and_fake_e57_are_one_sentence(tmp_path):
     write_e57(tmp_path / "s.e57", _scans())
     data = (tmp_path / "s.e57").read_bytes()
