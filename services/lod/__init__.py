@@ -28,7 +28,9 @@ Inputs: ``CloudView(cloud_id, nodes: protocol.dataset.NodeTable, model: 4x4 floa
 with float64 column-vector view/projection matrices (clip = P @ V @ M @ p) and a depth range:
 ``"neg_one_to_one"`` (OpenGL default) or ``"zero_to_one"`` (glClipControl, reverse-Z). The
 ``resident`` set is a frozenset of (cloud_id, node) or a mapping cloud_id -> node-id array; pass
-the same object while it is unchanged (its conversion is memoised by identity).
+the same object while it is unchanged (its conversion is memoised by identity). ``unavailable``
+(nodes whose points do not read) takes the same forms: never requested, passed through to their
+children at 0 points (see :mod:`.kernel`).
 
 Guarantees (each one tested in tests/services/lod): a node outside both eyes' frusta is never
 selected (the plane test equals a brute-force corner test); ``points_selected`` (drawn plus
