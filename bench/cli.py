@@ -18,7 +18,7 @@ BENCHMARKS = {
     "stability": "numerical stability: image and measure error against offset (0-1e8 m), reverse-Z depth ordering",
     "desktop": "frame times of the desktop view in a real window (Xvfb) at 1280x800, and its README screenshots",
     "requires": "only what a scene requires: bytes read per node per colour scheme, g-buffer targets per pass combination, shader variants and the frame cost of a disabled technique",
-    "fuzz": "mutated LAS/LAZ, PLY, XYZ/CSV inputs and damaged datasets against build, info --check and the loader",
+    "fuzz": "mutated LAS/LAZ, PLY, XYZ/CSV, E57 inputs and damaged datasets against build, info --check and the loader",
     "soak": "a run under random SIGKILL/SIGSTOP of each service and three API clients' valid and malformed requests: restarts, render stalls, segments left, unanswered requests, RSS",
     "scale": "a synthetic town of 1e7, 1e8 and 1e9 points built at --memory-limit 680M (s, points/s, peak RSS, bytes/point) and viewed at one fixed budget on one head path (LoD selection, render CPU per frame, node load latency)",
     "remote": "node load latency p50/p95 and MB/s from local disk (pread against the old mmap reader), loopback S3 (moto) and HTTP, cold and warm block cache",

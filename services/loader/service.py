@@ -14,9 +14,10 @@ render has not copied.
 
 A node that does not read (its points file truncated or corrupted, before or during the run) is
 logged once, listed in the heartbeat counters (``bad_nodes``, ``bad``, ``bad_why``: `pcvr api
-status`) and never read again: lod may go on asking for it (its request is replaced wholesale
-twice a second), and the loader drops it from the queue without a read or a log line, so a
-damaged node costs nothing but its own points (and, additive LoD, its subtree's).
+status`) and never read again: the loader tells lod (``nodes_unreadable``, relayed by render) when
+the read fails and whenever a request still names the node (a restarted lod asks again), and
+drops it from the queue without a read or a log line. Lod then selects below it, so a damaged
+node costs only its own points, not its subtree's (its children are often in a healthy file).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from services.runtime.transport import receive
 
 RE_ANNOUNCE_AFTER_S = 0.5  # a node released this long ago and requested again was evicted by render
 BAD_LISTED = 100  # bad nodes named in the heartbeat counters (all are counted)
+TELL_AGAIN_S = 1.0  # a bad node still requested is named to lod again at most this often
 
 
 def scheme_layout(scheme: str, attribute_names) -> tuple[tuple[str, ...], str]:
@@ -103,6 +105,7 @@ class Loader(Service):
         self.queue_scheme = "rgb"
         self.request_ts = 0.0
         self.bad: dict[tuple[int, int], str] = {}  # (cloud, node) -> why it does not read
+        self.told: dict[tuple[int, int], float] = {}  # bad node -> when lod was last told
         self.fetcher = NodeFetcher(self.log) if any(ds.remote for ds in self.datasets) else None
         self.stats = {
             "nodes": 0,
@@ -113,6 +116,7 @@ class Loader(Service):
             "requests": 0,
             "last_request_to_ready_ms": 0.0,
             "stale_releases": 0,
+            "bad_requested": 0,  # load requests that named a node known not to read
         }
         self.log.info(
             "attached pool %s: %d slots of %d KiB (%.0f MiB), %d cloud(s)",
@@ -198,8 +202,22 @@ class Loader(Service):
         self.first_seen = {k: self.first_seen.get(k, env.ts) for k in self.queue}
         self.queue_scheme, self.request_ts = msg.scheme, env.ts
         self.stats["requests"] += 1
+        if self.bad:
+            named = [k for k in self.queue if k in self.bad]
+            if named:
+                self.stats["bad_requested"] += 1
+                self.tell_unreadable(named)
         if self.fetcher is not None:
             self.fetcher.forget({self._fetch_key(c, n) for c, n in self.queue})
+
+    def tell_unreadable(self, keys: list[tuple[int, int]]) -> None:
+        """Name these bad nodes to lod (through render), each at most once per ``TELL_AGAIN_S``."""
+        now = time.monotonic()
+        keys = [k for k in keys if now - self.told.get(k, -1e9) >= TELL_AGAIN_S]
+        if keys:
+            self.told.update(dict.fromkeys(keys, now))
+            clouds, nodes = zip(*keys)
+            self.send(self.out, M.NodesUnreadable(np.array(clouds, np.int32), np.array(nodes, np.int32)))
 
     def _fetch_key(self, cloud: int, node: int) -> tuple:
         return (cloud, node, self.queue_scheme)
@@ -290,6 +308,7 @@ class Loader(Service):
     def _mark_bad(self, cloud: int, node: int, exc: Exception) -> None:
         self.bad[(cloud, node)] = str(exc)
         self.log.warning("cloud %d node %d does not read, and will not be read again: %s", cloud, node, exc)
+        self.tell_unreadable([(cloud, node)])
 
     def _announce(self, slot, cloud, node, layout, scheme) -> None:
         count, origin, read_ms = self.slot_meta[slot]
