@@ -111,9 +111,17 @@ KEYS: tuple[Key, ...] = (
         "point_path",
         str,
         "gl_points",
-        "how points are rasterized: gl_points (every point technique) "
-        "or compute (compute-shader rasterizer, 1 px points)",
-        choices=("gl_points", "compute"),
+        "how points are rasterized: gl_points (multi-draw GL_POINTS), compute (a compute-shader "
+        "rasterizer: one atomic pass, no msaa), or auto (render times both on its first frames "
+        "and keeps the faster)",
+        choices=("gl_points", "compute", "auto"),
+    ),
+    Key(
+        "compute.depth_bits",
+        int,
+        20,
+        "compute point path without 64-bit atomics: depth bits of its 32-bit word, the rest colour",
+        choices=(12, 14, 16, 18, 20, 22),
     ),
     Key("round_points", bool, True, "discard fragments outside the point's disk (round splats)"),
     Key(
@@ -225,6 +233,7 @@ def techniques_off(**changes: Any) -> dict[str, Any]:
         blur=False,
         msaa=0,
         color_scheme="rgb",
+        point_path="gl_points",
     )
     return {**base, **changes}
 

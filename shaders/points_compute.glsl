@@ -1,27 +1,40 @@
 // The second point path (DESIGN "Rendering"; config point_path = compute): a compute-shader
-// rasterizer of 1 px points, after Schuetz et al. 2021. Two dispatches over the same points:
-//   PASS 1: each point's reverse-Z depth as uint bits (positive floats order like their bits) into
-//           a uint buffer with atomicMax (reverse-Z: larger = nearer), i.e. a depth test
-//           without any fixed-function rasterizer;
-//   PASS 2: the point whose depth equals the winner writes its colour (ties: same depth, any).
-// Then resolve_compute.glsl moves both into the g-buffer, so the post chain runs unchanged.
-// One workgroup per drawn node: gl_WorkGroupID.x + u_first indexes the frame's indirect
-// commands (count, instances, first, base instance = draw record, pad) and draw records (clip
-// translation eye 0, eye 1, info), the same buffers GL_POINTS draws from.
-// Defines: PASS (1 or 2), COLOR_SCHEME, COLOR_TABLES, EXPECT_LAYOUT (as points.glsl).
+// rasterizer after Schuetz et al. 2021, in ONE dispatch over the frame's points. Each point (both
+// eyes in the same invocation) is projected once per eye and splatted as GL_POINTS would draw it
+// (a square of its size in pixels, or a disk with ROUND_POINTS, its depth offset as a paraboloid
+// with PARABOLOIDS) by an atomicMax of one word per pixel whose high bits are the reverse-Z depth
+// (larger = nearer, so the maximum is the depth test) and whose low bits are the colour: the
+// nearest point's colour wins with its depth, no second pass over the points.
+//   WORD_BITS 64: depth float bits << 32 | RGBA8 (GL_NV_shader_atomic_int64: NVIDIA), exact.
+//   WORD_BITS 32: DEPTH_BITS of depth (the float bits of depths in [2^-32, 1], i.e. 5 exponent
+//                 bits and DEPTH_BITS - 5 mantissa bits) << colour | colour in the remaining
+//                 bits (RGB split 5-6-5 at 16 bits, 4-4-4 at 12), for drivers without 64-bit
+//                 atomics (llvmpipe); bench/quality.py measures what the rounding costs.
+// resolve_compute.glsl decodes the words into the g-buffer (and clears them), so the
+// hidden-area mask and the post chain run unchanged. One workgroup per drawn node:
+// gl_WorkGroupID.x + u_first indexes the frame's indirect commands (count, instances, first,
+// base instance = draw record, pad) and draw records (clip translation eye 0, eye 1, info), the
+// same buffers GL_POINTS draws from; a node's size is the same for all its points, so the splat
+// loop's bounds are uniform across the workgroup.
+// Defines: WORD_BITS, DEPTH_BITS (32-bit words), COLOR_SCHEME, COLOR_TABLES, EXPECT_LAYOUT,
+// ADAPTIVE_SIZE, ROUND_POINTS, PARABOLOIDS (as points.glsl).
 #if defined COMPUTE_SHADER
+#if WORD_BITS == 64
+#extension GL_ARB_gpu_shader_int64 : require
+#extension GL_NV_shader_atomic_int64 : require
+#define WORD uint64_t
+#else
+#define WORD uint
+#endif
 layout(local_size_x = 128) in;
 
 layout(std430, binding = 0) readonly buffer Positions { float positions[]; };
 layout(std430, binding = 1) readonly buffer Attributes { uint attributes[]; };
 layout(std430, binding = 2) readonly buffer Indirect { uint commands[]; };
 layout(std430, binding = 3) readonly buffer Draws { vec4 draws[]; };
-// the double-width image as buffers, row-major (SSBO atomics: on llvmpipe far cheaper than image
-// atomics, which go through its texture path)
-layout(std430, binding = 4) buffer DepthWords { uint depth_words[]; };
-#if PASS == 2
-layout(std430, binding = 5) writeonly buffer Colors { uint colors[]; };
-#endif
+// the double-width image as a buffer, row-major (SSBO atomics: on llvmpipe far cheaper than
+// image atomics, which go through its texture path)
+layout(std430, binding = 4) buffer Words { WORD words[]; };
 
 uniform mat4 u_pr0;
 uniform mat4 u_pr1;
@@ -30,12 +43,42 @@ uniform vec2 u_elevation;
 uniform ivec2 u_eye_size;
 uniform int u_eyes;
 uniform uint u_first;
+uniform float u_size;       // fixed point diameter (px)
+uniform vec2 u_focal_px;    // per eye: pixels per unit at distance 1 (paraboloid radius)
+uniform float u_near;
 
 COLOR_TABLES
 vec3 in_pos;
 uint in_attr;
 vec4 in_info;
 #include "_scheme.glsl"
+
+#if WORD_BITS == 32
+const uint COLOR_BITS = 32u - uint(DEPTH_BITS);
+const uint B_BITS = COLOR_BITS / 3u;
+const uint G_BITS = B_BITS + (COLOR_BITS % 3u >= 1u ? 1u : 0u);
+const uint R_BITS = B_BITS + (COLOR_BITS % 3u >= 2u ? 1u : 0u);
+const uint DEPTH_BASE = 95u << 23;  // float bits of 2^-32, the farthest depth kept apart
+
+uint pack_color(vec3 c) {
+    uvec3 m = (uvec3(1u) << uvec3(R_BITS, G_BITS, B_BITS)) - 1u;
+    uvec3 q = uvec3(round(clamp(c, 0.0, 1.0) * vec3(m)));
+    return (q.r << (G_BITS + B_BITS)) | (q.g << B_BITS) | q.b;
+}
+
+WORD word_of(float depth, uint color) {
+    uint u = min(max(floatBitsToUint(depth), DEPTH_BASE) - DEPTH_BASE, (1u << 28) - 1u);
+    return ((u >> (28u - uint(DEPTH_BITS))) << COLOR_BITS) | color;
+}
+#else
+uint pack_color(vec3 c) { return packUnorm4x8(vec4(c, 1.0)); }
+
+WORD word_of(float depth, uint color) { return (uint64_t(floatBitsToUint(depth)) << 32) | uint64_t(color); }
+#endif
+
+void splat(uint at, WORD word) {
+    if (words[at] < word) atomicMax(words[at], word);  // the plain read skips most losers' atomics
+}
 
 void main() {
     uint node = u_first + gl_WorkGroupID.x;
@@ -45,25 +88,67 @@ void main() {
     vec4 c0 = draws[rec * 3u];
     vec4 c1 = draws[rec * 3u + 1u];
     in_info = draws[rec * 3u + 2u];
+#ifdef ADAPTIVE_SIZE
+    float size = clamp(in_info.x, 0.5, 255.0);
+#else
+    float size = u_size;
+#endif
+    size = max(size, 1.0);  // the least point size GL draws (GL_POINT_SIZE_RANGE)
+#if defined ROUND_POINTS || defined PARABOLOIDS
+    const bool one_px = false;  // GL tests even a 1 px disk's pixel centre against the disk
+#else
+    bool one_px = size == 1.0;  // the pixel the centre falls in
+#endif
+    float half_size = 0.5 * size;
+    uint row = uint(u_eyes * u_eye_size.x);  // the image is u_eyes eyes wide
     for (uint k = gl_LocalInvocationID.x; k < count; k += gl_WorkGroupSize.x) {
         uint i = first + k;
         in_pos = vec3(positions[3u * i], positions[3u * i + 1u], positions[3u * i + 2u]);
+        bool colored = false;
+        uint color = 0u;
         for (int e = 0; e < u_eyes; ++e) {
             vec4 clip = e == 0 ? u_pr0 * vec4(in_pos, 0.0) + c0 : u_pr1 * vec4(in_pos, 0.0) + c1;
             if (clip.w <= 0.0) continue;
             vec3 ndc = clip.xyz / clip.w;
             if (any(greaterThan(abs(ndc.xy), vec2(1.0))) || ndc.z > 1.0 || ndc.z < 0.0) continue;
-            ivec2 px = min(ivec2(floor((ndc.xy * 0.5 + 0.5) * vec2(u_eye_size))), u_eye_size - 1);
-            uint at = uint(px.y) * uint(u_eyes * u_eye_size.x) + uint(px.x + e * u_eye_size.x);  // the image is u_eyes wide
-            uint bits = floatBitsToUint(ndc.z);
-#if PASS == 1
-            atomicMax(depth_words[at], bits);
-#else
-            if (depth_words[at] == bits) {
+            if (!colored) {
                 in_attr = attributes[i];
-                colors[at] = packUnorm4x8(vec4(scheme_color(), 1.0));
+                color = pack_color(scheme_color());
+                colored = true;
             }
+            vec2 win = (ndc.xy * 0.5 + 0.5) * vec2(u_eye_size);
+            uint x0 = uint(e * u_eye_size.x);
+            if (one_px) {
+                ivec2 px = min(ivec2(win), u_eye_size - 1);
+                splat(uint(px.y) * row + x0 + uint(px.x), word_of(ndc.z, color));
+                continue;
+            }
+            // the pixels whose centres lie inside the point's square, within this eye's half
+            ivec2 lo = max(ivec2(ceil(win - half_size - 0.5)), ivec2(0));
+            ivec2 hi = min(ivec2(floor(win + half_size - 0.5)), u_eye_size - 1);
+#if !defined ROUND_POINTS && !defined PARABOLOIDS
+            WORD word = word_of(ndc.z, color);
 #endif
+#ifdef PARABOLOIDS
+            float radius = 0.5 * size * clip.w / (e == 0 ? u_focal_px.x : u_focal_px.y);
+#endif
+            for (int y = lo.y; y <= hi.y; ++y) {
+                for (int x = lo.x; x <= hi.x; ++x) {
+#if defined ROUND_POINTS || defined PARABOLOIDS
+                    vec2 pc = (vec2(x, y) + 0.5 - win) / half_size;
+                    float r2 = dot(pc, pc);
+#endif
+#ifdef ROUND_POINTS
+                    if (r2 > 1.0) continue;
+#endif
+#ifdef PARABOLOIDS
+                    WORD word = word_of(u_near / (clip.w + min(r2, 1.0) * radius), color);
+#elif defined ROUND_POINTS
+                    WORD word = word_of(ndc.z, color);
+#endif
+                    splat(uint(y) * row + x0 + uint(x), word);
+                }
+            }
         }
     }
 }

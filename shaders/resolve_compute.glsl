@@ -1,20 +1,43 @@
-// The compute rasterizer's buffers -> g-buffer colour + depth (a fullscreen pass, depth test
-// "greater": the hidden-area mask at depth 1.0 keeps its pixels). Each pixel's depth word is
-// cleared here for the next frame, so no separate clear dispatch.
+// The compute rasterizer's words -> g-buffer colour + depth (a fullscreen pass, depth test
+// "greater": the hidden-area mask at depth 1.0 keeps its pixels). Each pixel's word is cleared
+// here for the next frame, so no separate clear dispatch. Defines: WORD_BITS, DEPTH_BITS (as
+// points_compute.glsl, which writes the words).
 #include "_fullscreen.glsl"
 #if defined FRAGMENT_SHADER
-layout(std430, binding = 4) buffer DepthWords { uint depth_words[]; };
-layout(std430, binding = 5) readonly buffer Colors { uint colors[]; };
+#if WORD_BITS == 64
+#extension GL_ARB_gpu_shader_int64 : require
+layout(std430, binding = 4) buffer Words { uint64_t words[]; };
+#else
+layout(std430, binding = 4) buffer Words { uint words[]; };
+const uint COLOR_BITS = 32u - uint(DEPTH_BITS);
+const uint B_BITS = COLOR_BITS / 3u;
+const uint G_BITS = B_BITS + (COLOR_BITS % 3u >= 1u ? 1u : 0u);
+const uint R_BITS = B_BITS + (COLOR_BITS % 3u >= 2u ? 1u : 0u);
+const uint DEPTH_BASE = 95u << 23;
+#endif
 uniform int u_width;               // the double-width image's row length
 layout(location = 0) out vec4 out_color;
 
 void main() {
     ivec2 px = ivec2(gl_FragCoord.xy);
     uint at = uint(px.y) * uint(u_width) + uint(px.x);
-    uint bits = depth_words[at];
-    if (bits == 0u) discard;
-    depth_words[at] = 0u;
-    out_color = unpackUnorm4x8(colors[at]);
-    gl_FragDepth = uintBitsToFloat(bits);
+#if WORD_BITS == 64
+    uint64_t word = words[at];
+    if (word == 0ul) discard;
+    words[at] = 0ul;
+    out_color = unpackUnorm4x8(uint(word & 0xFFFFFFFFul));
+    gl_FragDepth = uintBitsToFloat(uint(word >> 32));
+#else
+    uint word = words[at];
+    if (word == 0u) discard;
+    words[at] = 0u;
+    uvec3 m = (uvec3(1u) << uvec3(R_BITS, G_BITS, B_BITS)) - 1u;
+    uvec3 q = uvec3(word >> (G_BITS + B_BITS), word >> B_BITS, word) & m;
+    out_color = vec4(vec3(q) / vec3(m), 1.0);
+    // the middle of the depth's rounding interval
+    uint shift = 28u - uint(DEPTH_BITS);
+    uint u = ((word >> COLOR_BITS) << shift) | ((1u << shift) >> 1);
+    gl_FragDepth = uintBitsToFloat(u + DEPTH_BASE);
+#endif
 }
 #endif

@@ -293,6 +293,7 @@ class Render(Service):
             )
             timings = self.renderer.render(eyes, draws)
             t3 = time.perf_counter()
+            self._log_point_path()
             self._points_drawn = int(timings.get("points", 0))
             self.hmd.submit(self.renderer, self.ctx)
             t4 = time.perf_counter()
@@ -349,8 +350,24 @@ class Render(Service):
                     "overlay_points": self.overlay.points,
                     "overlay_labels": self.overlay.labels,
                     **self.clouds.note,
+                    **self._point_path_report(),
                 },
             )
+
+    def _point_path_report(self) -> dict:
+        """The point path the pipeline draws with and why (``point_path auto``: the figures it
+        chose by), for render's heartbeat counters and so ``pcvr api status``."""
+        choice = getattr(self.renderer, "path_choice", None)
+        return choice.report() if choice is not None else {}
+
+    def _log_point_path(self) -> None:
+        """Log once per decision what ``point_path auto`` chose, with the figures."""
+        rep = self._point_path_report()
+        if rep.get("point_path", "measuring") == "measuring" or rep == getattr(self, "_logged_path", None):
+            return
+        self._logged_path = rep
+        if self.config.get("point_path") == "auto":
+            self.log.info("point path auto: %s (%s)", rep["point_path"], rep["point_path_reason"])
 
     def close(self) -> None:
         try:

@@ -45,13 +45,30 @@ def test_errors_are_one_sentence(bad):
 
 def test_every_variant_compiles(gl_ctx):
     """All point variants (6 schemes x adaptive x round x paraboloids x stereo), the compute
-    rasterizer's two passes per scheme, and every post pass."""
+    rasterizer's (every size and shape for rgb, the plainest and the fullest for the other
+    schemes; 32-bit words: llvmpipe has no 64-bit atomics), its resolve per depth-bit count, and
+    every post pass."""
     from services.render.pipeline.programs import ProgramCache, all_variants
 
     cache = ProgramCache(gl_ctx)
     variants = all_variants()
-    assert len(variants) == 6 * 16 + 6 * 2 + 10 + 3  # + the overlay's marker, line and label programs
+    # + the overlay's marker, line and label programs
+    assert len(variants) == 6 * 16 + (8 + 5 * 2) + 9 + 6 + 3
     for name, defines in variants:
         prog = cache.get(name, defines)
         assert prog.glo > 0
     assert len(cache) == len(variants)
+
+
+def test_the_compute_words_64_bit_variant_asks_for_64_bit_atomics():
+    """Where the driver has them (NVIDIA) the compute path is one exact 64-bit word per pixel;
+    llvmpipe cannot compile it, so only its source is checked here."""
+    from services.render.pipeline.programs import compute_defines, word_defines
+
+    src = shaders.load("points_compute", "compute", compute_defines("rgb", True, True, False, word_bits=64))
+    assert "#define WORD_BITS 64" in src and "#define DEPTH_BITS" not in src
+    assert "#extension GL_NV_shader_atomic_int64 : require" in src
+    resolve = shaders.load("resolve_compute", "fragment", word_defines(64, 20))
+    assert "#extension GL_ARB_gpu_shader_int64 : require" in resolve
+    plain = shaders.load("points_compute", "compute", compute_defines("rgb", True, True, False, word_bits=32))
+    assert "#define WORD_BITS 32" in plain and "#define DEPTH_BITS 20" in plain

@@ -4,8 +4,8 @@ Both eyes share one double-width image (left half eye 0): single-pass stereo nee
 two-pass path then differs only in its viewport/scissor, so every later pass runs once for both
 eyes. A mono view (the desktop's) has an image one eye wide: no pass touches a second half. Always: colour (RGBA8, opaque: the background is colors.BACKGROUND, told apart by depth 0)
 and float depth (reverse-Z, 32F). MSAA adds multisampled colour+depth for the point pass,
-resolved into the g-buffer. The compute point path adds a uint depth-word and an RGBA8 colour
-buffer, resolved into the g-buffer the same way. Any post pass adds two
+resolved into the g-buffer. The compute point path (``point_path`` compute or auto) adds one
+word per pixel (depth and colour, 4 or 8 bytes), resolved into the g-buffer the same way. Any post pass adds two
 ping-pong colour targets; hole filling (the one pass that rewrites depth) adds two R32F depth
 targets. Each eye's final image gets its own texture for submission to the HMD.
 """
@@ -42,7 +42,9 @@ def _nearest(tex: moderngl.Texture) -> moderngl.Texture:
 
 
 class GBuffer:
-    def __init__(self, ctx: moderngl.Context, eye_size: tuple[int, int], opts: Options, eyes: int = 2):
+    def __init__(
+        self, ctx: moderngl.Context, eye_size: tuple[int, int], opts: Options, eyes: int = 2, word_bits: int = 32
+    ):
         self.ctx = ctx
         self.eye_size = (int(eye_size[0]), int(eye_size[1]))
         self.eyes = int(eyes)
@@ -66,30 +68,29 @@ class GBuffer:
             self.ping = [self._tex(ctx.texture(self.size, 4)) for _ in range(2)]
         if self.has_fill_depth:
             self.ping_depth = [self._tex(ctx.texture(self.size, 1, dtype="f4")) for _ in range(2)]
-        self.point_path = opts.point_path
-        self.cs_depth = self.cs_color = None
-        if opts.point_path == "compute":  # the compute rasterizer's depth words and colours
+        self.word_bytes = word_bits // 8 if opts.point_path != "gl_points" else 0
+        self.cs_words = None
+        if self.word_bytes:  # the compute rasterizer's (depth, colour) word per pixel
             px = self.size[0] * self.size[1]
-            self.cs_depth = self._own(ctx.buffer(bytes(px * 4)))  # zeros; resolve keeps it cleared
-            self.cs_color = self._own(ctx.buffer(reserve=px * 4))
+            self.cs_words = self._own(ctx.buffer(bytes(px * self.word_bytes)))  # zeros; resolve keeps it cleared
         self.eye_color = [self._tex(ctx.texture(self.eye_size, 4)) for _ in range(self.eyes)]
         self.eye_fbo = [self._own(ctx.framebuffer([t])) for t in self.eye_color]
         self._fbos: dict[tuple, moderngl.Framebuffer] = {}
 
-    def matches(self, eye_size, opts: Options, eyes: int = 2) -> bool:
+    def matches(self, eye_size, opts: Options, eyes: int = 2, word_bits: int = 32) -> bool:
         return (
             tuple(eye_size) == self.eye_size
             and eyes == self.eyes
             and opts.msaa == self.msaa
             and bool(opts.post_chain) == self.has_post
             and opts.fill == self.has_fill_depth
-            and opts.point_path == self.point_path
+            and (word_bits // 8 if opts.point_path != "gl_points" else 0) == self.word_bytes
         )
 
-    @property
-    def point_target(self) -> moderngl.Framebuffer:
-        if self.point_path == "compute":
-            return self.fbo  # the mask goes straight into the g-buffer
+    def point_target(self, path: str) -> moderngl.Framebuffer:
+        """Where the mask (and GL_POINTS) draws for the point path of this frame."""
+        if path == "compute":
+            return self.fbo  # the mask goes straight into the g-buffer, the words resolve onto it
         return self.ms_fbo if self.ms_fbo is not None else self.fbo
 
     def target(self, color: moderngl.Texture, depth: moderngl.Texture | None = None) -> moderngl.Framebuffer:
@@ -108,8 +109,8 @@ class GBuffer:
             out += [_texture("ms_color", self.ms_color), _texture("ms_depth", self.ms_depth, depth=True)]
         out += [_texture(f"ping[{i}]", t) for i, t in enumerate(self.ping)]
         out += [_texture(f"ping_depth[{i}]", t) for i, t in enumerate(self.ping_depth)]
-        if self.cs_depth is not None:
-            out += [GpuTarget("cs_depth", self.cs_depth.size), GpuTarget("cs_color", self.cs_color.size)]
+        if self.cs_words is not None:
+            out += [GpuTarget("cs_words", self.cs_words.size)]
         out += [_texture(f"eye_color[{i}]", t) for i, t in enumerate(self.eye_color)]
         return out
 

@@ -59,7 +59,9 @@ class Passes:
         uniforms: dict,
         viewport=None,
     ) -> None:
-        prog = self.programs.post(variant)
+        self._run(self.programs.post(variant), fbo, textures, uniforms, viewport)
+
+    def _run(self, prog, fbo, textures, uniforms, viewport=None) -> None:
         fbo.use()
         fbo.viewport = viewport or (0, 0) + fbo.size
         for unit, (name, tex) in enumerate(textures.items()):
@@ -76,9 +78,10 @@ class Passes:
         self._draw("resolve", gb.fbo, {"u_color": gb.ms_color, "u_depth": gb.ms_depth}, {"u_samples": gb.msaa})
         ctx.depth_func = ">"
 
-    def resolve_compute(self, gb: GBuffer) -> None:
-        """The compute rasterizer's buffers (storage bindings 4, 5) -> g-buffer colour + depth."""
-        self._draw("resolve_compute", gb.fbo, {}, {"u_width": gb.size[0]})
+    def resolve_compute(self, gb: GBuffer, word_defines: dict) -> None:
+        """The compute rasterizer's words (storage binding 4) -> g-buffer colour + depth."""
+        prog = self.programs.get("resolve_compute", word_defines)
+        self._run(prog, gb.fbo, {}, {"u_width": gb.size[0]})
 
     def post(self, gb: GBuffer, o: Options, projs: list[np.ndarray], near: float) -> moderngl.Texture:
         """Run the enabled post passes in order; returns the texture holding the final colour."""

@@ -32,6 +32,7 @@ from .hud import Hud
 from .node_store import NodeStore
 from .overlay import OverlayPass
 from .passes import Passes
+from .path_choice import PathChoice
 from .point_pass import PointPass
 from .programs import Options, ProgramCache, options_from
 from .views import near_of, perspective
@@ -50,12 +51,17 @@ def notes_for(o: Options) -> list[str]:
         notes.append("single-pass stereo with paraboloids: border shrinking only, spilled fragments are not discarded")
     if o.msaa and o.post_chain:
         notes.append(f"msaa {o.msaa}x: post passes run on the resolved image (depth = closest sample)")
-    if o.point_path == "compute":
+    if o.point_path == "compute" and o.msaa:
+        notes.append(f"point path compute: msaa {o.msaa}x does not apply to it (one word per pixel)")
+    if o.point_path == "compute" and o.single_pass_stereo:
+        notes.append("point path compute: both eyes are one dispatch already (single-pass stereo does not apply)")
+    if o.point_path == "auto":
         notes.append(
-            "point path compute: every point is 1 px (point sizes, round points, paraboloids, "
-            "single-pass stereo and msaa do not apply to it)"
+            "point path auto: gl_points (msaa on)"
+            if o.msaa
+            else "point path auto: both paths are timed on the first frames with points, the faster is kept"
         )
-    if o.round_points and o.point_path != "compute":
+    if o.round_points and o.point_path == "gl_points":
         notes.append("round points: fragments outside the disk are discarded (depth written late)")
     return notes
 
@@ -89,17 +95,34 @@ class PointPipeline:
         self._uploaded = 0
         self.opts = Options()
         self.notes: list[str] = []
+        self.path_choice: PathChoice | None = None
         self.configure(config)
 
     # -- configuration -----------------------------------------------------------------------
     def configure(self, config: Mapping) -> list[str]:
         """Apply a config (variants compile, targets (de)allocate); returns notes for the user."""
         o = options_from(config)
+        if self.path_choice is None or o != self.opts:  # a new config is timed anew
+            self.path_choice = self._path_choice(o)
         self.opts = o
         self.point_pass.configure(o)
         self._targets()
         self.notes = notes_for(o)
         return list(self.notes)
+
+    @staticmethod
+    def _path_choice(o: Options) -> PathChoice:
+        """The point path of these options: fixed, or (auto) to be timed; msaa keeps gl_points."""
+        if o.point_path != "auto":
+            return PathChoice(only=o.point_path, reason="configured")
+        if o.msaa:
+            return PathChoice(only="gl_points", reason=f"msaa {o.msaa}x: the compute path has no multisampling")
+        return PathChoice()
+
+    @property
+    def point_path(self) -> str:
+        """The point path the next frame draws with (``auto``: the one being timed, then the faster)."""
+        return self.path_choice.next_path()
 
     def resize(self, eye_size: tuple[int, int], eyes: int | None = None) -> None:
         """Draw at a new per-eye size (a resized window) and eye count from the next frame on."""
@@ -109,10 +132,10 @@ class PointPipeline:
         self._targets()
 
     def _targets(self) -> None:
-        if self.gbuf is None or not self.gbuf.matches(self.eye_size, self.opts, self.eyes):
+        if self.gbuf is None or not self.gbuf.matches(self.eye_size, self.opts, self.eyes, self.point_pass.word_bits):
             if self.gbuf is not None:
                 self.gbuf.release()
-            self.gbuf = GBuffer(self.ctx, self.eye_size, self.opts, self.eyes)
+            self.gbuf = GBuffer(self.ctx, self.eye_size, self.opts, self.eyes, self.point_pass.word_bits)
 
     # -- node storage ------------------------------------------------------------------------
     def upload(
@@ -189,7 +212,8 @@ class PointPipeline:
             self.resize(self.eye_size, n_eyes)
         ctx, o, gb = self.ctx, self.opts, self.gbuf
         dl = NodeDraws.of(draws)
-        sps = o.single_pass_stereo and n_eyes == 2 and o.point_path != "compute"
+        path, timing = self.path_choice.next_path(), self.path_choice.measuring
+        sps = o.single_pass_stereo and n_eyes == 2 and path != "compute"
         fr = build_frame(
             self.store,
             dl.keys,
@@ -204,12 +228,15 @@ class PointPipeline:
         self.point_pass.write(fr)
         t_prep, c_prep = time.perf_counter(), time.thread_time()
 
+        if timing:  # auto: this frame is timed from an idle GPU to its end
+            ctx.finish()
+            t_timed = time.perf_counter()
         q = self._queries[self._frame % 3]
         q.mglo.begin()
         gl.reverse_z(ctx)
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
-        target = gb.point_target
+        target = gb.point_target(path)
         target.use()
         ctx.scissor = None
         target.clear(*(c / 255.0 for c in BACKGROUND), 1.0, depth=0.0)  # opaque sky, reverse-Z far
@@ -217,10 +244,10 @@ class PointPipeline:
         halves = [(0, 0, w, h), (w, 0, w, h)]
         if o.hidden_mesh:
             self.hidden_area.draw(eyes, target, halves)
-        if o.point_path == "compute":
+        if path == "compute":
             self.point_pass.draw_compute(eyes, fr, gb)
-            self.passes.resolve_compute(gb)
-            ctx.memory_barrier()
+            self.passes.resolve_compute(gb, self.point_pass.word_defines)
+            ctx.memory_barrier(moderngl.SHADER_STORAGE_BARRIER_BIT)  # the words it cleared
         else:
             self.point_pass.draw(eyes, fr, target, halves, sps)
             if gb.ms_fbo is not None:
@@ -233,6 +260,9 @@ class PointPipeline:
             self.hud.draw(gb.target(final), self.eye_size, n_eyes)
         self.passes.present(gb, final, n_eyes)
         q.mglo.end()
+        if timing:
+            ctx.finish()
+            self.path_choice.record(path, (time.perf_counter() - t_timed) * 1e3, fr.points)
         gpu_ms = None
         if self._frame > 1:
             # the query of two frames ago: done by now on a GPU running a frame behind. Reading
@@ -250,6 +280,7 @@ class PointPipeline:
             "gpu_ms": gpu_ms,
             "points": fr.points,
             "nodes": fr.nodes,
+            "point_path": path,
         }
 
     @staticmethod

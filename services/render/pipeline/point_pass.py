@@ -18,7 +18,7 @@ from . import gl
 from .frame import DRAW_FLOATS, INDIRECT_WORDS, Frame
 from .node_store import NodeStore
 from .passes import set_uniform
-from .programs import Options, ProgramCache, compute_defines, point_defines_for
+from .programs import Options, ProgramCache, compute_defines_for, point_defines_for, word_bits_of, word_defines
 from .views import near_of
 
 
@@ -34,19 +34,24 @@ class PointPass:
         self._draw_buf = ctx.buffer(reserve=max_nodes * DRAW_FLOATS * 4)
         self._indirect = ctx.buffer(reserve=max_nodes * INDIRECT_WORDS * 4)
         self.prog = None
-        self.compute_progs = None
+        self.compute_prog = None
         self.vao = None
+        #: the compute rasterizer's word: 64 bits where the driver has 64-bit atomics, else 32
+        self.word_bits = word_bits_of(ctx.extensions)
 
     def configure(self, o: Options) -> None:
         """The programs of these options (compiled once per variant) and a VAO for them."""
         self.opts = o
         self.prog = self.programs.get("points", point_defines_for(o))
-        self.compute_progs = None
-        if o.point_path == "compute":
-            self.compute_progs = tuple(
-                self.programs.get("points_compute", compute_defines(o.color_scheme, k)) for k in (1, 2)
-            )
+        self.compute_prog = None
+        if o.point_path != "gl_points":
+            self.compute_prog = self.programs.get("points_compute", compute_defines_for(o, self.word_bits))
         self._make_vao()
+
+    @property
+    def word_defines(self) -> dict:
+        """The defines of the compute path's word, for its resolve pass."""
+        return word_defines(self.word_bits, self.opts.compute_depth_bits)
 
     def _make_vao(self) -> None:
         """Point VAO: per-vertex position + attribute word, per-draw records as instanced attributes."""
@@ -122,32 +127,33 @@ class PointPass:
         target.scissor = None
 
     def draw_compute(self, eyes, fr: Frame, gb) -> None:
-        """The compute rasterizer: depth words (atomic max), then the winners' colours, into the
-        g-buffer's storage buffers, which are left bound for the resolve pass. One workgroup per
-        node, both eyes in the same dispatch; every point is 1 px (sizes are ignored)."""
-        ctx = self.ctx
-        if fr.nodes:
-            self.store.positions.bind_to_storage_buffer(0)
-            self.store.attributes.bind_to_storage_buffer(1)
-            self._indirect.bind_to_storage_buffer(2)
-            self._draw_buf.bind_to_storage_buffer(3)
-            elevation = self._elevation()
-            gb.cs_depth.bind_to_storage_buffer(4)
-            gb.cs_color.bind_to_storage_buffer(5)
-            for prog in self.compute_progs:
-                set_uniform(prog, "u_eye_size", self.eye_size)
-                set_uniform(prog, "u_eyes", len(eyes))
-                set_uniform(prog, "u_elevation", elevation)
-                for cloud, first, count in fr.groups:
-                    set_uniform(prog, "u_pr0", fr.pr[cloud, 0].T.tobytes())
-                    set_uniform(prog, "u_pr1", fr.pr[cloud, min(1, fr.pr.shape[1] - 1)].T.tobytes())
-                    set_uniform(prog, "u_zrow", tuple(float(v) for v in fr.zrow[cloud]))
-                    for at in range(int(first), int(first) + int(count), 65535):  # GL's minimum group limit
-                        set_uniform(prog, "u_first", at)
-                        prog.run(group_x=min(65535, int(first) + int(count) - at))
-                ctx.memory_barrier()
-        gb.cs_depth.bind_to_storage_buffer(4)
-        gb.cs_color.bind_to_storage_buffer(5)
+        """The compute rasterizer: one dispatch per cloud of an atomic max of (depth, colour)
+        words into the g-buffer's word buffer, which is left bound for the resolve pass. One
+        workgroup per node, both eyes in the same dispatch, each point splatted at its size."""
+        ctx, o, prog = self.ctx, self.opts, self.compute_prog
+        gb.cs_words.bind_to_storage_buffer(4)
+        if not fr.nodes:
+            return
+        self.store.positions.bind_to_storage_buffer(0)
+        self.store.attributes.bind_to_storage_buffer(1)
+        self._indirect.bind_to_storage_buffer(2)
+        self._draw_buf.bind_to_storage_buffer(3)
+        projs = [np.asarray(e.proj, np.float64) for e in eyes]
+        projs = (projs + projs)[:2]
+        set_uniform(prog, "u_eye_size", self.eye_size)
+        set_uniform(prog, "u_eyes", len(eyes))
+        set_uniform(prog, "u_elevation", self._elevation())
+        set_uniform(prog, "u_size", float(o.point_size_px))
+        set_uniform(prog, "u_focal_px", tuple(float(p[1, 1] * self.eye_size[1] / 2) for p in projs))
+        set_uniform(prog, "u_near", near_of(projs[0]))
+        for cloud, first, count in fr.groups:
+            set_uniform(prog, "u_pr0", fr.pr[cloud, 0].T.tobytes())
+            set_uniform(prog, "u_pr1", fr.pr[cloud, min(1, fr.pr.shape[1] - 1)].T.tobytes())
+            set_uniform(prog, "u_zrow", tuple(float(v) for v in fr.zrow[cloud]))
+            for at in range(int(first), int(first) + int(count), 65535):  # GL's minimum group limit
+                set_uniform(prog, "u_first", at)
+                prog.run(group_x=min(65535, int(first) + int(count) - at))
+        ctx.memory_barrier(moderngl.SHADER_STORAGE_BARRIER_BIT)
 
     def release(self) -> None:
         self.vao.release()

@@ -58,7 +58,8 @@ class Options:
     elevation_min: float = float("nan")
     elevation_max: float = float("nan")
     upload_budget: int = 500_000
-    point_path: str = "gl_points"  # or "compute": the compute rasterizer (1 px points)
+    point_path: str = "gl_points"  # or "compute" (the compute rasterizer), "auto" (the faster)
+    compute_depth_bits: int = 20  # the compute path's 32-bit words: depth bits, the rest colour
     overlay: bool = True  # measuring overlay: markers on picks, lines per measurement
     post_order: tuple[str, ...] = field(default=DEFAULT_POST_ORDER)
 
@@ -109,7 +110,8 @@ def options_from(config: Mapping[str, Any]) -> Options:
         elevation_max=c["elevation.max"],
         upload_budget=c["upload_budget"],
         post_order=parse_post_order(config.get("post_order")),
-        point_path=parse_point_path(config.get("point_path")),
+        point_path=c["point_path"],
+        compute_depth_bits=c["compute.depth_bits"],
         overlay=parse_overlay(c.get("overlay", config.get("overlay"))),
     )
 
@@ -128,18 +130,6 @@ def parse_overlay(value: Any) -> bool:
     if text in ("0", "false", "off", "no"):
         return False
     raise cfgmod.ConfigError(f"overlay expects on or off, got {value!r}.")
-
-
-POINT_PATHS = ("gl_points", "compute")
-
-
-def parse_point_path(value: Any) -> str:
-    """``point_path``: gl_points (default) or compute."""
-    if value is None:
-        return "gl_points"
-    if value not in POINT_PATHS:
-        raise cfgmod.ConfigError(f"point_path expects one of {', '.join(POINT_PATHS)}, got {value!r}.")
-    return str(value)
 
 
 def point_defines(
@@ -161,14 +151,43 @@ def point_defines_for(o: Options) -> dict[str, Any]:
     return point_defines(o.color_scheme, o.adaptive, o.round_points, o.paraboloids, o.single_pass_stereo)
 
 
-def compute_defines(color_scheme: str, pass_no: int) -> dict[str, Any]:
-    """The compute rasterizer's two passes (1: depth, 2: colour of the winner) for a scheme."""
+#: the extensions the compute rasterizer's one-word-per-pixel 64-bit atomics need
+INT64_ATOMICS = ("GL_ARB_gpu_shader_int64", "GL_NV_shader_atomic_int64")
+
+
+def word_bits_of(extensions) -> int:
+    """64 where the driver offers 64-bit atomics on storage buffers (NVIDIA), else 32."""
+    return 64 if all(e in extensions for e in INT64_ATOMICS) else 32
+
+
+def word_defines(word_bits: int, depth_bits: int) -> dict[str, Any]:
+    """The compute rasterizer's word: 64-bit (depth bits, RGBA8) or 32-bit (``depth_bits`` of
+    depth, the rest colour); shared by its point pass and its resolve."""
+    return {"WORD_BITS": word_bits, "DEPTH_BITS": depth_bits if word_bits == 32 else False}
+
+
+def compute_defines(
+    color_scheme: str,
+    adaptive: bool,
+    round_points: bool,
+    paraboloids: bool,
+    word_bits: int = 32,
+    depth_bits: int = 20,
+) -> dict[str, Any]:
+    """The compute rasterizer's one pass for a scheme, its point sizes and shape, and its word."""
     return {
         "COLOR_SCHEME": SCHEME_CODE[color_scheme],
         "EXPECT_LAYOUT": LAYOUT_CODE[SCHEME_LAYOUT[color_scheme]],
         "COLOR_TABLES": glsl_tables(),
-        "PASS": pass_no,
+        "ADAPTIVE_SIZE": adaptive,
+        "ROUND_POINTS": round_points,
+        "PARABOLOIDS": paraboloids,
+        **word_defines(word_bits, depth_bits),
     }
+
+
+def compute_defines_for(o: Options, word_bits: int) -> dict[str, Any]:
+    return compute_defines(o.color_scheme, o.adaptive, o.round_points, o.paraboloids, word_bits, o.compute_depth_bits)
 
 
 #: post programs: variant name -> (file, defines)
@@ -180,7 +199,6 @@ POST_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "edl": ("edl", {}),
     "ssao": ("ssao", {}),
     "resolve": ("resolve", {}),
-    "resolve_compute": ("resolve_compute", {}),
     "hidden_mesh": ("hidden_mesh", {}),
     "bare": ("bare", {}),
 }
@@ -192,8 +210,10 @@ def all_variants() -> list[tuple[str, dict[str, Any]]]:
     for scheme in SCHEME_CODE:
         for flags in itertools.product((False, True), repeat=4):
             out.append(("points", point_defines(scheme, *flags)))
-        out += [("points_compute", compute_defines(scheme, k)) for k in (1, 2)]
+        shapes = itertools.product((False, True), repeat=3) if scheme == "rgb" else [(False,) * 3, (True,) * 3]
+        out += [("points_compute", compute_defines(scheme, *flags)) for flags in shapes]
     out += list(POST_VARIANTS.values())
+    out += [("resolve_compute", word_defines(32, bits)) for bits in cfgmod.BY_NAME["compute.depth_bits"].choices]
     out += [("overlay", {"MARKER": True}), ("overlay", {}), ("labels", {})]
     return out
 
