@@ -14,7 +14,8 @@ paper's adaptive point size, and adaptive size with the fill pass (which closes 
 fact). Each way is scored against its own full-detail image (what lowering the budget costs with
 that way) and against the default way's (adaptive size) full-detail image (how the ways compare).
 Plot: bench/out/quality.png (error against frame time, one curve per way, labelled by
-budget); JSON beside it. Measures only; figures go into bench/RESULTS.md by hand.
+budget); JSON beside it. Then the compute point path's image cost beside its speed
+(:func:`point_path_cost`; quality_point_paths.json). Measures only; figures go into bench/RESULTS.md by hand.
 """
 
 from __future__ import annotations
@@ -226,6 +227,79 @@ def measure(ds, ctx, eye_size, budgets, frames: int, log=print) -> list[dict]:
     return rows
 
 
+#: the compute point path's 32-bit word splits tried (depth bits, the rest colour), beside GL_POINTS
+DEPTH_BITS = (16, 20, 22)
+
+
+def point_path_cost(ds, ctx, eye_size, frames: int, log=print) -> list[dict]:
+    """The compute point path's image cost beside its speed: per view, the default way (adaptive
+    size, full budget) drawn by GL_POINTS and by the compute path at each ``DEPTH_BITS`` split of
+    its 32-bit word (a 64-bit word where the driver has 64-bit atomics: then exact), both eyes;
+    scored against the GL_POINTS image: PSNR, the colour error where both cover (mean, max per
+    channel: the packed colour's rounding), the relative depth error (p95, max: the shortened
+    depth), coverage differences, and the frame time of each, best of ``frames``, round-robin."""
+    from protocol import config as cfgmod
+    from services.render.pipeline import PointPipeline
+
+    total = int(ds.nodes.subtree_count[0])
+    rows = []
+    for vname, offset in VIEWS:
+        eyes = _eyes(ds, offset)
+        base = cfgmod.merged(cfgmod.defaults(), {"dynamic_budget": False, **dict(VARIANTS)["adaptive size"]})
+        ways = [("gl_points", dict(base, point_path="gl_points"))]
+        ways += [
+            (f"compute, {b} depth bits", dict(base, point_path="compute", **{"compute.depth_bits": b}))
+            for b in DEPTH_BITS
+        ]
+        pipes = []
+        try:
+            for _, config in ways:
+                pipes.append(PointPipeline(ctx, eye_size, config, capacity_points=total + 1024))
+                _upload_all(pipes[-1], ds)
+            sel, _ = _select(ds, eyes, eye_size, base, total, full=False)
+            images = [_image(p, ctx, eyes, sel) for p in pipes]
+            best = [np.inf] * len(pipes)
+            for _ in range(frames):
+                for i, p in enumerate(pipes):
+                    t = time.perf_counter()
+                    p.render(eyes, _draws(sel))
+                    ctx.finish()
+                    best[i] = min(best[i], (time.perf_counter() - t) * 1e3)
+            (ref_img, ref_depth), ref_ms = images[0], best[0]
+            for (label, _), (img, depth), ms, p in zip(ways, images, best, pipes):
+                err = image_error(img, depth, ref_img, ref_depth)
+                both = (depth > 0) & (ref_depth > 0)
+                dc = np.abs(img[..., :3].astype(np.int16) - ref_img[..., :3])[both]
+                rel = np.abs(depth[both] / ref_depth[both] - 1.0) if both.any() else np.zeros(1)
+                rows.append(
+                    {
+                        "view": vname,
+                        "path": label,
+                        "word_bits": p.point_pass.word_bits if "compute" in label else None,
+                        "points": int(sel.points_drawn),
+                        "frame_ms": ms,
+                        "speedup": ref_ms / ms,
+                        "psnr_db": err["psnr_db"],
+                        "color_err_mean": float(dc.mean()) if dc.size else 0.0,
+                        "color_err_max": int(dc.max()) if dc.size else 0,
+                        "depth_rel_p95": float(np.percentile(rel, 95)),
+                        "depth_rel_max": float(rel.max()),
+                        "coverage_diff": err["holes"] + err["extra"],
+                    }
+                )
+                r = rows[-1]
+                log(
+                    f"  {vname:8s} {label:24s} {r['points']:>8,} pts, {ms:7.1f} ms ({r['speedup']:4.1f}x GL_POINTS), "
+                    f"PSNR {r['psnr_db']:5.1f} dB, colour error mean {r['color_err_mean']:.2f} max {r['color_err_max']}, "
+                    f"depth error p95 {r['depth_rel_p95']:.1e} max {r['depth_rel_max']:.1e}, "
+                    f"coverage differs {r['coverage_diff']:.2%}"
+                )
+        finally:
+            for p in pipes:
+                p.release()
+    return rows
+
+
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -299,12 +373,15 @@ def main(args: argparse.Namespace) -> int:
     )
     try:
         rows = measure(ds, ctx, eye_size, budgets, args.frames)
+        print("the compute point path's image cost beside its speed (full budget, adaptive size, against GL_POINTS)")
+        paths = point_path_cost(ds, ctx, eye_size, args.frames)
     finally:
         ctx.release()
         ds.close()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "quality.json").write_text(json.dumps(rows, indent=1))
+    (out / "quality_point_paths.json").write_text(json.dumps(paths, indent=1))
     plot(rows, out / "quality.png")
     print(f"plot: {out / 'quality.png'}")
     for line in headline(rows):

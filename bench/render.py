@@ -10,8 +10,8 @@ every technique of Tables 1 and 2 is rendered alone on top of the default (all t
 ms/frame (best of N glFinish'd wall times, and the GL timer query), the ratio to the default and the points
 drawn. The floor is one plain glDrawArrays(GL_POINTS) per eye of the same points, pre-transformed
 to one float32 frame. Separately: the render process's CPU time per frame at 50..5,000 nodes.
-Also the compute-shader point path (point_path = compute) against GL_POINTS, both at 1 px, in
-points per second. Measures only; figures go into bench/RESULTS.md by hand.
+Also the compute-shader point path (point_path = compute) against GL_POINTS at 1 px and at the
+adaptive sizes, in points per second of both eyes and as a ratio. Measures only; figures go into bench/RESULTS.md by hand.
 """
 
 from __future__ import annotations

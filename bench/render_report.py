@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bench.render_sweep import EARLY_Z, TECHNIQUES
+from bench.render_sweep import EARLY_Z, POINT_PATHS, TECHNIQUES
 
 
 def table(results: list[dict]) -> str:
@@ -82,16 +82,18 @@ def contact_sheet(results: list[dict], path: Path) -> None:
 
 
 def headlines(results: list[dict], ez: dict, scaling: list[dict], log) -> None:
-    """The figures quoted in bench/RESULTS.md, one line each: compute against GL_POINTS at 1 px,
+    """The figures quoted in bench/RESULTS.md, one line each: compute against GL_POINTS at 1 px
+    and at the adaptive sizes (M points/s of both eyes, the ratio),
     the default against the floor, render CPU time per node count, the early-z check."""
     for r in results:
-        g, c = r["rows"]["GL_POINTS 1 px"], r["rows"]["compute rasterizer (1 px)"]
-        log(
-            f"{r['name']}: 1 px points, both eyes: GL_POINTS {2 * g['points'] / g['ms'] / 1e3:.1f} M points/s "
-            f"({g['ms']:.1f} ms wall, {g['cpu_ms']:.1f} ms CPU), compute {2 * c['points'] / c['ms'] / 1e3:.1f} M points/s "
-            f"({c['ms']:.1f} ms wall, {c['cpu_ms']:.1f} ms CPU): {g['ms'] / c['ms']:.2f}x wall, "
-            f"{g['cpu_ms'] / c['cpu_ms']:.2f}x CPU"
-        )
+        for what, gl_row, cs_row in POINT_PATHS:
+            g, c = r["rows"][gl_row], r["rows"][cs_row]
+            log(
+                f"{r['name']}: {what}, both eyes: GL_POINTS {2 * g['points'] / g['ms'] / 1e3:.1f} M points/s "
+                f"({g['ms']:.1f} ms wall, {g['cpu_ms']:.1f} ms CPU), compute "
+                f"{2 * c['points'] / c['ms'] / 1e3:.1f} M points/s ({c['ms']:.1f} ms wall, {c['cpu_ms']:.1f} ms CPU): "
+                f"compute = {g['ms'] / c['ms']:.2f}x GL_POINTS wall, {g['cpu_ms'] / c['cpu_ms']:.2f}x CPU"
+            )
     for r in results:
         d, f = r["rows"]["default"], r["rows"]["bare GL_POINTS floor"]
         log(

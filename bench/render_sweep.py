@@ -32,9 +32,16 @@ TECHNIQUES = (
     ("multisampling 4x", 2, {"msaa": 4}),
     ("paraboloids def. (5 px)", 2, {"point_size_px": 5.0, "round_points": True}),
     ("paraboloids (5 px)", 2, {"point_size_px": 5.0, "round_points": True, "paraboloids": True}),
-    # the second point path (DESIGN "Rendering"), against GL_POINTS at the same 1 px
+    # the second point path (DESIGN "Rendering"), against GL_POINTS at the same 1 px, and at the
+    # adaptive sizes against the "adaptive pt. size" row
     ("GL_POINTS 1 px", 3, {"point_size_px": 1.0}),
     ("compute rasterizer (1 px)", 3, {"point_size_px": 1.0, "point_path": "compute"}),
+    ("compute rasterizer (adaptive)", 3, {"point_size": "adaptive", "point_size_px": 1.0, "point_path": "compute"}),
+)
+#: (what is compared, GL_POINTS row, compute row) for the headline ratios
+POINT_PATHS = (
+    ("1 px", "GL_POINTS 1 px", "compute rasterizer (1 px)"),
+    ("adaptive sizes", "adaptive pt. size", "compute rasterizer (adaptive)"),
 )
 
 

@@ -17,7 +17,8 @@
 // same buffers GL_POINTS draws from; a node's size is the same for all its points, so the splat
 // loop's bounds are uniform across the workgroup.
 // Defines: WORD_BITS, DEPTH_BITS (32-bit words), COLOR_SCHEME, COLOR_TABLES, EXPECT_LAYOUT,
-// ADAPTIVE_SIZE, ROUND_POINTS, PARABOLOIDS (as points.glsl).
+// ADAPTIVE_SIZE, ROUND_POINTS, PARABOLOIDS (as points.glsl), ONE_PX (fixed 1 px squares: the
+// pixel the centre falls in, no splat loop).
 #if defined COMPUTE_SHADER
 #if WORD_BITS == 64
 #extension GL_ARB_gpu_shader_int64 : require
@@ -80,6 +81,50 @@ void splat(uint at, WORD word) {
     if (words[at] < word) atomicMax(words[at], word);  // the plain read skips most losers' atomics
 }
 
+uint row;           // the image's row: u_eyes eyes wide
+float size, half_size;
+uint color;         // the point's packed colour
+
+// one eye of a point: its pixels (those whose centres lie inside its square or disk, within the
+// eye's half), each an atomic max of its word. llvmpipe runs both sides of every branch under a
+// lane mask, so each variant holds only the code it needs (ONE_PX: no splat loop).
+void draw_eye(int e, vec4 clip) {
+    vec3 ndc = clip.xyz / clip.w;
+    if (clip.w <= 0.0 || any(greaterThan(abs(ndc.xy), vec2(1.0))) || ndc.z > 1.0 || ndc.z < 0.0) return;
+    vec2 win = (ndc.xy * 0.5 + 0.5) * vec2(u_eye_size);
+    uint x0 = uint(e * u_eye_size.x);
+#ifdef ONE_PX
+    ivec2 px = min(ivec2(win), u_eye_size - 1);
+    splat(uint(px.y) * row + x0 + uint(px.x), word_of(ndc.z, color));
+#else
+    ivec2 lo = max(ivec2(ceil(win - half_size - 0.5)), ivec2(0));
+    ivec2 hi = min(ivec2(floor(win + half_size - 0.5)), u_eye_size - 1);
+#if !defined ROUND_POINTS && !defined PARABOLOIDS
+    WORD word = word_of(ndc.z, color);
+#endif
+#ifdef PARABOLOIDS
+    float radius = 0.5 * size * clip.w / (e == 0 ? u_focal_px.x : u_focal_px.y);
+#endif
+    for (int y = lo.y; y <= hi.y; ++y) {
+        for (int x = lo.x; x <= hi.x; ++x) {
+#if defined ROUND_POINTS || defined PARABOLOIDS
+            vec2 pc = (vec2(x, y) + 0.5 - win) / half_size;
+            float r2 = dot(pc, pc);
+#endif
+#ifdef ROUND_POINTS
+            if (r2 > 1.0) continue;
+#endif
+#ifdef PARABOLOIDS
+            WORD word = word_of(u_near / (clip.w + min(r2, 1.0) * radius), color);
+#elif defined ROUND_POINTS
+            WORD word = word_of(ndc.z, color);
+#endif
+            splat(uint(y) * row + x0 + uint(x), word);
+        }
+    }
+#endif
+}
+
 void main() {
     uint node = u_first + gl_WorkGroupID.x;
     uint count = commands[node * 5u];
@@ -89,67 +134,24 @@ void main() {
     vec4 c1 = draws[rec * 3u + 1u];
     in_info = draws[rec * 3u + 2u];
 #ifdef ADAPTIVE_SIZE
-    float size = clamp(in_info.x, 0.5, 255.0);
+    size = clamp(in_info.x, 0.5, 255.0);
 #else
-    float size = u_size;
+    size = u_size;
 #endif
     size = max(size, 1.0);  // the least point size GL draws (GL_POINT_SIZE_RANGE)
-#if defined ROUND_POINTS || defined PARABOLOIDS
-    const bool one_px = false;  // GL tests even a 1 px disk's pixel centre against the disk
-#else
-    bool one_px = size == 1.0;  // the pixel the centre falls in
-#endif
-    float half_size = 0.5 * size;
-    uint row = uint(u_eyes * u_eye_size.x);  // the image is u_eyes eyes wide
+    half_size = 0.5 * size;
+    row = uint(u_eyes * u_eye_size.x);
     for (uint k = gl_LocalInvocationID.x; k < count; k += gl_WorkGroupSize.x) {
         uint i = first + k;
         in_pos = vec3(positions[3u * i], positions[3u * i + 1u], positions[3u * i + 2u]);
-        bool colored = false;
-        uint color = 0u;
-        for (int e = 0; e < u_eyes; ++e) {
-            vec4 clip = e == 0 ? u_pr0 * vec4(in_pos, 0.0) + c0 : u_pr1 * vec4(in_pos, 0.0) + c1;
-            if (clip.w <= 0.0) continue;
-            vec3 ndc = clip.xyz / clip.w;
-            if (any(greaterThan(abs(ndc.xy), vec2(1.0))) || ndc.z > 1.0 || ndc.z < 0.0) continue;
-            if (!colored) {
-                in_attr = attributes[i];
-                color = pack_color(scheme_color());
-                colored = true;
-            }
-            vec2 win = (ndc.xy * 0.5 + 0.5) * vec2(u_eye_size);
-            uint x0 = uint(e * u_eye_size.x);
-            if (one_px) {
-                ivec2 px = min(ivec2(win), u_eye_size - 1);
-                splat(uint(px.y) * row + x0 + uint(px.x), word_of(ndc.z, color));
-                continue;
-            }
-            // the pixels whose centres lie inside the point's square, within this eye's half
-            ivec2 lo = max(ivec2(ceil(win - half_size - 0.5)), ivec2(0));
-            ivec2 hi = min(ivec2(floor(win + half_size - 0.5)), u_eye_size - 1);
-#if !defined ROUND_POINTS && !defined PARABOLOIDS
-            WORD word = word_of(ndc.z, color);
-#endif
-#ifdef PARABOLOIDS
-            float radius = 0.5 * size * clip.w / (e == 0 ? u_focal_px.x : u_focal_px.y);
-#endif
-            for (int y = lo.y; y <= hi.y; ++y) {
-                for (int x = lo.x; x <= hi.x; ++x) {
-#if defined ROUND_POINTS || defined PARABOLOIDS
-                    vec2 pc = (vec2(x, y) + 0.5 - win) / half_size;
-                    float r2 = dot(pc, pc);
-#endif
-#ifdef ROUND_POINTS
-                    if (r2 > 1.0) continue;
-#endif
-#ifdef PARABOLOIDS
-                    WORD word = word_of(u_near / (clip.w + min(r2, 1.0) * radius), color);
-#elif defined ROUND_POINTS
-                    WORD word = word_of(ndc.z, color);
-#endif
-                    splat(uint(y) * row + x0 + uint(x), word);
-                }
-            }
-        }
+        in_attr = attributes[i];
+        color = pack_color(scheme_color());
+        // both eyes' clip positions first: a matrix chosen per eye inside a loop costs llvmpipe
+        // as much as the whole rest of the pass
+        vec4 clip0 = u_pr0 * vec4(in_pos, 0.0) + c0;
+        vec4 clip1 = u_pr1 * vec4(in_pos, 0.0) + c1;
+        draw_eye(0, clip0);
+        if (u_eyes > 1) draw_eye(1, clip1);
     }
 }
 #endif

@@ -1,14 +1,14 @@
 // The compute rasterizer's words -> g-buffer colour + depth (a fullscreen pass, depth test
-// "greater": the hidden-area mask at depth 1.0 keeps its pixels). Each pixel's word is cleared
-// here for the next frame, so no separate clear dispatch. Defines: WORD_BITS, DEPTH_BITS (as
-// points_compute.glsl, which writes the words).
+// "greater": the hidden-area mask at depth 1.0 keeps its pixels). Read only: the words are zeroed
+// after it by glClearNamedBufferData, a memset (a write per pixel here costs llvmpipe a quarter
+// of this pass). Defines: WORD_BITS, DEPTH_BITS (as points_compute.glsl, which writes the words).
 #include "_fullscreen.glsl"
 #if defined FRAGMENT_SHADER
 #if WORD_BITS == 64
 #extension GL_ARB_gpu_shader_int64 : require
-layout(std430, binding = 4) buffer Words { uint64_t words[]; };
+layout(std430, binding = 4) readonly buffer Words { uint64_t words[]; };
 #else
-layout(std430, binding = 4) buffer Words { uint words[]; };
+layout(std430, binding = 4) readonly buffer Words { uint words[]; };
 const uint COLOR_BITS = 32u - uint(DEPTH_BITS);
 const uint B_BITS = COLOR_BITS / 3u;
 const uint G_BITS = B_BITS + (COLOR_BITS % 3u >= 1u ? 1u : 0u);
@@ -24,13 +24,11 @@ void main() {
 #if WORD_BITS == 64
     uint64_t word = words[at];
     if (word == 0ul) discard;
-    words[at] = 0ul;
     out_color = unpackUnorm4x8(uint(word & 0xFFFFFFFFul));
     gl_FragDepth = uintBitsToFloat(uint(word >> 32));
 #else
     uint word = words[at];
     if (word == 0u) discard;
-    words[at] = 0u;
     uvec3 m = (uvec3(1u) << uvec3(R_BITS, G_BITS, B_BITS)) - 1u;
     uvec3 q = uvec3(word >> (G_BITS + B_BITS), word >> B_BITS, word) & m;
     out_color = vec4(vec3(q) / vec3(m), 1.0);

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.quality import image_error, measure
+from bench.quality import DEPTH_BITS, image_error, measure, point_path_cost
 from tests.shaders.conftest import _egl_unbind
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -49,6 +49,7 @@ def test_a_small_real_measurement(tmp_path):
     ctx = moderngl.create_standalone_context(backend="egl", require=450)
     try:
         rows = measure(ds, ctx, (64, 72), (0.03, 1.0), frames=1, log=lambda *_: None)
+        paths = point_path_cost(ds, ctx, (64, 72), frames=1, log=lambda *_: None)
     finally:
         ctx.release()
         _egl_unbind()  # else a GLX window later in this pytest process (desktop HMD tests) cannot bind
@@ -66,3 +67,14 @@ def test_a_small_real_measurement(tmp_path):
     # at this tiny size the default detail culling (min_node_px) alone leaves most points out of
     # the full budget: what remains of the reference's image is the culling's own cost
     assert all(r["points"] < r["full_points"] for r in rows[1::2])
+    # the compute path's word: its image cost shrinks with the bits a side gets
+    assert [r["path"] for r in paths[: 1 + len(DEPTH_BITS)]][0] == "gl_points"
+    for view in ("overview", "close"):
+        ref, *cs = [r for r in paths if r["view"] == view]
+        assert ref["color_err_max"] == 0 and ref["depth_rel_max"] == 0 and ref["speedup"] == 1.0
+        assert all(r["points"] == ref["points"] > 0 and r["coverage_diff"] < 0.02 for r in cs)
+        # 16 depth bits: 5-6-5 colour, depth to 2^-11; 22: 4-3-3 colour, depth to 2^-17
+        by_bits = dict(zip(DEPTH_BITS, cs))
+        assert by_bits[16]["color_err_mean"] < 4 and by_bits[16]["depth_rel_p95"] <= 2.0**-11
+        assert by_bits[22]["depth_rel_p95"] <= 2.0**-17 < by_bits[16]["depth_rel_p95"]
+        assert by_bits[22]["color_err_mean"] > by_bits[16]["color_err_mean"]

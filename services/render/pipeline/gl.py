@@ -145,3 +145,12 @@ def copy_image(src: moderngl.Texture, src_xy: tuple[int, int], dst: moderngl.Tex
 def attrib_divisor(vao: moderngl.VertexArray, location: int, divisor: int) -> None:
     """Instance divisor of one attribute (moderngl only offers 0 and 1; single-pass stereo needs 2)."""
     proc("glVertexArrayBindingDivisor", _c_uint, _c_uint, _c_uint)(vao.glo, location, divisor)
+
+
+GL_R32UI, GL_RED_INTEGER, GL_UNSIGNED_INT = 0x8236, 0x8D94, 0x1405
+
+
+def zero_buffer(buf: moderngl.Buffer) -> None:
+    """glClearNamedBufferData to zeros: queued like a draw (no map, no wait), a memset on llvmpipe."""
+    f = proc("glClearNamedBufferData", _c_uint, _c_uint, _c_uint, _c_uint, ctypes.c_void_p)
+    f(buf.glo, GL_R32UI, GL_RED_INTEGER, GL_UNSIGNED_INT, None)

@@ -13,7 +13,7 @@ import moderngl
 import numpy as np
 
 from .gbuffer import GBuffer
-from .gl import copy_image
+from .gl import copy_image, zero_buffer
 from .programs import Options, ProgramCache
 
 
@@ -79,9 +79,13 @@ class Passes:
         ctx.depth_func = ">"
 
     def resolve_compute(self, gb: GBuffer, word_defines: dict) -> None:
-        """The compute rasterizer's words (storage binding 4) -> g-buffer colour + depth."""
+        """The compute rasterizer's words (storage binding 4) -> g-buffer colour + depth; then the
+        words are zeroed for the next frame. The barrier: llvmpipe runs a buffer clear at once,
+        before the draws it has queued, the resolve's reads among them."""
         prog = self.programs.get("resolve_compute", word_defines)
         self._run(prog, gb.fbo, {}, {"u_width": gb.size[0]})
+        self.ctx.memory_barrier(moderngl.SHADER_STORAGE_BARRIER_BIT | moderngl.BUFFER_UPDATE_BARRIER_BIT)
+        zero_buffer(gb.cs_words)
 
     def post(self, gb: GBuffer, o: Options, projs: list[np.ndarray], near: float) -> moderngl.Texture:
         """Run the enabled post passes in order; returns the texture holding the final colour."""

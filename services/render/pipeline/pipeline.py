@@ -221,7 +221,7 @@ class PointPipeline:
             [e.view for e in eyes],
             [e.proj for e in eyes],
             2 if sps else 1,
-            self._order(o),
+            self._order(o, path),
             dl.counts,
         )
         self._uploaded = 0
@@ -247,7 +247,6 @@ class PointPipeline:
         if path == "compute":
             self.point_pass.draw_compute(eyes, fr, gb)
             self.passes.resolve_compute(gb, self.point_pass.word_defines)
-            ctx.memory_barrier(moderngl.SHADER_STORAGE_BARRIER_BIT)  # the words it cleared
         else:
             self.point_pass.draw(eyes, fr, target, halves, sps)
             if gb.ms_fbo is not None:
@@ -284,9 +283,13 @@ class PointPipeline:
         }
 
     @staticmethod
-    def _order(o: Options) -> str:
+    def _order(o: Options, path: str = "gl_points") -> str:
         """Reverse painter's on: front to back. Off: pool order (the selection always sends the
-        list front to back, so off must un-order it). Paraboloids: as given (no early-z to feed)."""
+        list front to back, so off must un-order it). Paraboloids: as given (no early-z to feed).
+        The compute path: always front to back, its image does not depend on the order and a
+        nearer word already in a pixel spares a farther point's atomic."""
+        if path == "compute":
+            return "front_to_back"
         if o.paraboloids:
             return "given"
         return "front_to_back" if o.reverse_painter else "pool"

@@ -173,8 +173,10 @@ def compute_defines(
     paraboloids: bool,
     word_bits: int = 32,
     depth_bits: int = 20,
+    one_px: bool = False,
 ) -> dict[str, Any]:
-    """The compute rasterizer's one pass for a scheme, its point sizes and shape, and its word."""
+    """The compute rasterizer's one pass for a scheme, its point sizes and shape, and its word;
+    ``one_px``: fixed 1 px squares (no splat loop, which llvmpipe would run masked for every point)."""
     return {
         "COLOR_SCHEME": SCHEME_CODE[color_scheme],
         "EXPECT_LAYOUT": LAYOUT_CODE[SCHEME_LAYOUT[color_scheme]],
@@ -182,12 +184,16 @@ def compute_defines(
         "ADAPTIVE_SIZE": adaptive,
         "ROUND_POINTS": round_points,
         "PARABOLOIDS": paraboloids,
+        "ONE_PX": one_px and not (adaptive or round_points or paraboloids),
         **word_defines(word_bits, depth_bits),
     }
 
 
 def compute_defines_for(o: Options, word_bits: int) -> dict[str, Any]:
-    return compute_defines(o.color_scheme, o.adaptive, o.round_points, o.paraboloids, word_bits, o.compute_depth_bits)
+    one_px = not o.adaptive and o.point_size_px <= 1.0
+    return compute_defines(
+        o.color_scheme, o.adaptive, o.round_points, o.paraboloids, word_bits, o.compute_depth_bits, one_px
+    )
 
 
 #: post programs: variant name -> (file, defines)
@@ -212,6 +218,7 @@ def all_variants() -> list[tuple[str, dict[str, Any]]]:
             out.append(("points", point_defines(scheme, *flags)))
         shapes = itertools.product((False, True), repeat=3) if scheme == "rgb" else [(False,) * 3, (True,) * 3]
         out += [("points_compute", compute_defines(scheme, *flags)) for flags in shapes]
+        out.append(("points_compute", compute_defines(scheme, False, False, False, one_px=True)))
     out += list(POST_VARIANTS.values())
     out += [("resolve_compute", word_defines(32, bits)) for bits in cfgmod.BY_NAME["compute.depth_bits"].choices]
     out += [("overlay", {"MARKER": True}), ("overlay", {}), ("labels", {})]
