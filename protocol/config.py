@@ -110,7 +110,7 @@ KEYS: tuple[Key, ...] = (
     Key(
         "point_path",
         str,
-        "gl_points",
+        "auto",
         "how points are rasterized: gl_points (multi-draw GL_POINTS), compute (a compute-shader "
         "rasterizer: one atomic pass, no msaa), or auto (render times both on its first frames "
         "and keeps the faster)",

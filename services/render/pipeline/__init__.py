@@ -24,8 +24,10 @@ text), ``colors`` (every colour table), ``views`` (reverse-Z projection, look-at
 
 Two point paths (config ``point_path``):
 ``gl_points`` (multi-draw-indirect GL_POINTS, every point technique) and ``compute`` (a
-compute-shader rasterizer of 1 px points: atomic-max depth words, then the winners' colours,
-resolved into the g-buffer so the post chain runs unchanged; shaders/points_compute.glsl).
+compute-shader rasterizer: one atomic max of a (depth, colour) word per pixel, points at their
+size and shape, resolved into the g-buffer so the mask and the post chain run unchanged;
+shaders/points_compute.glsl); ``auto`` (the default) times both on the first frames and keeps the
+faster (``path_choice``).
 """
 
 from .pipeline import PointPipeline, notes_for

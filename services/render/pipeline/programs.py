@@ -58,7 +58,7 @@ class Options:
     elevation_min: float = float("nan")
     elevation_max: float = float("nan")
     upload_budget: int = 500_000
-    point_path: str = "gl_points"  # or "compute" (the compute rasterizer), "auto" (the faster)
+    point_path: str = "auto"  # the faster of "gl_points" and "compute" (the compute rasterizer), timed
     compute_depth_bits: int = 20  # the compute path's 32-bit words: depth bits, the rest colour
     overlay: bool = True  # measuring overlay: markers on picks, lines per measurement
     post_order: tuple[str, ...] = field(default=DEFAULT_POST_ORDER)
