@@ -59,6 +59,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="comma-separated fractions of the cloud's points to try as the point budget",
     )
     p.add_argument("--out", default=str(ROOT / "bench" / "out"), help="folder for quality.png and quality.json")
+    p.add_argument(
+        "--point-paths-only",
+        action="store_true",
+        help="only the compute point path's image cost beside its speed (no budget sweep)",
+    )
 
 
 def _upload_all(pipe, ds) -> int:
@@ -371,17 +376,19 @@ def main(args: argparse.Namespace) -> int:
         f"quality: {Path(args.input).name}, {int(ds.nodes.subtree_count[0]):,} points in {len(ds.nodes)} nodes, "
         f"{eye_size[0]}x{eye_size[1]} per eye, best of {args.frames} frames"
     )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     try:
-        rows = measure(ds, ctx, eye_size, budgets, args.frames)
+        rows = [] if args.point_paths_only else measure(ds, ctx, eye_size, budgets, args.frames)
         print("the compute point path's image cost beside its speed (full budget, adaptive size, against GL_POINTS)")
         paths = point_path_cost(ds, ctx, eye_size, args.frames)
     finally:
         ctx.release()
         ds.close()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "quality.json").write_text(json.dumps(rows, indent=1))
     (out / "quality_point_paths.json").write_text(json.dumps(paths, indent=1))
+    if args.point_paths_only:
+        return 0
+    (out / "quality.json").write_text(json.dumps(rows, indent=1))
     plot(rows, out / "quality.png")
     print(f"plot: {out / 'quality.png'}")
     for line in headline(rows):

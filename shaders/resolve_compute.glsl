@@ -1,5 +1,6 @@
-// The compute rasterizer's words -> g-buffer colour + depth (a fullscreen pass, depth test
-// "greater": the hidden-area mask at depth 1.0 keeps its pixels). Read only: the words are zeroed
+// The compute rasterizer's words -> g-buffer colour + depth: a fullscreen pass that writes every
+// pixel (an empty word: the background colour at depth 0), so the g-buffer needs no clear first;
+// the hidden-area mask is drawn after it. Read only: the words are zeroed
 // after it by glClearNamedBufferData, a memset (a write per pixel here costs llvmpipe a quarter
 // of this pass). Defines: WORD_BITS, DEPTH_BITS (as points_compute.glsl, which writes the words).
 #include "_fullscreen.glsl"
@@ -16,6 +17,7 @@ const uint R_BITS = B_BITS + (COLOR_BITS % 3u >= 2u ? 1u : 0u);
 const uint DEPTH_BASE = 95u << 23;
 #endif
 uniform int u_width;               // the double-width image's row length
+uniform vec3 u_background;
 layout(location = 0) out vec4 out_color;
 
 void main() {
@@ -23,12 +25,20 @@ void main() {
     uint at = uint(px.y) * uint(u_width) + uint(px.x);
 #if WORD_BITS == 64
     uint64_t word = words[at];
-    if (word == 0ul) discard;
+    if (word == 0ul) {
+        out_color = vec4(u_background, 1.0);
+        gl_FragDepth = 0.0;
+        return;
+    }
     out_color = unpackUnorm4x8(uint(word & 0xFFFFFFFFul));
     gl_FragDepth = uintBitsToFloat(uint(word >> 32));
 #else
     uint word = words[at];
-    if (word == 0u) discard;
+    if (word == 0u) {
+        out_color = vec4(u_background, 1.0);
+        gl_FragDepth = 0.0;
+        return;
+    }
     uvec3 m = (uvec3(1u) << uvec3(R_BITS, G_BITS, B_BITS)) - 1u;
     uvec3 q = uvec3(word >> (G_BITS + B_BITS), word >> B_BITS, word) & m;
     out_color = vec4(vec3(q) / vec3(m), 1.0);

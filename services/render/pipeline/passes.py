@@ -12,6 +12,7 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
+from .colors import BACKGROUND
 from .gbuffer import GBuffer
 from .gl import copy_image, zero_buffer
 from .programs import Options, ProgramCache
@@ -79,11 +80,14 @@ class Passes:
         ctx.depth_func = ">"
 
     def resolve_compute(self, gb: GBuffer, word_defines: dict) -> None:
-        """The compute rasterizer's words (storage binding 4) -> g-buffer colour + depth; then the
+        """The compute rasterizer's words (storage binding 4) -> every pixel of the g-buffer's colour
+        and depth (no clear before it; the mask goes on top after it); then the
         words are zeroed for the next frame. The barrier: llvmpipe runs a buffer clear at once,
         before the draws it has queued, the resolve's reads among them."""
         prog = self.programs.get("resolve_compute", word_defines)
-        self._run(prog, gb.fbo, {}, {"u_width": gb.size[0]})
+        self.ctx.depth_func = "1"  # always: every pixel gets its word's depth, or the far background
+        self._run(prog, gb.fbo, {}, {"u_width": gb.size[0], "u_background": tuple(c / 255.0 for c in BACKGROUND)})
+        self.ctx.depth_func = ">"
         self.ctx.memory_barrier(moderngl.SHADER_STORAGE_BARRIER_BIT | moderngl.BUFFER_UPDATE_BARRIER_BIT)
         zero_buffer(gb.cs_words)
 

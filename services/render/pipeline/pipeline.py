@@ -239,15 +239,20 @@ class PointPipeline:
         target = gb.point_target(path)
         target.use()
         ctx.scissor = None
-        target.clear(*(c / 255.0 for c in BACKGROUND), 1.0, depth=0.0)  # opaque sky, reverse-Z far
         w, h = self.eye_size
         halves = [(0, 0, w, h), (w, 0, w, h)]
-        if o.hidden_mesh:
-            self.hidden_area.draw(eyes, target, halves)
-        if path == "compute":
+        if path == "compute":  # the resolve writes every pixel (no clear); the mask goes on top
             self.point_pass.draw_compute(eyes, fr, gb)
             self.passes.resolve_compute(gb, self.point_pass.word_defines)
+            if o.hidden_mesh:
+                ctx.depth_func = ">="  # over a point at the near plane too, as when drawn first
+                self.hidden_area.draw(eyes, target, halves)
+                ctx.depth_func = ">"
+            target.viewport = (0, 0) + target.size
         else:
+            target.clear(*(c / 255.0 for c in BACKGROUND), 1.0, depth=0.0)  # opaque sky, reverse-Z far
+            if o.hidden_mesh:
+                self.hidden_area.draw(eyes, target, halves)
             self.point_pass.draw(eyes, fr, target, halves, sps)
             if gb.ms_fbo is not None:
                 self.passes.resolve(gb)
