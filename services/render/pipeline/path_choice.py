@@ -6,7 +6,9 @@ fixed-function points may win at large splats; the answer depends on the driver,
 and the point sizes, so the pipeline times both on the scene it is drawing. The frames of the two
 paths alternate (a scene that is still loading then grows under both alike), each timed from an
 idle GPU to the finished frame, the first of each path (compile, first touch) not counted; the
-median of ``rounds`` frames per path decides, and the choice holds until the config changes.
+median of ``rounds`` frames per path decides, and the choice holds until the config changes or
+the frames draw ``regrow`` times the points it was made at (a run decides on its first frames,
+while few nodes are resident, where a frame's fixed costs weigh most).
 """
 
 from __future__ import annotations
@@ -17,13 +19,30 @@ PATHS = ("gl_points", "compute")
 
 
 class PathChoice:
-    def __init__(self, rounds: int = 3, warmup: int = 1, only: str | None = None, reason: str = ""):
+    def __init__(
+        self, rounds: int = 3, warmup: int = 1, only: str | None = None, reason: str = "", regrow: float = 4.0
+    ):
         self.rounds = int(rounds)
         self.warmup = int(warmup)
-        self.frames = {p: 0 for p in PATHS}  # frames drawn with points, warm-up included
-        self.ms: dict[str, list[float]] = {p: [] for p in PATHS}
+        self.regrow = float(regrow)
+        self.fixed = only is not None  # configured (or forced): never timed
+        self._start()
         self.chosen: str | None = only
         self.reason = reason  # why, once chosen
+        self.points = 0  # the points of the frame that decided
+
+    def _start(self) -> None:
+        self.frames = {p: 0 for p in PATHS}  # frames drawn with points, warm-up included
+        self.ms: dict[str, list[float]] = {p: [] for p in PATHS}
+        self.chosen = None
+
+    def seen(self, points: int) -> bool:
+        """A frame drew ``points``; True when that many more than the choice was made at starts
+        the timing again."""
+        if self.fixed or self.chosen is None or points <= self.regrow * max(self.points, 1):
+            return False
+        self._start()
+        return True
 
     @property
     def measuring(self) -> bool:
@@ -45,6 +64,7 @@ class PathChoice:
         if all(len(v) >= self.rounds for v in self.ms.values()):
             med = {p: float(np.median(v)) for p, v in self.ms.items()}
             self.chosen = min(PATHS, key=lambda p: med[p])
+            self.points = int(points)
             other = PATHS[1 - PATHS.index(self.chosen)]
             self.reason = (
                 f"{self.chosen} {med[self.chosen]:.1f} ms vs {other} {med[other]:.1f} ms per frame "

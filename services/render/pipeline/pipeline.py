@@ -267,6 +267,8 @@ class PointPipeline:
         if timing:
             ctx.finish()
             self.path_choice.record(path, (time.perf_counter() - t_timed) * 1e3, fr.points)
+        else:
+            self.path_choice.seen(fr.points)
         gpu_ms = None
         if self._frame > 1:
             # the query of two frames ago: done by now on a GPU running a frame behind. Reading

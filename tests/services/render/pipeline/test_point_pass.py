@@ -153,3 +153,17 @@ def test_a_choice_takes_the_median_of_its_rounds():
         c.record(c.next_path(), ms_cs, 1000)
     assert c.report()["point_path"] == "compute"  # medians 11 vs 5 ms: one slow frame does not decide
     assert c.report()["gl_points_ms"] == 11.0 and c.report()["compute_ms"] == 5.0
+
+
+def test_a_choice_made_on_few_points_is_timed_again_when_the_frames_grow():
+    c = PathChoice(rounds=1, warmup=0, regrow=4.0)
+    c.record(c.next_path(), 5.0, 1000)
+    c.record(c.next_path(), 9.0, 1000)
+    assert c.report()["point_path"] == "gl_points"
+    assert not c.seen(4000) and c.report()["point_path"] == "gl_points"
+    assert c.seen(4001) and c.measuring  # four times the points: timed again
+    c.record(c.next_path(), 50.0, 4001)
+    c.record(c.next_path(), 20.0, 4001)
+    assert c.report()["point_path"] == "compute"
+    fixed = PathChoice(only="gl_points")
+    assert not fixed.seen(10**9) and fixed.report()["point_path"] == "gl_points"
