@@ -12,8 +12,9 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
+from .colors import BACKGROUND
 from .gbuffer import GBuffer
-from .gl import copy_image
+from .gl import copy_image, zero_buffer
 from .programs import Options, ProgramCache
 
 
@@ -59,7 +60,9 @@ class Passes:
         uniforms: dict,
         viewport=None,
     ) -> None:
-        prog = self.programs.post(variant)
+        self._run(self.programs.post(variant), fbo, textures, uniforms, viewport)
+
+    def _run(self, prog, fbo, textures, uniforms, viewport=None) -> None:
         fbo.use()
         fbo.viewport = viewport or (0, 0) + fbo.size
         for unit, (name, tex) in enumerate(textures.items()):
@@ -76,9 +79,17 @@ class Passes:
         self._draw("resolve", gb.fbo, {"u_color": gb.ms_color, "u_depth": gb.ms_depth}, {"u_samples": gb.msaa})
         ctx.depth_func = ">"
 
-    def resolve_compute(self, gb: GBuffer) -> None:
-        """The compute rasterizer's buffers (storage bindings 4, 5) -> g-buffer colour + depth."""
-        self._draw("resolve_compute", gb.fbo, {}, {"u_width": gb.size[0]})
+    def resolve_compute(self, gb: GBuffer, word_defines: dict) -> None:
+        """The compute rasterizer's words (storage binding 4) -> every pixel of the g-buffer's colour
+        and depth (no clear before it; the mask goes on top after it); then the
+        words are zeroed for the next frame. The barrier: llvmpipe runs a buffer clear at once,
+        before the draws it has queued, the resolve's reads among them."""
+        prog = self.programs.get("resolve_compute", word_defines)
+        self.ctx.depth_func = "1"  # always: every pixel gets its word's depth, or the far background
+        self._run(prog, gb.fbo, {}, {"u_width": gb.size[0], "u_background": tuple(c / 255.0 for c in BACKGROUND)})
+        self.ctx.depth_func = ">"
+        self.ctx.memory_barrier(moderngl.SHADER_STORAGE_BARRIER_BIT | moderngl.BUFFER_UPDATE_BARRIER_BIT)
+        zero_buffer(gb.cs_words)
 
     def post(self, gb: GBuffer, o: Options, projs: list[np.ndarray], near: float) -> moderngl.Texture:
         """Run the enabled post passes in order; returns the texture holding the final colour."""
