@@ -48,6 +48,7 @@ def _input(cache: Path, n: int) -> Path:
     return path
 
 
+ROOT = Path(__file__).resolve().parents[1]
 CHILD = """
 import json, sys, time
 from services.loader.build import build_dataset
@@ -59,16 +60,20 @@ print(json.dumps({"points": r.points, "nodes": r.nodes, "depth": r.depth, "bucke
 """
 
 
-def _build(src: Path, out: Path, limit: str) -> dict:
+def build_in_child(source: str, out: Path, limit: str) -> dict:
+    """``build_dataset(source)`` in a fresh interpreter (its peak memory is the build's alone):
+    the build's report, and ``wall`` (interpreter start and imports included)."""
     # Flush what the generator (or the last build) left dirty, so this build does not pay for
     # another's writeback; the build's own writes stay in the measurement.
     os.sync()
     t = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-c", CHILD, str(src), str(out), limit], capture_output=True, text=True, check=True
+        [sys.executable, "-c", CHILD, str(source), str(out), limit], cwd=ROOT, capture_output=True, text=True
     )
+    if proc.returncode != 0:
+        raise RuntimeError(f"the build of {source} failed: {proc.stderr.strip()[-2000:]}")
     rec = json.loads(proc.stdout.strip().splitlines()[-1])
-    rec["wall"] = time.perf_counter() - t  # includes interpreter start and imports
+    rec["wall"] = time.perf_counter() - t
     return rec
 
 
@@ -86,7 +91,7 @@ def main(args: argparse.Namespace) -> int:
         out = cache / f"synth_{n}.pcvr"
         best = None
         for _ in range(max(args.repeat, 1)):
-            rec = _build(src, out, args.memory_limit)
+            rec = build_in_child(src, out, args.memory_limit)
             if best is None or rec["wall"] < best["wall"]:
                 best = rec
         best["n"] = n

@@ -20,9 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -31,16 +29,6 @@ ROOT = Path(__file__).resolve().parents[1]
 GOAL_BUILD_S = 600.0
 GOAL_VIEW_RATIO = 1.3
 log = logging.getLogger("bench")
-
-CHILD = """
-import json, sys, time
-from services.loader.build import build_dataset
-t = time.perf_counter()
-r = build_dataset([sys.argv[1]], sys.argv[2], memory_limit=sys.argv[3], force=True)
-print(json.dumps({"points": r.points, "nodes": r.nodes, "depth": r.depth, "buckets": r.buckets,
-                  "seconds": time.perf_counter() - t, "peak_rss": r.peak_rss, "peak_anon": r.peak_anon,
-                  "phases": r.phases}))
-"""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -73,16 +61,10 @@ def disk_bytes(path: Path) -> int:
 
 
 def build(n: int, seed: int, out: Path, limit: str) -> dict:
-    os.sync()  # the previous size's writeback is not this build's
-    t = time.perf_counter()
-    proc = subprocess.run(
-        [sys.executable, "-c", CHILD, spec(n, seed), str(out), limit], cwd=ROOT, capture_output=True, text=True
-    )
-    wall = time.perf_counter() - t
-    if proc.returncode != 0:
-        raise RuntimeError(f"the build of {n:,} points failed: {proc.stderr.strip()[-2000:]}")
-    rec = json.loads(proc.stdout.strip().splitlines()[-1])
-    rec.update(n=n, wall=wall, rate=n / wall, disk=disk_bytes(out))
+    from bench.build import build_in_child
+
+    rec = build_in_child(spec(n, seed), out, limit)
+    rec.update(n=n, rate=n / rec["wall"], disk=disk_bytes(out))
     rec["bytes_per_point"] = rec["disk"] / n
     return rec
 

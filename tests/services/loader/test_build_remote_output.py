@@ -9,19 +9,9 @@ from services.loader.build import build_dataset
 from services.loader.build.progress import Progress
 from tests.storage_servers import _moto_s3, s3_server  # noqa: F401
 
-from .las_fixtures import terrain_xyz, write_las
-from .test_build_dask import tree_digest
+from .test_build_dask import tiles, tree_digest  # noqa: F401 (tiles: a fixture)
 
 BUILD = dict(leaf_size=500, memory_limit="64M", workers=4)
-
-
-@pytest.fixture(scope="module")
-def tiles(tmp_path_factory):
-    d = tmp_path_factory.mktemp("tiles")
-    return [
-        str(write_las(d / "a.las", terrain_xyz(150_000, seed=1), seed=1)),
-        str(write_las(d / "b.las", terrain_xyz(150_000, seed=2, base=(200_000, 0, 0)), offset=(1.0, 0, 0), seed=2)),
-    ]
 
 
 def keys(server, prefix):
