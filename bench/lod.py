@@ -139,6 +139,24 @@ def bench_controller(latency: int, seed: int = 0):
     return h, c
 
 
+def contention_hold(contention: float, latency: int, jitter: float, seeds: int = 4) -> list[float]:
+    """The median frame time's error against the target, one per seed, on a shared machine: a
+    ``contention`` share of the frames slowed 1.3-2x by other processes (10 fps target, 17 ms +
+    0.9 us/point: llvmpipe's costs at the running system's scale)."""
+    from services.lod.budget import BudgetController
+    from services.lod.simulated import SimulatedRenderer, run_hold
+
+    errors = []
+    for seed in range(seeds):
+        c = BudgetController(target_fps=10.0, initial_budget=50_000)
+        r = SimulatedRenderer(
+            base_ms=17.0, ns_per_point=900.0, jitter=jitter, latency=latency, contention=contention, seed=seed
+        )
+        h = run_hold(c, r, frames=700, step_at=None)
+        errors.append(float(np.median(h.frame_ms[200:]) / c.target_ms - 1.0))
+    return errors
+
+
 def _plot(path: str, rows: list[dict], hold, controller) -> str | None:
     try:
         import matplotlib
@@ -237,6 +255,17 @@ def main(args: argparse.Namespace) -> int:
             f"settle {s['settle_frames']} frames from 0.5M, after the step {s['resettle_frames']} frames "
             f"({late_step} late frames in the 30 after it)"
         )
+    print("controller on a shared machine (median frame time of frames 200-700 against the target, 4 seeds):")
+    worst = 0.0
+    for contention in (0.0, 0.1, 0.2, 0.3):
+        cells = []
+        for latency in (1, 3):
+            for jitter in (0.05, 0.15):
+                e = contention_hold(contention, latency, jitter)
+                worst = max([worst] + [abs(v) for v in e]) if contention <= 0.2 else worst
+                cells.append(f"lat {latency} jit {jitter:.2f}: {min(e) * 100:+.1f}..{max(e) * 100:+.1f} %")
+        print(f"  contention {contention:.1f}: " + "; ".join(cells))
+    print(f"  worst |error| up to contention 0.2: {worst * 100:.1f} % (goal 5 %)")
     if args.plot:
         out = _plot(args.plot, rows, hold1, ctl1)
         if out:
