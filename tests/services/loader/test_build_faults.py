@@ -59,6 +59,8 @@ def test_a_build_killed_at_any_moment_never_leaves_a_complete_looking_dataset(tm
         "hierarchy written": (lambda out: _has(out, "hierarchy.arrow"), 0.0),
         f"{delay:.2f} s in (seed {seed})": (lambda out: bool(_partials(out)), delay),
     }
+    # moments a kill may come after the build's final rename (the build takes about a second)
+    may_be_done = {"hierarchy written", f"{delay:.2f} s in (seed {seed})"}
     mid_build = 0
     small = write_las(tmp_path / "small.las", terrain_xyz(2000, seed=1))
     for name, (reached, wait) in moments.items():
@@ -72,7 +74,7 @@ def test_a_build_killed_at_any_moment_never_leaves_a_complete_looking_dataset(tm
         rc = proc.wait(30)
         if out.exists():
             # only a build that got as far as its final rename may leave the target, and then whole
-            assert rc == 0 or name == "hierarchy written", f"{name}: the target appeared mid-build"
+            assert rc == 0 or name in may_be_done, f"{name}: the target appeared mid-build"
             report = check_report(str(out))
             assert not report.problems, f"{name}: the target is not a whole dataset: {report.problems}"
         else:

@@ -201,13 +201,18 @@ def test_whole_run_navigate_resize_and_measure_in_the_window(display, tmp_path):
             xd.button(button, False)
             time.sleep(0.3)
 
+        def path_chosen() -> bool:
+            """Whether render has settled on a point path (while ``point_path auto`` times the two,
+            consecutive frames alternate between them and differ by a few pixels)."""
+            return c.status().services["render"]["counters"].get("point_path", "measuring") != "measuring"
+
         def still(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
             """The window's pixels and render's image, once the view holds still."""
-            for _ in range(20):
+            for _ in range(40):
                 a = np.asarray(Image.open(io.BytesIO(c.screenshot("left"))))[:, :, :3]
                 img = xd.grab(win["id"], width, height)
                 b = np.asarray(Image.open(io.BytesIO(c.screenshot("left"))))[:, :, :3]
-                if np.array_equal(a, b):
+                if np.array_equal(a, b) and path_chosen():
                     break
             return img, a
 
