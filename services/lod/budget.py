@@ -10,9 +10,9 @@ late_share)``; the budget stops moving when a ``late_share`` of the frames are o
 that quantile of the frame time sits on the setpoint (the median for the default one half). It
 reads only whether a frame was over, never by how much, so the frames that other processes slow
 by 1.3-2x on a shared machine count as one late frame each and cannot drag the budget down. The
-rule it replaces cut for late frames by their lateness: there the median sat 10-25 % below the
-target whenever a tenth to a third of the frames were slowed (``pcvr bench lod --hold
---targets``, and the same in :mod:`services.lod.simulated` with ``contention``). Far from the
+rule that cuts for late frames by their lateness holds the median 10-25 % below the target
+whenever a tenth to a third of the frames are slowed (``pcvr bench lod --hold --targets``, and
+the same in :mod:`services.lod.simulated` with ``contention``). Far from the
 setpoint (``far``: the median of the last ``window`` frames more than 15 % off, on the side this
 frame is on) a proportional step on top brings it there in tens of frames instead of hundreds.
 

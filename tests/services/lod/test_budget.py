@@ -55,7 +55,8 @@ def test_the_tracker_reads_only_whether_a_frame_was_over_not_by_how_much():
         a.update(a.setpoint_ms * 1.01)
         b.update(b.setpoint_ms * 10.0)
     assert a.budget == b.budget < 1_000_000
-    assert a.update(a.setpoint_ms * 0.9) > a.budget * 0 and a.budget > b.budget * 0.99
+    before = a.budget
+    assert a.update(a.setpoint_ms * 0.9) > before  # and one frame under raises it again
 
 
 def test_cooldown_ignores_frames_already_in_flight():
