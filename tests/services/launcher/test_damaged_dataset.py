@@ -61,7 +61,7 @@ def test_a_truncated_top_file_costs_the_root_and_lod_draws_the_healthy_subtrees(
             lambda: (s := client.status().services["lod"])["counters"].get("unavailable_nodes") and s, 20, "lod"
         )
         asked = client.status().services["loader"]["counters"]
-        time.sleep(3.0)  # lod used to ask for the root twice a second, for ever
+        time.sleep(3.0)  # long enough for lod to ask for an unknown bad root several times (twice a second)
         st = client.status()
         loader = st.services["loader"]["counters"]
         assert loader["bad"] == ["0:0"] and lod["counters"]["unavailable_nodes"] == 1
