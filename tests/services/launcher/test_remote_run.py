@@ -8,7 +8,7 @@ from pathlib import Path
 
 from protocol import exit_codes
 from services.launcher.cli import main
-from tests.live_run import start_run, stop_run, wait_drawn
+from tests.live_run import start_run, stop_run, until, wait_drawn
 from tests.storage_servers import _moto_s3, free_port, s3_server, small_dataset  # noqa: F401
 
 SECRET = "pcvr-run-secret-5e6f7a8b9c"
@@ -23,8 +23,14 @@ def test_a_run_streams_an_s3_dataset_by_range_and_logs_no_secret(tmp_path_factor
     )
     try:
         wait_drawn(client, info)
-        loader = client.status().services["loader"]["counters"]
-        assert loader["nodes"] > 0 and loader["remote_bytes_fetched"] > 0, loader
+        # render draws what the loader read before the loader's next heartbeat carries its counters
+        until(
+            lambda: (lambda c: c.get("nodes", 0) > 0 and c.get("remote_bytes_fetched", 0) > 0)(
+                client.status().services["loader"]["counters"]
+            ),
+            10,
+            "the loader's counters to show the nodes it fetched",
+        )
     finally:
         stop_run(proc, info)
     points = [(path, rng) for method, path, rng in s3_server.served if "/points/" in path]
