@@ -262,6 +262,8 @@ def main(args: argparse.Namespace) -> int:
     if not sizes:
         raise UserError("--sizes names no size (e.g. --sizes 1e7,1e8).")
     from services.launcher.warm import warm_up_kernels
+    from services.loader.build.phase_meter import PhaseCost
+    from services.loader.build.phase_meter import describe as describe_costs
 
     print("loading (or compiling) the build, synth and selection kernels ...", flush=True)
     warm_up_kernels()  # what setup.sh does: a view must not measure lod compiling
@@ -276,10 +278,11 @@ def main(args: argparse.Namespace) -> int:
             r["input_rate"] = input_rate(n, args.seed)
             print(
                 f"  built in {r['wall']:.1f} s ({r['rate'] / 1e6:.2f} M pts/s), peak {r['peak_rss'] / 2**20:.0f} MB, "
-                f"{r['nodes']:,} nodes, {r['bytes_per_point']:.1f} B/pt, input alone {r['input_rate'] / 1e6:.2f} M pts/s, phases "
-                f"{json.dumps({k: round(v, 1) for k, v in r['phases'].items()})}",
+                f"{r['nodes']:,} nodes, {r['bytes_per_point']:.1f} B/pt, input alone {r['input_rate'] / 1e6:.2f} M pts/s",
                 flush=True,
             )
+            costs = {k: PhaseCost(**c) for k, c in r["costs"].items()}
+            print("  " + describe_costs(costs).replace("\n", "\n  "), flush=True)
             if not args.no_view:
                 r["view"] = view(out, args)
                 v = r["view"]

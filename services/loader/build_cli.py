@@ -72,6 +72,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "and the output (see README, 'Building on a Dask cluster')",
     )
     p.add_argument(
+        "--spill-dir",
+        default=None,
+        metavar="DIR",
+        help="where the out-of-core spill goes (about the input's size in raw records): by default beside "
+        "the dataset being written; with --scheduler on several machines, a directory every worker reaches",
+    )
+    p.add_argument(
         "--quiet", "-q", action="store_true", help="no progress bar (also off when stderr is not a terminal)"
     )
 
@@ -80,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
     import signal
 
     from services.loader.build import build_dataset
+    from services.loader.build.phase_meter import describe
 
     def interrupted(signum, frame):  # SIGTERM cleans up like Ctrl-C: no half-written dataset
         raise KeyboardInterrupt
@@ -103,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers,
         columns=args.columns,
         scheduler=args.scheduler,
+        spill_dir=args.spill_dir,
     )
     if report.dropped_nonfinite:
         print(
@@ -115,4 +124,6 @@ def run(args: argparse.Namespace) -> int:
         f"{report.buckets} subtree(s), {report.seconds:.2f} s ({report.points_per_second / 1e6:.2f} M points/s), "
         f"peak memory {report.peak_rss / 2**20:.0f} MB"
     )
+    if not args.quiet:
+        print(f"pcvr build: where the time and memory went\n{describe(report.costs)}", file=sys.stderr)
     return 0

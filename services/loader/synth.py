@@ -29,6 +29,10 @@ from services.runtime.errors import UserError
 BLOCK = 1 << 18  # points generated at once (memory bound; the output does not depend on it)
 DEFAULT_ORIGIN = (500000.0, 5400000.0, 250.0)  # UTM 32N, central Europe; H = mean terrain height
 DENSITY = 20.0  # points per square metre of ground: a typical urban ALS survey
+#: the order of the points in the file: ``scan`` sweeps the town along a Z-order curve, as a
+#: survey delivered strip by strip or tile by tile is ordered; ``random`` puts each point anywhere
+#: (the worst case for a build, which no survey delivers)
+ORDERS = ("scan", "random")
 EPSG = 32632
 WKT_32632 = (
     'PROJCS["WGS 84 / UTM zone 32N",GEOGCS["WGS 84",DATUM["WGS_1984",SPHEROID["WGS 84",6378137,'
@@ -75,9 +79,12 @@ class Town:
         point_format: int = 3,
         scale: float = 0.001,
         origin: tuple[float, float, float] | None = None,
+        order: str = "scan",
     ):
         check_arguments(n_points, scale, point_format)
-        self.n_points, self.seed, self.scale = int(n_points), int(seed), float(scale)
+        if order not in ORDERS:
+            raise UserError(f"--order {order!r} is not one of {', '.join(ORDERS)}.")
+        self.n_points, self.seed, self.scale, self.order = int(n_points), int(seed), float(scale), order
         origin = tuple(float(v) for v in (origin or DEFAULT_ORIGIN))
         self.side = scene_side(n_points)
         self.scene: Scene = build_scene(seed, self.side, origin[2])
@@ -98,7 +105,10 @@ class Town:
 
     def records(self, start: int, n: int) -> np.ndarray:
         """Packed LAS records of points ``start .. start + n``."""
-        return sample_records(self.scene, self.seed, start, n, self._shift, self.scale, self._dtype)
+        scan = self.order == "scan"
+        return sample_records(
+            self.scene, self.seed, start, n, self.n_points, scan, self._shift, self.scale, self._dtype
+        )
 
 
 def synthesize(
@@ -110,6 +120,7 @@ def synthesize(
     scale: float = 0.001,
     origin: tuple[float, float, float] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    order: str = "scan",
 ) -> dict:
     """Write ``n_points`` points of a synthetic town to ``path`` (.las or .laz); returns a summary.
 
@@ -122,7 +133,7 @@ def synthesize(
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".las", ".laz"):
         raise UserError(f"{path}: the output must end in .las or .laz.")
-    town = Town(n_points, seed, point_format, scale, origin)
+    town = Town(n_points, seed, point_format, scale, origin, order)
     tmp = f"{path}.tmp-{os.getpid()}"
     done = 0
     try:

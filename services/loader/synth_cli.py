@@ -37,6 +37,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="south-west corner easting, northing and mean terrain height in EPSG:32632 "
         "metres (default 500000 5400000 250)",
     )
+    parser.add_argument(
+        "--order",
+        choices=("scan", "random"),
+        default="scan",
+        help="order of the points in the file: scan sweeps the town along a Z-order curve, as a survey "
+        "delivered in strips or tiles is ordered; random puts each point anywhere (a build's worst case)",
+    )
     parser.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
 
 
@@ -61,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         scale=args.scale,
         origin=tuple(args.origin) if args.origin else None,
         progress=progress,
+        order=args.order,
     )
     dt = time.perf_counter() - t0
     if not args.quiet:

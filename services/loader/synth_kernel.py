@@ -83,6 +83,40 @@ def _pick(key, k, n):
 
 
 @njit(inline="always")
+def _row(key, k, n, ranges, f, cell, scan_order):
+    """A row of feature ``f``'s table of ``n``: one of the point's cell's rows in scan order, any
+    row at random otherwise (both with the table's weights)."""
+    if scan_order:
+        lo = ranges[f, cell, 0]
+        return lo + _pick(key, k, ranges[f, cell, 1] - lo)
+    return _pick(key, k, n)
+
+
+@njit(inline="always")
+def _cell_at(cell_cum, place):
+    """The first cell whose cumulative share of the points exceeds ``place`` (binary search)."""
+    lo, hi = 0, len(cell_cum) - 1
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if cell_cum[mid] > place:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@njit(inline="always")
+def _even_bits(v):
+    """Bits 0, 2, 4, ... of ``v`` packed together (one axis of a Z-order cell number)."""
+    v &= 0x5555555555555555
+    v = (v | (v >> 1)) & 0x3333333333333333
+    v = (v | (v >> 2)) & 0x0F0F0F0F0F0F0F0F
+    v = (v | (v >> 4)) & 0x00FF00FF00FF00FF
+    v = (v | (v >> 8)) & 0x0000FFFF0000FFFF
+    return (v | (v >> 16)) & 0x00000000FFFFFFFF
+
+
+@njit(inline="always")
 def _height(terrain, x, y):
     """Terrain height (m above the origin): a few long-wavelength sinusoids (no seams anywhere)."""
     z = 0.0
@@ -94,8 +128,14 @@ def _height(terrain, x, y):
 @njit(**_OPTS)
 def sample_points(
     start,
+    n_total,
+    scan_order,
+    levels,
     key0,
     cum,
+    cell_cum,
+    class_cum,
+    ranges,
     side,
     block_m,
     street,
@@ -121,6 +161,11 @@ def sample_points(
     """Points ``start .. start + len(out)`` as packed LAS records into ``out`` ((n, record size)
     uint8, zeroed; GPS time is left to the caller).
 
+    ``scan_order``: point ``i`` lies in the cell of the Z-order curve (``levels`` levels) where the
+    cumulative share ``cell_cum`` of the points passes ``(i + 0.5) / n_total``, with that cell's
+    class shares (``class_cum``) and rows (``ranges``), as a survey records a town strip by strip;
+    otherwise anywhere in the town, by the town's class shares ``cum``.
+
     ``layout``: the byte offsets of X, Y, Z, intensity, bit fields, classification, scan angle,
     point source id, red, green, blue, nir (-1: not in the point format), then the shift of the
     number of returns in the bit fields (3, or 4 from format 6) and the scan angle's encoding
@@ -129,11 +174,15 @@ def sample_points(
     """
     n = out.shape[0]
     n_lots = rect.shape[1]
+    cell_m = side / (1 << levels)
     for j in range(n):
         key = _mix(np.uint64(start + j) * _H + key0)
+        c0 = _cell_at(cell_cum, (start + j + 0.5) / n_total) if scan_order else 0
+        shares = class_cum[c0] if scan_order else cum
+        cx, cy = float(_even_bits(c0)) * cell_m, float(_even_bits(c0 >> 1)) * cell_m
         u = _unit(key, 0)
         f = 0
-        while f < 6 and u >= cum[f]:
+        while f < 6 and u >= shares[f]:
             f += 1
         jitter = _unit(key, 1)
         nr = 1
@@ -141,7 +190,10 @@ def sample_points(
             x = y = 0.0
             on_street = False
             for attempt in range(GROUND_TRIES):  # reject points under roofs (nobody measures those)
-                x, y = _unit(key, 30 + 2 * attempt) * side, _unit(key, 31 + 2 * attempt) * side
+                if scan_order:
+                    x, y = cx + _unit(key, 30 + 2 * attempt) * cell_m, cy + _unit(key, 31 + 2 * attempt) * cell_m
+                else:
+                    x, y = _unit(key, 30 + 2 * attempt) * side, _unit(key, 31 + 2 * attempt) * side
                 bx, by = math.floor(x / block_m), math.floor(y / block_m)
                 fx, fy = x - bx * block_m, y - by * block_m
                 lot = int((bx * 2 + (fx >= street + lot_m)) * nlots + (by * 2 + (fy >= street + lot_m)))
@@ -156,7 +208,7 @@ def sample_points(
             else:
                 r, g, b, inten = 85.0, 125.0, 60.0, 21000.0
         elif f == BUILDING_F:
-            k = s_pick[_pick(key, 2, len(s_pick))]
+            k = s_pick[_row(key, 2, len(s_pick), ranges, f, c0, scan_order)]
             a, bb = _unit(key, 3), _unit(key, 4)
             if s_table[k, 9] > 0 and a + bb > 1:  # triangles: fold the far half of the square back
                 a, bb = 1 - a, 1 - bb
@@ -171,7 +223,7 @@ def sample_points(
             rho = math.sqrt(max(1.0 - dz * dz, 0.0))
             dx, dy = rho * _cos(phi), rho * _sin(phi)
             if f == CROWN_F:
-                k = tree_pick[_pick(key, 2, len(tree_pick))]
+                k = tree_pick[_row(key, 2, len(tree_pick), ranges, f, c0, scan_order)]
                 rad = trees[k, 4] * (0.55 + 0.45 * math.sqrt(_unit(key, 5)))  # leaves throughout, denser outside
                 x, y = trees[k, 0] + dx * rad, trees[k, 1] + dy * rad
                 z = trees[k, 2] + trees[k, 3] + trees[k, 4] * 1.1 + dz * rad * 1.2
@@ -180,28 +232,28 @@ def sample_points(
                 inten = 30000.0 * (0.9 + 0.2 * _unit(key, 6))
                 nr = 1 + _pick(key, 7, 4)
             else:
-                k = _pick(key, 2, len(bushes))
+                k = _row(key, 2, len(bushes), ranges, f, c0, scan_order)
                 rad = bushes[k, 3]
                 x, y, z = bushes[k, 0] + dx * rad, bushes[k, 1] + dy * rad, bushes[k, 2] + abs(dz) * rad
                 c = LOW_VEG
                 r, g, b, inten = 70.0, 120.0, 45.0, 25000.0
                 nr = 1 + _pick(key, 7, 2)
         elif f == TRUNK_F:
-            k = _pick(key, 2, len(trees))
+            k = _row(key, 2, len(trees), ranges, f, c0, scan_order)
             a = _TAU * _unit(key, 3)
             x, y = trees[k, 0] + 0.2 * _cos(a), trees[k, 1] + 0.2 * _sin(a)
             z = trees[k, 2] + _unit(key, 4) * (trees[k, 3] + trees[k, 4] * 0.5)
             c = MED_VEG
             r, g, b, inten = 95.0, 70.0, 45.0, 18000.0
         elif f == POLE_F:
-            k = _pick(key, 2, len(poles))
+            k = _row(key, 2, len(poles), ranges, f, c0, scan_order)
             a = _TAU * _unit(key, 3)
             x, y = poles[k, 0] + 0.13 * _cos(a), poles[k, 1] + 0.13 * _sin(a)
             z = poles[k, 2] + _unit(key, 4) * poles[k, 3]
             c = POLE
             r, g, b, inten = 120.0, 120.0, 125.0, 16000.0
         else:
-            k = _pick(key, 2, len(wires))
+            k = _row(key, 2, len(wires), ranges, f, c0, scan_order)
             t = _unit(key, 3)
             x = wires[k, 0] + t * (wires[k, 3] - wires[k, 0])
             y = wires[k, 1] + t * (wires[k, 4] - wires[k, 1])

@@ -28,8 +28,35 @@ CLASS_FRACTIONS = {
 }
 
 
+#: ground cells of the scan order are at least one street-grid pitch wide, so every one has a
+#: street across it and ground drawn in a cell is never left under a roof
+SCAN_CELL_M = BLOCK_M
+
+
+def scan_levels(side: float) -> int:
+    """Levels of the ground's Z-order grid: 2^L x 2^L cells of at least :data:`SCAN_CELL_M`."""
+    return max(0, min(15, int(math.floor(math.log2(max(side / SCAN_CELL_M, 1.0))))))
+
+
+def z_order(x: np.ndarray, y: np.ndarray, side: float) -> np.ndarray:
+    """The position along the Z-order (Morton) curve of 2^16 x 2^16 cells over the scene: the
+    order a scan-ordered town draws its features in (a coarser grid's order is its prefix)."""
+
+    def spread(v):
+        v = v.astype(np.uint64) & np.uint64(0xFFFF)
+        for shift, mask in ((8, 0x00FF00FF), (4, 0x0F0F0F0F), (2, 0x33333333), (1, 0x55555555)):
+            v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+        return v
+
+    q = lambda a: np.clip(np.floor(np.asarray(a, np.float64) / side * 65536.0), 0, 65535)  # noqa: E731
+    return spread(q(x)) | (spread(q(y)) << np.uint64(1))
+
+
 class Scene:
-    """Everything drawn from the seed before any point: small arrays, independent of N's blocks."""
+    """Everything drawn from the seed before any point: small arrays, independent of N's blocks.
+
+    Every feature table is in Z-order of its position, so that a scan-ordered town (a point's
+    feature drawn at the point's place along the curve) reads nearby rows for nearby points."""
 
     def __init__(self, seed: int, side: float, base_h: float):
         rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, 0x5CE7E])))
@@ -69,6 +96,7 @@ class Scene:
             rng.choice(np.array([[110, 110, 110], [140, 135, 125], [80, 85, 80]]), nbld),
         )
         self._surfaces(x0, y0, x1, y1, zb, h, gable)
+        self.scan_levels = scan_levels(side)
         self._trees(rng, park, nb)
         self._poles(rng, nb)
 
@@ -120,6 +148,9 @@ class Scene:
                 roof.append(True)
         self.s_o, self.s_u, self.s_v = (np.asarray(a, dtype=np.float64).reshape(-1, 3) for a in (o, u, v))
         self.s_tri, self.s_bid, self.s_roof = np.asarray(tri, bool), np.asarray(bid, np.int64), np.asarray(roof, bool)
+        along = np.argsort(z_order(self.s_o[:, 0], self.s_o[:, 1], self.side), kind="stable")
+        self.s_o, self.s_u, self.s_v = self.s_o[along], self.s_u[along], self.s_v[along]
+        self.s_tri, self.s_bid, self.s_roof = self.s_tri[along], self.s_bid[along], self.s_roof[along]
         area = np.linalg.norm(np.cross(self.s_u, self.s_v), axis=1) * np.where(self.s_tri, 0.5, 1.0)
         area *= np.where(self.s_roof, 1.0, 0.35)  # a scanner overhead sees walls obliquely
         self.s_pick = _pick_table(area)
@@ -152,9 +183,10 @@ class Scene:
         zg = self.height(xy[:, 0], xy[:, 1])
         r = rng.uniform(1.8, 4.5, n)
         trunk = rng.uniform(1.5, 4.0, n)
-        self.trees = np.stack([xy[:, 0], xy[:, 1], zg, trunk, r], 1)
-        self.tree_pick = _pick_table(r * r)
-        self.tree_rgb = rng.uniform([40, 80, 30], [90, 140, 70], (n, 3)).astype(np.uint8)
+        along = np.argsort(z_order(xy[:, 0], xy[:, 1], self.side), kind="stable")
+        self.trees = np.stack([xy[:, 0], xy[:, 1], zg, trunk, r], 1)[along]
+        self.tree_pick = _pick_table(r[along] ** 2)
+        self.tree_rgb = rng.uniform([40, 80, 30], [90, 140, 70], (n, 3)).astype(np.uint8)[along]
         bushes = [
             np.stack(
                 [
@@ -170,6 +202,7 @@ class Scene:
         self.bushes = np.stack(
             [bxy[:, 0], bxy[:, 1], self.height(bxy[:, 0], bxy[:, 1]), rng.uniform(0.4, 1.2, len(bxy))], 1
         )
+        self.bushes = self.bushes[np.argsort(z_order(self.bushes[:, 0], self.bushes[:, 1], self.side), kind="stable")]
 
     def _poles(self, rng, nb) -> None:
         """Utility poles on the west kerb of every north-south street; two conductors per span."""
@@ -188,6 +221,8 @@ class Scene:
                     wires.append((ax + dx, ay, az + ah + dz, bx_ + dx, by_, bz + bh + dz))
         self.poles = np.asarray(poles, dtype=np.float64).reshape(-1, 4)
         self.wires = np.asarray(wires, dtype=np.float64).reshape(-1, 6)
+        self.poles = self.poles[np.argsort(z_order(self.poles[:, 0], self.poles[:, 1], self.side), kind="stable")]
+        self.wires = self.wires[np.argsort(z_order(self.wires[:, 0], self.wires[:, 1], self.side), kind="stable")]
 
 
 def _pick_table(weights: np.ndarray, size: int = 1 << 16) -> np.ndarray:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from services.loader.synth_kernel import sample_points, seed_key
-from services.loader.synth_layout import BLOCK_M, CLASS_FRACTIONS, LOT, STREET, Scene
+from services.loader.synth_layout import BLOCK_M, CLASS_FRACTIONS, LOT, STREET, Scene, z_order
 
 #: the scene's tables a feature needs: one whose table is empty (a scene too small for a park,
 #: say) gets no points, and the others share its fraction
@@ -28,18 +28,73 @@ NEEDS = {
 }
 
 
+#: the rows each feature draws from: a pick table's entries (rows in proportion to their weight)
+#: or a table's rows themselves; and the columns of a row's position
+DRAWS = {
+    "building": ("s_pick", "s_o"),
+    "crown": ("tree_pick", "trees"),
+    "trunk": (None, "trees"),
+    "bush": (None, "bushes"),
+    "pole": (None, "poles"),
+    "wire": (None, "wires"),
+}
+
+
+def _cum(w: np.ndarray) -> np.ndarray:
+    """Cumulative shares of the weights on the last axis, exactly 1 from the last positive one on
+    (a draw in [0, 1) then never lands on a choice of weight 0, rounding or not)."""
+    total = w.sum(axis=-1, keepdims=True)
+    cum = np.cumsum(np.divide(w, total, out=np.zeros_like(w), where=total > 0), axis=-1)
+    last = w.shape[-1] - 1 - np.argmax((w > 0)[..., ::-1], axis=-1)
+    cum[np.arange(w.shape[-1]) >= last[..., None]] = 1.0
+    return cum
+
+
+def _scan_tables(s: Scene, w: np.ndarray) -> tuple:
+    """What the scan order draws from: the cumulative share of the points up to each Z-order cell,
+    each cell's class shares, and each class's rows in each cell (the tables are in Z-order, so a
+    cell's rows are one range). A cell gets each class's points in proportion to that class's
+    weight in it (ground: its area outside footprints), so the town is the random order's."""
+    levels = s.scan_levels
+    cells = 1 << (2 * levels)
+    shift = np.uint64(32 - 2 * levels)
+    cell_of = lambda xy: (z_order(xy[:, 0], xy[:, 1], s.side) >> shift).astype(np.int64)  # noqa: E731
+    share = np.zeros((cells, len(NEEDS)))
+    ranges = np.zeros((len(NEEDS), cells, 2), np.int64)
+    cell_m = s.side / (1 << levels)
+    roofs = s.buildings
+    centre = np.stack([(roofs[:, 0] + roofs[:, 2]) / 2, (roofs[:, 1] + roofs[:, 3]) / 2], 1)
+    roof_area = np.bincount(cell_of(centre), (roofs[:, 2] - roofs[:, 0]) * (roofs[:, 3] - roofs[:, 1]), cells)
+    share[:, 0] = np.maximum(cell_m * cell_m - roof_area, 0.0)
+    for f, name in enumerate(NEEDS):
+        if name not in DRAWS:
+            continue
+        pick, rows = DRAWS[name]
+        if not len(getattr(s, rows)):
+            continue
+        xy = np.asarray(getattr(s, rows), np.float64)[:, :2]
+        row_cell = cell_of(xy)
+        entry_cell = row_cell if pick is None else row_cell[np.asarray(getattr(s, pick), np.int64)]
+        bounds = np.searchsorted(entry_cell, np.arange(cells + 1))
+        ranges[f, :, 0], ranges[f, :, 1] = bounds[:-1], bounds[1:]
+        share[:, f] = bounds[1:] - bounds[:-1]
+    mass = w * np.divide(share, share.sum(axis=0), out=np.zeros_like(share), where=share.sum(axis=0) > 0)
+    return _cum(mass.sum(axis=1)), _cum(mass), ranges
+
+
 def _tables(s: Scene) -> tuple:
     """The scene as the kernel's arguments (computed once per scene)."""
     cached = getattr(s, "_kernel_tables", None)
     if cached is not None:
         return cached
     w = np.array([CLASS_FRACTIONS[k] if need is None or len(getattr(s, need)) else 0.0 for k, need in NEEDS.items()])
-    cum = np.cumsum(w / w.sum())
-    cum[-1] = 1.0
+    w = w / w.sum()
+    cum = _cum(w)
     amp, kx, ky, ph = s.terrain
     f64 = lambda a, cols: np.ascontiguousarray(np.asarray(a, np.float64).reshape(-1, cols))
     tables = (
         cum,
+        *_scan_tables(s, w),
         float(s.side),
         BLOCK_M,
         STREET,
@@ -88,19 +143,24 @@ def _pool():
     return _POOL[0]
 
 
-def sample_records(s: Scene, seed: int, start: int, n: int, shift, scale: float, dtype: np.dtype) -> np.ndarray:
-    """Points ``start .. start + n`` of the scene as LAS records of ``dtype``, quantized to
-    ``scale`` after adding ``shift`` (scene coordinates are metres from the origin; the LAS grid
-    starts at the header's offset)."""
+def sample_records(
+    s: Scene, seed: int, start: int, n: int, n_total: int, scan: bool, shift, scale: float, dtype: np.dtype
+) -> np.ndarray:
+    """Points ``start .. start + n`` of the ``n_total`` of the scene as LAS records of ``dtype``,
+    quantized to ``scale`` after adding ``shift`` (scene coordinates are metres from the origin;
+    the LAS grid starts at the header's offset); in scan order (see sample_points) or at random."""
     rec = np.zeros(n, dtype)
     out = rec.view(np.uint8).reshape(n, dtype.itemsize)
     args = (seed_key(seed), *_tables(s), np.asarray(shift, np.float64), 1.0 / float(scale), record_layout(dtype))
     parts = min(THREADS, max(n // MIN_PART, 1))
     cuts = [n * i // parts for i in range(parts + 1)]
     if parts == 1:
-        sample_points(int(start), *args, out)
+        sample_points(int(start), int(n_total), bool(scan), int(s.scan_levels), *args, out)
     else:  # the kernel releases the GIL: both cores generate while a build routes the last chunk
-        done = [_pool().submit(sample_points, int(start) + a, *args, out[a:b]) for a, b in zip(cuts, cuts[1:])]
+        done = [
+            _pool().submit(sample_points, int(start) + a, int(n_total), bool(scan), int(s.scan_levels), *args, out[a:b])
+            for a, b in zip(cuts, cuts[1:])
+        ]
         for f in done:
             f.result()
     if "gps_time" in dtype.names:

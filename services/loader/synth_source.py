@@ -8,7 +8,8 @@ presents itself as that uncompressed LAS file (format, scale, offset, CRS record
 so the dataset is the one `pcvr synth OUT.las` followed by `pcvr build OUT.las` makes.
 
 Parameters (query string): ``points`` (required; 1e9, 10M, ...), ``seed`` (0), ``scale`` (0.001),
-``point_format`` (3), ``origin`` (``E,N,H``; 500000,5400000,250).
+``point_format`` (3), ``origin`` (``E,N,H``; 500000,5400000,250), ``order`` (scan or random;
+scan).
 """
 
 from __future__ import annotations
@@ -22,11 +23,11 @@ import numpy as np
 
 from services.loader.sources.base import Attribute, SourceError, SourceInfo
 from services.loader.sources.las import COORDS, LasSource
-from services.loader.synth import BLOCK, GEOKEYS_32632, WKT_32632, Town
+from services.loader.synth import BLOCK, GEOKEYS_32632, ORDERS, WKT_32632, Town
 
 PREFIX = "synth:"
 SCENES = ("town",)
-PARAMETERS = ("points", "seed", "scale", "point_format", "origin")
+PARAMETERS = ("points", "seed", "scale", "point_format", "origin", "order")
 
 
 def is_synth(spec: str) -> bool:
@@ -54,6 +55,10 @@ def parse_spec(spec: str) -> dict:
                 args["scale"] = float(value)
             elif key == "point_format":
                 args["point_format"] = int(value)
+            elif key == "order":
+                if value not in ORDERS:
+                    raise ValueError(value)
+                args["order"] = value
             else:
                 origin = tuple(float(v) for v in value.split(","))
                 if len(origin) != 3:

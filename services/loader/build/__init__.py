@@ -12,6 +12,7 @@ from __future__ import annotations
 import errno
 import os
 import shutil
+import socket
 import sys
 import tempfile
 import time
@@ -30,6 +31,7 @@ from . import kernels
 from .assemble import TopTree, assemble, to_node_table
 from .executors import open_executor
 from .inputs import Inputs, open_inputs
+from .phase_meter import PhaseCost, PhaseMeter
 from .progress import Progress
 from .remote_output import RemoteDataset, is_url
 from .subtree import build_subtree
@@ -41,7 +43,6 @@ from .tasks import (
     build_bucket,
     distribute_block,
     forget_inputs,
-    fragment_path,
     lend_inputs,
     remove_fragments,
 )
@@ -50,6 +51,8 @@ DEFAULT_LEAF_SIZE = 20_000
 TOP_FILE = "top.arrow"
 DEFAULT_MEMORY_LIMIT = "1G"
 CHUNK_POINTS = 1 << 18
+#: beside the dataset being written: fragments, the input-order spill, the bucket roots' points
+SPILL_DIR = "_spill"
 #: what a build process holds before its first point (interpreter, numpy, pyarrow, laspy, the
 #: compiled kernels), measured on the build (about 190 MB) and fixed, not read at run time: the
 #: memory budget decides the buckets, so a measured figure would make two builds of the same
@@ -68,9 +71,13 @@ class BuildReport:
     buckets: int
     dropped_nonfinite: int
     seconds: float
-    phases: dict = field(default_factory=dict)
+    costs: dict[str, PhaseCost] = field(default_factory=dict)
     peak_rss: int = 0  # bytes: this process's high-water mark (VmHWM) at the end of the build
     peak_anon: int = 0  # bytes: the most anonymous memory (RSS less shared file pages) seen
+
+    @property
+    def phases(self) -> dict[str, float]:
+        return {k: c.seconds for k, c in self.costs.items()}
 
     @property
     def points_per_second(self) -> float:
@@ -107,43 +114,6 @@ def peak_rss() -> int:
     return 0
 
 
-class AnonPeak:
-    """Samples the process's anonymous memory (statm resident - shared) every few milliseconds.
-
-    VmHWM also counts the pages of shared libraries (numba's LLVM alone is ~100 MB) that this
-    process happened to fault in, which depends on what the page cache holds (fault-around maps
-    more of a hot library); the memory the build itself allocates, which --memory-limit governs,
-    is the anonymous part.
-    """
-
-    def __init__(self, every_s: float = 0.005):
-        import threading
-
-        self.peak = 0
-        self._stop = threading.Event()
-        self._every = every_s
-        self._thread = threading.Thread(target=self._run, name="pcvr-build-memory", daemon=True)
-
-    def _run(self) -> None:
-        page = os.sysconf("SC_PAGE_SIZE")
-        while not self._stop.is_set():
-            try:
-                with open("/proc/self/statm") as fh:
-                    f = fh.read().split()
-                self.peak = max(self.peak, (int(f[1]) - int(f[2])) * page)
-            except (OSError, IndexError, ValueError):
-                return
-            self._stop.wait(self._every)
-
-    def __enter__(self) -> AnonPeak:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join()
-
-
 def build_dataset(
     inputs: list[str],
     output: str,
@@ -160,10 +130,12 @@ def build_dataset(
     columns: str | None = None,
     progress: Progress | None = None,
     scheduler: str | None = None,
+    spill_dir: str | None = None,
 ) -> BuildReport:
     """Build ``inputs`` into the dataset ``output``; ``scheduler`` (a Dask scheduler address, or
     ``local:N``) runs the out-of-core tasks on a dask.distributed cluster instead of ``workers``
-    threads here, with the same result byte for byte."""
+    threads here, with the same result byte for byte. The spill goes under ``spill_dir`` when
+    given (a directory every worker reaches), else beside the dataset being written."""
     t0 = time.perf_counter()
     if leaf_size < 2:
         raise UserError(f"--leaf-size must be at least 2 (got {leaf_size}).")
@@ -179,6 +151,7 @@ def build_dataset(
         if not out.parent.exists():
             raise UserError(f"{out.parent} does not exist (the dataset's parent directory must exist).")
     limit = parse_size(memory_limit, "--memory-limit")
+    own_spill = None if spill_dir is None else _own_spill(Path(spill_dir))
     _return_freed_memory_to_the_os()
     kernels.warm_up()  # load compiled kernels now, so the memory they take is measured
     progress = progress or Progress(enabled=False if quiet else None)
@@ -191,18 +164,19 @@ def build_dataset(
     else:  # the spill, the hierarchy and the top of the tree, uploaded once complete
         tmp = Path(tempfile.mkdtemp(prefix="pcvr-build-"))
     (tmp / POINTS_DIR).mkdir(parents=True)
+    spill = own_spill or tmp / SPILL_DIR
     nodes_at = str(tmp / POINTS_DIR) if remote is None else remote.path(POINTS_DIR)
-    phases: dict[str, float] = {}
     executor = None
+    meter = PhaseMeter()
     try:
         executor = open_executor(scheduler, workers)
         if executor.dashboard_link and not quiet:
             print(f"pcvr build: Dask dashboard at {executor.dashboard_link}", file=sys.stderr, flush=True)
-        with AnonPeak() as anon:
+        with meter:
             nodes, g, n_buckets, rgb_peak = _build(
-                src, spec, tmp, nodes_at, leaf_size, sample_target, limit, workers, executor, progress, phases
+                src, spec, tmp, spill, nodes_at, leaf_size, sample_target, limit, workers, executor, progress, meter
             )
-            meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, phases)
+            meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, meter.seconds())
             if remote is None:
                 (tmp / META_FILE).write_text(meta.to_json())  # written last: a dataset is complete
                 _replace(tmp, out, force)
@@ -213,6 +187,7 @@ def build_dataset(
                 shutil.rmtree(tmp, ignore_errors=True)
     except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(spill, ignore_errors=True)
         if remote is not None:
             remote.remove()
         if isinstance(exc, OSError) and exc.errno in DISK_FULL:
@@ -234,9 +209,9 @@ def build_dataset(
         buckets=n_buckets,
         dropped_nonfinite=src.dropped_nonfinite,
         seconds=time.perf_counter() - t0,
-        phases=phases,
+        costs=dict(meter.costs),
         peak_rss=peak_rss(),
-        peak_anon=anon.peak,
+        peak_anon=meter.peak,
     )
 
 
@@ -256,6 +231,20 @@ def _remove_stale_partials(out: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
         else:
             p.unlink(missing_ok=True)
+
+
+def _own_spill(parent: Path) -> Path:
+    """A spill directory of this build's own under ``parent``, after sweeping those this host's
+    killed builds left there (another host's cannot be told dead from here, so they stay)."""
+    if not parent.is_dir():
+        raise UserError(f"--spill-dir {parent}: no such directory.")
+    host = socket.gethostname()
+    for p in parent.glob(f".pcvr-spill-{host}-*"):
+        if _dead(p):
+            shutil.rmtree(p, ignore_errors=True)
+    spill = parent / f".pcvr-spill-{host}-{os.getpid()}"
+    shutil.rmtree(spill, ignore_errors=True)
+    return spill
 
 
 def _dead(leftover: Path) -> bool:
@@ -286,6 +275,7 @@ def _build(
     src: Inputs,
     spec: InputSpec,
     tmp: Path,
+    spill: Path,
     nodes_at: str,
     leaf_size: int,
     sample_target: int,
@@ -293,25 +283,23 @@ def _build(
     workers: int,
     executor,
     progress: Progress,
-    phases: dict,
+    meter: PhaseMeter,
 ):
     bpp = _bytes_per_point(src)
     spare = max(limit - PROCESS_BASELINE - (64 << 20), 32 << 20)
     n_est = src.point_count_estimate
     points_dir = tmp / POINTS_DIR
     if n_est >= 0 and n_est * bpp <= spare:
-        t = time.perf_counter()
-        progress.phase("reading", n_est)
-        raw = src.read_all(progress)
-        phases["read"] = time.perf_counter() - t
+        with meter.phase("read"):
+            progress.phase("reading", n_est)
+            raw = src.read_all(progress)
         if len(raw) == 0:
             raise UserError(f"{src.describe()}: no points to build (all were empty or dropped).")
-        t = time.perf_counter()
-        progress.phase("building", len(raw))
-        r = build_subtree(raw, src.decode, src.attributes, leaf_size, sample_target, f"{nodes_at}/b0000.arrow")
-        progress.advance(len(raw))
-        del raw
-        phases["build"] = time.perf_counter() - t
+        with meter.phase("build"):
+            progress.phase("building", len(raw))
+            r = build_subtree(raw, src.decode, src.attributes, leaf_size, sample_target, f"{nodes_at}/b0000.arrow")
+            progress.advance(len(raw))
+            del raw
         results, top = [r], TopTree.single()
     else:
         cap = max(spare // (max(workers, 1) * bpp), 4 * leaf_size)
@@ -319,23 +307,23 @@ def _build(
         block = max(spare // (2 * max(workers, 1) * src.raw_dtype.itemsize), CHUNK_POINTS)
         block = block // CHUNK_POINTS * CHUNK_POINTS
         results, top = _out_of_core(
-            src, spec, tmp, nodes_at, leaf_size, sample_target, cap, block, executor, progress, phases
+            src, spec, spill, nodes_at, leaf_size, sample_target, cap, block, executor, progress, meter
         )
-    t = time.perf_counter()
-    point_files = [f"{POINTS_DIR}/{TOP_FILE}"]
-    file_index: dict[int, int] = {}
-    for b, r in enumerate(results):
-        if r is not None and r.file is not None:
-            file_index[b] = len(point_files)
-            point_files.append(f"{POINTS_DIR}/{Path(r.file).name}")
-    g = assemble(top, results, src.attributes, sample_target, str(points_dir / TOP_FILE), file_index)
-    g["point_files"] = point_files
-    nodes = to_node_table(g, src.scale, src.offset)
-    with pa.OSFile(str(tmp / HIERARCHY_FILE), "wb") as sink:
-        table = nodes.to_arrow()
-        with pa.ipc.new_file(sink, table.schema) as w:
-            w.write_table(table)
-    phases["assemble"] = time.perf_counter() - t
+    with meter.phase("assemble"):
+        point_files = [f"{POINTS_DIR}/{TOP_FILE}"]
+        file_index: dict[int, int] = {}
+        for b, r in enumerate(results):
+            if r is not None and r.file is not None:
+                file_index[b] = len(point_files)
+                point_files.append(f"{POINTS_DIR}/{Path(r.file).name}")
+        g = assemble(top, results, src.attributes, sample_target, str(points_dir / TOP_FILE), file_index)
+        g["point_files"] = point_files
+        nodes = to_node_table(g, src.scale, src.offset)
+        with pa.OSFile(str(tmp / HIERARCHY_FILE), "wb") as sink:
+            table = nodes.to_arrow()
+            with pa.ipc.new_file(sink, table.schema) as w:
+                w.write_table(table)
+    shutil.rmtree(spill, ignore_errors=True)
     rgb_peak = max((r.rgb_peak for r in results if r is not None), default=0)
     return nodes, g, sum(r is not None for r in results), rgb_peak
 
@@ -343,7 +331,7 @@ def _build(
 def _out_of_core(
     src: Inputs,
     spec: InputSpec,
-    tmp: Path,
+    spill_dir: Path,
     nodes_at: str,
     leaf_size: int,
     sample_target: int,
@@ -351,13 +339,11 @@ def _out_of_core(
     block_points: int,
     executor,
     progress: Progress,
-    phases: dict,
+    meter: PhaseMeter,
 ):
-    t = time.perf_counter()
-    spill_dir = tmp / "_spill"
     spill_dir.mkdir()
-    sample = src.sample(progress, spill_dir)  # pass 1 (spills input order if not re-readable)
-    phases["sample"] = time.perf_counter() - t
+    with meter.phase("sample"):
+        sample = src.sample(progress, spill_dir)  # pass 1 (spills input order if not re-readable)
     n = src.point_count
     if n == 0:
         raise UserError(f"{src.describe()}: no points to build (all were empty or dropped).")
@@ -373,41 +359,39 @@ def _out_of_core(
     nb = len(leaves)
     routing = TopRouting(axis, split, clo, chi, bucket, nb)
     # Pass 2: blocks of the input routed to per-bucket fragments, in parallel.
-    t = time.perf_counter()
-    progress.phase("distributing", n)
-    jobs = _distribute_jobs(src, routing, str(spill_dir), block_points)
-    counts = np.zeros((len(jobs), nb), np.int64)
-    for k, c in executor.run(distribute_block, jobs):
-        counts[k] = c
-        progress.advance(jobs[k].count)
-    src.remove_spill()
-    phases["distribute"] = time.perf_counter() - t
+    with meter.phase("distribute"):
+        progress.phase("distributing", n)
+        jobs = _distribute_jobs(src, routing, str(spill_dir), block_points)
+        counts = np.zeros((len(jobs), nb), np.int64)
+        for k, c in executor.run(distribute_block, jobs):
+            counts[k] = c
+            progress.advance(jobs[k].count)
+        src.remove_spill()
     # Pass 3: one subtree per bucket.
-    t = time.perf_counter()
-    progress.phase("building", n)
-    built = [b for b in range(nb) if counts[:, b].any()]
-    bucket_jobs = [
-        BucketJob(
-            bucket=b,
-            fragments=tuple(
-                (fragment_path(str(spill_dir), k, b), int(counts[k, b])) for k in range(len(jobs)) if counts[k, b]
-            ),
-            dtype=src.raw_dtype,
-            inputs=spec,
-            leaf_size=leaf_size,
-            sample_target=sample_target,
-            out_path=f"{nodes_at}/b{b:04d}.arrow",
-        )
-        for b in built
-    ]
-    results: list = [None] * nb
-    for i, r in executor.run(build_bucket, bucket_jobs):
-        job = bucket_jobs[i]
-        remove_fragments(job)
-        results[job.bucket] = r
-        progress.advance(int(counts[:, job.bucket].sum()))
-    phases["build"] = time.perf_counter() - t
-    shutil.rmtree(spill_dir, ignore_errors=True)
+    with meter.phase("build"):
+        progress.phase("building", n)
+        bucket_jobs = [
+            BucketJob(
+                bucket=b,
+                spill_dir=str(spill_dir),
+                blocks=np.flatnonzero(counts[:, b]).astype(np.int32),
+                counts=counts[counts[:, b] > 0, b],
+                dtype=src.raw_dtype,
+                inputs=spec,
+                leaf_size=leaf_size,
+                sample_target=sample_target,
+                out_path=f"{nodes_at}/b{b:04d}.arrow",
+            )
+            for b in range(nb)
+            if counts[:, b].any()
+        ]
+        del counts
+        results: list = [None] * nb
+        for i, r in executor.run(build_bucket, bucket_jobs):
+            job = bucket_jobs[i]
+            remove_fragments(job)
+            results[job.bucket] = r
+            progress.advance(int(job.counts.sum()))
     return results, top
 
 

@@ -86,7 +86,7 @@ def assemble(
     for i, (item, _, _) in enumerate(flat):
         if item[0] == "b":
             r = results[item[1]]
-            own_cols[i] = r.root_columns
+            own_cols[i] = r.root_points()
             box[i] = r.box[0]
     # Bottom-up sampling over the top inner nodes (children have larger flat indices).
     for i in range(nt - 1, -1, -1):

@@ -31,9 +31,21 @@ class SubtreeResult:
     subtree_count: np.ndarray
     cell: np.ndarray  # sampling cell of inner nodes (grid units), 0 for leaves
     batch: np.ndarray  # batch index in the subtree's file, -1 for the root
-    root_columns: dict  # root's own points: X, Y, Z and every attribute column
+    root_columns: dict | None  # root's own points: X, Y, Z and every attribute column
     rgb_peak: int  # largest red/green/blue value (tells 8-bit colours in 16-bit fields)
     file: str | None  # IPC file written (None when the subtree is only a root)
+    root_file: str | None = None  # where the root's points wait when not held (spill_root)
+
+    def spill_root(self, path: str) -> None:
+        with open(path, "wb") as fh:
+            np.savez(fh, **self.root_columns)
+        self.root_columns, self.root_file = None, path
+
+    def root_points(self) -> dict:
+        if self.root_columns is not None:
+            return self.root_columns
+        with np.load(self.root_file) as z:
+            return {k: z[k] for k in z.files}
 
 
 def arrow_schema(attributes) -> pa.Schema:

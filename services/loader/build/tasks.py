@@ -15,7 +15,6 @@ order they finished.
 
 from __future__ import annotations
 
-import functools
 import os
 import threading
 from collections.abc import Iterator
@@ -73,8 +72,13 @@ class DistributeJob:
 
 @dataclass(frozen=True)
 class BucketJob:
+    """A bucket's fragments are named by block, not listed by path: a billion points make some
+    350,000 fragments, whose path strings alone would outweigh the build's other bookkeeping."""
+
     bucket: int
-    fragments: tuple[tuple[str, int], ...]  # (path, records) in block order
+    spill_dir: str
+    blocks: np.ndarray  # int32: the blocks that wrote a fragment of this bucket, in block order
+    counts: np.ndarray  # int64: each of those fragments' records
     dtype: np.dtype
     inputs: InputSpec
     leaf_size: int
@@ -140,10 +144,17 @@ def _block_records(job: DistributeJob) -> Iterator[np.ndarray]:
             done += n
 
 
-@functools.lru_cache(maxsize=2)
+_towns: dict[str, object] = {}
+
+
 def _town(spec: str):
-    """A worker's generator of a ``synth:`` input (laying out the scene takes seconds at 1e9)."""
-    return open_synth(spec).town
+    """The generator of a ``synth:`` input: the build's own (lent with its inputs), or a worker's,
+    laid out once (which takes seconds and ~50 MB at 1e9)."""
+    with _opened_lock:
+        town = _towns.get(spec)
+        if town is None:
+            town = _towns[spec] = open_synth(spec).town
+        return town
 
 
 def _shift(chunk: np.ndarray, shift: tuple[int, int, int], source: str) -> None:
@@ -156,12 +167,21 @@ def _shift(chunk: np.ndarray, shift: tuple[int, int, int], source: str) -> None:
         chunk[c] = moved
 
 
+def fragments(job: BucketJob) -> Iterator[tuple[str, int]]:
+    """(path, records) of the bucket's fragments, in block order."""
+    for k, n in zip(job.blocks.tolist(), job.counts.tolist(), strict=True):
+        yield fragment_path(job.spill_dir, k, job.bucket), n
+
+
+def root_path(spill_dir: str, bucket: int) -> str:
+    return os.path.join(spill_dir, f"root-{bucket:04d}.npz")
+
+
 def read_bucket(job: BucketJob) -> np.ndarray:
-    total = sum(n for _, n in job.fragments)
-    raw = np.empty(total, job.dtype)
+    raw = np.empty(int(job.counts.sum()), job.dtype)
     view = raw.view(np.uint8)
     at = 0
-    for path, n in job.fragments:
+    for path, n in fragments(job):
         size = n * job.dtype.itemsize
         with open(path, "rb") as fh:
             if fh.readinto(view[at : at + size]) != size:
@@ -172,10 +192,17 @@ def read_bucket(job: BucketJob) -> np.ndarray:
 
 def build_bucket(job: BucketJob) -> SubtreeResult:
     """Build one bucket's subtree from its fragments (which the caller removes once it has the
-    result: a task that runs again after a lost worker finds them still there)."""
+    result: a task that runs again after a lost worker finds them still there).
+
+    The subtree's root points wait in the spill for the top of the tree, which samples them only
+    once every bucket is built: a thousand buckets' roots held in memory until then would take
+    their share of the memory limit from the buckets being built."""
     raw = read_bucket(job)
     src = worker_inputs(job.inputs)
-    return build_subtree(raw, src.decode, src.attributes, job.leaf_size, job.sample_target, job.out_path)
+    r = build_subtree(raw, src.decode, src.attributes, job.leaf_size, job.sample_target, job.out_path)
+    del raw
+    r.spill_root(root_path(job.spill_dir, job.bucket))
+    return r
 
 
 _opened: dict[InputSpec, object] = {}
@@ -200,13 +227,18 @@ def lend_inputs(spec: InputSpec, src) -> None:
     """The build's own process already has its inputs open: its tasks use those."""
     with _opened_lock:
         _opened[spec] = src
+        for s in src.sources:
+            if is_synth(s.info.path):
+                _towns[s.info.path] = s.town
 
 
 def forget_inputs(spec: InputSpec) -> None:
     with _opened_lock:
-        _opened.pop(spec, None)
+        src = _opened.pop(spec, None)
+        for s in getattr(src, "sources", ()):
+            _towns.pop(s.info.path, None)
 
 
 def remove_fragments(job: BucketJob) -> None:
-    for path, _ in job.fragments:
+    for path, _ in fragments(job):
         Path(path).unlink(missing_ok=True)

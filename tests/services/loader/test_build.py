@@ -6,6 +6,7 @@ import math
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -17,6 +18,7 @@ import pytest
 
 from protocol.dataset import open_dataset
 from services.loader.build import build_dataset, kernels
+from services.loader.build.progress import Progress
 from services.runtime.errors import UserError
 
 from .las_fixtures import terrain_xyz, write_las
@@ -497,3 +499,34 @@ def test_sample_size_and_duplicate_inputs_are_checked(tmp_path):
         inner = ~ds.nodes.is_leaf
         assert (ds.nodes.own_count[inner] <= 1).all() and ds.nodes.own_count[inner].sum() >= 1
         assert ds.meta.point_count == 3000
+
+
+def test_spill_dir_holds_the_spill_and_is_swept(tmp_path):
+    path = write_las(tmp_path / "t.las", terrain_xyz(400_000, seed=3))
+    spill = tmp_path / "spill"
+    spill.mkdir()
+    stale = spill / f".pcvr-spill-{socket.gethostname()}-{_dead_pid()}"
+    (stale / "junk").mkdir(parents=True)
+    other_host = spill / ".pcvr-spill-elsewhere-1"
+    other_host.mkdir()
+    a, b = tmp_path / "a.pcvr", tmp_path / "b.pcvr"
+    build_dataset([str(path)], str(a), leaf_size=5000, memory_limit="140M")
+    seen: dict[str, list] = {}
+
+    class Watch(Progress):
+        def phase(self, name, total):  # what the spill holds as each phase starts
+            seen[name] = [str(p.relative_to(tmp_path)) for p in tmp_path.rglob("f*-*.raw")]
+            super().phase(name, total)
+
+    rb = build_dataset(
+        [str(path)], str(b), leaf_size=5000, memory_limit="140M", spill_dir=str(spill), progress=Watch(enabled=False)
+    )
+    assert seen["building"] and all(p.startswith("spill/.pcvr-spill-") for p in seen["building"])
+    assert rb.buckets > 1
+    assert sorted(p.name for p in spill.iterdir()) == [other_host.name], "own spill removed, this host's dead one swept"
+    assert not list(b.parent.glob(".b.pcvr.partial-*"))
+    for f in sorted((a / "points").iterdir()):
+        assert f.read_bytes() == (b / "points" / f.name).read_bytes()
+    with pytest.raises(UserError, match="--spill-dir .*no such directory"):
+        build_dataset([str(path)], str(tmp_path / "c.pcvr"), memory_limit="140M", spill_dir=str(tmp_path / "nope"))
+    assert not (tmp_path / "c.pcvr").exists() and not list(tmp_path.glob(".c.pcvr.partial-*"))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from services.loader.sources import open_source
-from services.loader.synth import BLOCK, DEFAULT_ORIGIN, EPSG, scene_side, synthesize
+from services.loader.synth import BLOCK, DEFAULT_ORIGIN, EPSG, Town, scene_side, synthesize
 from services.runtime.errors import UserError
 
 PCVR = str(Path(sys.executable).with_name("pcvr"))
@@ -132,3 +132,32 @@ def test_cli(tmp_path):
         [PCVR, "synth", str(tmp_path / "c.txt"), "--points", "10"], capture_output=True, text=True, timeout=120
     )
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
+
+
+def test_scan_order_is_the_same_town_in_another_order():
+    n = 2_000_000
+    scan, rand = Town(n, seed=3, order="scan"), Town(n, seed=3, order="random")
+    a, b = scan.records(0, n), rand.records(0, n)
+    for c in ("X", "Y", "Z"):  # the same box
+        assert abs(np.percentile(a[c], 0.5) - np.percentile(b[c], 0.5)) * scan.scale < 3.0
+        assert abs(np.percentile(a[c], 99.5) - np.percentile(b[c], 99.5)) * scan.scale < 3.0
+    ca, cb = (np.bincount(r["raw_classification"], minlength=16) / n for r in (a, b))
+    assert np.abs(ca - cb).max() < 0.005, "the same share of every class"
+    cells = 8
+    dens = [np.histogram2d(r["X"], r["Y"], bins=cells)[0] / n for r in (a, b)]
+    assert np.abs(dens[0] - dens[1]).max() < 0.25 / cells**2, "the same density over the town"
+
+
+def test_scan_order_keeps_consecutive_points_together():
+    """As a survey's strips or tiles: a run of points covers a patch of the town, not all of it."""
+    n = 100_000_000
+    scan, rand = Town(n, seed=3, order="scan"), Town(n, seed=3, order="random")
+
+    def patch(town, start):  # the share of the town the middle 90 % of a run of points covers
+        r = town.records(start, 100_000)
+        ext = [np.subtract(*np.percentile(r[c], [95, 5])) * town.scale for c in ("X", "Y")]
+        return ext[0] * ext[1] / town.side**2
+
+    starts = range(n // 16, n, n // 8)
+    assert max(patch(scan, s) for s in starts) < 0.02
+    assert min(patch(rand, s) for s in starts) > 0.6

@@ -74,6 +74,7 @@ def test_source_presents_itself_as_the_file(tmp_path):
         ("synth:town?points=10&colour=red", "unknown parameter 'colour'"),
         ("synth:town?points=10&origin=1,2", "origin='1,2' is not a valid value"),
         ("synth:town?points=0", "--points must be at least 1"),
+        ("synth:town?points=10&order=sorted", "order='sorted' is not a valid value"),
     ],
 )
 def test_bad_specs_are_one_sentence(spec, words):
@@ -82,12 +83,13 @@ def test_bad_specs_are_one_sentence(spec, words):
 
 
 def test_parse_spec_reads_every_parameter():
-    assert parse_spec("synth:town?points=1e9&seed=7&scale=0.01&point_format=6&origin=1,2,3") == {
+    assert parse_spec("synth:town?points=1e9&seed=7&scale=0.01&point_format=6&origin=1,2,3&order=random") == {
         "n_points": 1_000_000_000,
         "seed": 7,
         "scale": 0.01,
         "point_format": 6,
         "origin": (1.0, 2.0, 3.0),
+        "order": "random",
     }
 
 
