@@ -21,9 +21,8 @@ import logging
 import math
 import os
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from protocol import api as A
 from protocol import auth, codec
@@ -57,22 +56,6 @@ class StatsWait:
     frames: int
     start: int  # frames_seen when it counts from
     deadline: float
-
-
-@dataclass
-class FrameLog:
-    """The frame stats and the newest pose render published, as the launcher saw them."""
-
-    frames: deque = field(default_factory=lambda: deque(maxlen=20000))  # (arrival monotonic, M.FrameStats)
-    seen: int = 0
-    last_pose: M.Pose | None = None
-
-    def add(self, stats: M.FrameStats) -> None:
-        self.frames.append((time.monotonic(), stats))
-        self.seen += 1
-
-    def newest(self, n: int) -> list:
-        return list(self.frames)[-n:] if n > 0 else []
 
 
 def answer(sock, request: ApiRequest, msg=None, error: str | None = None) -> None:
@@ -171,7 +154,7 @@ def service_answer(request: ApiRequest, msg):
 
 
 def _status(launcher, request, msg: A.StatusRequest) -> A.StatusReply:
-    recent = [f for _, f in launcher.frame_log.newest(90)]
+    recent = launcher.frame_log.newest(90)
     pose = launcher.frame_log.last_pose
     return A.StatusReply(
         run_id=launcher.run_id,
@@ -214,9 +197,9 @@ def _config_set(launcher, request, msg: A.ConfigSet) -> A.ConfigSetReply:
 
 def _stats(launcher, request, msg: A.StatsRequest) -> A.StatsReply | None:
     log = launcher.frame_log
-    if msg.past and not log.frames:
+    if msg.past and not len(log):
         return A.StatsReply(0, frame_state(launcher))  # nothing seen yet: nothing to wait for
-    n = min(msg.frames, len(log.frames)) if msg.past else msg.frames
+    n = min(msg.frames, len(log)) if msg.past else msg.frames
     launcher.waiting_stats.append(
         StatsWait(request, n, log.seen - (n if msg.past else 0), time.monotonic() + 10.0 + msg.frames / 10.0)
     )
@@ -251,8 +234,9 @@ def check_stats(launcher) -> None:
         got = log.seen - wait.start
         if got >= wait.frames:
             frames = log.newest(wait.frames)
-            secs = frames[-1][0] - frames[0][0] if len(frames) > 1 else None
-            summary = summarize([f for _, f in frames], secs * len(frames) / max(len(frames) - 1, 1) if secs else None)
+            t, n = frames["t"], len(frames["t"])
+            secs = float(t[-1] - t[0]) if n > 1 else None
+            summary = summarize(frames, secs * n / (n - 1) if secs else None)
             answer(launcher.api, wait.request, A.StatsReply(**summary, frame=frame_state(launcher)))
         elif now > wait.deadline:
             answer(

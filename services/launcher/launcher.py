@@ -31,6 +31,7 @@ from protocol.storage import is_url
 from services.launcher import api
 from services.launcher.api_guard import ApiGuard
 from services.launcher.command_relay import CommandRelay
+from services.launcher.frame_log import FrameLog
 from services.launcher.run_dir import (
     clean_stale_runs,
     close_logging,
@@ -48,6 +49,10 @@ from services.runtime.sizes import parse_size
 from services.runtime.transport import receive, send
 
 log = logging.getLogger("launcher")
+
+# every service but render runs this much nicer (:mod:`services.launcher.supervisor`): at +5 the
+# kernel gives render about three times a niced process's CPU share when both want a core
+BACKGROUND_NICENESS = 5
 
 
 class Launcher:
@@ -101,7 +106,7 @@ class Launcher:
         except BaseException:  # a user mistake, Ctrl-C or a bug half-way: nothing left behind
             self._abandon()
             raise
-        self.frame_log = api.FrameLog()
+        self.frame_log = FrameLog()
         # an API request for render or interaction may wait this long (held + answer)
         self.relay = CommandRelay(self.sup, self.control, self.answer, float(command_timeout))
         self.waiting_stats: list[api.StatsWait] = []
@@ -197,6 +202,7 @@ class Launcher:
             str(self.run_dir / LOG_FILE),
             hang_timeout=hang_timeout,
             on_change=self.write_run_file,
+            niceness={n: BACKGROUND_NICENESS for n in SERVICES if n != "render"},
         )
 
     def _abandon(self) -> None:

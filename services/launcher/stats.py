@@ -9,10 +9,17 @@ from __future__ import annotations
 import numpy as np
 
 DURATIONS = ("cpu_ms", "gpu_ms", "wall_ms", "drain_ms", "upload_ms", "draw_ms", "submit_ms")
+COUNTS = ("points", "nodes", "resident_nodes", "resident_points")
+#: the fields of frame_stats a summary reads (:class:`~services.launcher.frame_log.FrameLog` keeps these)
+COLUMNS = ("frame", "missed", *DURATIONS, "pose_to_draw_ms", *COUNTS, "budget", "uploads", "upload_points")
 
 
 def describe(values) -> dict:
-    a = np.asarray([v for v in values if v is not None and v >= 0], np.float64)
+    """Of the values >= 0 (None, -1 and NaN: not measured)."""
+    if isinstance(values, np.ndarray):
+        a = values[values >= 0].astype(np.float64)
+    else:
+        a = np.asarray([v for v in values if v is not None and v >= 0], np.float64)
     if not len(a):
         return {"n": 0}
     return {
@@ -25,31 +32,37 @@ def describe(values) -> dict:
     }
 
 
-def summarize(frames: list, seconds: float | None = None) -> dict:
-    """``frames``: :class:`~protocol.messages.FrameStats`, oldest first; the fields of
+def summarize(frames: dict, seconds: float | None = None) -> dict:
+    """``frames``: one array per :data:`COLUMNS` name, oldest frame first (what
+    :meth:`~services.launcher.frame_log.FrameLog.newest` gives); the fields of
     :class:`~protocol.api.StatsReply`."""
-    if not frames:
+    n = len(frames["frame"])
+    if not n:
         return {"frames": 0}
-    out = {"frames": len(frames), "first_frame": frames[0].frame, "last_frame": frames[-1].frame}
-    span = frames[-1].frame - frames[0].frame + 1
+    first, last = int(frames["frame"][0]), int(frames["frame"][-1])
+    out = {"frames": n, "first_frame": first, "last_frame": last}
     if seconds:
         out["seconds"] = seconds
-        out["fps"] = len(frames) / seconds
-    out["missed_vsyncs"] = int(sum(f.missed for f in frames))
-    out["dropped_stats"] = int(span - len(frames))
+        out["fps"] = n / seconds
+    out["missed_vsyncs"] = int(np.sum(frames["missed"]))
+    out["dropped_stats"] = int(last - first + 1 - n)
     for k in DURATIONS + ("pose_to_draw_ms",):
-        out[k] = describe(getattr(f, k) for f in frames)
-    for k in ("points", "nodes", "resident_nodes", "resident_points"):
-        values = [getattr(f, k) for f in frames]
-        out[k] = {"mean": float(np.mean(values)), "max": int(max(values))}
-    budgets = [int(f.budget) for f in frames if f.budget >= 0]
+        out[k] = describe(frames[k])
+    for k in COUNTS:
+        out[k] = {"mean": float(np.mean(frames[k])), "max": int(np.max(frames[k]))}
+    budgets = frames["budget"][frames["budget"] >= 0].astype(np.int64)
     out["budget"] = (
-        {"mean": float(np.mean(budgets)), "min": int(min(budgets)), "max": int(max(budgets)), "last": budgets[-1]}
-        if budgets
+        {
+            "mean": float(np.mean(budgets)),
+            "min": int(budgets.min()),
+            "max": int(budgets.max()),
+            "last": int(budgets[-1]),
+        }
+        if len(budgets)
         else {"n": 0}
     )
-    out["uploads"] = int(sum(f.uploads for f in frames))
-    out["upload_points"] = int(sum(f.upload_points for f in frames))
+    out["uploads"] = int(np.sum(frames["uploads"]))
+    out["upload_points"] = int(np.sum(frames["upload_points"]))
     return out
 
 

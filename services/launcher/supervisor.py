@@ -6,6 +6,12 @@ stdout and stderr appended to the run's log. A service is *dead* when its proces
 *hung* when it has sent no heartbeat for ``hang_timeout`` seconds (it is then killed with SIGKILL
 and restarted like a dead one). Restarts back off when a service keeps dying, and stop after
 ``max_restarts`` within a minute; a service that exits with the no-HMD code is not restarted.
+
+Each service may run at a lower CPU priority (``niceness``, added to the launcher's own): render's
+frame loop is the one that must never wait, as a VR runtime's compositor, and on a machine whose
+cores render's rasterizer fills, a restarted lod or loader (its imports, its kernels from numba's
+cache) otherwise takes its share of them from render's frames. The others are not starved: they
+take what render leaves, and render waits on the display between frames.
 """
 
 from __future__ import annotations
@@ -66,6 +72,7 @@ class Supervisor:
         max_restarts: int = 10,
         on_change=None,
         kill_wait: float = 1.0,
+        niceness: dict[str, int] | None = None,
     ):
         self.children = {n: Child(n) for n in names}
         self.run_dir = run_dir
@@ -75,6 +82,7 @@ class Supervisor:
         self.max_restarts = max_restarts
         self.kill_wait = kill_wait  # seconds check() waits for a SIGKILLed child at most
         self.on_change = on_change or (lambda: None)
+        self.niceness = dict(niceness or {})  # service -> niceness above the launcher's (0: the same)
         self._logf = open(log_path, "ab", buffering=0)
 
     def start(self, name: str) -> None:
@@ -89,11 +97,24 @@ class Supervisor:
             start_new_session=True,
             env=env,
         )
+        self._lower_priority(c)
         # nothing of the previous process carries over: no counters, no heartbeat yet
         c.started = c.last_beat = time.monotonic()
         c.state, c.counters, c.beats, c.killing = "starting", {}, 0, False
         log.info("started %s (pid %d)", name, c.pid)
         self.on_change()
+
+    def _lower_priority(self, c: Child) -> None:
+        """Raise ``c``'s niceness (no privilege needed). Set from here right after the exec: the
+        child is one thread then (Linux keeps a niceness per thread, and the threads it starts
+        later, numba's and ZeroMQ's, inherit it), and no code runs between fork and exec."""
+        extra = self.niceness.get(c.name, 0)
+        if extra <= 0:
+            return
+        try:
+            os.setpriority(os.PRIO_PROCESS, c.pid, os.getpriority(os.PRIO_PROCESS, 0) + extra)
+        except OSError as exc:  # gone already: its exit is picked up by check()
+            log.warning("could not lower %s's CPU priority (pid %d): %s", c.name, c.pid, exc)
 
     def start_all(self) -> None:
         for n in self.children:

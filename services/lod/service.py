@@ -191,7 +191,19 @@ class Lod(Service):
         return self.budget.budget if self.budget.enabled else int(self.config["budget"])
 
     def on_frame_stats(self, msg: M.FrameStats) -> None:
-        """One frame's measured time into the controller (it only keeps statistics when off)."""
+        """One frame's measured time into the controller (it only keeps statistics when off).
+
+        Until this process has sent its first draw list, render draws the list of the lod before
+        it, and its stats carry that list's budget: a restarted lod resumes from it. Starting from
+        the configured budget instead (3M points by default, where llvmpipe holds ~5k) made render
+        draw hundreds of times the points for the seconds the controller took to come down: the
+        longest render stall a lod restart caused. Those frames are not fed to the controller: they
+        were drawn from lists it did not choose, and before its first selection it knows no floor."""
+        if not self.stats["selections"] and self.budget.enabled and int(msg.budget) > 0:
+            if self.budget.budget != int(msg.budget):
+                self.log.info("budget resumed at %d points, the budget of the draw list render draws", msg.budget)
+            self.budget.set_budget(int(msg.budget))
+            return
         drawn = self.recent.get(int(msg.draw_list_frame))
         saturated = drawn is not None and drawn[1] > 0 and int(msg.points) >= self.budget.used_fraction * drawn[0]
         # it ignores a NaN wall_ms

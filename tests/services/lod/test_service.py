@@ -382,3 +382,21 @@ def test_unreadable_nodes_are_not_requested_again_and_their_children_are(lod, da
     assert 0 not in dl.nodes.tolist() and 0 not in lod.last_load_request().nodes.tolist()
     lod.step(lod.pose, None)
     assert lod.heartbeat.counters["unavailable_nodes"] == 1
+
+
+def test_a_restarted_lod_resumes_the_budget_of_the_draw_list_render_draws(lod):
+    """Render's frame stats carry the budget of the list it draws; until this lod process has sent
+    a list of its own that is its predecessor's, and the new process starts from it, not from the
+    configured 20k (which would make render draw far more, or fewer, points than it could hold)."""
+    p, deadline, dl = lod.pose, time.monotonic() + 30, None
+    while dl is None:
+        assert time.monotonic() < deadline, "no draw list"
+        lod.frame += 1
+        lod.send(lod.render_pub, M.FrameStats(lod.frame, 1.0, 1.0, 30.0, 0, 0, 30.0, 0, 5_000, 1, 0, budget=7_777))
+        lod.send(lod.render_pub, M.Pose(lod.frame, 0.0, p.head, p.views, p.projs, p.tangents, p.width, p.height))
+        if lod.lists.poll(200):
+            dl = codec.decode(recv(lod.lists))
+    assert dl.budget == 7_777
+    lod.send(lod.render_pub, M.FrameStats(lod.frame, 1.0, 1.0, 30.0, 0, 0, 30.0, 0, 5_000, 1, 0, budget=99_999))
+    later = [lod.step(p, 30.0).budget for _ in range(3)]  # its own list now: render's budget is not taken again
+    assert all(abs(b - 7_777) < 1_000 for b in later), later
