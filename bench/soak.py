@@ -304,6 +304,12 @@ def soak(plan: SoakPlan) -> dict:
             if time.monotonic() > deadline + 60:
                 raise RuntimeError("no frames from render")
             time.sleep(0.2)
+        # a lod killed while its kernels compile (a fresh checkout: numba's cache is empty) never
+        # writes the cache and compiles again after each kill: the whole soak would draw nothing
+        while not c.status().services["lod"]["counters"].get("selections"):
+            if time.monotonic() > deadline + 240:
+                raise RuntimeError("lod made no selection (its kernels did not compile in time)")
+            time.sleep(0.5)
         services = _all_ready(c, 60)
         render_pid0 = services["render"]["pid"]
         rss0 = {"launcher": _rss_mb(launcher.pid), "render": _rss_mb(render_pid0)}
