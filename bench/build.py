@@ -56,7 +56,7 @@ t = time.perf_counter()
 r = build_dataset([sys.argv[1]], sys.argv[2], memory_limit=sys.argv[3], force=True)
 print(json.dumps({"points": r.points, "nodes": r.nodes, "depth": r.depth, "buckets": r.buckets,
                   "seconds": time.perf_counter() - t, "peak_rss": r.peak_rss, "peak_anon": r.peak_anon,
-                  "phases": r.phases, "costs": {k: c.to_json() for k, c in r.costs.items()}}))
+                  "phases": r.phases, "bucket_fill": r.largest_bucket_fill, "costs": {k: c.to_json() for k, c in r.costs.items()}}))
 """
 
 

@@ -83,6 +83,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _fill(report) -> str:
+    if report.buckets < 2:
+        return ""
+    return f" (the largest {report.largest_bucket_fill:.2f}x a bucket's share of the memory limit)"
+
+
 def run(args: argparse.Namespace) -> int:
     import signal
 
@@ -121,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
         )
     print(
         f"built {report.output}: {report.points:,} points in {report.nodes:,} nodes, depth {report.depth}, "
-        f"{report.buckets} subtree(s), {report.seconds:.2f} s ({report.points_per_second / 1e6:.2f} M points/s), "
+        f"{report.buckets} subtree(s){_fill(report)}, {report.seconds:.2f} s ({report.points_per_second / 1e6:.2f} M points/s), "
         f"peak memory {report.peak_rss / 2**20:.0f} MB"
     )
     if not args.quiet:

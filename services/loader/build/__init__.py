@@ -74,6 +74,9 @@ class BuildReport:
     costs: dict[str, PhaseCost] = field(default_factory=dict)
     peak_rss: int = 0  # bytes: this process's high-water mark (VmHWM) at the end of the build
     peak_anon: int = 0  # bytes: the most anonymous memory (RSS less shared file pages) seen
+    #: the largest bucket against the points a bucket may hold (the sample places the buckets'
+    #: bounds, so a bucket can exceed its share of --memory-limit by the sample's error)
+    largest_bucket_fill: float = 0.0
 
     @property
     def phases(self) -> dict[str, float]:
@@ -173,7 +176,7 @@ def build_dataset(
         if executor.dashboard_link and not quiet:
             print(f"pcvr build: Dask dashboard at {executor.dashboard_link}", file=sys.stderr, flush=True)
         with meter:
-            nodes, g, n_buckets, rgb_peak = _build(
+            nodes, g, n_buckets, rgb_peak, fill = _build(
                 src, spec, tmp, spill, nodes_at, leaf_size, sample_target, limit, workers, executor, progress, meter
             )
             meta = _meta(src, out, nodes, g, leaf_size, sample_target, limit, n_buckets, rgb_peak, meter.seconds())
@@ -212,6 +215,7 @@ def build_dataset(
         costs=dict(meter.costs),
         peak_rss=peak_rss(),
         peak_anon=meter.peak,
+        largest_bucket_fill=fill,
     )
 
 
@@ -300,13 +304,13 @@ def _build(
             r = build_subtree(raw, src.decode, src.attributes, leaf_size, sample_target, f"{nodes_at}/b0000.arrow")
             progress.advance(len(raw))
             del raw
-        results, top = [r], TopTree.single()
+        results, top, fill = [r], TopTree.single(), 0.0
     else:
         cap = max(spare // (max(workers, 1) * bpp), 4 * leaf_size)
         # a distribute task holds its block's records once, routed; the pass holds no bucket
         block = max(spare // (2 * max(workers, 1) * src.raw_dtype.itemsize), CHUNK_POINTS)
         block = block // CHUNK_POINTS * CHUNK_POINTS
-        results, top = _out_of_core(
+        results, top, fill = _out_of_core(
             src, spec, spill, nodes_at, leaf_size, sample_target, cap, block, executor, progress, meter
         )
     with meter.phase("assemble"):
@@ -325,7 +329,7 @@ def _build(
                 w.write_table(table)
     shutil.rmtree(spill, ignore_errors=True)
     rgb_peak = max((r.rgb_peak for r in results if r is not None), default=0)
-    return nodes, g, sum(r is not None for r in results), rgb_peak
+    return nodes, g, sum(r is not None for r in results), rgb_peak, fill
 
 
 def _out_of_core(
@@ -385,14 +389,13 @@ def _out_of_core(
             for b in range(nb)
             if counts[:, b].any()
         ]
-        del counts
         results: list = [None] * nb
         for i, r in executor.run(build_bucket, bucket_jobs):
             job = bucket_jobs[i]
             remove_fragments(job)
             results[job.bucket] = r
             progress.advance(int(job.counts.sum()))
-    return results, top
+    return results, top, float(counts.sum(axis=0).max()) / cap
 
 
 def _distribute_jobs(src: Inputs, routing: TopRouting, spill_dir: str, block_points: int) -> list[DistributeJob]:

@@ -18,6 +18,11 @@ from services.loader.synth_source import is_synth, open_synth
 from services.runtime.errors import UserError
 
 SAMPLE_TARGET = 500_000
+#: records per run of the sample taken by seeking. A survey's file holds each patch of ground
+#: together (strips, tiles), so a run samples one patch: runs of a few records, tens of thousands
+#: of them, reach every patch of a billion-point town (4,096 cells of ~110 m) where runs of 512
+#: (976 runs) left three patches in four unsampled and their buckets' bounds to guesswork
+SAMPLE_RUN = 8
 
 
 class Inputs:
@@ -131,7 +136,7 @@ class Inputs:
         self.point_count = n
         return np.concatenate(kept) if kept else np.empty((0, 3), np.int32)
 
-    def _sample_by_seeking(self, progress, block: int = 512) -> np.ndarray:
+    def _sample_by_seeking(self, progress, block: int = SAMPLE_RUN) -> np.ndarray:
         """Uncompressed LAS: the header's count is checked against the file size at open and again
         when pass 2 reads every record, so the sample can come from seeks instead of a full read."""
         total = self.point_count_estimate

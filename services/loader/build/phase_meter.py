@@ -119,10 +119,10 @@ def describe(costs: dict[str, PhaseCost]) -> str:
     """One line per phase for the build's log."""
     lines = []
     for name, c in costs.items():
-        missed = c.disk_read / c.read_asked if c.read_asked else 0.0
+        missed = f"{min(c.disk_read / c.read_asked, 1.0):4.0%}" if c.read_asked > 64 << 20 else "   -"
         lines.append(
             f"{name:<10} {c.seconds:8.1f} s  cpu {c.cpu_seconds:8.1f} s  peak {c.peak_anon / 2**20:6.0f} MB  "
-            f"disk read {c.disk_read / 2**30:6.2f} GiB ({missed:4.0%} of reads)  "
+            f"disk read {c.disk_read / 2**30:6.2f} GiB ({missed} of reads)  "
             f"written {c.disk_written / 2**30:6.2f} GiB  io stall {c.io_stall:6.1f} s"
         )
     return "\n".join(lines)
