@@ -80,58 +80,65 @@ def assemble(
     for i, (_, p, _) in enumerate(flat):
         if p >= 0:
             kids[p].append(i)
-    own_cols: list[dict | None] = [None] * nt
-    box = np.zeros((nt, 6), np.int64)
+    box = np.zeros((nt, 6), np.int64)  # tight over each node's final points and its subtree's
     cell = np.zeros(nt, np.float64)
-    for i, (item, _, _) in enumerate(flat):
+    own = np.zeros(nt, np.int64)
+    batch = np.zeros(nt, np.int64)  # the node's record batch in the top file
+    schema = arrow_schema(attributes)
+
+    def finished(i: int, cols: dict, child_boxes: list) -> None:
+        """Node ``i``'s points are final: its batch goes to the top file now, its box is known."""
+        stack = np.stack([kernels.own_box(cols["X"], cols["Y"], cols["Z"]), *child_boxes])
+        box[i, :3], box[i, 3:] = stack[:, :3].min(axis=0), stack[:, 3:].max(axis=0)
+        own[i] = len(cols["X"])
+        batch[i] = written[0]
+        writer.write_batch(pa.RecordBatch.from_arrays([pa.array(cols[n]) for n in schema.names], schema=schema))
+        written[0] += 1
+
+    def sampled(i: int) -> dict:
+        """Node ``i``'s candidate points, bottom-up (children have larger flat indices): a bucket
+        root's own, or what a top node takes from its two children's, whose remainder is then
+        final. Depth first, so only the nodes on one path hold points, not every bucket's root."""
+        item = flat[i][0]
         if item[0] == "b":
             r = results[item[1]]
-            own_cols[i] = r.root_points()
             box[i] = r.box[0]
-    # Bottom-up sampling over the top inner nodes (children have larger flat indices).
-    for i in range(nt - 1, -1, -1):
-        if flat[i][0][0] != "t":
-            continue
+            return r.root_points()
         a, c = kids[i]
+        ca, cc = sampled(a), sampled(c)
         box[i, :3] = np.minimum(box[a, :3], box[c, :3])
         box[i, 3:] = np.maximum(box[a, 3:], box[c, 3:])
-        ca, cc = own_cols[a], own_cols[c]
         na, m = len(ca["X"]), len(ca["X"]) + len(cc["X"])
         want = min(sample_target, m // 2)
         if want < 1:
-            own_cols[i] = {k: v[:0] for k, v in ca.items()}
-            continue
-        cand = _concat([ca, cc])
-        picked, cell[i] = kernels.grid_sample(
-            cand["X"], cand["Y"], cand["Z"], np.arange(m, dtype=np.int64), box[i, :3], box[i, 3:], want
-        )
-        side = np.zeros(m, np.int32)
-        side[na:] = 1
-        kernels.keep_one(picked, np.arange(m, dtype=np.int64), side, 0, 1)
-        take = np.zeros(m, bool)
-        take[picked[picked >= 0]] = True
-        own_cols[i] = {k: v[take] for k, v in cand.items()}
-        own_cols[a] = {k: v[:na][~take[:na]] for k, v in cand.items()}
-        own_cols[c] = {k: v[na:][~take[na:]] for k, v in cand.items()}
-
-    # Tight boxes again: the top sampling moved points out of the bucket roots.
-    for i in range(nt - 1, -1, -1):
-        item = flat[i][0]
-        cols = own_cols[i]
-        parts = [kernels.own_box(cols["X"], cols["Y"], cols["Z"])]
-        if item[0] == "t":
-            parts += [box[k] for k in kids[i]]
+            mine, rest_a, rest_c = {k: v[:0] for k, v in ca.items()}, ca, cc
         else:
-            r = results[item[1]]
-            parts += [r.box[c] for c in (r.child_lo[0], r.child_hi[0]) if c >= 0]
-        stack = np.stack(parts)
-        box[i, :3], box[i, 3:] = stack[:, :3].min(axis=0), stack[:, 3:].max(axis=0)
+            cand = _concat([ca, cc])
+            picked, cell[i] = kernels.grid_sample(
+                cand["X"], cand["Y"], cand["Z"], np.arange(m, dtype=np.int64), box[i, :3], box[i, 3:], want
+            )
+            side = np.zeros(m, np.int32)
+            side[na:] = 1
+            kernels.keep_one(picked, np.arange(m, dtype=np.int64), side, 0, 1)
+            take = np.zeros(m, bool)
+            take[picked[picked >= 0]] = True
+            mine = {k: v[take] for k, v in cand.items()}
+            rest_a = {k: v[:na][~take[:na]] for k, v in cand.items()}
+            rest_c = {k: v[na:][~take[na:]] for k, v in cand.items()}
+        for k, rest in ((a, rest_a), (c, rest_c)):
+            finished(k, rest, _child_boxes(k))
+        return mine
 
-    schema = arrow_schema(attributes)
+    def _child_boxes(i: int) -> list:
+        item = flat[i][0]
+        if item[0] == "t":
+            return [box[k] for k in kids[i]]
+        r = results[item[1]]
+        return [r.box[c] for c in (r.child_lo[0], r.child_hi[0]) if c >= 0]
+
+    written = [0]
     with pa.OSFile(top_file, "wb") as sink, pa.ipc.new_file(sink, schema) as writer:
-        for i in range(nt):
-            cols = own_cols[i]
-            writer.write_batch(pa.RecordBatch.from_arrays([pa.array(cols[n]) for n in schema.names], schema=schema))
+        finished(0, sampled(0), _child_boxes(0))
 
     # Global arrays: top structure, then each bucket's non-root nodes.
     parts = {k: [] for k in ("parent", "clo", "chi", "depth", "axis", "split", "box", "own", "cell", "file", "batch")}
@@ -140,9 +147,9 @@ def assemble(
         parts["parent"].append([p])
         parts["depth"].append([d])
         parts["box"].append(box[i : i + 1])
-        parts["own"].append([len(own_cols[i]["X"])])
+        parts["own"].append([own[i]])
         parts["file"].append([0])
-        parts["batch"].append([i])
+        parts["batch"].append([batch[i]])
         if item[0] == "t":
             a, c = kids[i]
             parts["clo"].append([a])
