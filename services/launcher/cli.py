@@ -14,6 +14,7 @@ import sys
 from protocol import exit_codes
 from protocol.dataset import DatasetError
 from services.runtime.errors import UserError
+from services.runtime.limits import raise_open_file_limit
 
 #: name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -71,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "_missing", False):
         print(f"pcvr {args.command}: not available in this build.", file=sys.stderr)
         return exit_codes.USER_ERROR
+    raise_open_file_limit()
     module = importlib.import_module(args._module)
     try:
         return int(module.run(args) or 0)
