@@ -66,6 +66,24 @@ class _Counter:
             self.headers = []
 
 
+class _Counted:
+    """What both servers give a test from their :class:`_Counter` (``self.counter``): the body
+    bytes served, the requests, and a reset between the parts of a test."""
+
+    counter: _Counter
+
+    @property
+    def bytes_served(self) -> int:
+        return self.counter.bytes_served
+
+    @property
+    def served(self) -> list:
+        return list(self.counter.served)
+
+    def reset(self) -> None:
+        self.counter.reset()
+
+
 #: what ``RangeHTTPServer.fault(method, path)`` returns: None (serve), an HTTP status (e.g. 403),
 #: ("stall", seconds) before serving, or "drop" (close the connection without an answer)
 Fault = Callable[[str, str], object]
@@ -139,7 +157,7 @@ class _RangeHandler(BaseHTTPRequestHandler):
         self.end_headers()
 
 
-class RangeHTTPServer(ThreadingHTTPServer):
+class RangeHTTPServer(_Counted, ThreadingHTTPServer):
     """Files under ``root`` over HTTP/1.1 on loopback, with Range, byte counting and faults."""
 
     daemon_threads = True
@@ -155,17 +173,6 @@ class RangeHTTPServer(ThreadingHTTPServer):
         self.url = f"http://{LOOPBACK}:{self.server_address[1]}"
         self._thread = threading.Thread(target=self.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
         self._thread.start()
-
-    @property
-    def bytes_served(self) -> int:
-        return self.counter.bytes_served
-
-    @property
-    def served(self) -> list:
-        return list(self.counter.served)
-
-    def reset(self) -> None:
-        self.counter.reset()
 
     def upload(self, directory: str | os.PathLike, prefix: str) -> str:
         shutil.copytree(directory, self.root / prefix, dirs_exist_ok=True)
@@ -194,7 +201,7 @@ class _CountingApp:
         return body
 
 
-class MotoS3:
+class MotoS3(_Counted):
     """moto's S3 in server mode on loopback, with a bucket and byte counting per object path
     (``/bucket/key``, path-style: what botocore sends to a custom endpoint)."""
 
@@ -228,17 +235,6 @@ class MotoS3:
             aws_secret_access_key="testing",
             region_name="us-east-1",
         )
-
-    @property
-    def bytes_served(self) -> int:
-        return self.counter.bytes_served
-
-    @property
-    def served(self) -> list:
-        return list(self.counter.served)
-
-    def reset(self) -> None:
-        self.counter.reset()
 
     def upload(self, directory: str | os.PathLike, prefix: str) -> str:
         """Every file under ``directory`` to ``s3://bucket/prefix/...``; meta.json last, as a
