@@ -14,13 +14,18 @@ can reach (``--target-fps``, default 22.5 = 90/4: a frame within it is shown eve
 Plot: frame time and budget against frame number, target band shaded (``--hold-plot``).
 
 Targets across the machine's range (``--hold --targets F ...``, instead of the two runs): one
-whole run on both real samples, driven only through the API as a user would. It measures an
-empty frame (``budget`` 1000: no root fits) and a full one (``budget`` ``--full-points``, 600k:
-both samples whole) with the dynamic budget off, then, with it on, sets ``target_fps`` so that the
-target frame time lies at each fraction F of the way from the empty to the full frame's time, lets
-it settle (``--settle`` frames) and takes ``pcvr api stats --frames 90``: the median ``wall_ms`` against
-the target (goal: within 5 %), with ``status.frame`` (budget, floor, limit). Last, a target below
-the empty frame's time, which ``status.frame`` must report as out of reach (``budget_limit``).
+whole run on both real samples, driven only through the API as a user would. Its references are
+an empty frame (``budget`` 1000: no root fits) and a full one (``budget`` ``--full-points``, 600k:
+both samples whole), with the dynamic budget off; they drift over a sweep (loading, other work on
+the machine), so they are measured again beside every target: empty, full, target, empty, full,
+target, ..., empty, full. Each target is placed at its fraction F of the way from the empty to the
+full frame's time measured just before it; with the dynamic budget on and ``target_fps`` set to it,
+the run settles (``--settle`` frames) and ``pcvr api stats --frames 90`` gives the median
+``wall_ms`` (goal: within 5 % of the target), with ``status.frame`` (budget, floor, limit). The
+error is also given against the target placed between the means of the references before and
+after it. Last, a target below the empty frame's time, which ``status.frame`` must report as out
+of reach (``budget_limit``). Each target's per-frame trace (frame time, points, budget) goes into
+the JSON results.
 """
 
 from __future__ import annotations
@@ -28,11 +33,14 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from bench.header import bench_header
+from protocol.exit_codes import USER_ERROR
 from services.launcher.supervisor import stop_launcher
 
 log = logging.getLogger("bench")
@@ -83,6 +91,15 @@ def add_hold_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=150,
         help="--targets: frames to settle at each target before the 90 that are measured",
+    )
+    g.add_argument(
+        "--set",
+        dest="hold_set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a setting of the runs (pcvr run --set), e.g. edl=off: eye-dome lighting is most of an empty "
+        "frame on llvmpipe, so without it the points are most of a full one",
     )
     g.add_argument("--hold-plot", default="bench/out/lod_hold.png", help="plot path ('' for none)")
     g.add_argument("--hold-out", default="bench/out/lod_hold.json", help="JSON results")
@@ -147,6 +164,8 @@ def _hold_run(args, datasets: list[str], dynamic: bool, budget: int) -> dict:
     base = run_base()
     options = ["--scale", str(args.scale), "--path", args.path, "--set", f"dynamic_budget={'on' if dynamic else 'off'}"]
     options += ["--set", f"target_fps={args.target_fps}", "--set", f"budget={budget}"]
+    for item in args.hold_set:
+        options += ["--set", item]
     launcher = start_run(datasets, options, base)
     probe = None
     try:
@@ -306,6 +325,10 @@ def _fmt_s(v) -> str:
 def main_hold(args: argparse.Namespace) -> int:
     import json
 
+    bad = next((item for item in args.hold_set if "=" not in item), None)
+    if bad is not None:
+        print(f"pcvr bench lod: --set {bad!r} is not KEY=VALUE (e.g. --set edl=off).", file=sys.stderr)
+        return USER_ERROR
     if args.targets:
         return main_targets(args)
 
@@ -314,11 +337,11 @@ def main_hold(args: argparse.Namespace) -> int:
     sources = args.datasets or [str(ROOT / "data" / "vol_total.laz")]
     datasets = [ensure_dataset(s) for s in sources]
     t = 1000.0 / args.target_fps
-    print(
-        f"pcvr bench lod --hold: {', '.join(Path(s).name for s in sources)}, simulated Vive at scale {args.scale}, "
-        f"path {args.path}, target {args.target_fps:g} fps = {t:.1f} ms, cold start at {args.start_budget} points, "
-        f"{args.step} after {args.seconds:g} s; load {os.getloadavg()[0]:.2f}, {os.cpu_count()} cpus",
-        flush=True,
+    bench_header(
+        "pcvr bench lod --hold",
+        f"{', '.join(Path(s).name for s in sources)}, simulated Vive at scale {args.scale}, path {args.path}, "
+        f"target {args.target_fps:g} fps = {t:.1f} ms, cold start at {args.start_budget} points, "
+        f"{args.step} after {args.seconds:g} s",
     )
     results = []
     dyn = hold_figures(_hold_run(args, datasets, True, args.start_budget), args.target_fps)
@@ -380,6 +403,8 @@ def _start_run(args, datasets: list[str], settings: dict):
 
     base = run_base()
     options = ["--scale", str(args.scale), "--path", args.path]
+    for item in args.hold_set:
+        options += ["--set", item]
     for k, v in settings.items():
         options += ["--set", f"{k}={v}"]
     launcher = start_run(datasets, options, base)
@@ -398,30 +423,138 @@ def _wait_frames(client, frames: int) -> None:
         time.sleep(0.2)
 
 
-def _median_wall(client, frames: int = 90, spread: list | None = None) -> tuple[float, dict]:
-    """The median ``wall_ms`` of the next ``frames`` frames: waits for them, then ``stats --past``
-    (a slow frame rate outlasts the wait a plain ``stats`` grants)."""
+def _median_wall(client, frames: int = 90) -> dict:
+    """The next ``frames`` frames: waits for them, then ``stats --past`` (a slow frame rate outlasts
+    the wait a plain ``stats`` grants). Their median ``wall_ms``, p95/p50, frame numbers, the
+    controller's state and the load average."""
     _wait_frames(client, frames)
     reply = client.stats(frames, past=True)
-    if spread is not None:
-        spread.append(float(reply.wall_ms["p95"]) / float(reply.wall_ms["p50"]))
-    return float(reply.wall_ms["p50"]), dict(reply.frame)
-
-
-def targets_figures(empty_ms: float, full_ms: float, rows: list[dict]) -> dict:
-    """The sweep's headline: worst and median |error| of the median frame time against the target."""
-    errors = [abs(r["error"]) for r in rows]
     return {
-        "empty_ms": empty_ms,
-        "full_ms": full_ms,
-        "targets": len(rows),
-        "within_5pct": sum(e <= 0.05 for e in errors),
-        "worst_error": max(errors, default=float("nan")),
-        "median_error": float(np.median(errors)) if errors else float("nan"),
+        "wall_p50": float(reply.wall_ms["p50"]),
+        "p95_over_p50": float(reply.wall_ms["p95"]) / float(reply.wall_ms["p50"]),
+        "points": float(reply.points.get("mean", 0.0)),
+        "first_frame": reply.first_frame,
+        "last_frame": reply.last_frame,
+        "frame": dict(reply.frame),
+        "load": os.getloadavg()[0],
     }
 
 
-def _targets_plot(path: str, empty_ms: float, full_ms: float, rows: list[dict]) -> str | None:
+#: frames drawn after a budget change before a reference is measured: the ones in flight still
+#: carry the old draw list (the pipeline is a few frames deep)
+REFERENCE_FLUSH_FRAMES = 10
+
+
+def _references(client, full_points: int) -> dict:
+    """An empty frame (``budget`` 1000: no root fits), the floor's frame (``budget`` the points of
+    the roots in view, the least the dynamic budget draws) and a full one (``budget``
+    ``full_points``), the dynamic budget off, measured now: the machine's range at this minute."""
+    refs = {}
+    floor = int(client.status().frame.get("budget_floor") or 1000)
+    for name, budget in (("empty", 1000), ("floor", max(1000, floor)), ("full", full_points)):
+        client.config_set({"dynamic_budget": "off", "budget": budget})
+        _wait_frames(client, REFERENCE_FLUSH_FRAMES)
+        refs[name] = _median_wall(client)
+        refs[name]["budget"] = budget
+    return refs
+
+
+def target_between(empty_ms: float, full_ms: float, fraction: float) -> float:
+    """The target frame time at ``fraction`` of the way from an empty frame's time to a full one's."""
+    return empty_ms + fraction * (full_ms - empty_ms)
+
+
+def target_row(fraction: float, before: dict, after: dict, held: dict) -> dict:
+    """One target of the sweep: placed between the references measured just before it (the target
+    that was set), and again between the mean of those and the ones measured just after it (the
+    machine's range over the minutes the target was held); the error of the held median against both."""
+    target_ms = target_between(before["empty"]["wall_p50"], before["full"]["wall_p50"], fraction)
+    empty_mid = (before["empty"]["wall_p50"] + after["empty"]["wall_p50"]) / 2
+    full_mid = (before["full"]["wall_p50"] + after["full"]["wall_p50"]) / 2
+    target_mid = target_between(empty_mid, full_mid, fraction)
+    frame = held["frame"]
+    return {
+        "fraction": fraction,
+        "empty_before": before["empty"]["wall_p50"],
+        "full_before": before["full"]["wall_p50"],
+        "empty_after": after["empty"]["wall_p50"],
+        "full_after": after["full"]["wall_p50"],
+        "floor_before": before["floor"]["wall_p50"],
+        "floor_after": after["floor"]["wall_p50"],
+        "floor_points": before["floor"]["budget"],
+        "target_ms": target_ms,
+        "target_fps": 1000.0 / target_ms,
+        "target_mid_ms": target_mid,
+        "wall_p50": held["wall_p50"],
+        "error": held["wall_p50"] / target_ms - 1.0,
+        "error_mid": held["wall_p50"] / target_mid - 1.0,
+        "budget": frame.get("budget"),
+        "floor": frame.get("budget_floor"),
+        "limit": frame.get("budget_limit"),
+        "load": held["load"],
+        "p95_over_p50": held["p95_over_p50"],
+        "first_frame": held["first_frame"],
+        "last_frame": held["last_frame"],
+    }
+
+
+def targets_figures(rows: list[dict]) -> dict:
+    """The sweep's headline: targets within 5 %, worst and median |error| of the held median frame
+    time, against the target as set and against the target between the references on both sides."""
+    out: dict = {"targets": len(rows)}
+    for key in ("error", "error_mid"):
+        errors = [abs(r[key]) for r in rows]
+        out[key] = {
+            "within_5pct": sum(e <= 0.05 for e in errors),
+            "worst": max(errors, default=float("nan")),
+            "median": float(np.median(errors)) if errors else float("nan"),
+        }
+    ratios = [r[f"full_{s}"] / r[f"empty_{s}"] for r in rows for s in ("before", "after")]
+    out["full_over_empty"] = (min(ratios, default=float("nan")), max(ratios, default=float("nan")))
+    for ref in ("empty", "floor", "full"):
+        ms = [r[f"{ref}_{s}"] for r in rows for s in ("before", "after")]
+        out[f"{ref}_ms"] = (min(ms, default=float("nan")), max(ms, default=float("nan")))
+    out["below_floor"] = sum(r["target_ms"] < r["floor_before"] for r in rows)
+    return out
+
+
+class _TraceThread:
+    """Every frame_stats and draw list of the run, collected in the background while the sweep
+    drives the API (the per-frame trace of each target: frame time and budget)."""
+
+    def __init__(self, info):
+        import threading
+
+        self._stop = threading.Event()
+        self._info = info
+        self.probe: _RunProbe | None = None
+        self._thread = threading.Thread(target=self._run, name="hold-trace", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        probe = _RunProbe(self._info)  # its sockets live in this thread
+        try:
+            while not self._stop.is_set():
+                probe.pump(0.5)
+        finally:
+            probe.close()
+            self.probe = probe
+
+    def stop(self) -> _RunProbe | None:
+        self._stop.set()
+        self._thread.join(timeout=10)
+        return self.probe
+
+
+def _trace_of(probe: _RunProbe | None, first: int, last: int) -> dict:
+    """Frame, wall_ms, points and budget of the frames ``first..last`` (render's frame numbers)."""
+    if probe is None:
+        return {}
+    bodies = [b for _, b in probe.frames if first <= int(b["frame"]) <= last]
+    return {k: [b.get(k) for b in bodies] for k in ("frame", "wall_ms", "points", "budget")}
+
+
+def _targets_plot(path: str, head: dict, rows: list[dict]) -> str | None:
     try:
         import matplotlib
 
@@ -432,15 +565,17 @@ def _targets_plot(path: str, empty_ms: float, full_ms: float, rows: list[dict]) 
     fig, ax = plt.subplots(figsize=(7, 5), dpi=90)
     t = np.array([r["target_ms"] for r in rows])
     m = np.array([r["wall_p50"] for r in rows])
-    lim = [0, max(full_ms, m.max(initial=0)) * 1.15]
+    lim = [0, max(head["full_ms"][1], m.max(initial=0)) * 1.15]
     ax.fill_between(lim, [v * 0.95 for v in lim], [v * 1.05 for v in lim], color="g", alpha=0.2, label="target +-5 %")
     ax.plot(lim, lim, color="g", lw=0.8)
-    ax.axvline(empty_ms, color="0.5", ls=":", label=f"empty frame {empty_ms:.1f} ms")
-    ax.axvline(full_ms, color="0.3", ls="--", label=f"full frame {full_ms:.1f} ms")
+    lo, hi = head["empty_ms"]
+    ax.axvspan(lo, hi, color="0.5", alpha=0.25, label=f"empty frame {lo:.0f}-{hi:.0f} ms")
+    lo, hi = head["full_ms"]
+    ax.axvspan(lo, hi, color="0.2", alpha=0.25, label=f"full frame {lo:.0f}-{hi:.0f} ms")
     ax.plot(t, m, "o", color="tab:blue", label="median wall_ms of 90 frames")
     for r in rows:
         ax.annotate(
-            f"{r['budget'] / 1e3:.0f}k",
+            f"{(r['budget'] or 0) / 1e3:.0f}k",
             (r["target_ms"], r["wall_p50"]),
             fontsize=7,
             xytext=(4, -10),
@@ -448,7 +583,7 @@ def _targets_plot(path: str, empty_ms: float, full_ms: float, rows: list[dict]) 
         )
     ax.set_xlim(lim)
     ax.set_ylim(lim)
-    ax.set_xlabel("target frame time [ms]")
+    ax.set_xlabel("target frame time [ms] (placed between the references measured just before)")
     ax.set_ylabel("median frame time [ms]")
     ax.set_title("dynamic budget: held frame time against the target (labels: budget)", fontsize=10)
     ax.legend(fontsize=8, loc="upper left")
@@ -459,101 +594,147 @@ def _targets_plot(path: str, empty_ms: float, full_ms: float, rows: list[dict]) 
     return path
 
 
+def _wait_loaded(client, seconds: float = 180.0) -> None:
+    """Until the drawn points stop growing at the full budget (everything in view loaded)."""
+    from services.launcher.client import ApiError
+
+    deadline = time.monotonic() + seconds
+    last = -1.0
+    while time.monotonic() < deadline:
+        time.sleep(3.0)
+        try:
+            pts = client.stats(10, past=True).points.get("mean")
+        except ApiError:  # starting
+            continue
+        if pts and pts == last:  # 0 == 0 before the first node arrives is not loaded
+            return
+        last = pts
+
+
+def _fmt_refs(refs: dict) -> str:
+    e, fl, f = refs["empty"], refs["floor"], refs["full"]
+    return (
+        f"references: empty {e['wall_p50']:.1f} ms (p95/p50 {e['p95_over_p50']:.2f}), floor {fl['wall_p50']:.1f} ms "
+        f"({fl['budget']} points), full {f['wall_p50']:.1f} ms "
+        f"({f['points']:.0f} points, p95/p50 {f['p95_over_p50']:.2f}), full/empty {f['wall_p50'] / e['wall_p50']:.1f}x; "
+        f"load {f['load']:.1f}"
+    )
+
+
 def main_targets(args: argparse.Namespace) -> int:
-    """Targets across the range from an empty frame to a full one, through the API (see module doc)."""
+    """Targets across the range from an empty frame to a full one, through the API (see module doc).
+
+    The references drift over a sweep (loading, the machine's other work), so they are measured
+    again around every target: empty, full, target 1, empty, full, target 2, ..., empty, full.
+    Each target is placed at its fraction between the references just before it, and its error is
+    given against that target and against the one between the references on both sides."""
     import json
 
     from services.launcher.scene import ensure_dataset
 
     sources = args.datasets or [str(ROOT / "data" / n) for n in ("vol_total.laz", "autzen_trim.laz")]
     datasets = [ensure_dataset(s) for s in sources]
-    print(
-        f"pcvr bench lod --hold --targets: {', '.join(Path(s).name for s in sources)}, simulated Vive at scale "
-        f"{args.scale}, path {args.path}, settle {args.settle} frames, median of 90 frames; load "
-        f"{os.getloadavg()[0]:.2f}, {os.cpu_count()} cpus",
-        flush=True,
+    bench_header(
+        "pcvr bench lod --hold --targets",
+        f"{', '.join(Path(s).name for s in sources)}, simulated Vive at scale {args.scale}, path {args.path}, "
+        f"targets {' '.join(f'{f:g}' for f in args.targets)}, settle {args.settle} frames, median of 90 frames, "
+        f"references (empty: budget 1000, full: budget {args.full_points}, dynamic budget off) around every target"
+        + (f", settings {' '.join(args.hold_set)}" if args.hold_set else ""),
     )
-    launcher, _, client = _start_run(args, datasets, {"dynamic_budget": "off", "budget": args.full_points})
+    launcher, info, client = _start_run(args, datasets, {"dynamic_budget": "off", "budget": args.full_points})
+    trace = _TraceThread(info)
     rows: list[dict] = []
+    refs_log: list[dict] = []
+    probe = None
     try:
-        from services.launcher.client import ApiError
-
-        deadline = time.monotonic() + 180  # everything loaded: the drawn points stop growing
-        last = -1.0
-        while time.monotonic() < deadline:
-            time.sleep(3.0)
-            try:
-                pts = client.stats(10, past=True).points.get("mean")
-            except ApiError:  # starting
-                continue
-            if pts is not None and pts == last:
-                break
-            last = pts
-        full_ms, _ = _median_wall(client)
-        full_pts = client.stats(30, past=True).points["mean"]
-        client.config_set("budget", 1000)
-        time.sleep(1.0)
-        empty_ms, _ = _median_wall(client)
-        print(f"empty frame {empty_ms:.1f} ms; full frame ({full_pts:.0f} points) {full_ms:.1f} ms", flush=True)
-        client.config_set("budget", args.full_points)
-        client.config_set("dynamic_budget", "on")
-        print(
-            f"\n{'F':>5s} {'target ms':>9s} {'fps':>6s} {'median ms':>9s} {'error':>7s} {'budget':>8s} "
-            f"{'floor':>7s} {'limit':>6s} {'load':>5s} {'p95/p50':>7s}",
-            flush=True,
-        )
+        _wait_loaded(client)
+        before = _references(client, args.full_points)
+        refs_log.append(before)
+        print(_fmt_refs(before), flush=True)
         for f in args.targets:
-            target_ms = empty_ms + f * (full_ms - empty_ms)
-            client.config_set("target_fps", round(1000.0 / target_ms, 3))
+            target_ms = target_between(before["empty"]["wall_p50"], before["full"]["wall_p50"], f)
+            client.config_set(
+                {"target_fps": round(1000.0 / target_ms, 3), "budget": args.full_points, "dynamic_budget": "on"}
+            )
             _wait_frames(client, args.settle)
-            spread: list = []
-            p50, frame = _median_wall(client, spread=spread)
-            row = {
-                "fraction": f,
-                "target_ms": target_ms,
-                "target_fps": 1000.0 / target_ms,
-                "wall_p50": p50,
-                "error": p50 / target_ms - 1.0,
-                "budget": frame.get("budget"),
-                "floor": frame.get("budget_floor"),
-                "limit": frame.get("budget_limit"),
-                "load": os.getloadavg()[0],
-                "p95_over_p50": spread[0],
-            }
+            held = _median_wall(client)
+            after = _references(client, args.full_points)
+            refs_log.append(after)
+            row = target_row(f, before, after, held)
             rows.append(row)
             print(
-                f"{f:>5.2f} {target_ms:>9.1f} {row['target_fps']:>6.1f} {p50:>9.1f} {row['error'] * 100:>+6.1f}% "
-                f"{row['budget'] or 0:>8d} {row['floor'] or 0:>7d} {row['limit'] or '-':>6s} {row['load']:>5.1f} {row['p95_over_p50']:>7.2f}",
+                f"F={f:.2f}: target {row['target_ms']:.1f} ms ({row['target_fps']:.2f} fps), held median "
+                f"{row['wall_p50']:.1f} ms, error {row['error'] * 100:+.1f} % (against the mean references "
+                f"{row['error_mid'] * 100:+.1f} %), budget {row['budget']}, limit {row['limit'] or '-'}, "
+                f"p95/p50 {row['p95_over_p50']:.2f}, load {row['load']:.1f}",
                 flush=True,
             )
-        unreachable_fps = min(240.0, 2000.0 / empty_ms)  # half the empty frame's time
-        client.config_set("target_fps", round(unreachable_fps, 3))
+            print("  after: " + _fmt_refs(after), flush=True)
+            before = after
+        unreachable_fps = min(240.0, 2000.0 / before["empty"]["wall_p50"])  # half the empty frame's time
+        client.config_set({"target_fps": round(unreachable_fps, 3), "dynamic_budget": "on"})
         _wait_frames(client, min(args.settle, 60))
         frame = dict(client.status().frame)
         client.shutdown()
         launcher.wait(timeout=30)
     finally:
+        probe = trace.stop()
         stop_launcher(launcher)
-    head = targets_figures(empty_ms, full_ms, rows)
+    for r in rows:
+        first = r["first_frame"] - args.settle if r["first_frame"] is not None else 0
+        r["trace"] = _trace_of(probe, first, r["last_frame"] or first)
+    head = targets_figures(rows)
     out = Path(args.hold_out)
     out.parent.mkdir(parents=True, exist_ok=True)
     result = {
         "args": vars(args),
         "headline": head,
         "rows": rows,
+        "references": refs_log,
         "unreachable": {"target_fps": unreachable_fps, "frame": frame},
     }
     out.write_text(json.dumps(result, indent=1, default=str))
-    plot = _targets_plot(args.hold_plot, empty_ms, full_ms, rows) if args.hold_plot else None
+    plot = _targets_plot(args.hold_plot, head, rows) if args.hold_plot else None
     print(
         f"unreachable target {unreachable_fps:.0f} fps: status.frame budget_limit={frame.get('budget_limit')!r}, "
         f"target_reachable={frame.get('target_reachable')}: {frame.get('budget_limit_reason')}"
     )
+    print(
+        f"\n{'F':>5s} {'empty ms':>13s} {'floor ms':>13s} {'full ms':>13s} {'target ms':>9s} {'median ms':>9s} {'error':>7s} "
+        f"{'err mid':>7s} {'budget':>8s} {'limit':>6s} {'p95/p50':>7s} {'load':>5s}"
+    )
+    for r in rows:
+        print(
+            f"{r['fraction']:>5.2f} {r['empty_before']:>6.1f}/{r['empty_after']:<6.1f} "
+            f"{r['floor_before']:>6.1f}/{r['floor_after']:<6.1f} "
+            f"{r['full_before']:>6.1f}/{r['full_after']:<6.1f} {r['target_ms']:>9.1f} {r['wall_p50']:>9.1f} "
+            f"{r['error'] * 100:>+6.1f}% {r['error_mid'] * 100:>+6.1f}% {r['budget'] or 0:>8d} "
+            f"{r['limit'] or '-':>6s} {r['p95_over_p50']:>7.2f} {r['load']:>5.1f}"
+        )
+    print(
+        "empty/floor/full ms: the references (budget 1000 / the floor / the full budget) measured just before / "
+        "just after the target; target: placed at F between the empty and full ones before (a target under the "
+        "floor's time is out of the dynamic budget's reach: it never draws less than the roots in view); error: held median against it; err mid: against the target placed between the means of "
+        "both; load: the 1-minute load average when the target's 90 frames were taken"
+    )
+    e, m = head["error"], head["error_mid"]
+    loads = [r["load"] for r in rows]
     print("\n== headline ==")
     print(
-        f"{head['within_5pct']} of {head['targets']} targets between an empty frame ({empty_ms:.1f} ms) and a "
-        f"{full_pts / 1e3:.0f}k-point frame ({full_ms:.1f} ms) held within 5 % (median of 90 frames); worst error "
-        f"{head['worst_error'] * 100:.1f} %, median {head['median_error'] * 100:.1f} %"
+        f"{e['within_5pct']} of {head['targets']} targets held within 5 % (median of 90 frames, against the target "
+        f"as set); worst error {e['worst'] * 100:.1f} %, median {e['median'] * 100:.1f} %"
     )
-    print(f"results: {out}" + (f"; plot: {plot}" if plot else ""))
+    print(
+        f"against the references on both sides: {m['within_5pct']} of {head['targets']} within 5 %; worst "
+        f"{m['worst'] * 100:.1f} %, median {m['median'] * 100:.1f} %"
+    )
+    print(
+        f"range: empty frame {head['empty_ms'][0]:.1f}-{head['empty_ms'][1]:.1f} ms, the floor's frame "
+        f"{head['floor_ms'][0]:.1f}-{head['floor_ms'][1]:.1f} ms ({head['below_floor']} of {head['targets']} "
+        f"targets under it), full frame "
+        f"{head['full_ms'][0]:.1f}-{head['full_ms'][1]:.1f} ms, full/empty {head['full_over_empty'][0]:.1f}-"
+        f"{head['full_over_empty'][1]:.1f}x; scale {args.scale}, path {args.path}; load average "
+        f"{min(loads, default=0):.1f}-{max(loads, default=0):.1f}, {os.cpu_count()} cpus"
+    )
+    print(f"results (per-frame traces of each target under rows[].trace): {out}" + (f"; plot: {plot}" if plot else ""))
     return 0
