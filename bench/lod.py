@@ -22,13 +22,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from bench.header import bench_header, load_average
 
 DEFAULT_SIZES = (1_000, 10_000, 100_000, 1_000_000)
 GPU_POINTS = 20_000_000
@@ -206,11 +207,11 @@ def main(args: argparse.Namespace) -> int:
         return main_hold(args)
     sizes = tuple(s for s in args.sizes if s <= 100_000) if args.quick else tuple(args.sizes)
     frames = min(args.frames, 100) if args.quick else args.frames
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(
-        f"pcvr bench lod: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, load {load:.2f}, "
-        f"python {platform.python_version()}, {frames} timed frames after {args.warmup} warm-up frames per run; "
-        "ms = wall time of one select() for both eyes, cpu = its thread CPU time (immune to other processes)"
+    bench_header(
+        "pcvr bench lod",
+        f"{platform.processor() or platform.machine()}, python {platform.python_version()}, {frames} timed frames "
+        f"after {args.warmup} warm-up frames per run; ms = wall time of one select() for both eyes, cpu = its "
+        "thread CPU time (immune to other processes)",
     )
     # compile the kernels before timing anything (numba caches them on disk afterwards)
     t0 = time.perf_counter()
@@ -240,7 +241,7 @@ def main(args: argparse.Namespace) -> int:
             for r in main_rows
         )
     )
-    print(f"load average after the runs: {os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else "")
+    print(f"load average after the runs: {load_average():.2f}")
     print("controller (simulated renderer: 2 ms + 3 ns/point, 1.5 % jitter, cost x2 at frame 900 of 1800):")
     hold1 = ctl1 = None
     for latency in (1, 2):
