@@ -13,7 +13,7 @@ by 1.3-2x on a shared machine count as one late frame each and cannot drag the b
 rule that cuts for late frames by their lateness holds the median 10-25 % below the target
 whenever a tenth to a third of the frames are slowed (``pcvr bench lod --hold --targets``, and
 the same in :mod:`services.lod.simulated` with ``contention``). Far from the
-setpoint (``far``: the median of the last ``window`` frames more than 15 % off, on the side this
+setpoint (``far``: the median of the last ``window`` frames more than 10 % off, on the side this
 frame is on) a proportional step on top brings it there in tens of frames instead of hundreds.
 
 A change of cost is cut at once. A frame never slows by chance for ``confirm_late`` frames in a
@@ -24,6 +24,16 @@ of the ratio that would have put that least frame on the setpoint, because the f
 late. After a cut the controller waits ``cooldown_frames``: the frames already in flight were
 rendered with the old budget, and cutting again for them would overshoot (frame times lag the
 budget by the pipeline's depth).
+
+A cut may be undone fast. On a shared machine another process's burst of work slows several
+frames in a row (at a tenth of a second a frame, four frames are one burst), which looks like a
+change of cost and is cut for. When the frames come back far under the setpoint, the far step may
+raise the budget by up to ``max_restore_step`` a frame instead of ``max_step_up``, but only up to
+the budget the cut began from: that budget held the setpoint before, so going back to it is
+safe as fast as the frames show headroom, and beyond it the usual pace holds. At the usual pace a
+halved budget took 15-70 frames to come back, and bursts every few seconds held the median 6-10 %
+under the target (:mod:`services.lod.simulated` with ``contention_frames``; the live sweep on the
+two-core machine).
 
 Anti-windup: when ``points_drawn`` is passed and the selection did not use the budget (the scene
 had less to offer), the budget is not raised, so turning towards a dense region does not start
@@ -85,7 +95,8 @@ class BudgetController:
         window: int = 9,
         late_share: float = 0.5,
         track_step: float = 0.02,
-        far: float = 0.15,
+        far: float = 0.10,
+        max_restore_step: float = 0.15,
     ):
         if target_fps <= 0:
             raise ValueError("target_fps must be positive")
@@ -110,6 +121,8 @@ class BudgetController:
         self.late_share = float(late_share)
         self.track_step = float(track_step)
         self.far = float(far)
+        self.max_restore_step = float(max_restore_step)
+        self._before_cut: float | None = None  # the budget the last cuts started from (restore)
         self._recent: deque[float] = deque(maxlen=self.confirm_late)
         self._window: deque[float] = deque(maxlen=max(1, int(window)))
         self.floor = 0  # the scene's floor: points of the roots in view (update's ``floor``)
@@ -213,6 +226,7 @@ class BudgetController:
         least = min(self._recent)
         if len(self._recent) == self.confirm_late and least > self.target_ms * (1.0 + self.step_late):
             ratio = self.setpoint_ms / least
+            self._before_cut = max(self._before_cut or 0.0, self._budget)
             self._budget = self._clamp(self._budget * max(self.min_cut, ratio * ratio))
             self._cooldown = self.cooldown_frames
             self.cuts += 1
@@ -224,10 +238,16 @@ class BudgetController:
         err = (self.setpoint_ms - w[len(w) // 2]) / self.setpoint_ms
         if len(w) >= min(5, self._window.maxlen) and abs(err) > self.far and (err < 0) == over:
             step += self.gain * (err - math.copysign(self.far, err))
-        step = min(max(step, -self.max_step_down), self.max_step_up)
+        restoring = self._before_cut is not None and self._budget < self._before_cut
+        step = min(max(step, -self.max_step_down), self.max_restore_step if restoring else self.max_step_up)
         if step > 0 and not saturated:
             step = 0.0
-        self._budget = self._clamp(self._budget * (1.0 + step))
+        budget = self._budget * (1.0 + step)
+        if restoring and step > self.max_step_up:
+            budget = min(budget, self._before_cut)  # the fast way back ends where the cut began
+        if self._before_cut is not None and budget >= self._before_cut:
+            self._before_cut = None
+        self._budget = self._clamp(budget)
         return self.budget
 
     def _restart(self) -> None:

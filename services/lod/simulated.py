@@ -27,23 +27,34 @@ class SimulatedRenderer:
         scene_points: int = 10**12,
         seed: int = 0,
         contention: float = 0.0,
+        contention_frames: float = 1.0,
     ):
-        """``contention``: the fraction of frames that other processes slow down by 1.3-2x (a
-        shared machine: the two-core machine of the benchmarks shows 10-20 %)."""
+        """``contention``: about the fraction of frames that other processes slow down by 1.3-2x (a
+        shared machine: the two-core machine of the benchmarks shows 10-20 %), in runs of
+        ``contention_frames`` frames on average (another process's burst of work outlasts a frame
+        when frames take a tenth of a second)."""
         self.base_ms = float(base_ms)
         self.ns_per_point = float(ns_per_point)
         self.jitter = float(jitter)
         self.scene_points = int(scene_points)
         self.contention = float(contention)
+        self.contention_frames = max(1.0, float(contention_frames))
+        self._slowed = 0  # frames left in this run of slowed frames
+        self.saturated = True  # whether the last frame drew its whole budget (lod's ``saturated``)
         self._rng = np.random.default_rng(seed)
         self._pipe: deque[int] = deque([0] * max(0, int(latency)))
 
     def frame(self, budget: int) -> tuple[float, int]:
         """Submit this frame's budget; returns (frame_ms, points drawn) of the frame that completes."""
         self._pipe.append(int(budget))
-        drawn = min(self._pipe.popleft(), self.scene_points)
+        submitted = self._pipe.popleft()
+        drawn = min(submitted, self.scene_points)
+        self.saturated = submitted <= self.scene_points  # the budget, not the scene, limited it
         ms = (self.base_ms + self.ns_per_point * drawn * 1e-6) * (1.0 + self.jitter * self._rng.standard_normal())
-        if self.contention and self._rng.random() < self.contention:
+        if not self._slowed and self.contention and self._rng.random() < self.contention / self.contention_frames:
+            self._slowed = int(self._rng.geometric(1.0 / self.contention_frames)) if self.contention_frames > 1 else 1
+        if self._slowed:
+            self._slowed -= 1
             ms *= self._rng.uniform(1.3, 2.0)
         return max(ms, 0.0), drawn
 
@@ -112,7 +123,7 @@ def run_hold(
         if step_at is not None and i == step_at:
             renderer.ns_per_point *= step_scale
         ms, drawn = renderer.frame(budget)
-        budget = controller.update(ms, drawn)
+        budget = controller.update(ms, drawn, saturated=renderer.saturated)
         fms[i] = ms
         bud[i] = budget
     t = controller.target_ms

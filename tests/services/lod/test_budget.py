@@ -186,3 +186,40 @@ def test_the_median_frame_time_holds_the_target_on_a_shared_machine(contention):
     r = SimulatedRenderer(base_ms=17.0, ns_per_point=900.0, jitter=0.05, latency=1, contention=contention, seed=7)
     h = run_hold(c, r, frames=700, step_at=None)
     assert abs(np.median(h.frame_ms[200:]) / c.target_ms - 1.0) < 0.05
+
+
+def test_a_cut_for_a_burst_of_slowed_frames_is_undone_fast_and_no_further():
+    """Another process slows four frames in a row 2x: the least of them is that late, so the
+    controller cuts as for a change of cost. When the frames are fast again the budget goes back
+    to where the cut began within a few frames (at the tracker's pace it would take dozens), and
+    the fast way back stops there."""
+    c = BudgetController(target_fps=1000 / 72, initial_budget=100_000)
+
+    def ms(budget: int) -> float:  # llvmpipe at scale 0.5 without EDL: 17 ms + 0.4 us a point
+        return 17.0 + 0.0004 * budget
+
+    b = c.budget
+    for _ in range(400):
+        b = c.update(ms(b))
+    held = b
+    for _ in range(c.confirm_late):
+        b = c.update(2.0 * ms(b))
+    assert b < 0.6 * held  # cut
+    path = []
+    for _ in range(12):
+        b = c.update(ms(b))
+        path.append(b)
+    assert max(path) <= 1.05 * held  # no further than where the cut began
+    assert path[-1] >= 0.9 * held  # and back there in a dozen frames
+
+
+@pytest.mark.parametrize("contention", [0.2, 0.3])
+def test_the_median_holds_when_other_processes_slow_runs_of_frames(contention):
+    """On the shared machine a burst of other work slows several frames in a row (frames of a
+    tenth of a second outlast it less often than frames of 11 ms): the median still holds."""
+    c = BudgetController(target_fps=1000 / 72, initial_budget=600_000)
+    r = SimulatedRenderer(
+        base_ms=17.0, ns_per_point=400.0, jitter=0.1, latency=2, contention=contention, contention_frames=4, seed=3
+    )
+    h = run_hold(c, r, frames=800, step_at=None)
+    assert abs(np.median(h.frame_ms[200:]) / c.target_ms - 1.0) < 0.05
