@@ -15,16 +15,18 @@ Plot: frame time and budget against frame number, target band shaded (``--hold-p
 
 Targets across the machine's range (``--hold --targets F ...``, instead of the two runs): one
 whole run on both real samples, driven only through the API as a user would. Its references are
-an empty frame (``budget`` 1000: no root fits) and a full one (``budget`` ``--full-points``, 600k:
-both samples whole), with the dynamic budget off; they drift over a sweep (loading, other work on
-the machine), so they are measured again beside every target: empty, full, target, empty, full,
-target, ..., empty, full. Each target is placed at its fraction F of the way from the empty to the
-full frame's time measured just before it; with the dynamic budget on and ``target_fps`` set to it,
-the run settles (``--settle`` frames) and ``pcvr api stats --frames 90`` gives the median
-``wall_ms`` (goal: within 5 % of the target), with ``status.frame`` (budget, floor, limit). The
-error is also given against the target placed between the means of the references before and
-after it. Last, a target below the empty frame's time, which ``status.frame`` must report as out
-of reach (``budget_limit``). Each target's per-frame trace (frame time, points, budget) goes into
+an empty frame (``budget`` 1000: no root fits), the floor's frame (``budget`` the points of the
+roots in view: the least the dynamic budget ever draws, so a target under its time is out of
+reach) and a full one (``budget`` ``--full-points``, 600k: both samples whole), with the dynamic
+budget off. They drift over a sweep (loading, other work on the machine), so they are measured
+again beside every target: references, target, references, target, ..., references. Each
+target is placed at its fraction F of the way from the empty to the full frame's time measured
+just before it; with the dynamic budget on and ``target_fps`` set to it, the run settles
+(``--settle`` frames) and ``pcvr api stats --frames 90`` gives the median ``wall_ms`` (goal:
+within 5 % of the target), with ``status.frame`` (budget, floor, limit). The error is also given
+against the target placed between the means of the references before and after it. Last, a
+target below the empty frame's time, which ``status.frame`` must report as out of reach
+(``budget_limit``). Each target's per-frame trace (frame time, points, budget) goes into
 the JSON results.
 """
 
@@ -39,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.header import bench_header
+from bench.header import bench_header, load_average
 from protocol.exit_codes import USER_ERROR
 from services.launcher.supervisor import stop_launcher
 
@@ -148,7 +150,7 @@ class _RunProbe:
                 self.budget_of[int(env.body["frame"])] = int(env.body.get("budget", 0))
             if time.monotonic() - self._load_t >= 1.0:
                 self._load_t = time.monotonic()
-                self.load.append(os.getloadavg()[0])
+                self.load.append(load_average())
 
     def close(self) -> None:
         self.stats.close(0)
@@ -436,7 +438,7 @@ def _median_wall(client, frames: int = 90) -> dict:
         "first_frame": reply.first_frame,
         "last_frame": reply.last_frame,
         "frame": dict(reply.frame),
-        "load": os.getloadavg()[0],
+        "load": load_average(),
     }
 
 
@@ -625,8 +627,8 @@ def main_targets(args: argparse.Namespace) -> int:
     """Targets across the range from an empty frame to a full one, through the API (see module doc).
 
     The references drift over a sweep (loading, the machine's other work), so they are measured
-    again around every target: empty, full, target 1, empty, full, target 2, ..., empty, full.
-    Each target is placed at its fraction between the references just before it, and its error is
+    again around every target: empty, floor, full, target 1, empty, floor, full, target 2, ...,
+    empty, floor, full. Each target is placed at its fraction between the references just before it, and its error is
     given against that target and against the one between the references on both sides."""
     import json
 
@@ -638,8 +640,8 @@ def main_targets(args: argparse.Namespace) -> int:
         "pcvr bench lod --hold --targets",
         f"{', '.join(Path(s).name for s in sources)}, simulated Vive at scale {args.scale}, path {args.path}, "
         f"targets {' '.join(f'{f:g}' for f in args.targets)}, settle {args.settle} frames, median of 90 frames, "
-        f"references (empty: budget 1000, full: budget {args.full_points}, dynamic budget off) around every target"
-        + (f", settings {' '.join(args.hold_set)}" if args.hold_set else ""),
+        f"references (empty: budget 1000, floor: the roots in view, full: budget {args.full_points}, dynamic budget off) "
+        "around every target" + (f", settings {' '.join(args.hold_set)}" if args.hold_set else ""),
     )
     launcher, info, client = _start_run(args, datasets, {"dynamic_budget": "off", "budget": args.full_points})
     trace = _TraceThread(info)
