@@ -572,6 +572,8 @@ def _targets_plot(path: str, head: dict, rows: list[dict]) -> str | None:
     ax.plot(lim, lim, color="g", lw=0.8)
     lo, hi = head["empty_ms"]
     ax.axvspan(lo, hi, color="0.5", alpha=0.25, label=f"empty frame {lo:.0f}-{hi:.0f} ms")
+    lo, hi = head["floor_ms"]
+    ax.axvspan(lo, hi, color="tab:red", alpha=0.12, label=f"the floor's frame {lo:.0f}-{hi:.0f} ms")
     lo, hi = head["full_ms"]
     ax.axvspan(lo, hi, color="0.2", alpha=0.25, label=f"full frame {lo:.0f}-{hi:.0f} ms")
     ax.plot(t, m, "o", color="tab:blue", label="median wall_ms of 90 frames")
