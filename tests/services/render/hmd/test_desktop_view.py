@@ -23,25 +23,16 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bench.xdisplay import XDisplay, start_xvfb, stop_xvfb
+from bench.xdisplay import XDisplay
 from protocol import shm
 
 ROOT = Path(__file__).resolve().parents[4]
 SCENE = {"bbox_min": [-10.0, -5.0, 0.0], "bbox_max": [10.0, 5.0, 4.0]}
 
 
-@pytest.fixture(scope="module")
-def display():
-    proc, name = start_xvfb("1600x1000x24")
-    yield name
-    stop_xvfb(proc)
-
-
 @pytest.fixture()
-def x(display, monkeypatch):
-    monkeypatch.setenv("DISPLAY", display)
-    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    xd = XDisplay(display)
+def x(on_display):
+    xd = XDisplay(on_display)
     yield xd
     xd.close()
 

@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.xdisplay import XError, start_xvfb, stop_xvfb
 from protocol import messages as M
 from protocol import shm
 
@@ -31,20 +30,8 @@ ROOT = Path(__file__).resolve().parents[4]
 SCENE = {"bbox_min": [-10.0, -5.0, 0.0], "bbox_max": [10.0, 5.0, 4.0]}
 
 
-@pytest.fixture(scope="module")
-def display():
-    try:
-        proc, name = start_xvfb("640x480x24")
-    except XError as exc:
-        pytest.fail(str(exc))
-    yield name
-    stop_xvfb(proc)
-
-
 @pytest.fixture()
-def desktop(display, monkeypatch):
-    monkeypatch.setenv("DISPLAY", display)
-    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+def desktop(on_display):
     from services.render.hmd import open_hmd, probe
 
     assert probe("desktop-stereo") is None
