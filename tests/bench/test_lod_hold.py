@@ -52,3 +52,14 @@ def test_the_headline_counts_targets_within_five_percent_and_the_range_of_the_re
     assert head["empty_ms"] == (20.0, 25.0) and head["full_ms"] == (100.0, 120.0)
     assert head["full_over_empty"] == pytest.approx((4.0, 6.0))
     assert head["below_floor"] == 1  # the 30 ms target lies under the floor's 35 ms frame
+
+
+def test_a_setting_that_is_not_key_value_is_one_sentence_and_status_2(capsys):
+    import argparse
+
+    from bench.lod_hold import main_hold
+    from protocol.exit_codes import USER_ERROR
+
+    assert main_hold(argparse.Namespace(hold_set=["edl"], targets=[0.5])) == USER_ERROR
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["pcvr bench lod: --set 'edl' is not KEY=VALUE (e.g. --set edl=off)."]
