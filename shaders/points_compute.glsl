@@ -10,13 +10,14 @@
 //                 bits and DEPTH_BITS - 5 mantissa bits) << colour | colour in the remaining
 //                 bits (RGB split 5-6-5 at 16 bits, 4-4-4 at 12), for drivers without 64-bit
 //                 atomics (llvmpipe); bench/quality.py measures what the rounding costs.
-// resolve_compute.glsl decodes the words into the g-buffer (and clears them), so the
-// hidden-area mask and the post chain run unchanged. One workgroup per drawn node:
+// Each point also flags the TILE x TILE squares of the image its pixels fall in (plain stores of
+// 1: no atomics); resolve_compute.glsl decodes the words of the flagged tiles only into the
+// g-buffer (and clears words and flags), so the hidden-area mask and the post chain run unchanged. One workgroup per drawn node:
 // gl_WorkGroupID.x + u_first indexes the frame's indirect commands (count, instances, first,
 // base instance = draw record, pad) and draw records (clip translation eye 0, eye 1, info), the
 // same buffers GL_POINTS draws from; a node's size is the same for all its points, so the splat
 // loop's bounds are uniform across the workgroup.
-// Defines: WORD_BITS, DEPTH_BITS (32-bit words), COLOR_SCHEME, COLOR_TABLES, EXPECT_LAYOUT,
+// Defines: WORD_BITS, DEPTH_BITS (32-bit words), TILE (the resolve's tile, pixels), COLOR_SCHEME, COLOR_TABLES, EXPECT_LAYOUT,
 // ADAPTIVE_SIZE, ROUND_POINTS, PARABOLOIDS (as points.glsl), ONE_PX (fixed 1 px squares: the
 // pixel the centre falls in, no splat loop).
 #if defined COMPUTE_SHADER
@@ -36,6 +37,7 @@ layout(std430, binding = 3) readonly buffer Draws { vec4 draws[]; };
 // the double-width image as a buffer, row-major (SSBO atomics: on llvmpipe far cheaper than
 // image atomics, which go through its texture path)
 layout(std430, binding = 4) buffer Words { WORD words[]; };
+layout(std430, binding = 5) writeonly buffer Tiles { uint tiles[]; };
 
 uniform mat4 u_pr0;
 uniform mat4 u_pr1;
@@ -47,6 +49,7 @@ uniform uint u_first;
 uniform float u_size;       // fixed point diameter (px)
 uniform vec2 u_focal_px;    // per eye: pixels per unit at distance 1 (paraboloid radius)
 uniform float u_near;
+uniform int u_tiles_row;    // resolve tiles per row of the double-width image
 
 COLOR_TABLES
 vec3 in_pos;
@@ -81,6 +84,15 @@ void splat(uint at, WORD word) {
     if (words[at] < word) atomicMax(words[at], word);  // the plain read skips most losers' atomics
 }
 
+// the tiles of the pixels lo..hi (inclusive, image columns): one for most points, up to 4 while a
+// point is no larger than a tile (a lane-local "same tile as my last point" test costs llvmpipe
+// more than the store it spares)
+void mark(uvec2 lo, uvec2 hi) {
+    uvec2 t0 = lo / uint(TILE), t1 = hi / uint(TILE);
+    for (uint ty = t0.y; ty <= t1.y; ++ty)
+        for (uint tx = t0.x; tx <= t1.x; ++tx) tiles[ty * uint(u_tiles_row) + tx] = 1u;
+}
+
 uint row;           // the image's row: u_eyes eyes wide
 float size, half_size;
 uint color;         // the point's packed colour
@@ -96,9 +108,11 @@ void draw_eye(int e, vec4 clip) {
 #ifdef ONE_PX
     ivec2 px = min(ivec2(win), u_eye_size - 1);
     splat(uint(px.y) * row + x0 + uint(px.x), word_of(ndc.z, color));
+    tiles[(uint(px.y) / uint(TILE)) * uint(u_tiles_row) + (x0 + uint(px.x)) / uint(TILE)] = 1u;
 #else
     ivec2 lo = max(ivec2(ceil(win - half_size - 0.5)), ivec2(0));
     ivec2 hi = min(ivec2(floor(win + half_size - 0.5)), u_eye_size - 1);
+    mark(uvec2(lo) + uvec2(x0, 0u), uvec2(max(hi, lo)) + uvec2(x0, 0u));
 #if !defined ROUND_POINTS && !defined PARABOLOIDS
     WORD word = word_of(ndc.z, color);
 #endif

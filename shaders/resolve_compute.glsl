@@ -1,9 +1,31 @@
-// The compute rasterizer's words -> g-buffer colour + depth: a fullscreen pass that writes every
-// pixel (an empty word: the background colour at depth 0), so the g-buffer needs no clear first;
-// the hidden-area mask is drawn after it. Read only: the words are zeroed
-// after it by glClearNamedBufferData, a memset (a write per pixel here costs llvmpipe a quarter
-// of this pass). Defines: WORD_BITS, DEPTH_BITS (as points_compute.glsl, which writes the words).
-#include "_fullscreen.glsl"
+// The compute rasterizer's words -> g-buffer colour + depth, over the tiles its points flagged
+// only: one GL point per tile, TILE pixels wide, moved out of the view where the flag is 0 (the
+// g-buffer is cleared before, so an unflagged tile is background; a fullscreen pass costs
+// llvmpipe 8 ms before it reads a word, and a distant or sparse cloud flags a fraction of the
+// tiles). In a flagged tile every pixel is written (an empty word: the background colour at
+// depth 0); the hidden-area mask is drawn after it. Read only: words and flags are zeroed after
+// it by glClearNamedBufferData, a memset (a write per pixel here costs llvmpipe a quarter of
+// this pass). Defines: WORD_BITS, DEPTH_BITS, TILE (as points_compute.glsl, which writes them).
+#if defined VERTEX_SHADER
+layout(std430, binding = 5) readonly buffer Tiles { uint tiles[]; };
+uniform ivec2 u_image;             // the double-width image's size
+uniform int u_tiles_row;
+
+void main() {
+    int t = gl_VertexID;
+    if (tiles[t] == 0u) {
+        gl_Position = vec4(2.0, 2.0, 0.0, 1.0);  // clipped
+        return;
+    }
+    // the tile's centre, moved inward for a last partial tile (GL drops a point whose centre is
+    // outside the view): it then redraws some pixels of its neighbour, with the same values
+    vec2 size = vec2(u_image);
+    vec2 c = (vec2(t % u_tiles_row, t / u_tiles_row) + 0.5) * float(TILE);
+    c = min(c, max(size - 0.5 * float(TILE), 0.5 * size));
+    gl_Position = vec4(c / size * 2.0 - 1.0, 0.0, 1.0);
+    gl_PointSize = float(TILE);
+}
+#endif
 #if defined FRAGMENT_SHADER
 #if WORD_BITS == 64
 #extension GL_ARB_gpu_shader_int64 : require

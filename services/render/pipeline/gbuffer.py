@@ -5,7 +5,9 @@ two-pass path then differs only in its viewport/scissor, so every later pass run
 eyes. A mono view (the desktop's) has an image one eye wide: no pass touches a second half. Always: colour (RGBA8, opaque: the background is colors.BACKGROUND, told apart by depth 0)
 and float depth (reverse-Z, 32F). MSAA adds multisampled colour+depth for the point pass,
 resolved into the g-buffer. The compute point path (``point_path`` compute or auto) adds one
-word per pixel (depth and colour, 4 or 8 bytes), resolved into the g-buffer the same way. Any post pass adds two
+word per pixel (depth and colour, 4 or 8 bytes), resolved into the g-buffer the same way, and a flag
+per :data:`~.programs.RESOLVE_TILE`-pixel square tile that a point touched (the resolve draws only
+those tiles). Any post pass adds two
 ping-pong colour targets; hole filling (the one pass that rewrites depth) adds two R32F depth
 targets. Each eye's final image gets its own texture for submission to the HMD.
 """
@@ -17,7 +19,7 @@ from dataclasses import dataclass
 import moderngl
 
 from .gl import depth32f
-from .programs import Options
+from .programs import RESOLVE_TILE, Options
 
 
 @dataclass(frozen=True)
@@ -69,10 +71,13 @@ class GBuffer:
         if self.has_fill_depth:
             self.ping_depth = [self._tex(ctx.texture(self.size, 1, dtype="f4")) for _ in range(2)]
         self.word_bytes = word_bits // 8 if opts.point_path != "gl_points" else 0
-        self.cs_words = None
-        if self.word_bytes:  # the compute rasterizer's (depth, colour) word per pixel
+        self.cs_words = self.cs_tiles = None
+        #: tiles per row and column of the double-width image (the last ones may be partial)
+        self.tiles = tuple(-(-n // RESOLVE_TILE) for n in self.size)
+        if self.word_bytes:  # the compute rasterizer's (depth, colour) word per pixel, a flag per tile
             px = self.size[0] * self.size[1]
             self.cs_words = self._own(ctx.buffer(bytes(px * self.word_bytes)))  # zeros; resolve keeps it cleared
+            self.cs_tiles = self._own(ctx.buffer(bytes(self.tiles[0] * self.tiles[1] * 4)))
         self.eye_color = [self._tex(ctx.texture(self.eye_size, 4)) for _ in range(self.eyes)]
         self.eye_fbo = [self._own(ctx.framebuffer([t])) for t in self.eye_color]
         self._fbos: dict[tuple, moderngl.Framebuffer] = {}
@@ -110,7 +115,7 @@ class GBuffer:
         out += [_texture(f"ping[{i}]", t) for i, t in enumerate(self.ping)]
         out += [_texture(f"ping_depth[{i}]", t) for i, t in enumerate(self.ping_depth)]
         if self.cs_words is not None:
-            out += [GpuTarget("cs_words", self.cs_words.size)]
+            out += [GpuTarget("cs_words", self.cs_words.size), GpuTarget("cs_tiles", self.cs_tiles.size)]
         out += [_texture(f"eye_color[{i}]", t) for i, t in enumerate(self.eye_color)]
         return out
 

@@ -80,16 +80,29 @@ class Passes:
         ctx.depth_func = ">"
 
     def resolve_compute(self, gb: GBuffer, word_defines: dict) -> None:
-        """The compute rasterizer's words (storage binding 4) -> every pixel of the g-buffer's colour
-        and depth (no clear before it; the mask goes on top after it); then the
-        words are zeroed for the next frame. The barrier: llvmpipe runs a buffer clear at once,
-        before the draws it has queued, the resolve's reads among them."""
+        """The compute rasterizer's words (storage binding 4) -> the g-buffer's colour and depth
+        in the tiles its points flagged (binding 5; the g-buffer was cleared before the points,
+        the mask goes on top after it); then words and flags are zeroed for the next frame. The
+        barrier: llvmpipe runs a buffer clear at once, before the draws it has queued, the
+        resolve's reads among them."""
         prog = self.programs.get("resolve_compute", word_defines)
+        gb.cs_tiles.bind_to_storage_buffer(5)
+        gb.fbo.use()
+        gb.fbo.viewport = (0, 0) + gb.fbo.size
+        for name, value in (
+            ("u_width", gb.size[0]),
+            ("u_image", gb.size),
+            ("u_tiles_row", gb.tiles[0]),
+            ("u_background", tuple(c / 255.0 for c in BACKGROUND)),
+        ):
+            set_uniform(prog, name, value)
         self.ctx.depth_func = "1"  # always: every pixel gets its word's depth, or the far background
-        self._run(prog, gb.fbo, {}, {"u_width": gb.size[0], "u_background": tuple(c / 255.0 for c in BACKGROUND)})
+        self.ctx.enable(moderngl.PROGRAM_POINT_SIZE)
+        self._vao(prog).render(moderngl.POINTS, vertices=gb.tiles[0] * gb.tiles[1])
         self.ctx.depth_func = ">"
         self.ctx.memory_barrier(moderngl.SHADER_STORAGE_BARRIER_BIT | moderngl.BUFFER_UPDATE_BARRIER_BIT)
         zero_buffer(gb.cs_words)
+        zero_buffer(gb.cs_tiles)
 
     def post(self, gb: GBuffer, o: Options, projs: list[np.ndarray], near: float) -> moderngl.Texture:
         """Run the enabled post passes in order; returns the texture holding the final colour."""

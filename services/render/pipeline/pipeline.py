@@ -96,6 +96,11 @@ class PointPipeline:
         self.opts = Options()
         self.notes: list[str] = []
         self.path_choice: PathChoice | None = None
+        #: a benchmark's switch: each frame waits for the GPU after every stage and reports
+        #: ``stages_ms`` (stage -> (wall ms, CPU ms of all threads)); off, nothing waits
+        self.profile_stages = False
+        self._stages: dict[str, tuple[float, float]] = {}
+        self._stage_at = (0.0, 0.0)
         self.configure(config)
 
     # -- configuration -----------------------------------------------------------------------
@@ -231,6 +236,7 @@ class PointPipeline:
         if timing:  # auto: this frame is timed from an idle GPU to its end
             ctx.finish()
             t_timed = time.perf_counter()
+        self._stage(None)
         q = self._queries[self._frame % 3]
         q.mglo.begin()
         gl.reverse_z(ctx)
@@ -241,9 +247,12 @@ class PointPipeline:
         ctx.scissor = None
         w, h = self.eye_size
         halves = [(0, 0, w, h), (w, 0, w, h)]
-        if path == "compute":  # the resolve writes every pixel (no clear); the mask goes on top
+        if path == "compute":  # the resolve writes the tiles points touched; the mask goes on top
+            target.clear(*(c / 255.0 for c in BACKGROUND), 1.0, depth=0.0)
             self.point_pass.draw_compute(eyes, fr, gb)
+            self._stage("dispatch")
             self.passes.resolve_compute(gb, self.point_pass.word_defines)
+            self._stage("resolve")
             if o.hidden_mesh:
                 ctx.depth_func = ">="  # over a point at the near plane too, as when drawn first
                 self.hidden_area.draw(eyes, target, halves)
@@ -254,15 +263,19 @@ class PointPipeline:
             if o.hidden_mesh:
                 self.hidden_area.draw(eyes, target, halves)
             self.point_pass.draw(eyes, fr, target, halves, sps)
+            self._stage("points")
             if gb.ms_fbo is not None:
                 self.passes.resolve(gb)
+        self._stage("mask, msaa resolve")
         near = near_of(eyes[0].proj)
         final = self.passes.post(gb, o, [np.asarray(e.proj) for e in eyes], near)
+        self._stage("post")
         if o.overlay and len(self.overlay):
             self.overlay.draw(gb.target(final), gb.depth, eyes, self.eye_size)
         if len(self.hud):
             self.hud.draw(gb.target(final), self.eye_size, n_eyes)
         self.passes.present(gb, final, n_eyes)
+        self._stage("overlay and present")
         q.mglo.end()
         if timing:
             ctx.finish()
@@ -287,7 +300,20 @@ class PointPipeline:
             "points": fr.points,
             "nodes": fr.nodes,
             "point_path": path,
-        }
+        } | ({"stages_ms": dict(self._stages)} if self.profile_stages else {})
+
+    def _stage(self, name: str | None) -> None:
+        """With ``profile_stages``: wait for the GPU, book the time since the last stage to ``name``
+        (None: start the frame's stages)."""
+        if not self.profile_stages:
+            return
+        self.ctx.finish()
+        now = (time.perf_counter(), time.process_time())
+        if name is None:
+            self._stages = {}
+        else:
+            self._stages[name] = ((now[0] - self._stage_at[0]) * 1e3, (now[1] - self._stage_at[1]) * 1e3)
+        self._stage_at = now
 
     @staticmethod
     def _order(o: Options, path: str = "gl_points") -> str:

@@ -132,6 +132,7 @@ class PointPass:
         workgroup per node, both eyes in the same dispatch, each point splatted at its size."""
         ctx, o, prog = self.ctx, self.opts, self.compute_prog
         gb.cs_words.bind_to_storage_buffer(4)
+        gb.cs_tiles.bind_to_storage_buffer(5)
         if not fr.nodes:
             return
         self.store.positions.bind_to_storage_buffer(0)
@@ -146,6 +147,7 @@ class PointPass:
         set_uniform(prog, "u_size", float(o.point_size_px))
         set_uniform(prog, "u_focal_px", tuple(float(p[1, 1] * self.eye_size[1] / 2) for p in projs))
         set_uniform(prog, "u_near", near_of(projs[0]))
+        set_uniform(prog, "u_tiles_row", gb.tiles[0])
         for cloud, first, count in fr.groups:
             set_uniform(prog, "u_pr0", fr.pr[cloud, 0].T.tobytes())
             set_uniform(prog, "u_pr1", fr.pr[cloud, min(1, fr.pr.shape[1] - 1)].T.tobytes())

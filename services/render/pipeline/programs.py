@@ -160,10 +160,16 @@ def word_bits_of(extensions) -> int:
     return 64 if all(e in extensions for e in INT64_ATOMICS) else 32
 
 
+#: the compute rasterizer's resolve tile (pixels on a side): its points flag the tiles they touch and
+#: the resolve draws only those. Smaller tiles skip more of a sparse image and cost the point pass
+#: more flags and the resolve more vertices; 16 keeps both small at headset sizes.
+RESOLVE_TILE = 16
+
+
 def word_defines(word_bits: int, depth_bits: int) -> dict[str, Any]:
     """The compute rasterizer's word: 64-bit (depth bits, RGBA8) or 32-bit (``depth_bits`` of
-    depth, the rest colour); shared by its point pass and its resolve."""
-    return {"WORD_BITS": word_bits, "DEPTH_BITS": depth_bits if word_bits == 32 else False}
+    depth, the rest colour), and its resolve tile; shared by its point pass and its resolve."""
+    return {"WORD_BITS": word_bits, "DEPTH_BITS": depth_bits if word_bits == 32 else False, "TILE": RESOLVE_TILE}
 
 
 def compute_defines(

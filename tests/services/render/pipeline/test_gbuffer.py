@@ -7,6 +7,7 @@ import itertools
 import pytest
 
 from services.render.pipeline import PointPipeline
+from services.render.pipeline.programs import RESOLVE_TILE
 
 from .conftest import EYE, base_config
 
@@ -43,6 +44,8 @@ def test_msaa_and_the_compute_path_add_their_own_targets_only(pipe):
     px = 2 * EYE[0] * EYE[1]
     assert {t.name: t.nbytes for t in pipe.gbuf.targets()}["ms_depth"] == 4 * 4 * px
     pipe.configure(base_config(point_path="compute"))
-    assert [t.name for t in pipe.gbuf.targets()] == ALWAYS[:2] + ["cs_words"] + ALWAYS[2:]
+    assert [t.name for t in pipe.gbuf.targets()] == ALWAYS[:2] + ["cs_words", "cs_tiles"] + ALWAYS[2:]
     word = pipe.point_pass.word_bits // 8  # one (depth, colour) word per pixel: 4 bytes on llvmpipe
     assert {t.name: t.nbytes for t in pipe.gbuf.targets()}["cs_words"] == word * px
+    tiles = -(-2 * EYE[0] // RESOLVE_TILE) * -(-EYE[1] // RESOLVE_TILE)  # a flag per resolve tile
+    assert {t.name: t.nbytes for t in pipe.gbuf.targets()}["cs_tiles"] == 4 * tiles

@@ -7,7 +7,7 @@ import pytest
 
 from services.render.pipeline import PointPipeline, hidden_area_ring, look_at, perspective
 from services.render.pipeline.path_choice import PathChoice
-from services.render.pipeline.programs import INT64_ATOMICS, word_bits_of
+from services.render.pipeline.programs import INT64_ATOMICS, RESOLVE_TILE, word_bits_of
 from services.render.point_renderer import EyeView, NodeDraw
 
 from .conftest import EYE, base_config, slot_bytes
@@ -29,6 +29,18 @@ def _scene(pipe):
         origin = np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), -6.0 - 1.6 * k])
         rot = np.eye(4)
         assert pipe.upload(k, "rgba8", n, slot_bytes("rgba8", pos @ rot[:3, :3].T, col), origin, rot, 0, "rgb")
+    return NODES
+
+
+def _corner(pipe):
+    """One node in the upper right of the view, beyond its top and right edges: most of the image
+    stays empty."""
+    rng = np.random.default_rng(5)
+    pos = np.c_[rng.uniform(0.5, 6.0, (3000, 2)), rng.normal(0, 0.02, 3000)].astype(np.float32)
+    col = np.full((3000, 4), 255, np.uint8)
+    col[:, :3] = rng.integers(60, 200, (3000, 3))
+    assert pipe.upload(0, "rgba8", 3000, slot_bytes("rgba8", pos, col), np.array([0.0, 0.0, -4.0]), np.eye(4), 0, "rgb")
+    return 1
 
 
 def _eyes(hidden=None):
@@ -41,15 +53,15 @@ def _eyes(hidden=None):
     return out
 
 
-def _render(gl_ctx, path, sizes, hidden=False, **cfg):
+def _render(gl_ctx, path, sizes, hidden=False, eye=EYE, scene=_scene, **cfg):
     p = PointPipeline(
-        gl_ctx, EYE, base_config(point_path=path, hidden_mesh=hidden, **cfg), capacity_points=NODES * 2500 + 64
+        gl_ctx, eye, base_config(point_path=path, hidden_mesh=hidden, **cfg), capacity_points=NODES * 2500 + 64
     )
     try:
-        _scene(p)
+        nodes = scene(p)
         ring = hidden_area_ring(0.85, 48) if hidden else None
         gl_ctx.error  # noqa: B018 - reading the error clears it
-        stats = p.render(_eyes(ring), [NodeDraw(k, s) for k, s in zip(range(NODES), sizes)])
+        stats = p.render(_eyes(ring), [NodeDraw(k, s) for k, s in zip(range(nodes), sizes)])
         assert gl_ctx.error == "GL_NO_ERROR"
         return [p.read_eye(e).astype(int) for e in (0, 1)], [p.read_depth(e) for e in (0, 1)], stats
     finally:
@@ -107,6 +119,25 @@ def test_the_compute_path_draws_what_gl_points_draws(gl_ctx, case):
         rel = np.abs(cd[e][both] - gd[e][both]) / gd[e][both]
         assert np.quantile(rel, 0.97) <= DEPTH_REL, f"eye {e}: depth off by {np.quantile(rel, 0.97):.2e}"
     assert np.abs(gi[0] - gi[1]).max() > 0  # the eyes do differ: eye 1 is not a copy of eye 0
+
+
+def test_the_resolve_writes_every_tile_a_point_touched_and_only_those(gl_ctx):
+    """An eye size that is no multiple of the resolve tile (partial tiles on the right and at the
+    top) and one node far off to one side: most tiles stay empty, the drawn ones match GL_POINTS
+    to the edge of the image, and the empty ones are exactly the background."""
+    eye = (100, 90)
+    assert eye[0] % RESOLVE_TILE and eye[1] % RESOLVE_TILE
+    (gi, gd, _), (ci, cd, _) = (
+        _render(gl_ctx, path, [3.0], eye=eye, scene=_corner, point_size_px=3.0) for path in ("gl_points", "compute")
+    )
+    for e in (0, 1):
+        hit_g, hit_c = gd[e] > 0, cd[e] > 0
+        assert 0.05 < hit_g.mean() < 0.5, f"eye {e}: GL_POINTS covered {hit_g.mean():.0%}"
+        assert hit_g[0].mean() > 0.3 and hit_g[:, -1].mean() > 0.3  # it reaches the partial tiles
+        assert (hit_g != hit_c).mean() < 0.005
+        assert (ci[e][~hit_c] == gi[e][~hit_g][0]).all()  # background, exactly
+        both = hit_g & hit_c
+        assert (np.abs(gi[e] - ci[e])[both].max(axis=-1) > COLOR_TOL).mean() < 0.02
 
 
 def test_the_mask_stays_black_under_the_compute_path(gl_ctx):
