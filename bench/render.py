@@ -23,7 +23,7 @@ from pathlib import Path
 from bench.render_cpu import cpu_scaling
 from bench.render_report import contact_sheet, headlines, plot, table
 from bench.render_scenes import EYE_SIZE, paper_scenes, real_scan
-from bench.render_sweep import EARLY_Z, run_scene
+from bench.render_sweep import EARLY_Z, POINT_PATH_ROWS, run_scene
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -45,6 +45,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="small scenes, one frame each (smoke run)")
     p.add_argument("--json", type=Path, default=None, help="also write every row and headline as JSON here")
     p.add_argument("--no-scan", action="store_true", help="leave out scene 3 (the real scan)")
+    p.add_argument(
+        "--point-paths-only",
+        action="store_true",
+        help="only the floor, the default and the GL_POINTS / compute rows of each scene (with per-stage times)",
+    )
+    p.add_argument("--scenes", default="123", help="which scenes to run, e.g. 23 (default: all three)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -56,20 +62,24 @@ def main(args: argparse.Namespace) -> int:
     points, budget, frames = (args.points, args.budget, args.frames)
     if args.quick:
         points, budget, frames = 200_000, 100_000, 1
-    scenes = paper_scenes(points, budget)
-    if args.scan.exists() and not args.no_scan:
+    scenes = [s for k, s in zip("12", paper_scenes(points, budget)) if k in args.scenes]
+    if args.scan.exists() and not args.no_scan and "3" in args.scenes:
         s3 = real_scan(args.scan)
         if args.quick:
             s3.budget = 100_000
         scenes.append(s3)
+    rows = POINT_PATH_ROWS if args.point_paths_only else None
     results = []
     for scene in scenes:
         log(f"{scene.name}")
-        results.append(run_scene(ctx, scene, frames, log))
+        results.append(run_scene(ctx, scene, frames, log, techniques=rows))
         log(f"  ({results[-1]['seconds']:.0f} s)")
-    log("early-z check (fragment-bound: 8 px points), scene 1")
-    ez = run_scene(ctx, scenes[0], frames, log, techniques=[(k, 3, v) for k, v in EARLY_Z])
-    scaling = cpu_scaling(ctx, frames=10 if args.quick else 30)
+    ez, scaling = None, None
+    if not args.point_paths_only and "1" in args.scenes:
+        log("early-z check (fragment-bound: 8 px points), scene 1")
+        ez = run_scene(ctx, scenes[0], frames, log, techniques=[(k, 3, v) for k, v in EARLY_Z])
+    if not args.point_paths_only:
+        scaling = cpu_scaling(ctx, frames=10 if args.quick else 30)
     log("")
     log(table(results))
     log("")
@@ -87,7 +97,7 @@ def main(args: argparse.Namespace) -> int:
                     "points": points,
                     "budget": budget,
                     "scenes": [{k: v for k, v in r.items() if k != "images"} for r in results],
-                    "early_z": {k: v for k, v in ez.items() if k != "images"},
+                    "early_z": {k: v for k, v in ez.items() if k != "images"} if ez else None,
                     "cpu_scaling": scaling,
                     "headlines": lines,
                 },

@@ -17,7 +17,7 @@ from bench.render_sweep import EARLY_Z, POINT_PATHS, TECHNIQUES
 def table(results: list[dict]) -> str:
     """Markdown: per technique and scene, wall ms (best of the rounds) and CPU ms of all threads,
     each with its ratio to the default; the ratio on CPU ms is the robust one on a shared machine."""
-    labels = ["bare GL_POINTS floor"] + [t[0] for t in TECHNIQUES]
+    labels = [lab for lab in ["bare GL_POINTS floor"] + [t[0] for t in TECHNIQUES] if lab in results[0]["rows"]]
     head = "| technique | " + " | ".join(r["name"].split(",")[0] + " wall / CPU ms (ratio)" for r in results) + " |"
     lines = [head, "|---|" + "---|" * len(results)]
     lines.append(
@@ -40,7 +40,7 @@ def plot(results: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    labels = [t[0] for t in TECHNIQUES]
+    labels = [t[0] for t in TECHNIQUES if t[0] in results[0]["rows"]]
     fig, axes = plt.subplots(1, len(results), figsize=(5 * len(results), 5), sharey=False, squeeze=False)
     for ax, r in zip(axes[0], results):
         ms = [r["rows"][lab]["cpu_ms"] for lab in labels]
@@ -64,7 +64,7 @@ def contact_sheet(results: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    labels = [t[0] for t in TECHNIQUES]
+    labels = [t[0] for t in TECHNIQUES if t[0] in results[0]["rows"]]
     fig, axes = plt.subplots(len(results), len(labels), figsize=(1.6 * len(labels), 1.9 * len(results)), squeeze=False)
     for i, r in enumerate(results):
         for j, lab in enumerate(labels):
@@ -93,6 +93,8 @@ def headlines(results: list[dict], ez: dict, scaling: list[dict], log) -> None:
                 f"({g['ms']:.1f} ms wall, {g['cpu_ms']:.1f} ms CPU), compute "
                 f"{2 * c['points'] / c['ms'] / 1e3:.1f} M points/s ({c['ms']:.1f} ms wall, {c['cpu_ms']:.1f} ms CPU): "
                 f"compute = {g['ms'] / c['ms']:.2f}x GL_POINTS wall, {g['cpu_ms'] / c['cpu_ms']:.2f}x CPU"
+                + "; compute stages, CPU ms: "
+                + ", ".join(f"{n} {v:.1f}" for n, v in c.get("stages_cpu_ms", {}).items())
             )
     for r in results:
         d, f = r["rows"]["default"], r["rows"]["bare GL_POINTS floor"]
@@ -100,6 +102,8 @@ def headlines(results: list[dict], ez: dict, scaling: list[dict], log) -> None:
             f"{r['name']}: default pipeline = {d['cpu_ms'] / f['cpu_ms']:.2f}x the bare GL_POINTS floor in CPU ms "
             f"({d['ms'] / f['ms']:.2f}x wall; target <= 1.15x)"
         )
+    if scaling is None:
+        return
     log(
         "render CPU time per frame (best of 30): "
         + "; ".join(
@@ -110,6 +114,8 @@ def headlines(results: list[dict], ez: dict, scaling: list[dict], log) -> None:
             for s in scaling
         )
     )
+    if ez is None:
+        return
     base = ez["rows"]["8 px points"]
     log(
         "early-z check, scene 1, 8 px points: "

@@ -43,6 +43,8 @@ POINT_PATHS = (
     ("1 px", "GL_POINTS 1 px", "compute rasterizer (1 px)"),
     ("adaptive sizes", "adaptive pt. size", "compute rasterizer (adaptive)"),
 )
+#: the rows of ``--point-paths-only``: the default (every ratio's base) and the point-path rows
+POINT_PATH_ROWS = tuple(t for t in TECHNIQUES if t[0] == "default" or any(t[0] in p[1:] for p in POINT_PATHS))
 
 
 # -- measurement ------------------------------------------------------------------------------
@@ -186,6 +188,14 @@ def run_scene(ctx, scene: Scene, frames: int, log, techniques=None) -> dict:
         log(
             f"  {k:26s} {rows[k]['ms']:8.1f} ms wall (median {rows[k]['median_ms']:.1f}), {rows[k]['cpu_ms']:8.1f} ms CPU"
         )
+    point_rows = {lab for _, g, c in POINT_PATHS for lab in (g, c)}
+    for k, (_, pipe, fn, _) in runs.items():  # per-stage times, in rounds of their own (each waits)
+        if k in point_rows:
+            pipe.profile_stages = True
+            staged = [fn().get("stages_ms", {}) for _ in range(frames)]
+            pipe.profile_stages = False
+            rows[k]["stages_cpu_ms"] = {n: min(st[n][1] for st in staged) for n in staged[0]}
+            log(f"  {k:26s} stages, CPU ms: " + ", ".join(f"{n} {v:.1f}" for n, v in rows[k]["stages_cpu_ms"].items()))
     images = {k: pipe.read_eye(0) for k, (_, pipe, _, _) in runs.items() if pipe is not None}
     floor.release()
     for pipe in pipes:

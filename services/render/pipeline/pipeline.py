@@ -230,7 +230,7 @@ class PointPipeline:
             dl.counts,
         )
         self._uploaded = 0
-        self.point_pass.write(fr)
+        self.point_pass.write(fr, path)
         t_prep, c_prep = time.perf_counter(), time.thread_time()
 
         if timing:  # auto: this frame is timed from an idle GPU to its end
@@ -253,6 +253,9 @@ class PointPipeline:
             self._stage("dispatch")
             self.passes.resolve_compute(gb, self.point_pass.word_defines)
             self._stage("resolve")
+            if self.point_pass.gl_points_nodes:  # the nodes of large points: GL_POINTS on top
+                self.point_pass.draw(eyes, fr, target, halves, False)
+                self._stage("points")
             if o.hidden_mesh:
                 ctx.depth_func = ">="  # over a point at the near plane too, as when drawn first
                 self.hidden_area.draw(eyes, target, halves)
@@ -300,6 +303,7 @@ class PointPipeline:
             "points": fr.points,
             "nodes": fr.nodes,
             "point_path": path,
+            "gl_points_nodes": fr.nodes if path != "compute" else self.point_pass.gl_points_nodes,
         } | ({"stages_ms": dict(self._stages)} if self.profile_stages else {})
 
     def _stage(self, name: str | None) -> None:

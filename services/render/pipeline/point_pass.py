@@ -18,7 +18,15 @@ from . import gl
 from .frame import DRAW_FLOATS, INDIRECT_WORDS, Frame
 from .node_store import NodeStore
 from .passes import set_uniform
-from .programs import Options, ProgramCache, compute_defines_for, point_defines_for, word_bits_of, word_defines
+from .programs import (
+    GL_POINTS_ABOVE_PX,
+    Options,
+    ProgramCache,
+    compute_defines_for,
+    point_defines_for,
+    word_bits_of,
+    word_defines,
+)
 from .views import near_of
 
 
@@ -33,6 +41,13 @@ class PointPass:
         self.opts = Options()
         self._draw_buf = ctx.buffer(reserve=max_nodes * DRAW_FLOATS * 4)
         self._indirect = ctx.buffer(reserve=max_nodes * INDIRECT_WORDS * 4)
+        self._indirect_cs = ctx.buffer(reserve=max_nodes * INDIRECT_WORDS * 4)
+        #: the compute path hands nodes whose points are larger than this (px) to GL_POINTS in
+        #: the same frame: a splat costs the compute path one atomic per covered pixel, GL_POINTS
+        #: about the same per point at any size (see bench/RESULTS.md "compute point path")
+        self.gl_points_above_px = GL_POINTS_ABOVE_PX
+        #: nodes of the last compute frame drawn by GL_POINTS (their points are too large)
+        self.gl_points_nodes = 0
         self.prog = None
         self.compute_prog = None
         self.vao = None
@@ -73,18 +88,36 @@ class PointPass:
                 if member is not None:
                     gl.attrib_divisor(self.vao, member.location, 2)
 
-    def write(self, fr: Frame) -> None:
-        """The frame's draw records and indirect commands into their GPU buffers (grown as needed)."""
+    def write(self, fr: Frame, path: str = "gl_points") -> None:
+        """The frame's draw records and indirect commands into their GPU buffers (grown as needed).
+        The compute path: its own commands, where a node with points larger than
+        :attr:`gl_points_above_px` has no points, and those nodes alone in the GL_POINTS ones."""
         if fr.nodes * INDIRECT_WORDS * 4 > self._indirect.size:
             self._indirect.orphan(fr.nodes * INDIRECT_WORDS * 8)
+            self._indirect_cs.orphan(fr.nodes * INDIRECT_WORDS * 8)
             self._draw_buf.orphan(fr.nodes * DRAW_FLOATS * 8)
             self._make_vao()
-        if fr.nodes:
-            # orphan first: the GPU may still read last frame's records; new storage, no stall
-            self._indirect.orphan()
-            self._draw_buf.orphan()
+        self.gl_points_nodes = 0
+        if not fr.nodes:
+            return
+        # orphan first: the GPU may still read last frame's records; new storage, no stall
+        self._draw_buf.orphan()
+        self._draw_buf.write(fr.draws)
+        self._indirect.orphan()
+        if path != "compute":
             self._indirect.write(fr.indirect)  # buffer protocol: no intermediate bytes copy
-            self._draw_buf.write(fr.draws)
+            return
+        size = np.clip(fr.draws[:, 8], 0.5, 255.0) if self.opts.adaptive else np.full(fr.nodes, self.opts.point_size_px)
+        large = np.maximum(size, 1.0) > self.gl_points_above_px
+        self.gl_points_nodes = int(np.count_nonzero(large))
+        cs, gl_share = fr.indirect, fr.indirect
+        if self.gl_points_nodes:
+            cs, gl_share = fr.indirect.copy(), fr.indirect.copy()
+            cs[large, 0] = 0
+            gl_share[~large, 0] = 0
+        self._indirect_cs.orphan()
+        self._indirect_cs.write(cs)
+        self._indirect.write(gl_share)
 
     def _elevation(self) -> tuple[float, float]:
         """The elevation ramp: the config's ends, else the resident points' range."""
@@ -137,7 +170,7 @@ class PointPass:
             return
         self.store.positions.bind_to_storage_buffer(0)
         self.store.attributes.bind_to_storage_buffer(1)
-        self._indirect.bind_to_storage_buffer(2)
+        self._indirect_cs.bind_to_storage_buffer(2)
         self._draw_buf.bind_to_storage_buffer(3)
         projs = [np.asarray(e.proj, np.float64) for e in eyes]
         projs = (projs + projs)[:2]
@@ -159,5 +192,5 @@ class PointPass:
 
     def release(self) -> None:
         self.vao.release()
-        for b in (self._draw_buf, self._indirect):
+        for b in (self._draw_buf, self._indirect, self._indirect_cs):
             b.release()

@@ -164,6 +164,10 @@ def word_bits_of(extensions) -> int:
 #: the resolve draws only those. Smaller tiles skip more of a sparse image and cost the point pass
 #: more flags and the resolve more vertices; 16 keeps both small at headset sizes.
 RESOLVE_TILE = 16
+#: the compute path draws nodes whose points are larger than this (px) with GL_POINTS, in the same
+#: frame (after its resolve, depth-tested against it): on llvmpipe a compute splat costs about one
+#: atomic per covered pixel, a GL point about the same at any size up to 12 px
+GL_POINTS_ABOVE_PX = 6.0
 
 
 def word_defines(word_bits: int, depth_bits: int) -> dict[str, Any]:

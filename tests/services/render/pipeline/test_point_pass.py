@@ -53,10 +53,13 @@ def _eyes(hidden=None):
     return out
 
 
-def _render(gl_ctx, path, sizes, hidden=False, eye=EYE, scene=_scene, **cfg):
+def _render(gl_ctx, path, sizes, hidden=False, eye=EYE, scene=_scene, gl_points_above_px=np.inf, **cfg):
+    """Both eyes' images and depths and the frame's stats; the compute path splats every node
+    itself unless ``gl_points_above_px`` hands the larger ones to GL_POINTS."""
     p = PointPipeline(
         gl_ctx, eye, base_config(point_path=path, hidden_mesh=hidden, **cfg), capacity_points=NODES * 2500 + 64
     )
+    p.point_pass.gl_points_above_px = gl_points_above_px
     try:
         nodes = scene(p)
         ring = hidden_area_ring(0.85, 48) if hidden else None
@@ -83,6 +86,14 @@ CASES = {
         dict(point_size="adaptive", point_size_px=1.0, round_points=True),
     ),
     "paraboloids": ([1.0] * NODES, dict(point_size_px=6.0, round_points=True, paraboloids=True)),
+    "adaptive sizes, the larger by GL_POINTS": (
+        [1.0, 1.4, 2.0, 2.5, 4.0, 7.0],
+        dict(point_size="adaptive", point_size_px=1.0, round_points=True, gl_points_above_px=2.2),
+    ),
+    "paraboloids, the larger by GL_POINTS": (
+        [1.0, 3.0, 1.0, 5.0, 1.0, 8.0],
+        dict(point_size="adaptive", point_size_px=1.0, round_points=True, paraboloids=True, gl_points_above_px=4.0),
+    ),
     "mask and every post pass": (
         [2.0, 3.0, 2.0, 4.0, 3.0, 5.0],
         dict(
@@ -94,6 +105,7 @@ CASES = {
             ssao=True,
             fill=True,
             blur=True,
+            gl_points_above_px=3.5,
         ),
     ),
 }
@@ -105,6 +117,8 @@ def test_the_compute_path_draws_what_gl_points_draws(gl_ctx, case):
     (gi, gd, gs), (ci, cd, cs) = (_render(gl_ctx, path, sizes, **cfg) for path in ("gl_points", "compute"))
     assert gs["point_path"] == "gl_points" and cs["point_path"] == "compute"
     assert gs["points"] == cs["points"] == NODES * 2500
+    above = cfg.get("gl_points_above_px", np.inf)
+    assert cs["gl_points_nodes"] == sum(s > above for s in sizes)
     for e in (0, 1):
         hit_g, hit_c = gd[e] > 0, cd[e] > 0
         assert 0.15 < hit_g.mean() < 0.95, f"eye {e}: GL_POINTS covered {hit_g.mean():.0%}"
