@@ -154,3 +154,17 @@ def zero_buffer(buf: moderngl.Buffer) -> None:
     """glClearNamedBufferData to zeros: queued like a draw (no map, no wait), a memset on llvmpipe."""
     f = proc("glClearNamedBufferData", _c_uint, _c_uint, _c_uint, _c_uint, ctypes.c_void_p)
     f(buf.glo, GL_R32UI, GL_RED_INTEGER, GL_UNSIGNED_INT, None)
+
+
+GL_RGBA, GL_UNSIGNED_BYTE = 0x1908, 0x1401
+
+
+def clear_texture(tex: moderngl.Texture, value: tuple[int, int, int, int] | float) -> None:
+    """glClearTexImage of level 0: an RGBA8 texture to ``value`` (bytes), a float depth texture to
+    ``value``. On llvmpipe a fill of the memory (0.6 ms at 1280x720), where a framebuffer clear
+    not followed by draws costs a flush of the tiles (4 ms)."""
+    f = proc("glClearTexImage", _c_uint, _c_int, _c_uint, _c_uint, ctypes.c_void_p)
+    if isinstance(value, tuple):
+        f(tex.glo, 0, GL_RGBA, GL_UNSIGNED_BYTE, (ctypes.c_ubyte * 4)(*value))
+    else:
+        f(tex.glo, 0, GL_DEPTH_COMPONENT, GL_FLOAT, (ctypes.c_float * 1)(value))

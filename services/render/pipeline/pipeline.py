@@ -248,7 +248,8 @@ class PointPipeline:
         w, h = self.eye_size
         halves = [(0, 0, w, h), (w, 0, w, h)]
         if path == "compute":  # the resolve writes the tiles points touched; the mask goes on top
-            target.clear(*(c / 255.0 for c in BACKGROUND), 1.0, depth=0.0)
+            gl.clear_texture(gb.color, (*BACKGROUND, 255))
+            gl.clear_texture(gb.depth, 0.0)
             self.point_pass.draw_compute(eyes, fr, gb)
             self._stage("dispatch")
             self.passes.resolve_compute(gb, self.point_pass.word_defines)
