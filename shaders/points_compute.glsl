@@ -19,7 +19,9 @@
 // loop's bounds are uniform across the workgroup.
 // Defines: WORD_BITS, DEPTH_BITS (32-bit words), TILE (the resolve's tile, pixels), COLOR_SCHEME, COLOR_TABLES, EXPECT_LAYOUT,
 // ADAPTIVE_SIZE, ROUND_POINTS, PARABOLOIDS (as points.glsl), ONE_PX (fixed 1 px squares: the
-// pixel the centre falls in, no splat loop).
+// pixel the centre falls in, no splat loop), POSITIONS_TEXTURE (positions by texelFetch of an
+// RGB32F buffer texture on unit 0: one vectorised fetch, where llvmpipe runs each of the three
+// SSBO reads as a per-lane loop; 10 % of the 1 px pass).
 #if defined COMPUTE_SHADER
 #if WORD_BITS == 64
 #extension GL_ARB_gpu_shader_int64 : require
@@ -30,7 +32,11 @@
 #endif
 layout(local_size_x = 128) in;
 
+#ifdef POSITIONS_TEXTURE
+layout(binding = 0) uniform samplerBuffer u_positions;  // bound by its unit: moderngl cannot set it
+#else
 layout(std430, binding = 0) readonly buffer Positions { float positions[]; };
+#endif
 layout(std430, binding = 1) readonly buffer Attributes { uint attributes[]; };
 layout(std430, binding = 2) readonly buffer Indirect { uint commands[]; };
 layout(std430, binding = 3) readonly buffer Draws { vec4 draws[]; };
@@ -157,7 +163,11 @@ void main() {
     row = uint(u_eyes * u_eye_size.x);
     for (uint k = gl_LocalInvocationID.x; k < count; k += gl_WorkGroupSize.x) {
         uint i = first + k;
+#ifdef POSITIONS_TEXTURE
+        in_pos = texelFetch(u_positions, int(i)).xyz;
+#else
         in_pos = vec3(positions[3u * i], positions[3u * i + 1u], positions[3u * i + 2u]);
+#endif
         in_attr = attributes[i];
         color = pack_color(scheme_color());
         // both eyes' clip positions first: a matrix chosen per eye inside a loop costs llvmpipe

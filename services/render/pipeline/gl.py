@@ -168,3 +168,32 @@ def clear_texture(tex: moderngl.Texture, value: tuple[int, int, int, int] | floa
         f(tex.glo, 0, GL_RGBA, GL_UNSIGNED_BYTE, (ctypes.c_ubyte * 4)(*value))
     else:
         f(tex.glo, 0, GL_DEPTH_COMPONENT, GL_FLOAT, (ctypes.c_float * 1)(value))
+
+
+GL_TEXTURE_BUFFER, GL_RGB32F, GL_MAX_TEXTURE_BUFFER_SIZE = 0x8C2A, 0x8815, 0x8C2B
+
+
+def max_texture_buffer_size() -> int:
+    """GL_MAX_TEXTURE_BUFFER_SIZE: texels a buffer texture may address (GL 4.5 promises 65536)."""
+    v = _c_int()
+    proc("glGetIntegerv", _c_uint, ctypes.POINTER(_c_int))(GL_MAX_TEXTURE_BUFFER_SIZE, ctypes.byref(v))
+    return v.value
+
+
+def buffer_texture(buf: moderngl.Buffer, internal_format: int) -> int:
+    """A buffer texture over ``buf`` (moderngl has none), its GL name. Shaders read it by texelFetch
+    through the texture path, which llvmpipe runs vectorised where an SSBO read is a per-lane
+    loop; the sampler is bound by ``layout(binding = unit)``: moderngl's uniform setter does not
+    know buffer samplers (it leaves them unset, and every fetch reads 0)."""
+    name = _c_uint()
+    proc("glCreateTextures", _c_uint, _c_int, ctypes.POINTER(_c_uint))(GL_TEXTURE_BUFFER, 1, ctypes.byref(name))
+    proc("glTextureBuffer", _c_uint, _c_uint, _c_uint)(name.value, internal_format, buf.glo)
+    return name.value
+
+
+def bind_texture_unit(unit: int, texture: int) -> None:
+    proc("glBindTextureUnit", _c_uint, _c_uint)(unit, texture)
+
+
+def delete_texture(texture: int) -> None:
+    proc("glDeleteTextures", _c_int, ctypes.POINTER(_c_uint))(1, ctypes.byref(_c_uint(texture)))

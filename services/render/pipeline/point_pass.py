@@ -53,6 +53,11 @@ class PointPass:
         self.vao = None
         #: the compute rasterizer's word: 64 bits where the driver has 64-bit atomics, else 32
         self.word_bits = word_bits_of(ctx.extensions)
+        #: the pool's positions as an RGB32F buffer texture for the compute rasterizer, where the
+        #: driver's buffer textures hold the whole pool (0: it reads the storage buffer)
+        self.positions_texture = 0
+        if store.alloc.capacity <= gl.max_texture_buffer_size():
+            self.positions_texture = gl.buffer_texture(store.positions, gl.GL_RGB32F)
 
     def configure(self, o: Options) -> None:
         """The programs of these options (compiled once per variant) and a VAO for them."""
@@ -60,7 +65,8 @@ class PointPass:
         self.prog = self.programs.get("points", point_defines_for(o))
         self.compute_prog = None
         if o.point_path != "gl_points":
-            self.compute_prog = self.programs.get("points_compute", compute_defines_for(o, self.word_bits))
+            defines = compute_defines_for(o, self.word_bits, bool(self.positions_texture))
+            self.compute_prog = self.programs.get("points_compute", defines)
         self._make_vao()
 
     @property
@@ -168,7 +174,10 @@ class PointPass:
         gb.cs_tiles.bind_to_storage_buffer(5)
         if not fr.nodes:
             return
-        self.store.positions.bind_to_storage_buffer(0)
+        if self.positions_texture:
+            gl.bind_texture_unit(0, self.positions_texture)
+        else:
+            self.store.positions.bind_to_storage_buffer(0)
         self.store.attributes.bind_to_storage_buffer(1)
         self._indirect_cs.bind_to_storage_buffer(2)
         self._draw_buf.bind_to_storage_buffer(3)
@@ -191,6 +200,9 @@ class PointPass:
         ctx.memory_barrier(moderngl.SHADER_STORAGE_BARRIER_BIT)
 
     def release(self) -> None:
+        if self.positions_texture:
+            gl.delete_texture(self.positions_texture)
+            self.positions_texture = 0
         self.vao.release()
         for b in (self._draw_buf, self._indirect, self._indirect_cs):
             b.release()

@@ -184,9 +184,12 @@ def compute_defines(
     word_bits: int = 32,
     depth_bits: int = 20,
     one_px: bool = False,
+    positions_texture: bool = True,
 ) -> dict[str, Any]:
     """The compute rasterizer's one pass for a scheme, its point sizes and shape, and its word;
-    ``one_px``: fixed 1 px squares (no splat loop, which llvmpipe would run masked for every point)."""
+    ``one_px``: fixed 1 px squares (no splat loop, which llvmpipe would run masked for every point);
+    ``positions_texture``: positions read through a buffer texture (the pool fits the driver's
+    GL_MAX_TEXTURE_BUFFER_SIZE), else from the storage buffer."""
     return {
         "COLOR_SCHEME": SCHEME_CODE[color_scheme],
         "EXPECT_LAYOUT": LAYOUT_CODE[SCHEME_LAYOUT[color_scheme]],
@@ -195,14 +198,22 @@ def compute_defines(
         "ROUND_POINTS": round_points,
         "PARABOLOIDS": paraboloids,
         "ONE_PX": one_px and not (adaptive or round_points or paraboloids),
+        "POSITIONS_TEXTURE": positions_texture,
         **word_defines(word_bits, depth_bits),
     }
 
 
-def compute_defines_for(o: Options, word_bits: int) -> dict[str, Any]:
+def compute_defines_for(o: Options, word_bits: int, positions_texture: bool = True) -> dict[str, Any]:
     one_px = not o.adaptive and o.point_size_px <= 1.0
     return compute_defines(
-        o.color_scheme, o.adaptive, o.round_points, o.paraboloids, word_bits, o.compute_depth_bits, one_px
+        o.color_scheme,
+        o.adaptive,
+        o.round_points,
+        o.paraboloids,
+        word_bits,
+        o.compute_depth_bits,
+        one_px,
+        positions_texture,
     )
 
 

@@ -5,7 +5,7 @@ sizes, square and round, as paraboloids, under the hidden-area mask and every po
 import numpy as np
 import pytest
 
-from services.render.pipeline import PointPipeline, hidden_area_ring, look_at, perspective
+from services.render.pipeline import PointPipeline, gl, hidden_area_ring, look_at, perspective
 from services.render.pipeline.path_choice import PathChoice
 from services.render.pipeline.programs import INT64_ATOMICS, RESOLVE_TILE, word_bits_of
 from services.render.point_renderer import EyeView, NodeDraw
@@ -53,13 +53,20 @@ def _eyes(hidden=None):
     return out
 
 
-def _render(gl_ctx, path, sizes, hidden=False, eye=EYE, scene=_scene, gl_points_above_px=np.inf, **cfg):
+def _render(
+    gl_ctx, path, sizes, hidden=False, eye=EYE, scene=_scene, gl_points_above_px=np.inf, positions_texture=True, **cfg
+):
     """Both eyes' images and depths and the frame's stats; the compute path splats every node
-    itself unless ``gl_points_above_px`` hands the larger ones to GL_POINTS."""
-    p = PointPipeline(
-        gl_ctx, eye, base_config(point_path=path, hidden_mesh=hidden, **cfg), capacity_points=NODES * 2500 + 64
-    )
+    itself unless ``gl_points_above_px`` hands the larger ones to GL_POINTS, and reads positions
+    from their storage buffer without ``positions_texture`` (a driver whose buffer textures are
+    smaller than the pool)."""
+    config = base_config(point_path=path, hidden_mesh=hidden, **cfg)
+    p = PointPipeline(gl_ctx, eye, config, capacity_points=NODES * 2500 + 64)
     p.point_pass.gl_points_above_px = gl_points_above_px
+    if not positions_texture:
+        gl.delete_texture(p.point_pass.positions_texture)
+        p.point_pass.positions_texture = 0
+        p.configure(config)
     try:
         nodes = scene(p)
         ring = hidden_area_ring(0.85, 48) if hidden else None
@@ -79,6 +86,7 @@ COLOR_TOL = 9  # 255 / 15 / 2, rounded up
 
 CASES = {
     "1 px": ([1.0] * NODES, dict(point_size_px=1.0)),
+    "1 px, positions from the storage buffer": ([1.0] * NODES, dict(point_size_px=1.0, positions_texture=False)),
     "3 px squares": ([1.0] * NODES, dict(point_size_px=3.0)),
     "4 px disks": ([1.0] * NODES, dict(point_size_px=4.0, round_points=True)),
     "adaptive sizes": (
