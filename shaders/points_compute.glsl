@@ -10,8 +10,8 @@
 //                 bits and DEPTH_BITS - 5 mantissa bits) << colour | colour in the remaining
 //                 bits (RGB split 5-6-5 at 16 bits, 4-4-4 at 12), for drivers without 64-bit
 //                 atomics (llvmpipe); bench/quality.py measures what the rounding costs.
-// Each point also flags the TILE x TILE squares of the image its pixels fall in (plain stores of
-// 1: no atomics); resolve_compute.glsl decodes the words of the flagged tiles only into the
+// With MARK_TILES each point also flags the TILE x TILE squares of the image its pixels fall in
+// (plain stores of 1: no atomics); resolve_compute.glsl decodes the words of the flagged tiles only into the
 // g-buffer (and clears words and flags), so the hidden-area mask and the post chain run unchanged. One workgroup per drawn node:
 // gl_WorkGroupID.x + u_first indexes the frame's indirect commands (count, instances, first,
 // base instance = draw record, pad) and draw records (clip translation eye 0, eye 1, info), the
@@ -114,11 +114,15 @@ void draw_eye(int e, vec4 clip) {
 #ifdef ONE_PX
     ivec2 px = min(ivec2(win), u_eye_size - 1);
     splat(uint(px.y) * row + x0 + uint(px.x), word_of(ndc.z, color));
+#ifdef MARK_TILES
     tiles[(uint(px.y) / uint(TILE)) * uint(u_tiles_row) + (x0 + uint(px.x)) / uint(TILE)] = 1u;
+#endif
 #else
     ivec2 lo = max(ivec2(ceil(win - half_size - 0.5)), ivec2(0));
     ivec2 hi = min(ivec2(floor(win + half_size - 0.5)), u_eye_size - 1);
+#ifdef MARK_TILES
     mark(uvec2(lo) + uvec2(x0, 0u), uvec2(max(hi, lo)) + uvec2(x0, 0u));
+#endif
 #if !defined ROUND_POINTS && !defined PARABOLOIDS
     WORD word = word_of(ndc.z, color);
 #endif

@@ -1,12 +1,16 @@
-// The compute rasterizer's words -> g-buffer colour + depth, over the tiles its points flagged
-// only: one GL point per tile, TILE pixels wide, moved out of the view where the flag is 0 (the
-// g-buffer is cleared before, so an unflagged tile is background; a fullscreen pass costs
+// The compute rasterizer's words -> g-buffer colour + depth. TILED: over the tiles its points
+// flagged only, one GL point per tile, TILE pixels wide, moved out of the view where the flag is
+// 0 (the g-buffer is cleared before, so an unflagged tile is background; a fullscreen pass costs
 // llvmpipe 8 ms before it reads a word, and a distant or sparse cloud flags a fraction of the
-// tiles). In a flagged tile every pixel is written (an empty word: the background colour at
-// depth 0); the hidden-area mask is drawn after it. Read only: words and flags are zeroed after
-// it by glClearNamedBufferData, a memset (a write per pixel here costs llvmpipe a quarter of
-// this pass). Defines: WORD_BITS, DEPTH_BITS, TILE (as points_compute.glsl, which writes them).
-#if defined VERTEX_SHADER
+// tiles). Else a fullscreen pass (no clear: it writes every pixel; for an image the points cover
+// mostly, where flagging costs the point pass more than it spares here). Every pixel drawn is
+// written (an empty word: the background colour at depth 0); the hidden-area mask is drawn after
+// it. Read only: words and flags are zeroed after it by glClearNamedBufferData, a memset (a write
+// per pixel here costs llvmpipe a quarter of this pass). Defines: WORD_BITS, DEPTH_BITS, TILE
+// (as points_compute.glsl, which writes them), TILED.
+#ifndef TILED
+#include "_fullscreen.glsl"
+#elif defined VERTEX_SHADER
 layout(std430, binding = 5) readonly buffer Tiles { uint tiles[]; };
 uniform ivec2 u_image;             // the double-width image's size
 uniform int u_tiles_row;

@@ -45,15 +45,15 @@ def test_errors_are_one_sentence(bad):
 
 def test_every_variant_compiles(gl_ctx):
     """All point variants (6 schemes x adaptive x round x paraboloids x stereo), the compute
-    rasterizer's (every size and shape for rgb, the plainest, the fullest and fixed 1 px for every
-    scheme; 32-bit words: llvmpipe has no 64-bit atomics), its resolve per depth-bit count, and
-    every post pass."""
+    rasterizer's (every size and shape for rgb, the plainest, the fullest and fixed 1 px with and
+    without the resolve's tile flags for every scheme; 32-bit words: llvmpipe has no 64-bit
+    atomics), its resolve per depth-bit count, tiled and fullscreen, and every post pass."""
     from services.render.pipeline.programs import ProgramCache, all_variants
 
     cache = ProgramCache(gl_ctx)
     variants = all_variants()
     # + the overlay's marker, line and label programs
-    assert len(variants) == 6 * 16 + (8 + 5 * 2 + 6) + 9 + 6 + 3
+    assert len(variants) == 6 * 16 + (8 + 5 * 2 + 6 * 2) + 9 + 6 * 2 + 3
     for name, defines in variants:
         prog = cache.get(name, defines)
         assert prog.glo > 0

@@ -79,13 +79,14 @@ class Passes:
         self._draw("resolve", gb.fbo, {"u_color": gb.ms_color, "u_depth": gb.ms_depth}, {"u_samples": gb.msaa})
         ctx.depth_func = ">"
 
-    def resolve_compute(self, gb: GBuffer, word_defines: dict) -> None:
-        """The compute rasterizer's words (storage binding 4) -> the g-buffer's colour and depth
-        in the tiles its points flagged (binding 5; the g-buffer was cleared before the points,
-        the mask goes on top after it); then words and flags are zeroed for the next frame. The
-        barrier: llvmpipe runs a buffer clear at once, before the draws it has queued, the
-        resolve's reads among them."""
-        prog = self.programs.get("resolve_compute", word_defines)
+    def resolve_compute(self, gb: GBuffer, word_defines: dict, tiled: bool = True, query=None) -> None:
+        """The compute rasterizer's words (storage binding 4) -> the g-buffer's colour and depth,
+        ``tiled``: in the tiles its points flagged (binding 5; the g-buffer was cleared before
+        the points), counting the pixels drawn into ``query``; else fullscreen. The mask goes on
+        top after it; then words and flags are zeroed for the next frame. The barrier: llvmpipe
+        runs a buffer clear at once, before the draws it has queued, the resolve's reads among
+        them."""
+        prog = self.programs.get("resolve_compute", dict(word_defines, TILED=tiled))
         gb.cs_tiles.bind_to_storage_buffer(5)
         gb.fbo.use()
         gb.fbo.viewport = (0, 0) + gb.fbo.size
@@ -97,12 +98,20 @@ class Passes:
         ):
             set_uniform(prog, name, value)
         self.ctx.depth_func = "1"  # always: every pixel gets its word's depth, or the far background
-        self.ctx.enable(moderngl.PROGRAM_POINT_SIZE)
-        self._vao(prog).render(moderngl.POINTS, vertices=gb.tiles[0] * gb.tiles[1])
+        if tiled:
+            self.ctx.enable(moderngl.PROGRAM_POINT_SIZE)
+            if query is not None:
+                query.mglo.begin()
+            self._vao(prog).render(moderngl.POINTS, vertices=gb.tiles[0] * gb.tiles[1])
+            if query is not None:
+                query.mglo.end()
+        else:
+            self._vao(prog).render(moderngl.TRIANGLES, vertices=3)
         self.ctx.depth_func = ">"
         self.ctx.memory_barrier(moderngl.SHADER_STORAGE_BARRIER_BIT | moderngl.BUFFER_UPDATE_BARRIER_BIT)
         zero_buffer(gb.cs_words)
-        zero_buffer(gb.cs_tiles)
+        if tiled:
+            zero_buffer(gb.cs_tiles)
 
     def post(self, gb: GBuffer, o: Options, projs: list[np.ndarray], near: float) -> moderngl.Texture:
         """Run the enabled post passes in order; returns the texture holding the final colour."""

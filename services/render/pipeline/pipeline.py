@@ -35,6 +35,7 @@ from .passes import Passes
 from .path_choice import PathChoice
 from .point_pass import PointPass
 from .programs import Options, ProgramCache, options_from
+from .resolve_choice import LAG, ResolveChoice
 from .views import near_of, perspective
 
 
@@ -90,6 +91,8 @@ class PointPipeline:
         self.hidden_area = HiddenAreaMask(ctx, self.programs)
         self.point_pass = PointPass(ctx, self.programs, self.store, self.eye_size, max_nodes)
         self._queries = [ctx.query(time=True) for _ in range(3)]
+        self._resolve_queries = [ctx.query(samples=True) for _ in range(LAG + 1)]  # tiled resolves: pixels
+        self.resolve_choice = ResolveChoice()
         self._frame = 0
         self.gbuf: GBuffer | None = None
         self._uploaded = 0
@@ -247,12 +250,16 @@ class PointPipeline:
         ctx.scissor = None
         w, h = self.eye_size
         halves = [(0, 0, w, h), (w, 0, w, h)]
-        if path == "compute":  # the resolve writes the tiles points touched; the mask goes on top
-            gl.clear_texture(gb.color, (*BACKGROUND, 255))
-            gl.clear_texture(gb.depth, 0.0)
-            self.point_pass.draw_compute(eyes, fr, gb)
+        resolve_query = None
+        if path == "compute":  # the resolve writes every pixel (fullscreen) or the flagged tiles
+            tiled = self.resolve_choice.tiled()
+            if tiled:  # unflagged tiles stay as cleared; the mask goes on top after the resolve
+                gl.clear_texture(gb.color, (*BACKGROUND, 255))
+                gl.clear_texture(gb.depth, 0.0)
+                resolve_query = self._resolve_queries[self.resolve_choice.slot]
+            self.point_pass.draw_compute(eyes, fr, gb, tiled)
             self._stage("dispatch")
-            self.passes.resolve_compute(gb, self.point_pass.word_defines)
+            self.passes.resolve_compute(gb, self.point_pass.word_defines, tiled, resolve_query)
             self._stage("resolve")
             if self.point_pass.gl_points_nodes:  # the nodes of large points: GL_POINTS on top
                 self.point_pass.draw(eyes, fr, target, halves, False)
@@ -281,6 +288,8 @@ class PointPipeline:
         self.passes.present(gb, final, n_eyes)
         self._stage("overlay and present")
         q.mglo.end()
+        if path == "compute":
+            self.resolve_choice.frame_done(resolve_query, gb.size[0] * gb.size[1])
         if timing:
             ctx.finish()
             self.path_choice.record(path, (time.perf_counter() - t_timed) * 1e3, fr.points)
@@ -305,6 +314,7 @@ class PointPipeline:
             "nodes": fr.nodes,
             "point_path": path,
             "gl_points_nodes": fr.nodes if path != "compute" else self.point_pass.gl_points_nodes,
+            "resolve": ("tiled" if resolve_query is not None else "fullscreen") if path == "compute" else None,
         } | ({"stages_ms": dict(self._stages)} if self.profile_stages else {})
 
     def _stage(self, name: str | None) -> None:

@@ -49,7 +49,7 @@ class PointPass:
         #: nodes of the last compute frame drawn by GL_POINTS (their points are too large)
         self.gl_points_nodes = 0
         self.prog = None
-        self.compute_prog = None
+        self.compute_progs: dict[bool, moderngl.ComputeShader] = {}
         self.vao = None
         #: the compute rasterizer's word: 64 bits where the driver has 64-bit atomics, else 32
         self.word_bits = word_bits_of(ctx.extensions)
@@ -63,10 +63,11 @@ class PointPass:
         """The programs of these options (compiled once per variant) and a VAO for them."""
         self.opts = o
         self.prog = self.programs.get("points", point_defines_for(o))
-        self.compute_prog = None
-        if o.point_path != "gl_points":
-            defines = compute_defines_for(o, self.word_bits, bool(self.positions_texture))
-            self.compute_prog = self.programs.get("points_compute", defines)
+        self.compute_progs = {}
+        if o.point_path != "gl_points":  # with and without the resolve's tile flags
+            for mark in (True, False):
+                defines = compute_defines_for(o, self.word_bits, bool(self.positions_texture), mark)
+                self.compute_progs[mark] = self.programs.get("points_compute", defines)
         self._make_vao()
 
     @property
@@ -165,11 +166,12 @@ class PointPass:
             ctx.disable_direct(gl.GL_CLIP_DISTANCE0)
         target.scissor = None
 
-    def draw_compute(self, eyes, fr: Frame, gb) -> None:
+    def draw_compute(self, eyes, fr: Frame, gb, mark_tiles: bool = True) -> None:
         """The compute rasterizer: one dispatch per cloud of an atomic max of (depth, colour)
         words into the g-buffer's word buffer, which is left bound for the resolve pass. One
-        workgroup per node, both eyes in the same dispatch, each point splatted at its size."""
-        ctx, o, prog = self.ctx, self.opts, self.compute_prog
+        workgroup per node, both eyes in the same dispatch, each point splatted at its size;
+        ``mark_tiles``: each point also flags the resolve tiles it touches."""
+        ctx, o, prog = self.ctx, self.opts, self.compute_progs[mark_tiles]
         gb.cs_words.bind_to_storage_buffer(4)
         gb.cs_tiles.bind_to_storage_buffer(5)
         if not fr.nodes:

@@ -185,11 +185,13 @@ def compute_defines(
     depth_bits: int = 20,
     one_px: bool = False,
     positions_texture: bool = True,
+    mark_tiles: bool = True,
 ) -> dict[str, Any]:
     """The compute rasterizer's one pass for a scheme, its point sizes and shape, and its word;
     ``one_px``: fixed 1 px squares (no splat loop, which llvmpipe would run masked for every point);
     ``positions_texture``: positions read through a buffer texture (the pool fits the driver's
-    GL_MAX_TEXTURE_BUFFER_SIZE), else from the storage buffer."""
+    GL_MAX_TEXTURE_BUFFER_SIZE), else from the storage buffer; ``mark_tiles``: flag the resolve's
+    tiles (for a tiled resolve)."""
     return {
         "COLOR_SCHEME": SCHEME_CODE[color_scheme],
         "EXPECT_LAYOUT": LAYOUT_CODE[SCHEME_LAYOUT[color_scheme]],
@@ -199,11 +201,14 @@ def compute_defines(
         "PARABOLOIDS": paraboloids,
         "ONE_PX": one_px and not (adaptive or round_points or paraboloids),
         "POSITIONS_TEXTURE": positions_texture,
+        "MARK_TILES": mark_tiles,
         **word_defines(word_bits, depth_bits),
     }
 
 
-def compute_defines_for(o: Options, word_bits: int, positions_texture: bool = True) -> dict[str, Any]:
+def compute_defines_for(
+    o: Options, word_bits: int, positions_texture: bool = True, mark_tiles: bool = True
+) -> dict[str, Any]:
     one_px = not o.adaptive and o.point_size_px <= 1.0
     return compute_defines(
         o.color_scheme,
@@ -214,6 +219,7 @@ def compute_defines_for(o: Options, word_bits: int, positions_texture: bool = Tr
         o.compute_depth_bits,
         one_px,
         positions_texture,
+        mark_tiles,
     )
 
 
@@ -240,8 +246,13 @@ def all_variants() -> list[tuple[str, dict[str, Any]]]:
         shapes = itertools.product((False, True), repeat=3) if scheme == "rgb" else [(False,) * 3, (True,) * 3]
         out += [("points_compute", compute_defines(scheme, *flags)) for flags in shapes]
         out.append(("points_compute", compute_defines(scheme, False, False, False, one_px=True)))
+        out.append(("points_compute", compute_defines(scheme, False, False, False, one_px=True, mark_tiles=False)))
     out += list(POST_VARIANTS.values())
-    out += [("resolve_compute", word_defines(32, bits)) for bits in cfgmod.BY_NAME["compute.depth_bits"].choices]
+    out += [
+        ("resolve_compute", dict(word_defines(32, bits), TILED=tiled))
+        for bits in cfgmod.BY_NAME["compute.depth_bits"].choices
+        for tiled in (False, True)
+    ]
     out += [("overlay", {"MARKER": True}), ("overlay", {}), ("labels", {})]
     return out
 

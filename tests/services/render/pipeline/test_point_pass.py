@@ -8,6 +8,7 @@ import pytest
 from services.render.pipeline import PointPipeline, gl, hidden_area_ring, look_at, perspective
 from services.render.pipeline.path_choice import PathChoice
 from services.render.pipeline.programs import INT64_ATOMICS, RESOLVE_TILE, word_bits_of
+from services.render.pipeline.resolve_choice import PROBE_EVERY
 from services.render.point_renderer import EyeView, NodeDraw
 
 from .conftest import EYE, base_config, slot_bytes
@@ -54,15 +55,26 @@ def _eyes(hidden=None):
 
 
 def _render(
-    gl_ctx, path, sizes, hidden=False, eye=EYE, scene=_scene, gl_points_above_px=np.inf, positions_texture=True, **cfg
+    gl_ctx,
+    path,
+    sizes,
+    hidden=False,
+    eye=EYE,
+    scene=_scene,
+    gl_points_above_px=np.inf,
+    positions_texture=True,
+    fullscreen=False,
+    **cfg,
 ):
     """Both eyes' images and depths and the frame's stats; the compute path splats every node
-    itself unless ``gl_points_above_px`` hands the larger ones to GL_POINTS, and reads positions
+    itself unless ``gl_points_above_px`` hands the larger ones to GL_POINTS, reads positions
     from their storage buffer without ``positions_texture`` (a driver whose buffer textures are
-    smaller than the pool)."""
+    smaller than the pool), and resolves by tiles unless ``fullscreen``."""
     config = base_config(point_path=path, hidden_mesh=hidden, **cfg)
     p = PointPipeline(gl_ctx, eye, config, capacity_points=NODES * 2500 + 64)
     p.point_pass.gl_points_above_px = gl_points_above_px
+    if fullscreen:
+        p.resolve_choice.record(1, 1)  # as if the tiles had covered the whole image
     if not positions_texture:
         gl.delete_texture(p.point_pass.positions_texture)
         p.point_pass.positions_texture = 0
@@ -73,6 +85,7 @@ def _render(
         gl_ctx.error  # noqa: B018 - reading the error clears it
         stats = p.render(_eyes(ring), [NodeDraw(k, s) for k, s in zip(range(nodes), sizes)])
         assert gl_ctx.error == "GL_NO_ERROR"
+        assert path != "compute" or stats["resolve"] == ("fullscreen" if fullscreen else "tiled")
         return [p.read_eye(e).astype(int) for e in (0, 1)], [p.read_depth(e) for e in (0, 1)], stats
     finally:
         p.release()
@@ -88,6 +101,7 @@ CASES = {
     "1 px": ([1.0] * NODES, dict(point_size_px=1.0)),
     "1 px, positions from the storage buffer": ([1.0] * NODES, dict(point_size_px=1.0, positions_texture=False)),
     "3 px squares": ([1.0] * NODES, dict(point_size_px=3.0)),
+    "3 px squares, fullscreen resolve": ([1.0] * NODES, dict(point_size_px=3.0, fullscreen=True)),
     "4 px disks": ([1.0] * NODES, dict(point_size_px=4.0, round_points=True)),
     "adaptive sizes": (
         [1.0, 1.4, 2.0, 2.5, 4.0, 7.0],
@@ -114,6 +128,20 @@ CASES = {
             fill=True,
             blur=True,
             gl_points_above_px=3.5,
+        ),
+    ),
+    "mask and every post pass, fullscreen resolve": (
+        [2.0, 3.0, 2.0, 4.0, 3.0, 5.0],
+        dict(
+            point_size="adaptive",
+            point_size_px=1.0,
+            round_points=True,
+            hidden=True,
+            edl=True,
+            ssao=True,
+            fill=True,
+            blur=True,
+            fullscreen=True,
         ),
     ),
 }
@@ -160,6 +188,26 @@ def test_the_resolve_writes_every_tile_a_point_touched_and_only_those(gl_ctx):
         assert (ci[e][~hit_c] == gi[e][~hit_g][0]).all()  # background, exactly
         both = hit_g & hit_c
         assert (np.abs(gi[e] - ci[e])[both].max(axis=-1) > COLOR_TOL).mean() < 0.02
+
+
+def test_the_resolve_goes_fullscreen_once_the_tiles_cover_most_of_the_image(gl_ctx):
+    """The tiled resolve counts its pixels; read two frames later, a view whose tiles cover more
+    than half the image is resolved fullscreen (no flags), and a tiled frame now and then
+    measures again."""
+    p = PointPipeline(gl_ctx, EYE, base_config(point_path="compute", point_size_px=3.0), capacity_points=NODES * 2500)
+    try:
+        _scene(p)
+        draws = [NodeDraw(k, 3.0) for k in range(NODES)]
+        gl_ctx.error  # noqa: B018 - reading the error clears it (a pipeline made after another sets one)
+        modes = [p.render(_eyes(), draws)["resolve"] for _ in range(4 + PROBE_EVERY)]
+        covered = p.resolve_choice.covered
+        assert 0.5 < covered <= 1.0  # the test scene covers most tiles at 128 x 128 px per eye
+        assert modes[:3] == ["tiled"] * 3  # the first measurement is read on the third frame
+        assert modes[3 : 3 + PROBE_EVERY] == ["fullscreen"] * PROBE_EVERY
+        assert modes[3 + PROBE_EVERY] == "tiled"  # a probe
+        assert gl_ctx.error == "GL_NO_ERROR"
+    finally:
+        p.release()
 
 
 def test_the_mask_stays_black_under_the_compute_path(gl_ctx):
