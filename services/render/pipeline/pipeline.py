@@ -35,7 +35,7 @@ from .passes import Passes
 from .path_choice import PathChoice
 from .point_pass import PointPass
 from .programs import Options, ProgramCache, options_from
-from .resolve_choice import LAG, ResolveChoice
+from .resolve_choice import LAG, TILED_BELOW, TILED_BELOW_SPLATS, ResolveChoice
 from .views import near_of, perspective
 
 
@@ -92,7 +92,7 @@ class PointPipeline:
         self.point_pass = PointPass(ctx, self.programs, self.store, self.eye_size, max_nodes)
         self._queries = [ctx.query(time=True) for _ in range(3)]
         self._resolve_queries = [ctx.query(samples=True) for _ in range(LAG + 1)]  # tiled resolves: pixels
-        self.resolve_choice = ResolveChoice()
+        self.resolve_choice = ResolveChoice()  # per configuration: see configure
         self._frame = 0
         self.gbuf: GBuffer | None = None
         self._uploaded = 0
@@ -114,6 +114,8 @@ class PointPipeline:
             self.path_choice = self._path_choice(o)
         self.opts = o
         self.point_pass.configure(o)
+        one_px = not o.adaptive and not o.round_points and not o.paraboloids and o.point_size_px <= 1.0
+        self.resolve_choice = ResolveChoice(TILED_BELOW if one_px else TILED_BELOW_SPLATS)
         self._targets()
         self.notes = notes_for(o)
         return list(self.notes)

@@ -14,10 +14,12 @@ from __future__ import annotations
 
 from collections import deque
 
-#: the tiled resolve while its tiles cover less than this fraction of the image. On llvmpipe the
-#: flags cost 3-4 ms (1 px) to 7 ms (adaptive sizes) of a 25-60 ms point pass, the fullscreen
-#: resolve 13-16 ms, so tiles pay below about half the image
+#: the tiled resolve while its tiles cover less than this fraction of the image: fixed 1 px points
+#: (one flag per point and eye: on llvmpipe 4-8 ms of a 20-50 ms point pass, where the fullscreen
+#: resolve costs 15 ms), and larger points (a loop over the tiles a point's square touches: 8-17 ms
+#: of a 50-80 ms pass; measured even at 27 % covered, 10 ms worse at 43 %)
 TILED_BELOW = 0.5
+TILED_BELOW_SPLATS = 0.25
 #: frames between two tiled measurements while the resolve is fullscreen
 PROBE_EVERY = 16
 #: frames a query waits before it is read (the GPU may run behind; reading sooner would wait)
