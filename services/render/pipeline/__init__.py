@@ -20,13 +20,15 @@ blur, present), ``hidden_area`` (the hidden-area mask), ``point_pass`` (the two 
 ``overlay`` (the measuring overlay: markers on picked points, a line per measurement, controller
 pointers, after the post chain; config ``overlay``), ``labels`` (each measurement's distance as
 text), ``colors`` (every colour table), ``views`` (reverse-Z projection, look-at, a stand-in mask),
-``gl`` (glClipControl, float depth, copies and divisors via ctypes). GLSL lives in ``shaders/``.
+``gl`` (glClipControl, float depth, copies, divisors, texture clears and buffer textures via
+ctypes), ``path_choice`` and ``resolve_choice`` (the point path, and the compute path's resolve,
+chosen by measurement). GLSL lives in ``shaders/``.
 
 Two point paths (config ``point_path``):
 ``gl_points`` (multi-draw-indirect GL_POINTS, every point technique) and ``compute`` (a
 compute-shader rasterizer: one atomic max of a (depth, colour) word per pixel, points at their
-size and shape, resolved into the g-buffer so the mask and the post chain run unchanged;
-shaders/points_compute.glsl); ``auto`` (the default) times both on the first frames and keeps the
+size and shape, resolved into the g-buffer so the mask and the post chain run unchanged, nodes
+of points larger than 6 px handed to GL_POINTS in the same frame; shaders/points_compute.glsl); ``auto`` (the default) times both on the first frames and keeps the
 faster (``path_choice``).
 """
 

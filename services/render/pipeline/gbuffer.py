@@ -6,8 +6,8 @@ eyes. A mono view (the desktop's) has an image one eye wide: no pass touches a s
 and float depth (reverse-Z, 32F). MSAA adds multisampled colour+depth for the point pass,
 resolved into the g-buffer. The compute point path (``point_path`` compute or auto) adds one
 word per pixel (depth and colour, 4 or 8 bytes), resolved into the g-buffer the same way, and a flag
-per :data:`~.programs.RESOLVE_TILE`-pixel square tile that a point touched (the resolve draws only
-those tiles). Any post pass adds two
+per :data:`~.programs.RESOLVE_TILE`-pixel square tile that a point touched (a tiled resolve draws
+only those: :mod:`.resolve_choice`). Any post pass adds two
 ping-pong colour targets; hole filling (the one pass that rewrites depth) adds two R32F depth
 targets. Each eye's final image gets its own texture for submission to the HMD.
 """
