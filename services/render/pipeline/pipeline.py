@@ -35,6 +35,7 @@ from .passes import Passes
 from .path_choice import PathChoice
 from .point_pass import PointPass
 from .programs import Options, ProgramCache, options_from
+from .resolve_choice import LAG, TILED_BELOW, TILED_BELOW_SPLATS, ResolveChoice
 from .views import near_of, perspective
 
 
@@ -90,12 +91,19 @@ class PointPipeline:
         self.hidden_area = HiddenAreaMask(ctx, self.programs)
         self.point_pass = PointPass(ctx, self.programs, self.store, self.eye_size, max_nodes)
         self._queries = [ctx.query(time=True) for _ in range(3)]
+        self._resolve_queries = [ctx.query(samples=True) for _ in range(LAG + 1)]  # tiled resolves: pixels
+        self.resolve_choice = ResolveChoice()  # per configuration: see configure
         self._frame = 0
         self.gbuf: GBuffer | None = None
         self._uploaded = 0
         self.opts = Options()
         self.notes: list[str] = []
         self.path_choice: PathChoice | None = None
+        #: a benchmark's switch: each frame waits for the GPU after every stage and reports
+        #: ``stages_ms`` (stage -> (wall ms, CPU ms of all threads)); off, nothing waits
+        self.profile_stages = False
+        self._stages: dict[str, tuple[float, float]] = {}
+        self._stage_at = (0.0, 0.0)
         self.configure(config)
 
     # -- configuration -----------------------------------------------------------------------
@@ -106,6 +114,8 @@ class PointPipeline:
             self.path_choice = self._path_choice(o)
         self.opts = o
         self.point_pass.configure(o)
+        one_px = not o.adaptive and not o.round_points and not o.paraboloids and o.point_size_px <= 1.0
+        self.resolve_choice = ResolveChoice(TILED_BELOW if one_px else TILED_BELOW_SPLATS)
         self._targets()
         self.notes = notes_for(o)
         return list(self.notes)
@@ -225,12 +235,13 @@ class PointPipeline:
             dl.counts,
         )
         self._uploaded = 0
-        self.point_pass.write(fr)
+        self.point_pass.write(fr, path)
         t_prep, c_prep = time.perf_counter(), time.thread_time()
 
         if timing:  # auto: this frame is timed from an idle GPU to its end
             ctx.finish()
             t_timed = time.perf_counter()
+        self._stage(None)
         q = self._queries[self._frame % 3]
         q.mglo.begin()
         gl.reverse_z(ctx)
@@ -241,9 +252,20 @@ class PointPipeline:
         ctx.scissor = None
         w, h = self.eye_size
         halves = [(0, 0, w, h), (w, 0, w, h)]
-        if path == "compute":  # the resolve writes every pixel (no clear); the mask goes on top
-            self.point_pass.draw_compute(eyes, fr, gb)
-            self.passes.resolve_compute(gb, self.point_pass.word_defines)
+        resolve_query = None
+        if path == "compute":  # the resolve writes every pixel (fullscreen) or the flagged tiles
+            tiled = self.resolve_choice.tiled()
+            if tiled:  # unflagged tiles stay as cleared; the mask goes on top after the resolve
+                gl.clear_texture(gb.color, (*BACKGROUND, 255))
+                gl.clear_texture(gb.depth, 0.0)
+                resolve_query = self._resolve_queries[self.resolve_choice.slot]
+            self.point_pass.draw_compute(eyes, fr, gb, tiled)
+            self._stage("dispatch")
+            self.passes.resolve_compute(gb, self.point_pass.word_defines, tiled, resolve_query)
+            self._stage("resolve")
+            if self.point_pass.gl_points_nodes:  # the nodes of large points: GL_POINTS on top
+                self.point_pass.draw(eyes, fr, target, halves, False)
+                self._stage("points")
             if o.hidden_mesh:
                 ctx.depth_func = ">="  # over a point at the near plane too, as when drawn first
                 self.hidden_area.draw(eyes, target, halves)
@@ -254,16 +276,22 @@ class PointPipeline:
             if o.hidden_mesh:
                 self.hidden_area.draw(eyes, target, halves)
             self.point_pass.draw(eyes, fr, target, halves, sps)
+            self._stage("points")
             if gb.ms_fbo is not None:
                 self.passes.resolve(gb)
+        self._stage("mask, msaa resolve")
         near = near_of(eyes[0].proj)
         final = self.passes.post(gb, o, [np.asarray(e.proj) for e in eyes], near)
+        self._stage("post")
         if o.overlay and len(self.overlay):
             self.overlay.draw(gb.target(final), gb.depth, eyes, self.eye_size)
         if len(self.hud):
             self.hud.draw(gb.target(final), self.eye_size, n_eyes)
         self.passes.present(gb, final, n_eyes)
+        self._stage("overlay and present")
         q.mglo.end()
+        if path == "compute":
+            self.resolve_choice.frame_done(resolve_query, gb.size[0] * gb.size[1])
         if timing:
             ctx.finish()
             self.path_choice.record(path, (time.perf_counter() - t_timed) * 1e3, fr.points)
@@ -287,7 +315,22 @@ class PointPipeline:
             "points": fr.points,
             "nodes": fr.nodes,
             "point_path": path,
-        }
+            "gl_points_nodes": fr.nodes if path != "compute" else self.point_pass.gl_points_nodes,
+            "resolve": ("tiled" if resolve_query is not None else "fullscreen") if path == "compute" else None,
+        } | ({"stages_ms": dict(self._stages)} if self.profile_stages else {})
+
+    def _stage(self, name: str | None) -> None:
+        """With ``profile_stages``: wait for the GPU, book the time since the last stage to ``name``
+        (None: start the frame's stages)."""
+        if not self.profile_stages:
+            return
+        self.ctx.finish()
+        now = (time.perf_counter(), time.process_time())
+        if name is None:
+            self._stages = {}
+        else:
+            self._stages[name] = ((now[0] - self._stage_at[0]) * 1e3, (now[1] - self._stage_at[1]) * 1e3)
+        self._stage_at = now
 
     @staticmethod
     def _order(o: Options, path: str = "gl_points") -> str:

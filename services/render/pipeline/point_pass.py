@@ -18,7 +18,15 @@ from . import gl
 from .frame import DRAW_FLOATS, INDIRECT_WORDS, Frame
 from .node_store import NodeStore
 from .passes import set_uniform
-from .programs import Options, ProgramCache, compute_defines_for, point_defines_for, word_bits_of, word_defines
+from .programs import (
+    GL_POINTS_ABOVE_PX,
+    Options,
+    ProgramCache,
+    compute_defines_for,
+    point_defines_for,
+    word_bits_of,
+    word_defines,
+)
 from .views import near_of
 
 
@@ -33,19 +41,33 @@ class PointPass:
         self.opts = Options()
         self._draw_buf = ctx.buffer(reserve=max_nodes * DRAW_FLOATS * 4)
         self._indirect = ctx.buffer(reserve=max_nodes * INDIRECT_WORDS * 4)
+        self._indirect_cs = ctx.buffer(reserve=max_nodes * INDIRECT_WORDS * 4)
+        #: the compute path hands nodes whose points are larger than this (px) to GL_POINTS in
+        #: the same frame: a splat costs the compute path one atomic per covered pixel, GL_POINTS
+        #: about the same per point at any size (see bench/RESULTS.md "compute point path")
+        self.gl_points_above_px = GL_POINTS_ABOVE_PX
+        #: nodes of the last compute frame drawn by GL_POINTS (their points are too large)
+        self.gl_points_nodes = 0
         self.prog = None
-        self.compute_prog = None
+        self.compute_progs: dict[bool, moderngl.ComputeShader] = {}
         self.vao = None
         #: the compute rasterizer's word: 64 bits where the driver has 64-bit atomics, else 32
         self.word_bits = word_bits_of(ctx.extensions)
+        #: the pool's positions as an RGB32F buffer texture for the compute rasterizer, where the
+        #: driver's buffer textures hold the whole pool (0: it reads the storage buffer)
+        self.positions_texture = 0
+        if store.alloc.capacity <= gl.max_texture_buffer_size():
+            self.positions_texture = gl.buffer_texture(store.positions, gl.GL_RGB32F)
 
     def configure(self, o: Options) -> None:
         """The programs of these options (compiled once per variant) and a VAO for them."""
         self.opts = o
         self.prog = self.programs.get("points", point_defines_for(o))
-        self.compute_prog = None
-        if o.point_path != "gl_points":
-            self.compute_prog = self.programs.get("points_compute", compute_defines_for(o, self.word_bits))
+        self.compute_progs = {}
+        if o.point_path != "gl_points":  # with and without the resolve's tile flags
+            for mark in (True, False):
+                defines = compute_defines_for(o, self.word_bits, bool(self.positions_texture), mark)
+                self.compute_progs[mark] = self.programs.get("points_compute", defines)
         self._make_vao()
 
     @property
@@ -73,18 +95,36 @@ class PointPass:
                 if member is not None:
                     gl.attrib_divisor(self.vao, member.location, 2)
 
-    def write(self, fr: Frame) -> None:
-        """The frame's draw records and indirect commands into their GPU buffers (grown as needed)."""
+    def write(self, fr: Frame, path: str = "gl_points") -> None:
+        """The frame's draw records and indirect commands into their GPU buffers (grown as needed).
+        The compute path: its own commands, where a node with points larger than
+        :attr:`gl_points_above_px` has no points, and those nodes alone in the GL_POINTS ones."""
         if fr.nodes * INDIRECT_WORDS * 4 > self._indirect.size:
             self._indirect.orphan(fr.nodes * INDIRECT_WORDS * 8)
+            self._indirect_cs.orphan(fr.nodes * INDIRECT_WORDS * 8)
             self._draw_buf.orphan(fr.nodes * DRAW_FLOATS * 8)
             self._make_vao()
-        if fr.nodes:
-            # orphan first: the GPU may still read last frame's records; new storage, no stall
-            self._indirect.orphan()
-            self._draw_buf.orphan()
+        self.gl_points_nodes = 0
+        if not fr.nodes:
+            return
+        # orphan first: the GPU may still read last frame's records; new storage, no stall
+        self._draw_buf.orphan()
+        self._draw_buf.write(fr.draws)
+        self._indirect.orphan()
+        if path != "compute":
             self._indirect.write(fr.indirect)  # buffer protocol: no intermediate bytes copy
-            self._draw_buf.write(fr.draws)
+            return
+        size = np.clip(fr.draws[:, 8], 0.5, 255.0) if self.opts.adaptive else np.full(fr.nodes, self.opts.point_size_px)
+        large = np.maximum(size, 1.0) > self.gl_points_above_px
+        self.gl_points_nodes = int(np.count_nonzero(large))
+        cs, gl_share = fr.indirect, fr.indirect
+        if self.gl_points_nodes:
+            cs, gl_share = fr.indirect.copy(), fr.indirect.copy()
+            cs[large, 0] = 0
+            gl_share[~large, 0] = 0
+        self._indirect_cs.orphan()
+        self._indirect_cs.write(cs)
+        self._indirect.write(gl_share)
 
     def _elevation(self) -> tuple[float, float]:
         """The elevation ramp: the config's ends, else the resident points' range."""
@@ -126,17 +166,22 @@ class PointPass:
             ctx.disable_direct(gl.GL_CLIP_DISTANCE0)
         target.scissor = None
 
-    def draw_compute(self, eyes, fr: Frame, gb) -> None:
+    def draw_compute(self, eyes, fr: Frame, gb, mark_tiles: bool = True) -> None:
         """The compute rasterizer: one dispatch per cloud of an atomic max of (depth, colour)
         words into the g-buffer's word buffer, which is left bound for the resolve pass. One
-        workgroup per node, both eyes in the same dispatch, each point splatted at its size."""
-        ctx, o, prog = self.ctx, self.opts, self.compute_prog
+        workgroup per node, both eyes in the same dispatch, each point splatted at its size;
+        ``mark_tiles``: each point also flags the resolve tiles it touches."""
+        ctx, o, prog = self.ctx, self.opts, self.compute_progs[mark_tiles]
         gb.cs_words.bind_to_storage_buffer(4)
+        gb.cs_tiles.bind_to_storage_buffer(5)
         if not fr.nodes:
             return
-        self.store.positions.bind_to_storage_buffer(0)
+        if self.positions_texture:
+            gl.bind_texture_unit(0, self.positions_texture)
+        else:
+            self.store.positions.bind_to_storage_buffer(0)
         self.store.attributes.bind_to_storage_buffer(1)
-        self._indirect.bind_to_storage_buffer(2)
+        self._indirect_cs.bind_to_storage_buffer(2)
         self._draw_buf.bind_to_storage_buffer(3)
         projs = [np.asarray(e.proj, np.float64) for e in eyes]
         projs = (projs + projs)[:2]
@@ -146,6 +191,7 @@ class PointPass:
         set_uniform(prog, "u_size", float(o.point_size_px))
         set_uniform(prog, "u_focal_px", tuple(float(p[1, 1] * self.eye_size[1] / 2) for p in projs))
         set_uniform(prog, "u_near", near_of(projs[0]))
+        set_uniform(prog, "u_tiles_row", gb.tiles[0])
         for cloud, first, count in fr.groups:
             set_uniform(prog, "u_pr0", fr.pr[cloud, 0].T.tobytes())
             set_uniform(prog, "u_pr1", fr.pr[cloud, min(1, fr.pr.shape[1] - 1)].T.tobytes())
@@ -156,6 +202,9 @@ class PointPass:
         ctx.memory_barrier(moderngl.SHADER_STORAGE_BARRIER_BIT)
 
     def release(self) -> None:
+        if self.positions_texture:
+            gl.delete_texture(self.positions_texture)
+            self.positions_texture = 0
         self.vao.release()
-        for b in (self._draw_buf, self._indirect):
+        for b in (self._draw_buf, self._indirect, self._indirect_cs):
             b.release()

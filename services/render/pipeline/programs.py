@@ -160,10 +160,20 @@ def word_bits_of(extensions) -> int:
     return 64 if all(e in extensions for e in INT64_ATOMICS) else 32
 
 
+#: the compute rasterizer's resolve tile (pixels on a side): its points flag the tiles they touch and
+#: the resolve draws only those. Smaller tiles skip more of a sparse image and cost the point pass
+#: more flags and the resolve more vertices; 16 keeps both small at headset sizes.
+RESOLVE_TILE = 16
+#: the compute path draws nodes whose points are larger than this (px) with GL_POINTS, in the same
+#: frame (after its resolve, depth-tested against it): on llvmpipe a compute splat costs about one
+#: atomic per covered pixel, a GL point about the same at any size up to 12 px
+GL_POINTS_ABOVE_PX = 6.0
+
+
 def word_defines(word_bits: int, depth_bits: int) -> dict[str, Any]:
     """The compute rasterizer's word: 64-bit (depth bits, RGBA8) or 32-bit (``depth_bits`` of
-    depth, the rest colour); shared by its point pass and its resolve."""
-    return {"WORD_BITS": word_bits, "DEPTH_BITS": depth_bits if word_bits == 32 else False}
+    depth, the rest colour), and its resolve tile; shared by its point pass and its resolve."""
+    return {"WORD_BITS": word_bits, "DEPTH_BITS": depth_bits if word_bits == 32 else False, "TILE": RESOLVE_TILE}
 
 
 def compute_defines(
@@ -174,9 +184,14 @@ def compute_defines(
     word_bits: int = 32,
     depth_bits: int = 20,
     one_px: bool = False,
+    positions_texture: bool = True,
+    mark_tiles: bool = True,
 ) -> dict[str, Any]:
     """The compute rasterizer's one pass for a scheme, its point sizes and shape, and its word;
-    ``one_px``: fixed 1 px squares (no splat loop, which llvmpipe would run masked for every point)."""
+    ``one_px``: fixed 1 px squares (no splat loop, which llvmpipe would run masked for every point);
+    ``positions_texture``: positions read through a buffer texture (the pool fits the driver's
+    GL_MAX_TEXTURE_BUFFER_SIZE), else from the storage buffer; ``mark_tiles``: flag the resolve's
+    tiles (for a tiled resolve)."""
     return {
         "COLOR_SCHEME": SCHEME_CODE[color_scheme],
         "EXPECT_LAYOUT": LAYOUT_CODE[SCHEME_LAYOUT[color_scheme]],
@@ -185,14 +200,26 @@ def compute_defines(
         "ROUND_POINTS": round_points,
         "PARABOLOIDS": paraboloids,
         "ONE_PX": one_px and not (adaptive or round_points or paraboloids),
+        "POSITIONS_TEXTURE": positions_texture,
+        "MARK_TILES": mark_tiles,
         **word_defines(word_bits, depth_bits),
     }
 
 
-def compute_defines_for(o: Options, word_bits: int) -> dict[str, Any]:
+def compute_defines_for(
+    o: Options, word_bits: int, positions_texture: bool = True, mark_tiles: bool = True
+) -> dict[str, Any]:
     one_px = not o.adaptive and o.point_size_px <= 1.0
     return compute_defines(
-        o.color_scheme, o.adaptive, o.round_points, o.paraboloids, word_bits, o.compute_depth_bits, one_px
+        o.color_scheme,
+        o.adaptive,
+        o.round_points,
+        o.paraboloids,
+        word_bits,
+        o.compute_depth_bits,
+        one_px,
+        positions_texture,
+        mark_tiles,
     )
 
 
@@ -219,8 +246,13 @@ def all_variants() -> list[tuple[str, dict[str, Any]]]:
         shapes = itertools.product((False, True), repeat=3) if scheme == "rgb" else [(False,) * 3, (True,) * 3]
         out += [("points_compute", compute_defines(scheme, *flags)) for flags in shapes]
         out.append(("points_compute", compute_defines(scheme, False, False, False, one_px=True)))
+        out.append(("points_compute", compute_defines(scheme, False, False, False, one_px=True, mark_tiles=False)))
     out += list(POST_VARIANTS.values())
-    out += [("resolve_compute", word_defines(32, bits)) for bits in cfgmod.BY_NAME["compute.depth_bits"].choices]
+    out += [
+        ("resolve_compute", dict(word_defines(32, bits), TILED=tiled))
+        for bits in cfgmod.BY_NAME["compute.depth_bits"].choices
+        for tiled in (False, True)
+    ]
     out += [("overlay", {"MARKER": True}), ("overlay", {}), ("labels", {})]
     return out
 

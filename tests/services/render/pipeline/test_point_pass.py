@@ -5,9 +5,10 @@ sizes, square and round, as paraboloids, under the hidden-area mask and every po
 import numpy as np
 import pytest
 
-from services.render.pipeline import PointPipeline, hidden_area_ring, look_at, perspective
+from services.render.pipeline import PointPipeline, gl, hidden_area_ring, look_at, perspective
 from services.render.pipeline.path_choice import PathChoice
-from services.render.pipeline.programs import INT64_ATOMICS, word_bits_of
+from services.render.pipeline.programs import INT64_ATOMICS, RESOLVE_TILE, word_bits_of
+from services.render.pipeline.resolve_choice import PROBE_EVERY
 from services.render.point_renderer import EyeView, NodeDraw
 
 from .conftest import EYE, base_config, slot_bytes
@@ -29,6 +30,18 @@ def _scene(pipe):
         origin = np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), -6.0 - 1.6 * k])
         rot = np.eye(4)
         assert pipe.upload(k, "rgba8", n, slot_bytes("rgba8", pos @ rot[:3, :3].T, col), origin, rot, 0, "rgb")
+    return NODES
+
+
+def _corner(pipe):
+    """One node in the upper right of the view, beyond its top and right edges: most of the image
+    stays empty."""
+    rng = np.random.default_rng(5)
+    pos = np.c_[rng.uniform(0.5, 6.0, (3000, 2)), rng.normal(0, 0.02, 3000)].astype(np.float32)
+    col = np.full((3000, 4), 255, np.uint8)
+    col[:, :3] = rng.integers(60, 200, (3000, 3))
+    assert pipe.upload(0, "rgba8", 3000, slot_bytes("rgba8", pos, col), np.array([0.0, 0.0, -4.0]), np.eye(4), 0, "rgb")
+    return 1
 
 
 def _eyes(hidden=None):
@@ -41,16 +54,38 @@ def _eyes(hidden=None):
     return out
 
 
-def _render(gl_ctx, path, sizes, hidden=False, **cfg):
-    p = PointPipeline(
-        gl_ctx, EYE, base_config(point_path=path, hidden_mesh=hidden, **cfg), capacity_points=NODES * 2500 + 64
-    )
+def _render(
+    gl_ctx,
+    path,
+    sizes,
+    hidden=False,
+    eye=EYE,
+    scene=_scene,
+    gl_points_above_px=np.inf,
+    positions_texture=True,
+    fullscreen=False,
+    **cfg,
+):
+    """Both eyes' images and depths and the frame's stats; the compute path splats every node
+    itself unless ``gl_points_above_px`` hands the larger ones to GL_POINTS, reads positions
+    from their storage buffer without ``positions_texture`` (a driver whose buffer textures are
+    smaller than the pool), and resolves by tiles unless ``fullscreen``."""
+    config = base_config(point_path=path, hidden_mesh=hidden, **cfg)
+    p = PointPipeline(gl_ctx, eye, config, capacity_points=NODES * 2500 + 64)
+    p.point_pass.gl_points_above_px = gl_points_above_px
+    if fullscreen:
+        p.resolve_choice.record(1, 1)  # as if the tiles had covered the whole image
+    if not positions_texture:
+        gl.delete_texture(p.point_pass.positions_texture)
+        p.point_pass.positions_texture = 0
+        p.configure(config)
     try:
-        _scene(p)
+        nodes = scene(p)
         ring = hidden_area_ring(0.85, 48) if hidden else None
         gl_ctx.error  # noqa: B018 - reading the error clears it
-        stats = p.render(_eyes(ring), [NodeDraw(k, s) for k, s in zip(range(NODES), sizes)])
+        stats = p.render(_eyes(ring), [NodeDraw(k, s) for k, s in zip(range(nodes), sizes)])
         assert gl_ctx.error == "GL_NO_ERROR"
+        assert path != "compute" or stats["resolve"] == ("fullscreen" if fullscreen else "tiled")
         return [p.read_eye(e).astype(int) for e in (0, 1)], [p.read_depth(e) for e in (0, 1)], stats
     finally:
         p.release()
@@ -64,13 +99,23 @@ COLOR_TOL = 9  # 255 / 15 / 2, rounded up
 
 CASES = {
     "1 px": ([1.0] * NODES, dict(point_size_px=1.0)),
+    "1 px, positions from the storage buffer": ([1.0] * NODES, dict(point_size_px=1.0, positions_texture=False)),
     "3 px squares": ([1.0] * NODES, dict(point_size_px=3.0)),
+    "3 px squares, fullscreen resolve": ([1.0] * NODES, dict(point_size_px=3.0, fullscreen=True)),
     "4 px disks": ([1.0] * NODES, dict(point_size_px=4.0, round_points=True)),
     "adaptive sizes": (
         [1.0, 1.4, 2.0, 2.5, 4.0, 7.0],
         dict(point_size="adaptive", point_size_px=1.0, round_points=True),
     ),
     "paraboloids": ([1.0] * NODES, dict(point_size_px=6.0, round_points=True, paraboloids=True)),
+    "adaptive sizes, the larger by GL_POINTS": (
+        [1.0, 1.4, 2.0, 2.5, 4.0, 7.0],
+        dict(point_size="adaptive", point_size_px=1.0, round_points=True, gl_points_above_px=2.2),
+    ),
+    "paraboloids, the larger by GL_POINTS": (
+        [1.0, 3.0, 1.0, 5.0, 1.0, 8.0],
+        dict(point_size="adaptive", point_size_px=1.0, round_points=True, paraboloids=True, gl_points_above_px=4.0),
+    ),
     "mask and every post pass": (
         [2.0, 3.0, 2.0, 4.0, 3.0, 5.0],
         dict(
@@ -82,6 +127,21 @@ CASES = {
             ssao=True,
             fill=True,
             blur=True,
+            gl_points_above_px=3.5,
+        ),
+    ),
+    "mask and every post pass, fullscreen resolve": (
+        [2.0, 3.0, 2.0, 4.0, 3.0, 5.0],
+        dict(
+            point_size="adaptive",
+            point_size_px=1.0,
+            round_points=True,
+            hidden=True,
+            edl=True,
+            ssao=True,
+            fill=True,
+            blur=True,
+            fullscreen=True,
         ),
     ),
 }
@@ -93,6 +153,8 @@ def test_the_compute_path_draws_what_gl_points_draws(gl_ctx, case):
     (gi, gd, gs), (ci, cd, cs) = (_render(gl_ctx, path, sizes, **cfg) for path in ("gl_points", "compute"))
     assert gs["point_path"] == "gl_points" and cs["point_path"] == "compute"
     assert gs["points"] == cs["points"] == NODES * 2500
+    above = cfg.get("gl_points_above_px", np.inf)
+    assert cs["gl_points_nodes"] == sum(s > above for s in sizes)
     for e in (0, 1):
         hit_g, hit_c = gd[e] > 0, cd[e] > 0
         assert 0.15 < hit_g.mean() < 0.95, f"eye {e}: GL_POINTS covered {hit_g.mean():.0%}"
@@ -107,6 +169,45 @@ def test_the_compute_path_draws_what_gl_points_draws(gl_ctx, case):
         rel = np.abs(cd[e][both] - gd[e][both]) / gd[e][both]
         assert np.quantile(rel, 0.97) <= DEPTH_REL, f"eye {e}: depth off by {np.quantile(rel, 0.97):.2e}"
     assert np.abs(gi[0] - gi[1]).max() > 0  # the eyes do differ: eye 1 is not a copy of eye 0
+
+
+def test_the_resolve_writes_every_tile_a_point_touched_and_only_those(gl_ctx):
+    """An eye size that is no multiple of the resolve tile (partial tiles on the right and at the
+    top) and one node far off to one side: most tiles stay empty, the drawn ones match GL_POINTS
+    to the edge of the image, and the empty ones are exactly the background."""
+    eye = (100, 90)
+    assert eye[0] % RESOLVE_TILE and eye[1] % RESOLVE_TILE
+    (gi, gd, _), (ci, cd, _) = (
+        _render(gl_ctx, path, [3.0], eye=eye, scene=_corner, point_size_px=3.0) for path in ("gl_points", "compute")
+    )
+    for e in (0, 1):
+        hit_g, hit_c = gd[e] > 0, cd[e] > 0
+        assert 0.05 < hit_g.mean() < 0.5, f"eye {e}: GL_POINTS covered {hit_g.mean():.0%}"
+        assert hit_g[0].mean() > 0.3 and hit_g[:, -1].mean() > 0.3  # it reaches the partial tiles
+        assert (hit_g != hit_c).mean() < 0.005
+        assert (ci[e][~hit_c] == gi[e][~hit_g][0]).all()  # background, exactly
+        both = hit_g & hit_c
+        assert (np.abs(gi[e] - ci[e])[both].max(axis=-1) > COLOR_TOL).mean() < 0.02
+
+
+def test_the_resolve_goes_fullscreen_once_the_tiles_cover_most_of_the_image(gl_ctx):
+    """The tiled resolve counts its pixels; read two frames later, a view whose tiles cover more
+    than half the image is resolved fullscreen (no flags), and a tiled frame now and then
+    measures again."""
+    p = PointPipeline(gl_ctx, EYE, base_config(point_path="compute", point_size_px=3.0), capacity_points=NODES * 2500)
+    try:
+        _scene(p)
+        draws = [NodeDraw(k, 3.0) for k in range(NODES)]
+        gl_ctx.error  # noqa: B018 - reading the error clears it (a pipeline made after another sets one)
+        modes = [p.render(_eyes(), draws)["resolve"] for _ in range(4 + PROBE_EVERY)]
+        covered = p.resolve_choice.covered
+        assert 0.5 < covered <= 1.0  # the test scene covers most tiles at 128 x 128 px per eye
+        assert modes[:3] == ["tiled"] * 3  # the first measurement is read on the third frame
+        assert modes[3 : 3 + PROBE_EVERY] == ["fullscreen"] * PROBE_EVERY
+        assert modes[3 + PROBE_EVERY] == "tiled"  # a probe
+        assert gl_ctx.error == "GL_NO_ERROR"
+    finally:
+        p.release()
 
 
 def test_the_mask_stays_black_under_the_compute_path(gl_ctx):
