@@ -110,6 +110,13 @@ class Town:
             self.scene, self.seed, start, n, self.n_points, scan, self._shift, self.scale, self._dtype
         )
 
+    def records_at(self, indices: np.ndarray) -> np.ndarray:
+        """Packed LAS records of the points numbered ``indices`` (the same records as in order)."""
+        scan = self.order == "scan"
+        return sample_records(
+            self.scene, self.seed, 0, len(indices), self.n_points, scan, self._shift, self.scale, self._dtype, indices
+        )
+
 
 def synthesize(
     path: str,

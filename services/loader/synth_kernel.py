@@ -128,6 +128,7 @@ def _height(terrain, x, y):
 @njit(**_OPTS)
 def sample_points(
     start,
+    indices,
     n_total,
     scan_order,
     levels,
@@ -161,6 +162,9 @@ def sample_points(
     """Points ``start .. start + len(out)`` as packed LAS records into ``out`` ((n, record size)
     uint8, zeroed; GPS time is left to the caller).
 
+    ``indices``: the points' numbers, when not ``start ..`` (an empty array): the runs of a sample
+    in one call.
+
     ``scan_order``: point ``i`` lies in the cell of the Z-order curve (``levels`` levels) where the
     cumulative share ``cell_cum`` of the points passes ``(i + 0.5) / n_total``, with that cell's
     class shares (``class_cum``) and rows (``ranges``), as a survey records a town strip by strip;
@@ -175,9 +179,11 @@ def sample_points(
     n = out.shape[0]
     n_lots = rect.shape[1]
     cell_m = side / (1 << levels)
+    listed = len(indices) > 0
     for j in range(n):
-        key = _mix(np.uint64(start + j) * _H + key0)
-        c0 = _cell_at(cell_cum, (start + j + 0.5) / n_total) if scan_order else 0
+        i = indices[j] if listed else start + j
+        key = _mix(np.uint64(i) * _H + key0)
+        c0 = _cell_at(cell_cum, (i + 0.5) / n_total) if scan_order else 0
         shares = class_cum[c0] if scan_order else cum
         cx, cy = float(_even_bits(c0)) * cell_m, float(_even_bits(c0 >> 1)) * cell_m
         u = _unit(key, 0)

@@ -144,26 +144,46 @@ def _pool():
 
 
 def sample_records(
-    s: Scene, seed: int, start: int, n: int, n_total: int, scan: bool, shift, scale: float, dtype: np.dtype
+    s: Scene,
+    seed: int,
+    start: int,
+    n: int,
+    n_total: int,
+    scan: bool,
+    shift,
+    scale: float,
+    dtype: np.dtype,
+    indices: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Points ``start .. start + n`` of the ``n_total`` of the scene as LAS records of ``dtype``,
-    quantized to ``scale`` after adding ``shift`` (scene coordinates are metres from the origin;
-    the LAS grid starts at the header's offset); in scan order (see sample_points) or at random."""
+    """Points ``start .. start + n`` (or the ``n`` points numbered ``indices``) of the ``n_total``
+    of the scene as LAS records of ``dtype``, quantized to ``scale`` after adding ``shift`` (scene
+    coordinates are metres from the origin; the LAS grid starts at the header's offset); in scan
+    order (see sample_points) or at random."""
+    listed = np.empty(0, np.int64) if indices is None else np.ascontiguousarray(indices, np.int64)
     rec = np.zeros(n, dtype)
     out = rec.view(np.uint8).reshape(n, dtype.itemsize)
     args = (seed_key(seed), *_tables(s), np.asarray(shift, np.float64), 1.0 / float(scale), record_layout(dtype))
     parts = min(THREADS, max(n // MIN_PART, 1))
     cuts = [n * i // parts for i in range(parts + 1)]
     if parts == 1:
-        sample_points(int(start), int(n_total), bool(scan), int(s.scan_levels), *args, out)
+        sample_points(int(start), listed, int(n_total), bool(scan), int(s.scan_levels), *args, out)
     else:  # the kernel releases the GIL: both cores generate while a build routes the last chunk
         done = [
-            _pool().submit(sample_points, int(start) + a, int(n_total), bool(scan), int(s.scan_levels), *args, out[a:b])
+            _pool().submit(
+                sample_points,
+                int(start) + a,
+                listed[a:b] if len(listed) else listed,
+                int(n_total),
+                bool(scan),
+                int(s.scan_levels),
+                *args,
+                out[a:b],
+            )
             for a, b in zip(cuts, cuts[1:])
         ]
         for f in done:
             f.result()
     if "gps_time" in dtype.names:
         # 200 kHz pulse rate: time follows the point index, so it is monotonic over the file
-        rec["gps_time"] = 3.0e8 + (start + np.arange(n)) * 5e-6
+        rec["gps_time"] = 3.0e8 + ((start + np.arange(n)) if indices is None else listed) * 5e-6
     return rec

@@ -118,8 +118,8 @@ class SynthSource(LasSource):
         """The runs :meth:`LasSource.sample_blocks` would read from the file, generated."""
         n = self.town.n_points
         starts = np.unique(np.linspace(0, max(n - block, 0), max(n_blocks, 1)).astype(np.int64))
-        parts = [self.town.records(int(s), min(block, n - int(s))) for s in starts]
-        return np.concatenate(parts) if parts else np.empty(0, self.raw_dtype)
+        runs = (starts[:, None] + np.arange(block)).ravel()
+        return self.town.records_at(runs[runs < n])
 
     def close(self) -> None:
         pass
