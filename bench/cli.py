@@ -22,6 +22,7 @@ BENCHMARKS = {
     "soak": "a run under random SIGKILL/SIGSTOP of each service and three API clients' valid and malformed requests: restarts, render stalls, segments left, unanswered requests, RSS",
     "scale": "a synthetic town of 1e7, 1e8 and 1e9 points built at --memory-limit 680M (s, points/s, peak RSS, bytes/point) and viewed at one fixed budget on one head path (LoD selection, render CPU per frame, node load latency)",
     "remote": "node load latency p50/p95 and MB/s from local disk (pread against the old mmap reader), loopback S3 (moto) and HTTP, cold and warm block cache",
+    "balance": "how evenly the build's seek sample places its buckets on a synthetic town, by run length: the largest bucket against its share of the memory limit",
 }
 
 

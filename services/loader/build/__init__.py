@@ -44,6 +44,7 @@ from .tasks import (
     distribute_block,
     forget_inputs,
     lend_inputs,
+    prefetch_fragments,
     remove_fragments,
 )
 
@@ -51,6 +52,8 @@ DEFAULT_LEAF_SIZE = 20_000
 TOP_FILE = "top.arrow"
 DEFAULT_MEMORY_LIMIT = "1G"
 CHUNK_POINTS = 1 << 18
+#: buckets whose fragments are read ahead of their build (two per worker thread of the default two)
+PREFETCH_BUCKETS = 4
 #: beside the dataset being written: fragments, the input-order spill, the bucket roots' points
 SPILL_DIR = "_spill"
 #: what a build process holds before its first point (interpreter, numpy, pyarrow, laspy, the
@@ -389,8 +392,17 @@ def _out_of_core(
             for b in range(nb)
             if counts[:, b].any()
         ]
+        # Last written, first built: the fragments the distribute pass wrote last are the ones
+        # still in the page cache. The output does not depend on the order.
+        bucket_jobs.sort(key=lambda j: -int(j.blocks[-1]))
+        ahead = PREFETCH_BUCKETS
+        if not executor.remote:
+            for job in bucket_jobs[:ahead]:
+                prefetch_fragments(job)
         results: list = [None] * nb
-        for i, r in executor.run(build_bucket, bucket_jobs):
+        for done, (i, r) in enumerate(executor.run(build_bucket, bucket_jobs)):
+            if not executor.remote and done + ahead < len(bucket_jobs):
+                prefetch_fragments(bucket_jobs[done + ahead])  # read while the running ones build
             job = bucket_jobs[i]
             remove_fragments(job)
             results[job.bucket] = r

@@ -239,6 +239,21 @@ def forget_inputs(spec: InputSpec) -> None:
             _towns.pop(s.info.path, None)
 
 
+def prefetch_fragments(job: BucketJob) -> None:
+    """Ask the kernel to read a bucket's fragments into the page cache now, in the background
+    (at 1e9 points the spill outgrows the cache: two thirds of the fragments were read from disk,
+    each on a task's critical path)."""
+    for path, _ in fragments(job):
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except OSError:
+            continue
+        try:
+            os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_WILLNEED)
+        finally:
+            os.close(fd)
+
+
 def remove_fragments(job: BucketJob) -> None:
     for path, _ in fragments(job):
         Path(path).unlink(missing_ok=True)
