@@ -97,6 +97,9 @@ DEPTH_REL = 2.0**-15
 COLOR_TOL = 9  # 255 / 15 / 2, rounded up
 
 
+EVERY_PASS = dict(
+    point_size="adaptive", point_size_px=1.0, round_points=True, hidden=True, edl=True, ssao=True, fill=True, blur=True
+)
 CASES = {
     "1 px": ([1.0] * NODES, dict(point_size_px=1.0)),
     "1 px, positions from the storage buffer": ([1.0] * NODES, dict(point_size_px=1.0, positions_texture=False)),
@@ -116,34 +119,8 @@ CASES = {
         [1.0, 3.0, 1.0, 5.0, 1.0, 8.0],
         dict(point_size="adaptive", point_size_px=1.0, round_points=True, paraboloids=True, gl_points_above_px=4.0),
     ),
-    "mask and every post pass": (
-        [2.0, 3.0, 2.0, 4.0, 3.0, 5.0],
-        dict(
-            point_size="adaptive",
-            point_size_px=1.0,
-            round_points=True,
-            hidden=True,
-            edl=True,
-            ssao=True,
-            fill=True,
-            blur=True,
-            gl_points_above_px=3.5,
-        ),
-    ),
-    "mask and every post pass, fullscreen resolve": (
-        [2.0, 3.0, 2.0, 4.0, 3.0, 5.0],
-        dict(
-            point_size="adaptive",
-            point_size_px=1.0,
-            round_points=True,
-            hidden=True,
-            edl=True,
-            ssao=True,
-            fill=True,
-            blur=True,
-            fullscreen=True,
-        ),
-    ),
+    "mask and every post pass": ([2.0, 3.0, 2.0, 4.0, 3.0, 5.0], dict(EVERY_PASS, gl_points_above_px=3.5)),
+    "mask and every post pass, fullscreen resolve": ([2.0, 3.0, 2.0, 4.0, 3.0, 5.0], dict(EVERY_PASS, fullscreen=True)),
 }
 
 
