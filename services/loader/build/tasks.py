@@ -145,6 +145,7 @@ def _block_records(job: DistributeJob) -> Iterator[np.ndarray]:
 
 
 _towns: dict[str, object] = {}
+KEPT_TOWNS = 2
 
 
 def _town(spec: str):
@@ -153,6 +154,8 @@ def _town(spec: str):
     with _opened_lock:
         town = _towns.get(spec)
         if town is None:
+            while len(_towns) >= KEPT_TOWNS:  # a long-lived Dask worker sees many builds
+                _towns.pop(next(iter(_towns)))
             town = _towns[spec] = open_synth(spec).town
         return town
 
