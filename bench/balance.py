@@ -33,20 +33,14 @@ def _xyz(raw: np.ndarray) -> np.ndarray:
 def largest_fill(sample: np.ndarray, reference: np.ndarray, buckets: int) -> tuple[int, float, float]:
     """(buckets, largest, p99) of the reference's points per bucket of the sample's top tree,
     against the cap the build gives a bucket (its leaf size's share of the points)."""
-    from services.loader.build import kernels
+    from services.loader.build.assemble import TopTree
 
     leaf = max(len(sample) // buckets, 1)
-    x, y, z = (np.ascontiguousarray(sample[:, a]) for a in range(3))
-    _, _, parent, lo, hi, _, axis, split, _ = kernels.kd_build(x, y, z, np.arange(len(sample), dtype=np.int64), leaf)
-    leaves = np.flatnonzero(lo < 0)
-    bucket = np.full(len(parent), -1, np.int32)
-    bucket[leaves] = np.arange(len(leaves), dtype=np.int32)
-    ids = np.empty(len(reference), np.int32)
-    rx, ry, rz = (np.ascontiguousarray(reference[:, a]) for a in range(3))
-    kernels.assign_buckets(rx, ry, rz, 0, axis, split, lo, hi, bucket, ids)
-    counts = np.bincount(ids, minlength=len(leaves))
+    routing = TopTree.from_sample(sample, leaf).routing()
+    ids = routing.assign(*(np.ascontiguousarray(reference[:, a]) for a in range(3)), 0)
+    counts = np.bincount(ids, minlength=routing.buckets)
     cap = leaf / len(sample) * len(reference)
-    return len(leaves), counts.max() / cap, float(np.percentile(counts, 99)) / cap
+    return routing.buckets, counts.max() / cap, float(np.percentile(counts, 99)) / cap
 
 
 def main(args: argparse.Namespace) -> int:

@@ -354,17 +354,9 @@ def _out_of_core(
     n = src.point_count
     if n == 0:
         raise UserError(f"{src.describe()}: no points to build (all were empty or dropped).")
-    # Top tree on the sample: its leaves are the buckets.
-    s = len(sample)
-    leaf_s = max(int(s * cap / max(n, 1)), 1)
-    sx, sy, sz = (np.ascontiguousarray(sample[:, a]) for a in range(3))
-    (_, _, parent, clo, chi, _, axis, split, _) = kernels.kd_build(sx, sy, sz, np.arange(s, dtype=np.int64), leaf_s)
-    leaves = np.flatnonzero(clo < 0)
-    bucket = np.full(len(parent), -1, np.int32)
-    bucket[leaves] = np.arange(len(leaves), dtype=np.int32)
-    top = TopTree(parent, clo, chi, axis, split, bucket)
-    nb = len(leaves)
-    routing = TopRouting(axis, split, clo, chi, bucket, nb)
+    top = TopTree.from_sample(sample, max(int(len(sample) * cap / max(n, 1)), 1))
+    routing = top.routing()
+    nb = routing.buckets
     # Pass 2: blocks of the input routed to per-bucket fragments, in parallel.
     with meter.phase("distribute"):
         progress.phase("distributing", n)

@@ -17,6 +17,7 @@ from protocol.dataset import NodeTable
 
 from . import kernels
 from .subtree import SubtreeResult, arrow_schema, subtree_counts
+from .tasks import TopRouting
 
 
 @dataclass
@@ -32,6 +33,24 @@ class TopTree:
     def single(cls) -> TopTree:
         m1 = np.array([-1], np.int32)
         return cls(m1, m1, m1, np.array([-1], np.int8), np.zeros(1, np.int64), np.zeros(1, np.int32))
+
+    @classmethod
+    def from_sample(cls, sample: np.ndarray, leaf_size: int) -> TopTree:
+        """The top of the tree on an (s, 3) sample: its leaves of at most ``leaf_size`` sample
+        points are the buckets."""
+        x, y, z = (np.ascontiguousarray(sample[:, a]) for a in range(3))
+        _, _, parent, lo, hi, _, axis, split, _ = kernels.kd_build(
+            x, y, z, np.arange(len(sample), dtype=np.int64), leaf_size
+        )
+        leaves = np.flatnonzero(lo < 0)
+        bucket = np.full(len(parent), -1, np.int32)
+        bucket[leaves] = np.arange(len(leaves), dtype=np.int32)
+        return cls(parent, lo, hi, axis, split, bucket)
+
+    def routing(self) -> TopRouting:
+        return TopRouting(
+            self.split_axis, self.split_value, self.child_lo, self.child_hi, self.bucket, int((self.bucket >= 0).sum())
+        )
 
 
 def _resolve(top: TopTree, results: list[SubtreeResult | None]):

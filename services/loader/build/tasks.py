@@ -55,6 +55,15 @@ class TopRouting:
     bucket: np.ndarray
     buckets: int
 
+    def assign(self, x: np.ndarray, y: np.ndarray, z: np.ndarray, first_index: int) -> np.ndarray:
+        """Each point's bucket (int32); ``first_index`` numbers the first point in the whole input
+        (ties on a split plane go by it)."""
+        ids = np.empty(len(x), np.int32)
+        kernels.assign_buckets(
+            x, y, z, first_index, self.axis, self.split, self.child_lo, self.child_hi, self.bucket, ids
+        )
+        return ids
+
 
 @dataclass(frozen=True)
 class DistributeJob:
@@ -99,12 +108,7 @@ def distribute_block(job: DistributeJob) -> np.ndarray:
         n = len(chunk)
         if any(job.shift):
             _shift(chunk, job.shift, job.source)
-        ids = np.empty(n, np.int32)
-        cx, cy, cz = (np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z"))
-        kernels.assign_buckets(
-            cx, cy, cz, job.index_base + done, r.axis, r.split, r.child_lo, r.child_hi, r.bucket, ids
-        )
-        del cx, cy, cz
+        ids = r.assign(*(np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z")), job.index_base + done)
         order, first = kernels.counting_sort(ids, r.buckets)
         del ids
         rows = np.take(chunk.view(np.uint8).reshape(n, -1), order, axis=0)
