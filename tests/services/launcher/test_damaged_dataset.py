@@ -15,6 +15,7 @@ import shutil
 import time
 from pathlib import Path
 
+from services.runtime.service import HEARTBEAT_S
 from tests.live_run import build_autzen, start_run, stop_run, until, wait_drawn
 
 
@@ -60,6 +61,9 @@ def test_a_truncated_top_file_costs_the_root_and_lod_draws_the_healthy_subtrees(
         lod = until(
             lambda: (s := client.status().services["lod"])["counters"].get("unavailable_nodes") and s, 20, "lod"
         )
+        # a request sent before lod knew may still reach the loader, and each heartbeat is up to
+        # HEARTBEAT_S old: the baseline is taken once both have passed
+        time.sleep(4 * HEARTBEAT_S)
         asked = client.status().services["loader"]["counters"]
         time.sleep(3.0)  # long enough for lod to ask for an unknown bad root several times (twice a second)
         st = client.status()
