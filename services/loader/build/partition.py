@@ -23,18 +23,43 @@ def _swap(x, y, z, p, i, j):
     p[i], p[j] = p[j], p[i]
 
 
+PIVOT_SAMPLE = 512  # keys sampled to place a pivot beside the k-th (rank error ~2 % of a range)
+PIVOT_SLACK = 48  # sampled keys between that pivot and the k-th's estimate: ~4 standard errors
+
+
+@njit(**_OPTS)
+def _place_pivot(key, x, y, z, p, lo, hi, k):
+    """Move to ``lo`` a pivot just beyond the k-th key, on the side of the range's shorter part.
+
+    Why: median-of-three quickselect looks at ~3 n keys, half of them on the wrong side of a
+    branch (the build's largest kernel). A pivot estimated from a sorted sample of the keys
+    leaves the k-th in the shorter part, and the next pivot, placed the same way, leaves it in
+    a sliver: about 1.5 n keys in all. A poor estimate costs passes, never the result.
+    """
+    n = hi - lo + 1
+    sample = np.empty(PIVOT_SAMPLE, np.int64)
+    for j in range(PIVOT_SAMPLE):
+        sample[j] = key[lo + (j * n) // PIVOT_SAMPLE]
+    order = np.argsort(sample)
+    r = ((k - lo) * PIVOT_SAMPLE) // n
+    r = min(r + PIVOT_SLACK, PIVOT_SAMPLE - 1) if 2 * (k - lo) < n else max(r - PIVOT_SLACK, 0)
+    _swap(x, y, z, p, lo, lo + (order[r] * n) // PIVOT_SAMPLE)
+
+
 @njit(**_OPTS)
 def _select(key, x, y, z, p, lo, hi, k):
     """Quickselect: afterwards key[lo:k] <= key[k] <= key[k+1:hi] (arrays permuted together)."""
     hi = hi - 1
     while hi > lo:
         mid = (lo + hi) >> 1
-        # median of three as pivot, moved to lo
-        a, b, c = key[lo], key[mid], key[hi]
-        if (a <= b <= c) or (c <= b <= a):
-            _swap(x, y, z, p, lo, mid)
-        elif (b <= c <= a) or (a <= c <= b):
-            _swap(x, y, z, p, lo, hi)
+        if hi - lo > 8 * PIVOT_SAMPLE:
+            _place_pivot(key, x, y, z, p, lo, hi, k)
+        else:  # median of three as pivot, moved to lo
+            a, b, c = key[lo], key[mid], key[hi]
+            if (a <= b <= c) or (c <= b <= a):
+                _swap(x, y, z, p, lo, mid)
+            elif (b <= c <= a) or (a <= c <= b):
+                _swap(x, y, z, p, lo, hi)
         pivot = key[lo]
         i = lo + 1
         j = hi

@@ -11,33 +11,43 @@ import numpy as np
 from numba import njit
 
 _OPTS = dict(nogil=True, cache=True, boundscheck=False)
+#: a surface scanned from the air occupies more cells than its box's largest face would (terrain
+#: relief, walls, crowns): first passes sized by the face occupied 1.6x the target's cells on a
+#: synth town (0.3-2.7x), so the first cell is sqrt(1.6) larger, and most nodes take one pass
+ROUGHNESS = 1.26
 
 
 @njit(**_OPTS)
-def _grid_pick(x, y, z, cand, origin, cell, table_keys, table_best, table_dist, out):
+def _grid_pick(x, y, z, cand, origin, cell, table_keys, table_best, table_dist, out, limit):
     """One point per occupied cubic cell of size ``cell``: the one nearest the cell centre.
 
-    Returns how many cells were occupied; ``out[:k]`` holds the picked candidate indices.
+    Returns how many cells were occupied and how many candidates were looked at: all of them,
+    unless more than ``limit`` cells were occupied first (the pass is given up: the cell is too
+    small, and its table, sized for ``limit``, would fill). ``out[:k]`` holds the picked
+    candidate indices of a finished pass.
     """
     mask = table_keys.shape[0] - 1
     table_keys[:, 0] = -1
     k = 0
     half = cell * 0.5
+    inv = 1.0 / cell
     for t in range(cand.shape[0]):
         i = cand[t]
-        fx = (x[i] - origin[0]) / cell
-        fy = (y[i] - origin[1]) / cell
-        fz = (z[i] - origin[2]) / cell
-        ix = np.int64(np.floor(fx))
-        iy = np.int64(np.floor(fy))
-        iz = np.int64(np.floor(fz))
-        dx = (x[i] - origin[0]) - (ix * cell + half)
-        dy = (y[i] - origin[1]) - (iy * cell + half)
-        dz = (z[i] - origin[2]) - (iz * cell + half)
+        px = x[i] - origin[0]
+        py = y[i] - origin[1]
+        pz = z[i] - origin[2]
+        ix = np.int64(np.floor(px * inv))
+        iy = np.int64(np.floor(py * inv))
+        iz = np.int64(np.floor(pz * inv))
+        dx = px - (ix * cell + half)
+        dy = py - (iy * cell + half)
+        dz = pz - (iz * cell + half)
         d = dx * dx + dy * dy + dz * dz
         h = ((ix * 73856093) ^ (iy * 19349663) ^ (iz * 83492791)) & mask
         while True:
             if table_keys[h, 0] == -1:
+                if k == limit:
+                    return k + 1, t
                 table_keys[h, 0] = ix
                 table_keys[h, 1] = iy
                 table_keys[h, 2] = iz
@@ -54,24 +64,33 @@ def _grid_pick(x, y, z, cand, origin, cell, table_keys, table_best, table_dist, 
             h = (h + 1) & mask
     for j in range(k):
         out[j] = table_best[out[j]]
-    return k
+    return k, cand.shape[0]
+
+
+@njit(**_OPTS)
+def _table(entries):
+    """An open-addressing table for ``entries`` cells, at most half full (a power of two)."""
+    size = 1
+    while size < 2 * entries:
+        size <<= 1
+    return np.empty((size, 3), np.int64), np.empty(size, np.int64), np.empty(size, np.float64)
 
 
 @njit(**_OPTS)
 def grid_sample(x, y, z, cand, bmin, bmax, target):
     """Pick about ``target`` spatially uniform points among ``cand`` (indices into x, y, z).
 
-    Cell size starts from the box's two largest extents (LiDAR is mostly surfaces) and is refined
-    from the occupied-cell count until it lands within [0.7, 1.4] x target. Returns (picked
-    candidate positions, cell size in grid units).
+    Cell size starts from the box's two largest extents (LiDAR is mostly surfaces, see
+    :data:`ROUGHNESS`) and is refined
+    from the occupied-cell count until it lands within [0.7, 1.4] x target. A pass that occupies
+    more than 1.4 x target cells is given up as soon as it does, so the table is sized for the
+    target, not for the candidates: a leaf pair's 40,000 candidates hashed into a table that
+    stays in cache, where one sized for them did not (the kernel was the build's largest).
+    Returns (picked candidate positions, cell size in grid units).
     """
     m = cand.shape[0]
-    size = 1
-    while size < 2 * m:
-        size <<= 1
-    keys = np.empty((size, 3), np.int64)
-    best = np.empty(size, np.int64)
-    dist = np.empty(size, np.float64)
+    limit = min(int(1.4 * target), m)
+    keys, best, dist = _table(limit + 1)
     out = np.empty(m, np.int64)
     ext = np.empty(3, np.float64)
     for a in range(3):
@@ -80,16 +99,20 @@ def grid_sample(x, y, z, cand, bmin, bmax, target):
     origin = np.empty(3, np.float64)
     for a in range(3):
         origin[a] = float(bmin[a])
-    cell = max(np.sqrt(ext[1] * ext[2] / max(target, 1)), 1.0)
-    k = 0
+    cell = max(ROUGHNESS * np.sqrt(ext[1] * ext[2] / max(target, 1)), 1.0)
+    k, seen = 0, m
     for _ in range(8):
-        k = _grid_pick(x, y, z, cand, origin, cell, keys, best, dist, out)
-        if 0.7 * target <= k <= 1.4 * target:
+        k, seen = _grid_pick(x, y, z, cand, origin, cell, keys, best, dist, out, limit)
+        if 0.7 * target <= k <= 1.4 * target and seen == m:
             break
         if k < 0.7 * target and cell <= 1.0:
             break  # the quantization grid itself: cannot go finer
-        ratio = k / max(target, 1)
+        # a given-up pass saw ``k`` cells in ``seen`` candidates: the whole would occupy more
+        ratio = k * (m / max(seen, 1)) / max(target, 1)
         cell = max(cell * np.sqrt(ratio) if k > 0 else cell * 0.5, 1.0)
+    if seen < m:  # the last pass was given up: finish it, with a table for every candidate
+        keys, best, dist = _table(m)
+        k, seen = _grid_pick(x, y, z, cand, origin, cell, keys, best, dist, out, m)
     if k > 1.4 * target:  # still too many (thin line or cell floor): keep an even subset
         step = k / target
         sel = np.empty(int(target), np.int64)
