@@ -239,14 +239,17 @@ def plot(rows: list[dict], path: str, limit_mb: float = 680.0) -> None:
     a2.legend(loc="lower right")
     a.set_title("build (--memory-limit 680M)")
     viewed = [r for r in rows if r.get("view")]
-    for label, key, stat in VIEW_FIGURES:
-        b.plot([r["n"] for r in viewed], [r["view"][key].get(stat, float("nan")) for r in viewed], "o-", label=label)
-    b.set_xscale("log")
-    b.set_yscale("log")
+    if viewed:
+        for label, key, stat in VIEW_FIGURES:
+            b.plot([r["n"] for r in viewed], [r["view"][key].get(stat, float("nan")) for r in viewed], "o-", label=label)
+        b.set_xscale("log")
+        b.set_yscale("log")
+        b.legend(fontsize=8)
+    else:  # --no-view
+        b.text(0.5, 0.5, "not viewed (--no-view)", ha="center", va="center", transform=b.transAxes)
     b.set_xlabel("points")
     b.set_ylabel("ms")
     b.set_title("viewing (fixed budget, same path)")
-    b.legend(fontsize=8)
     fig.suptitle("pcvr bench scale: synthetic town")
     fig.tight_layout()
     fig.savefig(path, dpi=90)

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from bench.scale import headline
+from bench.scale import headline, plot
 
 ROOT = Path(__file__).parents[2]
 
@@ -53,3 +53,11 @@ def test_headline_compares_against_the_smallest_size():
     assert "within" in lines[1]
     assert "node load p50 1.50x" in lines[3] and "LoD selection p50 1.20x" in lines[3]
     assert lines[4].startswith("worst viewing ratio 1.50x") and "MISSED" in lines[4]
+
+
+def test_a_build_only_run_is_plotted_without_viewing_figures(tmp_path):
+    rows = [_row(10**7, 5.0, 500 << 20, 1.0, 10.0, 100, 200), _row(10**8, 60.0, 560 << 20, 1.0, 10.0, 100, 200)]
+    for r in rows:
+        del r["view"]  # --no-view
+    plot(rows, str(tmp_path / "scale.png"))
+    assert (tmp_path / "scale.png").stat().st_size > 1000
