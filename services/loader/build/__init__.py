@@ -10,6 +10,7 @@ place only when complete.
 from __future__ import annotations
 
 import errno
+import functools
 import os
 import shutil
 import socket
@@ -37,6 +38,7 @@ from .remote_output import RemoteDataset, is_url
 from .subtree import build_subtree
 from .tasks import (
     BucketJob,
+    BucketReader,
     DistributeJob,
     InputSpec,
     TopRouting,
@@ -44,7 +46,6 @@ from .tasks import (
     distribute_block,
     forget_inputs,
     lend_inputs,
-    prefetch_fragments,
     remove_fragments,
 )
 
@@ -52,8 +53,8 @@ DEFAULT_LEAF_SIZE = 20_000
 TOP_FILE = "top.arrow"
 DEFAULT_MEMORY_LIMIT = "1G"
 CHUNK_POINTS = 1 << 18
-#: buckets whose fragments are read ahead of their build (two per worker thread of the default two)
-PREFETCH_BUCKETS = 4
+#: raw buckets read ahead of their builds in a local build (each budgeted beside the builds')
+READ_AHEAD = 1
 #: beside the dataset being written: fragments, the input-order spill, the bucket roots' points
 SPILL_DIR = "_spill"
 #: what a build process holds before its first point (interpreter, numpy, pyarrow, laspy, the
@@ -309,7 +310,8 @@ def _build(
             del raw
         results, top, fill = [r], TopTree.single(), 0.0
     else:
-        cap = max(spare // (max(workers, 1) * bpp), 4 * leaf_size)
+        ahead = 0 if executor.remote else READ_AHEAD * src.raw_dtype.itemsize
+        cap = max(spare // (max(workers, 1) * bpp + ahead), 4 * leaf_size)
         # a distribute task holds its block's records once, routed; the pass holds no bucket
         block = max(spare // (2 * max(workers, 1) * src.raw_dtype.itemsize), CHUNK_POINTS)
         block = block // CHUNK_POINTS * CHUNK_POINTS
@@ -387,18 +389,18 @@ def _out_of_core(
         # Last written, first built: the fragments the distribute pass wrote last are the ones
         # still in the page cache. The output does not depend on the order.
         bucket_jobs.sort(key=lambda j: -int(j.blocks[-1]))
-        ahead = PREFETCH_BUCKETS
-        if not executor.remote:
-            for job in bucket_jobs[:ahead]:
-                prefetch_fragments(job)
+        reader = None if executor.remote else BucketReader(bucket_jobs, READ_AHEAD)
         results: list = [None] * nb
-        for done, (i, r) in enumerate(executor.run(build_bucket, bucket_jobs)):
-            if not executor.remote and done + ahead < len(bucket_jobs):
-                prefetch_fragments(bucket_jobs[done + ahead])  # read while the running ones build
-            job = bucket_jobs[i]
-            remove_fragments(job)
-            results[job.bucket] = r
-            progress.advance(int(job.counts.sum()))
+        try:
+            task = build_bucket if reader is None else functools.partial(build_bucket, reader=reader)
+            for i, r in executor.run(task, bucket_jobs):
+                job = bucket_jobs[i]
+                remove_fragments(job)
+                results[job.bucket] = r
+                progress.advance(int(job.counts.sum()))
+        finally:
+            if reader is not None:
+                reader.close()
     return results, top, float(counts.sum(axis=0).max()) / cap
 
 

@@ -16,6 +16,7 @@ import pyarrow as pa
 from protocol.dataset import NodeTable
 
 from . import kernels
+from .partition import open_boxes
 from .subtree import SubtreeResult, arrow_schema, subtree_counts
 from .tasks import TopRouting
 
@@ -49,7 +50,13 @@ class TopTree:
 
     def routing(self) -> TopRouting:
         return TopRouting(
-            self.split_axis, self.split_value, self.child_lo, self.child_hi, self.bucket, int((self.bucket >= 0).sum())
+            self.split_axis,
+            self.split_value,
+            self.child_lo,
+            self.child_hi,
+            self.bucket,
+            int((self.bucket >= 0).sum()),
+            open_boxes(self.split_axis, self.split_value, self.child_lo, self.child_hi),
         )
 
 

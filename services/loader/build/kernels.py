@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .partition import assign_buckets, counting_sort, kd_build
+from .partition import assign_buckets, counting_sort, kd_build, open_boxes
 from .sampling import grid_sample, keep_one, own_box, sample_bottom_up, tight_boxes  # noqa: F401
 
 
@@ -26,6 +26,7 @@ def warm_up() -> None:
         np.array([-1], np.int32),
         np.array([-1], np.int32),
         np.zeros(1, np.int32),
+        open_boxes(np.array([-1], np.int8), np.zeros(1, np.int64), np.array([-1], np.int32), np.array([-1], np.int32)),
         out,
     )
     counting_sort(out, 1)

@@ -180,15 +180,28 @@ def kd_build(x, y, z, perm, leaf_size):
 
 
 @njit(**_OPTS)
-def assign_buckets(x, y, z, index_base, t_axis, t_split, t_lo, t_hi, t_bucket, out):
+def assign_buckets(x, y, z, index_base, t_axis, t_split, t_lo, t_hi, t_bucket, t_inside, out):
     """Route each point down the top tree's split planes to its bucket.
 
     Points exactly on a plane go to either side by a different bit of their input index at every
     level, so a million equal points still spread over every bucket (the same bit at every level
     would send all ties down just two paths, and blow the memory limit).
+
+    A point strictly inside the open box of the previous point's leaf (``t_inside``: no plane on
+    the way there touches it) goes where the walk would send it, without the walk: a survey's
+    points come strip by strip, so most of them follow one of their own bucket.
     """
+    last = -1
     for i in range(x.shape[0]):
         xi, yi, zi = np.int64(x[i]), np.int64(y[i]), np.int64(z[i])
+        if (
+            last >= 0
+            and t_inside[last, 0] < xi < t_inside[last, 3]
+            and t_inside[last, 1] < yi < t_inside[last, 4]
+            and t_inside[last, 2] < zi < t_inside[last, 5]
+        ):
+            out[i] = t_bucket[last]
+            continue
         idx = index_base + i
         v = 0
         level = 0
@@ -201,6 +214,24 @@ def assign_buckets(x, y, z, index_base, t_axis, t_split, t_lo, t_hi, t_bucket, o
             a = t_axis[v]
             level += 1
         out[i] = t_bucket[v]
+        last = v
+
+
+def open_boxes(axis: np.ndarray, split: np.ndarray, child_lo: np.ndarray, child_hi: np.ndarray) -> np.ndarray:
+    """(nodes, 6) int64: each node's region, bounded by the split planes above it (min x, y, z,
+    max x, y, z; a plane bounds both sides, so the open box holds no point on a plane)."""
+    big = np.int64(2**62)
+    box = np.empty((len(axis), 6), np.int64)
+    box[0, :3], box[0, 3:] = -big, big
+    for v in range(len(axis)):  # children have larger ids than their parent
+        a = int(axis[v])
+        if a < 0:
+            continue
+        lo, hi = int(child_lo[v]), int(child_hi[v])
+        box[lo] = box[hi] = box[v]
+        box[lo, 3 + a] = min(box[v, 3 + a], split[v])
+        box[hi, a] = max(box[v, a], split[v])
+    return box
 
 
 @njit(**_OPTS)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,13 +55,14 @@ class TopRouting:
     child_hi: np.ndarray
     bucket: np.ndarray
     buckets: int
+    inside: np.ndarray  # (nodes, 6) int64: each node's open box (partition.open_boxes)
 
     def assign(self, x: np.ndarray, y: np.ndarray, z: np.ndarray, first_index: int) -> np.ndarray:
         """Each point's bucket (int32); ``first_index`` numbers the first point in the whole input
         (ties on a split plane go by it)."""
         ids = np.empty(len(x), np.int32)
         kernels.assign_buckets(
-            x, y, z, first_index, self.axis, self.split, self.child_lo, self.child_hi, self.bucket, ids
+            x, y, z, first_index, self.axis, self.split, self.child_lo, self.child_hi, self.bucket, self.inside, ids
         )
         return ids
 
@@ -197,14 +199,14 @@ def read_bucket(job: BucketJob) -> np.ndarray:
     return raw
 
 
-def build_bucket(job: BucketJob) -> SubtreeResult:
+def build_bucket(job: BucketJob, reader: BucketReader | None = None) -> SubtreeResult:
     """Build one bucket's subtree from its fragments (which the caller removes once it has the
     result: a task that runs again after a lost worker finds them still there).
 
     The subtree's root points wait in the spill for the top of the tree, which samples them only
     once every bucket is built: a thousand buckets' roots held in memory until then would take
     their share of the memory limit from the buckets being built."""
-    raw = read_bucket(job)
+    raw = read_bucket(job) if reader is None else reader.take(job)
     src = worker_inputs(job.inputs)
     r = build_subtree(raw, src.decode, src.attributes, job.leaf_size, job.sample_target, job.out_path)
     del raw
@@ -246,19 +248,41 @@ def forget_inputs(spec: InputSpec) -> None:
             _towns.pop(s.info.path, None)
 
 
-def prefetch_fragments(job: BucketJob) -> None:
-    """Ask the kernel to read a bucket's fragments into the page cache now, in the background
-    (at 1e9 points the spill outgrows the cache: two thirds of the fragments were read from disk,
-    each on a task's critical path)."""
-    for path, _ in fragments(job):
-        try:
-            fd = os.open(path, os.O_RDONLY)
-        except OSError:
-            continue
-        try:
-            os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_WILLNEED)
-        finally:
-            os.close(fd)
+class BucketReader:
+    """Reads the buckets' fragments in the order their builds start, ``ahead`` buckets early, on
+    a thread of its own.
+
+    Why: at a billion points the spill outgrows the page cache, and each build read its bucket
+    from disk first (~14 % of a build thread's time, the CPU idle meanwhile). Read here, a
+    bucket is in memory when a build thread starts it; ``ahead`` raw buckets is what that costs
+    (the caller budgets it). A build started out of order reads its own bucket.
+    """
+
+    def __init__(self, jobs: list[BucketJob], ahead: int):
+        self._jobs, self._next = jobs, 0
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pcvr-read")
+        self._read: dict[int, object] = {}
+        self._lock = threading.Lock()
+        with self._lock:
+            for _ in range(ahead):
+                self._read_next()
+
+    def _read_next(self) -> None:
+        if self._next < len(self._jobs):
+            job = self._jobs[self._next]
+            self._read[job.bucket] = self._pool.submit(read_bucket, job)
+            self._next += 1
+
+    def take(self, job: BucketJob) -> np.ndarray:
+        """The bucket's records (read ahead, or now); starts reading the next bucket."""
+        with self._lock:
+            future = self._read.pop(job.bucket, None)
+            self._read_next()
+        return read_bucket(job) if future is None else future.result()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        self._read.clear()
 
 
 def remove_fragments(job: BucketJob) -> None:

@@ -1,7 +1,8 @@
 """The build's kernels on their own: the median split and the grid sample, at their edges.
 
-The sampled pivot (partition.PIVOT_SAMPLE) and the given-up grid pass (sampling._grid_pick)
-are shortcuts that must never change what the kernels guarantee: the k-th key in place with the
+The sampled pivot (partition.PIVOT_SAMPLE), the given-up grid pass (sampling._grid_pick) and
+routing by the last bucket's open box (partition.assign_buckets) are shortcuts that must never
+change what the kernels guarantee: the k-th key in place with the
 others on their sides, whatever the keys (ties, sorted runs, a few distinct values), and about
 ``target`` points one per cell, or an even subset where the cells cannot get there.
 """
@@ -11,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.loader.build.partition import PIVOT_SAMPLE, _select
+from services.loader.build.assemble import TopTree
+from services.loader.build.partition import PIVOT_SAMPLE, _select, assign_buckets
 from services.loader.build.sampling import grid_sample
 
 N = 40 * PIVOT_SAMPLE  # large enough that every range of the first passes takes a sampled pivot
@@ -68,3 +70,25 @@ def test_grid_sample_lands_near_its_target_one_point_a_cell(shape):
         assert 0.7 * target <= cells <= 1.4 * target and max(cells, target) == len(picked)
     else:
         assert len(picked) == target
+
+
+@pytest.mark.parametrize("order", ["scan", "random"])
+def test_routing_by_the_last_bucket_s_open_box_is_the_walk_s_routing(order):
+    """Points on split planes included (a coarse grid puts thousands on them): they must still be
+    spread by their index, never sent after the previous point."""
+    r = np.random.default_rng(11)
+    pts = r.integers(0, 64, (200_000, 3)).astype(np.int32)
+    if order == "scan":  # strip by strip, as a survey delivers them
+        pts = pts[np.lexsort((pts[:, 1], pts[:, 0] // 8))]
+    routing = TopTree.from_sample(pts[::50], 64).routing()
+    x, y, z = (np.ascontiguousarray(pts[:, a]) for a in range(3))
+    got = routing.assign(x, y, z, 1000)
+    walked = np.empty(len(x), np.int32)
+    never = np.zeros_like(routing.inside)
+    never[:, :3] = 2**62  # no point is inside an empty box: every point walks
+    assign_buckets(
+        x, y, z, 1000, routing.axis, routing.split, routing.child_lo, routing.child_hi, routing.bucket, never, walked
+    )
+    assert routing.buckets > 8 and np.array_equal(got, walked)
+    on_plane = np.isin(x, routing.split[routing.axis == 0])
+    assert on_plane.sum() > 1000 and len(np.unique(got[on_plane])) > 1
