@@ -22,7 +22,7 @@ import laspy
 import numpy as np
 
 from services.loader.sources.base import Attribute, SourceError, SourceInfo
-from services.loader.sources.las import COORDS, LasSource
+from services.loader.sources.las import COORDS, LasSource, bit_fields
 from services.loader.synth import BLOCK, GEOKEYS_32632, ORDERS, WKT_32632, Town
 
 PREFIX = "synth:"
@@ -86,6 +86,7 @@ class SynthSource(LasSource):
         self._dims = [d for d in h.point_format.dimension_names if d not in COORDS and np.asarray(sample[d]).ndim == 1]
         self._raw_extra: set = set()
         self.attributes = tuple(Attribute(d, np.asarray(sample[d]).dtype) for d in self._dims)
+        self._bits = bit_fields(h.point_format)
         crs_vlrs = [
             {
                 "user_id": v.user_id,

@@ -15,6 +15,7 @@ from collections.abc import Iterator
 
 import laspy
 import numpy as np
+from laspy.point.dims import COMPOSED_FIELDS
 
 from .base import Attribute, PointSource, SourceError, SourceInfo, require_file
 
@@ -76,6 +77,7 @@ class LasSource(PointSource):
         self.attributes = tuple(
             Attribute(d, self.raw_dtype[d] if d in self._raw_extra else np.asarray(sample[d]).dtype) for d in self._dims
         )
+        self._bits = bit_fields(h.point_format)
         extra_bytes = [
             {
                 "name": d.name,
@@ -165,13 +167,20 @@ class LasSource(PointSource):
         return np.concatenate(parts) if parts else np.empty(0, self.raw_dtype)
 
     def decode(self, raw: np.ndarray) -> dict[str, np.ndarray]:
-        rec = laspy.PackedPointRecord(raw, self.header.point_format)
-        return {
-            a.name: np.ascontiguousarray(
-                raw[a.name] if a.name in self._raw_extra else np.asarray(rec[a.name]), dtype=a.dtype
-            )
-            for a in self.attributes
-        }
+        """Stored fields and extra bytes as they are; each bit field from its byte, read out of
+        the records once for all of its fields (laspy reads the records again for each field, and
+        a field read is a pass over every record: 40 % of the decode)."""
+        out, bytes_read = {}, {}
+        for a in self.attributes:
+            if a.name in self._bits:
+                byte, mask = self._bits[a.name]
+                if byte not in bytes_read:
+                    bytes_read[byte] = np.ascontiguousarray(raw[byte])
+                shift = (mask & -mask).bit_length() - 1
+                out[a.name] = ((bytes_read[byte] & np.uint8(mask)) >> np.uint8(shift)).astype(a.dtype, copy=False)
+            else:
+                out[a.name] = np.ascontiguousarray(raw[a.name], dtype=a.dtype)
+        return out
 
     def rgb_bits(self, raw: np.ndarray) -> int:
         names = raw.dtype.names or ()
@@ -182,6 +191,11 @@ class LasSource(PointSource):
 
     def close(self) -> None:
         self._reader.close()
+
+
+def bit_fields(point_format) -> dict[str, tuple[str, int]]:
+    """Each bit field of the point format: the record byte holding it and its mask in that byte."""
+    return {sub.name: (byte, sub.mask) for byte, subs in COMPOSED_FIELDS[point_format.id].items() for sub in subs}
 
 
 def _require_grid(path: str, h) -> None:
