@@ -40,6 +40,7 @@ from .tasks import (
     BucketJob,
     BucketReader,
     DistributeJob,
+    FileFlusher,
     InputSpec,
     TopRouting,
     build_bucket,
@@ -389,18 +390,24 @@ def _out_of_core(
         # Last written, first built: the fragments the distribute pass wrote last are the ones
         # still in the page cache. The output does not depend on the order.
         bucket_jobs.sort(key=lambda j: -int(j.blocks[-1]))
-        reader = None if executor.remote else BucketReader(bucket_jobs, READ_AHEAD)
+        local = not executor.remote and not is_url(nodes_at)
+        reader = BucketReader(bucket_jobs, READ_AHEAD) if local else None
+        flusher = FileFlusher() if local else None
         results: list = [None] * nb
         try:
-            task = build_bucket if reader is None else functools.partial(build_bucket, reader=reader)
+            task = functools.partial(build_bucket, reader=reader, flusher=flusher) if local else build_bucket
             for i, r in executor.run(task, bucket_jobs):
                 job = bucket_jobs[i]
                 remove_fragments(job)
                 results[job.bucket] = r
                 progress.advance(int(job.counts.sum()))
+            if flusher is not None:
+                flusher.close()
         finally:
             if reader is not None:
                 reader.close()
+            if flusher is not None:
+                flusher.close(check=False)  # after an error: that error is the one to report
     return results, top, float(counts.sum(axis=0).max()) / cap
 
 

@@ -199,7 +199,47 @@ def read_bucket(job: BucketJob) -> np.ndarray:
     return raw
 
 
-def build_bucket(job: BucketJob, reader: BucketReader | None = None) -> SubtreeResult:
+class FileFlusher:
+    """Syncs each finished node file to the disk and drops it from the page cache, on a thread of
+    its own.
+
+    Why: a billion-point build writes 37 GB of node files it never reads again. Left in the page
+    cache they pushed out the spill fragments the next buckets read (half of those reads went to
+    the disk), and their writeback came in bursts that held the bucket reads up for seconds, both
+    build threads waiting. Synced as each file is done, the writeback is steady and the cache
+    keeps the spill; and a dataset is published (renamed into place) only once its files are on
+    the disk, so a crash after the rename cannot leave it with truncated node files.
+    """
+
+    def __init__(self):
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pcvr-flush")
+        self._pending: list = []
+
+    def retire(self, path: str) -> None:
+        self._pending.append(self._pool.submit(_sync_and_drop, path))
+
+    def close(self, check: bool = True) -> None:
+        """Waits for every file; with ``check``, raises the first error (a full disk shows here)."""
+        pending, self._pending = self._pending, []
+        try:
+            for f in pending if check else ():
+                f.result()
+        finally:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _sync_and_drop(path: str) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fdatasync(fd)
+        os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+    finally:
+        os.close(fd)
+
+
+def build_bucket(
+    job: BucketJob, reader: BucketReader | None = None, flusher: FileFlusher | None = None
+) -> SubtreeResult:
     """Build one bucket's subtree from its fragments (which the caller removes once it has the
     result: a task that runs again after a lost worker finds them still there).
 
@@ -210,6 +250,8 @@ def build_bucket(job: BucketJob, reader: BucketReader | None = None) -> SubtreeR
     src = worker_inputs(job.inputs)
     r = build_subtree(raw, src.decode, src.attributes, job.leaf_size, job.sample_target, job.out_path)
     del raw
+    if flusher is not None and r.file is not None:
+        flusher.retire(r.file)
     r.spill_root(root_path(job.spill_dir, job.bucket))
     return r
 
