@@ -241,7 +241,9 @@ def plot(rows: list[dict], path: str, limit_mb: float = 680.0) -> None:
     viewed = [r for r in rows if r.get("view")]
     if viewed:
         for label, key, stat in VIEW_FIGURES:
-            b.plot([r["n"] for r in viewed], [r["view"][key].get(stat, float("nan")) for r in viewed], "o-", label=label)
+            b.plot(
+                [r["n"] for r in viewed], [r["view"][key].get(stat, float("nan")) for r in viewed], "o-", label=label
+            )
         b.set_xscale("log")
         b.set_yscale("log")
         b.legend(fontsize=8)
