@@ -13,6 +13,7 @@ import pytest
 
 from protocol.block_cache import BlockCache
 from protocol.dataset import COORDINATE_COLUMNS, DatasetError, StorageError, open_dataset
+from protocol.storage import coalesce
 from tests.storage_servers import _moto_s3, free_port, http_server, s3_server, small_dataset  # noqa: F401
 
 DATA = Path(__file__).resolve().parents[2] / "data"
@@ -29,11 +30,15 @@ def _points_bytes(server) -> int:
 
 
 def _expected_bytes(local, node: int, columns) -> int:
-    """The batch's metadata plus the data buffers of ``columns`` (no nulls: no validity bytes)."""
+    """The batch's metadata plus the data buffers of ``columns`` (no nulls: no validity bytes),
+    adjacent ones fetched as one range with Arrow's padding between them (``coalesce``: an odd
+    point count pads each int32 column by 4 bytes)."""
     fi, bi = int(local.nodes.file[node]), int(local.nodes.batch[node])
-    meta = int(local._files[fi].meta_len[bi])
-    batch = local.read_node(node)
-    return meta + sum(batch.column(c).nbytes for c in columns)
+    f = local._files[fi]
+    _, layout = f._batch_meta(bi)
+    ranges = [tuple(int(v) for v in layout.buffers[f._layout[c][1]]) for c in columns]
+    assert sum(n for _, n in ranges) == sum(local.read_node(node).column(c).nbytes for c in columns)
+    return int(f.meta_len[bi]) + sum(n for _, n in coalesce(ranges))
 
 
 @pytest.mark.parametrize("kind", ["http", "s3"])
