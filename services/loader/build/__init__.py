@@ -390,12 +390,13 @@ def _out_of_core(
         # Last written, first built: the fragments the distribute pass wrote last are the ones
         # still in the page cache. The output does not depend on the order.
         bucket_jobs.sort(key=lambda j: -int(j.blocks[-1]))
-        local = not executor.remote and not is_url(nodes_at)
-        reader = BucketReader(bucket_jobs, READ_AHEAD) if local else None
-        flusher = FileFlusher() if local else None
+        # the spill is this machine's whatever the output: a local build reads ahead (as _build
+        # budgets it); only node files on this machine's disk are flushed
+        reader = None if executor.remote else BucketReader(bucket_jobs, READ_AHEAD)
+        flusher = None if executor.remote or is_url(nodes_at) else FileFlusher()
         results: list = [None] * nb
         try:
-            task = functools.partial(build_bucket, reader=reader, flusher=flusher) if local else build_bucket
+            task = build_bucket if executor.remote else functools.partial(build_bucket, reader=reader, flusher=flusher)
             for i, r in executor.run(task, bucket_jobs):
                 job = bucket_jobs[i]
                 remove_fragments(job)
