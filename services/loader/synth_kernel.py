@@ -64,10 +64,8 @@ def _sin(x):
     """sin to ~1e-6 for any x: reduced to [-pi/2, pi/2], then a degree-9 polynomial (libm's sin
     was the generator's largest cost; terrain and circles need millimetres at most)."""
     x = x - _TAU * math.floor(x / _TAU + 0.5)  # [-pi, pi]
-    if x > 0.5 * math.pi:
-        x = math.pi - x
-    elif x < -0.5 * math.pi:
-        x = -math.pi - x
+    a = min(abs(x), math.pi - abs(x))  # folded into [-pi/2, pi/2] without a branch to mispredict
+    x = a if x >= 0 else -a
     x2 = x * x
     return x * (1.0 + x2 * (-1.0 / 6 + x2 * (1.0 / 120 + x2 * (-1.0 / 5040 + x2 * (1.0 / 362880)))))
 
@@ -180,10 +178,14 @@ def sample_points(
     n_lots = rect.shape[1]
     cell_m = side / (1 << levels)
     listed = len(indices) > 0
+    c0 = 0
     for j in range(n):
         i = indices[j] if listed else start + j
         key = _mix(np.uint64(i) * _H + key0)
-        c0 = _cell_at(cell_cum, (i + 0.5) / n_total) if scan_order else 0
+        if scan_order:
+            place = (i + 0.5) / n_total
+            if not (cell_cum[c0] > place and (c0 == 0 or cell_cum[c0 - 1] <= place)):
+                c0 = _cell_at(cell_cum, place)  # left the last point's cell (a run holds thousands)
         shares = class_cum[c0] if scan_order else cum
         cx, cy = float(_even_bits(c0)) * cell_m, float(_even_bits(c0 >> 1)) * cell_m
         u = _unit(key, 0)

@@ -16,19 +16,10 @@ def warm_up() -> None:
     r = kd_build(x.copy(), x.copy(), x.copy(), np.arange(4, dtype=np.int64), 2)
     sample_bottom_up(x, x, x, r[0], r[1], r[3], r[4], r[8], 1)
     out = np.empty(4, np.int32)
-    assign_buckets(
-        x,
-        x,
-        x,
-        0,
-        np.array([-1], np.int8),
-        np.zeros(1, np.int64),
-        np.array([-1], np.int32),
-        np.array([-1], np.int32),
-        np.zeros(1, np.int32),
-        open_boxes(np.array([-1], np.int8), np.zeros(1, np.int64), np.array([-1], np.int32), np.array([-1], np.int32)),
-        out,
-    )
+    single = (np.array([-1], np.int8), np.zeros(1, np.int64), np.array([-1], np.int32), np.array([-1], np.int32))
+    strided = np.zeros(8, np.int32)[::2]  # the X, Y, Z fields of the records a block routes
+    for c in (x, strided):
+        assign_buckets(c, c, c, 0, *single, np.zeros(1, np.int32), open_boxes(*single), out)
     counting_sort(out, 1)
     tight_boxes(x, x, x, np.array([0, 2, 3, 4], np.int64), r[3], r[4])
     # the signatures the top of the tree calls from Python (services.loader.build.assemble)

@@ -110,7 +110,7 @@ def distribute_block(job: DistributeJob) -> np.ndarray:
         n = len(chunk)
         if any(job.shift):
             _shift(chunk, job.shift, job.source)
-        ids = r.assign(*(np.ascontiguousarray(chunk[c]) for c in ("X", "Y", "Z")), job.index_base + done)
+        ids = r.assign(chunk["X"], chunk["Y"], chunk["Z"], job.index_base + done)  # strided: no copies
         order, first = kernels.counting_sort(ids, r.buckets)
         del ids
         rows = np.take(chunk.view(np.uint8).reshape(n, -1), order, axis=0)

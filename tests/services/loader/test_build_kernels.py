@@ -90,5 +90,8 @@ def test_routing_by_the_last_bucket_s_open_box_is_the_walk_s_routing(order):
         x, y, z, 1000, routing.axis, routing.split, routing.child_lo, routing.child_hi, routing.bucket, never, walked
     )
     assert routing.buckets > 8 and np.array_equal(got, walked)
+    records = np.zeros(len(x), np.dtype([("X", "<i4"), ("Y", "<i4"), ("Z", "<i4"), ("intensity", "<u2")]))
+    records["X"], records["Y"], records["Z"] = x, y, z
+    assert np.array_equal(routing.assign(records["X"], records["Y"], records["Z"], 1000), got), "as a block routes"
     on_plane = np.isin(x, routing.split[routing.axis == 0])
     assert on_plane.sum() > 1000 and len(np.unique(got[on_plane])) > 1

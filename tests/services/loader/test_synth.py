@@ -28,6 +28,20 @@ def test_same_seed_same_points_whatever_the_chunk(tmp_path):
     assert not np.array_equal(a.points.array["X"], c.points.array["X"])
 
 
+@pytest.mark.parametrize("order", ["scan", "random"])
+def test_a_point_is_the_same_however_it_is_asked_for(order):
+    """A range starts in the cell of its first point and follows the curve from there; points
+    asked for by number jump between cells in any order: the records must not differ."""
+    n = 50_000_000
+    town = Town(n, seed=5, order=order)
+    start = n // 3 - 40_000  # a run that crosses cells of the curve
+    run = town.records(start, 80_000)
+    picked = np.random.default_rng(2).permutation(80_000)[:20_000]
+    assert np.array_equal(town.records_at(start + picked), run[picked])
+    far = np.array([n - 1, 0, n // 2, 1, n - 2], np.int64)
+    assert np.array_equal(town.records_at(far), np.concatenate([town.records(int(i), 1) for i in far]))
+
+
 def test_scene_has_every_class_at_utm_coordinates(tmp_path):
     n = 200_000
     synthesize(str(tmp_path / "s.las"), n, seed=1)
