@@ -8,6 +8,7 @@ imported only for ``--scheduler`` (it is the optional ``dask`` extra).
 from __future__ import annotations
 
 import logging
+import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
@@ -15,6 +16,10 @@ from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from services.runtime.errors import UserError
 
 LOCAL_PREFIX = "local:"
+#: the longest a failed build waits for its cancelled Dask tasks to stop running
+SETTLE_S = 120.0
+#: a worker's task states in which the task's function may still be running
+_RUNNING = frozenset({"executing", "long-running", "cancelled", "resumed"})
 
 
 class LocalExecutor:
@@ -116,7 +121,28 @@ class DaskExecutor:
                 yield index[f.key], result
                 f.release()
         finally:
-            self.client.cancel([f for f in futures if not f.done()])
+            undone = [f for f in futures if not f.done()]
+            if undone:
+                self.client.cancel(undone)
+                self._settle({f.key for f in undone})
+
+    def _settle(self, keys: set[str]) -> None:
+        """Wait (at most ``SETTLE_S``) until no worker still runs one of ``keys``: a cancelled task
+        goes on where it runs, and the files it writes must not appear once the build has removed
+        its partial output."""
+
+        def running(dask_worker) -> int:
+            return sum(1 for k, ts in dask_worker.state.tasks.items() if k in keys and ts.state in _RUNNING)
+
+        deadline = time.monotonic() + SETTLE_S
+        while time.monotonic() < deadline:
+            try:
+                counts = self.client.run(running, on_error="return").values()
+                if not sum(c for c in counts if isinstance(c, int)):  # a dead worker runs nothing
+                    return
+            except Exception:  # a cluster going away runs nothing
+                return
+            time.sleep(0.05)
 
     def close(self) -> None:
         client = getattr(self, "client", None)

@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -17,6 +18,7 @@ from distributed import Client, LocalCluster, WorkerPlugin
 
 from protocol.dataset import META_FILE
 from services.loader.build import build_dataset
+from services.loader.build.executors import SETTLE_S, DaskExecutor
 from services.runtime.errors import UserError
 
 from .las_fixtures import terrain_xyz, write_las
@@ -126,6 +128,31 @@ def test_a_build_whose_workers_keep_dying_fails_in_one_sentence_and_leaves_nothi
     assert marker.exists()
     assert list(tmp_path.iterdir()) == [marker], "a failed build must leave nothing behind"
     client.wait_for_workers(2, timeout=30)
+
+
+def slow_or_failing(job):
+    """A task of a build that fails: ``job`` is a path to write after a while, or None (fails)."""
+    if job is None:
+        raise ValueError("this task fails")
+    time.sleep(2.0)
+    Path(job).write_text("written by a task still running when the build failed")
+
+
+def test_a_failed_cluster_build_returns_only_once_its_cancelled_tasks_stopped(cluster, tmp_path):
+    """The build removes its partial output as soon as the run fails: a task still running on
+    another worker would write into it afterwards, and leave that behind."""
+    c, _ = cluster
+    late = tmp_path / "late"
+    executor = DaskExecutor(c.scheduler_address)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(ValueError, match="this task fails"):
+            for _ in executor.run(slow_or_failing, [str(late), None]):
+                pass
+        assert late.exists(), "the run returned while one of its tasks was still running"
+        assert time.monotonic() - t0 < SETTLE_S
+    finally:
+        executor.close()
 
 
 def test_the_command_line_builds_on_a_cluster_and_prints_its_dashboard(tiles, local_build, cluster, tmp_path):
