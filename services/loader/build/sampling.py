@@ -17,17 +17,28 @@ _OPTS = dict(nogil=True, cache=True, boundscheck=False)
 ROUGHNESS = 1.26
 
 
+#: bits of a cell's index on each axis in its packed key (cells are at least 1/2^21 of the box)
+AXIS_BITS = 21
+_AXIS_MASK = (1 << AXIS_BITS) - 1
+_FIB = np.uint64(0x9E3779B97F4A7C15)
+
+
 @njit(**_OPTS)
-def _grid_pick(x, y, z, cand, origin, cell, table_keys, table_best, table_dist, out, limit):
+def _grid_pick(x, y, z, cand, origin, cell, table, best, out, limit):
     """One point per occupied cubic cell of size ``cell``: the one nearest the cell centre.
 
     Returns how many cells were occupied and how many candidates were looked at: all of them,
     unless more than ``limit`` cells were occupied first (the pass is given up: the cell is too
     small, and its table, sized for ``limit``, would fill). ``out[:k]`` holds the picked
     candidate indices of a finished pass.
+
+    ``table`` rows are a cell's packed key and its best distance's bits: a probe reads one
+    16-byte row, and the table for a 20,000-point target fits in L2 (three arrays of 3-wide keys
+    took twice the cache, and this is the build's largest kernel).
     """
-    mask = table_keys.shape[0] - 1
-    table_keys[:, 0] = -1
+    size = table.shape[0]
+    dist = table.view(np.float64)
+    table[:, 0] = -1
     k = 0
     half = cell * 0.5
     inv = 1.0 / cell
@@ -43,37 +54,37 @@ def _grid_pick(x, y, z, cand, origin, cell, table_keys, table_best, table_dist, 
         dy = py - (iy * cell + half)
         dz = pz - (iz * cell + half)
         d = dx * dx + dy * dy + dz * dz
-        h = ((ix * 73856093) ^ (iy * 19349663) ^ (iz * 83492791)) & mask
+        key = ((ix & _AXIS_MASK) << (2 * AXIS_BITS)) | ((iy & _AXIS_MASK) << AXIS_BITS) | (iz & _AXIS_MASK)
+        h = np.int64(((np.uint64(key) * _FIB) >> np.uint64(32)) * np.uint64(size) >> np.uint64(32))
         while True:
-            if table_keys[h, 0] == -1:
+            held = table[h, 0]
+            if held == -1:
                 if k == limit:
                     return k + 1, t
-                table_keys[h, 0] = ix
-                table_keys[h, 1] = iy
-                table_keys[h, 2] = iz
-                table_best[h] = t
-                table_dist[h] = d
+                table[h, 0] = key
+                dist[h, 1] = d
+                best[h] = t
                 out[k] = h
                 k += 1
                 break
-            if table_keys[h, 0] == ix and table_keys[h, 1] == iy and table_keys[h, 2] == iz:
-                if d < table_dist[h]:
-                    table_best[h] = t
-                    table_dist[h] = d
+            if held == key:
+                if d < dist[h, 1]:
+                    best[h] = t
+                    dist[h, 1] = d
                 break
-            h = (h + 1) & mask
+            h += 1
+            if h == size:
+                h = 0
     for j in range(k):
-        out[j] = table_best[out[j]]
+        out[j] = best[out[j]]
     return k, cand.shape[0]
 
 
 @njit(**_OPTS)
 def _table(entries):
-    """An open-addressing table for ``entries`` cells, at most half full (a power of two)."""
-    size = 1
-    while size < 2 * entries:
-        size <<= 1
-    return np.empty((size, 3), np.int64), np.empty(size, np.int64), np.empty(size, np.float64)
+    """An open-addressing table for ``entries`` cells, at most two thirds full."""
+    size = int(1.5 * entries) + 1
+    return np.empty((size, 2), np.int64), np.empty(size, np.int64)
 
 
 @njit(**_OPTS)
@@ -90,7 +101,7 @@ def grid_sample(x, y, z, cand, bmin, bmax, target):
     """
     m = cand.shape[0]
     limit = min(int(1.4 * target), m)
-    keys, best, dist = _table(limit + 1)
+    table, best = _table(limit + 1)
     out = np.empty(m, np.int64)
     ext = np.empty(3, np.float64)
     for a in range(3):
@@ -99,20 +110,21 @@ def grid_sample(x, y, z, cand, bmin, bmax, target):
     origin = np.empty(3, np.float64)
     for a in range(3):
         origin[a] = float(bmin[a])
-    cell = max(ROUGHNESS * np.sqrt(ext[1] * ext[2] / max(target, 1)), 1.0)
+    finest = max(ext[2] / _AXIS_MASK, 1.0)  # the quantization grid, or the packed key's
+    cell = max(ROUGHNESS * np.sqrt(ext[1] * ext[2] / max(target, 1)), finest)
     k, seen = 0, m
     for _ in range(8):
-        k, seen = _grid_pick(x, y, z, cand, origin, cell, keys, best, dist, out, limit)
+        k, seen = _grid_pick(x, y, z, cand, origin, cell, table, best, out, limit)
         if 0.7 * target <= k <= 1.4 * target and seen == m:
             break
-        if k < 0.7 * target and cell <= 1.0:
-            break  # the quantization grid itself: cannot go finer
+        if k < 0.7 * target and cell <= finest:
+            break  # cannot go finer
         # a given-up pass saw ``k`` cells in ``seen`` candidates: the whole would occupy more
         ratio = k * (m / max(seen, 1)) / max(target, 1)
-        cell = max(cell * np.sqrt(ratio) if k > 0 else cell * 0.5, 1.0)
+        cell = max(cell * np.sqrt(ratio) if k > 0 else cell * 0.5, finest)
     if seen < m:  # the last pass was given up: finish it, with a table for every candidate
-        keys, best, dist = _table(m)
-        k, seen = _grid_pick(x, y, z, cand, origin, cell, keys, best, dist, out, m)
+        table, best = _table(m)
+        k, seen = _grid_pick(x, y, z, cand, origin, cell, table, best, out, m)
     if k > 1.4 * target:  # still too many (thin line or cell floor): keep an even subset
         step = k / target
         sel = np.empty(int(target), np.int64)
@@ -171,6 +183,7 @@ def sample_bottom_up(x, y, z, start, stop, clo, chi, box, target):
     nodes = start.shape[0]
     owner = np.empty(n, np.int32)
     cells = np.zeros(nodes, np.float64)
+    held = np.empty(n, np.int64)  # the node's candidates, gathered in one pass
     for v in range(nodes):
         if clo[v] < 0:
             for i in range(start[v], stop[v]):
@@ -181,16 +194,13 @@ def sample_bottom_up(x, y, z, start, stop, clo, chi, box, target):
         a, b = clo[v], chi[v]
         m = 0
         for i in range(start[v], stop[v]):
-            if owner[i] == a or owner[i] == b:
+            o = owner[i]
+            if o == a or o == b:
+                held[m] = i
                 m += 1
         if m < 2:
             continue
-        cand = np.empty(m, np.int64)
-        m = 0
-        for i in range(start[v], stop[v]):
-            if owner[i] == a or owner[i] == b:
-                cand[m] = i
-                m += 1
+        cand = held[:m]
         want = min(target, m // 2)
         if want < 1:
             continue

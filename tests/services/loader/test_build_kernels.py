@@ -72,6 +72,22 @@ def test_grid_sample_lands_near_its_target_one_point_a_cell(shape):
         assert len(picked) == target
 
 
+def test_grid_sample_over_the_whole_32_bit_grid_keeps_every_cell_apart():
+    """Two dense patches at the two ends of the int32 grid on one axis: a cell's packed key holds
+    2^21 cells an axis, so the cell is never finer than the box / 2^21 (a finer one would give
+    cells of both patches one key), and each patch keeps its share of the sample."""
+    n, target = 40_000, 2_000
+    r = np.random.default_rng(5)
+    far = r.random(n) < 0.5
+    x = np.where(far, 2**31 - 5_000, 0) + r.integers(0, 4_000, n)
+    y, z = r.integers(0, 4_000, n), r.integers(0, 50, n)
+    x, y, z = (np.ascontiguousarray(v, np.int32) for v in (x, y, z))
+    picked, cell = _sample(x, y, z, target)
+    assert cell >= (int(x.max()) - int(x.min())) / (2**21 - 1) and len(picked) == target
+    assert len(np.unique(picked)) == len(picked)
+    assert 0.3 < far[picked].mean() < 0.7, "both patches keep their share"
+
+
 @pytest.mark.parametrize("order", ["scan", "random"])
 def test_routing_by_the_last_bucket_s_open_box_is_the_walk_s_routing(order):
     """Points on split planes included (a coarse grid puts thousands on them): they must still be
