@@ -95,8 +95,9 @@ def build_subtree(
     root_columns = {c: columns[c][first[0] : first[1]].copy() for c in names}
     written = None
     if nodes > 1 and out_path is not None:
-        # one Arrow array per column, a zero-copy slice of it per node (the writer stores only
-        # the slice's values): a fifth less time than wrapping each node's columns anew
+        # one Arrow array per column, a zero-copy slice of it per node (the writer stores the
+        # slice's values, padded with the next node's bytes, not zeros): a fifth less time than
+        # wrapping each node's columns anew
         whole = pa.RecordBatch.from_arrays([pa.array(columns[c]) for c in names], schema=schema)
         with open_sink(out_path) as sink, pa.ipc.new_file(sink, schema) as writer:
             for v in range(1, nodes):

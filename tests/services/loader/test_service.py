@@ -155,7 +155,9 @@ def test_a_scheme_reads_exactly_its_columns(autzen, scheme):
         del autzen.read_node
     (batch,) = seen
     assert tuple(batch.schema.names) == COORDINATE_COLUMNS + SCHEME_COLUMNS[scheme]
-    width = sum(np.dtype(batch.schema.field(c).type.to_pandas_dtype()).itemsize for c in batch.schema.names)
+    sizes = [count * np.dtype(batch.schema.field(c).type.to_pandas_dtype()).itemsize for c in batch.schema.names]
     touched = sum(b.size for col in batch.columns for b in col.buffers() if b is not None)
-    assert touched == count * width
+    # a node's buffers may carry their padding to the next 8 bytes (the build writes slices of a
+    # bucket's columns), never more
+    assert sum(sizes) <= touched <= sum(-(-n // 8) * 8 for n in sizes)
     assert {"intensity", "classification", "gps_time"} <= set(autzen.schema.names)  # there, and left unread
