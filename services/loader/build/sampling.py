@@ -33,8 +33,8 @@ def _grid_pick(x, y, z, cand, origin, cell, table, best, out, limit):
     candidate indices of a finished pass.
 
     ``table`` rows are a cell's packed key and its best distance's bits: a probe reads one
-    16-byte row, and the table for a 20,000-point target fits in L2 (three arrays of 3-wide keys
-    took twice the cache, and this is the build's largest kernel).
+    16-byte row, and the table for a 20,000-point target fits in L2 (this is the build's
+    largest kernel, and its probes are its cost).
     """
     size = table.shape[0]
     dist = table.view(np.float64)
@@ -172,6 +172,21 @@ def keep_one(picked, cand, owner, a, b):
 
 
 @njit(**_OPTS)
+def _gather(owner, lo, hi, a, b, out):
+    """The positions in ``lo:hi`` that ``a`` or ``b`` own, into ``out`` as far as it goes;
+    returns how many there are."""
+    m = 0
+    cap = out.shape[0]
+    for i in range(lo, hi):
+        o = owner[i]
+        if o == a or o == b:
+            if m < cap:
+                out[m] = i
+            m += 1
+    return m
+
+
+@njit(**_OPTS)
 def sample_bottom_up(x, y, z, start, stop, clo, chi, box, target):
     """Additive LoD: every inner node takes a uniform subset of its children's own points.
 
@@ -183,21 +198,23 @@ def sample_bottom_up(x, y, z, start, stop, clo, chi, box, target):
     nodes = start.shape[0]
     owner = np.empty(n, np.int32)
     cells = np.zeros(nodes, np.float64)
-    held = np.empty(n, np.int64)  # the node's candidates, gathered in one pass
+    leaf_max = 0
     for v in range(nodes):
         if clo[v] < 0:
+            leaf_max = max(leaf_max, stop[v] - start[v])
             for i in range(start[v], stop[v]):
                 owner[i] = v
+    # a node's candidates are its two children's own points: two leaves', or two samples' (of
+    # at most 1.4 x target each)
+    held = np.empty(min(n, 2 * max(leaf_max, 2 * target)), np.int64)
     for v in range(nodes - 1, -1, -1):
         if clo[v] < 0:
             continue
         a, b = clo[v], chi[v]
-        m = 0
-        for i in range(start[v], stop[v]):
-            o = owner[i]
-            if o == a or o == b:
-                held[m] = i
-                m += 1
+        m = _gather(owner, start[v], stop[v], a, b, held)
+        if m > held.shape[0]:  # never, by the bound above (the kernels write unchecked)
+            held = np.empty(m, np.int64)
+            _gather(owner, start[v], stop[v], a, b, held)
         if m < 2:
             continue
         cand = held[:m]
