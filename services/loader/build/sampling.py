@@ -57,8 +57,8 @@ def _grid_pick(x, y, z, cand, origin, cell, table, best, out, limit):
         key = ((ix & _AXIS_MASK) << (2 * AXIS_BITS)) | ((iy & _AXIS_MASK) << AXIS_BITS) | (iz & _AXIS_MASK)
         h = np.int64(((np.uint64(key) * _FIB) >> np.uint64(32)) * np.uint64(size) >> np.uint64(32))
         while True:
-            held = table[h, 0]
-            if held == -1:
+            occupant = table[h, 0]
+            if occupant == -1:
                 if k == limit:
                     return k + 1, t
                 table[h, 0] = key
@@ -67,7 +67,7 @@ def _grid_pick(x, y, z, cand, origin, cell, table, best, out, limit):
                 out[k] = h
                 k += 1
                 break
-            if held == key:
+            if occupant == key:
                 if d < dist[h, 1]:
                     best[h] = t
                     dist[h, 1] = d

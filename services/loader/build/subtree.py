@@ -102,7 +102,7 @@ def build_subtree(
         with open_sink(out_path) as sink, pa.ipc.new_file(sink, schema) as writer:
             for v in range(1, nodes):
                 writer.write_batch(whole.slice(int(first[v]), int(first[v + 1] - first[v])))
-                batch[v] = v - 1
+        batch[1:] = np.arange(nodes - 1, dtype=np.int32)  # node v is the file's batch v - 1
         written = out_path
     return SubtreeResult(
         parent=parent,
