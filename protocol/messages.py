@@ -118,6 +118,7 @@ class FrameStats:
     load_ms: list = field(default_factory=list)  # per node uploaded this frame: first requested -> on the GPU
     lod_answer_ms: float = -1.0  # pose publish -> lod sent the answering draw list; -1 when none new
     budget: int = -1  # points: the budget of the draw list drawn (lod's dynamic budget); -1 before the first
+    vsync_ms: float = 0.0  # the display's refresh period; 0 where frames are shown without one
 
 
 # ---- loading (lod -> loader -> render -> loader) ----------------------------------------------

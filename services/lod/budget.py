@@ -1,8 +1,19 @@
 """The dynamic point budget (paper, 3.1): hold the target frame rate by resizing the budget.
 
 Why this shape. The goal is the frame time of the target frame rate, held: the median frame
-time on the setpoint, ``headroom`` below the frame period. Two rules do it, one for each kind of
-error.
+time on the setpoint. Two rules do it, one for each kind of error.
+
+The setpoint keeps ``headroom`` to the frame's deadline, not to the target. A frame is shown at
+the first vsync after it ends (``vsync_ms``, the display's refresh period from render's frame
+stats), so the deadline of a frame of the target's length is that vsync: the target itself when
+it is a whole number of refresh periods (90, 45, 30 fps on a 90 Hz headset), later when it is
+not. The setpoint is the target, but never within ``headroom`` of the deadline: a target that
+lies on a vsync is held 3 % under it, so that where frame times scatter by 1-2 % (a GPU) almost
+no frame misses its vsync; one that lies between vsyncs has that margin already and is held
+itself. Holding every target 3 % under itself spent 3 of the 5 % the hold may be off by on a
+margin the display did not need (``pcvr bench lod --hold --targets``: the held medians sat -3 to
+-9 % under targets between vsyncs). Without a known refresh period (``vsync_ms`` 0) the target is
+the deadline.
 
 Noise is held by a quantile tracker. Every frame over the setpoint lowers the budget by
 ``track_step * late_share``, every frame under it raises the budget by ``track_step * (1 -
@@ -97,6 +108,7 @@ class BudgetController:
         track_step: float = 0.02,
         far: float = 0.10,
         max_restore_step: float = 0.15,
+        vsync_ms: float = 0.0,
     ):
         if target_fps <= 0:
             raise ValueError("target_fps must be positive")
@@ -122,6 +134,7 @@ class BudgetController:
         self.track_step = float(track_step)
         self.far = float(far)
         self.max_restore_step = float(max_restore_step)
+        self.vsync_ms = float(vsync_ms)  # the display's refresh period (0: unknown); see the module doc
         self._before_cut: float | None = None  # the budget the last cuts started from (restore)
         self._recent: deque[float] = deque(maxlen=self.confirm_late)
         self._window: deque[float] = deque(maxlen=max(1, int(window)))
@@ -150,8 +163,16 @@ class BudgetController:
         return 1000.0 / self.target_fps
 
     @property
+    def deadline_ms(self) -> float:
+        """The vsync at which a frame of the target's length is shown (module doc)."""
+        target, period = self.target_ms, self.vsync_ms
+        if not (math.isfinite(period) and period > 0.0):
+            return target
+        return math.ceil(target / period - 1e-3) * period  # 1e-3: 22.5 fps lies on 90 Hz's 4th vsync, not its 5th
+
+    @property
     def setpoint_ms(self) -> float:
-        return self.target_ms * (1.0 - self.headroom)
+        return min(self.target_ms, self.deadline_ms * (1.0 - self.headroom))
 
     @property
     def budget(self) -> int:

@@ -199,6 +199,7 @@ class Lod(Service):
         draw hundreds of times the points for the seconds the controller took to come down: the
         longest render stall a lod restart caused. Those frames are not fed to the controller: they
         were drawn from lists it did not choose, and before its first selection it knows no floor."""
+        self.budget.vsync_ms = float(msg.vsync_ms)
         if not self.stats["selections"] and self.budget.enabled and int(msg.budget) > 0:
             if self.budget.budget != int(msg.budget):
                 self.log.info("budget resumed at %d points, the budget of the draw list render draws", msg.budget)

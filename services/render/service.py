@@ -333,6 +333,7 @@ class Render(Service):
                     self.uploads.load_ms,
                     d.lod_answer_ms,
                     d.budget,
+                    self.hmd.period * 1e3,
                 ),
             )
             now = time.monotonic()

@@ -3,8 +3,9 @@
 Every backend has the same small surface, used only by the render loop:
 ``wait_poses() -> FramePose`` (blocks until the next vsync: this is the loop's only wait),
 ``eye_to_head(eye)``, ``projection(eye)``, ``tangents(eye)``, ``hidden_mesh(eye)``,
-``submit(pipeline)``, ``poll_input()``, ``size`` (per-eye pixels; a window's follows its resizes)
-and ``eye_count`` (2, or 1 for the desktop's mono view); the simulated and desktop ones also
+``submit(pipeline)``, ``poll_input()``, ``size`` (per-eye pixels; a window's follows its resizes),
+``period`` (the refresh period, s: lod keeps its frame-time margin to the vsync) and ``eye_count``
+(2, or 1 for the desktop's mono view); the simulated and desktop ones also
 take ``set_pose`` and ``play_path``. Backends:
 
 * ``simulated`` -- headless (EGL), the HTC Vive's optics and 90 Hz clock, scripted or replayed heads;

@@ -113,6 +113,37 @@ def test_a_different_target_frame_rate_is_held():
     assert abs(np.median(h.frame_ms[200:]) / c.target_ms - 1.0) < 0.05
 
 
+@pytest.mark.parametrize(
+    ("fps", "deadline_ms", "setpoint_ms"),
+    [
+        (90.0, 1000 / 90, 0.97 * 1000 / 90),  # on a vsync: 3 % before it
+        (22.5, 4000 / 90, 0.97 * 4000 / 90),  # the 4th vsync, however the division rounds
+        (30.0, 3000 / 90, 0.97 * 3000 / 90),
+        (38.0, 3000 / 90, 1000 / 38),  # between vsyncs, 21 % before the 3rd: the target itself
+        (29.8, 4000 / 90, 1000 / 29.8),  # just after the 3rd vsync: the 4th is its deadline
+        (30.2, 3000 / 90, 0.97 * 3000 / 90),  # 0.7 % before the 3rd: 3 % before it
+        (120.0, 1000 / 90, 1000 / 120),  # faster than the display: the first vsync
+    ],
+)
+def test_the_setpoint_keeps_its_headroom_to_the_vsync_that_shows_the_frame(fps, deadline_ms, setpoint_ms):
+    c = BudgetController(target_fps=fps, vsync_ms=1000 / 90)
+    assert c.deadline_ms == pytest.approx(deadline_ms) and c.setpoint_ms == pytest.approx(setpoint_ms)
+    assert c.state()["setpoint_ms"] == pytest.approx(setpoint_ms)
+    for unknown in (0.0, float("nan"), -5.0):  # no refresh period known: the target is the deadline
+        c.vsync_ms = unknown
+        assert c.deadline_ms == c.target_ms and c.setpoint_ms == pytest.approx(0.97 * 1000 / fps)
+
+
+def test_a_target_between_vsyncs_is_held_on_itself():
+    """The median sits on the target where the display leaves a margin to the next vsync, on the
+    setpoint 3 % under it where the target is a vsync."""
+    r = SimulatedRenderer(base_ms=17.0, ns_per_point=400.0, jitter=0.05, latency=1, seed=5)
+    for fps, expected in ((38.0, 1000 / 38), (30.0, 0.97 * 1000 / 30)):
+        c = BudgetController(target_fps=fps, initial_budget=20_000, vsync_ms=1000 / 90)
+        h = run_hold(c, r, frames=700, step_at=None)
+        assert abs(np.median(h.frame_ms[200:]) / expected - 1.0) < 0.01
+
+
 def test_saturated_replaces_the_drawn_fraction():
     """Coarse nodes: the selection draws 89 % of the budget (its hysteresis band less one node), yet
     the budget is what limits it; ``saturated`` says so, and an unsaturated frame never raises."""

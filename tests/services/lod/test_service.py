@@ -154,7 +154,7 @@ class Peers:
         self.send(self.control, self.config_msg)
         self.config_t = time.monotonic()
 
-    def step(self, p: M.Pose, wall_ms: float | None, timeout: float = 5.0):
+    def step(self, p: M.Pose, wall_ms: float | None, timeout: float = 5.0, vsync_ms: float = 0.0):
         """One frame as render does it: publish the pose, wait for its draw list, publish the frame's stats."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -185,6 +185,7 @@ class Peers:
                                     0,
                                     0,
                                     draw_list_frame=dl.frame,
+                                    vsync_ms=vsync_ms,
                                 ),
                             )
                             self.stats_sent += 1
@@ -305,6 +306,9 @@ def test_dynamic_budget_rises_with_headroom_cuts_when_late_and_is_in_the_status(
     while lod.step(lod.pose, 10.0) and lod.counters().get("target_fps") != 40.0:
         assert time.monotonic() < deadline, "target_fps was not applied"
     assert lod.counters()["dynamic_budget"] is True and lod.step(lod.pose, 10.0).budget >= 33_000
+    assert lod.counters()["setpoint_ms"] == pytest.approx(0.97 * 25.0)  # no vsync known: 3 % under the target
+    lod.step(lod.pose, 10.0, vsync_ms=1000 / 90)  # 25 ms lies 25 % before the 3rd vsync of 90 Hz
+    assert lod.counters()["setpoint_ms"] == pytest.approx(25.0)
 
 
 def test_resident_and_stale_nodes_are_drawn_and_stale_ones_requested_again(lod, dataset):

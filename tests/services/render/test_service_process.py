@@ -137,3 +137,14 @@ def test_malformed_messages_are_skipped_and_render_keeps_drawing(render):
     assert "Traceback" not in text, text[-3000:]
     for what in ("'draw_list'", "'cloud_model'", "'rig_move'", "'node_ready'"):
         assert what in text and "skipped" in text, (what, text[-3000:])
+
+
+def test_frame_stats_carry_the_refresh_period_lod_places_its_setpoint_by(render):
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        if render["frames"].poll(100):
+            env = recv(render["frames"])
+            if env is not None and env.type == "frame_stats":
+                assert codec.decode(env).vsync_ms == pytest.approx(1000 / 90)  # the simulated Vive
+                return
+    raise AssertionError("render published no frames")
