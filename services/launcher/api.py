@@ -256,6 +256,7 @@ BUDGET_KEYS = (
     "target_fps",
     "target_ms",
     "setpoint_ms",
+    "budget_trim",
     "frame_ms",
     "frame_ms_avg",
     "late_frames",

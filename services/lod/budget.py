@@ -46,6 +46,18 @@ halved budget took 15-70 frames to come back, and bursts every few seconds held 
 under the target (:mod:`services.lod.simulated` with ``contention_frames``; the live sweep on the
 two-core machine).
 
+The trim removes what is left. The rules above are not symmetric: cuts for a change of cost
+are made at once and undone over frames, and raises wait for loading (anti-windup, below), so
+where other processes slow runs of frames the median settles a few percent under the setpoint
+(-2 % in :mod:`services.lod.simulated` with a third of the frames slowed in runs of four; -5 to
+-9 % in the live sweep on the two-core machine). Every ``trim_every`` frames the median of the
+last ``trim_frames`` is compared with the setpoint, and ``trim_gain`` of the difference goes into
+``trim``, the fraction above the setpoint that the tracker and the far step aim at: integral
+action, bounded to [0, ``trim_max``] (it only ever makes up for a median held low), and updated
+only where the budget moves the frame time (not at the floor, while the budget limits what is
+drawn, and within ``far`` of the setpoint, so a budget still on its way does not wind it up).
+Where frames do not scatter (a GPU) the rules hold the median already and the trim stays 0.
+
 Anti-windup: when ``points_drawn`` is passed and the selection did not use the budget (the scene
 had less to offer), the budget is not raised, so turning towards a dense region does not start
 from a budget far above what the GPU can draw. A caller that knows more passes ``saturated``
@@ -109,6 +121,10 @@ class BudgetController:
         far: float = 0.10,
         max_restore_step: float = 0.15,
         vsync_ms: float = 0.0,
+        trim_frames: int = 60,
+        trim_every: int = 15,
+        trim_gain: float = 0.25,
+        trim_max: float = 0.10,
     ):
         if target_fps <= 0:
             raise ValueError("target_fps must be positive")
@@ -135,6 +151,11 @@ class BudgetController:
         self.far = float(far)
         self.max_restore_step = float(max_restore_step)
         self.vsync_ms = float(vsync_ms)  # the display's refresh period (0: unknown); see the module doc
+        self.trim_every = max(1, int(trim_every))
+        self.trim_gain = float(trim_gain)
+        self.trim_max = float(trim_max)
+        self.trim = 0.0  # the tracker aims this fraction above the setpoint (module doc: the trim)
+        self._held: deque[float] = deque(maxlen=max(1, int(trim_frames)))
         self._before_cut: float | None = None  # the budget the last cuts started from (restore)
         self._recent: deque[float] = deque(maxlen=self.confirm_late)
         self._window: deque[float] = deque(maxlen=max(1, int(window)))
@@ -237,6 +258,9 @@ class BudgetController:
         self._saturated = bool(saturated)
         if not self.enabled:
             return self.budget
+        self._held.append(frame_ms)
+        if self.frames % self.trim_every == 0:
+            self._retrim()
         if self._cooldown > 0:
             self._cooldown -= 1
             if self._cooldown == 0:
@@ -253,10 +277,11 @@ class BudgetController:
             self.cuts += 1
             self._restart()
             return self.budget
-        over = frame_ms > self.setpoint_ms
+        aim = self.setpoint_ms * (1.0 + self.trim)
+        over = frame_ms > aim
         step = -self.track_step * self.late_share if over else self.track_step * (1.0 - self.late_share)
         w = sorted(self._window)
-        err = (self.setpoint_ms - w[len(w) // 2]) / self.setpoint_ms
+        err = (aim - w[len(w) // 2]) / aim
         if len(w) >= min(5, self._window.maxlen) and abs(err) > self.far and (err < 0) == over:
             step += self.gain * (err - math.copysign(self.far, err))
         restoring = self._before_cut is not None and self._budget < self._before_cut
@@ -270,6 +295,15 @@ class BudgetController:
             self._before_cut = None
         self._budget = self._clamp(budget)
         return self.budget
+
+    def _retrim(self) -> None:
+        """Integral action on the held median (module doc: the trim), where the budget moves it:
+        not at the floor, and only while the budget limits what is drawn."""
+        if len(self._held) < self._held.maxlen or not self._saturated or self._budget <= self.lowest:
+            return
+        err = (self.setpoint_ms - sorted(self._held)[len(self._held) // 2]) / self.setpoint_ms
+        if abs(err) <= self.far:  # farther off, the budget is still on its way (the far step's work)
+            self.trim = min(max(self.trim + self.trim_gain * err, 0.0), self.trim_max)
 
     def _restart(self) -> None:
         self._ema = None
@@ -306,6 +340,7 @@ class BudgetController:
             "target_fps": self.target_fps,
             "target_ms": self.target_ms,
             "setpoint_ms": self.setpoint_ms,
+            "trim": self.trim,
             "frame_ms": self.last_frame_ms,
             "frame_ms_avg": self._ema,
             "frames": self.frames,

@@ -220,6 +220,7 @@ class Lod(Service):
             "target_fps": st["target_fps"],
             "target_ms": st["target_ms"],
             "setpoint_ms": st["setpoint_ms"],
+            "budget_trim": st["trim"],
             "frame_ms": st["frame_ms"],
             "frame_ms_avg": st["frame_ms_avg"],
             "budget_frames": st["frames"],

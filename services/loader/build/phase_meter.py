@@ -55,10 +55,14 @@ def _io_stall_us() -> int:
         return 0
 
 
-def _anon_bytes(page: int) -> int:
-    with open("/proc/self/statm") as fh:
-        f = fh.read().split()
-    return (int(f[1]) - int(f[2])) * page
+def _anon_bytes() -> int | None:
+    """None where /proc/self/statm cannot be read (not Linux)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            f = fh.read().split()
+        return (int(f[1]) - int(f[2])) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 class PhaseMeter:
@@ -73,11 +77,9 @@ class PhaseMeter:
         self._thread = threading.Thread(target=self._sample, name="pcvr-build-memory", daemon=True)
 
     def _sample(self) -> None:
-        page = os.sysconf("SC_PAGE_SIZE")
         while not self._stop.is_set():
-            try:
-                anon = _anon_bytes(page)
-            except (OSError, IndexError, ValueError):
+            anon = _anon_bytes()
+            if anon is None:
                 return
             self.peak = max(self.peak, anon)
             self._phase_peak = max(self._phase_peak, anon)
@@ -95,10 +97,7 @@ class PhaseMeter:
     def phase(self, name: str) -> Iterator[None]:
         io0, stall0 = _proc_io(), _io_stall_us()
         t0, c0 = time.perf_counter(), time.process_time()
-        try:
-            self._phase_peak = _anon_bytes(os.sysconf("SC_PAGE_SIZE"))
-        except (OSError, IndexError, ValueError):
-            self._phase_peak = 0
+        self._phase_peak = _anon_bytes() or 0
         yield
         io1 = _proc_io()
         self.costs[name] = PhaseCost(

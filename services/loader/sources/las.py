@@ -173,11 +173,10 @@ class LasSource(PointSource):
         out, bytes_read = {}, {}
         for a in self.attributes:
             if a.name in self._bits:
-                byte, mask = self._bits[a.name]
+                byte, mask, shift = self._bits[a.name]
                 if byte not in bytes_read:
                     bytes_read[byte] = np.ascontiguousarray(raw[byte])
-                shift = (mask & -mask).bit_length() - 1
-                out[a.name] = ((bytes_read[byte] & np.uint8(mask)) >> np.uint8(shift)).astype(a.dtype, copy=False)
+                out[a.name] = ((bytes_read[byte] & mask) >> shift).astype(a.dtype, copy=False)
             else:
                 out[a.name] = np.ascontiguousarray(raw[a.name], dtype=a.dtype)
         return out
@@ -193,9 +192,14 @@ class LasSource(PointSource):
         self._reader.close()
 
 
-def bit_fields(point_format) -> dict[str, tuple[str, int]]:
-    """Each bit field of the point format: the record byte holding it and its mask in that byte."""
-    return {sub.name: (byte, sub.mask) for byte, subs in COMPOSED_FIELDS[point_format.id].items() for sub in subs}
+def bit_fields(point_format) -> dict[str, tuple[str, np.uint8, np.uint8]]:
+    """Each bit field of the point format: the record byte holding it, its mask in that byte and
+    the shift that brings it down to bit 0."""
+    return {
+        sub.name: (byte, np.uint8(sub.mask), np.uint8((sub.mask & -sub.mask).bit_length() - 1))
+        for byte, subs in COMPOSED_FIELDS[point_format.id].items()
+        for sub in subs
+    }
 
 
 def _require_grid(path: str, h) -> None:

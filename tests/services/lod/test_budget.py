@@ -254,3 +254,35 @@ def test_the_median_holds_when_other_processes_slow_runs_of_frames(contention):
     )
     h = run_hold(c, r, frames=800, step_at=None)
     assert abs(np.median(h.frame_ms[200:]) / c.target_ms - 1.0) < 0.05
+
+
+def _held_error(seeds, **kw) -> tuple[float, float]:
+    """Mean over seeds of the median frame time's error against the setpoint, and the mean trim:
+    a third of the frames slowed 1.3-2x in runs of four, 15 % jitter (the live sweep's plant)."""
+    errs, trims = [], []
+    for seed in seeds:
+        c = BudgetController(target_fps=1000 / 90, initial_budget=200_000, vsync_ms=1000 / 90, **kw)
+        r = SimulatedRenderer(
+            base_ms=31.0, ns_per_point=210.0, jitter=0.15, latency=2, contention=0.3, contention_frames=4, seed=seed
+        )
+        h = run_hold(c, r, frames=900, step_at=None)
+        errs.append(np.median(h.frame_ms[200:]) / c.setpoint_ms - 1.0)
+        trims.append(c.trim)
+    return float(np.mean(errs)), float(np.mean(trims))
+
+
+def test_the_trim_makes_up_for_a_median_held_low_by_runs_of_slowed_frames():
+    untrimmed, _ = _held_error(range(4), trim_max=0.0)
+    trimmed, trim = _held_error(range(4))
+    assert untrimmed < -0.015  # the asymmetric rules alone: the median 2-3 % under the setpoint
+    assert -0.01 < trimmed < 0.015 and 0.0 < trim <= 0.1
+
+
+def test_the_trim_stays_zero_where_nothing_biases_the_median_or_the_budget_cannot_move_it():
+    steady = BudgetController(target_fps=90.0, initial_budget=500_000)
+    run_hold(steady, SimulatedRenderer(base_ms=2.0, ns_per_point=3.0, jitter=0.01, latency=1, seed=2), frames=900)
+    assert steady.trim < 0.005
+    everything_drawn = BudgetController(target_fps=90.0, initial_budget=50_000)
+    for _ in range(300):  # early with the whole view drawn: no budget moves the frame time
+        everything_drawn.update(0.93 * everything_drawn.setpoint_ms, saturated=False)
+    assert everything_drawn.trim == 0.0 and everything_drawn.limit()[0] == "scene"
