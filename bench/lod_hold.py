@@ -517,6 +517,9 @@ def targets_figures(rows: list[dict]) -> dict:
         ms = [r[f"{ref}_{s}"] for r in rows for s in ("before", "after")]
         out[f"{ref}_ms"] = (min(ms, default=float("nan")), max(ms, default=float("nan")))
     out["below_floor"] = sum(r["target_ms"] < r["floor_before"] for r in rows)
+    out["above_full"] = sum(r["target_ms"] > r["full_after"] for r in rows)
+    inside = [abs(r["error"]) for r in rows if r["floor_before"] <= r["target_ms"] <= r["full_after"]]
+    out["inside"] = {"targets": len(inside), "within_5pct": sum(e <= 0.05 for e in inside)}
     return out
 
 
@@ -739,6 +742,11 @@ def main_targets(args: argparse.Namespace) -> int:
         f"{head['full_ms'][0]:.1f}-{head['full_ms'][1]:.1f} ms, full/empty {head['full_over_empty'][0]:.1f}-"
         f"{head['full_over_empty'][1]:.1f}x; scale {args.scale}, path {args.path}; load average "
         f"{min(loads, default=0):.1f}-{max(loads, default=0):.1f}, {os.cpu_count()} cpus"
+    )
+    print(
+        f"inside the range when held (over the floor's frame before, under the full frame after; "
+        f"{head['above_full']} of {head['targets']} over the full frame after it): {head['inside']['within_5pct']} of "
+        f"{head['inside']['targets']} targets held within 5 %"
     )
     print(f"results (per-frame traces of each target under rows[].trace): {out}" + (f"; plot: {plot}" if plot else ""))
     return 0

@@ -52,6 +52,9 @@ def test_the_headline_counts_targets_within_five_percent_and_the_range_of_the_re
     assert head["empty_ms"] == (20.0, 25.0) and head["full_ms"] == (100.0, 120.0)
     assert head["full_over_empty"] == pytest.approx((4.0, 6.0))
     assert head["below_floor"] == 1  # the 30 ms target lies under the floor's 35 ms frame
+    assert head["above_full"] == 0 and head["inside"] == {"targets": 1, "within_5pct": 0}
+    above = target_row(0.9, refs(20.0, 120.0), refs(20.0, 100.0), held(95.0))  # 110 ms: the full frame took 100 after
+    assert targets_figures([*rows, above])["above_full"] == 1
 
 
 def test_a_setting_that_is_not_key_value_is_one_sentence_and_status_2(capsys):
