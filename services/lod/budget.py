@@ -53,7 +53,10 @@ where other processes slow runs of frames the median settles a few percent under
 -9 % in the live sweep on the two-core machine). Every ``trim_every`` frames the median of the
 last ``trim_frames`` is compared with the setpoint, and ``trim_gain`` of the difference goes into
 ``trim``, the fraction above the setpoint that the tracker and the far step aim at: integral
-action, bounded to [0, ``trim_max``] (it only ever makes up for a median held low), and updated
+action, bounded to [0, ``trim_max``] (it only ever makes up for a median held low) and never
+aiming within ``headroom`` of the deadline (a target on a vsync keeps its margin, so the trim
+is 0 there and frames stay on time rather than on the target; without a known refresh period the
+target is the deadline, so the same), and updated
 only where the budget moves the frame time (not at the floor, while the budget limits what is
 drawn, and within ``far`` of the setpoint, so a budget still on its way does not wind it up).
 Where frames do not scatter (a GPU) the rules hold the median already and the trim stays 0.
@@ -303,7 +306,8 @@ class BudgetController:
             return
         err = (self.setpoint_ms - sorted(self._held)[len(self._held) // 2]) / self.setpoint_ms
         if abs(err) <= self.far:  # farther off, the budget is still on its way (the far step's work)
-            self.trim = min(max(self.trim + self.trim_gain * err, 0.0), self.trim_max)
+            ceiling = min(self.trim_max, self.deadline_ms * (1.0 - self.headroom) / self.setpoint_ms - 1.0)
+            self.trim = min(max(self.trim + self.trim_gain * err, 0.0), max(ceiling, 0.0))
 
     def _restart(self) -> None:
         self._ema = None

@@ -278,11 +278,27 @@ def test_the_trim_makes_up_for_a_median_held_low_by_runs_of_slowed_frames():
     assert -0.01 < trimmed < 0.015 and 0.0 < trim <= 0.1
 
 
+def test_the_trim_never_aims_within_the_headroom_of_the_vsync():
+    """A target on a vsync (11.1 ms of 90 Hz) keeps its margin: frames on time come first there."""
+    c = BudgetController(target_fps=90.0, initial_budget=50_000, vsync_ms=1000 / 90)
+    r = SimulatedRenderer(base_ms=2.0, ns_per_point=50.0, jitter=0.15, latency=2, contention=0.3, contention_frames=4)
+    run_hold(c, r, frames=900, step_at=None)
+    assert c.trim == 0.0
+    near = BudgetController(target_fps=1000 / 31.0, initial_budget=50_000, vsync_ms=1000 / 90)  # 31 of 33.3 ms
+    run_hold(
+        near,
+        SimulatedRenderer(base_ms=2.0, ns_per_point=50.0, jitter=0.15, latency=2, contention=0.3, contention_frames=4),
+        frames=900,
+        step_at=None,
+    )
+    assert 0.0 < near.trim <= (1000 / 30 * 0.97) / 31.0 - 1.0 + 1e-12
+
+
 def test_the_trim_stays_zero_where_nothing_biases_the_median_or_the_budget_cannot_move_it():
-    steady = BudgetController(target_fps=90.0, initial_budget=500_000)
+    steady = BudgetController(target_fps=80.0, initial_budget=500_000, vsync_ms=1000 / 90)  # 12.5 of 22.2 ms
     run_hold(steady, SimulatedRenderer(base_ms=2.0, ns_per_point=3.0, jitter=0.01, latency=1, seed=2), frames=900)
     assert steady.trim < 0.005
-    everything_drawn = BudgetController(target_fps=90.0, initial_budget=50_000)
+    everything_drawn = BudgetController(target_fps=80.0, initial_budget=50_000, vsync_ms=1000 / 90)
     for _ in range(300):  # early with the whole view drawn: no budget moves the frame time
         everything_drawn.update(0.93 * everything_drawn.setpoint_ms, saturated=False)
     assert everything_drawn.trim == 0.0 and everything_drawn.limit()[0] == "scene"
