@@ -52,14 +52,14 @@ where other processes slow runs of frames the median settles a few percent under
 (-2 % in :mod:`services.lod.simulated` with a third of the frames slowed in runs of four; -5 to
 -9 % in the live sweep on the two-core machine). Every ``trim_every`` frames the median of the
 last ``trim_frames`` is compared with the setpoint, and ``trim_gain`` of the difference goes into
-``trim``, the fraction above the setpoint that the tracker and the far step aim at: integral
-action, bounded to [0, ``trim_max``] (it only ever makes up for a median held low) and never
-aiming within ``headroom`` of the deadline (a target on a vsync keeps its margin, so the trim
-is 0 there and frames stay on time rather than on the target; without a known refresh period the
-target is the deadline, so the same), and updated
-only where the budget moves the frame time (not at the floor, while the budget limits what is
-drawn, and within ``far`` of the setpoint, so a budget still on its way does not wind it up).
-Where frames do not scatter (a GPU) the rules hold the median already and the trim stays 0.
+``trim``, the fraction above the setpoint that the tracker and the far step aim at. It is
+integral action, bounded to [0, ``trim_max``] (it only ever makes up for a median held low), and
+it never aims within ``headroom`` of the deadline: a target on a vsync keeps its margin, so the
+trim is 0 there and frames stay on time rather than on the target (without a known refresh
+period the target is the deadline, so the same). It is updated only where the budget moves the
+frame time: not at the floor, while the budget limits what is drawn, and within ``far`` of the
+setpoint (a budget still on its way does not wind it up). Where frames do not scatter (a GPU)
+the rules hold the median already and the trim stays 0.
 
 Anti-windup: when ``points_drawn`` is passed and the selection did not use the budget (the scene
 had less to offer), the budget is not raised, so turning towards a dense region does not start
