@@ -38,6 +38,7 @@ from services.render.point_renderer import EyeView, HudRenderer, NodeDraws, Poin
 from services.render.residency import Residency
 from services.render.scene_overlay import SceneOverlay
 from services.render.viewer import Viewer, eye_views
+from services.runtime.gc_pauses import GcPauses
 from services.runtime.service import Service, service_main
 from services.runtime.transport import receive
 
@@ -118,6 +119,7 @@ class Render(Service):
         self.clouds = CloudModels(self.info.scene.get("models", []), self.renderer, self.residency, self.log)
         self.overlay = SceneOverlay(self.renderer, self.log)
         self.uploads = NodeUploader(self.pool, self.renderer, self.residency, self.clouds, capacity, self.log)
+        self.gc = GcPauses()  # frozen when the loop starts: services.runtime.gc_pauses
         self.answer_requests(
             {A.ScreenshotRequest: self.on_screenshot, A.PoseSet: self.on_pose_set, A.PathPlay: self.on_path_play}
         )
@@ -239,6 +241,7 @@ class Render(Service):
     # ---- the loop -----------------------------------------------------------------------------
     def run(self) -> None:
         last_fps_t, last_fps_frame = time.monotonic(), 0
+        self.log.info("froze %d objects out of the garbage collector's reach", self.gc.freeze())
         while not self.stopping:
             fp = self.hmd.wait_poses()
             c0, t0 = time.thread_time(), time.perf_counter()
@@ -354,6 +357,7 @@ class Render(Service):
                     "overlay_labels": self.overlay.labels,
                     **self.clouds.note,
                     **self._point_path_report(),
+                    **self.gc.counters(),
                 },
             )
 

@@ -222,6 +222,18 @@ def _render_ready(c, old_pid):
     return s if s["ready"] and s["pid"] not in (0, old_pid) else None
 
 
+def test_render_froze_its_start_up_objects_out_of_the_collectors_reach(run):
+    counters = until(
+        lambda: (lambda s: s["counters"] if s["ready"] and s["counters"].get("frame", 0) > 10 else None)(
+            run["client"].status().services["render"]
+        ),
+        30,
+        "render a few frames in",
+    )
+    assert counters["gc_frozen_objects"] > 10_000  # numpy, pyarrow, zmq, moderngl and the pipeline
+    assert counters["gc_collections"] >= 0 and counters["gc_longest_ms"] >= 0.0
+
+
 def test_command_right_after_a_render_kill_is_held_until_the_new_render_listens(run):
     c, info = run["client"], run["info"]
     st = until(
