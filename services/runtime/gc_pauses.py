@@ -7,7 +7,10 @@ machine: one such pause every minute or two, in the middle of whatever frame all
 that tipped the threshold, is a stall of 2-3 frames at llvmpipe's 23 ms and 5-7 frames at 90 Hz,
 the longest gap render had with no fault anywhere. Those objects live as long as the process, so
 :func:`gc.freeze` moves them out of the collector's reach once, after one collection; what the
-loop allocates afterwards is collected as before, and a full collection then took 1 ms.
+loop allocates afterwards is collected as before, and a full collection then took 1 ms. The
+price: a frozen object that later ends up in a reference cycle of garbage is never freed (plain
+reference counting still frees everything else), which bounds what can leak to what start-up
+built once, e.g. the first pipeline if a config change replaces it.
 
 The pauses are measured through :data:`gc.callbacks` (one call at each collection's start and
 end) and go into the service's heartbeat counters, so ``pcvr api status`` says whether the
