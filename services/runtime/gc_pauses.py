@@ -62,7 +62,7 @@ class GcPauses:
             "gc_collections": self.collections,
             "gc_full_collections": self.full_collections,
             "gc_longest_ms": round(self.longest_ms, 2),
-            "gc_total_ms": round(self.total_ms, 1),
+            "gc_total_ms": round(self.total_ms, 2),
         }
 
     def close(self) -> None:

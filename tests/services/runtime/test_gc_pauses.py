@@ -22,7 +22,7 @@ def test_freeze_moves_what_exists_out_of_the_collectors_reach_and_the_loops_paus
         gc.collect()
         c = pauses.counters()
         assert c["gc_collections"] >= 1 and c["gc_full_collections"] >= 1
-        assert 0.0 <= c["gc_longest_ms"] <= c["gc_total_ms"] + 0.01 and c["gc_frozen_objects"] == frozen
+        assert 0.0 <= pauses.longest_ms <= pauses.total_ms and c["gc_frozen_objects"] == frozen
     finally:
         pauses.close()
         gc.unfreeze()
