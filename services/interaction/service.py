@@ -271,9 +271,11 @@ class Interaction(Service):
                 self.republish()
             self.counts["measurements"] = len(self.scene.measurements)
             self.beat(
-                f"listening: {self.counts['events']} events, {self.counts['actions']} actions, "
-                f"{self.counts['picks']} picks",
-                dict(self.counts),
+                lambda: (
+                    f"listening: {self.counts['events']} events, {self.counts['actions']} actions, "
+                    f"{self.counts['picks']} picks",
+                    dict(self.counts),
+                )
             )
             poller.poll(50)
 

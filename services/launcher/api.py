@@ -257,6 +257,7 @@ BUDGET_KEYS = (
     "target_ms",
     "setpoint_ms",
     "budget_trim",
+    "budget_late_share",
     "frame_ms",
     "frame_ms_avg",
     "late_frames",

@@ -373,7 +373,7 @@ class Loader(Service):
             if line.split(";")[0] != last_state:
                 last_state = line.split(";")[0]
                 self.log.info("%s", line)
-            self.beat(line, self.counters())
+            self.beat(lambda line=line: (line, self.counters()))
             if not worked:  # fetches running: look again soon for what they brought
                 poller.poll(10 if self.fetcher is not None and self.fetcher.running else 50)
 

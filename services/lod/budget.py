@@ -16,16 +16,26 @@ margin the display did not need (``pcvr bench lod --hold --targets``: the held m
 the deadline.
 
 Noise is held by a quantile tracker. Every frame over the setpoint lowers the budget by
-``track_step * late_share``, every frame under it raises the budget by ``track_step * (1 -
-late_share)``; the budget stops moving when a ``late_share`` of the frames are over, i.e. when
-that quantile of the frame time sits on the setpoint (the median for the default one half). It
+``track_step * (1 - share)``, every frame under it raises the budget by ``track_step * share``;
+the budget stops moving when a ``share`` of the frames are over, i.e. when the ``1 - share``
+quantile of the frame time sits on the setpoint. It
 reads only whether a frame was over, never by how much, so the frames that other processes slow
 by 1.3-2x on a shared machine count as one late frame each and cannot drag the budget down. The
 rule that cuts for late frames by their lateness holds the median 10-25 % below the target
 whenever a tenth to a third of the frames are slowed (``pcvr bench lod --hold --targets``, and
 the same in :mod:`services.lod.simulated` with ``contention``). Far from the
-setpoint (``far``: the median of the last ``window`` frames more than 10 % off, on the side this
-frame is on) a proportional step on top brings it there in tens of frames instead of hundreds.
+setpoint (``far``: the same quantile of the last ``window`` frames more than 10 % off, on the side
+this frame is on) a proportional step on top brings it there in tens of frames instead of hundreds.
+
+Which quantile (``share``) depends on the target. Between vsyncs it is the median (``late_share``
+one half): the frame rate over time is what such a target asks for, and a frame a little late is
+shown at the same vsync as one a little early. On a vsync (the target a whole number of refresh
+periods: 90, 45, 30, 22.5 fps on a 90 Hz headset, every target a headset user sets) a frame late
+by any amount is shown a whole refresh period late, so the tracker holds ``on_time_share`` (a
+tenth) of the frames over the setpoint, nine in ten on time. Where frames scatter by 1-2 % (a GPU)
+the two quantiles are 2 % apart; on the two-core machine (90th / 50th percentile 1.3) holding the
+median on a vsync target showed 24-40 % of frames at the target rate (``pcvr bench lod --hold``),
+so there the median sits that far under the target, and frames are on time.
 
 A change of cost is cut at once. A frame never slows by chance for ``confirm_late`` frames in a
 row by more than ``step_late``: when the least of the last ``confirm_late`` frames is that late,
@@ -120,6 +130,7 @@ class BudgetController:
         confirm_late: int = 4,
         window: int = 9,
         late_share: float = 0.5,
+        on_time_share: float = 0.1,
         track_step: float = 0.02,
         far: float = 0.10,
         max_restore_step: float = 0.15,
@@ -149,7 +160,10 @@ class BudgetController:
         self.confirm_late = max(1, int(confirm_late))
         if not 0.0 < late_share < 1.0:
             raise ValueError("late_share must lie between 0 and 1")
+        if not 0.0 < on_time_share < 1.0:
+            raise ValueError("on_time_share must lie between 0 and 1")
         self.late_share = float(late_share)
+        self.on_time_share = float(on_time_share)
         self.track_step = float(track_step)
         self.far = float(far)
         self.max_restore_step = float(max_restore_step)
@@ -193,6 +207,20 @@ class BudgetController:
         if not (math.isfinite(period) and period > 0.0):
             return target
         return math.ceil(target / period - 1e-3) * period  # 1e-3: 22.5 fps lies on 90 Hz's 4th vsync, not its 5th
+
+    @property
+    def on_vsync(self) -> bool:
+        """Whether the target is a whole number of refresh periods (module doc: which quantile)."""
+        period = self.vsync_ms
+        if not (math.isfinite(period) and period > 0.0):
+            return False
+        periods = self.target_ms / period
+        return round(periods) >= 1 and abs(periods - round(periods)) < 1e-3
+
+    @property
+    def share(self) -> float:
+        """The share of frames the tracker holds over the setpoint (module doc: which quantile)."""
+        return self.on_time_share if self.on_vsync else self.late_share
 
     @property
     def setpoint_ms(self) -> float:
@@ -282,9 +310,10 @@ class BudgetController:
             return self.budget
         aim = self.setpoint_ms * (1.0 + self.trim)
         over = frame_ms > aim
-        step = -self.track_step * self.late_share if over else self.track_step * (1.0 - self.late_share)
+        share = self.share
+        step = -self.track_step * (1.0 - share) if over else self.track_step * share
         w = sorted(self._window)
-        err = (aim - w[len(w) // 2]) / aim
+        err = (aim - w[min(len(w) - 1, int(len(w) * (1.0 - share)))]) / aim
         if len(w) >= min(5, self._window.maxlen) and abs(err) > self.far and (err < 0) == over:
             step += self.gain * (err - math.copysign(self.far, err))
         restoring = self._before_cut is not None and self._budget < self._before_cut
@@ -345,6 +374,7 @@ class BudgetController:
             "target_ms": self.target_ms,
             "setpoint_ms": self.setpoint_ms,
             "trim": self.trim,
+            "share": self.share,
             "frame_ms": self.last_frame_ms,
             "frame_ms_avg": self._ema,
             "frames": self.frames,

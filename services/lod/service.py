@@ -221,6 +221,7 @@ class Lod(Service):
             "target_ms": st["target_ms"],
             "setpoint_ms": st["setpoint_ms"],
             "budget_trim": st["trim"],
+            "budget_late_share": st["share"],
             "frame_ms": st["frame_ms"],
             "frame_ms_avg": st["frame_ms_avg"],
             "budget_frames": st["frames"],
@@ -374,7 +375,7 @@ class Lod(Service):
             if line.split(":")[0] != last_state:
                 last_state = line.split(":")[0]
                 self.log.info("%s", line)
-            self.beat(line, self.counters())
+            self.beat(lambda line=line: (line, self.counters()))
             if newest is None:
                 poller.poll(20)
 

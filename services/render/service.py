@@ -344,22 +344,26 @@ class Render(Service):
             if now - last_fps_t >= 1.0:
                 self.fps = (self.frame - last_fps_frame) / (now - last_fps_t)
                 last_fps_t, last_fps_frame = now, self.frame
-            self.beat(
-                f"rendering at {self.fps:.0f} fps: {len(keys)} nodes, {timings.get('points', 0)} points, "
-                f"{len(res)} resident, {len(self.uploads.pending)} pending",
-                {
-                    "frame": self.frame,
-                    "fps": self.fps,
-                    "gl_renderer": self.ctx.info.get("GL_RENDERER", ""),
-                    "transforms": self.clouds.transforms,
-                    "refused": self.uploads.refused,
-                    "overlay_points": self.overlay.points,
-                    "overlay_labels": self.overlay.labels,
-                    **self.clouds.note,
-                    **self._point_path_report(),
-                    **self.gc.counters(),
-                },
-            )
+            self.beat(lambda nodes=len(keys): self._report(nodes))
+
+    def _report(self, nodes: int) -> tuple[str, dict]:
+        """The heartbeat's state line and counters (``pcvr api status``)."""
+        line = (
+            f"rendering at {self.fps:.0f} fps: {nodes} nodes, {self._points_drawn} points, "
+            f"{len(self.residency)} resident, {len(self.uploads.pending)} pending"
+        )
+        return line, {
+            "frame": self.frame,
+            "fps": self.fps,
+            "gl_renderer": self.ctx.info.get("GL_RENDERER", ""),
+            "transforms": self.clouds.transforms,
+            "refused": self.uploads.refused,
+            "overlay_points": self.overlay.points,
+            "overlay_labels": self.overlay.labels,
+            **self.clouds.note,
+            **self._point_path_report(),
+            **self.gc.counters(),
+        }
 
     def _point_path_report(self) -> dict:
         """The point path the pipeline draws with and why (``point_path auto``: the figures it
@@ -369,12 +373,15 @@ class Render(Service):
 
     def _log_point_path(self) -> None:
         """Log once per decision what ``point_path auto`` chose, with the figures."""
-        rep = self._point_path_report()
-        if rep.get("point_path", "measuring") == "measuring" or rep == getattr(self, "_logged_path", None):
+        choice = getattr(self.renderer, "path_choice", None)
+        if choice is None or choice.chosen is None:
             return
-        self._logged_path = rep
+        decision = (choice.chosen, choice.reason)
+        if decision == getattr(self, "_logged_path", None):
+            return
+        self._logged_path = decision
         if self.config.get("point_path") == "auto":
-            self.log.info("point path auto: %s (%s)", rep["point_path"], rep["point_path_reason"])
+            self.log.info("point path auto: %s (%s)", *decision)
 
     def close(self) -> None:
         try:

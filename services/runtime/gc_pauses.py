@@ -27,6 +27,7 @@ class GcPauses:
     """``freeze()`` once the service is set up; ``counters()`` for its heartbeat."""
 
     def __init__(self) -> None:
+        self.frozen = 0  # objects frozen at start (gc.get_freeze_count walks them: counted once)
         self.collections = 0
         self.full_collections = 0
         self.longest_ms = 0.0
@@ -41,7 +42,8 @@ class GcPauses:
         gc.freeze()
         self.collections = self.full_collections = 0
         self.longest_ms = self.total_ms = 0.0
-        return gc.get_freeze_count()
+        self.frozen = gc.get_freeze_count()
+        return self.frozen
 
     def _on_collect(self, phase: str, info: dict) -> None:
         if phase == "start":
@@ -58,7 +60,7 @@ class GcPauses:
 
     def counters(self) -> dict:
         return {
-            "gc_frozen_objects": gc.get_freeze_count(),
+            "gc_frozen_objects": self.frozen,
             "gc_collections": self.collections,
             "gc_full_collections": self.full_collections,
             "gc_longest_ms": round(self.longest_ms, 2),

@@ -108,14 +108,18 @@ class Service:
     def send(self, sock: zmq.Socket, msg, id: str = "") -> bool:
         return send(sock, msg, sender=self.name, id=id)
 
-    def beat(self, state: str = "", counters: dict | None = None, force: bool = False) -> None:
+    def beat(self, report: Callable[[], tuple[str, dict]], force: bool = False) -> None:
+        """Send ``report()`` (the state line and the counters) if a heartbeat is due. A callable,
+        called only then: the loops call this every iteration, and render's counters alone took
+        3-4 ms to build on the two-core machine, a sixth of its frame when built every frame."""
         now = time.monotonic()
         if force or now - self._last_beat >= HEARTBEAT_S:
             self._last_beat = now
             if os.getppid() != self._ppid:
                 self.log.warning("launcher is gone: stopping")
                 self.stopping = True
-            self.send(self.to_launcher, M.Heartbeat(self.name, os.getpid(), state, counters or {}))
+            state, counters = report()
+            self.send(self.to_launcher, M.Heartbeat(self.name, os.getpid(), state, counters))
 
     def answer_requests(self, handlers: dict[type, Callable]) -> None:
         """Answer these API request types (of :mod:`protocol.api`), which the launcher forwards on

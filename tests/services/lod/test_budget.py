@@ -135,13 +135,52 @@ def test_the_setpoint_keeps_its_headroom_to_the_vsync_that_shows_the_frame(fps, 
 
 
 def test_a_target_between_vsyncs_is_held_on_itself():
-    """The median sits on the target where the display leaves a margin to the next vsync, on the
-    setpoint 3 % under it where the target is a vsync."""
+    """The median sits on the target where the display leaves a margin to the next vsync; where
+    the target is a vsync, nine in ten frames are under the setpoint 3 % before it."""
     r = SimulatedRenderer(base_ms=17.0, ns_per_point=400.0, jitter=0.05, latency=1, seed=5)
-    for fps, expected in ((38.0, 1000 / 38), (30.0, 0.97 * 1000 / 30)):
-        c = BudgetController(target_fps=fps, initial_budget=20_000, vsync_ms=1000 / 90)
-        h = run_hold(c, r, frames=700, step_at=None)
-        assert abs(np.median(h.frame_ms[200:]) / expected - 1.0) < 0.01
+    c = BudgetController(target_fps=38.0, initial_budget=20_000, vsync_ms=1000 / 90)
+    h = run_hold(c, r, frames=700, step_at=None)
+    assert abs(np.median(h.frame_ms[200:]) / (1000 / 38) - 1.0) < 0.01
+    c = BudgetController(target_fps=30.0, initial_budget=20_000, vsync_ms=1000 / 90)
+    h = run_hold(c, r, frames=700, step_at=None)
+    assert 0.05 < np.mean(h.frame_ms[200:] > 0.97 * 1000 / 30) < 0.16
+
+
+@pytest.mark.parametrize(
+    ("fps", "vsync_ms", "on_vsync"),
+    [
+        (90.0, 1000 / 90, True),
+        (45.0, 1000 / 90, True),
+        (30.0, 1000 / 90, True),
+        (22.5, 1000 / 90, True),
+        (45.0, 1000 / 89.99, True),  # a headset's measured refresh rate, a little off 90 Hz
+        (38.0, 1000 / 90, False),
+        (30.2, 1000 / 90, False),  # 0.7 % before the 3rd vsync: held 3 % before it, on the median
+        (120.0, 1000 / 90, False),  # faster than the display
+        (90.0, 0.0, False),  # no refresh period known
+        (90.0, float("nan"), False),
+    ],
+)
+def test_a_target_on_a_vsync_holds_frames_on_time_one_between_holds_the_median(fps, vsync_ms, on_vsync):
+    c = BudgetController(target_fps=fps, vsync_ms=vsync_ms)
+    assert c.on_vsync is on_vsync
+    assert c.share == c.state()["share"] == (0.1 if on_vsync else 0.5)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_on_a_vsync_target_nine_in_ten_frames_make_their_vsync_where_frames_scatter(seed):
+    """Frames scattered as on the two-core machine (15 % jitter, a fifth slowed 1.3-2x): at 30 fps
+    on 90 Hz a frame later than 33.3 ms is shown at the 4th vsync. Holding the median there would
+    show about half of them late; the tracker holds the 90th percentile instead."""
+
+    def late_share(vsync_ms: float) -> float:
+        c = BudgetController(target_fps=30.0, initial_budget=20_000, vsync_ms=vsync_ms)
+        r = SimulatedRenderer(base_ms=17.0, ns_per_point=400.0, jitter=0.15, latency=2, contention=0.2, seed=seed)
+        h = run_hold(c, r, frames=900, step_at=None)
+        return float(np.mean(h.frame_ms[200:] > c.target_ms))
+
+    assert late_share(1000 / 90) < 0.15
+    assert late_share(0.0) > 0.3  # no refresh period known: the median is held, 3 % before the target
 
 
 def test_saturated_replaces_the_drawn_fraction():

@@ -24,7 +24,7 @@ def test_freeze_moves_what_exists_out_of_the_collectors_reach_and_the_loops_paus
         c = pauses.counters()
         assert c["gc_collections"] == 1 and c["gc_full_collections"] == 1
         assert 0.0 <= pauses.longest_ms <= pauses.total_ms
-        assert 0 < c["gc_frozen_objects"] <= frozen  # a frozen object freed by its refcount leaves the count
+        assert c["gc_frozen_objects"] == frozen
     finally:
         gc.enable()
         pauses.close()
