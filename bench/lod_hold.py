@@ -44,6 +44,7 @@ import numpy as np
 from bench.header import bench_header, load_average
 from protocol.exit_codes import USER_ERROR
 from services.launcher.supervisor import stop_launcher
+from services.lod.budget import BudgetController
 
 log = logging.getLogger("bench")
 
@@ -345,6 +346,12 @@ def main_hold(args: argparse.Namespace) -> int:
         f"target {args.target_fps:g} fps = {t:.1f} ms, cold start at {args.start_budget} points, "
         f"{args.step} after {args.seconds:g} s",
     )
+    held = BudgetController(target_fps=args.target_fps, vsync_ms=1000.0 / 90.0)
+    if held.on_vsync:
+        print(
+            f"{args.target_fps:g} fps is a vsync of 90 Hz: the dynamic budget holds {1 - held.share:.0%} of frames "
+            "under its setpoint, so 'vsync ok' (frames at the target rate) is its figure, not 'within 5%'"
+        )
     results = []
     dyn = hold_figures(_hold_run(args, datasets, True, args.start_budget), args.target_fps)
     results.append(dyn)

@@ -33,14 +33,15 @@ const float MASK_DEPTH = 1.0;
 #define EDL_TOLERANCE 0.015
 #endif
 
-// log2 distance of neighbour i on the circle; <0 = none (masked), +inf stand-in for background
-float neighbour(ivec2 px, int i, out bool valid, out bool sky) {
-    float a = float(i) * 0.78539816;
-    ivec2 q = clamp_px(px + ivec2(round(vec2(cos(a), sin(a)) * u_radius)));
-    float dq = texelFetch(u_depth, q, 0).r;
+// the 8 neighbours on the circle, opposite ones 4 apart
+const vec2 DIRS[8] = vec2[](vec2(1.0, 0.0), vec2(0.70710678, 0.70710678), vec2(0.0, 1.0), vec2(-0.70710678, 0.70710678),
+                           vec2(-1.0, 0.0), vec2(-0.70710678, -0.70710678), vec2(0.0, -1.0), vec2(0.70710678, -0.70710678));
+
+// depth of neighbour i; valid: on a point (neither background nor the mask)
+float neighbour(ivec2 px, int i, out bool valid) {
+    float dq = texelFetch(u_depth, clamp_px(px + ivec2(round(DIRS[i] * u_radius))), 0).r;
     valid = dq > 0.0 && dq < MASK_DEPTH;
-    sky = dq <= 0.0;
-    return valid ? log2(u_near / dq) : 0.0;
+    return dq;
 }
 
 void main() {
@@ -49,28 +50,23 @@ void main() {
     vec4 c = texelFetch(u_color, px, 0);
     float d = texelFetch(u_depth, px, 0).r;
     if (d >= MASK_DEPTH) { out_color = c; return; }
-    float sum = 0.0;
-    if (d <= 0.0) {
-        // background: Potree's outline, 100 per neighbour on a point -> dark rim around the cloud
-        int n = 0;
-        for (int i = 0; i < 8; ++i) {
-            bool v, s;
-            neighbour(px, i, v, s);
-            n += v ? 1 : 0;
-        }
-        if (n == 0) { out_color = c; return; }
-        sum = 100.0 * float(n);
-    } else {
-        float l = log2(u_near / d);
-        for (int i = 0; i < 4; ++i) {
-            bool va, sa, vb, sb;
-            float la = neighbour(px, i, va, sa);
-            float lb = neighbour(px, i + 4, vb, sb);
-            if (va && vb) sum += 2.0 * max(0.0, l - 0.5 * (la + lb) - EDL_TOLERANCE);
-            else if (va) sum += max(0.0, l - la - 2.0 * EDL_TOLERANCE);
-            else if (vb) sum += max(0.0, l - lb - 2.0 * EDL_TOLERANCE);
-        }
+    // one pass over the 4 pairs for both cases (a divergent branch runs both sides on a SIMD
+    // rasterizer): the neighbours on points, and the pairs' residuals
+    int n = 0;
+    float residual = 0.0;
+    for (int i = 0; i < 4; ++i) {
+        bool va, vb;
+        float da = neighbour(px, i, va);
+        float db = neighbour(px, i + 4, vb);
+        n += int(va) + int(vb);
+        // l - (la + lb) / 2 with l = log2(near / d) is log2(da * db / d^2) / 2, and l - la is
+        // log2(da / d): one log2 per pair instead of one per neighbour
+        float ratio = va && vb ? da * db / (d * d) : (va ? da : db) / d;
+        if (va || vb) residual += max(0.0, log2(ratio) - 2.0 * EDL_TOLERANCE);
     }
+    // background: Potree's outline, 100 per neighbour on a point -> dark rim around the cloud
+    if (d <= 0.0 && n == 0) { out_color = c; return; }
+    float sum = d <= 0.0 ? 100.0 * float(n) : residual;
     float shade = exp(-sum / 8.0 * 300.0 * u_strength);
     out_color = vec4(c.rgb * shade, c.a);
 }
