@@ -66,13 +66,19 @@ class Fault:
     held_s: float = 0.0  # SIGSTOP -> SIGCONT
 
 
+#: what each frame's stats keep for the worst fault windows (which part of the frame grew)
+FRAME_FIELDS = ("wall_ms", "draw_ms", "cpu_ms", "drain_ms", "upload_ms", "uploads", "points", "missed")
+
+
 class FrameProbe(threading.Thread):
-    """Every frame_stats of the run: (arrival, frame number), on its own SUB socket and thread."""
+    """Every frame_stats of the run: (arrival, frame number), and the :data:`FRAME_FIELDS` of
+    each, on its own SUB socket and thread."""
 
     def __init__(self, address: str):
         super().__init__(daemon=True)
         self.address = address
         self.frames: list[tuple[float, int]] = []
+        self.stats: list[tuple] = []
         self.halt = threading.Event()
 
     def run(self) -> None:
@@ -93,6 +99,7 @@ class FrameProbe(threading.Thread):
                 if sock.poll(50):
                     for env, _ in receive(sock, log):
                         self.frames.append((time.monotonic(), int(env.body["frame"])))
+                        self.stats.append(tuple(env.body.get(k) for k in FRAME_FIELDS))
         finally:
             sock.close(0)
 
@@ -167,9 +174,12 @@ def _gap_frames(t: np.ndarray, n: np.ndarray, median: float) -> np.ndarray:
     return np.maximum(np.diff(t) / median, np.where(steps > 0, steps, 0.0))
 
 
-def fault_stalls(frames: list[tuple[float, int]], faults: list[Fault]) -> dict:
+def fault_stalls(frames: list[tuple[float, int]], faults: list[Fault], stats: list[tuple] | None = None) -> dict:
     """Per fault window of a service other than render (as in :func:`stall_figures`), its longest
-    gap and lost frames against the fault-free windows of as many gaps (module doc)."""
+    gap and lost frames against the fault-free windows of as many gaps (module doc). With
+    ``stats`` (a :data:`FRAME_FIELDS` tuple per frame), each row also says when in the window the
+    longest gap ended, what the frame that ended it and the one before it took, and the other
+    faults within the window and the window before it (what else was restarting)."""
     empty = {"per_fault": [], "excess_stall_frames": None, "median_excess_frames": None}
     empty.update(excess_lost_frames=None, beyond_quiet_p95=0, quiet_gaps=0, quiet_p50_frames=None)
     if len(frames) < 3:
@@ -188,7 +198,8 @@ def fault_stalls(frames: list[tuple[float, int]], faults: list[Fault]) -> dict:
         end = f.t + f.held_s + STALL_WINDOW_S
         if f.service == "render" or any(f.t - STALL_WINDOW_S - 3 <= r <= end for r in render_t):
             continue
-        mine = size[(t[1:] >= f.t) & (t[:-1] <= end)]
+        inside = np.flatnonzero((t[1:] >= f.t) & (t[:-1] <= end))
+        mine = size[inside]
         m = len(mine)
         if m == 0 or len(quiet) < m:
             continue
@@ -207,6 +218,16 @@ def fault_stalls(frames: list[tuple[float, int]], faults: list[Fault]) -> dict:
                 "lost_excess": round(float((mine - 1.0).sum() - np.median(lost_q)), 1),
             }
         )
+        if stats is not None:
+            k = int(inside[np.argmax(mine)])
+            rows[-1]["at_s"] = round(float(t[k + 1] - f.t), 2)
+            rows[-1]["frame"] = dict(zip(FRAME_FIELDS, stats[k + 1]))
+            rows[-1]["frame_before"] = dict(zip(FRAME_FIELDS, stats[k]))
+            rows[-1]["other_faults"] = [
+                f"{o.kind} {o.service} at {o.t - f.t:+.1f} s"
+                for o in faults
+                if o is not f and f.t - STALL_WINDOW_S <= o.t <= end
+            ]
     if not rows:
         return {**empty, "quiet_gaps": int(len(quiet))}
     excess = [r["excess"] for r in rows]
@@ -379,7 +400,7 @@ def soak(plan: SoakPlan) -> dict:
     }
     report["frames"] = len(probe.frames)
     report["stall"] = stall_figures(probe.frames, faults)
-    report["fault_stall"] = fault_stalls(probe.frames, faults)
+    report["fault_stall"] = fault_stalls(probe.frames, faults, probe.stats)
     sent, errors = Counter(), Counter()
     for t in loads:
         sent.update(t.sent)
@@ -421,6 +442,15 @@ def print_report(r: dict) -> None:
             f"{fs['excess_lost_frames']}; fault windows beyond the fault-free 95th percentile: "
             f"{fs['beyond_quiet_p95']} of {len(fs['per_fault'])} (chance: 5 %)"
         )
+        for w in sorted(fs["per_fault"], key=lambda w: -w["longest"])[:3]:
+            if "frame" in w:
+                fr, bf = w["frame"], w["frame_before"]
+                print(
+                    f"  {w['fault']}: {w['longest']} frames at +{w['at_s']} s; that frame wall {fr['wall_ms']:.0f} ms "
+                    f"(draw {fr['draw_ms']:.0f}, drain {fr['drain_ms']:.1f}, upload {fr['upload_ms']:.1f}, "
+                    f"{fr['uploads']} uploads, {fr['points']} points, {fr['missed']} vsyncs missed), the one before "
+                    f"{bf['wall_ms']:.0f} ms; other faults: {', '.join(w['other_faults']) or 'none'}"
+                )
     else:
         print(f"stall the faults caused: no fault window to compare ({fs['quiet_gaps']} fault-free gaps)")
     print(f"shared-memory segments left: {len(r['segments_left'])}; launcher exit {r['launcher_exit']}")

@@ -161,7 +161,14 @@ KEYS: tuple[Key, ...] = (
     # budget (paper section 3.1)
     Key("budget", int, 3_000_000, "points drawn per frame, shared by every cloud", lo=1_000, hi=500_000_000),
     Key("dynamic_budget", bool, True, "adjust the budget from measured frame times to hold target_fps"),
-    Key("target_fps", float, 90.0, "frame rate the dynamic budget holds", lo=1.0, hi=240.0),
+    Key(
+        "target_fps",
+        float,
+        90.0,
+        "frame rate the dynamic budget holds: on a vsync (90, 45, 30 fps at 90 Hz) nine in ten frames on time, between vsyncs the median frame on it",
+        lo=1.0,
+        hi=240.0,
+    ),
     Key(
         "min_node_px",
         float,

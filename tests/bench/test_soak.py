@@ -66,3 +66,19 @@ def test_the_stall_a_fault_caused_is_what_it_adds_to_the_machines_noise():
     assert all(r["excess"] <= 0.0 and r["lost_excess"] <= 0.0 for r in rows["kill loader"])
     assert got["excess_stall_frames"] == 3.0 and got["beyond_quiet_p95"] == 4
     assert all(3.0 <= r["lost_excess"] <= 6.0 for r in rows["kill lod"])  # 6 skipped, give or take a noise frame
+
+
+def test_each_fault_window_names_the_frame_behind_its_longest_gap_and_the_faults_beside_it():
+    frames = _frames(200.0, 0.0444, 3.0, {30.0: 7, 100.0: 6})
+    stats = [(20.0 + i % 5, 15.0, 5.0, 1.0, 0.0, 0, 5319, 1) for i in range(len(frames))]
+    slow = 1 + next(i for i, (t, _) in enumerate(frames) if t >= 30.0)  # the frame that ends the 7-interval gap
+    stats[slow] = (300.0, 280.0, 9.0, 1.0, 12.5, 4, 5319, 6)
+    faults = [Fault(30.0, "lod", "kill", 1), Fault(32.0, "loader", "stop", 2), Fault(100.0, "loader", "kill", 3)]
+    rows = fault_stalls(frames, faults, stats)["per_fault"]
+    lod = next(r for r in rows if r["fault"] == "kill lod")
+    assert lod["longest"] == 7.0 and 0.0 < lod["at_s"] < 1.0
+    assert lod["frame"]["wall_ms"] == 300.0 and lod["frame"]["uploads"] == 4 and lod["frame"]["missed"] == 6
+    assert lod["frame_before"]["wall_ms"] < 30.0
+    assert lod["other_faults"] == ["stop loader at +2.0 s"]
+    assert next(r for r in rows if r["fault"] == "kill loader")["other_faults"] == []
+    assert all("frame" not in r for r in fault_stalls(frames, faults)["per_fault"])  # without stats: as before
