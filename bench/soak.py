@@ -174,6 +174,16 @@ def _gap_frames(t: np.ndarray, n: np.ndarray, median: float) -> np.ndarray:
     return np.maximum(np.diff(t) / median, np.where(steps > 0, steps, 0.0))
 
 
+def _render_touched(t: np.ndarray, f: Fault, end: float, render_t: list[float]) -> bool:
+    """Whether a fault of render lies within ``f``'s window (from a little before it) or within
+    the window's last gap: a gap that begins inside the window and ends after render was stopped
+    is render's stall, not ``f``'s (a soak counted a 2.3 s SIGSTOP of render 0.01 s after a lod
+    kill's window as that kill's stall of 101 frames)."""
+    later = t[t > end]
+    last = float(later[0]) if len(later) else end
+    return any(f.t - STALL_WINDOW_S - 3 <= r <= last for r in render_t)
+
+
 def fault_stalls(frames: list[tuple[float, int]], faults: list[Fault], stats: list[tuple] | None = None) -> dict:
     """Per fault window of a service other than render (as in :func:`stall_figures`), its longest
     gap and lost frames against the fault-free windows of as many gaps (module doc). With
@@ -196,7 +206,7 @@ def fault_stalls(frames: list[tuple[float, int]], faults: list[Fault], stats: li
     rows = []
     for f in faults:
         end = f.t + f.held_s + STALL_WINDOW_S
-        if f.service == "render" or any(f.t - STALL_WINDOW_S - 3 <= r <= end for r in render_t):
+        if f.service == "render" or _render_touched(t, f, end, render_t):
             continue
         inside = np.flatnonzero((t[1:] >= f.t) & (t[:-1] <= end))
         mine = size[inside]
@@ -264,7 +274,7 @@ def stall_figures(frames: list[tuple[float, int]], faults: list[Fault]) -> dict:
         if f.service == "render":
             continue
         end = f.t + f.held_s + STALL_WINDOW_S
-        if any(f.t - STALL_WINDOW_S - 3 <= r <= end for r in render_t):
+        if _render_touched(t, f, end, render_t):
             continue
         windows += 1
         i = np.nonzero((t[1:] >= f.t) & (t[:-1] <= end))[0]

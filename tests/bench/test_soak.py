@@ -3,7 +3,7 @@ report is filled in, the fault is counted and restarted, and the stopped run lea
 
 from __future__ import annotations
 
-from bench.soak import SERVICES, Fault, SoakPlan, fault_stalls, print_report, soak
+from bench.soak import SERVICES, Fault, SoakPlan, fault_stalls, print_report, soak, stall_figures
 
 
 def test_a_short_soak_with_one_kill_fills_every_figure(tmp_path, monkeypatch, capsys):
@@ -82,3 +82,17 @@ def test_each_fault_window_names_the_frame_behind_its_longest_gap_and_the_faults
     assert lod["other_faults"] == ["stop loader at +2.0 s"]
     assert next(r for r in rows if r["fault"] == "kill loader")["other_faults"] == []
     assert all("frame" not in r for r in fault_stalls(frames, faults)["per_fault"])  # without stats: as before
+
+
+def test_a_gap_that_ends_after_render_was_stopped_is_renders_not_the_faults_before_it():
+    """A lod kill's window ends at +5 s; render is stopped 2.3 s at +5.01 s, inside the gap that
+    began before the window's end. That gap is render's: the window is left out, not counted as
+    the kill's 50-frame stall."""
+    frames = [(k * 0.0444, k + 1) for k in range(int(100.0 / 0.0444))]
+    cut = 5.0 + 30.0 - 0.01  # the last frame before render's stop, inside the lod window
+    stalled = [(t, n) for t, n in frames if t <= cut] + [(t + 2.3, n) for t, n in frames if t > cut]
+    faults = [Fault(30.0, "lod", "kill", 1), Fault(35.01, "render", "stop", 2, held_s=2.3)]
+    assert stall_figures(stalled, faults)["windows"] == 0
+    assert fault_stalls(stalled, faults)["per_fault"] == []
+    alone = [Fault(30.0, "lod", "kill", 1), Fault(60.0, "render", "stop", 2, held_s=2.3)]
+    assert stall_figures(stalled, alone)["windows"] == 1  # without the stop beside it the window counts
