@@ -30,12 +30,12 @@ this frame is on) a proportional step on top brings it there in tens of frames i
 Which quantile (``share``) depends on the target. Between vsyncs it is the median (``late_share``
 one half): the frame rate over time is what such a target asks for, and a frame a little late is
 shown at the same vsync as one a little early. On a vsync (the target a whole number of refresh
-periods: 90, 45, 30, 22.5 fps on a 90 Hz headset, every target a headset user sets) a frame late
+periods: 90, 45, 30, 22.5 fps on a 90 Hz headset, the targets a headset user sets) a frame late
 by any amount is shown a whole refresh period late, so the tracker holds ``on_time_share`` (a
 tenth) of the frames over the setpoint, nine in ten on time. Where frames scatter by 1-2 % (a GPU)
-the two quantiles are 2 % apart; on the two-core machine (90th / 50th percentile 1.3) holding the
-median on a vsync target showed 24-40 % of frames at the target rate (``pcvr bench lod --hold``),
-so there the median sits that far under the target, and frames are on time.
+the two quantiles are 2 % apart. On the two-core machine (90th / 50th percentile 1.3) holding the
+median on a vsync target showed 24-40 % of frames at the target rate, this rule 84-87 % (``pcvr
+bench lod --hold``); the median then sits under the target by the frames' scatter.
 
 A change of cost is cut at once. A frame never slows by chance for ``confirm_late`` frames in a
 row by more than ``step_late``: when the least of the last ``confirm_late`` frames is that late,
