@@ -179,8 +179,8 @@ def _render_touched(t: np.ndarray, f: Fault, end: float, render_t: list[float]) 
     the window's last gap: a gap that begins inside the window and ends after render was stopped
     is render's stall, not ``f``'s (a soak counted a 2.3 s SIGSTOP of render 0.01 s after a lod
     kill's window as that kill's stall of 101 frames)."""
-    later = t[t > end]
-    last = float(later[0]) if len(later) else end
+    i = int(np.searchsorted(t, end, side="right"))  # arrivals are in order: the first one after the window
+    last = float(t[i]) if i < len(t) else end
     return any(f.t - STALL_WINDOW_S - 3 <= r <= last for r in render_t)
 
 
