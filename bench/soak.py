@@ -7,10 +7,11 @@ valid requests and malformed bytes. A fault waits until every service is ready a
 launcher's restart limit (``max_restarts`` within a minute) is not what is measured.
 
 Reported: faults per kind and service, restarts per service, the longest gap between render's
-frames within a few seconds of a fault of another service (in median frame intervals, or missing
-frame numbers, whichever is larger: 1 is no stall), shared-memory segments left once the run has
-stopped, requests unanswered (no reply within the client's timeout; an error reply is an answer),
-and launcher and render RSS at the start and the end.
+frames within a few seconds of a fault of another service (in median frames, from render's own
+count of the vsyncs each frame took, or missing frame numbers, whichever is larger: 1 is no
+stall; the same figure from the frames' arrival here is printed beside it), shared-memory
+segments left once the run has stopped, requests unanswered (no reply within the client's
+timeout; an error reply is an answer), and launcher and render RSS at the start and the end.
 
 The stall attributed to the fault (:func:`fault_stalls`): on a loaded machine render misses frames
 without any fault, so each fault window's longest gap is set against fault-free windows of *as
@@ -71,13 +72,15 @@ FRAME_FIELDS = ("wall_ms", "draw_ms", "cpu_ms", "drain_ms", "upload_ms", "upload
 
 
 class FrameProbe(threading.Thread):
-    """Every frame_stats of the run: (arrival, frame number), and the :data:`FRAME_FIELDS` of
-    each, on its own SUB socket and thread."""
+    """Every frame_stats of the run: (arrival, frame number, render's own interval in ms), and the
+    :data:`FRAME_FIELDS` of each, on its own SUB socket and thread. Render's own interval is the
+    vsyncs the frame took (``1 + missed``, times ``vsync_ms``): what the headset saw. The arrival
+    times also carry this process's delays (its API clients share the GIL with this thread)."""
 
     def __init__(self, address: str):
         super().__init__(daemon=True)
         self.address = address
-        self.frames: list[tuple[float, int]] = []
+        self.frames: list[tuple[float, int, float]] = []
         self.stats: list[tuple] = []
         self.halt = threading.Event()
 
@@ -98,7 +101,10 @@ class FrameProbe(threading.Thread):
             while not self.halt.is_set():
                 if sock.poll(50):
                     for env, _ in receive(sock, log):
-                        self.frames.append((time.monotonic(), int(env.body["frame"])))
+                        b = env.body
+                        vsync = float(b.get("vsync_ms") or 0.0)
+                        own = (1 + int(b.get("missed", 0))) * vsync if vsync > 0 else float("nan")
+                        self.frames.append((time.monotonic(), int(b["frame"]), own))
                         self.stats.append(tuple(env.body.get(k) for k in FRAME_FIELDS))
         finally:
             sock.close(0)
@@ -167,11 +173,25 @@ def _all_ready(client, timeout: float) -> dict:
         time.sleep(0.1)
 
 
-def _gap_frames(t: np.ndarray, n: np.ndarray, median: float) -> np.ndarray:
-    """Each gap between consecutive frames in frames: median intervals or missing frame numbers,
-    whichever is larger (1: no frame missed)."""
+def frame_gaps(frames: list[tuple]) -> tuple[np.ndarray, np.ndarray, float]:
+    """Arrival times, each gap between consecutive frames in frames (1: no frame missed), and the
+    median frame in seconds. A gap is render's own interval (a frame's third element, ms) where the
+    frames carry one, else the arrival interval, in median intervals; or the missing frame
+    numbers, whichever is larger."""
+    t = np.array([f[0] for f in frames], dtype=np.float64)
+    n = np.array([f[1] for f in frames])
+    own = np.array([f[2] if len(f) > 2 else np.nan for f in frames], dtype=np.float64)[1:] / 1e3
+    interval = np.diff(t)
+    if np.isfinite(own).any():
+        interval = np.where(np.isfinite(own), own, interval)
+    median = float(np.median(interval))
     steps = np.diff(n).astype(np.float64)
-    return np.maximum(np.diff(t) / median, np.where(steps > 0, steps, 0.0))
+    return t, np.maximum(interval / median, np.where(steps > 0, steps, 0.0)), median
+
+
+def as_received(frames: list[tuple]) -> list[tuple[float, int]]:
+    """The frames without render's own intervals: the gaps as this process received them."""
+    return [(f[0], f[1]) for f in frames]
 
 
 def _render_touched(t: np.ndarray, f: Fault, end: float, render_t: list[float]) -> bool:
@@ -184,7 +204,7 @@ def _render_touched(t: np.ndarray, f: Fault, end: float, render_t: list[float]) 
     return any(f.t - STALL_WINDOW_S - 3 <= r <= last for r in render_t)
 
 
-def fault_stalls(frames: list[tuple[float, int]], faults: list[Fault], stats: list[tuple] | None = None) -> dict:
+def fault_stalls(frames: list[tuple], faults: list[Fault], stats: list[tuple] | None = None) -> dict:
     """Per fault window of a service other than render (as in :func:`stall_figures`), its longest
     gap and lost frames against the fault-free windows of as many gaps (module doc). With
     ``stats`` (a :data:`FRAME_FIELDS` tuple per frame), each row also says when in the window the
@@ -194,10 +214,7 @@ def fault_stalls(frames: list[tuple[float, int]], faults: list[Fault], stats: li
     empty.update(excess_lost_frames=None, beyond_quiet_p95=0, quiet_gaps=0, quiet_p50_frames=None)
     if len(frames) < 3:
         return empty
-    t = np.array([a for a, _ in frames])
-    n = np.array([f for _, f in frames])
-    median = float(np.median(np.diff(t)))
-    size = _gap_frames(t, n, median)
+    t, size, _ = frame_gaps(frames)
     disturbed = np.zeros(len(size), bool)
     for f in faults:
         disturbed |= (t[1:] >= f.t) & (t[:-1] <= f.t + f.held_s + STALL_WINDOW_S)
@@ -252,10 +269,10 @@ def fault_stalls(frames: list[tuple[float, int]], faults: list[Fault], stats: li
     }
 
 
-def stall_figures(frames: list[tuple[float, int]], faults: list[Fault]) -> dict:
+def stall_figures(frames: list[tuple], faults: list[Fault]) -> dict:
     """The longest gap between consecutive frames within ``STALL_WINDOW_S`` after a fault of a
-    service other than render (windows that a render fault touches are left out), in median frame
-    intervals or missing frame numbers, whichever is larger."""
+    service other than render (windows that a render fault touches are left out), in frames as
+    :func:`frame_gaps` counts them, and the longest far from every fault."""
     if len(frames) < 3:
         return {
             "median_frame_ms": None,
@@ -264,34 +281,24 @@ def stall_figures(frames: list[tuple[float, int]], faults: list[Fault]) -> dict:
             "worst_fault": None,
             "windows": 0,
         }
-    t = np.array([a for a, _ in frames])
-    n = np.array([f for _, f in frames])
-    dt = np.diff(t)
-    median = float(np.median(dt))
+    t, size, median = frame_gaps(frames)
     render_t = [f.t for f in faults if f.service == "render"]
     worst, worst_fault, windows = 1.0, None, 0
+    near = np.zeros(len(size), bool)  # gaps within a second before a fault to its window's end
     for f in faults:
-        if f.service == "render":
-            continue
         end = f.t + f.held_s + STALL_WINDOW_S
-        if _render_touched(t, f, end, render_t):
+        near |= (t[1:] >= f.t - 1.0) & (t[:-1] <= end)
+        if f.service == "render" or _render_touched(t, f, end, render_t):
             continue
         windows += 1
-        i = np.nonzero((t[1:] >= f.t) & (t[:-1] <= end))[0]
-        for k in i:
-            step = int(n[k + 1] - n[k])
-            size = max(dt[k] / median, float(step) if step > 0 else 0.0)
-            if size > worst:
-                worst, worst_fault = size, f"{f.kind} {f.service}"
-    quiet = 1.0  # the baseline: the longest gap of the frames far from every fault
-    for k in range(len(dt)):
-        if all(not (f.t - 1.0 <= t[k + 1] and t[k] <= f.t + f.held_s + STALL_WINDOW_S) for f in faults):
-            step = int(n[k + 1] - n[k])
-            quiet = max(quiet, dt[k] / median, float(step) if step > 0 else 0.0)
+        inside = size[(t[1:] >= f.t) & (t[:-1] <= end)]
+        if len(inside) and inside.max() > worst:
+            worst, worst_fault = float(inside.max()), f"{f.kind} {f.service}"
+    quiet = size[~near]
     return {
         "median_frame_ms": median * 1e3,
         "longest_stall_frames": round(worst, 1),
-        "quiet_longest_gap_frames": round(quiet, 1),
+        "quiet_longest_gap_frames": round(max(1.0, float(quiet.max()) if len(quiet) else 1.0), 1),
         "worst_fault": worst_fault,
         "windows": windows,
     }
@@ -410,6 +417,7 @@ def soak(plan: SoakPlan) -> dict:
     }
     report["frames"] = len(probe.frames)
     report["stall"] = stall_figures(probe.frames, faults)
+    report["stall_as_received"] = stall_figures(as_received(probe.frames), faults)
     report["fault_stall"] = fault_stalls(probe.frames, faults, probe.stats)
     sent, errors = Counter(), Counter()
     for t in loads:
@@ -441,7 +449,12 @@ def print_report(r: dict) -> None:
     print(
         f"longest render stall after a fault of another service: {st['longest_stall_frames']} frames "
         f"(median frame {st['median_frame_ms'] or 0:.1f} ms, {st['windows']} fault windows, worst: {st['worst_fault']}); "
-        f"baseline, far from every fault: {st['quiet_longest_gap_frames']} frames"
+        f"baseline, far from every fault: {st['quiet_longest_gap_frames']} frames (render's own vsync count)"
+    )
+    received = r["stall_as_received"]
+    print(
+        f"  as this process received the frames: {received['longest_stall_frames']} frames after a fault "
+        f"(worst: {received['worst_fault']}), {received['quiet_longest_gap_frames']} far from every fault"
     )
     fs = r["fault_stall"]
     if fs["per_fault"]:

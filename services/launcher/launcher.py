@@ -43,16 +43,12 @@ from services.launcher.run_dir import (
     write_config_file,
 )
 from services.launcher.scene import arrange, ensure_dataset, pool_spec
-from services.launcher.supervisor import Supervisor
+from services.launcher.supervisor import BACKGROUND_NICENESS, RENDER_NICENESS, Supervisor
 from services.runtime.errors import UserError
 from services.runtime.sizes import parse_size
 from services.runtime.transport import receive, send
 
 log = logging.getLogger("launcher")
-
-# every service but render runs this much nicer (:mod:`services.launcher.supervisor`): at +5 the
-# kernel gives render about three times a niced process's CPU share when both want a core
-BACKGROUND_NICENESS = 5
 
 
 class Launcher:
@@ -77,7 +73,11 @@ class Launcher:
         pipeline: str = "auto",
         command_timeout: float = 15.0,
         key_file: str | None = None,
+        render_niceness: int = RENDER_NICENESS,
     ):
+        if not -20 <= render_niceness <= 0:
+            raise UserError(f"--render-niceness must be between -20 and 0, got {render_niceness}.")
+        self.niceness = {n: BACKGROUND_NICENESS for n in SERVICES if n != "render"} | {"render": render_niceness}
         self.datasets = [_absolute(ensure_dataset(d)) for d in datasets]  # fail before creating anything
         scene = arrange(self.datasets)
         key = self._read_key(key_file)
@@ -202,7 +202,7 @@ class Launcher:
             str(self.run_dir / LOG_FILE),
             hang_timeout=hang_timeout,
             on_change=self.write_run_file,
-            niceness={n: BACKGROUND_NICENESS for n in SERVICES if n != "render"},
+            niceness=self.niceness,
         )
 
     def _abandon(self) -> None:

@@ -14,6 +14,7 @@ from protocol import config as cfg
 from protocol import exit_codes
 from services.interaction.bindings import DESKTOP_HELP
 from services.launcher.cli import HelpFormatter
+from services.launcher.supervisor import RENDER_NICENESS
 from services.render.hmd import KINDS, probe
 from services.runtime.cache_options import add_cache_arguments, apply_cache_arguments
 from services.runtime.errors import UserError
@@ -97,6 +98,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--hang-timeout", type=float, default=5.0, help="seconds without a heartbeat before a service is restarted"
     )
     p.add_argument(
+        "--render-niceness",
+        type=int,
+        default=RENDER_NICENESS,
+        metavar="N",
+        help="CPU priority render asks for, as a niceness below the launcher's (-20..0; 0: the same): other "
+        "processes then cannot delay its frames. Below 0 needs CAP_SYS_NICE or RLIMIT_NICE (README, "
+        "'CPU priority'); without them render runs at the launcher's priority and the log says so. "
+        "lod, loader and interaction always run 5 nicer",
+    )
+    p.add_argument(
         "--pipeline",
         choices=("auto", "simple"),
         default="auto",
@@ -146,5 +157,6 @@ def run(args: argparse.Namespace) -> int:
         pipeline=args.pipeline,
         command_timeout=args.command_timeout,
         key_file=args.key_file,
+        render_niceness=args.render_niceness,
     )
     return launcher.serve()

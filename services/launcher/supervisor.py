@@ -7,17 +7,22 @@ stdout and stderr appended to the run's log. A service is *dead* when its proces
 and restarted like a dead one). Restarts back off when a service keeps dying, and stop after
 ``max_restarts`` within a minute; a service that exits with the no-HMD code is not restarted.
 
-Each service may run at a lower CPU priority (``niceness``, added to the launcher's own): render's
-frame loop is the one that must never wait, as a VR runtime's compositor, and on a machine whose
-cores render's rasterizer fills, a restarted lod or loader (its imports, its kernels from numba's
-cache) otherwise takes its share of them from render's frames. The others are not starved: they
-take what render leaves, and render waits on the display between frames.
+Each service may run at another CPU priority than the launcher (``niceness``, added to the
+launcher's own). Render's frame loop is the one that must never wait, as a VR runtime's compositor:
+it asks for a *higher* priority (a negative niceness, which needs ``CAP_SYS_NICE`` or an
+``RLIMIT_NICE`` that allows it, as SteamVR's compositor does), and gets the highest the user may
+set, with one warning where that is less than it asked. The others run nicer (no privilege
+needed): on a machine whose cores render's rasterizer fills, a restarted lod or loader (its
+imports, its kernels from numba's cache) or a busy API client otherwise takes its share of them
+from render's frames. They are not starved: they take what render leaves, and render waits on the
+display between frames.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -29,6 +34,13 @@ from protocol import exit_codes
 log = logging.getLogger("launcher")
 
 EXIT_FATAL = (exit_codes.UNAVAILABLE,)  # restarting cannot bring a headset
+
+# every service but render runs this much nicer than the launcher: at +5 the
+# kernel gives render about three times a niced process's CPU share when both want a core
+BACKGROUND_NICENESS = 5
+# and render asks for this much less, where the user may set it: at -10 against an API client's or
+# the launcher's 0 it gets nine times their share (``pcvr run --render-niceness``)
+RENDER_NICENESS = -10
 
 
 @dataclass
@@ -45,6 +57,7 @@ class Child:
     fatal: str | None = None
     beats: int = 0  # heartbeats from the current process (0: starting, not ready)
     killing: bool = False  # SIGKILLed, not exited yet (stuck in the kernel): check() picks it up
+    niceness: int | None = None  # of its current process, as set at its start
 
     @property
     def ready(self) -> bool:
@@ -83,6 +96,7 @@ class Supervisor:
         self.kill_wait = kill_wait  # seconds check() waits for a SIGKILLed child at most
         self.on_change = on_change or (lambda: None)
         self.niceness = dict(niceness or {})  # service -> niceness above the launcher's (0: the same)
+        self._denied: set[str] = set()  # services told once that they run at less than the priority asked
         self._logf = open(log_path, "ab", buffering=0)
 
     def start(self, name: str) -> None:
@@ -97,24 +111,43 @@ class Supervisor:
             start_new_session=True,
             env=env,
         )
-        self._lower_priority(c)
+        self._set_priority(c)
         # nothing of the previous process carries over: no counters, no heartbeat yet
         c.started = c.last_beat = time.monotonic()
         c.state, c.counters, c.beats, c.killing = "starting", {}, 0, False
-        log.info("started %s (pid %d)", name, c.pid)
+        log.info("started %s (pid %d, niceness %s)", name, c.pid, c.niceness)
         self.on_change()
 
-    def _lower_priority(self, c: Child) -> None:
-        """Raise ``c``'s niceness (no privilege needed). Set from here right after the exec: the
-        child is one thread then (Linux keeps a niceness per thread, and the threads it starts
-        later, numba's and ZeroMQ's, inherit it), and no code runs between fork and exec."""
-        extra = self.niceness.get(c.name, 0)
-        if extra <= 0:
-            return
+    def _set_priority(self, c: Child) -> None:
+        """Set ``c``'s niceness from here right after the exec: the child is one thread then (Linux
+        keeps a niceness per thread, and the threads it starts later, numba's, ZeroMQ's and
+        llvmpipe's, inherit it), and no code runs between fork and exec. A priority above the
+        launcher's that this user may not set becomes the highest one it may (``RLIMIT_NICE``)."""
+        c.niceness = None
+        own = os.getpriority(os.PRIO_PROCESS, 0)
+        want = max(-20, min(19, own + self.niceness.get(c.name, 0)))
         try:
-            os.setpriority(os.PRIO_PROCESS, c.pid, os.getpriority(os.PRIO_PROCESS, 0) + extra)
+            if want != own:
+                try:
+                    os.setpriority(os.PRIO_PROCESS, c.pid, want)
+                except PermissionError:
+                    allowed = allowed_niceness(want, own, resource.getrlimit(resource.RLIMIT_NICE)[0])
+                    if allowed != own:
+                        os.setpriority(os.PRIO_PROCESS, c.pid, allowed)
+            c.niceness = os.getpriority(os.PRIO_PROCESS, c.pid)
         except OSError as exc:  # gone already: its exit is picked up by check()
-            log.warning("could not lower %s's CPU priority (pid %d): %s", c.name, c.pid, exc)
+            log.warning("could not set %s's CPU priority (pid %d): %s", c.name, c.pid, exc)
+            return
+        if c.niceness > want and c.name not in self._denied:
+            self._denied.add(c.name)
+            log.warning(
+                "%s runs at niceness %d, not the %d asked for: a higher CPU priority needs CAP_SYS_NICE or an "
+                "RLIMIT_NICE of %d (README, 'CPU priority'); other processes may then delay its frames",
+                c.name,
+                c.niceness,
+                want,
+                20 - want,
+            )
 
     def start_all(self) -> None:
         for n in self.children:
@@ -238,10 +271,17 @@ class Supervisor:
                 "restarts": c.restarts,
                 "heartbeat_age_s": round(now - c.last_beat, 3) if alive and c.beats else None,
                 "started_s": round(now - c.started, 3) if c.proc else None,
+                "niceness": c.niceness if c.proc else None,
                 "counters": {} if gone else c.counters,
                 "fatal": c.fatal,
             }
         return out
+
+
+def allowed_niceness(want: int, own: int, rlimit_nice: int) -> int:
+    """The niceness nearest ``want`` that a process at ``own`` may set without CAP_SYS_NICE: any
+    higher one, and a lower one down to ``20 - rlimit_nice`` (``RLIMIT_NICE``'s soft limit)."""
+    return want if want >= own else min(own, max(want, 20 - rlimit_nice))
 
 
 def stop_launcher(proc: subprocess.Popen, grace: float = 20.0) -> None:

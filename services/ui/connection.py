@@ -36,8 +36,8 @@ class ConnectionBox(QGroupBox):
         self.label.setTextInteractionFlags(Qt.TextSelectableByMouse)
         self.label.setWordWrap(True)
         v.addWidget(self.label)
-        t = self.services_table = QTableWidget(0, 5)
-        t.setHorizontalHeaderLabels(["service", "state", "pid", "restarts", "beat s"])
+        t = self.services_table = QTableWidget(0, 6)
+        t.setHorizontalHeaderLabels(["service", "state", "pid", "nice", "restarts", "beat s"])
         t.verticalHeader().setVisible(False)
         t.setEditTriggers(QTableWidget.NoEditTriggers)
         hdr = t.horizontalHeader()
@@ -69,6 +69,7 @@ class ConnectionBox(QGroupBox):
                 s["name"],
                 ("" if s["alive"] else "DOWN: ") + s["state"],
                 str(s["pid"] or "–"),
+                "–" if s["niceness"] is None else f"{s['niceness']:+d}",
                 str(s["restarts"]),
                 "–" if beat is None else f"{beat:.1f}",
             )

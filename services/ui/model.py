@@ -269,7 +269,7 @@ class PanelModel:
         return self.values
 
     def services(self) -> list[dict]:
-        """Rows for the services table: name, state, alive, pid, restarts, heartbeat age."""
+        """Rows for the services table: name, state, alive, pid, niceness, restarts, heartbeat age."""
         rows = []
         for name, s in sorted(((self.status.services if self.status else None) or {}).items()):
             rows.append(
@@ -277,6 +277,7 @@ class PanelModel:
                     "name": name,
                     "alive": bool(s.get("alive")),
                     "pid": s.get("pid"),
+                    "niceness": s.get("niceness"),
                     "state": s.get("fatal") or s.get("state") or "",
                     "restarts": int(s.get("restarts", 0)),
                     "heartbeat_age_s": s.get("heartbeat_age_s"),

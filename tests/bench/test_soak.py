@@ -96,3 +96,21 @@ def test_a_gap_that_ends_after_render_was_stopped_is_renders_not_the_faults_befo
     assert fault_stalls(stalled, faults)["per_fault"] == []
     alone = [Fault(30.0, "lod", "kill", 1), Fault(60.0, "render", "stop", 2, held_s=2.3)]
     assert stall_figures(stalled, alone)["windows"] == 1  # without the stop beside it the window counts
+
+
+def test_a_stall_is_counted_in_the_vsyncs_render_took_not_in_when_this_process_received_the_frame():
+    vsync = 11.111
+    frames = [(k * 0.0222, k + 1, 2 * vsync) for k in range(2000)]  # every frame 2 vsyncs
+    late = [(t + (0.06 if 1000 <= i < 1003 else 0.0), n, own) for i, (t, n, own) in enumerate(frames)]
+    fault = [Fault(1000 * 0.0222 - 1.0, "lod", "kill", 1)]
+    # received 60 ms late (this process was busy), drawn on time: no stall
+    assert stall_figures(late, fault)["longest_stall_frames"] == 1.0
+    assert stall_figures([(t, n) for t, n, _ in late], fault)["longest_stall_frames"] > 3.0
+    # drawn late (render's own count: 5 vsyncs) though received on time: a stall of 2.5 frames
+    slow = [(t, n, 5 * vsync if i == 1001 else own) for i, (t, n, own) in enumerate(frames)]
+    got = stall_figures(slow, fault)
+    assert (got["longest_stall_frames"], got["worst_fault"]) == (2.5, "kill lod")
+    assert abs(got["median_frame_ms"] - 2 * vsync) < 1e-9
+    # stats lost on the way (frame numbers skipped) still count as missed frames
+    dropped = [f for i, f in enumerate(frames) if not 1001 <= i < 1004]
+    assert stall_figures(dropped, fault)["longest_stall_frames"] == 4.0

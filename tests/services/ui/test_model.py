@@ -48,6 +48,8 @@ def test_status_lists_every_service_and_fetches_config(model, run):
         assert r["alive"] and r["pid"] == s["pid"] > 0, rows
         assert r["restarts"] == s["restarts"] >= 0 and r["state"] == s["state"] != "", rows
         assert r["heartbeat_age_s"] == s["heartbeat_age_s"] < 10, rows
+        assert r["niceness"] == s["niceness"] is not None, rows
+    assert rows["render"]["niceness"] < rows["lod"]["niceness"], rows  # render first, whether privileged or not
     assert set(model.values) == set(cfg.BY_NAME)
     assert model.values["dynamic_budget"] is False  # the run's --set
     assert model.config_seq == run["client"].status().config_seq

@@ -79,11 +79,20 @@ def test_a_dead_service_shows_down_in_red(qapp):
                 "name": "render",
                 "alive": False,
                 "pid": None,
+                "niceness": None,
                 "state": "restarting",
                 "restarts": 2,
                 "heartbeat_age_s": None,
             },
-            {"name": "lod", "alive": True, "pid": 42, "state": "selecting", "restarts": 0, "heartbeat_age_s": 0.2},
+            {
+                "name": "lod",
+                "alive": True,
+                "pid": 42,
+                "niceness": 5,
+                "state": "selecting",
+                "restarts": 0,
+                "heartbeat_age_s": 0.2,
+            },
         ]
         sample = FrameSample(1.0, 10, 9.5, 3.0, 4.0, 8.0, 6.0, 12345.0, 7.0, 100000)
         status = A.StatusReply(
@@ -104,7 +113,8 @@ def test_a_dead_service_shows_down_in_red(qapp):
         snap = Snapshot(status, services, [sample], cfg.defaults(), 3)
         panel.show_snapshot(snap)
         t = panel.connection.services_table
-        assert t.item(0, 1).text() == "DOWN: restarting" and t.item(0, 2).text() == "–" and t.item(0, 3).text() == "2"
+        assert t.item(0, 1).text() == "DOWN: restarting" and t.item(0, 2).text() == "–" and t.item(0, 4).text() == "2"
+        assert t.item(0, 3).text() == "–" and t.item(1, 3).text() == "+5"
         assert t.item(0, 0).foreground().color().red() == 255 and t.item(1, 0).foreground().color().red() != 255
         assert "up 1:02:05" in panel.connection.label.text() and "a.pcvr" in panel.connection.label.text()
         assert panel.stats.labels["points"].text() == "12,345" and panel.stats.labels["budget"].text() == "100,000"
