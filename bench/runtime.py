@@ -59,6 +59,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="auto",
         help="render with the multi-pass pipeline, or the runtime's minimal pass (llvmpipe: isolates the runtime)",
     )
+    p.add_argument(
+        "--render-niceness",
+        type=int,
+        default=None,
+        metavar="N",
+        help="pcvr run --render-niceness (unset: its default): what render's priority costs the loader",
+    )
     p.add_argument("--out", default=str(ROOT / "bench" / "out" / "runtime.json"), help="JSON results file")
 
 
@@ -150,8 +157,11 @@ def main(args: argparse.Namespace) -> int:
     base = run_base()
     options = ["--scale", str(args.scale), "--memory", args.memory, "--pipeline", args.pipeline]
     options += ["--set", "dynamic_budget=off", "--set", f"budget={args.budget}"]
+    if args.render_niceness is not None:
+        options += ["--render-niceness", str(args.render_niceness)]
     launcher = start_run(datasets, options, base)
     results: dict = {"datasets": datasets, "scale": args.scale, "budget": args.budget, "pipeline": args.pipeline}
+    results["render_niceness"] = args.render_niceness
     try:
         deadline = time.monotonic() + 90
         info = wait_for_run(launcher, base)

@@ -416,6 +416,13 @@ def soak(plan: SoakPlan) -> dict:
         s: {k: sum(1 for f in faults if (f.service, f.kind) == (s, k)) for k in KINDS} for s in SERVICES
     }
     report["frames"] = len(probe.frames)
+    report["wall_minus_monotonic_s"] = time.time() - time.monotonic()  # to place frames in the run's log
+    report["frame_series"] = {
+        "t": [round(f[0] - t_start, 4) for f in probe.frames],
+        "frame": [f[1] for f in probe.frames],
+        "own_ms": [f[2] for f in probe.frames],
+        **{k: [row[i] for row in probe.stats] for i, k in enumerate(FRAME_FIELDS)},
+    }
     report["stall"] = stall_figures(probe.frames, faults)
     report["stall_as_received"] = stall_figures(as_received(probe.frames), faults)
     report["fault_stall"] = fault_stalls(probe.frames, faults, probe.stats)
@@ -469,10 +476,11 @@ def print_report(r: dict) -> None:
             if "frame" in w:
                 fr, bf = w["frame"], w["frame_before"]
                 print(
-                    f"  {w['fault']}: {w['longest']} frames at +{w['at_s']} s; that frame wall {fr['wall_ms']:.0f} ms "
-                    f"(draw {fr['draw_ms']:.0f}, drain {fr['drain_ms']:.1f}, upload {fr['upload_ms']:.1f}, "
-                    f"{fr['uploads']} uploads, {fr['points']} points, {fr['missed']} vsyncs missed), the one before "
-                    f"{bf['wall_ms']:.0f} ms; other faults: {', '.join(w['other_faults']) or 'none'}"
+                    f"  {w['fault']}: {w['longest']} frames at +{w['at_s']} s; the frame before the gap took "
+                    f"{bf['wall_ms']:.0f} ms (draw {bf['draw_ms']:.0f}, drain {bf['drain_ms']:.1f}, upload "
+                    f"{bf['upload_ms']:.1f}, {bf['uploads']} uploads, {bf['points']} points), the one after "
+                    f"{fr['wall_ms']:.0f} ms ({fr['missed']} vsyncs missed before it); other faults: "
+                    f"{', '.join(w['other_faults']) or 'none'}"
                 )
     else:
         print(f"stall the faults caused: no fault window to compare ({fs['quiet_gaps']} fault-free gaps)")
