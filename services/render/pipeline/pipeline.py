@@ -108,10 +108,13 @@ class PointPipeline:
 
     # -- configuration -----------------------------------------------------------------------
     def configure(self, config: Mapping) -> list[str]:
-        """Apply a config (variants compile, targets (de)allocate); returns notes for the user."""
+        """Apply a config (variants compile, targets (de)allocate); returns notes for the user. Where
+        nothing the pipeline draws with changed, nothing is redone: its choices and their timings
+        are kept."""
         o = options_from(config)
-        if self.path_choice is None or o != self.opts:  # a new config is timed anew
-            self.path_choice = self._path_choice(o)
+        if self.path_choice is not None and o == self.opts:
+            return list(self.notes)
+        self.path_choice = self._path_choice(o)  # a new config is timed anew
         self.opts = o
         self.point_pass.configure(o)
         one_px = not o.adaptive and not o.round_points and not o.paraboloids and o.point_size_px <= 1.0

@@ -130,8 +130,8 @@ class PointPass:
         """The elevation ramp: the config's ends, else the resident points' range."""
         o = self.opts
         zmin, zmax = self.store.z_range
-        lo = o.elevation_min if np.isfinite(o.elevation_min) else (zmin if np.isfinite(zmin) else 0.0)
-        hi = o.elevation_max if np.isfinite(o.elevation_max) else (zmax if np.isfinite(zmax) else 1.0)
+        lo = o.elevation_min if o.elevation_min is not None else (zmin if np.isfinite(zmin) else 0.0)
+        hi = o.elevation_max if o.elevation_max is not None else (zmax if np.isfinite(zmax) else 1.0)
         return float(lo), float(hi)
 
     def draw(self, eyes, fr: Frame, target, halves, sps: bool) -> None:

@@ -9,6 +9,7 @@ the shader tests compile.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -55,8 +56,10 @@ class Options:
     blur_radius: int = 1
     msaa: int = 0
     color_scheme: str = "rgb"
-    elevation_min: float = float("nan")
-    elevation_max: float = float("nan")
+    # the elevation ramp's ends; None: the resident points' range (the config's NaN, kept out of
+    # here because NaN != NaN would make every config snapshot new options, timed anew)
+    elevation_min: float | None = None
+    elevation_max: float | None = None
     upload_budget: int = 500_000
     point_path: str = "auto"  # the faster of "gl_points" and "compute" (the compute rasterizer), timed
     compute_depth_bits: int = 20  # the compute path's 32-bit words: depth bits, the rest colour
@@ -77,6 +80,10 @@ def parse_post_order(value: Any) -> tuple[str, ...]:
     if bad or len(set(items)) != len(items):
         raise cfgmod.ConfigError(f"post_order expects a permutation of {', '.join(POST_PASSES)}, got {value!r}.")
     return tuple(items) + tuple(p for p in DEFAULT_POST_ORDER if p not in items)
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
 
 
 def options_from(config: Mapping[str, Any]) -> Options:
@@ -106,8 +113,8 @@ def options_from(config: Mapping[str, Any]) -> Options:
         blur_radius=c["blur.radius"],
         msaa=c["msaa"],
         color_scheme=c["color_scheme"],
-        elevation_min=c["elevation.min"],
-        elevation_max=c["elevation.max"],
+        elevation_min=_finite_or_none(c["elevation.min"]),
+        elevation_max=_finite_or_none(c["elevation.max"]),
         upload_budget=c["upload_budget"],
         post_order=parse_post_order(config.get("post_order")),
         point_path=c["point_path"],

@@ -78,7 +78,7 @@ def _render(
     if not positions_texture:
         gl.delete_texture(p.point_pass.positions_texture)
         p.point_pass.positions_texture = 0
-        p.configure(config)
+        p.point_pass.configure(p.opts)  # its variants compile again, without the texture
     try:
         nodes = scene(p)
         ring = hidden_area_ring(0.85, 48) if hidden else None
@@ -216,6 +216,17 @@ def test_auto_times_both_paths_and_keeps_the_faster(gl_ctx):
         assert rep["point_path"] == min(("gl_points", "compute"), key=lambda k: rep[f"{k}_ms"])
         chosen = rep["point_path"]
         assert all(p.render(_eyes(), draws)["point_path"] == chosen for _ in range(3))
+        # a snapshot that changes nothing the pipeline draws with (its NaN elevation ends are new
+        # float objects each time) keeps the choice: the soak's API clients set a key 2.4 times a
+        # second, and each used to start both paths' timing again
+        p.configure(
+            {
+                **base_config(point_path="auto", point_size_px=1.0),
+                "point_size_max_px": 12.5,
+                "elevation.min": float("nan"),
+            }
+        )
+        assert not p.path_choice.measuring and p.render(_eyes(), draws)["point_path"] == chosen
         p.configure(base_config(point_path="auto", point_size_px=2.0))  # a new config: timed anew
         assert p.path_choice.measuring
         p.configure(base_config(point_path="auto", msaa=4))
