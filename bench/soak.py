@@ -55,6 +55,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--every", type=float, default=6.0, help="mean seconds between faults (once all are ready)")
     p.add_argument("--seed", type=int, default=11, help="random seed of the fault schedule and the requests")
     p.add_argument("--scale", type=float, default=0.15, help="fraction of the Vive's 1080x1200 per eye")
+    p.add_argument(
+        "--render-niceness",
+        type=int,
+        default=None,
+        metavar="N",
+        help="pcvr run --render-niceness (unset: its default), to measure what render's priority does",
+    )
     p.add_argument("--out", default=str(ROOT / "bench" / "out" / "soak.json"), help="JSON results file")
 
 
@@ -330,7 +337,7 @@ def soak(plan: SoakPlan) -> dict:
     base = run_base()
     launcher = start_run([dataset], ["--scale", str(plan.scale), "--path", "orbit", *plan.extra_args], base)
     probe, loads, faults = None, [], []
-    report: dict = {"dataset": dataset, "seconds": plan.seconds, "seed": plan.seed}
+    report: dict = {"dataset": dataset, "seconds": plan.seconds, "seed": plan.seed, "run_args": plan.extra_args}
     try:
         deadline = time.monotonic() + 90
         info = wait_for_run(launcher, base)
@@ -502,7 +509,9 @@ def print_report(r: dict) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    report = soak(SoakPlan(seconds=args.minutes * 60, every=args.every, seed=args.seed, scale=args.scale))
+    extra = [] if args.render_niceness is None else ["--render-niceness", str(args.render_niceness)]
+    plan = SoakPlan(seconds=args.minutes * 60, every=args.every, seed=args.seed, scale=args.scale, extra_args=extra)
+    report = soak(plan)
     print_report(report)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(report, indent=2))
