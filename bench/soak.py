@@ -321,6 +321,9 @@ class SoakPlan:
     kinds: tuple = KINDS
     max_faults: int | None = None
     first_after: float = 2.0  # seconds of undisturbed frames before the first fault
+    # after lod's first selection, before the soak: its first lists draw the configured budget
+    # (all 110,000 points of the sample, 120-180 ms frames) until the dynamic budget comes down
+    settle_s: float = 3.0
     extra_args: list = field(default_factory=list)
 
 
@@ -355,6 +358,7 @@ def soak(plan: SoakPlan) -> dict:
             if time.monotonic() > deadline + 240:
                 raise RuntimeError("lod made no selection (its kernels did not compile in time)")
             time.sleep(0.5)
+        time.sleep(plan.settle_s)
         services = _all_ready(c, 60)
         render_pid0 = services["render"]["pid"]
         rss0 = {"launcher": _rss_mb(launcher.pid), "render": _rss_mb(render_pid0)}

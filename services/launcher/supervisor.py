@@ -35,11 +35,11 @@ log = logging.getLogger("launcher")
 
 EXIT_FATAL = (exit_codes.UNAVAILABLE,)  # restarting cannot bring a headset
 
-# every service but render runs this much nicer than the launcher: at +5 the
-# kernel gives render about three times a niced process's CPU share when both want a core
+# every service but render runs this much nicer than the launcher: at +5 a process gets about a
+# third of the CPU share of one at the launcher's priority when both want a core
 BACKGROUND_NICENESS = 5
-# and render asks for this much less, where the user may set it: at -10 against an API client's or
-# the launcher's 0 it gets nine times their share (``pcvr run --render-niceness``)
+# and render asks for this much less, where the user may set it (``pcvr run --render-niceness``):
+# at -10 it gets about nine times the share of an API client at 0, and 28 times that of a service
 RENDER_NICENESS = -10
 
 
