@@ -56,6 +56,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=11, help="random seed of the fault schedule and the requests")
     p.add_argument("--scale", type=float, default=0.15, help="fraction of the Vive's 1080x1200 per eye")
     p.add_argument(
+        "--services",
+        nargs="+",
+        choices=SERVICES,
+        default=list(SERVICES),
+        help="the services faults are injected into (default: all four)",
+    )
+    p.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS), help="kill (SIGKILL), stop (SIGSTOP)")
+    p.add_argument(
         "--render-niceness",
         type=int,
         default=None,
@@ -514,7 +522,15 @@ def print_report(r: dict) -> None:
 
 def main(args: argparse.Namespace) -> int:
     extra = [] if args.render_niceness is None else ["--render-niceness", str(args.render_niceness)]
-    plan = SoakPlan(seconds=args.minutes * 60, every=args.every, seed=args.seed, scale=args.scale, extra_args=extra)
+    plan = SoakPlan(
+        seconds=args.minutes * 60,
+        every=args.every,
+        seed=args.seed,
+        scale=args.scale,
+        services=tuple(args.services),
+        kinds=tuple(args.kinds),
+        extra_args=extra,
+    )
     report = soak(plan)
     print_report(report)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
