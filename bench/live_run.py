@@ -3,6 +3,7 @@ run file. The runtime, hold and soak benchmarks measure a real run the way a use
 
 from __future__ import annotations
 
+import argparse
 import os
 import subprocess
 import sys
@@ -10,6 +11,22 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def add_render_niceness(p: argparse.ArgumentParser, why: str) -> None:
+    """``--render-niceness N``, passed on to the run (unset: the run's default)."""
+    p.add_argument(
+        "--render-niceness",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"pcvr run --render-niceness (unset: its default): {why}",
+    )
+
+
+def render_niceness_options(n: int | None) -> list[str]:
+    """The ``pcvr run`` options of :func:`add_render_niceness`'s value."""
+    return [] if n is None else ["--render-niceness", str(n)]
 
 
 def run_base() -> Path:

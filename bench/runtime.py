@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.live_run import add_render_niceness, render_niceness_options
 from services.launcher.stats import describe  # one percentile summary for the API and the benchmarks
 from services.launcher.supervisor import stop_launcher
 
@@ -59,13 +60,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="auto",
         help="render with the multi-pass pipeline, or the runtime's minimal pass (llvmpipe: isolates the runtime)",
     )
-    p.add_argument(
-        "--render-niceness",
-        type=int,
-        default=None,
-        metavar="N",
-        help="pcvr run --render-niceness (unset: its default): what render's priority costs the loader",
-    )
+    add_render_niceness(p, "what render's priority costs the loader")
     p.add_argument("--out", default=str(ROOT / "bench" / "out" / "runtime.json"), help="JSON results file")
 
 
@@ -157,8 +152,7 @@ def main(args: argparse.Namespace) -> int:
     base = run_base()
     options = ["--scale", str(args.scale), "--memory", args.memory, "--pipeline", args.pipeline]
     options += ["--set", "dynamic_budget=off", "--set", f"budget={args.budget}"]
-    if args.render_niceness is not None:
-        options += ["--render-niceness", str(args.render_niceness)]
+    options += render_niceness_options(args.render_niceness)
     launcher = start_run(datasets, options, base)
     results: dict = {"datasets": datasets, "scale": args.scale, "budget": args.budget, "pipeline": args.pipeline}
     results["render_niceness"] = args.render_niceness

@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.live_run import add_render_niceness, render_niceness_options
+
 ROOT = Path(__file__).resolve().parents[1]
 SERVICES = ("loader", "lod", "interaction", "render")
 KINDS = ("kill", "stop")
@@ -63,13 +65,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="the services faults are injected into (default: all four)",
     )
     p.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS), help="kill (SIGKILL), stop (SIGSTOP)")
-    p.add_argument(
-        "--render-niceness",
-        type=int,
-        default=None,
-        metavar="N",
-        help="pcvr run --render-niceness (unset: its default), to measure what render's priority does",
-    )
+    add_render_niceness(p, "to measure what render's priority does")
     p.add_argument("--out", default=str(ROOT / "bench" / "out" / "soak.json"), help="JSON results file")
 
 
@@ -120,7 +116,7 @@ class FrameProbe(threading.Thread):
                         vsync = float(b.get("vsync_ms") or 0.0)
                         own = (1 + int(b.get("missed", 0))) * vsync if vsync > 0 else float("nan")
                         self.frames.append((time.monotonic(), int(b["frame"]), own))
-                        self.stats.append(tuple(env.body.get(k) for k in FRAME_FIELDS))
+                        self.stats.append(tuple(b.get(k) for k in FRAME_FIELDS))
         finally:
             sock.close(0)
 
@@ -435,7 +431,8 @@ def soak(plan: SoakPlan) -> dict:
         s: {k: sum(1 for f in faults if (f.service, f.kind) == (s, k)) for k in KINDS} for s in SERVICES
     }
     report["frames"] = len(probe.frames)
-    report["wall_minus_monotonic_s"] = time.time() - time.monotonic()  # to place frames in the run's log
+    # the wall-clock time of t = 0 of the frame series and the faults: to place them in the run's log
+    report["start_wall_s"] = time.time() - (time.monotonic() - t_start)
     report["frame_series"] = {
         "t": [round(f[0] - t_start, 4) for f in probe.frames],
         "frame": [f[1] for f in probe.frames],
@@ -521,7 +518,6 @@ def print_report(r: dict) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    extra = [] if args.render_niceness is None else ["--render-niceness", str(args.render_niceness)]
     plan = SoakPlan(
         seconds=args.minutes * 60,
         every=args.every,
@@ -529,7 +525,7 @@ def main(args: argparse.Namespace) -> int:
         scale=args.scale,
         services=tuple(args.services),
         kinds=tuple(args.kinds),
-        extra_args=extra,
+        extra_args=render_niceness_options(args.render_niceness),
     )
     report = soak(plan)
     print_report(report)

@@ -3,7 +3,7 @@ report is filled in, the fault is counted and restarted, and the stopped run lea
 
 from __future__ import annotations
 
-from bench.soak import SERVICES, Fault, SoakPlan, fault_stalls, print_report, soak, stall_figures
+from bench.soak import SERVICES, Fault, SoakPlan, as_received, fault_stalls, print_report, soak, stall_figures
 
 
 def test_a_short_soak_with_one_kill_fills_every_figure(tmp_path, monkeypatch, capsys):
@@ -105,7 +105,7 @@ def test_a_stall_is_counted_in_the_vsyncs_render_took_not_in_when_this_process_r
     fault = [Fault(1000 * 0.0222 - 1.0, "lod", "kill", 1)]
     # received 60 ms late (this process was busy), drawn on time: no stall
     assert stall_figures(late, fault)["longest_stall_frames"] == 1.0
-    assert stall_figures([(t, n) for t, n, _ in late], fault)["longest_stall_frames"] > 3.0
+    assert stall_figures(as_received(late), fault)["longest_stall_frames"] > 3.0
     # drawn late (render's own count: 5 vsyncs) though received on time: a stall of 2.5 frames
     slow = [(t, n, 5 * vsync if i == 1001 else own) for i, (t, n, own) in enumerate(frames)]
     got = stall_figures(slow, fault)
