@@ -38,6 +38,7 @@ class Heartbeat:
     pid: int
     state: str = ""  # one line: what the service is doing now
     counters: dict = field(default_factory=dict)
+    starting: bool = False  # its start-up work (lod: loading its kernels) goes on beside the loop
 
 
 @message

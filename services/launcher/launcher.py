@@ -335,7 +335,7 @@ class Launcher:
             try:
                 if isinstance(msg, M.Heartbeat):
                     first = not self.sup.children[msg.service].beats if msg.service in self.sup.children else False
-                    self.sup.heartbeat(msg.service, msg.state, msg.counters, msg.pid)
+                    self.sup.heartbeat(msg.service, msg.state, msg.counters, msg.pid, msg.starting)
                     if first and self.relay.waits_for(msg.service):
                         self.relay.send_held()
                 else:

@@ -16,6 +16,14 @@ needed): on a machine whose cores render's rasterizer fills, a restarted lod or 
 imports, its kernels from numba's cache) or a busy API client otherwise takes its share of them
 from render's frames. They are not starved: they take what render leaves, and render waits on the
 display between frames.
+
+Restarts wait for each other: a service is not restarted while another is still starting (its
+process runs but has not yet sent a heartbeat that says its start-up is over; lod loads its
+kernels beside its loop), for ``startup_hold`` seconds at most. Each start-up costs 1-4 CPU-s
+(imports, numba's cache); at a lower priority than render either one alone cost no frame beyond
+two in the fault soak, while two overlapping (a loader, then a lod killed 1.6 s later) cost three
+(``pcvr bench soak``, bench/RESULTS.md). A dead service costs render nothing while it waits: render
+draws what it holds. Render itself is never held (``unheld``): its start-up is the frame loop's.
 """
 
 from __future__ import annotations
@@ -41,6 +49,9 @@ BACKGROUND_NICENESS = 5
 # and render asks for this much less, where the user may set it (``pcvr run --render-niceness``):
 # at -10 it gets about nine times the share of an API client at 0, and 28 times that of a service
 RENDER_NICENESS = -10
+# the longest a start-up holds another service's restart: a start-up past it (lod compiling its
+# kernels after an install, ~20 s) is not typical of one, and a dead service must come back
+STARTUP_HOLD_S = 8.0
 
 
 @dataclass
@@ -58,11 +69,18 @@ class Child:
     beats: int = 0  # heartbeats from the current process (0: starting, not ready)
     killing: bool = False  # SIGKILLed, not exited yet (stuck in the kernel): check() picks it up
     niceness: int | None = None  # of its current process, as set at its start
+    starting: bool = True  # its latest heartbeat said start-up work still runs (or none came yet)
+    held_by: str | None = None  # its restart waits for this service's start-up
 
     @property
     def ready(self) -> bool:
         """Its current process runs and has sent a heartbeat: it listens on ``control``."""
         return self.alive and self.beats > 0
+
+    @property
+    def settled(self) -> bool:
+        """Ready, and its start-up is over: it no longer takes the CPU a start-up takes."""
+        return self.ready and not self.starting
 
     @property
     def pid(self) -> int:
@@ -86,6 +104,8 @@ class Supervisor:
         on_change=None,
         kill_wait: float = 1.0,
         niceness: dict[str, int] | None = None,
+        startup_hold: float = STARTUP_HOLD_S,
+        unheld: tuple[str, ...] = ("render",),
     ):
         self.children = {n: Child(n) for n in names}
         self.run_dir = run_dir
@@ -97,6 +117,8 @@ class Supervisor:
         self.on_change = on_change or (lambda: None)
         self.niceness = dict(niceness or {})  # service -> niceness above the launcher's (0: the same)
         self._denied: set[str] = set()  # services told once that they run at less than the priority asked
+        self.startup_hold = startup_hold
+        self.unheld = frozenset(unheld)
         self._logf = open(log_path, "ab", buffering=0)
 
     def start(self, name: str) -> None:
@@ -115,6 +137,7 @@ class Supervisor:
         # nothing of the previous process carries over: no counters, no heartbeat yet
         c.started = c.last_beat = time.monotonic()
         c.state, c.counters, c.beats, c.killing = "starting", {}, 0, False
+        c.starting, c.held_by = True, None
         log.info("started %s (pid %d, niceness %s)", name, c.pid, c.niceness)
         self.on_change()
 
@@ -153,13 +176,22 @@ class Supervisor:
         for n in self.children:
             self.start(n)
 
-    def heartbeat(self, name: str, state: str, counters: dict, pid: int) -> None:
+    def heartbeat(self, name: str, state: str, counters: dict, pid: int, starting: bool = False) -> None:
         c = self.children.get(name)
         if c is None or pid != c.pid:
             return
         c.last_beat = time.monotonic()
         c.beats += 1
-        c.state, c.counters = state, counters
+        c.state, c.counters, c.starting = state, counters, bool(starting)
+
+    def _starting_other(self, c: Child, now: float) -> str | None:
+        """The service whose start-up ``c``'s restart waits for, if any."""
+        if c.name in self.unheld:
+            return None
+        for o in self.children.values():
+            if o is not c and o.alive and not o.settled and now - o.started < self.startup_hold:
+                return o.name
+        return None
 
     def check(self) -> list[str]:
         """Restart dead or hung services; returns the names of fatally failed ones."""
@@ -170,8 +202,15 @@ class Supervisor:
                 fatal.append(c.name)
                 continue
             if c.proc is None:
-                if now >= c.next_start:
+                if now < c.next_start:
+                    continue
+                other = self._starting_other(c, now)
+                if other is None:
                     self.start(c.name)
+                elif c.held_by != other:
+                    c.held_by, c.state = other, f"waiting for {other} to finish starting"
+                    log.info("%s restarts once %s has started (one start-up at a time)", c.name, other)
+                    self.on_change()
                 continue
             code = c.proc.poll()
             if code is None and c.killing:
@@ -222,7 +261,7 @@ class Supervisor:
                 delay,
             )
             c.proc, c.next_start, c.state = None, now + delay, "restarting"
-            c.counters, c.beats = {}, 0
+            c.counters, c.beats, c.held_by = {}, 0, None
         return fatal
 
     def _kill(self, c: Child, sig=signal.SIGKILL) -> None:

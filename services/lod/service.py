@@ -153,6 +153,11 @@ class Lod(Service):
         self.warm_started = time.monotonic()
         threading.Thread(target=self._warm_up, name="lod-warm-up", daemon=True).start()
 
+    @property
+    def starting(self) -> bool:
+        warm = getattr(self, "warm", None)  # None: still in __init__
+        return warm is None or not warm.is_set()
+
     def _warm_up(self) -> None:
         try:
             secs = warm_up([d.nodes for d in self.datasets])

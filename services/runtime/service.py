@@ -61,6 +61,12 @@ class Service:
 
     name = "service"
 
+    @property
+    def starting(self) -> bool:
+        """Whether start-up work still runs beside the loop (heartbeats already flow): the launcher
+        holds the restart of another service until it is over (one start-up at a time)."""
+        return False
+
     def __init__(self, run_dir: str):
         self.run_dir = run_dir
         self.info = RunInfo.read(run_dir)
@@ -119,7 +125,7 @@ class Service:
                 self.log.warning("launcher is gone: stopping")
                 self.stopping = True
             state, counters = report()
-            self.send(self.to_launcher, M.Heartbeat(self.name, os.getpid(), state, counters))
+            self.send(self.to_launcher, M.Heartbeat(self.name, os.getpid(), state, counters, self.starting))
 
     def answer_requests(self, handlers: dict[type, Callable]) -> None:
         """Answer these API request types (of :mod:`protocol.api`), which the launcher forwards on
