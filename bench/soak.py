@@ -37,12 +37,14 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import cpu_share
 from bench.live_run import add_render_niceness, render_niceness_options
 
 ROOT = Path(__file__).resolve().parents[1]
 SERVICES = ("loader", "lod", "interaction", "render")
 KINDS = ("kill", "stop")
 STALL_WINDOW_S = 5.0  # after a fault: the frames that tell whether render kept drawing
+SLOW_FRAME_VSYNCS = 4  # a frame that took this many vsyncs or more (twice the 45 fps target's two)
 MALFORMED = (
     b"{not json",
     b'{"type": "no_such_request", "id": "m1", "body": {}}',
@@ -215,17 +217,20 @@ def _render_touched(t: np.ndarray, f: Fault, end: float, render_t: list[float]) 
     return any(f.t - STALL_WINDOW_S - 3 <= r <= last for r in render_t)
 
 
-def fault_stalls(frames: list[tuple], faults: list[Fault], stats: list[tuple] | None = None) -> dict:
+def fault_stalls(
+    frames: list[tuple], faults: list[Fault], stats: list[tuple] | None = None, cpu: dict | None = None
+) -> dict:
     """Per fault window of a service other than render (as in :func:`stall_figures`), its longest
     gap and lost frames against the fault-free windows of as many gaps (module doc). With
     ``stats`` (a :data:`FRAME_FIELDS` tuple per frame), each row also says when in the window the
-    longest gap ended, what the frame that ended it and the one before it took, and the other
-    faults within the window and the window before it (what else was restarting)."""
+    longest gap ended, what the frame that ended it and the one before it took, the other
+    faults within the window and the window before it (what else was restarting), and, with
+    ``cpu`` (a :class:`~bench.cpu_share.CpuSampler`'s series), where the machine's CPU went then."""
     empty = {"per_fault": [], "excess_stall_frames": None, "median_excess_frames": None}
     empty.update(excess_lost_frames=None, beyond_quiet_p95=0, quiet_gaps=0, quiet_p50_frames=None)
     if len(frames) < 3:
         return empty
-    t, size, _ = frame_gaps(frames)
+    t, size, median = frame_gaps(frames)
     disturbed = np.zeros(len(size), bool)
     for f in faults:
         disturbed |= (t[1:] >= f.t) & (t[:-1] <= f.t + f.held_s + STALL_WINDOW_S)
@@ -266,6 +271,8 @@ def fault_stalls(frames: list[tuple], faults: list[Fault], stats: list[tuple] | 
                 for o in faults
                 if o is not f and f.t - STALL_WINDOW_S <= o.t <= end
             ]
+            if cpu is not None:
+                rows[-1]["cpu"] = cpu_share.around(cpu, [t[k + 1]], before=float(size[k]) * median)
     if not rows:
         return {**empty, "quiet_gaps": int(len(quiet))}
     excess = [r["excess"] for r in rows]
@@ -344,6 +351,8 @@ def soak(plan: SoakPlan) -> dict:
     base = run_base()
     launcher = start_run([dataset], ["--scale", str(plan.scale), "--path", "orbit", *plan.extra_args], base)
     probe, loads, faults = None, [], []
+    sampler = cpu_share.CpuSampler(launcher.pid)
+    sampler.start()
     report: dict = {"dataset": dataset, "seconds": plan.seconds, "seed": plan.seed, "run_args": plan.extra_args}
     try:
         deadline = time.monotonic() + 90
@@ -422,6 +431,7 @@ def soak(plan: SoakPlan) -> dict:
             t.halt.set()
         if probe is not None:
             probe.halt.set()
+        sampler.halt.set()
         stop_launcher(launcher)
     report["faults"] = [
         {"t": round(f.t - t_start, 2), "service": f.service, "kind": f.kind, "pid": f.pid, "held_s": round(f.held_s, 2)}
@@ -441,7 +451,17 @@ def soak(plan: SoakPlan) -> dict:
     }
     report["stall"] = stall_figures(probe.frames, faults)
     report["stall_as_received"] = stall_figures(as_received(probe.frames), faults)
-    report["fault_stall"] = fault_stalls(probe.frames, faults, probe.stats)
+    report["fault_stall"] = fault_stalls(probe.frames, faults, probe.stats, sampler.series)
+    soaked = [i for i, x in enumerate(sampler.series["t"]) if t_start <= x <= t_start + report["soaked_s"]]
+    during = {k: [v[i] for i in soaked] for k, v in sampler.relative(t_start).items()}
+    missed = FRAME_FIELDS.index("missed")
+    slow = [f[0] for f, st in zip(probe.frames, probe.stats) if 1 + int(st[missed] or 0) >= SLOW_FRAME_VSYNCS]
+    report["cpu"] = {
+        "summary": cpu_share.summary(during),
+        "around_slow_frames": cpu_share.around(sampler.series, slow),
+        "slow_frames": len(slow),
+        "series": during,
+    }
     sent, errors = Counter(), Counter()
     for t in loads:
         sent.update(t.sent)
@@ -497,9 +517,35 @@ def print_report(r: dict) -> None:
                     f"{bf['upload_ms']:.1f}, {bf['uploads']} uploads, {bf['points']} points), the one after "
                     f"{fr['wall_ms']:.0f} ms ({fr['missed']} vsyncs missed before it); other faults: "
                     f"{', '.join(w['other_faults']) or 'none'}"
+                    + (
+                        f"; CPU then: the run {100 * w['cpu']['run']:.0f} %, other processes "
+                        f"{100 * w['cpu']['outside']:.0f} %, steal {100 * w['cpu']['steal']:.1f} %"
+                        if w.get("cpu") and w["cpu"]["busy"] is not None
+                        else ""
+                    )
                 )
     else:
         print(f"stall the faults caused: no fault window to compare ({fs['quiet_gaps']} fault-free gaps)")
+    cpu = r.get("cpu")
+    if cpu and cpu["summary"]["busy"]:
+        sm, sl = cpu["summary"], cpu["around_slow_frames"]
+        print(
+            "CPU, share of the machine's cores (mean / p95 of 0.5 s samples): the run "
+            + " / ".join(f"{100 * sm['run'][q]:.0f}" for q in ("mean", "p95"))
+            + " %, this bench "
+            + " / ".join(f"{100 * sm['bench'][q]:.0f}" for q in ("mean", "p95"))
+            + " %, other processes "
+            + " / ".join(f"{100 * sm['outside'][q]:.0f}" for q in ("mean", "p95"))
+            + " %, the hypervisor (steal) "
+            + " / ".join(f"{100 * sm['steal'][q]:.1f}" for q in ("mean", "p95"))
+            + " %"
+        )
+        if sl["busy"] is not None:
+            print(
+                f"  around the {cpu['slow_frames']} frames of >= {SLOW_FRAME_VSYNCS} vsyncs: the run "
+                f"{100 * sl['run']:.0f} %, this bench {100 * sl['bench']:.0f} %, other processes "
+                f"{100 * sl['outside']:.0f} %, steal {100 * sl['steal']:.1f} %"
+            )
     print(f"shared-memory segments left: {len(r['segments_left'])}; launcher exit {r['launcher_exit']}")
     print(f"requests: {sum(r['requests']['sent'].values())} sent, unanswered {len(r['unanswered'])}")
     for u in r["unanswered"][:5]:

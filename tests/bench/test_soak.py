@@ -26,10 +26,14 @@ def test_a_short_soak_with_one_kill_fills_every_figure(tmp_path, monkeypatch, ca
     for proc in ("launcher", "render", "render_last_process"):
         assert report["rss_mb"][proc]["start"] > 10 and report["rss_mb"][proc]["end"] > 10
     assert report["frames"] > 10
+    cpu = report["cpu"]  # the run drew and served requests: it took CPU, as did this process
+    assert len(cpu["series"]["t"]) >= 5 and cpu["summary"]["run"]["mean"] > 0.02
+    assert cpu["summary"]["bench"]["mean"] > 0 and 0 <= cpu["summary"]["steal"]["mean"] < 1
 
     print_report(report)
     out = capsys.readouterr().out
     assert "shared-memory segments left: 0" in out and "unanswered 0" in out
+    assert "CPU, share of the machine's cores" in out
 
 
 def _frames(seconds: float, dt: float, noise_every_s: float, stalls: dict[float, int]):
