@@ -7,7 +7,7 @@ every ``period`` seconds (a few hundred microseconds of this process's CPU each)
 for the machine, and for the run the launcher's own CPU, what its waited-for children used
 (``cutime``, ``cstime``: a killed service's CPU moves there when the launcher reaps it) and its
 living children's. Each share is of the whole machine's capacity over the interval (all cores:
-1.0 is every core busy).
+1.0 is every core busy); ``steal_ms`` is the hypervisor's take in core-milliseconds.
 """
 
 from __future__ import annotations
@@ -59,10 +59,10 @@ class CpuSampler(threading.Thread):
     """Samples the shares of :data:`SHARES` every ``period`` s into ``series`` (``t`` is
     ``time.monotonic()`` at the end of each interval) until ``halt`` is set."""
 
-    def __init__(self, run_pid: int, period: float = 0.5):
+    def __init__(self, run_pid: int, period: float = 0.1):
         super().__init__(daemon=True, name="cpu-share")
         self.run_pid, self.period = run_pid, period
-        self.series: dict[str, list[float]] = {k: [] for k in ("t", *SHARES)}
+        self.series: dict[str, list[float]] = {k: [] for k in ("t", *SHARES, "steal_ms")}
         self.halt = threading.Event()
 
     def _read(self) -> tuple[float, int, int, int, float, float]:
@@ -82,8 +82,9 @@ class CpuSampler(threading.Thread):
                 bench = max(0.0, cur[5] - prev[5]) / cap
                 row = {"t": cur[0], "busy": busy, "steal": steal, "run": run, "bench": bench}
                 row["outside"] = max(0.0, busy - run - bench)
+                row["steal_ms"] = (cur[2] - prev[2]) / CLK_TCK * 1e3
                 for k, v in row.items():
-                    self.series[k].append(round(v, 4))
+                    self.series[k].append(round(v, 4) if k != "t" else v)
             prev = cur
 
     def relative(self, t0: float) -> dict[str, list[float]]:
@@ -101,14 +102,28 @@ def summary(series: dict[str, list[float]]) -> dict:
 
 
 def around(series: dict[str, list[float]], times, before: float = 0.5) -> dict:
-    """The mean of each share over the samples that cover the ``before`` seconds up to each of
-    ``times`` (the intervals in which those frames were drawn), all of them together."""
+    """The mean of each share over the sampled intervals that overlap the ``before`` seconds up to
+    each of ``times`` (the intervals in which those frames were drawn), all of them together."""
     t = np.asarray(series.get("t", []), dtype=float)
-    if not t.size or not len(times):
+    if t.size < 2 or not len(times):
         return {k: None for k in SHARES}
-    pick = np.zeros(t.size, bool)
+    end, start = t[1:], t[:-1]  # each sample covers the interval since the one before it
+    pick = np.zeros(end.size, bool)
     for x in times:
-        pick |= (t >= x - before) & (t <= x + before)
+        pick |= (end >= x - before) & (start <= x)
     if not pick.any():
         return {k: None for k in SHARES}
-    return {k: round(float(np.asarray(series[k], dtype=float)[pick].mean()), 4) for k in SHARES}
+    return {
+        k: round(float(np.asarray(series[k], dtype=float)[1:][pick].mean()), 4) if k in series else None
+        for k in SHARES
+    }
+
+
+def stolen_ms(series: dict[str, list[float]], a, b):
+    """Core-milliseconds the hypervisor took between times ``a`` and ``b`` (scalars or arrays):
+    each sampled interval's ``steal_ms`` spread evenly over it (0 without samples)."""
+    t = np.asarray(series.get("t", []), dtype=float)
+    if t.size < 2:
+        return np.zeros_like(np.asarray(a, dtype=float))
+    cum = np.concatenate([[0.0], np.cumsum(np.asarray(series["steal_ms"], dtype=float)[1:])])
+    return np.maximum(np.interp(b, t, cum) - np.interp(a, t, cum), 0.0)

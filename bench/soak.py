@@ -228,6 +228,7 @@ def fault_stalls(
     ``cpu`` (a :class:`~bench.cpu_share.CpuSampler`'s series), where the machine's CPU went then."""
     empty = {"per_fault": [], "excess_stall_frames": None, "median_excess_frames": None}
     empty.update(excess_lost_frames=None, beyond_quiet_p95=0, quiet_gaps=0, quiet_p50_frames=None)
+    empty.update(unstolen_stall_frames=None, unstolen_worst_fault=None, quiet_unstolen_longest=None, stolen_gaps=None)
     if len(frames) < 3:
         return empty
     t, size, median = frame_gaps(frames)
@@ -235,6 +236,9 @@ def fault_stalls(
     for f in faults:
         disturbed |= (t[1:] >= f.t) & (t[:-1] <= f.t + f.held_s + STALL_WINDOW_S)
     quiet = size[~disturbed]
+    # what the hypervisor took during each gap: a gap in which it took a frame's time of a core
+    # or more is the host's as much as the fault's
+    unstolen = cpu_share.stolen_ms(cpu, t[:-1], t[1:]) < median * 1e3 if cpu is not None else None
     render_t = [f.t for f in faults if f.service == "render"]
     rows = []
     for f in faults:
@@ -273,10 +277,20 @@ def fault_stalls(
             ]
             if cpu is not None:
                 rows[-1]["cpu"] = cpu_share.around(cpu, [t[k + 1]], before=float(size[k]) * median)
+                rows[-1]["stolen_ms"] = round(float(cpu_share.stolen_ms(cpu, t[k], t[k + 1])), 1)
+                clean = mine[unstolen[inside]]
+                rows[-1]["longest_unstolen"] = round(float(clean.max()), 1) if len(clean) else None
     if not rows:
         return {**empty, "quiet_gaps": int(len(quiet))}
     excess = [r["excess"] for r in rows]
+    unstolen_rows = [r for r in rows if r.get("longest_unstolen") is not None]
+    worst_unstolen = max(unstolen_rows, key=lambda r: r["longest_unstolen"], default=None)
+    quiet_unstolen = quiet[unstolen[~disturbed]] if unstolen is not None else np.empty(0)
     return {
+        "unstolen_stall_frames": worst_unstolen["longest_unstolen"] if worst_unstolen else None,
+        "unstolen_worst_fault": worst_unstolen["fault"] if worst_unstolen else None,
+        "quiet_unstolen_longest": round(float(quiet_unstolen.max()), 1) if len(quiet_unstolen) else None,
+        "stolen_gaps": int((~unstolen).sum()) if unstolen is not None else None,
         "per_fault": rows,
         "excess_stall_frames": max(excess),
         "median_excess_frames": round(float(np.median(excess)), 1),
@@ -508,6 +522,12 @@ def print_report(r: dict) -> None:
             f"{fs['excess_lost_frames']}; fault windows beyond the fault-free 95th percentile: "
             f"{fs['beyond_quiet_p95']} of {len(fs['per_fault'])} (chance: 5 %)"
         )
+        if fs.get("unstolen_stall_frames") is not None:
+            print(
+                f"  leaving out the {fs['stolen_gaps']} gaps in which the hypervisor took a frame's time of a core "
+                f"or more: worst {fs['unstolen_stall_frames']} frames after a fault ({fs['unstolen_worst_fault']}), "
+                f"{fs['quiet_unstolen_longest']} far from every fault"
+            )
         for w in sorted(fs["per_fault"], key=lambda w: -w["longest"])[:3]:
             if "frame" in w:
                 fr, bf = w["frame"], w["frame_before"]
@@ -519,7 +539,8 @@ def print_report(r: dict) -> None:
                     f"{', '.join(w['other_faults']) or 'none'}"
                     + (
                         f"; CPU then: the run {100 * w['cpu']['run']:.0f} %, other processes "
-                        f"{100 * w['cpu']['outside']:.0f} %, steal {100 * w['cpu']['steal']:.1f} %"
+                        f"{100 * w['cpu']['outside']:.0f} %, the hypervisor took {w['stolen_ms']:.0f} core-ms "
+                        "during the gap"
                         if w.get("cpu") and w["cpu"]["busy"] is not None
                         else ""
                     )

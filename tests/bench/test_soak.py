@@ -3,6 +3,10 @@ report is filled in, the fault is counted and restarted, and the stopped run lea
 
 from __future__ import annotations
 
+import numpy as np
+import pytest
+
+from bench.cpu_share import stolen_ms
 from bench.soak import SERVICES, Fault, SoakPlan, as_received, fault_stalls, print_report, soak, stall_figures
 
 
@@ -118,3 +122,27 @@ def test_a_stall_is_counted_in_the_vsyncs_render_took_not_in_when_this_process_r
     # stats lost on the way (frame numbers skipped) still count as missed frames
     dropped = [f for i, f in enumerate(frames) if not 1001 <= i < 1004]
     assert stall_figures(dropped, fault)["longest_stall_frames"] == 4.0
+
+
+def test_a_gap_in_which_the_hypervisor_took_a_core_is_told_apart_from_the_faults_own():
+    """Two lod kills, each followed by a 7-interval gap; during the first gap the hypervisor took
+    a core for 200 ms (steal sampled every 0.1 s). The raw worst stays 7; left out are that gap
+    and the noise frames that fell in stolen time, so the worst of the rest is the second kill's 7,
+    and far from every fault the noise frames that were not stolen still count."""
+    caused = {30.0: 7, 100.0: 7}
+    frames = _frames(200.0, 0.0444, 3.0, caused)
+    times = np.arange(0.0, 200.05, 0.1)
+    steal = np.zeros(times.size)
+    gap_start = next(t for t, _ in frames if t >= 30.0)
+    steal[(times > gap_start) & (times <= gap_start + 0.25)] = 100.0  # core-ms per 0.1 s interval
+    cpu = {"t": list(times), "steal_ms": list(steal)}
+    faults = [Fault(t, "lod", "kill", 1) for t in caused]
+    stats = [(20.0, 15.0, 5.0, 1.0, 0.0, 0, 5319, 1)] * len(frames)
+    got = fault_stalls(frames, faults, stats, cpu)
+    first, second = got["per_fault"]  # in the order of the faults
+    assert first["longest"] == second["longest"] == 7.0
+    assert first["stolen_ms"] >= 150.0 and second["stolen_ms"] == 0.0
+    assert first["longest_unstolen"] < 7.0 and second["longest_unstolen"] == 7.0
+    assert got["unstolen_stall_frames"] == 7.0 and got["stolen_gaps"] >= 1
+    assert got["quiet_unstolen_longest"] == 4.0  # the noise frames far from the faults
+    assert stolen_ms(cpu, 0.0, 200.0) == pytest.approx(steal[1:].sum())

@@ -217,6 +217,32 @@ def test_kill_9_each_service_is_restarted(run, name):
         c.config_set("color_scheme", "rgb")
 
 
+def test_two_services_killed_together_restart_one_after_the_other(run):
+    c, info = run["client"], run["info"]
+    log = Path(info.run_dir) / "pcvr.log"
+    seen = len(log.read_text(errors="replace"))
+    st = c.status().services
+    old = {n: st[n]["pid"] for n in ("loader", "lod")}
+    frames0 = c.status().frames
+    for pid in old.values():
+        os.kill(pid, signal.SIGKILL)
+    for name in old:
+        until(
+            lambda name=name: (lambda s: s["alive"] and s["pid"] != old[name] and s["state"] != "starting")(
+                c.status().services[name]
+            ),
+            60,
+            f"{name} restarted",
+        )
+    until(lambda: c.status().frames > frames0 + 5, 30, "frames through both restarts")
+    lines = log.read_text(errors="replace")[seen:].splitlines()
+    # loader comes first among the services: it starts, lod waits for its first heartbeat
+    held = [i for i, line in enumerate(lines) if "lod restarts once loader has started" in line]
+    assert held, "\n".join(lines[-30:])
+    started = {n: [i for i, line in enumerate(lines) if f"started {n} (pid" in line] for n in old}
+    assert started["loader"] and started["lod"] and started["loader"][0] < held[0] < started["lod"][0]
+
+
 def _render_ready(c, old_pid):
     s = c.status().services["render"]
     return s if s["ready"] and s["pid"] not in (0, old_pid) else None
