@@ -114,8 +114,7 @@ def around(series: dict[str, list[float]], times, before: float = 0.5) -> dict:
     if not pick.any():
         return {k: None for k in SHARES}
     return {
-        k: round(float(np.asarray(series[k], dtype=float)[1:][pick].mean()), 4) if k in series else None
-        for k in SHARES
+        k: round(float(np.asarray(series[k], dtype=float)[1:][pick].mean()), 4) if k in series else None for k in SHARES
     }
 
 
