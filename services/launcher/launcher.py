@@ -74,10 +74,12 @@ class Launcher:
         command_timeout: float = 15.0,
         key_file: str | None = None,
         render_niceness: int = RENDER_NICENESS,
+        fork_server: bool = True,
     ):
         if not -20 <= render_niceness <= 0:
             raise UserError(f"--render-niceness must be between -20 and 0, got {render_niceness}.")
         self.niceness = {n: BACKGROUND_NICENESS for n in SERVICES if n != "render"} | {"render": render_niceness}
+        self.fork_server = fork_server
         self.datasets = [_absolute(ensure_dataset(d)) for d in datasets]  # fail before creating anything
         scene = arrange(self.datasets)
         key = self._read_key(key_file)
@@ -203,6 +205,7 @@ class Launcher:
             hang_timeout=hang_timeout,
             on_change=self.write_run_file,
             niceness=self.niceness,
+            fork_server=self.fork_server,
         )
 
     def _abandon(self) -> None:

@@ -108,6 +108,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "lod, loader and interaction always run 5 nicer",
     )
     p.add_argument(
+        "--no-fork-server",
+        action="store_true",
+        help="restart a dead loader, lod or interaction from a fresh interpreter (1-4 CPU-seconds of imports and "
+        "kernels on the cores render draws with) instead of forking it from the fork server, a process that holds "
+        "their code (about 200 MB) and starts one in a tenth of a second",
+    )
+    p.add_argument(
         "--pipeline",
         choices=("auto", "simple"),
         default="auto",
@@ -158,5 +165,6 @@ def run(args: argparse.Namespace) -> int:
         command_timeout=args.command_timeout,
         key_file=args.key_file,
         render_niceness=args.render_niceness,
+        fork_server=not args.no_fork_server,
     )
     return launcher.serve()

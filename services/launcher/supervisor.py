@@ -24,6 +24,10 @@ kernels beside its loop), for ``startup_hold`` seconds at most. Each start-up co
 two in the fault soak, while two overlapping (a loader, then a lod killed 1.6 s later) cost three
 (``pcvr bench soak``, bench/RESULTS.md). A dead service costs render nothing while it waits: render
 draws what it holds. Render itself is never held (``unheld``): its start-up is the frame loop's.
+
+With ``fork_server``, restarts of loader, lod and interaction fork from a process that holds their
+code (:mod:`services.launcher.zygote`), started once every service has settled; until it is
+ready, or after it died, they start from a fresh interpreter as the first starts do.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ import time
 from dataclasses import dataclass, field
 
 from protocol import exit_codes
+from services.launcher.zygote import Zygote, become_subreaper
 
 log = logging.getLogger("launcher")
 
@@ -70,6 +75,7 @@ class Child:
     killing: bool = False  # SIGKILLed, not exited yet (stuck in the kernel): check() picks it up
     niceness: int | None = None  # of its current process, as set at its start
     starting: bool = True  # its latest heartbeat said start-up work still runs (or none came yet)
+    forked: bool = False  # its current process came from the fork server
     held_by: str | None = None  # its restart waits for this service's start-up
 
     @property
@@ -106,6 +112,7 @@ class Supervisor:
         niceness: dict[str, int] | None = None,
         startup_hold: float = STARTUP_HOLD_S,
         unheld: tuple[str, ...] = ("render",),
+        fork_server: bool = False,
     ):
         self.children = {n: Child(n) for n in names}
         self.run_dir = run_dir
@@ -120,25 +127,32 @@ class Supervisor:
         self.startup_hold = startup_hold
         self.unheld = frozenset(unheld)
         self._logf = open(log_path, "ab", buffering=0)
+        self.zygote = Zygote(run_dir, log_path, self._wanted_niceness(BACKGROUND_NICENESS)) if fork_server else None
+        self._zygote_next = 0.0  # when a dead fork server may be started again
 
     def start(self, name: str) -> None:
         c = self.children[name]
-        env = dict(os.environ)
-        env["PYTHONUNBUFFERED"] = "1"
-        c.proc = subprocess.Popen(
-            [sys.executable, "-m", f"services.{name}.service", "--run-dir", self.run_dir],
-            stdout=self._logf,
-            stderr=self._logf,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-            env=env,
-        )
+        forked = self.zygote.spawn(name, self._wanted_niceness(self.niceness.get(name, 0))) if self.zygote else None
+        if forked is not None:
+            c.proc = forked
+        else:
+            env = dict(os.environ)
+            env["PYTHONUNBUFFERED"] = "1"
+            c.proc = subprocess.Popen(
+                [sys.executable, "-m", f"services.{name}.service", "--run-dir", self.run_dir],
+                stdout=self._logf,
+                stderr=self._logf,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+                env=env,
+            )
+        c.forked = forked is not None
         self._set_priority(c)
         # nothing of the previous process carries over: no counters, no heartbeat yet
         c.started = c.last_beat = time.monotonic()
         c.state, c.counters, c.beats, c.killing = "starting", {}, 0, False
         c.starting, c.held_by = True, None
-        log.info("started %s (pid %d, niceness %s)", name, c.pid, c.niceness)
+        log.info("started %s (pid %d, niceness %s%s)", name, c.pid, c.niceness, ", forked" if c.forked else "")
         self.on_change()
 
     def _set_priority(self, c: Child) -> None:
@@ -148,7 +162,7 @@ class Supervisor:
         launcher's that this user may not set becomes the highest one it may (``RLIMIT_NICE``)."""
         c.niceness = None
         own = os.getpriority(os.PRIO_PROCESS, 0)
-        want = max(-20, min(19, own + self.niceness.get(c.name, 0)))
+        want = self._wanted_niceness(self.niceness.get(c.name, 0))
         try:
             if want != own:
                 try:
@@ -171,6 +185,30 @@ class Supervisor:
                 want,
                 20 - want,
             )
+
+    @staticmethod
+    def _wanted_niceness(above: int) -> int:
+        """The niceness ``above`` the launcher's, within what Linux has."""
+        return max(-20, min(19, os.getpriority(os.PRIO_PROCESS, 0) + above))
+
+    def _keep_fork_server(self, now: float) -> None:
+        """Start the fork server once every service has settled (its own start-up is one more), and
+        again, at most every 10 s, after it died."""
+        z = self.zygote
+        if z.alive:
+            z.poll_ready()
+            return
+        if now < self._zygote_next or not all(c.settled for c in self.children.values()):
+            return
+        if z.proc is not None:
+            log.warning("the fork server (pid %d) exited (%s); starting it again", z.proc.pid, _describe(z.proc.poll()))
+            z.stop()
+        elif not become_subreaper():  # first start: from now on this process adopts what its children orphan
+            log.warning("this kernel cannot make the launcher a child subreaper: restarts start fresh interpreters")
+            self.zygote = None
+            return
+        z.start()
+        self._zygote_next = now + 10.0
 
     def start_all(self) -> None:
         for n in self.children:
@@ -197,6 +235,8 @@ class Supervisor:
         """Restart dead or hung services; returns the names of fatally failed ones."""
         now = time.monotonic()
         fatal = []
+        if self.zygote is not None:
+            self._keep_fork_server(now)
         for c in self.children.values():
             if c.fatal:
                 fatal.append(c.name)
@@ -272,6 +312,8 @@ class Supervisor:
 
     def stop_all(self, timeout: float = 4.0) -> None:
         """The children were asked to stop over ``control``; TERM, then KILL whoever is left."""
+        if self.zygote is not None:
+            self.zygote.stop()
         deadline = time.monotonic() + timeout / 2
         for phase in (None, signal.SIGTERM, signal.SIGKILL):
             if phase is not None:
@@ -311,6 +353,7 @@ class Supervisor:
                 "heartbeat_age_s": round(now - c.last_beat, 3) if alive and c.beats else None,
                 "started_s": round(now - c.started, 3) if c.proc else None,
                 "niceness": c.niceness if c.proc else None,
+                "forked": c.forked if c.proc else None,
                 "counters": {} if gone else c.counters,
                 "fatal": c.fatal,
             }

@@ -164,7 +164,11 @@ class Lod(Service):
             self.log.info(
                 "selection kernels ready (%.1f s%s)",
                 secs,
-                ": compiled, now in numba's cache" if secs > 3 else ", from numba's cache",
+                ": compiled, now in numba's cache"
+                if secs > 3
+                else ", from numba's cache"
+                if secs > 0.1
+                else ", already in memory",
             )
         except Exception as exc:  # the first pose compiles them then, in the loop
             self.log.warning(

@@ -176,6 +176,8 @@ def test_kill_9_each_service_is_restarted(run, name):
             "the head at the pose",
         )
         time.sleep(0.6)  # render saves its view a few times a second
+    if name != "render":  # restarted from the fork server once it is up (it starts when the run has settled)
+        _fork_server_ready(info)
     st = c.status()
     old_pid, restarts = st.services[name]["pid"], st.services[name]["restarts"]
     frames0 = st.frames
@@ -195,6 +197,7 @@ def test_kill_9_each_service_is_restarted(run, name):
         f"{name} restarted",
     )
     assert new["pid"] != old_pid
+    assert new["forked"] is (name != "render")
     frames1 = c.status().frames
     until(lambda: c.status().frames > frames1 + 3, 60, "frames after the restart")
     if head0 is not None:
@@ -221,6 +224,9 @@ def test_two_services_killed_together_restart_one_after_the_other(run):
     c, info = run["client"], run["info"]
     log = Path(info.run_dir) / "pcvr.log"
     seen = len(log.read_text(errors="replace"))
+    # without the fork server both start from fresh interpreters (a second each): the loader's
+    # start-up certainly holds lod's restart (a forked one may be over before lod's is due)
+    os.kill(_fork_server_ready(info), signal.SIGKILL)
     st = c.status().services
     old = {n: st[n]["pid"] for n in ("loader", "lod")}
     frames0 = c.status().frames
@@ -241,6 +247,52 @@ def test_two_services_killed_together_restart_one_after_the_other(run):
     assert held, "\n".join(lines[-30:])
     started = {n: [i for i, line in enumerate(lines) if f"started {n} (pid" in line] for n in old}
     assert started["loader"] and started["lod"] and started["loader"][0] < held[0] < started["lod"][0]
+
+
+def _log(info) -> str:
+    return (Path(info.run_dir) / "pcvr.log").read_text(errors="replace")
+
+
+def _restarted(c, name: str, old_pid: int) -> dict:
+    return until(
+        lambda: (lambda s: s if s["alive"] and s["pid"] != old_pid and s["state"] != "starting" else None)(
+            c.status().services[name]
+        ),
+        60,
+        f"{name} restarted",
+    )
+
+
+def _fork_server_ready(info) -> int:
+    """The pid of the run's current fork server, once it is ready."""
+
+    def ready():
+        servers = re.findall(r"started the fork server \(pid (\d+)\)", _log(info))
+        if not servers or f"fork server ready (pid {servers[-1]}," not in _log(info):
+            return None
+        try:  # and still running: a killed one is seen, and replaced, once the run has settled again
+            with open(f"/proc/{servers[-1]}/stat") as f:
+                return int(servers[-1]) if f.read().rsplit(")", 1)[1].split()[0] != "Z" else None
+        except FileNotFoundError:
+            return None
+
+    return until(ready, 60, "the fork server ready")
+
+
+def test_without_the_fork_server_a_restart_execs_and_the_server_comes_back(run):
+    c, info = run["client"], run["info"]
+    server = _fork_server_ready(info)
+    os.kill(server, signal.SIGKILL)
+    old = c.status().services["lod"]["pid"]
+    os.kill(old, signal.SIGKILL)
+    new = _restarted(c, "lod", old)
+    assert new["forked"] is False  # the next server is still importing: lod comes from a fresh interpreter
+    gone = f"the fork server (pid {server}) exited (signal SIGKILL); starting it again"
+    until(lambda: gone in _log(info), 30, "the dead fork server noticed")  # once every service has settled
+    assert _fork_server_ready(info) != server
+    old = new["pid"]
+    os.kill(old, signal.SIGKILL)
+    assert _restarted(c, "lod", old)["forked"] is True
 
 
 def _render_ready(c, old_pid):
