@@ -19,15 +19,16 @@ display between frames.
 
 Restarts wait for each other: a service is not restarted while another is still starting (its
 process runs but has not yet sent a heartbeat that says its start-up is over; lod loads its
-kernels beside its loop), for ``startup_hold`` seconds at most. Each start-up costs 1-4 CPU-s
-(imports, numba's cache); at a lower priority than render either one alone cost no frame beyond
-two in the fault soak, while two overlapping (a loader, then a lod killed 1.6 s later) cost three
-(``pcvr bench soak``, bench/RESULTS.md). A dead service costs render nothing while it waits: render
-draws what it holds. Render itself is never held (``unheld``): its start-up is the frame loop's.
+kernels beside its loop), for ``startup_hold`` seconds at most. A start-up from a fresh
+interpreter costs 1-4 CPU-s (imports, numba's cache), and in the fault soak the windows where two
+overlapped were the ones over two frames (bench/RESULTS.md, "soak"). A dead service costs render
+nothing while it waits: render draws what it holds. Render itself is never held (``unheld``): its
+start-up is the frame loop's.
 
 With ``fork_server``, restarts of loader, lod and interaction fork from a process that holds their
-code (:mod:`services.launcher.zygote`), started once every service has settled; until it is
-ready, or after it died, they start from a fresh interpreter as the first starts do.
+code (:mod:`services.launcher.zygote`; 0.05-0.25 CPU-s each), started once every service has
+settled; until it is ready, or after it died, they start from a fresh interpreter as the first
+starts do.
 """
 
 from __future__ import annotations
