@@ -228,7 +228,13 @@ def fault_stalls(
     ``cpu`` (a :class:`~bench.cpu_share.CpuSampler`'s series), where the machine's CPU went then."""
     empty = {"per_fault": [], "excess_stall_frames": None, "median_excess_frames": None}
     empty.update(excess_lost_frames=None, beyond_quiet_p95=0, quiet_gaps=0, quiet_p50_frames=None)
-    empty.update(unstolen_stall_frames=None, unstolen_worst_fault=None, quiet_unstolen_longest=None, stolen_gaps=None)
+    empty.update(
+        longest_by_kind={k: None for k in KINDS},
+        unstolen_stall_frames=None,
+        unstolen_worst_fault=None,
+        quiet_unstolen_longest=None,
+        stolen_gaps=None,
+    )
     if len(frames) < 3:
         return empty
     t, size, median = frame_gaps(frames)
@@ -286,7 +292,9 @@ def fault_stalls(
     unstolen_rows = [r for r in rows if r.get("longest_unstolen") is not None]
     worst_unstolen = max(unstolen_rows, key=lambda r: r["longest_unstolen"], default=None)
     quiet_unstolen = quiet[unstolen[~disturbed]] if unstolen is not None else np.empty(0)
+    by_kind = {k: [r["longest"] for r in rows if r["fault"].startswith(k + " ")] for k in KINDS}
     return {
+        "longest_by_kind": {k: max(v) if v else None for k, v in by_kind.items()},
         "unstolen_stall_frames": worst_unstolen["longest_unstolen"] if worst_unstolen else None,
         "unstolen_worst_fault": worst_unstolen["fault"] if worst_unstolen else None,
         "quiet_unstolen_longest": round(float(quiet_unstolen.max()), 1) if len(quiet_unstolen) else None,
@@ -521,6 +529,11 @@ def print_report(r: dict) -> None:
             f"frames, median {fs['median_excess_frames']}; frames lost beyond noise, worst window: "
             f"{fs['excess_lost_frames']}; fault windows beyond the fault-free 95th percentile: "
             f"{fs['beyond_quiet_p95']} of {len(fs['per_fault'])} (chance: 5 %)"
+        )
+        kinds = fs["longest_by_kind"]
+        print(
+            f"  by kind: after a SIGKILL (the service died) {kinds['kill']} frames at the longest, "
+            f"after a SIGSTOP (it froze 1-3 s) {kinds['stop']}"
         )
         if fs.get("unstolen_stall_frames") is not None:
             print(

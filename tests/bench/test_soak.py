@@ -73,6 +73,7 @@ def test_the_stall_a_fault_caused_is_what_it_adds_to_the_machines_noise():
     assert all(r["longest"] == 7.0 and r["quiet_p50"] == 4.0 and r["excess"] == 3.0 for r in rows["kill lod"])
     assert all(r["excess"] <= 0.0 and r["lost_excess"] <= 0.0 for r in rows["kill loader"])
     assert got["excess_stall_frames"] == 3.0 and got["beyond_quiet_p95"] == 4
+    assert got["longest_by_kind"] == {"kill": 7.0, "stop": None}
     assert all(3.0 <= r["lost_excess"] <= 6.0 for r in rows["kill lod"])  # 6 skipped, give or take a noise frame
 
 
