@@ -482,6 +482,7 @@ def soak(plan: SoakPlan) -> dict:
         "summary": cpu_share.summary(during),
         "around_slow_frames": cpu_share.around(sampler.series, slow),
         "slow_frames": len(slow),
+        "period_s": sampler.period,
         "series": during,
     }
     sent, errors = Counter(), Counter()
@@ -564,7 +565,7 @@ def print_report(r: dict) -> None:
     if cpu and cpu["summary"]["busy"]:
         sm, sl = cpu["summary"], cpu["around_slow_frames"]
         print(
-            "CPU, share of the machine's cores (mean / p95 of 0.5 s samples): the run "
+            f"CPU, share of the machine's cores (mean / p95 of {cpu.get('period_s', 0.1):g} s samples): the run "
             + " / ".join(f"{100 * sm['run'][q]:.0f}" for q in ("mean", "p95"))
             + " %, this bench "
             + " / ".join(f"{100 * sm['bench'][q]:.0f}" for q in ("mean", "p95"))
