@@ -43,12 +43,12 @@ def _children(pid: int) -> list[int]:
     return out
 
 
-def tree_cpu_s(pid: int, *, reaped: bool = True) -> float:
-    """CPU seconds of ``pid`` and its living descendants, and (``reaped``) of the children it has
-    waited for. A process that exits between two reads is simply not counted."""
+def tree_cpu_s(pid: int) -> float:
+    """CPU seconds of ``pid`` and its living descendants, and of the children it has waited for.
+    A process that exits between two reads is simply not counted."""
     try:
         s = _stat(pid)
-        jiffies = int(s[11]) + int(s[12]) + ((int(s[13]) + int(s[14])) if reaped else 0)
+        jiffies = int(s[11]) + int(s[12]) + int(s[13]) + int(s[14])
         kids = _children(pid)
     except (FileNotFoundError, ProcessLookupError, ValueError):
         return 0.0
@@ -67,9 +67,8 @@ class CpuSampler(threading.Thread):
 
     def _read(self) -> tuple[float, int, int, int, float, float]:
         busy, steal, total = machine_jiffies()
-        bench = tree_cpu_s(os.getpid(), reaped=False)  # the launcher is its child: counted below
-        run = tree_cpu_s(self.run_pid)
-        return time.monotonic(), busy, steal, total, run, bench - run
+        own = os.times()  # this process alone, every thread: the run is its child, counted apart
+        return time.monotonic(), busy, steal, total, tree_cpu_s(self.run_pid), own.user + own.system
 
     def run(self) -> None:
         prev = self._read()

@@ -211,7 +211,6 @@ def _run_service(name: str, run_dir: str, log_path: str, launcher_pid: int) -> N
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         from services.runtime.service import service_main
 
-        sys.argv = [f"services/{name}/service.py", "--run-dir", run_dir]
         code = service_main(_service_class(name), ["--run-dir", run_dir])
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)

@@ -155,8 +155,7 @@ class Lod(Service):
 
     @property
     def starting(self) -> bool:
-        warm = getattr(self, "warm", None)  # None: still in __init__
-        return warm is None or not warm.is_set()
+        return not self.warm.is_set()
 
     def _warm_up(self) -> None:
         try:

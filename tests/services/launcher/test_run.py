@@ -222,8 +222,7 @@ def test_kill_9_each_service_is_restarted(run, name):
 
 def test_two_services_killed_together_restart_one_after_the_other(run):
     c, info = run["client"], run["info"]
-    log = Path(info.run_dir) / "pcvr.log"
-    seen = len(log.read_text(errors="replace"))
+    seen = len(_log(info))
     # without the fork server both start from fresh interpreters (a second each): the loader's
     # start-up certainly holds lod's restart (a forked one may be over before lod's is due)
     os.kill(_fork_server_ready(info), signal.SIGKILL)
@@ -241,7 +240,7 @@ def test_two_services_killed_together_restart_one_after_the_other(run):
             f"{name} restarted",
         )
     until(lambda: c.status().frames > frames0 + 5, 30, "frames through both restarts")
-    lines = log.read_text(errors="replace")[seen:].splitlines()
+    lines = _log(info)[seen:].splitlines()
     # loader comes first among the services: it starts, lod waits for its first heartbeat
     held = [i for i, line in enumerate(lines) if "lod restarts once loader has started" in line]
     assert held, "\n".join(lines[-30:])
