@@ -244,7 +244,8 @@ def fault_stalls(
     quiet = size[~disturbed]
     # what the hypervisor took during each gap: a gap in which it took a frame's time of a core
     # or more is the host's as much as the fault's
-    unstolen = cpu_share.stolen_ms(cpu, t[:-1], t[1:]) < median * 1e3 if cpu is not None else None
+    stolen = cpu_share.stolen_ms(cpu, t[:-1], t[1:]) if cpu is not None else None
+    unstolen = stolen < median * 1e3 if cpu is not None else None
     render_t = [f.t for f in faults if f.service == "render"]
     rows = []
     for f in faults:
@@ -283,7 +284,7 @@ def fault_stalls(
             ]
             if cpu is not None:
                 rows[-1]["cpu"] = cpu_share.around(cpu, [t[k + 1]], before=float(size[k]) * median)
-                rows[-1]["stolen_ms"] = round(float(cpu_share.stolen_ms(cpu, t[k], t[k + 1])), 1)
+                rows[-1]["stolen_ms"] = round(float(stolen[k]), 1)
                 clean = mine[unstolen[inside]]
                 rows[-1]["longest_unstolen"] = round(float(clean.max()), 1) if len(clean) else None
     if not rows:
