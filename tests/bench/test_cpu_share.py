@@ -10,7 +10,8 @@ import time
 
 from bench.cpu_share import SHARES, CpuSampler, around, machine_jiffies, summary, tree_cpu_s
 
-SPIN = "import time\nt = time.monotonic()\nwhile time.monotonic() - t < {s}: pass\n"
+# spins {s} s of its own CPU time (not of wall time: a loaded machine must not shorten it)
+SPIN = "import time\nwhile time.process_time() < {s}: pass\n"
 
 
 def test_a_spinning_child_is_the_runs_cpu_and_stays_counted_once_reaped():
